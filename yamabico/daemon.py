@@ -103,7 +103,24 @@ class Clock(Protocol):
 
 
 class MonotonicClock:
-    """The host's monotonic clock (``time.monotonic``, ``asyncio.sleep``)."""
+    """The host's monotonic clock (``time.monotonic``) with deadline-precise sleeps.
+
+    Parameters
+    ----------
+    finish
+        The last part of every sleep [s] that is slept with ``time.sleep`` instead of
+        ``asyncio.sleep``. The event loop's poll rounds its timeout up to whole
+        milliseconds, so an ``asyncio.sleep`` alone wakes up to 1 ms late and the cycle
+        period jitters by as much; ``time.sleep`` (``clock_nanosleep``) ends within tens
+        of microseconds. It blocks the event loop for at most ``finish``, which the other
+        tasks (telemetry, the operator link) tolerate, and costs no CPU (no spinning).
+        0 gives plain ``asyncio.sleep``.
+    """
+
+    def __init__(self, finish: float = 0.0015) -> None:
+        if not 0.0 <= finish < 0.1:
+            raise ValueError(f"finish must be in [0, 0.1) s, got {finish!r}")
+        self.finish = float(finish)
 
     def now(self) -> float:
         """Current monotonic time [s]."""
@@ -111,7 +128,11 @@ class MonotonicClock:
 
     async def sleep(self, dt: float) -> None:
         """Sleep ``dt`` [s] of wall time (yields once when ``dt <= 0``)."""
-        await asyncio.sleep(max(0.0, dt))
+        end = time.monotonic() + dt
+        await asyncio.sleep(max(0.0, dt - self.finish))
+        rest = end - time.monotonic()
+        if rest > 0.0:
+            time.sleep(rest)
 
 
 @runtime_checkable

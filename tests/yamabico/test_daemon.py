@@ -641,6 +641,23 @@ async def test_runs_on_the_monotonic_clock() -> None:
     assert all(sp == ZERO for _, sp, _ in drive.sends)
 
 
+@pytest.mark.parametrize("finish", [0.0, 0.0015, 0.02])
+async def test_monotonic_sleep_never_ends_early(finish: float) -> None:
+    # The finishing time.sleep must still honour the whole interval: waking early would
+    # run a cycle before its deadline.
+    clock = MonotonicClock(finish=finish)
+    for dt in (0.0, 0.0005, 0.003, 0.012):
+        t0 = clock.now()
+        await clock.sleep(dt)
+        assert clock.now() - t0 >= dt
+
+
+@pytest.mark.parametrize("finish", [-0.001, 0.1, float("nan")])
+def test_monotonic_clock_rejects_bad_finish(finish: float) -> None:
+    with pytest.raises(ValueError, match="finish"):
+        MonotonicClock(finish=finish)
+
+
 # ----------------------------------------------------------------------------- simulator
 
 
