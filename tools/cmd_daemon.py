@@ -2,9 +2,9 @@
 
 ``yamabico daemon --config robot.toml --map MAP.json [--net NET] --hal
 can|serial|sim|sim-can|sim-serial [--start X,Y,THETA_DEG] [--goal X,Y,THETA_DEG]
-[--operator-port URL] [--telemetry FILE] [--telemetry-every N] [--hal-config hal.toml]
-[--drive-option KEY=VALUE] [--sonar-option KEY=VALUE] [--duration S] [--faults SPEC]
-[--seed N]``
+[--operator-port URL --key-file F] [--telemetry FILE] [--telemetry-every N]
+[--hal-config hal.toml] [--drive-option KEY=VALUE] [--sonar-option KEY=VALUE]
+[--duration S] [--faults SPEC] [--seed N]``
 
 At start it loads the config, the map and the net (a stale net is refused with the
 rebuild command; without ``--net`` the net is built, with a progress bar on a terminal),
@@ -17,7 +17,10 @@ the final mode is printed on stdout. Mode changes are logged on stderr.
 ``--start`` is the robot's pose at start (the estimate's initial value; default the
 origin). ``--goal`` requests a mission at once (handy with a simulated robot); goals,
 teleoperation and e-stops otherwise come over ``--operator-port`` (any pyserial URL,
-served by :class:`yamabico.operator.OperatorLink`).
+served by :class:`yamabico.operator.OperatorLink`). The link needs the pre-shared key, from
+``--key-file F`` (mode 600) or the environment variable ``YAMABICO_OPERATOR_KEY``, never
+the command line; without one the daemon refuses to start (exit 2). With the link the
+manual timeout is 0.3 s: no DRIVE for 0.3 s stops a teleoperated robot.
 
 Backends
 --------
@@ -88,6 +91,8 @@ from yamabico.errors import YamabicoError
 from yamabico.telemetry import JsonlTelemetry
 
 HALS = ("can", "serial", *SIM_HALS)
+#: Manual timeout when the operator link is served [s]: no DRIVE for this long stops.
+OPERATOR_MANUAL_TIMEOUT = 0.3
 
 _log = logging.getLogger("yamabico.cmd_daemon")
 
@@ -180,7 +185,7 @@ async def open_hardware(
 
 
 async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
-                 goal: Pose | None) -> dict[str, Any]:
+                 goal: Pose | None, key: bytes | None = None) -> dict[str, Any]:
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -205,11 +210,14 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
                 open_hardware(args.hal, d_opts, s_opts))
         daemon = Daemon(inputs.config, inputs.world, planner, drive, sonars, clock,
                         start=start, telemetry=telemetry, truth=truth)
+        if key:
+            # DRIVE is the operator's keep-alive: the link's own, shorter timeout.
+            daemon.manual_timeout = OPERATOR_MANUAL_TIMEOUT
         link = None
-        if args.operator_port:
+        if args.operator_port and key:
             from yamabico.operator import OperatorLink
 
-            link = OperatorLink(args.operator_port, daemon)
+            link = OperatorLink(args.operator_port, daemon, key)
         if goal is not None:
             daemon.request_goal(goal)
 
@@ -254,8 +262,18 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
                                               and args.duration > 0):
             raise ValueError(f"--duration must be a positive number of seconds, got "
                              f"{args.duration}")
+        if args.key_file and not args.operator_port:
+            raise ValueError("--key-file is the operator link's key: it needs --operator-port")
     except ValueError as exc:
         return _fail(str(exc))
+    key: bytes | None = None
+    if args.operator_port:
+        from yamabico.operator import OperatorKeyError, load_key
+
+        try:
+            key = load_key(args.key_file)
+        except OperatorKeyError as exc:
+            return _fail(f"--operator-port needs the operator key: {exc}")
     logging.getLogger("yamabico").setLevel(
         logging.DEBUG if logging.getLogger().level <= logging.DEBUG else logging.INFO)
     if not logging.getLogger().handlers:
@@ -266,7 +284,7 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
     except (MapError, ConfigError, NetMismatchError, NetFileError) as exc:
         return _fail(str(exc))
     try:
-        summary = asyncio.run(_serve(args, inputs, start, goal))
+        summary = asyncio.run(_serve(args, inputs, start, goal, key))
     except (OptionError, HalError, YamabicoError, ValueError) as exc:
         return _fail(str(exc))
     print(json.dumps(summary, allow_nan=False), flush=True)
@@ -300,7 +318,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="pose at start [m, m, deg] (default 0,0,0)")
     p.add_argument("--goal", metavar="X,Y,THETA_DEG", help="request this goal at start")
     p.add_argument("--operator-port", metavar="URL",
-                   help="serve the operator protocol on this pyserial URL")
+                   help="serve the operator protocol on this pyserial URL (needs the key)")
+    p.add_argument("--key-file", metavar="F",
+                   help="the operator link's pre-shared key (a mode-600 file); default: "
+                        "$YAMABICO_OPERATOR_KEY")
     p.add_argument("--telemetry", metavar="FILE", help="write JSON Lines telemetry here")
     p.add_argument("--telemetry-every", type=int, default=1, metavar="N",
                    help="keep one cycle in N in the telemetry (default 1: every cycle)")

@@ -531,6 +531,25 @@ class Daemon:
         """The reference of the last cycle, ``None`` when not following."""
         return self._ref
 
+    @property
+    def last_setpoint(self) -> WheelSetpoint | None:
+        """The wheel speeds the last cycle commanded [m/s], ``None`` before the first."""
+        return self._last_cmd
+
+    @property
+    def last_feedback(self) -> DriveFeedback | None:
+        """The latest wheel feedback read, ``None`` before the first."""
+        return self._fb
+
+    @property
+    def speed(self) -> Twist:
+        """The motion the last cycle commanded: forward speed [m/s], turn rate [rad/s]."""
+        cmd = self._last_cmd
+        if cmd is None:
+            return Twist(0.0, 0.0)
+        w = self.config.robot.half_tread
+        return Twist(0.5 * (cmd.left + cmd.right), (cmd.right - cmd.left) / (2.0 * w))
+
     def request_goal(self, goal: Pose) -> None:
         """Ask for a mission to ``goal``; planned from the estimate at the next cycle.
 

@@ -1,8 +1,8 @@
-"""The operator protocol and link: codec, framing, a fake daemon over real ports, the sim.
+"""The operator protocol (version 2): codec, authentication, replay, the key, the link.
 
-The link runs against a fake daemon over ``socket://`` (a TCP server on 127.0.0.1 plays
-the operator's tool), over a pty (a real POSIX serial device path), over an in-memory port
-(hypothesis), and against the real Daemon on the in-process simulator in real time.
+The codec is tested end to end between a robot's and an operator's :class:`LinkCodec` with
+the real framing of :mod:`hal.framing`; the link serves a fake daemon over an in-memory
+port pair whose other end is the tool's own :class:`tools.cmd_teleop.OperatorClient`.
 Waits have generous limits and only guard against hangs: nothing asserts how fast.
 """
 
@@ -10,385 +10,521 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import itertools
-import json
 import math
 import os
+import random
 import threading
 import time
 from collections.abc import AsyncIterator, Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hal.types import ControllerStatus, DriveHealth
-from planner.config import RobotConfig
+from hal.framing import FrameDecoder, encode_frame
+from hal.types import ControllerStatus, DriveHealth, WheelSetpoint
 from planner.geometry import Pose
-from planner.path import LineSpec, PieceSpec
-from planner.path import Path as PlanPath
-from planner.plan_json import Plan
-from planner.world import World
-from sim_hal.clock import RealClock
-from sim_hal.inproc import SimRunner
-from sim_hal.robot import SimRobot
-from yamabico.daemon import Daemon
+from tools.cmd_teleop import OperatorClient, TeleopError
 from yamabico.operator import (
-    MAX_LINE,
+    KEY_ENV,
+    MAX_PAYLOAD,
+    MODES,
+    Ack,
     DaemonLike,
+    Drive,
     Estop,
-    Goal,
-    LineSplitter,
-    LinkStats,
-    Manual,
+    FaultNote,
+    GoalOutcome,
+    GoalResult,
+    Goto,
+    Hello,
+    HelloReply,
+    HelloResult,
+    LinkCodec,
+    Message,
+    MsgType,
+    Nack,
+    OperatorKeyError,
     OperatorLink,
+    PlanSummary,
     ProtocolError,
-    Reply,
-    Request,
+    Rejection,
     Reset,
     RobotStatus,
-    Status,
-    StatusBroadcast,
+    Role,
+    StatusReply,
+    StatusRequest,
+    Stop,
+    Subscribe,
+    TelemetrySample,
+    Unsubscribe,
     WirePose,
-    decode_message,
-    decode_request,
-    encode_message,
-    encode_request,
+    decode_body,
+    encode_body,
+    load_key,
     status_of,
 )
-from yamabico.states import Mode, TransitionError
+from yamabico.states import Mode, Transition, TransitionError
 from yamabico.tracking import Twist
 
 WAIT = 10.0  # longest any wait may take before the test fails as hung [s]
+KEY = b"correct horse battery staple"
 
 
-# ----------------------------------------------------------------------------- codec
+# ------------------------------------------------------------------------ strategies
 
-finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-ids = st.one_of(
-    st.none(),
-    st.integers(-(2**53), 2**53),
-    st.text(max_size=64),
-)
-wire_poses = st.builds(WirePose, finite, finite, finite)
-requests: st.SearchStrategy[Request] = st.one_of(
-    st.builds(Goal, wire_poses, ids),
-    st.builds(Manual, finite, finite, ids),
-    st.builds(Estop, ids),
-    st.builds(Reset, ids),
-    st.builds(Status, ids),
-)
-states = st.builds(
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+u64 = st.integers(0, 2**64 - 1)
+text = st.text(max_size=40)
+wposes = st.builds(WirePose, finite, finite, st.floats(-720, 720))
+statuses = st.builds(
     RobotStatus,
-    t=finite,
-    mode=st.sampled_from([m.value for m in Mode]),
-    reason=st.text(max_size=80),
-    pose=wire_poses,
-    goal=st.none() | wire_poses,
-    health=st.lists(st.text(max_size=30), max_size=4).map(tuple),
-    fault=st.none() | st.text(max_size=40),
+    t=finite, mode=st.sampled_from(MODES), since=finite, reason=text, pose=wposes,
+    goal=st.none() | wposes, v=finite, omega=finite, wheels=st.tuples(finite, finite),
+    wheels_measured=st.none() | st.tuples(finite, finite), fault=st.none() | text,
+    last_fault=st.none() | st.builds(FaultNote, finite, st.sampled_from(["fault", "estop"]),
+                                     text),
+    health=st.lists(text, max_size=3).map(tuple),
+    plan=st.none() | st.builds(PlanSummary, st.none() | wposes,
+                               st.none() | st.sampled_from([o.value for o in GoalOutcome]),
+                               text, st.none() | finite, st.none() | st.integers(0, 9)),
     manual_timeout=st.floats(0.01, 10.0),
+    link=st.dictionaries(st.sampled_from(["bad_mac", "replayed", "acks"]),
+                         st.integers(0, 10**9)),
 )
-replies = st.builds(
-    Reply,
-    ok=st.booleans(),
-    id=ids,
-    error=st.text(min_size=1, max_size=60),
-    state=st.none() | states,
-).map(lambda r: Reply(r.ok, r.id, None if r.ok else r.error, r.state))
-messages = st.one_of(replies, st.builds(StatusBroadcast, states))
+requests = st.one_of(
+    st.builds(Hello, st.binary(min_size=8, max_size=8)),
+    st.builds(Drive, finite, finite),
+    st.builds(Goto, wposes),
+    st.just(Stop()), st.just(Estop()), st.just(Reset()), st.just(StatusRequest()),
+    st.builds(Subscribe, st.floats(0.01, 50.0)), st.just(Unsubscribe()),
+)
+request_types = st.sampled_from([t for t in MsgType if t.from_operator])
+replies = st.one_of(
+    st.builds(Ack, u64, request_types),
+    st.builds(Nack, u64, request_types, st.text(min_size=1, max_size=60)),
+    st.builds(StatusReply, u64, statuses),
+    st.builds(TelemetrySample, finite, st.sampled_from(MODES), wposes, finite, finite,
+              finite, finite),
+    st.builds(GoalResult, u64, st.sampled_from(list(GoalOutcome)), text),
+)
 
 
-@settings(max_examples=100, deadline=None)
-@given(requests)
-def test_requests_round_trip(req: Request) -> None:
-    line = encode_request(req)
-    assert line.endswith(b"\n") and line.count(b"\n") == 1
-    assert len(line) - 1 <= MAX_LINE
-    assert decode_request(line) == req
-    assert decode_request(line.rstrip(b"\n") + b"\r\n") == req
-    assert json.loads(line)["op"] == req.op
+# ------------------------------------------------------------------------ helpers
+
+
+def _frames(data: bytes) -> list[bytes]:
+    return FrameDecoder(MAX_PAYLOAD).feed(data)
+
+
+def _payload(data: bytes) -> bytes:
+    (payload,) = _frames(data)
+    return payload
+
+
+@dataclass
+class Pair:
+    robot: LinkCodec
+    op: LinkCodec
+
+
+def paired(key_robot: bytes = KEY, key_op: bytes = KEY) -> Pair:
+    """A robot and an operator codec after a successful handshake."""
+    robot, op = LinkCodec(key_robot, Role.ROBOT), LinkCodec(key_op, Role.OPERATOR)
+    hello = op.hello()
+    inb = robot.open(_payload(op.seal(hello).data))
+    assert inb.message == hello
+    session = robot.session
+    assert session is not None
+    reply = robot.seal(HelloReply(hello.nonce, HelloResult.OK, 2, session, robot.floor))
+    got = op.open(_payload(reply.data))
+    assert isinstance(got.message, HelloReply) and op.session == session
+    return Pair(robot, op)
+
+
+# ------------------------------------------------------------------------ the codec
 
 
 @settings(max_examples=150, deadline=None)
-@given(messages)
-def test_replies_and_broadcasts_round_trip(msg: Reply | StatusBroadcast) -> None:
-    line = encode_message(msg)
-    assert line.count(b"\n") == 1
-    doc = json.loads(line)
-    assert doc["proto"] == 1 and doc["type"] in ("reply", "status")
-    assert decode_message(line) == msg
+@given(requests)
+def test_every_request_round_trips_through_seal_and_open(req: Message) -> None:
+    p = paired()
+    assert decode_body(req.TYPE, encode_body(req)) == req
+    out = p.op.seal(req)
+    inb = p.robot.open(_payload(out.data))
+    assert inb.rejection is None and inb.message == req and inb.authenticated
+    assert inb.counter == out.counter
 
 
-json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | finite | st.text(max_size=10),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(
-        st.sampled_from(["op", "id", "v", "omega", "pose", "proto", "x"]) | st.text(max_size=5),
-        inner, max_size=5),
-    max_leaves=12,
-)
+@settings(max_examples=150, deadline=None)
+@given(replies)
+def test_every_robot_message_round_trips_through_seal_and_open(msg: Message) -> None:
+    p = paired()
+    out = p.robot.seal(msg)
+    inb = p.op.open(_payload(out.data))
+    assert inb.rejection is None, inb.detail
+    assert inb.message == msg
 
 
-def _decodes_or_protocol_error(line: bytes) -> Request | None:
-    try:
-        return decode_request(line)
-    except ProtocolError as exc:
-        assert exc.reason
-        return None
+@settings(max_examples=150, deadline=None)
+@given(requests | replies | st.builds(HelloReply, st.binary(min_size=8, max_size=8),
+                                      st.sampled_from(list(HelloResult)), st.integers(0, 255),
+                                      st.binary(min_size=8, max_size=8), u64))
+def test_every_body_round_trips(msg: Message) -> None:
+    assert decode_body(msg.TYPE, encode_body(msg)) == msg
+
+
+def test_a_wrong_key_a_forged_tag_and_a_missing_tag_are_rejected() -> None:
+    p = paired()
+    session = p.robot.session
+    intruder = LinkCodec(b"not the key", Role.OPERATOR)
+    intruder._session = session  # even knowing the session does not help
+    inb = p.robot.open(_payload(intruder.seal(Drive(1.0, 0.0)).data))
+    assert inb.rejection is Rejection.BAD_MAC and inb.message is None
+    assert inb.unverified == Drive(1.0, 0.0)  # readable, but not accepted
+    good = _payload(p.op.seal(Drive(1.0, 0.0)).data)
+    forged = good[:-1] + bytes([good[-1] ^ 1])
+    assert p.robot.open(forged).rejection is Rejection.BAD_MAC
+    bare = p.op.seal(Goto(WirePose(1, 2, 3)), authenticate=False)
+    assert p.robot.open(_payload(bare.data)).rejection is Rejection.UNAUTHENTICATED
+    # The untampered frame is still good: rejections do not move the floor.
+    assert p.robot.open(good).message == Drive(1.0, 0.0)
+
+
+def test_replayed_and_old_counters_are_rejected_but_hello_is_exempt() -> None:
+    p = paired()
+    first = _payload(p.op.seal(Drive(0.1, 0.0)).data)
+    second = _payload(p.op.seal(Drive(0.2, 0.0)).data)
+    assert p.robot.open(second).message == Drive(0.2, 0.0)
+    old = p.robot.open(first)  # older than one accepted: a reordered or recorded frame
+    assert old.rejection is Rejection.REPLAYED and "not above" in old.detail
+    assert p.robot.open(second).rejection is Rejection.REPLAYED
+    hello = _payload(p.op.seal(p.op.hello()).data)
+    assert isinstance(p.robot.open(hello).message, Hello)
+    assert isinstance(p.robot.open(hello).message, Hello)  # answered again, commands nothing
+
+
+def test_a_restarted_tool_continues_above_the_floor_it_learns() -> None:
+    robot = LinkCodec(KEY, Role.ROBOT)
+    fast = paired().op
+    # A tool whose clock ran far ahead numbered its frames high...
+    fast._sent = time.time_ns() + 10**15
+    fast._session = robot.session
+    assert robot.open(_payload(fast.seal(Stop()).data)).message == Stop()
+    # ...so a fresh tool's time-based counter would be old; the handshake lifts it.
+    tool = LinkCodec(KEY, Role.OPERATOR)
+    hello = tool.hello()
+    robot.open(_payload(tool.seal(hello).data))
+    assert robot.session is not None
+    tool.open(_payload(robot.seal(HelloReply(hello.nonce, HelloResult.OK, 2, robot.session,
+                                             robot.floor)).data))
+    assert robot.open(_payload(tool.seal(Reset()).data)).message == Reset()
+
+
+def test_frames_from_before_a_daemon_restart_fail_in_the_new_session() -> None:
+    p = paired()
+    recorded = _payload(p.op.seal(Drive(0.5, 0.0)).data)
+    restarted = LinkCodec(KEY, Role.ROBOT)  # a new daemon: a new session, floor 0
+    assert restarted.open(recorded).rejection is Rejection.BAD_MAC
+
+
+def test_a_recorded_hello_reply_does_not_answer_a_new_hello() -> None:
+    p = paired()
+    tool = LinkCodec(KEY, Role.OPERATOR)
+    old_hello = tool.hello()
+    assert p.robot.session is not None
+    recorded = _payload(p.robot.seal(HelloReply(old_hello.nonce, HelloResult.OK, 2,
+                                                p.robot.session, 0)).data)
+    tool.hello()  # a new HELLO: new nonce
+    inb = tool.open(recorded)
+    assert inb.rejection is Rejection.REPLAYED and tool.session is None
+
+
+def test_estop_is_honoured_without_a_tag_with_a_bad_tag_and_replayed() -> None:
+    p = paired()
+    bare = p.op.seal(Estop(), authenticate=False)
+    inb = p.robot.open(_payload(bare.data))
+    assert inb.message == Estop() and not inb.authenticated
+    stranger = LinkCodec(b"other", Role.OPERATOR)
+    stranger._session = bytes(8)
+    inb = p.robot.open(_payload(stranger.seal(Estop()).data))
+    assert inb.message == Estop() and not inb.authenticated
+    signed = _payload(p.op.seal(Estop()).data)
+    assert p.robot.open(signed).fresh
+    again = p.robot.open(signed)
+    assert again.message == Estop() and again.authenticated and not again.fresh
+    # A tool without any key can send it (and only it).
+    keyless = LinkCodec(None, Role.OPERATOR)
+    assert p.robot.open(_payload(keyless.seal(Estop(), authenticate=False).data)).message \
+        == Estop()
+    with pytest.raises(ValueError, match="no operator key"):
+        keyless.seal(Stop())
+
+
+def test_messages_only_travel_their_own_way() -> None:
+    p = paired()
+    reflected = _payload(p.robot.seal(Ack(5, MsgType.DRIVE)).data)
+    assert p.robot.open(reflected).rejection is Rejection.UNKNOWN_TYPE
+    assert p.op.open(_payload(p.op.seal(Stop()).data)).rejection is Rejection.UNKNOWN_TYPE
+    with pytest.raises(ValueError, match="does not send"):
+        p.op.seal(Ack(1, MsgType.STOP))
+
+
+def test_bad_layouts_are_named() -> None:
+    robot = LinkCodec(KEY, Role.ROBOT)
+    assert robot.open(b"\x02\x02").rejection is Rejection.MALFORMED
+    assert robot.open(b"\x01" + bytes(10)).rejection is Rejection.BAD_VERSION
+    v2 = bytes([2, 0x7E, 0]) + bytes(8)
+    assert robot.open(v2).rejection is Rejection.UNKNOWN_TYPE
+    assert robot.open(bytes([2, 2, 0x80]) + bytes(8)).rejection is Rejection.MALFORMED
+    for t, body, needle in ((MsgType.DRIVE, b"\x00" * 15, "needs 16"),
+                            (MsgType.STOP, b"x", "no body"),
+                            (MsgType.DRIVE, bytes.fromhex("7ff8000000000000") * 2, "finite"),
+                            (MsgType.SUBSCRIBE, bytes.fromhex("4059000000000000"), "rate"),
+                            (MsgType.NACK, bytes(8) + b"\x02\xff", "UTF-8"),
+                            (MsgType.STATUS_REPLY, bytes(8) + b"{}", "missing"),
+                            (MsgType.ACK, bytes(8) + b"\x7e", "MsgType")):
+        with pytest.raises(ProtocolError, match=needle):
+            decode_body(t, body)
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.binary(max_size=200))
-def test_arbitrary_bytes_never_raise_anything_but_protocol_error(data: bytes) -> None:
-    _decodes_or_protocol_error(data)
+@given(st.binary(max_size=300))
+def test_random_bytes_never_produce_an_accepted_message(data: bytes) -> None:
+    p = paired()
+    dec = FrameDecoder(MAX_PAYLOAD)
+    for payload in dec.feed(data + b"\x00"):
+        inb = p.robot.open(payload)
+        # A CRC-valid, well-formed ESTOP by chance is 2^-32 likely: not in 300 examples.
+        assert inb.message is None
 
 
-@settings(max_examples=150, deadline=None)
-@given(json_values)
-def test_arbitrary_json_is_decoded_only_when_it_is_a_valid_request(value: Any) -> None:
-    line = json.dumps(value).encode()
-    req = _decodes_or_protocol_error(line)
-    if req is not None:
-        # What was accepted means exactly what the line said.
-        assert isinstance(value, dict) and value["op"] == req.op
-        assert set(value) <= {"op", "id", "proto", "v", "omega", "pose"}
-        assert value.get("id") == req.id
-        if isinstance(req, Manual):
-            assert (req.v, req.omega) == (value["v"], value["omega"])
+@settings(max_examples=200, deadline=None)
+@given(st.sampled_from([Drive(0.3, 1.0), Goto(WirePose(4, 1.5, 0)), Reset(),
+                        Subscribe(10.0)]),
+       st.lists(st.integers(0, 10_000), min_size=1, max_size=4))
+def test_corrupted_frames_are_never_accepted(req: Message, flips: list[int]) -> None:
+    p = paired()
+    original = p.op.seal(req).data
+    data = bytearray(original)
+    for f in flips:
+        bit = f % (8 * (len(data) - 1))  # leave the final delimiter alone
+        data[bit // 8] ^= 1 << (bit % 8)
+    if bytes(data) == original:
+        return  # the flips cancelled out
+    for payload in FrameDecoder(MAX_PAYLOAD).feed(bytes(data)):
+        assert p.robot.open(payload).message is None
 
 
-@settings(max_examples=100, deadline=None)
-@given(requests, st.data())
-def test_a_field_of_the_wrong_kind_is_refused(req: Request, data: st.DataObject) -> None:
-    doc = json.loads(encode_request(req))
-    key = data.draw(st.sampled_from(sorted(set(doc) | {"proto"})))
-    bad: Any = data.draw(st.one_of(
-        st.booleans(), st.lists(st.integers(), max_size=2), st.dictionaries(st.text(), st.none()),
-        st.just("1"), st.just(2),
-    ))
-    if key == "id" and (bad is None or (isinstance(bad, str | int)
-                                         and not isinstance(bad, bool))):
-        bad = [bad]  # any string or integer is a valid id
-    if key in ("v", "omega") and bad == 2 and not isinstance(bad, bool):
-        bad = "2"  # any number is a valid speed
-    doc[key] = bad
-    with pytest.raises(ProtocolError):
-        decode_request(json.dumps(doc))
+def test_the_largest_status_fits_a_frame() -> None:
+    long = "x" * 5000
+    st_ = RobotStatus(1e9, "estop", 1e9, long, WirePose(-1e6, 1e6, 359.9), WirePose(1, 2, 3),
+                      1.5, -3.0, (1.5, -1.5), (1.5, -1.5), long, FaultNote(1e9, "estop", long),
+                      (long,) * 20, PlanSummary(WirePose(1, 2, 3), "failed", long, 1e4, 99),
+                      0.3, {f"counter_{i:02d}": 10**18 for i in range(25)})
+    p = paired()
+    out = p.robot.seal(StatusReply(2**64 - 1, st_))
+    assert len(out.data) <= MAX_PAYLOAD + 64
+    got = p.op.open(_payload(out.data)).message
+    assert isinstance(got, StatusReply) and got.status.reason == "x" * 200
 
 
-@pytest.mark.parametrize(("line", "needle", "rid"), [
-    (b"nope", "not JSON", None),
-    (b"", "empty", None),
-    (b"[1, 2]", "must be an object", None),
-    (b'{"id": 4}', 'needs an "op"', 4),
-    (b'{"op": "fly", "id": "a"}', "unknown op 'fly'", "a"),
-    (b'{"op": "manual", "v": 0.1, "id": 1}', "needs 'omega'", 1),
-    (b'{"op": "manual", "v": true, "omega": 0, "id": 2}', "must be a number", 2),
-    (b'{"op": "manual", "v": NaN, "omega": 0}', "not JSON", None),
-    (b'{"op": "manual", "v": 1e999, "omega": 0}', "finite", None),
-    (b'{"op": "manual", "v": 0, "omega": 0, "speed": 3}', "unknown field 'speed'", None),
-    (b'{"op": "goal", "pose": [1, 2], "id": 9}', "[x, y, theta_deg]", 9),
-    (b'{"op": "goal", "pose": [1, "2", 3]}', "pose[1] must be a number", None),
-    (b'{"op": "status", "proto": 2, "id": 5}', "unsupported protocol version 2", 5),
-    (b'{"op": "status", "id": true}', "id must be", None),
-    (b'{"op": "status", "id": 9007199254740993}', "2**53", None),
-    (b'{"op": "status", "id": "' + b"x" * 65 + b'"}', "longer than 64", None),
-    (b"\xff\xfe{}", "not UTF-8", None),
-    (b"[" * 1000 + b"]" * 1000, "longer than", None),
-    (b"[" * 500 + b"]" * 500, "", None),
-    (b'{"op": "status", "x": "' + b"y" * MAX_LINE + b'"}', "longer than 1024", None),
-])
-def test_malformed_requests_name_the_problem(line: bytes, needle: str, rid: object) -> None:
-    with pytest.raises(ProtocolError) as err:
-        decode_request(line)
-    assert needle in err.value.reason
-    assert err.value.request_id == rid
+# ------------------------------------------------------------------------ the key
 
 
-def test_valid_requests_decode_to_their_meaning() -> None:
-    goal = decode_request('{"op": "goal", "pose": [1, 2.5, 90], "id": "g1", "proto": 1}')
-    assert goal == Goal(WirePose(1.0, 2.5, 90.0), "g1")
-    assert isinstance(goal, Goal)
-    pose = goal.pose.to_pose()
-    assert (pose.x, pose.y) == (1.0, 2.5) and pose.theta == pytest.approx(math.pi / 2)
-    man = decode_request(b'{"op":"manual","v":-0.2,"omega":0.5}\n')
-    assert isinstance(man, Manual) and man.twist() == Twist(-0.2, 0.5) and man.id is None
-    assert decode_request('{"op": "estop", "id": 0}') == Estop(0)
+def test_the_key_comes_from_a_private_file_or_the_environment(tmp_path: Path) -> None:
+    f = tmp_path / "operator.key"
+    f.write_bytes(b"s3cret \n")
+    f.chmod(0o600)
+    assert load_key(f, environ={}) == b"s3cret"
+    f.chmod(0o640)
+    with pytest.raises(OperatorKeyError, match=f"{f}.*group or others.*chmod 600"):
+        load_key(f, environ={})
+    f.chmod(0o600)
+    f.write_bytes(b"\n\n")
+    with pytest.raises(OperatorKeyError, match=f"{f}: the operator key file is empty"):
+        load_key(f, environ={})
+    with pytest.raises(OperatorKeyError, match="cannot read"):
+        load_key(tmp_path / "missing.key", environ={})
+    assert load_key(None, environ={KEY_ENV: "  from env\n"}) == b"from env"
+    with pytest.raises(OperatorKeyError, match="is empty"):
+        load_key(None, environ={KEY_ENV: " "})
+    with pytest.raises(OperatorKeyError, match=KEY_ENV):
+        load_key(None, environ={})
 
 
-def test_constructors_refuse_what_the_wire_cannot_carry() -> None:
-    with pytest.raises(ValueError, match="finite"):
-        Manual(math.nan, 0.0)
-    with pytest.raises(ValueError, match="finite"):
-        WirePose(0.0, math.inf, 0.0)
-    with pytest.raises(ValueError, match="id"):
-        Status(True)
-    with pytest.raises(ValueError, match="error"):
-        Reply(False, 1)
-
-
-def test_messages_from_the_robot_are_checked() -> None:
-    for line, needle in [
-        (b'{"type": "reply", "ok": true}', "protocol version"),
-        (b'{"proto": 1, "type": "hello"}', "unknown message type"),
-        (b'{"proto": 1, "type": "reply", "ok": false}', "needs an error"),
-        (b'{"proto": 1, "type": "reply", "ok": 1}', "must be a boolean"),
-        (b'{"proto": 1, "type": "status", "state": {"t": 0}}', "needs"),
-        (b'{"proto": 1, "type": "status", "state": []}', "must be an object"),
-    ]:
-        with pytest.raises(ProtocolError, match=needle):
-            decode_message(line)
-
-
-# --------------------------------------------------------------------------- framing
-
-line_bodies = st.one_of(
-    st.binary(max_size=40).map(lambda b: b.replace(b"\n", b"")),
-    st.binary(min_size=60, max_size=90).map(lambda b: b.replace(b"\n", b"x")),
-)
-
-
-@settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(line_bodies, st.booleans()), max_size=8),
-       st.binary(max_size=60).map(lambda b: b.replace(b"\n", b"")),
-       st.lists(st.integers(0, 1000), max_size=6))
-def test_line_splitting_does_not_depend_on_chunking(
-    lines: list[tuple[bytes, bool]], tail: bytes, cuts: list[int]
-) -> None:
-    max_line = 50
-    stream = b"".join(body + (b"\r\n" if crlf else b"\n") for body, crlf in lines) + tail
-    bounds = sorted({min(c, len(stream)) for c in cuts} | {0, len(stream)})
-    sp = LineSplitter(max_line)
-    got: list[bytes | None] = []
-    for a, b in itertools.pairwise(bounds):
-        got += sp.feed(stream[a:b])
-    expected: list[bytes | None] = []
-    for body, crlf in lines:
-        full = body + (b"\r" if crlf else b"")
-        text = full[:-1] if full.endswith(b"\r") else full
-        expected.append(text if len(text) <= max_line else None)
-    assert got == expected
-    # The unfinished tail is held back, at most max_line + 1 bytes of it.
-    assert len(sp._buf) <= max_line + 1
-
-
-# ------------------------------------------------------------------------ fake daemon
+# --------------------------------------------------------------- the fake daemon
 
 
 class FakeClock:
     def now(self) -> float:
-        return 42.0
+        return time.monotonic()
 
 
-@dataclass
 class FakeDrive:
-    reasons: list[str] = field(default_factory=list)
-
     def health(self) -> DriveHealth:
-        link = self.reasons[0] if self.reasons else None
-        return DriveHealth((ControllerStatus("left", True, None, 0.0),
-                            ControllerStatus("right", True, None, 0.0)), link, False)
+        return DriveHealth((ControllerStatus("left", True, None, 0.0),), None, False)
 
 
 class FakeDaemon:
-    """Records every call; refuses what the real daemon refuses in FAULT and ESTOP."""
+    """Records calls; refuses what the real daemon refuses in FAULT and ESTOP."""
 
     def __init__(self) -> None:
-        self.state = Mode.IDLE
-        self.state_reason = "start"
+        self._state = Mode.IDLE
+        self._history: list[Transition] = []
         self.estimate = Pose(1.0, 2.0, math.pi / 2)
         self.goal: Pose | None = None
+        self.plan: Any = None
         self.fault_reason: str | None = None
         self.reset_refusal: str | None = None
-        self.manual_timeout = 0.5
+        self.manual_timeout = 0.3
+        self.speed = Twist(0.0, 0.0)
+        self.last_setpoint: WheelSetpoint | None = None
+        self.last_feedback = None
         self.drive = FakeDrive()
         self.clock = FakeClock()
         self.calls: list[tuple[str, Any]] = []
         self.reset_ok = True
-        self.bug: Exception | None = None
-        self.thread_ids: set[int] = set()
 
-    def _note(self, name: str, arg: Any) -> None:
-        self.thread_ids.add(threading.get_ident())
-        self.calls.append((name, arg))
-        if self.bug is not None:
-            raise self.bug
+    @property
+    def state(self) -> Mode:
+        return self._state
+
+    @property
+    def state_reason(self) -> str:
+        return self._history[-1].reason if self._history else "start"
+
+    @property
+    def transitions(self) -> tuple[Transition, ...]:
+        return tuple(self._history)
+
+    def to(self, mode: Mode, reason: str) -> None:
+        self._history.append(Transition(self.clock.now(), self._state, mode, reason))
+        self._state = mode
 
     def _refuse_if_stopped(self, target: Mode) -> None:
-        if self.state in (Mode.FAULT, Mode.ESTOP):
-            raise TransitionError(self.state, target, "refused by the fake")
+        if self._state in (Mode.FAULT, Mode.ESTOP):
+            raise TransitionError(self._state, target, "refused by the fake")
 
     def request_goal(self, goal: Pose) -> None:
-        self._note("goal", goal)
         self._refuse_if_stopped(Mode.PLANNING)
+        self.calls.append(("goal", goal))
         self.goal = goal
 
     def manual(self, twist: Twist) -> None:
-        self._note("manual", twist)
         self._refuse_if_stopped(Mode.MANUAL)
-        if not (math.isfinite(twist.v) and math.isfinite(twist.omega)):
-            raise ValueError("not finite")
-        self.state = Mode.MANUAL
+        self.calls.append(("manual", twist))
+        if self._state is not Mode.MANUAL:
+            self.to(Mode.MANUAL, "teleoperation command")
 
     def estop(self, reason: str = "emergency stop requested") -> None:
-        self._note("estop", reason)
-        self.state = Mode.ESTOP
+        self.calls.append(("estop", reason))
         self.fault_reason = reason
+        if self._state is not Mode.ESTOP:
+            self.to(Mode.ESTOP, reason)
 
     async def reset(self) -> bool:
-        self._note("reset", None)
-        if self.state not in (Mode.FAULT, Mode.ESTOP):
+        self.calls.append(("reset", None))
+        if self._state not in (Mode.FAULT, Mode.ESTOP):
             return True
         if not self.reset_ok:
             self.reset_refusal = "left: motor stalled"
             return False
-        self.state = Mode.IDLE
         self.fault_reason = None
+        self.to(Mode.IDLE, "reset")
         return True
 
 
-# --------------------------------------------------------------- socket:// test rig
+def test_the_real_daemon_is_what_the_link_expects() -> None:
+    from planner.config import RobotConfig
+    from planner.world import World
+    from sim_hal.clock import RealClock
+    from sim_hal.inproc import SimRunner
+    from sim_hal.robot import SimRobot
+    from yamabico.daemon import Daemon
+
+    world = World.from_polygons([(0.0, 0.0), (6.0, 0.0), (6.0, 3.0), (0.0, 3.0)])
+    start = Pose(2.0, 1.5, 0.5)
+    runner = SimRunner(SimRobot(world, start), RealClock())
+
+    def no_plan(s: Pose, g: Pose) -> Any:
+        raise AssertionError("not planning here")
+
+    daemon = Daemon(RobotConfig(), world, no_plan, runner.drive(), runner.sonars(),
+                    runner.clock, start=start, manual_timeout=0.3)
+    typed: DaemonLike = daemon  # checked by mypy
+    st_ = status_of(typed, link={"acks": 0})
+    assert st_.mode == "idle" and st_.pose == WirePose.from_pose(start)
+    assert (st_.v, st_.omega, st_.wheels, st_.wheels_measured) == (0.0, 0.0, (0.0, 0.0), None)
+    assert st_.manual_timeout == 0.3 and st_.plan is None and st_.last_fault is None
+    assert RobotStatus.from_json(st_.to_json()) == st_
+
+
+# ------------------------------------------------------------- an in-memory port pair
+
+
+class PipeEnd:
+    """One end of an in-memory, pyserial-like cable (blocking reads with a timeout)."""
+
+    def __init__(self, timeout: float = 0.05) -> None:
+        self.peer: PipeEnd | None = None
+        self._buf = bytearray()
+        self._cond = threading.Condition()
+        self._timeout = timeout
+        self.closed = False
+        self.cut = False  # drop what this end writes (a radio out of range)
+
+    def _push(self, data: bytes) -> None:
+        with self._cond:
+            self._buf += data
+            self._cond.notify_all()
+
+    @property
+    def in_waiting(self) -> int:
+        with self._cond:
+            return len(self._buf)
+
+    def read(self, n: int = 1) -> bytes:
+        with self._cond:
+            if not self._buf and not self.closed:
+                self._cond.wait(self._timeout)
+            if self.closed:
+                raise OSError("port closed")
+            out = bytes(self._buf[:n])
+            del self._buf[:n]
+            return out
+
+    def write(self, data: bytes) -> int:
+        if self.closed:
+            raise OSError("port closed")
+        if not self.cut and self.peer is not None:
+            self.peer._push(bytes(data))
+        return len(data)
+
+    def flush(self) -> None: ...
+
+    def close(self) -> None:
+        with self._cond:
+            self.closed = True
+            self._cond.notify_all()
+
+
+def cable() -> tuple[PipeEnd, PipeEnd]:
+    a, b = PipeEnd(), PipeEnd()
+    a.peer, b.peer = b, a
+    return a, b
 
 
 @dataclass
-class Operator:
-    """The test's end of a socket:// link: the tool's side."""
-
-    reader: asyncio.StreamReader
-    writer: asyncio.StreamWriter
-
-    async def send(self, *lines: bytes | str) -> None:
-        for line in lines:
-            data = line.encode() if isinstance(line, str) else line
-            self.writer.write(data if data.endswith(b"\n") else data + b"\n")
-        await self.writer.drain()
-
-    async def line(self) -> bytes:
-        data = await asyncio.wait_for(self.reader.readline(), WAIT)
-        assert data, "the link closed the connection"
-        return data
-
-    async def replies(self, n: int) -> list[Reply]:
-        """The next ``n`` replies, skipping broadcasts."""
-        out: list[Reply] = []
-        while len(out) < n:
-            msg = decode_message(await self.line())
-            if isinstance(msg, Reply):
-                out.append(msg)
-        return out
-
-    async def broadcasts(self, n: int) -> list[RobotStatus]:
-        out: list[RobotStatus] = []
-        while len(out) < n:
-            msg = decode_message(await self.line())
-            if isinstance(msg, StatusBroadcast):
-                out.append(msg.state)
-        return out
-
-    def close(self) -> None:
-        self.writer.close()
+class Rig:
+    link: OperatorLink
+    daemon: FakeDaemon
+    robot_end: PipeEnd
+    tool_end: PipeEnd
+    client: OperatorClient
 
 
 async def until(cond: Callable[[], bool], what: str) -> None:
@@ -398,215 +534,249 @@ async def until(cond: Callable[[], bool], what: str) -> None:
         await asyncio.sleep(0.01)
 
 
-@dataclass
-class Rig:
-    link: OperatorLink
-    daemon: Any
-    connections: asyncio.Queue[Operator]
-    port: int
-
-    async def operator(self) -> Operator:
-        op = await asyncio.wait_for(self.connections.get(), WAIT)
-        # pyserial empties its input buffer as it opens: speak once the link is open.
-        await until(lambda: self.link.connected, "the link to open")
-        return op
-
-
 @contextlib.asynccontextmanager
-async def rig(daemon: Any, **kw: Any) -> AsyncIterator[Rig]:
-    conns: asyncio.Queue[Operator] = asyncio.Queue()
+async def rig(key: bytes = KEY, **kw: Any) -> AsyncIterator[Rig]:
+    robot_end, tool_end = cable()
+    d = FakeDaemon()
+    link = OperatorLink("mem://", d, KEY, opener=lambda url: robot_end, tick=0.01, **kw)
+    task = asyncio.create_task(link.run())
+    await until(lambda: link.connected, "the link to open")
+    client = OperatorClient("mem://", key, opener=lambda url: tool_end)
+    try:
+        yield Rig(link, d, robot_end, tool_end, client)
+    finally:
+        client.close()
+        link.stop()
+        await asyncio.wait_for(task, WAIT)
 
-    async def accept(r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
-        await conns.put(Operator(r, w))
 
-    server = await asyncio.start_server(accept, "127.0.0.1", 0)
-    port = server.sockets[0].getsockname()[1]
-    kw.setdefault("status_period", None)
-    kw.setdefault("reconnect_min", 0.02)
-    link = OperatorLink(f"socket://127.0.0.1:{port}", daemon, **kw)
+async def ask(client: OperatorClient, req: Any, timeout: float = WAIT) -> Message | None:
+    """Send ``req`` and wait for its answer (in a thread: the link runs in this loop)."""
+    def go() -> Message | None:
+        ref = client.send(req)
+        return client.wait_for(ref, timeout)
+
+    return await asyncio.to_thread(go)
+
+
+# ------------------------------------------------------------------------ the link
+
+
+@pytest.mark.asyncio
+async def test_commands_reach_the_daemon_and_each_gets_an_ack_or_a_nack() -> None:
+    async with rig() as r:
+        hello = await asyncio.to_thread(r.client.handshake, WAIT)
+        assert hello.result is HelloResult.OK and hello.version == 2
+        d = r.daemon
+        a = await ask(r.client, Drive(0.4, 0.5))
+        assert isinstance(a, Ack) and a.ref_type is MsgType.DRIVE
+        assert d.calls[-1] == ("manual", Twist(0.4, 0.2)) and d.state is Mode.MANUAL
+        assert isinstance(await ask(r.client, Stop()), Ack)
+        assert d.calls[-1] == ("manual", Twist(0.0, 0.0))
+        st_ = await ask(r.client, StatusRequest())
+        assert isinstance(st_, StatusReply) and st_.status.mode == "manual"
+        assert st_.status.pose == WirePose(1.0, 2.0, 90.0)
+        assert st_.status.link["accepted"] == 3
+        e = await ask(r.client, Estop())
+        assert isinstance(e, Ack) and d.state is Mode.ESTOP
+        n = await ask(r.client, Drive(0.1, 0.0))
+        assert isinstance(n, Nack) and "ESTOP -> MANUAL refused" in n.reason
+        n2 = await ask(r.client, Goto(WirePose(3, 4, 0)))
+        assert isinstance(n2, Nack) and "PLANNING refused" in n2.reason
+        assert isinstance(await ask(r.client, Stop()), Ack)  # the wheels are at zero anyway
+        d.reset_ok = False
+        n3 = await ask(r.client, Reset())
+        assert isinstance(n3, Nack) and n3.reason == "left: motor stalled"
+        d.reset_ok = True
+        assert isinstance(await ask(r.client, Reset()), Ack) and d.state is Mode.IDLE
+        st2 = await ask(r.client, StatusRequest())
+        assert isinstance(st2, StatusReply)
+        lf = st2.status.last_fault
+        assert lf is not None and lf.mode == "estop" and "operator link" in lf.reason
+        s = r.link.stats()
+        assert (s.refused, s.nacks, s.bad_mac, s.replayed) == (3, 3, 0, 0)
+        q = r.client.quality()
+        assert q.sent == q.answered == 10 and q.nacks == 3 and q.rtt is not None
+
+
+@pytest.mark.asyncio
+async def test_goto_outcomes_come_back_as_goal_results() -> None:
+    async with rig() as r:
+        await asyncio.to_thread(r.client.handshake, WAIT)
+        d = r.daemon
+
+        def outcome(ref: int) -> Message | None:
+            return r.client.wait_for(ref, WAIT, kinds=(GoalResult,))
+
+        ref = await asyncio.to_thread(r.client.send, Goto(WirePose(3, 4, 90)))
+        await until(lambda: bool(d.calls) and d.calls[-1][0] == "goal", "the goal")
+        d.to(Mode.PLANNING, "goal")
+        d.to(Mode.IDLE, "no path: the goal is inside an obstacle")
+        res = await asyncio.to_thread(outcome, ref)
+        assert isinstance(res, GoalResult) and res.outcome is GoalOutcome.FAILED
+        assert "no path: the goal is inside an obstacle" in res.reason
+        st_ = await ask(r.client, StatusRequest())
+        assert isinstance(st_, StatusReply) and st_.status.plan is not None
+        assert st_.status.plan.outcome == "failed" and "no path" in st_.status.plan.reason
+        # Planned, then arrived.
+        ref = await asyncio.to_thread(r.client.send, Goto(WirePose(5, 4, 0)))
+        await until(lambda: d.goal == Pose(5, 4, 0), "the second goal")
+        d.to(Mode.PLANNING, "goal")
+        d.to(Mode.FOLLOWING, "plan of 3.00 m, 9.0 s")
+        res = await asyncio.to_thread(outcome, ref)
+        assert isinstance(res, GoalResult) and res.outcome is GoalOutcome.PLANNED
+        d.to(Mode.ARRIVED, "reference ended")
+        res = await asyncio.to_thread(outcome, ref)
+        assert isinstance(res, GoalResult) and res.outcome is GoalOutcome.ARRIVED
+        # A newer goal supersedes one still planning.
+        ref1 = await asyncio.to_thread(r.client.send, Goto(WirePose(1, 1, 0)))
+        await until(lambda: d.goal == Pose(1, 1, 0), "the third goal")
+        d.to(Mode.PLANNING, "goal")
+        ref2 = await asyncio.to_thread(r.client.send, Goto(WirePose(2, 1, 0)))
+        res = await asyncio.to_thread(outcome, ref1)
+        assert isinstance(res, GoalResult) and res.outcome is GoalOutcome.SUPERSEDED
+        d.to(Mode.MANUAL, "teleoperation command")
+        res = await asyncio.to_thread(outcome, ref2)
+        assert isinstance(res, GoalResult) and res.outcome is GoalOutcome.INTERRUPTED
+
+
+@pytest.mark.asyncio
+async def test_telemetry_streams_while_subscribed() -> None:
+    async with rig() as r:
+        await asyncio.to_thread(r.client.handshake, WAIT)
+        r.daemon.last_setpoint = WheelSetpoint(0.1, 0.3)
+        r.daemon.speed = Twist(0.2, 0.6)
+        assert isinstance(await ask(r.client, Subscribe(50.0)), Ack)
+        samples: list[TelemetrySample] = []
+
+        def collect(n: int) -> None:
+            t_end = time.monotonic() + WAIT
+            while len(samples) < n and time.monotonic() < t_end:
+                samples.extend(m for m in r.client.poll() if isinstance(m, TelemetrySample))
+                time.sleep(0.01)
+
+        await asyncio.to_thread(collect, 5)
+        assert len(samples) >= 5
+        s = samples[-1]
+        assert (s.mode, s.left, s.right, s.v, s.omega) == ("idle", 0.1, 0.3, 0.2, 0.6)
+        assert s.pose == WirePose(1.0, 2.0, 90.0)
+        assert isinstance(await ask(r.client, Unsubscribe()), Ack)
+        n = r.link.stats().telemetry
+        await asyncio.sleep(0.2)
+        assert r.link.stats().telemetry == n
+
+
+@pytest.mark.asyncio
+async def test_rejected_frames_are_counted_and_change_nothing() -> None:
+    async with rig() as r:
+        await asyncio.to_thread(r.client.handshake, WAIT)
+        d = r.daemon
+        a = await ask(r.client, Drive(0.2, 0.0))
+        assert isinstance(a, Ack)
+        calls = list(d.calls)
+        # A replay of the last frame, a forged one, an unauthenticated one, noise.
+        replay = r.client.codec.seal(Drive(0.3, 0.0))
+        r.tool_end.write(replay.data)
+        await until(lambda: len(d.calls) == len(calls) + 1, "the original")
+        calls = list(d.calls)
+        r.tool_end.write(replay.data)
+        # A tampered tag inside a frame with a good CRC: only the MAC can catch it.
+        forged = bytearray(_payload(r.client.codec.seal(Drive(0.9, 0.0)).data))
+        forged[-3] ^= 0x10
+        r.tool_end.write(encode_frame(bytes(forged)))
+        bad = LinkCodec(b"wrong", Role.OPERATOR)
+        bad._session = r.link.codec.session
+        r.tool_end.write(bad.seal(Goto(WirePose(0, 0, 0))).data)
+        r.tool_end.write(r.client.codec.seal(Reset(), authenticate=False).data)
+        rng = random.Random(7)
+        r.tool_end.write(bytes(rng.randrange(256) for _ in range(2000)) + b"\x00")
+        r.tool_end.write(encode_frame(bytes([1, 2, 0]) + bytes(8)))  # protocol 1
+        r.tool_end.write(encode_frame(bytes([2, 0x7E, 0]) + bytes(8)))  # unknown type
+        await until(lambda: r.link.stats().unknown_type == 1, "the frames")
+        s = r.link.stats()
+        assert s.replayed == 1 and s.unauthenticated == 1 and s.bad_version == 1
+        assert s.bad_mac == 2 and s.corrupted >= 1
+        assert d.calls == calls
+        # Still in step: the next good request is served.
+        assert isinstance(await ask(r.client, StatusRequest()), StatusReply)
+
+
+@pytest.mark.asyncio
+async def test_nacks_for_rejected_frames_are_rate_limited() -> None:
+    async with rig(nack_rate=5.0) as r:
+        await asyncio.to_thread(r.client.handshake, WAIT)
+        bare = b"".join(r.client.codec.seal(Stop(), authenticate=False).data
+                        for _ in range(50))
+        r.tool_end.write(bare)
+        await until(lambda: r.link.stats().unauthenticated == 50, "the rejections")
+        assert r.link.stats().nacks <= 6
+
+
+@pytest.mark.asyncio
+async def test_a_wrong_key_is_told_by_the_handshake() -> None:
+    async with rig(key=b"wrong key") as r:
+        with pytest.raises(TeleopError, match="wrong operator key"):
+            await asyncio.to_thread(r.client.handshake, 1.0)
+        assert r.link.stats().bad_mac >= 1 and r.daemon.calls == []
+
+
+@pytest.mark.asyncio
+async def test_an_unauthenticated_estop_is_honoured_and_acked() -> None:
+    async with rig(key=b"wrong key") as r:
+        d = r.daemon
+        ref = await asyncio.to_thread(r.client.send, Estop(), authenticate=False)
+        assert await asyncio.to_thread(r.client.wait_unverified_ack, ref, WAIT)
+        assert d.state is Mode.ESTOP
+        assert r.link.stats().estops_unauthenticated == 1
+
+
+@pytest.mark.asyncio
+async def test_a_lost_port_stops_a_teleoperated_robot_and_reconnects() -> None:
+    ends: list[tuple[PipeEnd, PipeEnd]] = []
+
+    def opener(url: str) -> PipeEnd:
+        ends.append(cable())
+        return ends[-1][0]
+
+    d = FakeDaemon()
+    link = OperatorLink("mem://", d, KEY, opener=opener, reconnect_min=0.02)
     task = asyncio.create_task(link.run())
     try:
-        yield Rig(link, daemon, conns, port)
+        await until(lambda: link.connected, "the link")
+        client = OperatorClient("mem://", KEY, opener=lambda url: ends[0][1])
+        await asyncio.to_thread(client.handshake, WAIT)
+        assert isinstance(await ask(client, Drive(0.3, 0.0)), Ack)
+        ends[0][0].close()  # the device goes away
+        await until(lambda: len(ends) == 2 and link.connected, "the reconnect")
+        assert d.calls[-1] == ("manual", Twist(0.0, 0.0))
+        assert link.stats().disconnects == 1
+        client.close()
+        # The session survives the reconnect: a tool greets again and goes on.
+        client2 = OperatorClient("mem://", KEY, opener=lambda url: ends[1][1])
+        await asyncio.to_thread(client2.handshake, WAIT)
+        assert isinstance(await ask(client2, StatusRequest()), StatusReply)
+        client2.close()
     finally:
         link.stop()
         await asyncio.wait_for(task, WAIT)
-        server.close()
-        while not conns.empty():
-            conns.get_nowait().close()
-
-
-@pytest.mark.asyncio
-async def test_requests_reach_the_daemon_and_replies_come_in_order() -> None:
-    d = FakeDaemon()
-    async with rig(d) as r:
-        op = await r.operator()
-        await op.send(
-            '{"op": "status", "id": 1}',
-            '{"op": "manual", "v": 0.1, "omega": -0.2, "id": "m"}',
-            '{"op": "goal", "pose": [3, 4, 90], "id": 3}',
-            '{"op": "estop"}',
-            '{"op": "reset", "id": "r"}',
-        )
-        rs = await op.replies(5)
-        assert [x.id for x in rs] == [1, "m", 3, None, "r"]
-        assert all(x.ok and x.error is None for x in rs)
-        state = rs[0].state
-        assert state is not None and state.mode == "idle" and state.t == 42.0
-        assert state.pose.to_json() == pytest.approx([1.0, 2.0, 90.0])
-        assert state.manual_timeout == 0.5 and state.health == () and state.goal is None
-        assert rs[1].state is None
-        reset_state = rs[4].state
-        assert reset_state is not None and reset_state.mode == "idle"
-        assert [c[0] for c in d.calls] == ["manual", "goal", "estop", "reset"]
-        assert d.calls[0][1] == Twist(0.1, -0.2)
-        g = d.calls[1][1]
-        assert (g.x, g.y) == (3.0, 4.0) and g.theta == pytest.approx(math.pi / 2)
-        # The daemon is only ever called from the event loop's thread.
-        assert d.thread_ids == {threading.get_ident()}
-        st_ = r.link.stats()
-        assert (st_.requests, st_.malformed, st_.refused, st_.replies) == (5, 0, 0, 5)
-        assert st_.connected and st_.connections == 1
-
-
-@pytest.mark.asyncio
-async def test_malformed_lines_get_error_replies_and_are_counted() -> None:
-    d = FakeDaemon()
-    async with rig(d) as r:
-        op = await r.operator()
-        bad = [
-            b"nope",
-            b"[1, 2]",
-            b'{"op": "fly", "id": 7}',
-            b'{"op": "manual", "v": true, "omega": 0, "id": 8}',
-            b"\xff\xfe",
-            b"x" * (3 * MAX_LINE),
-            b'{"op": "goal", "pose": [1, 2], "id": "p"}',
-        ]
-        await op.send(*bad, b"   ", b'{"op": "status", "id": "last"}')
-        rs = await op.replies(len(bad) + 1)  # the blank line gets no reply
-        assert [x.ok for x in rs] == [False] * len(bad) + [True]
-        assert [x.id for x in rs] == [None, None, 7, 8, None, None, "p", "last"]
-        assert all(x.error and x.error.startswith("malformed request: ") for x in rs[:-1])
-        assert "unknown op 'fly'" in (rs[2].error or "")
-        assert "longer than" in (rs[5].error or "")
-        assert d.calls == []
-        st_ = r.link.stats()
-        assert (st_.lines, st_.malformed, st_.requests, st_.replies) == (8, 7, 1, 8)
-        assert st_.disconnects == 0
-
-
-@pytest.mark.asyncio
-async def test_refusals_and_daemon_bugs_are_replies_not_exceptions() -> None:
-    d = FakeDaemon()
-    d.state = Mode.FAULT
-    d.fault_reason = "no wheel feedback from left for 100 ms"
-    d.drive.reasons = ["CAN bus off"]
-    d.reset_ok = False
-    async with rig(d) as r:
-        op = await r.operator()
-        await op.send('{"op": "goal", "pose": [1, 1, 0], "id": 1}',
-                      '{"op": "manual", "v": 0.2, "omega": 0, "id": 2}',
-                      '{"op": "reset", "id": 3}',
-                      '{"op": "status", "id": 4}')
-        rs = await op.replies(4)
-        assert [x.ok for x in rs] == [False, False, False, True]
-        assert "FAULT -> PLANNING refused" in (rs[0].error or "")
-        assert "FAULT -> MANUAL refused" in (rs[1].error or "")
-        assert rs[2].error == "left: motor stalled"
-        st4 = rs[3].state
-        assert st4 is not None and st4.mode == "fault"
-        assert st4.fault == d.fault_reason and st4.health == ("link: CAN bus off",)
-        d.state = Mode.IDLE
-        d.bug = RuntimeError("boom")
-        await op.send('{"op": "manual", "v": 0.2, "omega": 0, "id": 5}',
-                      '{"op": "status", "id": 6}')
-        r5, r6 = await op.replies(2)
-        assert not r5.ok and "internal error" in (r5.error or "") and "boom" in (r5.error or "")
-        assert r6.ok  # the link carries on
-        st_ = r.link.stats()
-        assert (st_.requests, st_.refused, st_.malformed) == (6, 4, 0)
-
-
-@pytest.mark.asyncio
-async def test_status_is_broadcast_periodically_with_the_current_state() -> None:
-    d = FakeDaemon()
-    async with rig(d, status_period=0.02) as r:
-        op = await r.operator()
-        first = await op.broadcasts(2)
-        assert all(s.mode == "idle" and s.t == 42.0 for s in first)
-        d.state = Mode.MANUAL
-        d.state_reason = "teleoperation command"
-        # Broadcasts already on their way show IDLE; a later one shows the change.
-        later: list[RobotStatus] = []
-        while not later or later[-1].mode == "idle":
-            assert len(later) < 100
-            later += await op.broadcasts(1)
-        assert later[-1].mode == "manual" and later[-1].reason == "teleoperation command"
-        assert r.link.stats().broadcasts >= 3
-
-
-@pytest.mark.asyncio
-async def test_without_a_status_period_nothing_is_sent_unasked() -> None:
-    d = FakeDaemon()
-    async with rig(d, status_period=None) as r:
-        op = await r.operator()
-        await asyncio.sleep(0.2)
-        await op.send('{"op": "status", "id": 1}')
-        msg = decode_message(await op.line())
-        assert isinstance(msg, Reply) and msg.id == 1
-        assert r.link.stats().broadcasts == 0
-
-
-@pytest.mark.asyncio
-async def test_a_lost_link_reconnects_and_stops_a_teleoperated_robot() -> None:
-    d = FakeDaemon()
-    async with rig(d, status_period=0.05) as r:
-        op = await r.operator()
-        await op.send('{"op": "manual", "v": 0.3, "omega": 0, "id": 1}')
-        (rep,) = await op.replies(1)
-        assert rep.ok and d.state is Mode.MANUAL
-        op.close()  # the port goes away
-        op2 = await asyncio.wait_for(r.connections.get(), WAIT)
-        await until(lambda: r.link.connected, "the link to reopen")
-        # The loss was seen, and the robot was told to stop at once.
-        assert d.calls[-1] == ("manual", Twist(0.0, 0.0))
-        await op2.send('{"op": "status", "id": 2}')
-        (rep2,) = await op2.replies(1)
-        assert rep2.ok and rep2.id == 2
-        st_ = r.link.stats()
-        assert (st_.connections, st_.disconnects) == (2, 1)
-
-
-@pytest.mark.asyncio
-async def test_a_lost_link_leaves_a_mission_alone() -> None:
-    d = FakeDaemon()
-    d.state = Mode.FOLLOWING
-    async with rig(d) as r:
-        op = await r.operator()
-        op.close()
-        await asyncio.wait_for(r.connections.get(), WAIT)
-        await until(lambda: r.link.stats().disconnects == 1, "the loss")
-        assert d.calls == [] and d.state is Mode.FOLLOWING
 
 
 @pytest.mark.asyncio
 async def test_opening_backs_off_exponentially_and_starts_over_after_success() -> None:
     fail = {"n": 5}
-    ports: list[MemoryPort] = []
+    ports: list[PipeEnd] = []
 
-    def opener(url: str) -> MemoryPort:
-        assert url == "/dev/ttyFAKE"
+    def opener(url: str) -> PipeEnd:
         if fail["n"] > 0:
             fail["n"] -= 1
             raise OSError("no such device")
-        ports.append(MemoryPort(b""))
+        ports.append(cable()[0])
         if len(ports) == 1:
             fail["n"] = 2  # once lost, the device takes two attempts to come back
         return ports[-1]
 
-    d = FakeDaemon()
-    link = OperatorLink("/dev/ttyFAKE", d, opener=opener, reconnect_min=0.1,
-                        reconnect_max=0.5, status_period=None)
+    link = OperatorLink("/dev/ttyFAKE", FakeDaemon(), KEY, opener=opener,
+                        reconnect_min=0.1, reconnect_max=0.5)
     waits: list[float] = []
 
     async def wait(dt: float) -> None:
@@ -616,245 +786,66 @@ async def test_opening_backs_off_exponentially_and_starts_over_after_success() -
     link._wait = wait  # type: ignore[method-assign]
     task = asyncio.create_task(link.run())
     await until(lambda: len(ports) == 1, "the first open")
-    ports[0].lose("device unplugged")
+    ports[0].close()
     await until(lambda: len(ports) == 2, "the second open")
     link.stop()
     await asyncio.wait_for(task, WAIT)
-    # 5 failures: 0.1, 0.2, 0.4, 0.5, 0.5; open; lost: 0.1; 2 failures: 0.2, 0.4; open.
     assert waits == pytest.approx([0.1, 0.2, 0.4, 0.5, 0.5, 0.1, 0.2, 0.4])
-    st_ = link.stats()
-    assert (st_.open_failures, st_.connections, st_.disconnects) == (7, 2, 1)
-    assert link.last_error is None and not st_.connected
+    s = link.stats()
+    assert (s.open_failures, s.connections, s.disconnects) == (7, 2, 1)
 
 
-def test_bad_urls_and_arguments_are_refused_at_construction() -> None:
+def test_bad_urls_keys_and_arguments_are_refused_at_construction() -> None:
     d = FakeDaemon()
     with pytest.raises(ValueError, match="protocol"):
-        OperatorLink("bogus://nowhere", d)
-    with pytest.raises(ValueError, match="status_period"):
-        OperatorLink("loop://", d, status_period=0.0)
+        OperatorLink("bogus://nowhere", d, KEY)
+    with pytest.raises(ValueError, match="key"):
+        OperatorLink("loop://", d, b"")
     with pytest.raises(ValueError, match="reconnect_max"):
-        OperatorLink("loop://", d, reconnect_min=1.0, reconnect_max=0.5)
+        OperatorLink("loop://", d, KEY, reconnect_min=1.0, reconnect_max=0.5)
 
 
 @pytest.mark.asyncio
-async def test_stop_returns_promptly_and_closes_the_port() -> None:
-    d = FakeDaemon()
-    async with rig(d, status_period=0.05) as r:
-        op = await r.operator()
-        await op.broadcasts(1)
-        r.link.stop()
-        # The operator sees the port close (EOF after any broadcasts in flight).
-        while await asyncio.wait_for(op.reader.readline(), WAIT):
-            pass
-        assert not r.link.connected
-
-
-# ------------------------------------------------------------------------ a real tty
-
-
-@pytest.mark.asyncio
-async def test_a_pty_is_served_like_a_serial_device_and_its_loss_is_seen() -> None:
+async def test_a_pty_is_served_like_a_serial_device() -> None:
     master, slave = os.openpty()
     path = os.ttyname(slave)
-    os.close(slave)  # the link opens it by name, as it would /dev/ttyUSB1
     d = FakeDaemon()
-    link = OperatorLink(path, d, status_period=None, reconnect_min=0.02, reconnect_max=0.05)
+    link = OperatorLink(path, d, KEY, reconnect_min=0.02)
     task = asyncio.create_task(link.run())
     try:
         await until(lambda: link.connected, "the pty to open")
-        os.write(master, b'{"op": "estop", "id": 1}\n{"op": "status", "id": 2}\n')
+        os.write(master, LinkCodec(None, Role.OPERATOR).seal(Estop(), authenticate=False).data)
+        await until(lambda: d.state is Mode.ESTOP, "the e-stop")
+        os.set_blocking(master, False)
         buf = b""
         t_end = time.monotonic() + WAIT
-        while buf.count(b"\n") < 2:
+        while b"\x00" not in buf:
             assert time.monotonic() < t_end
             await asyncio.sleep(0.01)
             with contextlib.suppress(BlockingIOError):
-                os.set_blocking(master, False)
                 buf += os.read(master, 4096)
-        lines = buf.replace(b"\r\n", b"\n").splitlines()
-        r1, r2 = (decode_message(x) for x in lines[:2])
-        assert isinstance(r1, Reply) and r1.ok and r1.id == 1
-        assert isinstance(r2, Reply) and r2.state is not None and r2.state.mode == "estop"
-        assert d.calls[0][0] == "estop"
-        os.close(master)  # the device goes away
-        master = -1
-        await until(lambda: link.stats().disconnects == 1, "the loss to be seen")
-        await until(lambda: link.stats().open_failures >= 1, "a reopen attempt")
+        (payload,) = _frames(buf[:buf.index(b"\x00") + 1])
+        assert payload[1] == MsgType.ACK
     finally:
-        if master >= 0:
-            os.close(master)
         link.stop()
         await asyncio.wait_for(task, WAIT)
+        os.close(master)
+        os.close(slave)
 
 
-# ---------------------------------------------------------------- an in-memory port
-
-
-class MemoryPort:
-    """A pyserial-like port that reads a fixed byte string and records what is written."""
-
-    def __init__(self, data: bytes, chunk: int = 7) -> None:
-        self._data = data
-        self._chunk = chunk
-        self._pos = 0
-        self._lock = threading.Lock()
-        self._lost: str | None = None
-        self.written = bytearray()
-        self.closed = False
-
-    def lose(self, why: str) -> None:
-        self._lost = why
-
-    @property
-    def in_waiting(self) -> int:
-        return min(self._chunk, len(self._data) - self._pos)
-
-    def read(self, n: int = 1) -> bytes:
-        if self._lost:
-            raise OSError(self._lost)
-        if self._pos >= len(self._data):
-            time.sleep(0.005)
-            return b""
-        out = self._data[self._pos:self._pos + n]
-        self._pos += len(out)
-        return out
-
-    def write(self, data: bytes) -> int:
-        with self._lock:
-            self.written += data
-        return len(data)
-
-    def flush(self) -> None: ...
-
-    def close(self) -> None:
-        self.closed = True
-
-    @property
-    def consumed(self) -> bool:
-        return self._pos >= len(self._data)
-
-
-lines_in = st.lists(st.one_of(
-    requests.map(lambda r: encode_request(r).rstrip(b"\n")),
-    st.binary(max_size=30).map(lambda b: b.replace(b"\n", b"")),
-    json_values.map(lambda v: json.dumps(v).encode()),
-), min_size=1, max_size=12)
-
-
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(lines_in, st.integers(1, 40))
-def test_every_line_gets_one_reply_and_malformed_ones_are_counted(
-    lines: list[bytes], chunk: int
-) -> None:
-    port = MemoryPort(b"".join(x + b"\n" for x in lines), chunk)
+def test_status_of_the_real_daemon_shape() -> None:
     d = FakeDaemon()
-    link = OperatorLink("mem://", d, opener=lambda url: port, status_period=None)
-    expected = [(_decodes_or_protocol_error(x), x) for x in lines if x.strip()]
-
-    async def go() -> tuple[LinkStats, int]:
-        task = asyncio.create_task(link.run())
-        await until(lambda: port.consumed and link.stats().replies == len(expected), "replies")
-        n_calls = len(d.calls)
-        link.stop()
-        await asyncio.wait_for(task, WAIT)
-        return link.stats(), n_calls
-
-    stats, n_calls = asyncio.run(go())
-    # Closing the link in MANUAL stops the robot: one more call, a zero twist.
-    assert d.calls[n_calls:] == ([("manual", Twist(0.0, 0.0))] if d.state is Mode.MANUAL
-                                 else [])
-    del d.calls[n_calls:]
-    out = [decode_message(bytes(x)) for x in port.written.splitlines()]
-    assert len(out) == len(expected)
-    n_bad = sum(req is None for req, _ in expected)
-    assert stats.malformed == n_bad and stats.requests == len(expected) - n_bad
-    assert len(d.calls) == sum(isinstance(q, Goal | Manual | Estop | Reset)
-                               for q, _ in expected)
-    for (req, _), rep in zip(expected, out, strict=True):
-        assert isinstance(rep, Reply)
-        if req is None:
-            assert not rep.ok and (rep.error or "").startswith("malformed request")
-        else:
-            assert rep.id == req.id
-    assert port.closed
+    d.to(Mode.FAULT, "left: no heartbeat")
+    d.fault_reason = "left: no heartbeat"
+    st_ = status_of(d, link={"acks": 1})
+    assert st_.mode == "fault" and st_.fault == "left: no heartbeat"
+    assert st_.last_fault is not None and st_.last_fault.reason == "left: no heartbeat"
+    assert st_.link == {"acks": 1} and st_.plan is None
+    assert RobotStatus.from_json(st_.to_json()) == st_
 
 
-# ------------------------------------------------------ the real daemon, simulated
-
-
-def line_planner(config: RobotConfig) -> Callable[[Pose, Pose], Plan]:
-    def plan(start: Pose, goal: Pose) -> Plan:
-        length = math.hypot(goal.x - start.x, goal.y - start.y)
-        path = PlanPath.from_segments(start, PieceSpec(1, (LineSpec(length),), smooth=True))
-        return Plan.ok(start, path.end, start, path.end, path, length, config.limits())
-
-    return plan
-
-
-@pytest.mark.asyncio
-async def test_the_real_daemon_on_the_simulator_in_real_time() -> None:
-    config = RobotConfig()
-    world = World.from_polygons([(0.0, 0.0), (8.0, 0.0), (8.0, 3.0), (0.0, 3.0)])
-    start = Pose(2.0, 1.5, 0.0)
-    runner = SimRunner(SimRobot(world, start), RealClock())
-    drive, ring = runner.drive(), runner.sonars()
-    async with runner, drive, ring:
-        daemon = Daemon(config, world, line_planner(config), drive, ring, runner.clock,
-                        start=start, truth=lambda: runner.robot.true_pose, rate_hz=50.0)
-        _typed: DaemonLike = daemon  # the real daemon is what the link expects
-        loop_task = asyncio.create_task(daemon.run())
-        try:
-            async with rig(daemon, status_period=0.1) as r:
-                op = await r.operator()
-                # Teleoperation: the keep-alive at 10 Hz drives the robot.
-                for k in range(8):
-                    await op.send(json.dumps({"op": "manual", "v": 0.2, "omega": 0.0,
-                                              "id": k}))
-                    await asyncio.sleep(0.1)
-                rs = await op.replies(8)
-                assert all(x.ok for x in rs)
-                assert daemon.state is Mode.MANUAL
-                await until(lambda: runner.robot.true_pose.x > start.x + 0.01, "motion")
-                states = await op.broadcasts(2)
-                assert states[-1].mode == "manual"
-                # The operator falls silent (a radio out of range: nothing the link can
-                # see): the daemon's manual timeout stops the robot.
-                await until(lambda: daemon.state is Mode.IDLE, "IDLE after silence")
-                tr = daemon.transitions[-1]
-                assert tr.source is Mode.MANUAL and "no teleoperation command" in tr.reason
-                await until(lambda: runner.robot.targets == (0.0, 0.0), "standstill")
-                assert r.link.stats().disconnects == 0
-                # Driving again, then the port goes away: stopped again.
-                for _ in range(4):
-                    await op.send(json.dumps({"op": "manual", "v": 0.2, "omega": 0.0}))
-                    await asyncio.sleep(0.1)
-                await op.replies(4)
-                assert daemon.state is Mode.MANUAL
-                op.close()
-                await until(lambda: daemon.state is Mode.IDLE, "IDLE after the loss")
-                assert daemon.transitions[-1].source is Mode.MANUAL
-                await until(lambda: runner.robot.targets == (0.0, 0.0), "standstill")
-                assert r.link.stats().disconnects == 1
-                # A new connection: goal, e-stop, a refused goal, reset.
-                op2 = await asyncio.wait_for(r.connections.get(), WAIT)
-                await until(lambda: r.link.connected, "the link to reopen")
-                await op2.send('{"op": "goal", "pose": [3.5, 1.5, 0], "id": "g"}')
-                (g,) = await op2.replies(1)
-                assert g.ok
-                await until(lambda: daemon.state is Mode.FOLLOWING, "FOLLOWING")
-                await op2.send('{"op": "estop", "id": "e"}',
-                               '{"op": "goal", "pose": [4, 1.5, 0], "id": "g2"}',
-                               '{"op": "status", "id": "s"}')
-                e, g2, s = await op2.replies(3)
-                assert e.ok and not g2.ok and "ESTOP -> PLANNING refused" in (g2.error or "")
-                assert s.state is not None and s.state.mode == "estop"
-                assert s.state.fault is not None
-                await op2.send('{"op": "reset", "id": "r"}')
-                (rr,) = await op2.replies(1)
-                assert rr.ok and rr.state is not None and rr.state.mode == "idle"
-                assert daemon.state is Mode.IDLE
-                assert status_of(daemon).pose.x > start.x
-        finally:
-            daemon.stop()
-            await asyncio.wait_for(loop_task, WAIT)
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(statuses)
+def test_status_json_round_trips(s: RobotStatus) -> None:
+    assert RobotStatus.from_json(s.to_json()) == RobotStatus.from_json(
+        RobotStatus.from_json(s.to_json()).to_json())
