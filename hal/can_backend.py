@@ -18,6 +18,18 @@ The ODrives must be set up beforehand (odrivetool): node ids, ``heartbeat_msg_ra
 after the application paused its setpoints is expected, not a fault: the next setpoint
 re-arms the axis. If the watchdog trips although setpoints kept coming, frames are being
 lost and the controller is reported faulted until :meth:`CanDrive.clear_faults`.
+
+Time and reception
+------------------
+Stamps, liveness, answer timeouts and the monitor's period are measured on ``clock``
+(``time.monotonic`` by default) and waited out with ``sleep`` (``asyncio.sleep``), so a
+simulation can run both devices on its own clock. A notifier's receive thread would
+still hand frames over at a moment that clock knows nothing of; with
+``poll_receive=True`` there is no thread: the frames waiting in the bus are read in the
+caller's task at every ``read``, ``send`` and ``health``, on every tick of the monitor and
+while waiting for an answer (every :data:`POLL_PERIOD` of ``clock``). That is how the
+simulated CAN robot runs in virtual time; on a real bus the notifier (the default) hands
+each frame over as it arrives.
 """
 
 from __future__ import annotations
@@ -26,7 +38,7 @@ import asyncio
 import contextlib
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -86,6 +98,7 @@ __all__ = [
     "CAN_ERR_CRTL_RX_PASSIVE",
     "CAN_ERR_CRTL_TX_PASSIVE",
     "CAN_ERR_RESTARTED",
+    "POLL_PERIOD",
     "CanDrive",
     "CanSonars",
     "frame_of",
@@ -102,6 +115,14 @@ CAN_ERR_RESTARTED = 0x100
 CAN_ERR_CRTL_RX_PASSIVE = 0x10
 CAN_ERR_CRTL_TX_PASSIVE = 0x20
 CAN_ERR_CRTL_ACTIVE = 0x40
+
+#: How often a waiting device with ``poll_receive`` looks at the bus [s of its clock].
+POLL_PERIOD = 0.001
+
+Clock = Callable[[], float]
+"""A source of time [s] (``time.monotonic``)."""
+Sleep = Callable[[float], Awaitable[None]]
+"""Waits some seconds [s] of the matching clock (``asyncio.sleep``)."""
 
 _M = TypeVar("_M")
 _SILENT_PERIODS = 3.0
@@ -215,6 +236,10 @@ class _CanLink:
         python-can keyword arguments (``interface``, ``channel``, ``bitrate``, ...).
     on_frame
         Called in the loop with every data frame (standard identifier) received.
+    clock, sleep
+        Time source [s] and the matching wait (module docstring).
+    poll
+        Read frames in :meth:`pump` instead of through a notifier (module docstring).
     """
 
     def __init__(
@@ -223,11 +248,17 @@ class _CanLink:
         bus: can.BusABC | None,
         config: dict[str, Any],
         on_frame: Callable[[CanFrame], None],
+        clock: Clock = time.monotonic,
+        sleep: Sleep = asyncio.sleep,
+        poll: bool = False,
     ) -> None:
         self._owner = owner
         self._given_bus = bus
         self._config = config
         self._on_frame = on_frame
+        self.clock = clock
+        self.sleep = sleep
+        self.poll = bool(poll)
         self.bus: can.BusABC | None = None
         self._notifier: can.Notifier | None = None
         self.faults = _LinkFaults()
@@ -245,6 +276,8 @@ class _CanLink:
             raise HalInitError(
                 f"{self._owner}: cannot open CAN bus {self._config!r}: {exc}"
             ) from exc
+        if self.poll:
+            return
         try:
             self._notifier = start_notifier(self.bus, _Listener(self))
         except ValueError as exc:
@@ -277,6 +310,20 @@ class _CanLink:
             return False
         self.frames_out += 1
         return True
+
+    def pump(self) -> None:
+        """With ``poll``: handle every frame waiting in the bus now (never raises)."""
+        if not self.poll or self.bus is None:
+            return
+        while True:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError, ValueError) as exc:
+                self.receive_failed(exc)
+                return
+            if msg is None:
+                return
+            self.handle(msg)
 
     def handle(self, msg: can.Message) -> None:
         try:
@@ -341,17 +388,26 @@ class _CanLink:
         )
 
     async def wait_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        """Wait until ``predicate()`` holds, re-checking on every frame; False on timeout."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
-        while not predicate():
-            remaining = deadline - loop.time()
+        """Wait until ``predicate()`` holds, re-checking on every frame; False on timeout.
+
+        ``timeout`` is in seconds of the link's clock.
+        """
+        deadline = self.clock() + timeout
+        while True:
+            self.pump()
+            if predicate():
+                return True
+            remaining = deadline - self.clock()
             if remaining <= 0.0:
                 return False
+            if self.poll:
+                await self.sleep(min(remaining, POLL_PERIOD))
+                continue
             self.updated.clear()
+            # The notifier sets ``updated`` on every frame; the wall-clock bound only
+            # re-checks the deadline of a clock that is not the loop's.
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self.updated.wait(), min(remaining, 0.05))
-        return True
 
 
 def _bus_config(
@@ -429,6 +485,11 @@ class CanDrive(Drive):
         Motor current limit sent with Set_Limits [A].
     answer_timeout
         How long configure / activate / clear_faults wait for the axes to answer [s].
+    clock, sleep
+        Time source of the stamps and of every period above [s], and the matching wait
+        (module docstring).
+    poll_receive
+        Read frames in the caller's task instead of a notifier thread (module docstring).
 
     Notes
     -----
@@ -457,6 +518,9 @@ class CanDrive(Drive):
         velocity_limit: float = 1.5,
         current_limit: float = 10.0,
         answer_timeout: float = 1.0,
+        clock: Clock = time.monotonic,
+        sleep: Sleep = asyncio.sleep,
+        poll_receive: bool = False,
         **bus_options: Any,
     ) -> None:
         super().__init__()
@@ -475,7 +539,9 @@ class CanDrive(Drive):
         )
         self._by_node = {a.node_id: a for a in self._axes}
         config = _bus_config("CanDrive", bus, interface, channel, bitrate, bus_options)
-        self._link = _CanLink("CAN drive", bus, config, self._on_frame)
+        self._clock = clock
+        self._link = _CanLink("CAN drive", bus, config, self._on_frame, clock, sleep,
+                              poll_receive)
         self._estopped = False
         self._last_send: float | None = None
         self._monitor: asyncio.Task[None] | None = None
@@ -508,7 +574,7 @@ class CanDrive(Drive):
         msg = self._link.count_in(decode_odrive(frame))
         if msg is None:
             return
-        now = time.monotonic()
+        now = self._clock()
         if isinstance(msg, Heartbeat):
             axis.heartbeat, axis.heartbeat_at = msg, now
             if not msg.axis_error & int(AxisError.WATCHDOG_TIMER_EXPIRED):
@@ -594,7 +660,7 @@ class CanDrive(Drive):
         that goes away by itself does not resume motion unasked. While the axes are being
         armed, answers still in flight from before are not latched.
         """
-        now = time.monotonic()
+        now = self._clock()
         new = False
         if not self._arming:
             for a in self._axes:
@@ -621,7 +687,8 @@ class CanDrive(Drive):
         The first call that notices a new fault commands zero velocity before returning.
         """
         if self.state in (LifecycleState.UNCONFIGURED, LifecycleState.CLOSED):
-            return self._health(time.monotonic())
+            return self._health(self._clock())
+        self._link.pump()
         return self._check_faults()
 
     # -- frames out ---------------------------------------------------------------------
@@ -651,15 +718,14 @@ class CanDrive(Drive):
         asked for again, until ``answer_timeout``. No fault latches meanwhile (answers
         still in flight from before the request are not news).
         """
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + self._answer_timeout
+        deadline = self._clock() + self._answer_timeout
         self._arming = True
         try:
             while True:
                 for axis in self._axes:
                     if not done(axis):
                         send(axis)
-                remaining = deadline - loop.time()
+                remaining = deadline - self._clock()
                 if remaining <= 0.0:
                     return False
                 wait = min(remaining, 1.5 * self._heartbeat_period)
@@ -669,7 +735,7 @@ class CanDrive(Drive):
             self._arming = False
 
     async def _arm_all(self, action: str) -> None:
-        start = time.monotonic()
+        start = self._clock()
         self._last_send = None
 
         def armed(axis: _Axis) -> bool:
@@ -682,7 +748,7 @@ class CanDrive(Drive):
                 and hb.axis_state is AxisState.CLOSED_LOOP_CONTROL
             )
 
-        if not await self._retry(lambda a: self._arm(a, time.monotonic()), armed):
+        if not await self._retry(lambda a: self._arm(a, self._clock()), armed):
             for axis in self._axes:
                 self._tx(axis, SetAxisState(AxisState.IDLE))
             raise HalOperationError(
@@ -745,7 +811,8 @@ class CanDrive(Drive):
     async def _watch(self) -> None:
         """Notice silent controllers and bus states between frames (zero first)."""
         while True:
-            await asyncio.sleep(self._heartbeat_period / 2.0)
+            await self._link.sleep(self._heartbeat_period / 2.0)
+            self._link.pump()
             self._link.poll_state()
             self._check_faults()
             if self._estopped:
@@ -759,7 +826,8 @@ class CanDrive(Drive):
         if not (math.isfinite(left) and math.isfinite(right)):
             self._command_zero()
             raise HalOperationError(f"CanDrive: setpoint not finite: {setpoint}")
-        now = time.monotonic()
+        self._link.pump()
+        now = self._clock()
         health = self._check_faults()
         if self._estopped:
             for axis in self._axes:
@@ -768,10 +836,11 @@ class CanDrive(Drive):
         if not health.ok:
             self._command_zero()
             raise HalOperationError("CanDrive: drive faulted: " + "; ".join(health.reasons()))
-        if self._last_send is not None and now - self._last_send >= (
-            _PAUSE_FRACTION * self._watchdog_timeout
-        ):
-            for axis in self._axes:
+        for axis in self._axes:
+            # The first setpoint after arming counts its pause from the arming: a drive
+            # activated well before the loop starts has tripped its watchdog meanwhile.
+            since = self._last_send if self._last_send is not None else axis.armed_at
+            if since is not None and now - since >= _PAUSE_FRACTION * self._watchdog_timeout:
                 axis.paused_since_arm = True
         for axis, speed in zip(self._axes, (left, right), strict=True):
             if self._watchdog_tripped(axis) and now - axis.rearmed_at > self._heartbeat_period:
@@ -787,7 +856,8 @@ class CanDrive(Drive):
         self._last_send = now
 
     async def _read(self) -> DriveFeedback:
-        now = time.monotonic()
+        self._link.pump()
+        now = self._clock()
         states: list[WheelState] = []
         stale = _SILENT_PERIODS * self._heartbeat_period
         for axis in self._axes:
@@ -812,7 +882,7 @@ class CanDrive(Drive):
             self._tx(axis, Estop())
 
     async def _clear_faults(self) -> None:
-        start = time.monotonic()
+        start = self._clock()
         link_fault = self._link_latched or self._link.faults.describe()
         self._link.clear_faults()
         was_estopped = self._estopped
@@ -878,6 +948,8 @@ class CanSonars(Sonars):
         The board's heartbeat period [s]; silent for 3 periods means dead.
     answer_timeout
         How long configure / activate wait for the board [s].
+    clock, sleep, poll_receive
+        As for :class:`CanDrive`.
     """
 
     def __init__(
@@ -893,6 +965,9 @@ class CanSonars(Sonars):
         max_range: float = 3.0,
         heartbeat_period: float = 0.1,
         answer_timeout: float = 1.0,
+        clock: Clock = time.monotonic,
+        sleep: Sleep = asyncio.sleep,
+        poll_receive: bool = False,
         **bus_options: Any,
     ) -> None:
         super().__init__()
@@ -911,7 +986,9 @@ class CanSonars(Sonars):
         self._heartbeat_period = _positive("heartbeat_period", heartbeat_period)
         self._answer_timeout = _positive("answer_timeout", answer_timeout)
         config = _bus_config("CanSonars", bus, interface, channel, bitrate, bus_options)
-        self._link = _CanLink("CAN sonar board", bus, config, self._on_frame)
+        self._clock = clock
+        self._link = _CanLink("CAN sonar board", bus, config, self._on_frame, clock, sleep,
+                              poll_receive)
         self._heartbeat: SonarHeartbeat | None = None
         self._heartbeat_at: float | None = None
         self._latest: list[SonarReading | None] = [None] * len(self._mounts)
@@ -928,8 +1005,9 @@ class CanSonars(Sonars):
     @property
     def board_alive(self) -> bool:
         """A board heartbeat arrived within 3 heartbeat periods."""
+        self._link.pump()
         at = self._heartbeat_at
-        return at is not None and time.monotonic() - at <= _SILENT_PERIODS * self._heartbeat_period
+        return at is not None and self._clock() - at <= _SILENT_PERIODS * self._heartbeat_period
 
     def _on_frame(self, frame: CanFrame) -> None:
         addr = address(frame.arbitration_id)
@@ -938,7 +1016,7 @@ class CanSonars(Sonars):
         msg = self._link.count_in(decode_sonar_frame(frame))
         if msg is None:
             return
-        now = time.monotonic()
+        now = self._clock()
         if isinstance(msg, SonarHeartbeat):
             self._heartbeat, self._heartbeat_at = msg, now
         elif isinstance(msg, SonarRange):
@@ -988,9 +1066,8 @@ class CanSonars(Sonars):
             )
             return not rejected and all(r is not None for r in self._latest)
 
-        loop = asyncio.get_running_loop()
         timeout = self._answer_timeout + 3 * self._ping_ms / 1000.0
-        deadline = loop.time() + timeout
+        deadline = self._clock() + timeout
         # Sent again until a scan is complete: the config frame may be lost.
         retry = max(3 * self._ping_ms / 1000.0, 1.5 * self._heartbeat_period)
         while True:
@@ -998,10 +1075,10 @@ class CanSonars(Sonars):
                 raise HalOperationError(
                     f"CanSonars: cannot configure the board: {self._link.faults.describe()}"
                 )
-            remaining = deadline - loop.time()
+            remaining = deadline - self._clock()
             if await self._link.wait_until(complete, min(retry, max(remaining, 0.0))):
                 return
-            if loop.time() >= deadline:
+            if self._clock() >= deadline:
                 break
         missing = [self._mounts[i].name for i, r in enumerate(self._latest) if r is None]
         raise HalTimeoutError(

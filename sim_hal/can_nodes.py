@@ -2,7 +2,7 @@
 
 The nodes speak the frames of ``hal/yamabico.dbc`` (through :mod:`hal.can_codec`) on a
 python-can bus (interface ``"virtual"`` in tests) and drive a :class:`SimRobot` stepped by a
-:class:`SimRunner` on the wall clock, so :class:`hal.can_backend.CanDrive` and
+:class:`SimRunner`, so :class:`hal.can_backend.CanDrive` and
 :class:`hal.can_backend.CanSonars` talk to them exactly as to the real devices.
 
 ODrive conventions kept (firmware 0.6.x):
@@ -20,17 +20,33 @@ ODrive conventions kept (firmware 0.6.x):
 Transport faults of the robot's :class:`FaultSet` act on every frame between the nodes and
 the bus: ``frame_loss`` (each direction), ``latency`` (each direction) and ``bus_off`` (no
 frame passes; an error frame CAN_ERR_BUSOFF is reported to the host, and CAN_ERR_RESTARTED
-when the fault goes away). Only the wall clock is supported: python-can delivers frames in
-real time.
+when the fault goes away).
+
+Clocks
+------
+By default everything runs on the wall clock and frames are handed over by python-can
+notifiers (receive threads). With ``clock=VirtualClock()`` the simulation runs in virtual
+time: a notifier's thread would deliver a frame at a wall-clock moment the virtual clock
+knows nothing of, so nobody uses one. The nodes read the frames waiting in their bus on
+a timer every ``poll_period`` of simulated time (a host frame reaches a node at most that
+late), and the host devices made by :meth:`SimCanRobot.drive` and
+:meth:`SimCanRobot.sonars` run on the same clock with ``poll_receive`` (they read theirs
+whenever they are used; see :mod:`hal.can_backend`). The runner free-runs (time jumps to
+the next sleeper's deadline whenever every task waits) until :meth:`SimCanRobot.stepped`
+hands out a :class:`SimStepClock`, whose ``sleep(dt)`` is the only thing that moves time:
+the application's loop then decides when simulated time passes, and no time passes while
+it waits for anything else (a planner, say). python-can's virtual bus puts a sent frame
+into every other bus's queue at once, in the sender's thread, so this is deterministic.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import math
 import random
 import uuid
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 import can
@@ -78,13 +94,13 @@ from hal.can_codec import (
 )
 from hal.types import SonarStatus
 from planner.geometry import Pose
-from sim_hal.clock import RealClock
+from sim_hal.clock import Clock, RealClock, VirtualClock
 from sim_hal.faults import WHEELS, FaultSet
 from sim_hal.inproc import AsyncService, SimRunner
 from sim_hal.robot import SimConfig, SimRobot, WorldLike
 
 __all__ = ["SimCanDrive", "SimCanPort", "SimCanRobot", "SimCanSonars", "SimOdriveNode",
-           "SimSonarBoard"]
+           "SimSonarBoard", "SimStepClock"]
 
 _MIN_PING_MS = 10
 
@@ -102,15 +118,30 @@ class SimCanPort:
         The transport faults to apply (read at every frame).
     seed
         Seed of the frame-loss draws.
+    poll_period
+        ``None``: frames are handed over by a notifier (wall clock). A period [s] of the
+        runner's clock: they are read from the bus on a timer this often (virtual time).
     """
 
-    def __init__(self, runner: SimRunner, bus: can.BusABC, faults: FaultSet, seed: int = 0) -> None:
+    def __init__(
+        self,
+        runner: SimRunner,
+        bus: can.BusABC,
+        faults: FaultSet,
+        seed: int = 0,
+        poll_period: float | None = None,
+    ) -> None:
+        if poll_period is not None and not (math.isfinite(poll_period) and poll_period > 0.0):
+            raise ValueError(f"poll_period must be positive, got {poll_period!r}")
         self.runner = runner
         self.bus = bus
         self.faults = faults
+        self.poll_period = poll_period
         self._rng = random.Random(seed)
         self._handlers: dict[int, Callable[[CanFrame], None]] = {}
         self._notifier: can.Notifier | None = None
+        self._poll_generation = 0
+        self._polling = False
         self._bus_off_reported = False
         self.frames_lost = 0
 
@@ -119,14 +150,41 @@ class SimCanPort:
         self._handlers[node_id] = handler
 
     def start(self) -> None:
-        """Start receiving (in the running loop)."""
+        """Start receiving (in the running loop, or on the runner's timer)."""
+        if self.poll_period is not None:
+            if not self._polling:
+                self._polling = True
+                self._poll_generation += 1
+                gen = self._poll_generation
+                self.runner.call_at(self.runner.now(), lambda: self._poll_tick(gen))
+            return
         if self._notifier is None:
             self._notifier = start_notifier(self.bus, self._received)
 
     def stop(self) -> None:
         """Stop receiving."""
+        self._polling = False
         stop_notifier(self._notifier)
         self._notifier = None
+
+    def _poll_tick(self, generation: int) -> None:
+        if not self._polling or generation != self._poll_generation:
+            return  # stopped (and maybe started again with a timer of its own)
+        self.pump()
+        assert self.poll_period is not None
+        self.runner.call_at(self.runner.now() + self.poll_period,
+                            lambda: self._poll_tick(generation))
+
+    def pump(self) -> None:
+        """Handle every frame waiting in the bus now."""
+        while True:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except can.CanError:
+                return
+            if msg is None:
+                return
+            self._received(msg)
 
     def _passes(self) -> bool:
         if self.faults.bus_off:
@@ -452,12 +510,40 @@ class SimSonarBoard:
             self.runner.call_at(self.runner.now(), lambda: self._ping_tick(generation))
 
 
+class SimStepClock:
+    """Time of a :class:`SimRunner` that moves only when this clock is slept on.
+
+    ``sleep(dt)`` steps the physics, the nodes' timers and every task sleeping on the
+    runner's :class:`VirtualClock` (in deadline order) by ``dt``; see the module docstring.
+
+    Parameters
+    ----------
+    runner
+        A runner on a virtual clock, not free-running.
+    """
+
+    def __init__(self, runner: SimRunner) -> None:
+        self.runner = runner
+
+    def now(self) -> float:
+        """Simulated time [s]."""
+        return self.runner.clock.now()
+
+    async def sleep(self, dt: float) -> None:
+        """Let ``dt`` [s] of simulated time pass (yields once when ``dt <= 0``)."""
+        if dt > 0.0:
+            await self.runner.advance(dt)
+        else:
+            await asyncio.sleep(0)
+
+
 class SimCanRobot(AsyncService):
     """A simulated robot with two ODrive nodes and a sonar board on a virtual CAN bus.
 
-    Owns the :class:`SimRobot`, the :class:`SimRunner` that steps it on the wall clock, the
-    nodes and their bus. Use as ``async with SimCanRobot(...) as sim:`` and make the host
-    devices with :meth:`drive` and :meth:`sonars`.
+    Owns the :class:`SimRobot`, the :class:`SimRunner` that steps it (on the wall clock,
+    or in virtual time: module docstring), the nodes and their bus. Use as
+    ``async with SimCanRobot(...) as sim:`` and make the host devices with :meth:`drive`
+    and :meth:`sonars`.
 
     Parameters
     ----------
@@ -477,6 +563,11 @@ class SimCanRobot(AsyncService):
         ODrive settings [s] (see :class:`SimOdriveNode`).
     sonar_heartbeat_period
         The board's heartbeat period [s].
+    clock
+        ``None`` or a :class:`RealClock`: the wall clock. A :class:`VirtualClock`: virtual
+        time (module docstring).
+    poll_period
+        Virtual time only: how often the nodes read the frames waiting in their bus [s].
     """
 
     def __init__(
@@ -500,15 +591,20 @@ class SimCanRobot(AsyncService):
         encoder_period: float = 0.01,
         watchdog_timeout: float = 0.25,
         sonar_heartbeat_period: float = 0.1,
+        clock: Clock | None = None,
+        poll_period: float = 0.001,
     ) -> None:
         if robot is None:
             robot = SimRobot.from_options(world, start, config, seed, faults)
         self.robot = robot
-        self.runner = SimRunner(robot, RealClock())
+        self.clock: Clock = clock if clock is not None else RealClock()
+        self.virtual = isinstance(self.clock, VirtualClock)
+        self.runner = SimRunner(robot, self.clock, free_run=self.virtual)
         self.interface = interface
         self.channel = channel if channel is not None else f"yamabico-sim-{uuid.uuid4().hex}"
         self.bus = can.Bus(interface=interface, channel=self.channel)
-        self.port = SimCanPort(self.runner, self.bus, robot.faults, seed)
+        self.port = SimCanPort(self.runner, self.bus, robot.faults, seed,
+                               poll_period if self.virtual else None)
         radius = robot.config.wheel_radius
         self.gear_ratio = gear_ratio
         self.left_sign, self.right_sign = left_sign, right_sign
@@ -562,6 +658,27 @@ class SimCanRobot(AsyncService):
         self.port.report_bus_state()
         self.runner.call_at(self.runner.now() + 0.01, self._bus_tick)
 
+    @contextlib.asynccontextmanager
+    async def stepped(self) -> AsyncIterator[SimStepClock]:
+        """Virtual time only: stop free-running; time then moves only through the clock given.
+
+        Free-running resumes on exit (so that the host devices can still wait for answers
+        while they are shut down).
+
+        Raises
+        ------
+        RuntimeError
+            On the wall clock, or before :meth:`start`.
+        """
+        if not self.virtual or not self._started:
+            raise RuntimeError("SimCanRobot.stepped() needs a started simulation in virtual time")
+        await self.runner.stop()
+        try:
+            yield SimStepClock(self.runner)
+        finally:
+            if self._started:
+                await self.runner.start()
+
     async def stop(self) -> None:
         """Stop the nodes, the physics and the bus (idempotent)."""
         if self._closed:
@@ -590,7 +707,13 @@ class SimCanRobot(AsyncService):
             "watchdog_timeout": self.watchdog_timeout,
             # Five heartbeats: ample for the simulated nodes, and failures show quickly.
             "answer_timeout": 5.0 * self.heartbeat_period,
+            **self._time_options(),
         }
+
+    def _time_options(self) -> dict[str, Any]:
+        if not self.virtual:
+            return {}
+        return {"clock": self.clock.now, "sleep": self.clock.sleep, "poll_receive": True}
 
     def sonar_options(self) -> dict[str, Any]:
         """Keyword arguments of a :class:`CanSonars` matching the board."""
@@ -602,6 +725,7 @@ class SimCanRobot(AsyncService):
             "max_range": self.robot.config.sonar_max_range,
             "heartbeat_period": self.sonar_heartbeat_period,
             "answer_timeout": 5.0 * self.sonar_heartbeat_period,
+            **self._time_options(),
         }
 
     def drive(self, **overrides: Any) -> CanDrive:

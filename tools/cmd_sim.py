@@ -8,11 +8,10 @@
 The daemon (:class:`yamabico.daemon.Daemon`) runs its loop against the simulated robot
 behind the chosen transport (wiring and clocks: :mod:`tools.mission`):
 
-- ``sim`` (default) and ``sim-serial`` run in **virtual time**: the physics and the loop
-  step together, as fast as the host allows (``sim-serial`` is slower: its bytes still
-  cross real pseudo-terminals);
-- ``sim-can`` runs in **real time**, because python-can delivers frames on the wall clock
-  and the CAN backend takes no injected clock; the summary says ``"clock": "real"``.
+every transport runs in **virtual time**: the physics and the loop step together, as fast
+as the host allows. ``sim`` (default) is in process; ``sim-can`` puts the frames on a
+python-can virtual bus, read by the CAN backend on the simulation's clock; ``sim-serial``
+is the slowest, its bytes still cross real pseudo-terminals.
 
 The mission: the start pose is the robot's true pose and the daemon's initial estimate; the
 goal is requested at once and planned from the estimate (the first query is planned before
@@ -178,9 +177,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
             "Run the onboard daemon against the simulated robot for one mission from a "
             "start pose to a goal pose and print a one-line JSON summary. Poses are "
             "X,Y,THETA with X, Y in metres and THETA in degrees; write a pose that starts "
-            "with a minus sign with '=', as --start=-1,2,90. 'sim' and 'sim-serial' run in "
-            "virtual time, 'sim-can' in real time. Exit code 0 when the robot arrived "
-            "without a collision, 2 otherwise."
+            "with a minus sign with '=', as --start=-1,2,90. Every transport runs in "
+            "virtual time. Exit code 0 when the robot arrived without a collision, 2 "
+            "otherwise."
         ),
     )
     p.add_argument(

@@ -34,9 +34,14 @@ transports and the clock the daemon must run on:
     simulation's physics thread follows the wall clock.
 ``sim-can``
     Two ODrive nodes and the sonar board of :mod:`sim_hal.can_nodes` on a python-can
-    virtual bus. python-can delivers frames in real time and the CAN backend stamps with
-    the host's monotonic clock (it takes no clock), so this transport always runs in
-    **real time**; the mission summary says so (``"clock": "real"``).
+    virtual bus. Virtual time: the simulation runs on a
+    :class:`~sim_hal.clock.VirtualClock`, and the CAN backend on the same clock with
+    ``poll_receive`` (frames are read from the bus in the loop's task rather than by a
+    notifier's thread, whose hand-over the virtual clock could not see). The devices are
+    configured and activated while the simulation free-runs; then the daemon runs on the
+    :class:`~sim_hal.can_nodes.SimStepClock`, whose ``sleep(dt)`` steps the nodes, the
+    physics and the backend's monitor tasks by ``dt`` (like ``sim-serial``). Real time:
+    notifiers and the wall clock.
 
 The simulated robot (:func:`sim_config_for`) has the config's half tread, wheel radius,
 wheel-speed limit and disc radius r0 (collisions are counted against r0, the robot's body,
@@ -495,7 +500,7 @@ async def open_sim_backends(
     faults
         Injected faults (a :class:`FaultSet` or its text form).
     realtime
-        Run on the wall clock (``sim-can`` always does).
+        Run on the wall clock.
     drive_options, sonar_options
         Extra keyword arguments of the host-side devices.
 
@@ -549,13 +554,18 @@ async def open_sim_backends(
         return
     from sim_hal.can_nodes import SimCanRobot
 
-    can_sim = SimCanRobot(robot)
+    can_sim = SimCanRobot(robot, clock=RealClock() if realtime else VirtualClock())
     async with can_sim:
         cdrive = can_sim.drive(**d_opts)
         cring = can_sim.sonars(**s_opts)
         async with cdrive, cring:
-            yield SimBackends(hal, robot, cdrive, cring, RealClock(), True, can_sim,
-                              can_sim.runner.sync)
+            if realtime:
+                yield SimBackends(hal, robot, cdrive, cring, RealClock(), True, can_sim,
+                                  can_sim.runner.sync)
+                return
+            async with can_sim.stepped() as c_clock:
+                yield SimBackends(hal, robot, cdrive, cring, c_clock, False, can_sim,
+                                  can_sim.runner.sync)
 
 
 # ------------------------------------------------------------------------------- missions

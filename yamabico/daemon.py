@@ -36,7 +36,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -61,6 +61,7 @@ from yamabico.core import (
 from yamabico.estimation import Correction, Odometry, OdometryStep, SonarCorrector
 from yamabico.states import Mode, StateMachine, Transition, TransitionError
 from yamabico.telemetry import Delta, TelemetryRecord, TelemetrySink, WheelSpeeds
+from yamabico.tracking import SettleController, SettleStatus, SettleStep, tracking_error
 
 __all__ = [
     "Clock",
@@ -218,6 +219,11 @@ class TrajectoryLike(Protocol):
         """The last reference point."""
         ...
 
+    @property
+    def stop_times(self) -> tuple[float, ...]:
+        """Times [s] of the stops between pieces (start and end excluded), ascending."""
+        ...
+
 
 TrajectoryFactory = Callable[[Path], TrajectoryLike]
 
@@ -238,6 +244,9 @@ class Components:
         Wheel-velocity limiter.
     trajectory
         Makes the reference of a planned path.
+    settler
+        Turns on the spot and nudges onto the pose of each stop and of the goal once the
+        reference stands still there (Kanayama's law cannot steer at ``v_r = 0``).
     """
 
     odometry: OdometryLike
@@ -245,6 +254,7 @@ class Components:
     tracker: TrackerLike
     limiter: LimiterLike
     trajectory: TrajectoryFactory
+    settler: SettleController = field(default_factory=SettleController)
 
     @classmethod
     def default(
@@ -384,8 +394,14 @@ class Daemon:
     manual_timeout
         MANUAL returns to IDLE when no teleoperation command came for this long [s].
     settle_timeout
-        After the reference ends, ARRIVED is entered once the wheels stand still or at the
-        latest this long after the end [s].
+        Cap on each settle phase [s]: where the reference stops (between pieces and at
+        the goal) the robot turns on the spot and nudges along its heading onto the stop's
+        pose (:class:`~yamabico.tracking.SettleController`) until within its tolerances
+        with the wheels still, or for at most this long.
+    goal_tolerance, goal_heading_tolerance
+        After the last settle phase the mission is ARRIVED only when the estimate is
+        within this distance [m] and heading error [rad] of the goal; otherwise the daemon
+        goes to IDLE and the reason says what was reached and why it is not enough.
     components
         The pure-core pieces (tests inject fakes); :meth:`Components.default` when ``None``.
     initial_covariance
@@ -409,7 +425,9 @@ class Daemon:
         rate_hz: float | None = None,
         feedback_timeout: float = 0.1,
         manual_timeout: float = 0.5,
-        settle_timeout: float = 2.0,
+        settle_timeout: float = 3.0,
+        goal_tolerance: float = 0.03,
+        goal_heading_tolerance: float = math.radians(2.0),
         components: Components | None = None,
         initial_covariance: Any = None,
     ) -> None:
@@ -419,7 +437,9 @@ class Daemon:
         rate = config.control.rate_hz if rate_hz is None else float(rate_hz)
         for name, value in (("rate_hz", rate), ("feedback_timeout", feedback_timeout),
                             ("manual_timeout", manual_timeout),
-                            ("settle_timeout", settle_timeout)):
+                            ("settle_timeout", settle_timeout),
+                            ("goal_tolerance", goal_tolerance),
+                            ("goal_heading_tolerance", goal_heading_tolerance)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"Daemon {name} must be a positive number, got {value!r}")
         self.config = config
@@ -438,6 +458,8 @@ class Daemon:
         self.feedback_timeout = float(feedback_timeout)
         self.manual_timeout = float(manual_timeout)
         self.settle_timeout = float(settle_timeout)
+        self.goal_tolerance = float(goal_tolerance)
+        self.goal_heading_tolerance = float(goal_heading_tolerance)
         self.components = (
             components if components is not None else Components.default(config, world, sonars)
         )
@@ -469,6 +491,10 @@ class Daemon:
         self._trajectory: TrajectoryLike | None = None
         self._follow_start = 0.0
         self._ref: RefPoint | None = None
+        # Settling: the reference's stops still ahead, and when the current phase began.
+        self._stops: list[float] = []
+        self._stop_index = 0
+        self._settle_start: float | None = None
 
         # Watchdog.
         self._last_stamps: tuple[float, float] | None = None
@@ -884,17 +910,12 @@ class Daemon:
             return WheelSetpoint(0.0, 0.0), correction
         twist = Twist(0.0, 0.0)
         if mode is Mode.FOLLOWING and self._trajectory is not None:
-            tr = self._trajectory
-            t_rel = t - self._follow_start
-            ref = tr.at(t_rel)
-            self._ref = ref
-            twist = comp.tracker.command(ref, est)
+            twist = self._follow(t, est)
         elif mode is Mode.MANUAL and self._manual is not None:
             twist = self._manual.twist
         setpoint = comp.limiter.limit(twist, dt)
-        if mode is Mode.FOLLOWING and self._trajectory is not None:
+        if self._ref is not None:
             self._track_error(est)
-            self._check_arrival(t, setpoint)
         return setpoint, correction
 
     def _take_requests(self, t: float, est: Pose) -> None:
@@ -972,27 +993,87 @@ class Daemon:
         self._reversals += plan.path.reversals
         self._trajectory = traj
         self._follow_start = t
+        self._stops = [ts for ts in traj.stop_times if 0.0 < ts < traj.duration]
+        self._stop_index = 0
+        self._settle_start = None
         sm.to(Mode.FOLLOWING, f"plan of {plan.path.length:.2f} m, {traj.duration:.1f} s", t)
 
-    def _check_arrival(self, t: float, setpoint: WheelSetpoint) -> None:
+    def _follow(self, t: float, est: Pose) -> Twist:
+        """The command of a FOLLOWING cycle: track the reference, settle at its stops.
+
+        When the reference reaches a stop (between pieces, or its end) it is held there and
+        the settler takes over; after a stop between pieces the reference resumes where
+        it stopped (its clock shifted by the time spent settling), after the end the
+        mission is decided (:meth:`_finish`).
+        """
         tr = self._trajectory
         assert tr is not None
-        t_rel = t - self._follow_start
-        if t_rel < tr.duration - _EPS:
-            return
-        still = max(abs(setpoint.left), abs(setpoint.right)) < 1e-3
-        if not still and t_rel < tr.duration + self.settle_timeout:
-            return
-        goal = self.goal if self.goal is not None else Pose(tr.end.x, tr.end.y, tr.end.theta)
+        final = self._stop_index >= len(self._stops)
+        stop = tr.duration if final else self._stops[self._stop_index]
+        if self._settle_start is None:
+            t_rel = t - self._follow_start
+            if t_rel < stop - _EPS:
+                ref = tr.at(t_rel)
+                self._ref = ref
+                return self.components.tracker.command(ref, est)
+            self._settle_start = t
+        ref = tr.at(stop)
+        self._ref = ref
+        last = self._last_cmd
+        wheels = 0.0 if last is None else max(abs(last.left), abs(last.right))
+        step = self.components.settler.step(
+            Pose(ref.x, ref.y, ref.theta), est, elapsed=t - self._settle_start,
+            timeout=self.settle_timeout, wheels=wheels,
+        )
+        if step.status is SettleStatus.SETTLING:
+            return step.twist
+        if final:
+            self._finish(t, step)
+        else:
+            self._follow_start += t - self._settle_start
+            self._settle_start = None
+            self._stop_index += 1
+        return step.twist
+
+    def _finish(self, t: float, step: SettleStep) -> None:
+        """End a mission after its last settle phase: ARRIVED within the goal tolerances.
+
+        The decision uses the estimate (all the robot knows); the summary's final error is
+        the ground truth's when a truth source is given.
+        """
+        tr = self._trajectory
+        assert tr is not None
+        end = tr.end
+        goal = self.goal if self.goal is not None else Pose(end.x, end.y, end.theta)
+        est = self.estimate
+        e = tracking_error(goal, est)
+        dist = math.hypot(e.x, e.y)
+        head = abs(e.theta)
         self._final = self._error_to(goal)
-        why = "reference ended, wheels still" if still else (
-            f"reference ended {self.settle_timeout} s ago")
-        self._sm.to(Mode.ARRIVED, f"{why}; error {self._final[0] * 100:.1f} cm, "
-                    f"{self._final[1]:.1f} deg", t)
         self._trajectory = None
-        self.arrived.set()
-        for cb in self.on_arrived:
-            cb(self)
+        self._settle_start = None
+        self._ref = None  # no reference once the mission is over (telemetry: null)
+        how = ("settled" if step.status is SettleStatus.SETTLED
+               else f"settling stopped at its {self.settle_timeout:g} s cap")
+        est_txt = f"estimated error {dist * 100:.1f} cm, {math.degrees(head):.1f} deg"
+        if dist <= self.goal_tolerance and head <= self.goal_heading_tolerance:
+            self._sm.to(Mode.ARRIVED, f"{how}; {est_txt}", t)
+            self.arrived.set()
+            for cb in self.on_arrived:
+                cb(self)
+            return
+        why: list[str] = []
+        if dist > self.goal_tolerance:
+            # In the goal's frame: the along-heading part is what nudging removes.
+            c, s = math.cos(goal.theta), math.sin(goal.theta)
+            lateral = abs(-s * (est.x - goal.x) + c * (est.y - goal.y))
+            why.append(f"position beyond the {self.goal_tolerance * 100:g} cm tolerance"
+                       + (f" (a lateral offset of {lateral * 100:.1f} cm, which turning on "
+                          "the spot cannot remove)" if lateral > self.goal_tolerance else ""))
+        if head > self.goal_heading_tolerance:
+            why.append(f"heading beyond the "
+                       f"{math.degrees(self.goal_heading_tolerance):g} deg tolerance")
+        self._sm.to(Mode.IDLE, f"goal not reached: {how}; {est_txt}: {'; '.join(why)}", t)
 
     def _error_to(self, goal: Pose) -> tuple[float, float]:
         pose = self.truth() if self.truth is not None else self.estimate

@@ -291,7 +291,11 @@ class _PieceNodes:
 
 
 def _segment_nodes(seg: Segment, ds: float) -> FloatArray:
-    s = sample_positions(seg.length, ds)
+    # At least two intervals: a segment of one interval between two forced stops (a
+    # millimetre-long reversing arc of an end portion) would have speed 0 at both ends
+    # and could never be driven.
+    step = min(ds, 0.5 * seg.length) if seg.length > 0.0 else ds
+    s = sample_positions(seg.length, step)
     if isinstance(seg, SpiralSegment):
         # The curvature peak as a node keeps |kappa| monotone on every interval. A node
         # within rounding of it (an even number of steps) is moved onto it rather than
@@ -531,6 +535,16 @@ class Trajectory:
     def end(self) -> RefPoint:
         """The last reference point (at rest at the path's end)."""
         return self.at(self.duration)
+
+    @functools.cached_property
+    def stop_times(self) -> tuple[float, ...]:
+        """Times [s] of the stops between pieces (cusps and other piece ends), ascending.
+
+        The reference stands still at each; the start and the end are not included.
+        """
+        piece = self.grid.piece
+        starts = np.flatnonzero(piece[1:] != piece[:-1]) + 1
+        return tuple(float(self.grid.t[i]) for i in starts)
 
     def at(self, t: float) -> RefPoint:
         """The reference at time ``t`` [s], clamped to ``[0, duration]``.

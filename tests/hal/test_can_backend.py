@@ -7,6 +7,7 @@ then check states, never how long something took.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import AsyncIterator
 
@@ -17,7 +18,8 @@ from hal import HalInitError, HalOperationError, WheelSetpoint
 from hal.can_backend import CanDrive, CanSonars
 from hal.can_codec import AxisError, AxisState
 from hal.types import SonarMount
-from sim_hal.can_nodes import SimCanDrive, SimCanRobot
+from sim_hal.can_nodes import SimCanDrive, SimCanRobot, SimStepClock
+from sim_hal.clock import VirtualClock
 from tests.hal.sim_room import ROOM_START, pillar_room
 
 pytestmark = pytest.mark.asyncio
@@ -245,3 +247,93 @@ async def test_registry_opens_the_can_backend_by_name(sim: SimCanRobot) -> None:
     async with d, s:
         assert d.health().ok, d.health().reasons()
         assert len((await s.read()).readings) == len(sim.robot.mounts)
+
+
+# ----------------------------------------------------------------------------- virtual time
+# The same nodes and backend on a VirtualClock (poll_receive, no notifier threads): the
+# times below are exact, so these tests assert them.
+
+
+@pytest_asyncio.fixture
+async def vsim() -> AsyncIterator[SimCanRobot]:
+    async with SimCanRobot(world=pillar_room(), start=ROOM_START, seed=5,
+                           clock=VirtualClock()) as s:
+        yield s
+
+
+async def _vhold(d: CanDrive, clock: SimStepClock, sp: WheelSetpoint, duration: float) -> None:
+    for _ in range(round(duration / 0.01)):
+        await d.read()
+        await d.send(sp)
+        await clock.sleep(0.01)
+
+
+async def test_virtual_time_drive_and_sonars_run_on_the_simulation_clock(
+    vsim: SimCanRobot,
+) -> None:
+    async with vsim.drive() as d, vsim.sonars() as s, vsim.stepped() as clock:
+        assert not vsim.runner.running  # only the step clock moves time now
+        t0 = clock.now()
+        x0 = vsim.robot.true_pose.x
+        await _vhold(d, clock, WheelSetpoint(CRUISE, CRUISE), 2.0)
+        assert clock.now() - t0 == pytest.approx(2.0, abs=1e-6)
+        fb = await d.read()
+        # Stamped on the simulation's clock: the encoder frame of the last 10 ms.
+        for w in (fb.left, fb.right):
+            assert clock.now() - 0.0101 <= w.stamp <= clock.now()
+            assert w.velocity == pytest.approx(CRUISE, abs=1e-3)
+        # 2 s at 0.2 m/s less the start-up (about 0.2 m/s over 2 * a_max).
+        assert vsim.robot.true_pose.x - x0 == pytest.approx(2.0 * CRUISE, abs=0.03)
+        scan = await s.read()
+        assert len(scan.readings) == len(vsim.robot.mounts)
+        assert all(clock.now() - 0.5 <= r.stamp <= clock.now() for r in scan.readings)
+        assert d.health().ok and d.counters().corrupted == 0
+    assert vsim.runner.running  # free-running again for the shut-down
+
+
+async def test_virtual_time_silent_node_is_lost_after_three_heartbeats(
+    vsim: SimCanRobot,
+) -> None:
+    async with vsim.drive() as d, vsim.stepped() as clock:
+        await _vhold(d, clock, WheelSetpoint(0.0, 0.0), 0.3)
+        vsim.node("left").silent = True
+        t_cut = clock.now()
+        while d.health().ok:
+            with contextlib.suppress(HalOperationError):
+                await d.send(WheelSetpoint(0.0, 0.0))
+            await clock.sleep(0.01)
+            assert clock.now() - t_cut < 1.0
+        lost = clock.now() - t_cut
+        # The last heartbeat came at most one period before the cut.
+        period = vsim.heartbeat_period
+        assert 2.0 * period - 0.011 <= lost <= 3.0 * period + 0.011, lost
+        assert any("left" in r for r in d.health().reasons())
+
+
+async def test_first_setpoint_long_after_activation_is_not_a_fault(vsim: SimCanRobot) -> None:
+    # The loop starts late: the axes' watchdog (0.25 s) expires between activation and the
+    # first setpoint, and the heartbeat saying so arrives just after that setpoint. The
+    # pause is the application's, not lost frames: the setpoint re-arms, no fault.
+    async with vsim.drive() as d, vsim.stepped() as clock:
+        tripped = int(AxisError.WATCHDOG_TIMER_EXPIRED)
+        while vsim.left.axis_error != tripped:
+            await clock.sleep(0.001)
+            assert clock.now() < 5.0
+        assert d.health().ok  # the host has not heard of it yet
+        await _vhold(d, clock, WheelSetpoint(CRUISE, CRUISE), 1.0)
+        assert d.health().ok, d.health().reasons()
+        assert vsim.left.axis_state is AxisState.CLOSED_LOOP_CONTROL
+        assert vsim.robot.true_speeds()[0] == pytest.approx(CRUISE, abs=1e-3)
+
+
+async def test_stepping_needs_a_started_virtual_simulation() -> None:
+    real = SimCanRobot(world=pillar_room(), start=ROOM_START)
+    with pytest.raises(RuntimeError, match="virtual time"):
+        async with real.stepped():
+            pass
+    virtual = SimCanRobot(world=pillar_room(), start=ROOM_START, clock=VirtualClock())
+    with pytest.raises(RuntimeError, match="started"):
+        async with virtual.stepped():
+            pass
+    await real.stop()
+    await virtual.stop()

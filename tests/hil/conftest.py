@@ -69,7 +69,7 @@ def _queries() -> dict[str, Query]:
             "office", _spot(office, "meeting room", 0.0, -1.75, -90.0),
             _spot(office, "office N5", 0.0, 2.0, 90.0),
         ),
-        # Short: corridor into a room (for the transports that run in real time).
+        # Short: corridor into a room (run on every transport).
         "office_short": Query(
             "office", Pose(30.0, 9.6, 0.0), _spot(office, "office N6", 0.0, 1.0, 90.0)
         ),

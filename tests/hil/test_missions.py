@@ -1,8 +1,9 @@
 """Hardware-in-the-loop missions: the daemon against the simulated robot on every transport.
 
-``sim`` (in process) and ``sim-serial`` (RoboClaw and sonar board behind real ptys) run in
-virtual time; ``sim-can`` (ODrive nodes on a python-can virtual bus) runs in real time, so
-its missions are the short ones. The plans come from ``conftest.py``'s worker processes.
+Every transport runs in virtual time: ``sim`` (in process), ``sim-can`` (ODrive nodes and
+the sonar board on a python-can virtual bus, the CAN backend on the simulation's clock) and
+``sim-serial`` (RoboClaw and sonar board behind real ptys). The plans come from
+``conftest.py``'s planning thread.
 
 A mission passes when the robot, by the simulator's ground truth, ends within 3 cm and
 2 deg of G with no collision, the commanded wheel accelerations never exceed
@@ -87,12 +88,11 @@ async def _run(mission_for: MissionFor, name: str, **kw: Any) -> tuple[
 # ----------------------------------------------------------------------------- missions
 
 
-@pytest.mark.parametrize("hal", ["sim", "sim-serial"])
+@pytest.mark.parametrize("hal", ["sim", "sim-can", "sim-serial"])
 async def test_short_mission_on_every_transport(mission_for: MissionFor, hal: str) -> None:
-    # sim-can runs its mission (in real time) with frame loss, below: the same checks.
     result, records, inputs = await _run(mission_for, "office_short", hal=hal)
     check_mission(result, records, inputs, measured_accel=hal == "sim")
-    assert result.summary["clock"] == ("real" if hal == "sim-can" else "virtual")
+    assert result.summary["clock"] == "virtual"
 
 
 @pytest.mark.parametrize("hal", ["sim-serial", "sim-can"])
@@ -116,8 +116,13 @@ async def test_mission_arrives_with_5_percent_frame_loss(
         drive_options=options,
     )
     check_mission(result, records, inputs)
-    link = result.backends.drive.counters()
-    assert link.dropped > 0 or hal == "sim-can", link  # the loss really happened
+    assert result.summary["clock"] == "virtual"
+    # The loss really happened: unanswered RoboClaw packets, frames the CAN port dropped.
+    if hal == "sim-serial":
+        link = result.backends.drive.counters()
+        assert link.dropped > 0, link
+    else:
+        assert result.backends.handle.port.frames_lost > 0
 
 
 @pytest.mark.parametrize("hal", ["sim", "sim-serial", "sim-can"])
@@ -150,9 +155,8 @@ async def test_feedback_cut_zeroes_the_wheels_and_faults(
     # The cycle that detected it commanded zero, and so did every later one.
     assert fault_records and fault_records[0].t == pytest.approx(last.t)
     assert all(r.v_cmd.left == 0.0 and r.v_cmd.right == 0.0 for r in fault_records)
-    if hal != "sim-can":
-        # Virtual time: within 100 ms of the cut, to the cycle.
-        assert 0.0 < last.t - cut[0] <= 0.1 + 1e-6
+    # Virtual time on every transport: within 100 ms of the cut, to the cycle.
+    assert 0.0 < last.t - cut[0] <= 0.1 + 1e-6
     if hal == "sim":
         assert targets == [(0.0, 0.0)]
 

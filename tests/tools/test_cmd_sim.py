@@ -24,6 +24,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hal.types import WheelSetpoint
 from planner.config import RobotConfig, load_config
 from planner.geometry import Pose
 from planner.maps import map_from_polygons, save_map
@@ -31,7 +32,14 @@ from planner.roadmap import build_smooth_net, save_net
 from planner.world import World
 from tools import cmd_daemon, cmd_sim
 from tools.cmd_daemon import OptionError, hal_options, parse_option
-from tools.mission import PlanCache, SerialStepClock, load_inputs, pose_error, sim_config_for
+from tools.mission import (
+    PlanCache,
+    SerialStepClock,
+    load_inputs,
+    open_sim_backends,
+    pose_error,
+    sim_config_for,
+)
 from yamabico.telemetry import read_jsonl, validate_record
 
 KEYS = ("arrived", "final_error_m", "final_heading_error_deg", "collisions",
@@ -269,6 +277,33 @@ def test_serial_step_clock_steps_the_simulation() -> None:
     asyncio.run(clock.sleep(0.25))
     asyncio.run(clock.sleep(0.0))
     assert clock.now() == pytest.approx(0.25) and sim.settled == 1
+
+
+def test_sim_can_backends_run_in_virtual_time() -> None:
+    world = World.from_polygons([(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)])
+    start = Pose(1.0, 1.5, 0.0)
+
+    async def go() -> tuple[float, float, float, float]:
+        async with open_sim_backends("sim-can", world, start, RobotConfig()) as be:
+            assert not be.realtime
+            t0 = be.clock.now()
+            for _ in range(100):
+                await be.drive.read()
+                await be.drive.send(WheelSetpoint(0.2, 0.2))
+                await be.clock.sleep(0.01)
+            fb = await be.drive.read()
+            # Only the daemon's clock moves time: nothing passes between its sleeps.
+            before = be.clock.now()
+            await asyncio.sleep(0.05)
+            return be.clock.now() - t0, fb.left.stamp - t0, be.clock.now() - before, \
+                be.truth().x - start.x
+
+    elapsed, stamp, idle, moved = asyncio.run(go())
+    assert elapsed == pytest.approx(1.0, abs=1e-6)
+    assert 0.98 <= stamp <= 1.0 + 1e-9  # the encoder frames carry the simulation's time
+    assert idle == 0.0
+    # 1 s at 0.2 m/s, less the start-up at the motors' 2 m/s^2 and the first cycle.
+    assert moved == pytest.approx(0.2 - 0.2**2 / (2 * 2.0) - 0.2 * 0.01, abs=0.005), moved
 
 
 def _inputs_stub() -> object:

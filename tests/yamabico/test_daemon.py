@@ -13,6 +13,7 @@ import math
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -31,15 +32,15 @@ from hal.types import (
     yamabico11_sonars,
 )
 from planner.config import RobotConfig, parse_config
-from planner.geometry import Pose
-from planner.path import LineSpec, PieceSpec
+from planner.geometry import Pose, wrap_angle
+from planner.path import ArcSpec, LineSpec, PieceSpec
 from planner.path import Path as PlanPath
 from planner.plan_json import Plan
 from planner.world import World
 from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
-from yamabico.core import ConfigConflict, Twist
+from yamabico.core import ConfigConflict, KanayamaTracker, RefPoint, Twist
 from yamabico.daemon import (
     Clock,
     Components,
@@ -50,7 +51,13 @@ from yamabico.daemon import (
 )
 from yamabico.estimation import arc_step
 from yamabico.states import Mode, TransitionError
-from yamabico.telemetry import JsonlTelemetry, MemoryTelemetry, read_jsonl, validate_record
+from yamabico.telemetry import (
+    JsonlTelemetry,
+    MemoryTelemetry,
+    TelemetryRecord,
+    read_jsonl,
+    validate_record,
+)
 
 pytestmark = pytest.mark.asyncio
 
@@ -334,6 +341,120 @@ async def test_no_path_and_planner_errors_return_to_idle() -> None:
     d.request_goal(Pose(1.0, 0.0, 0.0))
     await d.run(lambda: len(d.transitions) >= 2 or d.cycles > 500)
     assert d.state is Mode.IDLE and "net file corrupt" in d.state_reason
+
+
+class LeakyTracker:
+    """Kanayama's law plus a turn-rate bias: it leaves a heading error where it stops."""
+
+    def __init__(self, bias: float) -> None:
+        self.inner = KanayamaTracker(CONFIG.control.k_x, CONFIG.control.k_y,
+                                     CONFIG.control.k_theta)
+        self.bias = bias
+
+    def command(self, ref: RefPoint, est: Pose) -> Twist:
+        cmd = self.inner.command(ref, est)
+        return Twist(cmd.v, cmd.omega + self.bias)
+
+
+def fixed_planner(*pieces: PieceSpec) -> Callable[[Pose, Pose], Plan]:
+    """A planner that returns the same pieces from any start."""
+
+    def plan(start: Pose, goal: Pose) -> Plan:
+        path = PlanPath.from_segments(start, *pieces)
+        return Plan.ok(start, path.end, start, path.end, path, path.length, CONFIG.limits())
+
+    return plan
+
+
+def held_runs(records: list[TelemetryRecord]) -> list[list[dict[str, Any]]]:
+    """Runs of consecutive following records whose reference does not change."""
+    runs: list[list[dict[str, Any]]] = []
+    prev = None
+    for r in records:
+        obj = r.to_json()
+        if obj["mode"] != "following":
+            prev = None
+            continue
+        if prev is not None and obj["ref"] == prev["ref"]:
+            runs[-1].append(obj)
+        else:
+            runs.append([obj])
+        prev = obj
+    return [run for run in runs if len(run) > 1]
+
+
+async def test_heading_left_at_the_goal_is_settled_on_the_spot() -> None:
+    tel = MemoryTelemetry()
+    d, drive, _clock, _ = await make(telemetry=tel)
+    d.components.tracker = LeakyTracker(0.3)
+    goal = Pose(1.0, 0.0, 0.0)
+    d.request_goal(goal)
+    await d.run(lambda: d.arrived.is_set() or d.cycles > 3000)
+    assert d.state is Mode.ARRIVED, d.transitions
+    assert d.transitions[-1].reason.startswith("settled")
+    runs = held_runs(tel.records)
+    assert len(runs) == 1  # the reference held once: at its end
+    held = runs[0]
+    # When the reference stopped, the tracker had left the heading off by over 2 deg...
+    assert abs(math.degrees(held[0]["est"][2])) > 2.0
+    # ...which the robot then turned away while the reference stood still. (The leak
+    # also left a lateral offset of about 1.6 cm, which is within the goal tolerance.)
+    s = d.summary()
+    assert s["arrived"] and s["final_error_m"] < d.goal_tolerance
+    assert s["final_heading_error_deg"] <= math.degrees(d.components.settler.heading_tol)
+    assert abs(wrap_angle(drive.pose.theta - goal.theta)) <= d.components.settler.heading_tol
+    assert s["max_wheel_accel"] <= CONFIG.limits_section.a_wheel_max + 1e-6
+    assert drive.sends[-1][1] == ZERO
+
+
+async def test_a_stop_between_pieces_is_settled_before_the_next_piece() -> None:
+    tel = MemoryTelemetry()
+    pieces = (PieceSpec(1, (LineSpec(0.6),), smooth=True),
+              PieceSpec(-1, (ArcSpec(0.3, -1.5),)))
+    d, _drive, _clock, _ = await make(planner=fixed_planner(*pieces), telemetry=tel)
+    d.components.tracker = LeakyTracker(0.3)
+    d.request_goal(PlanPath.from_segments(ORIGIN, *pieces).end)
+    await d.run(lambda: d.arrived.is_set() or d.cycles > 5000)
+    assert d.state is Mode.ARRIVED, d.transitions
+    runs = held_runs(tel.records)
+    assert len(runs) == 2  # at the cusp, then at the end
+    cusp = runs[0]
+    assert cusp[0]["ref"][0] == pytest.approx(0.6, abs=1e-9)
+    heading = [r["est"][2] for r in cusp]
+    assert abs(heading[0]) > math.radians(1.0)
+    assert abs(heading[-1]) <= d.components.settler.heading_tol + 1e-9
+    # The reference resumed where it stopped: the backward piece was driven in full.
+    after = [r for r in tel.records if r.mode == "following" and r.t > cusp[-1]["t"]]
+    assert after and min(r.v_cmd.left + r.v_cmd.right for r in after) < -0.05
+    plan = d.plan
+    assert plan is not None and plan.path is not None
+    assert d.summary()["final_error_m"] < d.goal_tolerance
+
+
+async def test_an_offset_settling_cannot_remove_is_reported_not_arrived() -> None:
+    # The line planner stops on the start's heading line, 5 cm to the right of this goal.
+    d, _drive, _clock, _ = await make()
+    d.request_goal(Pose(1.0, 0.05, 0.0))
+    await d.run(lambda: (d.state is Mode.IDLE and len(d.transitions) > 2)
+                or d.arrived.is_set() or d.cycles > 3000)
+    assert d.state is Mode.IDLE and not d.arrived.is_set()
+    last = d.transitions[-1]
+    assert last.source is Mode.FOLLOWING
+    assert "goal not reached" in last.reason and "lateral offset of 5.0 cm" in last.reason
+    s = d.summary()
+    assert s["arrived"] is False and s["final_error_m"] == pytest.approx(0.05, abs=2e-3)
+
+
+async def test_a_heading_not_reached_by_the_cap_is_reported_not_arrived() -> None:
+    d, _drive, _clock, _ = await make(settle_timeout=0.05)
+    d.components.tracker = LeakyTracker(0.6)
+    d.request_goal(Pose(1.0, 0.0, 0.0))
+    await d.run(lambda: (d.state is Mode.IDLE and len(d.transitions) > 2)
+                or d.arrived.is_set() or d.cycles > 3000)
+    assert d.state is Mode.IDLE, d.transitions
+    reason = d.transitions[-1].reason
+    assert "0.05 s cap" in reason and "heading beyond the 2 deg tolerance" in reason
+    assert d.summary()["final_heading_error_deg"] > 2.0
 
 
 async def test_planning_runs_off_the_loop() -> None:
@@ -653,7 +774,7 @@ async def test_monotonic_sleep_never_ends_early(finish: float) -> None:
 
 
 @pytest.mark.parametrize("finish", [-0.001, 0.1, float("nan")])
-def test_monotonic_clock_rejects_bad_finish(finish: float) -> None:
+async def test_monotonic_clock_rejects_bad_finish(finish: float) -> None:
     with pytest.raises(ValueError, match="finish"):
         MonotonicClock(finish=finish)
 

@@ -1,0 +1,69 @@
+"""Missions between random poses in a small room: the arrival tolerances hold everywhere.
+
+In a small room the planner's end portions are short and sharp, and a short last piece
+used to leave the robot up to 11 deg off G's heading (Kanayama's law cannot steer once
+the reference stands still); the daemon now settles on the spot at every stop. Each
+example plans a query for real (a fraction of a second in a room this size) and runs the
+daemon against the in-process simulator in virtual time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import warnings
+from functools import cache
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.config import parse_config
+from planner.geometry import Pose
+from planner.maps import map_from_polygons
+from planner.roadmap import build_smooth_net
+from planner.world import World
+from tests.hil.conftest import CONFIG_DOC
+from tools.mission import MissionInputs, run_mission
+
+#: The room [m] and the margin of the poses from its walls [m].
+ROOM = (5.0, 3.5)
+MARGIN = 0.8
+#: Arrival tolerances of the issue [m], [deg].
+POS_TOL = 0.03
+HEAD_TOL = 2.0
+
+
+@cache
+def room_inputs() -> MissionInputs:
+    config = parse_config(CONFIG_DOC, "tests/hil (delta_r 3 cm)")
+    w, h = ROOM
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        data = map_from_polygons([(0, 0), (w, 0), (w, h), (0, h)], [], name="small room")
+    world = World(data)
+    return MissionInputs(data, world, config, build_smooth_net(world, config))
+
+
+def poses() -> st.SearchStrategy[Pose]:
+    w, h = ROOM
+    return st.builds(
+        Pose,
+        st.floats(MARGIN, w - MARGIN),
+        st.floats(MARGIN, h - MARGIN),
+        st.floats(-math.pi, math.pi),
+    )
+
+
+@settings(max_examples=8, deadline=None)
+@given(start=poses(), goal=poses())
+def test_missions_in_a_small_room_arrive_within_tolerance(start: Pose, goal: Pose) -> None:
+    inputs = room_inputs()
+    result = asyncio.run(run_mission(inputs, start, goal, hal="sim"))
+    s = result.summary
+    assert result.plan is not None and result.plan.status == "ok", s
+    assert s["arrived"], (s, result.daemon.transitions[-2:])
+    assert s["final_error_m"] <= POS_TOL, s
+    assert s["final_heading_error_deg"] <= HEAD_TOL, s
+    assert s["collisions"] == 0, result.backends.robot.collisions[:3]
+    assert s["max_wheel_accel"] <= inputs.config.limits_section.a_wheel_max * (1 + 1e-9), s
+    assert s["clock"] == "virtual"
