@@ -42,6 +42,9 @@ Every key has a default for a Yamabico-11-like robot, so a file may give only so
     k_x = 10.0            # Kanayama tracking gains: [1/s]
     k_y = 64.0            # [1/m^2]
     k_theta = 16.0        # [1/m]
+    settle_timeout = 3.0  # cap on each turn-on-the-spot settle phase at a stop [s]
+    goal_tolerance = 0.03             # arrival: distance of the estimate from G [m]
+    goal_heading_tolerance_deg = 2.0  # arrival: heading error at G [deg]
 
 Limits from physics (VIII.B)
 ----------------------------
@@ -226,15 +229,21 @@ class CostSection:
 
 @dataclass(frozen=True)
 class ControlSection:
-    """``[control]``: the onboard loop's rate [1/s] and tracking gains.
+    """``[control]``: the onboard loop's rate [1/s], tracking gains and arrival.
 
     Gains of Kanayama's tracking law: ``k_x`` [1/s], ``k_y`` [1/m^2], ``k_theta`` [1/m].
+    At every stop the robot settles on the spot for at most ``settle_timeout`` [s]; a
+    mission has arrived when the estimate is within ``goal_tolerance`` [m] and
+    ``goal_heading_tolerance_deg`` [deg] of G.
     """
 
     rate_hz: float = 100.0
     k_x: float = 10.0
     k_y: float = 64.0
     k_theta: float = 16.0
+    settle_timeout: float = 3.0
+    goal_tolerance: float = 0.03
+    goal_heading_tolerance_deg: float = 2.0
 
 
 _SECTIONS: Mapping[str, type[Any]] = MappingProxyType({
@@ -256,6 +265,8 @@ _POSITIVE = frozenset({
     ("sonar", "w_min"), ("sonar", "w_max"), ("sonar", "w0"),
     ("cost", "c1"), ("cost", "c2"),
     ("control", "rate_hz"), ("control", "k_x"), ("control", "k_y"), ("control", "k_theta"),
+    ("control", "settle_timeout"), ("control", "goal_tolerance"),
+    ("control", "goal_heading_tolerance_deg"),
 })
 
 

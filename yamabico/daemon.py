@@ -398,10 +398,12 @@ class Daemon:
         the goal) the robot turns on the spot and nudges along its heading onto the stop's
         pose (:class:`~yamabico.tracking.SettleController`) until within its tolerances
         with the wheels still, or for at most this long.
+        Default: ``[control] settle_timeout``.
     goal_tolerance, goal_heading_tolerance
         After the last settle phase the mission is ARRIVED only when the estimate is
         within this distance [m] and heading error [rad] of the goal; otherwise the daemon
         goes to IDLE and the reason says what was reached and why it is not enough.
+        Default: ``[control] goal_tolerance`` and ``goal_heading_tolerance_deg``.
     components
         The pure-core pieces (tests inject fakes); :meth:`Components.default` when ``None``.
     initial_covariance
@@ -425,16 +427,23 @@ class Daemon:
         rate_hz: float | None = None,
         feedback_timeout: float = 0.1,
         manual_timeout: float = 0.5,
-        settle_timeout: float = 3.0,
-        goal_tolerance: float = 0.03,
-        goal_heading_tolerance: float = math.radians(2.0),
+        settle_timeout: float | None = None,
+        goal_tolerance: float | None = None,
+        goal_heading_tolerance: float | None = None,
         components: Components | None = None,
         initial_covariance: Any = None,
     ) -> None:
         problems = check_limits(config)
         if problems:
             raise ConfigConflict(problems, config.source)
-        rate = config.control.rate_hz if rate_hz is None else float(rate_hz)
+        ctl = config.control
+        rate = ctl.rate_hz if rate_hz is None else float(rate_hz)
+        if settle_timeout is None:
+            settle_timeout = ctl.settle_timeout
+        if goal_tolerance is None:
+            goal_tolerance = ctl.goal_tolerance
+        if goal_heading_tolerance is None:
+            goal_heading_tolerance = math.radians(ctl.goal_heading_tolerance_deg)
         for name, value in (("rate_hz", rate), ("feedback_timeout", feedback_timeout),
                             ("manual_timeout", manual_timeout),
                             ("settle_timeout", settle_timeout),
@@ -598,6 +607,9 @@ class Daemon:
         if not (math.isfinite(twist.v) and math.isfinite(twist.omega)):
             raise ValueError(f"manual twist must be finite, got {twist!r}")
         self._manual = _ManualCommand(twist, self.clock.now())
+        # The last request wins: a goal asked for earlier in this cycle is dropped, or the
+        # next cycle would take it after this command (goals are taken after manual).
+        self._goal_request = None
 
     def estop(self, reason: str = "emergency stop requested") -> None:
         """Emergency stop now: ESTOP (latched until :meth:`reset`) and ``drive.estop()``.

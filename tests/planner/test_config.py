@@ -102,6 +102,8 @@ def test_physics_derives_missing_bounds_and_the_tighter_wins() -> None:
         ({"planner": {"max_maneuvers": -1}}, "max_maneuvers", "whole number"),
         ({"cost": {"c1": 3.0}}, "c2", "[cost] c2 = 2.0 must be at least [cost] c1 = 3.0"),
         ({"control": {"rate_hz": 0.0}}, "rate_hz", "[control] rate_hz = 0.0 must be > 0"),
+        ({"control": {"goal_tolerance": 0.0}}, "goal_tolerance",
+         "[control] goal_tolerance = 0.0 must be > 0"),
         ({"robot": {"radius": 0.3}}, "radius", "unknown key [robot] radius"),
         ({"control": {"k_z": 1.0}}, "k_z", "unknown key [control] k_z"),
     ],

@@ -514,6 +514,17 @@ async def test_manual_commands_time_out_to_idle() -> None:
     assert drive.pose.x > 0.1
 
 
+async def test_a_manual_command_after_a_goal_request_in_one_cycle_wins() -> None:
+    # STOP (a zero manual command) sent right after a GOTO, before the next cycle took
+    # the goal: the robot must stay put, not start planning.
+    d, drive, clock, _ = await make(manual_timeout=0.3)
+    d.request_goal(Pose(2.0, 0.0, 0.0))
+    d.manual(Twist(0.0, 0.0))
+    await d.run(cap(d, 60))
+    assert Mode.PLANNING not in {tr.target for tr in d.transitions}
+    assert d.state is Mode.IDLE and drive.pose.x == pytest.approx(0.0, abs=1e-9)
+
+
 async def test_planner_object_and_resuming_a_stopped_run() -> None:
     class QueryPlanner:
         def __init__(self) -> None:
@@ -760,6 +771,19 @@ async def test_runs_on_the_monotonic_clock() -> None:
     st = d.stats()
     assert st.cycles == 5 and st.period_p50 > 0.0 and d.state is Mode.IDLE
     assert all(sp == ZERO for _, sp, _ in drive.sends)
+
+
+def test_arrival_tolerances_come_from_the_config() -> None:
+    cfg = parse_config({"control": {"settle_timeout": 1.5, "goal_tolerance": 0.05,
+                                    "goal_heading_tolerance_deg": 3.0}})
+    clock = MonotonicClock()
+    d = Daemon(cfg, None, line_planner(), FakeDrive(clock), None, clock, start=ORIGIN)
+    assert (d.settle_timeout, d.goal_tolerance) == (1.5, 0.05)
+    assert d.goal_heading_tolerance == pytest.approx(math.radians(3.0))
+    # An argument still overrides the file.
+    d2 = Daemon(cfg, None, line_planner(), FakeDrive(clock), None, clock, start=ORIGIN,
+                goal_tolerance=0.02)
+    assert d2.goal_tolerance == 0.02
 
 
 @pytest.mark.parametrize("finish", [0.0, 0.0015, 0.02])
