@@ -821,6 +821,9 @@ def sonar_coverage(
         if not pieces:
             continue
         sp = np.concatenate([p[0] for p in pieces])
+        if sp.size == 0:
+            # Every facing wall of this orientation is nearer than w_min or beyond w_max.
+            continue
         lo = np.concatenate([p[1] for p in pieces])
         hi = np.concatenate([p[2] for p in pieces])
         # From coordinates along u to distances from each spine's a end.

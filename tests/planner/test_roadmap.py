@@ -359,6 +359,15 @@ def test_sonar_coverage_follows_the_nearest_parallel_face() -> None:
     assert cov[3].shape == (0, 2)
 
 
+def test_sonar_coverage_of_a_spine_too_close_to_every_wall_is_empty() -> None:
+    # The floor 0.3 m away is nearer than w_min and the ceiling is beyond w_max: nothing
+    # is covered (this used to raise IndexError when no face of an orientation was left).
+    world = World.from_polygons([[0, 0], [10, 0], [10, 5], [0, 5]])
+    spine = Spine(0, Point(1.0, 0.3), Point(9.0, 0.3), SpineKind.WALL)
+    (cov,) = sonar_coverage(world, [spine], 0.4, 1.6)
+    assert cov.shape == (0, 2)
+
+
 def test_sonar_coverage_sees_only_the_nearest_face() -> None:
     # a thin shelf in a room: spines above, below and between it and the floor
     world = World.from_polygons(
