@@ -97,10 +97,30 @@ configuration (:class:`_LocalWalls`, shared through :class:`Maneuvers`) and pre-
 bounding boxes. A try whose line is blocked fails :func:`_build` whatever else holds, so
 it is dropped without building anything; the remaining tries run :func:`_build`, whose
 point, line and BR2 tests also use the local walls wherever these cover the question
-(else the world). The answers are exact, so the candidates and the reasons are those of
-the plain search (``_merge_candidates(..., fast=False)``, which the tests compare with);
-only the failure counts in a reason's detail may move from "final spiral" to "tangent
-line" (a blocked line is counted first). Every returned candidate is still validated.
+(else the world). The same screen then rejects, for the tries whose line passed, those
+whose final spiral has a point closer than ``r0`` to a wall (the spiral's end and middle,
+points of the final circle's arc that bounds its BR2): a necessary-condition reject, the
+exact BR2 test is still run on every try it lets through. Within :func:`_build` the
+first descent only asks whether a merge exists (tangent line, final spiral); the
+departure of step 6.5 and the segments are assembled once, for the alpha it stops at.
+
+Step 10 keeps one candidate per directed spine (End Portions): the first in the
+selection order that validates. The fast search does not build candidates that cannot
+come first: per level, every (arc, final side) pair gets a lower bound of its candidate's
+selection key before anything is built (:func:`_key_bounds`: a departure that cannot
+vanish over the pair's alpha range adds an arc, and a backward arc for a backward arc;
+the length is at least the prefix plus the straight distance to the reachable part of
+the spine plus the final spiral's excess over its chord at ``beta``, or plus ``r
+delta_min`` and the final spiral's length at ``beta``; ``-alpha`` is at least minus the
+first try). Pairs are built in the order of their bounds and a built candidate is
+validated as soon as no unbuilt pair can precede it (:func:`_first_valid`), which picks
+the candidate that sorting all of them would (ties broken by pair order, as the stable
+sort does).
+
+The answers are exact, so the candidates and the reasons are those of the plain search
+(``_merge_candidates(..., fast=False)``, which the tests compare with); only the failure
+counts in a reason's detail may move from "final spiral" to "tangent line" (a blocked
+line is counted first). Every returned candidate is still validated.
 
 S0: where the smooth part starts (steps 6.3 to 6.5)
 ----------------------------------------------------
@@ -167,6 +187,8 @@ import enum
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -176,19 +198,23 @@ from planner.geometry import (
     FloatArray,
     Point,
     Pose,
+    angle_in_sweep,
     point_segment_distance,
-    segment_segment_distance,
+    segment_pairs_closer_than,
+    segments_closer_than,
     wrap_angle,
 )
 from planner.limits import Limits
 from planner.path import ArcSegment, Line, Path, Piece, Segment, SpiralSegment
 from planner.regions import BoundingRegion, br2
 from planner.spinenet import Spine, directed_heading, directed_pose
-from planner.spiral import ALPHA_MAX, CubicSpiral, beta, r_min_circle
+from planner.spiral import ALPHA_MAX, CubicSpiral, D, H, beta, r_min_circle
 from planner.validate import validate
 from planner.world import World
 
 TWO_PI = 2.0 * math.pi
+
+_T = TypeVar("_T")
 
 #: Range of the tangent line counted into the default search radius [m].
 VISIBILITY_RANGE = 8.0
@@ -213,6 +239,12 @@ _MIN_LENGTH = 1e-9
 
 #: Resolution of the largest alpha that passes the exact checks [rad].
 _PASS_TOL = 1e-4
+
+#: Boxes per block of :meth:`_LocalWalls.box_pairs`.
+_BOX_BLOCK = 32
+
+#: Rows of pairs per block of the vectorised feasibility grid (:func:`_first_orders`).
+_GRID_BLOCK = 64
 
 #: Most exact checks spent descending one solution range (before the bisection).
 _MAX_TRIES = 12
@@ -488,6 +520,14 @@ class ManeuverArc:
     full: bool
     prefix: tuple[Piece, ...]
     level: int
+    _centre: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        th = self.start.theta
+        centre = np.array([self.start.x - self.mode * self.radius * math.sin(th),
+                           self.start.y + self.mode * self.radius * math.cos(th)])
+        centre.setflags(write=False)
+        object.__setattr__(self, "_centre", centre)
 
     @property
     def kappa(self) -> float:
@@ -496,14 +536,8 @@ class ManeuverArc:
 
     @property
     def centre(self) -> FloatArray:
-        """Centre of the circle [m]."""
-        th = self.start.theta
-        return np.array(
-            [
-                self.start.x - self.mode * self.radius * math.sin(th),
-                self.start.y + self.mode * self.radius * math.cos(th),
-            ]
-        )
+        """Centre of the circle [m] (read-only)."""
+        return self._centre
 
     def segment(self, sweep: float) -> ArcSegment:
         """The arc segment sweeping ``sweep`` [rad] from ``start``."""
@@ -616,24 +650,75 @@ class _LocalWalls:
         off = np.asarray(x, dtype=float).reshape(-1, 2) - self.p
         return bool(float(np.max(np.hypot(off[:, 0], off[:, 1]))) + rho <= self.cover)
 
-    def distances(self, x: FloatArray) -> FloatArray:
-        """``(M, N)`` distances from the points ``x`` ``(M, 2)`` to the set's walls [m]."""
-        ap = x[:, None, :] - self.a[None, :, :]
-        t = np.clip(np.einsum("mnk,nk->mn", ap, self.d) / self.dd, 0.0, 1.0)
-        rel = ap - t[..., None] * self.d[None, :, :]
+    def near_box(self, x: FloatArray, rho: float) -> NDArray[np.intp]:
+        """Positions of the walls whose bounding box comes within ``rho`` [m] of the box of
+        the points ``x`` ``(M, 2)``: a superset of the walls within ``rho`` of a point."""
+        lo = np.min(x, axis=0) - rho
+        hi = np.max(x, axis=0) + rho
+        wl, wh = self.lo, self.hi
+        return np.flatnonzero((wl[:, 0] <= hi[0]) & (wh[:, 0] >= lo[0])
+                              & (wl[:, 1] <= hi[1]) & (wh[:, 1] >= lo[1]))
+
+    def distances(self, x: FloatArray, rows: NDArray[np.intp] | None = None) -> FloatArray:
+        """``(M, N)`` distances from the points ``x`` ``(M, 2)`` to the set's walls [m]
+        (to the walls at positions ``rows`` when given)."""
+        a, d, dd = (self.a, self.d, self.dd) if rows is None else (
+            self.a[rows], self.d[rows], self.dd[rows])
+        ap = x[:, None, :] - a[None, :, :]
+        t = np.clip(np.einsum("mnk,nk->mn", ap, d) / dd, 0.0, 1.0)
+        rel = ap - t[..., None] * d[None, :, :]
         return np.asarray(np.hypot(rel[..., 0], rel[..., 1]))
+
+    def box_pairs(self, lo: FloatArray, hi: FloatArray
+                  ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Every (box, wall) pair whose boxes meet: boxes ``lo``-``hi`` ``(B, 2)``, walls by
+        position, in box order. Boxes go in blocks of :data:`_BOX_BLOCK`; a block first
+        keeps the walls meeting its union box, so that a block of nearby boxes tests a
+        few walls only."""
+        box_i: list[NDArray[np.intp]] = []
+        wall_i: list[NDArray[np.intp]] = []
+        for k in range(0, lo.shape[0], _BOX_BLOCK):
+            blo, bhi = lo[k:k + _BOX_BLOCK], hi[k:k + _BOX_BLOCK]
+            u_lo, u_hi = blo.min(axis=0), bhi.max(axis=0)
+            cand = np.flatnonzero((self.lo[:, 0] <= u_hi[0]) & (self.hi[:, 0] >= u_lo[0])
+                                  & (self.lo[:, 1] <= u_hi[1]) & (self.hi[:, 1] >= u_lo[1]))
+            if cand.size == 0:
+                continue
+            wl, wh = self.lo[cand], self.hi[cand]
+            near = ((wl[None, :, 0] <= bhi[:, None, 0]) & (wh[None, :, 0] >= blo[:, None, 0])
+                    & (wl[None, :, 1] <= bhi[:, None, 1]) & (wh[None, :, 1] >= blo[:, None, 1]))
+            bi, wi = np.nonzero(near)
+            box_i.append(bi + k)
+            wall_i.append(cand[wi])
+        if not box_i:
+            empty = np.zeros(0, dtype=np.intp)
+            return empty, empty
+        return np.concatenate(box_i), np.concatenate(wall_i)
+
+    def distances_paired(self, x: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """``(P, K)`` distances from the points ``x[k]`` ``(P, K, 2)`` to the wall at position
+        ``rows[k]`` ``(P,)`` [m]."""
+        a, d, dd = self.a[rows], self.d[rows], self.dd[rows]
+        ap = x - a[:, None, :]
+        t = np.clip((ap[..., 0] * d[:, None, 0] + ap[..., 1] * d[:, None, 1]) / dd[:, None],
+                    0.0, 1.0)
+        return np.asarray(np.hypot(ap[..., 0] - t * d[:, None, 0],
+                                   ap[..., 1] - t * d[:, None, 1]))
 
     def any_closer(self, x: FloatArray, rho: float) -> bool:
         """Whether some wall is closer than ``rho`` [m] to some point of ``x`` ``(M, 2)``."""
-        if self.a.shape[0] == 0:
+        rows = self.near_box(x, rho)
+        if rows.size == 0:
             return False
-        return bool(np.any(self.distances(x) < rho))
+        return bool(np.any(self.distances(x, rows) < rho))
 
     def within(self, x: FloatArray, rho: float) -> NDArray[np.intp]:
         """Positions (in the set) of the walls within ``rho`` [m] of the point ``x``."""
-        if self.a.shape[0] == 0:
-            return np.zeros(0, dtype=np.intp)
-        return np.flatnonzero(self.distances(x.reshape(1, 2))[0] <= rho)
+        pt = x.reshape(1, 2)
+        rows = self.near_box(pt, rho)
+        if rows.size == 0:
+            return rows
+        return np.asarray(rows[self.distances(pt, rows)[0] <= rho])
 
 
 class Maneuvers:
@@ -781,6 +866,7 @@ class _Context:
     limits: Limits
     beta: float
     local: _LocalWalls | None
+    fast: bool = False
     failures: dict[str, int] = field(default_factory=dict)
 
     def covered(self, x: FloatArray, rho: float) -> _LocalWalls | None:
@@ -796,8 +882,12 @@ class _Context:
             return local.any_closer(x, rho)
         return bool(np.any(self.world.distance(x) < rho))
 
-    def segment_clear(self, a: FloatArray, b: FloatArray) -> bool:
-        """:meth:`World.segment_is_clear` with ``r0``, the clearance from the local walls."""
+    def segment_clear(self, a: FloatArray, b: FloatArray, a_free: bool = False) -> bool:
+        """:meth:`World.segment_is_clear` with ``r0``, the clearance from the local walls.
+
+        ``a_free``: ``a`` is known to lie in free space (on a clear maneuvering arc), so a
+        segment that keeps ``r0`` from every wall crosses none and ``b`` is free too.
+        """
         r0 = self.limits.r0
         mid = 0.5 * (a + b)
         half = 0.5 * math.hypot(*(b - a))
@@ -805,14 +895,35 @@ class _Context:
         if local is None:
             return self.world.segment_is_clear(a, b, r0)
         sub = local.within(mid, half + r0)
-        if sub.size and bool(np.any(segment_segment_distance(
-                a, b, local.a[sub], local.b[sub]) < r0)):
+        if sub.size and segments_closer_than(a[None, :], b[None, :], local.a[sub],
+                                             local.b[sub], r0):
             return False
+        if a_free:
+            return True
         # Both ends keep r0 from every wall; whether they lie on the free side decides.
         return bool(np.all(self.world.contains(np.stack([a, b]))))
 
     def fail(self, what: str) -> None:
         self.failures[what] = self.failures.get(what, 0) + 1
+
+
+#: Points of a bounding region's arc tested before the exact region test (a cheap reject).
+_ARC_SAMPLES = 8
+
+
+def _region_box(region: BoundingRegion) -> tuple[FloatArray, FloatArray]:
+    """Corners of the axis-aligned box of ``region`` [m]: its vertices, the arc's end
+    points and the arc's points at the polar angles 0, 90, 180 and 270 deg it sweeps."""
+    v = region.vertices
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    arc = region.arc
+    if arc is None:
+        return lo, hi
+    axes = np.array([0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi])
+    pts = arc.point_at(axes[angle_in_sweep(axes, arc.start, arc.sweep)])
+    if pts.shape[0]:
+        lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+    return lo, hi
 
 
 def _region_clear(ctx: _Context, region: BoundingRegion) -> bool:
@@ -824,19 +935,44 @@ def _region_clear(ctx: _Context, region: BoundingRegion) -> bool:
     if region.arc is not None:
         arc = region.arc
         reach = max(reach, math.hypot(arc.cx - centre[0], arc.cy - centre[1]) + arc.radius)
-    # Cheap exact answers first: a vertex closer than r0 to a wall rejects the region, a
-    # disc holding the region and keeping r0 from every wall accepts it.
-    if ctx.closer_than(v, r0):
-        return False
     c2 = centre[None, :]
-    if not ctx.closer_than(c2, reach + r0) and bool(world.contains(c2)[0]):
-        return True
     local = ctx.covered(centre, reach + r0)
     if local is not None:
-        sub = local.within(centre, reach + r0)
+        # One distance table for the cheap answers: boundary points of the region (its
+        # vertices, points of its arc) closer than r0 to a wall reject it, a disc holding
+        # the region and keeping r0 from every wall accepts it. Only walls whose box
+        # meets the disc's box can matter to either.
+        rows = local.near_box(c2, reach + r0)
+        if rows.size == 0:
+            return True
+        pts = [v]
+        if region.arc is not None:
+            arc = region.arc
+            frac = np.arange(1, _ARC_SAMPLES + 1) / (_ARC_SAMPLES + 1)
+            pts.append(arc.point_at(arc.start + frac * arc.sweep))
+        pts.append(c2)
+        dist = local.distances(np.vstack(pts), rows)
+        if bool(np.any(dist[:-1] < r0)):
+            return False
+        dc = dist[-1]
+        sub = rows[dc <= reach + r0]
+        if sub.size == 0:
+            # No wall within the disc: clear whichever side the centre is on (both
+            # answers of the plain test).
+            return True
+        if not bool(np.any(dc < reach + r0)) and bool(world.contains(c2)[0]):
+            return True
+        # Walls whose box stays more than r0 from the region's box are farther than r0.
+        lo, hi = _region_box(region)
+        sub = sub[np.all((local.lo[sub] <= hi + r0) & (local.hi[sub] >= lo - r0), axis=1)]
         if sub.size == 0:
             return True
         return region.is_clear(local.a[sub], local.b[sub], r0)
+    # Without local walls: the same cheap answers from the world, then the exact test.
+    if ctx.closer_than(v, r0):
+        return False
+    if not ctx.closer_than(c2, reach + r0) and bool(world.contains(c2)[0]):
+        return True
     idx = world.walls_near(centre, reach + r0)
     if idx.size == 0:
         return True
@@ -848,19 +984,56 @@ def _build(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float
            psi: float, q: FloatArray, lam: float, t: float, delta: float,
            spine: Spine, forward: bool, mode: str) -> MergeCandidate | None:
     """The merge at deflection ``alpha`` if every piece passes its exact check."""
-    r = arc.radius
-    r0 = ctx.limits.r0
-    final = CubicSpiral.from_radius(r, sigma * alpha)
-    q2 = q + lam * np.array([math.cos(psi), math.sin(psi)])
-    if ctx.closer_than(np.stack([q, q2]), r0):
-        ctx.fail("tangent line")
+    if not _passes(ctx, arc, sigma, alpha, psi, q, lam):
         return None
+    return _assemble(ctx, arc, fr, sigma, alpha, psi, q, lam, t, delta, spine, forward, mode)
+
+
+def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: float,
+            q: FloatArray, lam: float, line_clear: bool = False) -> bool:
+    """:func:`_build`'s checks (tangent line, final spiral), failures counted: whether the
+    merge at ``alpha`` exists. The departure turn only decides how it starts.
+
+    ``line_clear``: the tangent line's checks are known to pass (the screen of
+    :func:`_screen_pairs` made them for this try), only the final spiral is checked.
+    """
+    r0 = ctx.limits.r0
+    final = CubicSpiral.from_radius(arc.radius, sigma * alpha)
+    q2 = q + lam * np.array([math.cos(psi), math.sin(psi)])
+    if not line_clear and ctx.closer_than(np.stack([q, q2]), r0):
+        ctx.fail("tangent line")
+        return False
     if not _region_clear(ctx, br2(final, Pose(float(q2[0]), float(q2[1]), psi))):
         ctx.fail("final spiral")
-        return None
-    if lam > _MIN_LENGTH and not ctx.segment_clear(q, q2):
+        return False
+    # q lies on the clear sweep of a maneuvering arc from the free start: in free space.
+    if not line_clear and lam > _MIN_LENGTH and not ctx.segment_clear(q, q2, a_free=True):
         ctx.fail("tangent line")
-        return None
+        return False
+    return True
+
+
+def _smooth_departure(ctx: _Context, arc: ManeuverArc, delta: float) -> bool:
+    """Whether the merge leaving ``arc`` after ``delta`` [rad] needs no stop at ``q``: no
+    departure turn, or one the smooth part starts with (step 6.5, as :func:`_assemble`)."""
+    r = arc.radius
+    if not delta * r > _MIN_LENGTH:
+        return True
+    if not (arc.direction > 0 and ctx.beta <= delta <= ALPHA_MAX):
+        return False
+    return _region_clear(ctx, br2(CubicSpiral.from_radius(r, arc.mode * delta), arc.start))
+
+
+def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float,
+              psi: float, q: FloatArray, lam: float, t: float, delta: float,
+              spine: Spine, forward: bool, mode: str,
+              departure_clear: bool | None = None) -> MergeCandidate:
+    """The merge at ``alpha`` whose checks :func:`_passes`: departure (step 6.5), segments.
+
+    ``departure_clear``: the answer of the departure spiral's BR2 test when already known.
+    """
+    r = arc.radius
+    final = CubicSpiral.from_radius(r, sigma * alpha)
     end_pieces = list(arc.prefix)
     lead: list[Segment] = []
     arcs = len(arc.prefix)
@@ -871,7 +1044,9 @@ def _build(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float
     pose = arc.start
     if has_departure and arc.direction > 0 and ctx.beta <= delta <= ALPHA_MAX:
         dep = CubicSpiral.from_radius(r, arc.mode * delta)
-        if _region_clear(ctx, br2(dep, arc.start)):
+        if departure_clear is None:
+            departure_clear = _region_clear(ctx, br2(dep, arc.start))
+        if departure_clear:
             lead.append(SpiralSegment(arc.start, dep))
             pose = lead[-1].end(1)
             has_departure = False
@@ -912,12 +1087,14 @@ def _screen(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alphas: Seq
         return {}
     g = _geometry(arc, fr, sigma, np.array(alphas, dtype=float), t_lo, t_hi)
     q2 = g.q + g.lam[:, None] * np.stack([np.cos(g.psi), np.sin(g.psi)], axis=1)
-    return {float(alphas[k]): "tangent line" for k in _blocked_lines(ctx, g.q, q2, g.lam, g.ok)}
+    bad, _ = _blocked_lines(ctx, g.q, q2, g.lam, g.ok)
+    return {float(alphas[k]): "tangent line" for k in bad}
 
 
 def _screen_pairs(ctx: _Context, ps: _Pairs, tries: Sequence[tuple[int, Sequence[float]]]
                   ) -> dict[int, dict[float, str]]:
-    """:func:`_screen` for the tries of many pairs at once: pair -> blocked tries."""
+    """:func:`_screen` for the tries of many pairs at once: pair -> try -> the check it is
+    known to fail, or ``""`` for a try whose tangent line is known to pass."""
     out: dict[int, dict[float, str]] = {i: {} for i, _ in tries}
     rows_l = [i for i, order in tries for _ in order]
     if not rows_l:
@@ -927,44 +1104,109 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, tries: Sequence[tuple[int, Sequence
     psi, qx, qy, lam, ok = ps.geometry(rows, np.array(alphas, dtype=float)[:, None])
     q = np.stack([qx[:, 0], qy[:, 0]], axis=1)
     q2 = q + lam * np.stack([np.cos(psi[:, 0]), np.sin(psi[:, 0])], axis=1)
-    for k in _blocked_lines(ctx, q, q2, lam[:, 0], ok[:, 0]):
+    lines, decided = _blocked_lines(ctx, q, q2, lam[:, 0], ok[:, 0])
+    free = np.zeros(len(rows_l), dtype=bool)
+    free[decided] = True
+    free[lines] = False
+    for k in np.flatnonzero(free):
+        # The line is known to pass (see _passes' ``line_clear``).
+        out[rows_l[k]][float(alphas[k])] = ""
+    for k in lines:
         out[rows_l[k]][float(alphas[k])] = "tangent line"
+    for k in _blocked_finals(ctx, ps, rows, np.array(alphas, dtype=float), psi[:, 0], q, q2,
+                             free):
+        out[rows_l[k]][float(alphas[k])] = "final spiral"
     return out
 
 
-def _blocked_lines(ctx: _Context, q: FloatArray, q2: FloatArray, lam: FloatArray,
-                   ok: NDArray[np.bool_]) -> NDArray[np.intp]:
-    """Which tangent lines ``q -> q2`` ``(T, 2)`` fail :func:`_build`'s line checks.
+#: Interior points of the final circle's arc tested by :func:`_blocked_finals`.
+_FINAL_SAMPLES = 8
 
-    Only lines whose surroundings the local walls cover are decided; the others are
-    left to :func:`_build`.
+
+def _blocked_finals(ctx: _Context, ps: _Pairs, rows: NDArray[np.intp], alpha: FloatArray,
+                    psi: FloatArray, q: FloatArray, q2: FloatArray,
+                    todo: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Which tries ``todo`` (whose tangent line passed) fail :func:`_build`'s final spiral.
+
+    A necessary-condition reject, vectorised over the tries: points of the final spiral's
+    BR2 (its end ``S1``, points of the final circle's arc from ``q2`` to ``S1``, which
+    bounds BR2, and the spiral's middle point, at height ``h`` beyond the chord's middle)
+    closer than ``r0`` to a wall prove the region blocked. Only tries whose line and
+    points the local walls cover are decided (their line-end test in :func:`_build` then
+    passes too, so the failure is the final spiral's); the rest are left to :func:`_build`.
     """
     local, r0 = ctx.local, ctx.limits.r0
-    if local is None:
+    if local is None or local.a.shape[0] == 0 or not todo.any():
         return np.zeros(0, dtype=np.intp)
+    mid_l = 0.5 * (q + q2)
+    half = 0.5 * np.hypot(*(q2 - q).T)
+    sel = np.flatnonzero(todo & (np.hypot(*(mid_l - local.p).T) + half + r0 <= local.cover))
+    if sel.size == 0:
+        return sel
+    r, sigma = ps.r[rows[sel]], ps.sigma[rows[sel]]
+    a, th, p1 = alpha[sel], psi[sel], q2[sel]
+    d = 2.0 * r * np.sin(0.5 * a)
+    chord = th + 0.5 * sigma * a
+    end = p1 + d[:, None] * np.stack([np.cos(chord), np.sin(chord)], axis=1)
+    centre = p1 + (sigma * r)[:, None] * np.stack([-np.sin(th), np.cos(th)], axis=1)
+    frac = np.arange(1, _FINAL_SAMPLES + 1) / (_FINAL_SAMPLES + 1)
+    polar = (th - 0.5 * math.pi * sigma)[:, None] + (sigma * a)[:, None] * frac[None, :]
+    arc = centre[:, None, :] + r[:, None, None] * np.stack([np.cos(polar), np.sin(polar)],
+                                                            axis=2)
+    middle = 0.5 * (p1 + end)
+    out_dir = middle - centre
+    out_dir /= np.hypot(*out_dir.T)[:, None]
+    height = d * np.asarray(H(a)) / np.asarray(D(a))
+    top = middle + height[:, None] * out_dir
+    pts = np.concatenate([end[:, None, :], arc, top[:, None, :]], axis=1)
+    reach = np.max(np.hypot(pts[..., 0] - local.p[0], pts[..., 1] - local.p[1]), axis=1)
+    keep = reach + r0 <= local.cover
+    sel, pts = sel[keep], pts[keep]
+    if sel.size == 0:
+        return sel
+    lo = pts.min(axis=1) - r0
+    hi = pts.max(axis=1) + r0
+    ti, wi = local.box_pairs(lo, hi)
+    if ti.size == 0:
+        return np.zeros(0, dtype=np.intp)
+    dist = local.distances_paired(pts[ti], wi)
+    bad = np.zeros(sel.size, dtype=bool)
+    bad[ti[np.any(dist < r0, axis=1)]] = True
+    return np.asarray(sel[bad])
+
+
+def _blocked_lines(ctx: _Context, q: FloatArray, q2: FloatArray, lam: FloatArray,
+                   ok: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Which tangent lines ``q -> q2`` ``(T, 2)`` fail :func:`_build`'s line checks.
+
+    Only lines whose surroundings the local walls cover are decided (the second array);
+    the others are left to :func:`_build`.
+    """
+    local, r0 = ctx.local, ctx.limits.r0
+    none = np.zeros(0, dtype=np.intp)
+    if local is None:
+        return none, none
     mid = 0.5 * (q + q2)
     half = 0.5 * np.hypot(*(q2 - q).T)
     covered = (np.hypot(*(mid - local.p).T) + half + r0 <= local.cover) & ok
-    if not covered.any() or local.a.shape[0] == 0:
-        return np.zeros(0, dtype=np.intp)
     rows = np.flatnonzero(covered)
+    if rows.size == 0 or local.a.shape[0] == 0:
+        return none, rows
     # Only walls whose box comes within r0 of a line's box can come within r0 of it.
     lo = np.minimum(q[rows], q2[rows]) - r0
     hi = np.maximum(q[rows], q2[rows]) + r0
-    near = np.all((local.lo[None, :, :] <= hi[:, None, :])
-                  & (local.hi[None, :, :] >= lo[:, None, :]), axis=2)
-    ri, wi = np.nonzero(near)
+    ri, wi = local.box_pairs(lo, hi)
     if ri.size == 0:
-        return np.zeros(0, dtype=np.intp)
+        return none, rows
     line = lam[rows] > _MIN_LENGTH
     pa, pb = q[rows][ri], q2[rows][ri]
     wa, wb = local.a[wi], local.b[wi]
-    # A line of length 0 (no line) is its end points, which this distance covers too.
-    d = segment_segment_distance(pa, np.where(line[ri, None], pb, pa), wa, wb)
-    d = np.minimum(d, point_segment_distance(pb, wa, wb))
+    # A line of length 0 (no line) is its end points, which this test covers too.
+    near = segment_pairs_closer_than(pa, np.where(line[ri, None], pb, pa), wa, wb, r0)
+    near |= point_segment_distance(pb, wa, wb) < r0
     bad = np.zeros(rows.size, dtype=bool)
-    bad[ri[d < r0]] = True
-    return np.asarray(rows[bad])
+    bad[ri[near]] = True
+    return np.asarray(rows[bad]), rows
 
 
 def _spiral_departure(g: _Geometry, beta_: float) -> NDArray[np.bool_]:
@@ -1026,9 +1268,9 @@ def _nonstop(c: MergeCandidate, arc: ManeuverArc) -> bool:
 
 def _first_passing(
     order: Sequence[float],
-    attempt: Callable[[float], MergeCandidate | None],
-    accept: Callable[[MergeCandidate | None], bool],
-) -> MergeCandidate | None:
+    attempt: Callable[[float], _T | None],
+    accept: Callable[[_T | None], bool],
+) -> _T | None:
     """The construction at the largest alpha of ``order`` that ``accept`` takes.
 
     ``order`` descends and may skip alphas (see :func:`_descending`); between the first
@@ -1053,6 +1295,10 @@ def _first_passing(
                     hi = mid
         return cand
     return None
+
+
+def _is_some(a: float | None) -> bool:
+    return a is not None
 
 
 def _alpha_grid(beta_: float) -> FloatArray:
@@ -1127,9 +1373,9 @@ class _Pairs:
         rx, ry = qx - self.e0[rows, 0, None], qy - self.e0[rows, 1, None]
         z_q = rx * self.n[rows, 0, None] + ry * self.n[rows, 1, None]
         t_q = rx * self.u[rows, 0, None] + ry * self.u[rows, 1, None]
-        sa = np.sin(alpha)
-        lam = (sigma * z_q - r * (1.0 - np.cos(alpha))) / sa
-        t = t_q + lam * np.cos(alpha) + r * sa
+        sa, ca = np.sin(alpha), np.cos(alpha)
+        lam = (sigma * z_q - r * (1.0 - ca)) / sa
+        t = t_q + lam * ca + r * sa
         delta = np.mod((psi - self.theta[col]) * self.dirn[col] * mode, TWO_PI)
         delta = np.where(delta > TWO_PI - 1e-9, 0.0, delta)
         ok = ((lam >= -1e-12) & (t >= self.t_lo[col]) & (t <= self.length[col])
@@ -1147,13 +1393,32 @@ def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
     if n == 0 or beta_ > ALPHA_CAP:
         return out
     grid = _alpha_grid(beta_)
-    rows = np.arange(n, dtype=np.intp)
     a0 = np.mod(-ps.sigma * (ps.theta - ps.phi), TWO_PI)
     a0_ok = (beta_ <= a0) & (a0 <= ALPHA_CAP)
-    alpha = np.concatenate([np.broadcast_to(grid, (n, grid.size)), a0[:, None]], axis=1)
-    ok = ps.geometry(rows, alpha)[4]
+    ok = np.zeros((n, grid.size + 1), dtype=bool)
+    # A pair whose spine ends before S1 may start has nothing feasible; the others are
+    # evaluated in blocks of rows small enough for the temporaries to stay in cache.
+    live = ps.t_lo <= ps.length
+    # The departure deflection moves linearly (mod 2 pi) over the grid, from its value at
+    # beta with slope -sigma * direction * mode: a pair whose extent it never enters has
+    # no feasible grid point (decided with a margin; only a0 is left to evaluate).
+    d_b = np.mod((ps.phi - ps.sigma * beta_ - ps.theta) * ps.dirn * ps.mode, TWO_PI)
+    d_b = np.where(d_b > TWO_PI - 1e-9, 0.0, d_b)
+    span = float(grid[0] - grid[-1])
+    rising = -ps.sigma * ps.dirn * ps.mode > 0.0
+    reach = ps.extent + _BOUND_SLACK
+    enters = (d_b <= reach) | np.where(rising, d_b + span >= TWO_PI - _BOUND_SLACK,
+                                       d_b - span <= reach)
+    full = np.flatnonzero(live & enters)
+    for k in range(0, full.size, _GRID_BLOCK):
+        rows = full[k:k + _GRID_BLOCK]
+        alpha = np.concatenate([np.broadcast_to(grid, (rows.size, grid.size)),
+                                a0[rows, None]], axis=1)
+        ok[rows] = ps.geometry(rows, alpha)[4]
+    only_a0 = np.flatnonzero(live & ~enters & a0_ok)
+    if only_a0.size:
+        ok[only_a0, -1] = ps.geometry(only_a0, a0[only_a0, None])[4][:, 0]
     ok[:, -1] &= a0_ok
-    ok &= (ps.t_lo <= ps.length)[:, None]
     g_ok = ok[:, :-1]
     has: NDArray[np.bool_] = np.asarray(g_ok.any(axis=1))
     first = np.argmax(g_ok, axis=1)
@@ -1177,23 +1442,23 @@ def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
         new_hi = np.where(any_k, np.where(j > 0, sub[rows_k, np.maximum(j - 1, 0)], hi_bad[act]),
                           sub[:, -1])
         lo_ok[act], hi_bad[act] = new_lo, new_hi
-    for i in range(n):
-        order: list[float] = []
+    spread: dict[int, list[int]] = {}
+    for i in np.flatnonzero(has | ok[:, -1]).tolist():
+        parts = []
         if has[i]:
-            top = float(lo_ok[i])
-            order.append(top)
-            order.extend(float(a) for a in grid[g_ok[i]] if a < top)
+            vals = grid[g_ok[i]]
+            parts += [lo_ok[i:i + 1], vals[vals < lo_ok[i]]]
         if ok[i, -1]:
-            order.append(float(a0[i]))
-        if not order:
-            continue
-        order = sorted(set(order), reverse=True)
-        if len(order) > _MAX_TRIES:
-            idx = np.unique(
-                np.concatenate([np.arange(4), np.linspace(4, len(order) - 1, _MAX_TRIES - 4)])
-            ).astype(int)
-            order = [order[k] for k in idx]
-        out[i] = order
+            parts.append(a0[i:i + 1])
+        # Distinct tries, largest first (np.unique sorts ascending).
+        order = np.unique(np.concatenate(parts))[::-1]
+        m = order.size
+        if m > _MAX_TRIES:
+            if m not in spread:
+                spread[m] = np.unique(np.concatenate(
+                    [np.arange(4), np.linspace(4, m - 1, _MAX_TRIES - 4)])).astype(int).tolist()
+            order = order[spread[m]]
+        out[i] = order.tolist()
     return out
 
 
@@ -1214,7 +1479,6 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     t_hi = fr.length
     if t_lo > t_hi or ctx.beta > ALPHA_CAP:
         return None
-    grid = _alpha_grid(ctx.beta)
     extra = []
     # alpha with q = start of the arc (no departure turn; step 6.3's p = q).
     a0 = float(np.mod(-sigma * (arc.start.theta - fr.phi), TWO_PI))
@@ -1231,7 +1495,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
 
     def attempt(a: float) -> MergeCandidate | None:
         why = blocked.get(a)
-        if why is not None:
+        if why:
             ctx.fail(why)
             return None
         gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
@@ -1240,6 +1504,29 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         return _build(ctx, arc, fr, sigma, a, float(gg.psi[0]), gg.q[0], float(gg.lam[0]),
                       float(gg.t[0]), float(gg.delta[0]), spine, forward, mode)
 
+    def probe(a: float) -> float | None:
+        why = blocked.get(a)
+        if why:
+            ctx.fail(why)
+            return None
+        gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
+        if not bool(gg.ok[0]) or not _passes(ctx, arc, sigma, a, float(gg.psi[0]), gg.q[0],
+                                                 float(gg.lam[0]), line_clear=why == ""):
+            return None
+        return a
+
+    def made(a: float, departure_clear: bool | None = None) -> MergeCandidate:
+        gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
+        return _assemble(ctx, arc, fr, sigma, a, float(gg.psi[0]), gg.q[0], float(gg.lam[0]),
+                         float(gg.t[0]), float(gg.delta[0]), spine, forward, mode,
+                         departure_clear)
+
+    def probe_smooth(a: float) -> float | None:
+        if probe(a) is None:
+            return None
+        gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
+        return a if _smooth_departure(ctx, arc, float(gg.delta[0])) else None
+
     def anything(g: _Geometry) -> NDArray[np.bool_]:
         return np.ones(g.alpha.shape, dtype=bool)
 
@@ -1247,8 +1534,15 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         return c is not None
 
     if first_order is None:
-        first_order = screen(_descending(arc, fr, sigma, grid, anything, t_lo, t_hi, extra))
-    stopping = _first_passing(first_order, attempt, passes)
+        first_order = screen(_descending(arc, fr, sigma, _alpha_grid(ctx.beta), anything,
+                                         t_lo, t_hi, extra))
+    if ctx.fast:
+        # Only whether a merge exists decides the first descent: find its alpha with the
+        # checks alone, then assemble that one merge.
+        top = _first_passing(first_order, probe, _is_some)
+        stopping = None if top is None else made(top)
+    else:
+        stopping = _first_passing(first_order, attempt, passes)
     if stopping is None or arc.direction < 0 or _nonstop(stopping, arc):
         return stopping
     # Step 6.4: the robot would stop at q. Look along the range for the largest alpha whose
@@ -1260,10 +1554,14 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     def smooth_start(c: MergeCandidate | None) -> bool:
         return c is not None and _nonstop(c, arc)
 
-    better = _first_passing(
-        screen(_descending(arc, fr, sigma, grid, spiral_ok, t_lo, t_hi, ())), attempt,
-        smooth_start,
-    )
+    order = screen(_descending(arc, fr, sigma, _alpha_grid(ctx.beta), spiral_ok, t_lo, t_hi,
+                               ()))
+    if ctx.fast:
+        # As in the first descent: decide with the checks, assemble the one merge found.
+        found = _first_passing(order, probe_smooth, _is_some)
+        better = None if found is None else made(found, departure_clear=True)
+    else:
+        better = _first_passing(order, attempt, smooth_start)
     return better if better is not None else stopping
 
 
@@ -1281,6 +1579,108 @@ def _selection_key(c: MergeCandidate) -> tuple[int, int, float, float]:
 
 def _valid(c: MergeCandidate, world: World, limits: Limits) -> bool:
     return not validate(c.path(), world, limits, require_smooth_middle=True)
+
+
+#: Slack of the lower bounds of :func:`_key_bounds`: [m] on lengths, [rad] on angles. Far
+#: above the rounding of the constructions (their chains close to :data:`_CHAIN_TOL`).
+_BOUND_SLACK = 1e-6
+
+
+def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: Sequence[Sequence[float] | None],
+                beta_: float) -> dict[int, tuple[int, int, float, float]]:
+    """Lower bounds of the :func:`_selection_key` of each triple's candidate, per row.
+
+    The candidate of a triple (if any) has its ``alpha`` in ``[beta, top]``, ``top`` the
+    first try of its first descent (every later try, bisection point and step-6.4 try lies
+    below it). Over that interval the departure deflection ``delta`` moves linearly (mod
+    2 pi) with slope ``-sigma * direction * mode``, which gives its smallest value; a
+    departure that cannot vanish adds an arc (and a backward arc for a backward arc).
+    Lengths: the prefix, then either the straight distance from the arc's start to the
+    reachable part of the spine plus ``g(beta)`` (the final spiral is longer than its
+    chord by ``g(alpha) = l(alpha) - d(alpha)``, increasing in ``alpha`` below 180 deg), or
+    ``r delta_min`` (a departure arc, or the spiral replacing it, which is longer) plus the
+    final spiral's length at ``beta`` (also increasing in ``alpha``). ``-alpha`` is bounded
+    by ``-top``. All bounds carry :data:`_BOUND_SLACK`.
+    """
+    out: dict[int, tuple[int, int, float, float]] = {}
+    if not rows:
+        return out
+    idx = np.array(rows, dtype=np.intp)
+    top = np.array([(orders[i] or [beta_])[0] for i in rows], dtype=float)
+    r = ps.r[idx]
+    sigma, mode, dirn = ps.sigma[idx], ps.mode[idx], ps.dirn[idx]
+    psi = ps.phi[idx] - sigma * beta_
+    d_beta = np.mod((psi - ps.theta[idx]) * dirn * mode, TWO_PI)
+    d_beta = np.where(d_beta > TWO_PI - 1e-9, 0.0, d_beta)
+    span = np.maximum(top - beta_, 0.0)
+    rising = -sigma * dirn * mode > 0.0
+    d_min = np.where(rising, np.where(d_beta + span >= TWO_PI - _BOUND_SLACK, 0.0, d_beta),
+                     np.maximum(d_beta - span, 0.0))
+    d_min = np.maximum(d_min - _BOUND_SLACK, 0.0)
+    departs = d_min * r > _MIN_LENGTH
+    # Distance from the arc's start to the part of the spine S1 can lie on.
+    starts = np.array([[ps.pairs[i][0].start.x, ps.pairs[i][0].start.y] for i in rows])
+    e0, u = ps.e0[idx], ps.u[idx]
+    a = e0 + ps.t_lo[idx, None] * u
+    b = e0 + ps.length[idx, None] * u
+    dist = point_segment_distance(starts, a, b)
+    s_b = math.sin(0.5 * beta_)
+    d_b = float(D(beta_))
+    final = 2.0 * r * s_b / d_b
+    excess = 2.0 * r * s_b * (1.0 / d_b - 1.0)
+    rest = np.maximum(dist + excess, r * d_min + final)
+    for k, i in enumerate(rows):
+        arc = ps.pairs[i][0]
+        dep = bool(departs[k])
+        out[i] = (
+            arc.backward_count + int(dep and arc.direction < 0),
+            len(arc.prefix) + int(dep),
+            _pieces_length(arc.prefix) + float(rest[k]) - _BOUND_SLACK,
+            -float(top[k]) - _BOUND_SLACK,
+        )
+    return out
+
+
+def _triple_candidate(ctx: _Context, triples: Sequence[tuple[ManeuverArc, int, _Frame]],
+                      target: tuple[Spine, bool], orders: Sequence[Sequence[float] | None],
+                      blocked: dict[int, dict[float, str]], i: int) -> MergeCandidate | None:
+    """:func:`_range_candidate` of triple ``i`` with its first descent and screen."""
+    arc, sigma, fr = triples[i]
+    return _range_candidate(ctx, arc, fr, sigma, target[0], target[1], first_order=orders[i],
+                            blocked=blocked[i])
+
+
+def _first_valid(rows: Sequence[int], bounds: dict[int, tuple[int, int, float, float]],
+                 compute: Callable[[int], MergeCandidate | None], world: World,
+                 limits: Limits, ctx: _Context) -> MergeCandidate | None:
+    """The first validated candidate in step-10 order, building only what can come first.
+
+    The same choice as building every triple's candidate, sorting them by
+    ``(_selection_key, row)`` (the stable sort of the plain search) and validating in
+    that order: triples are built in the order of their bounds, and a built candidate is
+    validated as soon as no unbuilt triple can precede it. A validation failure is counted
+    as in the plain search; when nothing passes every triple has been built.
+    """
+    todo = sorted(rows, key=lambda i: (bounds[i], i))
+    built: list[tuple[tuple[int, int, float, float], int, MergeCandidate]] = []
+    k = 0
+    while True:
+        nxt = (bounds[todo[k]], todo[k]) if k < len(todo) else None
+        while built:
+            first = min(range(len(built)), key=lambda m: (built[m][0], built[m][1]))
+            key, i, made = built[first]
+            if nxt is not None and not (key, i) < nxt:
+                break
+            del built[first]
+            if _valid(made, world, limits):
+                return made
+            ctx.fail("validator")
+        if nxt is None:
+            return None
+        cand = compute(todo[k])
+        if cand is not None:
+            built.append((_selection_key(cand), todo[k], cand))
+        k += 1
 
 
 def merge_candidates(
@@ -1347,7 +1747,8 @@ def _merge_many(
     if not man.start_free:
         free = NoCandidate(EndReason.START_NOT_FREE, f"{p} is not at clearance >= r0")
         return [free] * len(targets)
-    ctxs = [_Context(world, limits, man.beta, man.local if fast else None) for _ in targets]
+    ctxs = [_Context(world, limits, man.beta, man.local if fast else None, fast)
+            for _ in targets]
     frames: list[_Frame | None] = [None] * len(targets)
     for j, (spine, forward) in enumerate(targets):
         if spine.length <= 0.0:
@@ -1377,6 +1778,18 @@ def _merge_many(
             orders = _first_orders(ps, man.beta)
             tried = [i for i, o in enumerate(orders) if o is not None]
             blocked = _screen_pairs(ctxs[0], ps, [(i, orders[i] or []) for i in tried])
+            if first_only:
+                bounds = _key_bounds(ps, tried, orders, man.beta)
+                rows_of: dict[int, list[int]] = {}
+                for i in tried:
+                    rows_of.setdefault(owner[i], []).append(i)
+                for j, rows in rows_of.items():
+                    compute = partial(_triple_candidate, ctxs[j], triples, targets[j], orders,
+                                      blocked)
+                    best = _first_valid(rows, bounds, compute, world, limits, ctxs[j])
+                    if best is not None:
+                        results[j] = (best,)
+                continue
             for i in tried:
                 arc, sigma, fr = triples[i]
                 j = owner[i]

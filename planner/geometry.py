@@ -149,6 +149,91 @@ def segment_segment_distance(
     return np.asarray(np.where(segments_intersect(p0, p1, q0, q1), 0.0, dist))
 
 
+#: Distances up to this count as touching in :func:`segments_intersect`.
+_TOUCH = 1e-12
+
+
+def points_closer_than(p: FloatArray, a: FloatArray, b: FloatArray, rho: float) -> bool:
+    """Whether some point of ``p`` ``(M, 2)`` is closer than ``rho`` [m] to some segment
+    ``a``-``b`` ``(N, 2)``, or touches it as :func:`segments_intersect` counts touching.
+
+    All ``M x N`` pairs, the distances of :func:`point_segment_distance` in one pass.
+    """
+    # The operations of point_segment_distance, in its order, on split coordinates.
+    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    dd = dx * dx + dy * dy
+    apx = p[:, None, 0] - a[None, :, 0]
+    apy = p[:, None, 1] - a[None, :, 1]
+    safe = np.where(dd > 0.0, dd, 1.0)
+    t = np.where(dd > 0.0, (apx * dx + apy * dy) / safe, 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    ex = p[:, None, 0] - (a[None, :, 0] + t * dx)
+    ey = p[:, None, 1] - (a[None, :, 1] + t * dy)
+    dist = np.sqrt(ex * ex + ey * ey)
+    return bool(np.any((dist < rho) | (dist <= _TOUCH)))
+
+
+def proper_crossings(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray
+                     ) -> NDArray[np.bool_]:
+    """``(N, E)``: whether segment ``p0``-``p1`` ``(N, 2)`` properly crosses ``q0``-``q1``
+    ``(E, 2)`` (the strict test of :func:`segments_intersect` with ``eps = 0``)."""
+    ux, uy = (p1 - p0)[:, None, 0], (p1 - p0)[:, None, 1]
+    vx, vy = (q1 - q0)[None, :, 0], (q1 - q0)[None, :, 1]
+    d1 = ux * (q0[None, :, 1] - p0[:, None, 1]) - uy * (q0[None, :, 0] - p0[:, None, 0])
+    d2 = ux * (q1[None, :, 1] - p0[:, None, 1]) - uy * (q1[None, :, 0] - p0[:, None, 0])
+    d3 = vx * (p0[:, None, 1] - q0[None, :, 1]) - vy * (p0[:, None, 0] - q0[None, :, 0])
+    d4 = vx * (p1[:, None, 1] - q0[None, :, 1]) - vy * (p1[:, None, 0] - q0[None, :, 0])
+    return np.asarray((((d1 > 0.0) & (d2 < 0.0)) | ((d1 < 0.0) & (d2 > 0.0)))
+                      & (((d3 > 0.0) & (d4 < 0.0)) | ((d3 < 0.0) & (d4 > 0.0))))
+
+
+def _psd_pairs(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """:func:`point_segment_distance` of ``(N, 2)`` rows pairwise, in its operations' order."""
+    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    dd = dx * dx + dy * dy
+    apx, apy = p[:, 0] - a[:, 0], p[:, 1] - a[:, 1]
+    t = np.where(dd > 0.0, (apx * dx + apy * dy) / np.where(dd > 0.0, dd, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    ex = p[:, 0] - (a[:, 0] + t * dx)
+    ey = p[:, 1] - (a[:, 1] + t * dy)
+    return np.asarray(np.sqrt(ex * ex + ey * ey))
+
+
+def segment_pairs_closer_than(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray,
+                              rho: float) -> NDArray[np.bool_]:
+    """``(N,)``: whether segment ``p0[k]``-``p1[k]`` comes closer than ``rho`` > 0 [m] to
+    ``q0[k]``-``q1[k]``, i.e. ``segment_segment_distance(p0, p1, q0, q1) < rho`` row by row
+    (end-point distances, touching as :func:`segments_intersect` counts it, proper
+    crossings)."""
+    near = np.zeros(p0.shape[0], dtype=bool)
+    for p, a, b in ((p0, q0, q1), (p1, q0, q1), (q0, p0, p1), (q1, p0, p1)):
+        d = _psd_pairs(p, a, b)
+        near |= (d < rho) | (d <= _TOUCH)
+    ux, uy = p1[:, 0] - p0[:, 0], p1[:, 1] - p0[:, 1]
+    vx, vy = q1[:, 0] - q0[:, 0], q1[:, 1] - q0[:, 1]
+    d1 = ux * (q0[:, 1] - p0[:, 1]) - uy * (q0[:, 0] - p0[:, 0])
+    d2 = ux * (q1[:, 1] - p0[:, 1]) - uy * (q1[:, 0] - p0[:, 0])
+    d3 = vx * (p0[:, 1] - q0[:, 1]) - vy * (p0[:, 0] - q0[:, 0])
+    d4 = vx * (p1[:, 1] - q0[:, 1]) - vy * (p1[:, 0] - q0[:, 0])
+    near |= ((((d1 > 0.0) & (d2 < 0.0)) | ((d1 < 0.0) & (d2 > 0.0)))
+             & (((d3 > 0.0) & (d4 < 0.0)) | ((d3 < 0.0) & (d4 > 0.0))))
+    return near
+
+
+def segments_closer_than(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray,
+                         rho: float) -> bool:
+    """Whether some segment ``p0``-``p1`` ``(N, 2)`` comes closer than ``rho`` > 0 [m] to
+    some segment ``q0``-``q1`` ``(E, 2)``: ``any(segment_segment_distance < rho)`` over all
+    pairs, with early exits (end points first, then proper crossings)."""
+    if p0.shape[0] == 0 or q0.shape[0] == 0:
+        return False
+    if points_closer_than(np.vstack([p0, p1]), q0, q1, rho):
+        return True
+    if points_closer_than(np.vstack([q0, q1]), p0, p1, rho):
+        return True
+    return bool(np.any(proper_crossings(p0, p1, q0, q1)))
+
+
 def angle_in_sweep(phi: ArrayLike, start: float, sweep: float) -> NDArray[np.bool_]:
     """Whether polar angles ``phi`` lie on the arc from ``start`` sweeping ``sweep`` [rad].
 

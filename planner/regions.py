@@ -44,6 +44,8 @@ from planner.geometry import (
     arc_segment_distance,
     point_arc_distance,
     point_segment_distance,
+    points_closer_than,
+    proper_crossings,
     segment_segment_distance,
 )
 from planner.spiral import CubicSpiral, chain_starts
@@ -114,16 +116,22 @@ class BoundingRegion:
             a = v
             b = np.roll(v, -1, axis=0)
         else:
-            e0, e1 = self.arc.endpoints()
+            arc = self.arc
+            # Scalar arithmetic: a handful of numbers, checked against a tolerance.
+            e0 = (arc.cx + arc.radius * math.cos(arc.start),
+                  arc.cy + arc.radius * math.sin(arc.start))
+            e1 = (arc.cx + arc.radius * math.cos(arc.start + arc.sweep),
+                  arc.cy + arc.radius * math.sin(arc.start + arc.sweep))
+            (fx, fy), (lx, ly) = v[0].tolist(), v[-1].tolist()
             scale = max(1.0, float(np.max(np.abs(v))))
             gap = min(
-                np.linalg.norm(e0 - v[-1]) + np.linalg.norm(e1 - v[0]),
-                np.linalg.norm(e1 - v[-1]) + np.linalg.norm(e0 - v[0]),
+                math.hypot(e0[0] - lx, e0[1] - ly) + math.hypot(e1[0] - fx, e1[1] - fy),
+                math.hypot(e1[0] - lx, e1[1] - ly) + math.hypot(e0[0] - fx, e0[1] - fy),
             )
             if gap > 1e-9 * scale:
                 raise ValueError(
-                    f"arc end points {e0.tolist()}, {e1.tolist()} do not close the chain "
-                    f"{v[0].tolist()} .. {v[-1].tolist()}"
+                    f"arc end points {list(e0)}, {list(e1)} do not close the chain "
+                    f"[{fx}, {fy}] .. [{lx}, {ly}]"
                 )
             a = v[:-1]
             b = v[1:]
@@ -200,11 +208,80 @@ class BoundingRegion:
         return np.asarray(np.where(inside, 0.0, dist))
 
     def is_clear(self, a: ArrayLike, b: ArrayLike, clearance: float) -> bool:
-        """Whether every point of the region is at least ``clearance`` [m] from every segment."""
+        """Whether every point of the region is at least ``clearance`` [m] from every segment.
+
+        The answer of ``all(distance_to_segments(a, b) >= clearance)``, decided with early
+        exits, cheapest test first: the region's vertices against the segments, the
+        segments' end points against the straight edges, the arc, proper crossings of the
+        edges, and last whether a segment lies inside (its first end point, by crossing
+        parity). A point on the boundary needs no containment test: its distance to the
+        boundary, zero, already fails any positive ``clearance``.
+        """
         a_ = _as_points(a)
-        if a_.shape[0] == 0:
+        b_ = _as_points(b)
+        if a_.shape != b_.shape:
+            raise ValueError(f"segment end arrays differ in shape: {a_.shape} vs {b_.shape}")
+        if a_.shape[0] == 0 or not clearance > 0.0:
             return True
-        return bool(np.all(self.distance_to_segments(a_, b) >= clearance))
+        v = self.vertices
+        if points_closer_than(v, a_, b_, clearance):
+            return False
+        ea, eb = self._edges
+        if points_closer_than(np.vstack([a_, b_]), ea, eb, clearance):
+            return False
+        arc = self.arc
+        if arc is not None:
+            # The arc lies on its circle: only segments closer than ``clearance`` to the
+            # circle (with a rounding margin) can be closer to the arc.
+            near = _near_circle(arc, a_, b_, clearance + _CIRCLE_MARGIN)
+            if bool(np.any(near)) and bool(np.any(
+                    arc_segment_distance(arc, a_[near], b_[near]) < clearance)):
+                return False
+        if bool(np.any(proper_crossings(a_, b_, ea, eb))):
+            return False
+        return not bool(np.any(self._interior(a_)))
+
+    def _interior(self, p: FloatArray) -> NDArray[np.bool_]:
+        """:meth:`contains` with ``tol = 0`` except for points on the boundary (callers rule
+        those out first)."""
+        v = self.vertices
+        if self.arc is None:
+            if v.shape[0] < 3:
+                return np.zeros(p.shape[0], dtype=bool)
+            a, b = self._edges
+            return _crossing_parity(p, a, b)
+        closed = np.vstack([v, v[:1]])
+        in_poly = _crossing_parity(p, closed[:-1], closed[1:])
+        arc = self.arc
+        c0, c1 = v[-1], v[0]
+        chord = c1 - c0
+        mid = arc.point_at(arc.start + 0.5 * arc.sweep)
+        side_mid = chord[0] * (mid[1] - c0[1]) - chord[1] * (mid[0] - c0[0])
+        side = chord[0] * (p[:, 1] - c0[1]) - chord[1] * (p[:, 0] - c0[0])
+        in_disc = np.hypot(p[:, 0] - arc.cx, p[:, 1] - arc.cy) <= arc.radius
+        in_seg = in_disc & (side * math.copysign(1.0, side_mid) >= 0.0)
+        on_chord = (side == 0.0) & (point_segment_distance(p, c0, c1) == 0.0)
+        return np.asarray((in_poly ^ in_seg) & ~on_chord)
+
+
+#: Margin [m] of the circle pre-filter of :meth:`BoundingRegion.is_clear`, far above the
+#: rounding of the distances it compares.
+_CIRCLE_MARGIN = 1e-9
+
+
+def _near_circle(arc: Arc, a: FloatArray, b: FloatArray, rho: float) -> NDArray[np.bool_]:
+    """Which segments ``a``-``b`` ``(N, 2)`` come closer than ``rho`` [m] to the arc's full
+    circle: not wholly outside it by ``rho`` nor wholly inside it by ``rho``.
+
+    The distance from the circle to a segment is ``max(d_min - R, R - d_max, 0)`` with
+    ``d_min`` and ``d_max`` the smallest and largest distances from the centre to the
+    segment (the largest is at an end point).
+    """
+    c = np.array([arc.cx, arc.cy])
+    d_min = point_segment_distance(c, a, b)
+    d_max = np.maximum(np.hypot(a[:, 0] - arc.cx, a[:, 1] - arc.cy),
+                       np.hypot(b[:, 0] - arc.cx, b[:, 1] - arc.cy))
+    return np.asarray((d_min - arc.radius < rho) & (arc.radius - d_max < rho))
 
 
 def _frame(spiral: CubicSpiral, start: Pose) -> tuple[FloatArray, FloatArray, FloatArray, float]:
@@ -268,17 +345,18 @@ def br2(spiral: CubicSpiral, start: Pose) -> BoundingRegion:
     a = abs(spiral.alpha)
     if a == 0.0:
         return _straight(spiral, start)
-    p1, p2, u1, _ = _frame(spiral, start)
-    end = spiral.end(start)
-    u2 = end.heading()
     t = spiral.height / math.sin(0.5 * a)
     if a < math.pi:
         t_corner = 0.5 * spiral.d / math.cos(0.5 * a)
         if t >= t_corner:
             return br1(spiral, start)
-    q1 = p1 + t * u1
-    q2 = p2 - t * u2
-    return _closed(np.vstack([p1, q1, q2, p2]), spiral, start)
+    # Plain float arithmetic (the same operations as on arrays, fewer calls).
+    end = spiral.end(start)
+    c1, s1 = math.cos(start.theta), math.sin(start.theta)
+    c2, s2 = math.cos(end.theta), math.sin(end.theta)
+    chain = np.array([[start.x, start.y], [start.x + t * c1, start.y + t * s1],
+                      [end.x - t * c2, end.y - t * s2], [end.x, end.y]])
+    return _closed(chain, spiral, start)
 
 
 def sequence_region(spirals: Sequence[CubicSpiral], start: Pose) -> list[BoundingRegion]:

@@ -485,10 +485,12 @@ def test_spine_index_matches_brute_force(
     assume(segs)
     spines = [Spine(10 + i, Point(s[0], s[1]), Point(s[2], s[3]), SpineKind.WALL)
               for i, s in enumerate(segs)]
-    expected = sorted(
-        sp.index for sp in spines
-        if point_segment_distance(np.array([x, y]), sp.a.as_array(), sp.b.as_array()) <= radius
-    )
+    dist = [float(point_segment_distance(np.array([x, y]), sp.a.as_array(), sp.b.as_array()))
+            for sp in spines]
+    # A spine at the radius up to rounding (or to underflow, at a distance of 1e-226 and a
+    # radius of 0) may fall either way.
+    assume(all(abs(d - radius) > 1e-9 for d in dist))
+    expected = sorted(sp.index for sp, d in zip(spines, dist, strict=True) if d <= radius)
     assert SpineIndex(spines, cell).near(Point(x, y), radius) == expected
 
 
@@ -706,3 +708,172 @@ def test_fast_search_matches_the_reference(seed: int, turned: bool) -> None:
                 assert len(fast) == len(ref)
                 assert all(_same_candidate(a, b) for a, b in zip(fast, ref, strict=True))
                 assert _same_candidate(by_key[(k, fwd)], ref[0])
+
+
+# --- the lazy selection and the screens of the fast search ----------------------------------
+
+BENCH_LIMITS = Limits(0.25, 2.0, 8.0)  # the project default: beta about 72 deg
+
+
+def _generated_start(seed: int, n_rooms: int) -> tuple[World, list[Spine], Pose] | None:
+    layout = synthetic_office_layout(n_rooms, seed)
+    world = World(layout.to_map())
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        p = _room_start(layout, world, rng)
+        if p is not None:
+            return world, office_spines(layout, world), p
+    return None
+
+
+def _level_pairs(man: Maneuvers, targets: list[tuple[Spine, bool]], level: int
+                 ) -> tuple[list, list[int]]:
+    """The (arc, side, frame) triples of one level, as the search forms them."""
+    from planner.endportions import _frame, _sides
+
+    triples, owner = [], []
+    for j, (spine, fwd) in enumerate(targets):
+        fr = _frame(spine, fwd)
+        for arc in man.level(level):
+            for sigma in _sides(float((arc.centre - fr.e0) @ fr.n), arc.radius):
+                triples.append((arc, sigma, fr))
+                owner.append(j)
+    return triples, owner
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]),
+       st.booleans())
+def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limits,
+                                          turned: bool) -> None:
+    """The bounds the lazy selection orders by never exceed a built candidate's key."""
+    from planner.endportions import (
+        _Context,
+        _first_orders,
+        _key_bounds,
+        _Pairs,
+        _range_candidate,
+        _selection_key,
+    )
+
+    case = _generated_start(seed, n_rooms)
+    assume(case is not None)
+    assert case is not None
+    world, spines, p = case
+    p = p.flipped() if turned else p
+    man = Maneuvers(p, world, limits)
+    near = SpineIndex(spines).near(p.point, default_radius(limits, DEFAULT_MAX_MANEUVERS))
+    targets = [(spines[k], fwd) for k in near for fwd in (True, False)]
+    checked = 0
+    for level in range(DEFAULT_MAX_MANEUVERS + 1):
+        triples, owner = _level_pairs(man, targets, level)
+        if not triples:
+            break
+        ps = _Pairs.of(triples)
+        orders = _first_orders(ps, man.beta)
+        tried = [i for i, o in enumerate(orders) if o is not None]
+        bounds = _key_bounds(ps, tried, orders, man.beta)
+        ctx = _Context(world, limits, man.beta, man.local, True)
+        for i in tried:
+            arc, sigma, fr = triples[i]
+            spine, fwd = targets[owner[i]]
+            cand = _range_candidate(ctx, arc, fr, sigma, spine, fwd, first_order=orders[i])
+            if cand is None:
+                continue
+            key, bound = _selection_key(cand), bounds[i]
+            assert all(k >= b for k, b in zip(key, bound, strict=True)), (key, bound)
+            checked += 1
+    assume(checked > 0)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]))
+def test_final_spiral_screen_only_rejects_blocked_spirals(seed: int, n_rooms: int,
+                                                          limits: Limits) -> None:
+    """Every try the vectorised screen calls blocked fails the plain search's checks."""
+    from planner.endportions import (
+        _Context,
+        _first_orders,
+        _geometry,
+        _Pairs,
+        _passes,
+        _screen_pairs,
+    )
+
+    case = _generated_start(seed, n_rooms)
+    assume(case is not None)
+    assert case is not None
+    world, spines, p = case
+    man = Maneuvers(p, world, limits)
+    near = SpineIndex(spines).near(p.point, default_radius(limits, DEFAULT_MAX_MANEUVERS))
+    targets = [(spines[k], fwd) for k in near for fwd in (True, False)]
+    marked = 0
+    for level in range(2):
+        triples, _ = _level_pairs(man, targets, level)
+        if not triples:
+            break
+        ps = _Pairs.of(triples)
+        orders = _first_orders(ps, man.beta)
+        tries = [(i, o) for i, o in enumerate(orders) if o is not None]
+        screened = _screen_pairs(_Context(world, limits, man.beta, man.local, True), ps, tries)
+        for i, blocked in screened.items():
+            arc, sigma, fr = triples[i]
+            for a, why in blocked.items():
+                g = _geometry(arc, fr, sigma, np.array([a]), 0.0, math.inf)
+                plain = _Context(world, limits, man.beta, None)
+                passed = _passes(plain, arc, sigma, a, float(g.psi[0]), g.q[0],
+                                 float(g.lam[0]))
+                if why == "":
+                    # A line the screen found clear is clear for the plain search too.
+                    assert "tangent line" not in plain.failures
+                    continue
+                assert not passed
+                if why == "final spiral":
+                    # The line passed, so the plain search fails on the spiral too.
+                    assert plain.failures == {"final spiral": 1}
+                    marked += 1
+    assume(marked > 0)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]),
+       st.booleans())
+def test_lazy_search_matches_the_reference_on_generated_offices(
+    seed: int, n_rooms: int, limits: Limits, turned: bool
+) -> None:
+    """End Portions (lazy selection, screens) picks the plain search's first candidate."""
+    from planner.endportions import _merge_candidates
+
+    case = _generated_start(seed, n_rooms)
+    assume(case is not None)
+    assert case is not None
+    world, spines, p = case
+    p = p.flipped() if turned else p
+    index = SpineIndex(spines)
+    ep = end_portions(p, spines, world, limits, index=index)
+    by_key = {(m.spine, m.forward): m for m in ep.merges}
+    man = Maneuvers(p, world, limits)
+    for k in index.near(p.point, default_radius(limits, DEFAULT_MAX_MANEUVERS)):
+        for fwd in (True, False):
+            ref = _merge_candidates(p, spines[k], fwd, world, limits,
+                                    max_maneuvers=DEFAULT_MAX_MANEUVERS, maneuvers=man,
+                                    first_only=True, fast=False)
+            if isinstance(ref, NoCandidate):
+                assert (k, fwd) not in by_key
+                assert ep.failures[(k, fwd)].reason is ref.reason
+            else:
+                assert _same_candidate(by_key[(k, fwd)], ref[0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.1, 2.0), st.floats(1e-3, ALPHA_MAX), st.floats(0.0, 1.0))
+def test_spiral_facts_behind_the_key_bounds(r: float, delta: float, frac: float) -> None:
+    """A spiral replacing an arc is longer than it; the final spiral's length and its excess
+    over its chord grow with the deflection below 180 deg."""
+    sp = CubicSpiral.from_radius(r, delta)
+    assert sp.length >= r * delta * (1.0 - 1e-12)
+    if delta < math.pi:
+        lower = max(1e-3, frac * delta)
+        lo, hi = CubicSpiral.from_radius(r, lower), sp
+        assert hi.length >= lo.length * (1.0 - 1e-12)
+        assert hi.length - hi.d >= (lo.length - lo.d) - 1e-12 * hi.length

@@ -245,3 +245,27 @@ def test_nearly_straight_spirals_are_bounded(alpha: float) -> None:
             )
             off = mid + (abs(alpha) * d + 1e-6 * d) * normal * np.array([[1.0], [-1.0]])
             assert not np.any(region.contains(off))
+
+
+@settings(max_examples=40, deadline=None)
+@given(sizes, up_to_280, turn_sign, poses, st.integers(0, 2**32 - 1), st.floats(1e-3, 1.0))
+def test_is_clear_is_the_distance_test(
+    d: float, a: float, sign: float, start: Pose, seed: int, clearance: float
+) -> None:
+    """The early-exit ``is_clear`` answers ``all(distance_to_segments >= clearance)``."""
+    sp = CubicSpiral(d, sign * a)
+    regions = [br2(sp, start)] + ([br1(sp, start)] if a < math.pi else [])
+    regions.append(BoundingRegion(regions[0].vertices, None))  # the chain as a polygon
+    rng = np.random.default_rng(seed)
+    for region in regions:
+        sa, sb = random_segments(region, rng, 40)
+        exact = region.distance_to_segments(sa, sb)
+        # Clearances around the true distances too, where the tests meet.
+        for k in range(0, 40, 4):
+            part = slice(k, k + 4)
+            # Also exactly at the smallest distance of the group, where '>=' decides.
+            for c in (clearance, *np.quantile(exact, [0.1, 0.5, 0.9]), exact[part].min()):
+                if c > 0.0:
+                    expected = bool(np.all(exact[part] >= c))
+                    assert region.is_clear(sa[part], sb[part], float(c)) == expected
+        assert region.is_clear(sa[:0], sb[:0], clearance)

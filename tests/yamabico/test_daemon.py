@@ -517,7 +517,7 @@ async def test_manual_commands_time_out_to_idle() -> None:
 async def test_a_manual_command_after_a_goal_request_in_one_cycle_wins() -> None:
     # STOP (a zero manual command) sent right after a GOTO, before the next cycle took
     # the goal: the robot must stay put, not start planning.
-    d, drive, clock, _ = await make(manual_timeout=0.3)
+    d, drive, _clock, _ = await make(manual_timeout=0.3)
     d.request_goal(Pose(2.0, 0.0, 0.0))
     d.manual(Twist(0.0, 0.0))
     await d.run(cap(d, 60))
