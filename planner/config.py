@@ -28,7 +28,7 @@ Every key has a default for a Yamabico-11-like robot, so a file may give only so
     delta_e = 0.0         # initial-configuration error bumper (VIII.E) [m]
 
     [planner]
-    method = "sensor"     # or "freeway"
+    method = "sensor"     # or "freeway", "visibility", "nominal"
     max_maneuvers = 3     # k, the cap on maneuvers of an end portion
 
     [cost]
@@ -83,8 +83,9 @@ from planner.limits import Limits
 DEFAULT_KAPPA_MAX = 2.0
 DEFAULT_KAPPA_DOT_MAX = 8.0
 
-#: Planning methods of the global layer.
-METHODS = ("sensor", "freeway")
+#: Planning methods of the global layer: the two spine nets (III.D), the kinematically
+#: constrained visibility net (III.B, V.B) and the nominal configuration net (III.C, V.C).
+METHODS = ("sensor", "freeway", "visibility", "nominal")
 
 
 class ConfigError(PlannerError):

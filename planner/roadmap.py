@@ -50,7 +50,7 @@ from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.config import RobotConfig, load_config
+from planner.config import METHODS, RobotConfig, load_config
 from planner.errors import InvariantError, PlannerError
 from planner.geometry import FloatArray, Point, Pose
 from planner.maps import MapData
@@ -329,7 +329,7 @@ class SmoothNet:
 
     @property
     def method(self) -> str:
-        """The global layer's method (``"sensor"`` or ``"freeway"``)."""
+        """The global layer's method (``"sensor"``, ``"freeway"``, ``"visibility"``, ...)."""
         return self.spine_net.method
 
     @property
@@ -934,7 +934,9 @@ def build_smooth_net(
     config
         Robot configuration (default: :func:`planner.config.load_config` defaults).
     method
-        ``"sensor"`` or ``"freeway"`` (default: ``config.planner.method``).
+        ``"sensor"``, ``"freeway"`` (spine nets), ``"visibility"``
+        (:func:`planner.visibility.visibility_net`) or ``"nominal"``
+        (:func:`planner.nominal.nominal_net`); default: ``config.planner.method``.
     progress
         Called as ``progress(done, total)`` while turns are smoothed.
     """
@@ -943,6 +945,15 @@ def build_smooth_net(
 
     cfg = config if config is not None else load_config(None)
     how = method if method is not None else cfg.planner.method
+    if how == "visibility":
+        from planner.visibility import visibility_net
+
+        return visibility_net(world, cfg, progress=progress)
+    if how == "nominal":
+        # Imported here: the nominal configuration net is an optional, separate module.
+        from planner.nominal import nominal_net
+
+        return nominal_net(world, cfg, progress=progress)
     limits = cfg.limits()
     t0 = time.perf_counter()
     if how == "sensor":
@@ -956,7 +967,9 @@ def build_smooth_net(
 
         spines = freeway_spines(world, r0=limits.r0)
     else:
-        raise ValueError(f"method must be 'sensor' or 'freeway', got {how!r}")
+        raise ValueError(
+            f"method must be one of {', '.join(repr(m) for m in METHODS)}, got {how!r}"
+        )
     net = build_spine_net(world, spines, method=how, r0=limits.r0)
     result = smooth_net(net, world, limits, progress=progress)
     sonar = sonar_coverage(world, net.spines, cfg.sonar.w_min, cfg.sonar.w_max)
@@ -1074,8 +1087,9 @@ def load_net(
 
     Notes
     -----
-    The method (sensor or freeway) is a choice made when building and is not checked
-    against ``config.planner.method``; :attr:`SmoothNet.method` says which it is.
+    The method (sensor, freeway, visibility, nominal) is a choice made when building and
+    is not checked against ``config.planner.method``; :attr:`SmoothNet.method` says which
+    it is.
     """
     cfg = config if config is not None else load_config(None)
     doc = _read_doc(path)

@@ -34,6 +34,8 @@ class SpineKind(enum.Enum):
     """Bisector of two facing parallel walls (sensor-oriented step 1c ii/iii)."""
     FREEWAY = "freeway"
     """Bisector of two facing walls, possibly at 45 deg (freeway method)."""
+    TANGENT = "tangent"
+    """Common tangent of two circles of the visibility net (:mod:`planner.visibility`)."""
 
 
 @dataclass(frozen=True, slots=True)

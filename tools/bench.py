@@ -113,6 +113,12 @@ def _daemon() -> BenchResult:
     return bench_daemon()
 
 
+def _methods() -> BenchResult:
+    from tools.bench_methods import bench_methods
+
+    return bench_methods()
+
+
 def _endportions() -> BenchResult:
     from tools.bench_endportions import bench_endportions
 
@@ -125,6 +131,7 @@ BENCHMARKS: dict[str, Callable[[], BenchResult]] = {
     "net": _net,
     "endportions": _endportions,
     "plan": _plan,
+    "methods": _methods,
     "daemon": _daemon,
     "hal": _hal_frames,
     "sim": _sim_speed,

@@ -1,8 +1,10 @@
 """``yamabico build-net`` and ``yamabico net why``: build, save and question smooth nets.
 
-``yamabico build-net --map MAP.json [--config robot.toml] [--method sensor|freeway] --out
-NET [--plot net.png] [--json]`` builds the smooth net of a map (spines, junctions,
-smoothing, graph), writes the net file and prints a summary; ``--json`` prints exactly one
+``yamabico build-net --map MAP.json [--config robot.toml] [--method
+sensor|freeway|visibility|nominal] --out NET [--plot net.png] [--json]`` builds the smooth
+net of a map (spines, junctions, smoothing, graph; for the visibility net the tangent edges
+are the spines and the turns round the circles the junctions' turns), writes the net file
+and prints a summary; ``--json`` prints exactly one
 line ``{"spines": n, "junctions": n, "turns": n, "turns_smoothed": n, "turns_removed":
 {reason: n}, "seconds": t}``. ``--map`` also takes a bundled map's name (``office``).
 
@@ -22,7 +24,7 @@ import time
 import warnings
 from pathlib import Path
 
-from planner.config import ConfigError, RobotConfig, load_config
+from planner.config import METHODS, ConfigError, RobotConfig, load_config
 from planner.errors import MapError
 from planner.geometry import Point
 from planner.maps import MapData, load_map
@@ -75,8 +77,11 @@ def _cmd_build(args: argparse.Namespace) -> int:
     out = Path(args.out)
     t0 = time.perf_counter()
     world = World(data)
-    with ProgressBar(f"smoothing turns ({method})") as bar:
-        net = build_smooth_net(world, config, method, progress=bar)
+    try:
+        with ProgressBar(f"smoothing turns ({method})") as bar:
+            net = build_smooth_net(world, config, method, progress=bar)
+    except ImportError as exc:
+        return _fail(f"method {method!r} is not available in this installation ({exc})")
     seconds = time.perf_counter() - t0
     try:
         save_net(net, out)
@@ -198,8 +203,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     _add_inputs(build)
     build.add_argument(
         "--method",
-        choices=("sensor", "freeway"),
-        help="spine net method (default: [planner] method of the config, 'sensor')",
+        choices=METHODS,
+        help=(
+            "global layer method: the spine nets 'sensor' and 'freeway', the 'visibility' "
+            "net or the 'nominal' configuration net (default: [planner] method of the "
+            "config, 'sensor')"
+        ),
     )
     build.add_argument("--out", required=True, metavar="NET", help="net file to write")
     build.add_argument("--plot", metavar="PNG", help="also draw the net to this picture")

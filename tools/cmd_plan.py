@@ -1,11 +1,14 @@
 """``yamabico plan``: plan one query from a start pose to a goal pose on a map.
 
-``yamabico plan --map MAP.json [--net NET] [--config robot.toml] --start X,Y,THETA_DEG
---goal X,Y,THETA_DEG [--cost length|sonar] [--out plan.json] [--plot plan.png]``
+``yamabico plan --map MAP.json [--net NET] [--config robot.toml] [--method
+sensor|freeway|visibility|nominal] --start X,Y,THETA_DEG --goal X,Y,THETA_DEG [--cost
+length|sonar] [--out plan.json] [--plot plan.png]``
 
 The smooth net is loaded from ``--net`` (it must have been built for this map and these
-parameters: a stale net is refused with the rebuild command) or, without ``--net``, built
-on the spot (with a progress bar on a terminal). The query planner
+parameters: a stale net is refused with the rebuild command; with ``--method`` it must also
+have been built with that method) or, without ``--net``, built on the spot with
+``--method`` (default: ``[planner] method`` of the config), with a progress bar on a
+terminal. The query planner
 (:class:`planner.query.QueryPlanner`) then finds the path S -> S0 -> G0 -> G. ``--map``
 also takes a bundled map's name (``office``).
 
@@ -34,7 +37,7 @@ import time
 import warnings
 from pathlib import Path
 
-from planner.config import ConfigError, RobotConfig, load_config
+from planner.config import METHODS, ConfigError, RobotConfig, load_config
 from planner.errors import InvariantError, MapError, PlannerError
 from planner.geometry import Pose
 from planner.maps import MapData, load_map
@@ -96,10 +99,21 @@ def _load_inputs(args: argparse.Namespace) -> tuple[MapData, RobotConfig]:
     return data, config
 
 
+class MethodMismatchError(NetMismatchError):
+    """``--net`` was built with another method than ``--method`` asks for."""
+
+
 def _net(args: argparse.Namespace, world: World, config: RobotConfig) -> SmoothNet:
     if args.net is not None:
-        return load_net(args.net, world.map_data, config)
-    method = config.planner.method
+        net = load_net(args.net, world.map_data, config)
+        if args.method is not None and net.method != args.method:
+            raise MethodMismatchError(
+                f"{args.net}: the net was built with the {net.method!r} method, not "
+                f"{args.method!r}; rebuild it with: yamabico build-net --map {args.map} "
+                f"--method {args.method} --out {args.net}, or leave out --method"
+            )
+        return net
+    method = args.method or config.planner.method
     with ProgressBar(f"building the net ({method})") as bar:
         return build_smooth_net(world, config, method, progress=bar)
 
@@ -122,6 +136,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         planner = QueryPlanner(world, net, config)
     except (MapError, ConfigError, NetMismatchError, NetFileError) as exc:
         return _fail(str(exc))
+    except ImportError as exc:
+        return _fail(f"method {args.method!r} is not available in this installation ({exc})")
     t0 = time.perf_counter()
     try:
         plan = planner.plan(start, goal, cost=args.cost)
@@ -176,6 +192,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="net file from 'yamabico build-net' (default: build the net now)",
     )
     p.add_argument("--config", metavar="robot.toml", help="robot configuration (TOML)")
+    p.add_argument(
+        "--method", choices=METHODS,
+        help=(
+            "global layer method of the net built when --net is not given (default: "
+            "[planner] method of the config); with --net, the method the net must have"
+        ),
+    )
     p.add_argument(
         "--start", required=True, metavar="X,Y,THETA_DEG",
         help="start pose [m, m, deg]; write --start=-1,2,90 when X is negative",

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import (
+    METHODS,
     ConfigError,
     RobotConfig,
     SonarSection,
@@ -97,7 +98,8 @@ def test_physics_derives_missing_bounds_and_the_tighter_wins() -> None:
         ({"limits": {"kappa_max": "2"}}, "kappa_max", "must be a number, got str"),
         ({"limits": {"kappa_max": True}}, "kappa_max", "must be a number, got bool"),
         ({"safety": {"delta_r": -0.01}}, "delta_r", "must be >= 0"),
-        ({"planner": {"method": "voronoi"}}, "method", "'sensor', 'freeway'"),
+        ({"planner": {"method": "voronoi"}}, "method",
+         "'sensor', 'freeway', 'visibility', 'nominal'"),
         ({"planner": {"max_maneuvers": 2.5}}, "max_maneuvers", "whole number"),
         ({"planner": {"max_maneuvers": -1}}, "max_maneuvers", "whole number"),
         ({"cost": {"c1": 3.0}}, "c2", "[cost] c2 = 2.0 must be at least [cost] c1 = 3.0"),
@@ -177,7 +179,7 @@ def test_digest_covers_exactly_the_net_parameters() -> None:
             "mass": st.floats(1.0, 100.0),
             "f_max": st.floats(1.0, 200.0),
             "delta_r": st.floats(0.0, 0.05),
-            "method": st.sampled_from(["sensor", "freeway"]),
+            "method": st.sampled_from(["sensor", "freeway", "visibility", "nominal"]),
             "k": st.integers(0, 6),
         },
     )
@@ -212,3 +214,9 @@ def test_to_toml_round_trips(values: dict) -> None:
 def test_sonar_section_w0_defaults_to_the_middle() -> None:
     assert SonarSection(w_min=0.5, w_max=1.5).w0 == 1.0
     assert SonarSection(w0=0.7).w0 == 0.7
+
+
+@pytest.mark.parametrize("method", ["sensor", "freeway", "visibility", "nominal"])
+def test_every_global_layer_method_is_accepted(method: str) -> None:
+    assert parse_config({"planner": {"method": method}}).planner.method == method
+    assert method in METHODS

@@ -209,3 +209,30 @@ def test_bench_net_reports_every_case_and_the_slopes() -> None:
     ]
     assert sum("log-log slope" in n for n in res.notes) == 2
     assert loglog_slope([10.0, 100.0, 1000.0], [1.0, 100.0, 10000.0]) == pytest.approx(2.0)
+
+
+def test_build_net_visibility_method(
+    office_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "office3-vis.net"
+    assert run(["build-net", "--map", str(office_file), "--method", "visibility", "--out",
+                str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["turns"] == doc["turns_smoothed"] + sum(doc["turns_removed"].values())
+    assert doc["spines"] > 0 and doc["turns_smoothed"] > 0
+    net = load_net(out, load_map(office_file), RobotConfig())
+    assert net.method == "visibility"
+    assert net.stats().turns == doc["turns"]
+    # the plain summary names the method
+    assert run(["build-net", "--map", str(office_file), "--method", "visibility", "--out",
+                str(out)]) == 0
+    assert "visibility net of map" in capsys.readouterr().out
+
+
+def test_build_net_method_choices(
+    office_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit):
+        run(["build-net", "--map", str(office_file), "--method", "voronoi", "--out",
+             str(tmp_path / "x.net")])
+    assert "'sensor', 'freeway', 'visibility', 'nominal'" in capsys.readouterr().err

@@ -244,3 +244,53 @@ def test_parse_pose_degrees_to_radians(x: float, y: float, deg: float) -> None:
     pose = parse_pose(f"{x!r},{y!r},{deg!r}", "--start")
     assert (pose.x, pose.y) == (x, y)
     assert pose.theta == pytest.approx(math.radians(deg), abs=1e-12)
+
+
+def test_visibility_method_plans_a_valid_path(tmp_path: Path) -> None:
+    """``--method visibility`` without ``--net`` builds the visibility net and plans on it.
+
+    Two rooms joined by a door: on the bundled office a visibility-net query takes about
+    a minute (its thousands of tangent edges all enter the end-portion search; see
+    ``python -m tools.bench methods``), too long for the test suite.
+    """
+    doc = {"name": "two rooms", "units": "m",
+           "boundary": [[0, 0], [12, 0], [12, 6], [0, 6]],
+           "obstacles": [[[5.9, 0], [6.1, 0], [6.1, 2.4], [5.9, 2.4]],
+                         [[5.9, 3.6], [6.1, 3.6], [6.1, 6], [5.9, 6]],
+                         [[2, 2.5], [3, 2.5], [3, 3.5], [2, 3.5]]]}
+    map_file = tmp_path / "two_rooms.json"
+    map_file.write_text(json.dumps(doc))
+    res = _run_files(["plan", "--map", str(map_file), "--method", "visibility", "--start",
+                      "1.5,1.2,0", "--goal", "10,4.5,90"], tmp_path)
+    assert res.code == 0, res.err
+    assert _summary(res.out).group(1) == "ok"
+    plan_doc = json.loads(res.json_file.read_text())
+    assert check_plan_json(plan_doc) == []
+    plan = Plan.from_json(plan_doc)
+    assert plan.path is not None
+    world = World(load_map(str(map_file)))
+    assert validate(plan.path, world, RobotConfig().limits()) == []
+
+
+def test_a_net_of_another_method_is_refused(
+    office_net: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = run(["plan", "--map", "office", "--net", str(office_net), "--method", "visibility",
+                "--start", START, "--goal", GOAL])
+    captured = capsys.readouterr()
+    assert code == 2 and captured.out == ""
+    assert "built with the 'sensor' method, not 'visibility'" in captured.err
+    assert "--method visibility" in captured.err and captured.err.count("\n") == 1
+    # the method it was built with is accepted
+    code = run(["plan", "--map", "office", "--net", str(office_net), "--method", "sensor",
+                "--start", START, "--goal", GOAL])
+    assert code == 0
+    capsys.readouterr()
+
+
+def test_method_choices(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        run(["plan", "--map", "office", "--method", "voronoi", "--start", START, "--goal", GOAL])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "'sensor', 'freeway', 'visibility', 'nominal'" in err
