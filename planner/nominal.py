@@ -150,7 +150,7 @@ from planner.errors import PlannerError
 from planner.geometry import FloatArray, Point, Pose, wrap_angle
 from planner.limits import Limits
 from planner.path import Path, Piece, SpiralSegment
-from planner.roadmap import Removal, SmoothedTurn, SmoothNet, map_digest, sonar_coverage
+from planner.roadmap import Removal, SmoothedTurn, SmoothNet, finish_net
 from planner.spinenet import DirectedSpine, Junction, Spine, SpineKind, SpineNet, Turn
 from planner.spiral import ALPHA_MAX, CubicSpiral, chain_starts, split_parallel
 from planner.validate import CLEARANCE_TOL, validate
@@ -1210,28 +1210,6 @@ def smooth_nominal(
     return smoothed, removed
 
 
-def _sonar(
-    world: World, spines: tuple[Spine, ...], w_min: float, w_max: float
-) -> tuple[FloatArray, ...]:
-    """:func:`planner.roadmap.sonar_coverage`, spine by spine where it fails.
-
-    ``sonar_coverage`` raises ``IndexError`` when every spine of one orientation has its
-    nearest parallel wall closer than ``w_min`` (an empty union; gate spines in corridors
-    narrower than ``2 w_min`` do that). Called on that spine alone, the failure means that
-    nothing of it is covered.
-    """
-    try:
-        return sonar_coverage(world, spines, w_min, w_max)
-    except IndexError:
-        out = []
-        for s in spines:
-            try:
-                out.append(sonar_coverage(world, (s,), w_min, w_max)[0])
-            except IndexError:
-                out.append(np.zeros((0, 2)))
-        return tuple(out)
-
-
 def nominal_net(
     world: World,
     config: RobotConfig | None = None,
@@ -1255,18 +1233,7 @@ def nominal_net(
     t0 = time.perf_counter()
     nsn = build_nominal_spine_net(world, limits)
     smoothed, removed = smooth_nominal(nsn, world, limits, progress)
-    sonar = _sonar(world, nsn.net.spines, cfg.sonar.w_min, cfg.sonar.w_max)
-    return SmoothNet.assemble(
-        nsn.net,
-        smoothed,
-        removed,
-        sonar=sonar,
-        map_name=world.map_data.name,
-        map_digest=map_digest(world.map_data),
-        params=cfg.net_parameters(),
-        params_digest=cfg.digest(),
-        seconds=time.perf_counter() - t0,
-    )
+    return finish_net(nsn.net, smoothed, removed, world, cfg, t0)
 
 
 

@@ -972,17 +972,34 @@ def build_smooth_net(
         )
     net = build_spine_net(world, spines, method=how, r0=limits.r0)
     result = smooth_net(net, world, limits, progress=progress)
-    sonar = sonar_coverage(world, net.spines, cfg.sonar.w_min, cfg.sonar.w_max)
+    return finish_net(net, result.smoothed, result.removed, world, cfg, t0)
+
+
+def finish_net(
+    spine_net: SpineNet,
+    smoothed: Sequence[SmoothTurnLike],
+    removed: Sequence[RemovedTurnLike],
+    world: World,
+    config: RobotConfig,
+    started: float,
+) -> SmoothNet:
+    """Assemble a method's smoothed turns into the :class:`SmoothNet` every query runs on.
+
+    Adds the sonar coverage of the spines and the map's and parameters' digests; every
+    global-layer method ends here. ``started`` is the ``time.perf_counter()`` at which the
+    build began (the net records its build time [s]).
+    """
+    sonar = sonar_coverage(world, spine_net.spines, config.sonar.w_min, config.sonar.w_max)
     return SmoothNet.assemble(
-        net,
-        result.smoothed,
-        result.removed,
+        spine_net,
+        smoothed,
+        removed,
         sonar=sonar,
         map_name=world.map_data.name,
         map_digest=map_digest(world.map_data),
-        params=cfg.net_parameters(),
-        params_digest=cfg.digest(),
-        seconds=time.perf_counter() - t0,
+        params=config.net_parameters(),
+        params_digest=config.digest(),
+        seconds=time.perf_counter() - started,
     )
 
 
@@ -1179,6 +1196,7 @@ __all__ = [
     "SmoothNet",
     "SmoothedTurn",
     "build_smooth_net",
+    "finish_net",
     "load_net",
     "map_digest",
     "net_to_json",

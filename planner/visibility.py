@@ -110,7 +110,7 @@ from numpy.typing import NDArray
 from planner.config import RobotConfig, load_config
 from planner.geometry import FloatArray, Point, Pose, segment_segment_distance
 from planner.limits import Limits
-from planner.roadmap import Removal, SmoothedTurn, SmoothNet, map_digest, sonar_coverage
+from planner.roadmap import Removal, SmoothedTurn, SmoothNet, finish_net
 from planner.smoothing import arc_segment_distances
 from planner.spinenet import DirectedSpine, Junction, Spine, SpineKind, SpineNet, Turn
 from planner.spiral import ALPHA_MAX, F3, CubicSpiral, D, H, chain_starts, subspiral_sequence
@@ -1203,18 +1203,7 @@ def visibility_net(
     t0 = time.perf_counter()
     vnet = visibility_graph(world, limits)
     smoothed, removed = smooth_visibility(vnet, world, limits, progress)
-    sonar = sonar_coverage(world, vnet.spine_net.spines, cfg.sonar.w_min, cfg.sonar.w_max)
-    return SmoothNet.assemble(
-        vnet.spine_net,
-        smoothed,
-        removed,
-        sonar=sonar,
-        map_name=world.map_data.name,
-        map_digest=map_digest(world.map_data),
-        params=cfg.net_parameters(),
-        params_digest=cfg.digest(),
-        seconds=time.perf_counter() - t0,
-    )
+    return finish_net(vnet.spine_net, smoothed, removed, world, cfg, t0)
 
 
 __all__ = [
