@@ -263,7 +263,35 @@ def beta(kappa_max: float, kappa_dot_max: float) -> float:
             f"{f_hi:.6g} > sqrt(1.5 * kappa_dot_max) / kappa_max = {target:.6g} "
             f"(kappa_max = {kappa_max!r} 1/m, kappa_dot_max = {kappa_dot_max!r} 1/m^2)"
         )
-    if f_hi == target:
+    return _solve_f3(target)
+
+
+def beta_of_radius(r: float, kappa_dot_max: float) -> float:
+    """The ``beta`` at which a circle of radius ``r`` [m] is kappa_dot_max-admissible [rad].
+
+    Solves ``sqrt(3 / (2 kappa_dot_max)) F3(beta) = r`` (4.16 at equality, 4.17);
+    ``beta(kappa_max, kappa_dot_max)`` is the case ``r = r_min_circle(kappa_max)``.
+
+    Raises
+    ------
+    ValueError
+        If ``r`` or ``kappa_dot_max`` is not positive, or if even a 280 deg spiral on that
+        circle breaks kappa_dot_max.
+    """
+    if not (math.isfinite(r) and r > 0.0 and math.isfinite(kappa_dot_max) and kappa_dot_max > 0):
+        raise ValueError(f"need r > 0 and kappa_dot_max > 0, got {r!r}, {kappa_dot_max!r}")
+    target = r / math.sqrt(1.5 / kappa_dot_max)
+    if F3(ALPHA_MAX) > target:
+        raise ValueError(
+            f"no beta <= 280 deg for a circle of radius {r:.6g} m with kappa_dot_max = "
+            f"{kappa_dot_max:.6g} 1/m^2"
+        )
+    return _solve_f3(target)
+
+
+def _solve_f3(target: float) -> float:
+    """The deflection where the decreasing F3 falls to ``target`` (F3(280 deg) <= target)."""
+    if F3(ALPHA_MAX) == target:
         return ALPHA_MAX
     lo, hi = 0.0, ALPHA_MAX  # F3(lo) > target (F3 -> inf at 0), F3(hi) <= target
     while hi - lo > 1e-12:
@@ -603,6 +631,7 @@ __all__ = [
     "H",
     "SplitPair",
     "beta",
+    "beta_of_radius",
     "chain_starts",
     "d_min",
     "r_min_circle",

@@ -113,7 +113,14 @@ from planner.limits import Limits
 from planner.roadmap import Removal, SmoothedTurn, SmoothNet, finish_net
 from planner.smoothing import arc_segment_distances
 from planner.spinenet import DirectedSpine, Junction, Spine, SpineKind, SpineNet, Turn
-from planner.spiral import ALPHA_MAX, F3, CubicSpiral, D, H, chain_starts, subspiral_sequence
+from planner.spiral import (
+    CubicSpiral,
+    D,
+    H,
+    beta_of_radius,
+    chain_starts,
+    subspiral_sequence,
+)
 from planner.world import World
 
 IntArray = NDArray[np.intp]
@@ -190,35 +197,6 @@ class VisibilityGeometry:
         half = 0.5 * np.where(a > 0.0, a, 1.0)
         ext = 0.5 * self.d_beta / np.cos(half) - self.r_beta * np.tan(half)
         return np.asarray(np.where(a < self.beta, np.maximum(ext, 0.0), 0.0))
-
-
-def beta_of_radius(r: float, kappa_dot_max: float) -> float:
-    """The ``beta`` at which a circle of radius ``r`` is kappa_dot_max-admissible [rad].
-
-    Solves ``sqrt(3 / (2 kappa_dot_max)) F3(beta) = r`` (4.16 at equality, 4.17) by
-    bisection; F3 decreases on (0, 280 deg].
-
-    Raises
-    ------
-    ValueError
-        If even a 280 deg spiral on that circle breaks kappa_dot_max.
-    """
-    if not (math.isfinite(r) and r > 0.0 and math.isfinite(kappa_dot_max) and kappa_dot_max > 0):
-        raise ValueError(f"need r > 0 and kappa_dot_max > 0, got {r!r}, {kappa_dot_max!r}")
-    target = r / math.sqrt(1.5 / kappa_dot_max)
-    if F3(ALPHA_MAX) > target:
-        raise ValueError(
-            f"no beta <= 280 deg for a circle of radius {r:.6g} m with kappa_dot_max = "
-            f"{kappa_dot_max:.6g} 1/m^2"
-        )
-    lo, hi = 0.0, ALPHA_MAX
-    while hi - lo > 1e-12:
-        mid = 0.5 * (lo + hi)
-        if F3(mid) > target:
-            lo = mid
-        else:
-            hi = mid
-    return hi
 
 
 def visibility_geometry(limits: Limits) -> VisibilityGeometry:
@@ -1213,7 +1191,6 @@ __all__ = [
     "VisibilityGeometry",
     "VisibilityNet",
     "VisibilityRemovalReason",
-    "beta_of_radius",
     "circular_vertices",
     "smooth_visibility",
     "visibility_geometry",

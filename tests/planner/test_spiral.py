@@ -20,6 +20,7 @@ from planner.spiral import (
     D,
     H,
     beta,
+    beta_of_radius,
     chain_starts,
     d_min,
     r_min_circle,
@@ -400,3 +401,17 @@ def test_split_parallel_rejects_non_parallel() -> None:
         split_parallel(Pose(0, 0, 0), Pose(1, 1, 0.3))
     with pytest.raises(ValueError):
         split_parallel(Pose(0, 0, 0), Pose(-1, 0, 0))  # needs a 360 deg deflection
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.5, 10.0), st.floats(1.0, 20.0))
+def test_beta_is_beta_of_the_r_min_circle(kappa_max: float, kappa_dot_max: float) -> None:
+    try:
+        b = beta(kappa_max, kappa_dot_max)
+    except ValueError:
+        with pytest.raises(ValueError):
+            beta_of_radius(r_min_circle(kappa_max), kappa_dot_max)
+        return
+    assert beta_of_radius(r_min_circle(kappa_max), kappa_dot_max) == pytest.approx(b, abs=1e-9)
+    # A larger circle is admissible from a smaller deflection on.
+    assert beta_of_radius(2.0 * r_min_circle(kappa_max), kappa_dot_max) < b

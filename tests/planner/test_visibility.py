@@ -19,14 +19,13 @@ from planner.query import NoPathError, QueryPlanner
 from planner.regions import br1, br2
 from planner.roadmap import SmoothNet, build_smooth_net, load_net, save_net
 from planner.spinenet import DirectedSpine, Spine, SpineKind
-from planner.spiral import CubicSpiral, beta
+from planner.spiral import CubicSpiral, beta, beta_of_radius
 from planner.synthetic import synthetic_office
 from planner.validate import validate
 from planner.visibility import (
     VisibilityNet,
     _Clearance,
     _region_pairs,
-    beta_of_radius,
     smooth_visibility,
     visibility_geometry,
     visibility_graph,
