@@ -288,23 +288,20 @@ class PlanCache:
 class PlanningPausesClock:
     """A virtual clock that stands still while the daemon waits for its planner.
 
-    ``sleep`` first waits (wall time) while the daemon is in PLANNING and the
-    :class:`PlanCache` has not answered every query the daemon made (one per entry into
-    PLANNING), then sleeps on the inner clock. With a free-running simulation no time
-    passes meanwhile: planning takes no simulated time, whatever the host's speed, and the
-    daemon adopts the plan in its next cycle.
+    ``sleep`` first waits (wall time) while the daemon is in PLANNING and its query, with
+    the reference made from the plan, is still being computed
+    (:attr:`~yamabico.daemon.Daemon.planning_pending`), then sleeps on the inner clock.
+    With a free-running simulation no time passes meanwhile: planning takes no simulated
+    time, whatever the host's speed, and the daemon adopts the plan in its next cycle.
 
     Parameters
     ----------
     inner
         The virtual clock (``now()``, ``async sleep(dt)``).
-    cache
-        The daemon's planner.
     """
 
-    def __init__(self, inner: Clock, cache: PlanCache) -> None:
+    def __init__(self, inner: Clock) -> None:
         self.inner = inner
-        self.cache = cache
         self.daemon: Daemon | None = None
 
     def now(self) -> float:
@@ -315,13 +312,8 @@ class PlanningPausesClock:
         """Wait for a pending plan, then ``dt`` [s] of the inner clock."""
         d = self.daemon
         if d is not None:
-            while d.state is Mode.PLANNING:
-                entries = sum(1 for tr in d.transitions if tr.target is Mode.PLANNING)
-                if self.cache.answered >= entries and not self.cache.busy:
-                    break
+            while d.state is Mode.PLANNING and d.planning_pending:
                 await asyncio.sleep(0.002)
-            # Let the planner's done-callback hand the plan to the daemon.
-            await asyncio.sleep(0)
         await self.inner.sleep(dt)
 
 
@@ -675,7 +667,7 @@ async def run_mission(
         clock: Clock = be.clock
         pausing: PlanningPausesClock | None = None
         if not be.realtime:
-            pausing = PlanningPausesClock(be.clock, cache)
+            pausing = PlanningPausesClock(be.clock)
             clock = pausing
         daemon = Daemon(
             inputs.config, inputs.world, cache, be.drive, be.sonars, clock, start=start,

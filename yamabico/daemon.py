@@ -357,6 +357,8 @@ class _PlanResult:
     goal: Pose
     plan: Plan | None
     error: str | None
+    trajectory: TrajectoryLike | None = None
+    trajectory_error: Exception | None = None
 
 
 class Daemon:
@@ -494,6 +496,8 @@ class Daemon:
         self._executor: concurrent.futures.ThreadPoolExecutor | None = None
         self._plan_generation = 0
         self._plan_result: _PlanResult | None = None
+        # Generations whose query (and reference) is still being computed off the loop.
+        self._in_flight: set[int] = set()
         self.goal: Pose | None = None
         self.plans: list[Plan] = []
         self.plan: Plan | None = None
@@ -584,6 +588,15 @@ class Daemon:
             return Twist(0.0, 0.0)
         w = self.config.robot.half_tread
         return Twist(0.5 * (cmd.left + cmd.right), (cmd.right - cmd.left) / (2.0 * w))
+
+    @property
+    def planning_pending(self) -> bool:
+        """Whether the current query (with its reference) is still computed off the loop.
+
+        Virtual clocks wait on this so that planning takes no simulated time, whatever the
+        host's speed (:class:`tools.mission.PlanningPausesClock`).
+        """
+        return self._plan_generation in self._in_flight
 
     def request_goal(self, goal: Pose) -> None:
         """Ask for a mission to ``goal``; planned from the estimate at the next cycle.
@@ -971,9 +984,25 @@ class Daemon:
             self._executor = concurrent.futures.ThreadPoolExecutor(
                 max_workers=1, thread_name_prefix="yamabico-planner"
             )
-        fut = loop.run_in_executor(self._executor, self._plan_fn, start, goal)
+        plan_fn, make_trajectory = self._plan_fn, self.components.trajectory
 
-        def done(f: asyncio.Future[Plan]) -> None:
+        def work() -> _PlanResult:
+            # The reference is made off the loop too: for a long path it takes several
+            # milliseconds, which would stretch the cycle that adopts the plan.
+            plan = plan_fn(start, goal)
+            if plan.status != "ok" or plan.path is None:
+                return _PlanResult(gen, goal, plan, None)
+            try:
+                traj = make_trajectory(plan.path)
+            except Exception as exc:  # a generator bug must not kill the loop
+                return _PlanResult(gen, goal, plan, None, trajectory_error=exc)
+            return _PlanResult(gen, goal, plan, None, trajectory=traj)
+
+        self._in_flight.add(gen)
+        fut = loop.run_in_executor(self._executor, work)
+
+        def done(f: asyncio.Future[_PlanResult]) -> None:
+            self._in_flight.discard(gen)
             if f.cancelled():
                 return
             exc = f.exception()
@@ -981,7 +1010,7 @@ class Daemon:
                 _log.error("planner failed for goal %s", goal, exc_info=exc)
                 self._plan_result = _PlanResult(gen, goal, None, f"planner failed: {exc!r}")
             else:
-                self._plan_result = _PlanResult(gen, goal, f.result(), None)
+                self._plan_result = f.result()
 
         fut.add_done_callback(done)
 
@@ -994,9 +1023,9 @@ class Daemon:
         if plan.status != "ok" or plan.path is None:
             sm.to(Mode.IDLE, f"no path: {plan.reason}", t)
             return
-        try:
-            traj = self.components.trajectory(plan.path)
-        except Exception as exc:  # a generator bug must not kill the loop
+        traj = result.trajectory
+        if traj is None:
+            exc = result.trajectory_error
             _log.error("trajectory generation failed", exc_info=exc)
             sm.to(Mode.IDLE, f"trajectory generation failed: {exc!r}", t)
             return

@@ -40,6 +40,7 @@ from planner.world import World
 from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
+from tools.mission import PlanningPausesClock
 from yamabico.core import ConfigConflict, KanayamaTracker, RefPoint, Twist
 from yamabico.daemon import (
     Clock,
@@ -48,6 +49,7 @@ from yamabico.daemon import (
     LimiterLike,
     MonotonicClock,
     QueryPlannerLike,
+    TrajectoryLike,
 )
 from yamabico.estimation import arc_step
 from yamabico.states import Mode, TransitionError
@@ -72,15 +74,23 @@ ORIGIN = Pose(0.0, 0.0, 0.0)
 
 
 class JumpClock:
-    """Virtual time that jumps to each sleeper's deadline at once."""
+    """Virtual time that jumps to each sleeper's deadline at once.
+
+    With ``daemon`` set it first waits (wall time) for the daemon's query, so planning takes
+    no virtual time however long the planner thread runs.
+    """
 
     def __init__(self, t: float = 10.0) -> None:
         self.t = t
+        self.daemon: Daemon | None = None
 
     def now(self) -> float:
         return self.t
 
     async def sleep(self, dt: float) -> None:
+        d = self.daemon
+        while d is not None and d.state is Mode.PLANNING and d.planning_pending:
+            await asyncio.sleep(0.001)
         self.t += max(0.0, dt)
         await asyncio.sleep(0)  # let callbacks (e.g. a finished plan) run
 
@@ -250,6 +260,7 @@ async def make(
         components=comps, **kw,  # type: ignore[arg-type]
     )
     drive.mode_of = lambda: d.state
+    clock.daemon = d
     return d, drive, clock, lim
 
 
@@ -457,6 +468,23 @@ async def test_a_heading_not_reached_by_the_cap_is_reported_not_arrived() -> Non
     assert d.summary()["final_heading_error_deg"] > 2.0
 
 
+async def test_the_reference_is_made_off_the_loop_too() -> None:
+    # Generating the reference of a long path takes milliseconds: not in a cycle.
+    d, _drive, _clock, _ = await make()
+    made_in: list[str] = []
+    make_reference = d.components.trajectory
+
+    def recording(path: PlanPath) -> TrajectoryLike:
+        made_in.append(threading.current_thread().name)
+        return make_reference(path)
+
+    d.components.trajectory = recording
+    d.request_goal(Pose(1.0, 0.0, 0.0))
+    await d.run(lambda: d.state is Mode.FOLLOWING or d.cycles > 10_000)
+    assert d.state is Mode.FOLLOWING
+    assert made_in and all(name.startswith("yamabico-planner") for name in made_in)
+
+
 async def test_planning_runs_off_the_loop() -> None:
     release = threading.Event()
     calls: list[tuple[Pose, bool]] = []
@@ -468,7 +496,8 @@ async def test_planning_runs_off_the_loop() -> None:
         calls.append((goal, release.wait(timeout=20.0)))
         return line(start, goal)
 
-    d, drive, _clock, _ = await make(planner=slow_planner)
+    d, drive, clock, _ = await make(planner=slow_planner)
+    clock.daemon = None  # the loop must keep cycling while the planner works
     planning_cycles = 0
 
     def until() -> bool:
@@ -819,8 +848,10 @@ async def run_sim(
     drive, ring = runner.drive(), runner.sonars()
     marks: list[object] = []
     async with runner, drive, ring:
-        d = Daemon(CONFIG, world, line_planner(), drive, ring, runner.clock, start=start,
+        clock = PlanningPausesClock(runner.clock)
+        d = Daemon(CONFIG, world, line_planner(), drive, ring, clock, start=start,
                    truth=lambda: runner.robot.true_pose, rate_hz=RATE)
+        clock.daemon = d
         d.request_goal(Pose(start.x + distance, start.y, 0.0))
         t0 = runner.clock.now()
         t_cut = math.inf
