@@ -1750,14 +1750,15 @@ class OperatorLink:
 
     # ------------------------------------------------------------------ goals
 
-    def _start_watch(self, ref: int, goal: WirePose) -> list[GoalResult]:
+    def _start_watch(self, ref: int, goal: WirePose,
+                     mark: Transition | None) -> list[GoalResult]:
+        """Watch the goal of request ``ref`` from the transitions after ``mark``."""
         out: list[GoalResult] = []
         old = self._watch
         if old is not None:
             out.append(GoalResult(old.ref, GoalOutcome.SUPERSEDED,
                                   f"superseded by the goal of request {ref}"))
-        trs = self.daemon.transitions
-        self._watch = _GoalWatch(ref, goal, trs[-1] if trs else None)
+        self._watch = _GoalWatch(ref, goal, mark)
         self._plan = PlanSummary(goal, None, "planning")
         return out
 
@@ -1852,12 +1853,16 @@ class OperatorLink:
         self._counts["accepted"] += 1
         if isinstance(msg, Estop) and not (inb.authenticated and inb.fresh):
             self._counts["estops_unauthenticated"] += 1
+        # The goal's watch starts from the transitions before the request: the daemon may
+        # take the goal (and even fail it) while the ACK is being sent.
+        trs = self.daemon.transitions
+        mark = trs[-1] if trs else None
         reply = await self._execute(inb.counter, msg, inb.authenticated)
         if isinstance(reply, Nack):
             self._counts["refused"] += 1
         await self._send(port, writer, reply)
         if isinstance(msg, Goto) and isinstance(reply, Ack):
-            for result in self._start_watch(inb.counter, msg.pose):
+            for result in self._start_watch(inb.counter, msg.pose, mark):
                 await self._send(port, writer, result)
 
     async def _execute(self, ref: int, msg: Message, authenticated: bool) -> RobotMessage:

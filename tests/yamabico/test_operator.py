@@ -600,6 +600,27 @@ async def test_commands_reach_the_daemon_and_each_gets_an_ack_or_a_nack() -> Non
 
 
 @pytest.mark.asyncio
+async def test_a_goal_failed_before_its_ack_is_sent_is_still_reported_failed() -> None:
+    # The daemon may take the goal, and fail it, while the link is still sending the ACK:
+    # the outcome is "failed" (with the planner's reason), not "interrupted".
+    async with rig() as r:
+        await asyncio.to_thread(r.client.handshake, WAIT)
+        d = r.daemon
+        take = d.request_goal
+
+        def take_and_fail(goal: Pose) -> None:
+            take(goal)
+            d.to(Mode.PLANNING, "goal")
+            d.to(Mode.IDLE, "no path: start too close to a wall")
+
+        d.request_goal = take_and_fail  # type: ignore[method-assign]
+        ref = await asyncio.to_thread(r.client.send, Goto(WirePose(3, 4, 90)))
+        res = await asyncio.to_thread(r.client.wait_for, ref, WAIT, (GoalResult,))
+        assert isinstance(res, GoalResult) and res.outcome is GoalOutcome.FAILED, res
+        assert "start too close to a wall" in res.reason
+
+
+@pytest.mark.asyncio
 async def test_goto_outcomes_come_back_as_goal_results() -> None:
     async with rig() as r:
         await asyncio.to_thread(r.client.handshake, WAIT)
