@@ -1236,8 +1236,6 @@ def nominal_net(
     return finish_net(nsn.net, smoothed, removed, world, cfg, t0)
 
 
-
-
 __all__ = [
     "METHOD",
     "MIN_REACH",

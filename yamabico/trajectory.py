@@ -56,6 +56,7 @@ import bisect
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,6 +65,9 @@ from planner.config import RobotConfig
 from planner.geometry import FloatArray, wrap_angle, wrap_angles
 from planner.path import Path, Segment, SpiralSegment, sample_positions
 from yamabico.errors import InvariantError
+
+#: A float or an array of floats: the Hermite formulas serve both.
+_F = TypeVar("_F", float, FloatArray)
 
 #: Cruise speed used when the config gives no ``[limits] v_cruise`` [m/s] (the example
 #: value of the config's documentation).
@@ -657,25 +661,29 @@ class Trajectory:
         ]
 
 
+def _hermite_terms(uu: _F, h: _F, t0: _F, t1: _F, s0: _F, s1: _F) -> tuple[_F, _F]:
+    """Cubic Hermite value and slope at ``uu`` in [0, 1] on an interval of length ``h``.
+
+    Plain arithmetic, so that floats (the per-cycle lookup) and arrays share it.
+    """
+    u2 = uu * uu
+    u3 = u2 * uu
+    value = (
+        (2 * u3 - 3 * u2 + 1) * t0 + (u3 - 2 * u2 + uu) * s0
+        + (-2 * u3 + 3 * u2) * t1 + (u3 - u2) * s1
+    )
+    slope = (
+        (6 * u2 - 6 * uu) * t0 + (3 * u2 - 4 * uu + 1) * s0
+        + (-6 * u2 + 6 * uu) * t1 + (3 * u2 - 2 * uu) * s1
+    ) / h
+    return value, slope
+
+
 def _hermite_scalar(
     sigma: float, h: float, th0: float, dth: float, m0: float, m1: float
 ) -> tuple[float, float]:
     """:func:`_hermite` for one point."""
-    uu = sigma / h
-    u2 = uu * uu
-    u3 = u2 * uu
-    t1 = th0 + dth
-    s0 = h * m0
-    s1 = h * m1
-    value = (
-        (2 * u3 - 3 * u2 + 1) * th0 + (u3 - 2 * u2 + uu) * s0
-        + (-2 * u3 + 3 * u2) * t1 + (u3 - u2) * s1
-    )
-    slope = (
-        (6 * u2 - 6 * uu) * th0 + (3 * u2 - 4 * uu + 1) * s0
-        + (-6 * u2 + 6 * uu) * t1 + (3 * u2 - 2 * uu) * s1
-    ) / h
-    return value, slope
+    return _hermite_terms(sigma / h, h, th0, th0 + dth, h * m0, h * m1)
 
 
 def _hermite(
@@ -688,21 +696,9 @@ def _hermite(
     ``m0``, ``m1`` [rad/m] are per row (M,).
     """
     hh = h[:, None]
-    uu = sigma / hh
-    u2 = uu * uu
-    u3 = u2 * uu
     t0 = th0[:, None]
-    t1 = t0 + dth[:, None]
-    s0 = hh * m0[:, None]
-    s1 = hh * m1[:, None]
-    value = (
-        (2 * u3 - 3 * u2 + 1) * t0 + (u3 - 2 * u2 + uu) * s0
-        + (-2 * u3 + 3 * u2) * t1 + (u3 - u2) * s1
-    )
-    slope = (
-        (6 * u2 - 6 * uu) * t0 + (3 * u2 - 4 * uu + 1) * s0
-        + (-6 * u2 + 6 * uu) * t1 + (3 * u2 - 2 * uu) * s1
-    ) / hh
+    value, slope = _hermite_terms(sigma / hh, hh, t0, t0 + dth[:, None], hh * m0[:, None],
+                                  hh * m1[:, None])
     return np.asarray(value), np.asarray(slope)
 
 
