@@ -21,8 +21,12 @@ Rules
   distances, spirals on samples at most :data:`SAMPLE_STEP` apart, refined by branch and
   bound wherever the distance could dip below r0 between samples (the wall distance is
   1-Lipschitz), so that a dip between samples is not missed; the worst point is reported.
-  Every sample lies in free space (an excursion between samples crosses a wall, where the
-  clearance is 0, so it is reported as ``CLEARANCE`` all the same).
+  The samples of a line or arc are taken only when its exact clearance breaks r0, to
+  locate the worst point.
+- Every sample lies in free space (an excursion between samples crosses a wall, where the
+  clearance is 0, so it is reported as ``CLEARANCE`` all the same). A segment proven to
+  keep a positive distance from every wall crosses none, so it lies wholly inside or
+  wholly outside free space and one point of it decides.
 - Malformed segments or pieces (non-finite numbers, non-positive lengths, zero arc
   curvature, a direction other than +1/-1, empty pieces) are ``BAD_SEGMENT``; geometric
   rules are not evaluated on them.
@@ -171,7 +175,7 @@ def _segment_ok(loc: SegmentLocation) -> bool:
 
 def _worst_point(
     world: WorldLike, seg: Segment, direction: int, step: float, bound: float
-) -> tuple[float, float, FloatArray, FloatArray]:
+) -> tuple[float, float, FloatArray, FloatArray, bool]:
     """Smallest wall distance on a segment, by branch and bound on the samples.
 
     The wall distance is 1-Lipschitz and a point at arc length t from a sample is at most
@@ -181,8 +185,10 @@ def _worst_point(
     they are :data:`_MIN_STEP` long. So a dip below ``bound`` between the 1 cm samples is
     found too, and the worst point is located to :data:`_LOCATE_TOL` in distance.
 
-    Returns the local s [m] and distance [m] of the worst point, and the coarse sample
-    positions with their points ``(M, 2)`` so the caller can reuse them.
+    Returns the local s [m] and distance [m] of the worst point, the coarse sample
+    positions with their points ``(M, 2)`` so the caller can reuse them, and whether the
+    refinement proved that no point of the segment is closer than ``bound`` (it ran out
+    of intervals to split, not into :data:`_MAX_REFINE` or :data:`_MIN_STEP`).
     """
     s = sample_positions(seg.length, step)
     pts = seg.poses(s, direction)[:, :2]
@@ -191,10 +197,15 @@ def _worst_point(
     s_best, d_best = float(s[i]), float(d[i])
     lo, hi, dl, dh = s[:-1], s[1:], d[:-1], d[1:]
     t = np.linspace(0.0, 1.0, _SPLIT + 1)
+    proven = False
     while lo.size:
         h = hi - lo
         target = bound if d_best >= bound else d_best - _LOCATE_TOL
-        keep = ((dl + dh - h) / 2.0 < target) & (h > _MIN_STEP)
+        low = (dl + dh - h) / 2.0 < target
+        keep = low & (h > _MIN_STEP)
+        if not low.any():
+            proven = d_best >= bound
+            break
         if not keep.any() or keep.sum() * _SPLIT > _MAX_REFINE:
             break
         lo, hi, dl, dh = lo[keep], hi[keep], dl[keep], dh[keep]
@@ -209,7 +220,9 @@ def _worst_point(
         dall = np.concatenate([dl[:, None], di, dh[:, None]], axis=1)
         lo, hi = grid[:, :-1].ravel(), grid[:, 1:].ravel()
         dl, dh = dall[:, :-1].ravel(), dall[:, 1:].ravel()
-    return s_best, d_best, s, pts
+    else:
+        proven = d_best >= bound
+    return s_best, d_best, s, pts, proven
 
 
 def _check_structure(path: Path, out: list[Violation]) -> None:
@@ -354,13 +367,20 @@ def _check_clearance(
         if not _segment_ok(loc):
             continue
         seg = loc.item
-        s_worst, d_worst, s, pts = _worst_point(world, seg, loc.direction, step, bound)
+        exact: float | None = None
         if isinstance(seg, Line):
             a, b = seg.endpoints(loc.direction)
             exact = float(world.segment_clearance(a, b))
-            how = "exact"
         elif isinstance(seg, ArcSegment):
             exact = float(world.arc_clearance(seg.arc(loc.direction)))
+        if exact is not None and exact >= bound and bound > 0.0:
+            # A line or arc that keeps a positive distance from every wall never crosses
+            # one, so it lies wholly in free space or wholly outside it: one point decides.
+            pts = seg.poses(np.zeros(1), loc.direction)[:, :2]
+            _check_inside(world, loc, np.zeros(1), pts, out)
+            continue
+        s_worst, d_worst, s, pts, proven = _worst_point(world, seg, loc.direction, step, bound)
+        if exact is not None:
             how = "exact"
         else:
             exact = d_worst
@@ -373,18 +393,27 @@ def _check_clearance(
                     f"({_point_text(seg, s_worst, loc.direction)})",
                 )
             )
-        inside = np.asarray(world.contains(pts), dtype=bool)
-        if not inside.all():
-            k = int(np.argmin(inside))
-            n_out = int((~inside).sum())
-            out.append(
-                Violation(
-                    ViolationKind.OUTSIDE_FREE_SPACE, loc.s_start + float(s[k]), loc.piece,
-                    loc.segment,
-                    f"{n_out} of {inside.size} samples lie outside free space, the first at "
-                    f"({pts[k, 0]:.9g}, {pts[k, 1]:.9g})",
-                )
+        if proven and bound > 0.0:
+            # The refinement bounded the distance above 0 between the samples: as above.
+            s, pts = s[:1], pts[:1]
+        _check_inside(world, loc, s, pts, out)
+
+
+def _check_inside(world: WorldLike, loc: SegmentLocation, s: FloatArray, pts: FloatArray,
+                  out: list[Violation]) -> None:
+    """Every sample point ``pts`` (at local positions ``s`` [m]) lies in free space."""
+    inside = np.asarray(world.contains(pts), dtype=bool)
+    if not inside.all():
+        k = int(np.argmin(inside))
+        n_out = int((~inside).sum())
+        out.append(
+            Violation(
+                ViolationKind.OUTSIDE_FREE_SPACE, loc.s_start + float(s[k]), loc.piece,
+                loc.segment,
+                f"{n_out} of {inside.size} samples lie outside free space, the first at "
+                f"({pts[k, 0]:.9g}, {pts[k, 1]:.9g})",
             )
+        )
 
 
 def _point_text(seg: Segment, s_local: float, direction: int) -> str:

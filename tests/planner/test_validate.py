@@ -484,6 +484,28 @@ def test_path_through_an_obstacle(where: float, half: float, frac: float) -> Non
     _check_worst_points(GOOD, scene, vs)
 
 
+@settings(max_examples=12, deadline=None)
+@given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0))
+def test_path_wholly_inside_an_obstacle_far_from_its_walls(fx: float, fy: float) -> None:
+    # Every segment keeps more than r0 from every wall, so no clearance rule fires and the
+    # one-point free-space decision for proven-clear segments is what must catch it.
+    pts = GOOD.sample(0.01).points()
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    margin = 1.5
+    obstacle = box(lo[0] - margin, lo[1] - margin, hi[0] + margin, hi[1] + margin)
+    dx, dy = fx * (margin - 1.0), fy * (margin - 1.0)
+    scene = make_scene(box(-30, -30, 30, 30), [obstacle])
+    path = translated(GOOD, dx, dy)
+    vs = validate(path, scene.world, LIMITS)
+    assert kinds(vs) == {K.OUTSIDE_FREE_SPACE}
+    reported = {(v.piece, v.segment) for v in vs}
+    assert reported == {(loc.piece, loc.segment) for loc in path.locations()}
+    for v in vs:
+        loc = next(x for x in path.locations() if (x.piece, x.segment) == (v.piece, v.segment))
+        assert v.s == pytest.approx(loc.s_start)
+        assert not shapely_inside(scene, loc.item.poses(0.0, loc.direction)[:, :2])[0]
+
+
 def test_thin_wall_between_samples_is_caught_exactly_on_lines() -> None:
     seg = GOOD.pieces[1].segments[2]
     c = seg.poses(1.0, 1)[0]
