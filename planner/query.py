@@ -46,6 +46,13 @@ its displacement, so ``h(u) <= w(u -> v) + h(v)`` by the triangle inequality
 pieces each costing at least ``c_min`` per metre, so it is at least ``h`` of the node
 (admissible at the super sink, whose ``h`` is 0). Penalties are >= 0 and only add.
 
+The search takes the larger of that bound and the landmark (ALT) bound of
+:class:`planner.search.Landmarks` over the query's targets: both are consistent and
+below every target's final cost, so their maximum is too. The landmarks are the net's
+distances from and to a few far-apart nodes under the model, computed once per model
+(:meth:`QueryPlanner.prepare`). In an office, where the way round through doors is often
+two or three times the straight distance, they cut the nodes the search settles.
+
 The reversed-start refinement (VI.F)
 ------------------------------------
 When ``S`` has no forward merge at all (facing a wall in a narrow room), ``S`` is turned
@@ -115,7 +122,7 @@ from planner.limits import Limits
 from planner.path import Line, Path, Piece, Segment
 from planner.plan_json import Plan
 from planner.roadmap import EdgeKind, NetMismatchError, SmoothNet, map_digest
-from planner.search import SearchResult, shortest_path
+from planner.search import Landmarks, SearchResult, shortest_path
 from planner.spinenet import DirectedSpine, directed_pose
 from planner.validate import check
 from planner.world import World
@@ -125,6 +132,9 @@ T_TOL = 1e-9
 
 #: Largest gap between the path's ends and ``S`` / ``G`` [m] / [rad].
 END_TOL = 1e-6
+
+#: ALT landmarks per cost model (:class:`planner.search.Landmarks`).
+LANDMARKS = 8
 
 
 class NoPathReason(enum.Enum):
@@ -350,6 +360,7 @@ class QueryPlanner:
         self.spines = net.spine_net.spines
         self.index = SpineIndex(self.spines)
         self._cost_cache: dict[CostModel, list[float]] = {}
+        self._landmarks: dict[CostModel, Landmarks] = {}
         n_v = net.n_vertices
         n = net.n_nodes
         # Adjacency as Python lists: the search touches only the nodes it expands.
@@ -372,8 +383,7 @@ class QueryPlanner:
             u = (b - a) / length[:, None]
             along = np.where(backward, length - net.node_t[n_v:], net.node_t[n_v:])
             xy[n_v:] = a + along[:, None] * u
-        self._x: list[float] = xy[:, 0].tolist()
-        self._y: list[float] = xy[:, 1].tolist()
+        self._xy = xy
         # Waypoints per directed spine id (numbered by spine, then position).
         self._waypoints: dict[int, tuple[np.ndarray, FloatArray]] = {}
         self._no_waypoints = (np.zeros(0, dtype=np.intp), np.zeros(0))
@@ -414,6 +424,24 @@ class QueryPlanner:
             cached = edge_costs(self.net, model).tolist()
             self._cost_cache[model] = cached
         return cached
+
+    def landmarks(self, model: CostModel) -> Landmarks:
+        """The net's ALT landmarks under ``model`` (computed once per model, about 1 s on
+        the 100-room office; :meth:`prepare` does it ahead of the first query)."""
+        marks = self._landmarks.get(model)
+        if marks is None:
+            marks = Landmarks.build(self.net.edge_src, self.net.edge_dst,
+                                    self.edge_costs(model), self.net.n_nodes,
+                                    count=LANDMARKS)
+            self._landmarks[model] = marks
+        return marks
+
+    def prepare(self, cost: str | CostModel = "length") -> CostModel:
+        """Compute what every query under ``cost`` shares (edge costs, landmarks) now, so
+        that the first query does not carry it; returns the model."""
+        model = self.cost_model(cost)
+        self.landmarks(model)
+        return model
 
     def _run_cost(self, model: CostModel, ds: DirectedSpine, t0: float, t1: float) -> float:
         length = max(t1 - t0, 0.0)
@@ -631,17 +659,12 @@ class QueryPlanner:
                     tgt_of[node] = (c, g)
         best: tuple[NetEnd, NetEnd, list[int], float, SearchResult | None] | None = None
         if src_of and tgt_of:
-            c_min = model.c_min
-            gx, gy = goal.x, goal.y
-            xs, ys = self._x, self._y
-
-            def h(n: int) -> float:
-                return c_min * math.hypot(xs[n] - gx, ys[n] - gy)
-
+            targets = {k: v[0] for k, v in tgt_of.items()}
+            euclid = model.c_min * np.hypot(self._xy[:, 0] - goal.x, self._xy[:, 1] - goal.y)
+            h = np.maximum(self.landmarks(model).bounds(targets), euclid).tolist()
             res = shortest_path(
-                net.n_nodes, self._adj.__getitem__, self.edge_costs(model),
-                {k: v[0] for k, v in src_of.items()}, {k: v[0] for k, v in tgt_of.items()},
-                heuristic=h,
+                net.n_nodes, self._adj.__getitem__, self.edge_costs(model).__getitem__,
+                {k: v[0] for k, v in src_of.items()}, targets, heuristic=h.__getitem__,
             )
             if res is not None:
                 kinds = net.edge_kind

@@ -18,6 +18,23 @@ target ``t`` (``h`` of the super sink is 0). Then every node is settled once wit
 exact distance and the first time the super sink is taken from the queue its distance is
 optimal. An inconsistent heuristic gives no guarantee; it is not detected.
 
+Landmarks (ALT)
+---------------
+:class:`Landmarks` holds exact distances from and to a few landmark nodes, computed once
+per graph and weight (Goldberg and Harrelson's ALT). For a node ``n``, a landmark ``L``
+and a target ``t`` with final cost ``f_t``, the triangle inequality gives
+``d(n, t) >= d(L, t) - d(L, n)`` and ``d(n, t) >= d(n, L) - d(t, L)``, so with
+``A_L = min_t (d(L, t) + f_t)`` and ``B_L = max_t (d(t, L) - f_t)``::
+
+    h(n) = max(0, max_L (A_L - d(L, n)), max_L (d(n, L) - B_L))
+
+is a lower bound on the cost from ``n`` to the super sink. It is consistent (each term
+changes along an edge ``u -> v`` by at most its weight, since ``d(L, v) <= d(L, u) + w``
+and ``d(u, L) <= w + d(v, L)``) and ``h(t) <= f_t`` at every target. Unreachable pairs
+are handled by the same inequalities: a node that ``L`` reaches while ``L`` reaches no
+target cannot reach a target (``h = inf``); a term whose landmark distances are both
+infinite says nothing.
+
 Costs must be non-negative and finite: edge weights, initial and final costs. (Negative
 initial costs would be harmless, negative final costs would not; both are refused alike.)
 """
@@ -31,6 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
 
 OutEdges = Callable[[int], Iterable[tuple[int, int]]]
 """``out_edges(u)`` yields ``(edge_id, v)`` for every edge ``u -> v``."""
@@ -190,6 +209,160 @@ def shortest_path(
     return None
 
 
+def distances(
+    n_nodes: int,
+    out_edges: OutEdges,
+    weight: Sequence[float],
+    sources: Mapping[int, float],
+) -> FloatArray:
+    """Exact least cost from the ``sources`` (node -> initial cost) to every node (Dijkstra).
+
+    ``weight`` must be checked (finite, >= 0) by the caller; unreachable nodes get ``inf``.
+    """
+    dist = [math.inf] * n_nodes
+    heap: list[tuple[float, int]] = []
+    for node, c in sources.items():
+        if c < dist[node]:
+            dist[node] = c
+            heap.append((c, node))
+    heapq.heapify(heap)
+    pop, push = heapq.heappop, heapq.heappush
+    while heap:
+        g, u = pop(heap)
+        if g > dist[u]:
+            continue
+        for e, v in out_edges(u):
+            gv = g + weight[e]
+            if gv < dist[v]:
+                dist[v] = gv
+                push(heap, (gv, v))
+    return np.array(dist, dtype=float)
+
+
+#: Seed nodes tried when looking for the largest strongly connected part.
+SEEDS = 8
+
+
+@dataclass(frozen=True)
+class Landmarks:
+    """Exact distances from (``d_from[i, n] = d(L_i, n)``) and to (``d_to[i, n] =
+    d(n, L_i)``) landmark nodes ``nodes[i]``: the ALT lower bounds (module docstring)."""
+
+    nodes: tuple[int, ...]
+    d_from: FloatArray
+    d_to: FloatArray
+
+    @classmethod
+    def build(
+        cls,
+        edge_src: NDArray[np.integer],
+        edge_dst: NDArray[np.integer],
+        weight: Sequence[float] | NDArray[np.floating],
+        n_nodes: int,
+        count: int = 8,
+    ) -> Landmarks:
+        """Pick ``count`` landmarks by farthest-point selection and measure their distances.
+
+        Parameters
+        ----------
+        edge_src, edge_dst
+            Tail and head of every edge (edge id = position).
+        weight
+            Edge weights (finite, >= 0).
+        n_nodes
+            Number of nodes.
+        count
+            Number of landmarks (>= 1; fewer when the graph has fewer nodes).
+
+        The landmarks lie in the largest strongly connected part of the graph among those
+        of a few seed nodes (the nodes each reaches and is reached from): the first is the node of
+        that part farthest from the seed, each next one the node whose least distance from
+        the landmarks so far is largest. Their distances are measured in the graph with the
+        edges that touch nodes outside that part added reversed: lower distances, so valid
+        (weaker) bounds, and finite ones for the lead-ins and dead ends around the part.
+        """
+        if count < 1:
+            raise ValueError(f"count must be >= 1, got {count!r}")
+        w = np.asarray(weight, dtype=float)
+        src = np.asarray(edge_src, dtype=np.intp)
+        dst = np.asarray(edge_dst, dtype=np.intp)
+        if not (src.shape == dst.shape == w.shape):
+            raise ValueError("edge_src, edge_dst and weight must have one entry per edge")
+        if w.size and not (np.all(np.isfinite(w)) and float(w.min()) >= 0.0):
+            raise ValueError("edge weights must be finite and >= 0")
+        if n_nodes == 0:
+            empty = np.zeros((0, 0))
+            return cls((), empty, empty)
+        fwd = _adjacency(src, dst, n_nodes)
+        rev = _adjacency(dst, src, n_nodes)
+        wl = w.tolist()
+        # Landmarks only help where they reach and are reached: pick them in the largest
+        # strongly connected part, found from the seed (of a few) that reaches the most.
+        seeds = np.unique(np.linspace(0, n_nodes - 1, SEEDS).astype(np.intp)).tolist()
+        core = np.zeros(n_nodes, dtype=bool)
+        score = np.full(n_nodes, -1.0)
+        for u in seeds:
+            if core[u]:
+                continue  # the part of this seed is already known
+            ahead = distances(n_nodes, fwd, wl, {u: 0.0})
+            part = np.isfinite(ahead) & np.isfinite(distances(n_nodes, rev, wl, {u: 0.0}))
+            if part.sum() > core.sum():
+                core, score = part, np.where(part, ahead, -1.0)
+        # Distances in a graph with more edges are lower, so the bounds stay valid; the
+        # edges touching nodes outside the core, reversed, let the landmarks reach the
+        # lead-ins of that part and be reached from its dead ends (where the sources and
+        # targets of a query lie), instead of giving no bound there at all.
+        rim = ~(core[src] & core[dst])
+        if rim.any():
+            fwd = _adjacency(np.r_[src, dst[rim]], np.r_[dst, src[rim]], n_nodes)
+            rev = _adjacency(np.r_[dst, src[rim]], np.r_[src, dst[rim]], n_nodes)
+            wl = np.r_[w, w[rim]].tolist()
+        nodes: list[int] = []
+        d_from: list[FloatArray] = []
+        d_to: list[FloatArray] = []
+        nearest = np.full(n_nodes, math.inf)
+        for _ in range(min(count, int(core.sum()))):
+            if nodes:
+                score = np.where(core, nearest, -1.0)
+                score[nodes] = -1.0
+            node = int(np.argmax(score))
+            if score[node] < 0.0:
+                break
+            nodes.append(node)
+            d_from.append(distances(n_nodes, fwd, wl, {node: 0.0}))
+            d_to.append(distances(n_nodes, rev, wl, {node: 0.0}))
+            nearest = np.minimum(nearest, d_from[-1])
+        return cls(tuple(nodes), np.array(d_from), np.array(d_to))
+
+    def bounds(self, targets: Mapping[int, float]) -> FloatArray:
+        """``h(n)`` for every node: a consistent lower bound on the cost from ``n`` to the
+        super sink over ``targets`` (node -> final cost), ``inf`` where no target is
+        reachable (module docstring)."""
+        n = self.d_from.shape[1] if self.d_from.ndim == 2 else 0
+        if not self.nodes or not targets:
+            return np.zeros(n)
+        t = np.fromiter(targets.keys(), dtype=np.intp, count=len(targets))
+        f = np.fromiter(targets.values(), dtype=float, count=len(targets))
+        with np.errstate(invalid="ignore"):
+            a = (self.d_from[:, t] + f).min(axis=1)  # A_L
+            b = (self.d_to[:, t] - f).max(axis=1)  # B_L
+            # inf - inf is NaN: a term that says nothing, which fmax skips.
+            h = np.fmax.reduce(a[:, None] - self.d_from, axis=0)
+            h = np.fmax(h, np.fmax.reduce(self.d_to - b[:, None], axis=0))
+        return np.fmax(h, 0.0)
+
+
+def _adjacency(src: NDArray[np.intp], dst: NDArray[np.intp], n_nodes: int) -> OutEdges:
+    """``out_edges`` for edges ``src -> dst`` as Python lists (one build, fast lookups)."""
+    order = np.argsort(src, kind="stable")
+    start = np.searchsorted(src[order], np.arange(n_nodes + 1)).tolist()
+    ids = order.tolist()
+    heads = dst[order].tolist()
+    adj = [list(zip(ids[start[u]:start[u + 1]], heads[start[u]:start[u + 1]], strict=True))
+           for u in range(n_nodes)]
+    return adj.__getitem__
+
+
 def _result(
     pred: Mapping[int, tuple[int, int]], target: int, cost: float, expanded: int
 ) -> SearchResult:
@@ -204,4 +377,12 @@ def _result(
     return SearchResult(tuple(nodes), tuple(edges), nodes[0], target, cost, expanded)
 
 
-__all__ = ["Heuristic", "OutEdges", "SearchResult", "Weight", "shortest_path"]
+__all__ = [
+    "Heuristic",
+    "Landmarks",
+    "OutEdges",
+    "SearchResult",
+    "Weight",
+    "distances",
+    "shortest_path",
+]

@@ -2,7 +2,8 @@
 
 For each map (the bundled office, and the 25- and 100-room synthetic offices of
 :func:`tools.bench_queries.bench_world`) and each method (``sensor``, ``freeway``,
-``visibility``, ``nominal``) the table gives the build time of the smooth net, the success
+``visibility``, ``nominal``) the table gives the build time of the smooth net (with the
+query planner's search landmarks, :meth:`planner.query.QueryPlanner.prepare`), the success
 rate of the same seeded random queries (:func:`tools.bench_queries.random_queries`, S and
 G ``r_min = 3 / (2 kappa_max)`` clear of every wall, room to room on the synthetic
 offices), the median length [m] and the median sonar cost (8.6, the search cost used) of
@@ -106,8 +107,9 @@ def bench_method(
     except Exception as exc:  # a failing method is a row, not a crash
         return MethodRow(name, method, None, n, 0, 0, (), (), (),
                          f"build failed: {type(exc).__name__}: {exc}"[:120])
-    build = time.perf_counter() - t0
     planner = QueryPlanner(world, net, config)
+    planner.prepare("sonar")  # search landmarks: once per net and model, like the net
+    build = time.perf_counter() - t0
     lengths: list[float] = []
     costs: list[float] = []
     seconds: list[float] = []

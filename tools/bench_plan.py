@@ -10,8 +10,9 @@ Our planner. A query's time is one :meth:`planner.query.QueryPlanner.plan` call 
 median and 95th percentile query time, median length, and the share of paths whose
 smooth piece S0 -> G0, sampled every 1 cm, passes :func:`tools.bench_ompl.c2_bounded`
 (the same finite-difference check OMPL's paths get); every path is also re-validated by
-:func:`planner.validate.validate`. The planner's per-model edge costs are computed before
-the timing starts, so the first query does not carry them.
+:func:`planner.validate.validate`. The planner's per-model edge costs and search landmarks
+(:meth:`planner.query.QueryPlanner.prepare`) are computed before the timing starts, so the
+first query does not carry them.
 
 OMPL (optional, when its bindings import): :func:`tools.bench_ompl.bench_ompl` with RRT*
 and BIT* on the first ``n_ompl`` queries (1 s each by default, so the set is smaller than
@@ -192,7 +193,7 @@ def bench_plan(
     net = build_smooth_net(bw.world, config)
     t_net = time.perf_counter() - t0
     planner = QueryPlanner(bw.world, net, config)
-    planner.edge_costs(CostModel.length())  # computed once per model: not a query's time
+    planner.prepare(CostModel.length())  # edge costs and landmarks: once per model, not per query
     ours = run_ours(queries, planner, limits, bw.world)
 
     res = BenchResult(

@@ -230,6 +230,9 @@ class PlanCache:
     ) -> None:
         self.planner = planner
         self.cost = cost
+        # What every query shares (edge costs, search landmarks) is computed here, at
+        # start-up, so that the first goal is not the slow one.
+        planner.prepare(cost)
         self.start_tol = start_tol
         self.heading_tol = heading_tol
         self._plans: list[Plan] = []

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.search import SearchResult, shortest_path
+from planner.search import Landmarks, SearchResult, distances, shortest_path
 
 Costs = dict[int, float]
 Problem = tuple["Graph", Costs, Costs]
@@ -189,3 +189,71 @@ def test_bad_arguments_are_value_errors(
         shortest_path(2, g.out, np.array(weights), sources, targets)
     with pytest.raises(ValueError):
         shortest_path(2, g.out, weights.__getitem__, sources, targets)
+
+
+# --- landmarks (ALT) ---------------------------------------------------------------------------
+
+
+def _exact_to_sink(g: Graph, targets: dict[int, float]) -> list[float]:
+    """Least cost from every node to the super sink, by Bellman-Ford on the reversed graph."""
+    return [bellman_ford_best(g, {u: 0.0}, targets) for u in range(g.n)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(problems(max_nodes=12), st.integers(1, 5))
+def test_landmark_bounds_are_admissible_and_consistent(problem: Problem, count: int) -> None:
+    g, _sources, targets = problem
+    marks = Landmarks.build(np.array(g.src), np.array(g.dst), g.w, g.n, count=count)
+    assert 1 <= len(marks.nodes) <= count
+    h = marks.bounds(targets)
+    exact = _exact_to_sink(g, targets)
+    for u in range(g.n):
+        # a lower bound, and infinite only where no target is reachable
+        assert h[u] <= exact[u] + 1e-9 or (math.isinf(h[u]) and math.isinf(exact[u]))
+    for e in range(len(g.src)):
+        u, v = g.src[e], g.dst[e]
+        if math.isfinite(h[v]):
+            assert h[u] <= g.w[e] + h[v] + 1e-9
+    for t, f in targets.items():
+        assert h[t] <= f + 1e-9
+
+
+@settings(max_examples=200, deadline=None)
+@given(problems(max_nodes=12))
+def test_astar_with_landmarks_matches_dijkstra(problem: Problem) -> None:
+    g, sources, targets = problem
+    marks = Landmarks.build(np.array(g.src), np.array(g.dst), g.w, g.n, count=3)
+    h = marks.bounds(targets).tolist()
+    res = shortest_path(g.n, g.out, g.w.__getitem__, sources, targets, heuristic=h.__getitem__)
+    plain = shortest_path(g.n, g.out, g.w.__getitem__, sources, targets)
+    if plain is None:
+        assert res is None
+        return
+    assert res is not None
+    assert res.cost == pytest.approx(plain.cost, abs=1e-9)
+    _check_result(g, res, sources, targets)
+    assert res.expanded <= plain.expanded
+
+
+def test_landmarks_bound_a_ring_exactly() -> None:
+    # A one-way ring: from node u to the target the way is all the way round. With the
+    # target among the landmarks (here every node is one) the bound is the exact distance.
+    n = 12
+    g = Graph(n, [(u, (u + 1) % n, 1.0) for u in range(n)])
+    marks = Landmarks.build(np.array(g.src), np.array(g.dst), g.w, n, count=n)
+    assert sorted(marks.nodes) == list(range(n))
+    h = marks.bounds({0: 0.0})
+    assert h.tolist() == pytest.approx([(n - u) % n for u in range(n)])
+
+
+def test_distances_match_bellman_ford() -> None:
+    g = Graph(5, [(0, 1, 2.0), (1, 2, 1.0), (0, 2, 4.0), (3, 4, 1.0)])
+    d = distances(g.n, g.out, g.w, {0: 0.5})
+    assert d.tolist() == [0.5, 2.5, 3.5, math.inf, math.inf]
+
+
+def test_landmarks_reject_bad_weights() -> None:
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        Landmarks.build(np.array([0]), np.array([1]), [-1.0], 2)
+    with pytest.raises(ValueError, match="count"):
+        Landmarks.build(np.array([0]), np.array([1]), [1.0], 2, count=0)

@@ -241,6 +241,9 @@ class _CountingPlanner:
         self.calls += 1
         return self.inner.plan(start, goal, cost=cost)  # type: ignore[attr-defined]
 
+    def prepare(self, cost: str = "length") -> object:
+        return self.inner.prepare(cost)  # type: ignore[attr-defined]
+
 
 def test_plan_cache_answers_near_starts_of_the_same_goal_only(hall: tuple[Path, Path]) -> None:
     map_file, net_file = hall
