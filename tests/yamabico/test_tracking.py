@@ -24,17 +24,18 @@ from yamabico.core import (
 
 
 def unicycle(pose: Pose, v: float, omega: float, dt: float) -> Pose:
-    """Exact motion under constant (v, omega) for dt: an arc (or a line)."""
+    """Exact motion under constant (v, omega) for dt: an arc (or a line).
+
+    The chord form (length ``v dt sinc(omega dt / 2)`` at the mean heading) stays accurate
+    for tiny omega, where ``r (sin(th1) - sin(th))`` with ``r = v / omega`` would lose
+    everything to cancellation (an error of 1e-5 m at omega = 1e-12 rad/s).
+    """
     th = pose.theta
-    if abs(omega) < 1e-12:
-        return Pose(pose.x + v * dt * math.cos(th), pose.y + v * dt * math.sin(th), th)
-    th1 = th + omega * dt
-    r = v / omega
-    return Pose(
-        pose.x + r * (math.sin(th1) - math.sin(th)),
-        pose.y - r * (math.cos(th1) - math.cos(th)),
-        wrap_angle(th1),
-    )
+    half = 0.5 * omega * dt
+    chord = v * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
+    mid = th + half
+    return Pose(pose.x + chord * math.cos(mid), pose.y + chord * math.sin(mid),
+                wrap_angle(th + omega * dt))
 
 
 def constant_ref(start: Pose, v: float, kappa: float, t: float) -> RefPoint:
