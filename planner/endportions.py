@@ -240,6 +240,14 @@ _MIN_LENGTH = 1e-9
 #: Resolution of the largest alpha that passes the exact checks [rad].
 _PASS_TOL = 1e-4
 
+#: How close a configuration must be to a directed spine's line [m] and heading [rad] to
+#: count as on it (:func:`_on_spine`): well inside the validator's joint tolerances
+#: (1e-6), so the lead-in's end meets the spine without a gap.
+ON_SPINE_TOL = 1e-7
+
+#: Length of the lead-in of a configuration on its spine [m].
+ON_SPINE_LEAD = 1e-3
+
 #: Boxes per block of :meth:`_LocalWalls.box_pairs`.
 _BOX_BLOCK = 32
 
@@ -299,10 +307,11 @@ class MergeCandidate:
         Backward maneuvering arcs and all maneuvering arcs of the path (a departure arc
         replaced by a spiral counts).
     merge_deflection
-        ``alpha`` of the final turn [rad], > 0.
+        ``alpha`` of the final turn [rad], > 0; 0 for a start already on the spine.
     mode
         Relative configuration of the last maneuvering circle against the spine
-        (``"LL"``, ``"LR"``, ``"RL"``, ``"RR"``, ``"OL"``, ``"OR"``).
+        (``"LL"``, ``"LR"``, ``"RL"``, ``"RR"``, ``"OL"``, ``"OR"``), or ``"ON"`` for a
+        start already on the spine (no end pieces, a short line as the lead-in).
     """
 
     spine: int
@@ -1756,6 +1765,11 @@ def _merge_many(
                                      f"spine {spine.index} has no length")
         else:
             frames[j] = _frame(spine, forward)
+    for j, fr in enumerate(frames):
+        if fr is not None:
+            on = _on_spine(p, targets[j][0], targets[j][1], fr)
+            if on is not None and _valid(on, world, limits):
+                results[j] = (on,)
     for level in range(max_maneuvers + 1):
         arcs = man.level(level)
         pending = [j for j in range(len(targets)) if results[j] is None]
@@ -1820,6 +1834,25 @@ def _merge_many(
         out.append(res if res is not None else _no_merge(p, targets[j], man, ctxs[j],
                                                          max_maneuvers))
     return out
+
+
+def _on_spine(p: Pose, spine: Spine, forward: bool, fr: _Frame) -> MergeCandidate | None:
+    """The candidate of a configuration that already lies on the directed spine, or None.
+
+    ``p`` on the spine's line within :data:`ON_SPINE_TOL` [m], with its heading within
+    ``ON_SPINE_TOL`` [rad], before its last :data:`ON_SPINE_LEAD` [m]: no maneuver is
+    needed, and Procedure Merge would find none (every merge turns by at least beta). The
+    smooth piece then starts at ``S`` itself with a short line along the spine as its
+    lead-in (mode ``"ON"``, deflection 0).
+    """
+    d = np.array([p.x, p.y]) - fr.e0
+    t = float(d @ fr.u)
+    if abs(float(d @ fr.n)) > ON_SPINE_TOL or abs(wrap_angle(p.theta - fr.phi)) > ON_SPINE_TOL:
+        return None
+    if not -ON_SPINE_TOL <= t <= fr.length - ON_SPINE_LEAD:
+        return None
+    return MergeCandidate(spine.index, forward, p, max(t, 0.0) + ON_SPINE_LEAD, (),
+                          (Line(p, ON_SPINE_LEAD),), 0, 0, 0.0, "ON")
 
 
 def _no_merge(p: Pose, target: tuple[Spine, bool], man: Maneuvers, ctx: _Context,

@@ -347,8 +347,12 @@ def test_start_not_free() -> None:
 def test_start_blocked_in_a_slot() -> None:
     slot = World.from_polygons([[0.0, 0.0], [10.0, 0.0], [10.0, 0.5], [0.0, 0.5]], name="slot")
     spine = Spine(0, Point(1.0, 0.25), Point(9.0, 0.25), SpineKind.BISECTOR)
-    res = merge(Pose(5.0, 0.25, 0.0), spine, True, slot, LIMITS)
+    # Turned off the spine's heading, no maneuvering arc can move in the slot.
+    res = merge(Pose(5.0, 0.25, 0.3), spine, True, slot, LIMITS)
     assert isinstance(res, NoCandidate) and res.reason is EndReason.START_BLOCKED
+    # Along the spine it is already on it and drives on.
+    on = merge(Pose(5.0, 0.25, 0.0), spine, True, slot, LIMITS)
+    assert isinstance(on, MergeCandidate) and on.mode == "ON"
 
 
 def test_spine_behind_a_wall_is_not_visible() -> None:
@@ -877,3 +881,38 @@ def test_spiral_facts_behind_the_key_bounds(r: float, delta: float, frac: float)
         lo, hi = CubicSpiral.from_radius(r, lower), sp
         assert hi.length >= lo.length * (1.0 - 1e-12)
         assert hi.length - hi.d >= (lo.length - lo.d) - 1e-12 * hi.length
+
+
+# --- a configuration already on its spine ------------------------------------------------------
+
+CORRIDOR = World.from_polygons([[0, 0], [10, 0], [10, 0.8], [0, 0.8]], name="corridor")
+CORRIDOR_SPINE = Spine(0, Point(0.5, 0.4), Point(9.5, 0.4), SpineKind.WALL)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.0, 0.999), st.booleans())
+def test_a_start_on_its_spine_needs_no_maneuver(u: float, forward: bool) -> None:
+    # 0.8 m wide: no circle of radius r_min = 0.75 m fits, so no merge with a turn exists;
+    # a start on the spine with its heading is already where a merge would end.
+    sp = CORRIDOR_SPINE
+    # at least the 1 mm lead-in from either end, so that both a merge and a diverge fit
+    p = directed_pose(sp, forward, 2e-3 + u * (sp.length - 4e-3))
+    res = merge(p, sp, forward, CORRIDOR, LIMITS)
+    assert isinstance(res, MergeCandidate), res
+    assert res.mode == "ON" and res.end_pieces == () and res.merge_deflection == 0.0
+    assert _pose_close(res.s0, p, 1e-12)
+    assert not _violations(res.path(), CORRIDOR)
+    # the other direction of the same spine is behind the robot: nothing without maneuvers
+    assert isinstance(merge(p, sp, not forward, CORRIDOR, LIMITS), NoCandidate)
+    # diverging: G on the spine with its heading is reached along the spine
+    out = diverge(p, sp, forward, CORRIDOR, LIMITS)
+    assert isinstance(out, DivergeCandidate), out
+    assert out.end_pieces == () and _pose_close(out.path().end, p)
+    assert not _violations(out.path(), CORRIDOR)
+
+
+@pytest.mark.parametrize(("dy", "dth"), [(1e-5, 0.0), (0.0, 1e-5), (0.05, 0.0)])
+def test_a_start_beside_its_spine_is_not_on_it(dy: float, dth: float) -> None:
+    p = Pose(3.0, 0.4 + dy, dth)
+    res = merge(p, CORRIDOR_SPINE, True, CORRIDOR, LIMITS)
+    assert isinstance(res, NoCandidate)

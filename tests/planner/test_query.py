@@ -35,6 +35,7 @@ from planner.query import (
 )
 from planner.roadmap import EdgeKind, SmoothNet, build_smooth_net
 from planner.spinenet import DirectedSpine
+from planner.spinenet import directed_pose as directed_pose_on
 from planner.spiral import r_min_circle
 from planner.synthetic import OfficeLayout, Rect, synthetic_office_layout
 from planner.validate import validate
@@ -211,6 +212,33 @@ def test_every_returned_path_validates(
     penalties = model.reversal_penalty * res.path.reversals + model.turn_penalty * turns
     assert res.cost >= model.c1 * res.path.length - 1e-9
     assert res.cost <= model.c2 * res.path.length + penalties + 1e-9
+
+
+@settings(max_examples=4, deadline=None)
+@given(st.integers(0, 10_000), st.booleans(), st.floats(0.0, 1.0), st.booleans())
+def test_start_and_goal_on_spines_start_and_end_the_smooth_piece(
+    offices: list[Office], k: int, forward: bool, u: float, at_goal: bool
+) -> None:
+    # A pose exactly on a directed spine of the net needs no maneuver: the search gets a
+    # way onto (off) the net right there, with only the short lead-in's cost.
+    office = offices[k % len(offices)]
+    spines = office.net.spine_net.spines
+    sp = spines[k % len(spines)]
+    on = directed_pose_on(sp, forward, 2e-3 + u * (sp.length - 4e-3))
+    room = office.layout.rooms[k % len(office.layout.rooms)].interior
+    other = Pose(room.x0 + 0.5 * room.width, room.y0 + 0.5 * room.height, 0.3)
+    start, goal = (other, on) if at_goal else (on, other)
+    try:
+        res = office.planner.query(start, goal)
+    except NoPathError as exc:
+        assert exc.reason is NoPathReason.DISCONNECTED, exc
+        return
+    _assert_good_path(office, res.path, start, goal)
+    ds = DirectedSpine(sp.index, forward)
+    ends = res.targets if at_goal else res.sources
+    direct = [e for e in ends if e.ds == ds and not e.pieces and not e.reversed]
+    assert direct, "no way onto the net at the pose on the spine"
+    assert min(e.cost for e in direct) == pytest.approx(1e-3)  # the lead-in, length cost
 
 
 # --- optimality over the same candidates ------------------------------------------------------
