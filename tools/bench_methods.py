@@ -39,10 +39,12 @@ if TYPE_CHECKING:
 
 METHODS = ("sensor", "freeway", "visibility", "nominal")
 ROOMS = (25, 100)
-#: Queries per map: the issue asks for 200; with today's query planner (seconds per query
-#: on the visibility net) the default is smaller, and the table says how many were run.
-DEFAULT_QUERIES = 20
-DEFAULT_BUDGET = 120.0
+#: Queries per map, the same for every method of the map.
+DEFAULT_QUERIES = 200
+#: Seconds of queries per (map, method) pair: enough for the 200 queries of the spine and
+#: nominal nets (well under a second each); the visibility net (tens of seconds to minutes
+#: per query) stops there, and its row says how many it ran.
+DEFAULT_BUDGET = 300.0
 MAX_CIRCLES = 400
 
 COLUMNS = ["map", "method", "build s", "queries", "success", "median m", "median cost",
