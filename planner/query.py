@@ -49,9 +49,10 @@ pieces each costing at least ``c_min`` per metre, so it is at least ``h`` of the
 The search takes the larger of that bound and the landmark (ALT) bound of
 :class:`planner.search.Landmarks` over the query's targets: both are consistent and
 below every target's final cost, so their maximum is too. The landmarks are the net's
-distances from and to a few far-apart nodes under the model, computed once per model
-(:meth:`QueryPlanner.prepare`). In an office, where the way round through doors is often
-two or three times the straight distance, they cut the nodes the search settles.
+distances from and to a few far-apart nodes under the model, computed once per model by
+:meth:`QueryPlanner.prepare` (without it the search uses the straight-line bound alone).
+In an office, where the way round through doors is often two or three times the straight
+distance, they cut the nodes the search settles.
 
 The reversed-start refinement (VI.F)
 ------------------------------------
@@ -427,7 +428,7 @@ class QueryPlanner:
 
     def landmarks(self, model: CostModel) -> Landmarks:
         """The net's ALT landmarks under ``model`` (computed once per model, about 1 s on
-        the 100-room office; :meth:`prepare` does it ahead of the first query)."""
+        the 100-room office)."""
         marks = self._landmarks.get(model)
         if marks is None:
             marks = Landmarks.build(self.net.edge_src, self.net.edge_dst,
@@ -437,8 +438,13 @@ class QueryPlanner:
         return marks
 
     def prepare(self, cost: str | CostModel = "length") -> CostModel:
-        """Compute what every query under ``cost`` shares (edge costs, landmarks) now, so
-        that the first query does not carry it; returns the model."""
+        """Compute what the queries under ``cost`` share now: edge costs and the search
+        landmarks; returns the model.
+
+        A planner that answers many queries (the daemon, the benchmarks) calls it once at
+        start-up; its searches then use the landmark bound. A one-off query (``yamabico
+        plan``) does without: the landmarks cost more than they save in one search.
+        """
         model = self.cost_model(cost)
         self.landmarks(model)
         return model
@@ -660,8 +666,11 @@ class QueryPlanner:
         best: tuple[NetEnd, NetEnd, list[int], float, SearchResult | None] | None = None
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
-            euclid = model.c_min * np.hypot(self._xy[:, 0] - goal.x, self._xy[:, 1] - goal.y)
-            h = np.maximum(self.landmarks(model).bounds(targets), euclid).tolist()
+            h_arr = model.c_min * np.hypot(self._xy[:, 0] - goal.x, self._xy[:, 1] - goal.y)
+            marks = self._landmarks.get(model)
+            if marks is not None:
+                h_arr = np.maximum(marks.bounds(targets), h_arr)
+            h = h_arr.tolist()
             res = shortest_path(
                 net.n_nodes, self._adj.__getitem__, self.edge_costs(model).__getitem__,
                 {k: v[0] for k, v in src_of.items()}, targets, heuristic=h.__getitem__,

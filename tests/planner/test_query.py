@@ -241,6 +241,27 @@ def test_start_and_goal_on_spines_start_and_end_the_smooth_piece(
     assert min(e.cost for e in direct) == pytest.approx(1e-3)  # the lead-in, length cost
 
 
+@pytest.mark.parametrize("cost", ["length", "sonar"])
+def test_prepared_landmarks_change_the_work_not_the_answer(offices: list[Office],
+                                                          cost: str) -> None:
+    office = offices[0]
+    plain = QueryPlanner(office.world, office.net, CFG)
+    prepared = QueryPlanner(office.world, office.net, CFG)
+    model = prepared.prepare(cost)
+    assert model in prepared._landmarks and not plain._landmarks
+    rooms = office.layout.rooms
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        ri, rj = rooms[i].interior, rooms[j].interior
+        start = Pose(ri.x0 + 0.5 * ri.width, ri.y0 + 0.5 * ri.height, 0.2)
+        goal = Pose(rj.x0 + 0.5 * rj.width, rj.y0 + 0.5 * rj.height, -1.0)
+        a = plain.query(start, goal, cost=cost)
+        b = prepared.query(start, goal, cost=cost)
+        assert b.cost == pytest.approx(a.cost, rel=1e-12, abs=1e-9)
+        assert not plain._landmarks  # a one-off planner never builds them
+        if a.search is not None and b.search is not None:
+            assert b.search.expanded <= a.search.expanded
+
+
 # --- optimality over the same candidates ------------------------------------------------------
 
 
