@@ -14,7 +14,9 @@ search"):
    that waypoint. Each exit ``G1`` becomes a target: the last waypoint at or before
    ``exit_t``, with final cost the run to ``G1`` plus ``cost(G1 -> G0 -> G)``. Entries and
    exits on one directed spine with ``entry_t <= exit_t`` are also joined directly (the run
-   ``S1 -> G1`` needs no waypoint between them).
+   ``S1 -> G1`` needs no waypoint between them). The smooth piece must move: a source and a
+   target without lead-in / lead-out at one point of a spine (two reversed ends at one
+   junction) are not joined by a walk that stays there (see ``_search``).
 4. The path: the end pieces ``S -> S0``; ONE forward smooth piece made of the lead-in
    ``S0 -> S1``, the walk's lines and spirals (:meth:`SmoothNet.route_path`) and the
    lead-out ``G1 -> G0``; the end pieces ``G0 -> G``. It must pass
@@ -102,7 +104,7 @@ import itertools
 import math
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -309,6 +311,10 @@ class QueryResult:
     seconds: float = 0.0
 
 
+_Found = tuple[NetEnd, NetEnd, list[int], float, SearchResult | None]
+"""(source, target, turns, cost, search) of the best path found."""
+
+
 def _cusps(directions: Sequence[int]) -> int:
     return sum(1 for a, b in itertools.pairwise(directions) if a != b)
 
@@ -399,6 +405,11 @@ class QueryPlanner:
         self._is_exit[net.edge_src[kind == EdgeKind.EXIT]] = True
         self._is_entry = np.zeros(n, dtype=bool)
         self._is_entry[net.edge_dst[kind == EdgeKind.TURN]] = True
+
+    def _xy_same(self, u: int, v: int) -> bool:
+        """Whether nodes ``u`` and ``v`` lie at one point (within :data:`T_TOL`)."""
+        return bool(abs(self._xy[u, 0] - self._xy[v, 0]) <= T_TOL
+                    and abs(self._xy[u, 1] - self._xy[v, 1]) <= T_TOL)
 
     def _wp(self, ds: DirectedSpine) -> tuple[np.ndarray, FloatArray]:
         """Waypoint nodes of a directed spine in chain order and their positions [m]."""
@@ -642,19 +653,32 @@ class QueryPlanner:
 
     def _search(
         self, ends: _Ends, model: CostModel, goal: Pose
-    ) -> tuple[NetEnd, NetEnd, list[int], float, SearchResult | None] | None:
+    ) -> _Found | None:
         """Best (source, target, turns, cost, search) over the graph and the direct runs."""
         net = self.net
+        n = net.n_nodes
+        # A source and a target without leads, at one position x of a directed spine, joined
+        # by a walk that does not move (no turn, only runs of length 0 between waypoints at
+        # x) would give a smooth piece of length zero: two reversed ends backing onto one
+        # junction. Such sources start on twins of the waypoints at x (their out-edges; a
+        # run to another waypoint at x goes to its twin) where only the targets that add
+        # a lead or a run are attached; leaving x, a walk is back on the net itself.
         src_of: dict[int, tuple[float, NetEnd]] = {}
+        src_still: dict[int, tuple[float, NetEnd, DirectedSpine, int]] = {}
         for s in ends.sources:
             nodes, pos = self._wp(s.ds)
             i = int(np.searchsorted(pos, s.t - T_TOL, side="left"))
             if i < pos.shape[0]:
                 node = int(nodes[i])
                 c = s.cost + self._run_cost(model, s.ds, s.t, float(pos[i]))
-                if c < src_of.get(node, (math.inf, s))[0]:
+                if not s.lead and float(pos[i]) - s.t <= T_TOL:
+                    if c < src_still.get(node, (math.inf,))[0]:
+                        src_still[node] = (c, s, s.ds, i)
+                elif c < src_of.get(node, (math.inf, s))[0]:
                     src_of[node] = (c, s)
         tgt_of: dict[int, tuple[float, NetEnd]] = {}
+        tgt_moving: dict[int, tuple[float, NetEnd]] = {}
+        still_at: set[int] = set()
         for g in ends.targets:
             nodes, pos = self._wp(g.ds)
             j = int(np.searchsorted(pos, g.t + T_TOL, side="right")) - 1
@@ -663,23 +687,62 @@ class QueryPlanner:
                 c = g.cost + self._run_cost(model, g.ds, float(pos[j]), g.t)
                 if c < tgt_of.get(node, (math.inf, g))[0]:
                     tgt_of[node] = (c, g)
-        best: tuple[NetEnd, NetEnd, list[int], float, SearchResult | None] | None = None
+                if not g.lead and g.t - float(pos[j]) <= T_TOL:
+                    still_at.add(node)
+                elif c < tgt_moving.get(node, (math.inf, g))[0]:
+                    tgt_moving[node] = (c, g)
+        twin_of: list[int] = []  # twin n + k copies node twin_of[k]
+        twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
+        for node, (c, s, ds, i) in src_still.items():
+            nodes, pos = self._wp(ds)
+            group = [int(v) for v, x in zip(nodes[i:].tolist(), pos[i:].tolist(), strict=True)
+                     if x - float(pos[i]) <= T_TOL]
+            if not still_at.intersection(group):
+                if c < src_of.get(node, (math.inf, s))[0]:
+                    src_of[node] = (c, s)
+                continue
+            for v in group:
+                if v not in twin:
+                    twin[v] = n + len(twin_of)
+                    twin_of.append(v)
+                    if v in tgt_moving:
+                        tgt_of[twin[v]] = tgt_moving[v]
+            src_of[twin[node]] = (c, s)
+        best: _Found | None = None
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
             h_arr = model.c_min * np.hypot(self._xy[:, 0] - goal.x, self._xy[:, 1] - goal.y)
             marks = self._landmarks.get(model)
             if marks is not None:
-                h_arr = np.maximum(marks.bounds(targets), h_arr)
-            h = h_arr.tolist()
+                h_arr = np.maximum(marks.bounds({k: c for k, c in targets.items() if k < n}),
+                                   h_arr)
+            h = h_arr.tolist() + [h_arr[k] for k in twin_of]
+            adj = self._adj
+
+            def twin_out(u: int) -> list[tuple[int, int]]:
+                if u < n:
+                    return adj[u]
+                here = twin_of[u - n]
+                # a run of length 0 to another waypoint at x stays among the twins
+                return [(e, twin[v] if v in twin and self._xy_same(here, v) else v)
+                        for e, v in adj[here]]
+
             res = shortest_path(
-                net.n_nodes, self._adj.__getitem__, self.edge_costs(model).__getitem__,
+                n + len(twin_of), adj.__getitem__ if not twin_of else twin_out,
+                self.edge_costs(model).__getitem__,
                 {k: v[0] for k, v in src_of.items()}, targets, heuristic=h.__getitem__,
             )
             if res is not None:
                 kinds = net.edge_kind
                 turns = [int(net.vertices[int(net.edge_src[e])].turn)
                          for e in res.edges if kinds[e] == EdgeKind.TURN]
-                best = (src_of[res.source][1], tgt_of[res.target][1], turns, res.cost, res)
+                src, tgt = src_of[res.source][1], tgt_of[res.target][1]
+                if twin_of:
+                    # Report the net's own nodes, not the twins.
+                    real_nodes = tuple(u if u < n else twin_of[u - n] for u in res.nodes)
+                    res = replace(res, nodes=real_nodes, source=real_nodes[0],
+                                  target=real_nodes[-1])
+                best = (src, tgt, turns, res.cost, res)
         # Direct runs S1 -> G1 along one directed spine, without a waypoint in between.
         by_ds: dict[DirectedSpine, list[NetEnd]] = {}
         for g in ends.targets:

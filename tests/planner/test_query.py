@@ -477,3 +477,24 @@ def test_k0_where_maneuvers_are_needed() -> None:
     res = k3.query(start, goal)
     assert [str(v) for v in validate(res.path, k3.world, LIMITS)] == []
     assert res.path.reversals >= 1
+
+
+def test_two_reversed_ends_at_one_junction_still_get_a_smooth_piece() -> None:
+    # Found by the methods benchmark (office, nominal net, query 62): the start backs onto a
+    # spine at a junction and the goal backs away from the same junction. The walk between
+    # them (a run of length 0 between two waypoints at that point) gave a smooth piece
+    # without segments, which the validator refused. The search now needs the smooth piece
+    # to move; the answer is a path through a turn.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MapWarning)
+        world = World(load_map("office"))
+    cfg = RobotConfig()
+    planner = QueryPlanner(world, build_smooth_net(world, cfg, "nominal"), cfg)
+    start = Pose(5.625621391930773, 6.42719072330293, 2.242175843205411)
+    goal = Pose(2.5909825290789312, 17.0666705032799, 1.6573354419296127)
+    res = planner.query(start, goal, cost="sonar")
+    assert res.start_reversed and res.goal_reversed
+    assert [str(v) for v in validate(res.path, world, cfg.limits())] == []
+    smooth = next(p for p in res.path.pieces if p.smooth)
+    assert smooth.length > 0.0
+    assert res.search is not None and all(u < planner.net.n_nodes for u in res.search.nodes)
