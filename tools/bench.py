@@ -119,6 +119,12 @@ def _methods() -> BenchResult:
     return bench_methods()
 
 
+def _realmaps() -> BenchResult:
+    from tools.bench_realmaps import bench_realmaps
+
+    return bench_realmaps()
+
+
 def _endportions() -> BenchResult:
     from tools.bench_endportions import bench_endportions
 
@@ -132,6 +138,7 @@ BENCHMARKS: dict[str, Callable[[], BenchResult]] = {
     "endportions": _endportions,
     "plan": _plan,
     "methods": _methods,
+    "realmaps": _realmaps,
     "daemon": _daemon,
     "hal": _hal_frames,
     "sim": _sim_speed,
