@@ -38,10 +38,12 @@ CFG = load_config(None)
 LIMITS = CFG.limits()  # r0 0.25 m, kappa_max 2 1/m, kappa_dot_max 8 1/m^2
 
 
-def l_bend(width: float) -> World:
-    """A corridor of one width running along x, bending 90 deg left into one along y."""
+def l_bend(width: float, legs: tuple[float, float] = (3.0, 4.0)) -> World:
+    """A corridor of one width running along x, bending 90 deg left into one along y; the
+    legs reach ``legs[0]`` left of the bend's inner corner and ``legs[1]`` above it [m]."""
     w = width
-    ring = [[-3.0, 0.0], [w, 0.0], [w, 4.0], [0.0, 4.0], [0.0, w], [-3.0, w]]
+    lx, ly = legs
+    ring = [[-lx, 0.0], [w, 0.0], [w, ly], [0.0, ly], [0.0, w], [-lx, w]]
     return World.from_polygons(ring, name="bend")
 
 
@@ -394,6 +396,8 @@ def test_works_on_a_wide_symmetric_bend() -> None:
     for v in bends:
         assert v.method == "symmetric" and len(v.spirals) == 1
         assert abs(v.spirals[0].alpha) == pytest.approx(math.pi / 2)
+    horizontal = {i for i, sp in enumerate(net.spine_net.spines) if abs(sp.a.y - sp.b.y) < 1e-6}
+    assert _net_joins(net, horizontal)  # one net: the bend's spirals join the corridors
     res = QueryPlanner(world, net, CFG).query(Pose(-2.0, 1.0, 0.0), bend_goal(2.0))
     assert validate(res.path, world, LIMITS) == []
 
@@ -415,13 +419,39 @@ def test_fails_on_a_narrow_bend_that_the_spine_net_passes() -> None:
     es = edge_spirals(g.gates[lk.src].configuration(lk.src_k).pose,
                       g.gates[lk.dst].configuration(lk.dst_k).pose)
     assert es.method == "symmetric" and abs(es.spirals[0].kappa_peak) > LIMITS.kappa_max
-    start, goal = Pose(-2.0, 0.6, 0.0), bend_goal(1.2)
+    # The net is cut in two: no walk leads from the x corridor's spines to the y one's.
+    horizontal = {i for i, sp in enumerate(net.spine_net.spines) if abs(sp.a.y - sp.b.y) < 1e-6}
+    assert horizontal and len(horizontal) < len(net.spine_net.spines)
+    assert not _net_joins(net, horizontal)
+    # Near the bend, end portions can still bridge the cut (a goal's diverge may start its
+    # turn on the x corridor's spine). With legs longer than their reach the query fails
+    # where the freeway net, which starts its turn earlier, plans it.
+    long_world = l_bend(1.2, legs=(20.0, 20.0))
+    start, goal = Pose(-18.0, 0.6, 0.0), Pose(0.6, 18.0, math.pi / 2)
     with pytest.raises(NoPathError) as exc:
-        QueryPlanner(world, net, CFG).query(start, goal)
+        QueryPlanner(long_world, nominal_net(long_world, CFG), CFG).query(start, goal)
     assert exc.value.reason is NoPathReason.DISCONNECTED
-    spine_net = build_smooth_net(world, CFG, method="freeway")
-    res = QueryPlanner(world, spine_net, CFG).query(start, goal)
-    assert validate(res.path, world, LIMITS) == []
+    spine_net = build_smooth_net(long_world, CFG, method="freeway")
+    res = QueryPlanner(long_world, spine_net, CFG).query(start, goal)
+    assert validate(res.path, long_world, LIMITS) == []
+
+
+def _net_joins(net: SmoothNet, spines: set[int]) -> bool:
+    """Whether a walk of the net leads from a node on ``spines`` to a node on another."""
+    n_v = net.n_vertices
+    on = [int(net.node_ds[u]) // 2 in spines if u >= n_v else None for u in range(net.n_nodes)]
+    seen = {u for u in range(n_v, net.n_nodes) if on[u]}
+    todo = list(seen)
+    while todo:
+        u = todo.pop()
+        for e in range(int(net.edge_start[u]), int(net.edge_start[u + 1])):
+            v = int(net.edge_dst[e])
+            if on[v] is False:
+                return True
+            if v not in seen:
+                seen.add(v)
+                todo.append(v)
+    return False
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
