@@ -275,8 +275,8 @@ class Landmarks:
             Number of landmarks (>= 1; fewer when the graph has fewer nodes).
 
         The landmarks lie in the largest strongly connected part of the graph among those
-        of a few seed nodes (the nodes each reaches and is reached from): the first is the node of
-        that part farthest from the seed, each next one the node whose least distance from
+        of a few seed nodes (the nodes a seed reaches and is reached from): the first is the
+        node of that part farthest from its seed, each next one the node whose least distance from
         the landmarks so far is largest. Their distances are measured in the graph with the
         edges that touch nodes outside that part added reversed: lower distances, so valid
         (weaker) bounds, and finite ones for the lead-ins and dead ends around the part.
@@ -297,7 +297,7 @@ class Landmarks:
         rev = _adjacency(dst, src, n_nodes)
         wl = w.tolist()
         # Landmarks only help where they reach and are reached: pick them in the largest
-        # strongly connected part, found from the seed (of a few) that reaches the most.
+        # strongly connected part that one of a few seeds lies in.
         seeds = np.unique(np.linspace(0, n_nodes - 1, SEEDS).astype(np.intp)).tolist()
         core = np.zeros(n_nodes, dtype=bool)
         score = np.full(n_nodes, -1.0)
