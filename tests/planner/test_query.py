@@ -262,6 +262,47 @@ def test_prepared_landmarks_change_the_work_not_the_answer(offices: list[Office]
             assert b.search.expanded <= a.search.expanded
 
 
+def _facing_wall(room: Rect, side: int, along: float, gap: float, tilt: float) -> Pose:
+    """A pose ``gap`` [m] inside a room's side (0 west, 1 east, 2 south, 3 north), facing it."""
+    x = room.x0 + along * room.width
+    y = room.y0 + along * room.height
+    if side == 0:
+        return Pose(room.x0 + gap, y, math.pi + tilt)
+    if side == 1:
+        return Pose(room.x1 - gap, y, tilt)
+    if side == 2:
+        return Pose(x, room.y0 + gap, -math.pi / 2 + tilt)
+    return Pose(x, room.y1 - gap, math.pi / 2 + tilt)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 1), st.integers(0, 2), st.integers(1, 2),
+       st.tuples(st.integers(0, 3), st.floats(0.1, 0.9), st.floats(0.27, 0.6),
+                 st.floats(-0.3, 0.3)),
+       st.tuples(st.integers(0, 3), st.floats(0.1, 0.9), st.floats(0.27, 0.6),
+                 st.floats(-0.3, 0.3)))
+def test_without_maneuvers_reversed_ends_still_validate(
+    offices: list[Office], m: int, i: int, dj: int,
+    s_at: tuple[int, float, float, float], g_at: tuple[int, float, float, float],
+) -> None:
+    # k = 0 and S facing a wall close by (G with its back to one): the reversed-start
+    # refinement (VI.F) carries such queries, often at both ends at once.
+    office = offices[m]
+    planner = QueryPlanner(office.world, office.net,
+                           RobotConfig(planner=PlannerSection(max_maneuvers=0)))
+    rooms = office.layout.rooms
+    start = _facing_wall(rooms[i].interior, *s_at)
+    g = _facing_wall(rooms[(i + dj) % 3].interior, *g_at)
+    goal = Pose(g.x, g.y, wrap_angle(g.theta + math.pi))
+    try:
+        res = planner.query(start, goal)
+    except NoPathError as exc:
+        assert isinstance(exc.reason, NoPathReason) and exc.detail
+        return
+    _assert_good_path(office, res.path, start, goal)
+    assert next(p for p in res.path.pieces if p.smooth).length > 0.0
+
+
 # --- optimality over the same candidates ------------------------------------------------------
 
 
