@@ -300,14 +300,16 @@ class Landmarks:
         # strongly connected part that one of a few seeds lies in.
         seeds = np.unique(np.linspace(0, n_nodes - 1, SEEDS).astype(np.intp)).tolist()
         core = np.zeros(n_nodes, dtype=bool)
-        score = np.full(n_nodes, -1.0)
+        seed = 0
         for u in seeds:
             if core[u]:
                 continue  # the part of this seed is already known
-            ahead = distances(n_nodes, fwd, wl, {u: 0.0})
-            part = np.isfinite(ahead) & np.isfinite(distances(n_nodes, rev, wl, {u: 0.0}))
+            if 2 * int(core.sum()) > n_nodes:
+                break  # a part with more than half of the nodes is the largest
+            part = _reached(fwd, u, n_nodes) & _reached(rev, u, n_nodes)
             if part.sum() > core.sum():
-                core, score = part, np.where(part, ahead, -1.0)
+                core, seed = part, u
+        score = np.where(core, distances(n_nodes, fwd, wl, {seed: 0.0}), -1.0)
         # Distances in a graph with more edges are lower, so the bounds stay valid; the
         # edges touching nodes outside the core, reversed, let the landmarks reach the
         # lead-ins of that part and be reached from its dead ends (where the sources and
@@ -350,6 +352,20 @@ class Landmarks:
             h = np.fmax.reduce(a[:, None] - self.d_from, axis=0)
             h = np.fmax(h, np.fmax.reduce(self.d_to - b[:, None], axis=0))
         return np.fmax(h, 0.0)
+
+
+def _reached(out_edges: OutEdges, start: int, n_nodes: int) -> NDArray[np.bool_]:
+    """The nodes a walk from ``start`` reaches (``start`` included)."""
+    seen = [False] * n_nodes
+    seen[start] = True
+    todo = [start]
+    while todo:
+        u = todo.pop()
+        for _e, v in out_edges(u):
+            if not seen[v]:
+                seen[v] = True
+                todo.append(v)
+    return np.array(seen, dtype=bool)
 
 
 def _adjacency(src: NDArray[np.intp], dst: NDArray[np.intp], n_nodes: int) -> OutEdges:
