@@ -439,7 +439,7 @@ class QueryPlanner:
 
     def landmarks(self, model: CostModel) -> Landmarks:
         """The net's ALT landmarks under ``model`` (computed once per model: about 1 s on
-        the 100-room office's 36,000 nodes, 20 s on the Willow Garage map's 420,000)."""
+        the 100-room office's 36,000 nodes, 13 s on the Willow Garage map's 420,000)."""
         marks = self._landmarks.get(model)
         if marks is None:
             marks = Landmarks.build(self.net.edge_src, self.net.edge_dst,

@@ -293,9 +293,8 @@ class Landmarks:
         if n_nodes == 0:
             empty = np.zeros((0, 0))
             return cls((), empty, empty)
-        fwd = _adjacency(src, dst, n_nodes)
-        rev = _adjacency(dst, src, n_nodes)
-        wl = w.tolist()
+        fwd = _weighted(src, dst, w, n_nodes)
+        rev = _weighted(dst, src, w, n_nodes)
         # Landmarks only help where they reach and are reached: pick them in the largest
         # strongly connected part that one of a few seeds lies in.
         seeds = np.unique(np.linspace(0, n_nodes - 1, SEEDS).astype(np.intp)).tolist()
@@ -306,19 +305,19 @@ class Landmarks:
                 continue  # the part of this seed is already known
             if 2 * int(core.sum()) > n_nodes:
                 break  # a part with more than half of the nodes is the largest
-            part = _reached(fwd, u, n_nodes) & _reached(rev, u, n_nodes)
+            part = _reached(fwd, u) & _reached(rev, u)
             if part.sum() > core.sum():
                 core, seed = part, u
-        score = np.where(core, distances(n_nodes, fwd, wl, {seed: 0.0}), -1.0)
+        score = np.where(core, _dijkstra(fwd, seed), -1.0)
         # Distances in a graph with more edges are lower, so the bounds stay valid; the
         # edges touching nodes outside the core, reversed, let the landmarks reach the
         # lead-ins of that part and be reached from its dead ends (where the sources and
         # targets of a query lie), instead of giving no bound there at all.
         rim = ~(core[src] & core[dst])
         if rim.any():
-            fwd = _adjacency(np.r_[src, dst[rim]], np.r_[dst, src[rim]], n_nodes)
-            rev = _adjacency(np.r_[dst, src[rim]], np.r_[src, dst[rim]], n_nodes)
-            wl = np.r_[w, w[rim]].tolist()
+            w2 = np.r_[w, w[rim]]
+            fwd = _weighted(np.r_[src, dst[rim]], np.r_[dst, src[rim]], w2, n_nodes)
+            rev = _weighted(np.r_[dst, src[rim]], np.r_[src, dst[rim]], w2, n_nodes)
         nodes: list[int] = []
         d_from: list[FloatArray] = []
         d_to: list[FloatArray] = []
@@ -331,8 +330,8 @@ class Landmarks:
             if score[node] < 0.0:
                 break
             nodes.append(node)
-            d_from.append(distances(n_nodes, fwd, wl, {node: 0.0}))
-            d_to.append(distances(n_nodes, rev, wl, {node: 0.0}))
+            d_from.append(_dijkstra(fwd, node))
+            d_to.append(_dijkstra(rev, node))
             nearest = np.minimum(nearest, d_from[-1])
         return cls(tuple(nodes), np.array(d_from), np.array(d_to))
 
@@ -354,29 +353,49 @@ class Landmarks:
         return np.fmax(h, 0.0)
 
 
-def _reached(out_edges: OutEdges, start: int, n_nodes: int) -> NDArray[np.bool_]:
+_Weighted = list[list[tuple[int, float]]]
+"""Per node, its out-edges as ``(head, weight)``."""
+
+
+def _weighted(src: NDArray[np.intp], dst: NDArray[np.intp], w: FloatArray,
+              n_nodes: int) -> _Weighted:
+    """The out-edges ``src -> dst`` of weight ``w`` of every node, as Python lists."""
+    order = np.argsort(src, kind="stable")
+    start = np.searchsorted(src[order], np.arange(n_nodes + 1)).tolist()
+    pairs = list(zip(dst[order].tolist(), w[order].tolist(), strict=True))
+    return [pairs[start[u]:start[u + 1]] for u in range(n_nodes)]
+
+
+def _dijkstra(adj: _Weighted, source: int) -> FloatArray:
+    """:func:`distances` from one node, on weighted lists (the landmarks' many runs)."""
+    dist = [math.inf] * len(adj)
+    dist[source] = 0.0
+    heap = [(0.0, source)]
+    pop, push = heapq.heappop, heapq.heappush
+    while heap:
+        g, u = pop(heap)
+        if g > dist[u]:
+            continue
+        for v, we in adj[u]:
+            gv = g + we
+            if gv < dist[v]:
+                dist[v] = gv
+                push(heap, (gv, v))
+    return np.array(dist, dtype=float)
+
+
+def _reached(adj: _Weighted, start: int) -> NDArray[np.bool_]:
     """The nodes a walk from ``start`` reaches (``start`` included)."""
-    seen = [False] * n_nodes
+    seen = [False] * len(adj)
     seen[start] = True
     todo = [start]
     while todo:
         u = todo.pop()
-        for _e, v in out_edges(u):
+        for v, _w in adj[u]:
             if not seen[v]:
                 seen[v] = True
                 todo.append(v)
     return np.array(seen, dtype=bool)
-
-
-def _adjacency(src: NDArray[np.intp], dst: NDArray[np.intp], n_nodes: int) -> OutEdges:
-    """``out_edges`` for edges ``src -> dst`` as Python lists (one build, fast lookups)."""
-    order = np.argsort(src, kind="stable")
-    start = np.searchsorted(src[order], np.arange(n_nodes + 1)).tolist()
-    ids = order.tolist()
-    heads = dst[order].tolist()
-    adj = [list(zip(ids[start[u]:start[u + 1]], heads[start[u]:start[u + 1]], strict=True))
-           for u in range(n_nodes)]
-    return adj.__getitem__
 
 
 def _result(
