@@ -664,7 +664,7 @@ class QueryPlanner:
         # run to another waypoint at x goes to its twin) where only the targets that add
         # a lead or a run are attached; leaving x, a walk is back on the net itself.
         src_of: dict[int, tuple[float, NetEnd]] = {}
-        src_still: dict[int, tuple[float, NetEnd, DirectedSpine, int]] = {}
+        src_still: dict[int, tuple[float, NetEnd, int]] = {}
         for s in ends.sources:
             nodes, pos = self._wp(s.ds)
             i = int(np.searchsorted(pos, s.t - T_TOL, side="left"))
@@ -673,7 +673,7 @@ class QueryPlanner:
                 c = s.cost + self._run_cost(model, s.ds, s.t, float(pos[i]))
                 if not s.lead and float(pos[i]) - s.t <= T_TOL:
                     if c < src_still.get(node, (math.inf,))[0]:
-                        src_still[node] = (c, s, s.ds, i)
+                        src_still[node] = (c, s, i)
                 elif c < src_of.get(node, (math.inf, s))[0]:
                     src_of[node] = (c, s)
         tgt_of: dict[int, tuple[float, NetEnd]] = {}
@@ -693,8 +693,8 @@ class QueryPlanner:
                     tgt_moving[node] = (c, g)
         twin_of: list[int] = []  # twin n + k copies node twin_of[k]
         twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
-        for node, (c, s, ds, i) in src_still.items():
-            nodes, pos = self._wp(ds)
+        for node, (c, s, i) in src_still.items():
+            nodes, pos = self._wp(s.ds)
             group = [int(v) for v, x in zip(nodes[i:].tolist(), pos[i:].tolist(), strict=True)
                      if x - float(pos[i]) <= T_TOL]
             if not still_at.intersection(group):

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from planner.geometry import FloatArray
 
 OutEdges = Callable[[int], Iterable[tuple[int, int]]]
 """``out_edges(u)`` yields ``(edge_id, v)`` for every edge ``u -> v``."""
@@ -219,24 +219,8 @@ def distances(
 
     ``weight`` must be checked (finite, >= 0) by the caller; unreachable nodes get ``inf``.
     """
-    dist = [math.inf] * n_nodes
-    heap: list[tuple[float, int]] = []
-    for node, c in sources.items():
-        if c < dist[node]:
-            dist[node] = c
-            heap.append((c, node))
-    heapq.heapify(heap)
-    pop, push = heapq.heappop, heapq.heappush
-    while heap:
-        g, u = pop(heap)
-        if g > dist[u]:
-            continue
-        for e, v in out_edges(u):
-            gv = g + weight[e]
-            if gv < dist[v]:
-                dist[v] = gv
-                push(heap, (gv, v))
-    return np.array(dist, dtype=float)
+    adj = [[(v, weight[e]) for e, v in out_edges(u)] for u in range(n_nodes)]
+    return _dijkstra(adj, sources)
 
 
 #: Seed nodes tried when looking for the largest strongly connected part.
@@ -308,7 +292,7 @@ class Landmarks:
             part = _reached(fwd, u) & _reached(rev, u)
             if part.sum() > core.sum():
                 core, seed = part, u
-        score = np.where(core, _dijkstra(fwd, seed), -1.0)
+        score = np.where(core, _dijkstra(fwd, {seed: 0.0}), -1.0)
         # Distances in a graph with more edges are lower, so the bounds stay valid; the
         # edges touching nodes outside the core, reversed, let the landmarks reach the
         # lead-ins of that part and be reached from its dead ends (where the sources and
@@ -330,8 +314,8 @@ class Landmarks:
             if score[node] < 0.0:
                 break
             nodes.append(node)
-            d_from.append(_dijkstra(fwd, node))
-            d_to.append(_dijkstra(rev, node))
+            d_from.append(_dijkstra(fwd, {node: 0.0}))
+            d_to.append(_dijkstra(rev, {node: 0.0}))
             nearest = np.minimum(nearest, d_from[-1])
         return cls(tuple(nodes), np.array(d_from), np.array(d_to))
 
@@ -366,11 +350,15 @@ def _weighted(src: NDArray[np.intp], dst: NDArray[np.intp], w: FloatArray,
     return [pairs[start[u]:start[u + 1]] for u in range(n_nodes)]
 
 
-def _dijkstra(adj: _Weighted, source: int) -> FloatArray:
-    """:func:`distances` from one node, on weighted lists (the landmarks' many runs)."""
+def _dijkstra(adj: _Weighted, sources: Mapping[int, float]) -> FloatArray:
+    """:func:`distances` on weighted lists (the landmarks' many runs use them directly)."""
     dist = [math.inf] * len(adj)
-    dist[source] = 0.0
-    heap = [(0.0, source)]
+    heap: list[tuple[float, int]] = []
+    for node, c in sources.items():
+        if c < dist[node]:
+            dist[node] = c
+            heap.append((c, node))
+    heapq.heapify(heap)
     pop, push = heapq.heappop, heapq.heappush
     while heap:
         g, u = pop(heap)
