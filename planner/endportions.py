@@ -193,20 +193,18 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from planner import kernels
 from planner.errors import InvariantError
 from planner.geometry import (
     FloatArray,
     Point,
     Pose,
-    angle_in_sweep,
     point_segment_distance,
     segment_pairs_closer_than,
-    segments_closer_than,
     wrap_angle,
 )
 from planner.limits import Limits
 from planner.path import ArcSegment, Line, Path, Piece, Segment, SpiralSegment
-from planner.regions import BoundingRegion, br2
 from planner.spinenet import Spine, directed_heading, directed_pose
 from planner.spiral import ALPHA_MAX, CubicSpiral, D, H, beta, r_min_circle
 from planner.validate import validate
@@ -250,9 +248,6 @@ ON_SPINE_LEAD = 1e-3
 
 #: Boxes per block of :meth:`_LocalWalls.box_pairs`.
 _BOX_BLOCK = 32
-
-#: Rows of pairs per block of the vectorised feasibility grid (:func:`_first_orders`).
-_GRID_BLOCK = 64
 
 #: Most exact checks spent descending one solution range (before the bisection).
 _MAX_TRIES = 12
@@ -645,6 +640,7 @@ class _LocalWalls:
 
     def __init__(self, world: World, p: FloatArray, cover: float) -> None:
         self.p = p
+        self.px, self.py = float(p[0]), float(p[1])
         self.cover = cover
         self.idx = world.walls_near(p, cover)
         self.a = world.walls.a[self.idx]
@@ -869,6 +865,10 @@ def _mode_name(z: float, r: float, mode: int) -> str:
     return pos + ("L" if mode > 0 else "R")
 
 
+#: Slack of a wall set's cover over the disc it must hold [m] (rounding of the distances).
+_COVER_SLACK = 1e-9
+
+
 @dataclass
 class _Context:
     world: World
@@ -878,115 +878,62 @@ class _Context:
     fast: bool = False
     failures: dict[str, int] = field(default_factory=dict)
 
-    def covered(self, x: FloatArray, rho: float) -> _LocalWalls | None:
-        """The local walls when they answer questions within ``rho`` of ``x``, else None."""
-        if self.local is not None and self.local.covers(x, rho):
-            return self.local
-        return None
+    def _world_walls(self, x: FloatArray, rho: float
+                     ) -> tuple[FloatArray, FloatArray, float, float, float]:
+        """The world's walls within ``rho`` [m] of ``x`` as a kernel's wall set ``(a, b,
+        px, py, cover)``: it answers every question within that disc."""
+        w = self.world.walls
+        idx = self.world.walls_near(x, rho)
+        return w.a[idx], w.b[idx], float(x[0]), float(x[1]), rho
 
-    def closer_than(self, x: FloatArray, rho: float) -> bool:
-        """Whether a wall is closer than ``rho`` [m] to a point of ``x`` ``(M, 2)``."""
-        local = self.covered(x, rho)
-        if local is not None:
-            return local.any_closer(x, rho)
-        return bool(np.any(self.world.distance(x) < rho))
-
-    def segment_clear(self, a: FloatArray, b: FloatArray, a_free: bool = False) -> bool:
-        """:meth:`World.segment_is_clear` with ``r0``, the clearance from the local walls.
-
-        ``a_free``: ``a`` is known to lie in free space (on a clear maneuvering arc), so a
-        segment that keeps ``r0`` from every wall crosses none and ``b`` is free too.
-        """
+    def merge_checks(self, q: FloatArray, psi: float, lam: float, radius: float,
+                     alpha: float, line_clear: bool) -> int:
+        """:func:`planner.kernels.merge_checks` of one construction (a ``PASS`` /
+        ``LINE_BLOCKED`` / ``SPIRAL_BLOCKED`` code), on the local walls when they cover it,
+        else on the world's walls within a disc about ``q`` holding the line and the final
+        spiral's region."""
         r0 = self.limits.r0
-        mid = 0.5 * (a + b)
-        half = 0.5 * math.hypot(*(b - a))
-        local = self.covered(mid, half + r0)
-        if local is None:
-            return self.world.segment_is_clear(a, b, r0)
-        sub = local.within(mid, half + r0)
-        if sub.size and segments_closer_than(a[None, :], b[None, :], local.a[sub],
-                                             local.b[sub], r0):
-            return False
-        if a_free:
-            return True
-        # Both ends keep r0 from every wall; whether they lie on the free side decides.
-        return bool(np.all(self.world.contains(np.stack([a, b]))))
+        qx, qy = float(q[0]), float(q[1])
+        lw = self.local
+        if lw is not None:
+            res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, line_clear,
+                                           lw.a, lw.b, lw.px, lw.py, lw.cover, r0,
+                                           _MIN_LENGTH))
+            if res != kernels.UNCOVERED:
+                return res
+        q2x, q2y = qx + lam * math.cos(psi), qy + lam * math.sin(psi)
+        mx, my, reach = kernels.spiral_disc(q2x, q2y, psi, radius, alpha)
+        rho = max(lam, math.hypot(mx - qx, my - qy) + reach) + r0 + _COVER_SLACK
+        wa, wb, px, py, cov = self._world_walls(q, rho)
+        res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, line_clear, wa, wb,
+                                       px, py, cov, r0, _MIN_LENGTH))
+        if res == kernels.UNCOVERED:
+            raise InvariantError(f"merge checks at {q.tolist()}: the walls within "
+                                 f"{rho:.6g} m do not cover the construction")
+        return res
+
+    def spiral_clear(self, start: Pose, radius: float, alpha: float) -> bool:
+        """Whether BR2 of the spiral circumscribing the circle of ``radius`` [m] with
+        deflection ``alpha`` [rad], placed at ``start``, keeps ``r0`` from every wall."""
+        r0 = self.limits.r0
+        lw = self.local
+        if lw is not None:
+            res = int(kernels.spiral_clear(start.x, start.y, start.theta, radius, alpha,
+                                           lw.a, lw.b, lw.px, lw.py, lw.cover, r0))
+            if res != kernels.NOT_COVERED:
+                return res == kernels.CLEAR
+        mx, my, reach = kernels.spiral_disc(start.x, start.y, start.theta, radius, alpha)
+        rho = reach + r0 + _COVER_SLACK
+        wa, wb, px, py, cov = self._world_walls(np.array([mx, my]), rho)
+        res = int(kernels.spiral_clear(start.x, start.y, start.theta, radius, alpha, wa, wb,
+                                       px, py, cov, r0))
+        if res == kernels.NOT_COVERED:
+            raise InvariantError(f"spiral check at {start}: the walls within {rho:.6g} m of "
+                                 "its region's centre do not cover it")
+        return res == kernels.CLEAR
 
     def fail(self, what: str) -> None:
         self.failures[what] = self.failures.get(what, 0) + 1
-
-
-#: Points of a bounding region's arc tested before the exact region test (a cheap reject).
-_ARC_SAMPLES = 8
-
-
-def _region_box(region: BoundingRegion) -> tuple[FloatArray, FloatArray]:
-    """Corners of the axis-aligned box of ``region`` [m]: its vertices, the arc's end
-    points and the arc's points at the polar angles 0, 90, 180 and 270 deg it sweeps."""
-    v = region.vertices
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    arc = region.arc
-    if arc is None:
-        return lo, hi
-    axes = np.array([0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi])
-    pts = arc.point_at(axes[angle_in_sweep(axes, arc.start, arc.sweep)])
-    if pts.shape[0]:
-        lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
-    return lo, hi
-
-
-def _region_clear(ctx: _Context, region: BoundingRegion) -> bool:
-    """Whether every point of ``region`` keeps ``r0`` from every wall (exact)."""
-    world, r0 = ctx.world, ctx.limits.r0
-    v = region.vertices
-    centre = v.mean(axis=0)
-    reach = float(np.max(np.hypot(*(v - centre).T)))
-    if region.arc is not None:
-        arc = region.arc
-        reach = max(reach, math.hypot(arc.cx - centre[0], arc.cy - centre[1]) + arc.radius)
-    c2 = centre[None, :]
-    local = ctx.covered(centre, reach + r0)
-    if local is not None:
-        # One distance table for the cheap answers: boundary points of the region (its
-        # vertices, points of its arc) closer than r0 to a wall reject it, a disc holding
-        # the region and keeping r0 from every wall accepts it. Only walls whose box
-        # meets the disc's box can matter to either.
-        rows = local.near_box(c2, reach + r0)
-        if rows.size == 0:
-            return True
-        pts = [v]
-        if region.arc is not None:
-            arc = region.arc
-            frac = np.arange(1, _ARC_SAMPLES + 1) / (_ARC_SAMPLES + 1)
-            pts.append(arc.point_at(arc.start + frac * arc.sweep))
-        pts.append(c2)
-        dist = local.distances(np.vstack(pts), rows)
-        if bool(np.any(dist[:-1] < r0)):
-            return False
-        dc = dist[-1]
-        sub = rows[dc <= reach + r0]
-        if sub.size == 0:
-            # No wall within the disc: clear whichever side the centre is on (both
-            # answers of the plain test).
-            return True
-        if not bool(np.any(dc < reach + r0)) and bool(world.contains(c2)[0]):
-            return True
-        # Walls whose box stays more than r0 from the region's box are farther than r0.
-        lo, hi = _region_box(region)
-        sub = sub[np.all((local.lo[sub] <= hi + r0) & (local.hi[sub] >= lo - r0), axis=1)]
-        if sub.size == 0:
-            return True
-        return region.is_clear(local.a[sub], local.b[sub], r0)
-    # Without local walls: the same cheap answers from the world, then the exact test.
-    if ctx.closer_than(v, r0):
-        return False
-    if not ctx.closer_than(c2, reach + r0) and bool(world.contains(c2)[0]):
-        return True
-    idx = world.walls_near(centre, reach + r0)
-    if idx.size == 0:
-        return True
-    w = world.walls
-    return region.is_clear(w.a[idx], w.b[idx], r0)
 
 
 def _build(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float,
@@ -1003,21 +950,18 @@ def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: floa
     """:func:`_build`'s checks (tangent line, final spiral), failures counted: whether the
     merge at ``alpha`` exists. The departure turn only decides how it starts.
 
-    ``line_clear``: the tangent line's checks are known to pass (the screen of
-    :func:`_screen_pairs` made them for this try), only the final spiral is checked.
+    The checks are exact (:func:`planner.kernels.merge_checks`): the line's ends and the
+    line keep ``r0`` (``q`` lies on the clear sweep of a maneuvering arc from the free
+    start, so in free space, and a line that keeps ``r0`` crosses no wall), and the final
+    spiral's BR2 keeps ``r0``. ``line_clear``: the tangent line's checks are known to pass
+    (the screen of :func:`_screen_pairs` made them for this try).
     """
-    r0 = ctx.limits.r0
-    final = CubicSpiral.from_radius(arc.radius, sigma * alpha)
-    q2 = q + lam * np.array([math.cos(psi), math.sin(psi)])
-    if not line_clear and ctx.closer_than(np.stack([q, q2]), r0):
+    res = ctx.merge_checks(q, psi, lam, arc.radius, sigma * alpha, line_clear)
+    if res == kernels.LINE_BLOCKED:
         ctx.fail("tangent line")
         return False
-    if not _region_clear(ctx, br2(final, Pose(float(q2[0]), float(q2[1]), psi))):
+    if res == kernels.SPIRAL_BLOCKED:
         ctx.fail("final spiral")
-        return False
-    # q lies on the clear sweep of a maneuvering arc from the free start: in free space.
-    if not line_clear and lam > _MIN_LENGTH and not ctx.segment_clear(q, q2, a_free=True):
-        ctx.fail("tangent line")
         return False
     return True
 
@@ -1030,7 +974,7 @@ def _smooth_departure(ctx: _Context, arc: ManeuverArc, delta: float) -> bool:
         return True
     if not (arc.direction > 0 and ctx.beta <= delta <= ALPHA_MAX):
         return False
-    return _region_clear(ctx, br2(CubicSpiral.from_radius(r, arc.mode * delta), arc.start))
+    return ctx.spiral_clear(arc.start, r, arc.mode * delta)
 
 
 def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float,
@@ -1054,7 +998,7 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
     if has_departure and arc.direction > 0 and ctx.beta <= delta <= ALPHA_MAX:
         dep = CubicSpiral.from_radius(r, arc.mode * delta)
         if departure_clear is None:
-            departure_clear = _region_clear(ctx, br2(dep, arc.start))
+            departure_clear = ctx.spiral_clear(arc.start, r, arc.mode * delta)
         if departure_clear:
             lead.append(SpiralSegment(arc.start, dep))
             pose = lead[-1].end(1)
@@ -1404,13 +1348,10 @@ def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
     grid = _alpha_grid(beta_)
     a0 = np.mod(-ps.sigma * (ps.theta - ps.phi), TWO_PI)
     a0_ok = (beta_ <= a0) & (a0 <= ALPHA_CAP)
-    ok = np.zeros((n, grid.size + 1), dtype=bool)
-    # A pair whose spine ends before S1 may start has nothing feasible; the others are
-    # evaluated in blocks of rows small enough for the temporaries to stay in cache.
-    live = ps.t_lo <= ps.length
-    # The departure deflection moves linearly (mod 2 pi) over the grid, from its value at
-    # beta with slope -sigma * direction * mode: a pair whose extent it never enters has
-    # no feasible grid point (decided with a margin; only a0 is left to evaluate).
+    # A pair whose spine ends before S1 may start has nothing feasible. The departure
+    # deflection moves linearly (mod 2 pi) over the grid, from its value at beta with slope
+    # -sigma * direction * mode: a pair whose extent it never enters has no feasible grid
+    # point (decided with a margin; only a0 is left to evaluate).
     d_b = np.mod((ps.phi - ps.sigma * beta_ - ps.theta) * ps.dirn * ps.mode, TWO_PI)
     d_b = np.where(d_b > TWO_PI - 1e-9, 0.0, d_b)
     span = float(grid[0] - grid[-1])
@@ -1418,56 +1359,12 @@ def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
     reach = ps.extent + _BOUND_SLACK
     enters = (d_b <= reach) | np.where(rising, d_b + span >= TWO_PI - _BOUND_SLACK,
                                        d_b - span <= reach)
-    full = np.flatnonzero(live & enters)
-    for k in range(0, full.size, _GRID_BLOCK):
-        rows = full[k:k + _GRID_BLOCK]
-        alpha = np.concatenate([np.broadcast_to(grid, (rows.size, grid.size)),
-                                a0[rows, None]], axis=1)
-        ok[rows] = ps.geometry(rows, alpha)[4]
-    only_a0 = np.flatnonzero(live & ~enters & a0_ok)
-    if only_a0.size:
-        ok[only_a0, -1] = ps.geometry(only_a0, a0[only_a0, None])[4][:, 0]
-    ok[:, -1] &= a0_ok
-    g_ok = ok[:, :-1]
-    has: NDArray[np.bool_] = np.asarray(g_ok.any(axis=1))
-    first = np.argmax(g_ok, axis=1)
-    lo_ok = np.where(has, grid[first], np.nan)
-    # The boundary of each range between its last infeasible and first feasible grid
-    # point, all pairs at once: each round splits every bracket into _SPLIT_K parts.
-    act = np.flatnonzero(has & (first > 0))
-    hi_bad = np.full(n, np.nan)
-    hi_bad[act] = grid[first[act] - 1]
-    while act.size:
-        act = act[hi_bad[act] - lo_ok[act] > _ALPHA_TOL]
-        if act.size == 0:
-            break
-        frac = np.linspace(0.0, 1.0, _SPLIT_K + 1)[1:-1]
-        sub = hi_bad[act, None] + (lo_ok[act, None] - hi_bad[act, None]) * frac[None, :]
-        k_ok = ps.geometry(act, sub)[4]
-        any_k = k_ok.any(axis=1)
-        j = np.argmax(k_ok, axis=1)
-        rows_k = np.arange(act.size)
-        new_lo = np.where(any_k, sub[rows_k, j], lo_ok[act])
-        new_hi = np.where(any_k, np.where(j > 0, sub[rows_k, np.maximum(j - 1, 0)], hi_bad[act]),
-                          sub[:, -1])
-        lo_ok[act], hi_bad[act] = new_lo, new_hi
-    spread: dict[int, list[int]] = {}
-    for i in np.flatnonzero(has | ok[:, -1]).tolist():
-        parts = []
-        if has[i]:
-            vals = grid[g_ok[i]]
-            parts += [lo_ok[i:i + 1], vals[vals < lo_ok[i]]]
-        if ok[i, -1]:
-            parts.append(a0[i:i + 1])
-        # Distinct tries, largest first (np.unique sorts ascending).
-        order = np.unique(np.concatenate(parts))[::-1]
-        m = order.size
-        if m > _MAX_TRIES:
-            if m not in spread:
-                spread[m] = np.unique(np.concatenate(
-                    [np.arange(4), np.linspace(4, m - 1, _MAX_TRIES - 4)])).astype(int).tolist()
-            order = order[spread[m]]
-        out[i] = order.tolist()
+    tries, counts = kernels.first_orders(
+        ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
+        ps.e0, ps.u, ps.n, ps.length, np.asarray(enters), grid, a0, np.asarray(a0_ok),
+        _ALPHA_TOL, _SPLIT_K, _MAX_TRIES)
+    for i in np.flatnonzero(counts).tolist():
+        out[i] = tries[i, :counts[i]].tolist()
     return out
 
 

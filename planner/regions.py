@@ -44,10 +44,9 @@ from planner.geometry import (
     arc_segment_distance,
     point_arc_distance,
     point_segment_distance,
-    points_closer_than,
-    proper_crossings,
     segment_segment_distance,
 )
+from planner.kernels import region_clear
 from planner.spiral import CubicSpiral, chain_starts
 
 FloatArray = NDArray[np.float64]
@@ -210,36 +209,23 @@ class BoundingRegion:
     def is_clear(self, a: ArrayLike, b: ArrayLike, clearance: float) -> bool:
         """Whether every point of the region is at least ``clearance`` [m] from every segment.
 
-        The answer of ``all(distance_to_segments(a, b) >= clearance)``, decided with early
-        exits, cheapest test first: the region's vertices against the segments, the
-        segments' end points against the straight edges, the arc, proper crossings of the
-        edges, and last whether a segment lies inside (its first end point, by crossing
-        parity). A point on the boundary needs no containment test: its distance to the
-        boundary, zero, already fails any positive ``clearance``.
+        The answer of ``all(distance_to_segments(a, b) >= clearance)``, decided segment by
+        segment with early exits (:func:`planner.kernels.region_clear`): the region's
+        vertices against the segment, its end points against the straight edges, the arc,
+        proper crossings of the edges, and last whether it lies inside (its first end
+        point, by crossing parity). A point on the boundary needs no containment test: its
+        distance to the boundary, zero, already fails any positive ``clearance``.
         """
         a_ = _as_points(a)
         b_ = _as_points(b)
         if a_.shape != b_.shape:
             raise ValueError(f"segment end arrays differ in shape: {a_.shape} vs {b_.shape}")
-        if a_.shape[0] == 0 or not clearance > 0.0:
-            return True
-        v = self.vertices
-        if points_closer_than(v, a_, b_, clearance):
-            return False
-        ea, eb = self._edges
-        if points_closer_than(np.vstack([a_, b_]), ea, eb, clearance):
-            return False
         arc = self.arc
-        if arc is not None:
-            # The arc lies on its circle: only segments closer than ``clearance`` to the
-            # circle (with a rounding margin) can be closer to the arc.
-            near = _near_circle(arc, a_, b_, clearance + _CIRCLE_MARGIN)
-            if bool(np.any(near)) and bool(np.any(
-                    arc_segment_distance(arc, a_[near], b_[near]) < clearance)):
-                return False
-        if bool(np.any(proper_crossings(a_, b_, ea, eb))):
-            return False
-        return not bool(np.any(self._interior(a_)))
+        if arc is None:
+            return bool(region_clear(self.vertices, False, 0.0, 0.0, 0.0, 0.0, 0.0, a_, b_,
+                                     float(clearance)))
+        return bool(region_clear(self.vertices, True, arc.cx, arc.cy, arc.radius, arc.start,
+                                 arc.sweep, a_, b_, float(clearance)))
 
     def _interior(self, p: FloatArray) -> NDArray[np.bool_]:
         """:meth:`contains` with ``tol = 0`` except for points on the boundary (callers rule

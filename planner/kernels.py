@@ -1,0 +1,554 @@
+"""Compiled kernels of the planner's innermost geometric tests (numba, nopython).
+
+The end portions of chapter VI ask the same few questions tens of thousands of times per
+query: does a short segment, a point set or a spiral's bounding region keep ``r0`` from
+the walls near the configuration? Asked through numpy on a handful of numbers each, the
+call overhead dominated (a few hundred microseconds per bounding region). These functions
+answer them in compiled loops with early exits; they are the implementation, not a second
+copy: :meth:`planner.regions.BoundingRegion.is_clear` and the end portions' checks call
+them.
+
+Conventions. Walls are two ``(N, 2)`` float arrays of end points ``a``, ``b``. A region is
+the chain of :class:`planner.regions.BoundingRegion` (``(K, 2)`` vertices) with, when
+``has_arc``, the closing arc ``(cx, cy, radius, start, sweep)``; without an arc the chain
+is a closed polygon. Distances follow :func:`planner.geometry.points_closer_than`:
+"closer than ``rho``" also counts touching (distance at most :data:`TOUCH`).
+
+Functions compile on first use and are cached on disk (``cache=True``), so only the first
+run after an install pays the compile time (a few seconds).
+
+Lengths in [m], angles in [rad].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+
+#: Distances up to this count as touching [m] (as :data:`planner.geometry._TOUCH`).
+TOUCH = 1e-12
+
+#: Margin of the circle pre-filter of the region test [m] (as in :mod:`planner.regions`).
+CIRCLE_MARGIN = 1e-9
+
+#: Below this deflection [rad] a spiral's region is closed by its chord, not its arc
+#: (``planner.regions._ARC_MIN_DEFLECTION``).
+ARC_MIN_DEFLECTION = 1e-4
+
+#: Spiral checks: the answer, or that the given walls do not cover the question.
+CLEAR, BLOCKED, NOT_COVERED = 0, 1, 2
+
+#: Merge checks (:func:`merge_checks`): pass, tangent line blocked, final spiral blocked,
+#: walls do not cover the question.
+PASS, LINE_BLOCKED, SPIRAL_BLOCKED, UNCOVERED = 0, 1, 2, 3
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
+#: Gauss-Legendre rule of :func:`planner.spiral.D` and ``H`` on ``[0, 1/2]``.
+_DH_T = 0.25 * (_GL_X + 1.0)
+_DH_W = 0.5 * _GL_W
+
+
+@njit(cache=True)
+def spiral_dh(a: float) -> tuple[float, float]:
+    """``D(a)`` and ``H(a)`` of :mod:`planner.spiral` (the same quadrature) [-]."""
+    d = 0.0
+    h = 0.0
+    for i in range(_DH_T.shape[0]):
+        t = _DH_T[i]
+        ph = a * (1.5 - 2.0 * t * t) * t
+        d += math.cos(ph) * _DH_W[i]
+        h += math.sin(ph) * _DH_W[i]
+    return d, 0.5 * h
+
+
+@njit(cache=True)
+def psd(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Distance from the point ``p`` to the segment ``a``-``b`` [m]."""
+    dx = bx - ax
+    dy = by - ay
+    dd = dx * dx + dy * dy
+    t = 0.0
+    if dd > 0.0:
+        t = ((px - ax) * dx + (py - ay) * dy) / dd
+        t = min(max(t, 0.0), 1.0)
+    ex = px - (ax + t * dx)
+    ey = py - (ay + t * dy)
+    return math.sqrt(ex * ex + ey * ey)
+
+
+@njit(cache=True)
+def _near(d: float, rho: float) -> bool:
+    return d < rho or d <= TOUCH
+
+
+@njit(cache=True)
+def crosses(p0x: float, p0y: float, p1x: float, p1y: float,
+            q0x: float, q0y: float, q1x: float, q1y: float) -> bool:
+    """Whether segment ``p0``-``p1`` properly crosses ``q0``-``q1`` (strict signs)."""
+    ux = p1x - p0x
+    uy = p1y - p0y
+    vx = q1x - q0x
+    vy = q1y - q0y
+    d1 = ux * (q0y - p0y) - uy * (q0x - p0x)
+    d2 = ux * (q1y - p0y) - uy * (q1x - p0x)
+    d3 = vx * (p0y - q0y) - vy * (p0x - q0x)
+    d4 = vx * (p1y - q0y) - vy * (p1x - q0x)
+    return (((d1 > 0.0) and (d2 < 0.0)) or ((d1 < 0.0) and (d2 > 0.0))) and (
+        ((d3 > 0.0) and (d4 < 0.0)) or ((d3 < 0.0) and (d4 > 0.0)))
+
+
+@njit(cache=True)
+def segment_closer(p0x: float, p0y: float, p1x: float, p1y: float,
+                   q0x: float, q0y: float, q1x: float, q1y: float, rho: float) -> bool:
+    """Whether the two segments come closer than ``rho`` > 0 [m] (or touch)."""
+    if (_near(psd(p0x, p0y, q0x, q0y, q1x, q1y), rho)
+            or _near(psd(p1x, p1y, q0x, q0y, q1x, q1y), rho)
+            or _near(psd(q0x, q0y, p0x, p0y, p1x, p1y), rho)
+            or _near(psd(q1x, q1y, p0x, p0y, p1x, p1y), rho)):
+        return True
+    return crosses(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y)
+
+
+@njit(cache=True)
+def in_sweep(phi: float, start: float, sweep: float) -> bool:
+    """Whether the polar angle ``phi`` lies on the arc from ``start`` sweeping ``sweep``."""
+    if abs(sweep) >= TWO_PI:
+        return True
+    s = 1.0 if sweep >= 0.0 else -1.0
+    rel = ((phi - start) * s) % TWO_PI
+    return rel <= abs(sweep) + 1e-12
+
+
+@njit(cache=True)
+def point_arc(px: float, py: float, cx: float, cy: float, radius: float, start: float,
+              sweep: float) -> float:
+    """Distance from the point ``p`` to the arc [m]."""
+    dx = px - cx
+    dy = py - cy
+    rho = math.hypot(dx, dy)
+    if rho > 0.0 and in_sweep(math.atan2(dy, dx), start, sweep):
+        return abs(rho - radius)
+    e0x = cx + radius * math.cos(start)
+    e0y = cy + radius * math.sin(start)
+    e1x = cx + radius * math.cos(start + sweep)
+    e1y = cy + radius * math.sin(start + sweep)
+    # sqrt of the squares, as numpy's norm in planner.geometry.point_arc_distance.
+    d0 = math.sqrt((px - e0x) * (px - e0x) + (py - e0y) * (py - e0y))
+    d1 = math.sqrt((px - e1x) * (px - e1x) + (py - e1y) * (py - e1y))
+    return min(d0, d1)
+
+
+@njit(cache=True)
+def arc_segment(cx: float, cy: float, radius: float, start: float, sweep: float,
+                ax: float, ay: float, bx: float, by: float) -> float:
+    """Exact distance between the arc and the segment ``a``-``b`` [m]: the least of the
+    end-point distances, the foot of the perpendicular from the centre and the
+    crossings (see :func:`planner.geometry.arc_segment_distance`)."""
+    e0x = cx + radius * math.cos(start)
+    e0y = cy + radius * math.sin(start)
+    e1x = cx + radius * math.cos(start + sweep)
+    e1y = cy + radius * math.sin(start + sweep)
+    best = min(psd(e0x, e0y, ax, ay, bx, by), psd(e1x, e1y, ax, ay, bx, by))
+    best = min(best, point_arc(ax, ay, cx, cy, radius, start, sweep))
+    best = min(best, point_arc(bx, by, cx, cy, radius, start, sweep))
+    abx = bx - ax
+    aby = by - ay
+    denom = abx * abx + aby * aby
+    safe = denom if denom > 0.0 else 1.0
+    tf = ((cx - ax) * abx + (cy - ay) * aby) / safe
+    tf = min(max(tf, 0.0), 1.0)
+    best = min(best, point_arc(ax + tf * abx, ay + tf * aby, cx, cy, radius, start, sweep))
+    if best == 0.0 or denom <= 0.0:
+        return best
+    fax = ax - cx
+    fay = ay - cy
+    qb = 2.0 * (fax * abx + fay * aby)
+    qc = fax * fax + fay * fay - radius * radius
+    disc = qb * qb - 4.0 * denom * qc
+    if disc < 0.0:
+        return best
+    root = math.sqrt(disc)
+    for sign in (-1.0, 1.0):
+        t = (-qb + sign * root) / (2.0 * safe)
+        if 0.0 <= t <= 1.0:
+            phi = math.atan2(ay + t * aby - cy, ax + t * abx - cx)
+            if in_sweep(phi, start, sweep):
+                return 0.0
+    return best
+
+
+@njit(cache=True)
+def _parity(px: float, py: float, v: np.ndarray, k: int) -> bool:
+    """Crossing parity of the ray ``p + t (1, 0)``, t > 0, with the closed polygon of the
+    first ``k`` vertices (half-open in y, as ``planner.regions._crossing_parity``)."""
+    odd = False
+    for i in range(k):
+        ax = v[i, 0]
+        ay = v[i, 1]
+        j = i + 1 if i + 1 < k else 0
+        bx = v[j, 0]
+        by = v[j, 1]
+        if (ay > py) != (by > py):
+            dy = by - ay if by != ay else 1.0
+            if ax + (py - ay) * (bx - ax) / dy > px:
+                odd = not odd
+    return odd
+
+
+@njit(cache=True)
+def _interior(px: float, py: float, v: np.ndarray, has_arc: bool, cx: float, cy: float,
+              radius: float, start: float, sweep: float) -> bool:
+    """``BoundingRegion._interior`` of one point (not on the boundary)."""
+    k = v.shape[0]
+    if not has_arc:
+        if k < 3:
+            return False
+        return _parity(px, py, v, k)
+    in_poly = _parity(px, py, v, k)
+    c0x = v[k - 1, 0]
+    c0y = v[k - 1, 1]
+    chx = v[0, 0] - c0x
+    chy = v[0, 1] - c0y
+    mid = start + 0.5 * sweep
+    mx = cx + radius * math.cos(mid)
+    my = cy + radius * math.sin(mid)
+    side_mid = chx * (my - c0y) - chy * (mx - c0x)
+    side = chx * (py - c0y) - chy * (px - c0x)
+    in_disc = math.hypot(px - cx, py - cy) <= radius
+    in_seg = in_disc and side * (1.0 if side_mid >= 0.0 else -1.0) >= 0.0
+    on_chord = side == 0.0 and psd(px, py, c0x, c0y, v[0, 0], v[0, 1]) == 0.0
+    return (in_poly != in_seg) and not on_chord
+
+
+@njit(cache=True)
+def region_clear(v: np.ndarray, has_arc: bool, cx: float, cy: float, radius: float,
+                 start: float, sweep: float, wa: np.ndarray, wb: np.ndarray,
+                 clearance: float) -> bool:
+    """Whether every point of the region keeps ``clearance`` [m] from every wall.
+
+    ``all(distance_to_segments >= clearance)`` of :class:`planner.regions.BoundingRegion`,
+    wall by wall: a wall whose box lies farther than ``clearance`` from the region's box
+    is skipped; otherwise the region's vertices against the wall, the wall's end points
+    against the straight edges, the arc (walls near its circle only), proper crossings of
+    the edges and, last, whether the wall lies inside (its first end point, by parity).
+    """
+    n = wa.shape[0]
+    if n == 0 or not clearance > 0.0:
+        return True
+    k = v.shape[0]
+    n_edges = k - 1 if has_arc else k
+    lox = v[0, 0]
+    hix = v[0, 0]
+    loy = v[0, 1]
+    hiy = v[0, 1]
+    for i in range(1, k):
+        lox = min(lox, v[i, 0])
+        hix = max(hix, v[i, 0])
+        loy = min(loy, v[i, 1])
+        hiy = max(hiy, v[i, 1])
+    if has_arc:
+        for m in range(4):
+            ang = 0.5 * math.pi * m
+            if in_sweep(ang, start, sweep):
+                x = cx + radius * math.cos(ang)
+                y = cy + radius * math.sin(ang)
+                lox = min(lox, x)
+                hix = max(hix, x)
+                loy = min(loy, y)
+                hiy = max(hiy, y)
+    pad = max(clearance, TOUCH)
+    near_c = clearance + CIRCLE_MARGIN
+    for j in range(n):
+        ax = wa[j, 0]
+        ay = wa[j, 1]
+        bx = wb[j, 0]
+        by = wb[j, 1]
+        if (min(ax, bx) > hix + pad or max(ax, bx) < lox - pad
+                or min(ay, by) > hiy + pad or max(ay, by) < loy - pad):
+            continue
+        for i in range(k):
+            if _near(psd(v[i, 0], v[i, 1], ax, ay, bx, by), clearance):
+                return False
+        for i in range(n_edges):
+            i2 = i + 1 if i + 1 < k else 0
+            if (_near(psd(ax, ay, v[i, 0], v[i, 1], v[i2, 0], v[i2, 1]), clearance)
+                    or _near(psd(bx, by, v[i, 0], v[i, 1], v[i2, 0], v[i2, 1]), clearance)):
+                return False
+        if has_arc:
+            d_min = psd(cx, cy, ax, ay, bx, by)
+            d_max = max(math.hypot(ax - cx, ay - cy), math.hypot(bx - cx, by - cy))
+            if (d_min - radius < near_c and radius - d_max < near_c
+                    and arc_segment(cx, cy, radius, start, sweep, ax, ay, bx, by)
+                    < clearance):
+                return False
+        for i in range(n_edges):
+            i2 = i + 1 if i + 1 < k else 0
+            if crosses(ax, ay, bx, by, v[i, 0], v[i, 1], v[i2, 0], v[i2, 1]):
+                return False
+        if _interior(ax, ay, v, has_arc, cx, cy, radius, start, sweep):
+            return False
+    return True
+
+
+@njit(cache=True)
+def spiral_region(x: float, y: float, theta: float, d: float, alpha: float
+                  ) -> tuple[np.ndarray, bool, float, float, float, float, float]:
+    """BR2 of the cubic spiral of size ``d`` and signed deflection ``alpha`` placed at
+    ``(x, y, theta)`` (``planner.regions.br2``, BR1 where the cap does not cut it):
+    the vertex chain and the closing arc ``(has_arc, cx, cy, radius, start, sweep)``."""
+    a = abs(alpha)
+    dd, hh = spiral_dh(a)
+    height = d * hh / dd
+    s_half = math.sin(0.5 * a)
+    t = height / s_half
+    c1 = math.cos(theta)
+    s1 = math.sin(theta)
+    half = 0.5 * alpha
+    lx = d * math.cos(half)
+    ly = d * math.sin(half)
+    ex = x + c1 * lx - s1 * ly
+    ey = y + s1 * lx + c1 * ly
+    et = theta + alpha
+    if a < math.pi and t >= 0.5 * d / math.cos(0.5 * a):
+        t_corner = 0.5 * d / math.cos(0.5 * a)
+        v = np.empty((3, 2))
+        v[0, 0] = x
+        v[0, 1] = y
+        v[1, 0] = x + t_corner * c1
+        v[1, 1] = y + t_corner * s1
+        v[2, 0] = ex
+        v[2, 1] = ey
+    else:
+        v = np.empty((4, 2))
+        v[0, 0] = x
+        v[0, 1] = y
+        v[1, 0] = x + t * c1
+        v[1, 1] = y + t * s1
+        v[2, 0] = ex - t * math.cos(et)
+        v[2, 1] = ey - t * math.sin(et)
+        v[3, 0] = ex
+        v[3, 1] = ey
+    if a < ARC_MIN_DEFLECTION:
+        return v, False, 0.0, 0.0, 0.0, 0.0, 0.0
+    sign = 1.0 if alpha >= 0.0 else -1.0
+    r = d / (2.0 * s_half)
+    return (v, True, x - sign * r * math.sin(theta), y + sign * r * math.cos(theta), r,
+            theta - sign * 0.5 * math.pi, alpha)
+
+
+@njit(cache=True)
+def _covers(x: float, y: float, rho: float, px: float, py: float, cover: float) -> bool:
+    return math.hypot(x - px, y - py) + rho <= cover
+
+
+@njit(cache=True)
+def _any_point_closer(x: float, y: float, wa: np.ndarray, wb: np.ndarray, rho: float) -> bool:
+    for j in range(wa.shape[0]):
+        # A wall whose box stays rho from the point is farther than rho.
+        if (min(wa[j, 0], wb[j, 0]) >= x + rho or max(wa[j, 0], wb[j, 0]) <= x - rho
+                or min(wa[j, 1], wb[j, 1]) >= y + rho or max(wa[j, 1], wb[j, 1]) <= y - rho):
+            continue
+        if psd(x, y, wa[j, 0], wa[j, 1], wb[j, 0], wb[j, 1]) < rho:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
+                 ) -> tuple[np.ndarray, bool, float, float, float, float, float, float, float,
+                            float]:
+    """The spiral's region (:func:`spiral_region` of ``CubicSpiral.from_radius(radius,
+    alpha)``) and a disc holding it: its vertices' centroid and the reach from there."""
+    d = 2.0 * radius * math.sin(0.5 * abs(alpha))
+    v, has_arc, cx, cy, rr, st, sw = spiral_region(x, y, theta, d, alpha)
+    k = v.shape[0]
+    mx = 0.0
+    my = 0.0
+    for i in range(k):
+        mx += v[i, 0]
+        my += v[i, 1]
+    mx /= k
+    my /= k
+    reach = 0.0
+    for i in range(k):
+        reach = max(reach, math.hypot(v[i, 0] - mx, v[i, 1] - my))
+    if has_arc:
+        reach = max(reach, math.hypot(cx - mx, cy - my) + rr)
+    return v, has_arc, cx, cy, rr, st, sw, mx, my, reach
+
+
+@njit(cache=True)
+def spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
+                ) -> tuple[float, float, float]:
+    """Centre and radius [m] of a disc holding the region checked by :func:`spiral_clear`."""
+    res = _spiral_disc(x, y, theta, radius, alpha)
+    return res[7], res[8], res[9]
+
+
+@njit(cache=True)
+def spiral_clear(x: float, y: float, theta: float, radius: float, alpha: float,
+                 wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
+                 r0: float) -> int:
+    """Whether BR2 of the spiral circumscribing the circle of ``radius`` with deflection
+    ``alpha`` (``CubicSpiral.from_radius``), placed at ``(x, y, theta)``, keeps ``r0``
+    from the walls: :data:`CLEAR`, :data:`BLOCKED`, or :data:`NOT_COVERED` when the walls
+    (those within ``cover`` of ``p``) do not hold every wall within ``r0`` of the region.
+    """
+    v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(x, y, theta, radius, alpha)
+    if not _covers(mx, my, reach + r0, px, py, cover):
+        return NOT_COVERED
+    return CLEAR if region_clear(v, has_arc, cx, cy, rr, st, sw, wa, wb, r0) else BLOCKED
+
+
+@njit(cache=True)
+def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
+                 alpha: float, line_clear: bool, wa: np.ndarray, wb: np.ndarray,
+                 px: float, py: float, cover: float, r0: float, min_length: float) -> int:
+    """The exact checks of a merge construction (``planner.endportions._passes``).
+
+    The tangent line leaves ``q`` (on a clear maneuvering arc, so in free space) with
+    heading ``psi`` for ``lam`` [m] to ``q2``; the final spiral of signed deflection
+    ``alpha`` circumscribes the circle of ``radius`` from ``q2``. Checks: the line's ends
+    keep ``r0`` (unless ``line_clear``), the final spiral's BR2 keeps ``r0``, the line
+    keeps ``r0`` (unless ``line_clear`` or shorter than ``min_length``). Returns
+    :data:`PASS`, :data:`LINE_BLOCKED`, :data:`SPIRAL_BLOCKED` or :data:`UNCOVERED`
+    (walls within ``cover`` of ``p`` do not answer one of the questions).
+    """
+    q2x = qx + lam * math.cos(psi)
+    q2y = qy + lam * math.sin(psi)
+    if not line_clear:
+        if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
+            return UNCOVERED
+        if (_any_point_closer(qx, qy, wa, wb, r0)
+                or _any_point_closer(q2x, q2y, wa, wb, r0)):
+            return LINE_BLOCKED
+    res = spiral_clear(q2x, q2y, psi, radius, alpha, wa, wb, px, py, cover, r0)
+    if res == NOT_COVERED:
+        return UNCOVERED
+    if res == BLOCKED:
+        return SPIRAL_BLOCKED
+    if not line_clear and lam > min_length:
+        mx = 0.5 * (qx + q2x)
+        my = 0.5 * (qy + q2y)
+        if not _covers(mx, my, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
+            return UNCOVERED
+        lox = min(qx, q2x) - r0
+        hix = max(qx, q2x) + r0
+        loy = min(qy, q2y) - r0
+        hiy = max(qy, q2y) + r0
+        for j in range(wa.shape[0]):
+            if (min(wa[j, 0], wb[j, 0]) > hix or max(wa[j, 0], wb[j, 0]) < lox
+                    or min(wa[j, 1], wb[j, 1]) > hiy or max(wa[j, 1], wb[j, 1]) < loy):
+                continue
+            if segment_closer(qx, qy, q2x, q2y, wa[j, 0], wa[j, 1], wb[j, 0], wb[j, 1], r0):
+                return LINE_BLOCKED
+    return PASS
+
+
+@njit(cache=True)
+def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+              ux: float, uy: float, nx: float, ny: float, length: float, alpha: float) -> bool:
+    """Whether the merge of deflection ``alpha`` exists geometrically (``_Pairs.geometry``'s
+    ``ok``): tangent line of length >= 0, ``S1`` on the reachable part of the spine, the
+    departure within the arc's extent."""
+    psi = phi - sigma * alpha
+    qx = cx + mode * r * math.sin(psi)
+    qy = cy - mode * r * math.cos(psi)
+    rx = qx - e0x
+    ry = qy - e0y
+    z_q = rx * nx + ry * ny
+    t_q = rx * ux + ry * uy
+    sa = math.sin(alpha)
+    ca = math.cos(alpha)
+    lam = (sigma * z_q - r * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r * sa
+    delta = ((psi - theta) * dirn * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        delta = 0.0
+    return lam >= -1e-12 and t >= t_lo and t <= length and delta <= extent
+
+
+@njit(cache=True)
+def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
+                 dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
+                 t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
+                 n: np.ndarray, length: np.ndarray, scan: np.ndarray, grid: np.ndarray,
+                 a0: np.ndarray, a0_ok: np.ndarray, alpha_tol: float, split_k: int,
+                 max_tries: int) -> tuple[np.ndarray, np.ndarray]:
+    """The first descent's tries of every (arc, final side, directed spine) triple
+    (``planner.endportions._first_orders``): per triple the largest feasible alpha (the
+    boundary between the last infeasible and the first feasible point of the descending
+    ``grid``, split into ``split_k`` parts per round down to ``alpha_tol``), the feasible
+    grid points below it and ``a0`` when feasible and ``a0_ok``, distinct and descending;
+    more than ``max_tries`` are thinned to the first four and the rest spread evenly.
+
+    ``scan[i]``: whether triple ``i``'s grid can hold a feasible point (else only ``a0`` is
+    evaluated). Returns the tries ``(N, max_tries)`` and their counts ``(N,)`` (0: nothing
+    to try).
+    """
+    m_pairs = r.shape[0]
+    g_n = grid.shape[0]
+    tries = np.zeros((m_pairs, max_tries))
+    counts = np.zeros(m_pairs, dtype=np.int64)
+    vals = np.empty(g_n + 2)
+    for i in range(m_pairs):
+        if not t_lo[i] <= length[i]:
+            continue
+        args = (r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
+                phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i])
+        m = 0
+        if scan[i]:
+            first = -1
+            for k in range(g_n):
+                if _merge_ok(*args, grid[k]):
+                    if first < 0:
+                        first = k
+                        lo_ok = grid[k]
+                        if k > 0:
+                            hi_bad = grid[k - 1]
+                            while hi_bad - lo_ok > alpha_tol:
+                                found = -1
+                                prev = hi_bad
+                                for j in range(1, split_k):
+                                    a = hi_bad + (lo_ok - hi_bad) * (j / split_k)
+                                    if _merge_ok(*args, a):
+                                        found = j
+                                        break
+                                    prev = a
+                                if found >= 0:
+                                    new_lo = hi_bad + (lo_ok - hi_bad) * (found / split_k)
+                                    if found > 1:
+                                        hi_bad = prev
+                                    lo_ok = new_lo
+                                else:
+                                    hi_bad = prev
+                        vals[m] = lo_ok
+                        m += 1
+                    if grid[k] < vals[0]:
+                        vals[m] = grid[k]
+                        m += 1
+        if a0_ok[i] and _merge_ok(*args, a0[i]):
+            vals[m] = a0[i]
+            m += 1
+        if m == 0:
+            continue
+        order = np.unique(vals[:m])[::-1]
+        c = order.shape[0]
+        if c > max_tries:
+            step = (c - 5) / (max_tries - 5)
+            picked = np.empty(max_tries)
+            for j in range(4):
+                picked[j] = order[j]
+            for j in range(max_tries - 4):
+                pos = 4 + j * step if j < max_tries - 5 else c - 1.0
+                picked[4 + j] = order[int(pos)]
+            order = picked
+            c = max_tries
+        tries[i, :c] = order
+        counts[i] = c
+    return tries, counts

@@ -1,0 +1,180 @@
+"""The compiled kernels (planner.kernels) against the numpy geometry they replace."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from planner import kernels
+from planner.endportions import (
+    DEFAULT_MAX_MANEUVERS,
+    Maneuvers,
+    SpineIndex,
+    _alpha_grid,
+    _Context,
+    _descending,
+    _first_orders,
+    _frame,
+    _geometry,
+    _LocalWalls,
+    _Pairs,
+    _sides,
+    default_radius,
+)
+from planner.geometry import Arc, Pose, arc_segment_distance, point_segment_distance
+from planner.limits import Limits
+from planner.regions import br2
+from planner.spiral import ALPHA_MAX, CubicSpiral, D, H, beta
+from planner.synthetic import synthetic_office_layout
+from planner.world import World
+from tests.planner.test_endportions import office_spines
+
+coord = st.floats(-5.0, 5.0, allow_nan=False)
+LIMITS = Limits(0.25, 2.0, 8.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(coord, coord, st.floats(0.05, 3.0), st.floats(-7.0, 7.0), st.floats(-7.0, 7.0),
+       coord, coord, coord, coord)
+def test_arc_segment_is_the_exact_distance(cx: float, cy: float, radius: float, start: float,
+                                           sweep: float, ax: float, ay: float, bx: float,
+                                           by: float) -> None:
+    arc = Arc(cx, cy, radius, start, sweep)
+    ref = float(arc_segment_distance(arc, np.array([ax, ay]), np.array([bx, by])))
+    got = kernels.arc_segment(cx, cy, radius, start, sweep, ax, ay, bx, by)
+    assert abs(got - ref) <= 1e-12 * (1.0 + ref)
+
+
+@settings(max_examples=200, deadline=None)
+@given(coord, coord, coord, coord, coord, coord)
+def test_point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float,
+                                by: float) -> None:
+    ref = float(point_segment_distance(np.array([px, py]), np.array([ax, ay]),
+                                       np.array([bx, by])))
+    assert abs(kernels.psd(px, py, ax, ay, bx, by) - ref) <= 1e-12 * (1.0 + ref)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(0.0, ALPHA_MAX))
+def test_spiral_dh_is_the_quadrature_of_the_spiral_module(a: float) -> None:
+    d, h = kernels.spiral_dh(a)
+    assert abs(d - D(a)) <= 1e-15
+    assert abs(h - H(a)) <= 1e-15
+
+
+@settings(max_examples=200, deadline=None)
+@given(coord, coord, st.floats(-7.0, 7.0), st.floats(0.05, 3.0),
+       st.floats(1e-3, ALPHA_MAX), st.sampled_from([1.0, -1.0]))
+def test_spiral_region_is_br2(x: float, y: float, theta: float, d: float, a: float,
+                              sign: float) -> None:
+    sp = CubicSpiral(d, sign * a)
+    ref = br2(sp, Pose(x, y, theta))
+    v, has_arc, cx, cy, radius, start, sweep = kernels.spiral_region(x, y, theta, d, sign * a)
+    assert v.shape == ref.vertices.shape
+    np.testing.assert_allclose(v, ref.vertices, rtol=1e-12, atol=1e-12)
+    assert has_arc == (ref.arc is not None)
+    if ref.arc is not None:
+        got = np.array([cx, cy, radius, start, sweep])
+        want = np.array([ref.arc.cx, ref.arc.cy, ref.arc.radius, ref.arc.start, ref.arc.sweep])
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def _office(seed: int) -> World:
+    return World(synthetic_office_layout(3, seed).to_map())
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
+       st.booleans())
+def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: float,
+                                                 use_local: bool) -> None:
+    """The code of the merge checks is the one the exact distances give: the line's ends,
+    the final spiral's BR2 (exact region distance), the line (exact segment clearance)."""
+    world = _office(seed)
+    rng = np.random.default_rng(draw)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    q = lo + rng.random(2) * (hi - lo)
+    assume(bool(world.is_clear(q[None, :], LIMITS.r0)[0]))
+    psi = float(rng.uniform(-math.pi, math.pi))
+    lam = float(rng.choice([0.0, rng.uniform(0.0, 4.0)]))
+    alpha = float(rng.choice([1.0, -1.0]) * rng.uniform(0.2, math.pi - 1e-3))
+    r0 = LIMITS.r0
+    q2 = q + lam * np.array([math.cos(psi), math.sin(psi)])
+    region = br2(CubicSpiral.from_radius(radius, alpha), Pose(float(q2[0]), float(q2[1]), psi))
+    ends_ok = bool(np.all(world.distance(np.stack([q, q2])) >= r0))
+    spiral_ok = bool(np.all(region.distance_to_segments(world.walls.a, world.walls.b) >= r0))
+    line_ok = lam <= 1e-9 or float(world.segment_clearance(q, q2)) >= r0
+    if not ends_ok:
+        want = kernels.LINE_BLOCKED
+    elif not spiral_ok:
+        want = kernels.SPIRAL_BLOCKED
+    elif not line_ok:
+        want = kernels.LINE_BLOCKED
+    else:
+        want = kernels.PASS
+    local = _LocalWalls(world, q + rng.uniform(-2.0, 2.0, 2), 6.0) if use_local else None
+    ctx = _Context(world, LIMITS, beta(LIMITS.kappa_max, LIMITS.kappa_dot_max), local)
+    assert ctx.merge_checks(q, psi, lam, radius, alpha, False) == want
+    assert ctx.spiral_clear(Pose(float(q2[0]), float(q2[1]), psi), radius, alpha) == spiral_ok
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.floats(-math.pi, math.pi))
+def test_first_orders_are_the_plain_descents(seed: int, theta: float) -> None:
+    """The compiled first descents of all triples are those of the plain search's
+    :func:`_descending`, triple by triple."""
+    layout = synthetic_office_layout(3, seed)
+    world = World(layout.to_map())
+    spines = office_spines(layout, world)
+    rng = np.random.default_rng(seed)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    for _ in range(50):
+        xy = lo + rng.random(2) * (hi - lo)
+        if bool(world.is_clear(xy[None, :], 0.5)[0]):
+            break
+    else:
+        assume(False)
+    p = Pose(float(xy[0]), float(xy[1]), theta)
+    man = Maneuvers(p, world, LIMITS)
+    near = SpineIndex(spines).near(p.point, default_radius(LIMITS, DEFAULT_MAX_MANEUVERS))
+    compared = 0
+    for level in range(2):
+        triples = []
+        for k in near:
+            for fwd in (True, False):
+                fr = _frame(spines[k], fwd)
+                for arc in man.level(level):
+                    for sigma in _sides(float((arc.centre - fr.e0) @ fr.n), arc.radius):
+                        triples.append((arc, sigma, fr))
+        if not triples:
+            break
+        orders = _first_orders(_Pairs.of(triples), man.beta)
+        for (arc, sigma, fr), got in zip(triples, orders, strict=True):
+            r, c = arc.radius, arc.centre
+            t_c = float((c - fr.e0) @ fr.u)
+            t_lo = max(0.0, t_c - r)
+            a0 = float(np.mod(-sigma * (arc.start.theta - fr.phi), 2.0 * math.pi))
+            extra = [a0] if man.beta <= a0 <= math.pi - 1e-6 else []
+            if t_lo > fr.length:
+                assert got is None
+                continue
+
+            def anything(g: object) -> np.ndarray:
+                return np.ones(np.shape(g.alpha), dtype=bool)  # type: ignore[attr-defined]
+
+            want = _descending(arc, fr, sigma, _alpha_grid(man.beta), anything, t_lo,
+                               fr.length, extra)
+            if not want:
+                assert got is None
+                continue
+            assert got is not None
+            assert len(got) == len(want)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+            # Every try is feasible geometry.
+            g = _geometry(arc, fr, sigma, np.array(got), t_lo, fr.length)
+            assert bool(np.all(g.ok))
+            compared += 1
+    assume(compared > 0)
