@@ -200,13 +200,12 @@ from planner.geometry import (
     Point,
     Pose,
     point_segment_distance,
-    segment_pairs_closer_than,
     wrap_angle,
 )
 from planner.limits import Limits
 from planner.path import ArcSegment, Line, Path, Piece, Segment, SpiralSegment
 from planner.spinenet import Spine, directed_heading, directed_pose
-from planner.spiral import ALPHA_MAX, CubicSpiral, D, H, beta, r_min_circle
+from planner.spiral import ALPHA_MAX, CubicSpiral, D, beta, r_min_circle
 from planner.validate import validate
 from planner.world import World
 
@@ -245,9 +244,6 @@ ON_SPINE_TOL = 1e-7
 
 #: Length of the lead-in of a configuration on its spine [m].
 ON_SPINE_LEAD = 1e-3
-
-#: Boxes per block of :meth:`_LocalWalls.box_pairs`.
-_BOX_BLOCK = 32
 
 #: Most exact checks spent descending one solution range (before the bisection).
 _MAX_TRIES = 12
@@ -630,12 +626,12 @@ def _extent(world: World, start: Pose, mode: int, direction: int, radius: float,
 
 
 class _LocalWalls:
-    """The walls within ``cover`` [m] of a configuration, fetched once, tested with numpy.
+    """The walls within ``cover`` [m] of a configuration, fetched once for the kernels.
 
     A question about the walls within ``rho`` of a point ``x`` is answered from this set
-    exactly when ``|x - p| + rho <= cover`` (every such wall is in the set); otherwise
-    :meth:`covers` is false and the caller asks the world. The distances are the exact
-    point-segment distances, so the answers are those of the world's queries.
+    exactly when ``|x - p| + rho <= cover`` (every such wall is in the set); the kernels
+    (:mod:`planner.kernels`) check that and say when it fails, and the caller then asks
+    the world's walls around the question.
     """
 
     def __init__(self, world: World, p: FloatArray, cover: float) -> None:
@@ -645,85 +641,6 @@ class _LocalWalls:
         self.idx = world.walls_near(p, cover)
         self.a = world.walls.a[self.idx]
         self.b = world.walls.b[self.idx]
-        self.d = self.b - self.a
-        self.dd = np.einsum("ij,ij->i", self.d, self.d)
-        self.lo = np.minimum(self.a, self.b)
-        self.hi = np.maximum(self.a, self.b)
-
-    def covers(self, x: FloatArray, rho: float) -> bool:
-        """Whether every wall within ``rho`` of the points ``x`` ``(..., 2)`` is in the set."""
-        off = np.asarray(x, dtype=float).reshape(-1, 2) - self.p
-        return bool(float(np.max(np.hypot(off[:, 0], off[:, 1]))) + rho <= self.cover)
-
-    def near_box(self, x: FloatArray, rho: float) -> NDArray[np.intp]:
-        """Positions of the walls whose bounding box comes within ``rho`` [m] of the box of
-        the points ``x`` ``(M, 2)``: a superset of the walls within ``rho`` of a point."""
-        lo = np.min(x, axis=0) - rho
-        hi = np.max(x, axis=0) + rho
-        wl, wh = self.lo, self.hi
-        return np.flatnonzero((wl[:, 0] <= hi[0]) & (wh[:, 0] >= lo[0])
-                              & (wl[:, 1] <= hi[1]) & (wh[:, 1] >= lo[1]))
-
-    def distances(self, x: FloatArray, rows: NDArray[np.intp] | None = None) -> FloatArray:
-        """``(M, N)`` distances from the points ``x`` ``(M, 2)`` to the set's walls [m]
-        (to the walls at positions ``rows`` when given)."""
-        a, d, dd = (self.a, self.d, self.dd) if rows is None else (
-            self.a[rows], self.d[rows], self.dd[rows])
-        ap = x[:, None, :] - a[None, :, :]
-        t = np.clip(np.einsum("mnk,nk->mn", ap, d) / dd, 0.0, 1.0)
-        rel = ap - t[..., None] * d[None, :, :]
-        return np.asarray(np.hypot(rel[..., 0], rel[..., 1]))
-
-    def box_pairs(self, lo: FloatArray, hi: FloatArray
-                  ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Every (box, wall) pair whose boxes meet: boxes ``lo``-``hi`` ``(B, 2)``, walls by
-        position, in box order. Boxes go in blocks of :data:`_BOX_BLOCK`; a block first
-        keeps the walls meeting its union box, so that a block of nearby boxes tests a
-        few walls only."""
-        box_i: list[NDArray[np.intp]] = []
-        wall_i: list[NDArray[np.intp]] = []
-        for k in range(0, lo.shape[0], _BOX_BLOCK):
-            blo, bhi = lo[k:k + _BOX_BLOCK], hi[k:k + _BOX_BLOCK]
-            u_lo, u_hi = blo.min(axis=0), bhi.max(axis=0)
-            cand = np.flatnonzero((self.lo[:, 0] <= u_hi[0]) & (self.hi[:, 0] >= u_lo[0])
-                                  & (self.lo[:, 1] <= u_hi[1]) & (self.hi[:, 1] >= u_lo[1]))
-            if cand.size == 0:
-                continue
-            wl, wh = self.lo[cand], self.hi[cand]
-            near = ((wl[None, :, 0] <= bhi[:, None, 0]) & (wh[None, :, 0] >= blo[:, None, 0])
-                    & (wl[None, :, 1] <= bhi[:, None, 1]) & (wh[None, :, 1] >= blo[:, None, 1]))
-            bi, wi = np.nonzero(near)
-            box_i.append(bi + k)
-            wall_i.append(cand[wi])
-        if not box_i:
-            empty = np.zeros(0, dtype=np.intp)
-            return empty, empty
-        return np.concatenate(box_i), np.concatenate(wall_i)
-
-    def distances_paired(self, x: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
-        """``(P, K)`` distances from the points ``x[k]`` ``(P, K, 2)`` to the wall at position
-        ``rows[k]`` ``(P,)`` [m]."""
-        a, d, dd = self.a[rows], self.d[rows], self.dd[rows]
-        ap = x - a[:, None, :]
-        t = np.clip((ap[..., 0] * d[:, None, 0] + ap[..., 1] * d[:, None, 1]) / dd[:, None],
-                    0.0, 1.0)
-        return np.asarray(np.hypot(ap[..., 0] - t * d[:, None, 0],
-                                   ap[..., 1] - t * d[:, None, 1]))
-
-    def any_closer(self, x: FloatArray, rho: float) -> bool:
-        """Whether some wall is closer than ``rho`` [m] to some point of ``x`` ``(M, 2)``."""
-        rows = self.near_box(x, rho)
-        if rows.size == 0:
-            return False
-        return bool(np.any(self.distances(x, rows) < rho))
-
-    def within(self, x: FloatArray, rho: float) -> NDArray[np.intp]:
-        """Positions (in the set) of the walls within ``rho`` [m] of the point ``x``."""
-        pt = x.reshape(1, 2)
-        rows = self.near_box(pt, rho)
-        if rows.size == 0:
-            return rows
-        return np.asarray(rows[self.distances(pt, rows)[0] <= rho])
 
 
 class Maneuvers:
@@ -887,7 +804,7 @@ class _Context:
         return w.a[idx], w.b[idx], float(x[0]), float(x[1]), rho
 
     def merge_checks(self, q: FloatArray, psi: float, lam: float, radius: float,
-                     alpha: float, line_clear: bool) -> int:
+                     alpha: float) -> int:
         """:func:`planner.kernels.merge_checks` of one construction (a ``PASS`` /
         ``LINE_BLOCKED`` / ``SPIRAL_BLOCKED`` code), on the local walls when they cover it,
         else on the world's walls within a disc about ``q`` holding the line and the final
@@ -896,17 +813,16 @@ class _Context:
         qx, qy = float(q[0]), float(q[1])
         lw = self.local
         if lw is not None:
-            res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, line_clear,
-                                           lw.a, lw.b, lw.px, lw.py, lw.cover, r0,
-                                           _MIN_LENGTH))
+            res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, lw.a, lw.b,
+                                           lw.px, lw.py, lw.cover, r0, _MIN_LENGTH))
             if res != kernels.UNCOVERED:
                 return res
         q2x, q2y = qx + lam * math.cos(psi), qy + lam * math.sin(psi)
         mx, my, reach = kernels.spiral_disc(q2x, q2y, psi, radius, alpha)
         rho = max(lam, math.hypot(mx - qx, my - qy) + reach) + r0 + _COVER_SLACK
         wa, wb, px, py, cov = self._world_walls(q, rho)
-        res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, line_clear, wa, wb,
-                                       px, py, cov, r0, _MIN_LENGTH))
+        res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, wa, wb, px, py, cov,
+                                       r0, _MIN_LENGTH))
         if res == kernels.UNCOVERED:
             raise InvariantError(f"merge checks at {q.tolist()}: the walls within "
                                  f"{rho:.6g} m do not cover the construction")
@@ -946,17 +862,16 @@ def _build(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float
 
 
 def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: float,
-            q: FloatArray, lam: float, line_clear: bool = False) -> bool:
+            q: FloatArray, lam: float) -> bool:
     """:func:`_build`'s checks (tangent line, final spiral), failures counted: whether the
     merge at ``alpha`` exists. The departure turn only decides how it starts.
 
     The checks are exact (:func:`planner.kernels.merge_checks`): the line's ends and the
     line keep ``r0`` (``q`` lies on the clear sweep of a maneuvering arc from the free
     start, so in free space, and a line that keeps ``r0`` crosses no wall), and the final
-    spiral's BR2 keeps ``r0``. ``line_clear``: the tangent line's checks are known to pass
-    (the screen of :func:`_screen_pairs` made them for this try).
+    spiral's BR2 keeps ``r0``.
     """
-    res = ctx.merge_checks(q, psi, lam, arc.radius, sigma * alpha, line_clear)
+    res = ctx.merge_checks(q, psi, lam, arc.radius, sigma * alpha)
     if res == kernels.LINE_BLOCKED:
         ctx.fail("tangent line")
         return False
@@ -1026,140 +941,39 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
     )
 
 
-def _screen(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alphas: Sequence[float],
-            t_lo: float, t_hi: float) -> dict[float, str]:
-    """The tries of ``alphas`` whose tangent line is blocked, found for all at once.
-
-    The exact tests of :func:`_build` on the tangent line (its ends keep ``r0``, the
-    segment keeps ``r0``), vectorised over the tries and the local walls; a try that
-    fails one can never pass :func:`_build`. Tries whose line the local walls do not
-    cover are left to :func:`_build`. A blocked segment is counted as a tangent-line
-    failure even where :func:`_build` would first have found the final spiral blocked.
-    """
+def _screen(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alphas: Sequence[float]
+            ) -> dict[float, str]:
+    """:func:`_screen_pairs` for the tries ``alphas`` of one (arc, final side) pair."""
     if not alphas:
         return {}
-    g = _geometry(arc, fr, sigma, np.array(alphas, dtype=float), t_lo, t_hi)
-    q2 = g.q + g.lam[:, None] * np.stack([np.cos(g.psi), np.sin(g.psi)], axis=1)
-    bad, _ = _blocked_lines(ctx, g.q, q2, g.lam, g.ok)
-    return {float(alphas[k]): "tangent line" for k in bad}
+    return _screen_pairs(ctx, _Pairs.of([(arc, sigma, fr)]), [(0, alphas)])[0]
+
+
+#: The screen's word for each merge-check code of :func:`planner.kernels.screen_merges`.
+_SCREEN_WORDS = {kernels.PASS: "", kernels.LINE_BLOCKED: "tangent line",
+                 kernels.SPIRAL_BLOCKED: "final spiral"}
 
 
 def _screen_pairs(ctx: _Context, ps: _Pairs, tries: Sequence[tuple[int, Sequence[float]]]
                   ) -> dict[int, dict[float, str]]:
-    """:func:`_screen` for the tries of many pairs at once: pair -> try -> the check it is
-    known to fail, or ``""`` for a try whose tangent line is known to pass."""
+    """The exact checks of :func:`_passes` for the tries of many pairs at once, on the
+    local walls: pair -> try -> the check it fails, or ``""`` for a try that passes them
+    all. Tries the local walls do not cover (and infeasible ones) are left out, for
+    :func:`_passes` to decide on the world's walls."""
     out: dict[int, dict[float, str]] = {i: {} for i, _ in tries}
     rows_l = [i for i, order in tries for _ in order]
-    if not rows_l:
+    local = ctx.local
+    if not rows_l or local is None:
         return out
     alphas = [a for _, order in tries for a in order]
-    rows = np.array(rows_l, dtype=np.intp)
-    psi, qx, qy, lam, ok = ps.geometry(rows, np.array(alphas, dtype=float)[:, None])
-    q = np.stack([qx[:, 0], qy[:, 0]], axis=1)
-    q2 = q + lam * np.stack([np.cos(psi[:, 0]), np.sin(psi[:, 0])], axis=1)
-    lines, decided = _blocked_lines(ctx, q, q2, lam[:, 0], ok[:, 0])
-    free = np.zeros(len(rows_l), dtype=bool)
-    free[decided] = True
-    free[lines] = False
-    for k in np.flatnonzero(free):
-        # The line is known to pass (see _passes' ``line_clear``).
-        out[rows_l[k]][float(alphas[k])] = ""
-    for k in lines:
-        out[rows_l[k]][float(alphas[k])] = "tangent line"
-    for k in _blocked_finals(ctx, ps, rows, np.array(alphas, dtype=float), psi[:, 0], q, q2,
-                             free):
-        out[rows_l[k]][float(alphas[k])] = "final spiral"
+    codes = kernels.screen_merges(
+        ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
+        ps.e0, ps.u, ps.n, ps.length, np.array(rows_l, dtype=np.intp),
+        np.array(alphas, dtype=float), local.a, local.b, local.px, local.py, local.cover,
+        ctx.limits.r0, _MIN_LENGTH)
+    for k in np.flatnonzero(codes != kernels.UNDECIDED).tolist():
+        out[rows_l[k]][float(alphas[k])] = _SCREEN_WORDS[int(codes[k])]
     return out
-
-
-#: Interior points of the final circle's arc tested by :func:`_blocked_finals`.
-_FINAL_SAMPLES = 8
-
-
-def _blocked_finals(ctx: _Context, ps: _Pairs, rows: NDArray[np.intp], alpha: FloatArray,
-                    psi: FloatArray, q: FloatArray, q2: FloatArray,
-                    todo: NDArray[np.bool_]) -> NDArray[np.intp]:
-    """Which tries ``todo`` (whose tangent line passed) fail :func:`_build`'s final spiral.
-
-    A necessary-condition reject, vectorised over the tries: points of the final spiral's
-    BR2 (its end ``S1``, points of the final circle's arc from ``q2`` to ``S1``, which
-    bounds BR2, and the spiral's middle point, at height ``h`` beyond the chord's middle)
-    closer than ``r0`` to a wall prove the region blocked. Only tries whose line and
-    points the local walls cover are decided (their line-end test in :func:`_build` then
-    passes too, so the failure is the final spiral's); the rest are left to :func:`_build`.
-    """
-    local, r0 = ctx.local, ctx.limits.r0
-    if local is None or local.a.shape[0] == 0 or not todo.any():
-        return np.zeros(0, dtype=np.intp)
-    mid_l = 0.5 * (q + q2)
-    half = 0.5 * np.hypot(*(q2 - q).T)
-    sel = np.flatnonzero(todo & (np.hypot(*(mid_l - local.p).T) + half + r0 <= local.cover))
-    if sel.size == 0:
-        return sel
-    r, sigma = ps.r[rows[sel]], ps.sigma[rows[sel]]
-    a, th, p1 = alpha[sel], psi[sel], q2[sel]
-    d = 2.0 * r * np.sin(0.5 * a)
-    chord = th + 0.5 * sigma * a
-    end = p1 + d[:, None] * np.stack([np.cos(chord), np.sin(chord)], axis=1)
-    centre = p1 + (sigma * r)[:, None] * np.stack([-np.sin(th), np.cos(th)], axis=1)
-    frac = np.arange(1, _FINAL_SAMPLES + 1) / (_FINAL_SAMPLES + 1)
-    polar = (th - 0.5 * math.pi * sigma)[:, None] + (sigma * a)[:, None] * frac[None, :]
-    arc = centre[:, None, :] + r[:, None, None] * np.stack([np.cos(polar), np.sin(polar)],
-                                                            axis=2)
-    middle = 0.5 * (p1 + end)
-    out_dir = middle - centre
-    out_dir /= np.hypot(*out_dir.T)[:, None]
-    height = d * np.asarray(H(a)) / np.asarray(D(a))
-    top = middle + height[:, None] * out_dir
-    pts = np.concatenate([end[:, None, :], arc, top[:, None, :]], axis=1)
-    reach = np.max(np.hypot(pts[..., 0] - local.p[0], pts[..., 1] - local.p[1]), axis=1)
-    keep = reach + r0 <= local.cover
-    sel, pts = sel[keep], pts[keep]
-    if sel.size == 0:
-        return sel
-    lo = pts.min(axis=1) - r0
-    hi = pts.max(axis=1) + r0
-    ti, wi = local.box_pairs(lo, hi)
-    if ti.size == 0:
-        return np.zeros(0, dtype=np.intp)
-    dist = local.distances_paired(pts[ti], wi)
-    bad = np.zeros(sel.size, dtype=bool)
-    bad[ti[np.any(dist < r0, axis=1)]] = True
-    return np.asarray(sel[bad])
-
-
-def _blocked_lines(ctx: _Context, q: FloatArray, q2: FloatArray, lam: FloatArray,
-                   ok: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Which tangent lines ``q -> q2`` ``(T, 2)`` fail :func:`_build`'s line checks.
-
-    Only lines whose surroundings the local walls cover are decided (the second array);
-    the others are left to :func:`_build`.
-    """
-    local, r0 = ctx.local, ctx.limits.r0
-    none = np.zeros(0, dtype=np.intp)
-    if local is None:
-        return none, none
-    mid = 0.5 * (q + q2)
-    half = 0.5 * np.hypot(*(q2 - q).T)
-    covered = (np.hypot(*(mid - local.p).T) + half + r0 <= local.cover) & ok
-    rows = np.flatnonzero(covered)
-    if rows.size == 0 or local.a.shape[0] == 0:
-        return none, rows
-    # Only walls whose box comes within r0 of a line's box can come within r0 of it.
-    lo = np.minimum(q[rows], q2[rows]) - r0
-    hi = np.maximum(q[rows], q2[rows]) + r0
-    ri, wi = local.box_pairs(lo, hi)
-    if ri.size == 0:
-        return none, rows
-    line = lam[rows] > _MIN_LENGTH
-    pa, pb = q[rows][ri], q2[rows][ri]
-    wa, wb = local.a[wi], local.b[wi]
-    # A line of length 0 (no line) is its end points, which this test covers too.
-    near = segment_pairs_closer_than(pa, np.where(line[ri, None], pb, pa), wa, wb, r0)
-    near |= point_segment_distance(pb, wa, wb) < r0
-    bad = np.zeros(rows.size, dtype=bool)
-    bad[ri[near]] = True
-    return np.asarray(rows[bad]), rows
 
 
 def _spiral_departure(g: _Geometry, beta_: float) -> NDArray[np.bool_]:
@@ -1395,8 +1209,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         blocked = {}
 
     def screen(order: Sequence[float]) -> list[float]:
-        blocked.update(_screen(ctx, arc, fr, sigma, [a for a in order if a not in blocked],
-                               t_lo, t_hi))
+        blocked.update(_screen(ctx, arc, fr, sigma, [a for a in order if a not in blocked]))
         return list(order)
 
     def attempt(a: float) -> MergeCandidate | None:
@@ -1415,9 +1228,12 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         if why:
             ctx.fail(why)
             return None
+        if why == "":
+            # The screen ran every check of _passes on this try: it passes.
+            return a
         gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
         if not bool(gg.ok[0]) or not _passes(ctx, arc, sigma, a, float(gg.psi[0]), gg.q[0],
-                                                 float(gg.lam[0]), line_clear=why == ""):
+                                                 float(gg.lam[0])):
             return None
         return a
 

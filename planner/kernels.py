@@ -406,32 +406,31 @@ def spiral_clear(x: float, y: float, theta: float, radius: float, alpha: float,
 
 @njit(cache=True)
 def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
-                 alpha: float, line_clear: bool, wa: np.ndarray, wb: np.ndarray,
+                 alpha: float, wa: np.ndarray, wb: np.ndarray,
                  px: float, py: float, cover: float, r0: float, min_length: float) -> int:
     """The exact checks of a merge construction (``planner.endportions._passes``).
 
     The tangent line leaves ``q`` (on a clear maneuvering arc, so in free space) with
     heading ``psi`` for ``lam`` [m] to ``q2``; the final spiral of signed deflection
     ``alpha`` circumscribes the circle of ``radius`` from ``q2``. Checks: the line's ends
-    keep ``r0`` (unless ``line_clear``), the final spiral's BR2 keeps ``r0``, the line
-    keeps ``r0`` (unless ``line_clear`` or shorter than ``min_length``). Returns
+    keep ``r0``, the final spiral's BR2 keeps ``r0``, the line keeps ``r0`` (unless
+    shorter than ``min_length``); a line that keeps ``r0`` from every wall crosses none,
+    so it lies in free space with ``q``. Returns
     :data:`PASS`, :data:`LINE_BLOCKED`, :data:`SPIRAL_BLOCKED` or :data:`UNCOVERED`
     (walls within ``cover`` of ``p`` do not answer one of the questions).
     """
     q2x = qx + lam * math.cos(psi)
     q2y = qy + lam * math.sin(psi)
-    if not line_clear:
-        if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
-            return UNCOVERED
-        if (_any_point_closer(qx, qy, wa, wb, r0)
-                or _any_point_closer(q2x, q2y, wa, wb, r0)):
-            return LINE_BLOCKED
+    if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
+        return UNCOVERED
+    if _any_point_closer(qx, qy, wa, wb, r0) or _any_point_closer(q2x, q2y, wa, wb, r0):
+        return LINE_BLOCKED
     res = spiral_clear(q2x, q2y, psi, radius, alpha, wa, wb, px, py, cover, r0)
     if res == NOT_COVERED:
         return UNCOVERED
     if res == BLOCKED:
         return SPIRAL_BLOCKED
-    if not line_clear and lam > min_length:
+    if lam > min_length:
         mx = 0.5 * (qx + q2x)
         my = 0.5 * (qy + q2y)
         if not _covers(mx, my, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
@@ -552,3 +551,39 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
         tries[i, :c] = order
         counts[i] = c
     return tries, counts
+
+
+#: :func:`screen_merges`: a try the given walls do not decide (or infeasible geometry).
+UNDECIDED = -1
+
+
+@njit(cache=True)
+def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
+                  dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
+                  t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
+                  n: np.ndarray, length: np.ndarray, rows: np.ndarray, alphas: np.ndarray,
+                  wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
+                  r0: float, min_length: float) -> np.ndarray:
+    """:func:`merge_checks` of many tries: try ``k`` is deflection ``alphas[k]`` of the
+    triple ``rows[k]`` (arrays as in :func:`first_orders`). Its construction is that of
+    ``planner.endportions._geometry``; a try with infeasible geometry or one the walls do
+    not cover is :data:`UNDECIDED`, the others get their merge-check code."""
+    out = np.full(rows.shape[0], UNDECIDED, dtype=np.int64)
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        alpha = alphas[k]
+        if not _merge_ok(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                         t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0],
+                         n[i, 1], length[i], alpha):
+            continue
+        psi = phi[i] - sigma[i] * alpha
+        # The point of the arc's circle with heading psi, as in _geometry.
+        qx = cx[i] + mode[i] * r[i] * math.sin(psi)
+        qy = cy[i] - mode[i] * r[i] * math.cos(psi)
+        z_q = (qx - e0[i, 0]) * n[i, 0] + (qy - e0[i, 1]) * n[i, 1]
+        lam = max((sigma[i] * z_q - r[i] * (1.0 - math.cos(alpha))) / math.sin(alpha), 0.0)
+        res = merge_checks(qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py, cover,
+                           r0, min_length)
+        if res != UNCOVERED:
+            out[k] = res
+    return out

@@ -18,9 +18,11 @@ Rules
 - With ``require_smooth_middle``: exactly one piece is marked smooth (S0 -> G0) and it is
   driven forward.
 - Clearance ``>= r0`` from every wall: lines and arcs exactly through the world's exact
-  distances, spirals on samples at most :data:`SAMPLE_STEP` apart, refined by branch and
-  bound wherever the distance could dip below r0 between samples (the wall distance is
-  1-Lipschitz), so that a dip between samples is not missed; the worst point is reported.
+  distances; a spiral by its bounding region BR2 (proposition 4.10: the spiral lies in
+  it), whose exact clearance proves the spiral clear, and otherwise on samples at most
+  :data:`SAMPLE_STEP` apart, refined by branch and bound wherever the distance could dip
+  below r0 between samples (the wall distance is 1-Lipschitz), so that a dip between
+  samples is not missed; the worst point is reported.
   The samples of a line or arc are taken only when its exact clearance breaks r0, to
   locate the worst point.
 - Every sample lies in free space (an excursion between samples crosses a wall, where the
@@ -58,7 +60,17 @@ from numpy.typing import NDArray
 from planner.errors import InvariantError
 from planner.geometry import Arc, FloatArray, wrap_angle
 from planner.limits import Limits
-from planner.path import ArcSegment, Line, Path, Segment, SegmentLocation, sample_positions
+from planner.path import (
+    ArcSegment,
+    Line,
+    Path,
+    Segment,
+    SegmentLocation,
+    SpiralSegment,
+    sample_positions,
+)
+from planner.regions import BoundingRegion, br2
+from planner.spiral import CubicSpiral
 
 POSITION_TOL = 1e-6
 HEADING_TOL = 1e-6
@@ -93,6 +105,10 @@ class WorldLike(Protocol):
 
     def arc_clearance(self, arc: Arc, /) -> float:
         """Exact minimum distance [m] from the arc to the walls."""
+        ...
+
+    def region_is_clear(self, region: BoundingRegion, clearance: float, /) -> bool:
+        """Whether every point of the region is at least ``clearance`` [m] from the walls."""
         ...
 
 
@@ -368,14 +384,24 @@ def _check_clearance(
             continue
         seg = loc.item
         exact: float | None = None
+        proven = False
         if isinstance(seg, Line):
             a, b = seg.endpoints(loc.direction)
             exact = float(world.segment_clearance(a, b))
+            proven = exact >= bound
         elif isinstance(seg, ArcSegment):
             exact = float(world.arc_clearance(seg.arc(loc.direction)))
-        if exact is not None and exact >= bound and bound > 0.0:
-            # A line or arc that keeps a positive distance from every wall never crosses
-            # one, so it lies wholly in free space or wholly outside it: one point decides.
+            proven = exact >= bound
+        elif isinstance(seg, SpiralSegment) and bound > 0.0:
+            # The spiral lies in its BR2 (proposition 4.10): a region clear by ``bound``
+            # proves the spiral clear; otherwise the samples below find the worst point.
+            # Driven backward, the trace is the mirrored spiral from the flipped start.
+            trace = (br2(seg.spiral, seg.start) if loc.direction > 0 else
+                     br2(CubicSpiral(seg.spiral.d, -seg.spiral.alpha), seg.start.flipped()))
+            proven = world.region_is_clear(trace, bound)
+        if proven and bound > 0.0:
+            # A segment that keeps a positive distance from every wall never crosses one,
+            # so it lies wholly in free space or wholly outside it: one point decides.
             pts = seg.poses(np.zeros(1), loc.direction)[:, :2]
             _check_inside(world, loc, np.zeros(1), pts, out)
             continue

@@ -41,6 +41,7 @@ from planner.geometry import (
     point_segment_distance,
 )
 from planner.maps import Bounds, MapData, PolygonLike, map_from_polygons
+from planner.regions import BoundingRegion
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -808,6 +809,19 @@ class World:
         if cand.size == 0:
             return upper
         return _asd_min(arc, self._both_ends(cand), self._may_meet(upper, 0.5 * length / n))
+
+    def region_is_clear(self, region: BoundingRegion, clearance: float) -> bool:
+        """Whether every point of ``region`` is at least ``clearance`` [m] from every wall
+        (exact, :meth:`BoundingRegion.is_clear` on the walls near it). Says nothing about
+        which side of the walls the region lies on."""
+        v = region.vertices
+        centre = v.mean(axis=0)
+        reach = float(np.max(np.hypot(v[:, 0] - centre[0], v[:, 1] - centre[1])))
+        arc = region.arc
+        if arc is not None:
+            reach = max(reach, math.hypot(arc.cx - centre[0], arc.cy - centre[1]) + arc.radius)
+        idx = self.walls_near(centre, reach + clearance)
+        return region.is_clear(self.walls.a[idx], self.walls.b[idx], clearance)
 
     def segment_is_clear(self, a: ArrayLike, b: ArrayLike, clearance: float) -> bool:
         """Whether a disc of radius ``clearance`` > 0 [m] can sweep ``a``-``b`` in free space."""

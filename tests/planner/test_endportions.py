@@ -792,9 +792,9 @@ def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limit
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]))
-def test_final_spiral_screen_only_rejects_blocked_spirals(seed: int, n_rooms: int,
+def test_screen_gives_the_plain_checks_answers(seed: int, n_rooms: int,
                                                           limits: Limits) -> None:
-    """Every try the vectorised screen calls blocked fails the plain search's checks."""
+    """Every try the screen decides gets the plain search's answer, with the same failure."""
     from planner.endportions import (
         _Context,
         _first_orders,
@@ -828,14 +828,12 @@ def test_final_spiral_screen_only_rejects_blocked_spirals(seed: int, n_rooms: in
                 passed = _passes(plain, arc, sigma, a, float(g.psi[0]), g.q[0],
                                  float(g.lam[0]))
                 if why == "":
-                    # A line the screen found clear is clear for the plain search too.
-                    assert "tangent line" not in plain.failures
+                    assert passed
+                    assert plain.failures == {}
                     continue
                 assert not passed
-                if why == "final spiral":
-                    # The line passed, so the plain search fails on the spiral too.
-                    assert plain.failures == {"final spiral": 1}
-                    marked += 1
+                assert plain.failures == {why: 1}
+                marked += why == "final spiral"
     assume(marked > 0)
 
 

@@ -117,7 +117,7 @@ def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: f
         want = kernels.PASS
     local = _LocalWalls(world, q + rng.uniform(-2.0, 2.0, 2), 6.0) if use_local else None
     ctx = _Context(world, LIMITS, beta(LIMITS.kappa_max, LIMITS.kappa_dot_max), local)
-    assert ctx.merge_checks(q, psi, lam, radius, alpha, False) == want
+    assert ctx.merge_checks(q, psi, lam, radius, alpha) == want
     assert ctx.spiral_clear(Pose(float(q2[0]), float(q2[1]), psi), radius, alpha) == spiral_ok
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon, box
 
@@ -590,3 +590,31 @@ def test_spiral_dip_between_the_samples_is_found(delta: float, frac: float) -> N
     vs = validate(path, scene.world, Limits(r0, 10.0, 100.0))
     assert [(v.kind, v.segment) for v in vs] == [(K.CLEARANCE, 0)]
     assert vs[0].s == pytest.approx(s_star, abs=1e-3)
+
+
+BLOCK = make_scene(box(-10, -10, 10, 10), [box(-0.5, -0.5, 0.5, 0.5)])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5), st.floats(-math.pi, math.pi),
+       st.floats(0.3, 3.0), st.floats(0.2, 4.8), st.sampled_from([1.0, -1.0]),
+       st.sampled_from([1, -1]))
+def test_spiral_clearance_verdict_is_the_dense_one(x: float, y: float, theta: float,
+                                                   d: float, a: float, sign: float,
+                                                   direction: int) -> None:
+    """A spiral, driven either way near an obstacle, breaks the clearance rule exactly when
+    its dense samples (0.1 mm apart) come closer than r0: the BR2 proof never hides a
+    violation, and never invents one."""
+    sp = CubicSpiral(d, sign * a)
+    seg = SpiralSegment(Pose(x, y, theta), sp)
+    pts = seg.poses(np.linspace(0.0, sp.length, int(sp.length / 1e-4) + 2), direction)[:, :2]
+    inside = shapely_inside(BLOCK, pts)
+    dist = shapely_distance(BLOCK, pts)
+    # Away from the borderline, where 0.1 mm samples decide the truth.
+    assume(bool(inside.all()) or not bool(inside.any()))
+    assume(abs(float(dist.min()) - LIMITS.r0) > 1e-3)
+    path = Path((Piece(direction, (seg,), smooth=direction > 0),))
+    kinds = {v.kind for v in validate(path, BLOCK.world, Limits(LIMITS.r0, 100.0, 1e4),
+                                      require_smooth_middle=False)}
+    assert (K.CLEARANCE in kinds) == (float(dist.min()) < LIMITS.r0)
+    assert (K.OUTSIDE_FREE_SPACE in kinds) == (not bool(inside.all()))
