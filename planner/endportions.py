@@ -946,7 +946,8 @@ def _screen(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alphas: Seq
     """:func:`_screen_pairs` for the tries ``alphas`` of one (arc, final side) pair."""
     if not alphas:
         return {}
-    return _screen_pairs(ctx, _Pairs.of([(arc, sigma, fr)]), [(0, alphas)])[0]
+    return _screen_pairs(ctx, _Pairs.of([(arc, sigma, fr)]), [(0, alphas)],
+                         drop_dead=False).tries[0]
 
 
 #: The screen's word for each merge-check code of :func:`planner.kernels.screen_merges`.
@@ -954,25 +955,55 @@ _SCREEN_WORDS = {kernels.PASS: "", kernels.LINE_BLOCKED: "tangent line",
                  kernels.SPIRAL_BLOCKED: "final spiral"}
 
 
-def _screen_pairs(ctx: _Context, ps: _Pairs, tries: Sequence[tuple[int, Sequence[float]]]
-                  ) -> dict[int, dict[float, str]]:
+@dataclass
+class _Screen:
+    """What :func:`_screen_pairs` decided.
+
+    Attributes
+    ----------
+    tries
+        Pair -> try -> the check it fails, or ``""`` for a try that passes them all.
+    dead
+        Pairs every try of which fails (left out of ``tries`` with ``drop_dead``), with
+        their failure counts by check.
+    """
+
+    tries: dict[int, dict[float, str]]
+    dead: dict[int, dict[str, int]]
+
+
+def _screen_pairs(ctx: _Context, ps: _Pairs, tries: Sequence[tuple[int, Sequence[float]]],
+                  drop_dead: bool = True) -> _Screen:
     """The exact checks of :func:`_passes` for the tries of many pairs at once, on the
-    local walls: pair -> try -> the check it fails, or ``""`` for a try that passes them
-    all. Tries the local walls do not cover (and infeasible ones) are left out, for
-    :func:`_passes` to decide on the world's walls."""
-    out: dict[int, dict[float, str]] = {i: {} for i, _ in tries}
+    local walls. Tries the local walls do not cover (and infeasible ones) are left out,
+    for :func:`_passes` to decide on the world's walls."""
+    out = _Screen({i: {} for i, _ in tries}, {})
     rows_l = [i for i, order in tries for _ in order]
     local = ctx.local
     if not rows_l or local is None:
         return out
     alphas = [a for _, order in tries for a in order]
+    rows = np.array(rows_l, dtype=np.intp)
     codes = kernels.screen_merges(
         ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
-        ps.e0, ps.u, ps.n, ps.length, np.array(rows_l, dtype=np.intp),
-        np.array(alphas, dtype=float), local.a, local.b, local.px, local.py, local.cover,
-        ctx.limits.r0, _MIN_LENGTH)
-    for k in np.flatnonzero(codes != kernels.UNDECIDED).tolist():
-        out[rows_l[k]][float(alphas[k])] = _SCREEN_WORDS[int(codes[k])]
+        ps.e0, ps.u, ps.n, ps.length, rows, np.array(alphas, dtype=float), local.a, local.b,
+        local.px, local.py, local.cover, ctx.limits.r0, _MIN_LENGTH)
+    keep = codes != kernels.UNDECIDED
+    if drop_dead:
+        size = len(ps.pairs)
+        line = codes == kernels.LINE_BLOCKED
+        spiral = codes == kernels.SPIRAL_BLOCKED
+        n_line = np.bincount(rows, weights=line, minlength=size)
+        n_spiral = np.bincount(rows, weights=spiral, minlength=size)
+        n_all = np.bincount(rows, minlength=size)
+        dead = (n_all > 0) & (n_line + n_spiral == n_all)
+        for i in np.flatnonzero(dead).tolist():
+            counts = {"tangent line": int(n_line[i]), "final spiral": int(n_spiral[i])}
+            out.dead[i] = {k: v for k, v in counts.items() if v}
+            del out.tries[i]
+        keep &= ~dead[rows]
+    for k in np.flatnonzero(keep).tolist():
+        out.tries[rows_l[k]][float(alphas[k])] = _SCREEN_WORDS[int(codes[k])]
     return out
 
 
@@ -1503,8 +1534,15 @@ def _merge_many(
             # the screen depends only on the shared local walls, not on the target.
             ps = _Pairs.of(triples)
             orders = _first_orders(ps, man.beta)
-            tried = [i for i, o in enumerate(orders) if o is not None]
-            blocked = _screen_pairs(ctxs[0], ps, [(i, orders[i] or []) for i in tried])
+            screen = _screen_pairs(ctxs[0], ps, [(i, o) for i, o in enumerate(orders)
+                                                 if o is not None])
+            # A triple every try of which fails gives nothing: count its failures now.
+            for i, counts in screen.dead.items():
+                fails = ctxs[owner[i]].failures
+                for what, c in counts.items():
+                    fails[what] = fails.get(what, 0) + c
+            blocked = screen.tries
+            tried = list(blocked)
             if first_only:
                 bounds = _key_bounds(ps, tried, orders, man.beta)
                 rows_of: dict[int, list[int]] = {}

@@ -819,7 +819,8 @@ def test_screen_gives_the_plain_checks_answers(seed: int, n_rooms: int,
         ps = _Pairs.of(triples)
         orders = _first_orders(ps, man.beta)
         tries = [(i, o) for i, o in enumerate(orders) if o is not None]
-        screened = _screen_pairs(_Context(world, limits, man.beta, man.local, True), ps, tries)
+        screened = _screen_pairs(_Context(world, limits, man.beta, man.local, True), ps, tries,
+                                 drop_dead=False).tries
         for i, blocked in screened.items():
             arc, sigma, fr = triples[i]
             for a, why in blocked.items():
