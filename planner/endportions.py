@@ -743,6 +743,37 @@ def _frame(spine: Spine, forward: bool) -> _Frame:
     return _Frame(np.array([start.x, start.y]), phi, u, n, spine.length)
 
 
+@dataclass(frozen=True)
+class _Targets:
+    """Directed spines as arrays: row ``j`` is ``frames[j]`` (start ``e0``, heading ``phi``,
+    unit ``u``, left normal ``n``, length)."""
+
+    frames: tuple[_Frame, ...]
+    e0: FloatArray
+    phi: FloatArray
+    u: FloatArray
+    n: FloatArray
+    length: FloatArray
+
+    @classmethod
+    def of(cls, frames: Sequence[_Frame]) -> _Targets:
+        """The arrays of ``frames``."""
+        m = len(frames)
+        return cls(
+            tuple(frames),
+            np.array([f.e0 for f in frames], dtype=float).reshape(m, 2),
+            np.array([f.phi for f in frames], dtype=float),
+            np.array([f.u for f in frames], dtype=float).reshape(m, 2),
+            np.array([f.n for f in frames], dtype=float).reshape(m, 2),
+            np.array([f.length for f in frames], dtype=float),
+        )
+
+    def take(self, rows: NDArray[np.intp]) -> _Targets:
+        """The rows ``rows``, in that order."""
+        return _Targets(tuple(self.frames[i] for i in rows.tolist()), self.e0[rows],
+                        self.phi[rows], self.u[rows], self.n[rows], self.length[rows])
+
+
 @dataclass(frozen=True, slots=True)
 class _Geometry:
     """Merge constructions of one arc and final side on an ``alpha`` grid (vectorised)."""
@@ -758,23 +789,16 @@ class _Geometry:
 
 def _geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
               t_lo: float, t_hi: float) -> _Geometry:
-    r = arc.radius
+    """The merge constructions at the deflections ``alpha`` (:func:`planner.kernels.
+    merge_geometry`; the module docstring derives them)."""
+    a = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
     c = arc.centre
-    psi = fr.phi - sigma * alpha
-    # The point of the circle with robot heading psi: the centre lies mode * r to its left.
-    left = np.stack([-np.sin(psi), np.cos(psi)], axis=-1)
-    q = c[None, :] - arc.mode * r * left
-    rel = q - fr.e0[None, :]
-    z_q = rel @ fr.n
-    t_q = rel @ fr.u
-    sa = np.sin(alpha)
-    lam = (sigma * z_q - r * (1.0 - np.cos(alpha))) / sa
-    t = t_q + lam * np.cos(alpha) + r * sa
-    delta = np.mod((psi - arc.start.theta) * arc.direction * arc.mode, TWO_PI)
-    # A departure a rounding error short of a full turn is no turn at all.
-    delta = np.where(delta > TWO_PI - 1e-9, 0.0, delta)
-    ok = (lam >= -1e-12) & (t >= t_lo) & (t <= t_hi) & (delta <= arc.extent)
-    return _Geometry(alpha, psi, q, np.maximum(lam, 0.0), t, delta, ok)
+    psi, qx, qy, lam, t, delta, ok = kernels.merge_geometry(
+        arc.radius, float(c[0]), float(c[1]), float(arc.mode), float(arc.direction),
+        arc.start.theta, arc.extent, float(sigma), t_lo, fr.phi, float(fr.e0[0]),
+        float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]), float(fr.n[1]),
+        t_hi, a)
+    return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
 
 
 def _mode_name(z: float, r: float, mode: int) -> str:
@@ -990,7 +1014,7 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, tries: Sequence[tuple[int, Sequence
         local.px, local.py, local.cover, ctx.limits.r0, _MIN_LENGTH)
     keep = codes != kernels.UNDECIDED
     if drop_dead:
-        size = len(ps.pairs)
+        size = len(ps)
         line = codes == kernels.LINE_BLOCKED
         spiral = codes == kernels.SPIRAL_BLOCKED
         n_line = np.bincount(rows, weights=line, minlength=size)
@@ -1108,11 +1132,12 @@ def _alpha_grid(beta_: float) -> FloatArray:
 class _Pairs:
     """(arc, final side, directed spine) triples of one level, as arrays.
 
-    Row ``i`` of every array belongs to ``pairs[i]``; :meth:`geometry` is
-    :func:`_geometry` for many triples and alphas at once (the same formulas).
+    Row ``i`` is the arc ``arcs[arc_i[i]]`` with final side ``sigma[i]`` against the
+    directed spine whose frame fills the frame arrays' row ``i``.
     """
 
-    pairs: tuple[tuple[ManeuverArc, int, _Frame], ...]
+    arcs: tuple[ManeuverArc, ...]
+    arc_i: NDArray[np.intp]
     r: FloatArray
     cx: FloatArray
     cy: FloatArray
@@ -1128,57 +1153,64 @@ class _Pairs:
     n: FloatArray
     length: FloatArray
 
+    def __len__(self) -> int:
+        return int(self.arc_i.shape[0])
+
+    def arc(self, i: int) -> ManeuverArc:
+        """The arc of row ``i``."""
+        return self.arcs[int(self.arc_i[i])]
+
     @classmethod
-    def of(cls, pairs: Sequence[tuple[ManeuverArc, int, _Frame]]) -> _Pairs:
-        """The arrays of ``pairs``."""
-        cen = np.array([a.centre for a, _, _ in pairs]).reshape(-1, 2)
-        r = np.array([a.radius for a, _, _ in pairs], dtype=float)
-        e0 = np.array([f.e0 for _, _, f in pairs]).reshape(-1, 2)
-        u = np.array([f.u for _, _, f in pairs]).reshape(-1, 2)
-        n = np.array([f.n for _, _, f in pairs]).reshape(-1, 2)
-        rel = cen - e0
-        t_c = rel[:, 0] * u[:, 0] + rel[:, 1] * u[:, 1]
+    def build(cls, arcs: Sequence[ManeuverArc], arc_i: NDArray[np.intp], sigma: FloatArray,
+              tg: _Targets) -> _Pairs:
+        """The triples of ``arcs[arc_i[i]]``, final side ``sigma[i]`` and row ``i`` of
+        ``tg``."""
+        cen = np.array([a.centre for a in arcs], dtype=float).reshape(-1, 2)[arc_i]
+        r = np.array([a.radius for a in arcs], dtype=float)[arc_i]
+        rel = cen - tg.e0
+        t_c = rel[:, 0] * tg.u[:, 0] + rel[:, 1] * tg.u[:, 1]
         return cls(
-            tuple(pairs), r, cen[:, 0], cen[:, 1],
-            np.array([a.mode for a, _, _ in pairs], dtype=float),
-            np.array([a.direction for a, _, _ in pairs], dtype=float),
-            np.array([a.start.theta for a, _, _ in pairs], dtype=float),
-            np.array([a.extent for a, _, _ in pairs], dtype=float),
-            np.array([s for _, s, _ in pairs], dtype=float),
-            np.maximum(0.0, t_c - r),
-            np.array([f.phi for _, _, f in pairs], dtype=float),
-            e0, u, n,
-            np.array([f.length for _, _, f in pairs], dtype=float),
+            tuple(arcs), arc_i, r, cen[:, 0], cen[:, 1],
+            np.array([a.mode for a in arcs], dtype=float)[arc_i],
+            np.array([a.direction for a in arcs], dtype=float)[arc_i],
+            np.array([a.start.theta for a in arcs], dtype=float)[arc_i],
+            np.array([a.extent for a in arcs], dtype=float)[arc_i],
+            np.asarray(sigma, dtype=float), np.maximum(0.0, t_c - r), tg.phi, tg.e0, tg.u,
+            tg.n, tg.length,
         )
 
-    def geometry(self, rows: NDArray[np.intp], alpha: FloatArray
-                 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray,
-                            NDArray[np.bool_]]:
-        """``psi``, ``q`` x and y, ``lam`` (clipped at 0) and ``ok`` of ``alpha`` ``(R, K)``
-        for the triples ``rows`` ``(R,)``."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            # alpha = 0 (an out-of-range no-departure alpha) is masked out by the caller.
-            return self._geometry(rows, alpha)
+    @classmethod
+    def of(cls, pairs: Sequence[tuple[ManeuverArc, int, _Frame]]) -> _Pairs:
+        """The arrays of explicit ``(arc, sigma, frame)`` triples."""
+        return cls.build([a for a, _, _ in pairs], np.arange(len(pairs), dtype=np.intp),
+                         np.array([s for _, s, _ in pairs], dtype=float),
+                         _Targets.of([f for _, _, f in pairs]))
 
-    def _geometry(self, rows: NDArray[np.intp], alpha: FloatArray
-                  ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray,
-                             NDArray[np.bool_]]:
-        col = (rows, None)
-        r, sigma, mode = self.r[col], self.sigma[col], self.mode[col]
-        psi = self.phi[col] - sigma * alpha
-        qx = self.cx[col] + mode * r * np.sin(psi)
-        qy = self.cy[col] - mode * r * np.cos(psi)
-        rx, ry = qx - self.e0[rows, 0, None], qy - self.e0[rows, 1, None]
-        z_q = rx * self.n[rows, 0, None] + ry * self.n[rows, 1, None]
-        t_q = rx * self.u[rows, 0, None] + ry * self.u[rows, 1, None]
-        sa, ca = np.sin(alpha), np.cos(alpha)
-        lam = (sigma * z_q - r * (1.0 - ca)) / sa
-        t = t_q + lam * ca + r * sa
-        delta = np.mod((psi - self.theta[col]) * self.dirn[col] * mode, TWO_PI)
-        delta = np.where(delta > TWO_PI - 1e-9, 0.0, delta)
-        ok = ((lam >= -1e-12) & (t >= self.t_lo[col]) & (t <= self.length[col])
-              & (delta <= self.extent[col]))
-        return psi, qx, qy, np.maximum(lam, 0.0), np.asarray(ok)
+
+def _triple_of(ps: _Pairs, tg: _Targets, owner: Sequence[int], i: int
+               ) -> tuple[ManeuverArc, int, _Frame]:
+    """Row ``i`` of ``ps`` as ``(arc, final side, frame)``, its target ``owner[i]``."""
+    return ps.arc(i), int(ps.sigma[i]), tg.frames[owner[i]]
+
+
+def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.intp]
+                 ) -> tuple[_Pairs, NDArray[np.intp]]:
+    """The triples of one level for the targets ``pending`` (rows of ``tg``) and the target
+    of each: for each target, each arc, the final sides of :func:`_sides` (``+1`` first),
+    in that order."""
+    n_arcs = len(arcs)
+    cen = np.array([a.centre for a in arcs], dtype=float).reshape(n_arcs, 2)
+    rad = np.array([a.radius for a in arcs], dtype=float)
+    e0, nn = tg.e0[pending], tg.n[pending]
+    # z of _sides: the signed distance of each circle centre from each spine's line.
+    z = ((cen[None, :, 0] - e0[:, None, 0]) * nn[:, None, 0]
+         + (cen[None, :, 1] - e0[:, None, 1]) * nn[:, None, 1])
+    sides = np.stack([z > -rad[None, :], z < rad[None, :]], axis=-1)
+    flat = np.flatnonzero(sides)
+    owner = pending[flat // (2 * n_arcs)]
+    arc_i = (flat // 2) % n_arcs
+    sigma = np.where(flat % 2 == 0, 1.0, -1.0)
+    return _Pairs.build(arcs, arc_i, sigma, tg.take(owner)), owner
 
 
 def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
@@ -1186,7 +1218,7 @@ def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
 
     ``None`` for a pair with nothing to try (no candidate, no check).
     """
-    n = len(ps.pairs)
+    n = len(ps)
     out: list[list[float] | None] = [None] * n
     if n == 0 or beta_ > ALPHA_CAP:
         return out
@@ -1372,7 +1404,7 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: Sequence[Sequence[float
     d_min = np.maximum(d_min - _BOUND_SLACK, 0.0)
     departs = d_min * r > _MIN_LENGTH
     # Distance from the arc's start to the part of the spine S1 can lie on.
-    starts = np.array([[ps.pairs[i][0].start.x, ps.pairs[i][0].start.y] for i in rows])
+    starts = np.array([[ps.arc(i).start.x, ps.arc(i).start.y] for i in rows])
     e0, u = ps.e0[idx], ps.u[idx]
     a = e0 + ps.t_lo[idx, None] * u
     b = e0 + ps.length[idx, None] * u
@@ -1383,7 +1415,7 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: Sequence[Sequence[float
     excess = 2.0 * r * s_b * (1.0 / d_b - 1.0)
     rest = np.maximum(dist + excess, r * d_min + final)
     for k, i in enumerate(rows):
-        arc = ps.pairs[i][0]
+        arc = ps.arc(i)
         dep = bool(departs[k])
         out[i] = (
             arc.backward_count + int(dep and arc.direction < 0),
@@ -1394,11 +1426,11 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: Sequence[Sequence[float
     return out
 
 
-def _triple_candidate(ctx: _Context, triples: Sequence[tuple[ManeuverArc, int, _Frame]],
+def _triple_candidate(ctx: _Context, triple: Callable[[int], tuple[ManeuverArc, int, _Frame]],
                       target: tuple[Spine, bool], orders: Sequence[Sequence[float] | None],
                       blocked: dict[int, dict[float, str]], i: int) -> MergeCandidate | None:
     """:func:`_range_candidate` of triple ``i`` with its first descent and screen."""
-    arc, sigma, fr = triples[i]
+    arc, sigma, fr = triple(i)
     return _range_candidate(ctx, arc, fr, sigma, target[0], target[1], first_order=orders[i],
                             blocked=blocked[i])
 
@@ -1484,12 +1516,14 @@ def _merge_many(
     maneuvers: Maneuvers | None,
     first_only: bool,
     fast: bool,
+    frames: _Targets | None = None,
 ) -> list[tuple[MergeCandidate, ...] | NoCandidate]:
     """:func:`merge_candidates` for many directed spines, one result per target.
 
     Each target is searched exactly as on its own (its own level loop, its own failure
-    counts); with ``fast`` the first descents and the tangent-line screens of a level are
-    computed for all targets still searching at once.
+    counts); with ``fast`` the first descents and the screens of a level are computed for
+    all targets still searching at once. ``frames``: the targets' frames, row by row
+    (from :meth:`SpineIndex.frames`; computed when not given).
     """
     if max_maneuvers < 0:
         raise ValueError(f"max_maneuvers must be >= 0, got {max_maneuvers!r}")
@@ -1502,37 +1536,31 @@ def _merge_many(
         return [free] * len(targets)
     ctxs = [_Context(world, limits, man.beta, man.local if fast else None, fast)
             for _ in targets]
-    frames: list[_Frame | None] = [None] * len(targets)
+    tg = frames if frames is not None else _Targets.of(
+        [_frame(spine, forward) for spine, forward in targets])
+    if len(tg.frames) != len(targets):
+        raise ValueError(f"{len(tg.frames)} frames for {len(targets)} targets")
     for j, (spine, forward) in enumerate(targets):
         if spine.length <= 0.0:
             results[j] = NoCandidate(EndReason.SPINE_TOO_SHORT,
                                      f"spine {spine.index} has no length")
-        else:
-            frames[j] = _frame(spine, forward)
-    for j, fr in enumerate(frames):
-        if fr is not None:
-            on = _on_spine(p, targets[j][0], targets[j][1], fr)
-            if on is not None and _valid(on, world, limits):
-                results[j] = (on,)
+            continue
+        on = _on_spine(p, spine, forward, tg.frames[j])
+        if on is not None and _valid(on, world, limits):
+            results[j] = (on,)
     for level in range(max_maneuvers + 1):
         arcs = man.level(level)
         pending = [j for j in range(len(targets)) if results[j] is None]
         if not arcs or not pending:
             break
-        triples: list[tuple[ManeuverArc, int, _Frame]] = []
-        owner: list[int] = []
-        for j in pending:
-            fr = frames[j]
-            assert fr is not None
-            for arc in arcs:
-                for sigma in _sides(float((arc.centre - fr.e0) @ fr.n), arc.radius):
-                    triples.append((arc, sigma, fr))
-                    owner.append(j)
+        ps, owner_a = _level_pairs(arcs, tg, np.array(pending, dtype=np.intp))
+        owner = owner_a.tolist()
+        triple = partial(_triple_of, ps, tg, owner)
+
         found: dict[int, list[MergeCandidate]] = {j: [] for j in pending}
-        if fast and triples:
-            # The first descent of every triple and its tangent-line screen, all at once;
-            # the screen depends only on the shared local walls, not on the target.
-            ps = _Pairs.of(triples)
+        if fast and len(ps):
+            # The first descent of every triple and its screen, all at once; the screen
+            # depends only on the shared local walls, not on the target.
             orders = _first_orders(ps, man.beta)
             screen = _screen_pairs(ctxs[0], ps, [(i, o) for i, o in enumerate(orders)
                                                  if o is not None])
@@ -1549,14 +1577,14 @@ def _merge_many(
                 for i in tried:
                     rows_of.setdefault(owner[i], []).append(i)
                 for j, rows in rows_of.items():
-                    compute = partial(_triple_candidate, ctxs[j], triples, targets[j], orders,
+                    compute = partial(_triple_candidate, ctxs[j], triple, targets[j], orders,
                                       blocked)
                     best = _first_valid(rows, bounds, compute, world, limits, ctxs[j])
                     if best is not None:
                         results[j] = (best,)
                 continue
             for i in tried:
-                arc, sigma, fr = triples[i]
+                arc, sigma, fr = triple(i)
                 j = owner[i]
                 spine, forward = targets[j]
                 cand = _range_candidate(ctxs[j], arc, fr, sigma, spine, forward,
@@ -1564,7 +1592,8 @@ def _merge_many(
                 if cand is not None:
                     found[j].append(cand)
         else:
-            for (arc, sigma, fr), j in zip(triples, owner, strict=True):
+            for i, j in enumerate(owner):
+                arc, sigma, fr = triple(i)
                 spine, forward = targets[j]
                 cand = _range_candidate(ctxs[j], arc, fr, sigma, spine, forward)
                 if cand is not None:
@@ -1688,20 +1717,18 @@ def diverge(
     gi = g.flipped()
     res = merge(gi, spine, not forward, world, limits, max_maneuvers=max_maneuvers,
                 maneuvers=maneuvers)
-    return _diverge_of(res, spine, forward, world, limits)
+    return _diverge_of(res, spine, forward)
 
 
-def _diverge_of(res: MergeCandidate | NoCandidate, spine: Spine, forward: bool, world: World,
-                limits: Limits) -> DivergeCandidate | NoCandidate:
+def _diverge_of(res: MergeCandidate | NoCandidate, spine: Spine, forward: bool
+                ) -> DivergeCandidate | NoCandidate:
     """The diverge candidate of the inverted problem's merge result ``res``."""
     if isinstance(res, NoCandidate):
         reason = EndReason.NO_DIVERGE if res.reason is EndReason.NO_MERGE else res.reason
         return NoCandidate(reason, res.detail)
-    out = _invert_candidate(res, spine, forward)
-    if validate(out.path(), world, limits, require_smooth_middle=True):
-        # The inversion is exact; a violation here is a bug, not a missing candidate.
-        raise InvariantError(f"inverted merge into spine {spine.index} breaks the validator")
-    return out
+    # The merge was validated; the inversion is exact (the same trace driven the other
+    # way), and the query validates the path it assembles from it again.
+    return _invert_candidate(res, spine, forward)
 
 
 # --- spatial index and End Portions -----------------------------------------------------
@@ -1730,6 +1757,8 @@ class SpineIndex:
         if not cell > 0.0:
             raise ValueError(f"cell must be positive, got {cell!r}")
         self.cell = float(cell)
+        self._frames: _Targets | None = None
+        self._pos: dict[int, int] = {}
         self._bins: dict[tuple[int, int], list[int]] = {}
         for k in range(n):
             lo = np.floor(np.minimum(self._a[k], self._b[k]) / self.cell).astype(int)
@@ -1737,6 +1766,17 @@ class SpineIndex:
             for i in range(lo[0], hi[0] + 1):
                 for j in range(lo[1], hi[1] + 1):
                     self._bins.setdefault((i, j), []).append(k)
+
+    def frames(self, keys: Sequence[tuple[int, bool]]) -> _Targets:
+        """Frames of the directed spines ``(index, forward)``, row by row (every directed
+        spine's frame is made once, on first use, and kept)."""
+        if self._frames is None:
+            self._pos = {int(k): i for i, k in enumerate(self._ids.tolist())}
+            self._frames = _Targets.of([_frame(s, fwd) for s in self.spines
+                                        for fwd in (True, False)])
+        rows = np.array([2 * self._pos[k] + (0 if fwd else 1) for k, fwd in keys],
+                        dtype=np.intp)
+        return self._frames.take(rows)
 
     def near(self, point: Point, radius: float) -> list[int]:
         """Indices of the spines within ``radius`` [m] of ``point``, ascending."""
@@ -1866,7 +1906,7 @@ def end_portions(
     keys = [(k, fwd) for k in near for fwd in (True, False)]
     results = _merge_many(pose, [(by_index[k], fwd) for k, fwd in keys], world, limits,
                           max_maneuvers=max_maneuvers, maneuvers=man, first_only=True,
-                          fast=True)
+                          fast=True, frames=idx.frames(keys))
     for key, many in zip(keys, results, strict=True):
         if isinstance(many, NoCandidate):
             failures[key] = many
@@ -1908,10 +1948,9 @@ def diverge_portions(
     # Diverging from (k, fwd) is merging pose turned around into (k, not fwd).
     results = _merge_many(pose.flipped(), [(by_index[k], not fwd) for k, fwd in keys], world,
                           limits, max_maneuvers=max_maneuvers, maneuvers=man, first_only=True,
-                          fast=True)
+                          fast=True, frames=idx.frames([(k, not fwd) for k, fwd in keys]))
     for (k, fwd), many in zip(keys, results, strict=True):
-        res = _diverge_of(many if isinstance(many, NoCandidate) else many[0], by_index[k], fwd,
-                          world, limits)
+        res = _diverge_of(many if isinstance(many, NoCandidate) else many[0], by_index[k], fwd)
         if isinstance(res, NoCandidate):
             failures[(k, fwd)] = res
         else:

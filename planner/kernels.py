@@ -449,27 +449,68 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
 
 
 @njit(cache=True)
-def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
-              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
-              ux: float, uy: float, nx: float, ny: float, length: float, alpha: float) -> bool:
-    """Whether the merge of deflection ``alpha`` exists geometrically (``_Pairs.geometry``'s
-    ``ok``): tangent line of length >= 0, ``S1`` on the reachable part of the spine, the
-    departure within the arc's extent."""
+def _merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                 extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                 e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                 alpha: float, sa: float, ca: float
+                 ) -> tuple[float, float, float, float, float, float, bool]:
+    """The merge construction of deflection ``alpha`` (``sa``, ``ca`` its sine and cosine)
+    from the arc's circle (centre ``c``, radius ``r``, ``mode``, direction ``dirn``, start
+    heading ``theta``, ``extent``) into the directed spine (start ``e0``, heading ``phi``,
+    unit ``u``, normal ``n``) with final side ``sigma``, as ``planner.endportions.
+    _geometry``: ``psi``, ``q``, ``lam`` (clipped at 0), ``t``, ``delta`` and whether it
+    exists (line of length >= 0, ``S1`` within ``[t_lo, length]``, departure within the
+    extent)."""
     psi = phi - sigma * alpha
+    # The point of the circle with robot heading psi: the centre lies mode * r to its left.
     qx = cx + mode * r * math.sin(psi)
     qy = cy - mode * r * math.cos(psi)
     rx = qx - e0x
     ry = qy - e0y
     z_q = rx * nx + ry * ny
     t_q = rx * ux + ry * uy
-    sa = math.sin(alpha)
-    ca = math.cos(alpha)
     lam = (sigma * z_q - r * (1.0 - ca)) / sa
     t = t_q + lam * ca + r * sa
     delta = ((psi - theta) * dirn * mode) % TWO_PI
     if delta > TWO_PI - 1e-9:
+        # A departure a rounding error short of a full turn is no turn at all.
         delta = 0.0
-    return lam >= -1e-12 and t >= t_lo and t <= length and delta <= extent
+    ok = lam >= -1e-12 and t >= t_lo and t <= length and delta <= extent
+    return psi, qx, qy, max(lam, 0.0), t, delta, ok
+
+
+@njit(cache=True)
+def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+              ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
+              sa: float, ca: float) -> bool:
+    return _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                        uy, nx, ny, length, alpha, sa, ca)[6]
+
+
+@njit(cache=True)
+def merge_geometry(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                   extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                   e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                   alphas: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray]:
+    """:func:`_merge_point` for each of ``alphas``: arrays ``psi``, ``qx``, ``qy``,
+    ``lam``, ``t``, ``delta``, ``ok``."""
+    m = alphas.shape[0]
+    psi = np.empty(m)
+    qx = np.empty(m)
+    qy = np.empty(m)
+    lam = np.empty(m)
+    t = np.empty(m)
+    delta = np.empty(m)
+    ok = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        a = alphas[k]
+        psi[k], qx[k], qy[k], lam[k], t[k], delta[k], ok[k] = _merge_point(
+            r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, a, math.sin(a), math.cos(a))
+    return psi, qx, qy, lam, t, delta, ok
 
 
 @njit(cache=True)
@@ -495,6 +536,8 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
     tries = np.zeros((m_pairs, max_tries))
     counts = np.zeros(m_pairs, dtype=np.int64)
     vals = np.empty(g_n + 2)
+    g_sin = np.sin(grid)
+    g_cos = np.cos(grid)
     for i in range(m_pairs):
         if not t_lo[i] <= length[i]:
             continue
@@ -504,7 +547,7 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
         if scan[i]:
             first = -1
             for k in range(g_n):
-                if _merge_ok(*args, grid[k]):
+                if _merge_ok(*args, grid[k], g_sin[k], g_cos[k]):
                     if first < 0:
                         first = k
                         lo_ok = grid[k]
@@ -515,7 +558,7 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
                                 prev = hi_bad
                                 for j in range(1, split_k):
                                     a = hi_bad + (lo_ok - hi_bad) * (j / split_k)
-                                    if _merge_ok(*args, a):
+                                    if _merge_ok(*args, a, math.sin(a), math.cos(a)):
                                         found = j
                                         break
                                     prev = a
@@ -531,7 +574,7 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
                     if grid[k] < vals[0]:
                         vals[m] = grid[k]
                         m += 1
-        if a0_ok[i] and _merge_ok(*args, a0[i]):
+        if a0_ok[i] and _merge_ok(*args, a0[i], math.sin(a0[i]), math.cos(a0[i])):
             vals[m] = a0[i]
             m += 1
         if m == 0:
@@ -572,16 +615,12 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
     for k in range(rows.shape[0]):
         i = rows[k]
         alpha = alphas[k]
-        if not _merge_ok(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
-                         t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0],
-                         n[i, 1], length[i], alpha):
+        psi, qx, qy, lam, _, _, ok = _merge_point(
+            r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
+            phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], alpha,
+            math.sin(alpha), math.cos(alpha))
+        if not ok:
             continue
-        psi = phi[i] - sigma[i] * alpha
-        # The point of the arc's circle with heading psi, as in _geometry.
-        qx = cx[i] + mode[i] * r[i] * math.sin(psi)
-        qy = cy[i] - mode[i] * r[i] * math.cos(psi)
-        z_q = (qx - e0[i, 0]) * n[i, 0] + (qy - e0[i, 1]) * n[i, 1]
-        lam = max((sigma[i] * z_q - r[i] * (1.0 - math.cos(alpha))) / math.sin(alpha), 0.0)
         res = merge_checks(qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py, cover,
                            r0, min_length)
         if res != UNCOVERED:

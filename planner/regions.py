@@ -329,7 +329,8 @@ def br2(spiral: CubicSpiral, start: Pose) -> BoundingRegion:
     segment ``p1 p2``.
     """
     a = abs(spiral.alpha)
-    if a == 0.0:
+    if math.sin(0.5 * a) == 0.0:
+        # alpha = 0, or so small (subnormal) that its half-sine rounds to 0: a straight bound.
         return _straight(spiral, start)
     t = spiral.height / math.sin(0.5 * a)
     if a < math.pi:

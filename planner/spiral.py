@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import overload
 
 import numpy as np
@@ -408,9 +408,9 @@ class CubicSpiral:
         return cls(d, best)
 
     # Properties ---------------------------------------------------------------------
-    @property
+    @cached_property
     def length(self) -> float:
-        """Arc length ``l = d / D(|alpha|)`` (4.3) [m]."""
+        """Arc length ``l = d / D(|alpha|)`` (4.3) [m] (computed once: a quadrature)."""
         return self.d / D(abs(self.alpha))
 
     @property

@@ -259,8 +259,10 @@ def test_at_is_exact_at_the_grid_and_continuous(path: Path, lim: SpeedProfileLim
     # The vectorised samples and the scalar at() agree.
     for ref in traj.samples(traj.duration / 7.3):
         one = traj.at(ref.t)
-        for name in ("s", "x", "y", "theta", "v", "omega", "kappa"):
+        for name in ("s", "x", "y", "v", "omega", "kappa"):
             assert getattr(one, name) == pytest.approx(getattr(ref, name), abs=1e-12)
+        # Headings are angles: pi and -pi are the same heading.
+        assert abs(math.remainder(one.theta - ref.theta, 2.0 * math.pi)) <= 1e-12
         assert (one.direction, one.piece) == (ref.direction, ref.piece)
 
 
