@@ -88,21 +88,20 @@ or spiral test is "not visible".
 How the search is kept cheap (same choices as the plain search)
 -----------------------------------------------------------------
 Most directed spines near ``S`` are behind walls, and most tries fail on the tangent
-line. Per level and directed spine, the first descent of every (arc, final side) pair is
-computed at once (:class:`_Pairs`: the feasibility grid, the boundary of each range by a
-search splitting its bracket into :data:`_SPLIT_K` parts per round instead of a long
-bisection; a pair with no feasible alpha is never looked at again), and the tangent lines
-of all their tries are tested at once against the walls near ``S``, fetched once per
-configuration (:class:`_LocalWalls`, shared through :class:`Maneuvers`) and pre-filtered by
-bounding boxes. A try whose line is blocked fails :func:`_build` whatever else holds, so
-it is dropped without building anything; the remaining tries run :func:`_build`, whose
-point, line and BR2 tests also use the local walls wherever these cover the question
-(else the world). The same screen then rejects, for the tries whose line passed, those
-whose final spiral has a point closer than ``r0`` to a wall (the spiral's end and middle,
-points of the final circle's arc that bounds its BR2): a necessary-condition reject, the
-exact BR2 test is still run on every try it lets through. Within :func:`_build` the
-first descent only asks whether a merge exists (tangent line, final spiral); the
-departure of step 6.5 and the segments are assembled once, for the alpha it stops at.
+line. Per level, the (arc, final side, directed spine) triples of all the spines still
+searching are arrays (:class:`_Pairs`, built from the level's arcs and the spines'
+frames, which the :class:`SpineIndex` keeps). The first descent of every triple is
+computed at once (:func:`planner.kernels.first_orders`: the feasibility grid, the boundary
+of each range by a search splitting its bracket into :data:`_SPLIT_K` parts per round; a
+triple with no feasible alpha is never looked at again), then every try of it gets the
+exact checks of :func:`_passes` (:func:`planner.kernels.screen_merges`: the line's ends,
+the final spiral's BR2, the line), against the walls near ``S``, fetched once per
+configuration (:class:`_LocalWalls`, shared through :class:`Maneuvers`). A triple every
+try of which fails is dropped with its failure counts; the tries of the others are known,
+so the descent builds only the merge it stops at. Questions the local walls do not cover
+go to the world's walls around them. The kernels (:mod:`planner.kernels`) are compiled
+loops with early exits; the tests check them against the numpy geometry and the exact
+distances.
 
 Step 10 keeps one candidate per directed spine (End Portions): the first in the
 selection order that validates. The fast search does not build candidates that cannot
@@ -118,9 +117,14 @@ the candidate that sorting all of them would (ties broken by pair order, as the 
 sort does).
 
 The answers are exact, so the candidates and the reasons are those of the plain search
-(``_merge_candidates(..., fast=False)``, which the tests compare with); only the failure
-counts in a reason's detail may move from "final spiral" to "tangent line" (a blocked
-line is counted first). Every returned candidate is still validated.
+(``_merge_candidates(..., fast=False)``, which the tests compare with). Every returned
+candidate is validated, unless the caller asks for candidates checked by construction
+only (``validated=False`` of :func:`end_portions`): every piece of a construction has
+passed its exact check, so the validator has never refused one (none in 11,000
+validations over 240 queries on the 25- and 100-room offices, sensor and freeway nets),
+and the query planner, which validates the path it assembles anyway, saves the
+validation of the thousands of candidates it does not use; should its path fail, it
+plans again with validated candidates.
 
 S0: where the smooth part starts (steps 6.3 to 6.5)
 ----------------------------------------------------
@@ -1437,14 +1441,15 @@ def _triple_candidate(ctx: _Context, triple: Callable[[int], tuple[ManeuverArc, 
 
 def _first_valid(rows: Sequence[int], bounds: dict[int, tuple[int, int, float, float]],
                  compute: Callable[[int], MergeCandidate | None], world: World,
-                 limits: Limits, ctx: _Context) -> MergeCandidate | None:
+                 limits: Limits, ctx: _Context, check: bool = True) -> MergeCandidate | None:
     """The first validated candidate in step-10 order, building only what can come first.
 
     The same choice as building every triple's candidate, sorting them by
     ``(_selection_key, row)`` (the stable sort of the plain search) and validating in
     that order: triples are built in the order of their bounds, and a built candidate is
     validated as soon as no unbuilt triple can precede it. A validation failure is counted
-    as in the plain search; when nothing passes every triple has been built.
+    as in the plain search; when nothing passes every triple has been built. Without
+    ``check`` the first built candidate in that order is taken unvalidated.
     """
     todo = sorted(rows, key=lambda i: (bounds[i], i))
     built: list[tuple[tuple[int, int, float, float], int, MergeCandidate]] = []
@@ -1457,7 +1462,7 @@ def _first_valid(rows: Sequence[int], bounds: dict[int, tuple[int, int, float, f
             if nxt is not None and not (key, i) < nxt:
                 break
             del built[first]
-            if _valid(made, world, limits):
+            if not check or _valid(made, world, limits):
                 return made
             ctx.fail("validator")
         if nxt is None:
@@ -1517,13 +1522,16 @@ def _merge_many(
     first_only: bool,
     fast: bool,
     frames: _Targets | None = None,
+    check: bool = True,
 ) -> list[tuple[MergeCandidate, ...] | NoCandidate]:
     """:func:`merge_candidates` for many directed spines, one result per target.
 
     Each target is searched exactly as on its own (its own level loop, its own failure
     counts); with ``fast`` the first descents and the screens of a level are computed for
     all targets still searching at once. ``frames``: the targets' frames, row by row
-    (from :meth:`SpineIndex.frames`; computed when not given).
+    (from :meth:`SpineIndex.frames`; computed when not given). ``check=False`` (with
+    ``first_only`` and ``fast``) leaves the constructed candidates unvalidated: see
+    :func:`end_portions`.
     """
     if max_maneuvers < 0:
         raise ValueError(f"max_maneuvers must be >= 0, got {max_maneuvers!r}")
@@ -1579,7 +1587,8 @@ def _merge_many(
                 for j, rows in rows_of.items():
                     compute = partial(_triple_candidate, ctxs[j], triple, targets[j], orders,
                                       blocked)
-                    best = _first_valid(rows, bounds, compute, world, limits, ctxs[j])
+                    best = _first_valid(rows, bounds, compute, world, limits, ctxs[j],
+                                        check)
                     if best is not None:
                         results[j] = (best,)
                 continue
@@ -1873,6 +1882,7 @@ def end_portions(
     max_maneuvers: int = DEFAULT_MAX_MANEUVERS,
     radius: float | None = None,
     reverse: bool = False,
+    validated: bool = True,
 ) -> EndPortionResult:
     """Procedure End Portions, merging side (VI.F steps 1-2) over the spines near ``p``.
 
@@ -1891,6 +1901,11 @@ def end_portions(
     reverse
         Plan for ``p`` turned around (the reversed-start refinement); the candidates then
         start at ``p.flipped()`` and are driven from ``p`` with :func:`flip_pieces`.
+    validated
+        Pass every candidate through :func:`planner.validate.validate` (the step-10
+        selection keeps the first that passes). With ``False`` the candidates are checked
+        by construction only (every piece's exact clearance and limits): for a caller that
+        validates what it makes of them, as the query planner validates its path.
     """
     pose = p.flipped() if reverse else p
     idx = index if index is not None else SpineIndex(spines)
@@ -1906,7 +1921,7 @@ def end_portions(
     keys = [(k, fwd) for k in near for fwd in (True, False)]
     results = _merge_many(pose, [(by_index[k], fwd) for k, fwd in keys], world, limits,
                           max_maneuvers=max_maneuvers, maneuvers=man, first_only=True,
-                          fast=True, frames=idx.frames(keys))
+                          fast=True, frames=idx.frames(keys), check=validated)
     for key, many in zip(keys, results, strict=True):
         if isinstance(many, NoCandidate):
             failures[key] = many
@@ -1928,10 +1943,12 @@ def diverge_portions(
     max_maneuvers: int = DEFAULT_MAX_MANEUVERS,
     radius: float | None = None,
     reverse: bool = False,
+    validated: bool = True,
 ) -> EndPortionResult:
     """Procedure End Portions, diverging side (VI.F steps 3-4) over the spines near ``g``.
 
-    ``reverse=True`` plans for ``g`` turned around (the robot then reverses into ``g``).
+    ``reverse=True`` plans for ``g`` turned around (the robot then reverses into ``g``);
+    ``validated`` as in :func:`end_portions`.
     """
     pose = g.flipped() if reverse else g
     idx = index if index is not None else SpineIndex(spines)
@@ -1948,7 +1965,8 @@ def diverge_portions(
     # Diverging from (k, fwd) is merging pose turned around into (k, not fwd).
     results = _merge_many(pose.flipped(), [(by_index[k], not fwd) for k, fwd in keys], world,
                           limits, max_maneuvers=max_maneuvers, maneuvers=man, first_only=True,
-                          fast=True, frames=idx.frames([(k, not fwd) for k, fwd in keys]))
+                          fast=True, frames=idx.frames([(k, not fwd) for k, fwd in keys]),
+                          check=validated)
     for (k, fwd), many in zip(keys, results, strict=True):
         res = _diverge_of(many if isinstance(many, NoCandidate) else many[0], by_index[k], fwd)
         if isinstance(res, NoCandidate):

@@ -51,3 +51,8 @@ class MapError(PlannerError):
 
 class InvariantError(PlannerError):
     """A result the planner built breaks one of its own invariants (a bug, never input)."""
+
+
+class PlannerWarning(UserWarning):
+    """Something went wrong that the planner worked around (it still returns only
+    validated paths); worth a bug report."""

@@ -103,6 +103,7 @@ import enum
 import itertools
 import math
 import time
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -119,7 +120,7 @@ from planner.endportions import (
     end_portions,
     flip_pieces,
 )
-from planner.errors import InvariantError, PlannerError
+from planner.errors import InvariantError, PlannerError, PlannerWarning
 from planner.geometry import FloatArray, Pose, wrap_angle
 from planner.limits import Limits
 from planner.path import Line, Path, Piece, Segment
@@ -127,7 +128,7 @@ from planner.plan_json import Plan
 from planner.roadmap import EdgeKind, NetMismatchError, SmoothNet, map_digest
 from planner.search import Landmarks, SearchResult, shortest_path
 from planner.spinenet import DirectedSpine, directed_pose
-from planner.validate import check
+from planner.validate import PathInvariantError, check
 from planner.world import World
 
 #: Slack when positions along a directed spine are compared [m].
@@ -502,20 +503,37 @@ class QueryPlanner:
         model = self.cost_model(cost)
         self._check_free(start, "start")
         self._check_free(goal, "goal")
+        try:
+            res = self._query(start, goal, model, validated=False)
+        except PathInvariantError as exc:
+            # An end-portion construction the validator refuses is a bug of ours; the
+            # step-10 selection over validated candidates still finds a path around it.
+            warnings.warn(
+                f"query {start} -> {goal}: the path through unvalidated end portions breaks "
+                f"the validator ({exc}); planning again with validated candidates",
+                PlannerWarning, stacklevel=2,
+            )
+            res = self._query(start, goal, model, validated=True)
+        return replace(res, seconds=time.perf_counter() - t_begin)
+
+    def _query(self, start: Pose, goal: Pose, model: CostModel, *, validated: bool
+               ) -> QueryResult:
+        """:meth:`query` with end-portion candidates ``validated`` one by one, or checked
+        by construction only (the assembled path is validated either way)."""
         ends = _Ends()
         fwd_s = end_portions(start, self.spines, self.world, self.limits, index=self.index,
-                             max_maneuvers=self.max_maneuvers)
+                             max_maneuvers=self.max_maneuvers, validated=validated)
         rev_s: EndPortionResult | None = None
         if not fwd_s.merges:
-            rev_s = self._reversed_start(start)
+            rev_s = self._reversed_start(start, validated)
             ends.start_tried_reverse = True
             if not rev_s.merges:
                 raise self._end_error(fwd_s, rev_s, start=True)
         fwd_g = diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
-                                 max_maneuvers=self.max_maneuvers)
+                                 max_maneuvers=self.max_maneuvers, validated=validated)
         rev_g: EndPortionResult | None = None
         if not fwd_g.diverges:
-            rev_g = self._reversed_goal(goal)
+            rev_g = self._reversed_goal(goal, validated)
             ends.goal_tried_reverse = True
             if not rev_g.diverges:
                 raise self._end_error(fwd_g, rev_g, start=False)
@@ -531,11 +549,11 @@ class QueryPlanner:
             # backwards before calling the two disconnected.
             if not ends.start_tried_reverse:
                 ends.start_tried_reverse = True
-                self._add_sources(ends, model, self._reversed_start(start).merges,
+                self._add_sources(ends, model, self._reversed_start(start, validated).merges,
                                   reverse=True)
             if not ends.goal_tried_reverse:
                 ends.goal_tried_reverse = True
-                self._add_targets(ends, model, self._reversed_goal(goal).diverges,
+                self._add_targets(ends, model, self._reversed_goal(goal, validated).diverges,
                                   reverse=True)
             found = self._search(ends, model, goal)
         if found is None:
@@ -552,8 +570,7 @@ class QueryPlanner:
             start=start, goal=goal, path=path, cost=total, model=model, s0=smooth.start,
             g0=smooth.end, start_reversed=src.reversed, goal_reversed=tgt.reversed,
             merges=ends.n_merges, diverges=ends.n_diverges, search=search,
-            sources=tuple(ends.sources), targets=tuple(ends.targets),
-            seconds=time.perf_counter() - t_begin,
+            sources=tuple(ends.sources), targets=tuple(ends.targets), seconds=0.0,
         )
 
     # ------------------------------------------------------------------ steps
@@ -574,13 +591,15 @@ class QueryPlanner:
                 f"{self.limits.r0:.4g} m"
             )
 
-    def _reversed_start(self, start: Pose) -> EndPortionResult:
+    def _reversed_start(self, start: Pose, validated: bool) -> EndPortionResult:
         return end_portions(start, self.spines, self.world, self.limits, index=self.index,
-                            max_maneuvers=self.max_maneuvers, reverse=True)
+                            max_maneuvers=self.max_maneuvers, reverse=True,
+                            validated=validated)
 
-    def _reversed_goal(self, goal: Pose) -> EndPortionResult:
+    def _reversed_goal(self, goal: Pose, validated: bool) -> EndPortionResult:
         return diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
-                                max_maneuvers=self.max_maneuvers, reverse=True)
+                                max_maneuvers=self.max_maneuvers, reverse=True,
+                                validated=validated)
 
     def _end_error(
         self, fwd: EndPortionResult, rev: EndPortionResult, *, start: bool

@@ -12,6 +12,7 @@ import itertools
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
@@ -539,3 +540,42 @@ def test_two_reversed_ends_at_one_junction_still_get_a_smooth_piece() -> None:
     smooth = next(p for p in res.path.pieces if p.smooth)
     assert smooth.length > 0.0
     assert res.search is not None and all(u < planner.net.n_nodes for u in res.search.nodes)
+
+
+def test_a_refused_end_portion_is_planned_around_with_a_warning(
+        offices: list[Office], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The query takes its end-portion candidates unvalidated (checked by construction) and
+    validates the path it assembles. If that path breaks the validator because of a
+    candidate, the query warns and plans again over validated candidates: it still
+    returns a validated path."""
+    import dataclasses
+
+    import planner.query as query_mod
+    from planner.errors import PlannerWarning
+
+    office = offices[0]
+    start, goal = room_queries(office, 1, seed=7)[0]
+    want = office.planner.path(start, goal)
+    real = query_mod.end_portions
+    calls: list[bool] = []
+
+    def corrupt(*args: Any, validated: bool = True, **kw: Any) -> Any:
+        calls.append(validated)
+        res = real(*args, validated=validated, **kw)
+        if validated:
+            return res
+        # Every unvalidated merge gets a 1 cm gap between its end pieces and its lead-in.
+        bad = []
+        for m in res.merges:
+            first = m.lead_in[0]
+            moved = dataclasses.replace(first, start=Pose(first.start.x + 0.01, first.start.y,
+                                                          first.start.theta))
+            bad.append(dataclasses.replace(m, lead_in=(moved, *m.lead_in[1:])))
+        return dataclasses.replace(res, merges=tuple(bad))
+
+    monkeypatch.setattr(query_mod, "end_portions", corrupt)
+    with pytest.warns(PlannerWarning, match="validated candidates"):
+        got = office.planner.path(start, goal)
+    _assert_good_path(office, got, start, goal)
+    assert got.length == pytest.approx(want.length, rel=1e-9)
+    assert calls[0] is False and True in calls
