@@ -484,6 +484,13 @@ def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
               sa: float, ca: float) -> bool:
+    """``ok`` of :func:`_merge_point`, deciding the departure's extent (no sine or
+    cosine) before the rest."""
+    delta = ((phi - sigma * alpha - theta) * dirn * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        delta = 0.0
+    if not delta <= extent:
+        return False
     return _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
                         uy, nx, ny, length, alpha, sa, ca)[6]
 
