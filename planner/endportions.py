@@ -798,10 +798,11 @@ def _geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
     a = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
     c = arc.centre
     psi, qx, qy, lam, t, delta, ok = kernels.merge_geometry(
-        arc.radius, float(c[0]), float(c[1]), float(arc.mode), float(arc.direction),
-        arc.start.theta, arc.extent, float(sigma), t_lo, fr.phi, float(fr.e0[0]),
+        float(arc.radius), float(c[0]), float(c[1]), float(arc.mode), float(arc.direction),
+        float(arc.start.theta), float(arc.extent), float(sigma), float(t_lo), float(fr.phi),
+        float(fr.e0[0]),
         float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]), float(fr.n[1]),
-        t_hi, a)
+        float(t_hi), a)
     return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
 
 
@@ -839,6 +840,7 @@ class _Context:
         spiral's region."""
         r0 = self.limits.r0
         qx, qy = float(q[0]), float(q[1])
+        psi, lam, radius, alpha = float(psi), float(lam), float(radius), float(alpha)
         lw = self.local
         if lw is not None:
             res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, lw.a, lw.b,
@@ -860,17 +862,18 @@ class _Context:
         """Whether BR2 of the spiral circumscribing the circle of ``radius`` [m] with
         deflection ``alpha`` [rad], placed at ``start``, keeps ``r0`` from every wall."""
         r0 = self.limits.r0
+        x, y, th, rad, al = (float(start.x), float(start.y), float(start.theta),
+                             float(radius), float(alpha))
         lw = self.local
         if lw is not None:
-            res = int(kernels.spiral_clear(start.x, start.y, start.theta, radius, alpha,
-                                           lw.a, lw.b, lw.px, lw.py, lw.cover, r0))
+            res = int(kernels.spiral_clear(x, y, th, rad, al, lw.a, lw.b, lw.px, lw.py,
+                                           lw.cover, r0))
             if res != kernels.NOT_COVERED:
                 return res == kernels.CLEAR
-        mx, my, reach = kernels.spiral_disc(start.x, start.y, start.theta, radius, alpha)
+        mx, my, reach = kernels.spiral_disc(x, y, th, rad, al)
         rho = reach + r0 + _COVER_SLACK
         wa, wb, px, py, cov = self._world_walls(np.array([mx, my]), rho)
-        res = int(kernels.spiral_clear(start.x, start.y, start.theta, radius, alpha, wa, wb,
-                                       px, py, cov, r0))
+        res = int(kernels.spiral_clear(x, y, th, rad, al, wa, wb, px, py, cov, r0))
         if res == kernels.NOT_COVERED:
             raise InvariantError(f"spiral check at {start}: the walls within {rho:.6g} m of "
                                  "its region's centre do not cover it")
@@ -1174,7 +1177,8 @@ class _Pairs:
         rel = cen - tg.e0
         t_c = rel[:, 0] * tg.u[:, 0] + rel[:, 1] * tg.u[:, 1]
         return cls(
-            tuple(arcs), arc_i, r, cen[:, 0], cen[:, 1],
+            tuple(arcs), arc_i, r, np.ascontiguousarray(cen[:, 0]),
+            np.ascontiguousarray(cen[:, 1]),
             np.array([a.mode for a in arcs], dtype=float)[arc_i],
             np.array([a.direction for a in arcs], dtype=float)[arc_i],
             np.array([a.start.theta for a in arcs], dtype=float)[arc_i],

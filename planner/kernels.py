@@ -633,3 +633,27 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
         if res != UNCOVERED:
             out[k] = res
     return out
+
+
+def warm_up() -> None:
+    """Compile every kernel for the argument types the planner passes (or load them from
+    the on-disk cache), so that no query pays for it: a long-running planner calls this at
+    start-up (:meth:`planner.query.QueryPlanner.prepare` does)."""
+    one = np.ones(1)
+    two = np.ones((1, 2))
+    yes = np.ones(1, dtype=np.bool_)
+    walls_a = np.array([[0.0, 0.0]])
+    walls_b = np.array([[1.0, 0.0]])
+    first_orders(one, one, one, one, one, one, one, one, one, one, two, two, two, one, yes,
+                 np.array([1.0, 0.5]), one, yes, 1e-9, 32, 12)
+    screen_merges(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
+                  np.zeros(1, dtype=np.intp), one, walls_a, walls_b, 0.0, 0.0, 1.0, 0.1, 1e-9)
+    merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1, 1e-9)
+    merge_geometry(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                   1.0, 5.0, one)
+    spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1)
+    spiral_disc(0.0, 1.0, 0.0, 0.5, 1.0)
+    v = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 2.0]])
+    region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, walls_a, walls_b, 0.1)
+    v.setflags(write=False)  # regions keep their vertices read-only
+    region_clear(v, True, 0.0, 1.5, 0.5, 0.0, 1.0, walls_a, walls_b, 0.1)

@@ -109,6 +109,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from planner import kernels
 from planner.config import RobotConfig
 from planner.endportions import (
     DivergeCandidate,
@@ -454,11 +455,13 @@ class QueryPlanner:
         landmarks; returns the model.
 
         A planner that answers many queries (the daemon, the benchmarks) calls it once at
-        start-up; its searches then use the landmark bound. A one-off query (``yamabico
+        start-up; its searches then use the landmark bound, and the planner's compiled
+        kernels are ready (:func:`planner.kernels.warm_up`). A one-off query (``yamabico
         plan``) does without: the landmarks cost more than they save in one search.
         """
         model = self.cost_model(cost)
         self.landmarks(model)
+        kernels.warm_up()
         return model
 
     def _run_cost(self, model: CostModel, ds: DirectedSpine, t0: float, t1: float) -> float:
