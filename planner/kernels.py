@@ -46,15 +46,17 @@ CLEAR, BLOCKED, NOT_COVERED = 0, 1, 2
 #: walls do not cover the question.
 PASS, LINE_BLOCKED, SPIRAL_BLOCKED, UNCOVERED = 0, 1, 2, 3
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
-#: Gauss-Legendre rule of :func:`planner.spiral.D` and ``H`` on ``[0, 1/2]``.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
+#: Gauss-Legendre rule for ``D`` and ``H`` on ``[0, 1/2]``: 16 nodes agree with the 48 of
+#: :func:`planner.spiral.D` to rounding (1.5e-15 over ``|alpha| <= 2 pi``) at a third of
+#: the cost; the region of every try of a merge needs them.
 _DH_T = 0.25 * (_GL_X + 1.0)
 _DH_W = 0.5 * _GL_W
 
 
 @njit(cache=True)
 def spiral_dh(a: float) -> tuple[float, float]:
-    """``D(a)`` and ``H(a)`` of :mod:`planner.spiral` (the same quadrature) [-]."""
+    """``D(a)`` and ``H(a)`` of :mod:`planner.spiral` (to rounding) [-]."""
     d = 0.0
     h = 0.0
     for i in range(_DH_T.shape[0]):
@@ -346,6 +348,28 @@ def _covers(x: float, y: float, rho: float, px: float, py: float, cover: float) 
 
 
 @njit(cache=True)
+def _walls_in_box(wa: np.ndarray, wb: np.ndarray, lox: float, loy: float, hix: float,
+                  hiy: float) -> tuple[np.ndarray, np.ndarray]:
+    """The walls whose bounding box meets the box ``[lox, hix] x [loy, hiy]``."""
+    keep = np.empty(wa.shape[0], dtype=np.intp)
+    m = 0
+    for j in range(wa.shape[0]):
+        if (min(wa[j, 0], wb[j, 0]) <= hix and max(wa[j, 0], wb[j, 0]) >= lox
+                and min(wa[j, 1], wb[j, 1]) <= hiy and max(wa[j, 1], wb[j, 1]) >= loy):
+            keep[m] = j
+            m += 1
+    sa = np.empty((m, 2))
+    sb = np.empty((m, 2))
+    for k in range(m):
+        j = keep[k]
+        sa[k, 0] = wa[j, 0]
+        sa[k, 1] = wa[j, 1]
+        sb[k, 0] = wb[j, 0]
+        sb[k, 1] = wb[j, 1]
+    return sa, sb
+
+
+@njit(cache=True)
 def _any_point_closer(x: float, y: float, wa: np.ndarray, wb: np.ndarray, rho: float) -> bool:
     for j in range(wa.shape[0]):
         # A wall whose box stays rho from the point is farther than rho.
@@ -423,27 +447,34 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
     q2y = qy + lam * math.sin(psi)
     if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
         return UNCOVERED
-    if _any_point_closer(qx, qy, wa, wb, r0) or _any_point_closer(q2x, q2y, wa, wb, r0):
+    v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
+    # Only the walls whose box meets the box of the line and of the region's disc, grown by
+    # r0, can come within r0 of either: one pass picks them, the checks look at no others.
+    lox = min(qx, q2x, mx - reach) - r0
+    hix = max(qx, q2x, mx + reach) + r0
+    loy = min(qy, q2y, my - reach) - r0
+    hiy = max(qy, q2y, my + reach) + r0
+    sa, sb = _walls_in_box(wa, wb, lox, loy, hix, hiy)
+    if _any_point_closer(qx, qy, sa, sb, r0) or _any_point_closer(q2x, q2y, sa, sb, r0):
         return LINE_BLOCKED
-    res = spiral_clear(q2x, q2y, psi, radius, alpha, wa, wb, px, py, cover, r0)
-    if res == NOT_COVERED:
+    if not _covers(mx, my, reach + r0, px, py, cover):
         return UNCOVERED
-    if res == BLOCKED:
+    if not region_clear(v, has_arc, cx, cy, rr, st, sw, sa, sb, r0):
         return SPIRAL_BLOCKED
     if lam > min_length:
-        mx = 0.5 * (qx + q2x)
-        my = 0.5 * (qy + q2y)
-        if not _covers(mx, my, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
+        hx = 0.5 * (qx + q2x)
+        hy = 0.5 * (qy + q2y)
+        if not _covers(hx, hy, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
             return UNCOVERED
         lox = min(qx, q2x) - r0
         hix = max(qx, q2x) + r0
         loy = min(qy, q2y) - r0
         hiy = max(qy, q2y) + r0
-        for j in range(wa.shape[0]):
-            if (min(wa[j, 0], wb[j, 0]) > hix or max(wa[j, 0], wb[j, 0]) < lox
-                    or min(wa[j, 1], wb[j, 1]) > hiy or max(wa[j, 1], wb[j, 1]) < loy):
+        for j in range(sa.shape[0]):
+            if (min(sa[j, 0], sb[j, 0]) > hix or max(sa[j, 0], sb[j, 0]) < lox
+                    or min(sa[j, 1], sb[j, 1]) > hiy or max(sa[j, 1], sb[j, 1]) < loy):
                 continue
-            if segment_closer(qx, qy, q2x, q2y, wa[j, 0], wa[j, 1], wb[j, 0], wb[j, 1], r0):
+            if segment_closer(qx, qy, q2x, q2y, sa[j, 0], sa[j, 1], sb[j, 0], sb[j, 1], r0):
                 return LINE_BLOCKED
     return PASS
 
@@ -483,16 +514,26 @@ def _merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta
 def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
-              sa: float, ca: float) -> bool:
-    """``ok`` of :func:`_merge_point`, deciding the departure's extent (no sine or
-    cosine) before the rest."""
-    delta = ((phi - sigma * alpha - theta) * dirn * mode) % TWO_PI
+              sa: float, ca: float, sp: float, cp: float) -> bool:
+    """``ok`` of :func:`_merge_point`, for the feasibility scans: the departure's extent
+    is decided first (no sine or cosine), and the sine and cosine of ``psi = phi - sigma
+    alpha`` come from those of ``phi`` (``sp``, ``cp``) and ``alpha`` by the addition
+    formulas (equal to rounding)."""
+    psi = phi - sigma * alpha
+    delta = ((psi - theta) * dirn * mode) % TWO_PI
     if delta > TWO_PI - 1e-9:
         delta = 0.0
     if not delta <= extent:
         return False
-    return _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                        uy, nx, ny, length, alpha, sa, ca)[6]
+    s_psi = sp * ca - sigma * cp * sa
+    c_psi = cp * ca + sigma * sp * sa
+    qx = cx + mode * r * s_psi
+    qy = cy - mode * r * c_psi
+    rx = qx - e0x
+    ry = qy - e0y
+    lam = (sigma * (rx * nx + ry * ny) - r * (1.0 - ca)) / sa
+    t = rx * ux + ry * uy + lam * ca + r * sa
+    return lam >= -1e-12 and t >= t_lo and t <= length
 
 
 @njit(cache=True)
@@ -550,11 +591,13 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
             continue
         args = (r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
                 phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i])
+        sp = math.sin(phi[i])
+        cp = math.cos(phi[i])
         m = 0
         if scan[i]:
             first = -1
             for k in range(g_n):
-                if _merge_ok(*args, grid[k], g_sin[k], g_cos[k]):
+                if _merge_ok(*args, grid[k], g_sin[k], g_cos[k], sp, cp):
                     if first < 0:
                         first = k
                         lo_ok = grid[k]
@@ -565,7 +608,8 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
                                 prev = hi_bad
                                 for j in range(1, split_k):
                                     a = hi_bad + (lo_ok - hi_bad) * (j / split_k)
-                                    if _merge_ok(*args, a, math.sin(a), math.cos(a)):
+                                    if _merge_ok(*args, a, math.sin(a), math.cos(a), sp,
+                                                 cp):
                                         found = j
                                         break
                                     prev = a
@@ -581,7 +625,7 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
                     if grid[k] < vals[0]:
                         vals[m] = grid[k]
                         m += 1
-        if a0_ok[i] and _merge_ok(*args, a0[i], math.sin(a0[i]), math.cos(a0[i])):
+        if a0_ok[i] and _merge_ok(*args, a0[i], math.sin(a0[i]), math.cos(a0[i]), sp, cp):
             vals[m] = a0[i]
             m += 1
         if m == 0:

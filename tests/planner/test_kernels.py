@@ -59,10 +59,11 @@ def test_point_segment_distance(px: float, py: float, ax: float, ay: float, bx: 
 
 @settings(max_examples=100, deadline=None)
 @given(st.floats(0.0, ALPHA_MAX))
-def test_spiral_dh_is_the_quadrature_of_the_spiral_module(a: float) -> None:
+def test_spiral_dh_is_d_and_h_of_the_spiral_module(a: float) -> None:
+    # A 16-node rule against the spiral module's 48 nodes: equal to rounding.
     d, h = kernels.spiral_dh(a)
-    assert abs(d - D(a)) <= 1e-15
-    assert abs(h - H(a)) <= 1e-15
+    assert abs(d - D(a)) <= 4e-15
+    assert abs(h - H(a)) <= 4e-15
 
 
 @settings(max_examples=200, deadline=None)
