@@ -811,10 +811,6 @@ def _mode_name(z: float, r: float, mode: int) -> str:
     return pos + ("L" if mode > 0 else "R")
 
 
-#: Slack of a wall set's cover over the disc it must hold [m] (rounding of the distances).
-_COVER_SLACK = 1e-9
-
-
 @dataclass
 class _Context:
     world: World
@@ -824,20 +820,12 @@ class _Context:
     fast: bool = False
     failures: dict[str, int] = field(default_factory=dict)
 
-    def _world_walls(self, x: FloatArray, rho: float
-                     ) -> tuple[FloatArray, FloatArray, float, float, float]:
-        """The world's walls within ``rho`` [m] of ``x`` as a kernel's wall set ``(a, b,
-        px, py, cover)``: it answers every question within that disc."""
-        w = self.world.walls
-        idx = self.world.walls_near(x, rho)
-        return w.a[idx], w.b[idx], float(x[0]), float(x[1]), rho
-
     def merge_checks(self, q: FloatArray, psi: float, lam: float, radius: float,
                      alpha: float) -> int:
         """:func:`planner.kernels.merge_checks` of one construction (a ``PASS`` /
         ``LINE_BLOCKED`` / ``SPIRAL_BLOCKED`` code), on the local walls when they cover it,
-        else on the world's walls within a disc about ``q`` holding the line and the final
-        spiral's region."""
+        else on all the world's walls (the kernel keeps those near the construction in one
+        pass, cheaper than a spatial query)."""
         r0 = self.limits.r0
         qx, qy = float(q[0]), float(q[1])
         psi, lam, radius, alpha = float(psi), float(lam), float(radius), float(alpha)
@@ -847,15 +835,12 @@ class _Context:
                                            lw.px, lw.py, lw.cover, r0, _MIN_LENGTH))
             if res != kernels.UNCOVERED:
                 return res
-        q2x, q2y = qx + lam * math.cos(psi), qy + lam * math.sin(psi)
-        mx, my, reach = kernels.spiral_disc(q2x, q2y, psi, radius, alpha)
-        rho = max(lam, math.hypot(mx - qx, my - qy) + reach) + r0 + _COVER_SLACK
-        wa, wb, px, py, cov = self._world_walls(q, rho)
-        res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, wa, wb, px, py, cov,
-                                       r0, _MIN_LENGTH))
+        w = self.world.walls
+        res = int(kernels.merge_checks(qx, qy, psi, lam, radius, alpha, w.a, w.b, 0.0, 0.0,
+                                       math.inf, r0, _MIN_LENGTH))
         if res == kernels.UNCOVERED:
-            raise InvariantError(f"merge checks at {q.tolist()}: the walls within "
-                                 f"{rho:.6g} m do not cover the construction")
+            raise InvariantError(f"merge checks at {q.tolist()}: all the walls do not cover "
+                                 "the construction")
         return res
 
     def spiral_clear(self, start: Pose, radius: float, alpha: float) -> bool:
@@ -870,13 +855,10 @@ class _Context:
                                            lw.cover, r0))
             if res != kernels.NOT_COVERED:
                 return res == kernels.CLEAR
-        mx, my, reach = kernels.spiral_disc(x, y, th, rad, al)
-        rho = reach + r0 + _COVER_SLACK
-        wa, wb, px, py, cov = self._world_walls(np.array([mx, my]), rho)
-        res = int(kernels.spiral_clear(x, y, th, rad, al, wa, wb, px, py, cov, r0))
+        w = self.world.walls
+        res = int(kernels.spiral_clear(x, y, th, rad, al, w.a, w.b, 0.0, 0.0, math.inf, r0))
         if res == kernels.NOT_COVERED:
-            raise InvariantError(f"spiral check at {start}: the walls within {rho:.6g} m of "
-                                 "its region's centre do not cover it")
+            raise InvariantError(f"spiral check at {start}: all the walls do not cover it")
         return res == kernels.CLEAR
 
     def fail(self, what: str) -> None:
@@ -1283,16 +1265,25 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         blocked.update(_screen(ctx, arc, fr, sigma, [a for a in order if a not in blocked]))
         return list(order)
 
+    gargs = (float(r), float(c[0]), float(c[1]), float(arc.mode), float(arc.direction),
+             float(arc.start.theta), float(arc.extent), float(sigma), float(t_lo),
+             float(fr.phi), float(fr.e0[0]), float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
+             float(fr.n[0]), float(fr.n[1]), float(t_hi))
+
+    def geo(a: float) -> tuple[float, float, float, float, float, float, bool]:
+        # _geometry of one alpha, without the arrays.
+        return kernels.merge_point(*gargs, a)
+
     def attempt(a: float) -> MergeCandidate | None:
         why = blocked.get(a)
         if why:
             ctx.fail(why)
             return None
-        gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
-        if not bool(gg.ok[0]):
+        psi, qx, qy, lam, t, delta, ok = geo(a)
+        if not ok:
             return None
-        return _build(ctx, arc, fr, sigma, a, float(gg.psi[0]), gg.q[0], float(gg.lam[0]),
-                      float(gg.t[0]), float(gg.delta[0]), spine, forward, mode)
+        return _build(ctx, arc, fr, sigma, a, psi, np.array([qx, qy]), lam, t, delta, spine,
+                      forward, mode)
 
     def probe(a: float) -> float | None:
         why = blocked.get(a)
@@ -1302,23 +1293,20 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         if why == "":
             # The screen ran every check of _passes on this try: it passes.
             return a
-        gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
-        if not bool(gg.ok[0]) or not _passes(ctx, arc, sigma, a, float(gg.psi[0]), gg.q[0],
-                                                 float(gg.lam[0])):
+        psi, qx, qy, lam, _, _, ok = geo(a)
+        if not ok or not _passes(ctx, arc, sigma, a, psi, np.array([qx, qy]), lam):
             return None
         return a
 
     def made(a: float, departure_clear: bool | None = None) -> MergeCandidate:
-        gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
-        return _assemble(ctx, arc, fr, sigma, a, float(gg.psi[0]), gg.q[0], float(gg.lam[0]),
-                         float(gg.t[0]), float(gg.delta[0]), spine, forward, mode,
-                         departure_clear)
+        psi, qx, qy, lam, t, delta, _ = geo(a)
+        return _assemble(ctx, arc, fr, sigma, a, psi, np.array([qx, qy]), lam, t, delta,
+                         spine, forward, mode, departure_clear)
 
     def probe_smooth(a: float) -> float | None:
         if probe(a) is None:
             return None
-        gg = _geometry(arc, fr, sigma, np.array([a]), t_lo, t_hi)
-        return a if _smooth_departure(ctx, arc, float(gg.delta[0])) else None
+        return a if _smooth_departure(ctx, arc, geo(a)[5]) else None
 
     def anything(g: _Geometry) -> NDArray[np.bool_]:
         return np.ones(g.alpha.shape, dtype=bool)

@@ -511,6 +511,16 @@ def _merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta
 
 
 @njit(cache=True)
+def merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+                ux: float, uy: float, nx: float, ny: float, length: float, alpha: float
+                ) -> tuple[float, float, float, float, float, float, bool]:
+    """:func:`_merge_point` of one deflection ``alpha`` [rad]."""
+    return _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                        uy, nx, ny, length, alpha, math.sin(alpha), math.cos(alpha))
+
+
+@njit(cache=True)
 def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
@@ -695,8 +705,16 @@ def warm_up() -> None:
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1, 1e-9)
     merge_geometry(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                    1.0, 5.0, one)
+    merge_point(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0,
+                5.0, 1.0)
     spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1)
     spiral_disc(0.0, 1.0, 0.0, 0.5, 1.0)
+    # The world's own wall arrays are read-only (a second signature of the same kernels).
+    ro_a, ro_b = walls_a.copy(), walls_b.copy()
+    ro_a.setflags(write=False)
+    ro_b.setflags(write=False)
+    merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1, 1e-9)
+    spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1)
     v = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 2.0]])
     region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, walls_a, walls_b, 0.1)
     v.setflags(write=False)  # regions keep their vertices read-only

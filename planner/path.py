@@ -89,6 +89,16 @@ def _place(start: Pose, direction: int, local: FloatArray) -> FloatArray:
     return out
 
 
+def _place_end(start: Pose, direction: int, lx: float, ly: float, lth: float) -> Pose:
+    """:func:`_place` of one local pose, in plain floats (the end of a segment)."""
+    d = float(direction)
+    c, sn = math.cos(start.theta), math.sin(start.theta)
+    ly = d * ly
+    theta = math.pi - (math.pi - (start.theta + d * lth)) % (2.0 * math.pi)
+    return Pose(start.x + d * (c * lx - sn * ly), start.y + d * (sn * lx + c * ly),
+                wrap_angle(theta))
+
+
 def _finite(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -170,7 +180,7 @@ class Line:
 
     def end(self, direction: int = 1) -> Pose:
         """Robot pose after the whole segment driven in ``direction``."""
-        return _pose_of(self.poses(self.length, direction)[0])
+        return _place_end(self.start, direction, self.length, 0.0, 0.0)
 
     def endpoints(self, direction: int = 1) -> tuple[FloatArray, FloatArray]:
         """First and last point ``(2,)`` [m] (for exact clearance)."""
@@ -254,7 +264,10 @@ class ArcSegment:
 
     def end(self, direction: int = 1) -> Pose:
         """Robot pose after the whole segment driven in ``direction``."""
-        return _pose_of(self.poses(self.length, direction)[0])
+        k = self.curvature
+        phi = k * self.length
+        return _place_end(self.start, direction, math.sin(phi) / k, (1.0 - math.cos(phi)) / k,
+                          phi)
 
     def arc(self, direction: int = 1) -> Arc:
         """The geometric circular arc traced (centre, radius, polar start, signed sweep).
@@ -347,7 +360,7 @@ class SpiralSegment:
     def end(self, direction: int = 1) -> Pose:
         """Robot pose after the whole segment driven in ``direction``."""
         e = self.spiral.end_local()
-        return _pose_of(_place(self.start, direction, np.array([[e.x, e.y, e.theta]]))[0])
+        return _place_end(self.start, direction, e.x, e.y, e.theta)
 
     def issues(self) -> list[str]:
         """What makes the segment unusable (empty when it is well formed)."""
