@@ -6,7 +6,8 @@ room, clearance at least ``r_min``, uniform heading; :func:`tools.bench_queries.
 random_queries`), against the spines of the prebuilt smooth net and a shared
 :class:`~planner.endportions.SpineIndex`. The net build and the world's index are not
 timed. Issue 4's whole-query goal (median 20 ms, p95 50 ms) leaves a few milliseconds
-to each end portion.
+to each end portion. The calls are the query planner's: ``validated=False`` (candidates
+checked by construction; the query validates the path it assembles).
 
 Times in [ms].
 """
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import kernels
 from planner.endportions import EndPortionResult, SpineIndex, diverge_portions, end_portions
 from planner.geometry import Pose
 from planner.limits import Limits
@@ -93,13 +95,16 @@ def bench_endportions(n_rooms: int = 100, n_starts: int = 100, seed: int = 0) ->
     case = endportion_case(n_rooms, n_starts, seed)
     w, sp, ix, lim = case.world, case.spines, case.index, case.limits
 
+    # As the query planner calls them: candidates checked by construction, the query
+    # validates the path it assembles.
     def merge_call(p: Pose) -> EndPortionResult:
-        return end_portions(p, sp, w, lim, index=ix)
+        return end_portions(p, sp, w, lim, index=ix, validated=False)
 
     def diverge_call(p: Pose) -> EndPortionResult:
-        return diverge_portions(p, sp, w, lim, index=ix)
+        return diverge_portions(p, sp, w, lim, index=ix, validated=False)
 
-    # Warm up (imports, numpy dispatch, quadrature caches) before timing.
+    # Warm up (compiled kernels, imports, numpy dispatch, the index's frames) before timing.
+    kernels.warm_up()
     for p in case.starts[:3]:
         merge_call(p)
         diverge_call(p)

@@ -41,10 +41,10 @@ METHODS = ("sensor", "freeway", "visibility", "nominal")
 ROOMS = (25, 100)
 #: Queries per map, the same for every method of the map.
 DEFAULT_QUERIES = 200
-#: Seconds of queries per (map, method) pair: enough for the 200 queries of the spine and
-#: nominal nets (well under a second each); the visibility net (tens of seconds to minutes
-#: per query) stops there, and its row says how many it ran.
-DEFAULT_BUDGET = 300.0
+#: Seconds of queries per (map, method) pair: enough for the 200 queries of every method
+#: here (the visibility net's take a few seconds each: about 8 min on the office, 15 min
+#: on 25 rooms); a larger map's row says how many it ran in the budget.
+DEFAULT_BUDGET = 1800.0
 MAX_CIRCLES = 400
 
 COLUMNS = ["map", "method", "build s", "queries", "success", "median m", "median cost",
@@ -165,12 +165,15 @@ def bench_methods(
     max_circles
         Largest number of circular vertices for which the visibility net is built.
     """
+    from planner import kernels
     from planner.config import RobotConfig
     from planner.maps import MapWarning, load_map
     from planner.spiral import r_min_circle
     from planner.world import World
     from tools.bench_queries import bench_world, random_queries
 
+    # The planner's compiled kernels, once (their first compile is not a build time).
+    kernels.warm_up()
     clearance = r_min_circle(RobotConfig().limits().kappa_max)
     res = BenchResult(
         f"global layer methods: build, then the same {n_queries} random queries per map "
