@@ -436,10 +436,10 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
 
     The tangent line leaves ``q`` (on a clear maneuvering arc, so in free space) with
     heading ``psi`` for ``lam`` [m] to ``q2``; the final spiral of signed deflection
-    ``alpha`` circumscribes the circle of ``radius`` from ``q2``. Checks: the line's ends
-    keep ``r0``, the final spiral's BR2 keeps ``r0``, the line keeps ``r0`` (unless
-    shorter than ``min_length``); a line that keeps ``r0`` from every wall crosses none,
-    so it lies in free space with ``q``. Returns
+    ``alpha`` circumscribes the circle of ``radius`` from ``q2``. Checks, in this order:
+    the line's ends keep ``r0``, the line keeps ``r0`` (unless shorter than
+    ``min_length``), the final spiral's BR2 keeps ``r0``; a line that keeps ``r0`` from
+    every wall crosses none, so it lies in free space with ``q``. Returns
     :data:`PASS`, :data:`LINE_BLOCKED`, :data:`SPIRAL_BLOCKED` or :data:`UNCOVERED`
     (walls within ``cover`` of ``p`` do not answer one of the questions).
     """
@@ -447,35 +447,27 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
     q2y = qy + lam * math.sin(psi)
     if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
         return UNCOVERED
-    v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
-    # Only the walls whose box meets the box of the line and of the region's disc, grown by
-    # r0, can come within r0 of either: one pass picks them, the checks look at no others.
-    lox = min(qx, q2x, mx - reach) - r0
-    hix = max(qx, q2x, mx + reach) + r0
-    loy = min(qy, q2y, my - reach) - r0
-    hiy = max(qy, q2y, my + reach) + r0
-    sa, sb = _walls_in_box(wa, wb, lox, loy, hix, hiy)
+    # The line first (most tries fail there), on the walls whose box meets its box grown
+    # by r0: no other wall comes within r0 of it.
+    sa, sb = _walls_in_box(wa, wb, min(qx, q2x) - r0, min(qy, q2y) - r0,
+                           max(qx, q2x) + r0, max(qy, q2y) + r0)
     if _any_point_closer(qx, qy, sa, sb, r0) or _any_point_closer(q2x, q2y, sa, sb, r0):
         return LINE_BLOCKED
-    if not _covers(mx, my, reach + r0, px, py, cover):
-        return UNCOVERED
-    if not region_clear(v, has_arc, cx, cy, rr, st, sw, sa, sb, r0):
-        return SPIRAL_BLOCKED
     if lam > min_length:
         hx = 0.5 * (qx + q2x)
         hy = 0.5 * (qy + q2y)
         if not _covers(hx, hy, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
             return UNCOVERED
-        lox = min(qx, q2x) - r0
-        hix = max(qx, q2x) + r0
-        loy = min(qy, q2y) - r0
-        hiy = max(qy, q2y) + r0
         for j in range(sa.shape[0]):
-            if (min(sa[j, 0], sb[j, 0]) > hix or max(sa[j, 0], sb[j, 0]) < lox
-                    or min(sa[j, 1], sb[j, 1]) > hiy or max(sa[j, 1], sb[j, 1]) < loy):
-                continue
             if segment_closer(qx, qy, q2x, q2y, sa[j, 0], sa[j, 1], sb[j, 0], sb[j, 1], r0):
                 return LINE_BLOCKED
+    v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
+    if not _covers(mx, my, reach + r0, px, py, cover):
+        return UNCOVERED
+    sa, sb = _walls_in_box(wa, wb, mx - reach - r0, my - reach - r0, mx + reach + r0,
+                           my + reach + r0)
+    if not region_clear(v, has_arc, cx, cy, rr, st, sw, sa, sb, r0):
+        return SPIRAL_BLOCKED
     return PASS
 
 

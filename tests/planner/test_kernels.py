@@ -92,8 +92,9 @@ def _office(seed: int) -> World:
        st.booleans())
 def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: float,
                                                  use_local: bool) -> None:
-    """The code of the merge checks is the one the exact distances give: the line's ends,
-    the final spiral's BR2 (exact region distance), the line (exact segment clearance)."""
+    """The code of the merge checks is the one the exact distances give: the line's ends
+    and the line (exact segment clearance) first, then the final spiral's BR2 (exact
+    region distance)."""
     world = _office(seed)
     rng = np.random.default_rng(draw)
     lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
@@ -108,12 +109,10 @@ def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: f
     ends_ok = bool(np.all(world.distance(np.stack([q, q2])) >= r0))
     spiral_ok = bool(np.all(region.distance_to_segments(world.walls.a, world.walls.b) >= r0))
     line_ok = lam <= 1e-9 or float(world.segment_clearance(q, q2)) >= r0
-    if not ends_ok:
+    if not (ends_ok and line_ok):
         want = kernels.LINE_BLOCKED
     elif not spiral_ok:
         want = kernels.SPIRAL_BLOCKED
-    elif not line_ok:
-        want = kernels.LINE_BLOCKED
     else:
         want = kernels.PASS
     local = _LocalWalls(world, q + rng.uniform(-2.0, 2.0, 2), 6.0) if use_local else None
