@@ -11,8 +11,8 @@ them.
 Conventions. Walls are two ``(N, 2)`` float arrays of end points ``a``, ``b``. A region is
 the chain of :class:`planner.regions.BoundingRegion` (``(K, 2)`` vertices) with, when
 ``has_arc``, the closing arc ``(cx, cy, radius, start, sweep)``; without an arc the chain
-is a closed polygon. Distances follow :func:`planner.geometry.points_closer_than`:
-"closer than ``rho``" also counts touching (distance at most :data:`TOUCH`).
+is a closed polygon. "Closer than ``rho``" also counts touching (distance at most
+:data:`TOUCH`), as :func:`planner.geometry.segments_intersect` counts it.
 
 Functions compile on first use and are cached on disk (``cache=True``), so only the first
 run after an install pays the compile time (a few seconds).
@@ -29,10 +29,11 @@ from numba import njit
 
 TWO_PI = 2.0 * math.pi
 
-#: Distances up to this count as touching [m] (as :data:`planner.geometry._TOUCH`).
+#: Distances up to this count as touching [m].
 TOUCH = 1e-12
 
-#: Margin of the circle pre-filter of the region test [m] (as in :mod:`planner.regions`).
+#: Margin of the region test's pre-filter on the arc's circle [m], far above the rounding
+#: of the distances it compares.
 CIRCLE_MARGIN = 1e-9
 
 #: Below this deflection [rad] a spiral's region is closed by its chord, not its arc

@@ -250,26 +250,6 @@ class BoundingRegion:
         return np.asarray((in_poly ^ in_seg) & ~on_chord)
 
 
-#: Margin [m] of the circle pre-filter of :meth:`BoundingRegion.is_clear`, far above the
-#: rounding of the distances it compares.
-_CIRCLE_MARGIN = 1e-9
-
-
-def _near_circle(arc: Arc, a: FloatArray, b: FloatArray, rho: float) -> NDArray[np.bool_]:
-    """Which segments ``a``-``b`` ``(N, 2)`` come closer than ``rho`` [m] to the arc's full
-    circle: not wholly outside it by ``rho`` nor wholly inside it by ``rho``.
-
-    The distance from the circle to a segment is ``max(d_min - R, R - d_max, 0)`` with
-    ``d_min`` and ``d_max`` the smallest and largest distances from the centre to the
-    segment (the largest is at an end point).
-    """
-    c = np.array([arc.cx, arc.cy])
-    d_min = point_segment_distance(c, a, b)
-    d_max = np.maximum(np.hypot(a[:, 0] - arc.cx, a[:, 1] - arc.cy),
-                       np.hypot(b[:, 0] - arc.cx, b[:, 1] - arc.cy))
-    return np.asarray((d_min - arc.radius < rho) & (arc.radius - d_max < rho))
-
-
 def _frame(spiral: CubicSpiral, start: Pose) -> tuple[FloatArray, FloatArray, FloatArray, float]:
     """``p1``, ``p2``, the unit heading at ``p1`` and the turn sign of a placed spiral."""
     end = spiral.end(start)

@@ -14,11 +14,7 @@ from planner.geometry import (
     arc_segment_distance,
     point_arc_distance,
     point_segment_distance,
-    points_closer_than,
-    proper_crossings,
-    segment_pairs_closer_than,
     segment_segment_distance,
-    segments_closer_than,
     segments_intersect,
     wrap_angle,
     wrap_angles,
@@ -125,40 +121,3 @@ segment_sets = st.integers(1, 6).flatmap(
 ).map(lambda rows: np.array(rows, dtype=float).reshape(-1, 4))
 
 
-@given(segment_sets, segment_sets, st.floats(1e-3, 3.0))
-@settings(max_examples=200, deadline=None)
-def test_segments_closer_than_is_the_distance_test(
-    p: np.ndarray, q: np.ndarray, rho: float
-) -> None:
-    """The one-pass early-exit tests answer what the broadcast distances answer."""
-    p0, p1, q0, q1 = p[:, :2], p[:, 2:], q[:, :2], q[:, 2:]
-    dist = segment_segment_distance(p0[:, None], p1[:, None], q0[None], q1[None])
-    # Also at a clearance equal to the smallest distance, where '<' matters.
-    for r in (rho, float(dist.min()) * (1.0 + 1e-9), float(dist.min())):
-        if r > 0.0:
-            assert segments_closer_than(p0, p1, q0, q1, r) == bool(np.any(dist < r))
-    pd = point_segment_distance(p0[:, None], q0[None], q1[None])
-    assert points_closer_than(p0, q0, q1, rho) == bool(np.any(pd < rho))
-    strict = segments_intersect(p0[:, None], p1[:, None], q0[None], q1[None])
-    assert np.all(proper_crossings(p0, p1, q0, q1) <= strict)
-
-
-def test_proper_crossings_exclude_touching() -> None:
-    a, b = np.array([[0.0, 0.0]]), np.array([[2.0, 2.0]])
-    assert proper_crossings(a, b, np.array([[0.0, 2.0]]), np.array([[2.0, 0.0]]))[0, 0]
-    assert not proper_crossings(a, b, np.array([[1.0, 1.0]]), np.array([[2.0, 0.0]]))[0, 0]
-    # Touching counts for the closer-than test even for a clearance below the touch tolerance.
-    assert segments_closer_than(a, b, np.array([[1.0, 1.0]]), np.array([[2.0, 0.0]]), 1e-15)
-    assert not segments_closer_than(a, b, np.array([[3.0, 0.0]]), np.array([[4.0, 0.0]]), 1.0)
-
-
-@given(segment_sets, segment_sets, st.floats(1e-3, 3.0))
-@settings(max_examples=150, deadline=None)
-def test_segment_pairs_closer_than_row_by_row(p: np.ndarray, q: np.ndarray, rho: float) -> None:
-    n = min(len(p), len(q))
-    p0, p1, q0, q1 = p[:n, :2], p[:n, 2:], q[:n, :2], q[:n, 2:]
-    dist = segment_segment_distance(p0, p1, q0, q1)
-    for r in (rho, *dist[dist > 0.0]):
-        assert np.array_equal(segment_pairs_closer_than(p0, p1, q0, q1, float(r)), dist < r)
-    # Shared end points (touching) and a point segment on the other one count as closer.
-    assert segment_pairs_closer_than(p0, p1, p1, q1, 1e-15).all()

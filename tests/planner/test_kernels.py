@@ -24,7 +24,13 @@ from planner.endportions import (
     _sides,
     default_radius,
 )
-from planner.geometry import Arc, Pose, arc_segment_distance, point_segment_distance
+from planner.geometry import (
+    Arc,
+    Pose,
+    arc_segment_distance,
+    point_segment_distance,
+    segment_segment_distance,
+)
 from planner.limits import Limits
 from planner.regions import br2
 from planner.spiral import ALPHA_MAX, CubicSpiral, D, H, beta
@@ -55,6 +61,33 @@ def test_point_segment_distance(px: float, py: float, ax: float, ay: float, bx: 
     ref = float(point_segment_distance(np.array([px, py]), np.array([ax, ay]),
                                        np.array([bx, by])))
     assert abs(kernels.psd(px, py, ax, ay, bx, by) - ref) <= 1e-12 * (1.0 + ref)
+
+
+@settings(max_examples=300, deadline=None)
+@given(coord, coord, coord, coord, coord, coord, coord, coord, st.floats(1e-3, 3.0))
+def test_segment_closer_is_the_distance_test(p0x: float, p0y: float, p1x: float, p1y: float,
+                                             q0x: float, q0y: float, q1x: float, q1y: float,
+                                             rho: float) -> None:
+    """``segment_closer`` answers ``segment_segment_distance < rho``, also at a clearance
+    equal to the distance, where '<' decides; touching counts (below any clearance)."""
+    args = (p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y)
+    dist = float(segment_segment_distance(np.array([p0x, p0y]), np.array([p1x, p1y]),
+                                          np.array([q0x, q0y]), np.array([q1x, q1y])))
+    for r in (rho, dist * (1.0 + 1e-9), dist):
+        if r > 0.0:
+            assert kernels.segment_closer(*args, r) == (dist < r)
+    if kernels.crosses(*args):
+        assert dist == 0.0
+    # A segment sharing an end point touches.
+    assert kernels.segment_closer(p0x, p0y, p1x, p1y, p1x, p1y, q1x, q1y, 1e-15)
+
+
+def test_crosses_is_strict() -> None:
+    assert kernels.crosses(0.0, 0.0, 2.0, 2.0, 0.0, 2.0, 2.0, 0.0)
+    # Touching at an end point is not a proper crossing, but it is closer than any clearance.
+    assert not kernels.crosses(0.0, 0.0, 2.0, 2.0, 1.0, 1.0, 2.0, 0.0)
+    assert kernels.segment_closer(0.0, 0.0, 2.0, 2.0, 1.0, 1.0, 2.0, 0.0, 1e-15)
+    assert not kernels.segment_closer(0.0, 0.0, 2.0, 2.0, 3.0, 0.0, 4.0, 0.0, 1.0)
 
 
 @settings(max_examples=100, deadline=None)
