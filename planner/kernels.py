@@ -1,21 +1,33 @@
-"""Compiled kernels of the planner's innermost geometric tests (numba, nopython).
+"""Compiled kernels of the planner's innermost loops (numba, nopython).
 
 The end portions of chapter VI ask the same few questions tens of thousands of times per
-query: does a short segment, a point set or a spiral's bounding region keep ``r0`` from
-the walls near the configuration? Asked through numpy on a handful of numbers each, the
-call overhead dominated (a few hundred microseconds per bounding region). These functions
+query: where is the merge of deflection ``alpha`` from this arc into that spine, does it
+exist, do its tangent line and its final spiral's bounding region keep ``r0`` from the
+walls near the configuration? Asked through numpy on a handful of numbers each, the call
+overhead dominated (a few hundred microseconds per bounding region). These functions
 answer them in compiled loops with early exits; they are the implementation, not a second
-copy: :meth:`planner.regions.BoundingRegion.is_clear` and the end portions' checks call
-them.
+copy:
+
+- geometry: point-segment, segment-segment and arc-segment distances, and
+  :func:`region_clear`, the exact test behind
+  :meth:`planner.regions.BoundingRegion.is_clear`;
+- spirals: ``D``/``H`` (:func:`spiral_dh`) and BR2 (:func:`spiral_region`), as
+  :mod:`planner.spiral` and :func:`planner.regions.br2` compute them;
+- merges (the constructions of :mod:`planner.endportions`' docstring): the geometry of one
+  deflection (:func:`merge_point`, :func:`merge_geometry`), the first descents of many
+  (arc, side, spine) triples (:func:`first_orders`) and the exact checks of a
+  construction, one (:func:`merge_checks`) or many (:func:`screen_merges`).
 
 Conventions. Walls are two ``(N, 2)`` float arrays of end points ``a``, ``b``. A region is
 the chain of :class:`planner.regions.BoundingRegion` (``(K, 2)`` vertices) with, when
 ``has_arc``, the closing arc ``(cx, cy, radius, start, sweep)``; without an arc the chain
 is a closed polygon. "Closer than ``rho``" also counts touching (distance at most
-:data:`TOUCH`), as :func:`planner.geometry.segments_intersect` counts it.
+:data:`TOUCH`), as :func:`planner.geometry.segments_intersect` counts it. The tests check
+every kernel against the numpy geometry or the exact distances.
 
-Functions compile on first use and are cached on disk (``cache=True``), so only the first
-run after an install pays the compile time (a few seconds).
+The functions compile on first use and are cached on disk (``cache=True``): the first run
+after an install compiles them all in about 12 s, later runs load them in a fraction of a
+second. :func:`warm_up` does either up front.
 
 Lengths in [m], angles in [rad].
 """

@@ -211,3 +211,31 @@ def test_first_orders_are_the_plain_descents(seed: int, theta: float) -> None:
             assert bool(np.all(g.ok))
             compared += 1
     assume(compared > 0)
+
+
+def test_warm_up_covers_every_signature_a_query_uses() -> None:
+    """After :func:`kernels.warm_up`, planning compiles nothing more: the wrappers pass the
+    kernels the argument types it compiled for (so a daemon's first plan does not stall)."""
+    from planner.config import RobotConfig
+    from planner.query import QueryPlanner
+    from planner.roadmap import build_smooth_net
+
+    kernels.warm_up()
+    dispatchers = {name: f for name in dir(kernels)
+                   if hasattr(f := getattr(kernels, name), "signatures")}
+    before = {name: len(f.signatures) for name, f in dispatchers.items()}
+    layout = synthetic_office_layout(3, 5)
+    world = World(layout.to_map())
+    config = RobotConfig()
+    planner = QueryPlanner(world, build_smooth_net(world, config), config)
+    rng = np.random.default_rng(5)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    poses = []
+    while len(poses) < 6:
+        xy = lo + rng.random(2) * (hi - lo)
+        if bool(world.is_clear(xy[None, :], 0.75)[0]):
+            poses.append(Pose(float(xy[0]), float(xy[1]), float(rng.uniform(-math.pi, math.pi))))
+    for start, goal in zip(poses[::2], poses[1::2], strict=True):
+        planner.plan(start, goal)
+    after = {name: len(f.signatures) for name, f in dispatchers.items()}
+    assert after == before
