@@ -42,8 +42,8 @@ ROOMS = (25, 100)
 #: Queries per map, the same for every method of the map.
 DEFAULT_QUERIES = 200
 #: Seconds of queries per (map, method) pair: enough for the 200 queries of every method
-#: here (the visibility net's take a few seconds each: about 8 min on the office, 15 min
-#: on 25 rooms); a larger map's row says how many it ran in the budget.
+#: built by default (the visibility net's take a few seconds each: about 6 min on the
+#: office, 10 min on 25 rooms); a row that reaches it says how many it ran.
 DEFAULT_BUDGET = 1800.0
 MAX_CIRCLES = 400
 
