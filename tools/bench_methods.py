@@ -10,12 +10,15 @@ offices), the median length [m] and the median sonar cost (8.6, the search cost 
 the paths found, and the median query time.
 
 A method that cannot be built (not installed, or failing) gets a row saying why. The
-visibility net grows as the cube of the number of corners (III.B.4, V.B.5): above
-``max_circles`` circular vertices it is not built unless ``full=True``, and the row says
-so. Queries stop when a (map, method) pair has used its ``budget`` seconds; the row then
-says how many of the queries were run, and the rates are over those.
+visibility net grows as the cube of the number of corners (III.B.4, V.B.5): on the
+100-room office (1,028 circular vertices) it has 3.9 million nodes, takes about 7 min to
+build with its landmarks and 10 GB of memory, and its 200 queries about 35 min. With
+``quick=True`` (``--quick``) a visibility net of more than ``max_circles`` circular
+vertices is not built, and the row says so. Queries stop when a (map, method) pair has
+used its ``budget`` seconds; the row then says how many of the queries were run, and the
+rates are over those.
 
-Run ``python -m tools.bench_methods [--queries N] [--budget S] [--full]``.
+Run ``python -m tools.bench_methods [--queries N] [--budget S] [--quick]``.
 """
 
 from __future__ import annotations
@@ -42,9 +45,9 @@ ROOMS = (25, 100)
 #: Queries per map, the same for every method of the map.
 DEFAULT_QUERIES = 200
 #: Seconds of queries per (map, method) pair: enough for the 200 queries of every method
-#: built by default (the visibility net's take a few seconds each: about 6 min on the
-#: office, 10 min on 25 rooms); a row that reaches it says how many it ran.
-DEFAULT_BUDGET = 1800.0
+#: (the visibility net's take seconds each: about 6 min on the office, 10 min on 25 rooms,
+#: 35 min on 100 rooms); a row that reaches it says how many it ran.
+DEFAULT_BUDGET = 3000.0
 MAX_CIRCLES = 400
 
 COLUMNS = ["map", "method", "build s", "queries", "success", "median m", "median cost",
@@ -86,7 +89,7 @@ def _circles(world: World, config: RobotConfig) -> int:
 
 def bench_method(
     name: str, world: World, queries: Sequence[Query], method: str, *, budget: float,
-    full: bool = False, max_circles: int = MAX_CIRCLES,
+    quick: bool = False, max_circles: int = MAX_CIRCLES,
 ) -> MethodRow:
     """Build the net of ``world`` with ``method`` and run ``queries`` on it (sonar cost)."""
     from planner.config import RobotConfig
@@ -95,12 +98,12 @@ def bench_method(
 
     config = RobotConfig()
     n = len(queries)
-    if method == "visibility" and not full:
+    if method == "visibility" and quick:
         count = _circles(world, config)
         if count > max_circles:
             return MethodRow(name, method, None, n, 0, 0, (), (), (),
                              f"not built: {count} circular vertices > {max_circles} (turns "
-                             "grow as n^3; --full builds it)")
+                             "grow as n^3; without --quick it is built)")
     t0 = time.perf_counter()
     try:
         net = build_smooth_net(world, config, method)
@@ -141,7 +144,7 @@ def bench_methods(
     office: bool = True,
     methods: Sequence[str] = METHODS,
     budget: float = DEFAULT_BUDGET,
-    full: bool = False,
+    quick: bool = False,
     max_circles: int = MAX_CIRCLES,
 ) -> BenchResult:
     """The table of the four methods (module docstring).
@@ -160,10 +163,10 @@ def bench_methods(
         Methods to measure.
     budget
         Seconds of queries per (map, method) pair.
-    full
-        Build the visibility net whatever its size.
+    quick
+        Skip visibility nets of more than ``max_circles`` circular vertices.
     max_circles
-        Largest number of circular vertices for which the visibility net is built.
+        Largest number of circular vertices of a visibility net built with ``quick``.
     """
     from planner import kernels
     from planner.config import RobotConfig
@@ -193,7 +196,7 @@ def bench_methods(
                 bw.world, n_queries, seed, clearance=clearance, layout=bw.layout))))
     for name, world, queries in cases:
         for method in methods:
-            row = bench_method(name, world, queries, method, budget=budget, full=full,
+            row = bench_method(name, world, queries, method, budget=budget, quick=quick,
                                max_circles=max_circles)
             res.rows.append(row.cells())
     res.notes.append(
@@ -213,18 +216,18 @@ def bench_methods(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print the table (``--queries N``, ``--budget S``, ``--full``)."""
+    """Print the table (``--queries N``, ``--budget S``, ``--quick``)."""
     parser = argparse.ArgumentParser(prog="python -m tools.bench_methods", description=__doc__)
     parser.add_argument("--queries", type=int, default=DEFAULT_QUERIES,
                         help=f"queries per map (default {DEFAULT_QUERIES})")
     parser.add_argument("--budget", type=float, default=DEFAULT_BUDGET,
                         help=f"seconds of queries per map and method (default {DEFAULT_BUDGET:g})")
-    parser.add_argument("--full", action="store_true",
-                        help="build the visibility net whatever its size")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"skip visibility nets of more than {MAX_CIRCLES} circular vertices")
     args = parser.parse_args(argv)
     if args.queries < 0:
         parser.error("--queries must be >= 0")
-    print(bench_methods(args.queries, budget=args.budget, full=args.full).render())
+    print(bench_methods(args.queries, budget=args.budget, quick=args.quick).render())
     return 0
 
 

@@ -34,6 +34,7 @@ def test_smoke_on_a_small_office() -> None:
 
 
 def test_large_visibility_nets_are_a_row_not_a_wait() -> None:
-    res = bench_methods(1, rooms=(2,), office=False, methods=("visibility",), max_circles=1)
+    res = bench_methods(1, rooms=(2,), office=False, methods=("visibility",), quick=True,
+                        max_circles=1)
     (row,) = res.rows
     assert row[2] == "-" and row[-1].startswith("not built:")
