@@ -642,9 +642,9 @@ class _LocalWalls:
         self.p = p
         self.px, self.py = float(p[0]), float(p[1])
         self.cover = cover
-        self.idx = world.walls_near(p, cover)
-        self.a = world.walls.a[self.idx]
-        self.b = world.walls.b[self.idx]
+        idx = world.walls_near(p, cover)
+        self.a = world.walls.a[idx]
+        self.b = world.walls.b[idx]
 
 
 class Maneuvers:

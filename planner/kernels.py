@@ -48,8 +48,9 @@ TOUCH = 1e-12
 #: of the distances it compares.
 CIRCLE_MARGIN = 1e-9
 
-#: Below this deflection [rad] a spiral's region is closed by its chord, not its arc
-#: (``planner.regions._ARC_MIN_DEFLECTION``).
+#: Below this deflection [rad] a spiral's region is closed by its chord, not its arc (the
+#: inscribing circle's rounding would be of order ``eps d / |alpha|``; planner.regions
+#: uses the same bound).
 ARC_MIN_DEFLECTION = 1e-4
 
 #: Spiral checks: the answer, or that the given walls do not cover the question.
@@ -419,14 +420,6 @@ def _spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
 
 
 @njit(cache=True)
-def spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
-                ) -> tuple[float, float, float]:
-    """Centre and radius [m] of a disc holding the region checked by :func:`spiral_clear`."""
-    res = _spiral_disc(x, y, theta, radius, alpha)
-    return res[7], res[8], res[9]
-
-
-@njit(cache=True)
 def spiral_clear(x: float, y: float, theta: float, radius: float, alpha: float,
                  wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
                  r0: float) -> int:
@@ -713,7 +706,6 @@ def warm_up() -> None:
     merge_point(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0,
                 5.0, 1.0)
     spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1)
-    spiral_disc(0.0, 1.0, 0.0, 0.5, 1.0)
     # The world's own wall arrays are read-only (a second signature of the same kernels).
     ro_a, ro_b = walls_a.copy(), walls_b.copy()
     ro_a.setflags(write=False)

@@ -46,12 +46,12 @@ from planner.geometry import (
     point_segment_distance,
     segment_segment_distance,
 )
-from planner.kernels import region_clear
+from planner.kernels import ARC_MIN_DEFLECTION, region_clear
 from planner.spiral import CubicSpiral, chain_starts
 
 FloatArray = NDArray[np.float64]
 
-_ARC_MIN_DEFLECTION = 1e-4
+_ARC_MIN_DEFLECTION = ARC_MIN_DEFLECTION
 """Below this |alpha| [rad] the inscribing circle (radius ~ d / |alpha|) is replaced by the
 chord: its centre and end points would carry rounding errors of order ``eps d / |alpha|``,
 while dropping the arc only adds the circular segment, at most ``d |alpha| / 8`` thick
