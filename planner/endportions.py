@@ -189,7 +189,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from typing import TypeVar
@@ -266,6 +266,7 @@ class EndReason(enum.Enum):
     SPINE_TOO_SHORT = "spine too short"
     NO_SPINE_NEAR = "no spine within the search radius"
     NO_DIVERGE = "no diverge candidate within k maneuvers"
+    NOT_NEEDED = "not searched further: no candidate can make a cheaper path"
 
 
 @dataclass(frozen=True, slots=True)
@@ -772,10 +773,21 @@ class _Targets:
             np.array([f.length for f in frames], dtype=float),
         )
 
-    def take(self, rows: NDArray[np.intp]) -> _Targets:
-        """The rows ``rows``, in that order."""
-        return _Targets(tuple(self.frames[i] for i in rows.tolist()), self.e0[rows],
-                        self.phi[rows], self.u[rows], self.n[rows], self.length[rows])
+    def take(self, rows: NDArray[np.intp], frames: bool = True) -> _Targets:
+        """The rows ``rows``, in that order (without their :class:`_Frame` objects unless
+        ``frames``: the level's triples need only the arrays)."""
+        kept = tuple(self.frames[i] for i in rows.tolist()) if frames else ()
+        return _Targets(kept, self.e0[rows], self.phi[rows], self.u[rows], self.n[rows],
+                        self.length[rows])
+
+    def on_line(self, p: Pose) -> NDArray[np.intp]:
+        """Rows whose directed spine ``p`` may lie on (:func:`_on_spine`'s line and heading
+        tests with a margin; that function decides)."""
+        d = np.array([p.x, p.y]) - self.e0
+        off = d[:, 0] * self.n[:, 0] + d[:, 1] * self.n[:, 1]
+        turn = np.abs(np.mod(p.theta - self.phi + math.pi, TWO_PI) - math.pi)
+        return np.flatnonzero((np.abs(off) <= 2.0 * ON_SPINE_TOL)
+                              & (turn <= 2.0 * ON_SPINE_TOL))
 
 
 @dataclass(frozen=True, slots=True)
@@ -1200,7 +1212,7 @@ def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.
     owner = pending[flat // (2 * n_arcs)]
     arc_i = (flat // 2) % n_arcs
     sigma = np.where(flat % 2 == 0, 1.0, -1.0)
-    return _Pairs.build(arcs, arc_i, sigma, tg.take(owner)), owner
+    return _Pairs.build(arcs, arc_i, sigma, tg.take(owner, frames=False)), owner
 
 
 def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
@@ -1344,6 +1356,18 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     else:
         better = _first_passing(order, attempt, smooth_start)
     return better if better is not None else stopping
+
+
+class _Contexts(dict[int, _Context]):
+    """Target -> its :class:`_Context`, made by ``make()`` on first access."""
+
+    def __init__(self, make: Callable[[], _Context]) -> None:
+        super().__init__()
+        self._make = make
+
+    def __missing__(self, j: int) -> _Context:
+        ctx = self[j] = self._make()
+        return ctx
 
 
 def _sides(z_c: float, r: float) -> tuple[int, ...]:
@@ -1525,40 +1549,109 @@ def _merge_many(
     ``first_only`` and ``fast``) leaves the constructed candidates unvalidated: see
     :func:`end_portions`.
     """
-    if max_maneuvers < 0:
-        raise ValueError(f"max_maneuvers must be >= 0, got {max_maneuvers!r}")
-    man = maneuvers if maneuvers is not None else Maneuvers(p, world, limits)
-    if man.p != p:
-        raise ValueError("maneuvers were built for another configuration")
-    results: list[tuple[MergeCandidate, ...] | NoCandidate | None] = [None] * len(targets)
-    if not man.start_free:
-        free = NoCandidate(EndReason.START_NOT_FREE, f"{p} is not at clearance >= r0")
-        return [free] * len(targets)
-    ctxs = [_Context(world, limits, man.beta, man.local if fast else None, fast)
-            for _ in targets]
-    tg = frames if frames is not None else _Targets.of(
-        [_frame(spine, forward) for spine, forward in targets])
-    if len(tg.frames) != len(targets):
-        raise ValueError(f"{len(tg.frames)} frames for {len(targets)} targets")
-    for j, (spine, forward) in enumerate(targets):
-        if spine.length <= 0.0:
-            results[j] = NoCandidate(EndReason.SPINE_TOO_SHORT,
-                                     f"spine {spine.index} has no length")
-            continue
-        on = _on_spine(p, spine, forward, tg.frames[j])
-        if on is not None and _valid(on, world, limits):
-            results[j] = (on,)
-    for level in range(max_maneuvers + 1):
-        arcs = man.level(level)
-        pending = [j for j in range(len(targets)) if results[j] is None]
-        if not arcs or not pending:
-            break
+    run = _MergeRun(p, targets, world, limits, max_maneuvers=max_maneuvers,
+                    maneuvers=maneuvers, first_only=first_only, fast=fast, frames=frames,
+                    check=check)
+    while run.step():
+        pass
+    return run.outcomes()
+
+
+class _MergeRun:
+    """:func:`_merge_many` one level at a time, so that a caller can drop targets between
+    levels (:class:`EndPortionSearch`). Arguments as :func:`_merge_many`."""
+
+    def __init__(self, p: Pose, targets: Sequence[tuple[Spine, bool]], world: World,
+                 limits: Limits, *, max_maneuvers: int, maneuvers: Maneuvers | None,
+                 first_only: bool, fast: bool, frames: _Targets | None = None,
+                 check: bool = True) -> None:
+        if max_maneuvers < 0:
+            raise ValueError(f"max_maneuvers must be >= 0, got {max_maneuvers!r}")
+        man = maneuvers if maneuvers is not None else Maneuvers(p, world, limits)
+        if man.p != p:
+            raise ValueError("maneuvers were built for another configuration")
+        self.p, self.targets, self.world, self.limits = p, targets, world, limits
+        self.max_maneuvers, self.man = max_maneuvers, man
+        self.first_only, self.fast, self.check = first_only, fast, check
+        #: The next level to search.
+        self.level = 0
+        self.results: list[tuple[MergeCandidate, ...] | NoCandidate | None] = (
+            [None] * len(targets))
+        # One context per target, made when the target first needs one (most never do).
+        self.ctxs = _Contexts(partial(_Context, world, limits, man.beta,
+                                      man.local if fast else None, fast))
+        if not man.start_free:
+            free = NoCandidate(EndReason.START_NOT_FREE, f"{p} is not at clearance >= r0")
+            self.results = [free] * len(targets)
+            self.level = max_maneuvers + 1
+            self.tg = _Targets.of([])
+            return
+        tg = frames if frames is not None else _Targets.of(
+            [_frame(spine, forward) for spine, forward in targets])
+        if len(tg.frames) != len(targets):
+            raise ValueError(f"{len(tg.frames)} frames for {len(targets)} targets")
+        self.tg = tg
+        for j, (spine, _) in enumerate(targets):
+            if spine.length <= 0.0:
+                self.results[j] = NoCandidate(EndReason.SPINE_TOO_SHORT,
+                                              f"spine {spine.index} has no length")
+        for j in tg.on_line(p).tolist():
+            spine, forward = targets[j]
+            if self.results[j] is None:
+                on = _on_spine(p, spine, forward, tg.frames[j])
+                if on is not None and _valid(on, world, limits):
+                    self.results[j] = (on,)
+
+    def pending(self) -> list[int]:
+        """The targets the next level would search (none when no level is left)."""
+        if self.level > self.max_maneuvers or not self.man.level(self.level):
+            return []
+        return [j for j, res in enumerate(self.results) if res is None]
+
+    def lower_bounds(self, rows: Sequence[int]) -> FloatArray:
+        """A lower bound of the length [m] of any candidate of each target of ``rows``
+        from the next level on: the least, over the level's arcs, of the arc's prefix plus
+        the straight distance from its start to the spine (a later level's arc starts at
+        the end of a longer prefix, no nearer by more than that prefix grew)."""
+        arcs = self.man.level(self.level) if self.level <= self.max_maneuvers else ()
+        idx = np.asarray(rows, dtype=np.intp)
+        out = np.full(idx.shape[0], math.inf)
+        if not arcs or not idx.size:
+            return out
+        e0 = self.tg.e0[idx]
+        b = e0 + self.tg.length[idx, None] * self.tg.u[idx]
+        for arc in arcs:
+            d = point_segment_distance(np.array([arc.start.x, arc.start.y]), e0, b)
+            out = np.minimum(out, _pieces_length(arc.prefix) + d)
+        return out
+
+    def drop(self, rows: Iterable[int], why: NoCandidate) -> None:
+        """Stop searching the targets of ``rows``; their result is ``why``."""
+        for j in rows:
+            if self.results[j] is None:
+                self.results[j] = why
+
+    def step(self) -> bool:
+        """Search the next level for the pending targets; whether a level was searched."""
+        pending = self.pending()
+        if not pending:
+            self.level = self.max_maneuvers + 1
+            return False
+        arcs = self.man.level(self.level)
+        self.level += 1
+        self._search_level(arcs, pending)
+        return True
+
+    def _search_level(self, arcs: Sequence[ManeuverArc], pending: list[int]) -> None:
+        targets, ctxs, results = self.targets, self.ctxs, self.results
+        world, limits, man, check = self.world, self.limits, self.man, self.check
+        tg = self.tg
         ps, owner_a = _level_pairs(arcs, tg, np.array(pending, dtype=np.intp))
         owner = owner_a.tolist()
         triple = partial(_triple_of, ps, tg, owner)
 
         found: dict[int, list[MergeCandidate]] = {j: [] for j in pending}
-        if fast and len(ps):
+        if self.fast and len(ps):
             # The first descent of every triple and its screen, all at once; the screen
             # depends only on the shared local walls, not on the target.
             orders = _first_orders(ps, man.beta)
@@ -1571,7 +1664,7 @@ def _merge_many(
                     fails[what] = fails.get(what, 0) + c
             blocked = screen.tries
             tried = list(blocked)
-            if first_only:
+            if self.first_only:
                 bounds = _key_bounds(ps, tried, orders, man.beta)
                 rows_of: dict[int, list[int]] = {}
                 for i in tried:
@@ -1583,7 +1676,7 @@ def _merge_many(
                                         check)
                     if best is not None:
                         results[j] = (best,)
-                continue
+                return
             for i in tried:
                 arc, sigma, fr = triple(i)
                 j = owner[i]
@@ -1604,17 +1697,26 @@ def _merge_many(
             for cand in sorted(found[j], key=_selection_key):
                 if _valid(cand, world, limits):
                     good.append(cand)
-                    if first_only:
+                    if self.first_only:
                         break
                 else:
                     ctxs[j].fail("validator")
             if good:
                 results[j] = tuple(good)
-    out: list[tuple[MergeCandidate, ...] | NoCandidate] = []
-    for j, res in enumerate(results):
-        out.append(res if res is not None else _no_merge(p, targets[j], man, ctxs[j],
-                                                         max_maneuvers))
-    return out
+
+    def outcomes(self) -> list[tuple[MergeCandidate, ...] | NoCandidate]:
+        """Each target's candidates, or why it has none (the targets still pending are
+        given their reasons as if the search had ended)."""
+        out: list[tuple[MergeCandidate, ...] | NoCandidate] = []
+        blocked_start = self.man.blocked() if self.man.start_free else False
+        for j, res in enumerate(self.results):
+            if res is None:
+                ctx = self.ctxs.get(j)
+                res = _no_merge(self.p, self.targets[j], blocked_start,
+                                ctx.failures if ctx is not None else {}, self.man.beta,
+                                self.max_maneuvers)
+            out.append(res)
+        return out
 
 
 def _on_spine(p: Pose, spine: Spine, forward: bool, fr: _Frame) -> MergeCandidate | None:
@@ -1636,23 +1738,24 @@ def _on_spine(p: Pose, spine: Spine, forward: bool, fr: _Frame) -> MergeCandidat
                           (Line(p, ON_SPINE_LEAD),), 0, 0, 0.0, "ON")
 
 
-def _no_merge(p: Pose, target: tuple[Spine, bool], man: Maneuvers, ctx: _Context,
-              max_maneuvers: int) -> NoCandidate:
-    """Why the search of one directed spine found nothing."""
+def _no_merge(p: Pose, target: tuple[Spine, bool], blocked: bool, failures: dict[str, int],
+              beta_: float, max_maneuvers: int) -> NoCandidate:
+    """Why the search of one directed spine found nothing (``blocked``: no maneuvering arc
+    of ``p`` can move; ``failures``: the checks that failed, by name; ``beta_`` [rad])."""
     spine, forward = target
     name = f"spine {spine.index} ({'forward' if forward else 'backward'})"
-    if man.blocked():
+    if blocked:
         return NoCandidate(EndReason.START_BLOCKED, f"no maneuvering arc of {p} can move")
-    if ctx.failures and set(ctx.failures) <= {"tangent line", "final spiral"}:
+    if failures and set(failures) <= {"tangent line", "final spiral"}:
         return NoCandidate(
             EndReason.SPINE_NOT_VISIBLE,
             f"{name}: every construction within {max_maneuvers} maneuvers is blocked "
-            f"({ctx.failures})",
+            f"({failures})",
         )
     return NoCandidate(
         EndReason.NO_MERGE,
         f"{name}: no limited solution range within {max_maneuvers} maneuvers "
-        f"(beta = {math.degrees(ctx.beta):.1f} deg, failed checks: {ctx.failures or 'none'})",
+        f"(beta = {math.degrees(beta_):.1f} deg, failed checks: {failures or 'none'})",
     )
 
 
@@ -1864,6 +1967,145 @@ def _overall_reason(pose: Pose, failures: dict[tuple[int, bool], NoCandidate], t
                        f"gives a candidate ({len(failures)} tried)")
 
 
+class EndPortionSearch:
+    """Procedure End Portions (VI.F) for one configuration, one level of maneuvers at a
+    time: for a caller that can tell, between levels, which directed spines it no longer
+    needs (the query planner drops those whose candidates cannot make a cheaper path
+    than one it has found, :meth:`lower_bounds`). Run to the end, it gives exactly the
+    result of :func:`end_portions` or :func:`diverge_portions`.
+
+    Parameters
+    ----------
+    p
+        The configuration (``S`` to merge from, or ``G`` to diverge into).
+    spines, world, limits, index, max_maneuvers, radius, reverse, validated
+        As :func:`end_portions`.
+    diverge
+        Diverge out of the spines into ``p`` (VI.D) instead of merging ``p`` into them.
+
+    Attributes
+    ----------
+    pose
+        The configuration planned for (turned around with ``reverse``).
+    keys
+        The directed spines tried, ``(spine index, forward)``: merged into, or diverged
+        out of. Rows of :meth:`pending`, :meth:`lower_bounds` and :meth:`drop` index it.
+    """
+
+    def __init__(
+        self,
+        p: Pose,
+        spines: Sequence[Spine],
+        world: World,
+        limits: Limits,
+        *,
+        index: SpineIndex | None = None,
+        max_maneuvers: int = DEFAULT_MAX_MANEUVERS,
+        radius: float | None = None,
+        reverse: bool = False,
+        diverge: bool = False,
+        validated: bool = True,
+    ) -> None:
+        self.pose = p.flipped() if reverse else p
+        self.diverge = diverge
+        idx = index if index is not None else SpineIndex(spines)
+        self.radius = default_radius(limits, max_maneuvers) if radius is None else radius
+        self._by_index = _spines_by_index(spines)
+        # Diverging from (k, fwd) into G is merging G turned around into (k, not fwd).
+        start = self.pose.flipped() if diverge else self.pose
+        man = Maneuvers(start, world, limits)
+        self._free = man.start_free
+        self.keys: list[tuple[int, bool]] = []
+        self._converted: dict[int, MergeCandidate | DivergeCandidate] = {}
+        if not self._free:
+            self._run: _MergeRun | None = None
+            return
+        near = idx.near(self.pose.point, self.radius)
+        self.keys = [(k, fwd) for k in near for fwd in (True, False)]
+        merge_keys = [(k, fwd != diverge) for k, fwd in self.keys]
+        self._run = _MergeRun(start, [(self._by_index[k], fwd) for k, fwd in merge_keys],
+                              world, limits, max_maneuvers=max_maneuvers, maneuvers=man,
+                              first_only=True, fast=True, frames=idx.frames(merge_keys),
+                              check=validated)
+
+    @property
+    def level(self) -> int:
+        """The next level of maneuvers to search (``max_maneuvers + 1`` when done)."""
+        return self._run.level if self._run is not None else 0
+
+    def pending(self) -> list[int]:
+        """Rows of :attr:`keys` the next level would search."""
+        return self._run.pending() if self._run is not None else []
+
+    def lower_bounds(self, rows: Sequence[int]) -> FloatArray:
+        """Per row, a lower bound of the length [m] of the end portion (``S -> S1``, or
+        ``G1 -> G``) any candidate from the next level on can have (``inf`` when no level
+        is left)."""
+        if self._run is None:
+            return np.full(len(rows), math.inf)
+        return self._run.lower_bounds(rows)
+
+    def drop(self, rows: Iterable[int], detail: str) -> None:
+        """Search the directed spines of ``rows`` no further (reason
+        :attr:`EndReason.NOT_NEEDED`, with ``detail``)."""
+        if self._run is not None:
+            self._run.drop(rows, NoCandidate(EndReason.NOT_NEEDED, detail))
+
+    def step(self) -> bool:
+        """Search the next level; whether there was one to search."""
+        return self._run.step() if self._run is not None else False
+
+    def candidates(self) -> list[MergeCandidate] | list[DivergeCandidate]:
+        """The candidates found so far, in the step-10 order."""
+        if self._run is None:
+            return []
+        found = [self._candidate(j, res[0]) for j, res in enumerate(self._run.results)
+                 if isinstance(res, tuple)]
+        found.sort(key=_diverge_key if self.diverge else _selection_key)  # type: ignore[arg-type]
+        return found  # type: ignore[return-value]
+
+    def _candidate(self, j: int, m: MergeCandidate) -> MergeCandidate | DivergeCandidate:
+        if not self.diverge:
+            return m
+        made = self._converted.get(j)
+        if made is None:
+            k, fwd = self.keys[j]
+            made = self._converted[j] = _invert_candidate(m, self._by_index[k], fwd)
+        return made
+
+    def finish(self) -> EndPortionResult:
+        """Search every level left; the result."""
+        while self.step():
+            pass
+        return self.result()
+
+    def result(self) -> EndPortionResult:
+        """The result so far (directed spines still pending count as having failed)."""
+        pose = self.pose
+        no_candidate = EndReason.NO_DIVERGE if self.diverge else EndReason.NO_MERGE
+        if self._run is None:
+            free = NoCandidate(EndReason.START_NOT_FREE, f"{pose} is not at clearance >= r0")
+            return EndPortionResult(pose, reason=free)
+        failures: dict[tuple[int, bool], NoCandidate] = {}
+        for key, res in zip(self.keys, self._run.outcomes(), strict=True):
+            if isinstance(res, NoCandidate):
+                if self.diverge and res.reason is EndReason.NO_MERGE:
+                    res = NoCandidate(EndReason.NO_DIVERGE, res.detail)
+                failures[key] = res
+        found = self.candidates()
+        reason = None if found else _overall_reason(pose, failures, len(self.keys),
+                                                    self.radius, no_candidate)
+        if self.diverge:
+            return EndPortionResult(pose, diverges=tuple(found),  # type: ignore[arg-type]
+                                    failures=failures, reason=reason)
+        return EndPortionResult(pose, merges=tuple(found),  # type: ignore[arg-type]
+                                failures=failures, reason=reason)
+
+
+def _diverge_key(c: DivergeCandidate) -> tuple[int, int, float, float]:
+    return (c.backward_arcs, c.arcs, c.length, -c.merge_deflection)
+
+
 def end_portions(
     p: Pose,
     spines: Sequence[Spine],
@@ -1899,30 +2141,9 @@ def end_portions(
         by construction only (every piece's exact clearance and limits): for a caller that
         validates what it makes of them, as the query planner validates its path.
     """
-    pose = p.flipped() if reverse else p
-    idx = index if index is not None else SpineIndex(spines)
-    rad = default_radius(limits, max_maneuvers) if radius is None else radius
-    by_index = _spines_by_index(spines)
-    man = Maneuvers(pose, world, limits)
-    if not man.start_free:
-        free = NoCandidate(EndReason.START_NOT_FREE, f"{pose} is not at clearance >= r0")
-        return EndPortionResult(pose, reason=free)
-    found: list[MergeCandidate] = []
-    failures: dict[tuple[int, bool], NoCandidate] = {}
-    near = idx.near(pose.point, rad)
-    keys = [(k, fwd) for k in near for fwd in (True, False)]
-    results = _merge_many(pose, [(by_index[k], fwd) for k, fwd in keys], world, limits,
-                          max_maneuvers=max_maneuvers, maneuvers=man, first_only=True,
-                          fast=True, frames=idx.frames(keys), check=validated)
-    for key, many in zip(keys, results, strict=True):
-        if isinstance(many, NoCandidate):
-            failures[key] = many
-        else:
-            found.append(many[0])
-    found.sort(key=_selection_key)
-    reason = None if found else _overall_reason(pose, failures, 2 * len(near), rad,
-                                                EndReason.NO_MERGE)
-    return EndPortionResult(pose, merges=tuple(found), failures=failures, reason=reason)
+    return EndPortionSearch(p, spines, world, limits, index=index,
+                            max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
+                            validated=validated).finish()
 
 
 def diverge_portions(
@@ -1942,33 +2163,9 @@ def diverge_portions(
     ``reverse=True`` plans for ``g`` turned around (the robot then reverses into ``g``);
     ``validated`` as in :func:`end_portions`.
     """
-    pose = g.flipped() if reverse else g
-    idx = index if index is not None else SpineIndex(spines)
-    rad = default_radius(limits, max_maneuvers) if radius is None else radius
-    by_index = _spines_by_index(spines)
-    man = Maneuvers(pose.flipped(), world, limits)
-    if not man.start_free:
-        free = NoCandidate(EndReason.START_NOT_FREE, f"{pose} is not at clearance >= r0")
-        return EndPortionResult(pose, reason=free)
-    found: list[DivergeCandidate] = []
-    failures: dict[tuple[int, bool], NoCandidate] = {}
-    near = idx.near(pose.point, rad)
-    keys = [(k, fwd) for k in near for fwd in (True, False)]
-    # Diverging from (k, fwd) is merging pose turned around into (k, not fwd).
-    results = _merge_many(pose.flipped(), [(by_index[k], not fwd) for k, fwd in keys], world,
-                          limits, max_maneuvers=max_maneuvers, maneuvers=man, first_only=True,
-                          fast=True, frames=idx.frames([(k, not fwd) for k, fwd in keys]),
-                          check=validated)
-    for (k, fwd), many in zip(keys, results, strict=True):
-        res = _diverge_of(many if isinstance(many, NoCandidate) else many[0], by_index[k], fwd)
-        if isinstance(res, NoCandidate):
-            failures[(k, fwd)] = res
-        else:
-            found.append(res)
-    found.sort(key=lambda c: (c.backward_arcs, c.arcs, c.length, -c.merge_deflection))
-    reason = None if found else _overall_reason(pose, failures, 2 * len(near), rad,
-                                                EndReason.NO_DIVERGE)
-    return EndPortionResult(pose, diverges=tuple(found), failures=failures, reason=reason)
+    return EndPortionSearch(g, spines, world, limits, index=index,
+                            max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
+                            diverge=True, validated=validated).finish()
 
 
 __all__ = [
@@ -1977,6 +2174,7 @@ __all__ = [
     "VISIBILITY_RANGE",
     "DivergeCandidate",
     "EndPortionResult",
+    "EndPortionSearch",
     "EndReason",
     "ManeuverArc",
     "Maneuvers",

@@ -255,6 +255,13 @@ def beta(kappa_max: float, kappa_dot_max: float) -> float:
         If even a 280 deg spiral on that circle breaks ``kappa_dot_max``.
     """
     _check_limits(kappa_max, kappa_dot_max)
+    return _beta(float(kappa_max), float(kappa_dot_max))
+
+
+@lru_cache(maxsize=64)
+def _beta(kappa_max: float, kappa_dot_max: float) -> float:
+    # Cached: every end-portion search asks for the same few limits, and the bisection
+    # costs about 0.6 ms.
     target = math.sqrt(1.5 * kappa_dot_max) / kappa_max
     f_hi = F3(ALPHA_MAX)
     if f_hi > target:
