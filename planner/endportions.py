@@ -189,7 +189,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from typing import TypeVar
@@ -266,7 +266,6 @@ class EndReason(enum.Enum):
     SPINE_TOO_SHORT = "spine too short"
     NO_SPINE_NEAR = "no spine within the search radius"
     NO_DIVERGE = "no diverge candidate within k maneuvers"
-    NOT_NEEDED = "not searched further: no candidate can make a cheaper path"
 
 
 @dataclass(frozen=True, slots=True)
@@ -1558,8 +1557,8 @@ def _merge_many(
 
 
 class _MergeRun:
-    """:func:`_merge_many` one level at a time, so that a caller can drop targets between
-    levels (:class:`EndPortionSearch`). Arguments as :func:`_merge_many`."""
+    """:func:`_merge_many` one level at a time (:meth:`step`). Arguments as
+    :func:`_merge_many`."""
 
     def __init__(self, p: Pose, targets: Sequence[tuple[Spine, bool]], world: World,
                  limits: Limits, *, max_maneuvers: int, maneuvers: Maneuvers | None,
@@ -1607,29 +1606,6 @@ class _MergeRun:
         if self.level > self.max_maneuvers or not self.man.level(self.level):
             return []
         return [j for j, res in enumerate(self.results) if res is None]
-
-    def lower_bounds(self, rows: Sequence[int]) -> FloatArray:
-        """A lower bound of the length [m] of any candidate of each target of ``rows``
-        from the next level on: the least, over the level's arcs, of the arc's prefix plus
-        the straight distance from its start to the spine (a later level's arc starts at
-        the end of a longer prefix, no nearer by more than that prefix grew)."""
-        arcs = self.man.level(self.level) if self.level <= self.max_maneuvers else ()
-        idx = np.asarray(rows, dtype=np.intp)
-        out = np.full(idx.shape[0], math.inf)
-        if not arcs or not idx.size:
-            return out
-        e0 = self.tg.e0[idx]
-        b = e0 + self.tg.length[idx, None] * self.tg.u[idx]
-        for arc in arcs:
-            d = point_segment_distance(np.array([arc.start.x, arc.start.y]), e0, b)
-            out = np.minimum(out, _pieces_length(arc.prefix) + d)
-        return out
-
-    def drop(self, rows: Iterable[int], why: NoCandidate) -> None:
-        """Stop searching the targets of ``rows``; their result is ``why``."""
-        for j in rows:
-            if self.results[j] is None:
-                self.results[j] = why
 
     def step(self) -> bool:
         """Search the next level for the pending targets; whether a level was searched."""
@@ -1967,12 +1943,9 @@ def _overall_reason(pose: Pose, failures: dict[tuple[int, bool], NoCandidate], t
                        f"gives a candidate ({len(failures)} tried)")
 
 
-class EndPortionSearch:
-    """Procedure End Portions (VI.F) for one configuration, one level of maneuvers at a
-    time: for a caller that can tell, between levels, which directed spines it no longer
-    needs (the query planner drops those whose candidates cannot make a cheaper path
-    than one it has found, :meth:`lower_bounds`). Run to the end, it gives exactly the
-    result of :func:`end_portions` or :func:`diverge_portions`.
+class _EndPortionSearch:
+    """Procedure End Portions (VI.F) for one configuration, level by level: the one
+    implementation of :func:`end_portions` and :func:`diverge_portions`.
 
     Parameters
     ----------
@@ -1989,7 +1962,7 @@ class EndPortionSearch:
         The configuration planned for (turned around with ``reverse``).
     keys
         The directed spines tried, ``(spine index, forward)``: merged into, or diverged
-        out of. Rows of :meth:`pending`, :meth:`lower_bounds` and :meth:`drop` index it.
+        out of.
     """
 
     def __init__(
@@ -2016,7 +1989,7 @@ class EndPortionSearch:
         man = Maneuvers(start, world, limits)
         self._free = man.start_free
         self.keys: list[tuple[int, bool]] = []
-        self._converted: dict[int, MergeCandidate | DivergeCandidate] = {}
+        self._converted: dict[int, DivergeCandidate] = {}
         if not self._free:
             self._run: _MergeRun | None = None
             return
@@ -2028,50 +2001,40 @@ class EndPortionSearch:
                               first_only=True, fast=True, frames=idx.frames(merge_keys),
                               check=validated)
 
-    @property
-    def level(self) -> int:
-        """The next level of maneuvers to search (``max_maneuvers + 1`` when done)."""
-        return self._run.level if self._run is not None else 0
-
-    def pending(self) -> list[int]:
-        """Rows of :attr:`keys` the next level would search."""
-        return self._run.pending() if self._run is not None else []
-
-    def lower_bounds(self, rows: Sequence[int]) -> FloatArray:
-        """Per row, a lower bound of the length [m] of the end portion (``S -> S1``, or
-        ``G1 -> G``) any candidate from the next level on can have (``inf`` when no level
-        is left)."""
-        if self._run is None:
-            return np.full(len(rows), math.inf)
-        return self._run.lower_bounds(rows)
-
-    def drop(self, rows: Iterable[int], detail: str) -> None:
-        """Search the directed spines of ``rows`` no further (reason
-        :attr:`EndReason.NOT_NEEDED`, with ``detail``)."""
-        if self._run is not None:
-            self._run.drop(rows, NoCandidate(EndReason.NOT_NEEDED, detail))
-
     def step(self) -> bool:
         """Search the next level; whether there was one to search."""
         return self._run.step() if self._run is not None else False
 
-    def candidates(self) -> list[MergeCandidate] | list[DivergeCandidate]:
-        """The candidates found so far, in the step-10 order."""
-        if self._run is None:
+    def merges(self) -> list[MergeCandidate]:
+        """The merge candidates found so far, in the step-10 order (none when
+        diverging)."""
+        if self._run is None or self.diverge:
             return []
-        found = [self._candidate(j, res[0]) for j, res in enumerate(self._run.results)
-                 if isinstance(res, tuple)]
-        found.sort(key=_diverge_key if self.diverge else _selection_key)  # type: ignore[arg-type]
-        return found  # type: ignore[return-value]
+        found = [res[0] for res in self._run.results if isinstance(res, tuple)]
+        found.sort(key=_selection_key)
+        return found
 
-    def _candidate(self, j: int, m: MergeCandidate) -> MergeCandidate | DivergeCandidate:
-        if not self.diverge:
-            return m
-        made = self._converted.get(j)
-        if made is None:
-            k, fwd = self.keys[j]
-            made = self._converted[j] = _invert_candidate(m, self._by_index[k], fwd)
-        return made
+    def diverges(self) -> list[DivergeCandidate]:
+        """The diverge candidates found so far, in the step-10 order (none when
+        merging)."""
+        if self._run is None or not self.diverge:
+            return []
+        found: list[DivergeCandidate] = []
+        for j, res in enumerate(self._run.results):
+            if isinstance(res, tuple):
+                made = self._converted.get(j)
+                if made is None:
+                    k, fwd = self.keys[j]
+                    made = self._converted[j] = _invert_candidate(res[0], self._by_index[k],
+                                                                  fwd)
+                found.append(made)
+        found.sort(key=_diverge_key)
+        return found
+
+    def found(self) -> bool:
+        """Whether a candidate has been found."""
+        return self._run is not None and any(isinstance(res, tuple)
+                                             for res in self._run.results)
 
     def finish(self) -> EndPortionResult:
         """Search every level left; the result."""
@@ -2092,14 +2055,11 @@ class EndPortionSearch:
                 if self.diverge and res.reason is EndReason.NO_MERGE:
                     res = NoCandidate(EndReason.NO_DIVERGE, res.detail)
                 failures[key] = res
-        found = self.candidates()
-        reason = None if found else _overall_reason(pose, failures, len(self.keys),
-                                                    self.radius, no_candidate)
-        if self.diverge:
-            return EndPortionResult(pose, diverges=tuple(found),  # type: ignore[arg-type]
-                                    failures=failures, reason=reason)
-        return EndPortionResult(pose, merges=tuple(found),  # type: ignore[arg-type]
-                                failures=failures, reason=reason)
+        reason = None if self.found() else _overall_reason(pose, failures, len(self.keys),
+                                                           self.radius, no_candidate)
+        return EndPortionResult(pose, merges=tuple(self.merges()),
+                                diverges=tuple(self.diverges()), failures=failures,
+                                reason=reason)
 
 
 def _diverge_key(c: DivergeCandidate) -> tuple[int, int, float, float]:
@@ -2141,7 +2101,7 @@ def end_portions(
         by construction only (every piece's exact clearance and limits): for a caller that
         validates what it makes of them, as the query planner validates its path.
     """
-    return EndPortionSearch(p, spines, world, limits, index=index,
+    return _EndPortionSearch(p, spines, world, limits, index=index,
                             max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
                             validated=validated).finish()
 
@@ -2163,7 +2123,7 @@ def diverge_portions(
     ``reverse=True`` plans for ``g`` turned around (the robot then reverses into ``g``);
     ``validated`` as in :func:`end_portions`.
     """
-    return EndPortionSearch(g, spines, world, limits, index=index,
+    return _EndPortionSearch(g, spines, world, limits, index=index,
                             max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
                             diverge=True, validated=validated).finish()
 
@@ -2174,7 +2134,6 @@ __all__ = [
     "VISIBILITY_RANGE",
     "DivergeCandidate",
     "EndPortionResult",
-    "EndPortionSearch",
     "EndReason",
     "ManeuverArc",
     "Maneuvers",
