@@ -570,6 +570,88 @@ def merge_geometry(r: float, cx: float, cy: float, mode: float, dirn: float, the
 
 
 @njit(cache=True)
+def _t_at(alpha: float, m: float, a: float, t_c: float, r: float) -> float:
+    """``t`` of :func:`_merge_point` in closed form: ``t_c + a cot(alpha)`` when the arc's
+    mode and the final side agree (``m = sigma mode = 1``), else ``t_c + a cot(alpha) +
+    2 r / sin(alpha)``, with ``a = sigma z_c - r`` (:func:`feasible_window`)."""
+    s = math.sin(alpha)
+    if m > 0.0:
+        return t_c + a * math.cos(alpha) / s
+    return t_c + (a * math.cos(alpha) + 2.0 * r) / s
+
+
+@njit(cache=True)
+def _crossing(lo: float, hi: float, level: float, m: float, a: float, t_c: float, r: float,
+              iters: int) -> float:
+    """The alpha in ``[lo, hi]`` where the decreasing ``t`` falls to ``level`` (``t(lo) >=
+    level > t(hi)``), by bisection to ``(hi - lo) / 2**iters``."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if _t_at(mid, m, a, t_c, r) >= level:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True)
+def feasible_window(r: float, cx: float, cy: float, mode: float, sigma: float, t_lo: float,
+                    e0x: float, e0y: float, ux: float, uy: float, nx: float, ny: float,
+                    length: float, lo: float, hi: float) -> tuple[float, float]:
+    """An interval ``[w_lo, w_hi]`` of ``[lo, hi]`` (``0 < lo <= hi < pi``) holding every
+    merging deflection whose construction has ``lambda >= 0`` and ``t_lo <= t <= length``
+    (:func:`_merge_point`); empty (``w_lo > w_hi``) when there is none. Accurate to about
+    ``1e-4 (hi - lo)`` [rad]: callers widen it.
+
+    With ``psi = phi - sigma alpha`` the departure point lies at ``z_q = z_c - mode r cos
+    alpha`` from the spine's line and ``t_q = t_c - sigma mode r sin alpha`` along it, so
+    with ``a = sigma z_c - r`` and ``m = sigma mode``: ``m = 1`` gives ``lambda = a / sin
+    alpha`` and ``t = t_c + a cot alpha``; ``m = -1`` gives ``lambda = (a + 2 r cos alpha)
+    / sin alpha`` and ``t = t_c + a cot alpha + 2 r / sin alpha``. In both cases ``t``
+    decreases in alpha wherever ``lambda >= 0`` (``dt/dalpha = -sin(alpha)^-2`` times
+    ``lambda``'s numerator), so each bound on ``t`` cuts the range at one point.
+    """
+    empty = (1.0, 0.0)
+    z_c = (cx - e0x) * nx + (cy - e0y) * ny
+    t_c = (cx - e0x) * ux + (cy - e0y) * uy
+    a = sigma * z_c - r
+    m = sigma * mode
+    tol = 1e-9 * (1.0 + abs(z_c) + r)
+    if m > 0.0:
+        if a < -tol:
+            return empty
+        if a <= tol:
+            return lo, hi  # lambda and t - t_c vanish: decided point by point
+        w_hi = min(hi, math.atan2(a, t_lo - t_c))
+        w_lo = max(lo, math.atan2(a, length - t_c))
+        return (w_lo, w_hi) if w_lo <= w_hi else empty
+    ratio = -a / (2.0 * r)
+    if ratio >= 1.0:
+        return empty
+    top = hi if ratio <= -1.0 else min(hi, math.acos(ratio))
+    if top < lo:
+        return empty
+    iters = 14
+    if _t_at(top, m, a, t_c, r) >= t_lo:
+        w_hi = top
+    elif _t_at(lo, m, a, t_c, r) < t_lo:
+        return empty
+    else:
+        w_hi = _crossing(lo, top, t_lo, m, a, t_c, r, iters)
+    if _t_at(lo, m, a, t_c, r) <= length:
+        w_lo = lo
+    elif _t_at(top, m, a, t_c, r) > length:
+        return empty
+    else:
+        w_lo = _crossing(lo, top, length, m, a, t_c, r, iters)
+    return (w_lo, w_hi) if w_lo <= w_hi else empty
+
+
+#: Grid steps the scan of :func:`first_orders` extends beyond :func:`feasible_window`.
+_WINDOW_PAD = 3
+
+
+@njit(cache=True)
 def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
                  dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
                  t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
@@ -584,8 +666,9 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
     more than ``max_tries`` are thinned to the first four and the rest spread evenly.
 
     ``scan[i]``: whether triple ``i``'s grid can hold a feasible point (else only ``a0`` is
-    evaluated). Returns the tries ``(N, max_tries)`` and their counts ``(N,)`` (0: nothing
-    to try).
+    evaluated); only the grid points in its :func:`feasible_window`, padded by
+    :data:`_WINDOW_PAD` steps, are evaluated (the others cannot be feasible). Returns
+    the tries ``(N, max_tries)`` and their counts ``(N,)`` (0: nothing to try).
     """
     m_pairs = r.shape[0]
     g_n = grid.shape[0]
@@ -602,9 +685,24 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
         sp = math.sin(phi[i])
         cp = math.cos(phi[i])
         m = 0
+        k_from, k_to = 0, g_n - 1
+        if scan[i] and g_n > 1:
+            # Only the grid points in the closed-form window of lambda >= 0 and S1 on the
+            # spine can be feasible: scan those (and a few more for the rounding).
+            w_lo, w_hi = feasible_window(r[i], cx[i], cy[i], mode[i], sigma[i], t_lo[i],
+                                         e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0],
+                                         n[i, 1], length[i], grid[g_n - 1], grid[0])
+            if w_lo > w_hi:
+                k_to = -1
+            else:
+                step = grid[0] - grid[1]
+                k_from = max(0, int((grid[0] - w_hi) / step) - _WINDOW_PAD)
+                k_to = min(g_n - 1, int((grid[0] - w_lo) / step) + 1 + _WINDOW_PAD)
+                if k_to >= g_n - 2:
+                    k_to = g_n - 1  # the last point (beta) is closer than a step
         if scan[i]:
             first = -1
-            for k in range(g_n):
+            for k in range(k_from, k_to + 1):
                 if _merge_ok(*args, grid[k], g_sin[k], g_cos[k], sp, cp):
                     if first < 0:
                         first = k

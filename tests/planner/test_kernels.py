@@ -154,6 +154,33 @@ def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: f
     assert ctx.spiral_clear(Pose(float(q2[0]), float(q2[1]), psi), radius, alpha) == spiral_ok
 
 
+@settings(max_examples=300, deadline=None)
+@given(coord, coord, st.sampled_from([1.0, -1.0]), st.sampled_from([1.0, -1.0]),
+       st.floats(0.0, 2.0), st.floats(-math.pi, math.pi), coord, coord,
+       st.floats(0.0, 12.0), st.floats(0.05, 1.5), st.floats(0.05, 1.5))
+def test_feasible_window_holds_every_feasible_deflection(
+        cx: float, cy: float, mode: float, sigma: float, t_lo: float, phi: float, ex: float,
+        ey: float, length: float, lo: float, width: float) -> None:
+    """Every alpha whose construction (:func:`kernels.merge_point`, departure unbounded)
+    has a line of length >= 0 and S1 on the spine lies in the closed-form window (to
+    1e-3 rad, well inside the scan's padding), and an empty window has none."""
+    r = 0.75
+    hi = min(lo + width, math.pi - 1e-6)
+    assume(lo < hi)
+    u = (math.cos(phi), math.sin(phi))
+    nrm = (-u[1], u[0])
+    w_lo, w_hi = kernels.feasible_window(r, cx, cy, mode, sigma, t_lo, ex, ey, u[0], u[1],
+                                         nrm[0], nrm[1], length, lo, hi)
+    pad = 1e-3
+    for alpha in np.linspace(lo, hi, 2001):
+        ok = kernels.merge_point(r, cx, cy, mode, 1.0, 0.0, 7.0, sigma, t_lo, phi, ex, ey,
+                                 u[0], u[1], nrm[0], nrm[1], length, float(alpha))[6]
+        if ok:
+            assert w_lo <= w_hi, f"alpha {alpha} is feasible, the window is empty"
+            assert w_lo - pad <= alpha <= w_hi + pad, (alpha, w_lo, w_hi)
+    assert kernels._WINDOW_PAD * math.radians(0.5) > 10 * pad
+
+
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 10_000), st.floats(-math.pi, math.pi))
 def test_first_orders_are_the_plain_descents(seed: int, theta: float) -> None:
