@@ -749,10 +749,12 @@ def _frame(spine: Spine, forward: bool) -> _Frame:
 
 @dataclass(frozen=True)
 class _Targets:
-    """Directed spines as arrays: row ``j`` is ``frames[j]`` (start ``e0``, heading ``phi``,
-    unit ``u``, left normal ``n``, length)."""
+    """Directed spines as arrays: row ``j`` has start ``e0``, heading ``phi``, unit ``u``,
+    left normal ``n`` and length; :meth:`frame` gives it as a :class:`_Frame`."""
 
-    frames: tuple[_Frame, ...]
+    base: tuple[_Frame, ...]
+    #: Row ``j`` is ``base[rows[j]]`` (``None``: ``base[j]``).
+    rows: NDArray[np.intp] | None
     e0: FloatArray
     phi: FloatArray
     u: FloatArray
@@ -764,7 +766,7 @@ class _Targets:
         """The arrays of ``frames``."""
         m = len(frames)
         return cls(
-            tuple(frames),
+            tuple(frames), None,
             np.array([f.e0 for f in frames], dtype=float).reshape(m, 2),
             np.array([f.phi for f in frames], dtype=float),
             np.array([f.u for f in frames], dtype=float).reshape(m, 2),
@@ -772,12 +774,18 @@ class _Targets:
             np.array([f.length for f in frames], dtype=float),
         )
 
-    def take(self, rows: NDArray[np.intp], frames: bool = True) -> _Targets:
-        """The rows ``rows``, in that order (without their :class:`_Frame` objects unless
-        ``frames``: the level's triples need only the arrays)."""
-        kept = tuple(self.frames[i] for i in rows.tolist()) if frames else ()
-        return _Targets(kept, self.e0[rows], self.phi[rows], self.u[rows], self.n[rows],
-                        self.length[rows])
+    def __len__(self) -> int:
+        return int(self.phi.shape[0])
+
+    def frame(self, j: int) -> _Frame:
+        """Row ``j`` as a :class:`_Frame`."""
+        return self.base[j if self.rows is None else int(self.rows[j])]
+
+    def take(self, rows: NDArray[np.intp]) -> _Targets:
+        """The rows ``rows``, in that order."""
+        kept = rows if self.rows is None else self.rows[rows]
+        return _Targets(self.base, kept, self.e0[rows], self.phi[rows], self.u[rows],
+                        self.n[rows], self.length[rows])
 
     def on_line(self, p: Pose) -> NDArray[np.intp]:
         """Rows whose directed spine ``p`` may lie on (:func:`_on_spine`'s line and heading
@@ -1191,7 +1199,7 @@ class _Pairs:
 def _triple_of(ps: _Pairs, tg: _Targets, owner: Sequence[int], i: int
                ) -> tuple[ManeuverArc, int, _Frame]:
     """Row ``i`` of ``ps`` as ``(arc, final side, frame)``, its target ``owner[i]``."""
-    return ps.arc(i), int(ps.sigma[i]), tg.frames[owner[i]]
+    return ps.arc(i), int(ps.sigma[i]), tg.frame(owner[i])
 
 
 def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.intp]
@@ -1211,7 +1219,7 @@ def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.
     owner = pending[flat // (2 * n_arcs)]
     arc_i = (flat // 2) % n_arcs
     sigma = np.where(flat % 2 == 0, 1.0, -1.0)
-    return _Pairs.build(arcs, arc_i, sigma, tg.take(owner, frames=False)), owner
+    return _Pairs.build(arcs, arc_i, sigma, tg.take(owner)), owner
 
 
 def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
@@ -1587,8 +1595,8 @@ class _MergeRun:
             return
         tg = frames if frames is not None else _Targets.of(
             [_frame(spine, forward) for spine, forward in targets])
-        if len(tg.frames) != len(targets):
-            raise ValueError(f"{len(tg.frames)} frames for {len(targets)} targets")
+        if len(tg) != len(targets):
+            raise ValueError(f"{len(tg)} frames for {len(targets)} targets")
         self.tg = tg
         for j, (spine, _) in enumerate(targets):
             if spine.length <= 0.0:
@@ -1597,7 +1605,7 @@ class _MergeRun:
         for j in tg.on_line(p).tolist():
             spine, forward = targets[j]
             if self.results[j] is None:
-                on = _on_spine(p, spine, forward, tg.frames[j])
+                on = _on_spine(p, spine, forward, tg.frame(j))
                 if on is not None and _valid(on, world, limits):
                     self.results[j] = (on,)
 
@@ -2036,20 +2044,25 @@ class _EndPortionSearch:
         return self._run is not None and any(isinstance(res, tuple)
                                              for res in self._run.results)
 
-    def finish(self) -> EndPortionResult:
-        """Search every level left; the result."""
+    def finish(self, reasons: bool = True) -> EndPortionResult:
+        """Search every level left; the result (``reasons`` as :meth:`result`)."""
         while self.step():
             pass
-        return self.result()
+        return self.result(reasons)
 
-    def result(self) -> EndPortionResult:
-        """The result so far (directed spines still pending count as having failed)."""
+    def result(self, reasons: bool = True) -> EndPortionResult:
+        """The result so far (directed spines still pending count as having failed);
+        without ``reasons`` the failures of the spines are left out when a candidate was
+        found."""
         pose = self.pose
         no_candidate = EndReason.NO_DIVERGE if self.diverge else EndReason.NO_MERGE
         if self._run is None:
             free = NoCandidate(EndReason.START_NOT_FREE, f"{pose} is not at clearance >= r0")
             return EndPortionResult(pose, reason=free)
         failures: dict[tuple[int, bool], NoCandidate] = {}
+        if not reasons and self.found():
+            return EndPortionResult(pose, merges=tuple(self.merges()),
+                                    diverges=tuple(self.diverges()))
         for key, res in zip(self.keys, self._run.outcomes(), strict=True):
             if isinstance(res, NoCandidate):
                 if self.diverge and res.reason is EndReason.NO_MERGE:
@@ -2077,6 +2090,7 @@ def end_portions(
     radius: float | None = None,
     reverse: bool = False,
     validated: bool = True,
+    reasons: bool = True,
 ) -> EndPortionResult:
     """Procedure End Portions, merging side (VI.F steps 1-2) over the spines near ``p``.
 
@@ -2100,10 +2114,15 @@ def end_portions(
         selection keeps the first that passes). With ``False`` the candidates are checked
         by construction only (every piece's exact clearance and limits): for a caller that
         validates what it makes of them, as the query planner validates its path.
+    reasons
+        Give every directed spine without a candidate its reason in ``failures``. With
+        ``False`` they are left out when some candidate was found (the overall reason of
+        a search without any is always given): for a caller that only uses the
+        candidates.
     """
     return _EndPortionSearch(p, spines, world, limits, index=index,
-                            max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
-                            validated=validated).finish()
+                             max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
+                             validated=validated).finish(reasons)
 
 
 def diverge_portions(
@@ -2117,15 +2136,16 @@ def diverge_portions(
     radius: float | None = None,
     reverse: bool = False,
     validated: bool = True,
+    reasons: bool = True,
 ) -> EndPortionResult:
     """Procedure End Portions, diverging side (VI.F steps 3-4) over the spines near ``g``.
 
     ``reverse=True`` plans for ``g`` turned around (the robot then reverses into ``g``);
-    ``validated`` as in :func:`end_portions`.
+    ``validated`` and ``reasons`` as in :func:`end_portions`.
     """
     return _EndPortionSearch(g, spines, world, limits, index=index,
-                            max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
-                            diverge=True, validated=validated).finish()
+                             max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
+                             diverge=True, validated=validated).finish(reasons)
 
 
 __all__ = [

@@ -525,7 +525,8 @@ class QueryPlanner:
         by construction only (the assembled path is validated either way)."""
         ends = _Ends()
         fwd_s = end_portions(start, self.spines, self.world, self.limits, index=self.index,
-                             max_maneuvers=self.max_maneuvers, validated=validated)
+                             max_maneuvers=self.max_maneuvers, validated=validated,
+                             reasons=False)
         rev_s: EndPortionResult | None = None
         if not fwd_s.merges:
             rev_s = self._reversed_start(start, validated)
@@ -533,7 +534,8 @@ class QueryPlanner:
             if not rev_s.merges:
                 raise self._end_error(fwd_s, rev_s, start=True)
         fwd_g = diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
-                                 max_maneuvers=self.max_maneuvers, validated=validated)
+                                 max_maneuvers=self.max_maneuvers, validated=validated,
+                                 reasons=False)
         rev_g: EndPortionResult | None = None
         if not fwd_g.diverges:
             rev_g = self._reversed_goal(goal, validated)
@@ -597,12 +599,12 @@ class QueryPlanner:
     def _reversed_start(self, start: Pose, validated: bool) -> EndPortionResult:
         return end_portions(start, self.spines, self.world, self.limits, index=self.index,
                             max_maneuvers=self.max_maneuvers, reverse=True,
-                            validated=validated)
+                            validated=validated, reasons=False)
 
     def _reversed_goal(self, goal: Pose, validated: bool) -> EndPortionResult:
         return diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
                                 max_maneuvers=self.max_maneuvers, reverse=True,
-                                validated=validated)
+                                validated=validated, reasons=False)
 
     def _end_error(
         self, fwd: EndPortionResult, rev: EndPortionResult, *, start: bool

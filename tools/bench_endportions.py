@@ -7,7 +7,8 @@ random_queries`), against the spines of the prebuilt smooth net and a shared
 :class:`~planner.endportions.SpineIndex`. The net build and the world's index are not
 timed. Issue 4's whole-query goal (median 20 ms, p95 50 ms) leaves a few milliseconds
 to each end portion. The calls are the query planner's: ``validated=False`` (candidates
-checked by construction; the query validates the path it assembles).
+checked by construction; the query validates the path it assembles) and
+``reasons=False`` (no per-spine failure reasons when a candidate is found).
 
 Times in [ms].
 """
@@ -98,10 +99,10 @@ def bench_endportions(n_rooms: int = 100, n_starts: int = 100, seed: int = 0) ->
     # As the query planner calls them: candidates checked by construction, the query
     # validates the path it assembles.
     def merge_call(p: Pose) -> EndPortionResult:
-        return end_portions(p, sp, w, lim, index=ix, validated=False)
+        return end_portions(p, sp, w, lim, index=ix, validated=False, reasons=False)
 
     def diverge_call(p: Pose) -> EndPortionResult:
-        return diverge_portions(p, sp, w, lim, index=ix, validated=False)
+        return diverge_portions(p, sp, w, lim, index=ix, validated=False, reasons=False)
 
     # Warm up (compiled kernels, imports, numpy dispatch, the index's frames) before timing.
     kernels.warm_up()

@@ -560,6 +560,30 @@ def test_end_portions_on_generated_offices_validate(seed: int, n_rooms: int) -> 
         assert _pose_close(d.path().end, p)
 
 
+def test_without_reasons_the_candidates_are_the_same() -> None:
+    layout, world = OFFICE_LAYOUT, OFFICE
+    spines = office_spines(layout, world)
+    index = SpineIndex(spines)
+    rng = np.random.default_rng(11)
+    tried = 0
+    while tried < 4:
+        p = _room_start(layout, world, rng)
+        if p is None:
+            continue
+        tried += 1
+        for call in (end_portions, diverge_portions):
+            full = call(p, spines, world, LIMITS, index=index)
+            lean = call(p, spines, world, LIMITS, index=index, reasons=False)
+            assert lean.merges == full.merges and lean.diverges == full.diverges
+            if full.merges or full.diverges:
+                assert not lean.failures and full.failures
+            else:
+                assert lean.reason == full.reason and lean.failures == full.failures
+    # With no candidate at all the reasons are always given.
+    blocked = end_portions(Pose(5.0, 9.0, 0.0), [], OPEN, LIMITS, reasons=False)
+    assert blocked.reason is not None and blocked.reason.reason is EndReason.NO_SPINE_NEAR
+
+
 def test_share_of_office_starts_with_candidates() -> None:
     layout, world = OFFICE_LAYOUT, OFFICE
     spines = office_spines(layout, world)
