@@ -643,8 +643,12 @@ class _LocalWalls:
         self.px, self.py = float(p[0]), float(p[1])
         self.cover = cover
         idx = world.walls_near(p, cover)
-        self.a = world.walls.a[idx]
-        self.b = world.walls.b[idx]
+        a, b = world.walls.a[idx], world.walls.b[idx]
+        # Nearest first: the kernels stop at the first wall that blocks, most often one
+        # of the walls around p.
+        order = np.argsort(point_segment_distance(p, a, b), kind="stable")
+        self.a = np.ascontiguousarray(a[order])
+        self.b = np.ascontiguousarray(b[order])
 
 
 class Maneuvers:

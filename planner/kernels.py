@@ -362,40 +362,6 @@ def _covers(x: float, y: float, rho: float, px: float, py: float, cover: float) 
 
 
 @njit(cache=True)
-def _walls_in_box(wa: np.ndarray, wb: np.ndarray, lox: float, loy: float, hix: float,
-                  hiy: float) -> tuple[np.ndarray, np.ndarray]:
-    """The walls whose bounding box meets the box ``[lox, hix] x [loy, hiy]``."""
-    keep = np.empty(wa.shape[0], dtype=np.intp)
-    m = 0
-    for j in range(wa.shape[0]):
-        if (min(wa[j, 0], wb[j, 0]) <= hix and max(wa[j, 0], wb[j, 0]) >= lox
-                and min(wa[j, 1], wb[j, 1]) <= hiy and max(wa[j, 1], wb[j, 1]) >= loy):
-            keep[m] = j
-            m += 1
-    sa = np.empty((m, 2))
-    sb = np.empty((m, 2))
-    for k in range(m):
-        j = keep[k]
-        sa[k, 0] = wa[j, 0]
-        sa[k, 1] = wa[j, 1]
-        sb[k, 0] = wb[j, 0]
-        sb[k, 1] = wb[j, 1]
-    return sa, sb
-
-
-@njit(cache=True)
-def _any_point_closer(x: float, y: float, wa: np.ndarray, wb: np.ndarray, rho: float) -> bool:
-    for j in range(wa.shape[0]):
-        # A wall whose box stays rho from the point is farther than rho.
-        if (min(wa[j, 0], wb[j, 0]) >= x + rho or max(wa[j, 0], wb[j, 0]) <= x - rho
-                or min(wa[j, 1], wb[j, 1]) >= y + rho or max(wa[j, 1], wb[j, 1]) <= y - rho):
-            continue
-        if psd(x, y, wa[j, 0], wa[j, 1], wb[j, 0], wb[j, 1]) < rho:
-            return True
-    return False
-
-
-@njit(cache=True)
 def _spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
                  ) -> tuple[np.ndarray, bool, float, float, float, float, float, float, float,
                             float]:
@@ -447,32 +413,45 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
     ``min_length``), the final spiral's BR2 keeps ``r0``; a line that keeps ``r0`` from
     every wall crosses none, so it lies in free space with ``q``. Returns
     :data:`PASS`, :data:`LINE_BLOCKED`, :data:`SPIRAL_BLOCKED` or :data:`UNCOVERED`
-    (walls within ``cover`` of ``p`` do not answer one of the questions).
+    (walls within ``cover`` of ``p`` do not answer one of the questions; a given wall
+    within ``r0`` of the line blocks it whatever the cover). The walls are scanned in
+    their order, which callers make nearest to ``p`` first: the blocking wall is most
+    often one of the first.
     """
     q2x = qx + lam * math.cos(psi)
     q2y = qy + lam * math.sin(psi)
     if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
         return UNCOVERED
-    # The line first (most tries fail there), on the walls whose box meets its box grown
-    # by r0: no other wall comes within r0 of it.
-    sa, sb = _walls_in_box(wa, wb, min(qx, q2x) - r0, min(qy, q2y) - r0,
-                           max(qx, q2x) + r0, max(qy, q2y) + r0)
-    if _any_point_closer(qx, qy, sa, sb, r0) or _any_point_closer(q2x, q2y, sa, sb, r0):
-        return LINE_BLOCKED
-    if lam > min_length:
+    # The line first (most tries fail there), in one pass that stops at the first wall
+    # within r0 of its ends or of the line: only walls whose box meets the line's box
+    # grown by r0 can be. A wall found blocks the line whatever the cover (it is a wall).
+    segment = lam > min_length
+    lox = min(qx, q2x) - r0
+    loy = min(qy, q2y) - r0
+    hix = max(qx, q2x) + r0
+    hiy = max(qy, q2y) + r0
+    for j in range(wa.shape[0]):
+        ax = wa[j, 0]
+        ay = wa[j, 1]
+        bx = wb[j, 0]
+        by = wb[j, 1]
+        if (min(ax, bx) > hix or max(ax, bx) < lox or min(ay, by) > hiy
+                or max(ay, by) < loy):
+            continue
+        if psd(qx, qy, ax, ay, bx, by) < r0 or psd(q2x, q2y, ax, ay, bx, by) < r0:
+            return LINE_BLOCKED
+        if segment and segment_closer(qx, qy, q2x, q2y, ax, ay, bx, by, r0):
+            return LINE_BLOCKED
+    if segment:
         hx = 0.5 * (qx + q2x)
         hy = 0.5 * (qy + q2y)
         if not _covers(hx, hy, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
             return UNCOVERED
-        for j in range(sa.shape[0]):
-            if segment_closer(qx, qy, q2x, q2y, sa[j, 0], sa[j, 1], sb[j, 0], sb[j, 1], r0):
-                return LINE_BLOCKED
     v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
     if not _covers(mx, my, reach + r0, px, py, cover):
         return UNCOVERED
-    sa, sb = _walls_in_box(wa, wb, mx - reach - r0, my - reach - r0, mx + reach + r0,
-                           my + reach + r0)
-    if not region_clear(v, has_arc, cx, cy, rr, st, sw, sa, sb, r0):
+    # region_clear skips the walls whose box stays r0 from the region's.
+    if not region_clear(v, has_arc, cx, cy, rr, st, sw, wa, wb, r0):
         return SPIRAL_BLOCKED
     return PASS
 
