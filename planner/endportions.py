@@ -699,8 +699,19 @@ class Maneuvers:
 
     def _make(self, start: Pose, mode: int, direction: int, prefix: tuple[Piece, ...],
               level: int) -> ManeuverArc:
-        ext, full = _extent(self.world, start, mode, direction, self.radius, self.limits.r0)
-        return ManeuverArc(start, mode, direction, self.radius, ext, full, prefix, level)
+        r = self.radius
+        th = start.theta
+        cx = start.x - mode * r * math.sin(th)
+        cy = start.y + mode * r * math.cos(th)
+        lw = self.local
+        ext, status = kernels.circle_extent(
+            cx, cy, r, math.atan2(start.y - cy, start.x - cx), float(direction * mode),
+            lw.a, lw.b, self.limits.r0, lw.px, lw.py, lw.cover, _ANGLE_EPS)
+        if status == kernels.CIRCLE_NOT_COVERED:
+            ext, full = _extent(self.world, start, mode, direction, r, self.limits.r0)
+        else:
+            full = status == kernels.FULL_TURN
+        return ManeuverArc(start, mode, direction, r, ext, full, prefix, level)
 
     def _next_level(self) -> tuple[ManeuverArc, ...]:
         if not self._levels:

@@ -764,6 +764,94 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
     return out
 
 
+#: :func:`circle_extent`'s status: the whole circle keeps the clearance.
+FULL_TURN = 1
+#: :func:`circle_extent`'s status: the sweep ends at an extremity.
+EXTREMITY = 0
+#: :func:`circle_extent`'s status: the given walls do not hold every wall the circle's
+#: question needs.
+CIRCLE_NOT_COVERED = -1
+
+
+@njit(cache=True)
+def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
+                  wa: np.ndarray, wb: np.ndarray, clearance: float, px: float, py: float,
+                  cover: float, angle_eps: float) -> tuple[float, int]:
+    """Largest sweep [rad] from polar angle ``phi0`` around the circle (centre ``c``,
+    ``radius``), turning by ``sg = +-1``, that keeps ``clearance`` from every wall
+    (``planner.endportions._extent``), with :data:`FULL_TURN` (the whole circle keeps it,
+    sweep ``2 pi``), :data:`EXTREMITY`, or :data:`CIRCLE_NOT_COVERED` (the walls, those
+    within ``cover`` of ``p``, may miss one within ``clearance`` of the circle).
+
+    The circle meets the ``clearance``-capsule of a wall only where it crosses one of the
+    capsule's two offset lines or two end circles: these break points split it into
+    intervals on which the status does not change, which the exact distance at each
+    interval's middle decides, in sweep order up to the first blocked one. Break points
+    within ``angle_eps`` of the start are ignored and the extremity is backed off by it.
+    """
+    if not _covers(cx, cy, radius + clearance, px, py, cover):
+        return 0.0, CIRCLE_NOT_COVERED
+    n = wa.shape[0]
+    bp = np.empty(8 * n + 1)
+    m = 0
+    reach = radius + clearance
+    for j in range(n):
+        ax = wa[j, 0] - cx
+        ay = wa[j, 1] - cy
+        bx = wb[j, 0] - cx
+        by = wb[j, 1] - cy
+        if psd(0.0, 0.0, ax, ay, bx, by) > reach:
+            continue
+        length = math.hypot(bx - ax, by - ay)
+        if length > 0.0:
+            ux = (bx - ax) / length
+            uy = (by - ay) / length
+            for eps in (1.0, -1.0):
+                dx = ax - eps * clearance * uy
+                dy = ay + eps * clearance * ux
+                du = dx * ux + dy * uy
+                disc = du * du - (dx * dx + dy * dy) + radius * radius
+                if disc >= 0.0:
+                    root = math.sqrt(disc)
+                    for sgn in (1.0, -1.0):
+                        sp = -du + sgn * root
+                        if 0.0 <= sp <= length:
+                            bp[m] = math.atan2(dy + sp * uy, dx + sp * ux)
+                            m += 1
+        for e in range(2):
+            ex = ax if e == 0 else bx
+            ey = ay if e == 0 else by
+            dist = math.hypot(ex, ey)
+            if dist > 0.0:
+                cos_t = (dist * dist + radius * radius - clearance * clearance) / (
+                    2.0 * dist * radius)
+                if abs(cos_t) <= 1.0:
+                    base = math.atan2(ey, ex)
+                    half = math.acos(cos_t)
+                    bp[m] = base + half
+                    bp[m + 1] = base - half
+                    m += 2
+    rho = np.empty(m)
+    k = 0
+    for i in range(m):
+        x = ((bp[i] - phi0) * sg) % TWO_PI
+        if angle_eps < x < TWO_PI - angle_eps:
+            rho[k] = x
+            k += 1
+    rho = np.sort(rho[:k])
+    prev = 0.0
+    for i in range(k + 1):
+        nxt = rho[i] if i < k else TWO_PI
+        ang = phi0 + sg * 0.5 * (prev + nxt)
+        x = cx + radius * math.cos(ang)
+        y = cy + radius * math.sin(ang)
+        for j in range(n):
+            if psd(x, y, wa[j, 0], wa[j, 1], wb[j, 0], wb[j, 1]) < clearance:
+                return max(0.0, prev - angle_eps), EXTREMITY
+        prev = nxt
+    return TWO_PI, FULL_TURN
+
+
 def warm_up() -> None:
     """Compile every kernel for the argument types the planner passes (or load them from
     the on-disk cache), so that no query pays for it: a long-running planner calls this at
@@ -783,6 +871,7 @@ def warm_up() -> None:
     merge_point(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0,
                 5.0, 1.0)
     spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1)
+    circle_extent(0.0, 1.0, 0.5, 0.0, 1.0, walls_a, walls_b, 0.1, 0.0, 0.0, 5.0, 1e-9)
     # The world's own wall arrays are read-only (a second signature of the same kernels).
     ro_a, ro_b = walls_a.copy(), walls_b.copy()
     ro_a.setflags(write=False)

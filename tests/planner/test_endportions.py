@@ -162,6 +162,28 @@ def test_extremity_is_exact(u: float, v: float, theta: float, room_i: int) -> No
             assert OFFICE.arc_clearance(arc.segment(2 * math.pi).arc(arc.direction)) >= LIMITS.r0
 
 
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(-math.pi, math.pi),
+       st.integers(0, 5))
+def test_compiled_extents_are_the_plain_ones(u: float, v: float, theta: float,
+                                             room_i: int) -> None:
+    """The maneuvering arcs' extents (compiled, on the walls near p) are those of the
+    plain :func:`_extent` on the world's walls, at every level."""
+    from planner.endportions import _extent
+
+    room = OFFICE_LAYOUT.rooms[room_i]
+    r = room.interior
+    p = Pose(r.x0 + u * (r.x1 - r.x0), r.y0 + v * (r.y1 - r.y0), theta)
+    assume(bool(OFFICE.is_clear(np.array([[p.x, p.y]]), LIMITS.r0)[0]))
+    man = Maneuvers(p, OFFICE, LIMITS)
+    for level in range(DEFAULT_MAX_MANEUVERS + 1):
+        for arc in man.level(level):
+            ext, full = _extent(OFFICE, arc.start, arc.mode, arc.direction, arc.radius,
+                                LIMITS.r0)
+            assert arc.full == full
+            assert abs(arc.extent - ext) <= 1e-9
+
+
 # --- the six relative configurations in an open world --------------------------------
 
 
