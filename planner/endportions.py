@@ -993,13 +993,32 @@ def _screen(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alphas: Seq
     """:func:`_screen_pairs` for the tries ``alphas`` of one (arc, final side) pair."""
     if not alphas:
         return {}
-    return _screen_pairs(ctx, _Pairs.of([(arc, sigma, fr)]), [(0, alphas)],
-                         drop_dead=False).tries[0]
+    one = _Orders(np.array([list(alphas)], dtype=float),
+                  np.array([len(alphas)], dtype=np.int64))
+    return _screen_pairs(ctx, _Pairs.of([(arc, sigma, fr)]), one, drop_dead=False).tries[0]
 
 
 #: The screen's word for each merge-check code of :func:`planner.kernels.screen_merges`.
 _SCREEN_WORDS = {kernels.PASS: "", kernels.LINE_BLOCKED: "tangent line",
                  kernels.SPIRAL_BLOCKED: "final spiral"}
+
+
+@dataclass(frozen=True)
+class _Orders:
+    """The tries of the first descents of a level's triples (:func:`_first_orders`): row
+    ``i``'s are ``tries[i, :counts[i]]``, descending (none: nothing to try)."""
+
+    tries: FloatArray
+    counts: NDArray[np.int64]
+
+    def of(self, i: int) -> list[float] | None:
+        """Row ``i``'s tries, or None."""
+        c = int(self.counts[i])
+        return self.tries[i, :c].tolist() if c else None
+
+    def rows(self) -> NDArray[np.intp]:
+        """The rows with something to try."""
+        return np.flatnonzero(self.counts)
 
 
 @dataclass
@@ -1011,46 +1030,51 @@ class _Screen:
     tries
         Pair -> try -> the check it fails, or ``""`` for a try that passes them all.
     dead
-        Pairs every try of which fails (left out of ``tries`` with ``drop_dead``), with
-        their failure counts by check.
+        Pairs every try of which fails (left out of ``tries`` with ``drop_dead``).
+    dead_line, dead_spiral
+        Their tries that fail on the tangent line, and on the final spiral.
     """
 
     tries: dict[int, dict[float, str]]
-    dead: dict[int, dict[str, int]]
+    dead: NDArray[np.intp]
+    dead_line: NDArray[np.int64]
+    dead_spiral: NDArray[np.int64]
 
 
-def _screen_pairs(ctx: _Context, ps: _Pairs, tries: Sequence[tuple[int, Sequence[float]]],
-                  drop_dead: bool = True) -> _Screen:
-    """The exact checks of :func:`_passes` for the tries of many pairs at once, on the
+def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = True
+                  ) -> _Screen:
+    """The exact checks of :func:`_passes` for the tries of every pair at once, on the
     local walls. Tries the local walls do not cover (and infeasible ones) are left out,
     for :func:`_passes` to decide on the world's walls."""
-    out = _Screen({i: {} for i, _ in tries}, {})
-    rows_l = [i for i, order in tries for _ in order]
+    none = np.zeros(0, dtype=np.int64)
+    listed = orders.rows()
+    out = _Screen({i: {} for i in listed.tolist()} if not drop_dead else {},
+                  none.astype(np.intp), none, none)
     local = ctx.local
-    if not rows_l or local is None:
+    if not listed.size or local is None:
+        out.tries = {i: {} for i in listed.tolist()}
         return out
-    alphas = [a for _, order in tries for a in order]
-    rows = np.array(rows_l, dtype=np.intp)
+    width = orders.tries.shape[1]
+    used = np.arange(width)[None, :] < orders.counts[:, None]
+    rows = np.nonzero(used)[0].astype(np.intp)
+    alphas = np.ascontiguousarray(orders.tries[used])
     codes = kernels.screen_merges(
         ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
-        ps.e0, ps.u, ps.n, ps.length, rows, np.array(alphas, dtype=float), local.a, local.b,
-        local.px, local.py, local.cover, ctx.limits.r0, _MIN_LENGTH)
+        ps.e0, ps.u, ps.n, ps.length, rows, alphas, local.a, local.b, local.px, local.py,
+        local.cover, ctx.limits.r0, _MIN_LENGTH)
     keep = codes != kernels.UNDECIDED
     if drop_dead:
         size = len(ps)
-        line = codes == kernels.LINE_BLOCKED
-        spiral = codes == kernels.SPIRAL_BLOCKED
-        n_line = np.bincount(rows, weights=line, minlength=size)
-        n_spiral = np.bincount(rows, weights=spiral, minlength=size)
-        n_all = np.bincount(rows, minlength=size)
-        dead = (n_all > 0) & (n_line + n_spiral == n_all)
-        for i in np.flatnonzero(dead).tolist():
-            counts = {"tangent line": int(n_line[i]), "final spiral": int(n_spiral[i])}
-            out.dead[i] = {k: v for k, v in counts.items() if v}
-            del out.tries[i]
+        n_line = np.bincount(rows, weights=codes == kernels.LINE_BLOCKED, minlength=size)
+        n_spiral = np.bincount(rows, weights=codes == kernels.SPIRAL_BLOCKED, minlength=size)
+        dead = (orders.counts > 0) & (n_line + n_spiral == orders.counts)
+        out.dead = np.flatnonzero(dead)
+        out.dead_line = n_line[out.dead].astype(np.int64)
+        out.dead_spiral = n_spiral[out.dead].astype(np.int64)
+        out.tries = {i: {} for i in np.flatnonzero((orders.counts > 0) & ~dead).tolist()}
         keep &= ~dead[rows]
     for k in np.flatnonzero(keep).tolist():
-        out.tries[rows_l[k]][float(alphas[k])] = _SCREEN_WORDS[int(codes[k])]
+        out.tries[int(rows[k])][float(alphas[k])] = _SCREEN_WORDS[int(codes[k])]
     return out
 
 
@@ -1237,15 +1261,11 @@ def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.
     return _Pairs.build(arcs, arc_i, sigma, tg.take(owner)), owner
 
 
-def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
-    """:func:`_descending` (feasibility only, no mask) for every pair of ``ps`` at once.
-
-    ``None`` for a pair with nothing to try (no candidate, no check).
-    """
+def _first_orders(ps: _Pairs, beta_: float) -> _Orders:
+    """:func:`_descending` (feasibility only, no mask) for every pair of ``ps`` at once."""
     n = len(ps)
-    out: list[list[float] | None] = [None] * n
     if n == 0 or beta_ > ALPHA_CAP:
-        return out
+        return _Orders(np.zeros((n, _MAX_TRIES)), np.zeros(n, dtype=np.int64))
     grid = _alpha_grid(beta_)
     a0 = np.mod(-ps.sigma * (ps.theta - ps.phi), TWO_PI)
     a0_ok = (beta_ <= a0) & (a0 <= ALPHA_CAP)
@@ -1264,9 +1284,7 @@ def _first_orders(ps: _Pairs, beta_: float) -> list[list[float] | None]:
         ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
         ps.e0, ps.u, ps.n, ps.length, np.asarray(enters), grid, a0, np.asarray(a0_ok),
         _ALPHA_TOL, _SPLIT_K, _MAX_TRIES)
-    for i in np.flatnonzero(counts).tolist():
-        out[i] = tries[i, :counts[i]].tolist()
-    return out
+    return _Orders(tries, counts)
 
 
 def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
@@ -1413,8 +1431,8 @@ def _valid(c: MergeCandidate, world: World, limits: Limits) -> bool:
 _BOUND_SLACK = 1e-6
 
 
-def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: Sequence[Sequence[float] | None],
-                beta_: float) -> dict[int, tuple[int, int, float, float]]:
+def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
+                ) -> dict[int, tuple[int, int, float, float]]:
     """Lower bounds of the :func:`_selection_key` of each triple's candidate, per row.
 
     The candidate of a triple (if any) has its ``alpha`` in ``[beta, top]``, ``top`` the
@@ -1433,7 +1451,7 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: Sequence[Sequence[float
     if not rows:
         return out
     idx = np.array(rows, dtype=np.intp)
-    top = np.array([(orders[i] or [beta_])[0] for i in rows], dtype=float)
+    top = np.where(orders.counts[idx] > 0, orders.tries[idx, 0], beta_)
     r = ps.r[idx]
     sigma, mode, dirn = ps.sigma[idx], ps.mode[idx], ps.dirn[idx]
     psi = ps.phi[idx] - sigma * beta_
@@ -1469,12 +1487,12 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: Sequence[Sequence[float
 
 
 def _triple_candidate(ctx: _Context, triple: Callable[[int], tuple[ManeuverArc, int, _Frame]],
-                      target: tuple[Spine, bool], orders: Sequence[Sequence[float] | None],
+                      target: tuple[Spine, bool], orders: _Orders,
                       blocked: dict[int, dict[float, str]], i: int) -> MergeCandidate | None:
     """:func:`_range_candidate` of triple ``i`` with its first descent and screen."""
     arc, sigma, fr = triple(i)
-    return _range_candidate(ctx, arc, fr, sigma, target[0], target[1], first_order=orders[i],
-                            blocked=blocked[i])
+    return _range_candidate(ctx, arc, fr, sigma, target[0], target[1],
+                            first_order=orders.of(i), blocked=blocked[i])
 
 
 def _first_valid(rows: Sequence[int], bounds: dict[int, tuple[int, int, float, float]],
@@ -1599,6 +1617,9 @@ class _MergeRun:
         self.level = 0
         self.results: list[tuple[MergeCandidate, ...] | NoCandidate | None] = (
             [None] * len(targets))
+        # Per target, the tries of its dead triples that failed on the line or the spiral.
+        self._dead_line = np.zeros(len(targets), dtype=np.int64)
+        self._dead_spiral = np.zeros(len(targets), dtype=np.int64)
         # One context per target, made when the target first needs one (most never do).
         self.ctxs = _Contexts(partial(_Context, world, limits, man.beta,
                                       man.local if fast else None, fast))
@@ -1654,13 +1675,10 @@ class _MergeRun:
             # The first descent of every triple and its screen, all at once; the screen
             # depends only on the shared local walls, not on the target.
             orders = _first_orders(ps, man.beta)
-            screen = _screen_pairs(ctxs[0], ps, [(i, o) for i, o in enumerate(orders)
-                                                 if o is not None])
+            screen = _screen_pairs(ctxs[0], ps, orders)
             # A triple every try of which fails gives nothing: count its failures now.
-            for i, counts in screen.dead.items():
-                fails = ctxs[owner[i]].failures
-                for what, c in counts.items():
-                    fails[what] = fails.get(what, 0) + c
+            np.add.at(self._dead_line, owner_a[screen.dead], screen.dead_line)
+            np.add.at(self._dead_spiral, owner_a[screen.dead], screen.dead_spiral)
             blocked = screen.tries
             tried = list(blocked)
             if self.first_only:
@@ -1681,7 +1699,7 @@ class _MergeRun:
                 j = owner[i]
                 spine, forward = targets[j]
                 cand = _range_candidate(ctxs[j], arc, fr, sigma, spine, forward,
-                                        first_order=orders[i], blocked=blocked[i])
+                                        first_order=orders.of(i), blocked=blocked[i])
                 if cand is not None:
                     found[j].append(cand)
         else:
@@ -1703,6 +1721,19 @@ class _MergeRun:
             if good:
                 results[j] = tuple(good)
 
+    def _failures(self, j: int) -> dict[str, int]:
+        """Target ``j``'s failed checks by name (its dead triples' first)."""
+        out: dict[str, int] = {}
+        if self._dead_line[j]:
+            out["tangent line"] = int(self._dead_line[j])
+        if self._dead_spiral[j]:
+            out["final spiral"] = int(self._dead_spiral[j])
+        ctx = self.ctxs.get(j)
+        if ctx is not None:
+            for what, c in ctx.failures.items():
+                out[what] = out.get(what, 0) + c
+        return out
+
     def outcomes(self) -> list[tuple[MergeCandidate, ...] | NoCandidate]:
         """Each target's candidates, or why it has none (the targets still pending are
         given their reasons as if the search had ended)."""
@@ -1710,10 +1741,8 @@ class _MergeRun:
         blocked_start = self.man.blocked() if self.man.start_free else False
         for j, res in enumerate(self.results):
             if res is None:
-                ctx = self.ctxs.get(j)
-                res = _no_merge(self.p, self.targets[j], blocked_start,
-                                ctx.failures if ctx is not None else {}, self.man.beta,
-                                self.max_maneuvers)
+                res = _no_merge(self.p, self.targets[j], blocked_start, self._failures(j),
+                                self.man.beta, self.max_maneuvers)
             out.append(res)
         return out
 

@@ -821,13 +821,13 @@ def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limit
             break
         ps = _Pairs.of(triples)
         orders = _first_orders(ps, man.beta)
-        tried = [i for i, o in enumerate(orders) if o is not None]
+        tried = orders.rows().tolist()
         bounds = _key_bounds(ps, tried, orders, man.beta)
         ctx = _Context(world, limits, man.beta, man.local, True)
         for i in tried:
             arc, sigma, fr = triples[i]
             spine, fwd = targets[owner[i]]
-            cand = _range_candidate(ctx, arc, fr, sigma, spine, fwd, first_order=orders[i])
+            cand = _range_candidate(ctx, arc, fr, sigma, spine, fwd, first_order=orders.of(i))
             if cand is None:
                 continue
             key, bound = _selection_key(cand), bounds[i]
@@ -864,9 +864,8 @@ def test_screen_gives_the_plain_checks_answers(seed: int, n_rooms: int,
             break
         ps = _Pairs.of(triples)
         orders = _first_orders(ps, man.beta)
-        tries = [(i, o) for i, o in enumerate(orders) if o is not None]
-        screened = _screen_pairs(_Context(world, limits, man.beta, man.local, True), ps, tries,
-                                 drop_dead=False).tries
+        screened = _screen_pairs(_Context(world, limits, man.beta, man.local, True), ps,
+                                 orders, drop_dead=False).tries
         for i, blocked in screened.items():
             arc, sigma, fr = triples[i]
             for a, why in blocked.items():

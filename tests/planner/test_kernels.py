@@ -211,7 +211,8 @@ def test_first_orders_are_the_plain_descents(seed: int, theta: float) -> None:
                         triples.append((arc, sigma, fr))
         if not triples:
             break
-        orders = _first_orders(_Pairs.of(triples), man.beta)
+        found = _first_orders(_Pairs.of(triples), man.beta)
+        orders = [found.of(i) for i in range(len(triples))]
         for (arc, sigma, fr), got in zip(triples, orders, strict=True):
             r, c = arc.radius, arc.centre
             t_c = float((c - fr.e0) @ fr.u)
