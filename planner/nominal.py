@@ -92,7 +92,10 @@ along ``phi + delta`` and ``q p2`` along ``phi - delta``; the two symmetry condi
 ``delta = -A / 4``, the deflections ``a1 = 2 (phi - theta1) - A / 2`` and ``a2 = A - a1``,
 and the sizes ``d1 = d2 = d / (2 cos delta)``. For ``A = 0`` this is the midpoint
 construction of the parallel pair. Of the representatives ``A`` and ``A -+ 2 pi`` the one with
-the smaller peak curvature that keeps both deflections within 280 deg is used.
+the smaller peak curvature that keeps both deflections within 280 deg is used; one whose
+split lies out of all proportion to the pair (``cos delta < 1e-6``, sub-spirals over
+500,000 times the chord: only where ``A`` is within a hair of ``+-2 pi``) is not a way
+between them and is left out (its low curvature would otherwise win).
 
 Each spiral must meet ``kappa_max`` and ``kappa_dot_max``; the edge's path (its spirals from
 ``p1``) must pass :func:`planner.validate.validate` against the world with ``r0`` (exact
@@ -1060,6 +1063,10 @@ class EdgeSpirals:
     method: str
 
 
+#: Least ``cos delta`` of a split (module docstring): sub-spirals at most 500,000 chords.
+_SPLIT_COS_MIN = 1e-6
+
+
 def split_general(p1: Pose, p2: Pose) -> tuple[CubicSpiral, CubicSpiral]:
     """Two equal-size spirals through the split configuration of a pair (module docstring).
 
@@ -1078,7 +1085,7 @@ def split_general(p1: Pose, p2: Pose) -> tuple[CubicSpiral, CubicSpiral]:
     best: tuple[float, CubicSpiral, CubicSpiral] | None = None
     for big_a in (a0, a0 - 2.0 * math.pi, a0 + 2.0 * math.pi):
         delta = -0.25 * big_a
-        if math.cos(delta) <= 1e-12:
+        if math.cos(delta) < _SPLIT_COS_MIN:
             continue
         a1 = 2.0 * rel - 0.5 * big_a
         a2 = big_a - a1

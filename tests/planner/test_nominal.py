@@ -8,7 +8,7 @@ from pathlib import Path as FsPath
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from planner.config import load_config
@@ -248,6 +248,8 @@ def test_the_pseudo_edge_carries_the_crossbar() -> None:
     st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-math.pi, math.pi),
     st.floats(-math.pi, math.pi),
 )
+# A total deflection a hair from 2 pi once gave a 20,000 km split (found by hypothesis).
+@example(-1.0, 0.0, 1e-7, 0.0)
 def test_split_configuration_joins_any_pair(x: float, y: float, th1: float, th2: float) -> None:
     if math.hypot(x, y) < 1e-3:
         return
