@@ -191,7 +191,7 @@ import enum
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from functools import partial
+from functools import lru_cache, partial
 from typing import TypeVar
 
 import numpy as np
@@ -928,17 +928,6 @@ def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: floa
     return True
 
 
-def _smooth_departure(ctx: _Context, arc: ManeuverArc, delta: float) -> bool:
-    """Whether the merge leaving ``arc`` after ``delta`` [rad] needs no stop at ``q``: no
-    departure turn, or one the smooth part starts with (step 6.5, as :func:`_assemble`)."""
-    r = arc.radius
-    if not delta * r > _MIN_LENGTH:
-        return True
-    if not (arc.direction > 0 and ctx.beta <= delta <= ALPHA_MAX):
-        return False
-    return ctx.spiral_clear(arc.start, r, arc.mode * delta)
-
-
 def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float,
               psi: float, q: FloatArray, lam: float, t: float, delta: float,
               spine: Spine, forward: bool, mode: str,
@@ -1001,6 +990,7 @@ def _screen(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alphas: Seq
 #: The screen's word for each merge-check code of :func:`planner.kernels.screen_merges`.
 _SCREEN_WORDS = {kernels.PASS: "", kernels.LINE_BLOCKED: "tangent line",
                  kernels.SPIRAL_BLOCKED: "final spiral"}
+_SCREEN_CODES = {word: code for code, word in _SCREEN_WORDS.items()}
 
 
 @dataclass(frozen=True)
@@ -1166,13 +1156,13 @@ def _first_passing(
     return None
 
 
-def _is_some(a: float | None) -> bool:
-    return a is not None
-
-
+@lru_cache(maxsize=16)
 def _alpha_grid(beta_: float) -> FloatArray:
-    """The grid of merging deflections of every range, descending to ``beta`` [rad]."""
-    return np.append(np.arange(ALPHA_CAP, beta_, -_ALPHA_STEP), beta_)
+    """The grid of merging deflections of every range, descending to ``beta`` [rad]
+    (one read-only array per ``beta``)."""
+    grid = np.append(np.arange(ALPHA_CAP, beta_, -_ALPHA_STEP), beta_)
+    grid.setflags(write=False)
+    return grid
 
 
 @dataclass(frozen=True)
@@ -1337,28 +1327,10 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         return _build(ctx, arc, fr, sigma, a, psi, np.array([qx, qy]), lam, t, delta, spine,
                       forward, mode)
 
-    def probe(a: float) -> float | None:
-        why = blocked.get(a)
-        if why:
-            ctx.fail(why)
-            return None
-        if why == "":
-            # The screen ran every check of _passes on this try: it passes.
-            return a
-        psi, qx, qy, lam, _, _, ok = geo(a)
-        if not ok or not _passes(ctx, arc, sigma, a, psi, np.array([qx, qy]), lam):
-            return None
-        return a
-
     def made(a: float, departure_clear: bool | None = None) -> MergeCandidate:
         psi, qx, qy, lam, t, delta, _ = geo(a)
         return _assemble(ctx, arc, fr, sigma, a, psi, np.array([qx, qy]), lam, t, delta,
                          spine, forward, mode, departure_clear)
-
-    def probe_smooth(a: float) -> float | None:
-        if probe(a) is None:
-            return None
-        return a if _smooth_departure(ctx, arc, geo(a)[5]) else None
 
     def anything(g: _Geometry) -> NDArray[np.bool_]:
         return np.ones(g.alpha.shape, dtype=bool)
@@ -1370,12 +1342,30 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         first_order = screen(_descending(arc, fr, sigma, _alpha_grid(ctx.beta), anything,
                                          t_lo, t_hi, extra))
     if ctx.fast:
-        # Only whether a merge exists decides the first descent: find its alpha with the
-        # checks alone, then assemble that one merge.
-        top = _first_passing(first_order, probe, _is_some)
-        stopping = None if top is None else made(top)
-    else:
-        stopping = _first_passing(first_order, attempt, passes)
+        # The deflections alone decide (kernels.range_search: the first descent, then
+        # step 6.4 where the merge would stop at q); only the chosen merge is assembled.
+        codes = np.array([_SCREEN_CODES.get(blocked.get(a, "?"), kernels.UNDECIDED)
+                          for a in first_order], dtype=np.int64)
+        lw, walls = ctx.local, ctx.world.walls
+        if lw is None:
+            raise ValueError("the fast search needs the local walls")
+        k_top, k_better, n_line, n_spiral, status = kernels.range_search(
+            *gargs, float(arc.start.x), float(arc.start.y),
+            np.array(first_order, dtype=float), codes, lw.a, lw.b, lw.px, lw.py, lw.cover,
+            walls.a, walls.b, ctx.limits.r0, _MIN_LENGTH, ctx.beta, ALPHA_MAX,
+            _alpha_grid(ctx.beta), _ALPHA_TOL, _SPLIT_K, _MAX_TRIES, _PASS_TOL)
+        if status == kernels.UNANSWERED:
+            raise InvariantError(f"merge checks from {arc.start}: all the walls do not "
+                                 "cover a construction")
+        for what, count in (("tangent line", n_line), ("final spiral", n_spiral)):
+            if count:
+                ctx.failures[what] = ctx.failures.get(what, 0) + count
+        if math.isnan(k_top):
+            return None
+        if not math.isnan(k_better):
+            return made(k_better, departure_clear=True)
+        return made(k_top)
+    stopping = _first_passing(first_order, attempt, passes)
     if stopping is None or arc.direction < 0 or _nonstop(stopping, arc):
         return stopping
     # Step 6.4: the robot would stop at q. Look along the range for the largest alpha whose
@@ -1389,12 +1379,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
 
     order = screen(_descending(arc, fr, sigma, _alpha_grid(ctx.beta), spiral_ok, t_lo, t_hi,
                                ()))
-    if ctx.fast:
-        # As in the first descent: decide with the checks, assemble the one merge found.
-        found = _first_passing(order, probe_smooth, _is_some)
-        better = None if found is None else made(found, departure_clear=True)
-    else:
-        better = _first_passing(order, attempt, smooth_start)
+    better = _first_passing(order, attempt, smooth_start)
     return better if better is not None else stopping
 
 

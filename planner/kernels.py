@@ -631,6 +631,114 @@ _WINDOW_PAD = 3
 
 
 @njit(cache=True)
+def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+              ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
+              sa: float, ca: float, sp: float, cp: float, masked: bool, beta: float,
+              alpha_max: float, stop: float) -> bool:
+    """:func:`_merge_ok`, and with ``masked`` also a departure deflection in ``[beta,
+    alpha_max]`` and ``alpha < stop`` (the step-6.4 descent of
+    ``planner.endportions._range_candidate``)."""
+    if not _merge_ok(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                     uy, nx, ny, length, alpha, sa, ca, sp, cp):
+        return False
+    if not masked:
+        return True
+    if not alpha < stop:
+        return False
+    delta = ((phi - sigma * alpha - theta) * dirn * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        delta = 0.0
+    return beta <= delta <= alpha_max
+
+
+@njit(cache=True)
+def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+             extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+             ux: float, uy: float, nx: float, ny: float, length: float, scan: bool,
+             grid: np.ndarray, g_sin: np.ndarray, g_cos: np.ndarray, a0: float, a0_ok: bool,
+             masked: bool, beta: float, alpha_max: float, stop: float, alpha_tol: float,
+             split_k: int, max_tries: int, vals: np.ndarray, out: np.ndarray) -> int:
+    """One triple's descent (``planner.endportions._descending``) into ``out``; returns
+    how many tries it holds (``vals``: scratch of ``grid.shape[0] + 2``)."""
+    g_n = grid.shape[0]
+    if not t_lo <= length:
+        return 0
+    sp = math.sin(phi)
+    cp = math.cos(phi)
+    m = 0
+    k_from, k_to = 0, g_n - 1
+    if scan and g_n > 1:
+        # Only the grid points in the closed-form window of lambda >= 0 and S1 on the
+        # spine can be feasible: scan those (and a few more for the rounding).
+        w_lo, w_hi = feasible_window(r, cx, cy, mode, sigma, t_lo, e0x, e0y, ux, uy, nx, ny,
+                                     length, grid[g_n - 1], grid[0])
+        if w_lo > w_hi:
+            k_to = -1
+        else:
+            step = grid[0] - grid[1]
+            k_from = max(0, int((grid[0] - w_hi) / step) - _WINDOW_PAD)
+            k_to = min(g_n - 1, int((grid[0] - w_lo) / step) + 1 + _WINDOW_PAD)
+            if k_to >= g_n - 2:
+                k_to = g_n - 1  # the last point (beta) is closer than a step
+    if scan:
+        first = -1
+        for k in range(k_from, k_to + 1):
+            if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, grid[k], g_sin[k], g_cos[k], sp, cp, masked,
+                         beta, alpha_max, stop):
+                if first < 0:
+                    first = k
+                    lo_ok = grid[k]
+                    if k > 0:
+                        hi_bad = grid[k - 1]
+                        while hi_bad - lo_ok > alpha_tol:
+                            found = -1
+                            prev = hi_bad
+                            for j in range(1, split_k):
+                                a = hi_bad + (lo_ok - hi_bad) * (j / split_k)
+                                if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma,
+                                             t_lo, phi, e0x, e0y, ux, uy, nx, ny, length, a,
+                                             math.sin(a), math.cos(a), sp, cp, masked, beta,
+                                             alpha_max, stop):
+                                    found = j
+                                    break
+                                prev = a
+                            if found >= 0:
+                                new_lo = hi_bad + (lo_ok - hi_bad) * (found / split_k)
+                                if found > 1:
+                                    hi_bad = prev
+                                lo_ok = new_lo
+                            else:
+                                hi_bad = prev
+                    vals[m] = lo_ok
+                    m += 1
+                if grid[k] < vals[0]:
+                    vals[m] = grid[k]
+                    m += 1
+    if a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                           ux, uy, nx, ny, length, a0, math.sin(a0), math.cos(a0), sp, cp,
+                           masked, beta, alpha_max, stop):
+        vals[m] = a0
+        m += 1
+    if m == 0:
+        return 0
+    order = np.unique(vals[:m])[::-1]
+    c = order.shape[0]
+    if c > max_tries:
+        step_t = (c - 5) / (max_tries - 5)
+        for j in range(4):
+            out[j] = order[j]
+        for j in range(max_tries - 4):
+            pos = 4 + j * step_t if j < max_tries - 5 else c - 1.0
+            out[4 + j] = order[int(pos)]
+        return max_tries
+    for j in range(c):
+        out[j] = order[j]
+    return c
+
+
+@njit(cache=True)
 def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
                  dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
                  t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
@@ -650,85 +758,17 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
     the tries ``(N, max_tries)`` and their counts ``(N,)`` (0: nothing to try).
     """
     m_pairs = r.shape[0]
-    g_n = grid.shape[0]
     tries = np.zeros((m_pairs, max_tries))
     counts = np.zeros(m_pairs, dtype=np.int64)
-    vals = np.empty(g_n + 2)
+    vals = np.empty(grid.shape[0] + 2)
     g_sin = np.sin(grid)
     g_cos = np.cos(grid)
     for i in range(m_pairs):
-        if not t_lo[i] <= length[i]:
-            continue
-        args = (r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
-                phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i])
-        sp = math.sin(phi[i])
-        cp = math.cos(phi[i])
-        m = 0
-        k_from, k_to = 0, g_n - 1
-        if scan[i] and g_n > 1:
-            # Only the grid points in the closed-form window of lambda >= 0 and S1 on the
-            # spine can be feasible: scan those (and a few more for the rounding).
-            w_lo, w_hi = feasible_window(r[i], cx[i], cy[i], mode[i], sigma[i], t_lo[i],
-                                         e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0],
-                                         n[i, 1], length[i], grid[g_n - 1], grid[0])
-            if w_lo > w_hi:
-                k_to = -1
-            else:
-                step = grid[0] - grid[1]
-                k_from = max(0, int((grid[0] - w_hi) / step) - _WINDOW_PAD)
-                k_to = min(g_n - 1, int((grid[0] - w_lo) / step) + 1 + _WINDOW_PAD)
-                if k_to >= g_n - 2:
-                    k_to = g_n - 1  # the last point (beta) is closer than a step
-        if scan[i]:
-            first = -1
-            for k in range(k_from, k_to + 1):
-                if _merge_ok(*args, grid[k], g_sin[k], g_cos[k], sp, cp):
-                    if first < 0:
-                        first = k
-                        lo_ok = grid[k]
-                        if k > 0:
-                            hi_bad = grid[k - 1]
-                            while hi_bad - lo_ok > alpha_tol:
-                                found = -1
-                                prev = hi_bad
-                                for j in range(1, split_k):
-                                    a = hi_bad + (lo_ok - hi_bad) * (j / split_k)
-                                    if _merge_ok(*args, a, math.sin(a), math.cos(a), sp,
-                                                 cp):
-                                        found = j
-                                        break
-                                    prev = a
-                                if found >= 0:
-                                    new_lo = hi_bad + (lo_ok - hi_bad) * (found / split_k)
-                                    if found > 1:
-                                        hi_bad = prev
-                                    lo_ok = new_lo
-                                else:
-                                    hi_bad = prev
-                        vals[m] = lo_ok
-                        m += 1
-                    if grid[k] < vals[0]:
-                        vals[m] = grid[k]
-                        m += 1
-        if a0_ok[i] and _merge_ok(*args, a0[i], math.sin(a0[i]), math.cos(a0[i]), sp, cp):
-            vals[m] = a0[i]
-            m += 1
-        if m == 0:
-            continue
-        order = np.unique(vals[:m])[::-1]
-        c = order.shape[0]
-        if c > max_tries:
-            step = (c - 5) / (max_tries - 5)
-            picked = np.empty(max_tries)
-            for j in range(4):
-                picked[j] = order[j]
-            for j in range(max_tries - 4):
-                pos = 4 + j * step if j < max_tries - 5 else c - 1.0
-                picked[4 + j] = order[int(pos)]
-            order = picked
-            c = max_tries
-        tries[i, :c] = order
-        counts[i] = c
+        counts[i] = _descend(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i],
+                             sigma[i], t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1],
+                             n[i, 0], n[i, 1], length[i], scan[i], grid, g_sin, g_cos, a0[i],
+                             a0_ok[i], False, 0.0, 0.0, 0.0, alpha_tol, split_k, max_tries,
+                             vals, tries[i])
     return tries, counts
 
 
@@ -762,6 +802,202 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
         if res != UNCOVERED:
             out[k] = res
     return out
+
+
+#: :func:`range_search`'s code of a try whose construction does not exist.
+INFEASIBLE = 4
+#: :func:`range_search`'s status: a question neither wall set covers (a broken invariant).
+UNANSWERED = 5
+
+
+@njit(cache=True)
+def _checks_anywhere(qx: float, qy: float, psi: float, lam: float, radius: float,
+                     alpha: float, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                     cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
+                     min_length: float) -> int:
+    """:func:`merge_checks` on the local walls ``la``, ``lb`` (within ``cover`` of ``p``),
+    else on all the walls ``wa``, ``wb``; :data:`UNANSWERED` if neither covers it."""
+    res = merge_checks(qx, qy, psi, lam, radius, alpha, la, lb, px, py, cover, r0,
+                       min_length)
+    if res == UNCOVERED:
+        res = merge_checks(qx, qy, psi, lam, radius, alpha, wa, wb, 0.0, 0.0, math.inf, r0,
+                           min_length)
+        if res == UNCOVERED:
+            return UNANSWERED
+    return res
+
+
+@njit(cache=True)
+def _spiral_anywhere(x: float, y: float, theta: float, radius: float, alpha: float,
+                     la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+                     wa: np.ndarray, wb: np.ndarray, r0: float) -> int:
+    """:func:`spiral_clear` on the local walls, else on all the walls (as
+    :func:`_checks_anywhere`)."""
+    res = spiral_clear(x, y, theta, radius, alpha, la, lb, px, py, cover, r0)
+    if res == NOT_COVERED:
+        res = spiral_clear(x, y, theta, radius, alpha, wa, wb, 0.0, 0.0, math.inf, r0)
+        if res == NOT_COVERED:
+            return UNANSWERED
+    return res
+
+
+@njit(cache=True)
+def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                 extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                 e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                 sx: float, sy: float, tries: np.ndarray, codes: np.ndarray, la: np.ndarray,
+                 lb: np.ndarray, px: float, py: float, cover: float, wa: np.ndarray,
+                 wb: np.ndarray, r0: float, min_length: float, beta: float, alpha_max: float,
+                 grid: np.ndarray, alpha_tol: float, split_k: int, max_tries: int,
+                 pass_tol: float) -> tuple[float, float, int, int, int]:
+    """The deflections of one limited solution range's candidate (the fast search of
+    ``planner.endportions._range_candidate``): ``(top, better, n_line, n_spiral,
+    status)``.
+
+    ``top``: descending the first descent's ``tries`` (``codes``: their screen's
+    :data:`PASS` / :data:`LINE_BLOCKED` / :data:`SPIRAL_BLOCKED`, or :data:`UNDECIDED`),
+    the first that passes the exact checks, bisected to ``pass_tol`` against the failing
+    try before it; NaN when none passes. ``better``: for a forward arc whose merge at
+    ``top`` stops at the departure point ``q`` (start ``(sx, sy, theta)``), the same
+    search over the step-6.4 descent (departure deflection in ``[beta, alpha_max]``,
+    below ``top``) for a try whose departure becomes the first spiral of the smooth part
+    (its BR2 clear); NaN when there is none or no need. ``n_line``, ``n_spiral``: the
+    failed checks met. ``status``: :data:`UNANSWERED` when a question was covered by no
+    wall set (a broken invariant; the deflections are then meaningless), else 0.
+    Checks run on the local walls ``la``, ``lb`` (within ``cover`` of ``p``) and, where
+    those do not cover them, on all the walls ``wa``, ``wb``.
+    """
+    n_line = 0
+    n_spiral = 0
+    top = math.nan
+    rejected = math.nan
+    for k in range(tries.shape[0]):
+        a = tries[k]
+        code = codes[k]
+        if code == UNDECIDED:
+            psi, qx, qy, lam, _, _, ok = _merge_point(
+                r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                nx, ny, length, a, math.sin(a), math.cos(a))
+            code = INFEASIBLE
+            if ok:
+                code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py,
+                                        cover, wa, wb, r0, min_length)
+        if code == UNANSWERED:
+            return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+        if code == LINE_BLOCKED:
+            n_line += 1
+        elif code == SPIRAL_BLOCKED:
+            n_spiral += 1
+        if code != PASS:
+            rejected = a
+            continue
+        lo = a
+        if not math.isnan(rejected):
+            hi = rejected
+            while hi - lo > pass_tol:
+                mid = 0.5 * (lo + hi)
+                psi, qx, qy, lam, _, _, ok = _merge_point(
+                    r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                    uy, nx, ny, length, mid, math.sin(mid), math.cos(mid))
+                res = INFEASIBLE
+                if ok:
+                    res = _checks_anywhere(qx, qy, psi, lam, r, sigma * mid, la, lb, px, py,
+                                           cover, wa, wb, r0, min_length)
+                if res == UNANSWERED:
+                    return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+                if res == LINE_BLOCKED:
+                    n_line += 1
+                elif res == SPIRAL_BLOCKED:
+                    n_spiral += 1
+                if res == PASS:
+                    lo = mid
+                else:
+                    hi = mid
+        top = lo
+        break
+    if math.isnan(top) or dirn < 0.0:
+        return top, math.nan, n_line, n_spiral, 0
+    # Does the merge at top stop at q? Not without a departure turn, nor when that turn
+    # can become the smooth part's first spiral (step 6.5).
+    delta = _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, top, math.sin(top), math.cos(top))[5]
+    if not delta * r > min_length:
+        return top, math.nan, n_line, n_spiral, 0
+    if beta <= delta <= alpha_max:
+        res = _spiral_anywhere(sx, sy, theta, r, mode * delta, la, lb, px, py, cover, wa, wb,
+                               r0)
+        if res == UNANSWERED:
+            return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+        if res == CLEAR:
+            return top, math.nan, n_line, n_spiral, 0
+    # Step 6.4: the largest alpha below top whose departure turn the smooth part can
+    # start with.
+    vals = np.empty(grid.shape[0] + 2)
+    order = np.empty(max_tries)
+    c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                 nx, ny, length, True, grid, np.sin(grid), np.cos(grid), 0.0, False, True,
+                 beta, alpha_max, top, alpha_tol, split_k, max_tries, vals, order)
+    rejected = math.nan
+    for k in range(c):
+        a = order[k]
+        code, accept = _smooth_try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
+                                   e0x, e0y, ux, uy, nx, ny, length, sx, sy, a, la, lb, px,
+                                   py, cover, wa, wb, r0, min_length, beta, alpha_max)
+        if code == UNANSWERED:
+            return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+        n_line += code == LINE_BLOCKED
+        n_spiral += code == SPIRAL_BLOCKED
+        if not accept:
+            rejected = a
+            continue
+        lo = a
+        if not math.isnan(rejected):
+            hi = rejected
+            while hi - lo > pass_tol:
+                mid = 0.5 * (lo + hi)
+                code, accept = _smooth_try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo,
+                                           phi, e0x, e0y, ux, uy, nx, ny, length, sx, sy, mid,
+                                           la, lb, px, py, cover, wa, wb, r0, min_length,
+                                           beta, alpha_max)
+                if code == UNANSWERED:
+                    return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+                n_line += code == LINE_BLOCKED
+                n_spiral += code == SPIRAL_BLOCKED
+                if accept:
+                    lo = mid
+                else:
+                    hi = mid
+        return top, lo, n_line, n_spiral, 0
+    return top, math.nan, n_line, n_spiral, 0
+
+
+@njit(cache=True)
+def _smooth_try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+                ux: float, uy: float, nx: float, ny: float, length: float, sx: float,
+                sy: float, a: float, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                cover: float, wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float,
+                beta: float, alpha_max: float) -> tuple[int, bool]:
+    """One try of the step-6.4 search of :func:`range_search`: its merge-check code (or
+    :data:`INFEASIBLE`, :data:`UNANSWERED`) and whether it passes with a departure that
+    needs no stop (none, or one whose spiral has a clear BR2)."""
+    psi, qx, qy, lam, _, delta, ok = _merge_point(
+        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+        length, a, math.sin(a), math.cos(a))
+    if not ok:
+        return INFEASIBLE, False
+    code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py, cover, wa, wb,
+                            r0, min_length)
+    if code != PASS:
+        return code, False
+    if not delta * r > min_length:
+        return code, True
+    if not beta <= delta <= alpha_max:
+        return code, False
+    res = _spiral_anywhere(sx, sy, theta, r, mode * delta, la, lb, px, py, cover, wa, wb, r0)
+    if res == UNANSWERED:
+        return UNANSWERED, False
+    return code, res == CLEAR
 
 
 #: :func:`circle_extent`'s status: the whole circle keeps the clearance.
@@ -861,8 +1097,10 @@ def warm_up() -> None:
     yes = np.ones(1, dtype=np.bool_)
     walls_a = np.array([[0.0, 0.0]])
     walls_b = np.array([[1.0, 0.0]])
+    ro_grid = np.array([1.0, 0.5])
+    ro_grid.setflags(write=False)  # the alpha grid is one cached read-only array per beta
     first_orders(one, one, one, one, one, one, one, one, one, one, two, two, two, one, yes,
-                 np.array([1.0, 0.5]), one, yes, 1e-9, 32, 12)
+                 ro_grid, one, yes, 1e-9, 32, 12)
     screen_merges(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
                   np.zeros(1, dtype=np.intp), one, walls_a, walls_b, 0.0, 0.0, 1.0, 0.1, 1e-9)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1, 1e-9)
@@ -878,6 +1116,10 @@ def warm_up() -> None:
     ro_b.setflags(write=False)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1, 1e-9)
     spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1)
+    range_search(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                 1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
+                 walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32,
+                 12, 1e-4)
     v = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 2.0]])
     region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, walls_a, walls_b, 0.1)
     v.setflags(write=False)  # regions keep their vertices read-only
