@@ -91,14 +91,15 @@ Most directed spines near ``S`` are behind walls, and most tries fail on the tan
 line. Per level, the (arc, final side, directed spine) triples of all the spines still
 searching are arrays (:class:`_Pairs`, built from the level's arcs and the spines'
 frames, which the :class:`SpineIndex` keeps). The first descent of every triple is
-computed at once (:func:`planner.kernels.first_orders`: the feasibility grid, the boundary
-of each range by a search splitting its bracket into :data:`_SPLIT_K` parts per round; a
-triple with no feasible alpha is never looked at again), then every try of it gets the
-exact checks of :func:`_passes` (:func:`planner.kernels.screen_merges`: the line's ends,
-the final spiral's BR2, the line), against the walls near ``S``, fetched once per
-configuration (:class:`_LocalWalls`, shared through :class:`Maneuvers`). A triple every
-try of which fails is dropped with its failure counts; the tries of the others are known,
-so the descent builds only the merge it stops at. Questions the local walls do not cover
+computed at once (:func:`planner.kernels.first_orders`: the feasibility grid in the
+closed-form window where the line and ``S1`` can exist, the boundary of each range by
+bisection; a triple with no feasible alpha is never looked at again), then every try of
+it gets the exact checks of :func:`_passes` (:func:`planner.kernels.screen_merges`: the
+line's ends and the line, then the final spiral's BR2), against the walls near ``S``,
+fetched once per configuration, nearest first (:class:`_LocalWalls`, shared through
+:class:`Maneuvers`). A triple every try of which fails is dropped with its failure
+counts; for the others :func:`planner.kernels.range_search` finds the deflection the
+descent stops at (and step 6.4's), so only that merge is built. Questions the local walls do not cover
 go to the world's walls around them. The kernels (:mod:`planner.kernels`) are compiled
 loops with early exits; the tests check them against the numpy geometry and the exact
 distances.
@@ -232,8 +233,9 @@ _ALPHA_STEP = math.radians(0.5)
 #: Bisection tolerance on the boundary of a solution range [rad].
 _ALPHA_TOL = 1e-9
 
-#: Parts a bracket of the solution range's boundary is split into per search round.
-_SPLIT_K = 32
+#: Parts a bracket of the solution range's boundary is split into per search round: 2, a
+#: bisection (fewest evaluations in the compiled descents; the plain search does the same).
+_SPLIT_K = 2
 
 #: Shorter lines or arcs than this are left out of a path [m] (segments need length > 0).
 _MIN_LENGTH = 1e-9
@@ -1093,7 +1095,7 @@ def _descending(arc: ManeuverArc, fr: _Frame, sigma: int, grid: FloatArray,
         if first > 0:
             # The boundary of the range between the last infeasible and the first feasible
             # grid point (geometry only), by a search that splits the bracket into
-            # _SPLIT_K parts per round: a few vectorised rounds instead of a long bisection.
+            # _SPLIT_K parts per round, as the compiled descents do.
             hi_bad = float(grid[first - 1])
             while hi_bad - lo_ok > _ALPHA_TOL:
                 sub = np.linspace(hi_bad, lo_ok, _SPLIT_K + 1)[1:-1]
