@@ -99,10 +99,10 @@ line's ends and the line, then the final spiral's BR2), against the walls near `
 fetched once per configuration, nearest first (:class:`_LocalWalls`, shared through
 :class:`Maneuvers`). A triple every try of which fails is dropped with its failure
 counts; for the others :func:`planner.kernels.range_search` finds the deflection the
-descent stops at (and step 6.4's), so only that merge is built. Questions the local walls do not cover
-go to the world's walls around them. The kernels (:mod:`planner.kernels`) are compiled
-loops with early exits; the tests check them against the numpy geometry and the exact
-distances.
+descent stops at (and step 6.4's), so only that merge is built. Questions the local
+walls do not cover go to all the world's walls. The kernels (:mod:`planner.kernels`) are
+compiled loops with early exits; the tests check them against the numpy geometry, the
+plain search and the exact distances.
 
 Step 10 keeps one candidate per directed spine (End Portions): the first in the
 selection order that validates. The fast search does not build candidates that cannot
