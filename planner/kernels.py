@@ -16,7 +16,11 @@ copy:
 - merges (the constructions of :mod:`planner.endportions`' docstring): the geometry of one
   deflection (:func:`merge_point`, :func:`merge_geometry`), the first descents of many
   (arc, side, spine) triples (:func:`first_orders`) and the exact checks of a
-  construction, one (:func:`merge_checks`) or many (:func:`screen_merges`).
+  construction, one (:func:`merge_checks`) or many (:func:`screen_merges`), the
+  deflections of one solution range's candidate (:func:`range_search`), the clear sweep of
+  a maneuvering circle (:func:`circle_extent`);
+- search: the super-source A* of :func:`planner.search.shortest_path` on CSR arrays
+  (:func:`astar_csr`).
 
 Conventions. Walls are two ``(N, 2)`` float arrays of end points ``a``, ``b``. A region is
 the chain of :class:`planner.regions.BoundingRegion` (``(K, 2)`` vertices) with, when
@@ -34,6 +38,7 @@ Lengths in [m], angles in [rad].
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numpy as np
@@ -1088,6 +1093,59 @@ def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
     return TWO_PI, FULL_TURN
 
 
+@njit(cache=True)
+def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
+              src_nodes: np.ndarray, src_cost: np.ndarray, final: np.ndarray,
+              h: np.ndarray) -> tuple[int, float, int, np.ndarray, np.ndarray]:
+    """A* from a super source to a super sink on CSR arrays (``planner.search.
+    shortest_path``, same queue order): ``src_nodes`` with initial costs ``src_cost``,
+    ``final[u]`` the final cost of target ``u`` (NaN: not a target), ``h`` a consistent
+    heuristic per node. Returns ``(target, cost, expanded, pred_node, pred_edge)``;
+    target ``-1`` when no target is reachable (``pred_node[v] = -1``: no predecessor)."""
+    n = edge_start.shape[0] - 1
+    sink = n
+    dist = np.full(n + 1, np.inf)
+    pred_node = np.full(n, -1, dtype=np.int64)
+    pred_edge = np.full(n, -1, dtype=np.int64)
+    settled = np.zeros(n, dtype=np.bool_)
+    heap = [(0.0, 0.0, np.int64(0))]
+    heap.pop()
+    for k in range(src_nodes.shape[0]):
+        u = src_nodes[k]
+        c = src_cost[k]
+        if c < dist[u]:
+            dist[u] = c
+            heapq.heappush(heap, (c + h[u], c, np.int64(u)))
+    best_target = -1
+    expanded = 0
+    while len(heap) > 0:
+        _f, g, u = heapq.heappop(heap)
+        if u == sink:
+            if best_target < 0 or g > dist[sink]:
+                continue
+            return best_target, dist[sink], expanded, pred_node, pred_edge
+        if settled[u] or g > dist[u]:
+            continue
+        settled[u] = True
+        expanded += 1
+        fu = final[u]
+        if not math.isnan(fu):
+            total = g + fu
+            if total < dist[sink]:
+                dist[sink] = total
+                best_target = int(u)
+                heapq.heappush(heap, (total, total, np.int64(sink)))
+        for e in range(edge_start[u], edge_start[u + 1]):
+            v = edge_dst[e]
+            gv = g + weight[e]
+            if gv < dist[v] and not settled[v]:
+                dist[v] = gv
+                pred_node[v] = u
+                pred_edge[v] = e
+                heapq.heappush(heap, (gv + h[v], gv, np.int64(v)))
+    return -1, np.inf, expanded, pred_node, pred_edge
+
+
 def warm_up() -> None:
     """Compile every kernel for the argument types the planner passes (or load them from
     the on-disk cache), so that no query pays for it: a long-running planner calls this at
@@ -1116,6 +1174,8 @@ def warm_up() -> None:
     ro_b.setflags(write=False)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1, 1e-9)
     spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1)
+    astar_csr(np.array([0, 1, 1], dtype=np.int64), np.array([1], dtype=np.int64), one,
+              np.zeros(1, dtype=np.int64), np.zeros(1), np.array([np.nan, 0.0]), np.zeros(2))
     range_search(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                  1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
                  walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32,

@@ -127,7 +127,7 @@ from planner.limits import Limits
 from planner.path import Line, Path, Piece, Segment
 from planner.plan_json import Plan
 from planner.roadmap import EdgeKind, NetMismatchError, SmoothNet, map_digest
-from planner.search import Landmarks, SearchResult, shortest_path
+from planner.search import Landmarks, SearchResult, shortest_path, shortest_path_arrays
 from planner.spinenet import DirectedSpine, directed_pose
 from planner.validate import PathInvariantError, check
 from planner.world import World
@@ -369,6 +369,11 @@ class QueryPlanner:
         self.spines = net.spine_net.spines
         self.index = SpineIndex(self.spines)
         self._cost_cache: dict[CostModel, list[float]] = {}
+        self._cost_arrays: dict[CostModel, FloatArray] = {}
+        # The net's CSR arrays for the compiled search (own writable copies: one
+        # compiled signature whatever the net's arrays are).
+        self._csr = (np.array(net.edge_start, dtype=np.int64),
+                     np.array(net.edge_dst, dtype=np.int64))
         self._landmarks: dict[CostModel, Landmarks] = {}
         n_v = net.n_vertices
         n = net.n_nodes
@@ -438,6 +443,13 @@ class QueryPlanner:
             cached = edge_costs(self.net, model).tolist()
             self._cost_cache[model] = cached
         return cached
+
+    def _edge_cost_array(self, model: CostModel) -> FloatArray:
+        """:meth:`edge_costs` as an array (made once per model)."""
+        arr = self._cost_arrays.get(model)
+        if arr is None:
+            arr = self._cost_arrays[model] = np.asarray(self.edge_costs(model), dtype=float)
+        return arr
 
     def landmarks(self, model: CostModel) -> Landmarks:
         """The net's ALT landmarks under ``model`` (computed once per model: about 1 s on
@@ -740,7 +752,7 @@ class QueryPlanner:
             if marks is not None:
                 h_arr = np.maximum(marks.bounds({k: c for k, c in targets.items() if k < n}),
                                    h_arr)
-            h = h_arr.tolist() + [h_arr[k] for k in twin_of]
+            h = h_arr.tolist() + [h_arr[k] for k in twin_of] if twin_of else []
             adj = self._adj
 
             def twin_out(u: int) -> list[tuple[int, int]]:
@@ -751,11 +763,15 @@ class QueryPlanner:
                 return [(e, twin[v] if v in twin and self._xy_same(here, v) else v)
                         for e, v in adj[here]]
 
-            res = shortest_path(
-                n + len(twin_of), adj.__getitem__ if not twin_of else twin_out,
-                self.edge_costs(model).__getitem__,
-                {k: v[0] for k, v in src_of.items()}, targets, heuristic=h.__getitem__,
-            )
+            sources = {k: v[0] for k, v in src_of.items()}
+            if twin_of:
+                res = shortest_path(n + len(twin_of), twin_out,
+                                    self.edge_costs(model).__getitem__, sources, targets,
+                                    heuristic=h.__getitem__)
+            else:
+                # The same search, compiled, on the net's arrays.
+                res = shortest_path_arrays(*self._csr, self._edge_cost_array(model), sources,
+                                           targets, heuristic=h_arr)
             if res is not None:
                 kinds = net.edge_kind
                 turns = [int(net.vertices[int(net.edge_src[e])].turn)

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from planner import kernels
 from planner.geometry import FloatArray
 
 OutEdges = Callable[[int], Iterable[tuple[int, int]]]
@@ -207,6 +208,59 @@ def shortest_path(
                 pred[v] = (u, e)
                 heapq.heappush(heap, (gv + h(v), gv, v))
     return None
+
+
+def shortest_path_arrays(
+    edge_start: NDArray[np.integer],
+    edge_dst: NDArray[np.integer],
+    weight: NDArray[np.floating],
+    sources: Mapping[int, float],
+    targets: Mapping[int, float],
+    *,
+    heuristic: NDArray[np.floating] | None = None,
+) -> SearchResult | None:
+    """:func:`shortest_path` on CSR arrays with the weights and the heuristic as arrays,
+    compiled (:func:`planner.kernels.astar_csr`): the same search, queue order included,
+    so the same result. For large graphs searched often (the query planner's net).
+
+    ``weight`` and ``heuristic`` must be finite-or-inf arrays of one entry per edge and
+    per node; the weights are checked here (finite, >= 0) like the costs.
+    """
+    start = np.ascontiguousarray(edge_start, dtype=np.int64)
+    dst = np.ascontiguousarray(edge_dst, dtype=np.int64)
+    n_nodes = start.shape[0] - 1
+    if n_nodes < 0:
+        raise ValueError("edge_start needs n_nodes + 1 entries")
+    w = np.ascontiguousarray(weight, dtype=float)
+    if w.shape != dst.shape:
+        raise ValueError("weight must have one entry per edge")
+    if w.size and not (np.all(np.isfinite(w)) and float(w.min()) >= 0.0):
+        raise ValueError("edge weights must be finite and >= 0")
+    _check_costs(sources, n_nodes, "source")
+    _check_costs(targets, n_nodes, "target")
+    h = (np.zeros(n_nodes) if heuristic is None
+         else np.ascontiguousarray(heuristic, dtype=float))
+    if h.shape != (n_nodes,):
+        raise ValueError("heuristic must have one entry per node")
+    final = np.full(n_nodes, np.nan)
+    for node, c in targets.items():
+        final[int(node)] = float(c)
+    src = np.fromiter((int(u) for u in sources), dtype=np.int64, count=len(sources))
+    src_cost = np.fromiter((float(c) for c in sources.values()), dtype=float,
+                           count=len(sources))
+    target, cost, expanded, pred_node, pred_edge = kernels.astar_csr(
+        start, dst, w, src, src_cost, final, h)
+    if target < 0:
+        return None
+    nodes = [int(target)]
+    edges: list[int] = []
+    while pred_node[nodes[-1]] >= 0:
+        edges.append(int(pred_edge[nodes[-1]]))
+        nodes.append(int(pred_node[nodes[-1]]))
+    nodes.reverse()
+    edges.reverse()
+    return SearchResult(tuple(nodes), tuple(edges), nodes[0], int(target), float(cost),
+                        int(expanded))
 
 
 def distances(
@@ -408,4 +462,5 @@ __all__ = [
     "Weight",
     "distances",
     "shortest_path",
+    "shortest_path_arrays",
 ]

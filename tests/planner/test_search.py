@@ -9,7 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.search import Landmarks, SearchResult, distances, shortest_path
+from planner.search import (
+    Landmarks,
+    SearchResult,
+    distances,
+    shortest_path,
+    shortest_path_arrays,
+)
 
 Costs = dict[int, float]
 Problem = tuple["Graph", Costs, Costs]
@@ -233,6 +239,40 @@ def test_astar_with_landmarks_matches_dijkstra(problem: Problem) -> None:
     assert res.cost == pytest.approx(plain.cost, abs=1e-9)
     _check_result(g, res, sources, targets)
     assert res.expanded <= plain.expanded
+
+
+@settings(max_examples=200, deadline=None)
+@given(problems(max_nodes=12), st.booleans())
+def test_compiled_search_is_the_plain_one(problem: Problem, with_marks: bool) -> None:
+    """:func:`shortest_path_arrays` gives :func:`shortest_path`'s result: nodes, edges,
+    cost and settled count (the same queue order)."""
+    g, sources, targets = problem
+    order = sorted(range(len(g.src)), key=lambda e: g.src[e])
+    src = np.array([g.src[e] for e in order], dtype=np.int64)
+    dst = np.array([g.dst[e] for e in order], dtype=np.int64)
+    w = np.array([g.w[e] for e in order])
+    start = np.searchsorted(src, np.arange(g.n + 1)).astype(np.int64)
+    h = None
+    if with_marks:
+        marks = Landmarks.build(src, dst, w, g.n, count=3)
+        h = marks.bounds(targets)
+    plain = shortest_path(g.n, (start, dst), w, sources, targets,
+                          heuristic=None if h is None else h.tolist().__getitem__)
+    fast = shortest_path_arrays(start, dst, w, sources, targets, heuristic=h)
+    assert fast == plain
+
+
+def test_compiled_search_refuses_bad_arrays() -> None:
+    start, dst = np.array([0, 1, 1]), np.array([1])
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        shortest_path_arrays(start, dst, np.array([-1.0]), {0: 0.0}, {1: 0.0})
+    with pytest.raises(ValueError, match="one entry per edge"):
+        shortest_path_arrays(start, dst, np.array([1.0, 2.0]), {0: 0.0}, {1: 0.0})
+    with pytest.raises(ValueError, match="one entry per node"):
+        shortest_path_arrays(start, dst, np.array([1.0]), {0: 0.0}, {1: 0.0},
+                             heuristic=np.zeros(3))
+    with pytest.raises(ValueError):
+        shortest_path_arrays(start, dst, np.array([1.0]), {5: 0.0}, {1: 0.0})
 
 
 def test_landmarks_bound_a_ring_exactly() -> None:
