@@ -1621,10 +1621,9 @@ class _MergeRun:
         if len(tg) != len(targets):
             raise ValueError(f"{len(tg)} frames for {len(targets)} targets")
         self.tg = tg
-        for j, (spine, _) in enumerate(targets):
-            if spine.length <= 0.0:
-                self.results[j] = NoCandidate(EndReason.SPINE_TOO_SHORT,
-                                              f"spine {spine.index} has no length")
+        for j in np.flatnonzero(tg.length <= 0.0).tolist():
+            self.results[j] = NoCandidate(EndReason.SPINE_TOO_SHORT,
+                                          f"spine {targets[j][0].index} has no length")
         for j in tg.on_line(p).tolist():
             spine, forward = targets[j]
             if self.results[j] is None:

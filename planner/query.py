@@ -463,8 +463,8 @@ class QueryPlanner:
         return marks
 
     def prepare(self, cost: str | CostModel = "length") -> CostModel:
-        """Compute what the queries under ``cost`` share now: edge costs and the search
-        landmarks; returns the model.
+        """Compute what the queries under ``cost`` share now: edge costs, the search
+        landmarks and the directed spines' frames; returns the model.
 
         A planner that answers many queries (the daemon, the benchmarks) calls it once at
         start-up; its searches then use the landmark bound, and the planner's compiled
@@ -473,6 +473,8 @@ class QueryPlanner:
         """
         model = self.cost_model(cost)
         self.landmarks(model)
+        self._edge_cost_array(model)
+        self.index.frames(())
         kernels.warm_up()
         return model
 
