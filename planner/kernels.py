@@ -721,15 +721,28 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                 if grid[k] < vals[0]:
                     vals[m] = grid[k]
                     m += 1
-    if a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
-                           ux, uy, nx, ny, length, a0, math.sin(a0), math.cos(a0), sp, cp,
-                           masked, beta, alpha_max, stop):
+    with_a0 = a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
+                                  e0x, e0y, ux, uy, nx, ny, length, a0, math.sin(a0),
+                                  math.cos(a0), sp, cp, masked, beta, alpha_max, stop)
+    if with_a0:
         vals[m] = a0
         m += 1
     if m == 0:
         return 0
-    order = np.unique(vals[:m])[::-1]
-    c = order.shape[0]
+    # vals[:m] descends strictly but for a0 (last): move it to its place and drop a
+    # duplicate (an in-place np.unique(...)[::-1], without its allocation).
+    if with_a0:
+        j = m - 1
+        while j > 0 and vals[j - 1] < a0:
+            vals[j] = vals[j - 1]
+            j -= 1
+        vals[j] = a0
+    c = 1
+    for j in range(1, m):
+        if vals[j] != vals[c - 1]:
+            vals[c] = vals[j]
+            c += 1
+    order = vals
     if c > max_tries:
         step_t = (c - 5) / (max_tries - 5)
         for j in range(4):
