@@ -31,7 +31,8 @@ every kernel against the numpy geometry or the exact distances.
 
 The functions compile on first use and are cached on disk (``cache=True``): the first run
 after an install compiles them all in about 12 s, later runs load them in a fraction of a
-second. :func:`warm_up` does either up front.
+second. :func:`warm_up` does either up front. They release the GIL (``nogil=True``): the
+daemon plans in a worker thread, and its control loop runs while a kernel does.
 
 Lengths in [m], angles in [rad].
 """
@@ -73,7 +74,7 @@ _DH_T = 0.25 * (_GL_X + 1.0)
 _DH_W = 0.5 * _GL_W
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def spiral_dh(a: float) -> tuple[float, float]:
     """``D(a)`` and ``H(a)`` of :mod:`planner.spiral` (to rounding) [-]."""
     d = 0.0
@@ -86,7 +87,7 @@ def spiral_dh(a: float) -> tuple[float, float]:
     return d, 0.5 * h
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def psd(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
     """Distance from the point ``p`` to the segment ``a``-``b`` [m]."""
     dx = bx - ax
@@ -101,12 +102,12 @@ def psd(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> flo
     return math.sqrt(ex * ex + ey * ey)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _near(d: float, rho: float) -> bool:
     return d < rho or d <= TOUCH
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def crosses(p0x: float, p0y: float, p1x: float, p1y: float,
             q0x: float, q0y: float, q1x: float, q1y: float) -> bool:
     """Whether segment ``p0``-``p1`` properly crosses ``q0``-``q1`` (strict signs)."""
@@ -122,7 +123,7 @@ def crosses(p0x: float, p0y: float, p1x: float, p1y: float,
         ((d3 > 0.0) and (d4 < 0.0)) or ((d3 < 0.0) and (d4 > 0.0)))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def segment_closer(p0x: float, p0y: float, p1x: float, p1y: float,
                    q0x: float, q0y: float, q1x: float, q1y: float, rho: float) -> bool:
     """Whether the two segments come closer than ``rho`` > 0 [m] (or touch)."""
@@ -134,7 +135,7 @@ def segment_closer(p0x: float, p0y: float, p1x: float, p1y: float,
     return crosses(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def in_sweep(phi: float, start: float, sweep: float) -> bool:
     """Whether the polar angle ``phi`` lies on the arc from ``start`` sweeping ``sweep``."""
     if abs(sweep) >= TWO_PI:
@@ -144,7 +145,7 @@ def in_sweep(phi: float, start: float, sweep: float) -> bool:
     return rel <= abs(sweep) + 1e-12
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def point_arc(px: float, py: float, cx: float, cy: float, radius: float, start: float,
               sweep: float) -> float:
     """Distance from the point ``p`` to the arc [m]."""
@@ -163,7 +164,7 @@ def point_arc(px: float, py: float, cx: float, cy: float, radius: float, start: 
     return min(d0, d1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def arc_segment(cx: float, cy: float, radius: float, start: float, sweep: float,
                 ax: float, ay: float, bx: float, by: float) -> float:
     """Exact distance between the arc and the segment ``a``-``b`` [m]: the least of the
@@ -202,7 +203,7 @@ def arc_segment(cx: float, cy: float, radius: float, start: float, sweep: float,
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _parity(px: float, py: float, v: np.ndarray, k: int) -> bool:
     """Crossing parity of the ray ``p + t (1, 0)``, t > 0, with the closed polygon of the
     first ``k`` vertices (half-open in y, as ``planner.regions._crossing_parity``)."""
@@ -220,7 +221,7 @@ def _parity(px: float, py: float, v: np.ndarray, k: int) -> bool:
     return odd
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _interior(px: float, py: float, v: np.ndarray, has_arc: bool, cx: float, cy: float,
               radius: float, start: float, sweep: float) -> bool:
     """``BoundingRegion._interior`` of one point (not on the boundary)."""
@@ -245,7 +246,7 @@ def _interior(px: float, py: float, v: np.ndarray, has_arc: bool, cx: float, cy:
     return (in_poly != in_seg) and not on_chord
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def region_clear(v: np.ndarray, has_arc: bool, cx: float, cy: float, radius: float,
                  start: float, sweep: float, wa: np.ndarray, wb: np.ndarray,
                  clearance: float) -> bool:
@@ -315,7 +316,7 @@ def region_clear(v: np.ndarray, has_arc: bool, cx: float, cy: float, radius: flo
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def spiral_region(x: float, y: float, theta: float, d: float, alpha: float
                   ) -> tuple[np.ndarray, bool, float, float, float, float, float]:
     """BR2 of the cubic spiral of size ``d`` and signed deflection ``alpha`` placed at
@@ -361,12 +362,12 @@ def spiral_region(x: float, y: float, theta: float, d: float, alpha: float
             theta - sign * 0.5 * math.pi, alpha)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _covers(x: float, y: float, rho: float, px: float, py: float, cover: float) -> bool:
     return math.hypot(x - px, y - py) + rho <= cover
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
                  ) -> tuple[np.ndarray, bool, float, float, float, float, float, float, float,
                             float]:
@@ -390,7 +391,7 @@ def _spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
     return v, has_arc, cx, cy, rr, st, sw, mx, my, reach
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def spiral_clear(x: float, y: float, theta: float, radius: float, alpha: float,
                  wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
                  r0: float) -> int:
@@ -405,7 +406,7 @@ def spiral_clear(x: float, y: float, theta: float, radius: float, alpha: float,
     return CLEAR if region_clear(v, has_arc, cx, cy, rr, st, sw, wa, wb, r0) else BLOCKED
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
                  alpha: float, wa: np.ndarray, wb: np.ndarray,
                  px: float, py: float, cover: float, r0: float, min_length: float) -> int:
@@ -461,7 +462,7 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
     return PASS
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
                  extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
                  e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
@@ -492,7 +493,7 @@ def _merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     return psi, qx, qy, max(lam, 0.0), t, delta, ok
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
                 extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
                 ux: float, uy: float, nx: float, ny: float, length: float, alpha: float
@@ -502,7 +503,7 @@ def merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta:
                         uy, nx, ny, length, alpha, math.sin(alpha), math.cos(alpha))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
@@ -528,7 +529,7 @@ def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
     return lam >= -1e-12 and t >= t_lo and t <= length
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def merge_geometry(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
                    extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
                    e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
@@ -553,7 +554,7 @@ def merge_geometry(r: float, cx: float, cy: float, mode: float, dirn: float, the
     return psi, qx, qy, lam, t, delta, ok
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _t_at(alpha: float, m: float, a: float, t_c: float, r: float) -> float:
     """``t`` of :func:`_merge_point` in closed form: ``t_c + a cot(alpha)`` when the arc's
     mode and the final side agree (``m = sigma mode = 1``), else ``t_c + a cot(alpha) +
@@ -564,7 +565,7 @@ def _t_at(alpha: float, m: float, a: float, t_c: float, r: float) -> float:
     return t_c + (a * math.cos(alpha) + 2.0 * r) / s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _crossing(lo: float, hi: float, level: float, m: float, a: float, t_c: float, r: float,
               iters: int) -> float:
     """The alpha in ``[lo, hi]`` where the decreasing ``t`` falls to ``level`` (``t(lo) >=
@@ -578,7 +579,7 @@ def _crossing(lo: float, hi: float, level: float, m: float, a: float, t_c: float
     return 0.5 * (lo + hi)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def feasible_window(r: float, cx: float, cy: float, mode: float, sigma: float, t_lo: float,
                     e0x: float, e0y: float, ux: float, uy: float, nx: float, ny: float,
                     length: float, lo: float, hi: float) -> tuple[float, float]:
@@ -635,7 +636,7 @@ def feasible_window(r: float, cx: float, cy: float, mode: float, sigma: float, t
 _WINDOW_PAD = 3
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
@@ -657,7 +658,7 @@ def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
     return beta <= delta <= alpha_max
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
              ux: float, uy: float, nx: float, ny: float, length: float, scan: bool,
@@ -756,7 +757,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
                  dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
                  t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
@@ -794,7 +795,7 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
 UNDECIDED = -1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
                   dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
                   t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
@@ -828,7 +829,7 @@ INFEASIBLE = 4
 UNANSWERED = 5
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _checks_anywhere(qx: float, qy: float, psi: float, lam: float, radius: float,
                      alpha: float, la: np.ndarray, lb: np.ndarray, px: float, py: float,
                      cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
@@ -845,7 +846,7 @@ def _checks_anywhere(qx: float, qy: float, psi: float, lam: float, radius: float
     return res
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _spiral_anywhere(x: float, y: float, theta: float, radius: float, alpha: float,
                      la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
                      wa: np.ndarray, wb: np.ndarray, r0: float) -> int:
@@ -859,7 +860,7 @@ def _spiral_anywhere(x: float, y: float, theta: float, radius: float, alpha: flo
     return res
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
                  extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
                  e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
@@ -989,7 +990,7 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     return top, math.nan, n_line, n_spiral, 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _smooth_try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
                 extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
                 ux: float, uy: float, nx: float, ny: float, length: float, sx: float,
@@ -1027,7 +1028,7 @@ EXTREMITY = 0
 CIRCLE_NOT_COVERED = -1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
                   wa: np.ndarray, wb: np.ndarray, clearance: float, px: float, py: float,
                   cover: float, angle_eps: float) -> tuple[float, int]:
@@ -1106,7 +1107,7 @@ def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
     return TWO_PI, FULL_TURN
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
               src_nodes: np.ndarray, src_cost: np.ndarray, final: np.ndarray,
               h: np.ndarray) -> tuple[int, float, int, np.ndarray, np.ndarray]:
