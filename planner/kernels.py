@@ -1108,14 +1108,39 @@ def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
 
 
 @njit(cache=True, nogil=True)
+def _heuristic(v: int, h_given: np.ndarray, xy: np.ndarray, gx: float, gy: float,
+               c_min: float, d_from: np.ndarray, d_to: np.ndarray, a_l: np.ndarray,
+               b_l: np.ndarray) -> float:
+    """``h_given[v]`` when given, else the larger of ``c_min |xy[v] - g|`` and the landmark
+    bound of ``planner.search.Landmarks.bounds`` (``a_l``, ``b_l``: its ``A_L``, ``B_L``;
+    terms of two infinite distances say nothing)."""
+    if h_given.shape[0] > 0:
+        return h_given[v]
+    h = 0.0
+    for k in range(a_l.shape[0]):
+        x = a_l[k] - d_from[k, v]
+        if x > h:
+            h = x
+        y = d_to[k, v] - b_l[k]
+        if y > h:
+            h = y
+    e = c_min * math.hypot(xy[v, 0] - gx, xy[v, 1] - gy)
+    return e if e > h else h
+
+
+@njit(cache=True, nogil=True)
 def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
               src_nodes: np.ndarray, src_cost: np.ndarray, final: np.ndarray,
-              h: np.ndarray) -> tuple[int, float, int, np.ndarray, np.ndarray]:
+              h_given: np.ndarray, xy: np.ndarray, gx: float, gy: float, c_min: float,
+              d_from: np.ndarray, d_to: np.ndarray, a_l: np.ndarray, b_l: np.ndarray
+              ) -> tuple[int, float, int, np.ndarray, np.ndarray]:
     """A* from a super source to a super sink on CSR arrays (``planner.search.
     shortest_path``, same queue order): ``src_nodes`` with initial costs ``src_cost``,
-    ``final[u]`` the final cost of target ``u`` (NaN: not a target), ``h`` a consistent
-    heuristic per node. Returns ``(target, cost, expanded, pred_node, pred_edge)``;
-    target ``-1`` when no target is reachable (``pred_node[v] = -1``: no predecessor)."""
+    ``final[u]`` the final cost of target ``u`` (NaN: not a target). The heuristic is
+    ``h_given`` per node, or when that is empty :func:`_heuristic`'s straight-line and
+    landmark bound, computed for the nodes the search reaches only. Returns ``(target,
+    cost, expanded, pred_node, pred_edge)``; target ``-1`` when no target is reachable
+    (``pred_node[v] = -1``: no predecessor)."""
     n = edge_start.shape[0] - 1
     sink = n
     dist = np.full(n + 1, np.inf)
@@ -1129,7 +1154,8 @@ def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
         c = src_cost[k]
         if c < dist[u]:
             dist[u] = c
-            heapq.heappush(heap, (c + h[u], c, np.int64(u)))
+            hu = _heuristic(u, h_given, xy, gx, gy, c_min, d_from, d_to, a_l, b_l)
+            heapq.heappush(heap, (c + hu, c, np.int64(u)))
     best_target = -1
     expanded = 0
     while len(heap) > 0:
@@ -1156,7 +1182,8 @@ def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
                 dist[v] = gv
                 pred_node[v] = u
                 pred_edge[v] = e
-                heapq.heappush(heap, (gv + h[v], gv, np.int64(v)))
+                hv = _heuristic(v, h_given, xy, gx, gy, c_min, d_from, d_to, a_l, b_l)
+                heapq.heappush(heap, (gv + hv, gv, np.int64(v)))
     return -1, np.inf, expanded, pred_node, pred_edge
 
 
@@ -1188,8 +1215,11 @@ def warm_up() -> None:
     ro_b.setflags(write=False)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1, 1e-9)
     spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1)
-    astar_csr(np.array([0, 1, 1], dtype=np.int64), np.array([1], dtype=np.int64), one,
-              np.zeros(1, dtype=np.int64), np.zeros(1), np.array([np.nan, 0.0]), np.zeros(2))
+    csr = (np.array([0, 1, 1], dtype=np.int64), np.array([1], dtype=np.int64), one,
+           np.zeros(1, dtype=np.int64), np.zeros(1), np.array([np.nan, 0.0]))
+    no_marks = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    astar_csr(*csr, np.zeros(2), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
+    astar_csr(*csr, np.zeros(0), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
     range_search(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                  1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
                  walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32,

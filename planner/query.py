@@ -127,7 +127,13 @@ from planner.limits import Limits
 from planner.path import Line, Path, Piece, Segment
 from planner.plan_json import Plan
 from planner.roadmap import EdgeKind, NetMismatchError, SmoothNet, map_digest
-from planner.search import Landmarks, SearchResult, shortest_path, shortest_path_arrays
+from planner.search import (
+    GoalBound,
+    Landmarks,
+    SearchResult,
+    shortest_path,
+    shortest_path_arrays,
+)
 from planner.spinenet import DirectedSpine, directed_pose
 from planner.validate import PathInvariantError, check
 from planner.world import World
@@ -749,12 +755,7 @@ class QueryPlanner:
         best: _Found | None = None
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
-            h_arr = model.c_min * np.hypot(self._xy[:, 0] - goal.x, self._xy[:, 1] - goal.y)
             marks = self._landmarks.get(model)
-            if marks is not None:
-                h_arr = np.maximum(marks.bounds({k: c for k, c in targets.items() if k < n}),
-                                   h_arr)
-            h = h_arr.tolist() + [h_arr[k] for k in twin_of] if twin_of else []
             adj = self._adj
 
             def twin_out(u: int) -> list[tuple[int, int]]:
@@ -767,13 +768,21 @@ class QueryPlanner:
 
             sources = {k: v[0] for k, v in src_of.items()}
             if twin_of:
+                h_arr = model.c_min * np.hypot(self._xy[:, 0] - goal.x,
+                                               self._xy[:, 1] - goal.y)
+                if marks is not None:
+                    h_arr = np.maximum(
+                        marks.bounds({k: c for k, c in targets.items() if k < n}), h_arr)
+                h = h_arr.tolist() + [h_arr[k] for k in twin_of]
                 res = shortest_path(n + len(twin_of), twin_out,
                                     self.edge_costs(model).__getitem__, sources, targets,
                                     heuristic=h.__getitem__)
             else:
-                # The same search, compiled, on the net's arrays.
-                res = shortest_path_arrays(*self._csr, self._edge_cost_array(model), sources,
-                                           targets, heuristic=h_arr)
+                # The same search, compiled, on the net's arrays, the bound made only
+                # where the search goes.
+                res = shortest_path_arrays(
+                    *self._csr, self._edge_cost_array(model), sources, targets,
+                    heuristic=GoalBound(self._xy, (goal.x, goal.y), model.c_min, marks))
             if res is not None:
                 kinds = net.edge_kind
                 turns = [int(net.vertices[int(net.edge_src[e])].turn)

@@ -210,6 +210,30 @@ def shortest_path(
     return None
 
 
+@dataclass(frozen=True)
+class GoalBound:
+    """A heuristic made as the search reaches nodes: ``h(n) = max(c_min |xy[n] - goal|,
+    marks.bounds(targets)[n])`` (the landmark term only with ``marks``), consistent when
+    every edge costs at least ``c_min`` times the displacement it makes.
+
+    Attributes
+    ----------
+    xy
+        Node positions ``(N, 2)`` [m].
+    goal
+        The goal point ``(x, y)`` [m].
+    c_min
+        Least cost per metre.
+    marks
+        The graph's landmarks, or None.
+    """
+
+    xy: FloatArray
+    goal: tuple[float, float]
+    c_min: float
+    marks: Landmarks | None = None
+
+
 def shortest_path_arrays(
     edge_start: NDArray[np.integer],
     edge_dst: NDArray[np.integer],
@@ -217,14 +241,15 @@ def shortest_path_arrays(
     sources: Mapping[int, float],
     targets: Mapping[int, float],
     *,
-    heuristic: NDArray[np.floating] | None = None,
+    heuristic: NDArray[np.floating] | GoalBound | None = None,
 ) -> SearchResult | None:
-    """:func:`shortest_path` on CSR arrays with the weights and the heuristic as arrays,
-    compiled (:func:`planner.kernels.astar_csr`): the same search, queue order included,
-    so the same result. For large graphs searched often (the query planner's net).
+    """:func:`shortest_path` on CSR arrays with the weights as an array, compiled
+    (:func:`planner.kernels.astar_csr`): the same search, queue order included, so the
+    same result. For large graphs searched often (the query planner's net).
 
-    ``weight`` and ``heuristic`` must be finite-or-inf arrays of one entry per edge and
-    per node; the weights are checked here (finite, >= 0) like the costs.
+    ``heuristic``: one value per node, or a :class:`GoalBound` evaluated only at the nodes
+    the search reaches (the same values as its full array, at a fraction of the cost on
+    a large graph). The weights are checked here (finite, >= 0) like the costs.
     """
     start = np.ascontiguousarray(edge_start, dtype=np.int64)
     dst = np.ascontiguousarray(edge_dst, dtype=np.int64)
@@ -238,10 +263,25 @@ def shortest_path_arrays(
         raise ValueError("edge weights must be finite and >= 0")
     _check_costs(sources, n_nodes, "source")
     _check_costs(targets, n_nodes, "target")
-    h = (np.zeros(n_nodes) if heuristic is None
-         else np.ascontiguousarray(heuristic, dtype=float))
-    if h.shape != (n_nodes,):
-        raise ValueError("heuristic must have one entry per node")
+    none = np.zeros(0)
+    xy, gx, gy, c_min = np.zeros((n_nodes, 2)), 0.0, 0.0, 0.0
+    d_from, d_to, a_l, b_l = np.zeros((0, n_nodes)), np.zeros((0, n_nodes)), none, none
+    if isinstance(heuristic, GoalBound):
+        h = none
+        xy = np.ascontiguousarray(heuristic.xy, dtype=float)
+        if xy.shape != (n_nodes, 2):
+            raise ValueError("the bound's positions must be one (x, y) per node")
+        gx, gy = float(heuristic.goal[0]), float(heuristic.goal[1])
+        c_min = float(heuristic.c_min)
+        marks = heuristic.marks
+        if marks is not None and marks.nodes and targets:
+            d_from, d_to = marks.d_from, marks.d_to
+            a_l, b_l = marks.terms(targets)
+    else:
+        h = (np.zeros(n_nodes) if heuristic is None
+             else np.ascontiguousarray(heuristic, dtype=float))
+        if h.shape != (n_nodes,):
+            raise ValueError("heuristic must have one entry per node")
     final = np.full(n_nodes, np.nan)
     for node, c in targets.items():
         final[int(node)] = float(c)
@@ -249,7 +289,7 @@ def shortest_path_arrays(
     src_cost = np.fromiter((float(c) for c in sources.values()), dtype=float,
                            count=len(sources))
     target, cost, expanded, pred_node, pred_edge = kernels.astar_csr(
-        start, dst, w, src, src_cost, final, h)
+        start, dst, w, src, src_cost, final, h, xy, gx, gy, c_min, d_from, d_to, a_l, b_l)
     if target < 0:
         return None
     nodes = [int(target)]
@@ -373,6 +413,16 @@ class Landmarks:
             nearest = np.minimum(nearest, d_from[-1])
         return cls(tuple(nodes), np.array(d_from), np.array(d_to))
 
+    def terms(self, targets: Mapping[int, float]) -> tuple[FloatArray, FloatArray]:
+        """``A_L`` and ``B_L`` of the module docstring for ``targets`` (node -> final
+        cost), one per landmark."""
+        t = np.fromiter(targets.keys(), dtype=np.intp, count=len(targets))
+        f = np.fromiter(targets.values(), dtype=float, count=len(targets))
+        with np.errstate(invalid="ignore"):
+            a = (self.d_from[:, t] + f).min(axis=1)
+            b = (self.d_to[:, t] - f).max(axis=1)
+        return a, b
+
     def bounds(self, targets: Mapping[int, float]) -> FloatArray:
         """``h(n)`` for every node: a consistent lower bound on the cost from ``n`` to the
         super sink over ``targets`` (node -> final cost), ``inf`` where no target is
@@ -380,11 +430,8 @@ class Landmarks:
         n = self.d_from.shape[1] if self.d_from.ndim == 2 else 0
         if not self.nodes or not targets:
             return np.zeros(n)
-        t = np.fromiter(targets.keys(), dtype=np.intp, count=len(targets))
-        f = np.fromiter(targets.values(), dtype=float, count=len(targets))
+        a, b = self.terms(targets)
         with np.errstate(invalid="ignore"):
-            a = (self.d_from[:, t] + f).min(axis=1)  # A_L
-            b = (self.d_to[:, t] - f).max(axis=1)  # B_L
             # inf - inf is NaN: a term that says nothing, which fmax skips.
             h = np.fmax.reduce(a[:, None] - self.d_from, axis=0)
             h = np.fmax(h, np.fmax.reduce(self.d_to - b[:, None], axis=0))
@@ -455,6 +502,7 @@ def _result(
 
 
 __all__ = [
+    "GoalBound",
     "Heuristic",
     "Landmarks",
     "OutEdges",

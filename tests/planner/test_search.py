@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.search import (
+    GoalBound,
     Landmarks,
     SearchResult,
     distances,
@@ -260,6 +261,38 @@ def test_compiled_search_is_the_plain_one(problem: Problem, with_marks: bool) ->
                           heuristic=None if h is None else h.tolist().__getitem__)
     fast = shortest_path_arrays(start, dst, w, sources, targets, heuristic=h)
     assert fast == plain
+
+
+@settings(max_examples=200, deadline=None)
+@given(problems(max_nodes=12), st.integers(0, 2**31 - 1), st.booleans())
+def test_goal_bound_is_its_full_array(problem: Problem, seed: int, with_marks: bool) -> None:
+    """A :class:`GoalBound` made as the search goes gives the search of its full array
+    (straight line and landmarks, the larger), queue order included."""
+    g, sources, targets = problem
+    order = sorted(range(len(g.src)), key=lambda e: g.src[e])
+    src = np.array([g.src[e] for e in order], dtype=np.int64)
+    dst = np.array([g.dst[e] for e in order], dtype=np.int64)
+    start = np.searchsorted(src, np.arange(g.n + 1)).astype(np.int64)
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-1.0, 1.0, (g.n, 2))
+    goal = (float(xy[0, 0]), float(xy[0, 1]))
+    # Edges at least as long as their displacement keep the straight line consistent.
+    w = np.array([max(g.w[e], float(np.hypot(*(xy[g.dst[e]] - xy[g.src[e]]))))
+                  for e in order])
+    # and a final cost at least the way left to the goal keeps it admissible.
+    targets = {t: max(f, float(np.hypot(*(xy[t] - xy[0])))) for t, f in targets.items()}
+    marks = Landmarks.build(src, dst, w, g.n, count=3) if with_marks else None
+    full = np.hypot(xy[:, 0] - goal[0], xy[:, 1] - goal[1])
+    if marks is not None:
+        full = np.maximum(marks.bounds(targets), full)
+    lazy = shortest_path_arrays(start, dst, w, sources, targets,
+                                heuristic=GoalBound(xy, goal, 1.0, marks))
+    eager = shortest_path_arrays(start, dst, w, sources, targets, heuristic=full)
+    assert lazy == eager
+    plain = shortest_path(g.n, (start, dst), w, sources, targets)
+    assert (lazy is None) == (plain is None)
+    if lazy is not None and plain is not None:
+        assert lazy.cost == pytest.approx(plain.cost, abs=1e-9)
 
 
 def test_compiled_search_refuses_bad_arrays() -> None:
