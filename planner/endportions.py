@@ -1451,26 +1451,33 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     d_min = np.maximum(d_min - _BOUND_SLACK, 0.0)
     departs = d_min * r > _MIN_LENGTH
     # Distance from the arc's start to the part of the spine S1 can lie on.
-    starts = np.array([[ps.arc(i).start.x, ps.arc(i).start.y] for i in rows])
+    arcs = ps.arcs
+    of_arc = ps.arc_i[idx]
+    starts = np.array([[a.start.x, a.start.y] for a in arcs], dtype=float).reshape(-1, 2)
+    starts = starts[of_arc]
     e0, u = ps.e0[idx], ps.u[idx]
     a = e0 + ps.t_lo[idx, None] * u
     b = e0 + ps.length[idx, None] * u
     dist = point_segment_distance(starts, a, b)
     s_b = math.sin(0.5 * beta_)
-    d_b = float(D(beta_))
+    d_b = _d_of(beta_)
     final = 2.0 * r * s_b / d_b
     excess = 2.0 * r * s_b * (1.0 / d_b - 1.0)
     rest = np.maximum(dist + excess, r * d_min + final)
-    for k, i in enumerate(rows):
-        arc = ps.arc(i)
-        dep = bool(departs[k])
-        out[i] = (
-            arc.backward_count + int(dep and arc.direction < 0),
-            len(arc.prefix) + int(dep),
-            _pieces_length(arc.prefix) + float(rest[k]) - _BOUND_SLACK,
-            -float(top[k]) - _BOUND_SLACK,
-        )
-    return out
+    back = np.array([a.backward_count for a in arcs], dtype=np.int64)[of_arc]
+    n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[of_arc]
+    prefix = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[of_arc]
+    dep_back = departs & (ps.dirn[idx] < 0)
+    keys = zip(rows, (back + dep_back).tolist(), (n_arcs + departs).tolist(),
+               (prefix + rest - _BOUND_SLACK).tolist(), (-top - _BOUND_SLACK).tolist(),
+               strict=True)
+    return {i: (b_k, a_k, length, neg) for i, b_k, a_k, length, neg in keys}
+
+
+@lru_cache(maxsize=16)
+def _d_of(beta_: float) -> float:
+    """``D(beta)`` (:func:`planner.spiral.D`), once per ``beta``."""
+    return float(D(beta_))
 
 
 def _triple_candidate(ctx: _Context, triple: Callable[[int], tuple[ManeuverArc, int, _Frame]],

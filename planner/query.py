@@ -784,9 +784,9 @@ class QueryPlanner:
                     *self._csr, self._edge_cost_array(model), sources, targets,
                     heuristic=GoalBound(self._xy, (goal.x, goal.y), model.c_min, marks))
             if res is not None:
-                kinds = net.edge_kind
-                turns = [int(net.vertices[int(net.edge_src[e])].turn)
-                         for e in res.edges if kinds[e] == EdgeKind.TURN]
+                walked = np.array(res.edges, dtype=np.intp)
+                turn_src = net.edge_src[walked[net.edge_kind[walked] == int(EdgeKind.TURN)]]
+                turns = [int(net.vertices[v].turn) for v in turn_src.tolist()]
                 src, tgt = src_of[res.source][1], tgt_of[res.target][1]
                 if twin_of:
                     # Report the net's own nodes, not the twins.
