@@ -56,6 +56,11 @@ distances from and to a few far-apart nodes under the model, computed once per m
 In an office, where the way round through doors is often two or three times the straight
 distance, they cut the nodes the search settles.
 
+The search runs compiled on the net's arrays (:func:`planner.search.shortest_path_arrays`,
+the same A* as :func:`planner.search.shortest_path`), with both bounds made only at the
+nodes it reaches (:class:`planner.search.GoalBound`); the rare query that needs twin
+nodes (below, ``_search``) takes the plain search.
+
 The reversed-start refinement (VI.F)
 ------------------------------------
 When ``S`` has no forward merge at all (facing a wall in a narrow room), ``S`` is turned

@@ -35,6 +35,11 @@ are handled by the same inequalities: a node that ``L`` reaches while ``L`` reac
 target cannot reach a target (``h = inf``); a term whose landmark distances are both
 infinite says nothing.
 
+Compiled. :func:`shortest_path_arrays` is the same search (the same queue order, so the
+same result and settled count) compiled on CSR arrays (:func:`planner.kernels.astar_csr`),
+for a large graph searched often; its heuristic is an array, or a :class:`GoalBound` (the
+straight-line and landmark bounds above) computed only at the nodes the search reaches.
+
 Costs must be non-negative and finite: edge weights, initial and final costs. (Negative
 initial costs would be harmless, negative final costs would not; both are refused alike.)
 """
