@@ -30,7 +30,7 @@ is a closed polygon. "Closer than ``rho``" also counts touching (distance at mos
 every kernel against the numpy geometry or the exact distances.
 
 The functions compile on first use and are cached on disk (``cache=True``): the first run
-after an install compiles them all in about 12 s, later runs load them in a fraction of a
+after an install compiles them all in about 25 s, later runs load them in under a
 second. :func:`warm_up` does either up front. They release the GIL (``nogil=True``): the
 daemon plans in a worker thread, and its control loop runs while a kernel does.
 
