@@ -379,6 +379,8 @@ def _check_clearance(
 ) -> None:
     bound = limits.r0 - tol.clearance
     step = tol.sample_step
+    # Segments proven clear need one point each in free space: asked all at once below.
+    deferred: list[tuple[SegmentLocation, FloatArray]] = []
     for loc in locs:
         if not _segment_ok(loc):
             continue
@@ -402,8 +404,7 @@ def _check_clearance(
         if proven and bound > 0.0:
             # A segment that keeps a positive distance from every wall never crosses one,
             # so it lies wholly in free space or wholly outside it: one point decides.
-            pts = seg.poses(np.zeros(1), loc.direction)[:, :2]
-            _check_inside(world, loc, np.zeros(1), pts, out)
+            deferred.append((loc, seg.poses(np.zeros(1), loc.direction)[:, :2]))
             continue
         s_worst, d_worst, s, pts, proven = _worst_point(world, seg, loc.direction, step, bound)
         if exact is not None:
@@ -423,6 +424,12 @@ def _check_clearance(
             # The refinement bounded the distance above 0 between the samples: as above.
             s, pts = s[:1], pts[:1]
         _check_inside(world, loc, s, pts, out)
+    if deferred:
+        inside = np.asarray(world.contains(np.vstack([pts for _, pts in deferred])),
+                            dtype=bool)
+        for (loc, pts), ok in zip(deferred, inside.tolist(), strict=True):
+            if not ok:
+                _outside(loc, np.zeros(1), pts, np.zeros(1, dtype=bool), out)
 
 
 def _check_inside(world: WorldLike, loc: SegmentLocation, s: FloatArray, pts: FloatArray,
@@ -430,16 +437,22 @@ def _check_inside(world: WorldLike, loc: SegmentLocation, s: FloatArray, pts: Fl
     """Every sample point ``pts`` (at local positions ``s`` [m]) lies in free space."""
     inside = np.asarray(world.contains(pts), dtype=bool)
     if not inside.all():
-        k = int(np.argmin(inside))
-        n_out = int((~inside).sum())
-        out.append(
-            Violation(
-                ViolationKind.OUTSIDE_FREE_SPACE, loc.s_start + float(s[k]), loc.piece,
-                loc.segment,
-                f"{n_out} of {inside.size} samples lie outside free space, the first at "
-                f"({pts[k, 0]:.9g}, {pts[k, 1]:.9g})",
-            )
+        _outside(loc, s, pts, inside, out)
+
+
+def _outside(loc: SegmentLocation, s: FloatArray, pts: FloatArray, inside: NDArray[np.bool_],
+             out: list[Violation]) -> None:
+    """The violation of a segment whose samples ``pts`` are not all ``inside``."""
+    k = int(np.argmin(inside))
+    n_out = int((~inside).sum())
+    out.append(
+        Violation(
+            ViolationKind.OUTSIDE_FREE_SPACE, loc.s_start + float(s[k]), loc.piece,
+            loc.segment,
+            f"{n_out} of {inside.size} samples lie outside free space, the first at "
+            f"({pts[k, 0]:.9g}, {pts[k, 1]:.9g})",
         )
+    )
 
 
 def _point_text(seg: Segment, s_local: float, direction: int) -> str:
