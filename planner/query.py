@@ -388,13 +388,7 @@ class QueryPlanner:
         self._landmarks: dict[CostModel, Landmarks] = {}
         n_v = net.n_vertices
         n = net.n_nodes
-        # Adjacency as Python lists: the search touches only the nodes it expands.
-        start = net.edge_start.tolist()
-        dst = net.edge_dst.tolist()
-        self._adj: list[list[tuple[int, int]]] = [
-            list(zip(range(start[u], start[u + 1]), dst[start[u] : start[u + 1]], strict=True))
-            for u in range(n)
-        ]
+        self._adj_lists: list[list[tuple[int, int]]] | None = None
         # Node positions for the heuristic (module docstring).
         xy = np.zeros((n, 2))
         if n_v:
@@ -423,6 +417,20 @@ class QueryPlanner:
         self._is_exit[net.edge_src[kind == EdgeKind.EXIT]] = True
         self._is_entry = np.zeros(n, dtype=bool)
         self._is_entry[net.edge_dst[kind == EdgeKind.TURN]] = True
+
+    @property
+    def _adj(self) -> list[list[tuple[int, int]]]:
+        """Out-edges ``(edge, head)`` per node as Python lists, for the plain search of a
+        query with twin nodes (made on first use)."""
+        if self._adj_lists is None:
+            start = self.net.edge_start.tolist()
+            dst = self.net.edge_dst.tolist()
+            self._adj_lists = [
+                list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]],
+                         strict=True))
+                for u in range(self.net.n_nodes)
+            ]
+        return self._adj_lists
 
     def _xy_same(self, u: int, v: int) -> bool:
         """Whether nodes ``u`` and ``v`` lie at one point (within :data:`T_TOL`)."""
