@@ -968,10 +968,14 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
         pose = lead[-1].end(1)
     lead.append(SpiralSegment(pose, final))
     s1 = lead[-1].end(1)
-    expected = directed_pose(spine, forward, t)
-    if s1.distance_to(expected) > _CHAIN_TOL or abs(wrap_angle(s1.theta - fr.phi)) > _CHAIN_TOL:
+    # S1 = e0 + t u on the directed spine, with its heading.
+    ex = float(fr.e0[0]) + t * float(fr.u[0])
+    ey = float(fr.e0[1]) + t * float(fr.u[1])
+    if (math.hypot(s1.x - ex, s1.y - ey) > _CHAIN_TOL
+            or abs(wrap_angle(s1.theta - fr.phi)) > _CHAIN_TOL):
         raise InvariantError(
-            f"merge construction ends at {s1} instead of {expected} (spine {spine.index})"
+            f"merge construction ends at {s1} instead of {Pose(ex, ey, fr.phi)} "
+            f"(spine {spine.index})"
         )
     return MergeCandidate(
         spine.index, forward, s0, float(t), tuple(end_pieces), tuple(lead), backward, arcs,
