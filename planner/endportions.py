@@ -127,6 +127,15 @@ and the query planner, which validates the path it assembles anyway, saves the
 validation of the thousands of candidates it does not use; should its path fail, it
 plans again with validated candidates.
 
+Without validation nothing can fail after construction, so the first in the selection
+order is known before anything is assembled: the deflections of every live triple of a
+level are found in one call (:func:`planner.kernels.range_searches`), with the departure
+kind and the lengths after the prefix that give each its selection key, and per spine
+only the first is assembled (its assembled key is checked against the computed one).
+When two keys of a spine are closer than :data:`_KEY_TOL` in length, that spine takes
+the lazy selection above instead, which orders the assembled candidates. The tests
+compare both ways with the lazy, validated selection.
+
 S0: where the smooth part starts (steps 6.3 to 6.5)
 ----------------------------------------------------
 Let ``delta`` be the deflection of the departure arc from its start ``p_i`` to ``q``.
@@ -256,6 +265,13 @@ _MAX_TRIES = 12
 
 #: Largest mismatch between a chained lead-in's end and its entry point [m].
 _CHAIN_TOL = 1e-7
+
+#: Candidates of one spine whose compiled lengths differ by no more than this [m] are
+#: ordered on their assembled lengths (the compiled ones agree with them to rounding).
+_KEY_TOL = 1e-9
+
+#: Largest gap between a candidate's compiled and assembled lengths before it is a bug [m].
+_KEY_CHECK = 1e-7
 
 
 class EndReason(enum.Enum):
@@ -1029,12 +1045,17 @@ class _Screen:
         Pairs every try of which fails (left out of ``tries`` with ``drop_dead``).
     dead_line, dead_spiral
         Their tries that fail on the tangent line, and on the final spiral.
+    codes
+        The code of every try, laid out as the orders' tries.
     """
 
     tries: dict[int, dict[float, str]]
     dead: NDArray[np.intp]
     dead_line: NDArray[np.int64]
     dead_spiral: NDArray[np.int64]
+    #: The screen's code of every try, laid out as the orders' tries (``UNDECIDED`` where
+    #: it did not decide).
+    codes: NDArray[np.int64] | None = None
 
 
 def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = True
@@ -1058,6 +1079,8 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = 
         ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
         ps.e0, ps.u, ps.n, ps.length, rows, alphas, local.a, local.b, local.px, local.py,
         local.cover, ctx.limits.r0, _MIN_LENGTH)
+    out.codes = np.full(orders.tries.shape, kernels.UNDECIDED, dtype=np.int64)
+    out.codes[used] = codes
     keep = codes != kernels.UNDECIDED
     if drop_dead:
         size = len(ps)
@@ -1678,6 +1701,9 @@ class _MergeRun:
             np.add.at(self._dead_spiral, owner_a[screen.dead], screen.dead_spiral)
             blocked = screen.tries
             tried = list(blocked)
+            if self.first_only and not check:
+                self._first_of_all(ps, orders, screen, owner_a, triple)
+                return
             if self.first_only:
                 bounds = _key_bounds(ps, tried, orders, man.beta)
                 rows_of: dict[int, list[int]] = {}
@@ -1717,6 +1743,100 @@ class _MergeRun:
                     ctxs[j].fail("validator")
             if good:
                 results[j] = tuple(good)
+
+    def _first_of_all(self, ps: _Pairs, orders: _Orders, screen: _Screen,
+                      owner_a: NDArray[np.intp],
+                      triple: Callable[[int], tuple[ManeuverArc, int, _Frame]]) -> None:
+        """Step 10 for every target of a level with candidates left unvalidated (``check``
+        off): the deflections of every live triple at once (:func:`planner.kernels.
+        range_searches`), their selection keys from the construction's lengths, and for
+        each target the first only is assembled. Where two keys are too close for the
+        compiled lengths to order them, the target takes the lazy selection of
+        :func:`_first_valid` over the assembled candidates instead."""
+        rows = np.array(sorted(screen.tries), dtype=np.intp)
+        if not rows.size or screen.codes is None:
+            return
+        ctx0 = self.ctxs[0]
+        lw, walls, man = ctx0.local, self.world.walls, self.man
+        if lw is None:
+            raise ValueError("the fast search needs the local walls")
+        arcs = ps.arcs
+        sx = np.array([a.start.x for a in arcs], dtype=float)[ps.arc_i]
+        sy = np.array([a.start.y for a in arcs], dtype=float)[ps.arc_i]
+        alpha, kind, rest, n_line, n_spiral, status = kernels.range_searches(
+            ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
+            ps.phi, ps.e0, ps.u, ps.n, ps.length, sx, sy, rows, orders.tries, orders.counts,
+            screen.codes, lw.a, lw.b, lw.px, lw.py, lw.cover, walls.a, walls.b,
+            self.limits.r0, _MIN_LENGTH, man.beta, ALPHA_MAX, _alpha_grid(man.beta),
+            _ALPHA_TOL, _SPLIT_K, _MAX_TRIES, _PASS_TOL)
+        if status == kernels.UNANSWERED:
+            raise InvariantError(f"merge checks from {self.p}: all the walls do not cover a "
+                                 "construction")
+        owners = owner_a[rows]
+        np.add.at(self._dead_line, owners, n_line)
+        np.add.at(self._dead_spiral, owners, n_spiral)
+        arc_of = ps.arc_i[rows]
+        departs = kind == kernels.DEPARTURE_ARC
+        back = (np.array([a.backward_count for a in arcs], dtype=np.int64)[arc_of]
+                + (departs & (ps.dirn[rows] < 0)))
+        # A departure turn counts as an arc whether it stays one or becomes a spiral.
+        turns = kind != kernels.NO_DEPARTURE
+        n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[arc_of] + turns
+        total = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[arc_of] + rest
+        by_target: dict[int, list[int]] = {}
+        for k in np.flatnonzero(~np.isnan(alpha)).tolist():
+            by_target.setdefault(int(owners[k]), []).append(k)
+        for j, ks in by_target.items():
+            ks.sort(key=lambda k: (int(back[k]), int(n_arcs[k]), float(total[k]),
+                                   -float(alpha[k]), int(rows[k])))
+            best = ks[0]
+            if len(ks) > 1:
+                nxt = ks[1]
+                if (back[nxt] == back[best] and n_arcs[nxt] == n_arcs[best]
+                        and abs(float(total[nxt]) - float(total[best])) <= _KEY_TOL):
+                    self._first_exact(j, rows[ks].tolist(), ps, orders, screen, triple)
+                    continue
+            self.results[j] = (self._made(j, int(rows[best]), float(alpha[best]),
+                                          int(kind[best]), triple,
+                                          (int(back[best]), int(n_arcs[best]),
+                                           float(total[best]))),)
+
+    def _first_exact(self, j: int, rows: list[int], ps: _Pairs, orders: _Orders,
+                     screen: _Screen,
+                     triple: Callable[[int], tuple[ManeuverArc, int, _Frame]]) -> None:
+        """Target ``j``'s step 10 over its live triples ``rows`` by :func:`_first_valid`."""
+        bounds = _key_bounds(ps, rows, orders, self.man.beta)
+        compute = partial(_triple_candidate, self.ctxs[j], triple, self.targets[j], orders,
+                          screen.tries)
+        best = _first_valid(rows, bounds, compute, self.world, self.limits, self.ctxs[j],
+                            self.check)
+        if best is not None:
+            self.results[j] = (best,)
+
+    def _made(self, j: int, i: int, alpha: float, kind: int,
+              triple: Callable[[int], tuple[ManeuverArc, int, _Frame]],
+              key: tuple[int, int, float]) -> MergeCandidate:
+        """Target ``j``'s candidate from triple ``i`` at ``alpha`` with departure ``kind``,
+        checked against the key its compiled lengths gave."""
+        arc, sigma, fr = triple(i)
+        spine, forward = self.targets[j]
+        c = arc.centre
+        r = arc.radius
+        t_lo = max(0.0, float((c - fr.e0) @ fr.u) - r)
+        psi, qx, qy, lam, t, delta, _ = kernels.merge_point(
+            float(r), float(c[0]), float(c[1]), float(arc.mode), float(arc.direction),
+            float(arc.start.theta), float(arc.extent), float(sigma), t_lo, float(fr.phi),
+            float(fr.e0[0]), float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
+            float(fr.n[0]), float(fr.n[1]), float(fr.length), alpha)
+        clear = None if kind == kernels.NO_DEPARTURE else kind == kernels.DEPARTURE_SPIRAL
+        mode = _mode_name(float((c - fr.e0) @ fr.n), r, arc.mode)
+        cand = _assemble(self.ctxs[0], arc, fr, sigma, alpha, psi, np.array([qx, qy]), lam, t,
+                         delta, spine, forward, mode, clear)
+        got = _selection_key(cand)
+        if got[:2] != key[:2] or abs(got[2] - key[2]) > _KEY_CHECK:
+            raise InvariantError(f"merge into spine {spine.index}: key {got} built, "
+                                 f"{key} computed")
+        return cand
 
     def _failures(self, j: int) -> dict[str, int]:
         """Target ``j``'s failed checks by name (its dead triples' first)."""

@@ -990,6 +990,90 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     return top, math.nan, n_line, n_spiral, 0
 
 
+#: :func:`range_searches`' departure kinds of a candidate: none, an arc with a stop at
+#: ``q``, or the spiral the smooth part starts with.
+NO_DEPARTURE, DEPARTURE_ARC, DEPARTURE_SPIRAL = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def _spiral_length(radius: float, alpha: float) -> float:
+    """Length of the cubic spiral circumscribing the circle of ``radius`` with deflection
+    ``alpha`` (``CubicSpiral.from_radius(radius, alpha).length``, to rounding) [m]."""
+    a = abs(alpha)
+    d = 2.0 * radius * math.sin(0.5 * a)
+    return d / spiral_dh(a)[0]
+
+
+@njit(cache=True, nogil=True)
+def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
+                   dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray,
+                   sigma: np.ndarray, t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray,
+                   u: np.ndarray, n: np.ndarray, length: np.ndarray, sx: np.ndarray,
+                   sy: np.ndarray, rows: np.ndarray, tries: np.ndarray, counts: np.ndarray,
+                   codes: np.ndarray, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                   cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
+                   min_length: float, beta: float, alpha_max: float, grid: np.ndarray,
+                   alpha_tol: float, split_k: int, max_tries: int, pass_tol: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                              int]:
+    """:func:`range_search` for the triples ``rows`` (arrays as :func:`first_orders`, arc
+    starts ``sx``, ``sy``; row ``i``'s tries ``tries[i, :counts[i]]`` with their screen
+    ``codes``). Returns, per row, the chosen deflection (step 6.4's when it found one,
+    else the first descent's; NaN: no candidate), its departure kind
+    (:data:`NO_DEPARTURE`, :data:`DEPARTURE_ARC`, :data:`DEPARTURE_SPIRAL`), the length
+    [m] of the construction after the arc's prefix (departure, line, final spiral; to
+    rounding), the failed line and spiral checks met, and a status (:data:`UNANSWERED`
+    when a question was covered by no wall set, else 0)."""
+    m = rows.shape[0]
+    alpha = np.full(m, np.nan)
+    kind = np.zeros(m, dtype=np.int64)
+    rest = np.full(m, np.nan)
+    n_line = np.zeros(m, dtype=np.int64)
+    n_spiral = np.zeros(m, dtype=np.int64)
+    for k in range(m):
+        i = rows[k]
+        c = counts[i]
+        top, better, nl, ns, status = range_search(
+            r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
+            phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], sx[i],
+            sy[i], tries[i, :c], codes[i, :c], la, lb, px, py, cover, wa, wb, r0,
+            min_length, beta, alpha_max, grid, alpha_tol, split_k, max_tries, pass_tol)
+        n_line[k] = nl
+        n_spiral[k] = ns
+        if status == UNANSWERED:
+            return alpha, kind, rest, n_line, n_spiral, UNANSWERED
+        if math.isnan(top):
+            continue
+        a = top if math.isnan(better) else better
+        _, _, _, lam, _, delta, _ = _merge_point(
+            r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
+            phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], a,
+            math.sin(a), math.cos(a))
+        ri = r[i]
+        dep = NO_DEPARTURE
+        if delta * ri > min_length:
+            dep = DEPARTURE_ARC
+            if not math.isnan(better):
+                dep = DEPARTURE_SPIRAL  # step 6.4 only takes smooth starts
+            elif dirn[i] > 0.0 and beta <= delta <= alpha_max:
+                res = _spiral_anywhere(sx[i], sy[i], theta[i], ri, mode[i] * delta, la, lb,
+                                       px, py, cover, wa, wb, r0)
+                if res == UNANSWERED:
+                    return alpha, kind, rest, n_line, n_spiral, UNANSWERED
+                if res == CLEAR:
+                    dep = DEPARTURE_SPIRAL
+        dep_len = 0.0
+        if dep == DEPARTURE_ARC:
+            dep_len = ri * delta
+        elif dep == DEPARTURE_SPIRAL:
+            dep_len = _spiral_length(ri, delta)
+        line = lam if lam > min_length else 0.0
+        alpha[k] = a
+        kind[k] = dep
+        rest[k] = dep_len + line + _spiral_length(ri, a)
+    return alpha, kind, rest, n_line, n_spiral, 0
+
+
 @njit(cache=True, nogil=True)
 def _smooth_try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
                 extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
@@ -1220,6 +1304,11 @@ def warm_up() -> None:
     no_marks = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     astar_csr(*csr, np.zeros(2), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
     astar_csr(*csr, np.zeros(0), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
+    codes = np.full((1, 1), UNDECIDED, dtype=np.int64)
+    range_searches(one, one, one, one, one, one, one, one, one, one, two, two, two, one, one,
+                   one, np.zeros(1, dtype=np.intp), np.ones((1, 1)), np.ones(1, dtype=np.int64),
+                   codes, walls_a, walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9,
+                   ro_grid, 1e-9, 32, 12, 1e-4)
     range_search(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                  1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
                  walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32,

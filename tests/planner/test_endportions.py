@@ -776,6 +776,38 @@ def _generated_start(seed: int, n_rooms: int) -> tuple[World, list[Spine], Pose]
     return None
 
 
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([LIMITS, BENCH_LIMITS]),
+       st.booleans(), st.booleans())
+def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limits,
+                                           turned: bool, force_exact: bool) -> None:
+    """Unvalidated candidates (every live triple's deflections at once, selection keys
+    from the compiled lengths) are those of the lazy step-10 selection over assembled,
+    validated candidates; so are they when every target with two candidates takes the
+    exact fallback (``force_exact``)."""
+    import planner.endportions as ep
+
+    case = _generated_start(seed, n_rooms)
+    assume(case is not None)
+    assert case is not None
+    world, spines, p = case
+    p = p.flipped() if turned else p
+    index = SpineIndex(spines)
+    saved = ep._KEY_TOL
+    try:
+        if force_exact:
+            ep._KEY_TOL = math.inf
+        for call in (end_portions, diverge_portions):
+            lazy = call(p, spines, world, limits, index=index)
+            batched = call(p, spines, world, limits, index=index, validated=False)
+            assert batched.merges == lazy.merges
+            assert batched.diverges == lazy.diverges
+            assert {k: f.reason for k, f in batched.failures.items()} == {
+                k: f.reason for k, f in lazy.failures.items()}
+    finally:
+        ep._KEY_TOL = saved
+
+
 def _level_pairs(man: Maneuvers, targets: list[tuple[Spine, bool]], level: int
                  ) -> tuple[list, list[int]]:
     """The (arc, side, frame) triples of one level, as the search forms them."""
