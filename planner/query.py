@@ -483,7 +483,8 @@ class QueryPlanner:
 
     def prepare(self, cost: str | CostModel = "length") -> CostModel:
         """Compute what the queries under ``cost`` share now: edge costs, the search
-        landmarks and the directed spines' frames; returns the model.
+        landmarks, the directed spines' frames and the plain search's adjacency lists;
+        returns the model.
 
         A planner that answers many queries (the daemon, the benchmarks) calls it once at
         start-up; its searches then use the landmark bound, and the planner's compiled
@@ -494,6 +495,7 @@ class QueryPlanner:
         self.landmarks(model)
         self._edge_cost_array(model)
         self.index.frames(())
+        _ = self._adj  # for the rare query with twin nodes
         kernels.warm_up()
         return model
 
