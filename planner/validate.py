@@ -404,7 +404,8 @@ def _check_clearance(
         if proven and bound > 0.0:
             # A segment that keeps a positive distance from every wall never crosses one,
             # so it lies wholly in free space or wholly outside it: one point decides.
-            deferred.append((loc, seg.poses(np.zeros(1), loc.direction)[:, :2]))
+            # Its start (local position 0 in either direction).
+            deferred.append((loc, np.array([[seg.start.x, seg.start.y]])))
             continue
         s_worst, d_worst, s, pts, proven = _worst_point(world, seg, loc.direction, step, bound)
         if exact is not None:
