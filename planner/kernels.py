@@ -886,54 +886,12 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     Checks run on the local walls ``la``, ``lb`` (within ``cover`` of ``p``) and, where
     those do not cover them, on all the walls ``wa``, ``wb``.
     """
-    n_line = 0
-    n_spiral = 0
-    top = math.nan
-    rejected = math.nan
-    for k in range(tries.shape[0]):
-        a = tries[k]
-        code = codes[k]
-        if code == UNDECIDED:
-            psi, qx, qy, lam, _, _, ok = _merge_point(
-                r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
-                nx, ny, length, a, math.sin(a), math.cos(a))
-            code = INFEASIBLE
-            if ok:
-                code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py,
-                                        cover, wa, wb, r0, min_length)
-        if code == UNANSWERED:
-            return math.nan, math.nan, n_line, n_spiral, UNANSWERED
-        if code == LINE_BLOCKED:
-            n_line += 1
-        elif code == SPIRAL_BLOCKED:
-            n_spiral += 1
-        if code != PASS:
-            rejected = a
-            continue
-        lo = a
-        if not math.isnan(rejected):
-            hi = rejected
-            while hi - lo > pass_tol:
-                mid = 0.5 * (lo + hi)
-                psi, qx, qy, lam, _, _, ok = _merge_point(
-                    r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                    uy, nx, ny, length, mid, math.sin(mid), math.cos(mid))
-                res = INFEASIBLE
-                if ok:
-                    res = _checks_anywhere(qx, qy, psi, lam, r, sigma * mid, la, lb, px, py,
-                                           cover, wa, wb, r0, min_length)
-                if res == UNANSWERED:
-                    return math.nan, math.nan, n_line, n_spiral, UNANSWERED
-                if res == LINE_BLOCKED:
-                    n_line += 1
-                elif res == SPIRAL_BLOCKED:
-                    n_spiral += 1
-                if res == PASS:
-                    lo = mid
-                else:
-                    hi = mid
-        top = lo
-        break
+    top, n_line, n_spiral, status = _first_passing(
+        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+        length, sx, sy, tries, codes, tries.shape[0], False, la, lb, px, py, cover, wa, wb,
+        r0, min_length, beta, alpha_max, pass_tol)
+    if status == UNANSWERED:
+        return math.nan, math.nan, n_line, n_spiral, UNANSWERED
     if math.isnan(top) or dirn < 0.0:
         return top, math.nan, n_line, n_spiral, 0
     # Does the merge at top stop at q? Not without a departure turn, nor when that turn
@@ -956,14 +914,43 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
                  nx, ny, length, True, grid, np.sin(grid), np.cos(grid), 0.0, False, True,
                  beta, alpha_max, top, alpha_tol, split_k, max_tries, vals, order)
+    better, nl, ns, status = _first_passing(
+        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+        length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c, True, la, lb, px,
+        py, cover, wa, wb, r0, min_length, beta, alpha_max, pass_tol)
+    if status == UNANSWERED:
+        return math.nan, math.nan, n_line + nl, n_spiral + ns, UNANSWERED
+    return top, better, n_line + nl, n_spiral + ns, 0
+
+
+@njit(cache=True, nogil=True)
+def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                   extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                   e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                   sx: float, sy: float, order: np.ndarray, codes: np.ndarray, count: int,
+                   smooth: bool, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                   cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
+                   min_length: float, beta: float, alpha_max: float, pass_tol: float
+                   ) -> tuple[float, int, int, int]:
+    """The first of the descending tries ``order[:count]`` that passes (``codes``: their
+    screen's codes, :data:`UNDECIDED` to evaluate), bisected to ``pass_tol`` against the
+    failing try before it (``planner.endportions._first_passing``): ``(alpha, n_line,
+    n_spiral, status)``, alpha NaN when none passes. With ``smooth`` a try must also
+    start without a stop (:func:`_try`)."""
+    n_line = 0
+    n_spiral = 0
     rejected = math.nan
-    for k in range(c):
+    for k in range(count):
         a = order[k]
-        code, accept = _smooth_try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
-                                   e0x, e0y, ux, uy, nx, ny, length, sx, sy, a, la, lb, px,
-                                   py, cover, wa, wb, r0, min_length, beta, alpha_max)
+        code = codes[k]
+        if code == UNDECIDED:
+            code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x,
+                                e0y, ux, uy, nx, ny, length, sx, sy, a, la, lb, px, py,
+                                cover, wa, wb, r0, min_length, beta, alpha_max, smooth)
+        else:
+            accept = code == PASS
         if code == UNANSWERED:
-            return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+            return math.nan, n_line, n_spiral, UNANSWERED
         n_line += code == LINE_BLOCKED
         n_spiral += code == SPIRAL_BLOCKED
         if not accept:
@@ -974,20 +961,20 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
             hi = rejected
             while hi - lo > pass_tol:
                 mid = 0.5 * (lo + hi)
-                code, accept = _smooth_try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo,
-                                           phi, e0x, e0y, ux, uy, nx, ny, length, sx, sy, mid,
-                                           la, lb, px, py, cover, wa, wb, r0, min_length,
-                                           beta, alpha_max)
+                code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
+                                    e0x, e0y, ux, uy, nx, ny, length, sx, sy, mid, la, lb,
+                                    px, py, cover, wa, wb, r0, min_length, beta, alpha_max,
+                                    smooth)
                 if code == UNANSWERED:
-                    return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+                    return math.nan, n_line, n_spiral, UNANSWERED
                 n_line += code == LINE_BLOCKED
                 n_spiral += code == SPIRAL_BLOCKED
                 if accept:
                     lo = mid
                 else:
                     hi = mid
-        return top, lo, n_line, n_spiral, 0
-    return top, math.nan, n_line, n_spiral, 0
+        return lo, n_line, n_spiral, 0
+    return math.nan, n_line, n_spiral, 0
 
 
 #: :func:`range_searches`' departure kinds of a candidate: none, an arc with a stop at
@@ -1075,15 +1062,15 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
 
 
 @njit(cache=True, nogil=True)
-def _smooth_try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
-                extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
-                ux: float, uy: float, nx: float, ny: float, length: float, sx: float,
-                sy: float, a: float, la: np.ndarray, lb: np.ndarray, px: float, py: float,
-                cover: float, wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float,
-                beta: float, alpha_max: float) -> tuple[int, bool]:
-    """One try of the step-6.4 search of :func:`range_search`: its merge-check code (or
-    :data:`INFEASIBLE`, :data:`UNANSWERED`) and whether it passes with a departure that
-    needs no stop (none, or one whose spiral has a clear BR2)."""
+def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+         extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+         ux: float, uy: float, nx: float, ny: float, length: float, sx: float, sy: float,
+         a: float, la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+         wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float, beta: float,
+         alpha_max: float, smooth: bool) -> tuple[int, bool]:
+    """One try of :func:`_first_passing`: its merge-check code (or :data:`INFEASIBLE`,
+    :data:`UNANSWERED`) and whether it passes; with ``smooth`` (step 6.4) also with a
+    departure that needs no stop (none, or one whose spiral has a clear BR2)."""
     psi, qx, qy, lam, _, delta, ok = _merge_point(
         r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
         length, a, math.sin(a), math.cos(a))
@@ -1091,8 +1078,8 @@ def _smooth_try(r: float, cx: float, cy: float, mode: float, dirn: float, theta:
         return INFEASIBLE, False
     code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py, cover, wa, wb,
                             r0, min_length)
-    if code != PASS:
-        return code, False
+    if code != PASS or not smooth:
+        return code, code == PASS
     if not delta * r > min_length:
         return code, True
     if not beta <= delta <= alpha_max:
