@@ -571,80 +571,9 @@ class ManeuverArc:
         return sum(1 for p in self.prefix if p.direction < 0)
 
 
-def _circle_breakpoints(world: World, centre: FloatArray, radius: float,
-                        clearance: float) -> FloatArray:
-    """Polar angles [rad] where the circle's distance to some wall can equal ``clearance``.
-
-    The set of points within ``clearance`` of a wall segment is a capsule bounded by two
-    offset lines and two circles around the end points; the circle meets it only where it
-    crosses one of these. Every such crossing is returned (also those on parts of the offset
-    lines or end circles that are not on the capsule's boundary: extra break points are
-    harmless, the status between break points is decided by the exact distance).
-    """
-    idx = world.walls_near(centre, radius + clearance)
-    if idx.size == 0:
-        return np.zeros(0)
-    a = world.walls.a[idx] - centre[None, :]
-    b = world.walls.b[idx] - centre[None, :]
-    length = np.hypot(*(b - a).T)
-    u = (b - a) / length[:, None]
-    nrm = np.stack([-u[:, 1], u[:, 0]], axis=1)
-    out = []
-    for eps in (1.0, -1.0):
-        d = a + eps * clearance * nrm
-        du = np.einsum("ij,ij->i", d, u)
-        disc = du * du - np.einsum("ij,ij->i", d, d) + radius * radius
-        ok = disc >= 0.0
-        root = np.sqrt(np.where(ok, disc, 0.0))
-        for sgn in (1.0, -1.0):
-            sp = -du + sgn * root
-            keep = ok & (sp >= 0.0) & (sp <= length)
-            pt = d[keep] + sp[keep, None] * u[keep]
-            out.append(np.arctan2(pt[:, 1], pt[:, 0]))
-    for end in (a, b):
-        dist = np.hypot(*end.T)
-        cos_t = (dist * dist + radius * radius - clearance * clearance) / np.where(
-            dist > 0.0, 2.0 * dist * radius, 1.0
-        )
-        ok = (dist > 0.0) & (np.abs(cos_t) <= 1.0)
-        base = np.arctan2(end[ok, 1], end[ok, 0])
-        half = np.arccos(cos_t[ok])
-        out.extend([base + half, base - half])
-    return np.concatenate(out) if out else np.zeros(0)
-
-
 #: Break points closer than this to the start of an arc are ignored [rad]; the extremity
 #: is backed off by the same amount, so that rounding never puts it inside a wall's r0.
 _ANGLE_EPS = 1e-9
-
-
-def _extent(world: World, start: Pose, mode: int, direction: int, radius: float,
-            clearance: float) -> tuple[float, bool]:
-    """Largest clear sweep of a maneuvering arc [rad] and whether the whole circle is clear.
-
-    Exact: the break points of :func:`_circle_breakpoints` split the circle into intervals
-    on which "closer than ``clearance`` to a wall" does not change; the exact wall distance
-    at each interval's middle decides it, and the extremity is the start of the first
-    blocked interval met in the arc's sweep direction.
-    """
-    th = start.theta
-    centre = np.array(
-        [start.x - mode * radius * math.sin(th), start.y + mode * radius * math.cos(th)]
-    )
-    phi0 = math.atan2(start.y - centre[1], start.x - centre[0])
-    # The polar angle of the robot advances by direction * mode per radian of sweep.
-    sg = direction * mode
-    rho = np.mod((_circle_breakpoints(world, centre, radius, clearance) - phi0) * sg, TWO_PI)
-    rho = np.sort(rho[(rho > _ANGLE_EPS) & (rho < TWO_PI - _ANGLE_EPS)])
-    edges = np.concatenate([[0.0], rho, [TWO_PI]])
-    mids = 0.5 * (edges[:-1] + edges[1:])
-    phis = phi0 + sg * mids
-    pts = centre[None, :] + radius * np.stack([np.cos(phis), np.sin(phis)], axis=1)
-    blocked = world.distance(pts) < clearance
-    if not blocked.any():
-        return TWO_PI, True
-    first = int(np.argmax(blocked))
-    return max(0.0, float(edges[first]) - _ANGLE_EPS), False
 
 
 class _LocalWalls:
@@ -721,15 +650,20 @@ class Maneuvers:
         th = start.theta
         cx = start.x - mode * r * math.sin(th)
         cy = start.y + mode * r * math.cos(th)
+        # Exact (kernels.circle_extent): on the walls near p, or where those do not hold
+        # every wall near the circle, on all the world's walls.
         lw = self.local
-        ext, status = kernels.circle_extent(
-            cx, cy, r, math.atan2(start.y - cy, start.x - cx), float(direction * mode),
-            lw.a, lw.b, self.limits.r0, lw.px, lw.py, lw.cover, _ANGLE_EPS)
+        phi0 = math.atan2(start.y - cy, start.x - cx)
+        ext, status = kernels.circle_extent(cx, cy, r, phi0, float(direction * mode), lw.a,
+                                            lw.b, self.limits.r0, lw.px, lw.py, lw.cover,
+                                            _ANGLE_EPS)
         if status == kernels.CIRCLE_NOT_COVERED:
-            ext, full = _extent(self.world, start, mode, direction, r, self.limits.r0)
-        else:
-            full = status == kernels.FULL_TURN
-        return ManeuverArc(start, mode, direction, r, ext, full, prefix, level)
+            walls = self.world.walls
+            ext, status = kernels.circle_extent(cx, cy, r, phi0, float(direction * mode),
+                                                walls.a, walls.b, self.limits.r0, 0.0, 0.0,
+                                                math.inf, _ANGLE_EPS)
+        return ManeuverArc(start, mode, direction, r, ext, status == kernels.FULL_TURN,
+                           prefix, level)
 
     def _next_level(self) -> tuple[ManeuverArc, ...]:
         if not self._levels:

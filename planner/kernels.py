@@ -1105,9 +1105,10 @@ def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
                   cover: float, angle_eps: float) -> tuple[float, int]:
     """Largest sweep [rad] from polar angle ``phi0`` around the circle (centre ``c``,
     ``radius``), turning by ``sg = +-1``, that keeps ``clearance`` from every wall
-    (``planner.endportions._extent``), with :data:`FULL_TURN` (the whole circle keeps it,
-    sweep ``2 pi``), :data:`EXTREMITY`, or :data:`CIRCLE_NOT_COVERED` (the walls, those
-    within ``cover`` of ``p``, may miss one within ``clearance`` of the circle).
+    (the maneuvering arcs' extremities of ``planner.endportions``), with
+    :data:`FULL_TURN` (the whole circle keeps it, sweep ``2 pi``), :data:`EXTREMITY`, or
+    :data:`CIRCLE_NOT_COVERED` (the walls, those within ``cover`` of ``p``, may miss one
+    within ``clearance`` of the circle).
 
     The circle meets the ``clearance``-capsule of a wall only where it crosses one of the
     capsule's two offset lines or two end circles: these break points split it into
@@ -1286,6 +1287,7 @@ def warm_up() -> None:
     ro_b.setflags(write=False)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1, 1e-9)
     spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1)
+    circle_extent(0.0, 1.0, 0.5, 0.0, 1.0, ro_a, ro_b, 0.1, 0.0, 0.0, math.inf, 1e-9)
     csr = (np.array([0, 1, 1], dtype=np.int64), np.array([1], dtype=np.int64), one,
            np.zeros(1, dtype=np.int64), np.zeros(1), np.array([np.nan, 0.0]))
     no_marks = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))

@@ -146,12 +146,14 @@ OFFICE_LAYOUT, OFFICE = _office()
 @given(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(-math.pi, math.pi),
        st.integers(0, 5))
 def test_extremity_is_exact(u: float, v: float, theta: float, room_i: int) -> None:
-    """The extremity keeps r0, and a little further along the arc does not."""
+    """The extremity keeps r0, and a little further along the arc does not, at every
+    level."""
     room = OFFICE_LAYOUT.rooms[room_i]
     r = room.interior
     p = Pose(r.x0 + u * (r.x1 - r.x0), r.y0 + v * (r.y1 - r.y0), theta)
     assume(bool(OFFICE.is_clear(np.array([[p.x, p.y]]), LIMITS.r0)[0]))
-    for arc in Maneuvers(p, OFFICE, LIMITS).level(0):
+    man = Maneuvers(p, OFFICE, LIMITS)
+    for arc in (a for level in range(DEFAULT_MAX_MANEUVERS + 1) for a in man.level(level)):
         if arc.extent > 0.0:
             clear = OFFICE.arc_clearance(arc.segment(arc.extent).arc(arc.direction))
             assert clear >= LIMITS.r0 - 1e-12
@@ -165,23 +167,23 @@ def test_extremity_is_exact(u: float, v: float, theta: float, room_i: int) -> No
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(-math.pi, math.pi),
        st.integers(0, 5))
-def test_compiled_extents_are_the_plain_ones(u: float, v: float, theta: float,
-                                             room_i: int) -> None:
-    """The maneuvering arcs' extents (compiled, on the walls near p) are those of the
-    plain :func:`_extent` on the world's walls, at every level."""
-    from planner.endportions import _extent
+def test_extremities_on_all_walls_are_those_on_the_local_ones(u: float, v: float,
+                                                              theta: float,
+                                                              room_i: int) -> None:
+    """Where the walls near p do not cover a circle, its extent comes from all the world's
+    walls: the same at every level as from local walls that do."""
+    from planner.endportions import _LocalWalls
 
     room = OFFICE_LAYOUT.rooms[room_i]
     r = room.interior
     p = Pose(r.x0 + u * (r.x1 - r.x0), r.y0 + v * (r.y1 - r.y0), theta)
     assume(bool(OFFICE.is_clear(np.array([[p.x, p.y]]), LIMITS.r0)[0]))
-    man = Maneuvers(p, OFFICE, LIMITS)
+    near = Maneuvers(p, OFFICE, LIMITS)
+    far = Maneuvers(p, OFFICE, LIMITS)
+    far._local = _LocalWalls(OFFICE, np.array([p.x, p.y]), 0.1)  # covers no circle
     for level in range(DEFAULT_MAX_MANEUVERS + 1):
-        for arc in man.level(level):
-            ext, full = _extent(OFFICE, arc.start, arc.mode, arc.direction, arc.radius,
-                                LIMITS.r0)
-            assert arc.full == full
-            assert abs(arc.extent - ext) <= 1e-9
+        for a, b in zip(near.level(level), far.level(level), strict=True):
+            assert (a.full, a.extent) == (b.full, b.extent)
 
 
 # --- the six relative configurations in an open world --------------------------------
