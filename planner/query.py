@@ -782,12 +782,9 @@ class QueryPlanner:
                         for e, v in adj[here]]
 
             sources = {k: v[0] for k, v in src_of.items()}
+            bound = GoalBound(self._xy, (goal.x, goal.y), model.c_min, marks)
             if twin_of:
-                h_arr = model.c_min * np.hypot(self._xy[:, 0] - goal.x,
-                                               self._xy[:, 1] - goal.y)
-                if marks is not None:
-                    h_arr = np.maximum(
-                        marks.bounds({k: c for k, c in targets.items() if k < n}), h_arr)
+                h_arr = bound.values({k: c for k, c in targets.items() if k < n})
                 h = h_arr.tolist() + [h_arr[k] for k in twin_of]
                 res = shortest_path(n + len(twin_of), twin_out,
                                     self.edge_costs(model).__getitem__, sources, targets,
@@ -795,9 +792,8 @@ class QueryPlanner:
             else:
                 # The same search, compiled, on the net's arrays, the bound made only
                 # where the search goes.
-                res = shortest_path_arrays(
-                    *self._csr, self._edge_cost_array(model), sources, targets,
-                    heuristic=GoalBound(self._xy, (goal.x, goal.y), model.c_min, marks))
+                res = shortest_path_arrays(*self._csr, self._edge_cost_array(model), sources,
+                                           targets, heuristic=bound)
             if res is not None:
                 walked = np.array(res.edges, dtype=np.intp)
                 turn_src = net.edge_src[walked[net.edge_kind[walked] == int(EdgeKind.TURN)]]

@@ -238,6 +238,13 @@ class GoalBound:
     c_min: float
     marks: Landmarks | None = None
 
+    def values(self, targets: Mapping[int, float]) -> FloatArray:
+        """The bound at every node, for ``targets`` (node -> final cost)."""
+        h = self.c_min * np.hypot(self.xy[:, 0] - self.goal[0], self.xy[:, 1] - self.goal[1])
+        if self.marks is not None:
+            h = np.maximum(self.marks.bounds(targets), h)
+        return h
+
 
 def shortest_path_arrays(
     edge_start: NDArray[np.integer],

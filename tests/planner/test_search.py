@@ -285,8 +285,9 @@ def test_goal_bound_is_its_full_array(problem: Problem, seed: int, with_marks: b
     full = np.hypot(xy[:, 0] - goal[0], xy[:, 1] - goal[1])
     if marks is not None:
         full = np.maximum(marks.bounds(targets), full)
-    lazy = shortest_path_arrays(start, dst, w, sources, targets,
-                                heuristic=GoalBound(xy, goal, 1.0, marks))
+    bound = GoalBound(xy, goal, 1.0, marks)
+    assert bound.values(targets).tolist() == full.tolist()
+    lazy = shortest_path_arrays(start, dst, w, sources, targets, heuristic=bound)
     eager = shortest_path_arrays(start, dst, w, sources, targets, heuristic=full)
     assert lazy == eager
     plain = shortest_path(g.n, (start, dst), w, sources, targets)
