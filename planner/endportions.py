@@ -999,11 +999,9 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = 
     for :func:`_passes` to decide on the world's walls."""
     none = np.zeros(0, dtype=np.int64)
     listed = orders.rows()
-    out = _Screen({i: {} for i in listed.tolist()} if not drop_dead else {},
-                  none.astype(np.intp), none, none)
+    out = _Screen({i: {} for i in listed.tolist()}, none.astype(np.intp), none, none)
     local = ctx.local
     if not listed.size or local is None:
-        out.tries = {i: {} for i in listed.tolist()}
         return out
     width = orders.tries.shape[1]
     used = np.arange(width)[None, :] < orders.counts[:, None]
@@ -1572,9 +1570,9 @@ class _MergeRun:
         self.level = 0
         self.results: list[tuple[MergeCandidate, ...] | NoCandidate | None] = (
             [None] * len(targets))
-        # Per target, the tries of its dead triples that failed on the line or the spiral.
-        self._dead_line = np.zeros(len(targets), dtype=np.int64)
-        self._dead_spiral = np.zeros(len(targets), dtype=np.int64)
+        # Per target, the compiled tries that failed on the line or on the spiral.
+        self._line_fails = np.zeros(len(targets), dtype=np.int64)
+        self._spiral_fails = np.zeros(len(targets), dtype=np.int64)
         # One context per target, made when the target first needs one (most never do).
         self.ctxs = _Contexts(partial(_Context, world, limits, man.beta,
                                       man.local if fast else None, fast))
@@ -1631,8 +1629,8 @@ class _MergeRun:
             orders = _first_orders(ps, man.beta)
             screen = _screen_pairs(ctxs[0], ps, orders)
             # A triple every try of which fails gives nothing: count its failures now.
-            np.add.at(self._dead_line, owner_a[screen.dead], screen.dead_line)
-            np.add.at(self._dead_spiral, owner_a[screen.dead], screen.dead_spiral)
+            np.add.at(self._line_fails, owner_a[screen.dead], screen.dead_line)
+            np.add.at(self._spiral_fails, owner_a[screen.dead], screen.dead_spiral)
             blocked = screen.tries
             tried = list(blocked)
             if self.first_only and not check:
@@ -1707,8 +1705,8 @@ class _MergeRun:
             raise InvariantError(f"merge checks from {self.p}: all the walls do not cover a "
                                  "construction")
         owners = owner_a[rows]
-        np.add.at(self._dead_line, owners, n_line)
-        np.add.at(self._dead_spiral, owners, n_spiral)
+        np.add.at(self._line_fails, owners, n_line)
+        np.add.at(self._spiral_fails, owners, n_spiral)
         arc_of = ps.arc_i[rows]
         departs = kind == kernels.DEPARTURE_ARC
         back = (np.array([a.backward_count for a in arcs], dtype=np.int64)[arc_of]
@@ -1773,12 +1771,12 @@ class _MergeRun:
         return cand
 
     def _failures(self, j: int) -> dict[str, int]:
-        """Target ``j``'s failed checks by name (its dead triples' first)."""
+        """Target ``j``'s failed checks by name (the compiled tries' first)."""
         out: dict[str, int] = {}
-        if self._dead_line[j]:
-            out["tangent line"] = int(self._dead_line[j])
-        if self._dead_spiral[j]:
-            out["final spiral"] = int(self._dead_spiral[j])
+        if self._line_fails[j]:
+            out["tangent line"] = int(self._line_fails[j])
+        if self._spiral_fails[j]:
+            out["final spiral"] = int(self._spiral_fails[j])
         ctx = self.ctxs.get(j)
         if ctx is not None:
             for what, c in ctx.failures.items():

@@ -584,17 +584,22 @@ def test_end_portions_on_generated_offices_validate(seed: int, n_rooms: int) -> 
         assert _pose_close(d.path().end, p)
 
 
+def _office_starts(count: int, seed: int) -> list[Pose]:
+    """``count`` seeded starts in the rooms of the shared office (:func:`_room_start`)."""
+    rng = np.random.default_rng(seed)
+    starts: list[Pose] = []
+    while len(starts) < count:
+        p = _room_start(OFFICE_LAYOUT, OFFICE, rng)
+        if p is not None:
+            starts.append(p)
+    return starts
+
+
 def test_without_reasons_the_candidates_are_the_same() -> None:
     layout, world = OFFICE_LAYOUT, OFFICE
     spines = office_spines(layout, world)
     index = SpineIndex(spines)
-    rng = np.random.default_rng(11)
-    tried = 0
-    while tried < 4:
-        p = _room_start(layout, world, rng)
-        if p is None:
-            continue
-        tried += 1
+    for p in _office_starts(4, 11):
         for call in (end_portions, diverge_portions):
             full = call(p, spines, world, LIMITS, index=index)
             lean = call(p, spines, world, LIMITS, index=index, reasons=False)
@@ -612,12 +617,7 @@ def test_share_of_office_starts_with_candidates() -> None:
     layout, world = OFFICE_LAYOUT, OFFICE
     spines = office_spines(layout, world)
     index = SpineIndex(spines)
-    rng = np.random.default_rng(7)
-    starts: list[Pose] = []
-    while len(starts) < 10:
-        p = _room_start(layout, world, rng)
-        if p is not None:
-            starts.append(p)
+    starts = _office_starts(10, 7)
     with_merge = with_diverge = 0
     for p in starts:
         ep = end_portions(p, spines, world, LIMITS, index=index)
@@ -659,13 +659,7 @@ def test_pruning_loses_no_candidate() -> None:
     layout, world = OFFICE_LAYOUT, OFFICE
     spines = office_spines(layout, world)
     index = SpineIndex(spines)
-    rng = np.random.default_rng(11)
-    tried = 0
-    while tried < 3:
-        p = _room_start(layout, world, rng)
-        if p is None:
-            continue
-        tried += 1
+    for p in _office_starts(3, 11):
         pruned = end_portions(p, spines, world, LIMITS, index=index)
         everything = end_portions(p, spines, world, LIMITS, index=index, radius=1e6)
         assert len(everything.failures) + len(everything.merges) == 2 * len(spines)
