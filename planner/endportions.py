@@ -1007,10 +1007,11 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = 
     used = np.arange(width)[None, :] < orders.counts[:, None]
     rows = np.nonzero(used)[0].astype(np.intp)
     alphas = np.ascontiguousarray(orders.tries[used])
-    codes = kernels.screen_merges(
-        ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
-        ps.e0, ps.u, ps.n, ps.length, rows, alphas, local.a, local.b, local.px, local.py,
-        local.cover, ctx.limits.r0, _MIN_LENGTH)
+    with kernels.LAUNCH_LOCK:
+        codes = kernels.screen_merges(
+            ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
+            ps.phi, ps.e0, ps.u, ps.n, ps.length, rows, alphas, local.a, local.b, local.px,
+            local.py, local.cover, ctx.limits.r0, _MIN_LENGTH)
     out.codes = np.full(orders.tries.shape, kernels.UNDECIDED, dtype=np.int64)
     out.codes[used] = codes
     keep = codes != kernels.UNDECIDED
@@ -1231,10 +1232,11 @@ def _first_orders(ps: _Pairs, beta_: float) -> _Orders:
     reach = ps.extent + _BOUND_SLACK
     enters = (d_b <= reach) | np.where(rising, d_b + span >= TWO_PI - _BOUND_SLACK,
                                        d_b - span <= reach)
-    tries, counts = kernels.first_orders(
-        ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo, ps.phi,
-        ps.e0, ps.u, ps.n, ps.length, np.asarray(enters), grid, a0, np.asarray(a0_ok),
-        _ALPHA_TOL, _SPLIT_K, _MAX_TRIES)
+    with kernels.LAUNCH_LOCK:
+        tries, counts = kernels.first_orders(
+            ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
+            ps.phi, ps.e0, ps.u, ps.n, ps.length, np.asarray(enters), grid, a0,
+            np.asarray(a0_ok), _ALPHA_TOL, _SPLIT_K, _MAX_TRIES)
     return _Orders(tries, counts)
 
 
@@ -1695,12 +1697,13 @@ class _MergeRun:
         arcs = ps.arcs
         sx = np.array([a.start.x for a in arcs], dtype=float)[ps.arc_i]
         sy = np.array([a.start.y for a in arcs], dtype=float)[ps.arc_i]
-        alpha, kind, rest, n_line, n_spiral, status = kernels.range_searches(
-            ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
-            ps.phi, ps.e0, ps.u, ps.n, ps.length, sx, sy, rows, orders.tries, orders.counts,
-            screen.codes, lw.a, lw.b, lw.px, lw.py, lw.cover, walls.a, walls.b,
-            self.limits.r0, _MIN_LENGTH, man.beta, ALPHA_MAX, _alpha_grid(man.beta),
-            _ALPHA_TOL, _SPLIT_K, _MAX_TRIES, _PASS_TOL)
+        with kernels.LAUNCH_LOCK:
+            alpha, kind, rest, n_line, n_spiral, status = kernels.range_searches(
+                ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma,
+                ps.t_lo, ps.phi, ps.e0, ps.u, ps.n, ps.length, sx, sy, rows, orders.tries,
+                orders.counts, screen.codes, lw.a, lw.b, lw.px, lw.py, lw.cover, walls.a,
+                walls.b, self.limits.r0, _MIN_LENGTH, man.beta, ALPHA_MAX,
+                _alpha_grid(man.beta), _ALPHA_TOL, _SPLIT_K, _MAX_TRIES, _PASS_TOL)
         if status == kernels.UNANSWERED:
             raise InvariantError(f"merge checks from {self.p}: all the walls do not cover a "
                                  "construction")

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import itertools
 import math
+import os
+import subprocess
+import sys
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -611,6 +616,51 @@ def test_without_reasons_the_candidates_are_the_same() -> None:
     # With no candidate at all the reasons are always given.
     blocked = end_portions(Pose(5.0, 9.0, 0.0), [], OPEN, LIMITS, reasons=False)
     assert blocked.reason is not None and blocked.reason.reason is EndReason.NO_SPINE_NEAR
+
+
+def _candidates_of(starts: list[Pose]) -> list[tuple[object, ...]]:
+    """Each start's merge and diverge candidates on the shared office."""
+    spines = office_spines(OFFICE_LAYOUT, OFFICE)
+    index = SpineIndex(spines)
+    out: list[tuple[object, ...]] = []
+    for p in starts:
+        out.append(end_portions(p, spines, OFFICE, LIMITS, index=index).merges)
+        out.append(diverge_portions(p, spines, OFFICE, LIMITS, index=index).diverges)
+    return out
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here")
+def test_parallel_kernels_give_the_same_candidates_on_one_thread() -> None:
+    starts = _office_starts(4, 19)
+    many = _candidates_of(starts)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        one = _candidates_of(starts)
+    finally:
+        numba.set_num_threads(before)
+    assert one == many
+    assert any(many)
+
+
+def _in_two_threads() -> None:
+    """End portions in two threads at once, each equal to the same search alone (run by
+    :func:`test_two_planning_threads_under_the_workqueue_layer` in a subprocess)."""
+    starts = _office_starts(3, 23)
+    alone = _candidates_of(starts)
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        runs = [pool.submit(_candidates_of, starts) for _ in range(4)]
+        assert all(run.result() == alone for run in runs)
+
+
+def test_two_planning_threads_under_the_workqueue_layer() -> None:
+    # numba's workqueue layer aborts the process on concurrent parallel launches; the
+    # planner takes turns for them (kernels.LAUNCH_LOCK).
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue"}
+    code = "from tests.planner.test_endportions import _in_two_threads; _in_two_threads()"
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
 
 
 def test_share_of_office_starts_with_candidates() -> None:
