@@ -202,7 +202,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache, partial
-from typing import TypeVar
+from typing import Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -398,6 +398,82 @@ class DivergeCandidate:
     def path(self) -> Path:
         """``G1 -> G`` as a path: the lead-out as the smooth piece, then the end pieces."""
         return Path((Piece(1, self.lead_out, smooth=True), *self.end_pieces))
+
+
+_C = TypeVar("_C", MergeCandidate, DivergeCandidate)
+
+
+class Entry(Generic[_C]):
+    """A candidate as the graph search needs it, its pieces assembled on first use.
+
+    The search needs every candidate's directed spine, where it meets it, its length and
+    the directions of its end pieces (its cost); the pieces only of the one it chooses.
+    The query planner's candidates (``validated=False``) are therefore assembled when
+    :attr:`candidate` is first asked for, and their assembly checks the length and the
+    counts given here against the pieces (an :class:`planner.errors.InvariantError` if
+    they differ by more than ``1e-7`` m).
+
+    Attributes
+    ----------
+    spine, forward
+        The directed spine.
+    t
+        Where ``S1`` (a merge) or ``G1`` (a diverge) lies [m from the directed spine's
+        start].
+    length
+        Length of ``S -> S1`` (``G1 -> G``) [m].
+    directions
+        The directions of the end pieces, in the order of the path (+1 forward).
+    backward_arcs, arcs, merge_deflection
+        As the candidate's.
+    """
+
+    __slots__ = (
+        "_build",
+        "_made",
+        "arcs",
+        "backward_arcs",
+        "directions",
+        "forward",
+        "length",
+        "merge_deflection",
+        "spine",
+        "t",
+    )
+
+    def __init__(self, spine: int, forward: bool, t: float, length: float,
+                 directions: tuple[int, ...], backward_arcs: int, arcs: int,
+                 merge_deflection: float, build: Callable[[], _C]) -> None:
+        self.spine, self.forward, self.t, self.length = spine, forward, t, length
+        self.directions, self.backward_arcs, self.arcs = directions, backward_arcs, arcs
+        self.merge_deflection = merge_deflection
+        self._build: Callable[[], _C] = build
+        self._made: _C | None = None
+
+    @classmethod
+    def of(cls, c: _C) -> Entry[_C]:
+        """The entry of a candidate already assembled."""
+        t = c.entry_t if isinstance(c, MergeCandidate) else c.exit_t
+        out = cls(c.spine, c.forward, t, c.length, tuple(p.direction for p in c.end_pieces),
+                  c.backward_arcs, c.arcs, c.merge_deflection, lambda: c)
+        out._made = c
+        return out
+
+    @property
+    def candidate(self) -> _C:
+        """The assembled candidate (assembled once, on first use)."""
+        if self._made is None:
+            self._made = self._build()
+        return self._made
+
+    @property
+    def key(self) -> tuple[int, int, float, float]:
+        """The step-10 order: fewest backward arcs, fewest arcs, shortest, larger alpha."""
+        return (self.backward_arcs, self.arcs, self.length, -self.merge_deflection)
+
+    def __repr__(self) -> str:
+        return (f"Entry(spine={self.spine}, forward={self.forward}, t={self.t:.6g}, "
+                f"length={self.length:.6g}, directions={self.directions})")
 
 
 # --- reversing pieces ------------------------------------------------------------------
@@ -967,29 +1043,50 @@ class _Orders:
         return np.flatnonzero(self.counts)
 
 
-@dataclass
 class _Screen:
     """What :func:`_screen_pairs` decided.
 
     Attributes
     ----------
-    tries
-        Pair -> try -> the check it fails, or ``""`` for a try that passes them all.
+    live
+        The pairs left to search (ascending): a try, and not every try failed.
     dead
-        Pairs every try of which fails (left out of ``tries`` with ``drop_dead``).
+        Pairs every try of which fails (left out of ``live`` with ``drop_dead``).
     dead_line, dead_spiral
         Their tries that fail on the tangent line, and on the final spiral.
     codes
-        The code of every try, laid out as the orders' tries.
+        The code of every try, laid out as the orders' tries (``UNDECIDED`` where the
+        screen did not decide; None when it did not run).
     """
 
-    tries: dict[int, dict[float, str]]
-    dead: NDArray[np.intp]
-    dead_line: NDArray[np.int64]
-    dead_spiral: NDArray[np.int64]
-    #: The screen's code of every try, laid out as the orders' tries (``UNDECIDED`` where
-    #: it did not decide).
-    codes: NDArray[np.int64] | None = None
+    def __init__(self, live: NDArray[np.intp], orders: _Orders,
+                 codes: NDArray[np.int64] | None = None,
+                 dead: NDArray[np.intp] | None = None,
+                 dead_line: NDArray[np.int64] | None = None,
+                 dead_spiral: NDArray[np.int64] | None = None) -> None:
+        none = np.zeros(0, dtype=np.int64)
+        self.live, self.codes, self._orders = live, codes, orders
+        self.dead = dead if dead is not None else none.astype(np.intp)
+        self.dead_line = dead_line if dead_line is not None else none
+        self.dead_spiral = dead_spiral if dead_spiral is not None else none
+        self._tries: dict[int, dict[float, str]] | None = None
+
+    @property
+    def tries(self) -> dict[int, dict[float, str]]:
+        """Live pair -> decided try -> the check it fails, or ``""`` for a try that passes
+        them all (made on first use: the batched selection reads the codes instead)."""
+        if self._tries is None:
+            tries: dict[int, dict[float, str]] = {i: {} for i in self.live.tolist()}
+            if self.codes is not None:
+                o = self._orders
+                for i in self.live.tolist():
+                    row = tries[i]
+                    for a, code in zip(o.tries[i, :o.counts[i]].tolist(),
+                                       self.codes[i, :o.counts[i]].tolist(), strict=True):
+                        if code != kernels.UNDECIDED:
+                            row[a] = _SCREEN_WORDS[code]
+            self._tries = tries
+        return self._tries
 
 
 def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = True
@@ -997,12 +1094,10 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = 
     """The exact checks of :func:`_passes` for the tries of every pair at once, on the
     local walls. Tries the local walls do not cover (and infeasible ones) are left out,
     for :func:`_passes` to decide on the world's walls."""
-    none = np.zeros(0, dtype=np.int64)
     listed = orders.rows()
-    out = _Screen({i: {} for i in listed.tolist()}, none.astype(np.intp), none, none)
     local = ctx.local
     if not listed.size or local is None:
-        return out
+        return _Screen(listed, orders)
     width = orders.tries.shape[1]
     used = np.arange(width)[None, :] < orders.counts[:, None]
     rows = np.nonzero(used)[0].astype(np.intp)
@@ -1012,22 +1107,17 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = 
             ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
             ps.phi, ps.e0, ps.u, ps.n, ps.length, rows, alphas, local.a, local.b, local.px,
             local.py, local.cover, ctx.limits.r0, _MIN_LENGTH)
-    out.codes = np.full(orders.tries.shape, kernels.UNDECIDED, dtype=np.int64)
-    out.codes[used] = codes
-    keep = codes != kernels.UNDECIDED
-    if drop_dead:
-        size = len(ps)
-        n_line = np.bincount(rows, weights=codes == kernels.LINE_BLOCKED, minlength=size)
-        n_spiral = np.bincount(rows, weights=codes == kernels.SPIRAL_BLOCKED, minlength=size)
-        dead = (orders.counts > 0) & (n_line + n_spiral == orders.counts)
-        out.dead = np.flatnonzero(dead)
-        out.dead_line = n_line[out.dead].astype(np.int64)
-        out.dead_spiral = n_spiral[out.dead].astype(np.int64)
-        out.tries = {i: {} for i in np.flatnonzero((orders.counts > 0) & ~dead).tolist()}
-        keep &= ~dead[rows]
-    for k in np.flatnonzero(keep).tolist():
-        out.tries[int(rows[k])][float(alphas[k])] = _SCREEN_WORDS[int(codes[k])]
-    return out
+    laid = np.full(orders.tries.shape, kernels.UNDECIDED, dtype=np.int64)
+    laid[used] = codes
+    if not drop_dead:
+        return _Screen(listed, orders, laid)
+    size = len(ps)
+    n_line = np.bincount(rows, weights=codes == kernels.LINE_BLOCKED, minlength=size)
+    n_spiral = np.bincount(rows, weights=codes == kernels.SPIRAL_BLOCKED, minlength=size)
+    dead = (orders.counts > 0) & (n_line + n_spiral == orders.counts)
+    gone = np.flatnonzero(dead)
+    return _Screen(np.flatnonzero((orders.counts > 0) & ~dead), orders, laid, gone,
+                   n_line[gone].astype(np.int64), n_spiral[gone].astype(np.int64))
 
 
 def _spiral_departure(g: _Geometry, beta_: float) -> NDArray[np.bool_]:
@@ -1570,8 +1660,9 @@ class _MergeRun:
         self.first_only, self.fast, self.check = first_only, fast, check
         #: The next level to search.
         self.level = 0
-        self.results: list[tuple[MergeCandidate, ...] | NoCandidate | None] = (
-            [None] * len(targets))
+        # A target's candidates; an entry (assembled on use) from the batched selection.
+        self.results: list[tuple[MergeCandidate, ...] | Entry[MergeCandidate] | NoCandidate
+                           | None] = [None] * len(targets)
         # Per target, the compiled tries that failed on the line or on the spiral.
         self._line_fails = np.zeros(len(targets), dtype=np.int64)
         self._spiral_fails = np.zeros(len(targets), dtype=np.int64)
@@ -1633,11 +1724,11 @@ class _MergeRun:
             # A triple every try of which fails gives nothing: count its failures now.
             np.add.at(self._line_fails, owner_a[screen.dead], screen.dead_line)
             np.add.at(self._spiral_fails, owner_a[screen.dead], screen.dead_spiral)
-            blocked = screen.tries
-            tried = list(blocked)
             if self.first_only and not check:
                 self._first_of_all(ps, orders, screen, owner_a, triple)
                 return
+            blocked = screen.tries
+            tried = list(blocked)
             if self.first_only:
                 bounds = _key_bounds(ps, tried, orders, man.beta)
                 rows_of: dict[int, list[int]] = {}
@@ -1687,7 +1778,7 @@ class _MergeRun:
         each target the first only is assembled. Where two keys are too close for the
         compiled lengths to order them, the target takes the lazy selection of
         :func:`_first_valid` over the assembled candidates instead."""
-        rows = np.array(sorted(screen.tries), dtype=np.intp)
+        rows = screen.live
         if not rows.size or screen.codes is None:
             return
         ctx0 = self.ctxs[0]
@@ -1698,7 +1789,7 @@ class _MergeRun:
         sx = np.array([a.start.x for a in arcs], dtype=float)[ps.arc_i]
         sy = np.array([a.start.y for a in arcs], dtype=float)[ps.arc_i]
         with kernels.LAUNCH_LOCK:
-            alpha, kind, rest, n_line, n_spiral, status = kernels.range_searches(
+            alpha, kind, rest, at, n_line, n_spiral, status = kernels.range_searches(
                 ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma,
                 ps.t_lo, ps.phi, ps.e0, ps.u, ps.n, ps.length, sx, sy, rows, orders.tries,
                 orders.counts, screen.codes, lw.a, lw.b, lw.px, lw.py, lw.cover, walls.a,
@@ -1718,6 +1809,7 @@ class _MergeRun:
         turns = kind != kernels.NO_DEPARTURE
         n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[arc_of] + turns
         total = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[arc_of] + rest
+        arc_ks = arc_of.tolist()
         by_target: dict[int, list[int]] = {}
         for k in np.flatnonzero(~np.isnan(alpha)).tolist():
             by_target.setdefault(int(owners[k]), []).append(k)
@@ -1731,10 +1823,17 @@ class _MergeRun:
                         and abs(float(total[nxt]) - float(total[best])) <= _KEY_TOL):
                     self._first_exact(j, rows[ks].tolist(), ps, orders, screen, triple)
                     continue
-            self.results[j] = (self._made(j, int(rows[best]), float(alpha[best]),
-                                          int(kind[best]), triple,
-                                          (int(back[best]), int(n_arcs[best]),
-                                           float(total[best]))),)
+            arc = arcs[arc_ks[best]]
+            dirs = tuple(p.direction for p in arc.prefix)
+            if kind[best] == kernels.DEPARTURE_ARC:
+                dirs = (*dirs, arc.direction)
+            spine, forward = self.targets[j]
+            key = (int(back[best]), int(n_arcs[best]), float(total[best]))
+            self.results[j] = Entry(
+                spine.index, forward, float(at[best]), key[2], dirs, key[0], key[1],
+                float(alpha[best]),
+                partial(self._made, j, int(rows[best]), float(alpha[best]), int(kind[best]),
+                        triple, key, float(at[best])))
 
     def _first_exact(self, j: int, rows: list[int], ps: _Pairs, orders: _Orders,
                      screen: _Screen,
@@ -1750,9 +1849,10 @@ class _MergeRun:
 
     def _made(self, j: int, i: int, alpha: float, kind: int,
               triple: Callable[[int], tuple[ManeuverArc, int, _Frame]],
-              key: tuple[int, int, float]) -> MergeCandidate:
+              key: tuple[int, int, float], t_s1: float) -> MergeCandidate:
         """Target ``j``'s candidate from triple ``i`` at ``alpha`` with departure ``kind``,
-        checked against the key its compiled lengths gave."""
+        checked against the key its compiled lengths gave and against their entry point
+        ``t_s1``."""
         arc, sigma, fr = triple(i)
         spine, forward = self.targets[j]
         c = arc.centre
@@ -1768,9 +1868,10 @@ class _MergeRun:
         cand = _assemble(self.ctxs[0], arc, fr, sigma, alpha, psi, np.array([qx, qy]), lam, t,
                          delta, spine, forward, mode, clear)
         got = _selection_key(cand)
-        if got[:2] != key[:2] or abs(got[2] - key[2]) > _KEY_CHECK:
-            raise InvariantError(f"merge into spine {spine.index}: key {got} built, "
-                                 f"{key} computed")
+        if (got[:2] != key[:2] or abs(got[2] - key[2]) > _KEY_CHECK
+                or abs(cand.entry_t - t_s1) > _CHAIN_TOL):
+            raise InvariantError(f"merge into spine {spine.index}: key {got} and entry "
+                                 f"{cand.entry_t} built, {key} and {t_s1} computed")
         return cand
 
     def _failures(self, j: int) -> dict[str, int]:
@@ -1795,8 +1896,17 @@ class _MergeRun:
             if res is None:
                 res = _no_merge(self.p, self.targets[j], blocked_start, self._failures(j),
                                 self.man.beta, self.max_maneuvers)
+            elif isinstance(res, Entry):
+                res = (res.candidate,)
             out.append(res)
         return out
+
+    def entry(self, j: int) -> Entry[MergeCandidate] | None:
+        """Target ``j``'s chosen candidate as an entry, or None (none found so far)."""
+        res = self.results[j]
+        if isinstance(res, Entry):
+            return res
+        return Entry.of(res[0]) if isinstance(res, tuple) else None
 
 
 def _on_spine(p: Pose, spine: Spine, forward: bool, fr: _Frame) -> MergeCandidate | None:
@@ -2013,8 +2123,10 @@ class EndPortionResult:
     ----------
     pose
         The configuration planned for (turned around with ``reverse=True``).
-    merges, diverges
-        The candidates, one per directed spine that has one, in the step-10 order.
+    merge_entries, diverge_entries
+        The candidates, one per directed spine that has one, in the step-10 order, as
+        entries (:class:`Entry`: what the graph search needs; the pieces are assembled on
+        first use). :attr:`merges` and :attr:`diverges` are the candidates themselves.
     failures
         For each directed spine tried, ``(spine, forward)``, that gave none: why.
     reason
@@ -2022,10 +2134,20 @@ class EndPortionResult:
     """
 
     pose: Pose
-    merges: tuple[MergeCandidate, ...] = ()
-    diverges: tuple[DivergeCandidate, ...] = ()
+    merge_entries: tuple[Entry[MergeCandidate], ...] = ()
+    diverge_entries: tuple[Entry[DivergeCandidate], ...] = ()
     failures: dict[tuple[int, bool], NoCandidate] = field(default_factory=dict)
     reason: NoCandidate | None = None
+
+    @property
+    def merges(self) -> tuple[MergeCandidate, ...]:
+        """The merge candidates (assembled on first use)."""
+        return tuple(e.candidate for e in self.merge_entries)
+
+    @property
+    def diverges(self) -> tuple[DivergeCandidate, ...]:
+        """The diverge candidates (assembled on first use)."""
+        return tuple(e.candidate for e in self.diverge_entries)
 
 
 def _spines_by_index(spines: Sequence[Spine]) -> dict[int, Spine]:
@@ -2093,7 +2215,7 @@ class _EndPortionSearch:
         man = Maneuvers(start, world, limits)
         self._free = man.start_free
         self.keys: list[tuple[int, bool]] = []
-        self._converted: dict[int, DivergeCandidate] = {}
+        self._converted: dict[int, Entry[DivergeCandidate]] = {}
         if not self._free:
             self._run: _MergeRun | None = None
             return
@@ -2109,35 +2231,47 @@ class _EndPortionSearch:
         """Search the next level; whether there was one to search."""
         return self._run.step() if self._run is not None else False
 
-    def merges(self) -> list[MergeCandidate]:
-        """The merge candidates found so far, in the step-10 order (none when
+    def merge_entries(self) -> list[Entry[MergeCandidate]]:
+        """The merge candidates found so far as entries, in the step-10 order (none when
         diverging)."""
         if self._run is None or self.diverge:
             return []
-        found = [res[0] for res in self._run.results if isinstance(res, tuple)]
-        found.sort(key=_selection_key)
+        run = self._run
+        found = [e for e in map(run.entry, range(len(run.results))) if e is not None]
+        found.sort(key=_entry_key)
         return found
+
+    def diverge_entries(self) -> list[Entry[DivergeCandidate]]:
+        """The diverge candidates found so far as entries, in the step-10 order (none
+        when merging)."""
+        if self._run is None or not self.diverge:
+            return []
+        found: list[Entry[DivergeCandidate]] = []
+        for j in range(len(self._run.results)):
+            made = self._converted.get(j)
+            if made is None:
+                merged = self._run.entry(j)
+                if merged is None:
+                    continue
+                k, fwd = self.keys[j]
+                made = self._converted[j] = _inverted_entry(merged, self._by_index[k], fwd)
+            found.append(made)
+        found.sort(key=_entry_key)
+        return found
+
+    def merges(self) -> list[MergeCandidate]:
+        """The merge candidates found so far, in the step-10 order (none when
+        diverging)."""
+        return [e.candidate for e in self.merge_entries()]
 
     def diverges(self) -> list[DivergeCandidate]:
         """The diverge candidates found so far, in the step-10 order (none when
         merging)."""
-        if self._run is None or not self.diverge:
-            return []
-        found: list[DivergeCandidate] = []
-        for j, res in enumerate(self._run.results):
-            if isinstance(res, tuple):
-                made = self._converted.get(j)
-                if made is None:
-                    k, fwd = self.keys[j]
-                    made = self._converted[j] = _invert_candidate(res[0], self._by_index[k],
-                                                                  fwd)
-                found.append(made)
-        found.sort(key=_diverge_key)
-        return found
+        return [e.candidate for e in self.diverge_entries()]
 
     def found(self) -> bool:
         """Whether a candidate has been found."""
-        return self._run is not None and any(isinstance(res, tuple)
+        return self._run is not None and any(isinstance(res, tuple | Entry)
                                              for res in self._run.results)
 
     def finish(self, reasons: bool = True) -> EndPortionResult:
@@ -2157,8 +2291,8 @@ class _EndPortionSearch:
             return EndPortionResult(pose, reason=free)
         failures: dict[tuple[int, bool], NoCandidate] = {}
         if not reasons and self.found():
-            return EndPortionResult(pose, merges=tuple(self.merges()),
-                                    diverges=tuple(self.diverges()))
+            return EndPortionResult(pose, tuple(self.merge_entries()),
+                                    tuple(self.diverge_entries()))
         for key, res in zip(self.keys, self._run.outcomes(), strict=True):
             if isinstance(res, NoCandidate):
                 if self.diverge and res.reason is EndReason.NO_MERGE:
@@ -2166,13 +2300,22 @@ class _EndPortionSearch:
                 failures[key] = res
         reason = None if self.found() else _overall_reason(pose, failures, len(self.keys),
                                                            self.radius, no_candidate)
-        return EndPortionResult(pose, merges=tuple(self.merges()),
-                                diverges=tuple(self.diverges()), failures=failures,
+        return EndPortionResult(pose, tuple(self.merge_entries()),
+                                tuple(self.diverge_entries()), failures=failures,
                                 reason=reason)
 
 
-def _diverge_key(c: DivergeCandidate) -> tuple[int, int, float, float]:
-    return (c.backward_arcs, c.arcs, c.length, -c.merge_deflection)
+def _entry_key(e: Entry[_C]) -> tuple[int, int, float, float]:
+    return e.key
+
+
+def _inverted_entry(m: Entry[MergeCandidate], spine: Spine, forward: bool
+                    ) -> Entry[DivergeCandidate]:
+    """The diverge entry of the inverted problem's merge entry (its pieces inverted on
+    use): the end pieces run in the opposite order, each in its own direction."""
+    return Entry(spine.index, forward, spine.length - m.t, m.length, m.directions[::-1],
+                 m.backward_arcs, m.arcs, m.merge_deflection,
+                 lambda: _invert_candidate(m.candidate, spine, forward))
 
 
 def end_portions(
@@ -2251,6 +2394,7 @@ __all__ = [
     "DivergeCandidate",
     "EndPortionResult",
     "EndReason",
+    "Entry",
     "ManeuverArc",
     "Maneuvers",
     "MergeCandidate",

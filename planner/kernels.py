@@ -1027,20 +1027,21 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
                    min_length: float, beta: float, alpha_max: float, grid: np.ndarray,
                    alpha_tol: float, split_k: int, max_tries: int, pass_tol: float
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                              int]:
+                              np.ndarray, int]:
     """:func:`range_search` for the triples ``rows`` (arrays as :func:`first_orders`, arc
     starts ``sx``, ``sy``; row ``i``'s tries ``tries[i, :counts[i]]`` with their screen
     ``codes``). Returns, per row, the chosen deflection (step 6.4's when it found one,
     else the first descent's; NaN: no candidate), its departure kind
     (:data:`NO_DEPARTURE`, :data:`DEPARTURE_ARC`, :data:`DEPARTURE_SPIRAL`), the length
     [m] of the construction after the arc's prefix (departure, line, final spiral; to
-    rounding), the failed line and spiral checks met, and a status (:data:`UNANSWERED`
-    when a question was covered by no wall set, else 0). The rows are independent and
-    run in parallel."""
+    rounding), where ``S1`` lies on the spine [m from its start], the failed line and
+    spiral checks met, and a status (:data:`UNANSWERED` when a question was covered by no
+    wall set, else 0). The rows are independent and run in parallel."""
     m = rows.shape[0]
     alpha = np.full(m, np.nan)
     kind = np.zeros(m, dtype=np.int64)
     rest = np.full(m, np.nan)
+    at = np.full(m, np.nan)
     n_line = np.zeros(m, dtype=np.int64)
     n_spiral = np.zeros(m, dtype=np.int64)
     status = np.zeros(m, dtype=np.int64)
@@ -1057,7 +1058,7 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
         status[k] = st
         if st != UNANSWERED and not math.isnan(top):
             a = top if math.isnan(better) else better
-            _, _, _, lam, _, delta, _ = _merge_point(
+            _, _, _, lam, t_s1, delta, _ = _merge_point(
                 r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
                 t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
                 length[i], a, math.sin(a), math.cos(a))
@@ -1084,10 +1085,11 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
                 alpha[k] = a
                 kind[k] = dep
                 rest[k] = dep_len + line + _spiral_length(ri, a)
+                at[k] = t_s1
     for k in range(m):
         if status[k] == UNANSWERED:
-            return alpha, kind, rest, n_line, n_spiral, UNANSWERED
-    return alpha, kind, rest, n_line, n_spiral, 0
+            return alpha, kind, rest, at, n_line, n_spiral, UNANSWERED
+    return alpha, kind, rest, at, n_line, n_spiral, 0
 
 
 @njit(cache=True, nogil=True)

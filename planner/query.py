@@ -109,8 +109,9 @@ import itertools
 import math
 import time
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -120,6 +121,7 @@ from planner.endportions import (
     DivergeCandidate,
     EndPortionResult,
     EndReason,
+    Entry,
     MergeCandidate,
     SpineIndex,
     diverge_portions,
@@ -244,6 +246,9 @@ def edge_costs(net: SmoothNet, model: CostModel) -> FloatArray:
     return np.maximum(out, 0.0)
 
 
+_Ends_of = Callable[[], tuple[tuple[Piece, ...], tuple[Segment, ...]]]
+
+
 @dataclass(frozen=True)
 class NetEnd:
     """One way onto the net (a source of the search) or off it (a target).
@@ -257,13 +262,11 @@ class NetEnd:
         ``G1``, or for a reversed end the stop on the opposite directed spine.
     cost
         The initial cost ``S -> S0 -> (ds, t)`` or final cost ``(ds, t) -> G0 -> G``.
-    pieces
-        The end pieces ``S -> S0`` (``G0 -> G``), without the backing line.
-    lead
-        Forward segments that belong to the smooth piece (lead-in / lead-out; empty for a
-        reversed end).
     reversed
         Whether this end uses the reversed-start refinement.
+    make
+        Assembles :attr:`pieces` and :attr:`lead` (on first use: the search needs only
+        the costs, the path only its two ends' pieces).
     backing
         Length of the backing line along the spine of a reversed end [m] (0 if none); it
         is appended to (prepended to) the last (first) backward piece at assembly.
@@ -272,10 +275,65 @@ class NetEnd:
     ds: DirectedSpine
     t: float
     cost: float
-    pieces: tuple[Piece, ...]
-    lead: tuple[Segment, ...]
     reversed: bool
+    make: _Ends_of = field(compare=False, repr=False)
     backing: float = 0.0
+
+    @cached_property
+    def _built(self) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
+        return self.make()
+
+    @property
+    def pieces(self) -> tuple[Piece, ...]:
+        """The end pieces ``S -> S0`` (``G0 -> G``), without the backing line."""
+        return self._built[0]
+
+    @property
+    def lead(self) -> tuple[Segment, ...]:
+        """Forward segments that belong to the smooth piece (lead-in / lead-out; empty for
+        a reversed end)."""
+        return self._built[1]
+
+    @property
+    def has_lead(self) -> bool:
+        """Whether :attr:`lead` is not empty, known without assembling it: a forward end
+        always has one (at least the final spiral, or the short lead of a pose on the
+        spine), a reversed end never."""
+        return not self.reversed
+
+
+def _merge_ends(m: Entry[MergeCandidate]) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
+    c = m.candidate
+    return c.end_pieces, c.lead_in
+
+
+def _diverge_ends(d: Entry[DivergeCandidate]) -> tuple[tuple[Piece, ...],
+                                                        tuple[Segment, ...]]:
+    c = d.candidate
+    return c.end_pieces, c.lead_out
+
+
+def _merge_flipped(m: Entry[MergeCandidate]) -> tuple[Piece, ...]:
+    c = m.candidate
+    return flip_pieces((*c.end_pieces, Piece(1, c.lead_in)))
+
+
+def _diverge_flipped(d: Entry[DivergeCandidate]) -> tuple[Piece, ...]:
+    c = d.candidate
+    return flip_pieces((Piece(1, c.lead_out), *c.end_pieces))
+
+
+class _Flipped:
+    """A reversed end's pieces, flipped once for all the net ends that share them."""
+
+    def __init__(self, make: Callable[[], tuple[Piece, ...]]) -> None:
+        self._make = make
+        self._pieces: tuple[Piece, ...] | None = None
+
+    def ends(self) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
+        if self._pieces is None:
+            self._pieces = self._make()
+        return self._pieces, ()
 
 
 @dataclass(frozen=True)
@@ -563,37 +621,39 @@ class QueryPlanner:
                              max_maneuvers=self.max_maneuvers, validated=validated,
                              reasons=False)
         rev_s: EndPortionResult | None = None
-        if not fwd_s.merges:
+        if not fwd_s.merge_entries:
             rev_s = self._reversed_start(start, validated)
             ends.start_tried_reverse = True
-            if not rev_s.merges:
+            if not rev_s.merge_entries:
                 raise self._end_error(fwd_s, rev_s, start=True)
         fwd_g = diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
                                  max_maneuvers=self.max_maneuvers, validated=validated,
                                  reasons=False)
         rev_g: EndPortionResult | None = None
-        if not fwd_g.diverges:
+        if not fwd_g.diverge_entries:
             rev_g = self._reversed_goal(goal, validated)
             ends.goal_tried_reverse = True
-            if not rev_g.diverges:
+            if not rev_g.diverge_entries:
                 raise self._end_error(fwd_g, rev_g, start=False)
-        self._add_sources(ends, model, fwd_s.merges, reverse=False)
+        self._add_sources(ends, model, fwd_s.merge_entries, reverse=False)
         if rev_s is not None:
-            self._add_sources(ends, model, rev_s.merges, reverse=True)
-        self._add_targets(ends, model, fwd_g.diverges, reverse=False)
+            self._add_sources(ends, model, rev_s.merge_entries, reverse=True)
+        self._add_targets(ends, model, fwd_g.diverge_entries, reverse=False)
         if rev_g is not None:
-            self._add_targets(ends, model, rev_g.diverges, reverse=True)
+            self._add_targets(ends, model, rev_g.diverge_entries, reverse=True)
         found = self._search(ends, model, goal)
         if found is None and not (ends.start_tried_reverse and ends.goal_tried_reverse):
             # Forward candidates exist but do not connect: try leaving S / reaching G
             # backwards before calling the two disconnected.
             if not ends.start_tried_reverse:
                 ends.start_tried_reverse = True
-                self._add_sources(ends, model, self._reversed_start(start, validated).merges,
+                self._add_sources(ends, model, self._reversed_start(start,
+                                                                       validated).merge_entries,
                                   reverse=True)
             if not ends.goal_tried_reverse:
                 ends.goal_tried_reverse = True
-                self._add_targets(ends, model, self._reversed_goal(goal, validated).diverges,
+                self._add_targets(ends, model, self._reversed_goal(goal,
+                                                                      validated).diverge_entries,
                                   reverse=True)
             found = self._search(ends, model, goal)
         if found is None:
@@ -659,56 +719,50 @@ class QueryPlanner:
             reason, f"{which} {fwd.pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
         )
 
-    def _pieces_cost(self, model: CostModel, pieces: Iterable[Piece],
-                     lead: Sequence[Segment]) -> float:
-        length = sum(p.length for p in pieces) + sum(s.length for s in lead)
-        return model.c2 * float(length)
-
     def _add_sources(self, ends: _Ends, model: CostModel,
-                     merges: Sequence[MergeCandidate], *, reverse: bool) -> None:
+                     merges: Sequence[Entry[MergeCandidate]], *, reverse: bool) -> None:
+        # An end's cost is c2 per metre (end pieces and lead) plus a penalty per cusp:
+        # what the entries give, without assembling their pieces.
         ends.n_merges += len(merges)
         pen = model.reversal_penalty
         for m in merges:
             if not reverse:
-                cusps = _cusps([*(p.direction for p in m.end_pieces), 1])
-                c = self._pieces_cost(model, m.end_pieces, m.lead_in) + pen * cusps
-                ends.sources.append(NetEnd(DirectedSpine(m.spine, m.forward), m.entry_t, c,
-                                         m.end_pieces, m.lead_in, False))
+                c = model.c2 * m.length + pen * _cusps([*m.directions, 1])
+                ends.sources.append(NetEnd(DirectedSpine(m.spine, m.forward), m.t, c, False,
+                                           partial(_merge_ends, m)))
                 continue
-            flipped = flip_pieces((*m.end_pieces, Piece(1, m.lead_in)))
             ds = DirectedSpine(m.spine, not m.forward)
-            p1 = self.spines[m.spine].length - m.entry_t
-            base = (self._pieces_cost(model, flipped, ())
-                    + pen * _cusps([*(p.direction for p in flipped), 1]))
-            ends.sources.append(NetEnd(ds, p1, base, flipped, (), True))
+            p1 = self.spines[m.spine].length - m.t
+            # Driven turned around: every direction negated, the lead-in one more piece.
+            base = model.c2 * m.length + pen * _cusps([*(-d for d in m.directions), -1, 1])
+            flipped = _Flipped(partial(_merge_flipped, m))
+            ends.sources.append(NetEnd(ds, p1, base, True, flipped.ends))
             nodes, pos = self._wp(ds)
             for node, x in zip(nodes.tolist(), pos.tolist(), strict=True):
                 if x < p1 - T_TOL and self._is_exit[node]:
                     c = base + self._run_cost(model, ds, x, p1)
-                    ends.sources.append(NetEnd(ds, x, c, flipped, (), True, backing=p1 - x))
+                    ends.sources.append(NetEnd(ds, x, c, True, flipped.ends, backing=p1 - x))
 
     def _add_targets(self, ends: _Ends, model: CostModel,
-                     diverges: Sequence[DivergeCandidate], *, reverse: bool) -> None:
+                     diverges: Sequence[Entry[DivergeCandidate]], *, reverse: bool) -> None:
         ends.n_diverges += len(diverges)
         pen = model.reversal_penalty
         for d in diverges:
             if not reverse:
-                cusps = _cusps([1, *(p.direction for p in d.end_pieces)])
-                c = self._pieces_cost(model, d.end_pieces, d.lead_out) + pen * cusps
-                ends.targets.append(NetEnd(DirectedSpine(d.spine, d.forward), d.exit_t, c,
-                                         d.end_pieces, d.lead_out, False))
+                c = model.c2 * d.length + pen * _cusps([1, *d.directions])
+                ends.targets.append(NetEnd(DirectedSpine(d.spine, d.forward), d.t, c, False,
+                                           partial(_diverge_ends, d)))
                 continue
-            flipped = flip_pieces((Piece(1, d.lead_out), *d.end_pieces))
             ds = DirectedSpine(d.spine, not d.forward)
-            q1 = self.spines[d.spine].length - d.exit_t
-            base = (self._pieces_cost(model, flipped, ())
-                    + pen * _cusps([1, *(p.direction for p in flipped)]))
-            ends.targets.append(NetEnd(ds, q1, base, flipped, (), True))
+            q1 = self.spines[d.spine].length - d.t
+            base = model.c2 * d.length + pen * _cusps([1, -1, *(-x for x in d.directions)])
+            flipped = _Flipped(partial(_diverge_flipped, d))
+            ends.targets.append(NetEnd(ds, q1, base, True, flipped.ends))
             nodes, pos = self._wp(ds)
             for node, y in zip(nodes.tolist(), pos.tolist(), strict=True):
                 if y > q1 + T_TOL and self._is_entry[node]:
                     c = base + self._run_cost(model, ds, q1, y)
-                    ends.targets.append(NetEnd(ds, y, c, flipped, (), True, backing=y - q1))
+                    ends.targets.append(NetEnd(ds, y, c, True, flipped.ends, backing=y - q1))
 
     def _search(
         self, ends: _Ends, model: CostModel, goal: Pose
@@ -730,7 +784,7 @@ class QueryPlanner:
             if i < pos.shape[0]:
                 node = int(nodes[i])
                 c = s.cost + self._run_cost(model, s.ds, s.t, float(pos[i]))
-                if not s.lead and float(pos[i]) - s.t <= T_TOL:
+                if not s.has_lead and float(pos[i]) - s.t <= T_TOL:
                     if c < src_still.get(node, (math.inf,))[0]:
                         src_still[node] = (c, s, i)
                 elif c < src_of.get(node, (math.inf, s))[0]:
@@ -746,7 +800,7 @@ class QueryPlanner:
                 c = g.cost + self._run_cost(model, g.ds, float(pos[j]), g.t)
                 if c < tgt_of.get(node, (math.inf, g))[0]:
                     tgt_of[node] = (c, g)
-                if not g.lead and g.t - float(pos[j]) <= T_TOL:
+                if not g.has_lead and g.t - float(pos[j]) <= T_TOL:
                     still_at.add(node)
                 elif c < tgt_moving.get(node, (math.inf, g))[0]:
                     tgt_moving[node] = (c, g)
@@ -813,7 +867,7 @@ class QueryPlanner:
             for g in by_ds.get(s.ds, ()):
                 if g.t < s.t - T_TOL:
                     continue
-                if g.t - s.t <= T_TOL and not (s.lead or g.lead):
+                if g.t - s.t <= T_TOL and not (s.has_lead or g.has_lead):
                     continue  # no smooth piece at all
                 c = s.cost + self._run_cost(model, s.ds, s.t, g.t) + g.cost
                 if best is None or c < best[3]:
@@ -853,6 +907,10 @@ class QueryPlanner:
             route = self.net.route_path(turns, s.t, g.t, spine=s.ds)
         except ValueError as exc:
             raise InvariantError(f"the search's walk is not a walk of the net: {exc}") from exc
+        for end in (s, g):
+            if bool(end.lead) != end.has_lead:
+                raise InvariantError(f"the end {end} was searched as having a lead "
+                                     f"({end.has_lead}) and was assembled otherwise")
         segments = (*s.lead, *route.pieces[0].segments, *g.lead)
         smooth = Piece(1, segments, smooth=True)
         return Path((*self._start_pieces(s), smooth, *self._goal_pieces(g)))

@@ -854,6 +854,39 @@ def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limi
         ep._KEY_TOL = saved
 
 
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([LIMITS, BENCH_LIMITS]),
+       st.booleans(), st.booleans())
+def test_entries_describe_their_assembled_candidates(seed: int, n_rooms: int,
+                                                     limits: Limits, turned: bool,
+                                                     validated: bool) -> None:
+    """What the graph search takes from an entry before its pieces exist (spine, entry or
+    exit point, length, directions, counts) is what the assembled candidate has."""
+    case = _generated_start(seed, n_rooms)
+    assume(case is not None)
+    assert case is not None
+    world, spines, p = case
+    p = p.flipped() if turned else p
+    index = SpineIndex(spines)
+    res = end_portions(p, spines, world, limits, index=index, validated=validated,
+                       reasons=False)
+    out = diverge_portions(p, spines, world, limits, index=index, validated=validated,
+                           reasons=False)
+    pairs = [(e, e.candidate, e.candidate.entry_t) for e in res.merge_entries]
+    pairs += [(e, e.candidate, e.candidate.exit_t) for e in out.diverge_entries]
+    for e, c, t in pairs:
+        assert (e.spine, e.forward, e.backward_arcs, e.arcs) == (
+            c.spine, c.forward, c.backward_arcs, c.arcs)
+        assert e.directions == tuple(piece.direction for piece in c.end_pieces)
+        assert e.merge_deflection == c.merge_deflection
+        assert abs(e.length - c.length) <= 1e-9
+        assert abs(e.t - t) <= 1e-9
+    # The entries are in the step-10 order, as the candidates.
+    for entries in (res.merge_entries, out.diverge_entries):
+        keys = [e.key for e in entries]
+        assert keys == sorted(keys)
+
+
 def _level_pairs(man: Maneuvers, targets: list[tuple[Spine, bool]], level: int
                  ) -> tuple[list, list[int]]:
     """The (arc, side, frame) triples of one level, as the search forms them."""

@@ -20,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import PlannerSection, RobotConfig, load_config
+from planner.endportions import Entry
 from planner.errors import InvariantError
 from planner.geometry import Pose, wrap_angle
 from planner.maps import MapWarning, load_map
@@ -373,6 +374,21 @@ def _end_cost(model: CostModel, end: NetEnd, source: bool) -> float:
     return model.c2 * length + model.reversal_penalty * cusps
 
 
+def test_only_the_chosen_ends_are_assembled(offices: list[Office]) -> None:
+    office = offices[0]
+    for start, goal in room_queries(office, 3, seed=31):
+        res = office.planner.query(start, goal)
+        ends = (*res.sources, *res.targets)
+        built = [e for e in ends if "_built" in vars(e)]
+        assert len(ends) > 2 and len(built) == 2, (len(ends), built)
+        # The search's costs and lead flags are those of the assembled pieces.
+        for e in ends:
+            assert bool(e.lead) == e.has_lead
+            if not e.reversed:
+                assert e.cost == pytest.approx(_end_cost(res.model, e, e in res.sources),
+                                               rel=1e-12)
+
+
 @pytest.mark.parametrize("cost", ["length", "sonar"])
 def test_cost_equals_brute_force_over_the_same_candidates(
     offices: list[Office], cost: str
@@ -566,12 +582,14 @@ def test_a_refused_end_portion_is_planned_around_with_a_warning(
             return res
         # Every unvalidated merge gets a 1 cm gap between its end pieces and its lead-in.
         bad = []
-        for m in res.merges:
+        for e in res.merge_entries:
+            m = e.candidate
             first = m.lead_in[0]
             moved = dataclasses.replace(first, start=Pose(first.start.x + 0.01, first.start.y,
                                                           first.start.theta))
-            bad.append(dataclasses.replace(m, lead_in=(moved, *m.lead_in[1:])))
-        return dataclasses.replace(res, merges=tuple(bad))
+            broken = dataclasses.replace(m, lead_in=(moved, *m.lead_in[1:]))
+            bad.append(Entry.of(broken))
+        return dataclasses.replace(res, merge_entries=tuple(bad))
 
     monkeypatch.setattr(query_mod, "end_portions", corrupt)
     with pytest.warns(PlannerWarning, match="validated candidates"):
