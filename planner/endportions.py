@@ -1098,26 +1098,17 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = 
     local = ctx.local
     if not listed.size or local is None:
         return _Screen(listed, orders)
-    width = orders.tries.shape[1]
-    used = np.arange(width)[None, :] < orders.counts[:, None]
-    rows = np.nonzero(used)[0].astype(np.intp)
-    alphas = np.ascontiguousarray(orders.tries[used])
     with kernels.LAUNCH_LOCK:
-        codes = kernels.screen_merges(
+        codes, n_line, n_spiral = kernels.screen_merges(
             ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
-            ps.phi, ps.e0, ps.u, ps.n, ps.length, rows, alphas, local.a, local.b, local.px,
-            local.py, local.cover, ctx.limits.r0, _MIN_LENGTH)
-    laid = np.full(orders.tries.shape, kernels.UNDECIDED, dtype=np.int64)
-    laid[used] = codes
+            ps.phi, ps.e0, ps.u, ps.n, ps.length, orders.tries, orders.counts, local.a,
+            local.b, local.px, local.py, local.cover, ctx.limits.r0, _MIN_LENGTH)
     if not drop_dead:
-        return _Screen(listed, orders, laid)
-    size = len(ps)
-    n_line = np.bincount(rows, weights=codes == kernels.LINE_BLOCKED, minlength=size)
-    n_spiral = np.bincount(rows, weights=codes == kernels.SPIRAL_BLOCKED, minlength=size)
+        return _Screen(listed, orders, codes)
     dead = (orders.counts > 0) & (n_line + n_spiral == orders.counts)
     gone = np.flatnonzero(dead)
-    return _Screen(np.flatnonzero((orders.counts > 0) & ~dead), orders, laid, gone,
-                   n_line[gone].astype(np.int64), n_spiral[gone].astype(np.int64))
+    return _Screen(np.flatnonzero((orders.counts > 0) & ~dead), orders, codes, gone,
+                   n_line[gone], n_spiral[gone])
 
 
 def _spiral_departure(g: _Geometry, beta_: float) -> NDArray[np.bool_]:
@@ -1277,30 +1268,30 @@ class _Pairs:
                          _Targets.of([f for _, _, f in pairs]))
 
 
-def _triple_of(ps: _Pairs, tg: _Targets, owner: Sequence[int], i: int
+def _triple_of(ps: _Pairs, tg: _Targets, owner: NDArray[np.intp], i: int
                ) -> tuple[ManeuverArc, int, _Frame]:
     """Row ``i`` of ``ps`` as ``(arc, final side, frame)``, its target ``owner[i]``."""
-    return ps.arc(i), int(ps.sigma[i]), tg.frame(owner[i])
+    return ps.arc(i), int(ps.sigma[i]), tg.frame(int(owner[i]))
 
 
 def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.intp]
                  ) -> tuple[_Pairs, NDArray[np.intp]]:
     """The triples of one level for the targets ``pending`` (rows of ``tg``) and the target
     of each: for each target, each arc, the final sides of :func:`_sides` (``+1`` first),
-    in that order."""
+    in that order (:func:`planner.kernels.level_triples`)."""
     n_arcs = len(arcs)
     cen = np.array([a.centre for a in arcs], dtype=float).reshape(n_arcs, 2)
-    rad = np.array([a.radius for a in arcs], dtype=float)
-    e0, nn = tg.e0[pending], tg.n[pending]
-    # z of _sides: the signed distance of each circle centre from each spine's line.
-    z = ((cen[None, :, 0] - e0[:, None, 0]) * nn[:, None, 0]
-         + (cen[None, :, 1] - e0[:, None, 1]) * nn[:, None, 1])
-    sides = np.stack([z > -rad[None, :], z < rad[None, :]], axis=-1)
-    flat = np.flatnonzero(sides)
-    owner = pending[flat // (2 * n_arcs)]
-    arc_i = (flat // 2) % n_arcs
-    sigma = np.where(flat % 2 == 0, 1.0, -1.0)
-    return _Pairs.build(arcs, arc_i, sigma, tg.take(owner)), owner
+    (owner, arc_i, sigma, r, cx, cy, mode, dirn, theta, extent, t_lo, phi, e0, u, n,
+     length) = kernels.level_triples(
+        np.ascontiguousarray(cen[:, 0]), np.ascontiguousarray(cen[:, 1]),
+        np.array([a.radius for a in arcs], dtype=float),
+        np.array([a.mode for a in arcs], dtype=float),
+        np.array([a.direction for a in arcs], dtype=float),
+        np.array([a.start.theta for a in arcs], dtype=float),
+        np.array([a.extent for a in arcs], dtype=float), tg.e0, tg.phi, tg.u, tg.n,
+        tg.length, pending)
+    return _Pairs(tuple(arcs), arc_i, r, cx, cy, mode, dirn, theta, extent, sigma, t_lo,
+                  phi, e0, u, n, length), owner
 
 
 def _first_orders(ps: _Pairs, beta_: float) -> _Orders:
@@ -1308,25 +1299,11 @@ def _first_orders(ps: _Pairs, beta_: float) -> _Orders:
     n = len(ps)
     if n == 0 or beta_ > ALPHA_CAP:
         return _Orders(np.zeros((n, _MAX_TRIES)), np.zeros(n, dtype=np.int64))
-    grid = _alpha_grid(beta_)
-    a0 = np.mod(-ps.sigma * (ps.theta - ps.phi), TWO_PI)
-    a0_ok = (beta_ <= a0) & (a0 <= ALPHA_CAP)
-    # A pair whose spine ends before S1 may start has nothing feasible. The departure
-    # deflection moves linearly (mod 2 pi) over the grid, from its value at beta with slope
-    # -sigma * direction * mode: a pair whose extent it never enters has no feasible grid
-    # point (decided with a margin; only a0 is left to evaluate).
-    d_b = np.mod((ps.phi - ps.sigma * beta_ - ps.theta) * ps.dirn * ps.mode, TWO_PI)
-    d_b = np.where(d_b > TWO_PI - 1e-9, 0.0, d_b)
-    span = float(grid[0] - grid[-1])
-    rising = -ps.sigma * ps.dirn * ps.mode > 0.0
-    reach = ps.extent + _BOUND_SLACK
-    enters = (d_b <= reach) | np.where(rising, d_b + span >= TWO_PI - _BOUND_SLACK,
-                                       d_b - span <= reach)
     with kernels.LAUNCH_LOCK:
         tries, counts = kernels.first_orders(
             ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
-            ps.phi, ps.e0, ps.u, ps.n, ps.length, np.asarray(enters), grid, a0,
-            np.asarray(a0_ok), _ALPHA_TOL, _SPLIT_K, _MAX_TRIES)
+            ps.phi, ps.e0, ps.u, ps.n, ps.length, _alpha_grid(beta_), beta_, ALPHA_CAP,
+            _BOUND_SLACK, _ALPHA_TOL, _SPLIT_K, _MAX_TRIES)
     return _Orders(tries, counts)
 
 
@@ -1712,11 +1689,9 @@ class _MergeRun:
         world, limits, man, check = self.world, self.limits, self.man, self.check
         tg = self.tg
         ps, owner_a = _level_pairs(arcs, tg, np.array(pending, dtype=np.intp))
-        owner = owner_a.tolist()
-        triple = partial(_triple_of, ps, tg, owner)
-
-        found: dict[int, list[MergeCandidate]] = {j: [] for j in pending}
-        if self.fast and len(ps):
+        triple = partial(_triple_of, ps, tg, owner_a)
+        fast = self.fast and len(ps) > 0
+        if fast:
             # The first descent of every triple and its screen, all at once; the screen
             # depends only on the shared local walls, not on the target.
             orders = _first_orders(ps, man.beta)
@@ -1727,6 +1702,9 @@ class _MergeRun:
             if self.first_only and not check:
                 self._first_of_all(ps, orders, screen, owner_a, triple)
                 return
+        found: dict[int, list[MergeCandidate]] = {j: [] for j in pending}
+        owner = owner_a.tolist()
+        if fast:
             blocked = screen.tries
             tried = list(blocked)
             if self.first_only:

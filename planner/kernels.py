@@ -781,20 +781,25 @@ _CHUNK = 32
 def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
                  dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
                  t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
-                 n: np.ndarray, length: np.ndarray, scan: np.ndarray, grid: np.ndarray,
-                 a0: np.ndarray, a0_ok: np.ndarray, alpha_tol: float, split_k: int,
+                 n: np.ndarray, length: np.ndarray, grid: np.ndarray, beta: float,
+                 alpha_cap: float, slack: float, alpha_tol: float, split_k: int,
                  max_tries: int) -> tuple[np.ndarray, np.ndarray]:
     """The first descent's tries of every (arc, final side, directed spine) triple
     (``planner.endportions._first_orders``): per triple the largest feasible alpha (the
     boundary between the last infeasible and the first feasible point of the descending
-    ``grid``, split into ``split_k`` parts per round down to ``alpha_tol``), the feasible
-    grid points below it and ``a0`` when feasible and ``a0_ok``, distinct and descending;
-    more than ``max_tries`` are thinned to the first four and the rest spread evenly.
+    ``grid`` from ``alpha_cap`` to ``beta``, split into ``split_k`` parts per round down
+    to ``alpha_tol``), the feasible grid points below it and the deflection ``a0`` that
+    leaves the arc at its start when ``beta <= a0 <= alpha_cap`` and it is feasible,
+    distinct and descending; more than ``max_tries`` are thinned to the first four and the
+    rest spread evenly.
 
-    ``scan[i]``: whether triple ``i``'s grid can hold a feasible point (else only ``a0`` is
-    evaluated); only the grid points in its :func:`feasible_window`, padded by
-    :data:`_WINDOW_PAD` steps, are evaluated (the others cannot be feasible). Returns
-    the tries ``(N, max_tries)`` and their counts ``(N,)`` (0: nothing to try).
+    The departure deflection moves linearly (mod 2 pi) over the grid, from its value at
+    ``beta`` with slope ``-sigma * direction * mode``: a triple whose arc's extent it
+    never enters (decided with the margin ``slack``) has no feasible grid point, and only
+    ``a0`` is evaluated. Of the others only the grid points in the triple's
+    :func:`feasible_window`, padded by :data:`_WINDOW_PAD` steps, are evaluated (the
+    others cannot be feasible). Returns the tries ``(N, max_tries)`` and their counts
+    ``(N,)`` (0: nothing to try).
 
     The triples are independent: tasks of :data:`_CHUNK` run in parallel, each with its
     own scratch row, and the result does not depend on the number of threads.
@@ -804,16 +809,105 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
     counts = np.zeros(m_pairs, dtype=np.int64)
     g_sin = np.sin(grid)
     g_cos = np.cos(grid)
+    span = grid[0] - grid[grid.shape[0] - 1]
     n_tasks = (m_pairs + _CHUNK - 1) // _CHUNK
     for task in prange(n_tasks):
         vals = np.empty(grid.shape[0] + 2)
         for i in range(task * _CHUNK, min(m_pairs, (task + 1) * _CHUNK)):
+            a0 = (-sigma[i] * (theta[i] - phi[i])) % TWO_PI
+            a0_ok = beta <= a0 <= alpha_cap
+            d_b = ((phi[i] - sigma[i] * beta - theta[i]) * dirn[i] * mode[i]) % TWO_PI
+            if d_b > TWO_PI - 1e-9:
+                d_b = 0.0
+            reach = extent[i] + slack
+            if -sigma[i] * dirn[i] * mode[i] > 0.0:
+                enters = d_b <= reach or d_b + span >= TWO_PI - slack
+            else:
+                enters = d_b <= reach or d_b - span <= reach
             counts[i] = _descend(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i],
                                  sigma[i], t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0],
-                                 u[i, 1], n[i, 0], n[i, 1], length[i], scan[i], grid, g_sin,
-                                 g_cos, a0[i], a0_ok[i], False, 0.0, 0.0, 0.0, alpha_tol,
+                                 u[i, 1], n[i, 0], n[i, 1], length[i], enters, grid, g_sin,
+                                 g_cos, a0, a0_ok, False, 0.0, 0.0, 0.0, alpha_tol,
                                  split_k, max_tries, vals, tries[i])
     return tries, counts
+
+
+@njit(cache=True, nogil=True)
+def level_triples(acx: np.ndarray, acy: np.ndarray, ar: np.ndarray, amode: np.ndarray,
+                  adirn: np.ndarray, atheta: np.ndarray, aextent: np.ndarray, e0: np.ndarray,
+                  phi: np.ndarray, u: np.ndarray, n: np.ndarray, length: np.ndarray,
+                  pending: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray]:
+    """The (arc, final side, directed spine) triples of one level, as the arrays of
+    :func:`first_orders` (``planner.endportions._level_pairs``).
+
+    Arc ``a`` has centre ``(acx[a], acy[a])``, radius ``ar[a]``, mode, direction, start
+    heading and extent; target ``j`` (rows of ``e0``, ``phi``, ``u``, ``n``, ``length``)
+    is a directed spine. For each pending target, each arc, the final sides whose circle
+    reaches that side of the spine's line (``+1`` where the centre's signed distance ``z``
+    from it is above ``-r``, then ``-1`` where it is below ``r``), in that order. Returns
+    the target and the arc of each triple, its side, the arc's arrays, ``t_lo`` (where
+    ``S1`` may start: the centre's projection less ``r``, at least 0) and the target's
+    arrays."""
+    n_arcs = acx.shape[0]
+    m = 0
+    for k in range(pending.shape[0]):
+        j = pending[k]
+        for a in range(n_arcs):
+            z = (acx[a] - e0[j, 0]) * n[j, 0] + (acy[a] - e0[j, 1]) * n[j, 1]
+            m += (z > -ar[a]) + (z < ar[a])
+    owner = np.empty(m, dtype=np.intp)
+    arc_i = np.empty(m, dtype=np.intp)
+    sigma = np.empty(m)
+    r = np.empty(m)
+    cx = np.empty(m)
+    cy = np.empty(m)
+    mode = np.empty(m)
+    dirn = np.empty(m)
+    theta = np.empty(m)
+    extent = np.empty(m)
+    t_lo = np.empty(m)
+    t_phi = np.empty(m)
+    t_e0 = np.empty((m, 2))
+    t_u = np.empty((m, 2))
+    t_n = np.empty((m, 2))
+    t_length = np.empty(m)
+    i = 0
+    for k in range(pending.shape[0]):
+        j = pending[k]
+        for a in range(n_arcs):
+            rx = acx[a] - e0[j, 0]
+            ry = acy[a] - e0[j, 1]
+            z = rx * n[j, 0] + ry * n[j, 1]
+            t_c = rx * u[j, 0] + ry * u[j, 1]
+            for side in (1.0, -1.0):
+                if (side > 0.0 and not z > -ar[a]) or (side < 0.0 and not z < ar[a]):
+                    continue
+                owner[i] = j
+                arc_i[i] = a
+                sigma[i] = side
+                r[i] = ar[a]
+                cx[i] = acx[a]
+                cy[i] = acy[a]
+                mode[i] = amode[a]
+                dirn[i] = adirn[a]
+                theta[i] = atheta[a]
+                extent[i] = aextent[a]
+                t_lo[i] = max(0.0, t_c - ar[a])
+                t_phi[i] = phi[j]
+                t_e0[i, 0] = e0[j, 0]
+                t_e0[i, 1] = e0[j, 1]
+                t_u[i, 0] = u[j, 0]
+                t_u[i, 1] = u[j, 1]
+                t_n[i, 0] = n[j, 0]
+                t_n[i, 1] = n[j, 1]
+                t_length[i] = length[j]
+                i += 1
+    return (owner, arc_i, sigma, r, cx, cy, mode, dirn, theta, extent, t_lo, t_phi, t_e0,
+            t_u, t_n, t_length)
 
 
 #: :func:`screen_merges`: a try the given walls do not decide (or infeasible geometry).
@@ -824,28 +918,39 @@ UNDECIDED = -1
 def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
                   dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
                   t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
-                  n: np.ndarray, length: np.ndarray, rows: np.ndarray, alphas: np.ndarray,
+                  n: np.ndarray, length: np.ndarray, tries: np.ndarray, counts: np.ndarray,
                   wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
-                  r0: float, min_length: float) -> np.ndarray:
-    """:func:`merge_checks` of many tries: try ``k`` is deflection ``alphas[k]`` of the
-    triple ``rows[k]`` (arrays as in :func:`first_orders`). Its construction is that of
-    ``planner.endportions._geometry``; a try with infeasible geometry or one the walls do
-    not cover is :data:`UNDECIDED`, the others get their merge-check code. The tries are
+                  r0: float, min_length: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`merge_checks` of every try of :func:`first_orders`' result: row ``i``'s
+    tries are the deflections ``tries[i, :counts[i]]`` of triple ``i`` (arrays as in
+    :func:`first_orders`), each constructed as ``planner.endportions._geometry`` does.
+
+    Returns the code of every try, laid out as ``tries`` (:data:`UNDECIDED` for a try
+    with infeasible geometry, one the walls do not cover, and the unused columns), and
+    per row how many tries fail on the tangent line and on the final spiral. The rows are
     independent and run in parallel."""
-    out = np.full(rows.shape[0], UNDECIDED, dtype=np.int64)
-    for k in prange(rows.shape[0]):
-        i = rows[k]
-        alpha = alphas[k]
-        psi, qx, qy, lam, _, _, ok = _merge_point(
-            r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
-            phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], alpha,
-            math.sin(alpha), math.cos(alpha))
-        if ok:
-            res = merge_checks(qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py,
-                               cover, r0, min_length)
-            if res != UNCOVERED:
-                out[k] = res
-    return out
+    m = r.shape[0]
+    codes = np.full(tries.shape, UNDECIDED, dtype=np.int64)
+    n_line = np.zeros(m, dtype=np.int64)
+    n_spiral = np.zeros(m, dtype=np.int64)
+    for i in prange(m):
+        for c in range(counts[i]):
+            alpha = tries[i, c]
+            psi, qx, qy, lam, _, _, ok = _merge_point(
+                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                length[i], alpha, math.sin(alpha), math.cos(alpha))
+            if ok:
+                res = merge_checks(qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py,
+                                   cover, r0, min_length)
+                if res != UNCOVERED:
+                    codes[i, c] = res
+                    if res == LINE_BLOCKED:
+                        n_line[i] += 1
+                    elif res == SPIRAL_BLOCKED:
+                        n_spiral[i] += 1
+    return codes, n_line, n_spiral
 
 
 #: :func:`range_search`'s code of a try whose construction does not exist.
@@ -1296,17 +1401,18 @@ def warm_up() -> None:
     start-up (:meth:`planner.query.QueryPlanner.prepare` does)."""
     one = np.ones(1)
     two = np.ones((1, 2))
-    yes = np.ones(1, dtype=np.bool_)
     walls_a = np.array([[0.0, 0.0]])
     walls_b = np.array([[1.0, 0.0]])
     ro_grid = np.array([1.0, 0.5])
     ro_grid.setflags(write=False)  # the alpha grid is one cached read-only array per beta
+    level_triples(one, one, one, one, one, one, one, two, one, two, two, one,
+                  np.zeros(1, dtype=np.intp))
     with LAUNCH_LOCK:
         first_orders(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
-                     yes, ro_grid, one, yes, 1e-9, 32, 12)
+                     ro_grid, 0.5, 3.0, 1e-6, 1e-9, 32, 12)
         screen_merges(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
-                      np.zeros(1, dtype=np.intp), one, walls_a, walls_b, 0.0, 0.0, 1.0, 0.1,
-                      1e-9)
+                      np.ones((1, 12)), np.ones(1, dtype=np.int64), walls_a, walls_b, 0.0,
+                      0.0, 1.0, 0.1, 1e-9)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1, 1e-9)
     merge_geometry(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                    1.0, 5.0, one)
