@@ -199,10 +199,10 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache, partial
-from typing import Generic, TypeVar
+from typing import Generic, TypeVar, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -2039,19 +2039,33 @@ class SpineIndex:
                 for j in range(lo[1], hi[1] + 1):
                     self._bins.setdefault((i, j), []).append(k)
 
-    def frames(self, keys: Sequence[tuple[int, bool]]) -> _Targets:
-        """Frames of the directed spines ``(index, forward)``, row by row (every directed
-        spine's frame is made once, on first use, and kept)."""
+    def _all_frames(self) -> _Targets:
+        # Row 2 i (2 i + 1) is spines[i] forward (backward); made once, on first use.
         if self._frames is None:
             self._pos = {int(k): i for i, k in enumerate(self._ids.tolist())}
             self._frames = _Targets.of([_frame(s, fwd) for s in self.spines
                                         for fwd in (True, False)])
+        return self._frames
+
+    def frames(self, keys: Sequence[tuple[int, bool]]) -> _Targets:
+        """Frames of the directed spines ``(index, forward)``, row by row (every directed
+        spine's frame is made once, on first use, and kept)."""
+        every = self._all_frames()
         rows = np.array([2 * self._pos[k] + (0 if fwd else 1) for k, fwd in keys],
                         dtype=np.intp)
-        return self._frames.take(rows)
+        return every.take(rows)
+
+    def directed(self, rows: NDArray[np.intp], turned: bool = False) -> _DirectedSpines:
+        """Both directed spines of each spine ``self.spines[rows[i]]`` (forward, then
+        backward; each direction reversed with ``turned``) and their frames."""
+        return _DirectedSpines(self, rows, turned)
 
     def near(self, point: Point, radius: float) -> list[int]:
         """Indices of the spines within ``radius`` [m] of ``point``, ascending."""
+        return [int(k) for k in self._ids[self.near_rows(point, radius)].tolist()]
+
+    def near_rows(self, point: Point, radius: float) -> NDArray[np.intp]:
+        """:meth:`near` as positions in :attr:`spines` (in the order of :meth:`near`)."""
         if not radius >= 0.0:
             raise ValueError(f"radius must be >= 0, got {radius!r}")
         p = np.array([point.x, point.y])
@@ -2067,10 +2081,50 @@ class SpineIndex:
                 for j in range(lo[1], hi[1] + 1):
                     cand.update(self._bins.get((i, j), ()))
         if not cand:
-            return []
+            return np.zeros(0, dtype=np.intp)
         rows = np.array(sorted(cand), dtype=np.intp)
         d = point_segment_distance(p, self._a[rows], self._b[rows])
-        return sorted(int(i) for i in self._ids[rows[d <= radius]])
+        kept = rows[d <= radius]
+        return kept[np.argsort(self._ids[kept], kind="stable")]
+
+
+class _DirectedSpines(Sequence[tuple[Spine, bool]]):
+    """Row ``2 i`` (``2 i + 1``) is the spine ``index.spines[rows[i]]`` forward (backward),
+    each direction reversed with ``turned``, as ``(spine, forward)``
+    (:meth:`SpineIndex.directed`)."""
+
+    def __init__(self, index: SpineIndex, rows: NDArray[np.intp], turned: bool) -> None:
+        self._spines = index.spines
+        self._rows = rows.tolist()
+        self._turned = turned
+        first = 1 if turned else 0
+        self.frame_rows = np.stack([2 * rows + first, 2 * rows + 1 - first], axis=1).ravel()
+        self._index = index
+
+    def __len__(self) -> int:
+        return 2 * len(self._rows)
+
+    @overload
+    def __getitem__(self, j: int) -> tuple[Spine, bool]: ...
+
+    @overload
+    def __getitem__(self, j: slice) -> list[tuple[Spine, bool]]: ...
+
+    def __getitem__(self, j: int | slice) -> tuple[Spine, bool] | list[tuple[Spine, bool]]:
+        if isinstance(j, slice):
+            return [self[i] for i in range(*j.indices(len(self)))]
+        size = 2 * len(self._rows)
+        if not -size <= j < size:
+            raise IndexError(j)
+        j %= size
+        return self._spines[self._rows[j // 2]], (j % 2 == 0) != self._turned
+
+    def __iter__(self) -> Iterator[tuple[Spine, bool]]:
+        return (self[j] for j in range(len(self)))
+
+    def frames(self) -> _Targets:
+        """The frames, row by row."""
+        return self._index._all_frames().take(self.frame_rows)
 
 
 def default_radius(limits: Limits, max_maneuvers: int) -> float:
@@ -2128,10 +2182,6 @@ class EndPortionResult:
         return tuple(e.candidate for e in self.diverge_entries)
 
 
-def _spines_by_index(spines: Sequence[Spine]) -> dict[int, Spine]:
-    return {s.index: s for s in spines}
-
-
 def _overall_reason(pose: Pose, failures: dict[tuple[int, bool], NoCandidate], tried: int,
                     radius: float, no_candidate: EndReason) -> NoCandidate:
     if tried == 0:
@@ -2187,23 +2237,28 @@ class _EndPortionSearch:
         self.diverge = diverge
         idx = index if index is not None else SpineIndex(spines)
         self.radius = default_radius(limits, max_maneuvers) if radius is None else radius
-        self._by_index = _spines_by_index(spines)
         # Diverging from (k, fwd) into G is merging G turned around into (k, not fwd).
         start = self.pose.flipped() if diverge else self.pose
         man = Maneuvers(start, world, limits)
         self._free = man.start_free
-        self.keys: list[tuple[int, bool]] = []
         self._converted: dict[int, Entry[DivergeCandidate]] = {}
+        rows = (idx.near_rows(self.pose.point, self.radius) if self._free
+                else np.zeros(0, dtype=np.intp))
+        #: Target j: the directed spine ``keys[j]``, and the one merged into.
+        self._tried = idx.directed(rows)
+        merged = idx.directed(rows, turned=diverge)
         if not self._free:
             self._run: _MergeRun | None = None
             return
-        near = idx.near(self.pose.point, self.radius)
-        self.keys = [(k, fwd) for k in near for fwd in (True, False)]
-        merge_keys = [(k, fwd != diverge) for k, fwd in self.keys]
-        self._run = _MergeRun(start, [(self._by_index[k], fwd) for k, fwd in merge_keys],
-                              world, limits, max_maneuvers=max_maneuvers, maneuvers=man,
-                              first_only=True, fast=True, frames=idx.frames(merge_keys),
-                              check=validated)
+        self._run = _MergeRun(start, merged, world, limits, max_maneuvers=max_maneuvers,
+                              maneuvers=man, first_only=True, fast=True,
+                              frames=merged.frames(), check=validated)
+
+    @property
+    def keys(self) -> list[tuple[int, bool]]:
+        """The directed spines tried, ``(spine index, forward)``: merged into, or diverged
+        out of."""
+        return [(sp.index, fwd) for sp, fwd in self._tried]
 
     def step(self) -> bool:
         """Search the next level; whether there was one to search."""
@@ -2231,8 +2286,8 @@ class _EndPortionSearch:
                 merged = self._run.entry(j)
                 if merged is None:
                     continue
-                k, fwd = self.keys[j]
-                made = self._converted[j] = _inverted_entry(merged, self._by_index[k], fwd)
+                spine, fwd = self._tried[j]
+                made = self._converted[j] = _inverted_entry(merged, spine, fwd)
             found.append(made)
         found.sort(key=_entry_key)
         return found

@@ -524,7 +524,21 @@ def test_spine_index_matches_brute_force(
     # radius of 0) may fall either way.
     assume(all(abs(d - radius) > 1e-9 for d in dist))
     expected = sorted(sp.index for sp, d in zip(spines, dist, strict=True) if d <= radius)
-    assert SpineIndex(spines, cell).near(Point(x, y), radius) == expected
+    index = SpineIndex(spines, cell)
+    assert index.near(Point(x, y), radius) == expected
+    # The positions, and both directed spines of each (turned or not) with their frames.
+    rows = index.near_rows(Point(x, y), radius)
+    assert [index.spines[i].index for i in rows.tolist()] == expected
+    for turned in (False, True):
+        directed = index.directed(rows, turned)
+        keys = [(k, fwd != turned) for k in expected for fwd in (True, False)]
+        assert [(sp.index, fwd) for sp, fwd in directed] == keys
+        assert len(directed) == len(keys) and list(directed[::2]) == list(directed)[::2]
+        got, want = directed.frames(), index.frames(keys)
+        for name in ("e0", "phi", "u", "n", "length"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+        assert [got.frame(j) for j in range(len(keys))] == [want.frame(j)
+                                                             for j in range(len(keys))]
 
 
 def office_spines(layout: OfficeLayout, world: World) -> list[Spine]:
