@@ -370,6 +370,61 @@ def spiral_region(x: float, y: float, theta: float, d: float, alpha: float
             theta - sign * 0.5 * math.pi, alpha)
 
 
+#: :func:`clearance_proofs`' kinds of segment: a line ``(x0, y0, x1, y1)``, a circular arc
+#: ``(cx, cy, radius, start, sweep)``, a cubic spiral ``(x, y, theta, d, alpha)`` (its BR2).
+PROOF_LINE, PROOF_ARC, PROOF_SPIRAL = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def _box_gap(lox: float, loy: float, hix: float, hiy: float, ax: float, ay: float,
+             bx: float, by: float, rho: float) -> bool:
+    """Whether the segment ``a``-``b`` lies farther than ``rho`` from the box in x or y
+    (then farther than ``rho`` from anything in the box)."""
+    return (min(ax, bx) > hix + rho or max(ax, bx) < lox - rho
+            or min(ay, by) > hiy + rho or max(ay, by) < loy - rho)
+
+
+@njit(cache=True, nogil=True)
+def clearance_proofs(kind: np.ndarray, geo: np.ndarray, wa: np.ndarray, wb: np.ndarray,
+                     clearance: float) -> np.ndarray:
+    """Whether each segment keeps at least ``clearance`` > 0 [m] from every wall, exactly:
+    row ``k`` of ``geo`` is a segment of kind ``kind[k]`` (:data:`PROOF_LINE`,
+    :data:`PROOF_ARC`: its exact distance to each wall; :data:`PROOF_SPIRAL`: its BR2,
+    :func:`spiral_region`, by :func:`region_clear`, which contains the spiral; a spiral so
+    straight that its half-sine rounds to 0 is left unproven). Walls whose box lies
+    farther than ``clearance`` from the segment's box are skipped."""
+    m = kind.shape[0]
+    out = np.zeros(m, dtype=np.bool_)
+    for k in range(m):
+        if kind[k] == PROOF_SPIRAL:
+            if math.sin(0.5 * abs(geo[k, 4])) == 0.0:
+                continue  # a straight spiral (planner.regions' own bound): not proven here
+            v, has_arc, cx, cy, rr, st, sw = spiral_region(geo[k, 0], geo[k, 1], geo[k, 2],
+                                                           geo[k, 3], geo[k, 4])
+            out[k] = region_clear(v, has_arc, cx, cy, rr, st, sw, wa, wb, clearance)
+            continue
+        line = kind[k] == PROOF_LINE
+        g0, g1, g2, g3, g4 = geo[k, 0], geo[k, 1], geo[k, 2], geo[k, 3], geo[k, 4]
+        if line:
+            lox, hix, loy, hiy = min(g0, g2), max(g0, g2), min(g1, g3), max(g1, g3)
+        else:
+            lox, hix, loy, hiy = g0 - g2, g0 + g2, g1 - g2, g1 + g2
+        ok = True
+        for w in range(wa.shape[0]):
+            ax, ay, bx, by = wa[w, 0], wa[w, 1], wb[w, 0], wb[w, 1]
+            if _box_gap(lox, loy, hix, hiy, ax, ay, bx, by, clearance):
+                continue
+            if line:
+                if segment_closer(g0, g1, g2, g3, ax, ay, bx, by, clearance):
+                    ok = False
+                    break
+            elif arc_segment(g0, g1, g2, g3, g4, ax, ay, bx, by) < clearance:
+                ok = False
+                break
+        out[k] = ok
+    return out
+
+
 @njit(cache=True, nogil=True)
 def _covers(x: float, y: float, rho: float, px: float, py: float, cover: float) -> bool:
     return math.hypot(x - px, y - py) + rho <= cover
@@ -1442,6 +1497,10 @@ def warm_up() -> None:
                  1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
                  walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32,
                  12, 1e-4)
+    proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
+                       [0.0, 1.0, 0.0, 1.0, 0.5]])
+    clearance_proofs(np.array([PROOF_LINE, PROOF_ARC, PROOF_SPIRAL], dtype=np.int64), proofs,
+                     ro_a, ro_b, 0.1)
     v = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 2.0]])
     region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, walls_a, walls_b, 0.1)
     v.setflags(write=False)  # regions keep their vertices read-only

@@ -24,7 +24,9 @@ Rules
   below r0 between samples (the wall distance is 1-Lipschitz), so that a dip between
   samples is not missed; the worst point is reported.
   The samples of a line or arc are taken only when its exact clearance breaks r0, to
-  locate the worst point.
+  locate the worst point. All segments first go through one compiled pass of the same
+  exact tests (:meth:`planner.world.World.clearance_proofs`); only those it does not
+  prove clear take the per-segment route above, which measures and reports.
 - Every sample lies in free space (an excursion between samples crosses a wall, where the
   clearance is 0, so it is reported as ``CLEARANCE`` all the same). A segment proven to
   keep a positive distance from every wall crosses none, so it lies wholly inside or
@@ -57,6 +59,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from planner import kernels
 from planner.errors import InvariantError
 from planner.geometry import Arc, FloatArray, wrap_angle
 from planner.limits import Limits
@@ -109,6 +112,12 @@ class WorldLike(Protocol):
 
     def region_is_clear(self, region: BoundingRegion, clearance: float, /) -> bool:
         """Whether every point of the region is at least ``clearance`` [m] from the walls."""
+        ...
+
+    def clearance_proofs(self, kinds: NDArray[np.int64], geometry: FloatArray,
+                         clearance: float, /) -> NDArray[np.bool_]:
+        """Whether each line, arc or spiral (BR2) keeps ``clearance`` > 0 [m] from the walls
+        (:meth:`planner.world.World.clearance_proofs`)."""
         ...
 
 
@@ -373,6 +382,33 @@ def _piece_starts(path: Path) -> list[float]:
     return out
 
 
+def _proofs(world: WorldLike, locs: list[SegmentLocation], bound: float) -> list[bool]:
+    """:meth:`WorldLike.clearance_proofs` of the segments of ``locs`` (``bound`` > 0 [m]):
+    lines by their end points, arcs by the arc traced, spirals by the BR2 of the trace
+    (driven backward, the mirrored spiral from the flipped start)."""
+    kinds = np.empty(len(locs), dtype=np.int64)
+    geo = np.zeros((len(locs), 5))
+    for k, loc in enumerate(locs):
+        seg = loc.item
+        if isinstance(seg, Line):
+            a, b = seg.endpoints(loc.direction)
+            kinds[k] = kernels.PROOF_LINE
+            geo[k, :4] = (a[0], a[1], b[0], b[1])
+        elif isinstance(seg, ArcSegment):
+            arc = seg.arc(loc.direction)
+            kinds[k] = kernels.PROOF_ARC
+            geo[k] = (arc.cx, arc.cy, arc.radius, arc.start, arc.sweep)
+        else:
+            sp = seg.spiral
+            start = seg.start if loc.direction > 0 else seg.start.flipped()
+            kinds[k] = kernels.PROOF_SPIRAL
+            geo[k] = (start.x, start.y, start.theta, sp.d,
+                      sp.alpha if loc.direction > 0 else -sp.alpha)
+    if not len(locs):
+        return []
+    return [bool(v) for v in world.clearance_proofs(kinds, geo, bound).tolist()]
+
+
 def _check_clearance(
     world: WorldLike, locs: list[SegmentLocation], limits: Limits, tol: Tolerances,
     out: list[Violation],
@@ -381,10 +417,15 @@ def _check_clearance(
     step = tol.sample_step
     # Segments proven clear need one point each in free space: asked all at once below.
     deferred: list[tuple[SegmentLocation, FloatArray]] = []
-    for loc in locs:
-        if not _segment_ok(loc):
-            continue
+    ok_locs = [loc for loc in locs if _segment_ok(loc)]
+    # The clearance proofs of all segments in one pass; a segment it does not prove clear
+    # gets the exact clearance below (and its violation, if it has one).
+    proofs = _proofs(world, ok_locs, bound) if bound > 0.0 else [False] * len(ok_locs)
+    for loc, proof in zip(ok_locs, proofs, strict=True):
         seg = loc.item
+        if proof:
+            deferred.append((loc, np.array([[seg.start.x, seg.start.y]])))
+            continue
         exact: float | None = None
         proven = False
         if isinstance(seg, Line):

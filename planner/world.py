@@ -35,6 +35,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
+from planner import kernels
 from planner.errors import InvariantError
 from planner.geometry import (
     Arc,
@@ -822,6 +823,18 @@ class World:
             reach = max(reach, math.hypot(arc.cx - centre[0], arc.cy - centre[1]) + arc.radius)
         idx = self.walls_near(centre, reach + clearance)
         return region.is_clear(self.walls.a[idx], self.walls.b[idx], clearance)
+
+    def clearance_proofs(self, kinds: NDArray[np.int64], geometry: FloatArray,
+                         clearance: float) -> NDArray[np.bool_]:
+        """Whether each line, arc or spiral keeps at least ``clearance`` > 0 [m] from every
+        wall, exactly, in one compiled pass (:func:`planner.kernels.clearance_proofs`:
+        ``kinds`` and the ``(K, 5)`` rows of ``geometry`` as it describes them; a spiral
+        by its BR2). Says nothing about which side of the walls a segment lies on."""
+        if not clearance > 0.0:
+            raise ValueError(f"clearance must be > 0, got {clearance!r}")
+        return kernels.clearance_proofs(np.ascontiguousarray(kinds, dtype=np.int64),
+                                        np.ascontiguousarray(geometry, dtype=np.float64),
+                                        self.walls.a, self.walls.b, float(clearance))
 
     def segment_is_clear(self, a: ArrayLike, b: ArrayLike, clearance: float) -> bool:
         """Whether a disc of radius ``clearance`` > 0 [m] can sweep ``a``-``b`` in free space."""
