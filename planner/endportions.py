@@ -1697,8 +1697,7 @@ class _MergeRun:
             orders = _first_orders(ps, man.beta)
             screen = _screen_pairs(ctxs[0], ps, orders)
             # A triple every try of which fails gives nothing: count its failures now.
-            np.add.at(self._line_fails, owner_a[screen.dead], screen.dead_line)
-            np.add.at(self._spiral_fails, owner_a[screen.dead], screen.dead_spiral)
+            self._count_fails(owner_a[screen.dead], screen.dead_line, screen.dead_spiral)
             if self.first_only and not check:
                 self._first_of_all(ps, orders, screen, owner_a, triple)
                 return
@@ -1777,8 +1776,13 @@ class _MergeRun:
             raise InvariantError(f"merge checks from {self.p}: all the walls do not cover a "
                                  "construction")
         owners = owner_a[rows]
-        np.add.at(self._line_fails, owners, n_line)
-        np.add.at(self._spiral_fails, owners, n_spiral)
+        self._count_fails(owners, n_line, n_spiral)
+        # The keys of the rows with a candidate only (few).
+        got = np.flatnonzero(~np.isnan(alpha))
+        if not got.size:
+            return
+        rows, owners = rows[got], owners[got]
+        alpha, kind, rest, at = alpha[got], kind[got], rest[got], at[got]
         arc_of = ps.arc_i[rows]
         departs = kind == kernels.DEPARTURE_ARC
         back = (np.array([a.backward_count for a in arcs], dtype=np.int64)[arc_of]
@@ -1787,31 +1791,31 @@ class _MergeRun:
         turns = kind != kernels.NO_DEPARTURE
         n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[arc_of] + turns
         total = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[arc_of] + rest
-        arc_ks = arc_of.tolist()
+        keys = list(zip(back.tolist(), n_arcs.tolist(), total.tolist(), (-alpha).tolist(),
+                        rows.tolist(), strict=True))
         by_target: dict[int, list[int]] = {}
-        for k in np.flatnonzero(~np.isnan(alpha)).tolist():
-            by_target.setdefault(int(owners[k]), []).append(k)
+        for k, j in enumerate(owners.tolist()):
+            by_target.setdefault(j, []).append(k)
         for j, ks in by_target.items():
-            ks.sort(key=lambda k: (int(back[k]), int(n_arcs[k]), float(total[k]),
-                                   -float(alpha[k]), int(rows[k])))
+            ks.sort(key=keys.__getitem__)
             best = ks[0]
+            b_back, b_arcs, b_total, neg_alpha, b_row = keys[best]
             if len(ks) > 1:
-                nxt = ks[1]
-                if (back[nxt] == back[best] and n_arcs[nxt] == n_arcs[best]
-                        and abs(float(total[nxt]) - float(total[best])) <= _KEY_TOL):
-                    self._first_exact(j, rows[ks].tolist(), ps, orders, screen, triple)
+                n_back, n_n, n_total = keys[ks[1]][:3]
+                if n_back == b_back and n_n == b_arcs and abs(n_total - b_total) <= _KEY_TOL:
+                    self._first_exact(j, [keys[k][4] for k in ks], ps, orders, screen,
+                                      triple)
                     continue
-            arc = arcs[arc_ks[best]]
+            arc = arcs[int(arc_of[best])]
             dirs = tuple(p.direction for p in arc.prefix)
             if kind[best] == kernels.DEPARTURE_ARC:
                 dirs = (*dirs, arc.direction)
             spine, forward = self.targets[j]
-            key = (int(back[best]), int(n_arcs[best]), float(total[best]))
+            key = (b_back, b_arcs, b_total)
+            t_s1 = float(at[best])
             self.results[j] = Entry(
-                spine.index, forward, float(at[best]), key[2], dirs, key[0], key[1],
-                float(alpha[best]),
-                partial(self._made, j, int(rows[best]), float(alpha[best]), int(kind[best]),
-                        triple, key, float(at[best])))
+                spine.index, forward, t_s1, b_total, dirs, b_back, b_arcs, -neg_alpha,
+                partial(self._made, j, b_row, -neg_alpha, int(kind[best]), triple, key, t_s1))
 
     def _first_exact(self, j: int, rows: list[int], ps: _Pairs, orders: _Orders,
                      screen: _Screen,
@@ -1852,6 +1856,15 @@ class _MergeRun:
                                  f"{cand.entry_t} built, {key} and {t_s1} computed")
         return cand
 
+    def _count_fails(self, owners: NDArray[np.intp], n_line: NDArray[np.int64],
+                     n_spiral: NDArray[np.int64]) -> None:
+        """Add the failed line and spiral checks of triples to their targets'
+        ``owners`` counts."""
+        size = len(self.targets)
+        if owners.size:
+            self._line_fails += np.bincount(owners, n_line, size).astype(np.int64)
+            self._spiral_fails += np.bincount(owners, n_spiral, size).astype(np.int64)
+
     def _failures(self, j: int) -> dict[str, int]:
         """Target ``j``'s failed checks by name (the compiled tries' first)."""
         out: dict[str, int] = {}
@@ -1879,12 +1892,19 @@ class _MergeRun:
             out.append(res)
         return out
 
-    def entry(self, j: int) -> Entry[MergeCandidate] | None:
-        """Target ``j``'s chosen candidate as an entry, or None (none found so far)."""
+    def found_rows(self) -> list[int]:
+        """The targets with a candidate so far, ascending."""
+        return [j for j, res in enumerate(self.results)
+                if res is not None and not isinstance(res, NoCandidate)]
+
+    def entry(self, j: int) -> Entry[MergeCandidate]:
+        """Target ``j``'s chosen candidate as an entry (one of :meth:`found_rows`)."""
         res = self.results[j]
         if isinstance(res, Entry):
             return res
-        return Entry.of(res[0]) if isinstance(res, tuple) else None
+        if isinstance(res, tuple):
+            return Entry.of(res[0])
+        raise ValueError(f"target {j} has no candidate")
 
 
 def _on_spine(p: Pose, spine: Spine, forward: bool, fr: _Frame) -> MergeCandidate | None:
@@ -2270,7 +2290,7 @@ class _EndPortionSearch:
         if self._run is None or self.diverge:
             return []
         run = self._run
-        found = [e for e in map(run.entry, range(len(run.results))) if e is not None]
+        found = [run.entry(j) for j in run.found_rows()]
         found.sort(key=_entry_key)
         return found
 
@@ -2280,14 +2300,11 @@ class _EndPortionSearch:
         if self._run is None or not self.diverge:
             return []
         found: list[Entry[DivergeCandidate]] = []
-        for j in range(len(self._run.results)):
+        for j in self._run.found_rows():
             made = self._converted.get(j)
             if made is None:
-                merged = self._run.entry(j)
-                if merged is None:
-                    continue
                 spine, fwd = self._tried[j]
-                made = self._converted[j] = _inverted_entry(merged, spine, fwd)
+                made = self._converted[j] = _inverted_entry(self._run.entry(j), spine, fwd)
             found.append(made)
         found.sort(key=_entry_key)
         return found
@@ -2304,8 +2321,7 @@ class _EndPortionSearch:
 
     def found(self) -> bool:
         """Whether a candidate has been found."""
-        return self._run is not None and any(isinstance(res, tuple | Entry)
-                                             for res in self._run.results)
+        return self._run is not None and bool(self._run.found_rows())
 
     def finish(self, reasons: bool = True) -> EndPortionResult:
         """Search every level left; the result (``reasons`` as :meth:`result`)."""
