@@ -89,8 +89,9 @@ How the search is kept cheap (same choices as the plain search)
 -----------------------------------------------------------------
 Most directed spines near ``S`` are behind walls, and most tries fail on the tangent
 line. Per level, the (arc, final side, directed spine) triples of all the spines still
-searching are arrays (:class:`_Pairs`, built from the level's arcs and the spines'
-frames, which the :class:`SpineIndex` keeps). The first descent of every triple is
+searching are arrays (:class:`_Pairs`, formed in one call,
+:func:`planner.kernels.level_triples`, from the level's arcs and the spines' frames,
+which the :class:`SpineIndex` keeps). The first descent of every triple is
 computed at once (:func:`planner.kernels.first_orders`: the feasibility grid in the
 closed-form window where the line and ``S1`` can exist, the boundary of each range by
 bisection; a triple with no feasible alpha is never looked at again), then every try of
@@ -131,10 +132,17 @@ Without validation nothing can fail after construction, so the first in the sele
 order is known before anything is assembled: the deflections of every live triple of a
 level are found in one call (:func:`planner.kernels.range_searches`), with the departure
 kind and the lengths after the prefix that give each its selection key, and per spine
-only the first is assembled (its assembled key is checked against the computed one).
-When two keys of a spine are closer than :data:`_KEY_TOL` in length, that spine takes
-the lazy selection above instead, which orders the assembled candidates. The tests
-compare both ways with the lazy, validated selection.
+only the first is kept, as an :class:`Entry`: what the graph search needs of it (the
+directed spine, where it enters it, its length and the directions of its end pieces)
+without its pieces, which are assembled when first asked for; the query planner asks
+for those of the two it chooses. The assembled candidate's key and entry point are
+checked against the computed ones. When two keys of a spine are closer than
+:data:`_KEY_TOL` in length, that spine takes the lazy selection above instead, which
+orders the assembled candidates. The tests compare both ways with the lazy, validated
+selection, and the entries with their assembled candidates.
+
+The kernels over a level's triples run their rows on numba's threads (both cores here);
+their results do not depend on the number of threads.
 
 S0: where the smooth part starts (steps 6.3 to 6.5)
 ----------------------------------------------------

@@ -16,7 +16,10 @@ search"):
    exits on one directed spine with ``entry_t <= exit_t`` are also joined directly (the run
    ``S1 -> G1`` needs no waypoint between them). The smooth piece must move: a source and a
    target without lead-in / lead-out at one point of a spine (two reversed ends at one
-   junction) are not joined by a walk that stays there (see ``_search``).
+   junction) are not joined by a walk that stays there (see ``_search``). The search
+   needs only each candidate's costs and where it meets its spine, which the end-portion
+   entries (:class:`planner.endportions.Entry`) give without their pieces: a
+   :class:`NetEnd` assembles its pieces on first use, that is, the search's two ends only.
 4. The path: the end pieces ``S -> S0``; ONE forward smooth piece made of the lead-in
    ``S0 -> S1``, the walk's lines and spirals (:meth:`SmoothNet.route_path`) and the
    lead-out ``G1 -> G0``; the end pieces ``G0 -> G``. It must pass
