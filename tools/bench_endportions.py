@@ -77,7 +77,7 @@ def _time_calls(case: EndPortionCase,
         t0 = time.perf_counter()
         res = call(p)
         ms[k] = 1e3 * (time.perf_counter() - t0)
-        found += bool(res.merges or res.diverges)
+        found += bool(res.merge_entries or res.diverge_entries)
     return ms, found
 
 
