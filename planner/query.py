@@ -249,7 +249,7 @@ def edge_costs(net: SmoothNet, model: CostModel) -> FloatArray:
     return np.maximum(out, 0.0)
 
 
-_Ends_of = Callable[[], tuple[tuple[Piece, ...], tuple[Segment, ...]]]
+_MakeEnds = Callable[[], tuple[tuple[Piece, ...], tuple[Segment, ...]]]
 
 
 @dataclass(frozen=True)
@@ -279,7 +279,7 @@ class NetEnd:
     t: float
     cost: float
     reversed: bool
-    make: _Ends_of = field(compare=False, repr=False)
+    make: _MakeEnds = field(compare=False, repr=False)
     backing: float = 0.0
 
     @cached_property

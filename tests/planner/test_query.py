@@ -389,6 +389,34 @@ def test_only_the_chosen_ends_are_assembled(offices: list[Office]) -> None:
                                                rel=1e-12)
 
 
+def test_reversed_end_costs_are_those_of_their_flipped_pieces(offices: list[Office]) -> None:
+    """A reversed end's cost (from its entry: length and directions, the robot turned
+    around) is c2 per metre plus the cusps of the flipped pieces it assembles."""
+    import planner.query as query_mod
+
+    office = offices[0]
+    planner = office.planner
+    model = CostModel.sonar(1.0, 1.5, reversal_penalty=2.0)
+    ends = query_mod._Ends()
+    checked = 0
+    for start, goal in room_queries(office, 3, seed=41):
+        planner._add_sources(ends, model, planner._reversed_start(start, False).merge_entries,
+                             reverse=True)
+        planner._add_targets(ends, model, planner._reversed_goal(goal, False).diverge_entries,
+                             reverse=True)
+    for e, source in [(e, True) for e in ends.sources] + [(e, False) for e in ends.targets]:
+        assert e.reversed and not e.lead and not e.has_lead
+        if e.backing > 0.0:
+            continue  # plus the run along the spine, which the search's tests cover
+        dirs = [p.direction for p in e.pieces]
+        dirs = [*dirs, 1] if source else [1, *dirs]
+        cusps = sum(1 for a, b in itertools.pairwise(dirs) if a != b)
+        want = model.c2 * sum(p.length for p in e.pieces) + model.reversal_penalty * cusps
+        assert e.cost == pytest.approx(want, rel=1e-12)
+        checked += 1
+    assert checked >= 2
+
+
 @pytest.mark.parametrize("cost", ["length", "sonar"])
 def test_cost_equals_brute_force_over_the_same_candidates(
     offices: list[Office], cost: str
