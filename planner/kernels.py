@@ -8,17 +8,19 @@ overhead dominated (a few hundred microseconds per bounding region). These funct
 answer them in compiled loops with early exits; they are the implementation, not a second
 copy:
 
-- geometry: point-segment, segment-segment and arc-segment distances, and
+- geometry: point-segment, segment-segment and arc-segment distances,
   :func:`region_clear`, the exact test behind
-  :meth:`planner.regions.BoundingRegion.is_clear`;
+  :meth:`planner.regions.BoundingRegion.is_clear`, and the validator's clearance proofs
+  of many lines, arcs and spirals (:func:`clearance_proofs`);
 - spirals: ``D``/``H`` (:func:`spiral_dh`) and BR2 (:func:`spiral_region`), as
   :mod:`planner.spiral` and :func:`planner.regions.br2` compute them;
 - merges (the constructions of :mod:`planner.endportions`' docstring): the geometry of one
-  deflection (:func:`merge_point`, :func:`merge_geometry`), the first descents of many
-  (arc, side, spine) triples (:func:`first_orders`) and the exact checks of a
-  construction, one (:func:`merge_checks`) or many (:func:`screen_merges`), the
-  deflections of one solution range's candidate (:func:`range_search`), the clear sweep of
-  a maneuvering circle (:func:`circle_extent`);
+  deflection (:func:`merge_point`, :func:`merge_geometry`), a level's (arc, side, spine)
+  triples (:func:`level_triples`), their first descents (:func:`first_orders`) and the
+  exact checks of a construction, one (:func:`merge_checks`) or many
+  (:func:`screen_merges`), the deflections of one solution range's candidate
+  (:func:`range_search`, or of many: :func:`range_searches`), the clear sweep of a
+  maneuvering circle (:func:`circle_extent`);
 - search: the super-source A* of :func:`planner.search.shortest_path` on CSR arrays
   (:func:`astar_csr`).
 

@@ -917,6 +917,43 @@ def _level_pairs(man: Maneuvers, targets: list[tuple[Spine, bool]], level: int
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.integers(2, 4), st.booleans(), st.integers(0, 2**32 - 1))
+def test_level_triples_are_the_explicit_ones(seed: int, n_rooms: int, turned: bool,
+                                             draw: int) -> None:
+    """The search's triples of a level (one kernel over the pending targets) are those
+    of the loops over targets, arcs and sides, with the same arrays."""
+    from planner.endportions import _level_pairs as level_pairs
+    from planner.endportions import _Pairs
+
+    case = _generated_start(seed, n_rooms)
+    assume(case is not None)
+    assert case is not None
+    world, spines, p = case
+    p = p.flipped() if turned else p
+    man = Maneuvers(p, world, LIMITS)
+    index = SpineIndex(spines)
+    rows = index.near_rows(p.point, default_radius(LIMITS, DEFAULT_MAX_MANEUVERS))
+    directed = index.directed(rows)
+    # Some of the targets are pending, in their order.
+    keep = np.random.default_rng(draw).random(len(directed)) < 0.7
+    pending = np.flatnonzero(keep).astype(np.intp)
+    for level in range(DEFAULT_MAX_MANEUVERS + 1):
+        arcs = man.level(level)
+        if not arcs:
+            break
+        got, owner = level_pairs(arcs, directed.frames(), pending)
+        triples, want_owner = _level_pairs(man, [directed[j] for j in pending.tolist()],
+                                           level)
+        assert owner.tolist() == [int(pending[j]) for j in want_owner]
+        want = _Pairs.of(triples)
+        assert got.arc_i.tolist() == [arcs.index(a) for a, _, _ in triples]
+        for name in ("r", "cx", "cy", "mode", "dirn", "theta", "extent", "sigma", "t_lo",
+                     "phi", "e0", "u", "n", "length"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name),
+                                          err_msg=name)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]),
        st.booleans())
 def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limits,
