@@ -30,6 +30,7 @@ Every key has a default for a Yamabico-11-like robot, so a file may give only so
     [planner]
     method = "sensor"     # or "freeway", "visibility", "nominal"
     max_maneuvers = 3     # k, the cap on maneuvers of an end portion
+    threads = 0           # threads of the compiled loops while planning (0: one per core)
 
     [cost]
     c1 = 1.0              # cost per metre along a wall within sonar range (8.6)
@@ -200,10 +201,13 @@ class SafetySection:
 
 @dataclass(frozen=True)
 class PlannerSection:
-    """``[planner]``: the global layer's method and the cap k on end-portion maneuvers."""
+    """``[planner]``: the global layer's method, the cap k on end-portion maneuvers, and
+    the threads of the compiled loops while a query plans (``0``: one per core, numba's
+    default; ``1`` leaves the other cores to the control loop)."""
 
     method: str = "sensor"
     max_maneuvers: int = 3
+    threads: int = 0
 
 
 @dataclass(frozen=True)
@@ -440,7 +444,7 @@ def _parse_section(name: str, raw: object, source: str | None) -> Any:
                 )
             kwargs[key] = value
             continue
-        if (name, key) == ("planner", "max_maneuvers"):
+        if (name, key) in (("planner", "max_maneuvers"), ("planner", "threads")):
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ConfigError(
                     f"{where} must be a whole number >= 0", source=source, section=name, key=key

@@ -48,10 +48,13 @@ Lengths in [m], angles in [rad].
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
 import threading
+from collections.abc import Iterator
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -828,6 +831,25 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
 #: kernels at once (``omp`` and ``tbb`` do not): planners in several threads then take
 #: turns for the compiled part only.
 LAUNCH_LOCK = threading.Lock()
+
+@contextlib.contextmanager
+def threads(n: int) -> Iterator[None]:
+    """Run the parallel kernels launched from this thread on ``n`` threads (at most
+    ``NUMBA_NUM_THREADS``) inside the block, then as before; ``0`` changes nothing.
+    numba's thread count is per launching thread, so a planner thread can keep the
+    other cores free for a control loop."""
+    if n < 0:
+        raise ValueError(f"threads must be >= 0, got {n!r}")
+    if n == 0:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
 
 #: Triples per task of the parallel kernels: enough work per task to pay for the thread
 #: pool's scheduling, and many tasks per level for both cores.

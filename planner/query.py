@@ -438,6 +438,8 @@ class QueryPlanner:
         self.config = config
         self.limits: Limits = config.limits()
         self.max_maneuvers = int(config.planner.max_maneuvers)
+        #: Threads of the compiled loops while a query plans (``[planner] threads``).
+        self.threads = int(config.planner.threads)
         self.spines = net.spine_net.spines
         self.index = SpineIndex(self.spines)
         self._cost_cache: dict[CostModel, list[float]] = {}
@@ -602,17 +604,18 @@ class QueryPlanner:
         model = self.cost_model(cost)
         self._check_free(start, "start")
         self._check_free(goal, "goal")
-        try:
-            res = self._query(start, goal, model, validated=False)
-        except PathInvariantError as exc:
-            # An end-portion construction the validator refuses is a bug of ours; the
-            # step-10 selection over validated candidates still finds a path around it.
-            warnings.warn(
-                f"query {start} -> {goal}: the path through unvalidated end portions breaks "
-                f"the validator ({exc}); planning again with validated candidates",
-                PlannerWarning, stacklevel=2,
-            )
-            res = self._query(start, goal, model, validated=True)
+        with kernels.threads(self.threads):
+            try:
+                res = self._query(start, goal, model, validated=False)
+            except PathInvariantError as exc:
+                # An end-portion construction the validator refuses is a bug of ours; the
+                # step-10 selection over validated candidates still finds a path around it.
+                warnings.warn(
+                    f"query {start} -> {goal}: the path through unvalidated end portions "
+                    f"breaks the validator ({exc}); planning again with validated "
+                    "candidates", PlannerWarning, stacklevel=2,
+                )
+                res = self._query(start, goal, model, validated=True)
         return replace(res, seconds=time.perf_counter() - t_begin)
 
     def _query(self, start: Pose, goal: Pose, model: CostModel, *, validated: bool

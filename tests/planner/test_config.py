@@ -34,7 +34,8 @@ def test_defaults_are_the_contract() -> None:
     assert cfg.kappa_max == 2.0 and cfg.kappa_dot_max == 8.0
     assert (cfg.sonar.w_min, cfg.sonar.w_max, cfg.sonar.w0) == (0.4, 1.6, 1.0)
     assert (cfg.safety.delta_r, cfg.safety.delta_e) == (0.0, 0.0)
-    assert (cfg.planner.method, cfg.planner.max_maneuvers) == ("sensor", 3)
+    assert (cfg.planner.method, cfg.planner.max_maneuvers, cfg.planner.threads) == (
+        "sensor", 3, 0)
     assert (cfg.cost.c1, cfg.cost.c2, cfg.cost.turn_penalty, cfg.cost.reversal_penalty) == (
         1.0, 2.0, 0.0, 5.0)
     assert cfg.limits() == Limits(0.25, 2.0, 8.0)
@@ -102,6 +103,9 @@ def test_physics_derives_missing_bounds_and_the_tighter_wins() -> None:
          "'sensor', 'freeway', 'visibility', 'nominal'"),
         ({"planner": {"max_maneuvers": 2.5}}, "max_maneuvers", "whole number"),
         ({"planner": {"max_maneuvers": -1}}, "max_maneuvers", "whole number"),
+        ({"planner": {"threads": -1}}, "threads", "[planner] threads = -1 must be a whole"),
+        ({"planner": {"threads": 1.5}}, "threads", "whole number"),
+        ({"planner": {"threads": True}}, "threads", "whole number"),
         ({"cost": {"c1": 3.0}}, "c2", "[cost] c2 = 2.0 must be at least [cost] c1 = 3.0"),
         ({"control": {"rate_hz": 0.0}}, "rate_hz", "[control] rate_hz = 0.0 must be > 0"),
         ({"control": {"goal_tolerance": 0.0}}, "goal_tolerance",

@@ -374,6 +374,25 @@ def _end_cost(model: CostModel, end: NetEnd, source: bool) -> float:
     return model.c2 * length + model.reversal_penalty * cusps
 
 
+def test_planner_threads_change_the_time_not_the_path(offices: list[Office]) -> None:
+    import numba
+
+    from planner import kernels
+
+    office = offices[0]
+    one = QueryPlanner(office.world, office.net,
+                       RobotConfig(planner=PlannerSection(threads=1)))
+    assert one.threads == 1
+    before = numba.get_num_threads()
+    for start, goal in room_queries(office, 2, seed=43):
+        want = office.planner.query(start, goal)
+        got = one.query(start, goal)
+        assert got.cost == want.cost and got.path == want.path
+        assert numba.get_num_threads() == before  # the planning thread's count is restored
+    with pytest.raises(ValueError, match="threads must be >= 0"), kernels.threads(-1):
+        pass
+
+
 def test_only_the_chosen_ends_are_assembled(offices: list[Office]) -> None:
     office = offices[0]
     for start, goal in room_queries(office, 3, seed=31):
