@@ -825,15 +825,19 @@ def test_fast_search_matches_the_reference(seed: int, turned: bool) -> None:
 BENCH_LIMITS = Limits(0.25, 2.0, 8.0)  # the project default: beta about 72 deg
 
 
-def _generated_start(seed: int, n_rooms: int) -> tuple[World, list[Spine], Pose] | None:
+def _generated_start(seed: int, n_rooms: int, turned: bool = False
+                     ) -> tuple[World, list[Spine], Pose]:
+    """A generated office, its spines and a seeded start in a room (turned around with
+    ``turned``); the hypothesis example is dropped when no room has one."""
     layout = synthetic_office_layout(n_rooms, seed)
     world = World(layout.to_map())
     rng = np.random.default_rng(seed)
     for _ in range(50):
         p = _room_start(layout, world, rng)
         if p is not None:
-            return world, office_spines(layout, world), p
-    return None
+            return world, office_spines(layout, world), p.flipped() if turned else p
+    assume(False)
+    raise AssertionError("unreachable: assume(False) drops the example")
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -847,11 +851,7 @@ def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limi
     exact fallback (``force_exact``)."""
     import planner.endportions as ep
 
-    case = _generated_start(seed, n_rooms)
-    assume(case is not None)
-    assert case is not None
-    world, spines, p = case
-    p = p.flipped() if turned else p
+    world, spines, p = _generated_start(seed, n_rooms, turned)
     index = SpineIndex(spines)
     saved = ep._KEY_TOL
     try:
@@ -876,11 +876,7 @@ def test_entries_describe_their_assembled_candidates(seed: int, n_rooms: int,
                                                      validated: bool) -> None:
     """What the graph search takes from an entry before its pieces exist (spine, entry or
     exit point, length, directions, counts) is what the assembled candidate has."""
-    case = _generated_start(seed, n_rooms)
-    assume(case is not None)
-    assert case is not None
-    world, spines, p = case
-    p = p.flipped() if turned else p
+    world, spines, p = _generated_start(seed, n_rooms, turned)
     index = SpineIndex(spines)
     res = end_portions(p, spines, world, limits, index=index, validated=validated,
                        reasons=False)
@@ -925,11 +921,7 @@ def test_level_triples_are_the_explicit_ones(seed: int, n_rooms: int, turned: bo
     from planner.endportions import _level_pairs as level_pairs
     from planner.endportions import _Pairs
 
-    case = _generated_start(seed, n_rooms)
-    assume(case is not None)
-    assert case is not None
-    world, spines, p = case
-    p = p.flipped() if turned else p
+    world, spines, p = _generated_start(seed, n_rooms, turned)
     man = Maneuvers(p, world, LIMITS)
     index = SpineIndex(spines)
     rows = index.near_rows(p.point, default_radius(LIMITS, DEFAULT_MAX_MANEUVERS))
@@ -968,11 +960,7 @@ def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limit
         _selection_key,
     )
 
-    case = _generated_start(seed, n_rooms)
-    assume(case is not None)
-    assert case is not None
-    world, spines, p = case
-    p = p.flipped() if turned else p
+    world, spines, p = _generated_start(seed, n_rooms, turned)
     man = Maneuvers(p, world, limits)
     near = SpineIndex(spines).near(p.point, default_radius(limits, DEFAULT_MAX_MANEUVERS))
     targets = [(spines[k], fwd) for k in near for fwd in (True, False)]
@@ -1012,10 +1000,7 @@ def test_screen_gives_the_plain_checks_answers(seed: int, n_rooms: int,
         _screen_pairs,
     )
 
-    case = _generated_start(seed, n_rooms)
-    assume(case is not None)
-    assert case is not None
-    world, spines, p = case
+    world, spines, p = _generated_start(seed, n_rooms)
     man = Maneuvers(p, world, limits)
     near = SpineIndex(spines).near(p.point, default_radius(limits, DEFAULT_MAX_MANEUVERS))
     targets = [(spines[k], fwd) for k in near for fwd in (True, False)]
@@ -1054,11 +1039,7 @@ def test_lazy_search_matches_the_reference_on_generated_offices(
     """End Portions (lazy selection, screens) picks the plain search's first candidate."""
     from planner.endportions import _merge_candidates
 
-    case = _generated_start(seed, n_rooms)
-    assume(case is not None)
-    assert case is not None
-    world, spines, p = case
-    p = p.flipped() if turned else p
+    world, spines, p = _generated_start(seed, n_rooms, turned)
     index = SpineIndex(spines)
     ep = end_portions(p, spines, world, limits, index=index)
     by_key = {(m.spine, m.forward): m for m in ep.merges}
