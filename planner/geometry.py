@@ -91,6 +91,44 @@ class Pose:
         """Euclidean distance between the two positions [m]."""
         return math.hypot(other.x - self.x, other.y - self.y)
 
+    def to_json(self) -> list[float]:
+        """``[x, y, theta]`` as JSON numbers ([m], [m], [rad]): every file writes poses so."""
+        return [float(self.x), float(self.y), float(self.theta)]
+
+    @classmethod
+    def from_json(cls, obj: object) -> Pose:
+        """The pose of ``[x, y, theta]`` ([m], [m], [rad]), as :meth:`to_json` writes it.
+
+        Raises
+        ------
+        PoseFormatError
+            When ``obj`` is not a list of three finite numbers; ``index`` names the bad
+            element (None when the list itself is wrong).
+        """
+        if not isinstance(obj, (list, tuple)) or len(obj) != 3:
+            raise PoseFormatError(None, f"expected [x, y, theta], got {obj!r}")
+        for i, v in enumerate(obj):
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise PoseFormatError(i, f"expected a finite number, got {v!r}")
+        return cls(float(obj[0]), float(obj[1]), float(obj[2]))
+
+
+class PoseFormatError(ValueError):
+    """A pose in a file is not ``[x, y, theta]`` of finite numbers.
+
+    Attributes
+    ----------
+    index
+        The bad element (0, 1 or 2), or None when the value is not a list of three.
+    reason
+        What is wrong with it.
+    """
+
+    def __init__(self, index: int | None, reason: str) -> None:
+        super().__init__(reason if index is None else f"[{index}]: {reason}")
+        self.index = index
+        self.reason = reason
+
 
 def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
     return np.asarray(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])

@@ -38,7 +38,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.geometry import Arc, FloatArray, Pose, wrap_angle, wrap_angles
+from planner.geometry import Arc, FloatArray, Pose, PoseFormatError, wrap_angle, wrap_angles
 from planner.spiral import CubicSpiral
 
 #: Relative tolerance between a spiral document's ``length`` and the length implied by its
@@ -112,14 +112,11 @@ def _pose_issues(pose: object) -> list[str]:
 
 
 def _pose_from_json(obj: object, field: str) -> Pose:
-    if not isinstance(obj, (list, tuple)) or len(obj) != 3:
-        raise SegmentFormatError(field, f"expected [x, y, theta], got {obj!r}")
-    values = []
-    for i, v in enumerate(obj):
-        if not _finite(v):
-            raise SegmentFormatError(f"{field}[{i}]", f"expected a finite number, got {v!r}")
-        values.append(float(v))
-    return Pose(values[0], values[1], values[2])
+    try:
+        return Pose.from_json(obj)
+    except PoseFormatError as exc:
+        where = field if exc.index is None else f"{field}[{exc.index}]"
+        raise SegmentFormatError(where, exc.reason) from None
 
 
 def _number_from_json(obj: Mapping[str, Any], key: str) -> float:
@@ -135,11 +132,6 @@ def _check_keys(obj: Mapping[str, Any], allowed: set[str]) -> None:
     extra = sorted(set(obj) - allowed)
     if extra:
         raise SegmentFormatError(extra[0], f"unknown key (allowed: {sorted(allowed)})")
-
-
-def pose_to_json(pose: Pose) -> list[float]:
-    """``[x, y, theta]`` of a pose as JSON numbers ([m], [m], [rad])."""
-    return [float(pose.x), float(pose.y), float(pose.theta)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,7 +187,7 @@ class Line:
 
     def to_json(self) -> dict[str, Any]:
         """``{"type": "line", "start": [x, y, theta], "length": l}``."""
-        return {"type": "line", "start": pose_to_json(self.start), "length": float(self.length)}
+        return {"type": "line", "start": self.start.to_json(), "length": float(self.length)}
 
     @classmethod
     def from_json(cls, obj: Mapping[str, Any]) -> Line:
@@ -297,7 +289,7 @@ class ArcSegment:
         """``{"type": "arc", "start": [x, y, theta], "length": l, "kappa": k}``."""
         return {
             "type": "arc",
-            "start": pose_to_json(self.start),
+            "start": self.start.to_json(),
             "length": float(self.length),
             "kappa": float(self.curvature),
         }
@@ -377,7 +369,7 @@ class SpiralSegment:
         """``{"type": "spiral", "start": [x, y, theta], "d": d, "alpha": a, "length": l}``."""
         return {
             "type": "spiral",
-            "start": pose_to_json(self.start),
+            "start": self.start.to_json(),
             "d": float(self.spiral.d),
             "alpha": float(self.spiral.alpha),
             "length": self.length,

@@ -39,14 +39,13 @@ from typing import Any, Literal
 import numpy as np
 
 from planner.errors import PlannerError
-from planner.geometry import Pose, wrap_angles
+from planner.geometry import Pose, PoseFormatError, wrap_angles
 from planner.limits import Limits
 from planner.path import (
     DEFAULT_MAX_STEP,
     Path,
     Piece,
     SegmentFormatError,
-    pose_to_json,
 )
 
 #: Largest spacing of consecutive samples in s [m].
@@ -94,9 +93,11 @@ def _finite(v: object) -> bool:
 
 
 def _pose(obj: object, field: str) -> Pose:
-    if not isinstance(obj, list) or len(obj) != 3 or not all(_finite(v) for v in obj):
-        raise PlanFormatError(field, f"expected [x, y, theta] of finite numbers, got {obj!r}")
-    return Pose(float(obj[0]), float(obj[1]), float(obj[2]))
+    try:
+        return Pose.from_json(obj)
+    except PoseFormatError:
+        raise PlanFormatError(
+            field, f"expected [x, y, theta] of finite numbers, got {obj!r}") from None
 
 
 def _limits(obj: object) -> Limits:
@@ -215,10 +216,10 @@ class Plan:
         return {
             "status": self.status,
             "reason": self.reason,
-            "start": pose_to_json(self.start),
-            "goal": pose_to_json(self.goal),
-            "s0": pose_to_json(self.s0) if self.s0 is not None else None,
-            "g0": pose_to_json(self.g0) if self.g0 is not None else None,
+            "start": self.start.to_json(),
+            "goal": self.goal.to_json(),
+            "s0": self.s0.to_json() if self.s0 is not None else None,
+            "g0": self.g0.to_json() if self.g0 is not None else None,
             "length": path.length if path is not None else 0.0,
             "cost": self.cost,
             "reversals": path.reversals if path is not None else 0,
@@ -390,7 +391,7 @@ def _check_ok(obj: Mapping[str, Any]) -> list[str]:
         dp, dth = _pose_gap(got, want)
         if dp > POSE_TOL or dth > POSE_TOL:
             errs.append(
-                f"{key}: {pose_to_json(got)} is not the path's pose {pose_to_json(want)} "
+                f"{key}: {got.to_json()} is not the path's pose {want.to_json()} "
                 f"(off by {dp:.3e} m, {dth:.3e} rad)"
             )
     samples = obj.get("samples")

@@ -608,7 +608,7 @@ def _check_records(net: SpineNet, verts: Sequence[SmoothTurnLike]) -> None:
         if bad.size:
             k = int(bad[0])
             v = verts[k]
-            want_pose = Pose(*(float(x) for x in want[k]))
+            want_pose = Pose.from_json(want[k])
             raise InvariantError(
                 f"smoothed turn {v.turn}: {name} pose {poses[k]} is {gap[k]:.3g} m / "
                 f"{turn_gap[k]:.3g} rad off its point on the spine {want_pose} (position "
@@ -1006,10 +1006,6 @@ def finish_net(
 # ---------------------------------------------------------------------- persistence
 
 
-def _pose_json(p: Pose) -> list[float]:
-    return [float(p.x), float(p.y), float(p.theta)]
-
-
 def net_to_json(net: SmoothNet) -> dict[str, Any]:
     """The net file's document (see :func:`save_net`)."""
     sn = net.spine_net
@@ -1038,8 +1034,8 @@ def net_to_json(net: SmoothNet) -> dict[str, Any]:
                 "radius": v.radius,
                 "exit_t": v.exit_t,
                 "entry_t": v.entry_t,
-                "start": _pose_json(v.start),
-                "end": _pose_json(v.end),
+                "start": v.start.to_json(),
+                "end": v.end.to_json(),
                 "method": v.method,
             }
             for v in net.vertices
@@ -1165,8 +1161,8 @@ def _net_from_doc(doc: dict[str, Any]) -> SmoothNet:
             radius=float(v["radius"]),
             exit_t=float(v["exit_t"]),
             entry_t=float(v["entry_t"]),
-            start=Pose(*(float(x) for x in v["start"])),
-            end=Pose(*(float(x) for x in v["end"])),
+            start=Pose.from_json(v["start"]),
+            end=Pose.from_json(v["end"]),
             method=str(v["method"]),
         )
         for v in doc["smoothed"]

@@ -5,12 +5,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.geometry import (
     Arc,
     Pose,
+    PoseFormatError,
     arc_segment_distance,
     point_arc_distance,
     point_segment_distance,
@@ -121,3 +123,22 @@ segment_sets = st.integers(1, 6).flatmap(
 ).map(lambda rows: np.array(rows, dtype=float).reshape(-1, 4))
 
 
+
+
+@given(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6), st.floats(-10.0, 10.0))
+def test_pose_json_round_trip(x: float, y: float, theta: float) -> None:
+    p = Pose(x, y, theta)
+    assert Pose.from_json(p.to_json()) == p
+    assert all(type(v) is float for v in p.to_json())
+
+
+@pytest.mark.parametrize(("doc", "index"), [
+    ([1.0, 2.0], None), ("1,2,3", None), ({"x": 1}, None), ([1.0, 2.0, 3.0, 4.0], None),
+    ([1.0, float("nan"), 0.0], 1), ([1.0, 2.0, True], 2), (["1", 2.0, 0.0], 0),
+    ([1.0, 2.0, float("inf")], 2),
+])
+def test_pose_from_json_names_the_bad_element(doc: object, index: int | None) -> None:
+    with pytest.raises(PoseFormatError) as err:
+        Pose.from_json(doc)
+    assert err.value.index == index
+    assert isinstance(err.value, ValueError)
