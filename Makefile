@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP_FLAGS ?= --quiet --disable-pip-version-check
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean clean-cache
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -28,5 +28,10 @@ test: lint
 bench: $(VENV)/.installed-bench
 	$(PY) -m tools.bench
 
-clean:
+# numba keys a cached kernel on its own file only: after editing a kernel module that
+# others call, drop every compiled copy.
+clean-cache:
+	find planner -name '*.nbi' -delete -o -name '*.nbc' -delete
+
+clean: clean-cache
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -39,8 +39,7 @@ class BenchResult:
 
 def bench_distance(n_rooms: int = 400, n_points: int = 100_000, seed: int = 0) -> BenchResult:
     """Distance to the nearest wall for many points on a large synthetic office."""
-    from planner.synthetic import synthetic_office
-    from planner.world import World
+    from planner.world import World, synthetic_office
 
     t0 = time.perf_counter()
     data = synthetic_office(n_rooms, seed=seed)

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernels
+from planner.curves import r_min_circle
 from planner.endportions import EndPortionResult, SpineIndex, diverge_portions, end_portions
 from planner.geometry import Pose
 from planner.limits import Limits
-from planner.spinenet import Spine
-from planner.spiral import r_min_circle
+from planner.query.warmup import warm_up
+from planner.roadmaps import Spine
 from planner.world import World
 from tools.bench import BenchResult
 
@@ -51,8 +51,8 @@ def endportion_case(n_rooms: int = 100, n_starts: int = 100, seed: int = 0) -> E
     import warnings
 
     from planner.config import RobotConfig
-    from planner.maps import MapWarning
-    from planner.roadmap import build_smooth_net
+    from planner.roadmaps import build_smooth_net
+    from planner.world import MapWarning
     from tools.bench_queries import bench_world, random_queries
 
     config = RobotConfig()
@@ -105,7 +105,7 @@ def bench_endportions(n_rooms: int = 100, n_starts: int = 100, seed: int = 0) ->
         return diverge_portions(p, sp, w, lim, index=ix, validated=False, reasons=False)
 
     # Warm up (compiled kernels, imports, numpy dispatch, the index's frames) before timing.
-    kernels.warm_up()
+    warm_up()
     for p in case.starts[:3]:
         merge_call(p)
         diverge_call(p)

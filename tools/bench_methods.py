@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from planner.query.warmup import warm_up
 from tools.bench import BenchResult
 
 if TYPE_CHECKING:
@@ -82,7 +83,7 @@ class MethodRow:
 
 
 def _circles(world: World, config: RobotConfig) -> int:
-    from planner.visibility import circular_vertices, visibility_geometry
+    from planner.roadmaps import circular_vertices, visibility_geometry
 
     return len(circular_vertices(world, visibility_geometry(config.limits())))
 
@@ -94,7 +95,7 @@ def bench_method(
     """Build the net of ``world`` with ``method`` and run ``queries`` on it (sonar cost)."""
     from planner.config import RobotConfig
     from planner.query import QueryPlanner
-    from planner.roadmap import build_smooth_net
+    from planner.roadmaps import build_smooth_net
 
     config = RobotConfig()
     n = len(queries)
@@ -168,15 +169,13 @@ def bench_methods(
     max_circles
         Largest number of circular vertices of a visibility net built with ``quick``.
     """
-    from planner import kernels
     from planner.config import RobotConfig
-    from planner.maps import MapWarning, load_map
-    from planner.spiral import r_min_circle
-    from planner.world import World
+    from planner.curves import r_min_circle
+    from planner.world import MapWarning, World, load_map
     from tools.bench_queries import bench_world, random_queries
 
     # The planner's compiled kernels, once (their first compile is not a build time).
-    kernels.warm_up()
+    warm_up()
     clearance = r_min_circle(RobotConfig().limits().kappa_max)
     res = BenchResult(
         f"global layer methods: build, then the same {n_queries} random queries per map "

@@ -1,6 +1,6 @@
 """Benchmark of building smooth nets on synthetic offices (issue 3's speed goals).
 
-The time measured is :func:`planner.roadmap.build_smooth_net`: spines, junctions and
+The time measured is :func:`planner.roadmaps.build_smooth_net`: spines, junctions and
 turns, smoothing of every turn, sonar coverage and the graph. The world's index (built
 once per map, shared with every other query) is reported apart.
 """
@@ -43,10 +43,8 @@ def bench_net(rooms: tuple[int, ...] = ROOMS, seed: int = 0, repeat: int = 2) ->
         Builds per case; the fastest counts (the machine may be busy).
     """
     from planner.config import RobotConfig
-    from planner.maps import MapWarning
-    from planner.roadmap import build_smooth_net
-    from planner.synthetic import synthetic_office
-    from planner.world import World
+    from planner.roadmaps import build_smooth_net
+    from planner.world import MapWarning, World, synthetic_office
 
     config = RobotConfig()
     res = BenchResult(

@@ -10,7 +10,7 @@ Our planner. A query's time is one :meth:`planner.query.QueryPlanner.plan` call 
 median and 95th percentile query time, median length, and the share of paths whose
 smooth piece S0 -> G0, sampled every 1 cm, passes :func:`tools.bench_ompl.c2_bounded`
 (the same finite-difference check OMPL's paths get); every path is also re-validated by
-:func:`planner.validate.validate`. The planner's per-model edge costs and search landmarks
+:func:`planner.curves.validate`. The planner's per-model edge costs and search landmarks
 (:meth:`planner.query.QueryPlanner.prepare`) are computed before the timing starts, so the
 first query does not carry them.
 
@@ -34,11 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.config import RobotConfig
+from planner.curves import Path, validate
 from planner.limits import Limits
-from planner.path import Path
 from planner.query import CostModel, QueryPlanner
-from planner.roadmap import build_smooth_net
-from planner.validate import validate
+from planner.roadmaps import build_smooth_net
 from planner.world import World
 from tools.bench import BenchResult
 from tools.bench_ompl import OmplUnavailableError, bench_ompl, c2_bounded, ompl_available

@@ -7,7 +7,7 @@ figures can be printed side by side.
 A query is a start pose S and a goal pose G in free space, each at least ``clearance`` from
 every wall (the issue asks for ``r_min = 3 / (2 kappa_max)``, 0.75 m with the default
 ``kappa_max = 2 /m``, so that every end portion has room for its maneuvers), with a uniform
-random heading. Given the :class:`~planner.synthetic.OfficeLayout` of the map, S and G are
+random heading. Given the :class:`~planner.world.OfficeLayout` of the map, S and G are
 drawn in the interiors of two different rooms, which makes every query a room-to-room trip
 through at least one door and a corridor; otherwise they are drawn anywhere in the map's
 bounding box. Rejection sampling keeps the draws uniform over the clear part of each room
@@ -25,9 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planner.geometry import Pose
-from planner.maps import MapData
-from planner.synthetic import OfficeLayout, Rect, synthetic_office_layout
-from planner.world import World
+from planner.world import MapData, OfficeLayout, Rect, World, synthetic_office_layout
 
 # Candidates drawn per rejection round: World.is_clear has a fixed cost of a fraction of a
 # millisecond per call, so points are tested in batches rather than one by one.
@@ -66,7 +64,7 @@ def bench_world(n_rooms: int = 100, seed: int = 0) -> BenchWorld:
     Parameters
     ----------
     n_rooms
-        Number of rooms of :func:`planner.synthetic.synthetic_office_layout`.
+        Number of rooms of :func:`planner.world.synthetic_office_layout`.
     seed
         Seed of the floor generator.
 

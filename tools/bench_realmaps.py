@@ -45,12 +45,10 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                    maps_dir: Path = MAPS_DIR) -> BenchResult:
     """The table of the module docstring."""
     from planner.config import RobotConfig
+    from planner.curves import r_min_circle, validate
     from planner.query import QueryPlanner
-    from planner.roadmap import build_smooth_net
-    from planner.ros_import import import_ros_map_report
-    from planner.spiral import r_min_circle
-    from planner.validate import validate
-    from planner.world import World
+    from planner.roadmaps import build_smooth_net
+    from planner.world import World, import_ros_map_report
     from tools.bench_queries import random_queries
 
     config = RobotConfig()

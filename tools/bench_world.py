@@ -130,9 +130,7 @@ def bench_world_small(n_rooms: int = 100, seed: int = 0) -> BenchResult:
     seed
         Seed of the office and of the query inputs.
     """
-    from planner.maps import MapWarning
-    from planner.synthetic import synthetic_office
-    from planner.world import World
+    from planner.world import MapWarning, World, synthetic_office
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MapWarning)

@@ -80,7 +80,7 @@ from hal.errors import HalError
 from planner.config import ConfigError
 from planner.errors import MapError
 from planner.geometry import Pose
-from planner.roadmap import NetFileError, NetMismatchError
+from planner.roadmaps import NetFileError, NetMismatchError
 from sim_hal.faults import FaultSet
 from tools.cliutil import fail as _fail
 from tools.cmd_plan import parse_pose

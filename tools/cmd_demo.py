@@ -27,14 +27,20 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from planner.config import load_config
+from planner.curves import (
+    ArcSpec,
+    CubicSpiral,
+    LineSpec,
+    Path,
+    Piece,
+    SpiralSpec,
+    r_min_turn,
+    validate,
+)
 from planner.geometry import Pose
 from planner.limits import Limits
-from planner.maps import load_map
-from planner.path import ArcSpec, LineSpec, Path, Piece, SpiralSpec
-from planner.plan_json import Plan
-from planner.spiral import CubicSpiral, r_min_turn
-from planner.validate import validate
-from planner.world import World
+from planner.query import Plan
+from planner.world import World, load_map
 from tools.make_office import office_layout
 
 

@@ -7,7 +7,7 @@ loads a map file (or a bundled map by name) and prints what the planner will see
 A laser-scanned map gives one wall per pixel edge. ``--cell-size M`` (a multiple of the
 map's resolution) vectorises square cells of ``M`` metres instead, each free only if all
 its pixels are free, and ``--close-gaps M`` fills free slits and notches narrower than
-``M`` metres; both only ever turn free space occupied (see :mod:`planner.ros_import`).
+``M`` metres; both only ever turn free space occupied (see :mod:`planner.world`).
 
 Handlers return the exit code: 0 on success, 2 on bad input, with one line on stderr.
 """
@@ -21,9 +21,7 @@ import warnings
 from pathlib import Path
 
 from planner.errors import MapError
-from planner.maps import MapData, load_map, save_map
-from planner.ros_import import import_ros_map_report
-from planner.world import World
+from planner.world import MapData, World, import_ros_map_report, load_map, save_map
 from tools.cliutil import fail as _fail
 
 

@@ -27,8 +27,8 @@ from pathlib import Path
 from planner.config import METHODS, ConfigError, RobotConfig, load_config
 from planner.errors import MapError
 from planner.geometry import Point
-from planner.maps import MapData, load_map
-from planner.roadmap import (
+from planner.roadmaps import (
+    DirectedSpine,
     NetFileError,
     NetMismatchError,
     SmoothNet,
@@ -36,8 +36,7 @@ from planner.roadmap import (
     load_net,
     save_net,
 )
-from planner.spinenet import DirectedSpine
-from planner.world import World
+from planner.world import MapData, World, load_map
 from tools.cliutil import fail as _fail
 from tools.progress import ProgressBar
 

@@ -16,7 +16,7 @@ Poses are ``X,Y,THETA`` with X and Y in metres and THETA in **degrees** (the pla
 holds radians). A pose starting with a minus sign must be written with ``=``, as
 ``--start=-1,2,90``, or the shell word is taken for an option.
 
-Output: the plan JSON contract of :mod:`planner.plan_json` to ``--out`` (also for
+Output: the plan JSON contract of :mod:`planner.query.plan_json` to ``--out`` (also for
 ``no_path``, whose document carries the reason), the picture of
 :func:`tools.plot.save_plan_figure` to ``--plot``, and one summary line on stdout::
 
@@ -40,17 +40,9 @@ from pathlib import Path
 from planner.config import METHODS, ConfigError, RobotConfig, load_config
 from planner.errors import InvariantError, MapError, PlannerError
 from planner.geometry import Pose
-from planner.maps import MapData, load_map
-from planner.plan_json import Plan
-from planner.query import QueryPlanner
-from planner.roadmap import (
-    NetFileError,
-    NetMismatchError,
-    SmoothNet,
-    build_smooth_net,
-    load_net,
-)
-from planner.world import World
+from planner.query import Plan, QueryPlanner
+from planner.roadmaps import NetFileError, NetMismatchError, SmoothNet, build_smooth_net, load_net
+from planner.world import MapData, World, load_map
 from tools.cliutil import fail as _fail
 from tools.progress import ProgressBar
 

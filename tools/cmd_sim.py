@@ -54,7 +54,7 @@ from typing import Any
 
 from planner.config import ConfigError
 from planner.errors import MapError, PlannerError
-from planner.roadmap import NetFileError, NetMismatchError
+from planner.roadmaps import NetFileError, NetMismatchError
 from sim_hal.faults import FaultSet
 from tools.cliutil import fail as _fail
 from tools.cmd_plan import parse_pose

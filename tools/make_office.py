@@ -7,7 +7,7 @@ doors, a meeting room, a kitchen and nine offices. Walls are 0.12 m thick, doors
 wall, with aisles of at least 1.2 m between pieces.
 
 The description below lists free rectangles only (rooms, corridor, door positions) plus the
-furniture; walls are the gaps between rooms. :meth:`planner.synthetic.OfficeLayout.to_map`
+furniture; walls are the gaps between rooms. :meth:`planner.world.OfficeLayout.to_map`
 turns it into the normalised map. Run ``python -m tools.make_office`` to rewrite the file,
 ``python -m tools.make_office --check`` to verify that the file matches the description.
 """
@@ -21,8 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from planner.maps import MapData
-from planner.synthetic import FRONT_CLEAR, Door, OfficeLayout, Rect, Room
+from planner.world import FRONT_CLEAR, Door, MapData, OfficeLayout, Rect, Room
 
 #: Wall thickness of every wall [m].
 WALL = 0.12

@@ -9,7 +9,7 @@ Inputs
 ------
 :func:`load_inputs` loads the robot config (TOML), the map (a file or a bundled map's
 name) and the smooth net: from a net file, which must match the map and the config (a
-stale net raises :class:`~planner.roadmap.NetMismatchError`, whose message says how to
+stale net raises :class:`~planner.roadmaps.NetMismatchError`, whose message says how to
 rebuild), or built on the spot (with a progress bar on a terminal) when no file is given.
 
 Simulated backends and their clocks
@@ -81,11 +81,9 @@ from hal.base import Drive, Sonars
 from hal.types import WheelSetpoint
 from planner.config import RobotConfig, load_config
 from planner.geometry import Pose, wrap_angle
-from planner.maps import MapData, load_map
-from planner.plan_json import Plan
-from planner.query import QueryPlanner
-from planner.roadmap import SmoothNet, build_smooth_net, load_net
-from planner.world import World
+from planner.query import Plan, QueryPlanner
+from planner.roadmaps import SmoothNet, build_smooth_net, load_net
+from planner.world import MapData, World, load_map
 from sim_hal.clock import RealClock, VirtualClock
 from sim_hal.faults import FaultSet
 from sim_hal.inproc import SimRunner
@@ -182,10 +180,10 @@ def load_inputs(
     ------
     planner.config.ConfigError, planner.errors.MapError
         For a bad config or map (the message names the file and the element).
-    planner.roadmap.NetMismatchError
+    planner.roadmaps.NetMismatchError
         For a net built for another map or other parameters (the message says how to
         rebuild it).
-    planner.roadmap.NetFileError
+    planner.roadmaps.NetFileError
         For an unreadable or malformed net file.
     """
     config = load_config(config_path)

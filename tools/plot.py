@@ -16,10 +16,10 @@ from shapely.geometry import MultiPolygon, Polygon
 from shapely.ops import unary_union
 
 if TYPE_CHECKING:
+    from planner.curves import Path
     from planner.limits import Limits
-    from planner.maps import MapData
-    from planner.path import Path
-    from planner.roadmap import SmoothNet
+    from planner.roadmaps import SmoothNet
+    from planner.world import MapData
 
 PIECE_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 SMOOTH_COLOUR = "#1f77b4"
@@ -243,8 +243,7 @@ def draw_net(
             )
         )
     if spirals and net.vertices:
-        from planner.path import SpiralSegment, sample_positions
-        from planner.spiral import chain_starts
+        from planner.curves import SpiralSegment, chain_starts, sample_positions
 
         curves = []
         drawn: set[int] = set()
@@ -317,7 +316,7 @@ def save_net_figure(
 
 if TYPE_CHECKING:
     from planner.geometry import Pose
-    from planner.plan_json import Plan
+    from planner.query import Plan
 
 NET_FAINT_COLOUR = "#c7c7c7"
 S0_G0_COLOUR = "#17becf"
@@ -334,8 +333,7 @@ def draw_net_faint(ax: Any, net: SmoothNet, *, max_step: float = 0.05) -> None:
     """
     from matplotlib.collections import LineCollection
 
-    from planner.path import SpiralSegment, sample_positions
-    from planner.spiral import chain_starts
+    from planner.curves import SpiralSegment, chain_starts, sample_positions
 
     sn = net.spine_net
     curves: list[Any] = [[(s.a.x, s.a.y), (s.b.x, s.b.y)] for s in sn.spines]

@@ -45,9 +45,9 @@ from hal.base import Drive, Sonars
 from hal.errors import HalError
 from hal.types import DriveFeedback, SonarScan, WheelSetpoint
 from planner.config import RobotConfig
+from planner.curves import Path
 from planner.geometry import Pose, wrap_angle
-from planner.path import Path
-from planner.plan_json import Plan
+from planner.query import Plan
 from yamabico.core import (
     ConfigConflict,
     KanayamaTracker,

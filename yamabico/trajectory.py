@@ -1,4 +1,4 @@
-"""Trajectory generator: a planned :class:`~planner.path.Path` in time (thesis VIII.B).
+"""Trajectory generator: a planned :class:`~planner.curves.Path` in time (thesis VIII.B).
 
 The generator gives every point of a path a speed and a time. The speed profile is built
 on a grid in ``s`` (distance travelled) and then integrated into ``t(s)``.
@@ -62,8 +62,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.config import RobotConfig
+from planner.curves import Path, Segment, SpiralSegment, sample_positions
 from planner.geometry import FloatArray, wrap_angle, wrap_angles
-from planner.path import Path, Segment, SpiralSegment, sample_positions
 from yamabico.errors import InvariantError
 
 #: A float or an array of floats: the Hermite formulas serve both.

@@ -22,11 +22,9 @@ import pytest
 
 from planner.config import parse_config
 from planner.geometry import Pose
-from planner.maps import MapData, load_map
-from planner.plan_json import Plan
-from planner.roadmap import build_smooth_net
-from planner.synthetic import OfficeLayout, synthetic_office_layout
-from planner.world import World
+from planner.query import Plan
+from planner.roadmaps import build_smooth_net
+from planner.world import MapData, OfficeLayout, World, load_map, synthetic_office_layout
 from tools.make_office import office_layout
 from tools.mission import MissionInputs, PlanCache
 

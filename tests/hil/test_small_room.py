@@ -19,9 +19,8 @@ from hypothesis import strategies as st
 
 from planner.config import parse_config
 from planner.geometry import Pose
-from planner.maps import map_from_polygons
-from planner.roadmap import build_smooth_net
-from planner.world import World
+from planner.roadmaps import build_smooth_net
+from planner.world import World, map_from_polygons
 from tests.hil.conftest import CONFIG_DOC
 from tools.mission import MissionInputs, run_mission
 

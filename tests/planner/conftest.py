@@ -15,8 +15,7 @@ import numpy as np
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from planner.maps import MapData, MapWarning, map_from_polygons
-from planner.world import World
+from planner.world import MapData, MapWarning, World, map_from_polygons
 
 
 @dataclass(frozen=True)

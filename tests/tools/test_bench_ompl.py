@@ -15,11 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from planner.curves import CubicSpiral, d_min
 from planner.geometry import Pose
 from planner.limits import Limits
-from planner.spiral import CubicSpiral, d_min
-from planner.synthetic import OfficeLayout, synthetic_office_layout
-from planner.world import World
+from planner.world import OfficeLayout, World, synthetic_office_layout
 from tools.bench_ompl import (
     CHECK_STEP,
     OmplUnavailableError,

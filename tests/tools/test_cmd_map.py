@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.maps import bundled_maps, load_map
+from planner.world import bundled_maps, load_map
 from tools.cmd_map import register
 
 OFFICE = (

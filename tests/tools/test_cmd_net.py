@@ -10,9 +10,8 @@ from pathlib import Path
 import pytest
 
 from planner.config import RobotConfig, load_config
-from planner.maps import load_map, save_map
-from planner.roadmap import load_net
-from planner.synthetic import synthetic_office
+from planner.roadmaps import load_net
+from planner.world import load_map, save_map, synthetic_office
 from tools.cmd_net import register
 from tools.progress import ProgressBar
 

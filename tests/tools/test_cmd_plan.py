@@ -16,12 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import RobotConfig
-from planner.maps import load_map, save_map
-from planner.plan_json import Plan, check_plan_json
-from planner.roadmap import build_smooth_net, save_net
-from planner.synthetic import synthetic_office
-from planner.validate import validate
-from planner.world import World
+from planner.curves import validate
+from planner.query import Plan, check_plan_json
+from planner.roadmaps import build_smooth_net, save_net
+from planner.world import World, load_map, save_map, synthetic_office
 from tools.cmd_plan import parse_pose, register
 
 # Meeting room (south side, x 14.12..21.12) to office N5 (north side, x 21.48..27.48): both

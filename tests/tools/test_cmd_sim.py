@@ -27,9 +27,8 @@ from hypothesis import strategies as st
 from hal.types import WheelSetpoint
 from planner.config import RobotConfig, load_config
 from planner.geometry import Pose
-from planner.maps import map_from_polygons, save_map
-from planner.roadmap import build_smooth_net, save_net
-from planner.world import World
+from planner.roadmaps import build_smooth_net, save_net
+from planner.world import World, map_from_polygons, save_map
 from tools import cmd_daemon, cmd_sim
 from tools.cmd_daemon import OptionError, hal_options, parse_option
 from tools.mission import (

@@ -41,9 +41,8 @@ from typing import Any
 import pytest
 
 from planner.config import load_config
-from planner.maps import map_from_polygons, save_map
-from planner.roadmap import build_smooth_net, save_net
-from planner.world import World
+from planner.roadmaps import build_smooth_net, save_net
+from planner.world import World, map_from_polygons, save_map
 from tools.cmd_teleop import OperatorClient, TeleopError
 from yamabico.operator import (
     KEY_ENV,

@@ -32,10 +32,10 @@ from hal.types import (
     yamabico11_sonars,
 )
 from planner.config import RobotConfig, parse_config
+from planner.curves import ArcSpec, LineSpec, PieceSpec
+from planner.curves import Path as PlanPath
 from planner.geometry import Pose, wrap_angle
-from planner.path import ArcSpec, LineSpec, PieceSpec
-from planner.path import Path as PlanPath
-from planner.plan_json import Plan
+from planner.query import Plan
 from planner.world import World
 from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner

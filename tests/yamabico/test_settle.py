@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 
 from hal.types import WheelSetpoint
 from planner.config import RobotConfig
+from planner.curves import ArcSpec, LineSpec, PieceSpec
+from planner.curves import Path as PlanPath
 from planner.geometry import Pose, wrap_angle
-from planner.path import ArcSpec, LineSpec, PieceSpec
-from planner.path import Path as PlanPath
 from yamabico.estimation import arc_step
 from yamabico.limiter import WheelLimiter
 from yamabico.tracking import (

@@ -9,9 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import RobotConfig
+from planner.curves import CubicSpiral, LineSpec, Path, PieceSpec, SpiralSpec
 from planner.geometry import Pose, wrap_angle
-from planner.path import LineSpec, Path, PieceSpec, SpiralSpec
-from planner.spiral import CubicSpiral
 from yamabico.core import (
     KanayamaTracker,
     RefPoint,

@@ -11,9 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import LimitsSection, RobotConfig, RobotSection
+from planner.curves import ArcSpec, CubicSpiral, LineSpec, Path, PieceSpec, SegmentSpec, SpiralSpec
 from planner.geometry import Pose, wrap_angles
-from planner.path import ArcSpec, LineSpec, Path, PieceSpec, SegmentSpec, SpiralSpec
-from planner.spiral import CubicSpiral
 from yamabico.core import DEFAULT_V_CRUISE, SpeedProfileLimits, Trajectory
 
 # ----------------------------------------------------------------------- strategies

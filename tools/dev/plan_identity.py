@@ -19,12 +19,10 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from planner.config import RobotConfig
-from planner.plan_json import Plan
-from planner.query import QueryPlanner
-from planner.roadmap import build_smooth_net
-from planner.ros_import import import_ros_map_report
-from planner.spiral import r_min_circle
-from planner.world import World
+from planner.curves import r_min_circle
+from planner.query import Plan, QueryPlanner
+from planner.roadmaps import build_smooth_net
+from planner.world import World, import_ros_map_report
 from tools.bench_queries import Query, bench_world, random_queries
 from tools.bench_realmaps import CELL_SIZE, CLOSE_GAPS, MAPS, MAPS_DIR
 

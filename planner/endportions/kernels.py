@@ -1,0 +1,979 @@
+"""Compiled kernels of the merges (numba, nopython).
+
+The geometry of one merging deflection (:func:`merge_point`, :func:`merge_geometry`), the
+exact checks of a construction (:func:`merge_checks`), a level's triples
+(:func:`level_triples`), their first descents (:func:`first_orders`) and screens
+(:func:`screen_merges`), the deflections a solution range's descent stops at
+(:func:`range_search`, :func:`range_searches`), and the clear sweep of a maneuvering
+circle (:func:`circle_extent`). The three kernels over a level's rows run them in
+parallel (launch under :data:`planner.parallel.LAUNCH_LOCK`). Conventions as in
+:mod:`planner.curves.kernels`; the tests check each against the plain search.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from planner.curves.kernels import (
+    TWO_PI,
+    psd,
+    region_clear,
+    segment_closer,
+    spiral_dh,
+    spiral_region,
+)
+
+#: Spiral checks: the answer, or that the given walls do not cover the question.
+CLEAR, BLOCKED, NOT_COVERED = 0, 1, 2
+
+
+#: Merge checks (:func:`merge_checks`): pass, tangent line blocked, final spiral blocked,
+#: walls do not cover the question.
+PASS, LINE_BLOCKED, SPIRAL_BLOCKED, UNCOVERED = 0, 1, 2, 3
+
+
+@njit(cache=True, nogil=True)
+def _covers(x: float, y: float, rho: float, px: float, py: float, cover: float) -> bool:
+    return math.hypot(x - px, y - py) + rho <= cover
+
+
+@njit(cache=True, nogil=True)
+def _spiral_disc(x: float, y: float, theta: float, radius: float, alpha: float
+                 ) -> tuple[np.ndarray, bool, float, float, float, float, float, float, float,
+                            float]:
+    """The spiral's region (:func:`spiral_region` of ``CubicSpiral.from_radius(radius,
+    alpha)``) and a disc holding it: its vertices' centroid and the reach from there."""
+    d = 2.0 * radius * math.sin(0.5 * abs(alpha))
+    v, has_arc, cx, cy, rr, st, sw = spiral_region(x, y, theta, d, alpha)
+    k = v.shape[0]
+    mx = 0.0
+    my = 0.0
+    for i in range(k):
+        mx += v[i, 0]
+        my += v[i, 1]
+    mx /= k
+    my /= k
+    reach = 0.0
+    for i in range(k):
+        reach = max(reach, math.hypot(v[i, 0] - mx, v[i, 1] - my))
+    if has_arc:
+        reach = max(reach, math.hypot(cx - mx, cy - my) + rr)
+    return v, has_arc, cx, cy, rr, st, sw, mx, my, reach
+
+
+@njit(cache=True, nogil=True)
+def spiral_clear(x: float, y: float, theta: float, radius: float, alpha: float,
+                 wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
+                 r0: float) -> int:
+    """Whether BR2 of the spiral circumscribing the circle of ``radius`` with deflection
+    ``alpha`` (``CubicSpiral.from_radius``), placed at ``(x, y, theta)``, keeps ``r0``
+    from the walls: :data:`CLEAR`, :data:`BLOCKED`, or :data:`NOT_COVERED` when the walls
+    (those within ``cover`` of ``p``) do not hold every wall within ``r0`` of the region.
+    """
+    v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(x, y, theta, radius, alpha)
+    if not _covers(mx, my, reach + r0, px, py, cover):
+        return NOT_COVERED
+    return CLEAR if region_clear(v, has_arc, cx, cy, rr, st, sw, wa, wb, r0) else BLOCKED
+
+
+@njit(cache=True, nogil=True)
+def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
+                 alpha: float, wa: np.ndarray, wb: np.ndarray,
+                 px: float, py: float, cover: float, r0: float, min_length: float) -> int:
+    """The exact checks of a merge construction (``planner.endportions.construction._passes``).
+
+    The tangent line leaves ``q`` (on a clear maneuvering arc, so in free space) with
+    heading ``psi`` for ``lam`` [m] to ``q2``; the final spiral of signed deflection
+    ``alpha`` circumscribes the circle of ``radius`` from ``q2``. Checks, in this order:
+    the line's ends keep ``r0``, the line keeps ``r0`` (unless shorter than
+    ``min_length``), the final spiral's BR2 keeps ``r0``; a line that keeps ``r0`` from
+    every wall crosses none, so it lies in free space with ``q``. Returns
+    :data:`PASS`, :data:`LINE_BLOCKED`, :data:`SPIRAL_BLOCKED` or :data:`UNCOVERED`
+    (walls within ``cover`` of ``p`` do not answer one of the questions; a given wall
+    within ``r0`` of the line blocks it whatever the cover). The walls are scanned in
+    their order, which callers make nearest to ``p`` first: the blocking wall is most
+    often one of the first.
+    """
+    q2x = qx + lam * math.cos(psi)
+    q2y = qy + lam * math.sin(psi)
+    if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
+        return UNCOVERED
+    # The line first (most tries fail there), in one pass that stops at the first wall
+    # within r0 of its ends or of the line: only walls whose box meets the line's box
+    # grown by r0 can be. A wall found blocks the line whatever the cover (it is a wall).
+    segment = lam > min_length
+    lox = min(qx, q2x) - r0
+    loy = min(qy, q2y) - r0
+    hix = max(qx, q2x) + r0
+    hiy = max(qy, q2y) + r0
+    for j in range(wa.shape[0]):
+        ax = wa[j, 0]
+        ay = wa[j, 1]
+        bx = wb[j, 0]
+        by = wb[j, 1]
+        if (min(ax, bx) > hix or max(ax, bx) < lox or min(ay, by) > hiy
+                or max(ay, by) < loy):
+            continue
+        if psd(qx, qy, ax, ay, bx, by) < r0 or psd(q2x, q2y, ax, ay, bx, by) < r0:
+            return LINE_BLOCKED
+        if segment and segment_closer(qx, qy, q2x, q2y, ax, ay, bx, by, r0):
+            return LINE_BLOCKED
+    if segment:
+        hx = 0.5 * (qx + q2x)
+        hy = 0.5 * (qy + q2y)
+        if not _covers(hx, hy, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
+            return UNCOVERED
+    v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
+    if not _covers(mx, my, reach + r0, px, py, cover):
+        return UNCOVERED
+    # region_clear skips the walls whose box stays r0 from the region's.
+    if not region_clear(v, has_arc, cx, cy, rr, st, sw, wa, wb, r0):
+        return SPIRAL_BLOCKED
+    return PASS
+
+
+@njit(cache=True, nogil=True)
+def _merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                 extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                 e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                 alpha: float, sa: float, ca: float
+                 ) -> tuple[float, float, float, float, float, float, bool]:
+    """The merge construction of deflection ``alpha`` (``sa``, ``ca`` its sine and cosine)
+    from the arc's circle (centre ``c``, radius ``r``, ``mode``, direction ``dirn``, start
+    heading ``theta``, ``extent``) into the directed spine (start ``e0``, heading ``phi``,
+    unit ``u``, normal ``n``) with final side ``sigma``, as ``planner.endportions.
+    _geometry``: ``psi``, ``q``, ``lam`` (clipped at 0), ``t``, ``delta`` and whether it
+    exists (line of length >= 0, ``S1`` within ``[t_lo, length]``, departure within the
+    extent)."""
+    psi = phi - sigma * alpha
+    # The point of the circle with robot heading psi: the centre lies mode * r to its left.
+    qx = cx + mode * r * math.sin(psi)
+    qy = cy - mode * r * math.cos(psi)
+    rx = qx - e0x
+    ry = qy - e0y
+    z_q = rx * nx + ry * ny
+    t_q = rx * ux + ry * uy
+    lam = (sigma * z_q - r * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r * sa
+    delta = ((psi - theta) * dirn * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        # A departure a rounding error short of a full turn is no turn at all.
+        delta = 0.0
+    ok = lam >= -1e-12 and t >= t_lo and t <= length and delta <= extent
+    return psi, qx, qy, max(lam, 0.0), t, delta, ok
+
+
+@njit(cache=True, nogil=True)
+def merge_point(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+                ux: float, uy: float, nx: float, ny: float, length: float, alpha: float
+                ) -> tuple[float, float, float, float, float, float, bool]:
+    """:func:`_merge_point` of one deflection ``alpha`` [rad]."""
+    return _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                        uy, nx, ny, length, alpha, math.sin(alpha), math.cos(alpha))
+
+
+@njit(cache=True, nogil=True)
+def _merge_ok(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+              ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
+              sa: float, ca: float, sp: float, cp: float) -> bool:
+    """``ok`` of :func:`_merge_point`, for the feasibility scans: the departure's extent
+    is decided first (no sine or cosine), and the sine and cosine of ``psi = phi - sigma
+    alpha`` come from those of ``phi`` (``sp``, ``cp``) and ``alpha`` by the addition
+    formulas (equal to rounding)."""
+    psi = phi - sigma * alpha
+    delta = ((psi - theta) * dirn * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        delta = 0.0
+    if not delta <= extent:
+        return False
+    s_psi = sp * ca - sigma * cp * sa
+    c_psi = cp * ca + sigma * sp * sa
+    qx = cx + mode * r * s_psi
+    qy = cy - mode * r * c_psi
+    rx = qx - e0x
+    ry = qy - e0y
+    lam = (sigma * (rx * nx + ry * ny) - r * (1.0 - ca)) / sa
+    t = rx * ux + ry * uy + lam * ca + r * sa
+    return lam >= -1e-12 and t >= t_lo and t <= length
+
+
+@njit(cache=True, nogil=True)
+def merge_geometry(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                   extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                   e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                   alphas: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray]:
+    """:func:`_merge_point` for each of ``alphas``: arrays ``psi``, ``qx``, ``qy``,
+    ``lam``, ``t``, ``delta``, ``ok``."""
+    m = alphas.shape[0]
+    psi = np.empty(m)
+    qx = np.empty(m)
+    qy = np.empty(m)
+    lam = np.empty(m)
+    t = np.empty(m)
+    delta = np.empty(m)
+    ok = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        a = alphas[k]
+        psi[k], qx[k], qy[k], lam[k], t[k], delta[k], ok[k] = _merge_point(
+            r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, a, math.sin(a), math.cos(a))
+    return psi, qx, qy, lam, t, delta, ok
+
+
+@njit(cache=True, nogil=True)
+def _t_at(alpha: float, m: float, a: float, t_c: float, r: float) -> float:
+    """``t`` of :func:`_merge_point` in closed form: ``t_c + a cot(alpha)`` when the arc's
+    mode and the final side agree (``m = sigma mode = 1``), else ``t_c + a cot(alpha) +
+    2 r / sin(alpha)``, with ``a = sigma z_c - r`` (:func:`feasible_window`)."""
+    s = math.sin(alpha)
+    if m > 0.0:
+        return t_c + a * math.cos(alpha) / s
+    return t_c + (a * math.cos(alpha) + 2.0 * r) / s
+
+
+@njit(cache=True, nogil=True)
+def _crossing(lo: float, hi: float, level: float, m: float, a: float, t_c: float, r: float,
+              iters: int) -> float:
+    """The alpha in ``[lo, hi]`` where the decreasing ``t`` falls to ``level`` (``t(lo) >=
+    level > t(hi)``), by bisection to ``(hi - lo) / 2**iters``."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if _t_at(mid, m, a, t_c, r) >= level:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True, nogil=True)
+def feasible_window(r: float, cx: float, cy: float, mode: float, sigma: float, t_lo: float,
+                    e0x: float, e0y: float, ux: float, uy: float, nx: float, ny: float,
+                    length: float, lo: float, hi: float) -> tuple[float, float]:
+    """An interval ``[w_lo, w_hi]`` of ``[lo, hi]`` (``0 < lo <= hi < pi``) holding every
+    merging deflection whose construction has ``lambda >= 0`` and ``t_lo <= t <= length``
+    (:func:`_merge_point`); empty (``w_lo > w_hi``) when there is none. Accurate to about
+    ``1e-4 (hi - lo)`` [rad]: callers widen it.
+
+    With ``psi = phi - sigma alpha`` the departure point lies at ``z_q = z_c - mode r cos
+    alpha`` from the spine's line and ``t_q = t_c - sigma mode r sin alpha`` along it, so
+    with ``a = sigma z_c - r`` and ``m = sigma mode``: ``m = 1`` gives ``lambda = a / sin
+    alpha`` and ``t = t_c + a cot alpha``; ``m = -1`` gives ``lambda = (a + 2 r cos alpha)
+    / sin alpha`` and ``t = t_c + a cot alpha + 2 r / sin alpha``. In both cases ``t``
+    decreases in alpha wherever ``lambda >= 0`` (``dt/dalpha = -sin(alpha)^-2`` times
+    ``lambda``'s numerator), so each bound on ``t`` cuts the range at one point.
+    """
+    empty = (1.0, 0.0)
+    z_c = (cx - e0x) * nx + (cy - e0y) * ny
+    t_c = (cx - e0x) * ux + (cy - e0y) * uy
+    a = sigma * z_c - r
+    m = sigma * mode
+    tol = 1e-9 * (1.0 + abs(z_c) + r)
+    if m > 0.0:
+        if a < -tol:
+            return empty
+        if a <= tol:
+            return lo, hi  # lambda and t - t_c vanish: decided point by point
+        w_hi = min(hi, math.atan2(a, t_lo - t_c))
+        w_lo = max(lo, math.atan2(a, length - t_c))
+        return (w_lo, w_hi) if w_lo <= w_hi else empty
+    ratio = -a / (2.0 * r)
+    if ratio >= 1.0:
+        return empty
+    top = hi if ratio <= -1.0 else min(hi, math.acos(ratio))
+    if top < lo:
+        return empty
+    iters = 14
+    if _t_at(top, m, a, t_c, r) >= t_lo:
+        w_hi = top
+    elif _t_at(lo, m, a, t_c, r) < t_lo:
+        return empty
+    else:
+        w_hi = _crossing(lo, top, t_lo, m, a, t_c, r, iters)
+    if _t_at(lo, m, a, t_c, r) <= length:
+        w_lo = lo
+    elif _t_at(top, m, a, t_c, r) > length:
+        return empty
+    else:
+        w_lo = _crossing(lo, top, length, m, a, t_c, r, iters)
+    return (w_lo, w_hi) if w_lo <= w_hi else empty
+
+
+#: Grid steps the scan of :func:`first_orders` extends beyond :func:`feasible_window`.
+_WINDOW_PAD = 3
+
+
+@njit(cache=True, nogil=True)
+def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+              ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
+              sa: float, ca: float, sp: float, cp: float, masked: bool, beta: float,
+              alpha_max: float, stop: float) -> bool:
+    """:func:`_merge_ok`, and with ``masked`` also a departure deflection in ``[beta,
+    alpha_max]`` and ``alpha < stop`` (the step-6.4 descent of
+    ``planner.endportions.merging._range_candidate``)."""
+    if not _merge_ok(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                     uy, nx, ny, length, alpha, sa, ca, sp, cp):
+        return False
+    if not masked:
+        return True
+    if not alpha < stop:
+        return False
+    delta = ((phi - sigma * alpha - theta) * dirn * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        delta = 0.0
+    return beta <= delta <= alpha_max
+
+
+@njit(cache=True, nogil=True)
+def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+             extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+             ux: float, uy: float, nx: float, ny: float, length: float, scan: bool,
+             grid: np.ndarray, g_sin: np.ndarray, g_cos: np.ndarray, a0: float, a0_ok: bool,
+             masked: bool, beta: float, alpha_max: float, stop: float, alpha_tol: float,
+             split_k: int, max_tries: int, vals: np.ndarray, out: np.ndarray) -> int:
+    """One triple's descent (``planner.endportions.merging._descending``) into ``out``; returns
+    how many tries it holds (``vals``: scratch of ``grid.shape[0] + 2``)."""
+    g_n = grid.shape[0]
+    if not t_lo <= length:
+        return 0
+    sp = math.sin(phi)
+    cp = math.cos(phi)
+    m = 0
+    k_from, k_to = 0, g_n - 1
+    if scan and g_n > 1:
+        # Only the grid points in the closed-form window of lambda >= 0 and S1 on the
+        # spine can be feasible: scan those (and a few more for the rounding).
+        w_lo, w_hi = feasible_window(r, cx, cy, mode, sigma, t_lo, e0x, e0y, ux, uy, nx, ny,
+                                     length, grid[g_n - 1], grid[0])
+        if w_lo > w_hi:
+            k_to = -1
+        else:
+            step = grid[0] - grid[1]
+            k_from = max(0, int((grid[0] - w_hi) / step) - _WINDOW_PAD)
+            k_to = min(g_n - 1, int((grid[0] - w_lo) / step) + 1 + _WINDOW_PAD)
+            if k_to >= g_n - 2:
+                k_to = g_n - 1  # the last point (beta) is closer than a step
+    if scan:
+        first = -1
+        for k in range(k_from, k_to + 1):
+            if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, grid[k], g_sin[k], g_cos[k], sp, cp, masked,
+                         beta, alpha_max, stop):
+                if first < 0:
+                    first = k
+                    lo_ok = grid[k]
+                    if k > 0:
+                        hi_bad = grid[k - 1]
+                        while hi_bad - lo_ok > alpha_tol:
+                            found = -1
+                            prev = hi_bad
+                            for j in range(1, split_k):
+                                a = hi_bad + (lo_ok - hi_bad) * (j / split_k)
+                                if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma,
+                                             t_lo, phi, e0x, e0y, ux, uy, nx, ny, length, a,
+                                             math.sin(a), math.cos(a), sp, cp, masked, beta,
+                                             alpha_max, stop):
+                                    found = j
+                                    break
+                                prev = a
+                            if found >= 0:
+                                new_lo = hi_bad + (lo_ok - hi_bad) * (found / split_k)
+                                if found > 1:
+                                    hi_bad = prev
+                                lo_ok = new_lo
+                            else:
+                                hi_bad = prev
+                    vals[m] = lo_ok
+                    m += 1
+                if grid[k] < vals[0]:
+                    vals[m] = grid[k]
+                    m += 1
+    with_a0 = a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
+                                  e0x, e0y, ux, uy, nx, ny, length, a0, math.sin(a0),
+                                  math.cos(a0), sp, cp, masked, beta, alpha_max, stop)
+    if with_a0:
+        vals[m] = a0
+        m += 1
+    if m == 0:
+        return 0
+    # vals[:m] descends strictly but for a0 (last): move it to its place and drop a
+    # duplicate (an in-place np.unique(...)[::-1], without its allocation).
+    if with_a0:
+        j = m - 1
+        while j > 0 and vals[j - 1] < a0:
+            vals[j] = vals[j - 1]
+            j -= 1
+        vals[j] = a0
+    c = 1
+    for j in range(1, m):
+        if vals[j] != vals[c - 1]:
+            vals[c] = vals[j]
+            c += 1
+    order = vals
+    if c > max_tries:
+        step_t = (c - 5) / (max_tries - 5)
+        for j in range(4):
+            out[j] = order[j]
+        for j in range(max_tries - 4):
+            pos = 4 + j * step_t if j < max_tries - 5 else c - 1.0
+            out[4 + j] = order[int(pos)]
+        return max_tries
+    for j in range(c):
+        out[j] = order[j]
+    return c
+
+
+#: Triples per task of the parallel kernels: enough work per task to pay for the thread
+#: pool's scheduling, and many tasks per level for both cores.
+_CHUNK = 32
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
+                 dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
+                 t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
+                 n: np.ndarray, length: np.ndarray, grid: np.ndarray, beta: float,
+                 alpha_cap: float, slack: float, alpha_tol: float, split_k: int,
+                 max_tries: int) -> tuple[np.ndarray, np.ndarray]:
+    """The first descent's tries of every (arc, final side, directed spine) triple
+    (``planner.endportions.triples._first_orders``): per triple the largest feasible alpha (the
+    boundary between the last infeasible and the first feasible point of the descending
+    ``grid`` from ``alpha_cap`` to ``beta``, split into ``split_k`` parts per round down
+    to ``alpha_tol``), the feasible grid points below it and the deflection ``a0`` that
+    leaves the arc at its start when ``beta <= a0 <= alpha_cap`` and it is feasible,
+    distinct and descending; more than ``max_tries`` are thinned to the first four and the
+    rest spread evenly.
+
+    The departure deflection moves linearly (mod 2 pi) over the grid, from its value at
+    ``beta`` with slope ``-sigma * direction * mode``: a triple whose arc's extent it
+    never enters (decided with the margin ``slack``) has no feasible grid point, and only
+    ``a0`` is evaluated. Of the others only the grid points in the triple's
+    :func:`feasible_window`, padded by :data:`_WINDOW_PAD` steps, are evaluated (the
+    others cannot be feasible). Returns the tries ``(N, max_tries)`` and their counts
+    ``(N,)`` (0: nothing to try).
+
+    The triples are independent: tasks of :data:`_CHUNK` run in parallel, each with its
+    own scratch row, and the result does not depend on the number of threads.
+    """
+    m_pairs = r.shape[0]
+    tries = np.zeros((m_pairs, max_tries))
+    counts = np.zeros(m_pairs, dtype=np.int64)
+    g_sin = np.sin(grid)
+    g_cos = np.cos(grid)
+    span = grid[0] - grid[grid.shape[0] - 1]
+    n_tasks = (m_pairs + _CHUNK - 1) // _CHUNK
+    for task in prange(n_tasks):
+        vals = np.empty(grid.shape[0] + 2)
+        for i in range(task * _CHUNK, min(m_pairs, (task + 1) * _CHUNK)):
+            a0 = (-sigma[i] * (theta[i] - phi[i])) % TWO_PI
+            a0_ok = beta <= a0 <= alpha_cap
+            d_b = ((phi[i] - sigma[i] * beta - theta[i]) * dirn[i] * mode[i]) % TWO_PI
+            if d_b > TWO_PI - 1e-9:
+                d_b = 0.0
+            reach = extent[i] + slack
+            if -sigma[i] * dirn[i] * mode[i] > 0.0:
+                enters = d_b <= reach or d_b + span >= TWO_PI - slack
+            else:
+                enters = d_b <= reach or d_b - span <= reach
+            counts[i] = _descend(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i],
+                                 sigma[i], t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0],
+                                 u[i, 1], n[i, 0], n[i, 1], length[i], enters, grid, g_sin,
+                                 g_cos, a0, a0_ok, False, 0.0, 0.0, 0.0, alpha_tol,
+                                 split_k, max_tries, vals, tries[i])
+    return tries, counts
+
+
+@njit(cache=True, nogil=True)
+def level_triples(acx: np.ndarray, acy: np.ndarray, ar: np.ndarray, amode: np.ndarray,
+                  adirn: np.ndarray, atheta: np.ndarray, aextent: np.ndarray, e0: np.ndarray,
+                  phi: np.ndarray, u: np.ndarray, n: np.ndarray, length: np.ndarray,
+                  pending: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray]:
+    """The (arc, final side, directed spine) triples of one level, as the arrays of
+    :func:`first_orders` (``planner.endportions.triples._level_pairs``).
+
+    Arc ``a`` has centre ``(acx[a], acy[a])``, radius ``ar[a]``, mode, direction, start
+    heading and extent; target ``j`` (rows of ``e0``, ``phi``, ``u``, ``n``, ``length``)
+    is a directed spine. For each pending target, each arc, the final sides whose circle
+    reaches that side of the spine's line (``+1`` where the centre's signed distance ``z``
+    from it is above ``-r``, then ``-1`` where it is below ``r``), in that order. Returns
+    the target and the arc of each triple, its side, the arc's arrays, ``t_lo`` (where
+    ``S1`` may start: the centre's projection less ``r``, at least 0) and the target's
+    arrays."""
+    n_arcs = acx.shape[0]
+    m = 0
+    for k in range(pending.shape[0]):
+        j = pending[k]
+        for a in range(n_arcs):
+            z = (acx[a] - e0[j, 0]) * n[j, 0] + (acy[a] - e0[j, 1]) * n[j, 1]
+            m += (z > -ar[a]) + (z < ar[a])
+    owner = np.empty(m, dtype=np.intp)
+    arc_i = np.empty(m, dtype=np.intp)
+    sigma = np.empty(m)
+    r = np.empty(m)
+    cx = np.empty(m)
+    cy = np.empty(m)
+    mode = np.empty(m)
+    dirn = np.empty(m)
+    theta = np.empty(m)
+    extent = np.empty(m)
+    t_lo = np.empty(m)
+    t_phi = np.empty(m)
+    t_e0 = np.empty((m, 2))
+    t_u = np.empty((m, 2))
+    t_n = np.empty((m, 2))
+    t_length = np.empty(m)
+    i = 0
+    for k in range(pending.shape[0]):
+        j = pending[k]
+        for a in range(n_arcs):
+            rx = acx[a] - e0[j, 0]
+            ry = acy[a] - e0[j, 1]
+            z = rx * n[j, 0] + ry * n[j, 1]
+            t_c = rx * u[j, 0] + ry * u[j, 1]
+            for side in (1.0, -1.0):
+                if (side > 0.0 and not z > -ar[a]) or (side < 0.0 and not z < ar[a]):
+                    continue
+                owner[i] = j
+                arc_i[i] = a
+                sigma[i] = side
+                r[i] = ar[a]
+                cx[i] = acx[a]
+                cy[i] = acy[a]
+                mode[i] = amode[a]
+                dirn[i] = adirn[a]
+                theta[i] = atheta[a]
+                extent[i] = aextent[a]
+                t_lo[i] = max(0.0, t_c - ar[a])
+                t_phi[i] = phi[j]
+                t_e0[i, 0] = e0[j, 0]
+                t_e0[i, 1] = e0[j, 1]
+                t_u[i, 0] = u[j, 0]
+                t_u[i, 1] = u[j, 1]
+                t_n[i, 0] = n[j, 0]
+                t_n[i, 1] = n[j, 1]
+                t_length[i] = length[j]
+                i += 1
+    return (owner, arc_i, sigma, r, cx, cy, mode, dirn, theta, extent, t_lo, t_phi, t_e0,
+            t_u, t_n, t_length)
+
+
+#: :func:`screen_merges`: a try the given walls do not decide (or infeasible geometry).
+UNDECIDED = -1
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
+                  dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray, sigma: np.ndarray,
+                  t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
+                  n: np.ndarray, length: np.ndarray, tries: np.ndarray, counts: np.ndarray,
+                  wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
+                  r0: float, min_length: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`merge_checks` of every try of :func:`first_orders`' result: row ``i``'s
+    tries are the deflections ``tries[i, :counts[i]]`` of triple ``i`` (arrays as in
+    :func:`first_orders`), each constructed as ``planner.endportions.construction._geometry`` does.
+
+    Returns the code of every try, laid out as ``tries`` (:data:`UNDECIDED` for a try
+    with infeasible geometry, one the walls do not cover, and the unused columns), and
+    per row how many tries fail on the tangent line and on the final spiral. The rows are
+    independent and run in parallel."""
+    m = r.shape[0]
+    codes = np.full(tries.shape, UNDECIDED, dtype=np.int64)
+    n_line = np.zeros(m, dtype=np.int64)
+    n_spiral = np.zeros(m, dtype=np.int64)
+    for i in prange(m):
+        for c in range(counts[i]):
+            alpha = tries[i, c]
+            psi, qx, qy, lam, _, _, ok = _merge_point(
+                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                length[i], alpha, math.sin(alpha), math.cos(alpha))
+            if ok:
+                res = merge_checks(qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py,
+                                   cover, r0, min_length)
+                if res != UNCOVERED:
+                    codes[i, c] = res
+                    if res == LINE_BLOCKED:
+                        n_line[i] += 1
+                    elif res == SPIRAL_BLOCKED:
+                        n_spiral[i] += 1
+    return codes, n_line, n_spiral
+
+
+#: :func:`range_search`'s code of a try whose construction does not exist.
+INFEASIBLE = 4
+
+
+#: :func:`range_search`'s status: a question neither wall set covers (a broken invariant).
+UNANSWERED = 5
+
+
+@njit(cache=True, nogil=True)
+def _checks_anywhere(qx: float, qy: float, psi: float, lam: float, radius: float,
+                     alpha: float, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                     cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
+                     min_length: float) -> int:
+    """:func:`merge_checks` on the local walls ``la``, ``lb`` (within ``cover`` of ``p``),
+    else on all the walls ``wa``, ``wb``; :data:`UNANSWERED` if neither covers it."""
+    res = merge_checks(qx, qy, psi, lam, radius, alpha, la, lb, px, py, cover, r0,
+                       min_length)
+    if res == UNCOVERED:
+        res = merge_checks(qx, qy, psi, lam, radius, alpha, wa, wb, 0.0, 0.0, math.inf, r0,
+                           min_length)
+        if res == UNCOVERED:
+            return UNANSWERED
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _spiral_anywhere(x: float, y: float, theta: float, radius: float, alpha: float,
+                     la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+                     wa: np.ndarray, wb: np.ndarray, r0: float) -> int:
+    """:func:`spiral_clear` on the local walls, else on all the walls (as
+    :func:`_checks_anywhere`)."""
+    res = spiral_clear(x, y, theta, radius, alpha, la, lb, px, py, cover, r0)
+    if res == NOT_COVERED:
+        res = spiral_clear(x, y, theta, radius, alpha, wa, wb, 0.0, 0.0, math.inf, r0)
+        if res == NOT_COVERED:
+            return UNANSWERED
+    return res
+
+
+@njit(cache=True, nogil=True)
+def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                 extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                 e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                 sx: float, sy: float, tries: np.ndarray, codes: np.ndarray, la: np.ndarray,
+                 lb: np.ndarray, px: float, py: float, cover: float, wa: np.ndarray,
+                 wb: np.ndarray, r0: float, min_length: float, beta: float, alpha_max: float,
+                 grid: np.ndarray, alpha_tol: float, split_k: int, max_tries: int,
+                 pass_tol: float) -> tuple[float, float, int, int, int]:
+    """The deflections of one limited solution range's candidate (the fast search of
+    ``planner.endportions.merging._range_candidate``): ``(top, better, n_line, n_spiral,
+    status)``.
+
+    ``top``: descending the first descent's ``tries`` (``codes``: their screen's
+    :data:`PASS` / :data:`LINE_BLOCKED` / :data:`SPIRAL_BLOCKED`, or :data:`UNDECIDED`),
+    the first that passes the exact checks, bisected to ``pass_tol`` against the failing
+    try before it; NaN when none passes. ``better``: for a forward arc whose merge at
+    ``top`` stops at the departure point ``q`` (start ``(sx, sy, theta)``), the same
+    search over the step-6.4 descent (departure deflection in ``[beta, alpha_max]``,
+    below ``top``) for a try whose departure becomes the first spiral of the smooth part
+    (its BR2 clear); NaN when there is none or no need. ``n_line``, ``n_spiral``: the
+    failed checks met. ``status``: :data:`UNANSWERED` when a question was covered by no
+    wall set (a broken invariant; the deflections are then meaningless), else 0.
+    Checks run on the local walls ``la``, ``lb`` (within ``cover`` of ``p``) and, where
+    those do not cover them, on all the walls ``wa``, ``wb``.
+    """
+    top, n_line, n_spiral, status = _first_passing(
+        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+        length, sx, sy, tries, codes, tries.shape[0], False, la, lb, px, py, cover, wa, wb,
+        r0, min_length, beta, alpha_max, pass_tol)
+    if status == UNANSWERED:
+        return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+    if math.isnan(top) or dirn < 0.0:
+        return top, math.nan, n_line, n_spiral, 0
+    # Does the merge at top stop at q? Not without a departure turn, nor when that turn
+    # can become the smooth part's first spiral (step 6.5).
+    delta = _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, top, math.sin(top), math.cos(top))[5]
+    if not delta * r > min_length:
+        return top, math.nan, n_line, n_spiral, 0
+    if beta <= delta <= alpha_max:
+        res = _spiral_anywhere(sx, sy, theta, r, mode * delta, la, lb, px, py, cover, wa, wb,
+                               r0)
+        if res == UNANSWERED:
+            return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+        if res == CLEAR:
+            return top, math.nan, n_line, n_spiral, 0
+    # Step 6.4: the largest alpha below top whose departure turn the smooth part can
+    # start with.
+    vals = np.empty(grid.shape[0] + 2)
+    order = np.empty(max_tries)
+    c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                 nx, ny, length, True, grid, np.sin(grid), np.cos(grid), 0.0, False, True,
+                 beta, alpha_max, top, alpha_tol, split_k, max_tries, vals, order)
+    better, nl, ns, status = _first_passing(
+        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+        length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c, True, la, lb, px,
+        py, cover, wa, wb, r0, min_length, beta, alpha_max, pass_tol)
+    if status == UNANSWERED:
+        return math.nan, math.nan, n_line + nl, n_spiral + ns, UNANSWERED
+    return top, better, n_line + nl, n_spiral + ns, 0
+
+
+@njit(cache=True, nogil=True)
+def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                   extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                   e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                   sx: float, sy: float, order: np.ndarray, codes: np.ndarray, count: int,
+                   smooth: bool, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                   cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
+                   min_length: float, beta: float, alpha_max: float, pass_tol: float
+                   ) -> tuple[float, int, int, int]:
+    """The first of the descending tries ``order[:count]`` that passes (``codes``: their
+    screen's codes, :data:`UNDECIDED` to evaluate), bisected to ``pass_tol`` against the
+    failing try before it (``planner.endportions.merging._first_passing``): ``(alpha, n_line,
+    n_spiral, status)``, alpha NaN when none passes. With ``smooth`` a try must also
+    start without a stop (:func:`_try`)."""
+    n_line = 0
+    n_spiral = 0
+    rejected = math.nan
+    for k in range(count):
+        a = order[k]
+        code = codes[k]
+        if code == UNDECIDED:
+            code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x,
+                                e0y, ux, uy, nx, ny, length, sx, sy, a, la, lb, px, py,
+                                cover, wa, wb, r0, min_length, beta, alpha_max, smooth)
+        else:
+            accept = code == PASS
+        if code == UNANSWERED:
+            return math.nan, n_line, n_spiral, UNANSWERED
+        n_line += code == LINE_BLOCKED
+        n_spiral += code == SPIRAL_BLOCKED
+        if not accept:
+            rejected = a
+            continue
+        lo = a
+        if not math.isnan(rejected):
+            hi = rejected
+            while hi - lo > pass_tol:
+                mid = 0.5 * (lo + hi)
+                code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
+                                    e0x, e0y, ux, uy, nx, ny, length, sx, sy, mid, la, lb,
+                                    px, py, cover, wa, wb, r0, min_length, beta, alpha_max,
+                                    smooth)
+                if code == UNANSWERED:
+                    return math.nan, n_line, n_spiral, UNANSWERED
+                n_line += code == LINE_BLOCKED
+                n_spiral += code == SPIRAL_BLOCKED
+                if accept:
+                    lo = mid
+                else:
+                    hi = mid
+        return lo, n_line, n_spiral, 0
+    return math.nan, n_line, n_spiral, 0
+
+
+#: :func:`range_searches`' departure kinds of a candidate: none, an arc with a stop at
+#: ``q``, or the spiral the smooth part starts with.
+NO_DEPARTURE, DEPARTURE_ARC, DEPARTURE_SPIRAL = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def _spiral_length(radius: float, alpha: float) -> float:
+    """Length of the cubic spiral circumscribing the circle of ``radius`` with deflection
+    ``alpha`` (``CubicSpiral.from_radius(radius, alpha).length``, to rounding) [m]."""
+    a = abs(alpha)
+    d = 2.0 * radius * math.sin(0.5 * a)
+    return d / spiral_dh(a)[0]
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
+                   dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray,
+                   sigma: np.ndarray, t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray,
+                   u: np.ndarray, n: np.ndarray, length: np.ndarray, sx: np.ndarray,
+                   sy: np.ndarray, rows: np.ndarray, tries: np.ndarray, counts: np.ndarray,
+                   codes: np.ndarray, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                   cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
+                   min_length: float, beta: float, alpha_max: float, grid: np.ndarray,
+                   alpha_tol: float, split_k: int, max_tries: int, pass_tol: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                              np.ndarray, int]:
+    """:func:`range_search` for the triples ``rows`` (arrays as :func:`first_orders`, arc
+    starts ``sx``, ``sy``; row ``i``'s tries ``tries[i, :counts[i]]`` with their screen
+    ``codes``). Returns, per row, the chosen deflection (step 6.4's when it found one,
+    else the first descent's; NaN: no candidate), its departure kind
+    (:data:`NO_DEPARTURE`, :data:`DEPARTURE_ARC`, :data:`DEPARTURE_SPIRAL`), the length
+    [m] of the construction after the arc's prefix (departure, line, final spiral; to
+    rounding), where ``S1`` lies on the spine [m from its start], the failed line and
+    spiral checks met, and a status (:data:`UNANSWERED` when a question was covered by no
+    wall set, else 0). The rows are independent and run in parallel."""
+    m = rows.shape[0]
+    alpha = np.full(m, np.nan)
+    kind = np.zeros(m, dtype=np.int64)
+    rest = np.full(m, np.nan)
+    at = np.full(m, np.nan)
+    n_line = np.zeros(m, dtype=np.int64)
+    n_spiral = np.zeros(m, dtype=np.int64)
+    status = np.zeros(m, dtype=np.int64)
+    for k in prange(m):
+        i = rows[k]
+        c = counts[i]
+        top, better, nl, ns, st = range_search(
+            r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
+            phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], sx[i],
+            sy[i], tries[i, :c], codes[i, :c], la, lb, px, py, cover, wa, wb, r0,
+            min_length, beta, alpha_max, grid, alpha_tol, split_k, max_tries, pass_tol)
+        n_line[k] = nl
+        n_spiral[k] = ns
+        status[k] = st
+        if st != UNANSWERED and not math.isnan(top):
+            a = top if math.isnan(better) else better
+            _, _, _, lam, t_s1, delta, _ = _merge_point(
+                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                length[i], a, math.sin(a), math.cos(a))
+            ri = r[i]
+            dep = NO_DEPARTURE
+            if delta * ri > min_length:
+                dep = DEPARTURE_ARC
+                if not math.isnan(better):
+                    dep = DEPARTURE_SPIRAL  # step 6.4 only takes smooth starts
+                elif dirn[i] > 0.0 and beta <= delta <= alpha_max:
+                    res = _spiral_anywhere(sx[i], sy[i], theta[i], ri, mode[i] * delta, la,
+                                           lb, px, py, cover, wa, wb, r0)
+                    if res == UNANSWERED:
+                        status[k] = UNANSWERED
+                    elif res == CLEAR:
+                        dep = DEPARTURE_SPIRAL
+            if status[k] != UNANSWERED:
+                dep_len = 0.0
+                if dep == DEPARTURE_ARC:
+                    dep_len = ri * delta
+                elif dep == DEPARTURE_SPIRAL:
+                    dep_len = _spiral_length(ri, delta)
+                line = lam if lam > min_length else 0.0
+                alpha[k] = a
+                kind[k] = dep
+                rest[k] = dep_len + line + _spiral_length(ri, a)
+                at[k] = t_s1
+    for k in range(m):
+        if status[k] == UNANSWERED:
+            return alpha, kind, rest, at, n_line, n_spiral, UNANSWERED
+    return alpha, kind, rest, at, n_line, n_spiral, 0
+
+
+@njit(cache=True, nogil=True)
+def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+         extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+         ux: float, uy: float, nx: float, ny: float, length: float, sx: float, sy: float,
+         a: float, la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+         wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float, beta: float,
+         alpha_max: float, smooth: bool) -> tuple[int, bool]:
+    """One try of :func:`_first_passing`: its merge-check code (or :data:`INFEASIBLE`,
+    :data:`UNANSWERED`) and whether it passes; with ``smooth`` (step 6.4) also with a
+    departure that needs no stop (none, or one whose spiral has a clear BR2)."""
+    psi, qx, qy, lam, _, delta, ok = _merge_point(
+        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+        length, a, math.sin(a), math.cos(a))
+    if not ok:
+        return INFEASIBLE, False
+    code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py, cover, wa, wb,
+                            r0, min_length)
+    if code != PASS or not smooth:
+        return code, code == PASS
+    if not delta * r > min_length:
+        return code, True
+    if not beta <= delta <= alpha_max:
+        return code, False
+    res = _spiral_anywhere(sx, sy, theta, r, mode * delta, la, lb, px, py, cover, wa, wb, r0)
+    if res == UNANSWERED:
+        return UNANSWERED, False
+    return code, res == CLEAR
+
+
+#: :func:`circle_extent`'s status: the whole circle keeps the clearance.
+FULL_TURN = 1
+
+
+#: :func:`circle_extent`'s status: the sweep ends at an extremity.
+EXTREMITY = 0
+
+
+#: :func:`circle_extent`'s status: the given walls do not hold every wall the circle's
+#: question needs.
+CIRCLE_NOT_COVERED = -1
+
+
+@njit(cache=True, nogil=True)
+def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
+                  wa: np.ndarray, wb: np.ndarray, clearance: float, px: float, py: float,
+                  cover: float, angle_eps: float) -> tuple[float, int]:
+    """Largest sweep [rad] from polar angle ``phi0`` around the circle (centre ``c``,
+    ``radius``), turning by ``sg = +-1``, that keeps ``clearance`` from every wall
+    (the maneuvering arcs' extremities of ``planner.endportions``), with
+    :data:`FULL_TURN` (the whole circle keeps it, sweep ``2 pi``), :data:`EXTREMITY`, or
+    :data:`CIRCLE_NOT_COVERED` (the walls, those within ``cover`` of ``p``, may miss one
+    within ``clearance`` of the circle).
+
+    The circle meets the ``clearance``-capsule of a wall only where it crosses one of the
+    capsule's two offset lines or two end circles: these break points split it into
+    intervals on which the status does not change, which the exact distance at each
+    interval's middle decides, in sweep order up to the first blocked one. Break points
+    within ``angle_eps`` of the start are ignored and the extremity is backed off by it.
+    """
+    if not _covers(cx, cy, radius + clearance, px, py, cover):
+        return 0.0, CIRCLE_NOT_COVERED
+    n = wa.shape[0]
+    bp = np.empty(8 * n + 1)
+    m = 0
+    reach = radius + clearance
+    for j in range(n):
+        ax = wa[j, 0] - cx
+        ay = wa[j, 1] - cy
+        bx = wb[j, 0] - cx
+        by = wb[j, 1] - cy
+        if psd(0.0, 0.0, ax, ay, bx, by) > reach:
+            continue
+        length = math.hypot(bx - ax, by - ay)
+        if length > 0.0:
+            ux = (bx - ax) / length
+            uy = (by - ay) / length
+            for eps in (1.0, -1.0):
+                dx = ax - eps * clearance * uy
+                dy = ay + eps * clearance * ux
+                du = dx * ux + dy * uy
+                disc = du * du - (dx * dx + dy * dy) + radius * radius
+                if disc >= 0.0:
+                    root = math.sqrt(disc)
+                    for sgn in (1.0, -1.0):
+                        sp = -du + sgn * root
+                        if 0.0 <= sp <= length:
+                            bp[m] = math.atan2(dy + sp * uy, dx + sp * ux)
+                            m += 1
+        for e in range(2):
+            ex = ax if e == 0 else bx
+            ey = ay if e == 0 else by
+            dist = math.hypot(ex, ey)
+            if dist > 0.0:
+                cos_t = (dist * dist + radius * radius - clearance * clearance) / (
+                    2.0 * dist * radius)
+                if abs(cos_t) <= 1.0:
+                    base = math.atan2(ey, ex)
+                    half = math.acos(cos_t)
+                    bp[m] = base + half
+                    bp[m + 1] = base - half
+                    m += 2
+    rho = np.empty(m)
+    k = 0
+    for i in range(m):
+        x = ((bp[i] - phi0) * sg) % TWO_PI
+        if angle_eps < x < TWO_PI - angle_eps:
+            rho[k] = x
+            k += 1
+    rho = np.sort(rho[:k])
+    prev = 0.0
+    for i in range(k + 1):
+        nxt = rho[i] if i < k else TWO_PI
+        ang = phi0 + sg * 0.5 * (prev + nxt)
+        x = cx + radius * math.cos(ang)
+        y = cy + radius * math.sin(ang)
+        for j in range(n):
+            if psd(x, y, wa[j, 0], wa[j, 1], wb[j, 0], wb[j, 1]) < clearance:
+                return max(0.0, prev - angle_eps), EXTREMITY
+        prev = nxt
+    return TWO_PI, FULL_TURN

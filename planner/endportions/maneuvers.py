@@ -1,0 +1,249 @@
+"""Maneuvering arcs of a configuration and the walls near it (thesis VI.B, VI.F steps 5-9).
+
+A configuration has two tangent circles of radius ``r_min = 3 / (2 kappa_max)`` (4.15)
+and four maneuvering arcs on them (forward or backward, left or right), each running to
+its extremity, where the robot would come within ``r0`` of a wall (closed form, no
+sampling). From an extremity the robot stops and drives the arc of the opposite mode and
+direction; level ``i`` holds the chains after ``i`` such cusps, up to ``max_maneuvers``.
+:class:`Maneuvers` keeps them with the walls near the configuration, nearest first.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.curves.path import ArcSegment, Piece
+from planner.curves.spiral import beta, r_min_circle
+from planner.endportions import kernels
+from planner.geometry import (
+    FloatArray,
+    Pose,
+    point_segment_distance,
+)
+from planner.limits import Limits
+from planner.world.model import World
+
+#: Range of the tangent line counted into the default search radius [m].
+VISIBILITY_RANGE = 8.0
+
+
+#: Default cap on the maneuvers of an end portion (config ``[planner] max_maneuvers``).
+DEFAULT_MAX_MANEUVERS = 3
+
+
+#: Shorter lines or arcs than this are left out of a path [m] (segments need length > 0).
+_MIN_LENGTH = 1e-9
+
+
+@dataclass(frozen=True)
+class ManeuverArc:
+    """A maneuvering arc: from ``start`` on its circle in one direction up to its extremity.
+
+    Attributes
+    ----------
+    start
+        Where the arc starts (``S`` or the previous arc's extremity).
+    mode
+        +1 for the L circle (centre on the left of the heading), -1 for R.
+    direction
+        +1 forward, -1 backward.
+    radius
+        Radius of the circle [m].
+    extent
+        Largest sweep [rad] that keeps clearance >= r0; ``2 pi`` for a clear circle.
+    full
+        Whether the whole circle is clear (no extremity).
+    prefix
+        The pieces driven from ``S`` to ``start`` (arcs to earlier extremities).
+    level
+        Number of cusps before this arc.
+    """
+
+    start: Pose
+    mode: int
+    direction: int
+    radius: float
+    extent: float
+    full: bool
+    prefix: tuple[Piece, ...]
+    level: int
+    _centre: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        th = self.start.theta
+        centre = np.array([self.start.x - self.mode * self.radius * math.sin(th),
+                           self.start.y + self.mode * self.radius * math.cos(th)])
+        centre.setflags(write=False)
+        object.__setattr__(self, "_centre", centre)
+
+    @property
+    def kappa(self) -> float:
+        """Robot curvature on the arc [1/m]."""
+        return self.mode / self.radius
+
+    @property
+    def centre(self) -> FloatArray:
+        """Centre of the circle [m] (read-only)."""
+        return self._centre
+
+    def segment(self, sweep: float) -> ArcSegment:
+        """The arc segment sweeping ``sweep`` [rad] from ``start``."""
+        return ArcSegment(self.start, self.radius * sweep, self.kappa)
+
+    @property
+    def backward_count(self) -> int:
+        """Backward arcs in the prefix."""
+        return sum(1 for p in self.prefix if p.direction < 0)
+
+
+#: Break points closer than this to the start of an arc are ignored [rad]; the extremity
+#: is backed off by the same amount, so that rounding never puts it inside a wall's r0.
+_ANGLE_EPS = 1e-9
+
+
+class _LocalWalls:
+    """The walls within ``cover`` [m] of a configuration, fetched once for the kernels.
+
+    A question about the walls within ``rho`` of a point ``x`` is answered from this set
+    exactly when ``|x - p| + rho <= cover`` (every such wall is in the set); the kernels
+    (:mod:`planner.endportions.kernels`) check that and say when it fails, and the caller then asks
+    the world's walls around the question.
+    """
+
+    def __init__(self, world: World, p: FloatArray, cover: float) -> None:
+        self.p = p
+        self.px, self.py = float(p[0]), float(p[1])
+        self.cover = cover
+        idx = world.walls_near(p, cover)
+        a, b = world.walls.a[idx], world.walls.b[idx]
+        # Nearest first: the kernels stop at the first wall that blocks, most often one
+        # of the walls around p.
+        order = np.argsort(point_segment_distance(p, a, b), kind="stable")
+        self.a = np.ascontiguousarray(a[order])
+        self.b = np.ascontiguousarray(b[order])
+
+
+class Maneuvers:
+    """The maneuvering arcs of a configuration, level by level (steps 5, 8 and 9).
+
+    Level 0 holds the four arcs of ``p``; level ``i + 1`` the arc of opposite mode and
+    direction from the extremity of each arc of level ``i`` that has one. Levels are built
+    on demand and shared between the spines of :func:`end_portions`.
+
+    Parameters
+    ----------
+    p
+        The configuration; it must have clearance >= r0 (see :attr:`start_free`).
+    world, limits
+        The world and the robot's limits.
+    radius
+        Radius of the circles [m]; default ``r_min = 3 / (2 kappa_max)``.
+    """
+
+    def __init__(self, p: Pose, world: World, limits: Limits, radius: float | None = None) -> None:
+        self.p = p
+        self.world = world
+        self.limits = limits
+        self.radius = r_min_circle(limits.kappa_max) if radius is None else radius
+        pt = np.array([[p.x, p.y]])
+        self.start_free = bool(world.is_clear(pt, limits.r0)[0])
+        try:
+            self.beta = beta(limits.kappa_max, limits.kappa_dot_max)
+        except ValueError:
+            # No deflection up to 280 deg meets kappa_dot_max on the r_min circle: no merge.
+            self.beta = math.inf
+        self._levels: list[tuple[ManeuverArc, ...]] = []
+        self._local: _LocalWalls | None = None
+
+    @property
+    def local(self) -> _LocalWalls:
+        """The walls near ``p`` (built on first use, shared by every spine of ``p``)."""
+        if self._local is None:
+            cover = default_radius(self.limits, DEFAULT_MAX_MANEUVERS) + 2.0 * self.radius
+            self._local = _LocalWalls(self.world, np.array([self.p.x, self.p.y]), cover)
+        return self._local
+
+    def level(self, i: int) -> tuple[ManeuverArc, ...]:
+        """The arcs after ``i`` cusps (empty when every chain has ended)."""
+        while len(self._levels) <= i:
+            self._levels.append(self._next_level())
+        return self._levels[i]
+
+    def _make(self, start: Pose, mode: int, direction: int, prefix: tuple[Piece, ...],
+              level: int) -> ManeuverArc:
+        r = self.radius
+        th = start.theta
+        cx = start.x - mode * r * math.sin(th)
+        cy = start.y + mode * r * math.cos(th)
+        # Exact (kernels.circle_extent): on the walls near p, or where those do not hold
+        # every wall near the circle, on all the world's walls.
+        lw = self.local
+        phi0 = math.atan2(start.y - cy, start.x - cx)
+        ext, status = kernels.circle_extent(cx, cy, r, phi0, float(direction * mode), lw.a,
+                                            lw.b, self.limits.r0, lw.px, lw.py, lw.cover,
+                                            _ANGLE_EPS)
+        if status == kernels.CIRCLE_NOT_COVERED:
+            walls = self.world.walls
+            ext, status = kernels.circle_extent(cx, cy, r, phi0, float(direction * mode),
+                                                walls.a, walls.b, self.limits.r0, 0.0, 0.0,
+                                                math.inf, _ANGLE_EPS)
+        return ManeuverArc(start, mode, direction, r, ext, status == kernels.FULL_TURN,
+                           prefix, level)
+
+    def _next_level(self) -> tuple[ManeuverArc, ...]:
+        if not self._levels:
+            if not self.start_free:
+                return ()
+            return tuple(
+                self._make(self.p, mode, direction, (), 0)
+                for mode in (1, -1)
+                for direction in (1, -1)
+            )
+        out = []
+        level = len(self._levels)
+        for arc in self._levels[-1]:
+            if arc.full or arc.extent * arc.radius <= _MIN_LENGTH:
+                continue
+            seg = arc.segment(arc.extent)
+            piece = Piece(arc.direction, (seg,))
+            out.append(
+                self._make(seg.end(arc.direction), -arc.mode, -arc.direction,
+                           (*arc.prefix, piece), level)
+            )
+        return tuple(out)
+
+    def blocked(self) -> bool:
+        """Whether no arc of ``p`` can move at all."""
+        return all(a.extent * a.radius <= _MIN_LENGTH for a in self.level(0))
+
+
+def default_radius(limits: Limits, max_maneuvers: int) -> float:
+    """Default search radius of :func:`end_portions` [m] (see ``docs/endportions.md``).
+
+    Each maneuvering arc moves the robot at most ``2 r`` (a diameter), the final turn
+    another ``2 r``. The tangent line is bounded by :data:`VISIBILITY_RANGE`; when
+    ``beta > 90 deg`` a forward merging also bounds it: ``S1`` lies ``lambda cos(alpha) +
+    r sin(alpha)`` beyond ``q``'s projection, ``q`` at most ``r`` beyond the circle
+    centre's, and ``S1`` not more than ``r`` behind it, so ``lambda |cos(alpha)| <= 3 r``.
+    """
+    r = r_min_circle(limits.kappa_max)
+    line = VISIBILITY_RANGE
+    try:
+        b = beta(limits.kappa_max, limits.kappa_dot_max)
+    except ValueError:
+        b = math.pi
+    if b > 0.5 * math.pi:
+        line = min(line, 3.0 * r / max(abs(math.cos(b)), 1e-9))
+    return 2.0 * r * (max_maneuvers + 1) + 2.0 * r + line
+
+
+__all__ = [
+    "DEFAULT_MAX_MANEUVERS",
+    "VISIBILITY_RANGE",
+    "ManeuverArc",
+    "Maneuvers",
+    "default_radius",
+]

@@ -1,0 +1,856 @@
+"""The query planner: end portions, one graph search, and the assembled, validated plan.
+
+A query ``S -> G`` (thesis VI.F and VII): ``S`` and ``G`` must have clearance ``r0``;
+Procedure End Portions merges ``S`` into the directed spines it reaches and diverges
+``G`` out of those near it; one A* over the smooth net (:mod:`planner.query.search`) runs
+from a super source (every entry ``S1`` with its initial cost) to a super sink (every
+exit ``G1`` with its final cost); the path is the end pieces, ONE forward smooth piece
+(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. It must
+pass :func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
+:class:`~planner.errors.InvariantError` is raised, never a path returned.
+
+Costs are :class:`CostModel` (8.6: ``c1`` per metre along walls within sonar range,
+``c2`` elsewhere, penalties per turn and per cusp); the A* bound is the larger of the
+straight-line and the landmark (ALT) bounds. When ``S`` (``G``) has no forward merge
+(diverge), the reversed-start refinement of VI.F plans for it turned around and backs
+along the spine to a junction. ``docs/query.md`` has the details.
+
+Lengths in [m], angles in [rad], costs in the model's units (metres for ``length``).
+"""
+
+from __future__ import annotations
+
+import enum
+import itertools
+import math
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from functools import cached_property, partial
+
+import numpy as np
+
+from planner import parallel
+from planner.config import RobotConfig
+from planner.curves.path import Line, Path, Piece, Segment
+from planner.curves.validator import PathInvariantError, check
+from planner.endportions.candidates import DivergeCandidate, EndReason, Entry, MergeCandidate
+from planner.endportions.index import SpineIndex
+from planner.endportions.procedure import EndPortionResult, diverge_portions, end_portions
+from planner.endportions.reversal import flip_pieces
+from planner.errors import InvariantError, PlannerError, PlannerWarning
+from planner.geometry import FloatArray, Pose, wrap_angle
+from planner.limits import Limits
+from planner.query.plan_json import Plan
+from planner.query.search import (
+    GoalBound,
+    Landmarks,
+    SearchResult,
+    shortest_path,
+    shortest_path_arrays,
+)
+from planner.query.warmup import warm_up
+from planner.roadmaps.netfile import NetMismatchError
+from planner.roadmaps.smoothnet import EdgeKind, SmoothNet, map_digest
+from planner.roadmaps.spinenet import DirectedSpine, directed_pose
+from planner.world.model import World
+
+#: Slack when positions along a directed spine are compared [m].
+T_TOL = 1e-9
+
+#: Largest gap between the path's ends and ``S`` / ``G`` [m] / [rad].
+END_TOL = 1e-6
+
+#: ALT landmarks per cost model (:class:`planner.query.Landmarks`).
+LANDMARKS = 8
+
+
+class NoPathReason(enum.Enum):
+    """Why a query has no path (the value is the reason in words)."""
+
+    START_NOT_FREE = "start not in free space"
+    GOAL_NOT_FREE = "goal not in free space"
+    START_TOO_CLOSE = "start too close to a wall for any maneuver"
+    GOAL_TOO_CLOSE = "goal too close to a wall for any maneuver"
+    NO_MERGE = "no merge candidate within k maneuvers"
+    NO_DIVERGE = "no diverge candidate within k maneuvers"
+    DISCONNECTED = "start and goal in disconnected parts of the net"
+
+
+class NoPathError(PlannerError):
+    """A query without a path: ``reason`` (:class:`NoPathReason`) and ``detail`` (numbers)."""
+
+    def __init__(self, reason: NoPathReason, detail: str) -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason.value}: {detail}" if detail else reason.value)
+
+
+@dataclass(frozen=True)
+class CostModel:
+    """The search cost: ``integral c(p) ds`` (8.6) plus per-turn and per-cusp penalties.
+
+    Attributes
+    ----------
+    name
+        ``"length"``, ``"sonar"`` or a user's label.
+    c1
+        Cost per metre of straight runs along a spine covered by the sonar (> 0).
+    c2
+        Cost per metre everywhere else (``>= c1``).
+    turn_penalty
+        Added per smoothed turn (>= 0).
+    reversal_penalty
+        Added per cusp of the end portions (>= 0).
+    """
+
+    name: str
+    c1: float
+    c2: float
+    turn_penalty: float = 0.0
+    reversal_penalty: float = 0.0
+
+    def __post_init__(self) -> None:
+        for label, v in (("c1", self.c1), ("c2", self.c2)):
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{label} must be finite and > 0, got {v!r}")
+        if not self.c2 >= self.c1:
+            raise ValueError(f"c2 = {self.c2!r} must be at least c1 = {self.c1!r}")
+        for label, v in (("turn_penalty", self.turn_penalty),
+                         ("reversal_penalty", self.reversal_penalty)):
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{label} must be finite and >= 0, got {v!r}")
+
+    @classmethod
+    def length(cls, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0) -> CostModel:
+        """Path length (``c1 = c2 = 1``); without penalties the cost is the length [m]."""
+        return cls("length", 1.0, 1.0, turn_penalty, reversal_penalty)
+
+    @classmethod
+    def sonar(
+        cls, c1: float, c2: float, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0
+    ) -> CostModel:
+        """The sonar cost of VIII.D: ``c1`` per metre along walls in sonar range, ``c2`` else."""
+        return cls("sonar", c1, c2, turn_penalty, reversal_penalty)
+
+    @property
+    def c_min(self) -> float:
+        """Least cost per metre (the A* heuristic's factor)."""
+        return min(self.c1, self.c2)
+
+    def run_cost(self, length: float, covered: float) -> float:
+        """Cost of a straight run along a spine of ``length`` [m], ``covered`` by the sonar."""
+        return self.c2 * length - (self.c2 - self.c1) * covered
+
+
+def edge_costs(net: SmoothNet, model: CostModel) -> FloatArray:
+    """Per-edge cost of a net under a model (RUN: 8.6 with the sonar fraction; EXIT: 0;
+    TURN: ``c2`` times the spiral length plus the turn penalty)."""
+    kind = net.edge_kind
+    length = net.edge_length
+    out = np.zeros(length.shape[0])
+    run = kind == EdgeKind.RUN
+    out[run] = model.c2 * length[run] - (model.c2 - model.c1) * length[run] * net.edge_sonar[run]
+    turn = kind == EdgeKind.TURN
+    out[turn] = model.c2 * length[turn] + model.turn_penalty
+    return np.maximum(out, 0.0)
+
+
+_MakeEnds = Callable[[], tuple[tuple[Piece, ...], tuple[Segment, ...]]]
+
+
+@dataclass(frozen=True)
+class NetEnd:
+    """One way onto the net (a source of the search) or off it (a target).
+
+    Attributes
+    ----------
+    ds
+        The directed spine the smooth piece starts (source) or ends (target) on.
+    t
+        Where on ``ds`` it starts or ends [m from the directed spine's start]: ``S1`` /
+        ``G1``, or for a reversed end the stop on the opposite directed spine.
+    cost
+        The initial cost ``S -> S0 -> (ds, t)`` or final cost ``(ds, t) -> G0 -> G``.
+    reversed
+        Whether this end uses the reversed-start refinement.
+    make
+        Assembles :attr:`pieces` and :attr:`lead` (on first use: the search needs only
+        the costs, the path only its two ends' pieces).
+    backing
+        Length of the backing line along the spine of a reversed end [m] (0 if none); it
+        is appended to (prepended to) the last (first) backward piece at assembly.
+    """
+
+    ds: DirectedSpine
+    t: float
+    cost: float
+    reversed: bool
+    make: _MakeEnds = field(compare=False, repr=False)
+    backing: float = 0.0
+
+    @cached_property
+    def _built(self) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
+        return self.make()
+
+    @property
+    def pieces(self) -> tuple[Piece, ...]:
+        """The end pieces ``S -> S0`` (``G0 -> G``), without the backing line."""
+        return self._built[0]
+
+    @property
+    def lead(self) -> tuple[Segment, ...]:
+        """Forward segments that belong to the smooth piece (lead-in / lead-out; empty for
+        a reversed end)."""
+        return self._built[1]
+
+    @property
+    def has_lead(self) -> bool:
+        """Whether :attr:`lead` is not empty, known without assembling it: a forward end
+        always has one (at least the final spiral, or the short lead of a pose on the
+        spine), a reversed end never."""
+        return not self.reversed
+
+
+def _merge_ends(m: Entry[MergeCandidate]) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
+    c = m.candidate
+    return c.end_pieces, c.lead_in
+
+
+def _diverge_ends(d: Entry[DivergeCandidate]) -> tuple[tuple[Piece, ...],
+                                                        tuple[Segment, ...]]:
+    c = d.candidate
+    return c.end_pieces, c.lead_out
+
+
+def _merge_flipped(m: Entry[MergeCandidate]) -> tuple[Piece, ...]:
+    c = m.candidate
+    return flip_pieces((*c.end_pieces, Piece(1, c.lead_in)))
+
+
+def _diverge_flipped(d: Entry[DivergeCandidate]) -> tuple[Piece, ...]:
+    c = d.candidate
+    return flip_pieces((Piece(1, c.lead_out), *c.end_pieces))
+
+
+class _Flipped:
+    """A reversed end's pieces, flipped once for all the net ends that share them."""
+
+    def __init__(self, make: Callable[[], tuple[Piece, ...]]) -> None:
+        self._make = make
+        self._pieces: tuple[Piece, ...] | None = None
+
+    def ends(self) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
+        if self._pieces is None:
+            self._pieces = self._make()
+        return self._pieces, ()
+
+
+@dataclass(frozen=True)
+class QueryResult:
+    """A planned query.
+
+    Attributes
+    ----------
+    start, goal
+        ``S`` and ``G``.
+    path
+        The validated path ``S -> S0 -> G0 -> G``.
+    cost
+        Its cost under ``model``.
+    model
+        The cost model.
+    s0, g0
+        Start and end of the smooth piece.
+    start_reversed, goal_reversed
+        Whether the reversed-start refinement was used at either end.
+    merges, diverges
+        Numbers of merge and diverge candidates given to the search.
+    search
+        The graph search's result, ``None`` when a direct run along one spine won.
+    sources, targets
+        Every way onto and off the net the final search was given, the chosen ones
+        among them.
+    seconds
+        Time spent on the query [s].
+    """
+
+    start: Pose
+    goal: Pose
+    path: Path
+    cost: float
+    model: CostModel
+    s0: Pose
+    g0: Pose
+    start_reversed: bool
+    goal_reversed: bool
+    merges: int
+    diverges: int
+    search: SearchResult | None
+    sources: tuple[NetEnd, ...] = ()
+    targets: tuple[NetEnd, ...] = ()
+    seconds: float = 0.0
+
+
+_Found = tuple[NetEnd, NetEnd, list[int], float, SearchResult | None]
+"""(source, target, turns, cost, search) of the best path found."""
+
+
+def _cusps(directions: Sequence[int]) -> int:
+    return sum(1 for a, b in itertools.pairwise(directions) if a != b)
+
+
+def _pose_gap(a: Pose, b: Pose) -> tuple[float, float]:
+    return a.distance_to(b), abs(wrap_angle(a.theta - b.theta))
+
+
+@dataclass
+class _Ends:
+    """The sources and targets of one query, and what was tried."""
+
+    sources: list[NetEnd] = field(default_factory=list)
+    targets: list[NetEnd] = field(default_factory=list)
+    start_tried_reverse: bool = False
+    goal_tried_reverse: bool = False
+    n_merges: int = 0
+    n_diverges: int = 0
+
+
+class QueryPlanner:
+    """Plans queries on one net: precomputes what every query needs.
+
+    Parameters
+    ----------
+    world
+        The world the net was built for.
+    net
+        The smooth net (:func:`planner.roadmaps.build_smooth_net` or ``load_net``).
+    config
+        The robot configuration: limits, ``[planner] max_maneuvers``, ``[cost]``.
+
+    Raises
+    ------
+    NetMismatchError
+        If the net records a map or parameter digest that does not match ``world`` and
+        ``config``.
+    """
+
+    def __init__(self, world: World, net: SmoothNet, config: RobotConfig) -> None:
+        if net.params_digest and net.params_digest != config.digest():
+            raise NetMismatchError("the net was built with other parameters than the config's")
+        if net.map_digest and net.map_digest != map_digest(world.map_data):
+            raise NetMismatchError(f"the net was built for another map ({net.map_name!r})")
+        self.world = world
+        self.net = net
+        self.config = config
+        self.limits: Limits = config.limits()
+        self.max_maneuvers = int(config.planner.max_maneuvers)
+        #: Threads of the compiled loops while a query plans (``[planner] threads``).
+        self.threads = int(config.planner.threads)
+        self.spines = net.spine_net.spines
+        self.index = SpineIndex(self.spines)
+        self._cost_cache: dict[CostModel, list[float]] = {}
+        self._cost_arrays: dict[CostModel, FloatArray] = {}
+        # The net's CSR arrays for the compiled search (own writable copies: one
+        # compiled signature whatever the net's arrays are).
+        self._csr = (np.array(net.edge_start, dtype=np.int64),
+                     np.array(net.edge_dst, dtype=np.int64))
+        self._landmarks: dict[CostModel, Landmarks] = {}
+        n_v = net.n_vertices
+        n = net.n_nodes
+        self._adj_lists: list[list[tuple[int, int]]] | None = None
+        # Node positions for the heuristic (``docs/query.md``, "A* heuristic").
+        xy = np.zeros((n, 2))
+        if n_v:
+            xy[:n_v] = [(v.start.x, v.start.y) for v in net.vertices]
+        if n > n_v:
+            ab = np.array([[s.a.x, s.a.y, s.b.x, s.b.y] for s in self.spines], dtype=float)
+            ds = net.node_ds[n_v:]
+            sid, backward = ds // 2, (ds % 2) == 1
+            a, b = ab[sid, :2], ab[sid, 2:]
+            length = np.hypot(*(b - a).T)
+            u = (b - a) / length[:, None]
+            along = np.where(backward, length - net.node_t[n_v:], net.node_t[n_v:])
+            xy[n_v:] = a + along[:, None] * u
+        self._xy = xy
+        # Waypoints per directed spine id (numbered by spine, then position).
+        self._waypoints: dict[int, tuple[np.ndarray, FloatArray]] = {}
+        self._no_waypoints = (np.zeros(0, dtype=np.intp), np.zeros(0))
+        wds = net.node_ds[n_v:]
+        if wds.size:
+            cuts = np.flatnonzero(np.diff(wds)) + 1
+            for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, wds.size], strict=True):
+                nodes = n_v + np.arange(lo, hi, dtype=np.intp)
+                self._waypoints[int(wds[lo])] = (nodes, net.node_t[nodes])
+        kind = net.edge_kind
+        self._is_exit = np.zeros(n, dtype=bool)
+        self._is_exit[net.edge_src[kind == EdgeKind.EXIT]] = True
+        self._is_entry = np.zeros(n, dtype=bool)
+        self._is_entry[net.edge_dst[kind == EdgeKind.TURN]] = True
+
+    @property
+    def _adj(self) -> list[list[tuple[int, int]]]:
+        """Out-edges ``(edge, head)`` per node as Python lists, for the plain search of a
+        query with twin nodes (made on first use)."""
+        if self._adj_lists is None:
+            start = self.net.edge_start.tolist()
+            dst = self.net.edge_dst.tolist()
+            self._adj_lists = [
+                list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]],
+                         strict=True))
+                for u in range(self.net.n_nodes)
+            ]
+        return self._adj_lists
+
+    def _xy_same(self, u: int, v: int) -> bool:
+        """Whether nodes ``u`` and ``v`` lie at one point (within :data:`T_TOL`)."""
+        return bool(abs(self._xy[u, 0] - self._xy[v, 0]) <= T_TOL
+                    and abs(self._xy[u, 1] - self._xy[v, 1]) <= T_TOL)
+
+    def _wp(self, ds: DirectedSpine) -> tuple[np.ndarray, FloatArray]:
+        """Waypoint nodes of a directed spine in chain order and their positions [m]."""
+        return self._waypoints.get(_ds_key(ds), self._no_waypoints)
+
+    # ------------------------------------------------------------------ costs
+
+    def cost_model(self, cost: str | CostModel) -> CostModel:
+        """``"length"``, ``"sonar"`` (with the config's ``[cost]``) or a model as given."""
+        if isinstance(cost, CostModel):
+            return cost
+        if cost == "length":
+            return CostModel.length()
+        if cost == "sonar":
+            c = self.config.cost
+            return CostModel.sonar(c.c1, c.c2, turn_penalty=c.turn_penalty,
+                                   reversal_penalty=c.reversal_penalty)
+        raise ValueError(f"cost must be 'length', 'sonar' or a CostModel, got {cost!r}")
+
+    def edge_costs(self, model: CostModel) -> list[float]:
+        """Per-edge costs of the net under ``model`` (computed once per model)."""
+        cached = self._cost_cache.get(model)
+        if cached is None:
+            cached = edge_costs(self.net, model).tolist()
+            self._cost_cache[model] = cached
+        return cached
+
+    def _edge_cost_array(self, model: CostModel) -> FloatArray:
+        """:meth:`edge_costs` as an array (made once per model)."""
+        arr = self._cost_arrays.get(model)
+        if arr is None:
+            arr = self._cost_arrays[model] = np.asarray(self.edge_costs(model), dtype=float)
+        return arr
+
+    def landmarks(self, model: CostModel) -> Landmarks:
+        """The net's ALT landmarks under ``model`` (computed once per model: a search from and
+        to each landmark over the whole net)."""
+        marks = self._landmarks.get(model)
+        if marks is None:
+            marks = Landmarks.build(self.net.edge_src, self.net.edge_dst,
+                                    self.edge_costs(model), self.net.n_nodes,
+                                    count=LANDMARKS)
+            self._landmarks[model] = marks
+        return marks
+
+    def prepare(self, cost: str | CostModel = "length") -> CostModel:
+        """Compute what the queries under ``cost`` share now: edge costs, the search
+        landmarks, the directed spines' frames and the plain search's adjacency lists;
+        returns the model.
+
+        A planner that answers many queries (the daemon, the benchmarks) calls it once at
+        start-up; its searches then use the landmark bound, and the planner's compiled
+        kernels are ready (:func:`planner.query.warm_up`). A one-off query (``yamabico
+        plan``) does without: the landmarks cost more than they save in one search.
+        """
+        model = self.cost_model(cost)
+        self.landmarks(model)
+        self._edge_cost_array(model)
+        self.index.frames(())
+        _ = self._adj  # for the rare query with twin nodes
+        warm_up()
+        return model
+
+    def _run_cost(self, model: CostModel, ds: DirectedSpine, t0: float, t1: float) -> float:
+        length = max(t1 - t0, 0.0)
+        if length <= 0.0:
+            return 0.0
+        covered = self.net.sonar_length(ds, t0, t1) if model.c2 != model.c1 else 0.0
+        return max(model.run_cost(length, covered), 0.0)
+
+    # ------------------------------------------------------------------ public API
+
+    def plan(self, start: Pose, goal: Pose, *, cost: str | CostModel = "length") -> Plan:
+        """Plan ``start -> goal``: a :class:`Plan` that is ok, or no_path with the reason."""
+        try:
+            res = self.query(start, goal, cost=cost)
+        except NoPathError as exc:
+            return Plan.no_path(start, goal, str(exc), self.limits)
+        remark = None
+        if res.start_reversed or res.goal_reversed:
+            ends = [w for w, r in (("start", res.start_reversed), ("goal", res.goal_reversed))
+                    if r]
+            remark = f"reversed {' and '.join(ends)} (VI.F refinement)"
+        return Plan.ok(start, goal, res.s0, res.g0, res.path, res.cost, self.limits, remark)
+
+    def path(self, start: Pose, goal: Pose, *, cost: str | CostModel = "length") -> Path:
+        """The validated path ``start -> goal``; raises :class:`NoPathError`."""
+        return self.query(start, goal, cost=cost).path
+
+    def query(
+        self, start: Pose, goal: Pose, *, cost: str | CostModel = "length"
+    ) -> QueryResult:
+        """Plan ``start -> goal`` with every detail (module docstring for the steps).
+
+        Raises
+        ------
+        NoPathError
+            With the reason when there is no path.
+        InvariantError
+            If the assembled path breaks the validator or misses ``S`` or ``G`` (a bug).
+        """
+        t_begin = time.perf_counter()
+        model = self.cost_model(cost)
+        self._check_free(start, "start")
+        self._check_free(goal, "goal")
+        with parallel.threads(self.threads):
+            try:
+                res = self._query(start, goal, model, validated=False)
+            except PathInvariantError as exc:
+                # An end-portion construction the validator refuses is a bug of ours; the
+                # step-10 selection over validated candidates still finds a path around it.
+                warnings.warn(
+                    f"query {start} -> {goal}: the path through unvalidated end portions "
+                    f"breaks the validator ({exc}); planning again with validated "
+                    "candidates", PlannerWarning, stacklevel=2,
+                )
+                res = self._query(start, goal, model, validated=True)
+        return replace(res, seconds=time.perf_counter() - t_begin)
+
+    def _query(self, start: Pose, goal: Pose, model: CostModel, *, validated: bool
+               ) -> QueryResult:
+        """:meth:`query` with end-portion candidates ``validated`` one by one, or checked
+        by construction only (the assembled path is validated either way)."""
+        ends = _Ends()
+        fwd_s = end_portions(start, self.spines, self.world, self.limits, index=self.index,
+                             max_maneuvers=self.max_maneuvers, validated=validated,
+                             reasons=False)
+        rev_s: EndPortionResult | None = None
+        if not fwd_s.merge_entries:
+            rev_s = self._reversed_start(start, validated)
+            ends.start_tried_reverse = True
+            if not rev_s.merge_entries:
+                raise self._end_error(fwd_s, rev_s, start=True)
+        fwd_g = diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
+                                 max_maneuvers=self.max_maneuvers, validated=validated,
+                                 reasons=False)
+        rev_g: EndPortionResult | None = None
+        if not fwd_g.diverge_entries:
+            rev_g = self._reversed_goal(goal, validated)
+            ends.goal_tried_reverse = True
+            if not rev_g.diverge_entries:
+                raise self._end_error(fwd_g, rev_g, start=False)
+        self._add_sources(ends, model, fwd_s.merge_entries, reverse=False)
+        if rev_s is not None:
+            self._add_sources(ends, model, rev_s.merge_entries, reverse=True)
+        self._add_targets(ends, model, fwd_g.diverge_entries, reverse=False)
+        if rev_g is not None:
+            self._add_targets(ends, model, rev_g.diverge_entries, reverse=True)
+        found = self._search(ends, model, goal)
+        if found is None and not (ends.start_tried_reverse and ends.goal_tried_reverse):
+            # Forward candidates exist but do not connect: try leaving S / reaching G
+            # backwards before calling the two disconnected.
+            if not ends.start_tried_reverse:
+                ends.start_tried_reverse = True
+                self._add_sources(ends, model, self._reversed_start(start,
+                                                                       validated).merge_entries,
+                                  reverse=True)
+            if not ends.goal_tried_reverse:
+                ends.goal_tried_reverse = True
+                self._add_targets(ends, model, self._reversed_goal(goal,
+                                                                      validated).diverge_entries,
+                                  reverse=True)
+            found = self._search(ends, model, goal)
+        if found is None:
+            raise NoPathError(
+                NoPathReason.DISCONNECTED,
+                f"none of the {ends.n_merges} merge candidates of {start} reaches any of the "
+                f"{ends.n_diverges} diverge candidates of {goal} through the net",
+            )
+        src, tgt, turns, total, search = found
+        path = self._assemble(src, tgt, turns)
+        self._check_path(path, start, goal)
+        smooth = next(p for p in path.pieces if p.smooth)
+        return QueryResult(
+            start=start, goal=goal, path=path, cost=total, model=model, s0=smooth.start,
+            g0=smooth.end, start_reversed=src.reversed, goal_reversed=tgt.reversed,
+            merges=ends.n_merges, diverges=ends.n_diverges, search=search,
+            sources=tuple(ends.sources), targets=tuple(ends.targets), seconds=0.0,
+        )
+
+    # ------------------------------------------------------------------ steps
+
+    def _check_free(self, pose: Pose, which: str) -> None:
+        p = np.array([[pose.x, pose.y]])
+        if not (math.isfinite(pose.x) and math.isfinite(pose.y) and math.isfinite(pose.theta)):
+            raise ValueError(f"{which} {pose} is not finite")
+        if not bool(self.world.contains(p)[0]):
+            reason = NoPathReason.START_NOT_FREE if which == "start" else NoPathReason.GOAL_NOT_FREE
+            raise NoPathError(reason, f"{which} {pose} lies inside an obstacle or outside the map")
+        d = float(self.world.distance(p)[0])
+        if d < self.limits.r0 - 1e-9:
+            reason = (NoPathReason.START_TOO_CLOSE if which == "start"
+                      else NoPathReason.GOAL_TOO_CLOSE)
+            raise NoPathError(
+                reason, f"{which} {pose} is {d:.4g} m from a wall, closer than r0 = "
+                f"{self.limits.r0:.4g} m"
+            )
+
+    def _reversed_start(self, start: Pose, validated: bool) -> EndPortionResult:
+        return end_portions(start, self.spines, self.world, self.limits, index=self.index,
+                            max_maneuvers=self.max_maneuvers, reverse=True,
+                            validated=validated, reasons=False)
+
+    def _reversed_goal(self, goal: Pose, validated: bool) -> EndPortionResult:
+        return diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
+                                max_maneuvers=self.max_maneuvers, reverse=True,
+                                validated=validated, reasons=False)
+
+    def _end_error(
+        self, fwd: EndPortionResult, rev: EndPortionResult, *, start: bool
+    ) -> NoPathError:
+        reasons = {r.reason for r in (fwd.reason, rev.reason) if r is not None}
+        which = "start" if start else "goal"
+        if EndReason.START_NOT_FREE in reasons:
+            reason = NoPathReason.START_NOT_FREE if start else NoPathReason.GOAL_NOT_FREE
+        elif reasons == {EndReason.START_BLOCKED}:
+            reason = NoPathReason.START_TOO_CLOSE if start else NoPathReason.GOAL_TOO_CLOSE
+        else:
+            reason = NoPathReason.NO_MERGE if start else NoPathReason.NO_DIVERGE
+        parts = [f"{label}: {r.reason.value} ({r.detail})"
+                 for label, r in (("forward", fwd.reason), ("reversed", rev.reason))
+                 if r is not None]
+        return NoPathError(
+            reason, f"{which} {fwd.pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
+        )
+
+    def _add_sources(self, ends: _Ends, model: CostModel,
+                     merges: Sequence[Entry[MergeCandidate]], *, reverse: bool) -> None:
+        # An end's cost is c2 per metre (end pieces and lead) plus a penalty per cusp:
+        # what the entries give, without assembling their pieces.
+        ends.n_merges += len(merges)
+        pen = model.reversal_penalty
+        for m in merges:
+            if not reverse:
+                c = model.c2 * m.length + pen * _cusps([*m.directions, 1])
+                ends.sources.append(NetEnd(DirectedSpine(m.spine, m.forward), m.t, c, False,
+                                           partial(_merge_ends, m)))
+                continue
+            ds = DirectedSpine(m.spine, not m.forward)
+            p1 = self.spines[m.spine].length - m.t
+            # Driven turned around: every direction negated, the lead-in one more piece.
+            base = model.c2 * m.length + pen * _cusps([*(-d for d in m.directions), -1, 1])
+            flipped = _Flipped(partial(_merge_flipped, m))
+            ends.sources.append(NetEnd(ds, p1, base, True, flipped.ends))
+            nodes, pos = self._wp(ds)
+            for node, x in zip(nodes.tolist(), pos.tolist(), strict=True):
+                if x < p1 - T_TOL and self._is_exit[node]:
+                    c = base + self._run_cost(model, ds, x, p1)
+                    ends.sources.append(NetEnd(ds, x, c, True, flipped.ends, backing=p1 - x))
+
+    def _add_targets(self, ends: _Ends, model: CostModel,
+                     diverges: Sequence[Entry[DivergeCandidate]], *, reverse: bool) -> None:
+        ends.n_diverges += len(diverges)
+        pen = model.reversal_penalty
+        for d in diverges:
+            if not reverse:
+                c = model.c2 * d.length + pen * _cusps([1, *d.directions])
+                ends.targets.append(NetEnd(DirectedSpine(d.spine, d.forward), d.t, c, False,
+                                           partial(_diverge_ends, d)))
+                continue
+            ds = DirectedSpine(d.spine, not d.forward)
+            q1 = self.spines[d.spine].length - d.t
+            base = model.c2 * d.length + pen * _cusps([1, -1, *(-x for x in d.directions)])
+            flipped = _Flipped(partial(_diverge_flipped, d))
+            ends.targets.append(NetEnd(ds, q1, base, True, flipped.ends))
+            nodes, pos = self._wp(ds)
+            for node, y in zip(nodes.tolist(), pos.tolist(), strict=True):
+                if y > q1 + T_TOL and self._is_entry[node]:
+                    c = base + self._run_cost(model, ds, q1, y)
+                    ends.targets.append(NetEnd(ds, y, c, True, flipped.ends, backing=y - q1))
+
+    def _search(
+        self, ends: _Ends, model: CostModel, goal: Pose
+    ) -> _Found | None:
+        """Best (source, target, turns, cost, search) over the graph and the direct runs."""
+        net = self.net
+        n = net.n_nodes
+        # A source and a target without leads, at one position x of a directed spine, joined
+        # by a walk that does not move (no turn, only runs of length 0 between waypoints at
+        # x) would give a smooth piece of length zero: two reversed ends backing onto one
+        # junction. Such sources start on twins of the waypoints at x (their out-edges; a
+        # run to another waypoint at x goes to its twin) where only the targets that add
+        # a lead or a run are attached; leaving x, a walk is back on the net itself.
+        src_of: dict[int, tuple[float, NetEnd]] = {}
+        src_still: dict[int, tuple[float, NetEnd, int]] = {}
+        for s in ends.sources:
+            nodes, pos = self._wp(s.ds)
+            i = int(np.searchsorted(pos, s.t - T_TOL, side="left"))
+            if i < pos.shape[0]:
+                node = int(nodes[i])
+                c = s.cost + self._run_cost(model, s.ds, s.t, float(pos[i]))
+                if not s.has_lead and float(pos[i]) - s.t <= T_TOL:
+                    if c < src_still.get(node, (math.inf,))[0]:
+                        src_still[node] = (c, s, i)
+                elif c < src_of.get(node, (math.inf, s))[0]:
+                    src_of[node] = (c, s)
+        tgt_of: dict[int, tuple[float, NetEnd]] = {}
+        tgt_moving: dict[int, tuple[float, NetEnd]] = {}
+        still_at: set[int] = set()
+        for g in ends.targets:
+            nodes, pos = self._wp(g.ds)
+            j = int(np.searchsorted(pos, g.t + T_TOL, side="right")) - 1
+            if j >= 0:
+                node = int(nodes[j])
+                c = g.cost + self._run_cost(model, g.ds, float(pos[j]), g.t)
+                if c < tgt_of.get(node, (math.inf, g))[0]:
+                    tgt_of[node] = (c, g)
+                if not g.has_lead and g.t - float(pos[j]) <= T_TOL:
+                    still_at.add(node)
+                elif c < tgt_moving.get(node, (math.inf, g))[0]:
+                    tgt_moving[node] = (c, g)
+        twin_of: list[int] = []  # twin n + k copies node twin_of[k]
+        twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
+        for node, (c, s, i) in src_still.items():
+            nodes, pos = self._wp(s.ds)
+            group = [int(v) for v, x in zip(nodes[i:].tolist(), pos[i:].tolist(), strict=True)
+                     if x - float(pos[i]) <= T_TOL]
+            if not still_at.intersection(group):
+                if c < src_of.get(node, (math.inf, s))[0]:
+                    src_of[node] = (c, s)
+                continue
+            for v in group:
+                if v not in twin:
+                    twin[v] = n + len(twin_of)
+                    twin_of.append(v)
+                    if v in tgt_moving:
+                        tgt_of[twin[v]] = tgt_moving[v]
+            src_of[twin[node]] = (c, s)
+        best: _Found | None = None
+        if src_of and tgt_of:
+            targets = {k: v[0] for k, v in tgt_of.items()}
+            marks = self._landmarks.get(model)
+            adj = self._adj
+
+            def twin_out(u: int) -> list[tuple[int, int]]:
+                if u < n:
+                    return adj[u]
+                here = twin_of[u - n]
+                # a run of length 0 to another waypoint at x stays among the twins
+                return [(e, twin[v] if v in twin and self._xy_same(here, v) else v)
+                        for e, v in adj[here]]
+
+            sources = {k: v[0] for k, v in src_of.items()}
+            bound = GoalBound(self._xy, (goal.x, goal.y), model.c_min, marks)
+            if twin_of:
+                h_arr = bound.values({k: c for k, c in targets.items() if k < n})
+                h = h_arr.tolist() + [h_arr[k] for k in twin_of]
+                res = shortest_path(n + len(twin_of), twin_out,
+                                    self.edge_costs(model).__getitem__, sources, targets,
+                                    heuristic=h.__getitem__)
+            else:
+                # The same search, compiled, on the net's arrays, the bound made only
+                # where the search goes.
+                res = shortest_path_arrays(*self._csr, self._edge_cost_array(model), sources,
+                                           targets, heuristic=bound)
+            if res is not None:
+                walked = np.array(res.edges, dtype=np.intp)
+                turn_src = net.edge_src[walked[net.edge_kind[walked] == int(EdgeKind.TURN)]]
+                turns = [int(net.vertices[v].turn) for v in turn_src.tolist()]
+                src, tgt = src_of[res.source][1], tgt_of[res.target][1]
+                if twin_of:
+                    # Report the net's own nodes, not the twins.
+                    real_nodes = tuple(u if u < n else twin_of[u - n] for u in res.nodes)
+                    res = replace(res, nodes=real_nodes, source=real_nodes[0],
+                                  target=real_nodes[-1])
+                best = (src, tgt, turns, res.cost, res)
+        # Direct runs S1 -> G1 along one directed spine, without a waypoint in between.
+        by_ds: dict[DirectedSpine, list[NetEnd]] = {}
+        for g in ends.targets:
+            by_ds.setdefault(g.ds, []).append(g)
+        for s in ends.sources:
+            for g in by_ds.get(s.ds, ()):
+                if g.t < s.t - T_TOL:
+                    continue
+                if g.t - s.t <= T_TOL and not (s.has_lead or g.has_lead):
+                    continue  # no smooth piece at all
+                c = s.cost + self._run_cost(model, s.ds, s.t, g.t) + g.cost
+                if best is None or c < best[3]:
+                    best = (s, g, [], c, None)
+        return best
+
+    # ------------------------------------------------------------------ assembly
+
+    def _start_pieces(self, s: NetEnd) -> tuple[Piece, ...]:
+        if s.backing <= 0.0:
+            return s.pieces
+        spine = self.spines[s.ds.spine]
+        back = Line(directed_pose(spine, s.ds.forward, s.t + s.backing), s.backing)
+        last = s.pieces[-1]
+        if last.direction != -1:
+            raise InvariantError("a reversed start does not end backing onto the spine")
+        return (*s.pieces[:-1], Piece(-1, (*last.segments, back)))
+
+    def _goal_pieces(self, g: NetEnd) -> tuple[Piece, ...]:
+        if g.backing <= 0.0:
+            return g.pieces
+        spine = self.spines[g.ds.spine]
+        back = Line(directed_pose(spine, g.ds.forward, g.t), g.backing)
+        first = g.pieces[0]
+        if first.direction != -1:
+            raise InvariantError("a reversed goal does not start backing off the spine")
+        return (Piece(-1, (back, *first.segments)), *g.pieces[1:])
+
+    def _assemble(self, s: NetEnd, g: NetEnd, turns: list[int]) -> Path:
+        if turns:
+            last = self.net.spine_net.turns[turns[-1]].outgoing
+            if last != g.ds:
+                raise InvariantError(f"the walk ends on {last}, not on the exit's spine {g.ds}")
+        elif s.ds != g.ds:
+            raise InvariantError(f"a walk without turns joins {s.ds} and {g.ds}")
+        try:
+            route = self.net.route_path(turns, s.t, g.t, spine=s.ds)
+        except ValueError as exc:
+            raise InvariantError(f"the search's walk is not a walk of the net: {exc}") from exc
+        for end in (s, g):
+            if bool(end.lead) != end.has_lead:
+                raise InvariantError(f"the end {end} was searched as having a lead "
+                                     f"({end.has_lead}) and was assembled otherwise")
+        segments = (*s.lead, *route.pieces[0].segments, *g.lead)
+        smooth = Piece(1, segments, smooth=True)
+        return Path((*self._start_pieces(s), smooth, *self._goal_pieces(g)))
+
+    def _check_path(self, path: Path, start: Pose, goal: Pose) -> None:
+        check(path, self.world, self.limits, require_smooth_middle=True)
+        for which, want, got in (("start", start, path.start), ("goal", goal, path.end)):
+            dp, dt = _pose_gap(want, got)
+            if dp > END_TOL or dt > END_TOL:
+                raise InvariantError(
+                    f"the path's {which} {got} misses the query's {which} {want} "
+                    f"({dp:.3g} m, {dt:.3g} rad)"
+                )
+
+
+def _ds_key(ds: DirectedSpine) -> int:
+    """The net's directed-spine id: ``2 * spine`` forward, ``2 * spine + 1`` backward."""
+    return 2 * ds.spine + (0 if ds.forward else 1)
+
+
+__all__ = [
+    "CostModel",
+    "NetEnd",
+    "NoPathError",
+    "NoPathReason",
+    "QueryPlanner",
+    "QueryResult",
+    "edge_costs",
+]

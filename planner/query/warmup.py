@@ -1,0 +1,91 @@
+"""Compile (or load from the on-disk cache) every kernel a query uses, up front.
+
+A long-running planner (the daemon) calls :func:`warm_up` at start-up, through
+:meth:`planner.query.QueryPlanner.prepare`, so that no query pays for compilation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planner.curves.kernels import (
+    PROOF_ARC,
+    PROOF_LINE,
+    PROOF_SPIRAL,
+    clearance_proofs,
+    region_clear,
+)
+from planner.endportions.kernels import (
+    UNDECIDED,
+    circle_extent,
+    first_orders,
+    level_triples,
+    merge_checks,
+    merge_geometry,
+    merge_point,
+    range_search,
+    range_searches,
+    screen_merges,
+    spiral_clear,
+)
+from planner.parallel import LAUNCH_LOCK
+from planner.query.search import astar_csr
+
+
+def warm_up() -> None:
+    """Compile every kernel for the argument types the planner passes (or load them from
+    the on-disk cache), so that no query pays for it: a long-running planner calls this at
+    start-up (:meth:`planner.query.QueryPlanner.prepare` does)."""
+    one = np.ones(1)
+    two = np.ones((1, 2))
+    walls_a = np.array([[0.0, 0.0]])
+    walls_b = np.array([[1.0, 0.0]])
+    ro_grid = np.array([1.0, 0.5])
+    ro_grid.setflags(write=False)  # the alpha grid is one cached read-only array per beta
+    level_triples(one, one, one, one, one, one, one, two, one, two, two, one,
+                  np.zeros(1, dtype=np.intp))
+    with LAUNCH_LOCK:
+        first_orders(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
+                     ro_grid, 0.5, 3.0, 1e-6, 1e-9, 32, 12)
+        screen_merges(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
+                      np.ones((1, 12)), np.ones(1, dtype=np.int64), walls_a, walls_b, 0.0,
+                      0.0, 1.0, 0.1, 1e-9)
+    merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1, 1e-9)
+    merge_geometry(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                   1.0, 5.0, one)
+    merge_point(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0,
+                5.0, 1.0)
+    spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1)
+    circle_extent(0.0, 1.0, 0.5, 0.0, 1.0, walls_a, walls_b, 0.1, 0.0, 0.0, 5.0, 1e-9)
+    # The world's own wall arrays are read-only (a second signature of the same kernels).
+    ro_a, ro_b = walls_a.copy(), walls_b.copy()
+    ro_a.setflags(write=False)
+    ro_b.setflags(write=False)
+    merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1, 1e-9)
+    spiral_clear(0.0, 1.0, 0.0, 0.5, 1.0, ro_a, ro_b, 0.0, 0.0, math.inf, 0.1)
+    circle_extent(0.0, 1.0, 0.5, 0.0, 1.0, ro_a, ro_b, 0.1, 0.0, 0.0, math.inf, 1e-9)
+    csr = (np.array([0, 1, 1], dtype=np.int64), np.array([1], dtype=np.int64), one,
+           np.zeros(1, dtype=np.int64), np.zeros(1), np.array([np.nan, 0.0]))
+    no_marks = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    astar_csr(*csr, np.zeros(2), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
+    astar_csr(*csr, np.zeros(0), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
+    codes = np.full((1, 1), UNDECIDED, dtype=np.int64)
+    with LAUNCH_LOCK:
+        range_searches(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
+                       one, one, np.zeros(1, dtype=np.intp), np.ones((1, 1)),
+                       np.ones(1, dtype=np.int64), codes, walls_a, walls_b, 0.0, 0.0, 5.0,
+                       ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32, 12, 1e-4)
+    range_search(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                 1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
+                 walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32,
+                 12, 1e-4)
+    proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
+                       [0.0, 1.0, 0.0, 1.0, 0.5]])
+    clearance_proofs(np.array([PROOF_LINE, PROOF_ARC, PROOF_SPIRAL], dtype=np.int64), proofs,
+                     ro_a, ro_b, 0.1)
+    v = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 2.0]])
+    region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, walls_a, walls_b, 0.1)
+    v.setflags(write=False)  # regions keep their vertices read-only
+    region_clear(v, True, 0.0, 1.5, 0.5, 0.0, 1.0, walls_a, walls_b, 0.1)

@@ -1,0 +1,146 @@
+"""The compiled merge kernels against the exact distances and the plain descents."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from planner.curves import CubicSpiral, beta, br2
+from planner.endportions import DEFAULT_MAX_MANEUVERS, Maneuvers, SpineIndex, default_radius
+from planner.endportions import kernels as merge_kernels
+from planner.endportions.construction import _alpha_grid, _Context, _frame, _geometry, _sides
+from planner.endportions.maneuvers import _LocalWalls
+from planner.endportions.merging import _descending
+from planner.endportions.triples import _first_orders, _Pairs
+from planner.geometry import Pose
+from planner.limits import Limits
+from planner.world import World, synthetic_office_layout
+from tests.planner.curves.test_curve_kernels import coord
+from tests.planner.endportions.test_endportions import office_spines
+from tests.planner.world.test_world_kernels import _office
+
+LIMITS = Limits(0.25, 2.0, 8.0)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
+       st.booleans())
+def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: float,
+                                                 use_local: bool) -> None:
+    """The code of the merge checks is the one the exact distances give: the line's ends
+    and the line (exact segment clearance) first, then the final spiral's BR2 (exact
+    region distance)."""
+    world = _office(seed)
+    rng = np.random.default_rng(draw)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    q = lo + rng.random(2) * (hi - lo)
+    assume(bool(world.is_clear(q[None, :], LIMITS.r0)[0]))
+    psi = float(rng.uniform(-math.pi, math.pi))
+    lam = float(rng.choice([0.0, rng.uniform(0.0, 4.0)]))
+    alpha = float(rng.choice([1.0, -1.0]) * rng.uniform(0.2, math.pi - 1e-3))
+    r0 = LIMITS.r0
+    q2 = q + lam * np.array([math.cos(psi), math.sin(psi)])
+    region = br2(CubicSpiral.from_radius(radius, alpha), Pose(float(q2[0]), float(q2[1]), psi))
+    ends_ok = bool(np.all(world.distance(np.stack([q, q2])) >= r0))
+    spiral_ok = bool(np.all(region.distance_to_segments(world.walls.a, world.walls.b) >= r0))
+    line_ok = lam <= 1e-9 or float(world.segment_clearance(q, q2)) >= r0
+    if not (ends_ok and line_ok):
+        want = merge_kernels.LINE_BLOCKED
+    elif not spiral_ok:
+        want = merge_kernels.SPIRAL_BLOCKED
+    else:
+        want = merge_kernels.PASS
+    local = _LocalWalls(world, q + rng.uniform(-2.0, 2.0, 2), 6.0) if use_local else None
+    ctx = _Context(world, LIMITS, beta(LIMITS.kappa_max, LIMITS.kappa_dot_max), local)
+    assert ctx.merge_checks(q, psi, lam, radius, alpha) == want
+    assert ctx.spiral_clear(Pose(float(q2[0]), float(q2[1]), psi), radius, alpha) == spiral_ok
+
+
+@settings(max_examples=300, deadline=None)
+@given(coord, coord, st.sampled_from([1.0, -1.0]), st.sampled_from([1.0, -1.0]),
+       st.floats(0.0, 2.0), st.floats(-math.pi, math.pi), coord, coord,
+       st.floats(0.0, 12.0), st.floats(0.05, 1.5), st.floats(0.05, 1.5))
+def test_feasible_window_holds_every_feasible_deflection(
+        cx: float, cy: float, mode: float, sigma: float, t_lo: float, phi: float, ex: float,
+        ey: float, length: float, lo: float, width: float) -> None:
+    """Every alpha whose construction (:func:`merge_kernels.merge_point`, departure unbounded)
+    has a line of length >= 0 and S1 on the spine lies in the closed-form window (to
+    1e-3 rad, well inside the scan's padding), and an empty window has none."""
+    r = 0.75
+    hi = min(lo + width, math.pi - 1e-6)
+    assume(lo < hi)
+    u = (math.cos(phi), math.sin(phi))
+    nrm = (-u[1], u[0])
+    w_lo, w_hi = merge_kernels.feasible_window(r, cx, cy, mode, sigma, t_lo, ex, ey, u[0], u[1],
+                                         nrm[0], nrm[1], length, lo, hi)
+    pad = 1e-3
+    for alpha in np.linspace(lo, hi, 2001):
+        ok = merge_kernels.merge_point(r, cx, cy, mode, 1.0, 0.0, 7.0, sigma, t_lo, phi, ex, ey,
+                                 u[0], u[1], nrm[0], nrm[1], length, float(alpha))[6]
+        if ok:
+            assert w_lo <= w_hi, f"alpha {alpha} is feasible, the window is empty"
+            assert w_lo - pad <= alpha <= w_hi + pad, (alpha, w_lo, w_hi)
+    assert merge_kernels._WINDOW_PAD * math.radians(0.5) > 10 * pad
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.floats(-math.pi, math.pi))
+def test_first_orders_are_the_plain_descents(seed: int, theta: float) -> None:
+    """The compiled first descents of all triples are those of the plain search's
+    :func:`_descending`, triple by triple."""
+    layout = synthetic_office_layout(3, seed)
+    world = World(layout.to_map())
+    spines = office_spines(layout, world)
+    rng = np.random.default_rng(seed)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    for _ in range(50):
+        xy = lo + rng.random(2) * (hi - lo)
+        if bool(world.is_clear(xy[None, :], 0.5)[0]):
+            break
+    else:
+        assume(False)
+    p = Pose(float(xy[0]), float(xy[1]), theta)
+    man = Maneuvers(p, world, LIMITS)
+    near = SpineIndex(spines).near(p.point, default_radius(LIMITS, DEFAULT_MAX_MANEUVERS))
+    compared = 0
+    for level in range(2):
+        triples = []
+        for k in near:
+            for fwd in (True, False):
+                fr = _frame(spines[k], fwd)
+                for arc in man.level(level):
+                    for sigma in _sides(float((arc.centre - fr.e0) @ fr.n), arc.radius):
+                        triples.append((arc, sigma, fr))
+        if not triples:
+            break
+        found = _first_orders(_Pairs.of(triples), man.beta)
+        orders = [found.of(i) for i in range(len(triples))]
+        for (arc, sigma, fr), got in zip(triples, orders, strict=True):
+            r, c = arc.radius, arc.centre
+            t_c = float((c - fr.e0) @ fr.u)
+            t_lo = max(0.0, t_c - r)
+            a0 = float(np.mod(-sigma * (arc.start.theta - fr.phi), 2.0 * math.pi))
+            extra = [a0] if man.beta <= a0 <= math.pi - 1e-6 else []
+            if t_lo > fr.length:
+                assert got is None
+                continue
+
+            def anything(g: object) -> np.ndarray:
+                return np.ones(np.shape(g.alpha), dtype=bool)  # type: ignore[attr-defined]
+
+            want = _descending(arc, fr, sigma, _alpha_grid(man.beta), anything, t_lo,
+                               fr.length, extra)
+            if not want:
+                assert got is None
+                continue
+            assert got is not None
+            assert len(got) == len(want)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+            # Every try is feasible geometry.
+            g = _geometry(arc, fr, sigma, np.array(got), t_lo, fr.length)
+            assert bool(np.all(g.ok))
+            compared += 1
+    assume(compared > 0)

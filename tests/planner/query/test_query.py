@@ -1,0 +1,641 @@
+"""The query planner (thesis VI.F, VII, VIII.D): assembled plans, optimality, reasons.
+
+Most of the time here is Procedure End Portions (seconds per query on these maps), so the
+query counts are small; the seeded batch is the success-rate evidence, hypothesis adds a
+few more random queries for the validation property.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner import parallel
+from planner.config import PlannerSection, RobotConfig, load_config
+from planner.curves import Path, r_min_circle, validate
+from planner.endportions import Entry
+from planner.errors import InvariantError
+from planner.geometry import Pose, wrap_angle
+from planner.query import (
+    CostModel,
+    NetEnd,
+    NoPathError,
+    NoPathReason,
+    QueryPlanner,
+    QueryResult,
+    check_plan_json,
+    edge_costs,
+)
+from planner.roadmaps import DirectedSpine, EdgeKind, SmoothNet, build_smooth_net
+from planner.roadmaps import directed_pose as directed_pose_on
+from planner.world import MapWarning, OfficeLayout, Rect, World, load_map, synthetic_office_layout
+from tools.make_office import office_layout
+
+CFG = load_config(None)
+LIMITS = CFG.limits()
+R_MIN = r_min_circle(LIMITS.kappa_max)
+#: Seeded room-to-room queries per generated office in the success-rate batch.
+BATCH_PER_MAP = 10
+MAP_SEEDS = (1, 2)
+
+
+@dataclass(frozen=True)
+class Office:
+    layout: OfficeLayout
+    world: World
+    net: SmoothNet
+    planner: QueryPlanner
+
+
+def _office(n_rooms: int, seed: int) -> Office:
+    layout = synthetic_office_layout(n_rooms, seed=seed)
+    world = World(layout.to_map())
+    net = build_smooth_net(world, CFG)
+    return Office(layout, world, net, QueryPlanner(world, net, CFG))
+
+
+@pytest.fixture(scope="module")
+def offices() -> list[Office]:
+    return [_office(3, seed) for seed in MAP_SEEDS]
+
+
+def _clear_pose(world: World, rng: np.random.Generator, box: Rect) -> Pose | None:
+    pts = np.column_stack([rng.uniform(box.x0, box.x1, 256), rng.uniform(box.y0, box.y1, 256)])
+    ok = np.flatnonzero(world.is_clear(pts, R_MIN))
+    if ok.size == 0:
+        return None
+    x, y = pts[ok[0]]
+    return Pose(float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
+
+
+def room_queries(office: Office, n: int, seed: int) -> list[tuple[Pose, Pose]]:
+    """``n`` seeded queries between two different rooms, S and G ``R_MIN`` clear."""
+    rng = np.random.default_rng(seed)
+    rooms = office.layout.rooms
+    out: list[tuple[Pose, Pose]] = []
+    while len(out) < n:
+        i, j = rng.choice(len(rooms), size=2, replace=False)
+        s = _clear_pose(office.world, rng, rooms[int(i)].interior)
+        g = _clear_pose(office.world, rng, rooms[int(j)].interior)
+        if s is not None and g is not None:
+            out.append((s, g))
+    return out
+
+
+def _pose_gap(a: Pose, b: Pose) -> tuple[float, float]:
+    return a.distance_to(b), abs(wrap_angle(a.theta - b.theta))
+
+
+def _assert_good_path(office: Office, path: Path, start: Pose, goal: Pose) -> None:
+    assert [str(v) for v in validate(path, office.world, LIMITS)] == []
+    for want, got in ((start, path.start), (goal, path.end)):
+        dp, dt = _pose_gap(want, got)
+        assert dp <= 1e-6 and dt <= 1e-6
+    smooth = [p for p in path.pieces if p.smooth]
+    assert len(smooth) == 1 and smooth[0].direction == 1
+
+
+# --- cost models --------------------------------------------------------------------------
+
+
+def test_cost_model_arguments() -> None:
+    assert CostModel.length() == CostModel("length", 1.0, 1.0, 0.0, 0.0)
+    model = CostModel.sonar(1.0, 3.0, turn_penalty=2.0, reversal_penalty=4.0)
+    assert model.c_min == 1.0
+    with pytest.raises(ValueError):
+        CostModel.sonar(2.0, 1.0)  # c2 < c1
+    with pytest.raises(ValueError):
+        CostModel.sonar(0.0, 1.0)
+    with pytest.raises(ValueError):
+        CostModel.length(reversal_penalty=-1.0)
+
+
+def test_edge_costs_follow_8_6(offices: list[Office]) -> None:
+    net = offices[0].net
+    model = CostModel.sonar(1.0, 3.0, turn_penalty=0.5)
+    cost = edge_costs(net, model)
+    run = net.edge_kind == EdgeKind.RUN
+    turn = net.edge_kind == EdgeKind.TURN
+    length = net.edge_length
+    covered = net.edge_sonar[run] * length[run]
+    assert np.allclose(cost[run], 1.0 * covered + 3.0 * (length[run] - covered))
+    assert np.allclose(cost[turn], 3.0 * length[turn] + 0.5)
+    assert np.all(cost[net.edge_kind == EdgeKind.EXIT] == 0.0)
+    # Some runs follow walls in sonar range: the sonar model must see them.
+    assert np.any(net.edge_sonar[run] > 0.5)
+    assert np.allclose(edge_costs(net, CostModel.length()), length)
+    # Cached per model: the planner gives back the same list.
+    planner = offices[0].planner
+    assert planner.edge_costs(model) is planner.edge_costs(model)
+    assert planner.cost_model("sonar") == CostModel.sonar(
+        CFG.cost.c1, CFG.cost.c2, turn_penalty=CFG.cost.turn_penalty,
+        reversal_penalty=CFG.cost.reversal_penalty,
+    )
+    with pytest.raises(ValueError):
+        planner.cost_model("time")
+
+
+# --- generated offices ----------------------------------------------------------------------
+
+
+def test_seeded_batch_validates_and_mostly_succeeds(offices: list[Office]) -> None:
+    ok = total = 0
+    failures = []
+    for k, office in enumerate(offices):
+        for start, goal in room_queries(office, BATCH_PER_MAP, seed=100 + k):
+            total += 1
+            plan = office.planner.plan(start, goal)
+            if plan.status != "ok":
+                failures.append(plan.reason)
+                continue
+            ok += 1
+            assert plan.path is not None and plan.cost is not None
+            _assert_good_path(office, plan.path, start, goal)
+            # The length model's cost is the path's length.
+            assert plan.cost == pytest.approx(plan.path.length, rel=1e-9, abs=1e-9)
+            assert check_plan_json(plan.to_json()) == []
+    rate = ok / total
+    print(f"query planner success rate: {ok}/{total} = {rate:.0%}; failures: {failures}")
+    assert rate >= 0.9
+
+
+@st.composite
+def office_queries(draw: st.DrawFn) -> tuple[int, int, int, tuple[float, ...], str]:
+    m = draw(st.sampled_from(range(len(MAP_SEEDS))))
+    i = draw(st.integers(0, 2))
+    j = draw(st.integers(0, 1))
+    unit = st.floats(0.0, 1.0, allow_nan=False)
+    angle = st.floats(-math.pi, math.pi, allow_nan=False)
+    coords = (draw(unit), draw(unit), draw(angle), draw(unit), draw(unit), draw(angle))
+    return m, i, (i + 1 + j) % 3, coords, draw(st.sampled_from(["length", "sonar"]))
+
+
+@settings(max_examples=3, deadline=None)
+@given(office_queries())
+def test_every_returned_path_validates(
+    offices: list[Office], q: tuple[int, int, int, tuple[float, ...], str]
+) -> None:
+    m, i, j, (u0, v0, a0, u1, v1, a1), cost = q
+    office = offices[m]
+    rooms = office.layout.rooms
+    ri, rj = rooms[i].interior, rooms[j].interior
+    start = Pose(ri.x0 + u0 * ri.width, ri.y0 + v0 * ri.height, a0)
+    goal = Pose(rj.x0 + u1 * rj.width, rj.y0 + v1 * rj.height, a1)
+    clear = office.world.is_clear(np.array([[start.x, start.y], [goal.x, goal.y]]), R_MIN)
+    if not clear.all():
+        # Outside the property's domain; the planner must still answer with a reason.
+        plan = office.planner.plan(start, goal, cost=cost)
+        assert plan.status == "ok" or plan.reason
+        return
+    try:
+        res = office.planner.query(start, goal, cost=cost)
+    except NoPathError as exc:
+        assert isinstance(exc.reason, NoPathReason) and exc.detail
+        return
+    _assert_good_path(office, res.path, start, goal)
+    model = res.model
+    # c(p) lies in [c1, c2]; penalties only add.
+    turns = 0
+    if res.search is not None:
+        turns = sum(1 for e in res.search.edges if office.net.edge_kind[e] == EdgeKind.TURN)
+    penalties = model.reversal_penalty * res.path.reversals + model.turn_penalty * turns
+    assert res.cost >= model.c1 * res.path.length - 1e-9
+    assert res.cost <= model.c2 * res.path.length + penalties + 1e-9
+
+
+@settings(max_examples=4, deadline=None)
+@given(st.integers(0, 10_000), st.booleans(), st.floats(0.0, 1.0), st.booleans())
+def test_start_and_goal_on_spines_start_and_end_the_smooth_piece(
+    offices: list[Office], k: int, forward: bool, u: float, at_goal: bool
+) -> None:
+    # A pose exactly on a directed spine of the net needs no maneuver: the search gets a
+    # way onto (off) the net right there, with only the short lead-in's cost.
+    office = offices[k % len(offices)]
+    spines = office.net.spine_net.spines
+    sp = spines[k % len(spines)]
+    on = directed_pose_on(sp, forward, 2e-3 + u * (sp.length - 4e-3))
+    room = office.layout.rooms[k % len(office.layout.rooms)].interior
+    other = Pose(room.x0 + 0.5 * room.width, room.y0 + 0.5 * room.height, 0.3)
+    start, goal = (other, on) if at_goal else (on, other)
+    try:
+        res = office.planner.query(start, goal)
+    except NoPathError as exc:
+        assert exc.reason is NoPathReason.DISCONNECTED, exc
+        return
+    _assert_good_path(office, res.path, start, goal)
+    ds = DirectedSpine(sp.index, forward)
+    ends = res.targets if at_goal else res.sources
+    direct = [e for e in ends if e.ds == ds and not e.pieces and not e.reversed]
+    assert direct, "no way onto the net at the pose on the spine"
+    assert min(e.cost for e in direct) == pytest.approx(1e-3)  # the lead-in, length cost
+
+
+@pytest.mark.parametrize("cost", ["length", "sonar"])
+def test_prepared_landmarks_change_the_work_not_the_answer(offices: list[Office],
+                                                          cost: str) -> None:
+    office = offices[0]
+    plain = QueryPlanner(office.world, office.net, CFG)
+    prepared = QueryPlanner(office.world, office.net, CFG)
+    model = prepared.prepare(cost)
+    assert model in prepared._landmarks and not plain._landmarks
+    rooms = office.layout.rooms
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        ri, rj = rooms[i].interior, rooms[j].interior
+        start = Pose(ri.x0 + 0.5 * ri.width, ri.y0 + 0.5 * ri.height, 0.2)
+        goal = Pose(rj.x0 + 0.5 * rj.width, rj.y0 + 0.5 * rj.height, -1.0)
+        a = plain.query(start, goal, cost=cost)
+        b = prepared.query(start, goal, cost=cost)
+        assert b.cost == pytest.approx(a.cost, rel=1e-12, abs=1e-9)
+        assert not plain._landmarks  # a one-off planner never builds them
+        if a.search is not None and b.search is not None:
+            assert b.search.expanded <= a.search.expanded
+
+
+def _facing_wall(room: Rect, side: int, along: float, gap: float, tilt: float) -> Pose:
+    """A pose ``gap`` [m] inside a room's side (0 west, 1 east, 2 south, 3 north), facing it."""
+    x = room.x0 + along * room.width
+    y = room.y0 + along * room.height
+    if side == 0:
+        return Pose(room.x0 + gap, y, math.pi + tilt)
+    if side == 1:
+        return Pose(room.x1 - gap, y, tilt)
+    if side == 2:
+        return Pose(x, room.y0 + gap, -math.pi / 2 + tilt)
+    return Pose(x, room.y1 - gap, math.pi / 2 + tilt)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 1), st.integers(0, 2), st.integers(1, 2),
+       st.tuples(st.integers(0, 3), st.floats(0.1, 0.9), st.floats(0.27, 0.6),
+                 st.floats(-0.3, 0.3)),
+       st.tuples(st.integers(0, 3), st.floats(0.1, 0.9), st.floats(0.27, 0.6),
+                 st.floats(-0.3, 0.3)))
+def test_without_maneuvers_reversed_ends_still_validate(
+    offices: list[Office], m: int, i: int, dj: int,
+    s_at: tuple[int, float, float, float], g_at: tuple[int, float, float, float],
+) -> None:
+    # k = 0 and S facing a wall close by (G with its back to one): the reversed-start
+    # refinement (VI.F) carries such queries, often at both ends at once.
+    office = offices[m]
+    planner = QueryPlanner(office.world, office.net,
+                           RobotConfig(planner=PlannerSection(max_maneuvers=0)))
+    rooms = office.layout.rooms
+    start = _facing_wall(rooms[i].interior, *s_at)
+    g = _facing_wall(rooms[(i + dj) % 3].interior, *g_at)
+    goal = Pose(g.x, g.y, wrap_angle(g.theta + math.pi))
+    try:
+        res = planner.query(start, goal)
+    except NoPathError as exc:
+        assert isinstance(exc.reason, NoPathReason) and exc.detail
+        return
+    _assert_good_path(office, res.path, start, goal)
+    assert next(p for p in res.path.pieces if p.smooth).length > 0.0
+
+
+# --- optimality over the same candidates ------------------------------------------------------
+
+
+def _dijkstra(net: SmoothNet, cost: np.ndarray, source: int) -> dict[int, float]:
+    dist = {source: 0.0}
+    heap = [(0.0, source)]
+    done: set[int] = set()
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u in done:
+            continue
+        done.add(u)
+        for e in range(int(net.edge_start[u]), int(net.edge_start[u + 1])):
+            v = int(net.edge_dst[e])
+            nd = d + float(cost[e])
+            if nd < dist.get(v, math.inf):
+                dist[v] = nd
+                heapq.heappush(heap, (nd, v))
+    return dist
+
+
+def _run(net: SmoothNet, model: CostModel, ds: DirectedSpine, t0: float, t1: float) -> float:
+    covered = net.sonar_length(ds, t0, t1)
+    return model.c1 * covered + model.c2 * (t1 - t0 - covered)
+
+
+def brute_force_cost(net: SmoothNet, res: QueryResult) -> float:
+    """min over (source, target) of the source's cost, a plain Dijkstra, the target's cost."""
+    model = res.model
+    cost = np.zeros(net.n_edges)
+    for e in range(net.n_edges):
+        kind, length = net.edge_kind[e], float(net.edge_length[e])
+        if kind == EdgeKind.RUN:
+            cov = float(net.edge_sonar[e]) * length
+            cost[e] = model.c1 * cov + model.c2 * (length - cov)
+        elif kind == EdgeKind.TURN:
+            cost[e] = model.c2 * length + model.turn_penalty
+    best = math.inf
+    for s in res.sources:
+        nodes, pos = net.waypoints(s.ds)
+        after = [k for k in range(len(pos)) if pos[k] >= s.t - 1e-9]
+        dist: dict[int, float] = {}
+        extra = 0.0
+        if after:
+            k = after[0]
+            extra = _run(net, model, s.ds, s.t, max(float(pos[k]), s.t))
+            dist = _dijkstra(net, cost, int(nodes[k]))
+        for g in res.targets:
+            if g.ds == s.ds and g.t >= s.t - 1e-9 and (g.t - s.t > 1e-9 or s.lead or g.lead):
+                best = min(best, s.cost + _run(net, model, s.ds, s.t, max(g.t, s.t)) + g.cost)
+            gnodes, gpos = net.waypoints(g.ds)
+            before = [k for k in range(len(gpos)) if gpos[k] <= g.t + 1e-9]
+            if before and dist:
+                k = before[-1]
+                d = dist.get(int(gnodes[k]), math.inf)
+                tail = _run(net, model, g.ds, min(float(gpos[k]), g.t), g.t)
+                best = min(best, s.cost + extra + d + tail + g.cost)
+    return best
+
+
+def _end_cost(model: CostModel, end: NetEnd, source: bool) -> float:
+    """Cost of a forward end: c2 per metre of end pieces and lead, a penalty per cusp."""
+    length = sum(p.length for p in end.pieces) + sum(seg.length for seg in end.lead)
+    dirs = [p.direction for p in end.pieces]
+    dirs = [*dirs, 1] if source else [1, *dirs]
+    cusps = sum(1 for a, b in itertools.pairwise(dirs) if a != b)
+    return model.c2 * length + model.reversal_penalty * cusps
+
+
+def test_planner_threads_change_the_time_not_the_path(offices: list[Office]) -> None:
+    import numba
+
+
+    office = offices[0]
+    one = QueryPlanner(office.world, office.net,
+                       RobotConfig(planner=PlannerSection(threads=1)))
+    assert one.threads == 1
+    before = numba.get_num_threads()
+    for start, goal in room_queries(office, 2, seed=43):
+        want = office.planner.query(start, goal)
+        got = one.query(start, goal)
+        assert got.cost == want.cost and got.path == want.path
+        assert numba.get_num_threads() == before  # the planning thread's count is restored
+    with pytest.raises(ValueError, match="threads must be >= 0"), parallel.threads(-1):
+        pass
+
+
+def test_only_the_chosen_ends_are_assembled(offices: list[Office]) -> None:
+    office = offices[0]
+    for start, goal in room_queries(office, 3, seed=31):
+        res = office.planner.query(start, goal)
+        ends = (*res.sources, *res.targets)
+        built = [e for e in ends if "_built" in vars(e)]
+        assert len(ends) > 2 and len(built) == 2, (len(ends), built)
+        # The search's costs and lead flags are those of the assembled pieces.
+        for e in ends:
+            assert bool(e.lead) == e.has_lead
+            if not e.reversed:
+                assert e.cost == pytest.approx(_end_cost(res.model, e, e in res.sources),
+                                               rel=1e-12)
+
+
+def test_reversed_end_costs_are_those_of_their_flipped_pieces(offices: list[Office]) -> None:
+    """A reversed end's cost (from its entry: length and directions, the robot turned
+    around) is c2 per metre plus the cusps of the flipped pieces it assembles."""
+    import planner.query.planner as query_mod
+
+    office = offices[0]
+    planner = office.planner
+    model = CostModel.sonar(1.0, 1.5, reversal_penalty=2.0)
+    ends = query_mod._Ends()
+    checked = 0
+    for start, goal in room_queries(office, 3, seed=41):
+        planner._add_sources(ends, model, planner._reversed_start(start, False).merge_entries,
+                             reverse=True)
+        planner._add_targets(ends, model, planner._reversed_goal(goal, False).diverge_entries,
+                             reverse=True)
+    for e, source in [(e, True) for e in ends.sources] + [(e, False) for e in ends.targets]:
+        assert e.reversed and not e.lead and not e.has_lead
+        if e.backing > 0.0:
+            continue  # plus the run along the spine, which the search's tests cover
+        dirs = [p.direction for p in e.pieces]
+        dirs = [*dirs, 1] if source else [1, *dirs]
+        cusps = sum(1 for a, b in itertools.pairwise(dirs) if a != b)
+        want = model.c2 * sum(p.length for p in e.pieces) + model.reversal_penalty * cusps
+        assert e.cost == pytest.approx(want, rel=1e-12)
+        checked += 1
+    assert checked >= 2
+
+
+@pytest.mark.parametrize("cost", ["length", "sonar"])
+def test_cost_equals_brute_force_over_the_same_candidates(
+    offices: list[Office], cost: str
+) -> None:
+    office = offices[0]
+    start, goal = room_queries(office, 1, seed=7 if cost == "length" else 8)[0]
+    res = office.planner.query(start, goal, cost=cost)
+    assert len(res.sources) >= 1 and len(res.targets) >= 1
+    for s in res.sources:
+        if not s.reversed:
+            assert s.cost == pytest.approx(_end_cost(res.model, s, True), rel=1e-12)
+    for g in res.targets:
+        if not g.reversed:
+            assert g.cost == pytest.approx(_end_cost(res.model, g, False), rel=1e-12)
+    assert res.cost == pytest.approx(brute_force_cost(office.net, res), rel=1e-9, abs=1e-9)
+    _assert_good_path(office, res.path, start, goal)
+    # The final check is what stands between a bug and a returned path.
+    office.planner._check_path(res.path, start, goal)
+    moved = Pose(goal.x + 1e-3, goal.y, goal.theta)
+    with pytest.raises(InvariantError):
+        office.planner._check_path(res.path, start, moved)
+
+
+# --- the bundled office: reversing out of the start room, into the goal room ---------------------
+
+
+@pytest.fixture(scope="module")
+def bundled() -> Office:
+    layout = office_layout()
+    world = World(load_map("office"))
+    net = build_smooth_net(world, CFG)
+    # The office's rooms are roomy: with k = 3 a three-point turn always finds a forward
+    # merge. With k = 0 a start in the open plan's south-west nook facing the south wall
+    # has only a merge onto the last centimetres of a spine, which leads nowhere, so the
+    # robot has to back out of the nook (and, mirrored, back into it as a goal).
+    cfg0 = RobotConfig(planner=PlannerSection(max_maneuvers=0))
+    return Office(layout, world, net, QueryPlanner(world, net, cfg0))
+
+
+NOOK = (0.75, 0.35)
+
+
+def _far_room_pose(layout: OfficeLayout) -> Pose:
+    room = next(r for r in layout.rooms if r.name == "office N3")
+    return Pose(room.free_point.x, room.free_point.y, 0.0)
+
+
+def test_office_start_must_reverse_out_of_its_room(bundled: Office) -> None:
+    start = Pose(*NOOK, -math.pi / 2)
+    goal = _far_room_pose(bundled.layout)
+    res = bundled.planner.query(start, goal)
+    _assert_good_path(bundled, res.path, start, goal)
+    assert res.start_reversed
+    k = next(i for i, p in enumerate(res.path.pieces) if p.smooth)
+    dirs = [p.direction for p in res.path.pieces[: k + 1]]
+    assert sum(1 for a, b in itertools.pairwise(dirs) if a != b) >= 1
+    assert res.path.pieces[k - 1].direction == -1  # the robot backs onto the net
+
+
+def test_office_goal_must_be_reached_reversing_in(bundled: Office) -> None:
+    start = _far_room_pose(bundled.layout)
+    goal = Pose(*NOOK, math.pi / 2)
+    plan = bundled.planner.plan(start, goal)
+    assert plan.status == "ok" and plan.path is not None
+    _assert_good_path(bundled, plan.path, start, goal)
+    k = next(i for i, p in enumerate(plan.path.pieces) if p.smooth)
+    dirs = [p.direction for p in plan.path.pieces[k:]]
+    assert sum(1 for a, b in itertools.pairwise(dirs) if a != b) >= 1
+    assert plan.path.pieces[k + 1].direction == -1  # the robot backs off the net into G
+    assert plan.reason is not None and "goal" in plan.reason
+
+
+# --- no path: reasons ----------------------------------------------------------------------------
+
+
+def test_start_or_goal_not_free(offices: list[Office]) -> None:
+    office = offices[0]
+    rooms = office.layout.rooms
+    furniture = next(r.furniture[0] for r in rooms if r.furniture)
+    inside = Pose(furniture.centre.x, furniture.centre.y, 0.0)
+    free = Pose(rooms[0].free_point.x, rooms[0].free_point.y, 0.0)
+    for start, goal, reason in (
+        (inside, free, NoPathReason.START_NOT_FREE),
+        (free, inside, NoPathReason.GOAL_NOT_FREE),
+    ):
+        with pytest.raises(NoPathError) as err:
+            office.planner.path(start, goal)
+        assert err.value.reason is reason
+        plan = office.planner.plan(start, goal)
+        assert plan.status == "no_path" and plan.reason is not None
+        assert plan.reason.startswith(reason.value)
+
+
+def test_start_within_r0_of_a_wall(offices: list[Office]) -> None:
+    office = offices[0]
+    room = office.layout.rooms[0]
+    goal = Pose(office.layout.rooms[1].free_point.x, office.layout.rooms[1].free_point.y, 0.0)
+    start = Pose(room.interior.x0 + 0.6 * LIMITS.r0, room.free_point.y, 0.0)
+    assert office.world.contains(np.array([[start.x, start.y]]))[0]
+    with pytest.raises(NoPathError) as err:
+        office.planner.query(start, goal)
+    assert err.value.reason is NoPathReason.START_TOO_CLOSE
+    with pytest.raises(NoPathError) as err:
+        office.planner.query(goal, start)
+    assert err.value.reason is NoPathReason.GOAL_TOO_CLOSE
+
+
+def _rect(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
+    return [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+
+
+def _planner(boundary: list[list[float]], obstacles: list[list[list[float]]],
+             config: RobotConfig) -> QueryPlanner:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MapWarning)
+        world = World.from_polygons(boundary, obstacles, name="test")
+    return QueryPlanner(world, build_smooth_net(world, config), config)
+
+
+def test_goal_in_a_closed_room_is_disconnected() -> None:
+    t = 0.12
+    x0, y0, x1, y1 = 7.0, 1.0, 12.0, 7.0
+    ring = [_rect(x0, y0, x1, y0 + t), _rect(x0, y1 - t, x1, y1), _rect(x0, y0, x0 + t, y1),
+            _rect(x1 - t, y0, x1, y1)]
+    planner = _planner(_rect(0.0, 0.0, 14.0, 8.0), ring, CFG)
+    with pytest.raises(NoPathError) as err:
+        planner.query(Pose(3.0, 4.0, 0.0), Pose(9.5, 4.0, math.pi / 2))
+    assert err.value.reason is NoPathReason.DISCONNECTED
+
+
+def test_k0_where_maneuvers_are_needed() -> None:
+    # A bay 1.8 m wide and 3.5 m deep opening onto a room; the robot stands in it facing a
+    # side wall: its four arcs turn it at most about 60 deg before they come within r0 of
+    # the bay's walls, so no lead-in leaves the bay either way without maneuvers.
+    boundary = _rect(0.0, 0.0, 10.0, 8.0)
+    bay = [_rect(3.0, 0.0, 3.12, 3.5), _rect(4.92, 0.0, 5.04, 3.5)]
+    start, goal = Pose(4.02, 1.2, 0.0), Pose(7.5, 5.5, 0.0)
+    k0 = _planner(boundary, bay, RobotConfig(planner=PlannerSection(max_maneuvers=0)))
+    with pytest.raises(NoPathError) as err:
+        k0.query(start, goal)
+    assert err.value.reason is NoPathReason.NO_MERGE
+    assert "k = 0" in err.value.detail
+    k3 = QueryPlanner(k0.world, k0.net, RobotConfig(planner=PlannerSection(max_maneuvers=3)))
+    res = k3.query(start, goal)
+    assert [str(v) for v in validate(res.path, k3.world, LIMITS)] == []
+    assert res.path.reversals >= 1
+
+
+def test_two_reversed_ends_at_one_junction_still_get_a_smooth_piece() -> None:
+    # Found by the methods benchmark (office, nominal net, query 62): the start backs onto a
+    # spine at a junction and the goal backs away from the same junction. The walk between
+    # them (a run of length 0 between two waypoints at that point) gave a smooth piece
+    # without segments, which the validator refused. The search now needs the smooth piece
+    # to move; the answer is a path through a turn.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MapWarning)
+        world = World(load_map("office"))
+    cfg = RobotConfig()
+    planner = QueryPlanner(world, build_smooth_net(world, cfg, "nominal"), cfg)
+    start = Pose(5.625621391930773, 6.42719072330293, 2.242175843205411)
+    goal = Pose(2.5909825290789312, 17.0666705032799, 1.6573354419296127)
+    res = planner.query(start, goal, cost="sonar")
+    assert res.start_reversed and res.goal_reversed
+    assert [str(v) for v in validate(res.path, world, cfg.limits())] == []
+    smooth = next(p for p in res.path.pieces if p.smooth)
+    assert smooth.length > 0.0
+    assert res.search is not None and all(u < planner.net.n_nodes for u in res.search.nodes)
+
+
+def test_a_refused_end_portion_is_planned_around_with_a_warning(
+        offices: list[Office], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The query takes its end-portion candidates unvalidated (checked by construction) and
+    validates the path it assembles. If that path breaks the validator because of a
+    candidate, the query warns and plans again over validated candidates: it still
+    returns a validated path."""
+    import dataclasses
+
+    import planner.query.planner as query_mod
+    from planner.errors import PlannerWarning
+
+    office = offices[0]
+    start, goal = room_queries(office, 1, seed=7)[0]
+    want = office.planner.path(start, goal)
+    real = query_mod.end_portions
+    calls: list[bool] = []
+
+    def corrupt(*args: Any, validated: bool = True, **kw: Any) -> Any:
+        calls.append(validated)
+        res = real(*args, validated=validated, **kw)
+        if validated:
+            return res
+        # Every unvalidated merge gets a 1 cm gap between its end pieces and its lead-in.
+        bad = []
+        for e in res.merge_entries:
+            m = e.candidate
+            first = m.lead_in[0]
+            moved = dataclasses.replace(first, start=Pose(first.start.x + 0.01, first.start.y,
+                                                          first.start.theta))
+            broken = dataclasses.replace(m, lead_in=(moved, *m.lead_in[1:]))
+            bad.append(Entry.of(broken))
+        return dataclasses.replace(res, merge_entries=tuple(bad))
+
+    monkeypatch.setattr(query_mod, "end_portions", corrupt)
+    with pytest.warns(PlannerWarning, match="validated candidates"):
+        got = office.planner.path(start, goal)
+    _assert_good_path(office, got, start, goal)
+    assert got.length == pytest.approx(want.length, rel=1e-9)
+    assert calls[0] is False and True in calls
