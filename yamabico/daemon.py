@@ -594,7 +594,7 @@ class Daemon:
         """Whether the current query (with its reference) is still computed off the loop.
 
         Virtual clocks wait on this so that planning takes no simulated time, whatever the
-        host's speed (:class:`tools.mission.PlanningPausesClock`).
+        host's speed (:class:`tools.cli.mission.PlanningPausesClock`).
         """
         return self._plan_generation in self._in_flight
 

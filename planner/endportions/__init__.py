@@ -15,8 +15,12 @@ from planner.endportions.candidates import (
     MergeCandidate,
     NoCandidate,
 )
-from planner.endportions.construction import ALPHA_CAP
-from planner.endportions.index import SpineIndex
+from planner.endportions.construction import (
+    ALPHA_CAP,
+)
+from planner.endportions.index import (
+    SpineIndex,
+)
 from planner.endportions.maneuvers import (
     DEFAULT_MAX_MANEUVERS,
     VISIBILITY_RANGE,

@@ -38,7 +38,9 @@ from planner.query.search import (
     shortest_path,
     shortest_path_arrays,
 )
-from planner.query.warmup import warm_up
+from planner.query.warmup import (
+    warm_up,
+)
 
 __all__ = [
     "KAPPA_TOL",

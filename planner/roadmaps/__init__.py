@@ -10,7 +10,9 @@ nominal configuration net (III.C, V.C) are alternatives expressed in the same ty
 :func:`save_net` / :func:`load_net` keep a net on disk. Derivations: ``docs/roadmaps.md``.
 """
 
-from planner.roadmaps.coverage import sonar_coverage
+from planner.roadmaps.coverage import (
+    sonar_coverage,
+)
 from planner.roadmaps.freeway import (
     DEFAULT_MAX_GAP,
     Candidates,

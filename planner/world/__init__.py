@@ -40,6 +40,10 @@ from planner.world.model import (
     Walls,
     World,
 )
+from planner.world.office import (
+    office_layout,
+    office_map,
+)
 from planner.world.ros_import import (
     GridVectorization,
     RosImport,
@@ -113,6 +117,8 @@ __all__ = [
     "label_components",
     "load_map",
     "map_from_polygons",
+    "office_layout",
+    "office_map",
     "parse_map",
     "read_map_yaml",
     "read_pgm",

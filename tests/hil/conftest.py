@@ -6,7 +6,7 @@ session in a pool of worker processes (one per core), while the first missions a
 run. A worker builds the same net from the same map and config as the
 test process does and planning is deterministic, so a worker's plan is the plan the
 daemon's own planner would return; the missions hand it to the daemon through
-:meth:`tools.mission.PlanCache.remember`. Every other query the daemon makes is planned
+:meth:`tools.cli.mission.PlanCache.remember`. Every other query the daemon makes is planned
 for real.
 """
 
@@ -25,8 +25,8 @@ from planner.geometry import Pose
 from planner.query import Plan
 from planner.roadmaps import build_smooth_net
 from planner.world import MapData, OfficeLayout, World, load_map, synthetic_office_layout
-from tools.make_office import office_layout
-from tools.mission import MissionInputs, PlanCache
+from planner.world.office import office_layout
+from tools.cli.mission import MissionInputs, PlanCache
 
 #: The generated office of the long mission: 8 rooms 16 m wide in two bands.
 LONG_OFFICE = (8, 0, (16.0, 5.0))

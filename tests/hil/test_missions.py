@@ -21,7 +21,7 @@ import pytest
 
 from sim_hal.faults import FaultSet
 from tests.hil.conftest import Query
-from tools.mission import MissionInputs, MissionResult, PlanCache, run_mission, sim_config_for
+from tools.cli.mission import MissionInputs, MissionResult, PlanCache, run_mission, sim_config_for
 from yamabico.states import Mode
 from yamabico.telemetry import MemoryTelemetry
 

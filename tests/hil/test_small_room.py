@@ -22,7 +22,7 @@ from planner.geometry import Pose
 from planner.roadmaps import build_smooth_net
 from planner.world import World, map_from_polygons
 from tests.hil.conftest import CONFIG_DOC
-from tools.mission import MissionInputs, run_mission
+from tools.cli.mission import MissionInputs, run_mission
 
 #: The room [m] and the margin of the poses from its walls [m].
 ROOM = (5.0, 3.5)

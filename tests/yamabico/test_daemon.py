@@ -40,7 +40,7 @@ from planner.world import World
 from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
-from tools.mission import PlanningPausesClock
+from tools.cli.mission import PlanningPausesClock
 from yamabico.core import ConfigConflict, KanayamaTracker, RefPoint, Twist
 from yamabico.daemon import (
     Clock,

@@ -2,7 +2,7 @@
 
 The codec is tested end to end between a robot's and an operator's :class:`LinkCodec` with
 the real framing of :mod:`hal.framing`; the link serves a fake daemon over an in-memory
-port pair whose other end is the tool's own :class:`tools.cmd_teleop.OperatorClient`.
+port pair whose other end is the tool's own :class:`tools.cli.cmd_teleop.OperatorClient`.
 Waits have generous limits and only guard against hangs: nothing asserts how fast.
 """
 
@@ -27,7 +27,7 @@ from hypothesis import strategies as st
 from hal.framing import FrameDecoder, encode_frame
 from hal.types import ControllerStatus, DriveHealth, WheelSetpoint
 from planner.geometry import Pose
-from tools.cmd_teleop import OperatorClient, TeleopError
+from tools.cli.cmd_teleop import OperatorClient, TeleopError
 from yamabico.operator import (
     KEY_ENV,
     MAX_PAYLOAD,

@@ -1,0 +1,1 @@
+"""Programs for developers: regenerate bundled data, check that a change keeps the plans."""

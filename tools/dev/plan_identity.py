@@ -23,8 +23,8 @@ from planner.curves import r_min_circle
 from planner.query import Plan, QueryPlanner
 from planner.roadmaps import build_smooth_net
 from planner.world import World, import_ros_map_report
-from tools.bench_queries import Query, bench_world, random_queries
-from tools.bench_realmaps import CELL_SIZE, CLOSE_GAPS, MAPS, MAPS_DIR
+from tools.bench.queries import Query, bench_world, random_queries
+from tools.bench.realmaps import CELL_SIZE, CLOSE_GAPS, MAPS, MAPS_DIR
 
 
 def _plans(world: World, queries: Sequence[Query], config: RobotConfig) -> Iterator[Plan]:

@@ -38,7 +38,7 @@ from planner.query import (
 from planner.roadmaps import DirectedSpine, EdgeKind, SmoothNet, build_smooth_net
 from planner.roadmaps import directed_pose as directed_pose_on
 from planner.world import MapWarning, OfficeLayout, Rect, World, load_map, synthetic_office_layout
-from tools.make_office import office_layout
+from planner.world.office import office_layout
 
 CFG = load_config(None)
 LIMITS = CFG.limits()

@@ -22,8 +22,8 @@ from planner.world import (
     map_from_polygons,
     synthetic_office_layout,
 )
+from planner.world.office import office_layout
 from tests.planner.conftest import WorldSpec, world_specs
-from tools.make_office import office_layout
 
 R0 = 0.25
 W0 = 1.0

@@ -35,7 +35,7 @@ from planner.roadmaps.visibility_smoothing import _region_pairs
 from planner.world import MapWarning, World, map_from_polygons, synthetic_office
 from tests.planner.conftest import WorldSpec, rect, world_specs
 from tests.planner.roadmaps.test_smoothnet import random_walk, walk_path_ends
-from tools.bench_queries import random_queries
+from tools.bench.queries import random_queries
 
 CONFIG = RobotConfig()
 LIMITS = CONFIG.limits()

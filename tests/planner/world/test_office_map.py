@@ -12,7 +12,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Point, Polygon
 
 from planner.world import FURNITURE_GAP, MapData, OfficeLayout, World, load_map
-from tools.make_office import office_layout, office_map
+from planner.world.office import office_layout, office_map
 
 R0 = 0.25
 #: Narrowest free aisle between furniture the maps promise [m].

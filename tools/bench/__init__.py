@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m tools.bench [NAME ...]`` runs them (``make bench`` all)."""

@@ -1,0 +1,665 @@
+"""OMPL baseline of the query-planner benchmark (issue 4): Reeds-Shepp RRT* and BIT*.
+
+The same queries as our planner (:mod:`tools.bench.queries`) are planned with OMPL 2.0
+(PyPI ``ompl``, nanobind bindings; the optional ``bench`` extra) for a car-like robot that
+may reverse:
+
+* **Curves.** ``ReedsSheppStateSpace`` with turning radius ``R_min = 1 / kappa_max`` and the
+  world's bounding box as position bounds. Every motion OMPL builds is a Reeds-Shepp path:
+  arcs of radius ``R_min`` and straight lines, with cusps where the gear changes.
+* **Problem.** A state is valid when ``world.is_clear(point, r0)``: the disc of radius
+  ``r0`` at the state lies in free space. A motion is valid when every point of it checked
+  at a spacing of at most 1 cm of arc length is valid (:data:`CHECK_STEP`); a wall can
+  then come at most 5 mm nearer than ``r0`` between two checked points. OMPL's own
+  segment resolution is set to the same spacing, so the path samples returned by
+  :func:`ompl_plan` (``PathGeometric.interpolate()``) are the very points that were
+  checked along each tree edge. The objective is path length.
+* **Planner.** ``RRTstar`` or ``BITstar`` with default settings, run for the whole budget
+  (both are anytime planners); the result is the best path at the end of the budget.
+
+Timing. The **time to first solution** is measured by the planner termination condition:
+OMPL evaluates it in the planning thread once per planner iteration, and each evaluation
+reads the planner's best cost (``bestCost()``), which becomes finite as soon as the tree
+holds an exact solution. The time is taken from the call to ``solve`` (planner setup
+excluded) to the first evaluation that sees a finite cost, so it is late by at most one
+iteration. The same condition stops the planner when the budget has elapsed.
+
+Smoothness. :func:`c2_bounded` says whether a sampled path is C2 with
+``|kappa| <= kappa_max`` and ``|dkappa/ds| <= kappa_dot_max``, by finite differences of
+the heading over arc length (see there for the tolerance). A Reeds-Shepp path joins arcs of
+curvature ``1/R_min`` to lines of curvature 0, so its curvature jumps and it is not C2 -- the
+check is expected to say False for nearly all OMPL paths, and it is computed, not assumed.
+
+Calls into Python from OMPL are slow (a ``World.is_clear`` call has a fixed cost of a
+fraction of a millisecond), so motions are checked by a motion validator written here that
+tests all points of a motion in two vectorised calls (a coarse pass first, so that most
+invalid motions are rejected cheaply) rather than by OMPL's point-by-point validator.
+
+Lengths in [m], angles in [rad], times in [s].
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from planner.errors import InvariantError
+from planner.geometry import Pose, wrap_angles
+from planner.limits import Limits
+from planner.world import World
+from tools.bench.queries import Query
+
+FloatArray = NDArray[np.float64]
+
+PlannerName = Literal["rrtstar", "bitstar"]
+
+#: Largest arc length between two points checked along a motion [m] (1 cm).
+CHECK_STEP = 0.01
+#: Spacing of the coarse first pass of the motion validator [m].
+_COARSE_STEP = 0.25
+#: Relative slack of :func:`c2_bounded` on both bounds [-]; see there.
+C2_REL_TOL = 1e-3
+#: Largest sample spacing :func:`c2_bounded` accepts [m].
+C2_MAX_STEP = 0.02
+#: Steps shorter than this are repeated samples and are dropped [m].
+_MIN_STEP = 1e-9
+
+_INSTALL_HINT = (
+    "the OMPL baseline needs the PyPI package 'ompl' (>= 2.0), which comes with the "
+    "optional 'bench' extra: pip install -e '.[bench]'"
+)
+
+
+class OmplUnavailableError(ImportError):
+    """OMPL's Python bindings cannot be imported (the ``bench`` extra is not installed)."""
+
+
+@dataclass(frozen=True)
+class _Ompl:
+    """The OMPL modules, imported on first use."""
+
+    base: ModuleType
+    geometric: ModuleType
+    util: ModuleType
+
+
+def _import_ompl() -> _Ompl:
+    """Import OMPL's bindings lazily, so this module imports without them.
+
+    Raises
+    ------
+    OmplUnavailableError
+        When ``ompl`` (with its compiled ``base`` and ``geometric`` modules) is missing.
+    """
+    try:
+        # importlib keeps the untyped bindings out of the type checker's sight: the
+        # modules are Any to mypy, whether or not ompl is installed.
+        base = importlib.import_module("ompl.base")
+        geometric = importlib.import_module("ompl.geometric")
+        util = importlib.import_module("ompl.util")
+    except ImportError as exc:
+        raise OmplUnavailableError(f"{_INSTALL_HINT} ({exc})") from exc
+    return _Ompl(base, geometric, util)
+
+
+def ompl_available() -> bool:
+    """Whether OMPL's bindings can be imported."""
+    try:
+        _import_ompl()
+    except OmplUnavailableError:
+        return False
+    return True
+
+
+# --------------------------------------------------------------------------- smoothness
+
+
+@dataclass(frozen=True, eq=False)
+class CurvatureProfile:
+    """Finite-difference curvature of a sampled path.
+
+    Attributes
+    ----------
+    s
+        ``(K,)`` arc length at the middle of each step [m].
+    kappa
+        ``(K,)`` curvature of each step, heading change over step length [1/m]; signed with
+        the heading (counter-clockwise positive), whichever way the robot drives.
+    kappa_dot
+        ``(K - 1,)`` change of ``kappa`` between consecutive steps over the distance
+        between their middles [1/m^2].
+    forward
+        ``(K,)`` whether each step goes along the heading (forward gear). A step that
+        straddles a cusp is shorter than the motion it stands for, so its ``kappa`` is too
+        large.
+    cusps
+        Number of gear changes (the motion turns from forward to backward or back).
+    max_step
+        Longest step between samples [m].
+    """
+
+    s: FloatArray
+    kappa: FloatArray
+    kappa_dot: FloatArray
+    forward: NDArray[np.bool_]
+    cusps: int
+    max_step: float
+
+
+def curvature_profile(samples: ArrayLike) -> CurvatureProfile:
+    """Curvature and curvature rate of a sampled path by finite differences.
+
+    Parameters
+    ----------
+    samples
+        ``(M, 3)`` poses ``(x [m], y [m], theta [rad])`` along the path, in order.
+
+    Returns
+    -------
+    CurvatureProfile
+        Step lengths are chords (shorter than the arc by a relative ``(kappa ds)^2 / 24``);
+        repeated samples are dropped first.
+
+    Raises
+    ------
+    ValueError
+        For a bad shape, non-finite values, or fewer than two distinct samples.
+    """
+    p = np.asarray(samples, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"samples must have shape (M, 3), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("samples must be finite")
+    step = np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))
+    keep = np.concatenate([[True], step > _MIN_STEP])
+    p = p[keep]
+    if len(p) < 2:
+        raise ValueError("samples need at least two distinct points")
+    d = np.diff(p[:, :2], axis=0)
+    ds = np.hypot(d[:, 0], d[:, 1])
+    dtheta = wrap_angles(np.diff(p[:, 2]))
+    kappa = dtheta / ds
+    # Forward when the step goes along the heading at its start; the sign flips at a cusp.
+    forward = d[:, 0] * np.cos(p[:-1, 2]) + d[:, 1] * np.sin(p[:-1, 2]) >= 0.0
+    cusps = int(np.count_nonzero(forward[1:] != forward[:-1]))
+    s_mid = np.cumsum(ds) - 0.5 * ds
+    kappa_dot = np.diff(kappa) / np.diff(s_mid)
+    return CurvatureProfile(s_mid, kappa, kappa_dot, forward, cusps, float(ds.max()))
+
+
+def c2_bounded(
+    samples: ArrayLike,
+    kappa_max: float,
+    kappa_dot_max: float,
+    *,
+    rel_tol: float = C2_REL_TOL,
+    max_step: float = C2_MAX_STEP,
+) -> bool:
+    """Whether a sampled path is C2 with bounded curvature and curvature rate.
+
+    The path passes when it has no cusp, every step's curvature satisfies
+    ``|kappa| <= kappa_max (1 + rel_tol)`` and every finite-difference curvature rate
+    ``|dkappa/ds| <= kappa_dot_max (1 + rel_tol)`` (see :func:`curvature_profile`).
+    A bounded curvature rate makes the curvature continuous, hence the path C2.
+
+    Tolerance. On an exact C2 path the finite differences are averages of the true
+    curvature (rate) over a step, hence never larger than its peak, except for the chord
+    standing in for the arc, a relative error ``(kappa ds)^2 / 24`` (2e-5 at 2 /m and
+    1 cm); ``rel_tol = 1e-3`` covers it with room to spare, so a path built exactly at the
+    bounds passes. Resolution. A curvature jump ``J`` shows as a rate ``J / ds``, so the
+    check finds every jump larger than ``kappa_dot_max * max_step`` (0.08 /m for 4 /m^2 at
+    2 cm) and cannot tell smaller ones from a steep ramp; hence the bound on the spacing.
+    Averaging also means a rate peak is seen up to a step away from where it is: at the end
+    of a cubic spiral of length ``l`` the measured peak rate is low by a relative
+    ``2 ds / l`` (under 2.5 % for ``ds = 1 cm``, ``l >= 0.8 m``), so a spiral that breaks
+    the rate bound by less than that can pass.
+
+    Parameters
+    ----------
+    samples
+        ``(M, 3)`` poses ``(x [m], y [m], theta [rad])`` along the path, spaced at most
+        ``max_step`` apart.
+    kappa_max
+        Curvature bound [1/m].
+    kappa_dot_max
+        Curvature-rate bound [1/m^2].
+    rel_tol
+        Relative slack on both bounds [-].
+    max_step
+        Largest accepted spacing of the samples [m].
+
+    Raises
+    ------
+    ValueError
+        For bad samples (see :func:`curvature_profile`), non-positive bounds, or samples
+        spaced more than ``max_step`` apart.
+    """
+    for label, value in (("kappa_max", kappa_max), ("kappa_dot_max", kappa_dot_max)):
+        if not math.isfinite(value) or value <= 0.0:
+            raise ValueError(f"{label} must be a positive finite number, got {value!r}")
+    prof = curvature_profile(samples)
+    if prof.max_step > max_step:
+        raise ValueError(
+            f"samples are up to {prof.max_step:.4g} m apart; the C2 check needs at most "
+            f"{max_step:.4g} m to see curvature jumps"
+        )
+    slack = 1.0 + rel_tol
+    return bool(
+        prof.cusps == 0
+        and np.all(np.abs(prof.kappa) <= kappa_max * slack)
+        and np.all(np.abs(prof.kappa_dot) <= kappa_dot_max * slack)
+    )
+
+
+# --------------------------------------------------------------------------- planning
+
+
+@dataclass(frozen=True, eq=False)
+class OmplResult:
+    """Outcome of one OMPL query.
+
+    Attributes
+    ----------
+    planner
+        ``"rrtstar"`` or ``"bitstar"``.
+    solved
+        Whether OMPL returned a path at all (exact or approximate).
+    exact
+        Whether the path reaches the goal; an approximate path ends short of it and counts
+        as a failure in :func:`bench_ompl`.
+    time_to_first_solution_s
+        Time from the start of ``solve`` to the first exact solution [s]; None without one.
+    planning_time_s
+        Time spent in ``solve`` [s] (the budget, plus at most one iteration).
+    length_m
+        Length of the returned path [m]; None when nothing was returned.
+    samples
+        ``(M, 3)`` poses ``(x, y, theta)`` of the returned path at most :data:`CHECK_STEP`
+        of arc length apart; ``(0, 3)`` when nothing was returned.
+    cusps
+        Gear changes along the returned path.
+    c2_bounded
+        Whether the returned path is C2 within the curvature and curvature-rate bounds
+        (:func:`c2_bounded`); False when nothing was returned.
+    min_clearance_m
+        Smallest distance from a sample to a wall [m]; None when nothing was returned.
+    status
+        OMPL's planner status, as text.
+    """
+
+    planner: str
+    solved: bool
+    exact: bool
+    time_to_first_solution_s: float | None
+    planning_time_s: float
+    length_m: float | None
+    samples: FloatArray
+    cusps: int
+    c2_bounded: bool
+    min_clearance_m: float | None
+    status: str
+
+
+def _reeds_shepp_space(ob: Any, world: World, turning_radius: float) -> Any:
+    """The curves: Reeds-Shepp paths of the given radius [m] over the world's bounding box."""
+    space = ob.ReedsSheppStateSpace(turning_radius)
+    b = world.bounds
+    rv = ob.RealVectorBounds(2)
+    rv.setLow(0, b.xmin)
+    rv.setHigh(0, b.xmax)
+    rv.setLow(1, b.ymin)
+    rv.setHigh(1, b.ymax)
+    space.setBounds(rv)
+    # Segment resolution is a fraction of the space's extent; this one makes it 1 cm.
+    space.setLongestValidSegmentFraction(CHECK_STEP / space.getMaximumExtent())
+    return space
+
+
+def _set_pose(state: Any, pose: Pose) -> None:
+    yaw = float(wrap_angles(pose.theta))
+    # OMPL's SO2 bounds are [-pi, pi): BIT* discards a goal at +pi as out of bounds.
+    state.setYaw(-math.pi if yaw >= math.pi else yaw)
+    state.setX(pose.x)
+    state.setY(pose.y)
+
+
+def _make_motion_validator(ob: Any, si: Any, space: Any, world: World, r0: float) -> Any:
+    """A motion validator testing a Reeds-Shepp motion's points in vectorised batches.
+
+    It checks the points ``interpolate(s1, s2, k / n)`` for ``k = 1 .. n`` with
+    ``n = space.validSegmentCount(s1, s2)`` -- the points OMPL's own validator and
+    ``PathGeometric.interpolate()`` use, at most :data:`CHECK_STEP` apart.
+    """
+
+    class _BatchMotionValidator(ob.MotionValidator):
+        def __init__(self) -> None:
+            super().__init__(si)
+            self._tmp = space.allocState()
+
+        def _points(self, s1: Any, s2: Any, ks: range, n: int) -> FloatArray:
+            pts = np.empty((len(ks), 2))
+            tmp = self._tmp
+            for i, k in enumerate(ks):
+                space.interpolate(s1, s2, k / n, tmp)
+                pts[i, 0] = tmp.getX()
+                pts[i, 1] = tmp.getY()
+            return pts
+
+        def checkMotion(self, s1: Any, s2: Any) -> bool:
+            n = int(space.validSegmentCount(s1, s2))
+            stride = max(1, int(_COARSE_STEP / CHECK_STEP))
+            if n > stride:
+                coarse = self._points(s1, s2, range(stride, n + 1, stride), n)
+                if not bool(np.all(world.is_clear(coarse, r0))):
+                    return False
+            fine = self._points(s1, s2, range(1, n + 1), n)
+            return bool(np.all(world.is_clear(fine, r0)))
+
+    return _BatchMotionValidator()
+
+
+def _allocate_planner(og: Any, si: Any, planner: str) -> Any:
+    if planner == "rrtstar":
+        return og.RRTstar(si)
+    if planner == "bitstar":
+        if not hasattr(og, "BITstar"):
+            raise OmplUnavailableError(f"this OMPL build has no BITstar; {_INSTALL_HINT}")
+        return og.BITstar(si)
+    raise ValueError(f"planner must be 'rrtstar' or 'bitstar', got {planner!r}")
+
+
+def _apply_seed(ou: Any, seed: int) -> None:
+    """Set OMPL's process-wide seed (a no-op once OMPL has drawn its first number)."""
+    if not 0 <= seed < 2**32:
+        raise ValueError(f"seed must lie in [0, 2**32), got {seed}")
+    # OMPL reports a late seed as an error on stderr; the docstring of ompl_plan says it.
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    try:
+        ou.RNG.setSeed(seed)
+    finally:
+        ou.setLogLevel(level)
+
+
+def ompl_plan(
+    world: World,
+    query: Query,
+    *,
+    turning_radius: float,
+    r0: float,
+    kappa_dot_max: float,
+    budget_s: float = 1.0,
+    planner: PlannerName = "rrtstar",
+    seed: int | None = None,
+    stop_at_first: bool = False,
+) -> OmplResult:
+    """Plan one query with OMPL's Reeds-Shepp RRT* or BIT* (see the module docstring).
+
+    Parameters
+    ----------
+    world
+        The map's world: position bounds and the validity test ``is_clear(point, r0)``.
+    query
+        Start and goal poses.
+    turning_radius
+        Reeds-Shepp turning radius ``R_min = 1 / kappa_max`` [m]; the C2 check uses
+        ``kappa_max = 1 / turning_radius``.
+    r0
+        Clearance every checked point keeps from every wall [m].
+    kappa_dot_max
+        Curvature-rate bound of the C2 check [1/m^2].
+    budget_s
+        Planning time [s]; the planner runs for all of it (anytime planning) unless
+        ``stop_at_first``.
+    planner
+        ``"rrtstar"`` or ``"bitstar"``.
+    seed
+        OMPL's random seed. OMPL has one process-wide seed that can only be set before its
+        first random number is drawn: only the first seeded query of a process is seeded,
+        later seeds are ignored. Wall-clock budgets make runs irreproducible anyway.
+    stop_at_first
+        Stop at the first exact solution instead of refining it for the whole budget.
+
+    Returns
+    -------
+    OmplResult
+        The outcome; no path is a result (``solved`` False), not an error.
+
+    Raises
+    ------
+    OmplUnavailableError
+        When OMPL is not installed (the ``bench`` extra).
+    ValueError
+        For non-positive radii, bounds or budget, or an unknown planner.
+    """
+    for label, value in (
+        ("turning_radius", turning_radius),
+        ("r0", r0),
+        ("kappa_dot_max", kappa_dot_max),
+        ("budget_s", budget_s),
+    ):
+        if not math.isfinite(value) or value <= 0.0:
+            raise ValueError(f"{label} must be a positive finite number, got {value!r}")
+    if planner not in ("rrtstar", "bitstar"):
+        raise ValueError(f"planner must be 'rrtstar' or 'bitstar', got {planner!r}")
+    om = _import_ompl()
+    ob, og, ou = om.base, om.geometric, om.util
+    previous_level = ou.getLogLevel()
+    # OMPL logs every run's progress on stdout; library code keeps quiet.
+    ou.setLogLevel(ou.LogLevel.LOG_ERROR)
+    try:
+        if seed is not None:
+            _apply_seed(ou, seed)
+        space = _reeds_shepp_space(ob, world, turning_radius)
+        si = ob.SpaceInformation(space)
+
+        def is_valid(state: Any) -> bool:
+            xy = np.array([[state.getX(), state.getY()]])
+            return bool(world.is_clear(xy, r0)[0])
+
+        si.setStateValidityChecker(is_valid)
+        validator = _make_motion_validator(ob, si, space, world, r0)
+        si.setMotionValidator(validator)
+        try:
+            si.setup()
+            if space.getLongestValidSegmentLength() > CHECK_STEP * (1.0 + 1e-9):
+                raise InvariantError(
+                    f"OMPL checks motions every {space.getLongestValidSegmentLength():.4g} m, "
+                    f"not every {CHECK_STEP} m"
+                )
+            start, goal = si.allocState(), si.allocState()
+            _set_pose(start, query.start)
+            _set_pose(goal, query.goal)
+            for label, state in (("start", start), ("goal", goal)):
+                if not si.satisfiesBounds(state):
+                    raise ValueError(f"{label} of {query} lies outside {world.name}'s bounds")
+            pdef = ob.ProblemDefinition(si)
+            pdef.setStartAndGoalStates(start, goal)
+            pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+            algo = _allocate_planner(og, si, planner)
+            algo.setProblemDefinition(pdef)
+            algo.setup()
+
+            first: list[float] = []
+            t0 = time.perf_counter()
+
+            def stop() -> bool:
+                elapsed = time.perf_counter() - t0
+                if not first and math.isfinite(algo.bestCost().value()):
+                    first.append(elapsed)
+                return elapsed >= budget_s or (stop_at_first and bool(first))
+
+            status = algo.solve(ob.PlannerTerminationCondition(stop))
+            planning_time = time.perf_counter() - t0
+            exact = bool(pdef.hasExactSolution())
+            solved = exact or bool(pdef.hasApproximateSolution())
+            if exact and not first:
+                # The planner stopped on its own right after finding its first solution.
+                first.append(planning_time)
+            samples = np.zeros((0, 3))
+            length: float | None = None
+            if solved:
+                path = pdef.getSolutionPath()
+                length = float(path.length())
+                path.interpolate()
+                samples = np.array([[s.getX(), s.getY(), s.getYaw()] for s in path.getStates()])
+        finally:
+            # The Python validator and the SpaceInformation hold each other through C++,
+            # where Python's garbage collector cannot see the cycle; handing OMPL a C++
+            # validator breaks it, so nothing of the query outlives the call.
+            si.setMotionValidator(ob.ReedsSheppMotionValidator(si))
+    finally:
+        ou.setLogLevel(previous_level)
+
+    if len(samples) >= 2:
+        # Unwrapped headings make the samples a continuous (x, y, theta) curve.
+        samples[:, 2] = np.unwrap(samples[:, 2])
+        prof = curvature_profile(samples)
+        cusps = prof.cusps
+        smooth = c2_bounded(samples, 1.0 / turning_radius, kappa_dot_max)
+        clearance: float | None = float(world.distance(samples[:, :2]).min())
+    else:
+        cusps, smooth = 0, False
+        clearance = float(world.distance(samples[:, :2]).min()) if len(samples) else None
+    return OmplResult(
+        planner=planner,
+        solved=solved,
+        exact=exact,
+        time_to_first_solution_s=first[0] if exact else None,
+        planning_time_s=planning_time,
+        length_m=length,
+        samples=samples,
+        cusps=cusps,
+        c2_bounded=smooth,
+        min_clearance_m=clearance,
+        status=str(status),
+    )
+
+
+# --------------------------------------------------------------------------- benchmark
+
+
+@dataclass(frozen=True, eq=False)
+class OmplSummary:
+    """Figures of :func:`bench_ompl` over a query set.
+
+    Attributes
+    ----------
+    planner
+        ``"rrtstar"`` or ``"bitstar"``.
+    n_queries
+        Queries run.
+    success_rate
+        Share of queries with an exact solution [-].
+    median_time_to_first_s, p95_time_to_first_s
+        Median and 95th percentile of the time to first solution over the solved queries
+        [s]; None when none was solved.
+    median_length_m
+        Median length of the solved queries' paths [m]; None when none was solved.
+    c2_share
+        Share of the solved queries' paths that are C2 with bounded curvature rate [-];
+        None when none was solved.
+    budget_s
+        Planning budget per query [s].
+    results
+        The per-query results, in query order.
+    """
+
+    planner: str
+    n_queries: int
+    success_rate: float
+    median_time_to_first_s: float | None
+    p95_time_to_first_s: float | None
+    median_length_m: float | None
+    c2_share: float | None
+    budget_s: float
+    results: tuple[OmplResult, ...] = field(repr=False)
+
+    def as_row(self) -> dict[str, str]:
+        """The figures as table cells: times in [ms], lengths in [m], shares in [%]."""
+
+        def ms(value: float | None) -> str:
+            return "-" if value is None else f"{1e3 * value:.1f}"
+
+        return {
+            "planner": f"OMPL {self.planner} ({self.budget_s:g} s)",
+            "queries": str(self.n_queries),
+            "success": f"{100.0 * self.success_rate:.1f}%",
+            "median first ms": ms(self.median_time_to_first_s),
+            "p95 first ms": ms(self.p95_time_to_first_s),
+            "median length m": "-"
+            if self.median_length_m is None
+            else f"{self.median_length_m:.2f}",
+            "C2 bounded": "-" if self.c2_share is None else f"{100.0 * self.c2_share:.0f}%",
+        }
+
+
+def bench_ompl(
+    queries: Sequence[Query],
+    world: World,
+    limits: Limits,
+    budget_s: float = 1.0,
+    *,
+    planner: PlannerName = "rrtstar",
+    seed: int | None = None,
+) -> OmplSummary:
+    """Run every query through :func:`ompl_plan` and summarise.
+
+    Parameters
+    ----------
+    queries
+        The query set (:func:`tools.bench.queries.random_queries`).
+    world
+        The map's world.
+    limits
+        ``r0``, ``kappa_max`` (turning radius ``1 / kappa_max``) and ``kappa_dot_max``.
+    budget_s
+        Planning time per query [s].
+    planner
+        ``"rrtstar"`` or ``"bitstar"``.
+    seed
+        OMPL's seed, applied before the first query (see :func:`ompl_plan`).
+
+    Returns
+    -------
+    OmplSummary
+        Success rate, time to first solution, length and C2 share; only exact solutions
+        count as solved.
+    """
+    results: list[OmplResult] = []
+    for k, q in enumerate(queries):
+        results.append(
+            ompl_plan(
+                world,
+                q,
+                turning_radius=limits.r_turn_min,
+                r0=limits.r0,
+                kappa_dot_max=limits.kappa_dot_max,
+                budget_s=budget_s,
+                planner=planner,
+                seed=seed if k == 0 else None,
+            )
+        )
+    solved = [r for r in results if r.exact]
+    ttfs = np.array([r.time_to_first_solution_s for r in solved], dtype=float)
+    lengths = np.array([r.length_m for r in solved], dtype=float)
+    n = len(results)
+    return OmplSummary(
+        planner=planner,
+        n_queries=n,
+        success_rate=len(solved) / n if n else 0.0,
+        median_time_to_first_s=float(np.median(ttfs)) if solved else None,
+        p95_time_to_first_s=float(np.percentile(ttfs, 95.0)) if solved else None,
+        median_length_m=float(np.median(lengths)) if solved else None,
+        c2_share=sum(r.c2_bounded for r in solved) / len(solved) if solved else None,
+        budget_s=budget_s,
+        results=tuple(results),
+    )

@@ -1,0 +1,1 @@
+"""The ``yamabico`` command: one sub-command per job, the programs they share."""
