@@ -20,6 +20,7 @@ from planner.config import (
 )
 from planner.errors import PlannerError
 from planner.limits import Limits
+from tests.budget import examples
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -169,7 +170,7 @@ def test_digest_covers_exactly_the_net_parameters() -> None:
         assert parse_config(doc2).digest() == base, doc2
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(
     st.fixed_dictionaries(
         {},

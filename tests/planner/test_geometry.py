@@ -21,6 +21,7 @@ from planner.geometry import (
     wrap_angle,
     wrap_angles,
 )
+from tests.budget import examples
 
 coord = st.floats(-5.0, 5.0, allow_nan=False)
 point = st.tuples(coord, coord).map(np.array)
@@ -44,7 +45,7 @@ def test_wrap_angle_range_and_equivalence(a: float) -> None:
 
 
 @given(point, point, point)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 def test_point_segment_distance_matches_sampling(
     p: np.ndarray, a: np.ndarray, b: np.ndarray
 ) -> None:
@@ -56,7 +57,7 @@ def test_point_segment_distance_matches_sampling(
 
 
 @given(point, point, point, point)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 def test_segment_segment_distance_matches_sampling(
     a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
 ) -> None:
@@ -77,7 +78,7 @@ def test_segment_segment_distance_matches_sampling(
     point,
     point,
 )
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 def test_arc_segment_distance_matches_sampling(
     c: np.ndarray, r: float, start: float, sweep: float, a: np.ndarray, b: np.ndarray
 ) -> None:

@@ -15,11 +15,12 @@ from planner.geometry import (
     point_segment_distance,
     segment_segment_distance,
 )
+from tests.budget import examples
 
 coord = st.floats(-5.0, 5.0, allow_nan=False)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(coord, coord, st.floats(0.05, 3.0), st.floats(-7.0, 7.0), st.floats(-7.0, 7.0),
        coord, coord, coord, coord)
 def test_arc_segment_is_the_exact_distance(cx: float, cy: float, radius: float, start: float,
@@ -31,7 +32,7 @@ def test_arc_segment_is_the_exact_distance(cx: float, cy: float, radius: float, 
     assert abs(got - ref) <= 1e-12 * (1.0 + ref)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(coord, coord, coord, coord, coord, coord)
 def test_point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float,
                                 by: float) -> None:
@@ -40,7 +41,7 @@ def test_point_segment_distance(px: float, py: float, ax: float, ay: float, bx: 
     assert abs(curve_kernels.psd(px, py, ax, ay, bx, by) - ref) <= 1e-12 * (1.0 + ref)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(coord, coord, coord, coord, coord, coord, coord, coord, st.floats(1e-3, 3.0))
 def test_segment_closer_is_the_distance_test(p0x: float, p0y: float, p1x: float, p1y: float,
                                              q0x: float, q0y: float, q1x: float, q1y: float,
@@ -67,7 +68,7 @@ def test_crosses_is_strict() -> None:
     assert not curve_kernels.segment_closer(0.0, 0.0, 2.0, 2.0, 3.0, 0.0, 4.0, 0.0, 1.0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100))
 @given(st.floats(0.0, ALPHA_MAX))
 def test_spiral_dh_is_d_and_h_of_the_spiral_module(a: float) -> None:
     # A 16-node rule against the spiral module's 48 nodes: equal to rounding.
@@ -76,7 +77,7 @@ def test_spiral_dh_is_d_and_h_of_the_spiral_module(a: float) -> None:
     assert abs(h - H(a)) <= 4e-15
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(coord, coord, st.floats(-7.0, 7.0), st.floats(0.05, 3.0),
        st.floats(1e-3, ALPHA_MAX), st.sampled_from([1.0, -1.0]))
 def test_spiral_region_is_br2(x: float, y: float, theta: float, d: float, a: float,

@@ -33,6 +33,7 @@ from planner.curves import (
     segment_from_json,
 )
 from planner.geometry import Pose, wrap_angles
+from tests.budget import examples
 
 # --- strategies ------------------------------------------------------------------------------
 
@@ -105,7 +106,7 @@ def test_arc_segment_takes_kappa_by_keyword() -> None:
 # --- segment properties ----------------------------------------------------------------------
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(poses, directions, specs)
 def test_end_equals_poses_at_length(start: Pose, direction: int, spec: SegmentSpec) -> None:
     seg = place(spec, start)
@@ -118,7 +119,7 @@ def test_end_equals_poses_at_length(start: Pose, direction: int, spec: SegmentSp
     assert _angle_err(first[2], start.theta) <= 1e-12
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(poses, directions, specs)
 def test_heading_and_position_derivatives_follow_the_convention(
     start: Pose, direction: int, spec: SegmentSpec
@@ -141,7 +142,7 @@ def test_heading_and_position_derivatives_follow_the_convention(
     np.testing.assert_allclose(dk, seg.kappa_dot(s), atol=1e-5 * max(1.0, seg.max_abs_kappa_dot))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(poses, directions, specs)
 def test_driving_back_over_a_segment_retraces_it(
     start: Pose, direction: int, spec: SegmentSpec
@@ -161,7 +162,7 @@ def test_driving_back_over_a_segment_retraces_it(
     )
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(poses, st.one_of(arc_specs, spiral_specs))
 def test_backward_is_forward_geometry_of_flipped_heading_with_negated_curvature(
     start: Pose, spec: SegmentSpec
@@ -180,7 +181,7 @@ def test_backward_is_forward_geometry_of_flipped_heading_with_negated_curvature(
     assert _angle_err(back[:, 2] + math.pi, fwd[:, 2]) <= 1e-9
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(poses, directions, arc_specs)
 def test_geometric_arc_matches_the_poses(start: Pose, direction: int, spec: ArcSpec) -> None:
     seg = ArcSegment(start, spec.length, spec.kappa)
@@ -203,7 +204,7 @@ def _two_end_pieces(start: Pose, middle: tuple[SegmentSpec, ...]) -> Path:
     )
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(poses, directions, st.lists(specs, min_size=1, max_size=6))
 def test_chained_samples_are_continuous(
     start: Pose, direction: int, shapes: list[SegmentSpec]
@@ -224,7 +225,7 @@ def test_chained_samples_are_continuous(
     assert smp.s[-1] == pytest.approx(path.length, abs=1e-9)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(poses, st.lists(specs, min_size=1, max_size=4), st.floats(0.003, 0.05))
 def test_sampling_includes_every_end_point_and_respects_the_step(
     start: Pose, shapes: list[SegmentSpec], step: float
@@ -251,7 +252,7 @@ def test_sampling_includes_every_end_point_and_respects_the_step(
         assert set(smp.piece_index[near].tolist()) == {i, i + 1}
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(poses, st.lists(specs, min_size=1, max_size=4), st.floats(0.0, 1.0))
 def test_pose_at_and_segment_at_agree_with_the_segments(
     start: Pose, shapes: list[SegmentSpec], frac: float
@@ -297,7 +298,7 @@ def test_sample_positions_bounds() -> None:
 # --- JSON of segments and pieces -------------------------------------------------------------
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(poses, directions, st.lists(specs, min_size=1, max_size=4), st.booleans())
 def test_piece_json_round_trip_is_exact(
     start: Pose, direction: int, shapes: list[SegmentSpec], smooth: bool

@@ -21,6 +21,7 @@ from planner.curves import (
     subspiral_sequence,
 )
 from planner.geometry import Pose, point_segment_distance
+from tests.budget import examples
 
 sizes = st.floats(0.1, 5.0)
 poses = st.builds(
@@ -63,21 +64,21 @@ def spiral_points(sp: CubicSpiral, start: Pose, n: int = 3000) -> np.ndarray:
     return sp.poses(start, np.linspace(0.0, sp.length, n))[:, :2]
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, below_180, turn_sign, poses)
 def test_spiral_lies_in_br1(d: float, a: float, sign: float, start: Pose) -> None:
     sp = CubicSpiral(d, sign * a)
     assert np.all(br1(sp, start).contains(spiral_points(sp, start), tol=1e-9))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, up_to_280, turn_sign, poses)
 def test_spiral_lies_in_br2(d: float, a: float, sign: float, start: Pose) -> None:
     sp = CubicSpiral(d, sign * a)
     assert np.all(br2(sp, start).contains(spiral_points(sp, start), tol=1e-9))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(sizes, below_180, turn_sign, poses, st.integers(0, 2**32 - 1))
 def test_br2_inside_br1_and_contains_agrees_with_polygon(
     d: float, a: float, sign: float, start: Pose, seed: int
@@ -101,7 +102,7 @@ def test_br2_inside_br1_and_contains_agrees_with_polygon(
     assert r1.contains(corner[None])[0] and not r2.contains(corner[None])[0]
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(sizes, up_to_280, poses)
 def test_left_and_right_regions_mirror(d: float, a: float, start: Pose) -> None:
     left = br2(CubicSpiral(d, a), Pose(0.0, 0.0, 0.0))
@@ -160,7 +161,7 @@ def random_segments(
     return a, b
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(sizes, up_to_280, turn_sign, poses, st.integers(0, 2**32 - 1))
 def test_distance_to_segments_agrees_with_sampled_boundary(
     d: float, a: float, sign: float, start: Pose, seed: int
@@ -184,7 +185,7 @@ def test_distance_to_segments_agrees_with_sampled_boundary(
         assert np.all(exact[inside] == 0.0)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(sizes, up_to_280, turn_sign, poses, st.floats(0.05, 0.95), st.floats(1e-3, 2.0))
 def test_segments_inside_and_beyond_the_cap(
     d: float, a: float, sign: float, start: Pose, frac: float, clearance: float
@@ -212,7 +213,7 @@ def test_segments_inside_and_beyond_the_cap(
     assert not region.is_clear(wall_a, wall_b, clearance * (1.0 + 1e-6))
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(
     st.floats(0.2, 5.0),
     st.lists(st.floats(0.1, 1.5), min_size=1, max_size=5),
@@ -255,7 +256,7 @@ def test_nearly_straight_spirals_are_bounded(alpha: float) -> None:
             assert not np.any(region.contains(off))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, up_to_280, turn_sign, poses, st.integers(0, 2**32 - 1), st.floats(1e-3, 1.0))
 def test_is_clear_is_the_distance_test(
     d: float, a: float, sign: float, start: Pose, seed: int, clearance: float

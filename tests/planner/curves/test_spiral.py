@@ -29,6 +29,7 @@ from planner.curves import (
     subspiral_sequence_equal,
 )
 from planner.geometry import Pose, wrap_angle
+from tests.budget import examples
 
 DEG = math.pi / 180.0
 
@@ -119,7 +120,7 @@ def test_F4_non_decreasing_up_to_about_109_deg() -> None:
 # Single spirals --------------------------------------------------------------------------
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(sizes, deflections)
 def test_end_point_matches_closed_form(d: float, alpha: float) -> None:
     sp = CubicSpiral(d, alpha)
@@ -132,7 +133,7 @@ def test_end_point_matches_closed_form(d: float, alpha: float) -> None:
     assert math.atan2(end[1], end[0]) == pytest.approx(wrap_angle(alpha / 2), abs=1e-9)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, sizes, deflections)
 def test_similarity_l_d_h(d1: float, d2: float, alpha: float) -> None:
     s1, s2 = CubicSpiral(d1, alpha), CubicSpiral(d2, alpha)
@@ -146,7 +147,7 @@ def test_similarity_l_d_h(d1: float, d2: float, alpha: float) -> None:
     assert s1.height == pytest.approx(s1.length * H(abs(alpha)), rel=1e-12)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, deflections)
 def test_integral_of_kappa_is_alpha_and_theta_integrates_kappa(d: float, alpha: float) -> None:
     sp = CubicSpiral(d, alpha)
@@ -161,7 +162,7 @@ def test_integral_of_kappa_is_alpha_and_theta_integrates_kappa(d: float, alpha: 
     assert k[0] == 0.0 and k[-1] == pytest.approx(0.0, abs=1e-12 * abs(sp.kappa_peak))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, deflections)
 def test_halves_mirror_about_chord_bisector(d: float, alpha: float) -> None:
     sp = CubicSpiral(d, alpha)
@@ -176,7 +177,7 @@ def test_halves_mirror_about_chord_bisector(d: float, alpha: float) -> None:
     assert np.all(a[1:, 1] * math.copysign(1.0, alpha) < 0.0)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, deflections)
 def test_kappa_and_kappa_dot_peaks_from_samples(d: float, alpha: float) -> None:
     sp = CubicSpiral(d, alpha)
@@ -200,7 +201,7 @@ def test_kappa_and_kappa_dot_peaks_from_samples(d: float, alpha: float) -> None:
     assert sp.kappa_dot_peak == pytest.approx(6 * abs(alpha) * D(abs(alpha)) ** 2 / d**2, rel=1e-12)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(sizes, deflections)
 def test_radius_matches_inscribing_circle(d: float, alpha: float) -> None:
     sp = CubicSpiral(d, alpha)
@@ -239,7 +240,7 @@ def test_bad_spirals_are_rejected() -> None:
         sp.kappa([sp.length * 1.01])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(sizes, deflections, poses)
 def test_from_poses_round_trip(d: float, alpha: float, start: Pose) -> None:
     sp = CubicSpiral(d, alpha)
@@ -253,7 +254,7 @@ def test_from_poses_round_trip(d: float, alpha: float, start: Pose) -> None:
     assert math.hypot(placed[0] - end.x, placed[1] - end.y) < 1e-9 * max(1.0, d)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(sizes, deflections, poses, st.floats(0.01, 1.0))
 def test_from_poses_rejects_non_symmetric(d: float, alpha: float, start: Pose, skew: float) -> None:
     end = CubicSpiral(d, alpha).end(start)
@@ -264,7 +265,7 @@ def test_from_poses_rejects_non_symmetric(d: float, alpha: float, start: Pose, s
 # Limits ----------------------------------------------------------------------------------
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(deflections, kappa_maxes, kappa_dot_maxes)
 def test_d_min_spirals_meet_the_limits_with_equality(
     alpha: float, kmax: float, kdot: float
@@ -287,7 +288,7 @@ def test_r_min_turn_of_a_line_is_infinite() -> None:
     assert d_min(0.0, 1.0, 1.0) == 0.0
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(st.floats(0.5, 10.0), st.floats(0.01, 100.0))
 def test_beta_makes_the_r_min_circle_partially_admissible(kmax: float, kdot: float) -> None:
     target = math.sqrt(1.5 * kdot) / kmax
@@ -318,7 +319,7 @@ def test_beta_error_names_the_numbers() -> None:
 # Sub-spiral sequences --------------------------------------------------------------------
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     st.floats(0.1, 20.0),
     st.lists(st.floats(0.05, 1.6), min_size=1, max_size=6),
@@ -377,7 +378,7 @@ def test_subspiral_below_r_min_breaks_kappa_max() -> None:
 # Split configuration ---------------------------------------------------------------------
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50))
 @given(poses, st.floats(0.05, 20.0), st.floats(-20.0, 20.0))
 def test_split_parallel_joins_the_poses_c2(p1: Pose, dx: float, dy: float) -> None:
     p2 = p1.compose(Pose(dx, dy, 0.0))
@@ -403,7 +404,7 @@ def test_split_parallel_rejects_non_parallel() -> None:
         split_parallel(Pose(0, 0, 0), Pose(-1, 0, 0))  # needs a 360 deg deflection
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(st.floats(0.5, 10.0), st.floats(1.0, 20.0))
 def test_beta_is_beta_of_the_r_min_circle(kappa_max: float, kappa_dot_max: float) -> None:
     try:

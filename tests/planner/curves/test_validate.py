@@ -47,6 +47,7 @@ from planner.errors import InvariantError
 from planner.geometry import Pose
 from planner.limits import Limits
 from planner.world import World
+from tests.budget import examples
 
 K = ViolationKind
 LIMITS = Limits(r0=0.25, kappa_max=2.0, kappa_dot_max=5.0)
@@ -186,7 +187,7 @@ def test_the_near_scene_is_really_near() -> None:
     assert LIMITS.r0 < d.min() < LIMITS.r0 + 0.1
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15))
 @given(
     st.floats(0.3, 2.0), st.floats(0.3, 2.0), st.floats(0.3, 2.0),
     st.floats(0.3, 2.5), st.floats(-2.5, -0.3), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
@@ -214,7 +215,7 @@ def test_random_good_paths_validate(
 JOINTS = [(1, 0), (1, 1), (1, 2), (1, 4), (2, 0)]
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(st.sampled_from(JOINTS), st.floats(2e-6, 0.1), st.floats(-math.pi, math.pi))
 def test_shifted_start_is_a_position_gap_at_that_joint(
     joint: tuple[int, int], size: float, angle: float
@@ -240,7 +241,7 @@ def test_fixed_shift_of_1mm_and_tolerance_edge() -> None:
         assert [v.kind for v in validate(path, OPEN.world, LIMITS)] == expect
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(st.sampled_from(JOINTS), st.floats(2e-6, 0.05), st.sampled_from([1.0, -1.0]))
 def test_rotated_heading_is_a_heading_gap_at_that_joint(
     joint: tuple[int, int], size: float, sign: float
@@ -263,7 +264,7 @@ def test_heading_wraps_around_pi() -> None:
     assert validate(path, OPEN.world, LIMITS) == []
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(st.floats(0.05, 1.0), st.floats(0.1, 2.0).flatmap(lambda k: st.sampled_from([k, -k])))
 def test_arc_spliced_into_the_smooth_piece_is_a_curvature_jump(length: float, k: float) -> None:
     design = good_design()
@@ -298,7 +299,7 @@ def test_curvature_jump_in_an_end_piece() -> None:
 # --- curvature limits -------------------------------------------------------------------------
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(st.floats(1e-6, 1.0), st.sampled_from([1.0, -1.0]))
 def test_arc_over_kappa_max(excess: float, sign: float) -> None:
     design = good_design()
@@ -318,7 +319,7 @@ def spiral_of_length(length: float, alpha: float) -> CubicSpiral:
     return CubicSpiral.from_size(length * D(abs(alpha)), alpha)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(st.floats(1e-5, 0.25), st.floats(math.radians(200), math.radians(270)))
 def test_spiral_over_kappa_max_only(excess: float, alpha: float) -> None:
     # kappa_peak = 3 alpha / (2 l): pick l for the wanted peak; with a large deflection the
@@ -337,7 +338,7 @@ def test_spiral_over_kappa_max_only(excess: float, alpha: float) -> None:
     assert vs[1].s == pytest.approx(seg_start_s(path, 1, 3) + length / 2, abs=RES)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(st.floats(0.0, 1.0))
 def test_too_short_spiral_breaks_kappa_dot_max_only(u: float) -> None:
     alpha = math.pi / 2
@@ -418,7 +419,7 @@ def _check_worst_points(path: Path, scene: Scene, vs: Sequence[Violation]) -> No
             assert shapely_distance(scene, p)[0] <= d.min() + 1e-3
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=examples(12))
 @given(st.floats(1e-3, 0.2), st.sampled_from(["down", "up", "left", "right"]))
 def test_path_moved_within_r0_of_a_wall(deficit: float, side: str) -> None:
     # Near scene: the walls are 0.32 m beyond the extremes of the path.
@@ -430,7 +431,7 @@ def test_path_moved_within_r0_of_a_wall(deficit: float, side: str) -> None:
     _check_worst_points(path, NEAR, vs)
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=examples(12))
 @given(st.floats(0.02, 0.6), st.sampled_from(["down", "up", "left", "right"]))
 def test_path_run_outside_the_boundary(extra: float, side: str) -> None:
     shift = 0.32 + extra
@@ -459,7 +460,7 @@ def test_path_run_outside_the_boundary(extra: float, side: str) -> None:
             assert first - RES - 1e-9 <= at <= first + RES
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=examples(12))
 @given(st.floats(0.15, 0.85), st.floats(0.02, 0.3), st.floats(-0.9, 0.9))
 def test_path_through_an_obstacle(where: float, half: float, frac: float) -> None:
     seg = GOOD.pieces[1].segments[2]  # the 2 m line in the middle
@@ -484,7 +485,7 @@ def test_path_through_an_obstacle(where: float, half: float, frac: float) -> Non
     _check_worst_points(GOOD, scene, vs)
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=examples(12))
 @given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0))
 def test_path_wholly_inside_an_obstacle_far_from_its_walls(fx: float, fy: float) -> None:
     # Every segment keeps more than r0 from every wall, so no clearance rule fires and the
@@ -569,7 +570,7 @@ def test_tolerances_are_the_documented_ones() -> None:
     assert (t.position, t.heading, t.curvature, t.sample_step) == (1e-6, 1e-6, 1e-6, 0.01)
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(st.floats(1e-6, 4e-5), st.floats(0.2, 0.8))
 def test_spiral_dip_between_the_samples_is_found(delta: float, frac: float) -> None:
     # A spike whose tip reaches within r0 - delta of the spiral between two 1 cm samples:
@@ -595,7 +596,7 @@ def test_spiral_dip_between_the_samples_is_found(delta: float, frac: float) -> N
 BLOCK = make_scene(box(-10, -10, 10, 10), [box(-0.5, -0.5, 0.5, 0.5)])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5), st.floats(-math.pi, math.pi),
        st.floats(0.3, 3.0), st.floats(0.2, 4.8), st.sampled_from([1.0, -1.0]),
        st.sampled_from([1, -1]))

@@ -12,7 +12,7 @@ import sys
 import numba
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner.curves import (
@@ -54,6 +54,7 @@ from planner.geometry import Point, Pose, point_segment_distance
 from planner.limits import Limits
 from planner.roadmaps import Spine, SpineKind, directed_heading, directed_pose
 from planner.world import OfficeLayout, World, synthetic_office_layout
+from tests.budget import examples
 from tests.planner.endportions.tangents import common_tangents
 
 LIMITS = Limits(0.25, 2.0, 4.0)
@@ -112,7 +113,7 @@ coords = st.floats(-5.0, 5.0)
 orient = st.sampled_from([1, -1])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(coords, coords, orient, coords, coords, orient, st.floats(0.3, 2.0))
 def test_common_tangent_matches_brute_force(
     x1: float, y1: float, o1: int, x2: float, y2: float, o2: int, r: float
@@ -149,7 +150,7 @@ def _office() -> tuple[OfficeLayout, World]:
 OFFICE_LAYOUT, OFFICE = _office()
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25))
 @given(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(-math.pi, math.pi),
        st.integers(0, 5))
 def test_extremity_is_exact(u: float, v: float, theta: float, room_i: int) -> None:
@@ -171,7 +172,7 @@ def test_extremity_is_exact(u: float, v: float, theta: float, room_i: int) -> No
             assert OFFICE.arc_clearance(arc.segment(2 * math.pi).arc(arc.direction)) >= LIMITS.r0
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25))
 @given(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(-math.pi, math.pi),
        st.integers(0, 5))
 def test_extremities_on_all_walls_are_those_on_the_local_ones(u: float, v: float,
@@ -278,7 +279,7 @@ def test_modes_give_expected_structure(
                 )
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(20))
 @given(st.floats(3.0, 17.0), st.floats(1.0, 11.0), st.floats(-math.pi, math.pi), st.booleans())
 def test_open_world_merges_validate(x: float, y: float, theta: float, forward: bool) -> None:
     p = Pose(x, y, theta)
@@ -444,7 +445,7 @@ def _same_pieces(a: tuple, b: tuple) -> bool:
 BIG = World.from_polygons([[-100, -100], [100, -100], [100, 100], [-100, 100]], name="big")
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(st.lists(piece_specs, min_size=1, max_size=3), st.floats(-math.pi, math.pi))
 def test_reverse_flip_invert(pieces: list[PieceSpec], theta: float) -> None:
     path = Path.from_segments(Pose(1.0, -2.0, theta), *pieces)
@@ -504,7 +505,7 @@ def test_diverge_is_the_inverted_merge(
 # --- spatial index and End Portions on generated offices -------------------------------------
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(
     st.lists(st.tuples(*[st.floats(-20.0, 20.0)] * 4), min_size=1, max_size=30),
     st.floats(-25.0, 25.0),
@@ -577,7 +578,7 @@ def _room_start(layout: OfficeLayout, world: World, rng: np.random.Generator) ->
     return p
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(6))
 @given(st.integers(0, 10_000), st.integers(2, 6))
 def test_end_portions_on_generated_offices_validate(seed: int, n_rooms: int) -> None:
     layout = synthetic_office_layout(n_rooms, seed)
@@ -771,7 +772,7 @@ def _same_candidate(a: MergeCandidate, b: MergeCandidate) -> bool:
     )
 
 
-@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(5))
 @given(st.integers(0, 10_000), st.booleans())
 def test_fast_search_matches_the_reference(seed: int, turned: bool) -> None:
     """The batched, screened search picks the reference search's candidates and reasons."""
@@ -843,7 +844,7 @@ def _generated_start(seed: int, n_rooms: int, turned: bool = False
     raise AssertionError("unreachable: assume(False) drops the example")
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(8))
 @given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([LIMITS, BENCH_LIMITS]),
        st.booleans(), st.booleans())
 def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limits,
@@ -871,7 +872,7 @@ def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limi
         ep._KEY_TOL = saved
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(8))
 @given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([LIMITS, BENCH_LIMITS]),
        st.booleans(), st.booleans())
 def test_entries_describe_their_assembled_candidates(seed: int, n_rooms: int,
@@ -915,7 +916,7 @@ def _level_pairs(man: Maneuvers, targets: list[tuple[Spine, bool]], level: int
     return triples, owner
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(6))
 @given(st.integers(0, 10_000), st.integers(2, 4), st.booleans(), st.integers(0, 2**32 - 1))
 def test_level_triples_are_the_explicit_ones(seed: int, n_rooms: int, turned: bool,
                                              draw: int) -> None:
@@ -948,7 +949,7 @@ def test_level_triples_are_the_explicit_ones(seed: int, n_rooms: int, turned: bo
                                           err_msg=name)
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(6))
 @given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]),
        st.booleans())
 def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limits,
@@ -984,7 +985,7 @@ def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limit
     assume(checked > 0)
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(6))
 @given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]))
 def test_screen_gives_the_plain_checks_answers(seed: int, n_rooms: int,
                                                           limits: Limits) -> None:
@@ -1022,7 +1023,7 @@ def test_screen_gives_the_plain_checks_answers(seed: int, n_rooms: int,
     assume(marked > 0)
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(8))
 @given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]),
        st.booleans())
 def test_lazy_search_matches_the_reference_on_generated_offices(
@@ -1048,7 +1049,7 @@ def test_lazy_search_matches_the_reference_on_generated_offices(
                 assert _same_candidate(by_key[(k, fwd)], ref[0])
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(st.floats(0.1, 2.0), st.floats(1e-3, ALPHA_MAX), st.floats(0.0, 1.0))
 def test_spiral_facts_behind_the_key_bounds(r: float, delta: float, frac: float) -> None:
     """A spiral replacing an arc is longer than it; the final spiral's length and its excess
@@ -1068,7 +1069,7 @@ CORRIDOR = World.from_polygons([[0, 0], [10, 0], [10, 0.8], [0, 0.8]], name="cor
 CORRIDOR_SPINE = Spine(0, Point(0.5, 0.4), Point(9.5, 0.4), SpineKind.WALL)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(st.floats(0.0, 0.999), st.booleans())
 def test_a_start_on_its_spine_needs_no_maneuver(u: float, forward: bool) -> None:
     # 0.8 m wide: no circle of radius r_min = 0.75 m fits, so no merge with a turn exists;

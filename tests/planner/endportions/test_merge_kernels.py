@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner.curves import CubicSpiral, beta, br2
@@ -18,6 +18,7 @@ from planner.endportions.triples import _first_orders, _Pairs
 from planner.geometry import Pose
 from planner.limits import Limits
 from planner.world import World, synthetic_office_layout
+from tests.budget import examples
 from tests.planner.curves.test_curve_kernels import coord
 from tests.planner.endportions.test_endportions import office_spines
 from tests.planner.world.test_world_kernels import _office
@@ -25,7 +26,7 @@ from tests.planner.world.test_world_kernels import _office
 LIMITS = Limits(0.25, 2.0, 8.0)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60))
 @given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
        st.booleans())
 def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: float,
@@ -59,7 +60,7 @@ def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: f
     assert ctx.spiral_clear(Pose(float(q2[0]), float(q2[1]), psi), radius, alpha) == spiral_ok
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(coord, coord, st.sampled_from([1.0, -1.0]), st.sampled_from([1.0, -1.0]),
        st.floats(0.0, 2.0), st.floats(-math.pi, math.pi), coord, coord,
        st.floats(0.0, 12.0), st.floats(0.05, 1.5), st.floats(0.05, 1.5))
@@ -86,7 +87,7 @@ def test_feasible_window_holds_every_feasible_deflection(
     assert merge_kernels._WINDOW_PAD * math.radians(0.5) > 10 * pad
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(10))
 @given(st.integers(0, 10_000), st.floats(-math.pi, math.pi))
 def test_first_orders_are_the_plain_descents(seed: int, theta: float) -> None:
     """The compiled first descents of all triples are those of the plain search's

@@ -17,6 +17,7 @@ from planner.curves import ArcSpec, CubicSpiral, LineSpec, Path, PieceSpec, Segm
 from planner.geometry import Pose
 from planner.limits import Limits
 from planner.query import MAX_SAMPLE_STEP, Plan, PlanFormatError, check_plan_json
+from tests.budget import examples
 
 LIMITS = Limits(r0=0.25, kappa_max=2.0, kappa_dot_max=5.0)
 TURN = CubicSpiral.from_radius(1.0, math.pi / 2)
@@ -95,7 +96,7 @@ shapes: st.SearchStrategy[SegmentSpec] = st.one_of(
 )
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(
     starts,
     st.lists(
@@ -215,7 +216,7 @@ def test_check_plan_json_flags_each_broken_rule(name: str, mutate: Mutation, exp
     assert any(e.startswith(expect) for e in errs), errs
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(st.integers(0, len(GOOD_DOC["samples"]) - 1), st.sampled_from([1, 2, 3, 4]),
        st.floats(2e-6, 1.0), st.sampled_from([1.0, -1.0]))
 def test_any_perturbed_sample_is_flagged(row: int, col: int, size: float, sign: float) -> None:

@@ -39,6 +39,7 @@ from planner.roadmaps import DirectedSpine, EdgeKind, SmoothNet, build_smooth_ne
 from planner.roadmaps import directed_pose as directed_pose_on
 from planner.world import MapWarning, OfficeLayout, Rect, World, load_map, synthetic_office_layout
 from planner.world.office import office_layout
+from tests.budget import examples
 
 CFG = load_config(None)
 LIMITS = CFG.limits()
@@ -179,7 +180,7 @@ def office_queries(draw: st.DrawFn) -> tuple[int, int, int, tuple[float, ...], s
     return m, i, (i + 1 + j) % 3, coords, draw(st.sampled_from(["length", "sonar"]))
 
 
-@settings(max_examples=3, deadline=None)
+@settings(max_examples=examples(3))
 @given(office_queries())
 def test_every_returned_path_validates(
     offices: list[Office], q: tuple[int, int, int, tuple[float, ...], str]
@@ -212,7 +213,7 @@ def test_every_returned_path_validates(
     assert res.cost <= model.c2 * res.path.length + penalties + 1e-9
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=examples(4))
 @given(st.integers(0, 10_000), st.booleans(), st.floats(0.0, 1.0), st.booleans())
 def test_start_and_goal_on_spines_start_and_end_the_smooth_piece(
     offices: list[Office], k: int, forward: bool, u: float, at_goal: bool
@@ -273,7 +274,7 @@ def _facing_wall(room: Rect, side: int, along: float, gap: float, tilt: float) -
     return Pose(x, room.y1 - gap, math.pi / 2 + tilt)
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=examples(12))
 @given(st.integers(0, 1), st.integers(0, 2), st.integers(1, 2),
        st.tuples(st.integers(0, 3), st.floats(0.1, 0.9), st.floats(0.27, 0.6),
                  st.floats(-0.3, 0.3)),

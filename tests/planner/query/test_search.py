@@ -17,6 +17,7 @@ from planner.query import (
     shortest_path,
     shortest_path_arrays,
 )
+from tests.budget import examples
 
 Costs = dict[int, float]
 Problem = tuple["Graph", Costs, Costs]
@@ -88,7 +89,7 @@ def _check_result(
     assert res.cost == pytest.approx(total, abs=1e-9)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(problems())
 def test_dijkstra_matches_bellman_ford(problem: Problem) -> None:
     g, sources, targets = problem
@@ -127,7 +128,7 @@ def geometric_problems(draw: st.DrawFn) -> GeoProblem:
     return Graph(n, edges), xy, goal, sources, targets
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(geometric_problems())
 def test_astar_with_a_consistent_heuristic_is_optimal(problem: GeoProblem) -> None:
     g, xy, goal, sources, targets = problem
@@ -206,7 +207,7 @@ def _exact_to_sink(g: Graph, targets: dict[int, float]) -> list[float]:
     return [bellman_ford_best(g, {u: 0.0}, targets) for u in range(g.n)]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(problems(max_nodes=12), st.integers(1, 5))
 def test_landmark_bounds_are_admissible_and_consistent(problem: Problem, count: int) -> None:
     g, _sources, targets = problem
@@ -225,7 +226,7 @@ def test_landmark_bounds_are_admissible_and_consistent(problem: Problem, count: 
         assert h[t] <= f + 1e-9
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(problems(max_nodes=12))
 def test_astar_with_landmarks_matches_dijkstra(problem: Problem) -> None:
     g, sources, targets = problem
@@ -242,7 +243,7 @@ def test_astar_with_landmarks_matches_dijkstra(problem: Problem) -> None:
     assert res.expanded <= plain.expanded
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(problems(max_nodes=12), st.booleans())
 def test_compiled_search_is_the_plain_one(problem: Problem, with_marks: bool) -> None:
     """:func:`shortest_path_arrays` gives :func:`shortest_path`'s result: nodes, edges,
@@ -263,7 +264,7 @@ def test_compiled_search_is_the_plain_one(problem: Problem, with_marks: bool) ->
     assert fast == plain
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(problems(max_nodes=12), st.integers(0, 2**31 - 1), st.booleans())
 def test_goal_bound_is_its_full_array(problem: Problem, seed: int, with_marks: bool) -> None:
     """A :class:`GoalBound` made as the search goes gives the search of its full array

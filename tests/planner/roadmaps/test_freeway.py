@@ -26,6 +26,7 @@ from planner.roadmaps import (
 )
 from planner.roadmaps.freeway import FacingPair, facing_pairs
 from planner.world import MapWarning, World, synthetic_office
+from tests.budget import examples
 from tests.planner.conftest import WorldSpec, rect, world_specs
 
 R0 = 0.25
@@ -94,7 +95,7 @@ def _heading_class(spine: Spine) -> float:
 # ---------------------------------------------------------------- properties on generated maps
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(world_specs())
 def test_spines_are_clear_and_rectilinear_or_diagonal(spec: WorldSpec) -> None:
     world = spec.world()
@@ -110,7 +111,7 @@ def test_spines_are_clear_and_rectilinear_or_diagonal(spec: WorldSpec) -> None:
         assert min(abs(angle - c) for c in (0.0, 45.0, 90.0, 135.0, 180.0)) < 1e-6, angle
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), st.sampled_from(["nearest", "half-planes"]))
 def test_pieces_follow_steps_b_to_e(spec: WorldSpec, facing: Facing) -> None:
     """Each piece: facing walls, maximal clear run, between both walls (d), free side."""
@@ -159,7 +160,7 @@ def test_pieces_follow_steps_b_to_e(spec: WorldSpec, facing: Facing) -> None:
         assert bool(world.contains(m))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(world_specs(), st.integers(0, 2**32 - 1))
 def test_no_clear_stretch_between_facing_walls_is_missed(spec: WorldSpec, seed: int) -> None:
     """Brute force over every pair facing by half-planes: a clear point of a bisector's
@@ -210,7 +211,7 @@ def test_no_clear_stretch_between_facing_walls_is_missed(spec: WorldSpec, seed: 
                 assert any(p.t0 - TOL <= t <= p.t1 + TOL for p in own), (i, j, t)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs())
 def test_merging_keeps_every_piece_and_leaves_no_overlap(spec: WorldSpec) -> None:
     world = spec.world()
@@ -265,7 +266,7 @@ def test_corridor_gives_its_mid_line() -> None:
 
 
 @given(st.floats(0.6, 3.0), st.floats(0.0, 1.0), st.floats(-1.0, 0.7))
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 def test_mid_line_between_two_boxes(gap: float, length: float, shift: float) -> None:
     """Two boxes facing across a gap in a hall: the mid line at gap / 2 spans the hall."""
     gap, length, shift = round(gap, 3), round(length, 3) + 1.0, round(shift, 3)
@@ -311,7 +312,7 @@ def _feet_interval(world: World, pair: FacingPair) -> tuple[float, float]:
     return lo, hi
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(world_specs())
 def test_nearest_pairs_against_dense_sampling(spec: WorldSpec) -> None:
     """A pair is kept by "nearest" exactly when some point of its bisector has both walls
@@ -425,7 +426,7 @@ def test_far_parts_past_a_narrow_gap_are_dropped() -> None:
 
 
 @given(st.floats(0.01, 2.0 * R0 - 1e-3), st.floats(0.5, 3.0), st.floats(-2.0, 2.0))
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 def test_facing_walls_closer_than_two_r0_give_none(gap: float, length: float, shift: float) -> None:
     gap, length, shift = round(gap, 4), round(length, 3), round(shift, 3)
     if gap >= 2.0 * R0:
@@ -487,7 +488,7 @@ def test_cap_on_facing_distance() -> None:
     assert _pieces_of(freeway_pieces(world, r0=R0, max_gap=5.0), bottom, top) == []
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(world_specs())
 def test_ray_candidates_find_a_subset_of_all_pairs(spec: WorldSpec) -> None:
     world = spec.world()

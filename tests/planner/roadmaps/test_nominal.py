@@ -41,6 +41,7 @@ from planner.roadmaps import (
     split_general,
 )
 from planner.world import World
+from tests.budget import examples
 from tests.planner.conftest import WorldSpec, world_specs
 
 CFG = load_config(None)
@@ -252,7 +253,7 @@ def test_the_pseudo_edge_carries_the_crossbar() -> None:
 # ---------------------------------------------------------------------- smoothing
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(
     st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-math.pi, math.pi),
     st.floats(-math.pi, math.pi),
@@ -371,7 +372,7 @@ def random_walk(net: SmoothNet, rng: np.random.Generator, steps: int) -> list[in
     return walk
 
 
-@settings(max_examples=25, deadline=None,
+@settings(max_examples=examples(25),
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(world_specs(), st.integers(0, 2**32 - 1))
 def test_random_walks_of_generated_rooms_validate(spec: WorldSpec, seed: int) -> None:
@@ -465,7 +466,7 @@ def _net_joins(net: SmoothNet, spines: set[int]) -> bool:
     return False
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(10))
 @given(world_specs(max_obstacles=4), st.integers(0, 2**32 - 1))
 def test_first_contact_is_where_the_sliding_disc_meets_a_wall(spec: WorldSpec, seed: int) -> None:
     from planner.roadmaps.nominal import _first_contact

@@ -8,7 +8,7 @@ from functools import cache
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.geometry import Point, point_segment_distance, segments_intersect
@@ -23,6 +23,7 @@ from planner.world import (
     synthetic_office_layout,
 )
 from planner.world.office import office_layout
+from tests.budget import examples
 from tests.planner.conftest import WorldSpec, world_specs
 
 R0 = 0.25
@@ -63,7 +64,7 @@ worlds = st.one_of(
 # ---------------------------------------------------------------------- invariants
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25))
 @given(worlds)
 def test_spines_are_axis_aligned_clear_and_maximal(world: World) -> None:
     spines = spines_of(world)
@@ -82,7 +83,7 @@ def test_spines_are_axis_aligned_clear_and_maximal(world: World) -> None:
             assert world.segment_clearance(p, p + (R0 + 1e-3) * d) < R0 + 1e-6, (s, p)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25))
 @given(worlds)
 def test_spines_lie_at_w0_or_on_a_bisector(world: World) -> None:
     w = world.walls
@@ -110,7 +111,7 @@ def test_spines_lie_at_w0_or_on_a_bisector(world: World) -> None:
             assert 2 * off < W_MIN + W0 and 2 * off > 2 * R0
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25))
 @given(worlds, st.data())
 def test_every_wall_that_sees_its_w0_point_has_a_spine_there(
     world: World, data: st.DataObject
@@ -172,7 +173,7 @@ def brute_facing(world: World, max_gap: float) -> dict[tuple[int, int], float]:
     return out
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(20))
 @given(world_specs(max_obstacles=4).map(generated_world))
 def test_facing_pairs_match_brute_force(world: World) -> None:
     g = W_MIN + W0
@@ -230,14 +231,14 @@ def through(s: Spine) -> bool:
     return abs(s.a.x - R0) <= 1e-6 and abs(s.b.x - (14 - R0)) <= 1e-6
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(st.floats(0.1, 2 * R0))
 def test_case_i_walls_closer_than_2r0_give_no_spine(g: float) -> None:
     world = corridor_world(g)
     assert in_corridor(world, spines_of(world), g) == []
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(st.floats(2 * R0 + 0.01, R0 + W0))
 def test_case_ii_one_bisector_replaces_the_wall_spines(g: float) -> None:
     world = corridor_world(g)
@@ -250,7 +251,7 @@ def test_case_ii_one_bisector_replaces_the_wall_spines(g: float) -> None:
     assert through(s), s
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(st.floats(R0 + W0 + 0.005, W_MIN + W0 - 0.005))
 def test_case_iii_wall_spines_plus_bisector(g: float) -> None:
     world = corridor_world(g)
@@ -262,7 +263,7 @@ def test_case_iii_wall_spines_plus_bisector(g: float) -> None:
     assert all(through(s) for s in inside)
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(st.floats(W_MIN + W0 + 0.005, 1.99))
 def test_wider_corridors_have_only_wall_spines(g: float) -> None:
     # (Below 2 m the rooms' own wall spines, at y = 1 and 3, stay out of the corridor.)
@@ -355,7 +356,7 @@ def brute_junction_pairs(spines: list[Spine] | tuple[Spine, ...]) -> set[tuple[i
     return out
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(20))
 @given(worlds)
 def test_net_of_generated_worlds(world: World) -> None:
     spines = spines_of(world)
@@ -478,7 +479,7 @@ def test_bundled_office_corridor_and_doors() -> None:
     check_doors(world, office_layout())
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(8))
 @given(st.integers(1, 8), st.integers(0, 1000))
 def test_synthetic_offices_corridors_and_doors(n_rooms: int, seed: int) -> None:
     world, layout = office_world(n_rooms, seed)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Polygon
 
@@ -49,6 +49,7 @@ from planner.roadmaps import (
 )
 from planner.roadmaps.turnshapes import arc_segment_distances
 from planner.world import World
+from tests.budget import examples
 
 # ----------------------------------------------------------------------------- fixtures
 
@@ -349,7 +350,7 @@ def test_unit_shapes_scale_to_the_regions_of_every_radius() -> None:
 # ----------------------------------------------------------------------------- brute force
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25))
 @given(cases())
 def test_brute_force_over_radii(case: Case) -> None:
     result = smooth_net(case.net, case.world, case.limits)
@@ -452,7 +453,7 @@ def _bisected_roots(case: Case, turn: Turn, which: str, lo: float, hi: float) ->
     return roots
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(8))
 @given(cases())
 def test_critical_radii_agree_with_bisection(case: Case) -> None:
     seen = {}
@@ -600,7 +601,7 @@ def test_progress_reports_every_turn() -> None:
     assert len(result.smoothed) == 8 and result.reason_counts() == {}
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(
     st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4),
     st.floats(0.05, 3.0),

@@ -20,7 +20,7 @@ from pathlib import Path as FsPath
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import RobotConfig, SonarSection, parse_config
@@ -49,6 +49,7 @@ from planner.roadmaps import (
     sonar_coverage,
 )
 from planner.world import MapData, MapWarning, World, map_from_polygons
+from tests.budget import examples
 
 # ----------------------------------------------------------------- grid nets by hand
 
@@ -188,7 +189,7 @@ def closure(succ: dict[int, set[int]]) -> dict[int, set[int]]:
     return out
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40))
 @given(grid_nets())
 def test_grid_graph_admits_exactly_the_thesis_edges(case: tuple[SmoothNet, World]) -> None:
     net, _ = case
@@ -244,7 +245,7 @@ def walk_path_ends(net: SmoothNet, walk: list[int], rng: np.random.Generator
     return start_t, end_t
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25))
 @given(grid_nets(), st.integers(0, 2**32 - 1))
 def test_grid_walks_are_valid_smooth_paths(case: tuple[SmoothNet, World], seed: int) -> None:
     net, world = case
@@ -600,7 +601,7 @@ def long_walk(
     return walk
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(300))
 @given(st.sampled_from(OFFICE_CASES), st.integers(0, 2**32 - 1))
 def test_random_walks_through_office_nets_are_valid(
     office_nets: NetCache, case: tuple[int, int, str], seed: int

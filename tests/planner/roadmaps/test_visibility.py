@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import RobotConfig
@@ -33,6 +33,7 @@ from planner.roadmaps import (
 from planner.roadmaps.visibility import _Clearance
 from planner.roadmaps.visibility_smoothing import _region_pairs
 from planner.world import MapWarning, World, map_from_polygons, synthetic_office
+from tests.budget import examples
 from tests.planner.conftest import WorldSpec, rect, world_specs
 from tests.planner.roadmaps.test_smoothnet import random_walk, walk_path_ends
 from tools.bench.queries import random_queries
@@ -86,7 +87,7 @@ def test_beta_and_r_beta_follow_4_17_and_5_1() -> None:
     assert beta_of_radius(1.0, 8.0) < g.beta
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     st.floats(0.5, 4.0), st.floats(2.0, 50.0), st.floats(0.01, 0.3), st.floats(0.02, 0.98)
 )
@@ -116,7 +117,7 @@ def test_beta_chord_spirals_stay_out_of_the_r_min_circle(
     assert float(g.extension(alpha)) <= 0.5 * g.d_beta
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40))
 @given(world_specs(), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(-math.pi, math.pi),
        st.floats(0.01, 3.1), st.floats(0.3, 3.0), st.booleans())
 def test_vectorised_regions_agree_with_the_regions_module(
@@ -174,7 +175,7 @@ def _check_net(world: World, vnet: VisibilityNet, net: SmoothNet, rng: np.random
         assert validate(net.route_path(walk, start_t, end_t), world, LIMITS) == []
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(15))
 @given(world_specs(max_obstacles=4), st.integers(0, 2**32 - 1))
 def test_generated_worlds_give_valid_visibility_nets(spec: WorldSpec, seed: int) -> None:
     world = spec.world()

@@ -23,6 +23,7 @@ from planner.world import (
     parse_map,
     save_map,
 )
+from tests.budget import examples
 from tests.planner.conftest import WorldSpec, rect, world_specs
 
 SQUARE = rect(0, 0, 10, 10)
@@ -310,7 +311,7 @@ def test_obstacle_splitting_the_building_is_kept_with_a_warning() -> None:
     assert len(data.free_space().geoms) == 2
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(world_specs())
 def test_round_trip_keeps_free_space(spec: WorldSpec) -> None:
     data = spec.map_data()

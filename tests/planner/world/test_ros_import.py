@@ -42,6 +42,7 @@ from planner.world import (
     trace_rings,
     vectorize_grid,
 )
+from tests.budget import examples
 
 ROS_MAPS = Path(__file__).parents[3] / ".." / "shared" / "data" / "ros-maps"
 WILLOW = ROS_MAPS / "willow" / "willow-full-0.05.yaml"
@@ -486,7 +487,7 @@ def test_saved_map_loads_back_identically(tmp_path: Path) -> None:
 small_grids = arrays(np.bool_, st.tuples(st.integers(1, 12), st.integers(1, 12)))
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=examples(80))
 @given(small_grids)
 def test_labels_match_a_breadth_first_search(mask: np.ndarray) -> None:
     labels, count = label_components(mask)
@@ -497,7 +498,7 @@ def test_labels_match_a_breadth_first_search(mask: np.ndarray) -> None:
         assert set(zip(rows.tolist(), cols.tolist(), strict=True)) == comp
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=examples(80))
 @given(small_grids)
 def test_closing_pinches_only_adds_cells_and_leaves_none(mask: np.ndarray) -> None:
     closed, filled = close_pinches(mask)
@@ -508,7 +509,7 @@ def test_closing_pinches_only_adds_cells_and_leaves_none(mask: np.ndarray) -> No
         assert filled == 0
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(small_grids)
 def test_traced_rings_bound_exactly_the_region(mask: np.ndarray) -> None:
     region = ~close_pinches(~np.pad(mask, 1))[0]  # pinch-free, with an empty border
@@ -529,7 +530,7 @@ def test_traced_rings_bound_exactly_the_region(mask: np.ndarray) -> None:
         assert sum(1 for r in rings if r.region == k and r.area > 0) == 1
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(small_grids, st.sampled_from([0.05, 0.1, 1.0]))
 def test_map_covers_the_largest_free_component(occupied: np.ndarray, res: float) -> None:
     # reference: pinches closed on the grid with its occupied surround, then the largest
@@ -629,7 +630,7 @@ def test_closing_against_the_grid_edge() -> None:
     assert filled == 6
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=examples(120))
 @given(small_grids, st.integers(0, 5))
 def test_closing_is_the_free_square_closing(mask: np.ndarray, width: int) -> None:
     closed, filled = close_slits(mask, width)
@@ -640,7 +641,7 @@ def test_closing_is_the_free_square_closing(mask: np.ndarray, width: int) -> Non
     np.testing.assert_array_equal(close_slits(closed, width)[0], closed)  # idempotent
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=examples(80))
 @given(small_grids, st.integers(1, 5))
 def test_coarsening_matches_a_block_by_block_reference(mask: np.ndarray, factor: int) -> None:
     coarse = coarsen_grid(mask, factor)
@@ -761,7 +762,7 @@ coarse_grids = arrays(
 )
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=examples(120))
 @given(
     coarse_grids,
     st.integers(1, 4),

@@ -22,6 +22,7 @@ from planner.world import (
     synthetic_office,
     synthetic_office_layout,
 )
+from tests.budget import examples
 
 R0 = 0.25
 #: Narrowest free aisle between furniture the maps promise [m].
@@ -53,7 +54,7 @@ def build(n: int, seed: int, **kw: object) -> tuple[OfficeLayout, MapData]:
     return layout, data
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(n=rooms_st, seed=seeds_st)
 def test_valid_normalised_map_with_the_rooms_asked_for(n: int, seed: int) -> None:
     layout, data = build(n, seed)
@@ -79,7 +80,7 @@ def test_valid_normalised_map_with_the_rooms_asked_for(n: int, seed: int) -> Non
         assert len(here) == 1
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(n=rooms_st, seed=seeds_st)
 def test_every_room_reachable_by_a_disc(n: int, seed: int) -> None:
     layout, data = build(n, seed)
@@ -95,7 +96,7 @@ def test_every_room_reachable_by_a_disc(n: int, seed: int) -> None:
     assert World(data).is_clear(spots, R0).all()
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15))
 @given(
     n=st.integers(min_value=1, max_value=20),
     seed=seeds_st,
@@ -122,7 +123,7 @@ def test_other_sizes_stay_valid_and_connected(
         assert eroded[0].contains(Point(room.free_point.x, room.free_point.y)), room.name
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15))
 @given(n=rooms_st, seed=seeds_st)
 def test_deterministic_for_a_seed(n: int, seed: int) -> None:
     a = synthetic_office(n, seed)
@@ -140,7 +141,7 @@ def test_seeds_change_the_floor() -> None:
     assert len(outlines) == 4
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(n=rooms_st, seed=seeds_st, width=st.sampled_from([0.9, 1.0, 1.2]))
 def test_doors_and_furniture(n: int, seed: int, width: float) -> None:
     layout, data = build(n, seed, door_width=width)
@@ -189,7 +190,7 @@ def test_wall_count_grows_roughly_linearly() -> None:
     assert walls == sorted(walls)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(n=st.integers(min_value=6, max_value=40), seed=seeds_st)
 def test_floor_stays_roughly_square(n: int, seed: int) -> None:
     b = synthetic_office(n, seed, furniture=False).bounds

@@ -21,6 +21,7 @@ from planner.geometry import (
 from planner.world import MapWarning, World
 from planner.world.distances import _asd_min, _ray_ranges, _ssd_min
 from planner.world.model import _SMALL_POINTS, _SMALL_RAYS
+from tests.budget import examples
 from tests.planner.conftest import WorldSpec, rect, world_specs
 
 seeds = st.integers(0, 2**32 - 1)
@@ -64,7 +65,7 @@ def _brute_ray(world: World, o: np.ndarray, ang: np.ndarray, max_range: float) -
     return out
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), seeds)
 def test_distance_equals_brute_force(spec: WorldSpec, seed: int) -> None:
     world = spec.world()
@@ -77,7 +78,7 @@ def test_distance_equals_brute_force(spec: WorldSpec, seed: int) -> None:
     np.testing.assert_allclose(own, expected, rtol=0, atol=1e-12)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), seeds)
 def test_contains_agrees_with_shapely(spec: WorldSpec, seed: int) -> None:
     world = spec.world()
@@ -86,7 +87,7 @@ def test_contains_agrees_with_shapely(spec: WorldSpec, seed: int) -> None:
     np.testing.assert_array_equal(world.contains(p), expected)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), seeds, st.floats(0.0, 1.0))
 def test_is_clear_is_contains_and_clearance(spec: WorldSpec, seed: int, r0: float) -> None:
     world = spec.world()
@@ -96,7 +97,7 @@ def test_is_clear_is_contains_and_clearance(spec: WorldSpec, seed: int, r0: floa
     np.testing.assert_array_equal(world.is_clear(p, r0), expected)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs())
 def test_normals_point_into_free_space(spec: WorldSpec) -> None:
     world = spec.world()
@@ -112,7 +113,7 @@ def test_normals_point_into_free_space(spec: WorldSpec) -> None:
     assert not np.any(world.contains(outward))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), seeds, st.floats(0.5, 12.0))
 def test_ray_cast_equals_brute_force(spec: WorldSpec, seed: int, max_range: float) -> None:
     world = spec.world()
@@ -147,7 +148,7 @@ def _segments(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(world_specs(), _segments())
 def test_segment_clearance_exact_and_matches_sampling(
     spec: WorldSpec, seg: tuple[np.ndarray, np.ndarray]
@@ -179,7 +180,7 @@ def _arcs(draw: st.DrawFn) -> Arc:
     )
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(world_specs(), _arcs())
 def test_arc_clearance_exact_and_matches_sampling(spec: WorldSpec, arc: Arc) -> None:
     world = spec.world()
@@ -194,7 +195,7 @@ def test_arc_clearance_exact_and_matches_sampling(spec: WorldSpec, arc: Arc) -> 
     assert got >= sampled - 0.5 * spacing - 1e-9
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), _segments(), st.floats(0.01, 1.0))
 def test_segment_is_clear_definition(
     spec: WorldSpec, seg: tuple[np.ndarray, np.ndarray], r0: float
@@ -210,7 +211,7 @@ def test_segment_is_clear_definition(
         assert np.all(shapely.covers(free, shapely.points(samples)))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), seeds, st.floats(0.0, 5.0))
 def test_walls_near_equals_brute_force(spec: WorldSpec, seed: int, radius: float) -> None:
     world = spec.world()
@@ -301,7 +302,7 @@ def _assert_same(got: np.ndarray, expected: np.ndarray) -> None:
     np.testing.assert_array_equal(got, expected, strict=True)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), seeds, st.floats(0.0, 1.0))
 def test_small_point_queries_equal_batch(spec: WorldSpec, seed: int, r0: float) -> None:
     world = spec.world()
@@ -328,7 +329,7 @@ def test_small_point_queries_equal_batch(spec: WorldSpec, seed: int, r0: float) 
     _assert_same(world.distance(p[:6].reshape(2, 3, 2)), dist[:6].reshape(2, 3))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(world_specs(), _segments())
 def test_segment_clearance_equals_brute_force_bitwise(
     spec: WorldSpec, seg: tuple[np.ndarray, np.ndarray]
@@ -339,7 +340,7 @@ def test_segment_clearance_equals_brute_force_bitwise(
     assert world.segment_clearance(a, b) == float(exact.min())
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(world_specs(), _arcs())
 def test_arc_clearance_equals_brute_force_bitwise(spec: WorldSpec, arc: Arc) -> None:
     world = spec.world()
@@ -358,7 +359,7 @@ def test_clearance_is_the_exact_distance_not_a_rounded_sample() -> None:
     assert world.segment_is_clear(a, b, 0.01)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), _arcs(), st.floats(0.01, 1.0))
 def test_arc_is_clear_definition(spec: WorldSpec, arc: Arc, r0: float) -> None:
     world = spec.world()
@@ -416,7 +417,7 @@ def test_kernels_repeat_geometry_bitwise() -> None:
         _assert_same(got, expected)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(world_specs(), seeds, st.floats(0.5, 12.0))
 def test_small_ray_casts_equal_batch(spec: WorldSpec, seed: int, max_range: float) -> None:
     world = spec.world()
@@ -431,7 +432,7 @@ def test_small_ray_casts_equal_batch(spec: WorldSpec, seed: int, max_range: floa
             _assert_same(getattr(small, field), getattr(batch, field)[sl])
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(world_specs(), _segments(), st.floats(0.0, 6.0))
 def test_block_walls_cover_every_wall_in_reach(
     spec: WorldSpec, seg: tuple[np.ndarray, np.ndarray], radius: float

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.curves import CubicSpiral, br2
@@ -13,13 +13,14 @@ from planner.geometry import (
     Pose,
 )
 from planner.world import World, synthetic_office_layout
+from tests.budget import examples
 
 
 def _office(seed: int) -> World:
     return World(synthetic_office_layout(3, seed).to_map())
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60))
 @given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.05, 1.0))
 def test_clearance_proofs_are_the_exact_tests(seed: int, draw: int, clearance: float) -> None:
     """A line or an arc is proven clear exactly when its exact clearance is at least the
