@@ -1,7 +1,7 @@
 """Robot configuration: the TOML file that gives the planner its robot and its limits.
 
 Every key has a default for a Yamabico-11-like robot, so a file may give only some keys
-(or none). The keys are a contract that users and later issues rely on::
+(or none). The keys are a contract that users and the onboard application rely on::
 
     [robot]
     r0 = 0.25             # disc radius [m]
@@ -38,14 +38,14 @@ Every key has a default for a Yamabico-11-like robot, so a file may give only so
     turn_penalty = 0.0    # per smoothed turn
     reversal_penalty = 5.0  # per cusp
 
-    [control]
-    rate_hz = 100.0       # control loop rate [1/s]
-    k_x = 10.0            # Kanayama tracking gains: [1/s]
-    k_y = 64.0            # [1/m^2]
-    k_theta = 16.0        # [1/m]
-    settle_timeout = 3.0  # cap on each turn-on-the-spot settle phase at a stop [s]
-    goal_tolerance = 0.03             # arrival: distance of the estimate from G [m]
-    goal_heading_tolerance_deg = 2.0  # arrival: heading error at G [deg]
+Sections of other programs
+--------------------------
+The same file may carry sections that are not the planner's (the onboard daemon's
+``[control]``). The program that reads them registers them with
+:func:`parse_config_file` or :func:`load_config_file` (``extra``: a name and an
+:class:`ExtraSection` each), which check their keys as strictly as the planner's and
+return them with the :class:`RobotConfig` in a :class:`ConfigFile`; :func:`parse_config`
+and :func:`load_config` know only the planner's sections and refuse any other.
 
 Limits from physics (VIII.B)
 ----------------------------
@@ -232,25 +232,6 @@ class CostSection:
     reversal_penalty: float = 5.0
 
 
-@dataclass(frozen=True)
-class ControlSection:
-    """``[control]``: the onboard loop's rate [1/s], tracking gains and arrival.
-
-    Gains of Kanayama's tracking law: ``k_x`` [1/s], ``k_y`` [1/m^2], ``k_theta`` [1/m].
-    At every stop the robot settles on the spot for at most ``settle_timeout`` [s]; a
-    mission has arrived when the estimate is within ``goal_tolerance`` [m] and
-    ``goal_heading_tolerance_deg`` [deg] of G.
-    """
-
-    rate_hz: float = 100.0
-    k_x: float = 10.0
-    k_y: float = 64.0
-    k_theta: float = 16.0
-    settle_timeout: float = 3.0
-    goal_tolerance: float = 0.03
-    goal_heading_tolerance_deg: float = 2.0
-
-
 _SECTIONS: Mapping[str, type[Any]] = MappingProxyType({
     "robot": RobotSection,
     "limits": LimitsSection,
@@ -258,7 +239,6 @@ _SECTIONS: Mapping[str, type[Any]] = MappingProxyType({
     "safety": SafetySection,
     "planner": PlannerSection,
     "cost": CostSection,
-    "control": ControlSection,
 })
 
 #: Keys that must be > 0 (the rest of the numbers must be >= 0).
@@ -269,9 +249,6 @@ _POSITIVE = frozenset({
     ("limits", "v_wheel_max"),
     ("sonar", "w_min"), ("sonar", "w_max"), ("sonar", "w0"),
     ("cost", "c1"), ("cost", "c2"),
-    ("control", "rate_hz"), ("control", "k_x"), ("control", "k_y"), ("control", "k_theta"),
-    ("control", "settle_timeout"), ("control", "goal_tolerance"),
-    ("control", "goal_heading_tolerance_deg"),
 })
 
 
@@ -289,7 +266,6 @@ class RobotConfig:
     safety: SafetySection = field(default_factory=SafetySection)
     planner: PlannerSection = field(default_factory=PlannerSection)
     cost: CostSection = field(default_factory=CostSection)
-    control: ControlSection = field(default_factory=ControlSection)
     source: str | None = field(default=None, compare=False)
 
     # -------------------------------------------------------------- derived values
@@ -373,17 +349,59 @@ class RobotConfig:
 
         Bounds not given (``None``) are left out, so that they stay derived on reload.
         """
-        lines: list[str] = []
-        for name in _SECTIONS:
-            section = getattr(self, _attr(name))
-            lines.append(f"[{name}]")
-            for f in dataclasses.fields(section):
-                value = getattr(section, f.name)
-                if value is None:
-                    continue
-                lines.append(f"{f.name} = {_toml_value(value)}")
-            lines.append("")
-        return "\n".join(lines)
+        return "\n".join(section_toml(name, getattr(self, _attr(name))) for name in _SECTIONS)
+
+
+@dataclass(frozen=True)
+class ExtraSection:
+    """A section that another program adds to the file: a frozen dataclass of numbers.
+
+    Parameters
+    ----------
+    cls
+        The dataclass; its fields are the section's keys, with their defaults.
+    positive
+        Keys that must be > 0 (every other number must be >= 0).
+    """
+
+    cls: type[Any]
+    positive: frozenset[str] = frozenset()
+
+    def __post_init__(self) -> None:
+        if not dataclasses.is_dataclass(self.cls):
+            raise ValueError(f"an extra section is a dataclass, got {self.cls!r}")
+        unknown = self.positive - {f.name for f in dataclasses.fields(self.cls)}
+        if unknown:
+            raise ValueError(f"{self.cls.__name__} has no keys {sorted(unknown)}")
+
+
+@dataclass(frozen=True)
+class ConfigFile:
+    """A parsed file: the planner's configuration and the extra sections asked for.
+
+    Parameters
+    ----------
+    config
+        The planner's sections, checked.
+    extra
+        Every extra section asked for by its name: the file's values, or the defaults
+        when the file does not have the section.
+    """
+
+    config: RobotConfig
+    extra: Mapping[str, Any]
+
+
+def section_toml(name: str, section: Any) -> str:
+    """The TOML table ``[name]`` of a section dataclass, one line per key (keys whose value
+    is ``None`` left out); :func:`parse_config_file` reads it back equal."""
+    lines = [f"[{name}]"]
+    for f in dataclasses.fields(section):
+        value = getattr(section, f.name)
+        if value is None:
+            continue
+        lines.append(f"{f.name} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
 
 
 def _resolve(given: float | None, physics: float | None, default: float) -> float:
@@ -421,8 +439,9 @@ def _fmt(value: object) -> str:
     return json.dumps(value) if isinstance(value, str) else repr(value)
 
 
-def _parse_section(name: str, raw: object, source: str | None) -> Any:
-    cls = _SECTIONS[name]
+def _parse_section(
+    name: str, cls: type[Any], positive: frozenset[str], raw: object, source: str | None
+) -> Any:
     if not isinstance(raw, dict):
         raise ConfigError(
             f"[{name}] must be a table, got {type(raw).__name__}", source=source, section=name
@@ -461,7 +480,7 @@ def _parse_section(name: str, raw: object, source: str | None) -> Any:
             raise ConfigError(
                 f"{where} must be a finite number", source=source, section=name, key=key
             )
-        if (name, key) in _POSITIVE and x <= 0.0:
+        if key in positive and x <= 0.0:
             raise ConfigError(f"{where} must be > 0", source=source, section=name, key=key)
         if x < 0.0:
             raise ConfigError(f"{where} must be >= 0", source=source, section=name, key=key)
@@ -521,27 +540,82 @@ def parse_config(obj: object, source: str | None = None) -> RobotConfig:
     Parameters
     ----------
     obj
-        The decoded document (a dict of sections).
+        The decoded document (a dict of sections); only the planner's sections.
     source
         Where it came from, for error messages.
     """
+    return parse_config_file(obj, source).config
+
+
+def parse_config_file(
+    obj: object, source: str | None = None, *, extra: Mapping[str, ExtraSection] | None = None
+) -> ConfigFile:
+    """Parse the planner's sections and the ``extra`` ones of a decoded TOML document.
+
+    Parameters
+    ----------
+    obj
+        The decoded document (a dict of sections).
+    source
+        Where it came from, for error messages.
+    extra
+        Sections of other programs that the document may have, by name (after the
+        planner's in the list of known sections an unknown one is refused with).
+
+    Raises
+    ------
+    ConfigError
+        An unknown section, an unknown key, a bad value or relation; the message names
+        the source, the section and the key.
+    ValueError
+        An extra section named like one of the planner's.
+    """
+    extras = dict(extra or {})
+    clash = sorted(set(extras) & set(_SECTIONS))
+    if clash:
+        raise ValueError(f"extra sections {clash} are the planner's own")
     if not isinstance(obj, dict):
         raise ConfigError(f"a config must be a table, got {type(obj).__name__}", source=source)
+    known = [*_SECTIONS, *extras]
     sections: dict[str, Any] = {}
+    parsed: dict[str, Any] = {name: spec.cls() for name, spec in extras.items()}
     for name, raw in obj.items():
-        if name not in _SECTIONS:
+        if name in _SECTIONS:
+            positive = frozenset(k for s, k in _POSITIVE if s == name)
+            sections[_attr(name)] = _parse_section(name, _SECTIONS[name], positive, raw, source)
+        elif name in extras:
+            spec = extras[name]
+            parsed[name] = _parse_section(name, spec.cls, spec.positive, raw, source)
+        else:
             raise ConfigError(
-                f"unknown section [{name}] (known sections: {', '.join(_SECTIONS)})",
+                f"unknown section [{name}] (known sections: {', '.join(known)})",
                 source=source, section=name,
             )
-        sections[_attr(name)] = _parse_section(name, raw, source)
     config = RobotConfig(**sections, source=source)
     check_config(config)
-    return config
+    return ConfigFile(config, MappingProxyType(parsed))
 
 
 def load_config(path: str | os.PathLike[str] | None = None) -> RobotConfig:
-    """Load a TOML robot config, or the defaults when ``path`` is ``None``.
+    """Load a TOML robot config (the planner's sections only), or the defaults for ``None``.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read, is not TOML, or has a bad key or value; the message
+        names the file and the key.
+    """
+    return load_config_file(path).config
+
+
+def load_config_file(
+    path: str | os.PathLike[str] | None = None,
+    *,
+    extra: Mapping[str, ExtraSection] | None = None,
+) -> ConfigFile:
+    """Load a TOML robot config with the ``extra`` sections (:func:`parse_config_file`).
+
+    The defaults of every section when ``path`` is ``None``.
 
     Raises
     ------
@@ -550,7 +624,7 @@ def load_config(path: str | os.PathLike[str] | None = None) -> RobotConfig:
         names the file and the key.
     """
     if path is None:
-        return parse_config({}, None)
+        return parse_config_file({}, None, extra=extra)
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -562,7 +636,7 @@ def load_config(path: str | os.PathLike[str] | None = None) -> RobotConfig:
         obj = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"malformed TOML: {exc}", source=source) from exc
-    return parse_config(obj, source)
+    return parse_config_file(obj, source, extra=extra)
 
 
 __all__ = [
@@ -570,8 +644,9 @@ __all__ = [
     "DEFAULT_KAPPA_MAX",
     "METHODS",
     "ConfigError",
-    "ControlSection",
+    "ConfigFile",
     "CostSection",
+    "ExtraSection",
     "LimitsSection",
     "PlannerSection",
     "RobotConfig",
@@ -580,5 +655,8 @@ __all__ = [
     "SonarSection",
     "check_config",
     "load_config",
+    "load_config_file",
     "parse_config",
+    "parse_config_file",
+    "section_toml",
 ]

@@ -34,7 +34,7 @@ CPU_GOAL = 0.10
 
 async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: Pose,
                     seconds: float) -> tuple[Daemon, float, float]:
-    async with open_sim_backends("sim", inputs.world, start, inputs.config,
+    async with open_sim_backends("sim", inputs.world, start, inputs.config.robot_config,
                                  realtime=True) as be:
         clock = MonotonicClock()
         daemon = Daemon(inputs.config, inputs.world, cache, be.drive, be.sonars, clock,

@@ -137,7 +137,7 @@ def hal_options(
         unknown = sorted(set(tables) - {"drive", "sonars"})
         if unknown:
             raise OptionError(f"{hal_config}: unknown table(s) {unknown}; known: drive, sonars")
-    cfg = inputs.config
+    cfg = inputs.config.robot_config
     drive: dict[str, Any] = {"wheel_radius": cfg.robot.wheel_radius}
     if backend == "can":
         drive["velocity_limit"] = cfg.limits_section.v_wheel_max
@@ -199,7 +199,7 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
         truth: Callable[[], Pose] | None = None
         if args.hal in SIM_HALS:
             be = await stack.enter_async_context(open_sim_backends(
-                args.hal, inputs.world, start, inputs.config, seed=args.seed,
+                args.hal, inputs.world, start, inputs.config.robot_config, seed=args.seed,
                 faults=FaultSet.parse(args.faults or ""), realtime=True,
             ))
             drive, sonars, truth = be.drive, be.sonars, be.truth

@@ -24,7 +24,7 @@ import time
 import warnings
 from pathlib import Path
 
-from planner.config import METHODS, ConfigError, RobotConfig, load_config
+from planner.config import METHODS, ConfigError, RobotConfig
 from planner.errors import MapError
 from planner.geometry import Point
 from planner.maps import MapData, load_map
@@ -39,6 +39,7 @@ from planner.roadmap import (
 from planner.spinenet import DirectedSpine
 from planner.world import World
 from tools.cliutil import fail as _fail
+from tools.cliutil import load_planner_config
 from tools.progress import ProgressBar
 
 
@@ -46,7 +47,7 @@ def _load_inputs(args: argparse.Namespace) -> tuple[MapData, RobotConfig]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
         data = load_map(args.map)
-    config = load_config(args.config)
+    config = load_planner_config(args.config)
     return data, config
 
 

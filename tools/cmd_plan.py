@@ -37,7 +37,7 @@ import time
 import warnings
 from pathlib import Path
 
-from planner.config import METHODS, ConfigError, RobotConfig, load_config
+from planner.config import METHODS, ConfigError, RobotConfig
 from planner.errors import InvariantError, MapError, PlannerError
 from planner.geometry import Pose
 from planner.maps import MapData, load_map
@@ -52,6 +52,7 @@ from planner.roadmap import (
 )
 from planner.world import World
 from tools.cliutil import fail as _fail
+from tools.cliutil import load_planner_config
 from tools.progress import ProgressBar
 
 COSTS = ("length", "sonar")
@@ -95,7 +96,7 @@ def _load_inputs(args: argparse.Namespace) -> tuple[MapData, RobotConfig]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
         data = load_map(args.map)
-    config = load_config(args.config)
+    config = load_planner_config(args.config)
     return data, config
 
 

@@ -92,7 +92,7 @@ def plot_mission(inputs: MissionInputs, result: MissionResult,
     """Draw a finished mission with :func:`tools.plot.save_mission_figure`."""
     from tools.plot import save_mission_figure
 
-    cfg = inputs.config
+    cfg = inputs.config.robot_config
     s = result.summary
     err = s["final_error_m"]
     title = (
@@ -138,7 +138,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         result = asyncio.run(run_mission(
             inputs, start, goal, hal=args.hal, faults=faults,
             sonar_correction=not args.no_sonar_correction, telemetry=sink, seed=args.seed,
-            sim_config=sim_config_for(inputs.config), planner=planner, timeout=args.timeout,
+            sim_config=sim_config_for(inputs.config.robot_config), planner=planner,
+            timeout=args.timeout,
         ))
     except YamabicoError as exc:
         return _fail(str(exc))

@@ -79,7 +79,7 @@ from typing import Any
 
 from hal.base import Drive, Sonars
 from hal.types import WheelSetpoint
-from planner.config import RobotConfig, load_config
+from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
 from planner.maps import MapData, load_map
 from planner.plan_json import Plan
@@ -90,6 +90,7 @@ from sim_hal.clock import RealClock, VirtualClock
 from sim_hal.faults import FaultSet
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimConfig, SimRobot
+from yamabico.config import DaemonConfig, load_daemon_config
 from yamabico.core import SpeedProfileLimits, Trajectory
 from yamabico.daemon import Clock, Daemon
 from yamabico.states import Mode
@@ -140,7 +141,7 @@ class MissionInputs:
     world
         Its world (walls, distances, ray casts).
     config
-        The robot configuration.
+        The robot configuration with the daemon's ``[control]``.
     net
         The smooth net, matching ``map_data`` and ``config``.
     net_built_s
@@ -149,13 +150,13 @@ class MissionInputs:
 
     map_data: MapData
     world: World
-    config: RobotConfig
+    config: DaemonConfig
     net: SmoothNet
     net_built_s: float = 0.0
 
     def planner(self) -> QueryPlanner:
         """A query planner on this net."""
-        return QueryPlanner(self.world, self.net, self.config)
+        return QueryPlanner(self.world, self.net, self.config.robot_config)
 
 
 def load_inputs(
@@ -172,7 +173,8 @@ def load_inputs(
     map_source
         A map file (JSON) or a bundled map's name (``"office"``).
     config_path
-        Robot configuration (TOML); the defaults when ``None``.
+        Robot configuration (TOML, with the daemon's ``[control]``); the defaults when
+        ``None``.
     net_path
         A net file from ``yamabico build-net``; built now when ``None``.
     progress
@@ -188,15 +190,17 @@ def load_inputs(
     planner.roadmap.NetFileError
         For an unreadable or malformed net file.
     """
-    config = load_config(config_path)
+    config = load_daemon_config(config_path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
         data = load_map(map_source)
     world = World(data)
     if net_path is not None:
-        return MissionInputs(data, world, config, load_net(net_path, data, config))
+        return MissionInputs(data, world, config,
+                             load_net(net_path, data, config.robot_config))
     t0 = time.perf_counter()
-    net = build_smooth_net(world, config, config.planner.method, progress=progress)
+    robot = config.robot_config
+    net = build_smooth_net(world, robot, robot.planner.method, progress=progress)
     return MissionInputs(data, world, config, net, time.perf_counter() - t0)
 
 
@@ -664,7 +668,7 @@ async def run_mission(
     await asyncio.to_thread(cache.plan, start, goal)
     plan_s = time.perf_counter() - wall0
     async with open_sim_backends(
-        hal, inputs.world, start, inputs.config, sim_config=sim_config, seed=seed,
+        hal, inputs.world, start, inputs.config.robot_config, sim_config=sim_config, seed=seed,
         faults=faults, drive_options=drive_options, sonar_options=sonar_options,
     ) as be:
         clock: Clock = be.clock
@@ -678,7 +682,7 @@ async def run_mission(
         )
         if pausing is not None:
             pausing.daemon = daemon
-        profile = SpeedProfileLimits.from_config(inputs.config)
+        profile = SpeedProfileLimits.from_config(inputs.config.robot_config)
         t0 = clock.now()
         wall1 = time.perf_counter()
         deadline = [t0 + _PLANNING_TIMEOUT]

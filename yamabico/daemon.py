@@ -44,10 +44,10 @@ import numpy as np
 from hal.base import Drive, Sonars
 from hal.errors import HalError
 from hal.types import DriveFeedback, SonarScan, WheelSetpoint
-from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
 from planner.path import Path
 from planner.plan_json import Plan
+from yamabico.config import DaemonConfig
 from yamabico.core import (
     ConfigConflict,
     KanayamaTracker,
@@ -258,25 +258,26 @@ class Components:
 
     @classmethod
     def default(
-        cls, config: RobotConfig, world: Any, sonars: Sonars | None
+        cls, config: DaemonConfig, world: Any, sonars: Sonars | None
     ) -> Components:
         """Odometry, SonarCorrector (when there are sonars and a world), Kanayama, limiter."""
-        lim = config.limits_section
-        profile = SpeedProfileLimits.from_config(config)
+        robot = config.robot_config
+        lim = robot.limits_section
+        profile = SpeedProfileLimits.from_config(robot)
         corrector: CorrectorLike | None = None
         if sonars is not None and world is not None:
             corrector = SonarCorrector(
-                world, sonars.mounts, w_min=config.sonar.w_min, w_max=config.sonar.w_max
+                world, sonars.mounts, w_min=robot.sonar.w_min, w_max=robot.sonar.w_max
             )
 
         def trajectory(path: Path) -> TrajectoryLike:
             return Trajectory.from_path(path, profile)
 
         return cls(
-            odometry=Odometry(config.robot.half_tread),
+            odometry=Odometry(robot.robot.half_tread),
             corrector=corrector,
-            tracker=KanayamaTracker(config.control.k_x, config.control.k_y, config.control.k_theta),
-            limiter=WheelLimiter(config.robot.half_tread, lim.v_wheel_max, lim.a_wheel_max),
+            tracker=KanayamaTracker.from_config(config),
+            limiter=WheelLimiter(robot.robot.half_tread, lim.v_wheel_max, lim.a_wheel_max),
             trajectory=trajectory,
         )
 
@@ -367,7 +368,8 @@ class Daemon:
     Parameters
     ----------
     config
-        Robot configuration; its planning and speed limits must agree
+        Robot configuration with the daemon's ``[control]``; its planning and speed limits
+        must agree
         (:func:`yamabico.core.check_limits`) or :class:`~yamabico.core.ConfigConflict` is
         raised with the numbers.
     world
@@ -415,7 +417,7 @@ class Daemon:
 
     def __init__(
         self,
-        config: RobotConfig,
+        config: DaemonConfig,
         world: Any,
         planner: QueryPlannerLike | PlanFunction,
         drive: Drive,
@@ -435,7 +437,7 @@ class Daemon:
         components: Components | None = None,
         initial_covariance: Any = None,
     ) -> None:
-        problems = check_limits(config)
+        problems = check_limits(config.robot_config)
         if problems:
             raise ConfigConflict(problems, config.source)
         ctl = config.control
@@ -586,7 +588,7 @@ class Daemon:
         cmd = self._last_cmd
         if cmd is None:
             return Twist(0.0, 0.0)
-        w = self.config.robot.half_tread
+        w = self.config.robot_config.robot.half_tread
         return Twist(0.5 * (cmd.left + cmd.right), (cmd.right - cmd.left) / (2.0 * w))
 
     @property

@@ -48,8 +48,8 @@ import enum
 import math
 from dataclasses import dataclass
 
-from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
+from yamabico.config import DaemonConfig
 from yamabico.trajectory import RefPoint
 
 
@@ -117,7 +117,7 @@ class KanayamaTracker:
         self.k_theta = float(k_theta)
 
     @classmethod
-    def from_config(cls, cfg: RobotConfig) -> KanayamaTracker:
+    def from_config(cls, cfg: DaemonConfig) -> KanayamaTracker:
         """The tracker with the gains of ``[control]``."""
         c = cfg.control
         return cls(c.k_x, c.k_y, c.k_theta)

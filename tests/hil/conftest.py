@@ -20,7 +20,6 @@ from functools import cache
 
 import pytest
 
-from planner.config import parse_config
 from planner.geometry import Pose
 from planner.maps import MapData, load_map
 from planner.plan_json import Plan
@@ -29,6 +28,7 @@ from planner.synthetic import OfficeLayout, synthetic_office_layout
 from planner.world import World
 from tools.make_office import office_layout
 from tools.mission import MissionInputs, PlanCache
+from yamabico.config import parse_daemon_config
 
 #: The generated office of the long mission: 8 rooms 16 m wide in two bands.
 LONG_OFFICE = (8, 0, (16.0, 5.0))
@@ -90,10 +90,10 @@ def map_data(name: str) -> MapData:
 
 @cache
 def _inputs(name: str) -> MissionInputs:
-    config = parse_config(CONFIG_DOC, "tests/hil (delta_r 3 cm)")
+    config = parse_daemon_config(CONFIG_DOC, "tests/hil (delta_r 3 cm)")
     data = map_data(name)
     world = World(data)
-    return MissionInputs(data, world, config, build_smooth_net(world, config))
+    return MissionInputs(data, world, config, build_smooth_net(world, config.robot_config))
 
 
 def _plan_in_worker(query: Query) -> Plan:

@@ -62,7 +62,7 @@ def check_mission(result: MissionResult, records: Sequence[dict[str, Any]],
     assert s["final_error_m"] <= POS_TOL, s
     assert s["final_heading_error_deg"] <= HEAD_TOL, s
     assert s["collisions"] == 0, result.backends.robot.collisions[:3]
-    a_max = inputs.config.limits_section.a_wheel_max
+    a_max = inputs.config.robot_config.limits_section.a_wheel_max
     assert s["max_wheel_accel"] <= a_max * (1.0 + 1e-9), s
     if measured_accel:
         # The simulated motors could do twice the limit: this is the limiter's doing.
@@ -181,8 +181,8 @@ async def test_sonar_correction_on_a_long_generated_office(mission_for: MissionF
     # A left wheel 1 % larger than its nominal radius turns dead reckoning by about
     # 0.03 rad per metre; slip noise and a coarser encoder add random errors.
     inputs, _, _ = mission_for("long")
-    sim = sim_config_for(inputs.config, wheel_radius_error=(0.01, 0.0), slip_noise=5e-4,
-                         encoder_resolution=2.5e-4)
+    sim = sim_config_for(inputs.config.robot_config, wheel_radius_error=(0.01, 0.0),
+                         slip_noise=5e-4, encoder_resolution=2.5e-4)
     errors = {}
     for correction in (True, False):
         result, _, _ = await _run(

@@ -17,13 +17,13 @@ from functools import cache
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.config import parse_config
 from planner.geometry import Pose
 from planner.maps import map_from_polygons
 from planner.roadmap import build_smooth_net
 from planner.world import World
 from tests.hil.conftest import CONFIG_DOC
 from tools.mission import MissionInputs, run_mission
+from yamabico.config import parse_daemon_config
 
 #: The room [m] and the margin of the poses from its walls [m].
 ROOM = (5.0, 3.5)
@@ -35,13 +35,13 @@ HEAD_TOL = 2.0
 
 @cache
 def room_inputs() -> MissionInputs:
-    config = parse_config(CONFIG_DOC, "tests/hil (delta_r 3 cm)")
+    config = parse_daemon_config(CONFIG_DOC, "tests/hil (delta_r 3 cm)")
     w, h = ROOM
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         data = map_from_polygons([(0, 0), (w, 0), (w, h), (0, h)], [], name="small room")
     world = World(data)
-    return MissionInputs(data, world, config, build_smooth_net(world, config))
+    return MissionInputs(data, world, config, build_smooth_net(world, config.robot_config))
 
 
 def poses() -> st.SearchStrategy[Pose]:
@@ -65,5 +65,6 @@ def test_missions_in_a_small_room_arrive_within_tolerance(start: Pose, goal: Pos
     assert s["final_error_m"] <= POS_TOL, s
     assert s["final_heading_error_deg"] <= HEAD_TOL, s
     assert s["collisions"] == 0, result.backends.robot.collisions[:3]
-    assert s["max_wheel_accel"] <= inputs.config.limits_section.a_wheel_max * (1 + 1e-9), s
+    a_max = inputs.config.robot_config.limits_section.a_wheel_max
+    assert s["max_wheel_accel"] <= a_max * (1 + 1e-9), s
     assert s["clock"] == "virtual"

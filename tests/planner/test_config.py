@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -13,10 +14,13 @@ from hypothesis import strategies as st
 from planner.config import (
     METHODS,
     ConfigError,
+    ExtraSection,
     RobotConfig,
     SonarSection,
     load_config,
+    load_config_file,
     parse_config,
+    parse_config_file,
 )
 from planner.errors import PlannerError
 from planner.limits import Limits
@@ -107,11 +111,7 @@ def test_physics_derives_missing_bounds_and_the_tighter_wins() -> None:
         ({"planner": {"threads": 1.5}}, "threads", "whole number"),
         ({"planner": {"threads": True}}, "threads", "whole number"),
         ({"cost": {"c1": 3.0}}, "c2", "[cost] c2 = 2.0 must be at least [cost] c1 = 3.0"),
-        ({"control": {"rate_hz": 0.0}}, "rate_hz", "[control] rate_hz = 0.0 must be > 0"),
-        ({"control": {"goal_tolerance": 0.0}}, "goal_tolerance",
-         "[control] goal_tolerance = 0.0 must be > 0"),
         ({"robot": {"radius": 0.3}}, "radius", "unknown key [robot] radius"),
-        ({"control": {"k_z": 1.0}}, "k_z", "unknown key [control] k_z"),
     ],
 )
 def test_bad_values_name_the_file_and_the_key(doc: dict, key: str, words: str) -> None:
@@ -138,9 +138,44 @@ def test_unknown_sections_and_bad_files(tmp_path: Path) -> None:
         load_config(write(tmp_path, "[sonar]\nw_max = nan\n"))
 
 
-def test_control_section_is_accepted() -> None:
-    cfg = parse_config({"control": {"rate_hz": 100, "k_x": 5.0, "k_y": 30.0, "k_theta": 8.0}})
-    assert cfg.control.rate_hz == 100.0 and cfg.control.k_theta == 8.0
+@dataclass(frozen=True)
+class Motors:
+    """A section another program might add."""
+
+    current: float = 10.0
+    offset: float = 0.0
+
+
+MOTORS = {"motors": ExtraSection(Motors, frozenset({"current"}))}
+
+
+def test_extra_sections_are_parsed_as_strictly_as_the_planners(tmp_path: Path) -> None:
+    doc = {"robot": {"r0": 0.2}, "motors": {"current": 5}}
+    parsed = parse_config_file(doc, "robot.toml", extra=MOTORS)
+    assert parsed.config == parse_config({"robot": {"r0": 0.2}})
+    assert parsed.extra["motors"] == Motors(current=5.0)
+    assert parse_config_file({}, extra=MOTORS).extra["motors"] == Motors()  # defaults
+    loaded = load_config_file(write(tmp_path, "[motors]\noffset = 0.5\n"), extra=MOTORS)
+    assert loaded.extra["motors"] == Motors(offset=0.5)
+    assert loaded.config.source == str(tmp_path / "robot.toml")
+    for bad, words in (({"current": 0}, "[motors] current = 0 must be > 0"),
+                       ({"offset": -1.0}, "[motors] offset = -1.0 must be >= 0"),
+                       ({"torque": 1.0}, "unknown key [motors] torque (known keys: current, "
+                                         "offset)")):
+        with pytest.raises(ConfigError) as info:
+            parse_config_file({"motors": bad}, "robot.toml", extra=MOTORS)
+        assert str(info.value).startswith("robot.toml: ") and words in str(info.value)
+        assert info.value.section == "motors"
+    # The planner alone knows only its own sections, and lists the extra ones when asked.
+    with pytest.raises(ConfigError, match=r"unknown section \[motors\] \(known sections: "
+                                          r"robot, limits, sonar, safety, planner, cost\)"):
+        parse_config({"motors": {"current": 5}}, "robot.toml")
+    with pytest.raises(ConfigError, match=r"known sections: .*cost, motors\)"):
+        parse_config_file({"gears": {}}, "robot.toml", extra=MOTORS)
+    with pytest.raises(ValueError, match="planner's own"):
+        parse_config_file({}, extra={"robot": ExtraSection(Motors)})
+    with pytest.raises(ValueError, match="no keys"):
+        ExtraSection(Motors, frozenset({"voltage"}))
 
 
 def test_digest_covers_exactly_the_net_parameters() -> None:
@@ -160,7 +195,6 @@ def test_digest_covers_exactly_the_net_parameters() -> None:
     same: tuple[dict[str, dict[str, object]], ...] = (
         {"cost": {"c2": 4.0}},
         {"planner": {"method": "freeway"}},
-        {"control": {"k_x": 3.0}},
         {"limits": {"kappa_max": 2.0}},  # the default, written out
         {"sonar": {"w0": 1.0}},
         {"limits": {"v_wheel_max": 2.0}},

@@ -9,12 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from planner.config import RobotConfig, load_config
+from planner.config import RobotConfig
 from planner.maps import load_map, save_map
 from planner.roadmap import load_net
 from planner.synthetic import synthetic_office
 from tools.cmd_net import register
 from tools.progress import ProgressBar
+from yamabico.config import load_daemon_config
 
 
 def run(argv: list[str]) -> int:
@@ -63,7 +64,9 @@ def test_build_net_summary_plot_config_and_method(
     office_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     cfg = tmp_path / "robot.toml"
-    cfg.write_text("[limits]\nkappa_max = 1.5\n[planner]\nmethod = \"freeway\"\n")
+    # The daemon's [control] is part of the one robot.toml: accepted, and no net parameter.
+    cfg.write_text("[limits]\nkappa_max = 1.5\n[planner]\nmethod = \"freeway\"\n"
+                   "[control]\nrate_hz = 50.0\n")
     out = tmp_path / "net.json"
     png = tmp_path / "pics" / "net.png"
     code = run(["build-net", "--map", str(office_file), "--config", str(cfg), "--out", str(out),
@@ -73,14 +76,20 @@ def test_build_net_summary_plot_config_and_method(
     assert f"wrote {out}: freeway net" in text
     assert "kappa_max 1.5 1/m (config)" in text
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    net = load_net(out, load_map(office_file), load_config(cfg))
+    net = load_net(out, load_map(office_file), load_daemon_config(cfg).robot_config)
     assert net.method == "freeway"
     assert net.params["kappa_max"] == 1.5
     # --method overrides the config
     assert run(["build-net", "--map", str(office_file), "--config", str(cfg), "--method",
                 "sensor", "--out", str(out), "--json"]) == 0
     capsys.readouterr()
-    assert load_net(out, load_map(office_file), load_config(cfg)).method == "sensor"
+    assert load_net(out, load_map(office_file),
+                    load_daemon_config(cfg).robot_config).method == "sensor"
+    # A bad key of [control] is refused like any other, with the key named.
+    cfg.write_text("[control]\nk_z = 1.0\n")
+    assert run(["build-net", "--map", str(office_file), "--config", str(cfg), "--out",
+                str(out)]) == 2
+    assert "unknown key [control] k_z" in capsys.readouterr().err
 
 
 def test_build_net_takes_a_bundled_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -214,6 +214,22 @@ def test_stale_net(office_net: Path, tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "not a bundled map" in capsys.readouterr().err
 
 
+def test_the_daemons_control_section_is_accepted(
+    office_net: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # One robot.toml configures planner and daemon: plan reads it whole.
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text("[control]\nk_x = 5.0\nsettle_timeout = 2.0\n")
+    argv = ["plan", "--map", "office", "--net", str(office_net), "--config", str(cfg),
+            "--start", START, "--goal", GOAL]
+    assert run(argv) == 0, capsys.readouterr().err
+    assert _summary(capsys.readouterr().out).group(1) == "ok"
+    cfg.write_text("[control]\nrate_hz = 0.0\n")
+    assert run(argv) == 2
+    err = capsys.readouterr().err
+    assert "robot.toml: [control] rate_hz = 0.0 must be > 0" in err
+
+
 def test_plot_writes_a_png(
     length_run: Run, nopath_run: Run, office_net: Path, tmp_path: Path,
     capsys: pytest.CaptureFixture[str],

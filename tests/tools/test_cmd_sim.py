@@ -40,6 +40,7 @@ from tools.mission import (
     pose_error,
     sim_config_for,
 )
+from yamabico.config import load_daemon_config
 from yamabico.telemetry import read_jsonl, validate_record
 
 KEYS = ("arrived", "final_error_m", "final_heading_error_deg", "collisions",
@@ -183,8 +184,9 @@ def test_hal_options_come_from_the_file_then_the_command_line(tmp_path: Path) ->
     inputs = _inputs_stub()
     drive, sonars = hal_options("serial", str(hal_toml), ["max_failures=7", "retries=2"],
                                 [], inputs)
-    assert drive == {"wheel_radius": inputs.config.robot.wheel_radius,
-                     "acceleration": inputs.config.limits_section.a_wheel_max,
+    robot = inputs.config.robot_config
+    assert drive == {"wheel_radius": robot.robot.wheel_radius,
+                     "acceleration": robot.limits_section.a_wheel_max,
                      "url": "/dev/ttyUSB3", "max_failures": 7, "retries": 2}
     assert sonars == {"url": "/dev/ttyACM1"}
     hal_toml.write_text("[motors]\nx = 1\n")
@@ -311,7 +313,7 @@ def test_sim_can_backends_run_in_virtual_time() -> None:
 
 def _inputs_stub() -> object:
     class Stub:
-        config = load_config(None)
+        config = load_daemon_config(None)
 
     return Stub()
 

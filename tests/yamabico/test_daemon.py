@@ -31,7 +31,7 @@ from hal.types import (
     WheelState,
     yamabico11_sonars,
 )
-from planner.config import RobotConfig, parse_config
+from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
 from planner.path import ArcSpec, LineSpec, PieceSpec
 from planner.path import Path as PlanPath
@@ -41,6 +41,7 @@ from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
 from tools.mission import PlanningPausesClock
+from yamabico.config import DaemonConfig, parse_daemon_config
 from yamabico.core import ConfigConflict, KanayamaTracker, RefPoint, Twist
 from yamabico.daemon import (
     Clock,
@@ -63,7 +64,8 @@ from yamabico.telemetry import (
 
 pytestmark = pytest.mark.asyncio
 
-CONFIG = RobotConfig()
+CONFIG = DaemonConfig()
+ROBOT = CONFIG.robot_config
 RATE = 100.0
 PERIOD = 1.0 / RATE
 ZERO = WheelSetpoint(0.0, 0.0)
@@ -123,7 +125,7 @@ class FakeDrive(Drive):
         dl, dr = self.v[0] * dt, self.v[1] * dt
         self.pos[0] += dl
         self.pos[1] += dr
-        half = CONFIG.robot.half_tread
+        half = ROBOT.robot.half_tread
         self.pose = arc_step(self.pose, 0.5 * (dl + dr), (dr - dl) / (2.0 * half))
 
     def feedback(self) -> DriveFeedback:
@@ -223,7 +225,7 @@ class RecordingLimiter:
         self.inner.reset()
 
 
-def line_planner(config: RobotConfig = CONFIG) -> Callable[[Pose, Pose], Plan]:
+def line_planner(config: RobotConfig = ROBOT) -> Callable[[Pose, Pose], Plan]:
     """A planner that drives straight along the start heading for the goal's distance."""
 
     def plan(start: Pose, goal: Pose) -> Plan:
@@ -326,7 +328,7 @@ async def test_goal_is_planned_followed_and_reached() -> None:
     assert s["arrived"] is True
     assert s["final_error_m"] < 0.01
     assert s["max_cross_track_m"] < 1e-6  # a straight line on ideal wheels
-    assert s["max_wheel_accel"] <= CONFIG.limits_section.a_wheel_max + 1e-6
+    assert s["max_wheel_accel"] <= ROBOT.limits_section.a_wheel_max + 1e-6
     assert s["reversals"] == 0
     assert abs(drive.pose.x - 1.0) < 0.01
     # The robot moved forward, and stands still at the end.
@@ -337,7 +339,7 @@ async def test_goal_is_planned_followed_and_reached() -> None:
 async def test_no_path_and_planner_errors_return_to_idle() -> None:
     def no_path(start: Pose, goal: Pose) -> Plan:
         return Plan("no_path", "goal inside a wall", start, goal, None, None, None, None,
-                    CONFIG.limits())
+                    ROBOT.limits())
 
     d, _, _, _ = await make(planner=no_path)
     d.request_goal(Pose(1.0, 0.0, 0.0))
@@ -372,7 +374,7 @@ def fixed_planner(*pieces: PieceSpec) -> Callable[[Pose, Pose], Plan]:
 
     def plan(start: Pose, goal: Pose) -> Plan:
         path = PlanPath.from_segments(start, *pieces)
-        return Plan.ok(start, path.end, start, path.end, path, path.length, CONFIG.limits())
+        return Plan.ok(start, path.end, start, path.end, path, path.length, ROBOT.limits())
 
     return plan
 
@@ -414,7 +416,7 @@ async def test_heading_left_at_the_goal_is_settled_on_the_spot() -> None:
     assert s["arrived"] and s["final_error_m"] < d.goal_tolerance
     assert s["final_heading_error_deg"] <= math.degrees(d.components.settler.heading_tol)
     assert abs(wrap_angle(drive.pose.theta - goal.theta)) <= d.components.settler.heading_tol
-    assert s["max_wheel_accel"] <= CONFIG.limits_section.a_wheel_max + 1e-6
+    assert s["max_wheel_accel"] <= ROBOT.limits_section.a_wheel_max + 1e-6
     assert drive.sends[-1][1] == ZERO
 
 
@@ -584,9 +586,11 @@ async def test_planner_object_and_resuming_a_stopped_run() -> None:
 
 async def test_conflicting_limits_are_refused_at_start() -> None:
     clock = JumpClock()
-    cfg = parse_config({"limits": {"v_cruise": 1.0, "kappa_max": 2.0, "v_wheel_max": 1.1}})
+    cfg = parse_daemon_config(
+        {"limits": {"v_cruise": 1.0, "kappa_max": 2.0, "v_wheel_max": 1.1}})
     with pytest.raises(ConfigConflict, match="v_wheel_max"):
-        Daemon(cfg, None, line_planner(cfg), FakeDrive(clock), None, clock, start=ORIGIN)
+        Daemon(cfg, None, line_planner(cfg.robot_config), FakeDrive(clock), None, clock,
+               start=ORIGIN)
 
 
 # ----------------------------------------------------------------------------- watchdogs
@@ -803,7 +807,7 @@ async def test_runs_on_the_monotonic_clock() -> None:
 
 
 def test_arrival_tolerances_come_from_the_config() -> None:
-    cfg = parse_config({"control": {"settle_timeout": 1.5, "goal_tolerance": 0.05,
+    cfg = parse_daemon_config({"control": {"settle_timeout": 1.5, "goal_tolerance": 0.05,
                                     "goal_heading_tolerance_deg": 3.0}})
     clock = MonotonicClock()
     d = Daemon(cfg, None, line_planner(), FakeDrive(clock), None, clock, start=ORIGIN)

@@ -12,6 +12,7 @@ from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
 from planner.path import LineSpec, Path, PieceSpec, SpiralSpec
 from planner.spiral import CubicSpiral
+from yamabico.config import DaemonConfig
 from yamabico.core import (
     KanayamaTracker,
     RefPoint,
@@ -71,11 +72,11 @@ def simulate(
     return errors
 
 
-DEFAULT = KanayamaTracker.from_config(RobotConfig())
+DEFAULT = KanayamaTracker.from_config(DaemonConfig())
 
 
 def test_gains_come_from_the_config() -> None:
-    c = RobotConfig().control
+    c = DaemonConfig().control
     assert (DEFAULT.k_x, DEFAULT.k_y, DEFAULT.k_theta) == (c.k_x, c.k_y, c.k_theta)
     with pytest.raises(ValueError, match="k_y"):
         KanayamaTracker(1.0, 0.0, 1.0)

@@ -12,11 +12,11 @@ from yamabico.states import Mode
 
 
 def test_the_real_daemon_is_what_the_link_expects() -> None:
-    from planner.config import RobotConfig
     from planner.world import World
     from sim_hal.clock import RealClock
     from sim_hal.inproc import SimRunner
     from sim_hal.robot import SimRobot
+    from yamabico.config import DaemonConfig
     from yamabico.daemon import Daemon
 
     world = World.from_polygons([(0.0, 0.0), (6.0, 0.0), (6.0, 3.0), (0.0, 3.0)])
@@ -26,7 +26,7 @@ def test_the_real_daemon_is_what_the_link_expects() -> None:
     def no_plan(s: Pose, g: Pose) -> Any:
         raise AssertionError("not planning here")
 
-    daemon = Daemon(RobotConfig(), world, no_plan, runner.drive(), runner.sonars(),
+    daemon = Daemon(DaemonConfig(), world, no_plan, runner.drive(), runner.sonars(),
                     runner.clock, start=start, manual_timeout=0.3)
     typed: DaemonLike = daemon  # checked by mypy
     st_ = status_of(typed, link={"acks": 0})
