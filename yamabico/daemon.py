@@ -14,13 +14,17 @@ When a cycle ends after the next deadline it is counted as an overrun and the sc
 skips to the first deadline still ahead, so a slow cycle never causes a burst of late ones.
 The measured period (time since the previous cycle's start) is what the limiter is given.
 
-The query planner runs in a worker thread (``loop.run_in_executor``): a goal request
-plans from the current estimate while the loop keeps cycling and holds the robot still (a
-zero twist through the limiter, so a robot that was moving brakes within ``a_wheel_max``;
-the zero setpoints keep the controllers' watchdogs fed); the plan is taken up by the first
-cycle after it is ready. Mode changes happen inside cycles (except :meth:`Daemon.estop`,
-which acts at once, and :meth:`Daemon.reset`), so they are ordered with the cycles and
-reproducible on a virtual clock. In FAULT and ESTOP the setpoint is zero outright.
+The query planner runs in a worker thread (:class:`~yamabico.planning.PlanningWorker`): a
+goal request plans from the current estimate while the loop keeps cycling and holds the
+robot still (a zero twist through the limiter, so a robot that was moving brakes within
+``a_wheel_max``; the zero setpoints keep the controllers' watchdogs fed); the plan is taken
+up by the first cycle after it is ready. Mode changes happen inside cycles (except
+:meth:`Daemon.estop`, which acts at once, and :meth:`Daemon.reset`), so they are ordered
+with the cycles and reproducible on a virtual clock. In FAULT and ESTOP the setpoint is zero
+outright.
+
+The pure-core pieces of the update step are :class:`~yamabico.components.Components`;
+the loop's timing is reported as :class:`~yamabico.stats.CycleStats`.
 
 The clock is injected: anything with ``now()`` and ``async sleep(dt)`` (:class:`Clock`),
 e.g. :class:`MonotonicClock` on a robot or the simulator's virtual clock, which ``tools/``
@@ -31,53 +35,29 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import concurrent.futures
 import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
-
-import numpy as np
 
 from hal.base import Drive, Sonars
 from hal.errors import HalError
 from hal.types import DriveFeedback, SonarScan, WheelSetpoint
 from planner.geometry import Pose, wrap_angle
-from planner.path import Path
 from planner.plan_json import Plan
+from yamabico.components import Components, PlanFunction, QueryPlannerLike, TrajectoryLike
 from yamabico.config import DaemonConfig
-from yamabico.core import (
-    ConfigConflict,
-    KanayamaTracker,
-    RefPoint,
-    SpeedProfileLimits,
-    Trajectory,
-    Twist,
-    WheelLimiter,
-    check_limits,
-)
-from yamabico.estimation import Correction, Odometry, OdometryStep, SonarCorrector
+from yamabico.core import ConfigConflict, RefPoint, Twist, check_limits
+from yamabico.estimation import Correction
+from yamabico.planning import PlanningWorker, PlanResult
 from yamabico.states import Mode, StateMachine, Transition, TransitionError
+from yamabico.stats import CycleStats
 from yamabico.telemetry import Delta, TelemetryRecord, TelemetrySink, WheelSpeeds
-from yamabico.tracking import SettleController, SettleStatus, SettleStep, tracking_error
+from yamabico.tracking import SettleStatus, SettleStep, tracking_error
 
-__all__ = [
-    "Clock",
-    "Components",
-    "CorrectorLike",
-    "CycleStats",
-    "Daemon",
-    "LimiterLike",
-    "MonotonicClock",
-    "OdometryLike",
-    "PlanFunction",
-    "QueryPlannerLike",
-    "TrackerLike",
-    "TrajectoryFactory",
-    "TrajectoryLike",
-]
+__all__ = ["Clock", "Daemon", "MonotonicClock"]
 
 _log = logging.getLogger(__name__)
 
@@ -87,7 +67,7 @@ _EPS = 1e-9
 _STATS_WINDOW = 60_000
 
 
-# ------------------------------------------------------------------------- protocols
+# ------------------------------------------------------------------------- the clock
 
 
 @runtime_checkable
@@ -136,211 +116,6 @@ class MonotonicClock:
             time.sleep(rest)
 
 
-@runtime_checkable
-class QueryPlannerLike(Protocol):
-    """Anything with ``plan(start, goal) -> Plan`` (the query planner)."""
-
-    def plan(self, start: Pose, goal: Pose) -> Plan:
-        """Plan from ``start`` to ``goal``."""
-        ...
-
-
-PlanFunction = Callable[[Pose, Pose], Plan]
-"""A planner as a plain function ``(start, goal) -> Plan``."""
-
-
-class OdometryLike(Protocol):
-    """Dead reckoning from the wheel encoders (see :class:`yamabico.estimation.Odometry`)."""
-
-    def reset(self, pose: Pose) -> None:
-        """Restart from ``pose``."""
-        ...
-
-    def update(self, fb: DriveFeedback) -> OdometryStep:
-        """Integrate new feedback."""
-        ...
-
-
-class CorrectorLike(Protocol):
-    """The EKF with sonar correction (see :class:`yamabico.estimation.SonarCorrector`)."""
-
-    def reset(self, pose: Pose, cov: Any = None) -> None:
-        """Restart from ``pose`` with covariance ``cov``."""
-        ...
-
-    def predict(self, step: OdometryStep) -> None:
-        """Propagate with one odometry step."""
-        ...
-
-    def correct(self, scan: SonarScan) -> Correction | None:
-        """Fuse a scan; the correction applied, ``None`` if none."""
-        ...
-
-    @property
-    def pose(self) -> Pose:
-        """Current estimate."""
-        ...
-
-
-class TrackerLike(Protocol):
-    """A tracking law (see :class:`yamabico.core.KanayamaTracker`)."""
-
-    def command(self, ref: RefPoint, est: Pose) -> Twist:
-        """Twist that brings ``est`` onto ``ref``."""
-        ...
-
-
-class LimiterLike(Protocol):
-    """The wheel-velocity limiter (see :class:`yamabico.core.WheelLimiter`)."""
-
-    def limit(self, cmd: Twist, dt: float) -> WheelSetpoint:
-        """Wheel setpoints for ``cmd`` within the limits, ``dt`` [s] after the last call."""
-        ...
-
-    def reset(self) -> None:
-        """Forget the previous output (the wheels are known to stand still)."""
-        ...
-
-
-class TrajectoryLike(Protocol):
-    """A time-parameterised reference (see :class:`yamabico.core.Trajectory`)."""
-
-    @property
-    def duration(self) -> float:
-        """Duration [s]."""
-        ...
-
-    def at(self, t: float) -> RefPoint:
-        """Reference at ``t`` [s] (clamped)."""
-        ...
-
-    @property
-    def end(self) -> RefPoint:
-        """The last reference point."""
-        ...
-
-    @property
-    def stop_times(self) -> tuple[float, ...]:
-        """Times [s] of the stops between pieces (start and end excluded), ascending."""
-        ...
-
-
-TrajectoryFactory = Callable[[Path], TrajectoryLike]
-
-
-@dataclass
-class Components:
-    """The pure-core pieces the update step uses; :meth:`default` builds the real ones.
-
-    Parameters
-    ----------
-    odometry
-        Dead reckoning.
-    corrector
-        EKF with sonar correction, ``None`` to use odometry alone.
-    tracker
-        Tracking law.
-    limiter
-        Wheel-velocity limiter.
-    trajectory
-        Makes the reference of a planned path.
-    settler
-        Turns on the spot and nudges onto the pose of each stop and of the goal once the
-        reference stands still there (Kanayama's law cannot steer at ``v_r = 0``).
-    """
-
-    odometry: OdometryLike
-    corrector: CorrectorLike | None
-    tracker: TrackerLike
-    limiter: LimiterLike
-    trajectory: TrajectoryFactory
-    settler: SettleController = field(default_factory=SettleController)
-
-    @classmethod
-    def default(
-        cls, config: DaemonConfig, world: Any, sonars: Sonars | None
-    ) -> Components:
-        """Odometry, SonarCorrector (when there are sonars and a world), Kanayama, limiter."""
-        robot = config.robot_config
-        lim = robot.limits_section
-        profile = SpeedProfileLimits.from_config(robot)
-        corrector: CorrectorLike | None = None
-        if sonars is not None and world is not None:
-            corrector = SonarCorrector(
-                world, sonars.mounts, w_min=robot.sonar.w_min, w_max=robot.sonar.w_max
-            )
-
-        def trajectory(path: Path) -> TrajectoryLike:
-            return Trajectory.from_path(path, profile)
-
-        return cls(
-            odometry=Odometry(robot.robot.half_tread),
-            corrector=corrector,
-            tracker=KanayamaTracker.from_config(config),
-            limiter=WheelLimiter(robot.robot.half_tread, lim.v_wheel_max, lim.a_wheel_max),
-            trajectory=trajectory,
-        )
-
-
-# ------------------------------------------------------------------------- statistics
-
-
-@dataclass(frozen=True, slots=True)
-class CycleStats:
-    """Timing of the loop so far (times on the daemon's clock unless said otherwise).
-
-    Parameters
-    ----------
-    cycles
-        Cycles run.
-    overruns
-        Cycles that ended after the next deadline.
-    missed_deadlines
-        Deadlines skipped because of overruns.
-    period_nominal
-        ``1 / rate_hz`` [s].
-    period_p50, period_p99, period_max
-        Median, 99th percentile and largest measured period [s] (``nan`` before 2 cycles).
-    jitter_p99, jitter_max
-        99th percentile and largest ``|period - nominal|`` [s].
-    lateness_max
-        Largest delay of a cycle's start after its deadline [s].
-    cpu_s
-        CPU time of the loop thread spent inside cycles [s] (thread CPU time, so the
-        planner's worker thread is not included).
-    cpu_share
-        ``cpu_s`` over the clock time the loop ran (meaningful on a real clock only).
-    """
-
-    cycles: int
-    overruns: int
-    missed_deadlines: int
-    period_nominal: float
-    period_p50: float
-    period_p99: float
-    period_max: float
-    jitter_p99: float
-    jitter_max: float
-    lateness_max: float
-    cpu_s: float
-    cpu_share: float
-
-    def to_json(self) -> dict[str, float | int]:
-        """The statistics as a JSON-ready dict."""
-        return {
-            "cycles": self.cycles,
-            "overruns": self.overruns,
-            "missed_deadlines": self.missed_deadlines,
-            "period_nominal_s": self.period_nominal,
-            "period_p50_s": self.period_p50,
-            "period_p99_s": self.period_p99,
-            "period_max_s": self.period_max,
-            "jitter_p99_s": self.jitter_p99,
-            "jitter_max_s": self.jitter_max,
-            "lateness_max_s": self.lateness_max,
-            "cpu_s": self.cpu_s,
-            "cpu_share": self.cpu_share,
-        }
 
 
 # ------------------------------------------------------------------------- the daemon
@@ -351,15 +126,6 @@ class _ManualCommand:
     twist: Twist
     t: float
 
-
-@dataclass(frozen=True, slots=True)
-class _PlanResult:
-    generation: int
-    goal: Pose
-    plan: Plan | None
-    error: str | None
-    trajectory: TrajectoryLike | None = None
-    trajectory_error: Exception | None = None
 
 
 class Daemon:
@@ -457,9 +223,7 @@ class Daemon:
                 raise ValueError(f"Daemon {name} must be a positive number, got {value!r}")
         self.config = config
         self.world = world
-        self._plan_fn: PlanFunction = (
-            planner.plan if isinstance(planner, QueryPlannerLike) else planner
-        )
+        plan_fn: PlanFunction = planner.plan if isinstance(planner, QueryPlannerLike) else planner
         self.drive = drive
         self.sonars = sonars
         self.clock = clock
@@ -495,11 +259,7 @@ class Daemon:
         self._tasks: set[asyncio.Task[None]] = set()
 
         # Planning.
-        self._executor: concurrent.futures.ThreadPoolExecutor | None = None
-        self._plan_generation = 0
-        self._plan_result: _PlanResult | None = None
-        # Generations whose query (and reference) is still being computed off the loop.
-        self._in_flight: set[int] = set()
+        self._planning = PlanningWorker(plan_fn)
         self.goal: Pose | None = None
         self.plans: list[Plan] = []
         self.plan: Plan | None = None
@@ -598,7 +358,7 @@ class Daemon:
         Virtual clocks wait on this so that planning takes no simulated time, whatever the
         host's speed (:class:`tools.mission.PlanningPausesClock`).
         """
-        return self._plan_generation in self._in_flight
+        return self._planning.pending
 
     def request_goal(self, goal: Pose) -> None:
         """Ask for a mission to ``goal``; planned from the estimate at the next cycle.
@@ -693,28 +453,10 @@ class Daemon:
 
     def stats(self) -> CycleStats:
         """Cycle statistics so far."""
-        p = np.asarray(self._periods, dtype=float)
-        nan = math.nan
-        if p.size:
-            jit = np.abs(p - self.period)
-            p50, p99, pmax = (float(np.percentile(p, 50)), float(np.percentile(p, 99)),
-                              float(p.max()))
-            j99, jmax = float(np.percentile(jit, 99)), float(jit.max())
-        else:
-            p50 = p99 = pmax = j99 = jmax = nan
-        return CycleStats(
-            cycles=self._cycles,
-            overruns=self._overruns,
-            missed_deadlines=self._missed,
-            period_nominal=self.period,
-            period_p50=p50,
-            period_p99=p99,
-            period_max=pmax,
-            jitter_p99=j99,
-            jitter_max=jmax,
-            lateness_max=self._lateness_max,
-            cpu_s=self._cpu,
-            cpu_share=self._cpu / self._run_time if self._run_time > 0 else nan,
+        return CycleStats.from_periods(
+            self._periods, self.period, cycles=self._cycles, overruns=self._overruns,
+            missed_deadlines=self._missed, lateness_max=self._lateness_max, cpu_s=self._cpu,
+            run_time=self._run_time,
         )
 
     def summary(self) -> dict[str, Any]:
@@ -767,10 +509,7 @@ class Daemon:
             self._goal_request = self.goal
         if self.telemetry is not None:
             await self.telemetry.start()
-        if self._executor is None:
-            self._executor = concurrent.futures.ThreadPoolExecutor(
-                max_workers=1, thread_name_prefix="yamabico-planner"
-            )
+        self._planning.open()
         clock, period = self.clock, self.period
         t0 = clock.now()
         # Feedback that never arrives counts from the start of the run.
@@ -807,10 +546,7 @@ class Daemon:
         finally:
             self._run_time += clock.now() - t0
             await self._send_quiet(WheelSetpoint(0.0, 0.0))
-            self._plan_generation += 1  # a query still running is dropped
-            if self._executor is not None:
-                self._executor.shutdown(wait=False, cancel_futures=True)
-                self._executor = None
+            self._planning.close()  # a query still running is dropped
             if self.telemetry is not None:
                 await self.telemetry.flush()
 
@@ -950,7 +686,7 @@ class Daemon:
         if sm.stopped:
             self._goal_request = None
             self._manual = None
-            self._plan_result = None
+            self._planning.take()  # whatever a query produced is not wanted now
             return
         # Manual first: a teleoperation command pre-empts a mission.
         if self._manual is not None:
@@ -959,7 +695,7 @@ class Daemon:
                 if sm.mode is Mode.MANUAL:
                     sm.to(Mode.IDLE, f"no teleoperation command for {self.manual_timeout} s", t)
             elif sm.mode is not Mode.MANUAL:
-                self._plan_generation += 1
+                self._planning.drop()
                 self._trajectory = None
                 sm.to(Mode.MANUAL, "teleoperation command", t)
         if self._goal_request is not None:
@@ -972,51 +708,12 @@ class Daemon:
             self._final = None
             self.goal = goal
             self._trajectory = None
-            self._start_planning(est, goal)
-        result, self._plan_result = self._plan_result, None
-        if result is not None and result.generation == self._plan_generation \
-                and sm.mode is Mode.PLANNING:
+            self._planning.start(est, goal, self.components.trajectory)
+        result = self._planning.take()
+        if result is not None and sm.mode is Mode.PLANNING:
             self._adopt_plan(t, result)
 
-    def _start_planning(self, start: Pose, goal: Pose) -> None:
-        self._plan_generation += 1
-        gen = self._plan_generation
-        loop = asyncio.get_running_loop()
-        if self._executor is None:
-            self._executor = concurrent.futures.ThreadPoolExecutor(
-                max_workers=1, thread_name_prefix="yamabico-planner"
-            )
-        plan_fn, make_trajectory = self._plan_fn, self.components.trajectory
-
-        def work() -> _PlanResult:
-            # The reference is made off the loop too: for a long path it takes several
-            # milliseconds, which would stretch the cycle that adopts the plan.
-            plan = plan_fn(start, goal)
-            if plan.status != "ok" or plan.path is None:
-                return _PlanResult(gen, goal, plan, None)
-            try:
-                traj = make_trajectory(plan.path)
-            except Exception as exc:  # a generator bug must not kill the loop
-                return _PlanResult(gen, goal, plan, None, trajectory_error=exc)
-            return _PlanResult(gen, goal, plan, None, trajectory=traj)
-
-        self._in_flight.add(gen)
-        fut = loop.run_in_executor(self._executor, work)
-
-        def done(f: asyncio.Future[_PlanResult]) -> None:
-            self._in_flight.discard(gen)
-            if f.cancelled():
-                return
-            exc = f.exception()
-            if exc is not None:
-                _log.error("planner failed for goal %s", goal, exc_info=exc)
-                self._plan_result = _PlanResult(gen, goal, None, f"planner failed: {exc!r}")
-            else:
-                self._plan_result = f.result()
-
-        fut.add_done_callback(done)
-
-    def _adopt_plan(self, t: float, result: _PlanResult) -> None:
+    def _adopt_plan(self, t: float, result: PlanResult) -> None:
         sm = self._sm
         plan = result.plan
         if plan is None:
@@ -1137,7 +834,7 @@ class Daemon:
     # ------------------------------------------------------------------ helpers
 
     def _enter_stopped(self, target: Mode, reason: str, t: float) -> None:
-        self._plan_generation += 1
+        self._planning.drop()
         self._trajectory = None
         self._goal_request = None
         self._manual = None

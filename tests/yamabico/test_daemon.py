@@ -41,17 +41,10 @@ from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
 from tools.mission import PlanningPausesClock
+from yamabico.components import Components, LimiterLike, QueryPlannerLike, TrajectoryLike
 from yamabico.config import DaemonConfig, parse_daemon_config
 from yamabico.core import ConfigConflict, KanayamaTracker, RefPoint, Twist
-from yamabico.daemon import (
-    Clock,
-    Components,
-    Daemon,
-    LimiterLike,
-    MonotonicClock,
-    QueryPlannerLike,
-    TrajectoryLike,
-)
+from yamabico.daemon import Clock, Daemon, MonotonicClock
 from yamabico.estimation import arc_step
 from yamabico.states import Mode, TransitionError
 from yamabico.telemetry import (
@@ -569,7 +562,7 @@ async def test_planner_object_and_resuming_a_stopped_run() -> None:
     qp = QueryPlanner()
     d, drive, clock, _ = await make(planner=qp.plan)
     d2, _, _, _ = await make(planner=qp)  # an object with .plan is called the same way
-    assert d2._plan_fn == qp.plan
+    assert d2._planning.plan_fn == qp.plan
     d.request_goal(Pose(1.0, 0.0, 0.0))
     t0 = clock.now()
     await d.run(lambda: clock.now() - t0 > 1.0)
