@@ -10,6 +10,8 @@ neither python-can nor pyserial::
 Built-in backends are ``can`` and ``serial``. Other packages (the simulator) add theirs
 through the ``yamabico.hal.drive`` and ``yamabico.hal.sonars`` entry-point groups, the way
 python-can finds third-party interfaces, so this package never imports them.
+
+Everything timed takes a clock of the one contract in :mod:`hal.clock`.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from hal.base import Device, Drive, LifecycleState, Sonars
+from hal.clock import Clock, MonotonicClock
 from hal.errors import HalError, HalInitError, HalOperationError, HalStateError, HalTimeoutError
 from hal.types import (
     ControllerStatus,
@@ -34,6 +37,7 @@ from hal.types import (
 )
 
 __all__ = [
+    "Clock",
     "ControllerStatus",
     "Device",
     "Drive",
@@ -46,6 +50,7 @@ __all__ = [
     "HalTimeoutError",
     "LifecycleState",
     "LinkCounters",
+    "MonotonicClock",
     "SonarMount",
     "SonarReading",
     "SonarScan",

@@ -21,10 +21,10 @@ lost and the controller is reported faulted until :meth:`CanDrive.clear_faults`.
 
 Time and reception
 ------------------
-Stamps, liveness, answer timeouts and the monitor's period are measured on ``clock``
-(``time.monotonic`` by default) and waited out with ``sleep`` (``asyncio.sleep``), so a
-simulation can run both devices on its own clock. A notifier's receive thread would
-still hand frames over at a moment that clock knows nothing of; with
+Stamps, liveness, answer timeouts and the monitor's period are measured and waited out on
+``clock`` (a :class:`hal.clock.Clock`; the host's monotonic clock with plain asyncio sleeps
+by default), so a simulation can run both devices on its own clock. A notifier's receive
+thread would still hand frames over at a moment that clock knows nothing of; with
 ``poll_receive=True`` there is no thread: the frames waiting in the bus are read in the
 caller's task at every ``read``, ``send`` and ``health``, on every tick of the monitor and
 while waiting for an answer (every :data:`POLL_PERIOD` of ``clock``). That is how the
@@ -37,8 +37,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
-from collections.abc import Awaitable, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -77,6 +76,7 @@ from hal.can_codec import (
     encode_odrive,
     encode_sonar_frame,
 )
+from hal.clock import Clock, MonotonicClock
 from hal.errors import HalError, HalInitError, HalOperationError, HalTimeoutError
 from hal.types import (
     ControllerStatus,
@@ -119,10 +119,6 @@ CAN_ERR_CRTL_ACTIVE = 0x40
 #: How often a waiting device with ``poll_receive`` looks at the bus [s of its clock].
 POLL_PERIOD = 0.001
 
-Clock = Callable[[], float]
-"""A source of time [s] (``time.monotonic``)."""
-Sleep = Callable[[float], Awaitable[None]]
-"""Waits some seconds [s] of the matching clock (``asyncio.sleep``)."""
 
 _M = TypeVar("_M")
 _SILENT_PERIODS = 3.0
@@ -236,8 +232,8 @@ class _CanLink:
         python-can keyword arguments (``interface``, ``channel``, ``bitrate``, ...).
     on_frame
         Called in the loop with every data frame (standard identifier) received.
-    clock, sleep
-        Time source [s] and the matching wait (module docstring).
+    clock
+        Time source [s] and its waits (module docstring).
     poll
         Read frames in :meth:`pump` instead of through a notifier (module docstring).
     """
@@ -248,8 +244,7 @@ class _CanLink:
         bus: can.BusABC | None,
         config: dict[str, Any],
         on_frame: Callable[[CanFrame], None],
-        clock: Clock = time.monotonic,
-        sleep: Sleep = asyncio.sleep,
+        clock: Clock,
         poll: bool = False,
     ) -> None:
         self._owner = owner
@@ -257,7 +252,6 @@ class _CanLink:
         self._config = config
         self._on_frame = on_frame
         self.clock = clock
-        self.sleep = sleep
         self.poll = bool(poll)
         self.bus: can.BusABC | None = None
         self._notifier: can.Notifier | None = None
@@ -392,22 +386,28 @@ class _CanLink:
 
         ``timeout`` is in seconds of the link's clock.
         """
-        deadline = self.clock() + timeout
+        deadline = self.clock.now() + timeout
         while True:
             self.pump()
             if predicate():
                 return True
-            remaining = deadline - self.clock()
+            remaining = deadline - self.clock.now()
             if remaining <= 0.0:
                 return False
             if self.poll:
-                await self.sleep(min(remaining, POLL_PERIOD))
+                await self.clock.sleep(min(remaining, POLL_PERIOD))
                 continue
             self.updated.clear()
             # The notifier sets ``updated`` on every frame; the wall-clock bound only
             # re-checks the deadline of a clock that is not the loop's.
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self.updated.wait(), min(remaining, 0.05))
+
+
+def _default_clock(clock: Clock | None) -> Clock:
+    # Plain asyncio sleeps: a device's timeouts and monitor need no sub-millisecond
+    # deadlines, and must not block the event loop.
+    return clock if clock is not None else MonotonicClock(finish=0.0)
 
 
 def _bus_config(
@@ -485,9 +485,9 @@ class CanDrive(Drive):
         Motor current limit sent with Set_Limits [A].
     answer_timeout
         How long configure / activate / clear_faults wait for the axes to answer [s].
-    clock, sleep
-        Time source of the stamps and of every period above [s], and the matching wait
-        (module docstring).
+    clock
+        Time source of the stamps and of every period above [s], and their waits (module
+        docstring); the host's monotonic clock when ``None``.
     poll_receive
         Read frames in the caller's task instead of a notifier thread (module docstring).
 
@@ -518,8 +518,7 @@ class CanDrive(Drive):
         velocity_limit: float = 1.5,
         current_limit: float = 10.0,
         answer_timeout: float = 1.0,
-        clock: Clock = time.monotonic,
-        sleep: Sleep = asyncio.sleep,
+        clock: Clock | None = None,
         poll_receive: bool = False,
         **bus_options: Any,
     ) -> None:
@@ -539,8 +538,8 @@ class CanDrive(Drive):
         )
         self._by_node = {a.node_id: a for a in self._axes}
         config = _bus_config("CanDrive", bus, interface, channel, bitrate, bus_options)
-        self._clock = clock
-        self._link = _CanLink("CAN drive", bus, config, self._on_frame, clock, sleep,
+        self._clock = _default_clock(clock)
+        self._link = _CanLink("CAN drive", bus, config, self._on_frame, self._clock,
                               poll_receive)
         self._estopped = False
         self._last_send: float | None = None
@@ -574,7 +573,7 @@ class CanDrive(Drive):
         msg = self._link.count_in(decode_odrive(frame))
         if msg is None:
             return
-        now = self._clock()
+        now = self._clock.now()
         if isinstance(msg, Heartbeat):
             axis.heartbeat, axis.heartbeat_at = msg, now
             if not msg.axis_error & int(AxisError.WATCHDOG_TIMER_EXPIRED):
@@ -660,7 +659,7 @@ class CanDrive(Drive):
         that goes away by itself does not resume motion unasked. While the axes are being
         armed, answers still in flight from before are not latched.
         """
-        now = self._clock()
+        now = self._clock.now()
         new = False
         if not self._arming:
             for a in self._axes:
@@ -687,7 +686,7 @@ class CanDrive(Drive):
         The first call that notices a new fault commands zero velocity before returning.
         """
         if self.state in (LifecycleState.UNCONFIGURED, LifecycleState.CLOSED):
-            return self._health(self._clock())
+            return self._health(self._clock.now())
         self._link.pump()
         return self._check_faults()
 
@@ -718,14 +717,14 @@ class CanDrive(Drive):
         asked for again, until ``answer_timeout``. No fault latches meanwhile (answers
         still in flight from before the request are not news).
         """
-        deadline = self._clock() + self._answer_timeout
+        deadline = self._clock.now() + self._answer_timeout
         self._arming = True
         try:
             while True:
                 for axis in self._axes:
                     if not done(axis):
                         send(axis)
-                remaining = deadline - self._clock()
+                remaining = deadline - self._clock.now()
                 if remaining <= 0.0:
                     return False
                 wait = min(remaining, 1.5 * self._heartbeat_period)
@@ -735,7 +734,7 @@ class CanDrive(Drive):
             self._arming = False
 
     async def _arm_all(self, action: str) -> None:
-        start = self._clock()
+        start = self._clock.now()
         self._last_send = None
 
         def armed(axis: _Axis) -> bool:
@@ -748,7 +747,7 @@ class CanDrive(Drive):
                 and hb.axis_state is AxisState.CLOSED_LOOP_CONTROL
             )
 
-        if not await self._retry(lambda a: self._arm(a, self._clock()), armed):
+        if not await self._retry(lambda a: self._arm(a, self._clock.now()), armed):
             for axis in self._axes:
                 self._tx(axis, SetAxisState(AxisState.IDLE))
             raise HalOperationError(
@@ -811,7 +810,7 @@ class CanDrive(Drive):
     async def _watch(self) -> None:
         """Notice silent controllers and bus states between frames (zero first)."""
         while True:
-            await self._link.sleep(self._heartbeat_period / 2.0)
+            await self._clock.sleep(self._heartbeat_period / 2.0)
             self._link.pump()
             self._link.poll_state()
             self._check_faults()
@@ -827,7 +826,7 @@ class CanDrive(Drive):
             self._command_zero()
             raise HalOperationError(f"CanDrive: setpoint not finite: {setpoint}")
         self._link.pump()
-        now = self._clock()
+        now = self._clock.now()
         health = self._check_faults()
         if self._estopped:
             for axis in self._axes:
@@ -857,7 +856,7 @@ class CanDrive(Drive):
 
     async def _read(self) -> DriveFeedback:
         self._link.pump()
-        now = self._clock()
+        now = self._clock.now()
         states: list[WheelState] = []
         stale = _SILENT_PERIODS * self._heartbeat_period
         for axis in self._axes:
@@ -882,7 +881,7 @@ class CanDrive(Drive):
             self._tx(axis, Estop())
 
     async def _clear_faults(self) -> None:
-        start = self._clock()
+        start = self._clock.now()
         link_fault = self._link_latched or self._link.faults.describe()
         self._link.clear_faults()
         was_estopped = self._estopped
@@ -948,7 +947,7 @@ class CanSonars(Sonars):
         The board's heartbeat period [s]; silent for 3 periods means dead.
     answer_timeout
         How long configure / activate wait for the board [s].
-    clock, sleep, poll_receive
+    clock, poll_receive
         As for :class:`CanDrive`.
     """
 
@@ -965,8 +964,7 @@ class CanSonars(Sonars):
         max_range: float = 3.0,
         heartbeat_period: float = 0.1,
         answer_timeout: float = 1.0,
-        clock: Clock = time.monotonic,
-        sleep: Sleep = asyncio.sleep,
+        clock: Clock | None = None,
         poll_receive: bool = False,
         **bus_options: Any,
     ) -> None:
@@ -986,8 +984,8 @@ class CanSonars(Sonars):
         self._heartbeat_period = _positive("heartbeat_period", heartbeat_period)
         self._answer_timeout = _positive("answer_timeout", answer_timeout)
         config = _bus_config("CanSonars", bus, interface, channel, bitrate, bus_options)
-        self._clock = clock
-        self._link = _CanLink("CAN sonar board", bus, config, self._on_frame, clock, sleep,
+        self._clock = _default_clock(clock)
+        self._link = _CanLink("CAN sonar board", bus, config, self._on_frame, self._clock,
                               poll_receive)
         self._heartbeat: SonarHeartbeat | None = None
         self._heartbeat_at: float | None = None
@@ -1007,7 +1005,7 @@ class CanSonars(Sonars):
         """A board heartbeat arrived within 3 heartbeat periods."""
         self._link.pump()
         at = self._heartbeat_at
-        return at is not None and self._clock() - at <= _SILENT_PERIODS * self._heartbeat_period
+        return at is not None and self._clock.now() - at <= _SILENT_PERIODS * self._heartbeat_period
 
     def _on_frame(self, frame: CanFrame) -> None:
         addr = address(frame.arbitration_id)
@@ -1016,7 +1014,7 @@ class CanSonars(Sonars):
         msg = self._link.count_in(decode_sonar_frame(frame))
         if msg is None:
             return
-        now = self._clock()
+        now = self._clock.now()
         if isinstance(msg, SonarHeartbeat):
             self._heartbeat, self._heartbeat_at = msg, now
         elif isinstance(msg, SonarRange):
@@ -1067,7 +1065,7 @@ class CanSonars(Sonars):
             return not rejected and all(r is not None for r in self._latest)
 
         timeout = self._answer_timeout + 3 * self._ping_ms / 1000.0
-        deadline = self._clock() + timeout
+        deadline = self._clock.now() + timeout
         # Sent again until a scan is complete: the config frame may be lost.
         retry = max(3 * self._ping_ms / 1000.0, 1.5 * self._heartbeat_period)
         while True:
@@ -1075,10 +1073,10 @@ class CanSonars(Sonars):
                 raise HalOperationError(
                     f"CanSonars: cannot configure the board: {self._link.faults.describe()}"
                 )
-            remaining = deadline - self._clock()
+            remaining = deadline - self._clock.now()
             if await self._link.wait_until(complete, min(retry, max(remaining, 0.0))):
                 return
-            if self._clock() >= deadline:
+            if self._clock.now() >= deadline:
                 break
         missing = [self._mounts[i].name for i, r in enumerate(self._latest) if r is None]
         raise HalTimeoutError(

@@ -47,7 +47,7 @@ import contextlib
 import math
 import threading
 import time
-from collections.abc import Awaitable, Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -56,6 +56,7 @@ import serial
 
 from hal import can_codec
 from hal.base import Drive, LifecycleState, Sonars
+from hal.clock import Clock, MonotonicClock
 from hal.errors import HalInitError, HalOperationError, HalTimeoutError
 from hal.framing import FrameDecoder, encode_frame
 from hal.roboclaw import (
@@ -104,9 +105,14 @@ except ImportError:  # pragma: no cover - not POSIX
 
 __all__ = ["SerialDrive", "SerialSonars"]
 
-Clock = Callable[[], float]
 _T = TypeVar("_T")
 _WRAP = 2**32
+
+
+def _default_clock(clock: Clock | None) -> Clock:
+    # Plain asyncio sleeps: the back-off needs no sub-millisecond deadlines, and must not
+    # block the event loop.
+    return clock if clock is not None else MonotonicClock(finish=0.0)
 
 
 def _positive(name: str, value: float) -> float:
@@ -204,12 +210,15 @@ class SerialDrive(Drive):
     status_period
         Period of the status-word poll done within ``read()`` [s] of ``clock``.
     backoff_initial, backoff_max
-        First and largest delay between reconnect attempts [s] (wall clock); the delay
-        doubles after each failed attempt.
+        First and largest delay between reconnect attempts [s] (of ``backoff_clock``); the
+        delay doubles after each failed attempt.
     clock
-        Source of the stamps and of every period above but the back-off [s].
-    sleep
-        How the reconnect task waits out its back-off (``asyncio.sleep``: wall clock).
+        Source of the stamps and of every period above but the back-off [s]; the host's
+        monotonic clock when ``None``.
+    backoff_clock
+        The clock the reconnect task waits out its back-off on; the host's monotonic clock
+        when ``None``. Reopening a port is real I/O, so its delays are wall time even when
+        ``clock`` is a simulation's.
     serial_options
         Further keyword arguments of :func:`serial.serial_for_url`.
     """
@@ -233,8 +242,8 @@ class SerialDrive(Drive):
         status_period: float = 0.1,
         backoff_initial: float = 0.05,
         backoff_max: float = 2.0,
-        clock: Clock = time.monotonic,
-        sleep: Callable[[float], Awaitable[None]] = asyncio.sleep,
+        clock: Clock | None = None,
+        backoff_clock: Clock | None = None,
         serial_options: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
@@ -264,8 +273,8 @@ class SerialDrive(Drive):
         self._feedback_timeout = _positive("feedback_timeout", feedback_timeout)
         self._status_period = _positive("status_period", status_period)
         self._backoff = _Backoff.checked(backoff_initial, backoff_max)
-        self._clock = clock
-        self._sleep = sleep
+        self._clock = _default_clock(clock)
+        self._backoff_clock = _default_clock(backoff_clock)
         self._options = dict(serial_options or {})
 
         self._executor: ThreadPoolExecutor | None = None
@@ -335,7 +344,7 @@ class SerialDrive(Drive):
                 self._frames_in += 1
                 self._failures = 0
                 self._answered = True
-                self._last_seen = self._clock()
+                self._last_seen = self._clock.now()
                 return reply
             if len(raw) < reply_length(request):
                 self._dropped += 1
@@ -359,7 +368,7 @@ class SerialDrive(Drive):
     async def _reconnect(self) -> None:
         delays = self._backoff.delays()
         while self.state is not LifecycleState.CLOSED:
-            await self._sleep(next(delays))
+            await self._backoff_clock.sleep(next(delays))
             try:
                 self._port = await self._run(self._open_blocking)
             except _PORT_ERRORS:
@@ -424,7 +433,7 @@ class SerialDrive(Drive):
             raise HalInitError(
                 f"SerialDrive: no RoboClaw answered at address {self._address:#x} on {self._url!r}"
             )
-        self._status, self._status_at = status, self._clock()
+        self._status, self._status_at = status, self._clock.now()
         await self._command_zero()
 
     async def _on_activate(self) -> None:
@@ -477,7 +486,7 @@ class SerialDrive(Drive):
             raise HalOperationError(f"SerialDrive: setpoint not sent: {self._link_fault}")
         if not (math.isfinite(setpoint.left) and math.isfinite(setpoint.right)):
             raise ValueError(f"SerialDrive: setpoint must be finite, got {setpoint!r}")
-        self._last_setpoint = self._clock()
+        self._last_setpoint = self._clock.now()
         self._watchdog_tripped = False
         if self._estopped:
             await self._command_zero()  # ignored while latched; keep the wheels held
@@ -504,7 +513,7 @@ class SerialDrive(Drive):
     async def _read(self) -> DriveFeedback:
         if self._link_fault is not None:
             raise HalOperationError(f"SerialDrive: no feedback: {self._link_fault}")
-        now = self._clock()
+        now = self._clock.now()
         if (
             self.state is LifecycleState.ACTIVE
             and self._last_setpoint is not None
@@ -516,13 +525,13 @@ class SerialDrive(Drive):
         if now - self._status_at >= self._status_period:
             status = await self._exchange(ReadStatus())
             if isinstance(status, Status):
-                self._status, self._status_at = status, self._clock()
+                self._status, self._status_at = status, self._clock.now()
                 if self._latched is None and self._check_faults() is not None:
                     await self._command_zero()  # a fault stops the wheels first
         encoders = await self._exchange(ReadEncoders())
         speeds = await self._exchange(ReadSpeeds()) if encoders is not None else None
         if isinstance(encoders, EncoderPair) and isinstance(speeds, SpeedPair):
-            stamp = self._clock()
+            stamp = self._clock.now()
             raw = (encoders.m1, encoders.m2)
             if self._raw is None:
                 self._counts = list(raw)
@@ -539,7 +548,7 @@ class SerialDrive(Drive):
         if self._link_fault is not None:
             raise HalOperationError(f"SerialDrive: no feedback: {self._link_fault}")
         if self._feedback is not None and (
-            self._clock() - self._feedback.left.stamp <= self._feedback_timeout
+            self._clock.now() - self._feedback.left.stamp <= self._feedback_timeout
         ):
             return self._feedback
         raise HalTimeoutError(
@@ -559,7 +568,7 @@ class SerialDrive(Drive):
             raise HalTimeoutError(
                 f"SerialDrive: RoboClaw {self._address:#x} on {self._url!r} did not answer"
             )
-        self._status, self._status_at = status, self._clock()
+        self._status, self._status_at = status, self._clock.now()
         fault = self._status_fault()
         if fault is not None:
             raise HalOperationError(f"SerialDrive: cannot clear, the fault remains: {fault}")
@@ -654,7 +663,8 @@ class SerialSonars(Sonars):
     backoff_initial, backoff_max
         First and largest delay between reopen attempts [s] (wall clock, doubling).
     clock
-        Source of the stamps and of the heartbeat timeout [s].
+        Source of the stamps and of the heartbeat timeout [s]; the host's monotonic clock
+        when ``None``.
     serial_options
         Further keyword arguments of :func:`serial.serial_for_url`.
     """
@@ -672,7 +682,7 @@ class SerialSonars(Sonars):
         poll_timeout: float = 0.01,
         backoff_initial: float = 0.05,
         backoff_max: float = 2.0,
-        clock: Clock = time.monotonic,
+        clock: Clock | None = None,
         serial_options: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
@@ -695,7 +705,7 @@ class SerialSonars(Sonars):
         self._startup_timeout = _positive("startup_timeout", startup_timeout)
         self._poll_timeout = _positive("poll_timeout", poll_timeout)
         self._backoff = _Backoff.checked(backoff_initial, backoff_max)
-        self._clock = clock
+        self._clock = _default_clock(clock)
         self._options = dict(serial_options or {})
 
         self._lock = threading.Lock()
@@ -731,7 +741,8 @@ class SerialSonars(Sonars):
         with self._lock:
             hb, at = self._heartbeat, self._heartbeat_at
             link = self._link_fault
-        alive = link is None and at is not None and self._clock() - at <= self._heartbeat_timeout
+        now = self._clock.now()
+        alive = link is None and at is not None and now - at <= self._heartbeat_timeout
         fault: str | None = None
         if hb is not None and (hb.error_flags or hb.board_state is can_codec.SonarBoardState.FAULT):
             flags = can_codec.SonarBoardError(hb.error_flags)
@@ -789,7 +800,7 @@ class SerialSonars(Sonars):
         data = port.read(max(1, port.in_waiting))
         if not data:
             return
-        now = self._clock()
+        now = self._clock.now()
         with self._lock:
             for payload in self._decoder.feed(data):
                 self._handle(parse_sonar_payload(payload), now)
@@ -824,7 +835,7 @@ class SerialSonars(Sonars):
         except _PORT_ERRORS as exc:
             raise HalInitError(f"SerialSonars: cannot open {self._url!r}: {exc}") from exc
         self._port = port
-        self._since = self._clock()
+        self._since = self._clock.now()
         before = self._heartbeats
         self._request(self._config)
         self._stop.clear()

@@ -1,7 +1,7 @@
 """The simulated Yamabico-11 behind the hal contracts.
 
 - :mod:`sim_hal.robot`: the physics (PWS kinematics, wheels, encoders, sonars, collisions);
-- :mod:`sim_hal.clock`: the wall clock and a virtual clock;
+- :mod:`sim_hal.clock`: the virtual clock (the wall clock is :mod:`hal.clock`'s);
 - :mod:`sim_hal.faults`: injectable faults;
 - :mod:`sim_hal.inproc`: the in-process backend ``"sim"`` (:class:`SimDrive`,
   :class:`SimSonars`) around a shared :class:`SimRunner`.
@@ -12,17 +12,15 @@ import python-can and pyserial and are not imported here.
 
 from __future__ import annotations
 
-from sim_hal.clock import Clock, RealClock, VirtualClock
+from sim_hal.clock import VirtualClock
 from sim_hal.faults import FaultSet
 from sim_hal.inproc import SimDrive, SimRunner, SimSonars
 from sim_hal.robot import YAMABICO11_SONARS, CollisionEvent, SimConfig, SimRobot
 
 __all__ = [
     "YAMABICO11_SONARS",
-    "Clock",
     "CollisionEvent",
     "FaultSet",
-    "RealClock",
     "SimConfig",
     "SimDrive",
     "SimRobot",

@@ -35,7 +35,8 @@ whenever they are used; see :mod:`hal.can_backend`). The runner free-runs (time 
 the next sleeper's deadline whenever every task waits) until :meth:`SimCanRobot.stepped`
 hands out a :class:`SimStepClock`, whose ``sleep(dt)`` is the only thing that moves time:
 the application's loop then decides when simulated time passes, and no time passes while
-it waits for anything else (a planner, say). python-can's virtual bus puts a sent frame
+it waits for anything else (a planner, say: while the planner holds the clock, ``sleep``
+does not begin). python-can's virtual bus puts a sent frame
 into every other bus's queue at once, in the sender's thread, so this is deterministic.
 """
 
@@ -92,9 +93,10 @@ from hal.can_codec import (
     encode_odrive,
     encode_sonar_frame,
 )
+from hal.clock import Clock, Hold, Holds, MonotonicClock
 from hal.types import SonarStatus
 from planner.geometry import Pose
-from sim_hal.clock import Clock, RealClock, VirtualClock
+from sim_hal.clock import VirtualClock
 from sim_hal.faults import WHEELS, FaultSet
 from sim_hal.inproc import AsyncService, SimRunner
 from sim_hal.robot import SimConfig, SimRobot, WorldLike
@@ -515,6 +517,8 @@ class SimStepClock:
 
     ``sleep(dt)`` steps the physics, the nodes' timers and every task sleeping on the
     runner's :class:`VirtualClock` (in deadline order) by ``dt``; see the module docstring.
+    While a :meth:`hold` is held, ``sleep`` waits (wall time) for its release first, so no
+    simulated time passes meanwhile.
 
     Parameters
     ----------
@@ -524,13 +528,19 @@ class SimStepClock:
 
     def __init__(self, runner: SimRunner) -> None:
         self.runner = runner
+        self._holds = Holds()
 
     def now(self) -> float:
         """Simulated time [s]."""
         return self.runner.clock.now()
 
+    def hold(self) -> Hold:
+        """Keep simulated time still until the hold is released (class docstring)."""
+        return self._holds.hold()
+
     async def sleep(self, dt: float) -> None:
         """Let ``dt`` [s] of simulated time pass (yields once when ``dt <= 0``)."""
+        await self._holds.wait()
         if dt > 0.0:
             await self.runner.advance(dt)
         else:
@@ -564,8 +574,8 @@ class SimCanRobot(AsyncService):
     sonar_heartbeat_period
         The board's heartbeat period [s].
     clock
-        ``None`` or a :class:`RealClock`: the wall clock. A :class:`VirtualClock`: virtual
-        time (module docstring).
+        ``None`` or a :class:`~hal.clock.MonotonicClock`: the wall clock. A
+        :class:`VirtualClock`: virtual time (module docstring).
     poll_period
         Virtual time only: how often the nodes read the frames waiting in their bus [s].
     """
@@ -597,7 +607,7 @@ class SimCanRobot(AsyncService):
         if robot is None:
             robot = SimRobot.from_options(world, start, config, seed, faults)
         self.robot = robot
-        self.clock: Clock = clock if clock is not None else RealClock()
+        self.clock: Clock = clock if clock is not None else MonotonicClock(finish=0.0)
         self.virtual = isinstance(self.clock, VirtualClock)
         self.runner = SimRunner(robot, self.clock, free_run=self.virtual)
         self.interface = interface
@@ -713,7 +723,7 @@ class SimCanRobot(AsyncService):
     def _time_options(self) -> dict[str, Any]:
         if not self.virtual:
             return {}
-        return {"clock": self.clock.now, "sleep": self.clock.sleep, "poll_receive": True}
+        return {"clock": self.clock, "poll_receive": True}
 
     def sonar_options(self) -> dict[str, Any]:
         """Keyword arguments of a :class:`CanSonars` matching the board."""

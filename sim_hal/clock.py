@@ -1,9 +1,9 @@
-"""Clocks for the simulation: the wall clock and a virtual clock that runs faster than it.
+"""The simulation's virtual clock: time that runs as fast as the host allows.
 
 Everything timed in the simulated devices (watchdogs, heartbeats, control periods) reads
-time and sleeps through a :class:`Clock`, so the same code runs against the wall clock or
-against a :class:`VirtualClock` whose time advances only when the simulation steps it.
-Times are in seconds [s].
+time and sleeps through a :class:`hal.clock.Clock`, so the same code runs against the wall
+clock (:class:`hal.clock.MonotonicClock`) or against a :class:`VirtualClock`, whose time
+advances only when the simulation steps it. Times are in seconds [s].
 """
 
 from __future__ import annotations
@@ -12,33 +12,10 @@ import asyncio
 import heapq
 import itertools
 import math
-import time
-from typing import Protocol, runtime_checkable
 
+from hal.clock import Hold, Holds
 
-@runtime_checkable
-class Clock(Protocol):
-    """A source of time [s] and a way to wait on it."""
-
-    def now(self) -> float:
-        """Current time [s]."""
-        ...
-
-    async def sleep(self, dt: float) -> None:
-        """Wait until ``dt`` seconds [s] of this clock's time have passed."""
-        ...
-
-
-class RealClock:
-    """The monotonic wall clock (``time.monotonic`` and ``asyncio.sleep``)."""
-
-    def now(self) -> float:
-        """Current monotonic time [s]."""
-        return time.monotonic()
-
-    async def sleep(self, dt: float) -> None:
-        """Sleep ``dt`` seconds [s] of wall time (yields once when ``dt <= 0``)."""
-        await asyncio.sleep(max(0.0, dt))
+__all__ = ["VirtualClock"]
 
 
 class VirtualClock:
@@ -47,7 +24,9 @@ class VirtualClock:
     :meth:`sleep` registers a deadline and waits until :meth:`advance` has moved time to it
     or past it; sleepers wake in deadline order. The clock never moves by itself, so a task
     that sleeps on it while nothing advances it waits forever: the simulation runner (or the
-    test) is the one that advances time.
+    test) is the one that advances time. While a :meth:`hold` is held a sleep does not
+    begin (it waits, in wall time, for the release), so a runner that advances time only to
+    its sleepers' deadlines keeps it still meanwhile.
 
     Parameters
     ----------
@@ -64,13 +43,22 @@ class VirtualClock:
         # Set whenever somebody starts sleeping, so a runner can wait for work instead of
         # spinning when no task waits on time.
         self._sleeping = asyncio.Event()
+        self._holds = Holds()
 
     def now(self) -> float:
         """Current virtual time [s]."""
         return self._now
 
+    def hold(self) -> Hold:
+        """Keep sleeps from beginning until the hold is released (class docstring)."""
+        return self._holds.hold()
+
     async def sleep(self, dt: float) -> None:
-        """Wait until virtual time has advanced by ``dt`` [s] (yields once when ``dt <= 0``)."""
+        """Wait until virtual time has advanced by ``dt`` [s] (yields once when ``dt <= 0``).
+
+        The ``dt`` counts from when no hold is held any more.
+        """
+        await self._holds.wait()
         if not dt > 0.0:
             await asyncio.sleep(0)
             return

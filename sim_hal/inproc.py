@@ -4,8 +4,8 @@ A :class:`SimRunner` owns the robot and a clock and steps the physics at its rat
 default). With a :class:`~sim_hal.clock.VirtualClock` time moves only when asked: by
 :meth:`SimRunner.advance` (tests) or, with ``free_run=True``, by a background task that
 jumps to the next sleeper's deadline whenever every task is waiting on the clock (a
-mission loop then runs as fast as the host allows). With a :class:`~sim_hal.clock.RealClock`
-a background task keeps the physics in step with the wall clock.
+mission loop then runs as fast as the host allows). With a wall clock
+(:class:`~hal.clock.MonotonicClock`) a background task keeps the physics in step with it.
 
 The drive keeps the conventions of the real motor controllers:
 
@@ -37,6 +37,7 @@ from types import TracebackType
 from typing import Self
 
 from hal.base import Drive, Sonars
+from hal.clock import Clock, MonotonicClock
 from hal.errors import HalOperationError
 from hal.types import (
     ControllerStatus,
@@ -50,7 +51,7 @@ from hal.types import (
     WheelState,
 )
 from planner.geometry import Pose
-from sim_hal.clock import Clock, RealClock, VirtualClock
+from sim_hal.clock import VirtualClock
 from sim_hal.faults import WHEELS, FaultSet
 from sim_hal.robot import SimConfig, SimRobot, WorldLike
 
@@ -91,7 +92,8 @@ class SimRunner(AsyncService):
     robot
         The simulated robot.
     clock
-        Time source; a :class:`VirtualClock` (default) or a :class:`RealClock`.
+        Time source; a :class:`VirtualClock` (default) or a wall clock
+        (:class:`~hal.clock.MonotonicClock`).
     physics_rate
         Physics steps per second [1/s].
     free_run
@@ -270,7 +272,7 @@ def _make_runner(
     clock: Clock | None,
 ) -> SimRunner:
     robot = SimRobot.from_options(world, start, config, seed, faults)
-    return SimRunner(robot, clock if clock is not None else RealClock())
+    return SimRunner(robot, clock if clock is not None else MonotonicClock(finish=0.0))
 
 
 class SimDrive(Drive):

@@ -11,8 +11,10 @@ talks to them exactly as to the hardware. Each device sits behind a transport:
 
 :class:`SerialSimulation` wires a robot, both devices and their transports together, runs
 one I/O thread per device and steps the physics: explicitly with :meth:`advance` (virtual
-time, the default: tests pass ``clock=sim.now`` to the backend so its stamps and timers use
-simulated time) or in step with the wall clock with ``start(realtime=True)``.
+time, the default: the backends take ``clock=sim.clock`` so that their stamps and timers use
+simulated time) or in step with the wall clock with ``start(realtime=True)``. Its clock,
+a :class:`SerialStepClock`, is also the one an application's loop runs on in virtual time:
+each of its sleeps steps the simulation.
 
 Conventions kept from the hardware:
 
@@ -32,6 +34,7 @@ Conventions kept from the hardware:
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import math
 import os
@@ -49,6 +52,7 @@ from types import TracebackType
 from typing import Any, Literal, Protocol, Self
 
 from hal import can_codec
+from hal.clock import Hold, Holds
 from hal.framing import FrameDecoder, encode_frame
 from hal.roboclaw import (
     DEFAULT_ADDRESS,
@@ -81,6 +85,7 @@ from sim_hal.robot import SimRobot
 __all__ = [
     "PtyTransport",
     "SerialSimulation",
+    "SerialStepClock",
     "SimRoboClaw",
     "SimSerialDrive",
     "SimSerialSonars",
@@ -720,6 +725,7 @@ class SerialSimulation:
         self._started = False
         self._realtime: threading.Thread | None = None
         self._stop_realtime = threading.Event()
+        self._clock = SerialStepClock(self)
 
     @property
     def drive_url(self) -> str:
@@ -737,9 +743,19 @@ class SerialSimulation:
         return self.roboclaw.scale.counts_per_metre
 
     def now(self) -> float:
-        """Simulated time [s] (pass as the backend's ``clock``)."""
+        """Simulated time [s]."""
         with self.lock:
             return self.robot.time
+
+    @property
+    def clock(self) -> SerialStepClock:
+        """The simulation's time as a :class:`hal.clock.Clock` (pass it to the backends)."""
+        return self._clock
+
+    @property
+    def realtime(self) -> bool:
+        """Whether the physics follows the wall clock (``start(realtime=True)``)."""
+        return self._realtime is not None
 
     def start(self, *, realtime: bool = False) -> None:
         """Create the ports and start the I/O threads (and the physics, with ``realtime``)."""
@@ -824,16 +840,68 @@ class SerialSimulation:
                     link.transport.plug()
 
 
+class SerialStepClock:
+    """The time of a :class:`SerialSimulation`, moved by its sleeps in virtual time.
+
+    ``now()`` is the simulation's time. In virtual time ``sleep(dt)`` steps the devices and
+    the physics by ``dt`` and then lets the device threads write what the step queued (sonar
+    frames, heartbeats), waiting at most ``settle`` seconds of wall time, so that the host's
+    reader sees a frame in the cycle it was sent in; the bytes cross the ports in wall time,
+    but no simulated time passes while they do. While a :meth:`hold` is held, such a sleep
+    waits (wall time) for its release first. When the simulation runs in real time its
+    physics thread moves time: ``sleep`` waits wall time and holds do nothing.
+
+    Parameters
+    ----------
+    simulation
+        The serial simulation.
+    settle
+        Longest wait for the device threads after a step [s, wall].
+    """
+
+    def __init__(self, simulation: SerialSimulation, settle: float = 0.05) -> None:
+        if not (math.isfinite(settle) and settle > 0.0):
+            raise ValueError(f"SerialStepClock: settle must be finite and > 0 [s], got {settle!r}")
+        self.simulation = simulation
+        self.settle = settle
+        self._holds = Holds()
+
+    def now(self) -> float:
+        """Simulated time [s]."""
+        return self.simulation.now()
+
+    def hold(self) -> Hold:
+        """Keep simulated time still until the hold is released (class docstring)."""
+        if self.simulation.realtime:
+            return Hold()
+        return self._holds.hold()
+
+    async def sleep(self, dt: float) -> None:
+        """Let ``dt`` [s] of simulated time pass (yields once when ``dt <= 0``)."""
+        if self.simulation.realtime:
+            await asyncio.sleep(max(0.0, dt))
+            return
+        await self._holds.wait()
+        if dt > 0.0:
+            self.simulation.advance(dt)
+            await asyncio.to_thread(self.simulation.settle, self.settle)
+            # The host's sonar reader polls the pty; give it the bytes just written.
+            await asyncio.sleep(0.001)
+        else:
+            await asyncio.sleep(0)
+
+
 class SimSerialDrive(SerialDrive):
     """:class:`~hal.serial_backend.SerialDrive` on a simulation's RoboClaw ("sim-serial").
 
-    The URL, the counts per metre and the clock come from ``simulation``; every other
+    The URL, the counts per metre and the clock (:attr:`SerialSimulation.clock`) come from
+    ``simulation``; every other
     option is :class:`~hal.serial_backend.SerialDrive`'s.
     """
 
     def __init__(self, simulation: SerialSimulation, **options: Any) -> None:
         options.setdefault("counts_per_metre", simulation.counts_per_metre)
-        options.setdefault("clock", simulation.now)
+        options.setdefault("clock", simulation.clock)
         super().__init__(simulation.drive_url, **options)
 
 
@@ -842,5 +910,5 @@ class SimSerialSonars(SerialSonars):
 
     def __init__(self, simulation: SerialSimulation, **options: Any) -> None:
         options.setdefault("mounts", simulation.robot.mounts)
-        options.setdefault("clock", simulation.now)
+        options.setdefault("clock", simulation.clock)
         super().__init__(simulation.sonar_url, **options)

@@ -40,11 +40,11 @@ from dataclasses import dataclass
 
 import hal
 from hal.base import Drive, Sonars
+from hal.clock import MonotonicClock
 from hal.errors import HalError
 from hal.types import LinkCounters, WheelSetpoint
 from planner.geometry import Pose
 from planner.world import World
-from sim_hal.clock import RealClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
 from tools.bench import BenchResult
@@ -208,7 +208,7 @@ async def _devices(backend: str) -> AsyncIterator[_Rig]:
     """The active drive and sonar ring of ``backend`` on a fresh simulated robot."""
     robot = _robot()
     if backend == "sim":
-        runner = SimRunner(robot, RealClock())
+        runner = SimRunner(robot, MonotonicClock(finish=0.0))
         async with (
             runner,
             hal.open_drive("sim", runner=runner) as drive,

@@ -161,7 +161,7 @@ def _check_keys(cls: type, options: dict[str, Any], what: str, takes_bus_options
     bad = sorted(k for k in options if k not in params)
     if bad:
         known = ", ".join(p for p in params if p not in ("self", "serial_options", "clock",
-                                                         "sleep"))
+                                                         "backoff_clock"))
         raise OptionError(f"{what}: unknown option(s) {bad}; known: {known}")
 
 

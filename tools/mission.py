@@ -25,13 +25,13 @@ transports and the clock the daemon must run on:
     (``realtime=True``): the runner follows the wall clock.
 ``sim-serial``
     The RoboClaw and sonar board of :mod:`sim_hal.serial_devices` behind real
-    pseudo-terminals, talked to by the serial backend. Virtual time: the backends take an
-    injected clock (``clock=simulation.now``), so the daemon runs on a
-    :class:`SerialStepClock` whose ``sleep(dt)`` steps the devices and the physics by
-    ``dt`` and then waits (wall time) until the device threads have written what they
-    queued. The bytes still cross the ptys in wall time, but no simulated time passes
-    while they do: a lost packet's reply timeout costs wall time only. Real time: the
-    simulation's physics thread follows the wall clock.
+    pseudo-terminals, talked to by the serial backend. Virtual time: the backends and the
+    daemon run on the simulation's clock (:class:`~sim_hal.serial_devices.SerialStepClock`),
+    whose ``sleep(dt)`` steps the devices and the physics by ``dt`` and then waits (wall
+    time) until the device threads have written what they queued. The bytes still cross
+    the ptys in wall time, but no simulated time passes while they do: a lost packet's
+    reply timeout costs wall time only. Real time: the simulation's physics thread follows
+    the wall clock.
 ``sim-can``
     Two ODrive nodes and the sonar board of :mod:`sim_hal.can_nodes` on a python-can
     virtual bus. Virtual time: the simulation runs on a
@@ -78,6 +78,7 @@ from pathlib import Path
 from typing import Any
 
 from hal.base import Drive, Sonars
+from hal.clock import Clock, Hold, MonotonicClock
 from hal.types import WheelSetpoint
 from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
@@ -86,13 +87,13 @@ from planner.plan_json import Plan
 from planner.query import QueryPlanner
 from planner.roadmap import SmoothNet, build_smooth_net, load_net
 from planner.world import World
-from sim_hal.clock import RealClock, VirtualClock
+from sim_hal.clock import VirtualClock
 from sim_hal.faults import FaultSet
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimConfig, SimRobot
 from yamabico.config import DaemonConfig, load_daemon_config
 from yamabico.core import SpeedProfileLimits, Trajectory
-from yamabico.daemon import Clock, Daemon
+from yamabico.daemon import Daemon
 from yamabico.states import Mode
 from yamabico.telemetry import TelemetrySink
 
@@ -104,7 +105,6 @@ __all__ = [
     "MissionResult",
     "PlanCache",
     "PlanningPausesClock",
-    "SerialStepClock",
     "SimBackends",
     "load_inputs",
     "open_sim_backends",
@@ -119,8 +119,6 @@ SIM_HALS = ("sim", "sim-serial", "sim-can")
 MOTOR_ACCEL_FACTOR = 2.0
 #: Default mission timeout after the reference ends [s of the daemon's clock].
 DEFAULT_TIMEOUT = 60.0
-#: Longest wait of :class:`SerialStepClock` for the device threads after a step [s, wall].
-_SERIAL_SETTLE = 0.05
 #: Physics steps per second of the in-process simulation in real time [1/s].
 _REALTIME_PHYSICS_RATE = 200.0
 #: Mission timeout before any plan was adopted [s of the daemon's clock].
@@ -315,6 +313,10 @@ class PlanningPausesClock:
         """The inner clock's time [s]."""
         return self.inner.now()
 
+    def hold(self) -> Hold:
+        """The inner clock's hold."""
+        return self.inner.hold()
+
     async def sleep(self, dt: float) -> None:
         """Wait for a pending plan, then ``dt`` [s] of the inner clock."""
         d = self.daemon
@@ -358,42 +360,6 @@ def sim_config_for(
         slip_noise=slip_noise,
         encoder_resolution=encoder_resolution,
     )
-
-
-class SerialStepClock:
-    """Simulated time of a :class:`~sim_hal.serial_devices.SerialSimulation`.
-
-    ``now()`` is the simulation's time; ``sleep(dt)`` steps the devices and the physics by
-    ``dt`` and then lets the device threads write what the step queued (sonar frames,
-    heartbeats), waiting at most ``settle`` seconds of wall time, so that the host's
-    reader sees a frame in the cycle it was sent in.
-
-    Parameters
-    ----------
-    simulation
-        The serial simulation (not started in real time).
-    settle
-        Longest wait for the device threads after a step [s, wall].
-    """
-
-    def __init__(self, simulation: Any, settle: float = _SERIAL_SETTLE) -> None:
-        self.simulation = simulation
-        self.settle = settle
-
-    def now(self) -> float:
-        """Simulated time [s]."""
-        t: float = self.simulation.now()
-        return t
-
-    async def sleep(self, dt: float) -> None:
-        """Step the simulation by ``dt`` [s] (yields once when ``dt <= 0``)."""
-        if dt > 0.0:
-            self.simulation.advance(dt)
-            await asyncio.to_thread(self.simulation.settle, self.settle)
-            # The host's sonar reader polls the pty; give it the bytes just written.
-            await asyncio.sleep(0.001)
-        else:
-            await asyncio.sleep(0)
 
 
 @dataclass
@@ -460,6 +426,11 @@ class _InprocHandle:
         self.drive.silence(controller)
 
 
+def _wall_clock() -> Clock:
+    # Plain asyncio sleeps, as the simulation's own wall-clock timers have.
+    return MonotonicClock(finish=0.0)
+
+
 def _faults(faults: FaultSet | str | None) -> FaultSet:
     if faults is None:
         return FaultSet()
@@ -515,7 +486,7 @@ async def open_sim_backends(
     d_opts = dict(drive_options or {})
     s_opts = dict(sonar_options or {})
     if hal == "sim":
-        clock: Any = RealClock() if realtime else VirtualClock()
+        clock: Clock = _wall_clock() if realtime else VirtualClock()
         # In real time the runner's background task wakes once per physics step; the
         # physics is exact for any step (closed-form wheel lag, arcs, timers at their
         # instants, and the drive brings it up to date on every read and send), so a
@@ -535,8 +506,8 @@ async def open_sim_backends(
         sim.start(realtime=realtime)
         try:
             # Stamps in the simulation's time, in real time too (then it follows the wall).
-            d_opts.setdefault("clock", sim.now)
-            s_opts.setdefault("clock", sim.now)
+            d_opts.setdefault("clock", sim.clock)
+            s_opts.setdefault("clock", sim.clock)
             d_opts.setdefault(
                 "acceleration", MOTOR_ACCEL_FACTOR * config.limits_section.a_wheel_max
             )
@@ -545,7 +516,7 @@ async def open_sim_backends(
             s_opts.setdefault("startup_timeout", 5.0)
             sdrive = SimSerialDrive(sim, **d_opts)
             sring = SimSerialSonars(sim, **s_opts)
-            s_clock: Any = RealClock() if realtime else SerialStepClock(sim)
+            s_clock: Clock = _wall_clock() if realtime else sim.clock
             async with sdrive, sring:
                 yield SimBackends(hal, robot, sdrive, sring, s_clock, realtime, sim)
         finally:
@@ -553,13 +524,13 @@ async def open_sim_backends(
         return
     from sim_hal.can_nodes import SimCanRobot
 
-    can_sim = SimCanRobot(robot, clock=RealClock() if realtime else VirtualClock())
+    can_sim = SimCanRobot(robot, clock=_wall_clock() if realtime else VirtualClock())
     async with can_sim:
         cdrive = can_sim.drive(**d_opts)
         cring = can_sim.sonars(**s_opts)
         async with cdrive, cring:
             if realtime:
-                yield SimBackends(hal, robot, cdrive, cring, RealClock(), True, can_sim,
+                yield SimBackends(hal, robot, cdrive, cring, _wall_clock(), True, can_sim,
                                   can_sim.runner.sync)
                 return
             async with can_sim.stepped() as c_clock:

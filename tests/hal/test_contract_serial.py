@@ -2,7 +2,7 @@
 
 The RoboClaw and the sonar board run in :class:`sim_hal.serial_devices.SerialSimulation`
 behind real pseudo-terminals; the backend talks to them through pyserial exactly as to the
-hardware. Physics runs in simulated time (``clock=sim.now``), stepped by ``advance``; only
+hardware. Physics runs in simulated time (``clock=sim.clock``), stepped by ``advance``; only
 the byte traffic takes wall time.
 """
 
@@ -41,7 +41,7 @@ class TestSerialDriveContract(DriveContract):
                 watchdog_timeout=self.watchdog_timeout,
                 # Generous: the simulated controller is a Python thread on a loaded machine.
                 reply_timeout=0.04,
-                clock=sim.now,
+                clock=sim.clock,
             )
 
         return make
@@ -75,7 +75,7 @@ class TestSerialSonarContract(SonarContract):
     @pytest.fixture
     def make_sonars(self, sim: SerialSimulation) -> Callable[[], Sonars]:
         def make() -> Sonars:
-            return SerialSonars(sim.sonar_url, mounts=sim.robot.mounts, clock=sim.now)
+            return SerialSonars(sim.sonar_url, mounts=sim.robot.mounts, clock=sim.clock)
 
         return make
 

@@ -11,6 +11,7 @@ import pytest
 
 import hal
 from hal import HalError, HalInitError, HalOperationError, HalTimeoutError, WheelSetpoint
+from hal.clock import MonotonicClock
 from hal.roboclaw import (
     DriveSpeeds,
     DriveSpeedsAccel,
@@ -54,8 +55,20 @@ def _drive(sim: SerialSimulation, **options: Any) -> SerialDrive:
     # test machine may not schedule within a real RoboClaw's ~1 ms.
     options.setdefault("reply_timeout", 0.1)
     return SerialDrive(
-        sim.drive_url, counts_per_metre=sim.counts_per_metre, clock=sim.now, **options
+        sim.drive_url, counts_per_metre=sim.counts_per_metre, clock=sim.clock, **options
     )
+
+
+class RecordingClock(MonotonicClock):
+    """The wall clock, recording what it is asked to sleep; each sleep lasts 1 ms."""
+
+    def __init__(self) -> None:
+        super().__init__(finish=0.0)
+        self.sleeps: list[float] = []
+
+    async def sleep(self, dt: float) -> None:
+        self.sleeps.append(dt)
+        await super().sleep(0.001)
 
 
 async def _cruise(sim: SerialSimulation, drive: SerialDrive, duration: float) -> None:
@@ -88,13 +101,9 @@ async def test_drive_works_on_pty_and_socket(sim: SerialSimulation) -> None:
 
 
 async def test_reconnect_after_unplug_commands_zero_first(sim: SerialSimulation) -> None:
-    delays: list[float] = []
-
-    async def sleep(dt: float) -> None:
-        delays.append(dt)
-        await asyncio.sleep(0.001)
-
-    d = _drive(sim, sleep=sleep, backoff_initial=0.05, backoff_max=0.4)
+    backoff = RecordingClock()
+    delays = backoff.sleeps
+    d = _drive(sim, backoff_clock=backoff, backoff_initial=0.05, backoff_max=0.4)
     async with d:
         await _cruise(sim, d, 0.6)
         sim.unplug("drive")
@@ -254,7 +263,7 @@ async def test_registry_opens_the_serial_backend(pty_sim: SerialSimulation) -> N
 
 
 async def test_sonars_on_pty_and_socket(sim: SerialSimulation) -> None:
-    s = SerialSonars(sim.sonar_url, clock=sim.now)
+    s = SerialSonars(sim.sonar_url, clock=sim.clock)
     async with s:
         assert s.board_status().alive
         sim.advance(0.1)
@@ -275,7 +284,7 @@ async def test_sonars_on_pty_and_socket(sim: SerialSimulation) -> None:
 
 async def test_sonars_survive_unplug(pty_sim: SerialSimulation) -> None:
     sim = pty_sim
-    s = SerialSonars(sim.sonar_url, clock=sim.now, backoff_initial=0.01, backoff_max=0.05)
+    s = SerialSonars(sim.sonar_url, clock=sim.clock, backoff_initial=0.01, backoff_max=0.05)
     async with s:
         configs = len(sim.sonar_board.configs)
         before = (await s.read()).readings[1].stamp

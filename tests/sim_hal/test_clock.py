@@ -1,4 +1,8 @@
-"""The virtual and the real clock."""
+"""The simulation's clocks: the virtual clock's sleepers and holds, the step clocks' steps.
+
+What every clock must do is :mod:`tests.hal.test_clock_contract`'s; these are the parts
+only the simulation's clocks have.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,8 @@ import asyncio
 
 import pytest
 
-from sim_hal.clock import Clock, RealClock, VirtualClock
+from sim_hal.clock import VirtualClock
+from sim_hal.serial_devices import SerialStepClock
 
 pytestmark = pytest.mark.asyncio
 
@@ -55,13 +60,56 @@ async def test_zero_sleep_yields_and_bad_advance_is_refused() -> None:
         clock.advance(-1.0)
 
 
-async def test_real_clock_is_monotonic() -> None:
-    clock = RealClock()
-    t0 = clock.now()
+async def test_a_held_virtual_clock_registers_no_deadline_until_released() -> None:
+    clock = VirtualClock(start=1.0)
+    hold = clock.hold()
+    task = asyncio.create_task(clock.sleep(0.5))
+    for _ in range(20):
+        await asyncio.sleep(0)
+    # A runner advancing to the next deadline finds none: time stands still while held.
+    assert clock.next_deadline() is None and not task.done()
+    clock.advance(2.0)  # whoever owns the clock may still move it
+    hold.release()
+    for _ in range(5):
+        await asyncio.sleep(0)
+    assert clock.next_deadline() == pytest.approx(3.5)  # counted from the release
+    clock.advance(0.5)
+    await task
+
+
+class FakeSerialSimulation:
+    """What a serial step clock uses of its simulation."""
+
+    def __init__(self, realtime: bool = False) -> None:
+        self.t = 0.0
+        self.settled = 0
+        self.realtime = realtime
+
+    def now(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> None:
+        self.t += dt
+
+    def settle(self, timeout: float) -> bool:
+        self.settled += 1
+        return True
+
+
+async def test_serial_step_clock_steps_the_simulation() -> None:
+    sim = FakeSerialSimulation()
+    clock = SerialStepClock(sim)  # type: ignore[arg-type]
+    await clock.sleep(0.25)
+    await clock.sleep(0.0)
+    assert clock.now() == pytest.approx(0.25) and sim.settled == 1
+    with pytest.raises(ValueError, match="settle"):
+        SerialStepClock(sim, settle=0.0)  # type: ignore[arg-type]
+
+
+async def test_serial_step_clock_in_real_time_only_waits() -> None:
+    sim = FakeSerialSimulation(realtime=True)
+    clock = SerialStepClock(sim)  # type: ignore[arg-type]
+    hold = clock.hold()  # real time cannot stand still: the hold holds nothing
     await clock.sleep(0.001)
-    assert clock.now() >= t0
-
-
-async def test_both_are_clocks() -> None:
-    assert isinstance(RealClock(), Clock)
-    assert isinstance(VirtualClock(), Clock)
+    hold.release()
+    assert sim.t == 0.0 and sim.settled == 0

@@ -8,9 +8,10 @@ import pytest
 
 import hal
 from hal import HalOperationError, SonarStatus, WheelSetpoint
+from hal.clock import MonotonicClock
 from planner.geometry import Pose
 from planner.world import World
-from sim_hal.clock import RealClock, VirtualClock
+from sim_hal.clock import VirtualClock
 from sim_hal.faults import FaultSet
 from sim_hal.inproc import SimDrive, SimRunner, SimSonars
 from sim_hal.robot import SimRobot
@@ -121,7 +122,7 @@ async def test_free_run_mission_loop_in_virtual_time() -> None:
 
 async def test_real_clock_runner_follows_the_wall_clock() -> None:
     robot = SimRobot(None, Pose(0.0, 0.0, 0.0))
-    clock = RealClock()
+    clock = MonotonicClock(finish=0.0)
     d = SimDrive(SimRunner(robot, clock))
     async with d:
         for _ in range(10):
@@ -137,7 +138,7 @@ async def test_real_clock_runner_follows_the_wall_clock() -> None:
 
 
 async def test_owned_runner_from_options() -> None:
-    owned = SimDrive(clock=RealClock())
+    owned = SimDrive(clock=MonotonicClock(finish=0.0))
     async with owned:
         assert owned.runner.running
     assert not owned.runner.running

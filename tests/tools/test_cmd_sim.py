@@ -34,7 +34,6 @@ from tools import cmd_daemon, cmd_sim
 from tools.cmd_daemon import OptionError, hal_options, parse_option
 from tools.mission import (
     PlanCache,
-    SerialStepClock,
     load_inputs,
     open_sim_backends,
     pose_error,
@@ -259,29 +258,6 @@ def test_plan_cache_answers_near_starts_of_the_same_goal_only(hall: tuple[Path, 
     assert counting.calls == 1 and cache.hits == 1 and not cache.busy
     far = cache.plan(Pose(1.6, 2.0, 0.0), goal)  # 10 cm off: planned anew
     assert counting.calls == 2 and far is not first and far.start.x == 1.6
-
-
-def test_serial_step_clock_steps_the_simulation() -> None:
-    class FakeSim:
-        def __init__(self) -> None:
-            self.t = 0.0
-            self.settled = 0
-
-        def now(self) -> float:
-            return self.t
-
-        def advance(self, dt: float) -> None:
-            self.t += dt
-
-        def settle(self, timeout: float) -> bool:
-            self.settled += 1
-            return True
-
-    sim = FakeSim()
-    clock = SerialStepClock(sim)
-    asyncio.run(clock.sleep(0.25))
-    asyncio.run(clock.sleep(0.0))
-    assert clock.now() == pytest.approx(0.25) and sim.settled == 1
 
 
 def test_sim_can_backends_run_in_virtual_time() -> None:

@@ -12,8 +12,8 @@ from yamabico.states import Mode
 
 
 def test_the_real_daemon_is_what_the_link_expects() -> None:
+    from hal.clock import MonotonicClock
     from planner.world import World
-    from sim_hal.clock import RealClock
     from sim_hal.inproc import SimRunner
     from sim_hal.robot import SimRobot
     from yamabico.config import DaemonConfig
@@ -21,7 +21,7 @@ def test_the_real_daemon_is_what_the_link_expects() -> None:
 
     world = World.from_polygons([(0.0, 0.0), (6.0, 0.0), (6.0, 3.0), (0.0, 3.0)])
     start = Pose(2.0, 1.5, 0.5)
-    runner = SimRunner(SimRobot(world, start), RealClock())
+    runner = SimRunner(SimRobot(world, start), MonotonicClock(finish=0.0))
 
     def no_plan(s: Pose, g: Pose) -> Any:
         raise AssertionError("not planning here")
