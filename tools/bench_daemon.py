@@ -21,11 +21,12 @@ from __future__ import annotations
 import asyncio
 import time
 
+from hal.clock import MonotonicClock
 from planner.geometry import Pose
 from tools.bench import BenchResult
 from tools.cmd_demo import demo_mission
 from tools.mission import MissionInputs, PlanCache, load_inputs, open_sim_backends, run_mission
-from yamabico.daemon import Daemon, MonotonicClock
+from yamabico.daemon import Daemon
 
 #: Goals of the issue.
 JITTER_GOAL = 1e-3

@@ -76,6 +76,7 @@ from typing import Any
 
 import hal
 from hal.base import Drive, Sonars
+from hal.clock import Clock, MonotonicClock
 from hal.errors import HalError
 from planner.config import ConfigError
 from planner.errors import MapError
@@ -86,7 +87,7 @@ from tools.cliutil import fail as _fail
 from tools.cmd_plan import parse_pose
 from tools.mission import SIM_HALS, MissionInputs, PlanCache, load_inputs, open_sim_backends
 from tools.progress import ProgressBar
-from yamabico.daemon import Clock, Daemon, MonotonicClock
+from yamabico.daemon import Daemon
 from yamabico.errors import YamabicoError
 from yamabico.telemetry import JsonlTelemetry
 

@@ -54,12 +54,12 @@ Plans in virtual time
 The daemon plans in a worker thread while its loop keeps cycling. On a free-running
 virtual clock the loop runs much faster than real time, so seconds of planning would
 become minutes of simulated standstill and make the mission's virtual duration depend on
-the host. In virtual time the daemon therefore runs on a :class:`PlanningPausesClock`:
-while the daemon waits for its planner, simulated time stands still (planning takes no
-simulated time). And so that the mission does not wait for the planner at all,
-:func:`run_mission` plans its query from the start pose before the loop starts; the
-:class:`PlanCache` answers the daemon's request (from its estimate, already corrected by
-the first sonar scan, millimetres from the start) with that plan.
+the host. The daemon therefore holds its clock while it plans
+(:class:`~yamabico.planning.PlanningWorker`), and every virtual clock here keeps its time
+still while held: planning takes no simulated time. And so that the mission does not wait
+for the planner at all, :func:`run_mission` plans its query from the start pose before
+the loop starts; the :class:`PlanCache` answers the daemon's request (from its estimate,
+already corrected by the first sonar scan, millimetres from the start) with that plan.
 
 Lengths in [m], angles in [rad], times in [s] unless said otherwise.
 """
@@ -78,7 +78,7 @@ from pathlib import Path
 from typing import Any
 
 from hal.base import Drive, Sonars
-from hal.clock import Clock, Hold, MonotonicClock
+from hal.clock import Clock, MonotonicClock
 from hal.types import WheelSetpoint
 from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
@@ -104,7 +104,6 @@ __all__ = [
     "MissionInputs",
     "MissionResult",
     "PlanCache",
-    "PlanningPausesClock",
     "SimBackends",
     "load_inputs",
     "open_sim_backends",
@@ -288,42 +287,6 @@ class PlanCache:
         finally:
             with self._lock:
                 self.answered += 1
-
-
-class PlanningPausesClock:
-    """A virtual clock that stands still while the daemon waits for its planner.
-
-    ``sleep`` first waits (wall time) while the daemon is in PLANNING and its query, with
-    the reference made from the plan, is still being computed
-    (:attr:`~yamabico.daemon.Daemon.planning_pending`), then sleeps on the inner clock.
-    With a free-running simulation no time passes meanwhile: planning takes no simulated
-    time, whatever the host's speed, and the daemon adopts the plan in its next cycle.
-
-    Parameters
-    ----------
-    inner
-        The virtual clock (``now()``, ``async sleep(dt)``).
-    """
-
-    def __init__(self, inner: Clock) -> None:
-        self.inner = inner
-        self.daemon: Daemon | None = None
-
-    def now(self) -> float:
-        """The inner clock's time [s]."""
-        return self.inner.now()
-
-    def hold(self) -> Hold:
-        """The inner clock's hold."""
-        return self.inner.hold()
-
-    async def sleep(self, dt: float) -> None:
-        """Wait for a pending plan, then ``dt`` [s] of the inner clock."""
-        d = self.daemon
-        if d is not None:
-            while d.state is Mode.PLANNING and d.planning_pending:
-                await asyncio.sleep(0.002)
-        await self.inner.sleep(dt)
 
 
 # ------------------------------------------------------------------------------- backends
@@ -642,17 +605,11 @@ async def run_mission(
         hal, inputs.world, start, inputs.config.robot_config, sim_config=sim_config, seed=seed,
         faults=faults, drive_options=drive_options, sonar_options=sonar_options,
     ) as be:
-        clock: Clock = be.clock
-        pausing: PlanningPausesClock | None = None
-        if not be.realtime:
-            pausing = PlanningPausesClock(be.clock)
-            clock = pausing
+        clock = be.clock
         daemon = Daemon(
             inputs.config, inputs.world, cache, be.drive, be.sonars, clock, start=start,
             telemetry=telemetry, sonar_correction=sonar_correction, truth=be.truth,
         )
-        if pausing is not None:
-            pausing.daemon = daemon
         profile = SpeedProfileLimits.from_config(inputs.config.robot_config)
         t0 = clock.now()
         wall1 = time.perf_counter()

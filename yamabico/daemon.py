@@ -26,9 +26,11 @@ outright.
 The pure-core pieces of the update step are :class:`~yamabico.components.Components`;
 the loop's timing is reported as :class:`~yamabico.stats.CycleStats`.
 
-The clock is injected: anything with ``now()`` and ``async sleep(dt)`` (:class:`Clock`),
-e.g. :class:`MonotonicClock` on a robot or the simulator's virtual clock, which ``tools/``
-passes in (this package never imports the simulator).
+The clock is injected (:class:`hal.clock.Clock`): :class:`~hal.clock.MonotonicClock` on a
+robot, or the simulator's virtual clock, which ``tools/`` passes in (this package never
+imports the simulator). While a query runs the planning worker holds the clock, so on a
+virtual clock planning takes no simulated time, whatever the host's speed, and the plan
+is adopted in the next cycle; on the wall clock the loop cycles on meanwhile.
 """
 
 from __future__ import annotations
@@ -40,9 +42,10 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 from hal.base import Drive, Sonars
+from hal.clock import Clock
 from hal.errors import HalError
 from hal.types import DriveFeedback, SonarScan, WheelSetpoint
 from planner.geometry import Pose, wrap_angle
@@ -57,7 +60,7 @@ from yamabico.stats import CycleStats
 from yamabico.telemetry import Delta, TelemetryRecord, TelemetrySink, WheelSpeeds
 from yamabico.tracking import SettleStatus, SettleStep, tracking_error
 
-__all__ = ["Clock", "Daemon", "MonotonicClock"]
+__all__ = ["Daemon"]
 
 _log = logging.getLogger(__name__)
 
@@ -65,57 +68,6 @@ _log = logging.getLogger(__name__)
 _EPS = 1e-9
 #: Periods kept for the statistics (10 min at 100 Hz).
 _STATS_WINDOW = 60_000
-
-
-# ------------------------------------------------------------------------- the clock
-
-
-@runtime_checkable
-class Clock(Protocol):
-    """A source of time [s] and a way to wait on it."""
-
-    def now(self) -> float:
-        """Current time [s]."""
-        ...
-
-    async def sleep(self, dt: float) -> None:
-        """Wait ``dt`` seconds [s] of this clock's time."""
-        ...
-
-
-class MonotonicClock:
-    """The host's monotonic clock (``time.monotonic``) with deadline-precise sleeps.
-
-    Parameters
-    ----------
-    finish
-        The last part of every sleep [s] that is slept with ``time.sleep`` instead of
-        ``asyncio.sleep``. The event loop's poll rounds its timeout up to whole
-        milliseconds, so an ``asyncio.sleep`` alone wakes up to 1 ms late and the cycle
-        period jitters by as much; ``time.sleep`` (``clock_nanosleep``) ends within tens
-        of microseconds. It blocks the event loop for at most ``finish``, which the other
-        tasks (telemetry, the operator link) tolerate, and costs no CPU (no spinning).
-        0 gives plain ``asyncio.sleep``.
-    """
-
-    def __init__(self, finish: float = 0.0015) -> None:
-        if not 0.0 <= finish < 0.1:
-            raise ValueError(f"finish must be in [0, 0.1) s, got {finish!r}")
-        self.finish = float(finish)
-
-    def now(self) -> float:
-        """Current monotonic time [s]."""
-        return time.monotonic()
-
-    async def sleep(self, dt: float) -> None:
-        """Sleep ``dt`` [s] of wall time (yields once when ``dt <= 0``)."""
-        end = time.monotonic() + dt
-        await asyncio.sleep(max(0.0, dt - self.finish))
-        rest = end - time.monotonic()
-        if rest > 0.0:
-            time.sleep(rest)
-
-
 
 
 # ------------------------------------------------------------------------- the daemon
@@ -259,7 +211,7 @@ class Daemon:
         self._tasks: set[asyncio.Task[None]] = set()
 
         # Planning.
-        self._planning = PlanningWorker(plan_fn)
+        self._planning = PlanningWorker(plan_fn, clock)
         self.goal: Pose | None = None
         self.plans: list[Plan] = []
         self.plan: Plan | None = None
@@ -355,8 +307,7 @@ class Daemon:
     def planning_pending(self) -> bool:
         """Whether the current query (with its reference) is still computed off the loop.
 
-        Virtual clocks wait on this so that planning takes no simulated time, whatever the
-        host's speed (:class:`tools.mission.PlanningPausesClock`).
+        The clock is held meanwhile (module docstring).
         """
         return self._planning.pending
 

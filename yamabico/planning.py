@@ -7,6 +7,11 @@ plan). Queries are numbered by *generation*: starting a query, or dropping the c
 one, moves to a new generation, and only a result of the current generation is handed
 back (:meth:`PlanningWorker.take`), so a superseded query's plan is never adopted however
 late it ends. The worker is driven from the event loop's thread only.
+
+While the current generation's query runs, the worker holds the clock
+(:meth:`hal.clock.Clock.hold`): on a virtual clock no time passes meanwhile, so planning
+takes no simulated time however long the host takes, and the plan is adopted in the next
+cycle; a wall clock's time passes anyway, and the loop cycles on while the thread plans.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import concurrent.futures
 import logging
 from dataclasses import dataclass
 
+from hal.clock import Clock, Hold
 from planner.geometry import Pose
 from planner.plan_json import Plan
 from yamabico.components import PlanFunction, TrajectoryFactory, TrajectoryLike
@@ -60,10 +66,14 @@ class PlanningWorker:
     ----------
     plan_fn
         The planner ``(start, goal) -> Plan``, called in the worker thread.
+    clock
+        The clock held while the current query runs (module docstring).
     """
 
-    def __init__(self, plan_fn: PlanFunction) -> None:
+    def __init__(self, plan_fn: PlanFunction, clock: Clock) -> None:
         self.plan_fn = plan_fn
+        self.clock = clock
+        self._hold: Hold | None = None
         self._executor: concurrent.futures.ThreadPoolExecutor | None = None
         self._generation = 0
         self._result: PlanResult | None = None
@@ -97,15 +107,24 @@ class PlanningWorker:
     def drop(self) -> None:
         """Move to a new generation: whatever is running now will not be handed back."""
         self._generation += 1
+        self._set_hold(None)
+
+    def _set_hold(self, hold: Hold | None) -> None:
+        # The new hold is taken before the old one is released, so a query superseding
+        # another keeps the clock held throughout.
+        old, self._hold = self._hold, hold
+        if old is not None:
+            old.release()
 
     def start(self, start: Pose, goal: Pose, make_trajectory: TrajectoryFactory) -> None:
         """Plan ``start -> goal`` and make its reference, in a new generation.
 
         Must be called from the running event loop, whose thread gets the result.
         """
+        loop = asyncio.get_running_loop()
+        self._set_hold(self.clock.hold())
         self._generation += 1
         gen = self._generation
-        loop = asyncio.get_running_loop()
         self.open()
         plan_fn = self.plan_fn
 
@@ -124,6 +143,8 @@ class PlanningWorker:
 
         def done(f: asyncio.Future[PlanResult]) -> None:
             self._in_flight.discard(gen)
+            if gen == self._generation:
+                self._set_hold(None)
             if f.cancelled():
                 return
             exc = f.exception()

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from hal.base import Drive, Sonars
+from hal.clock import Clock, Hold, Holds, MonotonicClock
 from hal.errors import HalOperationError
 from hal.types import (
     ControllerStatus,
@@ -40,11 +41,10 @@ from planner.world import World
 from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
-from tools.mission import PlanningPausesClock
 from yamabico.components import Components, LimiterLike, QueryPlannerLike, TrajectoryLike
 from yamabico.config import DaemonConfig, parse_daemon_config
 from yamabico.core import ConfigConflict, KanayamaTracker, RefPoint, Twist
-from yamabico.daemon import Clock, Daemon, MonotonicClock
+from yamabico.daemon import Daemon
 from yamabico.estimation import arc_step
 from yamabico.states import Mode, TransitionError
 from yamabico.telemetry import (
@@ -71,21 +71,24 @@ ORIGIN = Pose(0.0, 0.0, 0.0)
 class JumpClock:
     """Virtual time that jumps to each sleeper's deadline at once.
 
-    With ``daemon`` set it first waits (wall time) for the daemon's query, so planning takes
-    no virtual time however long the planner thread runs.
+    While held (the daemon holds its clock while it plans) a sleep first waits (wall time)
+    for the release, so planning takes no virtual time however long the planner thread
+    runs; with ``honour_holds`` false, time jumps on meanwhile.
     """
 
     def __init__(self, t: float = 10.0) -> None:
         self.t = t
-        self.daemon: Daemon | None = None
+        self.honour_holds = True
+        self._holds = Holds()
 
     def now(self) -> float:
         return self.t
 
+    def hold(self) -> Hold:
+        return self._holds.hold() if self.honour_holds else Hold()
+
     async def sleep(self, dt: float) -> None:
-        d = self.daemon
-        while d is not None and d.state is Mode.PLANNING and d.planning_pending:
-            await asyncio.sleep(0.001)
+        await self._holds.wait()
         self.t += max(0.0, dt)
         await asyncio.sleep(0)  # let callbacks (e.g. a finished plan) run
 
@@ -255,7 +258,6 @@ async def make(
         components=comps, **kw,  # type: ignore[arg-type]
     )
     drive.mode_of = lambda: d.state
-    clock.daemon = d
     return d, drive, clock, lim
 
 
@@ -492,7 +494,7 @@ async def test_planning_runs_off_the_loop() -> None:
         return line(start, goal)
 
     d, drive, clock, _ = await make(planner=slow_planner)
-    clock.daemon = None  # the loop must keep cycling while the planner works
+    clock.honour_holds = False  # the loop must keep cycling while the planner works
     planning_cycles = 0
 
     def until() -> bool:
@@ -799,7 +801,7 @@ async def test_runs_on_the_monotonic_clock() -> None:
     assert all(sp == ZERO for _, sp, _ in drive.sends)
 
 
-def test_arrival_tolerances_come_from_the_config() -> None:
+async def test_arrival_tolerances_come_from_the_config() -> None:
     cfg = parse_daemon_config({"control": {"settle_timeout": 1.5, "goal_tolerance": 0.05,
                                     "goal_heading_tolerance_deg": 3.0}})
     clock = MonotonicClock()
@@ -810,23 +812,6 @@ def test_arrival_tolerances_come_from_the_config() -> None:
     d2 = Daemon(cfg, None, line_planner(), FakeDrive(clock), None, clock, start=ORIGIN,
                 goal_tolerance=0.02)
     assert d2.goal_tolerance == 0.02
-
-
-@pytest.mark.parametrize("finish", [0.0, 0.0015, 0.02])
-async def test_monotonic_sleep_never_ends_early(finish: float) -> None:
-    # The finishing time.sleep must still honour the whole interval: waking early would
-    # run a cycle before its deadline.
-    clock = MonotonicClock(finish=finish)
-    for dt in (0.0, 0.0005, 0.003, 0.012):
-        t0 = clock.now()
-        await clock.sleep(dt)
-        assert clock.now() - t0 >= dt
-
-
-@pytest.mark.parametrize("finish", [-0.001, 0.1, float("nan")])
-async def test_monotonic_clock_rejects_bad_finish(finish: float) -> None:
-    with pytest.raises(ValueError, match="finish"):
-        MonotonicClock(finish=finish)
 
 
 # ----------------------------------------------------------------------------- simulator
@@ -845,10 +830,8 @@ async def run_sim(
     drive, ring = runner.drive(), runner.sonars()
     marks: list[object] = []
     async with runner, drive, ring:
-        clock = PlanningPausesClock(runner.clock)
-        d = Daemon(CONFIG, world, line_planner(), drive, ring, clock, start=start,
+        d = Daemon(CONFIG, world, line_planner(), drive, ring, runner.clock, start=start,
                    truth=lambda: runner.robot.true_pose, rate_hz=RATE)
-        clock.daemon = d
         d.request_goal(Pose(start.x + distance, start.y, 0.0))
         t0 = runner.clock.now()
         t_cut = math.inf

@@ -1,4 +1,5 @@
-"""The planning worker: queries in a thread, numbered by generation, handed back once."""
+"""The planning worker: queries in a thread, numbered by generation, handed back once, and
+the clock held while the current one runs."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import threading
 
 import pytest
 
+from hal.clock import Hold, Holds
 from planner.config import RobotConfig
 from planner.geometry import Pose
 from planner.path import LineSpec, PieceSpec
@@ -20,6 +22,24 @@ pytestmark = pytest.mark.asyncio
 
 LIMITS = RobotConfig().limits()
 WAIT = 10.0  # longest any wait may take before the test fails as hung [s]
+
+
+class HeldClock:
+    """A clock that only keeps count of its holds (time itself plays no part here)."""
+
+    def __init__(self) -> None:
+        self.holds = Holds()
+        self.taken = 0
+
+    def now(self) -> float:
+        return 0.0
+
+    async def sleep(self, dt: float) -> None:
+        await asyncio.sleep(0)
+
+    def hold(self) -> Hold:
+        self.taken += 1
+        return self.holds.hold()
 
 
 def line(start: Pose, goal: Pose) -> Plan:
@@ -51,7 +71,7 @@ async def settled(worker: PlanningWorker) -> None:
 
 
 async def test_a_result_comes_back_once_made_off_the_loop() -> None:
-    worker = PlanningWorker(line)
+    worker = PlanningWorker(line, HeldClock())
     ref = Reference()
     goal = Pose(1.0, 0.0, 0.0)
     assert worker.take() is None and not worker.pending
@@ -63,26 +83,34 @@ async def test_a_result_comes_back_once_made_off_the_loop() -> None:
     assert result.plan is not None and result.trajectory is result.plan.path
     assert ref.thread.startswith("yamabico-planner")
     assert worker.take() is None  # taken once
-    worker.close()
+    assert not worker.clock.holds.held  # type: ignore[attr-defined]
+    worker.start(Pose(0.0, 0.0, 0.0), goal, ref)
+    worker.close()  # a run that ends drops its query: the clock is free again
+    assert not worker.clock.holds.held  # type: ignore[attr-defined]
 
 
 async def test_a_dropped_or_superseded_query_is_never_handed_back() -> None:
     release = threading.Event()
+    clock = HeldClock()
 
     def slow(start: Pose, goal: Pose) -> Plan:
         release.wait(WAIT)
         return line(start, goal)
 
-    worker = PlanningWorker(slow)
+    worker = PlanningWorker(slow, clock)
     worker.start(Pose(0.0, 0.0, 0.0), Pose(1.0, 0.0, 0.0), Reference())
+    assert clock.holds.held
     worker.drop()
-    assert not worker.pending  # the current generation runs nothing
+    # The current generation runs nothing: the clock is free though the thread works on.
+    assert not worker.pending and not clock.holds.held
     worker.start(Pose(0.0, 0.0, 0.0), Pose(2.0, 0.0, 0.0), Reference())
     first = worker.generation
     worker.start(Pose(0.0, 0.0, 0.0), Pose(3.0, 0.0, 0.0), Reference())
     assert worker.generation == first + 1 and worker.pending
+    assert clock.holds.held and clock.taken == 3  # held throughout the superseding
     release.set()
     await settled(worker)
+    assert not clock.holds.held
     result = worker.take()
     assert result is not None and result.goal == Pose(3.0, 0.0, 0.0)
     worker.close()
@@ -92,7 +120,7 @@ async def test_failures_come_back_as_results_with_the_reason() -> None:
     def broken(start: Pose, goal: Pose) -> Plan:
         raise ValueError("no map")
 
-    worker = PlanningWorker(broken)
+    worker = PlanningWorker(broken, HeldClock())
     worker.start(Pose(0.0, 0.0, 0.0), Pose(1.0, 0.0, 0.0), Reference())
     await settled(worker)
     result = worker.take()
