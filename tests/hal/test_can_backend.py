@@ -1,14 +1,14 @@
 """CanDrive / CanSonars against the simulated ODrive and sonar nodes: the device rules.
 
-Wall-clock tests (frames cross a python-can virtual bus); they wait for fixed spans and
-then check states, never how long something took.
+Frames cross a python-can virtual bus; time is the simulation's virtual clock (nodes and
+backend on it, ``poll_receive``), which its runner moves to the next deadline whenever
+every task waits, so the tests wait for simulated spans at no wall-clock cost. The last
+tests step that clock explicitly (:meth:`SimCanRobot.stepped`).
 """
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
-import time
 from collections.abc import AsyncIterator
 
 import pytest
@@ -30,32 +30,35 @@ PERIOD = 0.02
 
 @pytest_asyncio.fixture
 async def sim() -> AsyncIterator[SimCanRobot]:
-    async with SimCanRobot(world=pillar_room(), start=ROOM_START, seed=5) as s:
+    async with SimCanRobot(world=pillar_room(), start=ROOM_START, seed=5,
+                           clock=VirtualClock()) as s:
         yield s
 
 
-async def _hold(drive: CanDrive, sp: WheelSetpoint, duration: float) -> None:
+async def _hold(sim: SimCanRobot, drive: CanDrive, sp: WheelSetpoint, duration: float) -> None:
     for _ in range(round(duration / PERIOD)):
         await drive.send(sp)
-        await asyncio.sleep(PERIOD)
+        await sim.clock.sleep(PERIOD)
 
 
-async def _hold_tolerant(drive: CanDrive, sp: WheelSetpoint, duration: float) -> int:
+async def _hold_tolerant(
+    sim: SimCanRobot, drive: CanDrive, sp: WheelSetpoint, duration: float
+) -> int:
     refused = 0
     for _ in range(round(duration / PERIOD)):
         try:
             await drive.send(sp)
         except HalOperationError:
             refused += 1
-        await asyncio.sleep(PERIOD)
+        await sim.clock.sleep(PERIOD)
     return refused
 
 
 async def test_watchdog_stops_the_simulated_axis_within_its_timeout(sim: SimCanRobot) -> None:
     async with sim.drive() as d:
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.3)
+        await _hold(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.3)
         assert sim.robot.true_speeds()[0] > 0.9 * CRUISE
-        await asyncio.sleep(0.6)
+        await sim.clock.sleep(0.6)
         for node in (sim.left, sim.right):
             assert node.axis_state is AxisState.IDLE
             assert node.axis_error == int(AxisError.WATCHDOG_TIMER_EXPIRED)
@@ -68,7 +71,7 @@ async def test_watchdog_stops_the_simulated_axis_within_its_timeout(sim: SimCanR
         assert max(abs(v) for v in sim.robot.true_speeds()) < 1e-3
         # The application's own pause is no fault, and the next setpoints re-arm the axes.
         assert d.health().ok, d.health().reasons()
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.35)
+        await _hold(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.35)
         fb = await d.read()
         assert abs(fb.left.velocity - CRUISE) < 0.01
         assert abs(fb.right.velocity - CRUISE) < 0.01
@@ -77,14 +80,17 @@ async def test_watchdog_stops_the_simulated_axis_within_its_timeout(sim: SimCanR
 
 async def test_silent_node_is_a_fault_within_three_heartbeats_and_zero_comes_first() -> None:
     # Watchdogs far longer than the test: only the backend can stop the healthy wheel.
-    async with SimCanRobot(watchdog_timeout=5.0) as sim, sim.drive(watchdog_timeout=5.0) as d:
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.3)
+    async with (
+        SimCanRobot(watchdog_timeout=5.0, clock=VirtualClock()) as sim,
+        sim.drive(watchdog_timeout=5.0) as d,
+    ):
+        await _hold(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.3)
         assert sim.robot.targets == pytest.approx((CRUISE, CRUISE))
-        silenced_at = time.monotonic()
+        silenced_at = sim.clock.now()
         sim.left.silent = True
         # 3 heartbeat periods, one period of slack for the last heartbeat's phase and
         # one monitor tick; nobody calls health() or send() meanwhile.
-        await asyncio.sleep(3 * sim.heartbeat_period + 1.5 * sim.heartbeat_period)
+        await sim.clock.sleep(3 * sim.heartbeat_period + 1.5 * sim.heartbeat_period)
         assert sim.robot.targets[1] == 0.0  # commanded zero by the monitor itself
         h = d.health()
         left, right = h.controllers
@@ -98,7 +104,7 @@ async def test_silent_node_is_a_fault_within_three_heartbeats_and_zero_comes_fir
             await d.send(WheelSetpoint(CRUISE, CRUISE))
         # The fault latches: the node coming back does not resume motion unasked.
         sim.left.silent = False
-        await asyncio.sleep(2 * sim.heartbeat_period)
+        await sim.clock.sleep(2 * sim.heartbeat_period)
         assert d.health().controllers[0].alive
         assert not d.health().ok
         await d.clear_faults()
@@ -115,7 +121,7 @@ async def test_watchdog_trip_while_setpoints_flow_is_reported(sim: SimCanRobot) 
                 await d.send(WheelSetpoint(CRUISE, CRUISE))
             except HalOperationError:
                 refused += 1
-            await asyncio.sleep(0.1)
+            await sim.clock.sleep(0.1)
         reasons = d.health().reasons()
         assert any("setpoints kept coming" in r for r in reasons), reasons
         assert refused > 0
@@ -131,13 +137,13 @@ async def test_configure_names_the_silent_node(sim: SimCanRobot) -> None:
 
 async def test_estop_frames_disarm_the_nodes_and_stay_latched(sim: SimCanRobot) -> None:
     async with sim.drive() as d:
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.2)
+        await _hold(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.2)
         await d.estop()
-        await asyncio.sleep(0.1)
+        await sim.clock.sleep(0.1)
         for node in (sim.left, sim.right):
             assert node.axis_state is AxisState.IDLE
             assert node.axis_error & int(AxisError.ESTOP_REQUESTED)
-        assert await _hold_tolerant(d, WheelSetpoint(CRUISE, CRUISE), 0.2) > 0
+        assert await _hold_tolerant(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.2) > 0
         assert sim.robot.targets == (0.0, 0.0)
         assert d.health().estopped
         await d.clear_faults()
@@ -149,29 +155,30 @@ async def test_bus_off_is_a_link_fault_until_it_recovers_and_is_cleared(
     sim: SimCanRobot,
 ) -> None:
     async with sim.drive() as d:
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.2)
+        await _hold(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.2)
         sim.faults.bus_off = True
-        await _hold_tolerant(d, WheelSetpoint(CRUISE, CRUISE), 0.1)
+        await _hold_tolerant(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.1)
         h = d.health()
         assert h.link_fault is not None and "bus-off" in h.link_fault
         with pytest.raises(HalOperationError):
             await d.clear_faults()  # the cause remains: nothing answers
         assert d.health().link_fault is not None
         sim.faults.bus_off = False
-        await asyncio.sleep(2 * sim.heartbeat_period)
+        await sim.clock.sleep(2 * sim.heartbeat_period)
         await d.clear_faults()
         h = d.health()
         assert h.ok, h.reasons()
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.35)
+        await _hold(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.35)
         fb = await d.read()
         assert abs(fb.left.velocity - CRUISE) < 0.01
         assert d.counters().corrupted >= 1  # the bus-off error frame
 
 
 async def test_frame_loss_and_latency_are_tolerated() -> None:
-    async with SimCanRobot(faults="frame_loss=0.05,latency=0.005", seed=11) as sim:
+    async with SimCanRobot(faults="frame_loss=0.05,latency=0.005", seed=11,
+                           clock=VirtualClock()) as sim:
         async with sim.drive() as d:
-            await _hold(d, WheelSetpoint(CRUISE, -CRUISE), 0.6)
+            await _hold(sim, d, WheelSetpoint(CRUISE, -CRUISE), 0.6)
             fb = await d.read()
             h = d.health()
         assert h.ok, h.reasons()
@@ -182,7 +189,7 @@ async def test_frame_loss_and_latency_are_tolerated() -> None:
 
 async def test_mirrored_motor_turns_backwards_for_forward_travel(sim: SimCanRobot) -> None:
     async with sim.drive() as d:
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.4)
+        await _hold(sim, d, WheelSetpoint(CRUISE, CRUISE), 0.4)
         fb = await d.read()
         assert sim.left.input_vel > 0.0 > sim.right.input_vel  # right_sign = -1
     assert fb.left.velocity > 0.0 and fb.right.velocity > 0.0
@@ -191,7 +198,7 @@ async def test_mirrored_motor_turns_backwards_for_forward_travel(sim: SimCanRobo
 
 async def test_sonar_ranges_map_to_mounts_in_metres(sim: SimCanRobot) -> None:
     async with sim.sonars() as s:
-        await asyncio.sleep(0.1)
+        await sim.clock.sleep(0.1)
         scan = await s.read()
         names = [m.name for m in s.mounts]
     by_name = {names[r.index]: r for r in scan.readings}
@@ -212,9 +219,10 @@ async def test_sonar_board_with_too_few_transducers_is_refused(sim: SimCanRobot)
 
 
 async def test_sim_can_backend_owns_its_simulation() -> None:
+    # The simulation it makes runs on the wall clock: 0.2 s of it.
     d = SimCanDrive(world=pillar_room(), start=ROOM_START)
     async with d:
-        await _hold(d, WheelSetpoint(CRUISE, CRUISE), 0.2)
+        await _hold(d.sim, d, WheelSetpoint(CRUISE, CRUISE), 0.2)
         assert d.health().ok
     assert d.sim.runner.running is False
 
@@ -249,9 +257,9 @@ async def test_registry_opens_the_can_backend_by_name(sim: SimCanRobot) -> None:
         assert len((await s.read()).readings) == len(sim.robot.mounts)
 
 
-# ----------------------------------------------------------------------------- virtual time
-# The same nodes and backend on a VirtualClock (poll_receive, no notifier threads): the
-# times below are exact, so these tests assert them.
+# ----------------------------------------------------------------------------- stepped time
+# The same nodes and backend, with time moved only by the step clock the application's
+# loop would sleep on: the times below are exact, so these tests assert them.
 
 
 @pytest_asyncio.fixture

@@ -1,13 +1,13 @@
 """The hal contract suite on the CAN backend, against simulated ODrive and sonar nodes.
 
 CanDrive and CanSonars talk over python-can's ``virtual`` interface to the nodes of
-:class:`sim_hal.can_nodes.SimCanRobot`; frames really cross the bus, so time is the wall
-clock (python-can delivers frames in real time).
+:class:`sim_hal.can_nodes.SimCanRobot`; frames really cross the bus. Time is the
+simulation's virtual clock, nodes and backends on it (``poll_receive``): letting time pass
+is sleeping on it, and its runner moves it on whenever every task waits.
 """
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import AsyncIterator, Callable
 
 import pytest
@@ -15,6 +15,7 @@ import pytest_asyncio
 
 from hal import Drive, Sonars
 from sim_hal.can_nodes import SimCanRobot
+from sim_hal.clock import VirtualClock
 from tests.hal.contract import Advance, BreakLink, DriveContract, SilenceNode, SonarContract
 from tests.hal.sim_room import ROOM_START, pillar_room
 
@@ -23,14 +24,14 @@ pytestmark = pytest.mark.asyncio
 
 @pytest_asyncio.fixture
 async def sim() -> AsyncIterator[SimCanRobot]:
-    async with SimCanRobot(world=pillar_room(), start=ROOM_START, seed=3) as s:
+    async with SimCanRobot(world=pillar_room(), start=ROOM_START, seed=3,
+                           clock=VirtualClock()) as s:
         yield s
 
 
 @pytest.fixture
-def advance() -> Advance:
-    # Frames cross the bus in real time: letting time pass is sleeping.
-    return asyncio.sleep
+def advance(sim: SimCanRobot) -> Advance:
+    return sim.clock.sleep
 
 
 class TestCanDriveContract(DriveContract):
