@@ -1,4 +1,4 @@
-"""The daemon benchmark (issue 6): loop timing in real time, and ``yamabico sim``'s speed.
+"""The daemon benchmark: loop timing in real time, and ``yamabico sim``'s speed.
 
 :func:`bench_daemon` drives the room-to-room mission of ``make demo`` (bundled office,
 meeting room -> office N5) twice:
@@ -28,7 +28,7 @@ from tools.cmd_demo import demo_mission
 from tools.mission import MissionInputs, PlanCache, load_inputs, open_sim_backends, run_mission
 from yamabico.daemon import Daemon
 
-#: Goals of the issue.
+#: Speed goals of the loop: the p99 of its jitter [s], its share of one core [-].
 JITTER_GOAL = 1e-3
 CPU_GOAL = 0.10
 

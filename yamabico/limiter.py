@@ -24,9 +24,9 @@ on the ray ``{lam d : lam >= 0}``, which keeps the commanded curvature and direc
    so it stays on the arc it is on.
 
 ros2_control's diff_drive_controller limits ``v`` and ``omega`` separately, which changes
-the curvature when a limit binds (its issue #470); here both wheels are always scaled
-together. The limiter is for normal driving: an emergency stop commands zero directly and
-then calls :meth:`WheelLimiter.reset`.
+the curvature when a limit binds; here both wheels are always scaled together. The limiter
+is for normal driving: an emergency stop commands zero directly and then calls
+:meth:`WheelLimiter.reset`.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ pytestmark = pytest.mark.asyncio
 
 MissionFor = Callable[[str], tuple[MissionInputs, PlanCache, Query]]
 
-#: Arrival tolerances of the issue [m], [deg].
+#: Arrival tolerances [m], [deg]: [control] goal_tolerance and goal_heading_tolerance_deg.
 POS_TOL = 0.03
 HEAD_TOL = 2.0
 #: Backward runs of the true motion shorter than this are tracking corrections at a stop,

@@ -28,7 +28,7 @@ from yamabico.config import parse_daemon_config
 #: The room [m] and the margin of the poses from its walls [m].
 ROOM = (5.0, 3.5)
 MARGIN = 0.8
-#: Arrival tolerances of the issue [m], [deg].
+#: Arrival tolerances [m], [deg]: [control] goal_tolerance and goal_heading_tolerance_deg.
 POS_TOL = 0.03
 HEAD_TOL = 2.0
 
