@@ -6,7 +6,7 @@ session in a pool of worker processes (one per core), while the first missions a
 run. A worker builds the same net from the same map and config as the
 test process does and planning is deterministic, so a worker's plan is the plan the
 daemon's own planner would return; the missions hand it to the daemon through
-:meth:`tools.cli.mission.PlanCache.remember`. Every other query the daemon makes is planned
+:meth:`tools.mission.PlanCache.remember`. Every other query the daemon makes is planned
 for real.
 """
 
@@ -20,13 +20,13 @@ from functools import cache
 
 import pytest
 
-from planner.config import parse_config
 from planner.geometry import Pose
 from planner.query import Plan
 from planner.roadmaps import build_smooth_net
 from planner.world import MapData, OfficeLayout, World, load_map, synthetic_office_layout
 from planner.world.office import office_layout
 from tools.cli.mission import MissionInputs, PlanCache
+from yamabico.config import parse_daemon_config
 
 #: The generated office of the long mission: 8 rooms 16 m wide in two bands.
 LONG_OFFICE = (8, 0, (16.0, 5.0))
@@ -88,10 +88,10 @@ def map_data(name: str) -> MapData:
 
 @cache
 def _inputs(name: str) -> MissionInputs:
-    config = parse_config(CONFIG_DOC, "tests/hil (delta_r 3 cm)")
+    config = parse_daemon_config(CONFIG_DOC, "tests/hil (delta_r 3 cm)")
     data = map_data(name)
     world = World(data)
-    return MissionInputs(data, world, config, build_smooth_net(world, config))
+    return MissionInputs(data, world, config, build_smooth_net(world, config.robot_config))
 
 
 def _plan_in_worker(query: Query) -> Plan:

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from hal.base import Drive, Sonars
+from hal.clock import Clock, Hold, Holds, MonotonicClock
 from hal.errors import HalOperationError
 from hal.types import (
     ControllerStatus,
@@ -31,7 +32,7 @@ from hal.types import (
     WheelState,
     yamabico11_sonars,
 )
-from planner.config import RobotConfig, parse_config
+from planner.config import RobotConfig
 from planner.curves import ArcSpec, LineSpec, PieceSpec
 from planner.curves import Path as PlanPath
 from planner.geometry import Pose, wrap_angle
@@ -40,17 +41,10 @@ from planner.world import World
 from sim_hal.clock import VirtualClock
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
-from tools.cli.mission import PlanningPausesClock
+from yamabico.components import Components, LimiterLike, QueryPlannerLike, TrajectoryLike
+from yamabico.config import DaemonConfig, parse_daemon_config
 from yamabico.core import ConfigConflict, KanayamaTracker, RefPoint, Twist
-from yamabico.daemon import (
-    Clock,
-    Components,
-    Daemon,
-    LimiterLike,
-    MonotonicClock,
-    QueryPlannerLike,
-    TrajectoryLike,
-)
+from yamabico.daemon import Daemon
 from yamabico.estimation import arc_step
 from yamabico.states import Mode, TransitionError
 from yamabico.telemetry import (
@@ -63,7 +57,8 @@ from yamabico.telemetry import (
 
 pytestmark = pytest.mark.asyncio
 
-CONFIG = RobotConfig()
+CONFIG = DaemonConfig()
+ROBOT = CONFIG.robot_config
 RATE = 100.0
 PERIOD = 1.0 / RATE
 ZERO = WheelSetpoint(0.0, 0.0)
@@ -76,21 +71,24 @@ ORIGIN = Pose(0.0, 0.0, 0.0)
 class JumpClock:
     """Virtual time that jumps to each sleeper's deadline at once.
 
-    With ``daemon`` set it first waits (wall time) for the daemon's query, so planning takes
-    no virtual time however long the planner thread runs.
+    While held (the daemon holds its clock while it plans) a sleep first waits (wall time)
+    for the release, so planning takes no virtual time however long the planner thread
+    runs; with ``honour_holds`` false, time jumps on meanwhile.
     """
 
     def __init__(self, t: float = 10.0) -> None:
         self.t = t
-        self.daemon: Daemon | None = None
+        self.honour_holds = True
+        self._holds = Holds()
 
     def now(self) -> float:
         return self.t
 
+    def hold(self) -> Hold:
+        return self._holds.hold() if self.honour_holds else Hold()
+
     async def sleep(self, dt: float) -> None:
-        d = self.daemon
-        while d is not None and d.state is Mode.PLANNING and d.planning_pending:
-            await asyncio.sleep(0.001)
+        await self._holds.wait()
         self.t += max(0.0, dt)
         await asyncio.sleep(0)  # let callbacks (e.g. a finished plan) run
 
@@ -123,7 +121,7 @@ class FakeDrive(Drive):
         dl, dr = self.v[0] * dt, self.v[1] * dt
         self.pos[0] += dl
         self.pos[1] += dr
-        half = CONFIG.robot.half_tread
+        half = ROBOT.robot.half_tread
         self.pose = arc_step(self.pose, 0.5 * (dl + dr), (dr - dl) / (2.0 * half))
 
     def feedback(self) -> DriveFeedback:
@@ -223,7 +221,7 @@ class RecordingLimiter:
         self.inner.reset()
 
 
-def line_planner(config: RobotConfig = CONFIG) -> Callable[[Pose, Pose], Plan]:
+def line_planner(config: RobotConfig = ROBOT) -> Callable[[Pose, Pose], Plan]:
     """A planner that drives straight along the start heading for the goal's distance."""
 
     def plan(start: Pose, goal: Pose) -> Plan:
@@ -260,7 +258,6 @@ async def make(
         components=comps, **kw,  # type: ignore[arg-type]
     )
     drive.mode_of = lambda: d.state
-    clock.daemon = d
     return d, drive, clock, lim
 
 
@@ -326,7 +323,7 @@ async def test_goal_is_planned_followed_and_reached() -> None:
     assert s["arrived"] is True
     assert s["final_error_m"] < 0.01
     assert s["max_cross_track_m"] < 1e-6  # a straight line on ideal wheels
-    assert s["max_wheel_accel"] <= CONFIG.limits_section.a_wheel_max + 1e-6
+    assert s["max_wheel_accel"] <= ROBOT.limits_section.a_wheel_max + 1e-6
     assert s["reversals"] == 0
     assert abs(drive.pose.x - 1.0) < 0.01
     # The robot moved forward, and stands still at the end.
@@ -337,7 +334,7 @@ async def test_goal_is_planned_followed_and_reached() -> None:
 async def test_no_path_and_planner_errors_return_to_idle() -> None:
     def no_path(start: Pose, goal: Pose) -> Plan:
         return Plan("no_path", "goal inside a wall", start, goal, None, None, None, None,
-                    CONFIG.limits())
+                    ROBOT.limits())
 
     d, _, _, _ = await make(planner=no_path)
     d.request_goal(Pose(1.0, 0.0, 0.0))
@@ -372,7 +369,7 @@ def fixed_planner(*pieces: PieceSpec) -> Callable[[Pose, Pose], Plan]:
 
     def plan(start: Pose, goal: Pose) -> Plan:
         path = PlanPath.from_segments(start, *pieces)
-        return Plan.ok(start, path.end, start, path.end, path, path.length, CONFIG.limits())
+        return Plan.ok(start, path.end, start, path.end, path, path.length, ROBOT.limits())
 
     return plan
 
@@ -414,7 +411,7 @@ async def test_heading_left_at_the_goal_is_settled_on_the_spot() -> None:
     assert s["arrived"] and s["final_error_m"] < d.goal_tolerance
     assert s["final_heading_error_deg"] <= math.degrees(d.components.settler.heading_tol)
     assert abs(wrap_angle(drive.pose.theta - goal.theta)) <= d.components.settler.heading_tol
-    assert s["max_wheel_accel"] <= CONFIG.limits_section.a_wheel_max + 1e-6
+    assert s["max_wheel_accel"] <= ROBOT.limits_section.a_wheel_max + 1e-6
     assert drive.sends[-1][1] == ZERO
 
 
@@ -497,7 +494,7 @@ async def test_planning_runs_off_the_loop() -> None:
         return line(start, goal)
 
     d, drive, clock, _ = await make(planner=slow_planner)
-    clock.daemon = None  # the loop must keep cycling while the planner works
+    clock.honour_holds = False  # the loop must keep cycling while the planner works
     planning_cycles = 0
 
     def until() -> bool:
@@ -567,7 +564,7 @@ async def test_planner_object_and_resuming_a_stopped_run() -> None:
     qp = QueryPlanner()
     d, drive, clock, _ = await make(planner=qp.plan)
     d2, _, _, _ = await make(planner=qp)  # an object with .plan is called the same way
-    assert d2._plan_fn == qp.plan
+    assert d2._planning.plan_fn == qp.plan
     d.request_goal(Pose(1.0, 0.0, 0.0))
     t0 = clock.now()
     await d.run(lambda: clock.now() - t0 > 1.0)
@@ -584,9 +581,11 @@ async def test_planner_object_and_resuming_a_stopped_run() -> None:
 
 async def test_conflicting_limits_are_refused_at_start() -> None:
     clock = JumpClock()
-    cfg = parse_config({"limits": {"v_cruise": 1.0, "kappa_max": 2.0, "v_wheel_max": 1.1}})
+    cfg = parse_daemon_config(
+        {"limits": {"v_cruise": 1.0, "kappa_max": 2.0, "v_wheel_max": 1.1}})
     with pytest.raises(ConfigConflict, match="v_wheel_max"):
-        Daemon(cfg, None, line_planner(cfg), FakeDrive(clock), None, clock, start=ORIGIN)
+        Daemon(cfg, None, line_planner(cfg.robot_config), FakeDrive(clock), None, clock,
+               start=ORIGIN)
 
 
 # ----------------------------------------------------------------------------- watchdogs
@@ -802,8 +801,8 @@ async def test_runs_on_the_monotonic_clock() -> None:
     assert all(sp == ZERO for _, sp, _ in drive.sends)
 
 
-def test_arrival_tolerances_come_from_the_config() -> None:
-    cfg = parse_config({"control": {"settle_timeout": 1.5, "goal_tolerance": 0.05,
+async def test_arrival_tolerances_come_from_the_config() -> None:
+    cfg = parse_daemon_config({"control": {"settle_timeout": 1.5, "goal_tolerance": 0.05,
                                     "goal_heading_tolerance_deg": 3.0}})
     clock = MonotonicClock()
     d = Daemon(cfg, None, line_planner(), FakeDrive(clock), None, clock, start=ORIGIN)
@@ -813,23 +812,6 @@ def test_arrival_tolerances_come_from_the_config() -> None:
     d2 = Daemon(cfg, None, line_planner(), FakeDrive(clock), None, clock, start=ORIGIN,
                 goal_tolerance=0.02)
     assert d2.goal_tolerance == 0.02
-
-
-@pytest.mark.parametrize("finish", [0.0, 0.0015, 0.02])
-async def test_monotonic_sleep_never_ends_early(finish: float) -> None:
-    # The finishing time.sleep must still honour the whole interval: waking early would
-    # run a cycle before its deadline.
-    clock = MonotonicClock(finish=finish)
-    for dt in (0.0, 0.0005, 0.003, 0.012):
-        t0 = clock.now()
-        await clock.sleep(dt)
-        assert clock.now() - t0 >= dt
-
-
-@pytest.mark.parametrize("finish", [-0.001, 0.1, float("nan")])
-async def test_monotonic_clock_rejects_bad_finish(finish: float) -> None:
-    with pytest.raises(ValueError, match="finish"):
-        MonotonicClock(finish=finish)
 
 
 # ----------------------------------------------------------------------------- simulator
@@ -848,10 +830,8 @@ async def run_sim(
     drive, ring = runner.drive(), runner.sonars()
     marks: list[object] = []
     async with runner, drive, ring:
-        clock = PlanningPausesClock(runner.clock)
-        d = Daemon(CONFIG, world, line_planner(), drive, ring, clock, start=start,
+        d = Daemon(CONFIG, world, line_planner(), drive, ring, runner.clock, start=start,
                    truth=lambda: runner.robot.true_pose, rate_hz=RATE)
-        clock.daemon = d
         d.request_goal(Pose(start.x + distance, start.y, 0.0))
         t0 = runner.clock.now()
         t_cut = math.inf

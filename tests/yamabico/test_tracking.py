@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from planner.config import RobotConfig
 from planner.curves import CubicSpiral, LineSpec, Path, PieceSpec, SpiralSpec
 from planner.geometry import Pose, wrap_angle
+from yamabico.config import DaemonConfig
 from yamabico.core import (
     KanayamaTracker,
     RefPoint,
@@ -70,11 +71,11 @@ def simulate(
     return errors
 
 
-DEFAULT = KanayamaTracker.from_config(RobotConfig())
+DEFAULT = KanayamaTracker.from_config(DaemonConfig())
 
 
 def test_gains_come_from_the_config() -> None:
-    c = RobotConfig().control
+    c = DaemonConfig().control
     assert (DEFAULT.k_x, DEFAULT.k_y, DEFAULT.k_theta) == (c.k_x, c.k_y, c.k_theta)
     with pytest.raises(ValueError, match="k_y"):
         KanayamaTracker(1.0, 0.0, 1.0)

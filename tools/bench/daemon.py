@@ -1,16 +1,16 @@
-"""The daemon benchmark (issue 6): loop timing in real time, and ``yamabico sim``'s speed.
+"""The daemon benchmark: loop timing in real time, and ``yamabico sim``'s speed.
 
 :func:`bench_daemon` drives the room-to-room mission of ``make demo`` (bundled office,
 meeting room -> office N5) twice:
 
 1. **real time**: the daemon at 100 Hz on the host's monotonic clock against the
-   in-process simulated robot following the wall clock (:func:`tools.cli.mission.open_sim_backends`
+   in-process simulated robot following the wall clock (:func:`tools.mission.open_sim_backends`
    with ``realtime=True``), for ``seconds`` of wall time. Reported: the cycle period's
    median, the 99th percentile of the jitter ``|period - 10 ms|``, the overruns, and the
    CPU share of one core the loop thread spends inside cycles (``time.thread_time``; the
    simulated physics the in-process drive steps when it is read is included, the
    planner's thread is not). Goal: p99 jitter <= 1 ms and CPU <= 10 % of a core.
-2. **virtual time**: the same mission through :func:`tools.cli.mission.run_mission`, as
+2. **virtual time**: the same mission through :func:`tools.mission.run_mission`, as
    ``yamabico sim`` runs it; reported: simulated seconds per wall second.
 
 The query is planned once, before either run, so that neither measures the planner.
@@ -21,20 +21,21 @@ from __future__ import annotations
 import asyncio
 import time
 
+from hal.clock import MonotonicClock
 from planner.geometry import Pose
 from tools.bench.result import BenchResult
 from tools.cli.cmd_demo import demo_mission
 from tools.cli.mission import MissionInputs, PlanCache, load_inputs, open_sim_backends, run_mission
-from yamabico.daemon import Daemon, MonotonicClock
+from yamabico.daemon import Daemon
 
-#: Goals of the issue.
+#: Speed goals of the loop: the p99 of its jitter [s], its share of one core [-].
 JITTER_GOAL = 1e-3
 CPU_GOAL = 0.10
 
 
 async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: Pose,
                     seconds: float) -> tuple[Daemon, float, float]:
-    async with open_sim_backends("sim", inputs.world, start, inputs.config,
+    async with open_sim_backends("sim", inputs.world, start, inputs.config.robot_config,
                                  realtime=True) as be:
         clock = MonotonicClock()
         daemon = Daemon(inputs.config, inputs.world, cache, be.drive, be.sonars, clock,

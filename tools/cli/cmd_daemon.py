@@ -76,6 +76,7 @@ from typing import Any
 
 import hal
 from hal.base import Drive, Sonars
+from hal.clock import Clock, MonotonicClock
 from hal.errors import HalError
 from planner.config import ConfigError
 from planner.errors import MapError
@@ -86,7 +87,7 @@ from tools.cli.cmd_plan import parse_pose
 from tools.cli.common import fail as _fail
 from tools.cli.mission import SIM_HALS, MissionInputs, PlanCache, load_inputs, open_sim_backends
 from tools.cli.progress import ProgressBar
-from yamabico.daemon import Clock, Daemon, MonotonicClock
+from yamabico.daemon import Daemon
 from yamabico.errors import YamabicoError
 from yamabico.telemetry import JsonlTelemetry
 
@@ -137,7 +138,7 @@ def hal_options(
         unknown = sorted(set(tables) - {"drive", "sonars"})
         if unknown:
             raise OptionError(f"{hal_config}: unknown table(s) {unknown}; known: drive, sonars")
-    cfg = inputs.config
+    cfg = inputs.config.robot_config
     drive: dict[str, Any] = {"wheel_radius": cfg.robot.wheel_radius}
     if backend == "can":
         drive["velocity_limit"] = cfg.limits_section.v_wheel_max
@@ -161,7 +162,7 @@ def _check_keys(cls: type, options: dict[str, Any], what: str, takes_bus_options
     bad = sorted(k for k in options if k not in params)
     if bad:
         known = ", ".join(p for p in params if p not in ("self", "serial_options", "clock",
-                                                         "sleep"))
+                                                         "backoff_clock"))
         raise OptionError(f"{what}: unknown option(s) {bad}; known: {known}")
 
 
@@ -199,7 +200,7 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
         truth: Callable[[], Pose] | None = None
         if args.hal in SIM_HALS:
             be = await stack.enter_async_context(open_sim_backends(
-                args.hal, inputs.world, start, inputs.config, seed=args.seed,
+                args.hal, inputs.world, start, inputs.config.robot_config, seed=args.seed,
                 faults=FaultSet.parse(args.faults or ""), realtime=True,
             ))
             drive, sonars, truth = be.drive, be.sonars, be.truth

@@ -24,7 +24,7 @@ import time
 import warnings
 from pathlib import Path
 
-from planner.config import METHODS, ConfigError, RobotConfig, load_config
+from planner.config import METHODS, ConfigError, RobotConfig
 from planner.errors import MapError
 from planner.geometry import Point
 from planner.roadmaps import (
@@ -38,6 +38,7 @@ from planner.roadmaps import (
 )
 from planner.world import MapData, World, load_map
 from tools.cli.common import fail as _fail
+from tools.cli.common import load_planner_config
 from tools.cli.progress import ProgressBar
 
 
@@ -45,7 +46,7 @@ def _load_inputs(args: argparse.Namespace) -> tuple[MapData, RobotConfig]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
         data = load_map(args.map)
-    config = load_config(args.config)
+    config = load_planner_config(args.config)
     return data, config
 
 

@@ -18,7 +18,7 @@ holds radians). A pose starting with a minus sign must be written with ``=``, as
 
 Output: the plan JSON contract of :mod:`planner.query.plan_json` to ``--out`` (also for
 ``no_path``, whose document carries the reason), the picture of
-:func:`tools.cli.plot.save_plan_figure` to ``--plot``, and one summary line on stdout::
+:func:`tools.plot.save_plan_figure` to ``--plot``, and one summary line on stdout::
 
     status ok, length 23.412 m, cost 31.204, reversals 1, seconds 0.013
 
@@ -37,13 +37,14 @@ import time
 import warnings
 from pathlib import Path
 
-from planner.config import METHODS, ConfigError, RobotConfig, load_config
+from planner.config import METHODS, ConfigError, RobotConfig
 from planner.errors import InvariantError, MapError, PlannerError
 from planner.geometry import Pose
 from planner.query import Plan, QueryPlanner
 from planner.roadmaps import NetFileError, NetMismatchError, SmoothNet, build_smooth_net, load_net
 from planner.world import MapData, World, load_map
 from tools.cli.common import fail as _fail
+from tools.cli.common import load_planner_config
 from tools.cli.progress import ProgressBar
 
 COSTS = ("length", "sonar")
@@ -87,7 +88,7 @@ def _load_inputs(args: argparse.Namespace) -> tuple[MapData, RobotConfig]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
         data = load_map(args.map)
-    config = load_config(args.config)
+    config = load_planner_config(args.config)
     return data, config
 
 

@@ -25,13 +25,13 @@ transports and the clock the daemon must run on:
     (``realtime=True``): the runner follows the wall clock.
 ``sim-serial``
     The RoboClaw and sonar board of :mod:`sim_hal.serial_devices` behind real
-    pseudo-terminals, talked to by the serial backend. Virtual time: the backends take an
-    injected clock (``clock=simulation.now``), so the daemon runs on a
-    :class:`SerialStepClock` whose ``sleep(dt)`` steps the devices and the physics by
-    ``dt`` and then waits (wall time) until the device threads have written what they
-    queued. The bytes still cross the ptys in wall time, but no simulated time passes
-    while they do: a lost packet's reply timeout costs wall time only. Real time: the
-    simulation's physics thread follows the wall clock.
+    pseudo-terminals, talked to by the serial backend. Virtual time: the backends and the
+    daemon run on the simulation's clock (:class:`~sim_hal.serial_devices.SerialStepClock`),
+    whose ``sleep(dt)`` steps the devices and the physics by ``dt`` and then waits (wall
+    time) until the device threads have written what they queued. The bytes still cross
+    the ptys in wall time, but no simulated time passes while they do: a lost packet's
+    reply timeout costs wall time only. Real time: the simulation's physics thread follows
+    the wall clock.
 ``sim-can``
     Two ODrive nodes and the sonar board of :mod:`sim_hal.can_nodes` on a python-can
     virtual bus. Virtual time: the simulation runs on a
@@ -54,12 +54,12 @@ Plans in virtual time
 The daemon plans in a worker thread while its loop keeps cycling. On a free-running
 virtual clock the loop runs much faster than real time, so seconds of planning would
 become minutes of simulated standstill and make the mission's virtual duration depend on
-the host. In virtual time the daemon therefore runs on a :class:`PlanningPausesClock`:
-while the daemon waits for its planner, simulated time stands still (planning takes no
-simulated time). And so that the mission does not wait for the planner at all,
-:func:`run_mission` plans its query from the start pose before the loop starts; the
-:class:`PlanCache` answers the daemon's request (from its estimate, already corrected by
-the first sonar scan, millimetres from the start) with that plan.
+the host. The daemon therefore holds its clock while it plans
+(:class:`~yamabico.planning.PlanningWorker`), and every virtual clock here keeps its time
+still while held: planning takes no simulated time. And so that the mission does not wait
+for the planner at all, :func:`run_mission` plans its query from the start pose before
+the loop starts; the :class:`PlanCache` answers the daemon's request (from its estimate,
+already corrected by the first sonar scan, millimetres from the start) with that plan.
 
 Lengths in [m], angles in [rad], times in [s] unless said otherwise.
 """
@@ -78,18 +78,20 @@ from pathlib import Path
 from typing import Any
 
 from hal.base import Drive, Sonars
+from hal.clock import Clock, MonotonicClock
 from hal.types import WheelSetpoint
-from planner.config import RobotConfig, load_config
+from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
 from planner.query import Plan, QueryPlanner
 from planner.roadmaps import SmoothNet, build_smooth_net, load_net
 from planner.world import MapData, World, load_map
-from sim_hal.clock import RealClock, VirtualClock
+from sim_hal.clock import VirtualClock
 from sim_hal.faults import FaultSet
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimConfig, SimRobot
+from yamabico.config import DaemonConfig, load_daemon_config
 from yamabico.core import SpeedProfileLimits, Trajectory
-from yamabico.daemon import Clock, Daemon
+from yamabico.daemon import Daemon
 from yamabico.states import Mode
 from yamabico.telemetry import TelemetrySink
 
@@ -100,8 +102,6 @@ __all__ = [
     "MissionInputs",
     "MissionResult",
     "PlanCache",
-    "PlanningPausesClock",
-    "SerialStepClock",
     "SimBackends",
     "load_inputs",
     "open_sim_backends",
@@ -116,8 +116,6 @@ SIM_HALS = ("sim", "sim-serial", "sim-can")
 MOTOR_ACCEL_FACTOR = 2.0
 #: Default mission timeout after the reference ends [s of the daemon's clock].
 DEFAULT_TIMEOUT = 60.0
-#: Longest wait of :class:`SerialStepClock` for the device threads after a step [s, wall].
-_SERIAL_SETTLE = 0.05
 #: Physics steps per second of the in-process simulation in real time [1/s].
 _REALTIME_PHYSICS_RATE = 200.0
 #: Mission timeout before any plan was adopted [s of the daemon's clock].
@@ -138,7 +136,7 @@ class MissionInputs:
     world
         Its world (walls, distances, ray casts).
     config
-        The robot configuration.
+        The robot configuration with the daemon's ``[control]``.
     net
         The smooth net, matching ``map_data`` and ``config``.
     net_built_s
@@ -147,13 +145,13 @@ class MissionInputs:
 
     map_data: MapData
     world: World
-    config: RobotConfig
+    config: DaemonConfig
     net: SmoothNet
     net_built_s: float = 0.0
 
     def planner(self) -> QueryPlanner:
         """A query planner on this net."""
-        return QueryPlanner(self.world, self.net, self.config)
+        return QueryPlanner(self.world, self.net, self.config.robot_config)
 
 
 def load_inputs(
@@ -170,7 +168,8 @@ def load_inputs(
     map_source
         A map file (JSON) or a bundled map's name (``"office"``).
     config_path
-        Robot configuration (TOML); the defaults when ``None``.
+        Robot configuration (TOML, with the daemon's ``[control]``); the defaults when
+        ``None``.
     net_path
         A net file from ``yamabico build-net``; built now when ``None``.
     progress
@@ -186,15 +185,17 @@ def load_inputs(
     planner.roadmaps.NetFileError
         For an unreadable or malformed net file.
     """
-    config = load_config(config_path)
+    config = load_daemon_config(config_path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
         data = load_map(map_source)
     world = World(data)
     if net_path is not None:
-        return MissionInputs(data, world, config, load_net(net_path, data, config))
+        return MissionInputs(data, world, config,
+                             load_net(net_path, data, config.robot_config))
     t0 = time.perf_counter()
-    net = build_smooth_net(world, config, config.planner.method, progress=progress)
+    robot = config.robot_config
+    net = build_smooth_net(world, robot, robot.planner.method, progress=progress)
     return MissionInputs(data, world, config, net, time.perf_counter() - t0)
 
 
@@ -286,38 +287,6 @@ class PlanCache:
                 self.answered += 1
 
 
-class PlanningPausesClock:
-    """A virtual clock that stands still while the daemon waits for its planner.
-
-    ``sleep`` first waits (wall time) while the daemon is in PLANNING and its query, with
-    the reference made from the plan, is still being computed
-    (:attr:`~yamabico.daemon.Daemon.planning_pending`), then sleeps on the inner clock.
-    With a free-running simulation no time passes meanwhile: planning takes no simulated
-    time, whatever the host's speed, and the daemon adopts the plan in its next cycle.
-
-    Parameters
-    ----------
-    inner
-        The virtual clock (``now()``, ``async sleep(dt)``).
-    """
-
-    def __init__(self, inner: Clock) -> None:
-        self.inner = inner
-        self.daemon: Daemon | None = None
-
-    def now(self) -> float:
-        """The inner clock's time [s]."""
-        return self.inner.now()
-
-    async def sleep(self, dt: float) -> None:
-        """Wait for a pending plan, then ``dt`` [s] of the inner clock."""
-        d = self.daemon
-        if d is not None:
-            while d.state is Mode.PLANNING and d.planning_pending:
-                await asyncio.sleep(0.002)
-        await self.inner.sleep(dt)
-
-
 # ------------------------------------------------------------------------------- backends
 
 
@@ -352,42 +321,6 @@ def sim_config_for(
         slip_noise=slip_noise,
         encoder_resolution=encoder_resolution,
     )
-
-
-class SerialStepClock:
-    """Simulated time of a :class:`~sim_hal.serial_devices.SerialSimulation`.
-
-    ``now()`` is the simulation's time; ``sleep(dt)`` steps the devices and the physics by
-    ``dt`` and then lets the device threads write what the step queued (sonar frames,
-    heartbeats), waiting at most ``settle`` seconds of wall time, so that the host's
-    reader sees a frame in the cycle it was sent in.
-
-    Parameters
-    ----------
-    simulation
-        The serial simulation (not started in real time).
-    settle
-        Longest wait for the device threads after a step [s, wall].
-    """
-
-    def __init__(self, simulation: Any, settle: float = _SERIAL_SETTLE) -> None:
-        self.simulation = simulation
-        self.settle = settle
-
-    def now(self) -> float:
-        """Simulated time [s]."""
-        t: float = self.simulation.now()
-        return t
-
-    async def sleep(self, dt: float) -> None:
-        """Step the simulation by ``dt`` [s] (yields once when ``dt <= 0``)."""
-        if dt > 0.0:
-            self.simulation.advance(dt)
-            await asyncio.to_thread(self.simulation.settle, self.settle)
-            # The host's sonar reader polls the pty; give it the bytes just written.
-            await asyncio.sleep(0.001)
-        else:
-            await asyncio.sleep(0)
 
 
 @dataclass
@@ -454,6 +387,11 @@ class _InprocHandle:
         self.drive.silence(controller)
 
 
+def _wall_clock() -> Clock:
+    # Plain asyncio sleeps, as the simulation's own wall-clock timers have.
+    return MonotonicClock(finish=0.0)
+
+
 def _faults(faults: FaultSet | str | None) -> FaultSet:
     if faults is None:
         return FaultSet()
@@ -509,7 +447,7 @@ async def open_sim_backends(
     d_opts = dict(drive_options or {})
     s_opts = dict(sonar_options or {})
     if hal == "sim":
-        clock: Any = RealClock() if realtime else VirtualClock()
+        clock: Clock = _wall_clock() if realtime else VirtualClock()
         # In real time the runner's background task wakes once per physics step; the
         # physics is exact for any step (closed-form wheel lag, arcs, timers at their
         # instants, and the drive brings it up to date on every read and send), so a
@@ -529,8 +467,8 @@ async def open_sim_backends(
         sim.start(realtime=realtime)
         try:
             # Stamps in the simulation's time, in real time too (then it follows the wall).
-            d_opts.setdefault("clock", sim.now)
-            s_opts.setdefault("clock", sim.now)
+            d_opts.setdefault("clock", sim.clock)
+            s_opts.setdefault("clock", sim.clock)
             d_opts.setdefault(
                 "acceleration", MOTOR_ACCEL_FACTOR * config.limits_section.a_wheel_max
             )
@@ -539,7 +477,7 @@ async def open_sim_backends(
             s_opts.setdefault("startup_timeout", 5.0)
             sdrive = SimSerialDrive(sim, **d_opts)
             sring = SimSerialSonars(sim, **s_opts)
-            s_clock: Any = RealClock() if realtime else SerialStepClock(sim)
+            s_clock: Clock = _wall_clock() if realtime else sim.clock
             async with sdrive, sring:
                 yield SimBackends(hal, robot, sdrive, sring, s_clock, realtime, sim)
         finally:
@@ -547,13 +485,13 @@ async def open_sim_backends(
         return
     from sim_hal.can_nodes import SimCanRobot
 
-    can_sim = SimCanRobot(robot, clock=RealClock() if realtime else VirtualClock())
+    can_sim = SimCanRobot(robot, clock=_wall_clock() if realtime else VirtualClock())
     async with can_sim:
         cdrive = can_sim.drive(**d_opts)
         cring = can_sim.sonars(**s_opts)
         async with cdrive, cring:
             if realtime:
-                yield SimBackends(hal, robot, cdrive, cring, RealClock(), True, can_sim,
+                yield SimBackends(hal, robot, cdrive, cring, _wall_clock(), True, can_sim,
                                   can_sim.runner.sync)
                 return
             async with can_sim.stepped() as c_clock:
@@ -662,21 +600,15 @@ async def run_mission(
     await asyncio.to_thread(cache.plan, start, goal)
     plan_s = time.perf_counter() - wall0
     async with open_sim_backends(
-        hal, inputs.world, start, inputs.config, sim_config=sim_config, seed=seed,
+        hal, inputs.world, start, inputs.config.robot_config, sim_config=sim_config, seed=seed,
         faults=faults, drive_options=drive_options, sonar_options=sonar_options,
     ) as be:
-        clock: Clock = be.clock
-        pausing: PlanningPausesClock | None = None
-        if not be.realtime:
-            pausing = PlanningPausesClock(be.clock)
-            clock = pausing
+        clock = be.clock
         daemon = Daemon(
             inputs.config, inputs.world, cache, be.drive, be.sonars, clock, start=start,
             telemetry=telemetry, sonar_correction=sonar_correction, truth=be.truth,
         )
-        if pausing is not None:
-            pausing.daemon = daemon
-        profile = SpeedProfileLimits.from_config(inputs.config)
+        profile = SpeedProfileLimits.from_config(inputs.config.robot_config)
         t0 = clock.now()
         wall1 = time.perf_counter()
         deadline = [t0 + _PLANNING_TIMEOUT]

@@ -28,17 +28,18 @@ from hal.types import WheelSetpoint
 from planner.config import RobotConfig, load_config
 from planner.geometry import Pose
 from planner.roadmaps import build_smooth_net, save_net
-from planner.world import World, map_from_polygons, save_map
+from planner.world import World, save_map
+from planner.world.maps import map_from_polygons
 from tools.cli import cmd_daemon, cmd_sim
 from tools.cli.cmd_daemon import OptionError, hal_options, parse_option
 from tools.cli.mission import (
     PlanCache,
-    SerialStepClock,
     load_inputs,
     open_sim_backends,
     pose_error,
     sim_config_for,
 )
+from yamabico.config import load_daemon_config
 from yamabico.telemetry import read_jsonl, validate_record
 
 KEYS = ("arrived", "final_error_m", "final_heading_error_deg", "collisions",
@@ -182,8 +183,9 @@ def test_hal_options_come_from_the_file_then_the_command_line(tmp_path: Path) ->
     inputs = _inputs_stub()
     drive, sonars = hal_options("serial", str(hal_toml), ["max_failures=7", "retries=2"],
                                 [], inputs)
-    assert drive == {"wheel_radius": inputs.config.robot.wheel_radius,
-                     "acceleration": inputs.config.limits_section.a_wheel_max,
+    robot = inputs.config.robot_config
+    assert drive == {"wheel_radius": robot.robot.wheel_radius,
+                     "acceleration": robot.limits_section.a_wheel_max,
                      "url": "/dev/ttyUSB3", "max_failures": 7, "retries": 2}
     assert sonars == {"url": "/dev/ttyACM1"}
     hal_toml.write_text("[motors]\nx = 1\n")
@@ -258,29 +260,6 @@ def test_plan_cache_answers_near_starts_of_the_same_goal_only(hall: tuple[Path, 
     assert counting.calls == 2 and far is not first and far.start.x == 1.6
 
 
-def test_serial_step_clock_steps_the_simulation() -> None:
-    class FakeSim:
-        def __init__(self) -> None:
-            self.t = 0.0
-            self.settled = 0
-
-        def now(self) -> float:
-            return self.t
-
-        def advance(self, dt: float) -> None:
-            self.t += dt
-
-        def settle(self, timeout: float) -> bool:
-            self.settled += 1
-            return True
-
-    sim = FakeSim()
-    clock = SerialStepClock(sim)
-    asyncio.run(clock.sleep(0.25))
-    asyncio.run(clock.sleep(0.0))
-    assert clock.now() == pytest.approx(0.25) and sim.settled == 1
-
-
 def test_sim_can_backends_run_in_virtual_time() -> None:
     world = World.from_polygons([(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)])
     start = Pose(1.0, 1.5, 0.0)
@@ -310,7 +289,7 @@ def test_sim_can_backends_run_in_virtual_time() -> None:
 
 def _inputs_stub() -> object:
     class Stub:
-        config = load_config(None)
+        config = load_daemon_config(None)
 
     return Stub()
 
