@@ -49,6 +49,7 @@ from hal.can_codec import (
     encode_sonar,
     encode_sonar_frame,
 )
+from tests.budget import examples
 
 f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 u32 = st.integers(0, 0xFFFF_FFFF)
@@ -84,7 +85,7 @@ sonar_messages: st.SearchStrategy[SonarMessage] = st.one_of(
 )
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400))
 @given(nodes, odrive_messages)
 def test_every_odrive_message_round_trips(node: int, msg: OdriveMessage) -> None:
     frame = encode_odrive(node, msg)
@@ -94,7 +95,7 @@ def test_every_odrive_message_round_trips(node: int, msg: OdriveMessage) -> None
     assert decode_odrive(frame) == msg
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(nodes, sonar_messages)
 def test_every_sonar_message_round_trips_on_can_and_as_bytes(node: int, msg: SonarMessage) -> None:
     payload = encode_sonar(msg)
@@ -199,7 +200,7 @@ def test_describe_axis_error() -> None:
     assert "ESTOP_REQUESTED" in text and "DRV_FAULT" in text and "0x80000000" in text
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(
     st.floats(0.01, 0.5),
     st.floats(0.1, 50.0),

@@ -48,6 +48,7 @@ from hal.roboclaw import (
     reply_length,
 )
 from hal.serial_backend import parse_sonar_payload, sonar_payload
+from tests.budget import examples
 
 int32 = st.integers(INT32_MIN, INT32_MAX)
 byte = st.integers(0, 255)
@@ -112,7 +113,7 @@ def _crc_bitwise(data: bytes) -> int:
     return crc
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(st.binary(max_size=64))
 def test_crc16_matches_the_manuals_algorithm(data: bytes) -> None:
     assert crc16(data) == _crc_bitwise(data)
@@ -146,7 +147,7 @@ def test_reply_crc_covers_the_sent_address_and_command() -> None:
 # -- round trips ---------------------------------------------------------------------------
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(requests, addresses)
 def test_every_request_round_trips_through_the_device_parser(
     request: Request, address: int
@@ -156,7 +157,7 @@ def test_every_request_round_trips_through_the_device_parser(
     assert decoder.corrupted == 0
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.data(), addresses)
 def test_every_reply_round_trips(data: st.DataObject, address: int) -> None:
     request = data.draw(requests)
@@ -173,7 +174,7 @@ def test_speed_magnitude_with_direction_bit_decodes_negative() -> None:
     assert decode_reply(ReadSpeed(1), raw) == EncoderSpeed(-500, 1)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(st.lists(requests, min_size=1, max_size=8), st.data())
 def test_parser_takes_any_chunking(batch: list[Request], data: st.DataObject) -> None:
     stream = b"".join(encode_request(r) for r in batch)
@@ -209,7 +210,7 @@ def test_bad_replies_decode_to_none(request_: Request, raw: bytes) -> None:
     assert decode_reply(request_, raw) is None
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150))
 @given(st.data())
 def test_any_single_bit_flip_in_a_reply_is_caught(data: st.DataObject) -> None:
     request = data.draw(read_requests)
@@ -254,7 +255,7 @@ def test_status_word_faults_per_channel() -> None:
     assert Status(0).m1_fault() is None
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(
     st.floats(1.0, 1e5),
     st.floats(0.01, 1.0),
@@ -273,7 +274,7 @@ def test_encoder_scale(counts: float, radius: float, gear: float, speed: float) 
 # -- framing -------------------------------------------------------------------------------
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.lists(st.binary(min_size=1, max_size=64), min_size=1, max_size=6), st.data())
 def test_frames_round_trip_in_any_chunking(payloads: list[bytes], data: st.DataObject) -> None:
     stream = b"".join(encode_frame(p) for p in payloads)
@@ -315,7 +316,7 @@ sonar_messages: st.SearchStrategy[can_codec.SonarMessage] = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(sonar_messages)
 def test_every_sonar_message_round_trips_in_a_frame(msg: can_codec.SonarMessage) -> None:
     decoder = FrameDecoder()

@@ -25,7 +25,7 @@ from tools.cli.mission import MissionInputs, MissionResult, PlanCache, run_missi
 from yamabico.states import Mode
 from yamabico.telemetry import MemoryTelemetry
 
-pytestmark = pytest.mark.asyncio
+pytestmark = [pytest.mark.asyncio, pytest.mark.hil]
 
 MissionFor = Callable[[str], tuple[MissionInputs, PlanCache, Query]]
 

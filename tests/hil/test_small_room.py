@@ -14,17 +14,21 @@ import math
 import warnings
 from functools import cache
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.geometry import Pose
 from planner.roadmaps import build_smooth_net
 from planner.world import World, map_from_polygons
+from tests.budget import examples
 from tests.hil.conftest import CONFIG_DOC
 from tools.cli.mission import MissionInputs, run_mission
 from yamabico.config import parse_daemon_config
 
 #: The room [m] and the margin of the poses from its walls [m].
+pytestmark = pytest.mark.hil
+
 ROOM = (5.0, 3.5)
 MARGIN = 0.8
 #: Arrival tolerances [m], [deg]: [control] goal_tolerance and goal_heading_tolerance_deg.
@@ -53,7 +57,7 @@ def poses() -> st.SearchStrategy[Pose]:
     )
 
 
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=examples(8))
 @given(start=poses(), goal=poses())
 def test_missions_in_a_small_room_arrive_within_tolerance(start: Pose, goal: Pose) -> None:
     inputs = room_inputs()

@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_hal.faults import FaultSet
+from tests.budget import examples
 
 
 def test_parse_examples() -> None:
@@ -46,7 +47,7 @@ def test_direct_construction_is_validated() -> None:
         FaultSet(motor_stall="both")
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50))
 @given(
     frame_loss=st.floats(0.0, 1.0),
     latency=st.floats(0.0, 1.0),

@@ -14,6 +14,7 @@ from planner.geometry import Pose, wrap_angle
 from planner.world import World
 from sim_hal.faults import FaultSet
 from sim_hal.robot import YAMABICO11_SONARS, SimConfig, SimRobot, _lag_step
+from tests.budget import examples
 
 # Wheels that follow their targets at once: the kinematics alone (8.1, 8.2).
 INSTANT = SimConfig(a_wheel_max=1e9, lag_tau=0.0)
@@ -37,7 +38,7 @@ def front(robot: SimRobot) -> tuple[SonarStatus, float | None]:
 # -- kinematics ---------------------------------------------------------------------------
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(
     v=st.floats(-1.0, 1.0).filter(lambda x: abs(x) > 1e-3),
     theta=st.floats(-math.pi, math.pi),
@@ -55,7 +56,7 @@ def test_equal_wheel_speeds_drive_straight(v: float, theta: float) -> None:
     assert abs(wrap_angle(p.theta - theta)) < 1e-12
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     v=st.floats(0.05, 0.8),
     kappa=st.floats(-4.0, 4.0).filter(lambda k: abs(k) > 0.1),
@@ -99,7 +100,7 @@ def test_steady_circle_with_wheel_dynamics() -> None:
 # -- wheel dynamics -----------------------------------------------------------------------
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     targets=st.lists(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), min_size=1,
                      max_size=6),
@@ -132,7 +133,7 @@ def test_wheels_reach_target_then_hold() -> None:
     assert right.velocity == pytest.approx(-0.2, abs=1e-6)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     u=st.floats(-1.5, 1.5), target=st.floats(-1.5, 1.5), total=st.floats(0.001, 0.5),
     n=st.integers(2, 50),
@@ -164,7 +165,7 @@ def test_lag_step_matches_numeric_integration() -> None:
 # -- encoders and wheel radius ------------------------------------------------------------
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(v=st.floats(-1.0, 1.0), seconds=st.floats(0.05, 1.0),
        res=st.sampled_from([1e-4, 1e-3, 2.5e-3]))
 def test_encoder_positions_are_quantised(v: float, seconds: float, res: float) -> None:
@@ -200,7 +201,7 @@ def odometry(robot: SimRobot, start: Pose, dt: float, seconds: float) -> Pose:
     return Pose(x, y, th)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15))
 @given(e_left=st.floats(-0.03, 0.03), e_right=st.floats(-0.03, 0.03))
 def test_radius_mismatch_makes_odometry_drift_the_expected_way(
     e_left: float, e_right: float
@@ -278,7 +279,7 @@ def test_mount_layout() -> None:
         assert math.atan2(m.y, m.x) == pytest.approx(m.theta)  # facing outwards
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(gap=st.floats(0.25, 2.8), seed=st.integers(0, 1000))
 def test_sonar_range_to_a_wall_at_known_distance(gap: float, seed: int) -> None:
     cfg = SimConfig()
@@ -307,7 +308,7 @@ def test_sonar_ranges_on_every_transducer() -> None:
     assert br.range == pytest.approx(mount_y / math.cos(math.radians(37.5)), abs=1e-9)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(gap=st.floats(3.2, 8.0), seed=st.integers(0, 100))
 def test_sonar_out_of_range(gap: float, seed: int) -> None:
     robot = SimRobot(room(20.0, 20.0), Pose(20.0 - gap - 0.15, 10.0, 0.0), seed=seed)
@@ -351,7 +352,7 @@ def test_sonar_dropout_fault() -> None:
     assert front(robot)[0] is SonarStatus.OK
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(x=st.floats(0.4, 11.6), y=st.floats(0.4, 5.6), theta=st.floats(-math.pi, math.pi))
 def test_local_ray_cast_agrees_with_world_ray_cast(x: float, y: float, theta: float) -> None:
     world = World.from_polygons(

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import LimitsSection, RobotConfig, RobotSection, load_config, parse_config
+from tests.budget import examples
 from yamabico.core import ConfigConflict, YamabicoError, check_limits, require_consistent
 
 
@@ -81,7 +82,7 @@ def test_several_conflicts_are_all_reported_and_raised(tmp_path: Path) -> None:
     assert str(f) in str(err) and "8.4" in str(err) and "8.5" in str(err)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(
     st.floats(0.05, 2.0), st.floats(1.0, 100.0), st.floats(1.0, 200.0), st.floats(0.05, 0.4),
     st.floats(0.1, 3.0),
@@ -100,7 +101,7 @@ def test_bounds_derived_at_v_cruise_always_agree(
     assert [m for m in check_limits(cfg) if "(8.4)" in m or "(8.5)" in m] == []
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(st.floats(0.05, 1.5), st.floats(0.5, 5.0), st.floats(0.3, 3.0))
 def test_wheel_speed_check_matches_its_formula(v: float, kappa: float, vmax: float) -> None:
     cfg = RobotConfig(

@@ -14,6 +14,7 @@ from hal.types import DriveFeedback, SonarReading, SonarScan, SonarStatus, yamab
 from planner.geometry import Pose, wrap_angle
 from planner.world import World
 from sim_hal.robot import SimConfig, SimRobot
+from tests.budget import examples
 from yamabico.estimation import (
     Odometry,
     OdometryStep,
@@ -64,7 +65,7 @@ poses = st.builds(
 ).filter(lambda p: float(ROOM.distance([p.x, p.y])) > 0.3)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(pose=poses, beam=st.sampled_from([0.0, math.radians(7.5), math.radians(12.0)]))
 def test_analytic_jacobian_matches_numerical_differentiation(pose: Pose, beam: float) -> None:
     ekf = corrector(ROOM, pose, np.eye(3), beam_half_width=beam, max_incidence=math.radians(35))
@@ -103,7 +104,7 @@ def test_jacobian_depends_on_the_beam_angle_off_the_normal() -> None:
     assert pr.jacobian[2] == pytest.approx(pr.range * math.tan(inc) + lever)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(pose=poses, seed=st.integers(0, 1000))
 def test_expected_ranges_match_the_simulated_sonar(pose: Pose, seed: int) -> None:
     # The beam model against the simulator's noiseless five-ray sonar at the true pose.
@@ -239,7 +240,7 @@ far_poses = st.builds(Pose, st.floats(2.0, 6.0), st.floats(2.0, 6.0), st.floats(
 BIG = World.from_polygons(box(0.0, 0.0, 8.0, 8.0))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(pose=far_poses, seed=st.integers(0, 1000))
 def test_no_correction_without_a_wall_in_the_sonar_window(pose: Pose, seed: int) -> None:
     # Every wall farther than w_max (+ the mount radius) from the robot: sonars reaching
@@ -282,7 +283,7 @@ def test_predict_grows_the_covariance_with_distance_and_turn() -> None:
     assert ekf.pose.theta == pytest.approx(1.0)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30))
 @given(ds=st.floats(-1.5, 1.5), dth=st.floats(-3.0, 3.0), theta=st.floats(-math.pi, math.pi))
 def test_predicted_covariance_is_the_linearised_arc(ds: float, dth: float, theta: float) -> None:
     # Only heading noise per angle turned, from an exact start: P = g g^T var(dtheta) with

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.config import ConfigError, RobotConfig, parse_config
+from tests.budget import examples
 from yamabico.config import ControlSection, DaemonConfig, load_daemon_config, parse_daemon_config
 
 
@@ -65,7 +66,7 @@ def test_one_file_configures_planner_and_daemon(tmp_path: Path) -> None:
         load_daemon_config(tmp_path / "nope.toml")
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(st.fixed_dictionaries({}, optional={
     f.name: st.floats(0.001, 1000.0) for f in dataclasses.fields(ControlSection)}),
        st.floats(0.05, 0.35))

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from hal.types import WheelSetpoint
 from planner.config import RobotConfig
+from tests.budget import examples
 from yamabico.core import Twist, WheelLimiter
 
 W = 0.165
@@ -49,7 +50,7 @@ commands = st.one_of(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(
     st.lists(st.tuples(commands, st.floats(0.005, 0.05)), min_size=1, max_size=40),
     st.floats(0.3, 2.0),

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from hal.types import DriveFeedback, WheelState
 from planner.geometry import Pose, wrap_angle
 from sim_hal.robot import SimConfig, SimRobot
+from tests.budget import examples
 from yamabico.estimation import Odometry, arc_step
 
 W = 0.165
@@ -41,7 +42,7 @@ times_st = st.lists(st.floats(0.001, 0.3), min_size=1, max_size=40).map(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(
     v=st.floats(-1.0, 1.0).filter(lambda x: abs(x) > 1e-3),
     theta=st.floats(-math.pi, math.pi),
@@ -59,7 +60,7 @@ def test_equal_wheel_travel_is_a_straight_line(
     assert_pose(odo.pose, expected, 1e-9)
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=examples(80))
 @given(
     v_l=st.floats(-1.0, 1.0),
     v_r=st.floats(-1.0, 1.0),
@@ -94,7 +95,7 @@ def test_turning_in_place_moves_nothing_but_the_heading() -> None:
     assert_pose(odo.pose, Pose(2.0, 3.0, 0.5 * math.pi), 1e-12)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15))
 @given(
     commands=st.lists(
         st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.integers(5, 60)),
@@ -177,7 +178,7 @@ def test_reset_keeps_the_encoder_baseline_and_rebase_drops_it() -> None:
     assert_pose(odo.pose, Pose(5.3, 5.0, 0.0), 1e-12)
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50))
 @given(
     ds=st.floats(-2.0, 2.0),
     dth=st.floats(-3.0, 3.0),

@@ -18,6 +18,7 @@ from planner.config import RobotConfig
 from planner.curves import ArcSpec, LineSpec, PieceSpec
 from planner.curves import Path as PlanPath
 from planner.geometry import Pose, wrap_angle
+from tests.budget import examples
 from yamabico.estimation import arc_step
 from yamabico.limiter import WheelLimiter
 from yamabico.tracking import (
@@ -98,7 +99,7 @@ def test_command_turns_towards_the_heading_and_nudges_along_it() -> None:
     assert cmd.v == pytest.approx(0.0, abs=1e-12) and cmd.omega == 0.0
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(
     dx=st.floats(-1.0, 1.0), dy=st.floats(-1.0, 1.0), dth=st.floats(-math.pi, math.pi),
     th=st.floats(-math.pi, math.pi),
@@ -134,7 +135,7 @@ def test_the_cap_ends_the_phase() -> None:
 # ----------------------------------------------------------------------------- closed loop
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     dx=st.floats(-0.03, 0.03), dy=st.floats(-0.02, 0.02),
     dth=st.floats(math.radians(-30.0), math.radians(30.0)),

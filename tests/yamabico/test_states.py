@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.budget import examples
 from yamabico.errors import YamabicoError
 from yamabico.states import ALLOWED, Mode, StateMachine, TransitionError
 
@@ -78,7 +79,7 @@ def test_history_limit() -> None:
         StateMachine(history_limit=0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100))
 @given(st.lists(st.sampled_from(list(Mode)), max_size=40))
 def test_random_requests_follow_the_table(targets: list[Mode]) -> None:
     sm = StateMachine()

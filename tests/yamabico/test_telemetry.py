@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.geometry import Pose
+from tests.budget import examples
 from yamabico.telemetry import (
     KEYS,
     Delta,
@@ -51,7 +52,7 @@ def sample(i: int = 0, **kw: object) -> TelemetryRecord:
     return TelemetryRecord(**base)  # type: ignore[arg-type]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60))
 @given(records)
 def test_records_serialise_to_the_schema(rec: TelemetryRecord) -> None:
     obj = json.loads(json.dumps(rec.to_json()))

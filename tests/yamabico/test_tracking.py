@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from planner.config import RobotConfig
 from planner.curves import CubicSpiral, LineSpec, Path, PieceSpec, SpiralSpec
 from planner.geometry import Pose, wrap_angle
+from tests.budget import examples
 from yamabico.config import DaemonConfig
 from yamabico.core import (
     KanayamaTracker,
@@ -106,7 +107,7 @@ def test_converges_on_lines_and_circles_both_ways(v: float, kappa: float) -> Non
     assert errors[-1] < 1e-4
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15))
 @given(
     st.floats(0.2, 0.6),
     st.sampled_from([1.0, -1.0]),

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from planner.config import LimitsSection, RobotConfig, RobotSection
 from planner.curves import ArcSpec, CubicSpiral, LineSpec, Path, PieceSpec, SegmentSpec, SpiralSpec
 from planner.geometry import Pose, wrap_angles
+from tests.budget import examples
 from yamabico.core import DEFAULT_V_CRUISE, SpeedProfileLimits, Trajectory
 
 # ----------------------------------------------------------------------- strategies
@@ -59,7 +60,7 @@ def profile_limits(draw: st.DrawFn) -> SpeedProfileLimits:
     )
 
 
-FAST = settings(max_examples=30, deadline=None)
+FAST = settings(max_examples=examples(30))
 
 # ------------------------------------------------------------------------ helpers
 
@@ -265,7 +266,7 @@ def test_at_is_exact_at_the_grid_and_continuous(path: Path, lim: SpeedProfileLim
         assert (one.direction, one.piece) == (ref.direction, ref.piece)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     st.floats(0.05, 8.0), st.floats(0.1, 1.0), st.floats(0.2, 2.0), st.sampled_from([1, -1])
 )

@@ -15,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hal.types import LinkCounters
+from tests.budget import examples
 from tools.bench.hal import (
     BACKENDS,
     FrameRate,
@@ -99,7 +100,7 @@ def test_measure_sim_speed_gives_one_positive_ratio_per_repeat() -> None:
     assert all(r > 0.0 and math.isfinite(r) for r in ratios)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20))
 @given(st.one_of(st.floats(max_value=0.0), st.just(math.nan)))
 def test_measure_frames_rejects_a_non_positive_duration(seconds: float) -> None:
     with pytest.raises(ValueError, match="seconds"):
@@ -113,7 +114,7 @@ def test_bad_names_and_repeats_are_rejected() -> None:
         measure_sim_speed(0.1, repeats=0)
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50))
 @given(
     wall=st.floats(min_value=1e-3, max_value=1e3),
     cycles=st.integers(0, 10**6),

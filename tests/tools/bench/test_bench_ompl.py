@@ -19,6 +19,7 @@ from planner.curves import CubicSpiral, d_min
 from planner.geometry import Pose
 from planner.limits import Limits
 from planner.world import OfficeLayout, World, synthetic_office_layout
+from tests.budget import examples
 from tools.bench.ompl import (
     CHECK_STEP,
     OmplUnavailableError,
@@ -94,7 +95,7 @@ def test_c2_arc_at_the_bound_alone() -> None:
     assert not c2_bounded(_arc(Pose(0.0, 0.0, 0.3), 1.05 * KAPPA_MAX, 2.0), KAPPA_MAX, 1.0)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(
     alpha=st.floats(0.1, 3.0).flatmap(lambda a: st.sampled_from([a, -a])),
     theta=st.floats(-math.pi, math.pi),
@@ -144,7 +145,7 @@ def test_c2_rejects_sparse_samples() -> None:
 # --------------------------------------------------------------------------- queries
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(seed=st.integers(0, 2**31 - 1))
 def test_random_queries_rooms_and_clearance(office: tuple[World, OfficeLayout], seed: int) -> None:
     world, layout = office

@@ -21,6 +21,7 @@ from planner.query import check_plan_json
 from planner.query.plan_json import Plan
 from planner.roadmaps import build_smooth_net, save_net
 from planner.world import World, load_map, save_map, synthetic_office
+from tests.budget import examples
 from tools.cli.cmd_plan import parse_pose, register
 
 # Meeting room (south side, x 14.12..21.12) to office N5 (north side, x 21.48..27.48): both
@@ -249,7 +250,7 @@ def test_plot_writes_a_png(
     assert "cannot write the plan" in capsys.readouterr().err
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50))
 @given(
     st.floats(-1e6, 1e6, allow_nan=False),
     st.floats(-1e6, 1e6, allow_nan=False),

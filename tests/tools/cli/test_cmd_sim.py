@@ -30,6 +30,7 @@ from planner.geometry import Pose
 from planner.roadmaps import build_smooth_net, save_net
 from planner.world import World, save_map
 from planner.world.maps import map_from_polygons
+from tests.budget import examples
 from tools.cli import cmd_daemon, cmd_sim
 from tools.cli.cmd_daemon import OptionError, hal_options, parse_option
 from tools.cli.mission import (
@@ -202,7 +203,7 @@ def test_unknown_serial_options_are_refused_by_name() -> None:
         asyncio.run(go())
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(st.one_of(st.integers(-1000, 1000), st.floats(-1e6, 1e6, allow_nan=False),
                  st.booleans(), st.from_regex(r"[a-z/][a-z0-9/_.]{0,12}", fullmatch=True)))
 def test_option_values_are_read_as_toml_or_bare_words(value: object) -> None:

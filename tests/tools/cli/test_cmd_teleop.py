@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.budget import examples
 from tools.cli import cmd_daemon, cmd_teleop
 from tools.cli.cmd_teleop import (
     LinkQuality,
@@ -126,7 +127,7 @@ def test_g_stops_and_takes_a_typed_goal() -> None:
     assert step.requests == () and pad.goal_prompt is None and "cancelled" in (step.message or "")
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100))
 @given(st.lists(st.sampled_from(["up", "down", "left", "right", "space", "e", "r", "g",
                                  "enter", "esc", "1", "q"]), max_size=40))
 def test_the_command_stays_within_its_limits(keys: list[str]) -> None:

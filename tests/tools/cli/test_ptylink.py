@@ -8,6 +8,7 @@ import select
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.budget import examples
 from tools.cli.ptylink import PtyLink
 
 
@@ -21,7 +22,7 @@ def _read(fd: int, n: int, timeout: float = 2.0) -> bytes:
     return out
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(st.binary(min_size=1, max_size=300), st.binary(min_size=1, max_size=300))
 def test_bytes_cross_both_ways_unchanged(ab: bytes, ba: bytes) -> None:
     # Raw mode matters: COBS frames end in 0x00 and carry 0x0a, 0x0d, 0x03, 0x1a...

@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hal.framing import FrameDecoder
+from tests.budget import examples
 from tests.yamabico.operator.support import (
     KEY,
     paired,
@@ -55,7 +56,7 @@ from yamabico.operator.messages import (
 )
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150))
 @given(requests)
 def test_every_request_round_trips_through_seal_and_open(req: Message) -> None:
     p = paired()
@@ -66,7 +67,7 @@ def test_every_request_round_trips_through_seal_and_open(req: Message) -> None:
     assert inb.counter == out.counter
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150))
 @given(replies)
 def test_every_robot_message_round_trips_through_seal_and_open(msg: Message) -> None:
     p = paired()
@@ -76,7 +77,7 @@ def test_every_robot_message_round_trips_through_seal_and_open(msg: Message) -> 
     assert inb.message == msg
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150))
 @given(requests | replies | st.builds(HelloReply, st.binary(min_size=8, max_size=8),
                                       st.sampled_from(list(HelloResult)), st.integers(0, 255),
                                       st.binary(min_size=8, max_size=8), u64))
@@ -198,7 +199,7 @@ def test_bad_layouts_are_named() -> None:
             decode_body(t, body)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300))
 @given(st.binary(max_size=300))
 def test_random_bytes_never_produce_an_accepted_message(data: bytes) -> None:
     p = paired()
@@ -209,7 +210,7 @@ def test_random_bytes_never_produce_an_accepted_message(data: bytes) -> None:
         assert inb.message is None
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200))
 @given(st.sampled_from([Drive(0.3, 1.0), Goto(WirePose(4, 1.5, 0)), Reset(),
                         Subscribe(10.0)]),
        st.lists(st.integers(0, 10_000), min_size=1, max_size=4))
