@@ -123,7 +123,7 @@ def bench_endportions(n_rooms: int = 100, n_starts: int = 100, seed: int = 0) ->
         ok = med <= GOAL_MEDIAN_MS and p95 <= GOAL_P95_MS
         verdicts.append(f"{name}: {'meets' if ok else 'misses'} the goal")
     res.notes.append(f"goal per call: median <= {GOAL_MEDIAN_MS:g} ms, p95 <= {GOAL_P95_MS:g} ms "
-                     "(issue 4: whole query median 20 ms, p95 50 ms); " + "; ".join(verdicts))
+                     "(the whole query's goals: median 20 ms, p95 50 ms); " + "; ".join(verdicts))
     return res
 
 

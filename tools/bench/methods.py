@@ -1,4 +1,4 @@
-"""Benchmark of the four global-layer methods on the same maps and the same queries (issue 8).
+"""Benchmark of the four global-layer methods on the same maps and the same queries.
 
 For each map (the bundled office, and the 25- and 100-room synthetic offices of
 :func:`tools.bench.queries.bench_world`) and each method (``sensor``, ``freeway``,
@@ -208,7 +208,7 @@ def bench_methods(
             "not comparable with the full rows"
         )
     if n_queries < 200:
-        res.notes.append(f"{n_queries} queries per map (the issue's 200: --queries 200)")
+        res.notes.append(f"{n_queries} queries per map (the README's table: --queries 200)")
     if not math.isfinite(budget):
         res.notes.append("no query budget")
     return res

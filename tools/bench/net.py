@@ -1,4 +1,4 @@
-"""Benchmark of building smooth nets on synthetic offices (issue 3's speed goals).
+"""Benchmark of building smooth nets on synthetic offices, and its speed goals.
 
 The time measured is :func:`planner.roadmaps.build_smooth_net`: spines, junctions and
 turns, smoothing of every turn, sonar coverage and the graph. The world's index (built

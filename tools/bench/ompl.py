@@ -1,4 +1,4 @@
-"""OMPL baseline of the query-planner benchmark (issue 4): Reeds-Shepp RRT* and BIT*.
+"""OMPL baseline of the query-planner benchmark: Reeds-Shepp RRT* and BIT*.
 
 The same queries as our planner (:mod:`tools.bench.queries`) are planned with OMPL 2.0
 (PyPI ``ompl``, nanobind bindings; the optional ``bench`` extra) for a car-like robot that

@@ -1,4 +1,4 @@
-"""Benchmark of the query planner against OMPL (issue 4's speed goals).
+"""Benchmark of the query planner against OMPL, and its speed goals.
 
 The query set is :func:`tools.bench.queries.random_queries` on the synthetic office of
 :func:`tools.bench.queries.bench_world` (100 rooms): room-to-room trips with S and G at

@@ -1,4 +1,4 @@
-"""The shared query set of the query-planner benchmark (issue 4).
+"""The shared query set of the query-planner benchmark.
 
 Both sides of the benchmark -- our query planner and the OMPL baseline of
 :mod:`tools.bench.ompl` -- run the same seeded list of :class:`Query` objects, so that their

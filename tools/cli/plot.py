@@ -202,7 +202,7 @@ def save_path_figure(
     return out
 
 
-# --- smooth nets (issue 3) ---------------------------------------------------------------
+# --- smooth nets -------------------------------------------------------------------------
 
 
 def draw_net(
@@ -312,7 +312,7 @@ def save_net_figure(
     return out
 
 
-# --- query plans (issue 4) ---------------------------------------------------------------
+# --- query plans -------------------------------------------------------------------------
 
 if TYPE_CHECKING:
     from planner.geometry import Pose
@@ -499,7 +499,7 @@ def save_plan_figure(
     return out
 
 
-# --- simulated missions (issue 6) ---------------------------------------------------------
+# --- simulated missions -------------------------------------------------------------------
 
 if TYPE_CHECKING:
     from hal.types import SonarMount

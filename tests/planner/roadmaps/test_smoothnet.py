@@ -606,7 +606,7 @@ def long_walk(
 def test_random_walks_through_office_nets_are_valid(
     office_nets: NetCache, case: tuple[int, int, str], seed: int
 ) -> None:
-    """The issue's main evidence: any walk of the smooth net is a valid smooth path."""
+    """The main evidence of the smooth net: any walk of the smooth net is a valid smooth path."""
     net, world = office_nets.get(case)
     assert net.n_vertices > 0, f"{case}: no smoothed turn at all"
     rng = np.random.default_rng(seed)
