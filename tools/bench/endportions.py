@@ -5,8 +5,8 @@ One :func:`planner.endportions.end_portions` and one
 room, clearance at least ``r_min``, uniform heading; :func:`tools.bench.queries.
 random_queries`), against the spines of the prebuilt smooth net and a shared
 :class:`~planner.endportions.SpineIndex`. The net build and the world's index are not
-timed. Issue 4's whole-query goal (median 20 ms, p95 50 ms) leaves a few milliseconds
-to each end portion. The calls are the query planner's: ``validated=False`` (candidates
+timed. The whole query's goal (median 20 ms, p95 50 ms) leaves a few milliseconds to
+each end portion. The calls are the query planner's: ``validated=False`` (candidates
 checked by construction; the query validates the path it assembles) and
 ``reasons=False`` (no per-spine failure reasons when a candidate is found).
 

@@ -11,8 +11,8 @@ the paths found, and the median query time.
 
 A method that cannot be built (not installed, or failing) gets a row saying why. The
 visibility net grows as the cube of the number of corners (III.B.4, V.B.5): on the
-100-room office (1,028 circular vertices) it has 3.9 million nodes, takes about 7 min to
-build with its landmarks and 10 GB of memory, and its 200 queries about 35 min. With
+100-room office it has millions of nodes and takes minutes and gigabytes to build (the
+README gives the figures of a run). With
 ``quick=True`` (``--quick``) a visibility net of more than ``max_circles`` circular
 vertices is not built, and the row says so. Queries stop when a (map, method) pair has
 used its ``budget`` seconds; the row then says how many of the queries were run, and the
@@ -45,9 +45,9 @@ METHODS = ("sensor", "freeway", "visibility", "nominal")
 ROOMS = (25, 100)
 #: Queries per map, the same for every method of the map.
 DEFAULT_QUERIES = 200
-#: Seconds of queries per (map, method) pair: enough for the 200 queries of every method
-#: (the visibility net's take seconds each: about 6 min on the office, 10 min on 25 rooms,
-#: 35 min on 100 rooms); a row that reaches it says how many it ran.
+#: Seconds of queries per (map, method) pair: enough for the 200 queries of every method,
+#: the visibility net's included (they take seconds each); a row that reaches it says how
+#: many it ran.
 DEFAULT_BUDGET = 3000.0
 MAX_CIRCLES = 400
 
