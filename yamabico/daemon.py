@@ -867,4 +867,7 @@ class Daemon:
             correction=None if correction is None else Delta(
                 correction.dx, correction.dy, correction.dtheta
             ),
+            odom=self._odom_pose,
+            reason=self._sm.reason,
+            plan=self.plan,
         )

@@ -5,7 +5,11 @@ from __future__ import annotations
 import asyncio
 import io
 import json
+import logging
 import math
+import os
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -19,6 +23,8 @@ from yamabico.telemetry import (
     Delta,
     JsonlTelemetry,
     MemoryTelemetry,
+    SinkPathError,
+    TeeTelemetry,
     TelemetryRecord,
     WheelSpeeds,
     read_jsonl,
@@ -108,16 +114,28 @@ async def test_jsonl_writes_every_record_in_order(tmp_path: Path) -> None:
         sink.submit(sample())
 
 
+class _ThreadNoting(io.StringIO):
+    """A stream that notes the thread of every write."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.threads: set[int] = set()
+
+    def write(self, s: str) -> int:
+        self.threads.add(threading.get_ident())
+        return super().write(s)
+
+
 @pytest.mark.asyncio
-async def test_jsonl_submit_never_writes_on_the_caller() -> None:
-    stream = io.StringIO()
-    sink = JsonlTelemetry(stream, batch=1000)
+async def test_jsonl_never_writes_on_the_caller() -> None:
+    stream = _ThreadNoting()
+    sink = JsonlTelemetry(stream, batch=3)
     await sink.start()
     for i in range(10):
         sink.submit(sample(i))
-    assert stream.getvalue() == ""  # nothing written until a batch is full or a flush
     await sink.flush()
     assert len(stream.getvalue().splitlines()) == 10
+    assert stream.threads and threading.get_ident() not in stream.threads
     await sink.close()
     assert not stream.closed  # a stream given by the caller stays open
 
@@ -155,3 +173,80 @@ async def test_non_finite_records_are_skipped_and_counted() -> None:
     lines = [json.loads(x) for x in stream.getvalue().splitlines()]
     assert [round(obj["t"] / 0.01) for obj in lines] == [0, 2]
     assert (sink.written, sink.invalid) == (2, 1)
+
+
+# ------------------------------------------------------------- sinks that cannot write
+
+
+@pytest.mark.asyncio
+async def test_a_full_disk_closes_the_sink_with_one_error_line(
+        caplog: pytest.LogCaptureFixture) -> None:
+    if not os.path.exists("/dev/full"):
+        pytest.skip("this system has no /dev/full")
+    sink = JsonlTelemetry("/dev/full", batch=10)
+    await sink.start()
+    with caplog.at_level(logging.ERROR, logger="yamabico.telemetry"):
+        for i in range(25):
+            sink.submit(sample(i))
+        await sink.flush()
+        for i in range(5):
+            sink.submit(sample(100 + i))  # after the failure: dropped at once
+        await sink.close()
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1, [r.getMessage() for r in errors]
+    assert "/dev/full" in errors[0].getMessage()
+    assert "No space left on device" in errors[0].getMessage()
+    st = sink.stats()
+    assert st.written == 0 and st.dropped == 30 and st.error == "No space left on device"
+
+
+@pytest.mark.asyncio
+async def test_a_fifo_nobody_reads_costs_the_caller_a_bounded_wait(tmp_path: Path,
+        caplog: pytest.LogCaptureFixture) -> None:
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    sink = JsonlTelemetry(fifo, timeout=0.2)
+    t0 = time.monotonic()
+    await sink.start()  # the open of the FIFO blocks in the writer thread only
+    for i in range(7):
+        sink.submit(sample(i))
+    await sink.flush()
+    with caplog.at_level(logging.ERROR, logger="yamabico.telemetry"):
+        await sink.close()
+    assert time.monotonic() - t0 < 2.0
+    assert sink.written == 0 and sink.dropped == 7
+    assert any("gave up" in r.getMessage() and str(fifo) in r.getMessage()
+               for r in caplog.records)
+
+
+@pytest.mark.parametrize(("target", "why"), [
+    ("/proc/nope/x.jsonl", "does not exist"),
+    (".", "it is a folder"),
+])
+def test_bad_targets_are_refused_when_the_sink_is_made(target: str, why: str) -> None:
+    with pytest.raises(SinkPathError, match=why) as info:
+        JsonlTelemetry(target)
+    assert target in str(info.value)
+
+
+def test_a_read_only_folder_is_refused(tmp_path: Path) -> None:
+    if os.geteuid() == 0:
+        pytest.skip("root writes anywhere")
+    folder = tmp_path / "ro"
+    folder.mkdir(mode=0o500)
+    with pytest.raises(SinkPathError, match="not writable"):
+        JsonlTelemetry(folder / "t.jsonl")
+
+
+@pytest.mark.asyncio
+async def test_tee_hands_each_sink_its_own_cycles() -> None:
+    a, b = MemoryTelemetry(every=2), MemoryTelemetry(every=3)
+    tee = TeeTelemetry([a, b])
+    assert tee.every == 1
+    for k in range(12):  # the daemon submits on cycles k % tee.every == 0: all of them
+        tee.submit(sample(k))
+    assert [round(r.t / 0.01) for r in a.records] == [0, 2, 4, 6, 8, 10]
+    assert [round(r.t / 0.01) for r in b.records] == [0, 3, 6, 9]
+    c = TeeTelemetry([MemoryTelemetry(every=4), MemoryTelemetry(every=6)])
+    assert c.every == 2
+    await tee.close()

@@ -1,0 +1,182 @@
+"""The common part of the recorder and the live server: records in, messages out.
+
+:class:`MessageSink` is a :class:`~yamabico.telemetry.ThreadedSink` whose queue holds the
+daemon's records, log lines and operator events, each stamped with its log time as it is
+handed over (:class:`~yamabico.recording.model.TimeBase`); the writer thread turns them
+into messages (:class:`~yamabico.recording.model.MessageBuilder`), encodes them as JSON and
+hands them to the subclass (:meth:`MessageSink._emit`). The loop pays for a stamp and a
+queue append per record; the building and encoding happen in the writer thread.
+
+:class:`LogForwarder` is a :class:`logging.Handler` that hands the application's log lines
+to sinks (``/log``).
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import json
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from yamabico.recording.model import LogEntry, Message, MessageBuilder, RobotInfo, TimeBase
+from yamabico.telemetry import OperatorEvent, TelemetryRecord, ThreadedSink
+
+__all__ = ["Encoded", "LogForwarder", "MessageSink"]
+
+
+@dataclass(frozen=True, slots=True)
+class _Cycle:
+    log_time: int
+    record: TelemetryRecord
+
+
+@dataclass(frozen=True, slots=True)
+class _Log:
+    log_time: int
+    entry: LogEntry
+
+
+@dataclass(frozen=True, slots=True)
+class _Operator:
+    log_time: int
+    monotonic: float
+    event: OperatorEvent
+
+
+_Entry = _Cycle | _Log | _Operator
+
+
+@dataclass(frozen=True, slots=True)
+class Encoded:
+    """A message as bytes: topic, log time [ns], UTF-8 JSON."""
+
+    topic: str
+    log_time: int
+    data: bytes
+
+
+def encode(msg: Message) -> Encoded:
+    """The message's JSON bytes.
+
+    Raises
+    ------
+    ValueError
+        For NaN or infinity (JSON has no such numbers).
+    """
+    return Encoded(msg.topic, msg.log_time,
+                   json.dumps(msg.data, separators=(",", ":"), allow_nan=False).encode())
+
+
+class MessageSink(ThreadedSink[_Entry]):
+    """Records, log lines and operator events to messages, off the loop (module docstring).
+
+    Parameters
+    ----------
+    target
+        Name of the target (a file, ``ws://host:port``), for messages and statistics.
+    robot
+        The robot, for the messages' frames and the wheels' curvature.
+    static
+        Messages to send first (:func:`~yamabico.recording.model.static_messages`).
+    time_base
+        How the daemon's clock becomes log time.
+    clock
+        The daemon's clock (``Clock.now``), for the time of log lines and operator events.
+    every, max_pending, poll, timeout
+        See :class:`~yamabico.telemetry.ThreadedSink`.
+    """
+
+    def __init__(
+        self,
+        target: str,
+        robot: RobotInfo,
+        static: Sequence[Message] = (),
+        *,
+        time_base: TimeBase | None = None,
+        clock: Callable[[], float] | None = None,
+        every: int = 1,
+        max_pending: int = 100_000,
+        poll: float = 0.05,
+        timeout: float = 2.0,
+    ) -> None:
+        super().__init__(target, every=every, max_pending=max_pending, poll=poll,
+                         timeout=timeout)
+        self.robot = robot
+        self.static = tuple(static)
+        self.time_base = time_base if time_base is not None else TimeBase()
+        self._clock = clock
+        self._builder = MessageBuilder(robot)
+
+    def submit(self, record: TelemetryRecord) -> None:
+        """Queue one cycle's record (never blocks)."""
+        self._put(_Cycle(self.time_base.log_time(record.t), record))
+
+    def _now(self) -> float:
+        return self._clock() if self._clock is not None else 0.0
+
+    def log(self, entry: LogEntry) -> None:
+        """Queue a log line (any thread; never blocks)."""
+        self._put(_Log(self.time_base.log_time(self._now()), entry))
+
+    def operator(self, event: OperatorEvent) -> None:
+        """Queue a request of the operator link and its answer (never blocks)."""
+        t = self._now()
+        self._put(_Operator(self.time_base.log_time(t), t, event))
+
+    @abc.abstractmethod
+    def _emit(self, messages: list[Encoded]) -> None:
+        """Write or send encoded messages (writer thread)."""
+
+    def _emit_static(self) -> None:
+        self._emit([encode(m) for m in self.static])
+
+    def _write(self, items: list[_Entry]) -> int:
+        b = self._builder
+        out: list[Encoded] = []
+        good = 0
+        for item in items:
+            if isinstance(item, _Cycle):
+                msgs = b.cycle(item.log_time, item.record)
+            elif isinstance(item, _Log):
+                msgs = [b.log(item.log_time, item.entry)]
+            else:
+                msgs = [b.operator(item.log_time, item.monotonic, item.event)]
+            ok = True
+            for m in msgs:
+                try:
+                    out.append(encode(m))
+                except ValueError:
+                    ok = False  # NaN somewhere: skip that message, keep the others
+            good += ok
+        self._emit(out)
+        return good
+
+
+class LogForwarder(logging.Handler):
+    """Hands log records to sinks as ``/log`` lines (attach it to the ``yamabico`` logger).
+
+    Parameters
+    ----------
+    sinks
+        The sinks (recorder, live server).
+    level
+        Lowest level forwarded.
+    """
+
+    def __init__(self, sinks: Sequence[MessageSink], level: int = logging.INFO) -> None:
+        super().__init__(level)
+        self.sinks = tuple(sinks)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        """Forward one record (never blocks; a closed sink is skipped)."""
+        try:
+            entry = LogEntry(record.levelno, record.name, record.getMessage(),
+                             record.pathname, record.lineno)
+        except Exception:
+            self.handleError(record)
+            return
+        for s in self.sinks:
+            with contextlib.suppress(ValueError):  # closed: the run is over
+                s.log(entry)
