@@ -52,6 +52,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hal.types import yamabico11_sonars
 from planner.config import ConfigError
 from planner.errors import MapError, PlannerError
 from planner.roadmaps import NetFileError, NetMismatchError
@@ -69,8 +70,8 @@ from tools.cli.mission import (
     sim_config_for,
 )
 from tools.cli.progress import ProgressBar
+from tools.cli.sinks import add_arguments, check_arguments, make_sinks, robot_info
 from yamabico.errors import YamabicoError
-from yamabico.telemetry import JsonlTelemetry, MemoryTelemetry, TelemetrySink, read_jsonl
 from yamabico.trajectory import cruise_speed
 
 
@@ -119,38 +120,47 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         return _fail(f"--timeout must be a positive number of seconds, got {args.timeout}")
     try:
+        check_arguments(args)
+    except (YamabicoError, ValueError) as exc:
+        return _fail(str(exc))
+    try:
         with ProgressBar("building the net") as bar:
             inputs = load_inputs(args.map, args.config, args.net, progress=bar)
         planner = PlanCache(inputs.planner(), cost=args.cost)
     except (MapError, ConfigError, NetMismatchError, NetFileError) as exc:
         return _fail(str(exc))
-    sink: TelemetrySink | None = None
-    memory: MemoryTelemetry | None = None
+    sim_config = sim_config_for(inputs.config.robot_config)
+    robot = robot_info(inputs, yamabico11_sonars(sim_config.sonar_mount_radius),
+                       f"sim --hal {args.hal}")
     try:
-        if args.telemetry:
-            sink = JsonlTelemetry(args.telemetry, every=args.telemetry_every)
-        elif args.plot:
-            memory = MemoryTelemetry(every=args.telemetry_every)
-            sink = memory
+        sinks = make_sinks(args, inputs, robot, wall_clock=False, keep_records=bool(args.plot))
     except ValueError as exc:
         return _fail(f"--telemetry-every: {exc}")
+    except (YamabicoError, OSError) as exc:
+        return _fail(f"--live {args.live}: {exc}")
+    if sinks.live is not None:
+        print(f"live view on {sinks.live.url}", file=sys.stderr, flush=True)
+    sinks.forward_logs()
     try:
         result = asyncio.run(run_mission(
             inputs, start, goal, hal=args.hal, faults=faults,
-            sonar_correction=not args.no_sonar_correction, telemetry=sink, seed=args.seed,
-            sim_config=sim_config_for(inputs.config.robot_config), planner=planner,
-            timeout=args.timeout,
+            sonar_correction=not args.no_sonar_correction, telemetry=sinks.sink,
+            recorders=sinks.message_sinks, seed=args.seed, sim_config=sim_config,
+            planner=planner, timeout=args.timeout,
         ))
     except YamabicoError as exc:
         return _fail(str(exc))
     except PlannerError as exc:
         return _fail(str(exc))
     except OSError as exc:
-        return _fail(f"{args.telemetry or 'simulation'}: {exc.strerror or exc}")
+        return _fail(f"simulation: {exc.strerror or exc}")
+    finally:
+        asyncio.run(sinks.close())
+    result.summary["sinks"] = sinks.stats()
     print(summary_json(result.summary), flush=True)
     if args.plot:
-        records = ([r.to_json() for r in memory.records] if memory is not None
-                   else read_jsonl(args.telemetry))
+        assert sinks.memory is not None
+        records = [r.to_json() for r in sinks.memory.records]
         try:
             plot_mission(inputs, result, records, Path(args.plot))
         except OSError as exc:
@@ -205,6 +215,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--telemetry-every", type=int, default=1, metavar="N",
                    help="keep one cycle in N in the telemetry (default 1: every cycle)")
     p.add_argument("--plot", metavar="FILE", help="draw the mission to this picture")
+    add_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
     p.add_argument(
         "--timeout", type=float, default=DEFAULT_TIMEOUT, metavar="S",

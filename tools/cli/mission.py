@@ -72,7 +72,7 @@ import math
 import threading
 import time
 import warnings
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -92,6 +92,7 @@ from sim_hal.robot import SimConfig, SimRobot
 from yamabico.config import DaemonConfig, load_daemon_config
 from yamabico.core import SpeedProfileLimits, Trajectory
 from yamabico.daemon import Daemon
+from yamabico.recording.sink import MessageSink
 from yamabico.states import Mode
 from yamabico.telemetry import TelemetrySink
 
@@ -548,6 +549,7 @@ async def run_mission(
     faults: FaultSet | str | None = None,
     sonar_correction: bool = True,
     telemetry: TelemetrySink | None = None,
+    recorders: Sequence[MessageSink] = (),
     seed: int = 0,
     sim_config: SimConfig | None = None,
     planner: PlanCache | None = None,
@@ -576,6 +578,9 @@ async def run_mission(
         Fuse sonar ranges into the estimate.
     telemetry
         Where the daemon's records go.
+    recorders
+        The recorders and live servers among them, whose log lines and events are then
+        timed on the simulation's clock.
     seed
         Seed of the simulation.
     sim_config
@@ -608,6 +613,8 @@ async def run_mission(
             inputs.config, inputs.world, cache, be.drive, be.sonars, clock, start=start,
             telemetry=telemetry, sonar_correction=sonar_correction, truth=be.truth,
         )
+        for r in recorders:
+            r.bind_clock(clock.now)
         profile = SpeedProfileLimits.from_config(inputs.config.robot_config)
         t0 = clock.now()
         wall1 = time.perf_counter()

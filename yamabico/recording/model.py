@@ -27,7 +27,8 @@ Topics (:func:`topics`; per cycle unless said otherwise):
 ``/pose/true``       foxglove.PoseInFrame      the simulator's ground truth (sim only)
 ``/pose/reference``  foxglove.PoseInFrame      the trajectory's reference (following only)
 ``/odom``            foxglove.PoseInFrame      dead reckoning, in ``odom``
-``/sonar/<name>``    foxglove.LaserScan        one range per transducer (none: no echo)
+``/sonar/<name>``    foxglove.LaserScan        a transducer's range (none: no echo), each
+                                               time it changes (a new echo)
 ``/wheels``          yamabico.Wheels           commands, feedback, speed and curvature
 ``/cycle``           yamabico.Cycle            the cycle's index, clock and mode
 ``/mode``            yamabico.Mode             mode and reason, on each change
@@ -494,6 +495,7 @@ class MessageBuilder:
         self._mode: tuple[str, str] | None = None
         self._plan: Any = None
         self._cycle = 0
+        self._ranges: list[float | None] = []
 
     def cycle(self, log_time: int, rec: TelemetryRecord) -> list[Message]:
         """The messages of one cycle's record."""
@@ -532,11 +534,17 @@ class MessageBuilder:
             out.append(Message("/pose/reference", ns, _pose_in_frame(ns, "map", rec.ref)))
         out.append(Message("/odom", ns, _pose_in_frame(ns, "odom", odom)))
         stamp = _stamp(ns)
-        for topic, frame, r in zip(self._topics, self._frames, rec.sonar, strict=False):
+        last = self._ranges
+        for i, (topic, frame, r) in enumerate(zip(self._topics, self._frames, rec.sonar,
+                                                   strict=False)):
+            # A ring repeats its latest scan between pings: publish each new range once.
+            if i < len(last) and last[i] == r:
+                continue
             out.append(Message(topic, ns, {
                 "timestamp": stamp, "frame_id": frame, "pose": _IDENTITY,
                 "start_angle": 0.0, "end_angle": 0.0,
                 "ranges": [] if r is None else [float(r)], "intensities": []}))
+        self._ranges = list(rec.sonar)
         w = self.robot.half_tread
         cmd, meas = rec.v_cmd, rec.v_meas
         out.append(Message("/wheels", ns, {

@@ -48,6 +48,10 @@ class _Operator:
 _Entry = _Cycle | _Log | _Operator
 
 
+# One encoder for every message: making one per call costs more than many encodings.
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
 @dataclass(frozen=True, slots=True)
 class Encoded:
     """A message as bytes: topic, log time [ns], UTF-8 JSON."""
@@ -65,8 +69,7 @@ def encode(msg: Message) -> Encoded:
     ValueError
         For NaN or infinity (JSON has no such numbers).
     """
-    return Encoded(msg.topic, msg.log_time,
-                   json.dumps(msg.data, separators=(",", ":"), allow_nan=False).encode())
+    return Encoded(msg.topic, msg.log_time, _ENCODER.encode(msg.data).encode())
 
 
 class MessageSink(ThreadedSink[_Entry]):
@@ -112,6 +115,10 @@ class MessageSink(ThreadedSink[_Entry]):
     def submit(self, record: TelemetryRecord) -> None:
         """Queue one cycle's record (never blocks)."""
         self._put(_Cycle(self.time_base.log_time(record.t), record))
+
+    def bind_clock(self, now: Callable[[], float]) -> None:
+        """Time log lines and operator events on this clock (the daemon's ``now``)."""
+        self._clock = now
 
     def _now(self) -> float:
         return self._clock() if self._clock is not None else 0.0
