@@ -3,6 +3,7 @@
 ``yamabico daemon --config robot.toml --map MAP.json [--net NET] --hal
 can|serial|sim|sim-can|sim-serial [--start X,Y,THETA_DEG] [--goal X,Y,THETA_DEG]
 [--operator-port URL --key-file F] [--telemetry FILE] [--telemetry-every N]
+[--record FILE.mcap] [--live [HOST:]PORT]
 [--hal-config hal.toml] [--drive-option KEY=VALUE] [--sonar-option KEY=VALUE]
 [--duration S] [--faults SPEC] [--seed N]``
 
@@ -11,8 +12,10 @@ rebuild command; without ``--net`` the net is built, with a progress bar on a te
 opens the wheel drive and the sonar ring of the chosen backend (configure, activate),
 and runs the daemon's loop on the host's monotonic clock until SIGINT or SIGTERM (or for
 ``--duration`` seconds). On the way out the wheels are commanded to zero, the devices are
-deactivated and closed, the telemetry is flushed, and one JSON line of loop statistics and
-the final mode is printed on stdout. Mode changes are logged on stderr.
+deactivated and closed, the telemetry is flushed, and one JSON line of loop statistics,
+the final mode and what each sink wrote or dropped (``"sinks"``) is printed on stdout.
+``--record`` and ``--live`` record the run and serve its live view
+(:mod:`tools.cli.sinks`, :mod:`yamabico.recording`). Mode changes are logged on stderr.
 
 ``--start`` is the robot's pose at start (the estimate's initial value; default the
 origin). ``--goal`` requests a mission at once (handy with a simulated robot); goals,
@@ -85,11 +88,18 @@ from planner.roadmaps import NetFileError, NetMismatchError
 from sim_hal.faults import FaultSet
 from tools.cli.cmd_plan import parse_pose
 from tools.cli.common import fail as _fail
-from tools.cli.mission import SIM_HALS, MissionInputs, PlanCache, load_inputs, open_sim_backends
+from tools.cli.mission import (
+    SIM_HALS,
+    MissionInputs,
+    PlanCache,
+    load_inputs,
+    open_sim_backends,
+    realtime_interpreter,
+)
 from tools.cli.progress import ProgressBar
+from tools.cli.sinks import RunSinks, add_arguments, check_arguments, make_sinks, robot_info
 from yamabico.daemon import Daemon
 from yamabico.errors import YamabicoError
-from yamabico.telemetry import JsonlTelemetry
 
 HALS = ("can", "serial", *SIM_HALS)
 #: Manual timeout when the operator link is served [s]: no DRIVE for this long stops.
@@ -187,15 +197,16 @@ async def open_hardware(
 
 async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
                  goal: Pose | None, key: bytes | None = None) -> dict[str, Any]:
+    realtime_interpreter()
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     planner = PlanCache(inputs.planner(), cost=args.cost)
-    telemetry = (JsonlTelemetry(args.telemetry, every=args.telemetry_every)
-                 if args.telemetry else None)
+    sinks = RunSinks()
     async with contextlib.AsyncExitStack() as stack:
+        stack.push_async_callback(sinks.close)
         clock: Clock = MonotonicClock()
         truth: Callable[[], Pose] | None = None
         if args.hal in SIM_HALS:
@@ -209,8 +220,15 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
                                          args.sonar_option, inputs)
             drive, sonars = await stack.enter_async_context(
                 open_hardware(args.hal, d_opts, s_opts))
+        sinks = make_sinks(args, inputs, robot_info(inputs, sonars.mounts,
+                                                    f"daemon --hal {args.hal}"),
+                           wall_clock=True)
+        if sinks.live is not None:
+            _log.info("live view on %s", sinks.live.url)
+        sinks.bind_clock(clock.now)
+        sinks.forward_logs()
         daemon = Daemon(inputs.config, inputs.world, planner, drive, sonars, clock,
-                        start=start, telemetry=telemetry, truth=truth)
+                        start=start, telemetry=sinks.sink, truth=truth)
         if key:
             # DRIVE is the operator's keep-alive: the link's own, shorter timeout.
             daemon.manual_timeout = OPERATOR_MANUAL_TIMEOUT
@@ -219,6 +237,8 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
             from yamabico.operator import OperatorLink
 
             link = OperatorLink(args.operator_port, daemon, key)
+            for recorder in sinks.message_sinks:
+                link.on_event.append(recorder.operator)
         if goal is not None:
             daemon.request_goal(goal)
 
@@ -238,8 +258,7 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
         try:
             await asyncio.gather(*tasks)
         finally:
-            if telemetry is not None:
-                await telemetry.close()
+            await sinks.close()
         st = daemon.stats().to_json()
         return {
             "mode": daemon.state.value,
@@ -249,6 +268,7 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
             "arrived": daemon.arrived.is_set(),
             **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                for k, v in st.items()},
+            "sinks": sinks.stats(),
         }
 
 
@@ -265,7 +285,8 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
                              f"{args.duration}")
         if args.key_file and not args.operator_port:
             raise ValueError("--key-file is the operator link's key: it needs --operator-port")
-    except ValueError as exc:
+        check_arguments(args)
+    except (ValueError, YamabicoError) as exc:
         return _fail(str(exc))
     key: bytes | None = None
     if args.operator_port:
@@ -288,6 +309,8 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
         summary = asyncio.run(_serve(args, inputs, start, goal, key))
     except (OptionError, HalError, YamabicoError, ValueError) as exc:
         return _fail(str(exc))
+    except OSError as exc:  # the live server's address
+        return _fail(f"--live {args.live}: {exc.strerror or exc}")
     print(json.dumps(summary, allow_nan=False), flush=True)
     return 0
 
@@ -326,6 +349,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--telemetry", metavar="FILE", help="write JSON Lines telemetry here")
     p.add_argument("--telemetry-every", type=int, default=1, metavar="N",
                    help="keep one cycle in N in the telemetry (default 1: every cycle)")
+    add_arguments(p)
     p.add_argument("--hal-config", metavar="hal.toml",
                    help="[drive] and [sonars] options of the can/serial backends (TOML)")
     p.add_argument("--drive-option", action="append", default=[], metavar="KEY=VALUE",

@@ -69,6 +69,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import sys
 import threading
 import time
 import warnings
@@ -99,6 +100,7 @@ from yamabico.telemetry import TelemetrySink
 __all__ = [
     "DEFAULT_TIMEOUT",
     "MOTOR_ACCEL_FACTOR",
+    "REALTIME_SWITCH_INTERVAL",
     "SIM_HALS",
     "MissionInputs",
     "MissionResult",
@@ -107,6 +109,7 @@ __all__ = [
     "load_inputs",
     "open_sim_backends",
     "pose_error",
+    "realtime_interpreter",
     "run_mission",
     "sim_config_for",
 ]
@@ -121,6 +124,21 @@ DEFAULT_TIMEOUT = 60.0
 _REALTIME_PHYSICS_RATE = 200.0
 #: Mission timeout before any plan was adopted [s of the daemon's clock].
 _PLANNING_TIMEOUT = 120.0
+#: The interpreter's thread switch interval for a daemon on the wall clock [s].
+REALTIME_SWITCH_INTERVAL = 2e-4
+
+
+def realtime_interpreter() -> float:
+    """Let the loop's thread take the interpreter within ``REALTIME_SWITCH_INTERVAL``.
+
+    Threads beside the loop's run Python (the planner's, the recorder's and the live
+    view's writers): when one holds the interpreter as the loop wakes, the loop waits
+    until it lets go, by default up to 5 ms, which is half a cycle at 100 Hz. A program
+    that runs the daemon on the wall clock calls this once; returns the previous interval.
+    """
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
+    return previous
 
 
 # ------------------------------------------------------------------------------- inputs

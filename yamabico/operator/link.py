@@ -53,6 +53,7 @@ from yamabico.operator.messages import (
 )
 from yamabico.operator.status import DaemonLike, status_of
 from yamabico.states import Mode, Transition
+from yamabico.telemetry import OperatorEvent
 from yamabico.tracking import Twist
 
 __all__ = ["LinkStats", "OperatorLink", "PortOpener"]
@@ -244,6 +245,8 @@ class OperatorLink:
         self._nack_tokens = self.nack_rate
         self._nack_time = time.monotonic()
         self.last_error: str | None = None
+        #: Called with every request carried out and its answer (recorders).
+        self.on_event: list[Callable[[OperatorEvent], None]] = []
 
     # ------------------------------------------------------------------ public API
 
@@ -558,6 +561,12 @@ class OperatorLink:
         reply = await self._execute(inb.counter, msg, inb.authenticated)
         if isinstance(reply, Nack):
             self._counts["refused"] += 1
+        if self.on_event:
+            event = OperatorEvent(msg.TYPE.name, _detail(msg), not isinstance(reply, Nack),
+                                  reply.reason if isinstance(reply, Nack) else "",
+                                  inb.authenticated)
+            for cb in self.on_event:
+                cb(event)
         await self._send(port, writer, reply)
         if isinstance(msg, Goto) and isinstance(reply, Ack):
             for result in self._start_watch(inb.counter, msg.pose, mark):
@@ -596,6 +605,16 @@ class OperatorLink:
             _log.exception("operator request %r failed", msg)
             return Nack(ref, t, f"internal error: {exc!r}")
         return Ack(ref, t)
+
+
+def _detail(msg: Message) -> str:
+    if isinstance(msg, Goto):
+        p = msg.pose.to_pose()
+        return f"{p.x:.3f},{p.y:.3f},{math.degrees(p.theta):.1f}"
+    if isinstance(msg, Drive):
+        tw = msg.twist()
+        return f"v={tw.v:.3f} omega={tw.omega:.3f}"
+    return ""
 
 
 async def _drain(fut: asyncio.Future[Any]) -> None:

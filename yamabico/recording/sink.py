@@ -82,7 +82,8 @@ class MessageSink(ThreadedSink[_Entry]):
     robot
         The robot, for the messages' frames and the wheels' curvature.
     static
-        Messages to send first (:func:`~yamabico.recording.model.static_messages`).
+        Messages to send first (:func:`~yamabico.recording.model.static_messages`),
+        encoded here.
     time_base
         How the daemon's clock becomes log time.
     clock
@@ -107,7 +108,9 @@ class MessageSink(ThreadedSink[_Entry]):
         super().__init__(target, every=every, max_pending=max_pending, poll=poll,
                          timeout=timeout)
         self.robot = robot
-        self.static = tuple(static)
+        # Encoded now, before the run: the net's scene is megabytes of JSON, and encoding
+        # it in a writer thread while the loop runs would hold the interpreter for long.
+        self.static = tuple(encode(m) for m in static)
         self.time_base = time_base if time_base is not None else TimeBase()
         self._clock = clock
         self._builder = MessageBuilder(robot)
@@ -137,7 +140,7 @@ class MessageSink(ThreadedSink[_Entry]):
         """Write or send encoded messages (writer thread)."""
 
     def _emit_static(self) -> None:
-        self._emit([encode(m) for m in self.static])
+        self._emit(list(self.static))
 
     def _write(self, items: list[_Entry]) -> int:
         b = self._builder
