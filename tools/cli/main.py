@@ -14,7 +14,16 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from tools.cli import cmd_daemon, cmd_demo, cmd_map, cmd_net, cmd_plan, cmd_sim
+from tools.cli import (
+    cmd_daemon,
+    cmd_demo,
+    cmd_map,
+    cmd_net,
+    cmd_plan,
+    cmd_plot,
+    cmd_sim,
+    cmd_view,
+)
 from tools.cli.common import fail
 
 
@@ -44,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmd_sim.register(sub)
     cmd_daemon.register(sub)
     cmd_demo.register(sub)
+    cmd_plot.register(sub)
+    cmd_view.register(sub)
     return parser
 
 

@@ -326,28 +326,21 @@ CROP_EXTENT = 60.0
 CROP_MARGIN = 4.0
 
 
-def draw_net_faint(ax: Any, net: SmoothNet, *, max_step: float = 0.05) -> None:
+def draw_net_faint(ax: Any, net: SmoothNet | Sequence[Any], *, max_step: float = 0.05) -> None:
     """The smooth net in light grey under a plan: spines and the spirals of smoothed turns.
 
-    Spirals are sampled every ``max_step`` [m]; twin turns share one drawn curve.
+    ``net`` is a smooth net (its spirals sampled every ``max_step`` [m], twin turns drawn
+    once) or its polylines ``(n, 2)`` [m] as a recording keeps them.
     """
     from matplotlib.collections import LineCollection
 
-    from planner.curves import SpiralSegment, chain_starts, sample_positions
+    from yamabico.recording.model import FAINT, net_polylines
 
-    sn = net.spine_net
-    curves: list[Any] = [[(s.a.x, s.a.y), (s.b.x, s.b.y)] for s in sn.spines]
-    drawn: set[int] = set()
-    for rec in net.vertices:
-        if sn.turns[rec.turn].twin in drawn:
-            continue
-        drawn.add(rec.turn)
-        for start, sp in zip(chain_starts(rec.spirals, rec.start), rec.spirals, strict=True):
-            seg = SpiralSegment(start, sp)
-            curves.append(seg.poses(sample_positions(seg.length, max_step))[:, :2])
+    curves = list(net) if isinstance(net, (list, tuple)) else net_polylines(net, max_step)
     ax.add_collection(
         LineCollection(
-            curves, colors=NET_FAINT_COLOUR, linewidths=0.7, alpha=0.8, zorder=3, label="net"
+            [np.asarray(c)[:, :2] for c in curves], colors=FAINT, linewidths=0.7, alpha=0.8,
+            zorder=3, label="net",
         )
     )
 
@@ -570,7 +563,7 @@ def sonar_hits(
 
 def save_mission_figure(
     map_data: MapData,
-    net: SmoothNet,
+    net: SmoothNet | Sequence[Any],
     plan: Plan | None,
     records: Sequence[dict[str, Any]],
     out: FsPath,
@@ -594,7 +587,8 @@ def save_mission_figure(
     Parameters
     ----------
     map_data, net, plan
-        The map, its smooth net and the plan followed (``None``: none was adopted).
+        The map, its smooth net (or the net's polylines, as a recording keeps them) and
+        the plan followed (``None``: none was adopted).
     records
         The mission's telemetry records (JSON form).
     out

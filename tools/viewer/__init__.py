@@ -1,0 +1,1 @@
+"""The page of ``yamabico view``: its static files (package data) and its local server."""
