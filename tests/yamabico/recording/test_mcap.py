@@ -14,14 +14,14 @@ import pytest
 
 pytest.importorskip("mcap", reason="the 'record' extra is not installed")
 
-from mcap.reader import make_reader  # noqa: E402
+from mcap.reader import make_reader
 
-from hal.types import yamabico11_sonars  # noqa: E402
-from planner.geometry import Pose  # noqa: E402
-from yamabico.recording.mcap_writer import McapRecorder  # noqa: E402
-from yamabico.recording.model import LogEntry, RobotInfo, TimeBase, topics  # noqa: E402
-from yamabico.recording.reader import RecordingError, read_recording  # noqa: E402
-from yamabico.telemetry import OperatorEvent, SinkPathError, TelemetryRecord, WheelSpeeds  # noqa: E402
+from hal.types import yamabico11_sonars
+from planner.geometry import Pose
+from yamabico.recording.mcap_writer import McapRecorder
+from yamabico.recording.model import LogEntry, RobotInfo, TimeBase, topics
+from yamabico.recording.reader import RecordingError, read_recording
+from yamabico.telemetry import OperatorEvent, SinkPathError, TelemetryRecord, WheelSpeeds
 
 ROBOT = RobotInfo(0.165, 0.25, yamabico11_sonars(), "room", 2.0, 0.3, 0.1, "test")
 
@@ -133,7 +133,7 @@ def test_bad_files_are_named(tmp_path: Path) -> None:
         McapRecorder(tmp_path, ROBOT)
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap file at all")
-    with pytest.raises(RecordingError, match="junk.mcap: not an MCAP file"):
+    with pytest.raises(RecordingError, match=r"junk\.mcap: not an MCAP file"):
         read_recording(junk)
     with pytest.raises(RecordingError, match="cannot read"):
         read_recording(tmp_path / "absent.mcap")
