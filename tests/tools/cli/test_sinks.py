@@ -1,0 +1,101 @@
+"""Sinks through the commands: bad paths refused at start, a full disk and a FIFO nobody
+reads never stop a run, its summary or its exit code."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+ROOM = {"name": "room", "units": "m", "boundary": [[0, 0], [6, 0], [6, 4], [0, 4]],
+        "obstacles": []}
+
+
+def yamabico(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "tools.cli", *argv], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def room(tmp_path: Path) -> Path:
+    p = tmp_path / "room.json"
+    p.write_text(json.dumps(ROOM))
+    return p
+
+
+@pytest.mark.parametrize("command", ["sim", "daemon"])
+@pytest.mark.parametrize(("flag", "target", "why"), [
+    ("--telemetry", "/proc/nope/x.jsonl", "does not exist"),
+    ("--telemetry", ".", "it is a folder"),
+    ("--record", "/proc/nope/run.mcap", "does not exist"),
+])
+def test_bad_paths_are_refused_at_start(room: Path, command: str, flag: str, target: str,
+                                        why: str) -> None:
+    extra = ["--hal", "sim"] if command == "daemon" else []
+    r = yamabico(command, "--map", str(room), "--start", "1.2,1.2,0", "--goal",
+                 "4.5,2.8,90", *extra, flag, target, timeout=60)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and target in lines[0] and why in lines[0], r.stderr
+
+
+@pytest.mark.hil
+def test_a_full_disk_keeps_the_mission_its_summary_and_its_exit_code(room: Path,
+                                                                     tmp_path: Path) -> None:
+    if not os.path.exists("/dev/full"):
+        pytest.skip("this system has no /dev/full")
+    # The missions' bumper (tests/hil): without one a path may graze a wall.
+    config = tmp_path / "robot.toml"
+    config.write_text("[safety]\ndelta_r = 0.03\n")
+    r = yamabico("sim", "--map", str(room), "--config", str(config), "--start", "1.2,1.2,0",
+                 "--goal", "4.5,2.8,90", "--telemetry", "/dev/full")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["arrived"]
+    tel = summary["sinks"]["telemetry"]
+    assert tel["error"] == "No space left on device" and tel["written"] == 0
+    assert tel["dropped"] == summary["cycles"]
+    errors = [x for x in r.stderr.splitlines() if "/dev/full" in x]
+    assert len(errors) == 1, r.stderr
+
+
+def test_a_fifo_nobody_reads_blocks_neither_the_start_nor_sigint(room: Path,
+                                                                  tmp_path: Path) -> None:
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "daemon", "--map", str(room), "--hal", "sim",
+         "--start", "1.2,1.2,0", "--telemetry", str(fifo)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        deadline = time.monotonic() + 90
+        started = False
+        while time.monotonic() < deadline:  # the loop runs: it logs its first transition
+            line = proc.stderr.readline()
+            if not line:
+                break
+            if "sonar" in line or "IDLE" in line or "loop" in line or "open" in line:
+                started = True
+                break
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        out, err = proc.communicate(timeout=20)
+        assert time.monotonic() - t0 < 15
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["cycles"] > 50, (started, summary)
+    tel = summary["sinks"]["telemetry"]
+    assert tel["written"] == 0 and tel["dropped"] == summary["cycles"]
+    assert "gave up" in err
