@@ -69,10 +69,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import sys
 import threading
 import time
 import warnings
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -92,12 +93,14 @@ from sim_hal.robot import SimConfig, SimRobot
 from yamabico.config import DaemonConfig, load_daemon_config
 from yamabico.core import SpeedProfileLimits, Trajectory
 from yamabico.daemon import Daemon
+from yamabico.recording.sink import MessageSink
 from yamabico.states import Mode
 from yamabico.telemetry import TelemetrySink
 
 __all__ = [
     "DEFAULT_TIMEOUT",
     "MOTOR_ACCEL_FACTOR",
+    "REALTIME_SWITCH_INTERVAL",
     "SIM_HALS",
     "MissionInputs",
     "MissionResult",
@@ -106,6 +109,7 @@ __all__ = [
     "load_inputs",
     "open_sim_backends",
     "pose_error",
+    "realtime_interpreter",
     "run_mission",
     "sim_config_for",
 ]
@@ -120,6 +124,21 @@ DEFAULT_TIMEOUT = 60.0
 _REALTIME_PHYSICS_RATE = 200.0
 #: Mission timeout before any plan was adopted [s of the daemon's clock].
 _PLANNING_TIMEOUT = 120.0
+#: The interpreter's thread switch interval for a daemon on the wall clock [s].
+REALTIME_SWITCH_INTERVAL = 2e-4
+
+
+def realtime_interpreter() -> float:
+    """Let the loop's thread take the interpreter within ``REALTIME_SWITCH_INTERVAL``.
+
+    Threads beside the loop's run Python (the planner's, the recorder's and the live
+    view's writers): when one holds the interpreter as the loop wakes, the loop waits
+    until it lets go, by default up to 5 ms, which is half a cycle at 100 Hz. A program
+    that runs the daemon on the wall clock calls this once; returns the previous interval.
+    """
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
+    return previous
 
 
 # ------------------------------------------------------------------------------- inputs
@@ -548,6 +567,7 @@ async def run_mission(
     faults: FaultSet | str | None = None,
     sonar_correction: bool = True,
     telemetry: TelemetrySink | None = None,
+    recorders: Sequence[MessageSink] = (),
     seed: int = 0,
     sim_config: SimConfig | None = None,
     planner: PlanCache | None = None,
@@ -576,6 +596,9 @@ async def run_mission(
         Fuse sonar ranges into the estimate.
     telemetry
         Where the daemon's records go.
+    recorders
+        The recorders and live servers among them, whose log lines and events are then
+        timed on the simulation's clock.
     seed
         Seed of the simulation.
     sim_config
@@ -608,6 +631,8 @@ async def run_mission(
             inputs.config, inputs.world, cache, be.drive, be.sonars, clock, start=start,
             telemetry=telemetry, sonar_correction=sonar_correction, truth=be.truth,
         )
+        for r in recorders:
+            r.bind_clock(clock.now)
         profile = SpeedProfileLimits.from_config(inputs.config.robot_config)
         t0 = clock.now()
         wall1 = time.perf_counter()
