@@ -516,7 +516,8 @@ def level_triples(acx: np.ndarray, acy: np.ndarray, ar: np.ndarray, amode: np.nd
         j = pending[k]
         for a in range(n_arcs):
             z = (acx[a] - e0[j, 0]) * n[j, 0] + (acy[a] - e0[j, 1]) * n[j, 1]
-            m += (z > -ar[a]) + (z < ar[a])
+            # int(): numpy adds two booleans as a logical or (uncompiled runs)
+            m += int(z > -ar[a]) + int(z < ar[a])
     owner = np.empty(m, dtype=np.intp)
     arc_i = np.empty(m, dtype=np.intp)
     sigma = np.empty(m)

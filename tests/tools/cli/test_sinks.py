@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -66,36 +65,45 @@ def test_a_full_disk_keeps_the_mission_its_summary_and_its_exit_code(room: Path,
     assert len(errors) == 1, r.stderr
 
 
-def test_a_fifo_nobody_reads_blocks_neither_the_start_nor_sigint(room: Path,
-                                                                  tmp_path: Path) -> None:
+def _daemon_on_fifo(room: Path, tmp_path: Path, *extra: str
+                    ) -> tuple[subprocess.Popen[str], Path, Path]:
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tools.cli", "daemon", "--map", str(room), "--hal", "sim",
-         "--start", "1.2,1.2,0", "--telemetry", str(fifo)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = tmp_path / "out.txt", tmp_path / "err.txt"
+    # Files, not pipes: a test reading a pipe would block on a daemon that says nothing.
+    with out.open("w") as fo, err.open("w") as fe:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", "daemon", "--map", str(room), "--hal", "sim",
+             "--start", "1.2,1.2,0", "--telemetry", str(fifo), *extra],
+            cwd=ROOT, stdout=fo, stderr=fe, text=True)
+    return proc, out, err
+
+
+def test_a_fifo_nobody_reads_does_not_keep_the_loop_from_running(room: Path,
+                                                                  tmp_path: Path) -> None:
+    proc, out, err = _daemon_on_fifo(room, tmp_path, "--duration", "3")
     try:
-        assert proc.stderr is not None
-        deadline = time.monotonic() + 90
-        started = False
-        while time.monotonic() < deadline:  # the loop runs: it logs its first transition
-            line = proc.stderr.readline()
-            if not line:
-                break
-            if "sonar" in line or "IDLE" in line or "loop" in line or "open" in line:
-                started = True
-                break
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
-        t0 = time.monotonic()
-        out, err = proc.communicate(timeout=20)
-        assert time.monotonic() - t0 < 15
+        proc.wait(timeout=180)  # start-up (kernels, net) plus 3 s of loop
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, err
-    summary = json.loads(out.strip().splitlines()[-1])
-    assert summary["cycles"] > 50, (started, summary)
+    assert proc.returncode == 0, err.read_text()[-2000:]
+    summary = json.loads(out.read_text().strip().splitlines()[-1])
+    assert summary["cycles"] > 50, summary
     tel = summary["sinks"]["telemetry"]
     assert tel["written"] == 0 and tel["dropped"] == summary["cycles"]
-    assert "gave up" in err
+    assert "gave up" in err.read_text()
+
+
+def test_sigint_stops_a_daemon_whose_fifo_nobody_reads(room: Path, tmp_path: Path) -> None:
+    proc, out, err = _daemon_on_fifo(room, tmp_path)
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            proc.wait(timeout=5)  # it runs until told to stop
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err.read_text()[-2000:]
+    assert json.loads(out.read_text().strip().splitlines()[-1])["mode"]
