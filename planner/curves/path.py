@@ -636,6 +636,28 @@ def sample_positions(length: float, max_step: float) -> FloatArray:
     return s
 
 
+@dataclass(frozen=True, slots=True)
+class Stops:
+    """The stops of a path: every boundary between two consecutive pieces.
+
+    Attributes
+    ----------
+    cusps
+        Stops where the direction of travel changes (a reversal).
+    other
+        Stops without a change of direction: the robot halts and goes on the same way,
+        for instance where a curvature jump between two pieces can only be taken at rest.
+    """
+
+    cusps: int
+    other: int
+
+    @property
+    def total(self) -> int:
+        """All stops, ``cusps + other`` (``len(pieces) - 1`` of a non-empty path)."""
+        return self.cusps + self.other
+
+
 @dataclass(frozen=True)
 class Path:
     """A path: pieces driven one after the other, stopping between them."""
@@ -675,6 +697,11 @@ class Path:
     def reversals(self) -> int:
         """Number of direction changes between consecutive pieces."""
         return sum(1 for a, b in itertools.pairwise(self.pieces) if a.direction != b.direction)
+
+    def stops(self) -> Stops:
+        """The stops between consecutive pieces, cusps counted apart from the others."""
+        cusps = self.reversals
+        return Stops(cusps, max(len(self.pieces) - 1, 0) - cusps)
 
     def piece_starts(self) -> FloatArray:
         """Path position of each piece's start [m], shape ``(len(pieces),)``."""

@@ -27,6 +27,7 @@ from planner.curves import (
     SegmentSpec,
     SpiralSegment,
     SpiralSpec,
+    Stops,
     chain,
     place,
     sample_positions,
@@ -284,6 +285,28 @@ def test_path_summary_properties() -> None:
     assert path.segment_at(path.length).piece == 2
     with pytest.raises(ValueError):
         path.segment_at(path.length + 1.0)
+
+
+@settings(max_examples=examples(30))
+@given(st.lists(st.sampled_from([1, -1]), min_size=1, max_size=6))
+def test_stops_are_the_piece_boundaries_cusps_where_the_direction_changes(
+    directions: list[int],
+) -> None:
+    path = Path.from_segments(Pose(0.0, 0.0, 0.0),
+                              *(PieceSpec(d, (LineSpec(0.5),)) for d in directions))
+    changes = sum(a != b for a, b in itertools.pairwise(directions))
+    stops = path.stops()
+    assert stops == Stops(cusps=changes, other=len(directions) - 1 - changes)
+    assert stops.total == len(directions) - 1
+    assert stops.cusps == len(path.cusps())
+
+
+def test_stops_of_a_one_piece_path_and_of_a_forward_halt() -> None:
+    line = Piece(1, (Line(Pose(0.0, 0.0, 0.0), 1.0),))
+    assert Path((line,)).stops() == Stops(0, 0)
+    # forward, halt, forward: one stop that is not a cusp
+    halted = Path((line, Piece(1, (Line(line.end, 1.0),))))
+    assert halted.stops() == Stops(cusps=0, other=1)
 
 
 def test_sample_positions_bounds() -> None:
