@@ -39,6 +39,8 @@ Compiled. :func:`shortest_path_arrays` is the same search (the same queue order,
 same result and settled count) compiled on CSR arrays (:func:`planner.query.search.astar_csr`),
 for a large graph searched often; its heuristic is an array, or a :class:`GoalBound` (the
 straight-line and landmark bounds above) computed only at the nodes the search reaches.
+The landmarks' distances are measured by :func:`planner.query.search.dijkstra_csr`, the
+plain :func:`distances` compiled (the same sums, so the same values).
 
 Costs must be non-negative and finite: edge weights, initial and final costs. (Negative
 initial costs would be harmless, negative final costs would not; both are refused alike.)
@@ -46,11 +48,14 @@ initial costs would be harmless, negative final costs would not; both are refuse
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -370,6 +375,8 @@ class Landmarks:
         the landmarks so far is largest. Their distances are measured in the graph with the
         edges that touch nodes outside that part added reversed: lower distances, so valid
         (weaker) bounds, and finite ones for the lead-ins and dead ends around the part.
+        Every search is a compiled kernel on CSR arrays (:func:`dijkstra_csr`,
+        :func:`reached_csr`); the searches to the landmarks run on a second thread.
         """
         if count < 1:
             raise ValueError(f"count must be >= 1, got {count!r}")
@@ -383,8 +390,8 @@ class Landmarks:
         if n_nodes == 0:
             empty = np.zeros((0, 0))
             return cls((), empty, empty)
-        fwd = _weighted(src, dst, w, n_nodes)
-        rev = _weighted(dst, src, w, n_nodes)
+        fwd = _csr(src, dst, w, n_nodes)
+        rev = _csr(dst, src, w, n_nodes)
         # Landmarks only help where they reach and are reached: pick them in the largest
         # strongly connected part that one of a few seeds lies in.
         seeds = np.unique(np.linspace(0, n_nodes - 1, SEEDS).astype(np.intp)).tolist()
@@ -395,10 +402,10 @@ class Landmarks:
                 continue  # the part of this seed is already known
             if 2 * int(core.sum()) > n_nodes:
                 break  # a part with more than half of the nodes is the largest
-            part = _reached(fwd, u) & _reached(rev, u)
+            part = reached_csr(fwd[0], fwd[1], u) & reached_csr(rev[0], rev[1], u)
             if part.sum() > core.sum():
                 core, seed = part, u
-        score = np.where(core, _dijkstra(fwd, {seed: 0.0}), -1.0)
+        score = np.where(core, dijkstra_csr(*fwd, seed), -1.0)
         # Distances in a graph with more edges are lower, so the bounds stay valid; the
         # edges touching nodes outside the core, reversed, let the landmarks reach the
         # lead-ins of that part and be reached from its dead ends (where the sources and
@@ -406,23 +413,30 @@ class Landmarks:
         rim = ~(core[src] & core[dst])
         if rim.any():
             w2 = np.r_[w, w[rim]]
-            fwd = _weighted(np.r_[src, dst[rim]], np.r_[dst, src[rim]], w2, n_nodes)
-            rev = _weighted(np.r_[dst, src[rim]], np.r_[src, dst[rim]], w2, n_nodes)
+            fwd = _csr(np.r_[src, dst[rim]], np.r_[dst, src[rim]], w2, n_nodes)
+            rev = _csr(np.r_[dst, src[rim]], np.r_[src, dst[rim]], w2, n_nodes)
         nodes: list[int] = []
         d_from: list[FloatArray] = []
-        d_to: list[FloatArray] = []
         nearest = np.full(n_nodes, math.inf)
-        for _ in range(min(count, int(core.sum()))):
-            if nodes:
-                score = np.where(core, nearest, -1.0)
-                score[nodes] = -1.0
-            node = int(np.argmax(score))
-            if score[node] < 0.0:
-                break
-            nodes.append(node)
-            d_from.append(_dijkstra(fwd, {node: 0.0}))
-            d_to.append(_dijkstra(rev, {node: 0.0}))
-            nearest = np.minimum(nearest, d_from[-1])
+        # The next landmark depends on the distances from the ones so far only, so the
+        # searches towards them (the compiled kernel releases the GIL) run on a second
+        # core while the selection goes on, unless numba is held to one thread.
+        with ThreadPoolExecutor(max_workers=1) if numba.get_num_threads() > 1 else (
+                contextlib.nullcontext()) as pool:
+            to: list[Future[FloatArray] | FloatArray] = []
+            for _ in range(min(count, int(core.sum()))):
+                if nodes:
+                    score = np.where(core, nearest, -1.0)
+                    score[nodes] = -1.0
+                node = int(np.argmax(score))
+                if score[node] < 0.0:
+                    break
+                nodes.append(node)
+                to.append(dijkstra_csr(*rev, node) if pool is None
+                          else pool.submit(dijkstra_csr, *rev, node))
+                d_from.append(dijkstra_csr(*fwd, node))
+                nearest = np.minimum(nearest, d_from[-1])
+            d_to = [d if isinstance(d, np.ndarray) else d.result() for d in to]
         return cls(tuple(nodes), np.array(d_from), np.array(d_to))
 
     def terms(self, targets: Mapping[int, float]) -> tuple[FloatArray, FloatArray]:
@@ -454,15 +468,6 @@ _Weighted = list[list[tuple[int, float]]]
 """Per node, its out-edges as ``(head, weight)``."""
 
 
-def _weighted(src: NDArray[np.intp], dst: NDArray[np.intp], w: FloatArray,
-              n_nodes: int) -> _Weighted:
-    """The out-edges ``src -> dst`` of weight ``w`` of every node, as Python lists."""
-    order = np.argsort(src, kind="stable")
-    start = np.searchsorted(src[order], np.arange(n_nodes + 1)).tolist()
-    pairs = list(zip(dst[order].tolist(), w[order].tolist(), strict=True))
-    return [pairs[start[u]:start[u + 1]] for u in range(n_nodes)]
-
-
 def _dijkstra(adj: _Weighted, sources: Mapping[int, float]) -> FloatArray:
     """:func:`distances` on weighted lists (the landmarks' many runs use them directly)."""
     dist = [math.inf] * len(adj)
@@ -485,20 +490,6 @@ def _dijkstra(adj: _Weighted, sources: Mapping[int, float]) -> FloatArray:
     return np.array(dist, dtype=float)
 
 
-def _reached(adj: _Weighted, start: int) -> NDArray[np.bool_]:
-    """The nodes a walk from ``start`` reaches (``start`` included)."""
-    seen = [False] * len(adj)
-    seen[start] = True
-    todo = [start]
-    while todo:
-        u = todo.pop()
-        for v, _w in adj[u]:
-            if not seen[v]:
-                seen[v] = True
-                todo.append(v)
-    return np.array(seen, dtype=bool)
-
-
 def _result(
     pred: Mapping[int, tuple[int, int]], target: int, cost: float, expanded: int
 ) -> SearchResult:
@@ -512,6 +503,63 @@ def _result(
     edges.reverse()
     return SearchResult(tuple(nodes), tuple(edges), nodes[0], target, cost, expanded)
 
+
+
+_Csr = tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]
+"""A weighted graph as CSR arrays ``(edge_start, edge_dst, weight)``."""
+
+
+def _csr(src: NDArray[np.intp], dst: NDArray[np.intp], w: FloatArray, n_nodes: int) -> _Csr:
+    """The edges ``src -> dst`` of weight ``w`` as CSR arrays (for the compiled searches)."""
+    order = np.argsort(src, kind="stable")
+    start = np.searchsorted(src[order], np.arange(n_nodes + 1)).astype(np.int64)
+    return (start, np.ascontiguousarray(dst[order], dtype=np.int64),
+            np.ascontiguousarray(w[order], dtype=float))
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
+                 source: int) -> np.ndarray:
+    """Least cost from ``source`` to every node on CSR arrays (``inf``: not reached);
+    :func:`planner.query.search.distances` compiled, the same sums, hence the same values:
+    a node's distance is the least ``d(u) + w`` over its settled predecessors, whatever the
+    order they are met in."""
+    n = edge_start.shape[0] - 1
+    dist = np.full(n, np.inf)
+    dist[source] = 0.0
+    heap = [(0.0, np.int64(source))]
+    while len(heap) > 0:
+        g, u = heapq.heappop(heap)
+        if g > dist[u]:
+            continue
+        for e in range(edge_start[u], edge_start[u + 1]):
+            v = edge_dst[e]
+            gv = g + weight[e]
+            if gv < dist[v]:
+                dist[v] = gv
+                heapq.heappush(heap, (gv, v))
+    return dist
+
+
+@njit(cache=True, nogil=True)
+def reached_csr(edge_start: np.ndarray, edge_dst: np.ndarray, start: int) -> np.ndarray:
+    """The nodes a walk from ``start`` reaches on CSR arrays (``start`` included)."""
+    n = edge_start.shape[0] - 1
+    seen = np.zeros(n, dtype=np.bool_)
+    seen[start] = True
+    todo = np.empty(n, dtype=np.int64)
+    todo[0] = start
+    top = 1
+    while top > 0:
+        top -= 1
+        u = todo[top]
+        for e in range(edge_start[u], edge_start[u + 1]):
+            v = edge_dst[e]
+            if not seen[v]:
+                seen[v] = True
+                todo[top] = v
+                top += 1
+    return seen
 
 
 @njit(cache=True, nogil=True)

@@ -17,6 +17,7 @@ from planner.query import (
     shortest_path,
     shortest_path_arrays,
 )
+from planner.query.search import SEEDS, dijkstra_csr, reached_csr
 from tests.budget import examples
 
 Costs = dict[int, float]
@@ -332,3 +333,87 @@ def test_landmarks_reject_bad_weights() -> None:
         Landmarks.build(np.array([0]), np.array([1]), [-1.0], 2)
     with pytest.raises(ValueError, match="count"):
         Landmarks.build(np.array([0]), np.array([1]), [1.0], 2, count=0)
+
+
+# --- the landmarks' compiled searches against the plain ones -----------------------------------
+
+
+@st.composite
+def random_graphs(draw: st.DrawFn) -> Graph:
+    """Graphs of up to 60 nodes with many equal-cost routes (weights on a coarse grid) and
+    many that differ by rounding only (weights of arbitrary bits), duplicates and loops."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 61))
+    m = int(rng.integers(0, 4 * n + 1))
+    u, v = rng.integers(0, n, m), rng.integers(0, n, m)
+    coarse = draw(st.booleans())
+    w = rng.integers(0, 4, m) * 0.5 if coarse else rng.uniform(0.0, 3.0, m)
+    return Graph(n, [(int(a), int(b), float(c)) for a, b, c in zip(u, v, w, strict=True)])
+
+
+def _csr_of(g: Graph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (np.array(g.start, dtype=np.int64), np.array(g.dst, dtype=np.int64),
+            np.array(g.w, dtype=float))
+
+
+def _plain_landmarks(g: Graph, count: int) -> tuple[list[int], list[list[float]],
+                                                    list[list[float]]]:
+    """The landmark selection of :meth:`Landmarks.build` written with the plain search
+    (:func:`distances`) and plain walks, as the reference of the compiled one."""
+    rev = Graph(g.n, list(zip(g.dst, g.src, g.w, strict=True)))
+
+    def reach(h: Graph, s: int) -> set[int]:
+        return {u for u, d in enumerate(distances(h.n, h.out, h.w, {s: 0.0})) if d < math.inf}
+
+    seeds = sorted(set(np.linspace(0, g.n - 1, SEEDS).astype(int).tolist()))
+    core: set[int] = set()
+    seed = 0
+    for u in seeds:
+        if u in core:
+            continue
+        if 2 * len(core) > g.n:
+            break
+        part = reach(g, u) & reach(rev, u)
+        if len(part) > len(core):
+            core, seed = part, u
+    d_seed = distances(g.n, g.out, g.w, {seed: 0.0}).tolist()
+    extra = [(b, a, c) for a, b, c in zip(g.src, g.dst, g.w, strict=True)
+             if not (a in core and b in core)]
+    fwd = Graph(g.n, list(zip(g.src, g.dst, g.w, strict=True)) + extra)
+    bwd = Graph(g.n, [(b, a, c) for a, b, c in zip(fwd.src, fwd.dst, fwd.w, strict=True)])
+    nodes: list[int] = []
+    d_from: list[list[float]] = []
+    d_to: list[list[float]] = []
+    score = [d_seed[u] if u in core else -1.0 for u in range(g.n)]
+    for _ in range(min(count, len(core))):
+        if nodes:
+            score = [min(d[u] for d in d_from) if u in core and u not in nodes else -1.0
+                     for u in range(g.n)]
+        node = int(np.argmax(score))
+        if score[node] < 0.0:
+            break
+        nodes.append(node)
+        d_from.append(distances(fwd.n, fwd.out, fwd.w, {node: 0.0}).tolist())
+        d_to.append(distances(bwd.n, bwd.out, bwd.w, {node: 0.0}).tolist())
+    return nodes, d_from, d_to
+
+
+@settings(max_examples=examples(60))
+@given(random_graphs())
+def test_compiled_dijkstra_gives_the_plain_distances_bit_for_bit(g: Graph) -> None:
+    start, dst, w = _csr_of(g)
+    for s in range(min(g.n, 8)):
+        plain = distances(g.n, g.out, g.w, {s: 0.0})
+        assert dijkstra_csr(start, dst, w, s).tolist() == plain.tolist()
+        assert reached_csr(start, dst, s).tolist() == np.isfinite(plain).tolist()
+
+
+@settings(max_examples=examples(60))
+@given(random_graphs(), st.integers(1, 6))
+def test_landmarks_are_those_of_the_plain_searches(g: Graph, count: int) -> None:
+    marks = Landmarks.build(np.array(g.src), np.array(g.dst), g.w, g.n, count=count)
+    nodes, d_from, d_to = _plain_landmarks(g, count)
+    assert list(marks.nodes) == nodes
+    assert marks.d_from.tolist() == d_from
+    assert marks.d_to.tolist() == d_to
