@@ -1,4 +1,4 @@
-"""OMPL baseline of the query-planner benchmark (issue 4): Reeds-Shepp RRT* and BIT*.
+"""OMPL baseline of the query-planner benchmarks: Reeds-Shepp RRTConnect, RRT* and BIT*.
 
 The same queries as our planner (:mod:`tools.bench.queries`) are planned with OMPL 2.0
 (PyPI ``ompl``, nanobind bindings; the optional ``bench`` extra) for a car-like robot that
@@ -7,33 +7,36 @@ may reverse:
 * **Curves.** ``ReedsSheppStateSpace`` with turning radius ``R_min = 1 / kappa_max`` and the
   world's bounding box as position bounds. Every motion OMPL builds is a Reeds-Shepp path:
   arcs of radius ``R_min`` and straight lines, with cusps where the gear changes.
-* **Problem.** A state is valid when ``world.is_clear(point, r0)``: the disc of radius
-  ``r0`` at the state lies in free space. A motion is valid when every point of it checked
-  at a spacing of at most 1 cm of arc length is valid (:data:`CHECK_STEP`); a wall can
-  then come at most 5 mm nearer than ``r0`` between two checked points. OMPL's own
-  segment resolution is set to the same spacing, so the path samples returned by
-  :func:`ompl_plan` (``PathGeometric.interpolate()``) are the very points that were
-  checked along each tree edge. The objective is path length.
-* **Planner.** ``RRTstar`` or ``BITstar`` with default settings, run for the whole budget
-  (both are anytime planners); the result is the best path at the end of the budget.
+* **Problem.** A state is valid when the disc of radius ``r0`` at it lies in free space,
+  by the precomputed clearance grid of :mod:`tools.bench.clearance` (2 cm cells): a few
+  arithmetic operations per state, no query of our Python world, and it never accepts a
+  disc that reaches a wall. A motion is valid when its states at a spacing of at most 1 cm
+  of arc length are (:data:`CHECK_STEP`; OMPL's own ``ReedsSheppMotionValidator``); a wall
+  can then come at most 5 mm nearer than ``r0`` between two checked states, which the
+  independent check below sees. The objective is path length.
+* **Planner.** ``RRTConnect`` (returns its first solution), ``RRTstar`` or ``BITstar``
+  (anytime: the result is the best path at the end of the budget), default settings.
+* **Independent check.** Every returned path is sampled again every 2 mm
+  (:data:`FINE_STEP`) and tested with :class:`planner.world.World`'s exact distances:
+  a path with a sample in a wall or nearer than ``r0`` to one is *invalid* and counted
+  apart from the valid ones.
 
 Timing. The **time to first solution** is measured by the planner termination condition:
 OMPL evaluates it in the planning thread once per planner iteration, and each evaluation
-reads the planner's best cost (``bestCost()``), which becomes finite as soon as the tree
-holds an exact solution. The time is taken from the call to ``solve`` (planner setup
-excluded) to the first evaluation that sees a finite cost, so it is late by at most one
-iteration. The same condition stops the planner when the budget has elapsed.
+reads the planner's best cost (``bestCost()``, or for RRTConnect, which keeps none, the
+problem's solution), which becomes finite as soon as the tree holds an exact solution. The
+time is taken from the call to ``solve`` (planner setup excluded) to the first evaluation
+that sees a solution, so it is late by at most one iteration. The same condition stops
+the planner when the budget has elapsed.
 
-Smoothness. :func:`c2_bounded` says whether a sampled path is C2 with
+Smoothness and stops. :func:`c2_bounded` says whether a sampled path is C2 with
 ``|kappa| <= kappa_max`` and ``|dkappa/ds| <= kappa_dot_max``, by finite differences of
 the heading over arc length (see there for the tolerance). A Reeds-Shepp path joins arcs of
 curvature ``1/R_min`` to lines of curvature 0, so its curvature jumps and it is not C2 -- the
 check is expected to say False for nearly all OMPL paths, and it is computed, not assumed.
-
-Calls into Python from OMPL are slow (a ``World.is_clear`` call has a fixed cost of a
-fraction of a millisecond), so motions are checked by a motion validator written here that
-tests all points of a motion in two vectorised calls (a coarse pass first, so that most
-invalid motions are rejected cheaply) rather than by OMPL's point-by-point validator.
+A robot within ``kappa_dot_max`` takes a curvature jump only standing still, so
+:func:`curvature_stops` counts the jumps away from the cusps as *stops that are not
+cusps*, as our paths' stops between pieces in the same direction are counted.
 
 Lengths in [m], angles in [rad], times in [s].
 """
@@ -51,20 +54,23 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from planner.curves import CLEARANCE_TOL
 from planner.errors import InvariantError
 from planner.geometry import Pose, wrap_angles
 from planner.limits import Limits
 from planner.world import World
+from tools.bench.clearance import ClearanceGrid
 from tools.bench.queries import Query
 
 FloatArray = NDArray[np.float64]
 
-PlannerName = Literal["rrtstar", "bitstar"]
+PlannerName = Literal["rrtconnect", "rrtstar", "bitstar"]
+PLANNERS: tuple[PlannerName, ...] = ("rrtconnect", "rrtstar", "bitstar")
 
-#: Largest arc length between two points checked along a motion [m] (1 cm).
+#: Largest arc length between two states checked along a motion [m] (1 cm).
 CHECK_STEP = 0.01
-#: Spacing of the coarse first pass of the motion validator [m].
-_COARSE_STEP = 0.25
+#: Sample spacing of the independent check of a returned path [m] (2 mm).
+FINE_STEP = 0.002
 #: Relative slack of :func:`c2_bounded` on both bounds [-]; see there.
 C2_REL_TOL = 1e-3
 #: Largest sample spacing :func:`c2_bounded` accepts [m].
@@ -259,6 +265,38 @@ def c2_bounded(
     )
 
 
+def curvature_stops(profile: CurvatureProfile, kappa_max: float) -> int:
+    """Curvature jumps of a sampled path away from its cusps: the stops that are not cusps.
+
+    A jump shows as a change of the step curvature of at least ``kappa_max / 2`` between
+    consecutive steps (a Reeds-Shepp jump is ``kappa_max`` or ``2 kappa_max``; a step that
+    straddles it splits it in two changes, the larger at least half of it); consecutive
+    such changes are one jump. Jumps within two steps of a gear change belong to the cusp.
+
+    Parameters
+    ----------
+    profile
+        The path's :func:`curvature_profile`.
+    kappa_max
+        Curvature bound [1/m] (> 0).
+    """
+    if not math.isfinite(kappa_max) or kappa_max <= 0.0:
+        raise ValueError(f"kappa_max must be a positive finite number, got {kappa_max!r}")
+    k = len(profile.kappa)
+    if k < 2:
+        return 0
+    jump = np.abs(np.diff(profile.kappa)) >= 0.5 * kappa_max
+    # Boundary b lies between steps b and b + 1; near a gear change it is the cusp's.
+    gear = np.flatnonzero(profile.forward[1:] != profile.forward[:-1])
+    near = np.zeros(k - 1, dtype=bool)
+    for off in range(-2, 3):
+        idx = gear + off
+        near[idx[(idx >= 0) & (idx < k - 1)]] = True
+    jump &= ~near
+    starts = jump & ~np.concatenate([[False], jump[:-1]])
+    return int(np.count_nonzero(starts))
+
+
 # --------------------------------------------------------------------------- planning
 
 
@@ -269,7 +307,7 @@ class OmplResult:
     Attributes
     ----------
     planner
-        ``"rrtstar"`` or ``"bitstar"``.
+        ``"rrtconnect"``, ``"rrtstar"`` or ``"bitstar"``.
     solved
         Whether OMPL returned a path at all (exact or approximate).
     exact
@@ -278,7 +316,8 @@ class OmplResult:
     time_to_first_solution_s
         Time from the start of ``solve`` to the first exact solution [s]; None without one.
     planning_time_s
-        Time spent in ``solve`` [s] (the budget, plus at most one iteration).
+        Time spent in ``solve`` [s]: until the first solution (RRTConnect), or the budget
+        plus at most one iteration (RRT*, BIT*).
     length_m
         Length of the returned path [m]; None when nothing was returned.
     samples
@@ -286,11 +325,17 @@ class OmplResult:
         of arc length apart; ``(0, 3)`` when nothing was returned.
     cusps
         Gear changes along the returned path.
+    other_stops
+        Curvature jumps away from the cusps (:func:`curvature_stops`).
     c2_bounded
         Whether the returned path is C2 within the curvature and curvature-rate bounds
         (:func:`c2_bounded`); False when nothing was returned.
     min_clearance_m
-        Smallest distance from a sample to a wall [m]; None when nothing was returned.
+        Smallest signed clearance of the independent check's samples [m] (negative inside
+        a wall); None when nothing was returned.
+    valid
+        Whether every sample of the independent check keeps ``r0`` from the walls in free
+        space (to :data:`planner.curves.CLEARANCE_TOL`); None when nothing was returned.
     status
         OMPL's planner status, as text.
     """
@@ -303,8 +348,10 @@ class OmplResult:
     length_m: float | None
     samples: FloatArray
     cusps: int
+    other_stops: int
     c2_bounded: bool
     min_clearance_m: float | None
+    valid: bool | None
     status: str
 
 
@@ -331,49 +378,16 @@ def _set_pose(state: Any, pose: Pose) -> None:
     state.setY(pose.y)
 
 
-def _make_motion_validator(ob: Any, si: Any, space: Any, world: World, r0: float) -> Any:
-    """A motion validator testing a Reeds-Shepp motion's points in vectorised batches.
-
-    It checks the points ``interpolate(s1, s2, k / n)`` for ``k = 1 .. n`` with
-    ``n = space.validSegmentCount(s1, s2)`` -- the points OMPL's own validator and
-    ``PathGeometric.interpolate()`` use, at most :data:`CHECK_STEP` apart.
-    """
-
-    class _BatchMotionValidator(ob.MotionValidator):
-        def __init__(self) -> None:
-            super().__init__(si)
-            self._tmp = space.allocState()
-
-        def _points(self, s1: Any, s2: Any, ks: range, n: int) -> FloatArray:
-            pts = np.empty((len(ks), 2))
-            tmp = self._tmp
-            for i, k in enumerate(ks):
-                space.interpolate(s1, s2, k / n, tmp)
-                pts[i, 0] = tmp.getX()
-                pts[i, 1] = tmp.getY()
-            return pts
-
-        def checkMotion(self, s1: Any, s2: Any) -> bool:
-            n = int(space.validSegmentCount(s1, s2))
-            stride = max(1, int(_COARSE_STEP / CHECK_STEP))
-            if n > stride:
-                coarse = self._points(s1, s2, range(stride, n + 1, stride), n)
-                if not bool(np.all(world.is_clear(coarse, r0))):
-                    return False
-            fine = self._points(s1, s2, range(1, n + 1), n)
-            return bool(np.all(world.is_clear(fine, r0)))
-
-    return _BatchMotionValidator()
-
-
 def _allocate_planner(og: Any, si: Any, planner: str) -> Any:
+    if planner == "rrtconnect":
+        return og.RRTConnect(si)
     if planner == "rrtstar":
         return og.RRTstar(si)
     if planner == "bitstar":
         if not hasattr(og, "BITstar"):
             raise OmplUnavailableError(f"this OMPL build has no BITstar; {_INSTALL_HINT}")
         return og.BITstar(si)
-    raise ValueError(f"planner must be 'rrtstar' or 'bitstar', got {planner!r}")
+    raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
 
 
 def _apply_seed(ou: Any, seed: int) -> None:
@@ -389,6 +403,10 @@ def _apply_seed(ou: Any, seed: int) -> None:
         ou.setLogLevel(level)
 
 
+def _states(path: Any) -> FloatArray:
+    return np.array([[s.getX(), s.getY(), s.getYaw()] for s in path.getStates()])
+
+
 def ompl_plan(
     world: World,
     query: Query,
@@ -400,33 +418,37 @@ def ompl_plan(
     planner: PlannerName = "rrtstar",
     seed: int | None = None,
     stop_at_first: bool = False,
+    grid: ClearanceGrid | None = None,
 ) -> OmplResult:
-    """Plan one query with OMPL's Reeds-Shepp RRT* or BIT* (see the module docstring).
+    """Plan one query with OMPL's Reeds-Shepp RRTConnect, RRT* or BIT* (module docstring).
 
     Parameters
     ----------
     world
-        The map's world: position bounds and the validity test ``is_clear(point, r0)``.
+        The map's world: position bounds, and the exact distances of the independent check.
     query
         Start and goal poses.
     turning_radius
         Reeds-Shepp turning radius ``R_min = 1 / kappa_max`` [m]; the C2 check uses
         ``kappa_max = 1 / turning_radius``.
     r0
-        Clearance every checked point keeps from every wall [m].
+        Clearance every checked state keeps from every wall [m].
     kappa_dot_max
         Curvature-rate bound of the C2 check [1/m^2].
     budget_s
-        Planning time [s]; the planner runs for all of it (anytime planning) unless
-        ``stop_at_first``.
+        Planning time [s]; RRT* and BIT* run for all of it (anytime planning) unless
+        ``stop_at_first``; RRTConnect stops at its first solution.
     planner
-        ``"rrtstar"`` or ``"bitstar"``.
+        ``"rrtconnect"``, ``"rrtstar"`` or ``"bitstar"``.
     seed
         OMPL's random seed. OMPL has one process-wide seed that can only be set before its
         first random number is drawn: only the first seeded query of a process is seeded,
         later seeds are ignored. Wall-clock budgets make runs irreproducible anyway.
     stop_at_first
         Stop at the first exact solution instead of refining it for the whole budget.
+    grid
+        The world's :class:`~tools.bench.clearance.ClearanceGrid` for ``r0``; made here
+        when None (once per map is enough: pass it for many queries).
 
     Returns
     -------
@@ -438,7 +460,8 @@ def ompl_plan(
     OmplUnavailableError
         When OMPL is not installed (the ``bench`` extra).
     ValueError
-        For non-positive radii, bounds or budget, or an unknown planner.
+        For non-positive radii, bounds or budget, an unknown planner, or a grid made for
+        another ``r0``.
     """
     for label, value in (
         ("turning_radius", turning_radius),
@@ -448,8 +471,12 @@ def ompl_plan(
     ):
         if not math.isfinite(value) or value <= 0.0:
             raise ValueError(f"{label} must be a positive finite number, got {value!r}")
-    if planner not in ("rrtstar", "bitstar"):
-        raise ValueError(f"planner must be 'rrtstar' or 'bitstar', got {planner!r}")
+    if planner not in PLANNERS:
+        raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
+    if grid is None:
+        grid = ClearanceGrid.build(world, r0)
+    elif grid.r0 != r0:
+        raise ValueError(f"the clearance grid is for r0 = {grid.r0:g} m, not {r0:g} m")
     om = _import_ompl()
     ob, og, ou = om.base, om.geometric, om.util
     previous_level = ou.getLogLevel()
@@ -460,75 +487,76 @@ def ompl_plan(
             _apply_seed(ou, seed)
         space = _reeds_shepp_space(ob, world, turning_radius)
         si = ob.SpaceInformation(space)
+        clear = grid.point_test()
+        si.setStateValidityChecker(lambda state: clear(state.getX(), state.getY()))
+        si.setMotionValidator(ob.ReedsSheppMotionValidator(si))
+        si.setup()
+        if space.getLongestValidSegmentLength() > CHECK_STEP * (1.0 + 1e-9):
+            raise InvariantError(
+                f"OMPL checks motions every {space.getLongestValidSegmentLength():.4g} m, "
+                f"not every {CHECK_STEP} m"
+            )
+        start, goal = si.allocState(), si.allocState()
+        _set_pose(start, query.start)
+        _set_pose(goal, query.goal)
+        for label, state in (("start", start), ("goal", goal)):
+            if not si.satisfiesBounds(state):
+                raise ValueError(f"{label} of {query} lies outside {world.name}'s bounds")
+        pdef = ob.ProblemDefinition(si)
+        pdef.setStartAndGoalStates(start, goal)
+        pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+        algo = _allocate_planner(og, si, planner)
+        algo.setProblemDefinition(pdef)
+        algo.setup()
 
-        def is_valid(state: Any) -> bool:
-            xy = np.array([[state.getX(), state.getY()]])
-            return bool(world.is_clear(xy, r0)[0])
+        first: list[float] = []
+        t0 = time.perf_counter()
+        # RRTConnect keeps no best cost; its problem holds the solution once found.
+        found = (pdef.hasExactSolution if planner == "rrtconnect"
+                 else lambda: math.isfinite(algo.bestCost().value()))
 
-        si.setStateValidityChecker(is_valid)
-        validator = _make_motion_validator(ob, si, space, world, r0)
-        si.setMotionValidator(validator)
-        try:
-            si.setup()
-            if space.getLongestValidSegmentLength() > CHECK_STEP * (1.0 + 1e-9):
-                raise InvariantError(
-                    f"OMPL checks motions every {space.getLongestValidSegmentLength():.4g} m, "
-                    f"not every {CHECK_STEP} m"
-                )
-            start, goal = si.allocState(), si.allocState()
-            _set_pose(start, query.start)
-            _set_pose(goal, query.goal)
-            for label, state in (("start", start), ("goal", goal)):
-                if not si.satisfiesBounds(state):
-                    raise ValueError(f"{label} of {query} lies outside {world.name}'s bounds")
-            pdef = ob.ProblemDefinition(si)
-            pdef.setStartAndGoalStates(start, goal)
-            pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
-            algo = _allocate_planner(og, si, planner)
-            algo.setProblemDefinition(pdef)
-            algo.setup()
+        def stop() -> bool:
+            elapsed = time.perf_counter() - t0
+            if not first and found():
+                first.append(elapsed)
+            return elapsed >= budget_s or (stop_at_first and bool(first))
 
-            first: list[float] = []
-            t0 = time.perf_counter()
-
-            def stop() -> bool:
-                elapsed = time.perf_counter() - t0
-                if not first and math.isfinite(algo.bestCost().value()):
-                    first.append(elapsed)
-                return elapsed >= budget_s or (stop_at_first and bool(first))
-
-            status = algo.solve(ob.PlannerTerminationCondition(stop))
-            planning_time = time.perf_counter() - t0
-            exact = bool(pdef.hasExactSolution())
-            solved = exact or bool(pdef.hasApproximateSolution())
-            if exact and not first:
-                # The planner stopped on its own right after finding its first solution.
-                first.append(planning_time)
-            samples = np.zeros((0, 3))
-            length: float | None = None
-            if solved:
-                path = pdef.getSolutionPath()
-                length = float(path.length())
-                path.interpolate()
-                samples = np.array([[s.getX(), s.getY(), s.getYaw()] for s in path.getStates()])
-        finally:
-            # The Python validator and the SpaceInformation hold each other through C++,
-            # where Python's garbage collector cannot see the cycle; handing OMPL a C++
-            # validator breaks it, so nothing of the query outlives the call.
-            si.setMotionValidator(ob.ReedsSheppMotionValidator(si))
+        status = algo.solve(ob.PlannerTerminationCondition(stop))
+        planning_time = time.perf_counter() - t0
+        exact = bool(pdef.hasExactSolution())
+        solved = exact or bool(pdef.hasApproximateSolution())
+        if exact and not first:
+            # The planner stopped on its own right after finding its first solution.
+            first.append(planning_time)
+        samples = np.zeros((0, 3))
+        fine = np.zeros((0, 3))
+        length: float | None = None
+        if solved:
+            path = pdef.getSolutionPath()
+            length = float(path.length())
+            check = og.PathGeometric(path)
+            path.interpolate()
+            samples = _states(path)
+            check.interpolate(max(2, math.ceil(length / FINE_STEP) + 1))
+            fine = _states(check)
     finally:
         ou.setLogLevel(previous_level)
 
-    if len(samples) >= 2:
+    cusps, stops, smooth = 0, 0, False
+    if len(samples) >= 2 and np.ptp(samples[:, :2], axis=0).max() > 0.0:
         # Unwrapped headings make the samples a continuous (x, y, theta) curve.
         samples[:, 2] = np.unwrap(samples[:, 2])
         prof = curvature_profile(samples)
         cusps = prof.cusps
+        stops = curvature_stops(prof, 1.0 / turning_radius)
         smooth = c2_bounded(samples, 1.0 / turning_radius, kappa_dot_max)
-        clearance: float | None = float(world.distance(samples[:, :2]).min())
-    else:
-        cusps, smooth = 0, False
-        clearance = float(world.distance(samples[:, :2]).min()) if len(samples) else None
+    clearance: float | None = None
+    valid: bool | None = None
+    if len(fine):
+        d = world.distance(fine[:, :2])
+        signed = np.where(world.contains(fine[:, :2]), d, -d)
+        clearance = float(signed.min())
+        valid = clearance >= r0 - CLEARANCE_TOL
     return OmplResult(
         planner=planner,
         solved=solved,
@@ -538,8 +566,10 @@ def ompl_plan(
         length_m=length,
         samples=samples,
         cusps=cusps,
+        other_stops=stops,
         c2_bounded=smooth,
         min_clearance_m=clearance,
+        valid=valid,
         status=str(status),
     )
 
@@ -554,11 +584,13 @@ class OmplSummary:
     Attributes
     ----------
     planner
-        ``"rrtstar"`` or ``"bitstar"``.
+        ``"rrtconnect"``, ``"rrtstar"`` or ``"bitstar"``.
     n_queries
         Queries run.
     success_rate
-        Share of queries with an exact solution [-].
+        Share of queries with an exact solution that passed the independent check [-].
+    invalid
+        Exact solutions that failed the independent check (not counted as solved).
     median_time_to_first_s, p95_time_to_first_s
         Median and 95th percentile of the time to first solution over the solved queries
         [s]; None when none was solved.
@@ -576,6 +608,7 @@ class OmplSummary:
     planner: str
     n_queries: int
     success_rate: float
+    invalid: int
     median_time_to_first_s: float | None
     p95_time_to_first_s: float | None
     median_length_m: float | None
@@ -602,6 +635,11 @@ class OmplSummary:
         }
 
 
+def solved_ok(result: OmplResult) -> bool:
+    """Whether an OMPL result counts as solved: exact, and valid by the independent check."""
+    return result.exact and bool(result.valid)
+
+
 def bench_ompl(
     queries: Sequence[Query],
     world: World,
@@ -610,6 +648,7 @@ def bench_ompl(
     *,
     planner: PlannerName = "rrtstar",
     seed: int | None = None,
+    grid: ClearanceGrid | None = None,
 ) -> OmplSummary:
     """Run every query through :func:`ompl_plan` and summarise.
 
@@ -624,16 +663,20 @@ def bench_ompl(
     budget_s
         Planning time per query [s].
     planner
-        ``"rrtstar"`` or ``"bitstar"``.
+        ``"rrtconnect"``, ``"rrtstar"`` or ``"bitstar"``.
     seed
         OMPL's seed, applied before the first query (see :func:`ompl_plan`).
+    grid
+        The world's clearance grid for ``limits.r0``; made once here when None.
 
     Returns
     -------
     OmplSummary
         Success rate, time to first solution, length and C2 share; only exact solutions
-        count as solved.
+        that pass the independent check count as solved.
     """
+    if grid is None:
+        grid = ClearanceGrid.build(world, limits.r0)
     results: list[OmplResult] = []
     for k, q in enumerate(queries):
         results.append(
@@ -646,9 +689,10 @@ def bench_ompl(
                 budget_s=budget_s,
                 planner=planner,
                 seed=seed if k == 0 else None,
+                grid=grid,
             )
         )
-    solved = [r for r in results if r.exact]
+    solved = [r for r in results if solved_ok(r)]
     ttfs = np.array([r.time_to_first_solution_s for r in solved], dtype=float)
     lengths = np.array([r.length_m for r in solved], dtype=float)
     n = len(results)
@@ -656,6 +700,7 @@ def bench_ompl(
         planner=planner,
         n_queries=n,
         success_rate=len(solved) / n if n else 0.0,
+        invalid=sum(1 for r in results if r.exact and not r.valid),
         median_time_to_first_s=float(np.median(ttfs)) if solved else None,
         p95_time_to_first_s=float(np.percentile(ttfs, 95.0)) if solved else None,
         median_length_m=float(np.median(lengths)) if solved else None,

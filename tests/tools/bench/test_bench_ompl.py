@@ -19,6 +19,8 @@ from planner.curves import CubicSpiral, d_min
 from planner.geometry import Pose
 from planner.limits import Limits
 from planner.world import OfficeLayout, World, synthetic_office_layout
+from tests.budget import examples
+from tools.bench.clearance import ClearanceGrid
 from tools.bench.ompl import (
     CHECK_STEP,
     OmplUnavailableError,
@@ -26,8 +28,10 @@ from tools.bench.ompl import (
     bench_ompl,
     c2_bounded,
     curvature_profile,
+    curvature_stops,
     ompl_available,
     ompl_plan,
+    solved_ok,
 )
 from tools.bench.queries import Query, bench_world, random_queries, room_of
 
@@ -94,7 +98,7 @@ def test_c2_arc_at_the_bound_alone() -> None:
     assert not c2_bounded(_arc(Pose(0.0, 0.0, 0.3), 1.05 * KAPPA_MAX, 2.0), KAPPA_MAX, 1.0)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25))
 @given(
     alpha=st.floats(0.1, 3.0).flatmap(lambda a: st.sampled_from([a, -a])),
     theta=st.floats(-math.pi, math.pi),
@@ -141,10 +145,37 @@ def test_c2_rejects_sparse_samples() -> None:
         c2_bounded(np.zeros((4, 2)), KAPPA_MAX, KAPPA_DOT_MAX)
 
 
+def _join(*parts: np.ndarray) -> np.ndarray:
+    return np.concatenate([parts[0], *(p[1:] for p in parts[1:])])
+
+
+def test_curvature_stops_are_the_jumps_away_from_cusps() -> None:
+    line = _line(Pose(0.0, 0.0, 0.0), 1.0)
+    arc = _arc(_end(line), KAPPA_MAX, 0.5)
+    out = _line(_end(arc), 1.0)
+    swap = _arc(_end(arc), -KAPPA_MAX, 0.5)
+    back = _line(_end(arc), 1.0, direction=-1)
+
+    def stops(samples: np.ndarray) -> int:
+        return curvature_stops(curvature_profile(samples), KAPPA_MAX)
+
+    assert stops(line) == 0 and stops(arc) == 0
+    assert stops(_join(line, arc)) == 1
+    assert stops(_join(line, arc, out)) == 2
+    assert stops(_join(arc, swap)) == 1  # 2 /m to -2 /m: one jump
+    # the jump where the robot reverses belongs to the cusp
+    cusped = _join(line, arc, back)
+    assert curvature_profile(cusped).cusps == 1 and stops(cusped) == 1
+    # a spiral between lines is C2: no stop
+    spiral = CubicSpiral(d_min(1.0, KAPPA_MAX, KAPPA_DOT_MAX), 1.0)
+    curve = _spiral(spiral, _end(line))
+    assert stops(_join(line, curve, _line(_end(curve), 1.0))) == 0
+
+
 # --------------------------------------------------------------------------- queries
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10))
 @given(seed=st.integers(0, 2**31 - 1))
 def test_random_queries_rooms_and_clearance(office: tuple[World, OfficeLayout], seed: int) -> None:
     world, layout = office
@@ -201,7 +232,7 @@ def test_missing_ompl_names_the_bench_extra(monkeypatch: pytest.MonkeyPatch) -> 
 
 
 @needs_ompl
-@pytest.mark.parametrize("planner", ["rrtstar", "bitstar"])
+@pytest.mark.parametrize("planner", ["rrtconnect", "rrtstar", "bitstar"])
 def test_ompl_solves_open_world(planner: PlannerName) -> None:
     world = _open_world()
     q = Query(Pose(1.5, 1.5, 0.0), Pose(8.5, 4.5, math.pi))
@@ -222,6 +253,7 @@ def test_ompl_solves_open_world(planner: PlannerName) -> None:
     assert pts.ndim == 2 and pts.shape[1] == 3 and len(pts) > 100
     assert np.all(world.is_clear(pts[:, :2], R0))
     assert res.min_clearance_m is not None and res.min_clearance_m >= R0
+    assert res.valid and solved_ok(res)
     np.testing.assert_allclose(pts[0], q.start.as_array(), atol=1e-9)
     np.testing.assert_allclose(pts[-1, :2], [q.goal.x, q.goal.y], atol=1e-9)
     assert abs(math.remainder(pts[-1, 2] - q.goal.theta, 2.0 * math.pi)) < 1e-9
@@ -243,17 +275,23 @@ def test_ompl_solves_open_world(planner: PlannerName) -> None:
     # ... and turning the robot round needs arcs, so the curvature jumps somewhere.
     assert not res.c2_bounded
     assert not c2_bounded(pts, KAPPA_MAX, KAPPA_DOT_MAX)
+    assert res.cusps + res.other_stops >= 1
+    assert res.other_stops == curvature_stops(prof, KAPPA_MAX)
 
 
-@needs_ompl
-@pytest.mark.parametrize("planner", ["rrtstar", "bitstar"])
-def test_ompl_goes_round_an_obstacle(planner: PlannerName) -> None:
-    """A block between S and G: every sample keeps r0 from it (the validator is used)."""
-    world = World.from_polygons(
+def _block_world() -> World:
+    return World.from_polygons(
         [(0.0, 0.0), (10.0, 0.0), (10.0, 8.0), (0.0, 8.0)],
         [[(4.5, 2.0), (5.5, 2.0), (5.5, 6.0), (4.5, 6.0)]],
         name="block",
     )
+
+
+@needs_ompl
+@pytest.mark.parametrize("planner", ["rrtconnect", "rrtstar", "bitstar"])
+def test_ompl_goes_round_an_obstacle(planner: PlannerName) -> None:
+    """A block between S and G: every sample keeps r0 from it (the grid is used)."""
+    world = _block_world()
     q = Query(Pose(2.0, 4.0, 0.0), Pose(8.0, 4.0, 0.0))
     res = ompl_plan(
         world,
@@ -274,6 +312,27 @@ def test_ompl_goes_round_an_obstacle(planner: PlannerName) -> None:
     assert np.any(beside)
     assert np.all((ys[beside] <= 2.0 - R0) | (ys[beside] >= 6.0 + R0))
     assert res.length_m is not None and res.length_m > 6.0
+    assert res.valid
+
+
+@needs_ompl
+def test_the_independent_check_finds_a_path_through_a_wall() -> None:
+    """Given the grid of a room without the block, OMPL plans through the block: the
+    check against the world's exact distances says so."""
+    world = _block_world()
+    blind = ClearanceGrid.build(
+        World.from_polygons([(0.0, 0.0), (10.0, 0.0), (10.0, 8.0), (0.0, 8.0)], name="bare"),
+        R0)
+    q = Query(Pose(2.0, 4.0, 0.0), Pose(8.0, 4.0, 0.0))
+    res = ompl_plan(world, q, turning_radius=1.0 / KAPPA_MAX, r0=R0,
+                    kappa_dot_max=KAPPA_DOT_MAX, budget_s=2.0, planner="rrtconnect",
+                    grid=blind)
+    assert res.exact
+    assert res.valid is False and not solved_ok(res)
+    assert res.min_clearance_m is not None and res.min_clearance_m < 0.0
+    with pytest.raises(ValueError, match="r0"):
+        ompl_plan(world, q, turning_radius=0.5, r0=0.3, kappa_dot_max=KAPPA_DOT_MAX,
+                  grid=blind)
 
 
 @needs_ompl
@@ -292,8 +351,9 @@ def test_bench_ompl_summary_is_consistent() -> None:
     limits = Limits(R0, KAPPA_MAX, KAPPA_DOT_MAX)
     summary = bench_ompl(qs, world, limits, 0.3, planner="rrtstar", seed=1)
     assert summary.n_queries == 3 and len(summary.results) == 3
-    solved = [r for r in summary.results if r.exact]
+    solved = [r for r in summary.results if solved_ok(r)]
     assert summary.success_rate == pytest.approx(len(solved) / 3)
+    assert summary.invalid == sum(1 for r in summary.results if r.exact and not r.valid)
     if solved:
         ttfs = [r.time_to_first_solution_s for r in solved]
         assert all(t is not None for t in ttfs)
