@@ -622,6 +622,8 @@ class OmplSummary:
         def ms(value: float | None) -> str:
             return "-" if value is None else f"{1e3 * value:.1f}"
 
+        solved = [r for r in self.results if solved_ok(r)]
+
         return {
             "planner": f"OMPL {self.planner} ({self.budget_s:g} s)",
             "queries": str(self.n_queries),
@@ -632,6 +634,8 @@ class OmplSummary:
             if self.median_length_m is None
             else f"{self.median_length_m:.2f}",
             "C2 bounded": "-" if self.c2_share is None else f"{100.0 * self.c2_share:.0f}%",
+            "non-cusp stops": "-" if not solved
+            else f"{100.0 * sum(r.other_stops > 0 for r in solved) / len(solved):.0f}%",
         }
 
 

@@ -1,4 +1,4 @@
-"""Benchmark of the query planner against OMPL (issue 4's speed goals).
+"""Benchmark of the query planner against OMPL on the 100-room synthetic office.
 
 The query set is :func:`tools.bench.queries.random_queries` on the synthetic office of
 :func:`tools.bench.queries.bench_world` (100 rooms): room-to-room trips with S and G at
@@ -9,16 +9,20 @@ Our planner. A query's time is one :meth:`planner.query.QueryPlanner.plan` call 
 ``length`` cost (end portions, graph search, the validator). Figures: success rate,
 median and 95th percentile query time, median length, and the share of paths whose
 smooth piece S0 -> G0, sampled every 1 cm, passes :func:`tools.bench.ompl.c2_bounded`
-(the same finite-difference check OMPL's paths get); every path is also re-validated by
-:func:`planner.curves.validate`. The planner's per-model edge costs and search landmarks
+(the same finite-difference check OMPL's paths get), and the share of paths with a stop
+that is not a cusp (:meth:`planner.curves.Path.stops`); every path is also re-validated
+by :func:`planner.curves.validate`. The planner's per-model edge costs and search landmarks
 (:meth:`planner.query.QueryPlanner.prepare`) are computed before the timing starts, so the
 first query does not carry them.
 
 OMPL (optional, when its bindings import): :func:`tools.bench.ompl.bench_ompl` with RRT*
 and BIT* on the first ``n_ompl`` queries (1 s each by default, so the set is smaller than
 ours: 200 s per planner would dominate ``make bench``). Its time is the time to first
-solution; its C2 share is over the whole path (Reeds-Shepp paths have curvature jumps).
-A row of ours on the same ``n_ompl`` queries is printed next to them.
+solution; its C2 share is over the whole path (Reeds-Shepp paths have curvature jumps),
+and so are its stops that are not cusps (curvature jumps away from its cusps). Its states
+are checked on the office's clearance grid and its paths again with the world
+(:mod:`tools.bench.ompl`). A row of ours on the same ``n_ompl`` queries is printed next to
+them.
 
 Times in [ms] in the table, lengths in [m].
 """
@@ -39,6 +43,7 @@ from planner.limits import Limits
 from planner.query import CostModel, QueryPlanner
 from planner.roadmaps import build_smooth_net
 from planner.world import World
+from tools.bench.clearance import ClearanceGrid
 from tools.bench.ompl import OmplUnavailableError, bench_ompl, c2_bounded, ompl_available
 from tools.bench.queries import Query, bench_world, random_queries
 from tools.bench.result import BenchResult
@@ -52,7 +57,7 @@ ROOMS = 100
 C2_STEP = 0.01
 
 COLUMNS = ["planner", "queries", "success", "median ms", "p95 ms", "median length m",
-           "C2 bounded"]
+           "C2 bounded", "non-cusp stops"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +80,9 @@ class QueryOutcome:
         Whether the smooth piece passed the C2 check, None without a path.
     valid
         Whether the path passed the validator again, None without a path.
+    other_stops
+        The path's stops that are not cusps (:meth:`planner.curves.Path.stops`), None
+        without a path.
     """
 
     query: Query
@@ -84,6 +92,7 @@ class QueryOutcome:
     length_m: float | None
     c2_smooth: bool | None
     valid: bool | None
+    other_stops: int | None = None
 
 
 def _fmt_ms(values: Sequence[float], q: float) -> str:
@@ -96,6 +105,7 @@ def _row(label: str, outcomes: Sequence[QueryOutcome]) -> list[str]:
     times = [o.seconds for o in outcomes]
     lengths = [o.length_m for o in solved if o.length_m is not None]
     c2 = [bool(o.c2_smooth) for o in solved]
+    stopped = sum(1 for o in solved if o.other_stops)
     return [
         label,
         str(n),
@@ -104,6 +114,7 @@ def _row(label: str, outcomes: Sequence[QueryOutcome]) -> list[str]:
         _fmt_ms(times, 95.0),
         f"{float(np.median(lengths)):.2f}" if lengths else "-",
         f"{100.0 * sum(c2) / len(c2):.0f}%" if c2 else "-",
+        f"{100.0 * stopped / len(solved):.0f}%" if solved else "-",
     ]
 
 
@@ -138,7 +149,8 @@ def run_ours(
             poses = np.column_stack([smp.x, smp.y, np.unwrap(smp.theta)])
             c2 = c2_bounded(poses, limits.kappa_max, limits.kappa_dot_max)
         valid = not validate(plan.path, world, limits)
-        out.append(QueryOutcome(q, seconds, True, None, plan.path.length, c2, valid))
+        out.append(QueryOutcome(q, seconds, True, None, plan.path.length, c2, valid,
+                                plan.path.stops().other))
     return out
 
 
@@ -226,7 +238,9 @@ def bench_plan(
     res.notes.append(
         "times: ours = the whole query (end portions, search, validation); OMPL = time to "
         f"first solution within a {budget_s:g} s budget. C2: ours = the smooth piece S0 -> G0"
-        " (end portions are arcs with stops by design); OMPL = the whole path"
+        " (end portions are arcs with stops by design); OMPL = the whole path. Non-cusp "
+        "stops: share of the paths with a stop that is not a cusp (ours: between two pieces "
+        "in the same direction; OMPL: a curvature jump away from a cusp)"
     )
 
     m = min(n_ompl, n_queries)
@@ -242,21 +256,27 @@ def bench_plan(
     else:
         subset = queries[:m]
         res.rows.append(_row(f"ours, on the {m} OMPL queries", ours[:m]))
+        grid = ClearanceGrid.build(bw.world, limits.r0)
         res.notes.append(
             f"OMPL ran the first {m} of the {n_queries} queries ({budget_s:g} s budget each), "
-            f"Reeds-Shepp radius {limits.r_turn_min:g} m, clearance r0 {limits.r0:g} m"
+            f"Reeds-Shepp radius {limits.r_turn_min:g} m, clearance r0 {limits.r0:g} m on a "
+            f"{grid.cell:g} m clearance grid, every path checked again with the world"
         )
         for name in ("rrtstar", "bitstar"):
             try:
-                summary = bench_ompl(subset, bw.world, limits, budget_s, planner=name, seed=seed)
+                summary = bench_ompl(subset, bw.world, limits, budget_s, planner=name,
+                                     seed=seed, grid=grid)
             except (OmplUnavailableError, RuntimeError, ValueError) as exc:
                 res.notes.append(f"OMPL {name} failed: {type(exc).__name__}: {exc}")
                 continue
             row = summary.as_row()
             res.rows.append([row[k] for k in (
                 "planner", "queries", "success", "median first ms", "p95 first ms",
-                "median length m", "C2 bounded",
+                "median length m", "C2 bounded", "non-cusp stops",
             )])
+            if summary.invalid:
+                res.notes.append(f"OMPL {name}: {summary.invalid} paths failed the "
+                                 "independent check (not counted as solved)")
     return res
 
 

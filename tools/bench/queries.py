@@ -1,17 +1,18 @@
-"""The shared query set of the query-planner benchmark (issue 4).
+"""The shared query sets of the query-planner benchmarks.
 
 Both sides of the benchmark -- our query planner and the OMPL baseline of
 :mod:`tools.bench.ompl` -- run the same seeded list of :class:`Query` objects, so that their
 figures can be printed side by side.
 
 A query is a start pose S and a goal pose G in free space, each at least ``clearance`` from
-every wall (the issue asks for ``r_min = 3 / (2 kappa_max)``, 0.75 m with the default
+every wall (the plan benchmark takes ``r_min = 3 / (2 kappa_max)``, 0.75 m with the default
 ``kappa_max = 2 /m``, so that every end portion has room for its maneuvers), with a uniform
 random heading. Given the :class:`~planner.world.OfficeLayout` of the map, S and G are
 drawn in the interiors of two different rooms, which makes every query a room-to-room trip
 through at least one door and a corridor; otherwise they are drawn anywhere in the map's
-bounding box. Rejection sampling keeps the draws uniform over the clear part of each room
-(or of the map).
+bounding box. :func:`near_queries` draws G in a ring round S instead (a goal 1-3 m away).
+Rejection sampling keeps the draws uniform over the clear part of each room (or of the
+map, or of the ring).
 
 Lengths in [m], angles in [rad].
 """
@@ -177,6 +178,68 @@ def random_queries(
             used.add(k)
             poses.append(_pose(rng, pts[0]))
         queries.append(Query(poses[0], poses[1]))
+    return queries
+
+
+def near_queries(
+    world: World,
+    n: int,
+    seed: int,
+    *,
+    clearance: float,
+    near: tuple[float, float] = (1.0, 3.0),
+) -> list[Query]:
+    """``n`` seeded queries whose goal lies ``near[0]`` to ``near[1]`` from the start.
+
+    S is drawn as in :func:`random_queries` without a layout (anywhere in the map), G
+    uniformly over the clear part of the ring of those radii round S; a start without a
+    clear point in its ring is drawn again. Headings are uniform in [-pi, pi).
+
+    Parameters
+    ----------
+    world
+        The map's world.
+    n
+        Number of queries (>= 0).
+    seed
+        Seed of the generator.
+    clearance
+        Least distance from S and from G to every wall [m] (> 0).
+    near
+        Least and largest distance from S to G [m], ``0 < near[0] <= near[1]``.
+
+    Raises
+    ------
+    ValueError
+        For bad arguments, or when no start with a clear goal in its ring can be found.
+    """
+    if n < 0:
+        raise ValueError(f"n must be >= 0, got {n}")
+    if not math.isfinite(clearance) or clearance <= 0.0:
+        raise ValueError(f"clearance must be a positive finite distance, got {clearance!r}")
+    lo, hi = near
+    if not (math.isfinite(hi) and 0.0 < lo <= hi):
+        raise ValueError(f"near must be two distances 0 < lo <= hi, got {near!r}")
+    rng = np.random.default_rng(seed)
+    b = world.bounds
+    box = Rect(b.xmin, b.ymin, b.xmax, b.ymax)
+    queries: list[Query] = []
+    for _ in range(n):
+        for _attempt in range(_MAP_ROUNDS):
+            s = _clear_points(world, rng, box, clearance, _MAP_ROUNDS)
+            if s is None:
+                raise ValueError(f"{world.name}: no point {clearance} m clear of the walls found")
+            # Uniform over the ring's area: the radius's square is uniform.
+            r = np.sqrt(rng.uniform(lo * lo, hi * hi, _BATCH))
+            phi = rng.uniform(-math.pi, math.pi, _BATCH)
+            g = s[0] + np.column_stack([r * np.cos(phi), r * np.sin(phi)])
+            ok = world.is_clear(g, clearance)
+            if np.any(ok):
+                queries.append(Query(_pose(rng, s[0]), _pose(rng, g[ok][0])))
+                break
+        else:
+            raise ValueError(f"{world.name}: no start with a goal {lo}-{hi} m away and "
+                             f"{clearance} m clear of the walls found")
     return queries
 
 

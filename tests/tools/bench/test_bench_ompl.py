@@ -33,7 +33,7 @@ from tools.bench.ompl import (
     ompl_plan,
     solved_ok,
 )
-from tools.bench.queries import Query, bench_world, random_queries, room_of
+from tools.bench.queries import Query, bench_world, near_queries, random_queries, room_of
 
 KAPPA_MAX = 2.0
 KAPPA_DOT_MAX = 4.0
@@ -211,6 +211,32 @@ def test_random_queries_bad_input(office: tuple[World, OfficeLayout]) -> None:
         random_queries(world, 1, 0, clearance=0.0)
     with pytest.raises(ValueError, match="n must"):
         random_queries(world, -1, 0, clearance=1.0)
+
+
+@settings(max_examples=examples(10))
+@given(seed=st.integers(0, 2**31 - 1))
+def test_near_queries_put_the_goal_in_the_ring(office: tuple[World, OfficeLayout],
+                                               seed: int) -> None:
+    world, _layout = office
+    qs = near_queries(world, 5, seed, clearance=0.8, near=(1.0, 3.0))
+    assert qs == near_queries(world, 5, seed, clearance=0.8, near=(1.0, 3.0))
+    assert len(qs) == 5
+    gap = np.array([math.hypot(q.goal.x - q.start.x, q.goal.y - q.start.y) for q in qs])
+    assert np.all((gap >= 1.0) & (gap <= 3.0))
+    pts = np.array([[p.x, p.y] for q in qs for p in (q.start, q.goal)])
+    assert np.all(world.is_clear(pts, 0.8))
+
+
+def test_near_queries_bad_input() -> None:
+    world = _open_world()
+    with pytest.raises(ValueError, match="near"):
+        near_queries(world, 1, 0, clearance=0.5, near=(2.0, 1.0))
+    with pytest.raises(ValueError, match="clearance"):
+        near_queries(world, 1, 0, clearance=-1.0)
+    with pytest.raises(ValueError, match="n must"):
+        near_queries(world, -1, 0, clearance=0.5)
+    with pytest.raises(ValueError, match="clear"):
+        near_queries(world, 1, 0, clearance=4.0)  # the room is 6 m wide
 
 
 def test_bench_world_small() -> None:

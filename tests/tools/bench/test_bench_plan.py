@@ -13,16 +13,17 @@ from tools.bench.queries import Query
 
 
 def _outcome(ok: bool, seconds: float, length: float | None = None,
-             c2: bool | None = None) -> QueryOutcome:
+             c2: bool | None = None, other_stops: int = 0) -> QueryOutcome:
     q = Query(Pose(0.0, 0.0, 0.0), Pose(1.0, 1.0, 0.0))
     return QueryOutcome(q, seconds, ok, None if ok else "no merge candidate", length,
-                        c2 if ok else None, True if ok else None)
+                        c2 if ok else None, True if ok else None,
+                        other_stops if ok else None)
 
 
 def test_row_figures() -> None:
     outcomes = [
         _outcome(True, 0.010, 5.0, True),
-        _outcome(True, 0.030, 7.0, False),
+        _outcome(True, 0.030, 7.0, False, other_stops=2),
         _outcome(False, 0.002),
         _outcome(True, 0.020, 9.0, True),
     ]
@@ -33,7 +34,8 @@ def test_row_figures() -> None:
     assert float(row[4]) == pytest.approx(28.5, abs=0.05)  # p95, linear interpolation
     assert row[5] == "7.00"  # over the solved queries only
     assert row[6] == "67%"
-    assert _row("none", [_outcome(False, 0.001)])[5:] == ["-", "-"]
+    assert row[7] == "33%"  # one of the three paths stops without reversing
+    assert _row("none", [_outcome(False, 0.001)])[5:] == ["-", "-", "-"]
 
 
 def test_bench_plan_smoke() -> None:

@@ -1,12 +1,16 @@
-"""The real-maps benchmark: absent maps are a row, and a small scanned map runs through."""
+"""The real-maps benchmark: absent maps are a row, a small scanned map runs through every
+planner on the same queries, and the row figures are what they say."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from tools.bench.realmaps import COLUMNS, MAPS, bench_realmaps
+from tools.bench.ompl import ompl_available
+from tools.bench.realmaps import COLUMNS, MAPS, Outcome, bench_config, bench_realmaps, row
 
 FREE, OCCUPIED = 254, 0
 
@@ -30,17 +34,60 @@ def _scan(folder: Path, rel: str) -> None:
 
 
 def test_absent_maps_are_rows_saying_so(tmp_path: Path) -> None:
-    res = bench_realmaps(1, maps_dir=tmp_path)
+    res = bench_realmaps(1, maps_dir=tmp_path, office=False)
     assert res.columns == COLUMNS
     assert [r[0] for r in res.rows] == [name for name, _ in MAPS]
-    assert all(r[6] == "0" for r in res.rows)
+    assert all(r[1] == "0" for r in res.rows)
     assert sum("is absent" in n for n in res.notes) == len(MAPS)
 
 
-def test_a_scanned_floor_is_imported_netted_and_planned(tmp_path: Path) -> None:
+def test_a_scanned_floor_is_planned_by_ours_and_by_ompl_on_the_same_queries(
+    tmp_path: Path,
+) -> None:
     _scan(tmp_path, MAPS[0][1])
-    res = bench_realmaps(3, maps_dir=tmp_path)
-    first = res.rows[0]
-    assert first[6] == "3" and first[7].endswith("%") and first[1] != "-"
-    assert int(first[5]) > 0  # smoothed turns
-    assert any("0 of" in n and "failed re-validation" in n for n in res.notes)
+    res = bench_realmaps(2, maps_dir=tmp_path, office=False, rrtconnect_s=2.0, rrtstar_s=0.2)
+    mine = [r for r in res.rows if r[0] == MAPS[0][0]]
+    planners = ["ours", "OMPL RRTConnect (2 s)", "OMPL RRT* (0.2 s)"] if ompl_available() \
+        else ["ours"]
+    assert [(r[1], r[2]) for r in mine] == [(f"{s} 2", p) for s in ("anywhere", "near")
+                                            for p in planners]
+    for r in mine:
+        solved, n = (int(x) for x in r[3].split("/"))
+        assert n == 2 and 0 <= solved <= 2
+        assert r[9] == "0"  # no returned path failed its independent check
+    text = res.render()
+    assert "prepare" in text and "turns" in text
+    if ompl_available():
+        assert "clearance grid" in text
+        assert re.search(r"anywhere: ours / RRTConnect median time [\d.e+-]+ on the", text)
+    else:
+        assert "OMPL skipped" in text
+
+
+def _outcome(ok: bool, seconds: float, length: float | None = None, reversals: int = 0,
+             other: int = 0, valid: bool | None = None) -> Outcome:
+    return Outcome(ok, seconds, length, reversals, other, valid, None if ok else "no path")
+
+
+def test_row_figures() -> None:
+    outcomes = [_outcome(True, 0.1, 10.0, 2, 1, True), _outcome(True, 0.3, 30.0, 0, 0, True),
+                _outcome(False, 0.2), _outcome(True, 0.4, 99.0, 1, 1, False)]
+    r = row("m", "near", "ours", outcomes)
+    assert r[:4] == ["m", "near 4", "ours", "2/4"]
+    assert float(r[4]) == pytest.approx(0.25)  # median of every query's time
+    assert float(r[5]) == pytest.approx(float(np.percentile([0.1, 0.3, 0.2, 0.4], 95)),
+                                        abs=5e-4)
+    assert r[6] == "20.0"  # the valid paths only
+    assert r[7] == "1.0" and r[8] == "1 (50%)" and r[9] == "1"
+
+
+def test_the_benchmark_robot() -> None:
+    config = bench_config()
+    limits = config.limits()
+    assert (limits.r0, limits.kappa_max, limits.kappa_dot_max) == (0.25, 2.0, 4.0)
+    assert (config.sonar.w_min, config.sonar.w_max) == (0.3, 1.5)
+
+
+def test_bad_query_counts_are_value_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="n_queries"):
+        bench_realmaps(0, maps_dir=tmp_path, office=False)
