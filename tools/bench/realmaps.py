@@ -12,9 +12,9 @@ in the building (:func:`tools.bench.queries.random_queries` without a layout) an
 set whose goal lies 1-3 m from the start (:func:`tools.bench.queries.near_queries`).
 Every planner gets the same queries:
 
-* **ours**: the sensor net and :meth:`QueryPlanner.prepare` once per map (timed apart), then
-  one :meth:`QueryPlanner.plan` per query with the length cost; every path it returns is
-  checked again by :func:`planner.curves.validate`;
+* **ours**: the sensor net and :meth:`QueryPlanner.prepare` once per map (timed apart, its
+  landmarks on their own), then one :meth:`QueryPlanner.plan` per query with the length
+  cost; every path it returns is checked again by :func:`planner.curves.validate`;
 * **OMPL RRTConnect** (5 s budget; it returns its first solution) and **OMPL RRT\\*** (1 s,
   its best path at the end of the budget), Reeds-Shepp with turning radius
   ``1 / kappa_max``, states checked on the map's precomputed clearance grid
@@ -284,6 +284,9 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
         t_net = time.perf_counter() - t0
         planner = QueryPlanner(world, net, config)
         t0 = time.perf_counter()
+        # The landmarks first, timed on their own; prepare then finds them made.
+        planner.landmarks(planner.cost_model("length"))
+        t_marks = time.perf_counter() - t0
         model = planner.prepare("length")
         t_prepare = time.perf_counter() - t0
         grid: ClearanceGrid | None = None
@@ -297,8 +300,9 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
         imported = "generated" if case.import_s is None else f"import {case.import_s:.2f} s"
         res.notes.append(
             f"{case.name}: {len(world.walls)} walls ({imported}), sensor net {t_net:.2f} s "
-            f"({len(net.spine_net.spines)} spines, {net.n_vertices} turns), prepare "
-            f"{t_prepare:.2f} s" + (f", clearance grid {t_grid:.2f} s" if ompl else ""))
+            f"({len(net.spine_net.spines)} spines, {net.n_vertices} turns, {net.n_nodes} "
+            f"nodes), prepare {t_prepare:.2f} s (landmarks {t_marks:.2f} s)"
+            + (f", clearance grid {t_grid:.2f} s" if ompl else ""))
         for set_name, queries in sets:
             ours = run_ours(planner, model, queries, world, limits)
             res.rows.append(row(case.name, set_name, "ours", ours))
