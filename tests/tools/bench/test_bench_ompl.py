@@ -20,6 +20,7 @@ from planner.geometry import Pose
 from planner.limits import Limits
 from planner.world import OfficeLayout, World, synthetic_office_layout
 from tests.budget import examples
+from tools.bench.clearance import ClearanceGrid
 from tools.bench.ompl import (
     CHECK_STEP,
     OmplUnavailableError,
@@ -27,10 +28,12 @@ from tools.bench.ompl import (
     bench_ompl,
     c2_bounded,
     curvature_profile,
+    curvature_stops,
     ompl_available,
     ompl_plan,
+    solved_ok,
 )
-from tools.bench.queries import Query, bench_world, random_queries, room_of
+from tools.bench.queries import Query, bench_world, near_queries, random_queries, room_of
 
 KAPPA_MAX = 2.0
 KAPPA_DOT_MAX = 4.0
@@ -142,6 +145,33 @@ def test_c2_rejects_sparse_samples() -> None:
         c2_bounded(np.zeros((4, 2)), KAPPA_MAX, KAPPA_DOT_MAX)
 
 
+def _join(*parts: np.ndarray) -> np.ndarray:
+    return np.concatenate([parts[0], *(p[1:] for p in parts[1:])])
+
+
+def test_curvature_stops_are_the_jumps_away_from_cusps() -> None:
+    line = _line(Pose(0.0, 0.0, 0.0), 1.0)
+    arc = _arc(_end(line), KAPPA_MAX, 0.5)
+    out = _line(_end(arc), 1.0)
+    swap = _arc(_end(arc), -KAPPA_MAX, 0.5)
+    back = _line(_end(arc), 1.0, direction=-1)
+
+    def stops(samples: np.ndarray) -> int:
+        return curvature_stops(curvature_profile(samples), KAPPA_MAX)
+
+    assert stops(line) == 0 and stops(arc) == 0
+    assert stops(_join(line, arc)) == 1
+    assert stops(_join(line, arc, out)) == 2
+    assert stops(_join(arc, swap)) == 1  # 2 /m to -2 /m: one jump
+    # the jump where the robot reverses belongs to the cusp
+    cusped = _join(line, arc, back)
+    assert curvature_profile(cusped).cusps == 1 and stops(cusped) == 1
+    # a spiral between lines is C2: no stop
+    spiral = CubicSpiral(d_min(1.0, KAPPA_MAX, KAPPA_DOT_MAX), 1.0)
+    curve = _spiral(spiral, _end(line))
+    assert stops(_join(line, curve, _line(_end(curve), 1.0))) == 0
+
+
 # --------------------------------------------------------------------------- queries
 
 
@@ -183,6 +213,32 @@ def test_random_queries_bad_input(office: tuple[World, OfficeLayout]) -> None:
         random_queries(world, -1, 0, clearance=1.0)
 
 
+@settings(max_examples=examples(10))
+@given(seed=st.integers(0, 2**31 - 1))
+def test_near_queries_put_the_goal_in_the_ring(office: tuple[World, OfficeLayout],
+                                               seed: int) -> None:
+    world, _layout = office
+    qs = near_queries(world, 5, seed, clearance=0.8, near=(1.0, 3.0))
+    assert qs == near_queries(world, 5, seed, clearance=0.8, near=(1.0, 3.0))
+    assert len(qs) == 5
+    gap = np.array([math.hypot(q.goal.x - q.start.x, q.goal.y - q.start.y) for q in qs])
+    assert np.all((gap >= 1.0) & (gap <= 3.0))
+    pts = np.array([[p.x, p.y] for q in qs for p in (q.start, q.goal)])
+    assert np.all(world.is_clear(pts, 0.8))
+
+
+def test_near_queries_bad_input() -> None:
+    world = _open_world()
+    with pytest.raises(ValueError, match="near"):
+        near_queries(world, 1, 0, clearance=0.5, near=(2.0, 1.0))
+    with pytest.raises(ValueError, match="clearance"):
+        near_queries(world, 1, 0, clearance=-1.0)
+    with pytest.raises(ValueError, match="n must"):
+        near_queries(world, -1, 0, clearance=0.5)
+    with pytest.raises(ValueError, match="clear"):
+        near_queries(world, 1, 0, clearance=4.0)  # the room is 6 m wide
+
+
 def test_bench_world_small() -> None:
     map_data, world, layout = bench_world(n_rooms=6, seed=2)
     assert len(layout.rooms) == 6
@@ -202,7 +258,7 @@ def test_missing_ompl_names_the_bench_extra(monkeypatch: pytest.MonkeyPatch) -> 
 
 
 @needs_ompl
-@pytest.mark.parametrize("planner", ["rrtstar", "bitstar"])
+@pytest.mark.parametrize("planner", ["rrtconnect", "rrtstar", "bitstar"])
 def test_ompl_solves_open_world(planner: PlannerName) -> None:
     world = _open_world()
     q = Query(Pose(1.5, 1.5, 0.0), Pose(8.5, 4.5, math.pi))
@@ -223,6 +279,7 @@ def test_ompl_solves_open_world(planner: PlannerName) -> None:
     assert pts.ndim == 2 and pts.shape[1] == 3 and len(pts) > 100
     assert np.all(world.is_clear(pts[:, :2], R0))
     assert res.min_clearance_m is not None and res.min_clearance_m >= R0
+    assert res.valid and solved_ok(res)
     np.testing.assert_allclose(pts[0], q.start.as_array(), atol=1e-9)
     np.testing.assert_allclose(pts[-1, :2], [q.goal.x, q.goal.y], atol=1e-9)
     assert abs(math.remainder(pts[-1, 2] - q.goal.theta, 2.0 * math.pi)) < 1e-9
@@ -244,17 +301,23 @@ def test_ompl_solves_open_world(planner: PlannerName) -> None:
     # ... and turning the robot round needs arcs, so the curvature jumps somewhere.
     assert not res.c2_bounded
     assert not c2_bounded(pts, KAPPA_MAX, KAPPA_DOT_MAX)
+    assert res.cusps + res.other_stops >= 1
+    assert res.other_stops == curvature_stops(prof, KAPPA_MAX)
 
 
-@needs_ompl
-@pytest.mark.parametrize("planner", ["rrtstar", "bitstar"])
-def test_ompl_goes_round_an_obstacle(planner: PlannerName) -> None:
-    """A block between S and G: every sample keeps r0 from it (the validator is used)."""
-    world = World.from_polygons(
+def _block_world() -> World:
+    return World.from_polygons(
         [(0.0, 0.0), (10.0, 0.0), (10.0, 8.0), (0.0, 8.0)],
         [[(4.5, 2.0), (5.5, 2.0), (5.5, 6.0), (4.5, 6.0)]],
         name="block",
     )
+
+
+@needs_ompl
+@pytest.mark.parametrize("planner", ["rrtconnect", "rrtstar", "bitstar"])
+def test_ompl_goes_round_an_obstacle(planner: PlannerName) -> None:
+    """A block between S and G: every sample keeps r0 from it (the grid is used)."""
+    world = _block_world()
     q = Query(Pose(2.0, 4.0, 0.0), Pose(8.0, 4.0, 0.0))
     res = ompl_plan(
         world,
@@ -275,6 +338,27 @@ def test_ompl_goes_round_an_obstacle(planner: PlannerName) -> None:
     assert np.any(beside)
     assert np.all((ys[beside] <= 2.0 - R0) | (ys[beside] >= 6.0 + R0))
     assert res.length_m is not None and res.length_m > 6.0
+    assert res.valid
+
+
+@needs_ompl
+def test_the_independent_check_finds_a_path_through_a_wall() -> None:
+    """Given the grid of a room without the block, OMPL plans through the block: the
+    check against the world's exact distances says so."""
+    world = _block_world()
+    blind = ClearanceGrid.build(
+        World.from_polygons([(0.0, 0.0), (10.0, 0.0), (10.0, 8.0), (0.0, 8.0)], name="bare"),
+        R0)
+    q = Query(Pose(2.0, 4.0, 0.0), Pose(8.0, 4.0, 0.0))
+    res = ompl_plan(world, q, turning_radius=1.0 / KAPPA_MAX, r0=R0,
+                    kappa_dot_max=KAPPA_DOT_MAX, budget_s=2.0, planner="rrtconnect",
+                    grid=blind)
+    assert res.exact
+    assert res.valid is False and not solved_ok(res)
+    assert res.min_clearance_m is not None and res.min_clearance_m < 0.0
+    with pytest.raises(ValueError, match="r0"):
+        ompl_plan(world, q, turning_radius=0.5, r0=0.3, kappa_dot_max=KAPPA_DOT_MAX,
+                  grid=blind)
 
 
 @needs_ompl
@@ -293,8 +377,9 @@ def test_bench_ompl_summary_is_consistent() -> None:
     limits = Limits(R0, KAPPA_MAX, KAPPA_DOT_MAX)
     summary = bench_ompl(qs, world, limits, 0.3, planner="rrtstar", seed=1)
     assert summary.n_queries == 3 and len(summary.results) == 3
-    solved = [r for r in summary.results if r.exact]
+    solved = [r for r in summary.results if solved_ok(r)]
     assert summary.success_rate == pytest.approx(len(solved) / 3)
+    assert summary.invalid == sum(1 for r in summary.results if r.exact and not r.valid)
     if solved:
         ttfs = [r.time_to_first_solution_s for r in solved]
         assert all(t is not None for t in ttfs)
