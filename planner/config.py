@@ -361,16 +361,19 @@ class ExtraSection:
     cls
         The dataclass; its fields are the section's keys, with their defaults.
     positive
-        Keys that must be > 0 (every other number must be >= 0).
+        Keys that must be > 0 (every other number must be >= 0, except ``signed`` ones).
+    signed
+        Keys that may be any finite number.
     """
 
     cls: type[Any]
     positive: frozenset[str] = frozenset()
+    signed: frozenset[str] = frozenset()
 
     def __post_init__(self) -> None:
         if not dataclasses.is_dataclass(self.cls):
             raise ValueError(f"an extra section is a dataclass, got {self.cls!r}")
-        unknown = self.positive - {f.name for f in dataclasses.fields(self.cls)}
+        unknown = (self.positive | self.signed) - {f.name for f in dataclasses.fields(self.cls)}
         if unknown:
             raise ValueError(f"{self.cls.__name__} has no keys {sorted(unknown)}")
 
@@ -440,7 +443,8 @@ def _fmt(value: object) -> str:
 
 
 def _parse_section(
-    name: str, cls: type[Any], positive: frozenset[str], raw: object, source: str | None
+    name: str, cls: type[Any], positive: frozenset[str], raw: object, source: str | None,
+    signed: frozenset[str] = frozenset(),
 ) -> Any:
     if not isinstance(raw, dict):
         raise ConfigError(
@@ -482,7 +486,7 @@ def _parse_section(
             )
         if key in positive and x <= 0.0:
             raise ConfigError(f"{where} must be > 0", source=source, section=name, key=key)
-        if x < 0.0:
+        if x < 0.0 and key not in signed:
             raise ConfigError(f"{where} must be >= 0", source=source, section=name, key=key)
         kwargs[key] = x
     return cls(**kwargs)
@@ -585,7 +589,8 @@ def parse_config_file(
             sections[_attr(name)] = _parse_section(name, _SECTIONS[name], positive, raw, source)
         elif name in extras:
             spec = extras[name]
-            parsed[name] = _parse_section(name, spec.cls, spec.positive, raw, source)
+            parsed[name] = _parse_section(name, spec.cls, spec.positive, raw, source,
+                                          spec.signed)
         else:
             raise ConfigError(
                 f"unknown section [{name}] (known sections: {', '.join(known)})",

@@ -34,6 +34,7 @@ from planner.config import (
 )
 
 __all__ = [
+    "CONTROL_SECTION",
     "ControlSection",
     "DaemonConfig",
     "load_daemon_config",
@@ -65,6 +66,11 @@ _EXTRA: Mapping[str, ExtraSection] = MappingProxyType({
         ControlSection, frozenset(f.name for f in dataclasses.fields(ControlSection))
     ),
 })
+
+
+#: ``[control]`` as :func:`planner.config.load_config_file` takes it, for a program that
+#: reads further sections of the same file.
+CONTROL_SECTION = _EXTRA["control"]
 
 
 @dataclass(frozen=True)

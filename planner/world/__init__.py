@@ -2,7 +2,8 @@
 
 A world (thesis I.B) is one rectilinear boundary with rectilinear obstacles inside it;
 free space is inside the boundary and outside every obstacle, walls included.
-:func:`load_map` reads a map file, :class:`World` answers the exact distance, clearance,
+:func:`load_map` reads a map file, :func:`open_map` any map a user names (a ROS
+``map_server`` YAML too), :class:`World` answers the exact distance, clearance,
 crossing and ray questions of every upper layer, :func:`import_ros_map` turns a ROS
 ``map_server`` occupancy grid into a map, and :func:`synthetic_office` makes seeded
 offices for tests and benchmarks. The derivations are in ``docs/world.md``.
@@ -56,8 +57,16 @@ from planner.world.ros_import import (
 from planner.world.rosfiles import (
     PgmImage,
     RosMapYaml,
+    read_image,
     read_map_yaml,
     read_pgm,
+)
+from planner.world.sources import (
+    ROS_SUFFIXES,
+    ImportSettings,
+    import_ros,
+    is_ros_map,
+    open_map,
 )
 from planner.world.synthetic import (
     AISLE,
@@ -86,10 +95,12 @@ __all__ = [
     "FURNITURE_GAP",
     "GRID",
     "OCCUPIED",
+    "ROS_SUFFIXES",
     "UNKNOWN",
     "Bounds",
     "Door",
     "GridVectorization",
+    "ImportSettings",
     "MapData",
     "MapWarning",
     "NearestWall",
@@ -112,14 +123,18 @@ __all__ = [
     "close_slits",
     "closing_width",
     "coarsen_grid",
+    "import_ros",
     "import_ros_map",
     "import_ros_map_report",
+    "is_ros_map",
     "label_components",
     "load_map",
     "map_from_polygons",
     "office_layout",
     "office_map",
+    "open_map",
     "parse_map",
+    "read_image",
     "read_map_yaml",
     "read_pgm",
     "ring_area",

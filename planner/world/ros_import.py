@@ -33,7 +33,7 @@ from planner.world.grid import (
     trace_rings,
 )
 from planner.world.maps import MapData, map_from_polygons
-from planner.world.rosfiles import RosMapYaml, read_map_yaml, read_pgm
+from planner.world.rosfiles import RosMapYaml, read_image, read_map_yaml
 
 # World coordinates of cell corners are rounded to this many decimals of a metre.
 _DECIMALS = 9
@@ -557,7 +557,7 @@ def import_ros_map_report(
             cell_factor(cell_size, meta.resolution)
         except ValueError as exc:
             raise MapError(str(exc), source=str(meta.source)) from None
-    image = read_pgm(meta.image)
+    image = read_image(meta.image)
     cells = classify_cells(
         image,
         negate=meta.negate,
@@ -619,7 +619,7 @@ def import_ros_map(
     cell_size: float | None = None,
     close_gaps: float = 0.0,
 ) -> MapData:
-    """Import a ROS ``map_server`` map (YAML + PGM) as a rectilinear polygon map.
+    """Import a ROS ``map_server`` map (YAML + image) as a rectilinear polygon map.
 
     The map of :func:`import_ros_map_report`, which documents the parameters and errors;
     use that function to learn what was repaired.

@@ -1,8 +1,10 @@
 """The files of a ROS ``map_server`` map: the YAML description and its image.
 
 :func:`read_map_yaml` reads and checks the YAML (resolution, origin, thresholds, mode,
-negate) and :func:`read_pgm` the PGM (P2 or P5) image it names; every refusal names the
-file, the field and the reason.
+negate) and :func:`read_image` the image it names: PGM (P2 or P5, 8 or 16 bits) with our
+own reader, which keeps every grey level exactly for any maxval and names the row and
+column of a bad pixel, and every other format (PNG, BMP, TIFF, ...) with Pillow. Every
+refusal names the file, the field and the reason.
 """
 
 from __future__ import annotations
@@ -77,14 +79,15 @@ class RosMapYaml:
 
 @dataclass(frozen=True)
 class PgmImage:
-    """A grey-scale PGM image.
+    """A grey-scale image, as a PGM file holds it.
 
     Parameters
     ----------
     pixels
         ``(H, W)`` array of grey levels, row 0 at the top, ``0 <= value <= maxval``.
     maxval
-        The white level of the file (255 for 8-bit files, up to 65535).
+        The white level (255 for 8-bit files, up to 65535; a colour image read by
+        :func:`read_image` holds the sum of its three colour channels, up to 765).
     notes
         Oddities of the file that did not stop the reading.
     """
@@ -355,9 +358,69 @@ def read_pgm(path: str | os.PathLike[str]) -> PgmImage:
     return PgmImage(pixels=pixels, maxval=maxval, notes=tuple(notes))
 
 
+def read_image(path: str | os.PathLike[str]) -> PgmImage:
+    """Read a map image: PGM with :func:`read_pgm`, any other format with Pillow.
+
+    As ``map_server`` documents, a colour pixel's grey level is the mean of its red, green
+    and blue values (kept exactly: the image holds their sum, with ``maxval`` 765), and an
+    alpha channel is not part of it. A cell between the thresholds is unknown whatever its
+    alpha (see :func:`planner.world.classify_cells`), so transparency changes nothing.
+
+    Raises
+    ------
+    MapError
+        Naming the file: missing, unreadable, not an image Pillow knows, or truncated.
+    """
+    src = str(path)
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(2)
+    except FileNotFoundError:
+        raise MapError("image file not found", source=src) from None
+    except OSError as exc:
+        raise MapError(f"cannot read the image ({exc})", source=src) from None
+    if magic in (b"P2", b"P5"):
+        return read_pgm(path)
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            img.load()
+            return _grey(img, src)
+    except UnidentifiedImageError:
+        raise MapError(
+            "not an image format Pillow can read (PGM, PNG, BMP, TIFF, ... are)", source=src
+        ) from None
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise MapError(f"cannot read the image ({exc})", source=src) from None
+
+
+def _grey(img: Any, src: str) -> PgmImage:
+    """The grey levels of a Pillow image (see :func:`read_image`)."""
+    mode = img.mode
+    notes: list[str] = []
+    if mode in ("I;16", "I;16B", "I;16L", "I"):
+        values = np.asarray(img, dtype=np.int64)
+        if values.size and (int(values.min()) < 0 or int(values.max()) > 65535):
+            raise MapError(f"{mode} image has grey levels outside 0..65535", source=src)
+        return PgmImage(values.astype(np.uint16), 65535, tuple(notes))
+    if mode in ("1", "L", "LA", "La"):
+        grey = img.convert("L")
+        return PgmImage(np.asarray(grey, dtype=np.uint16), 255, tuple(notes))
+    if mode not in ("RGB", "RGBA", "RGBa", "RGBX"):
+        notes.append(f"{mode} image converted to RGB")
+    rgb = np.asarray(img.convert("RGB"), dtype=np.uint16)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise MapError(f"cannot read {mode} image as colour", source=src)
+    if bool(np.all(rgb[..., 0] == rgb[..., 1])) and bool(np.all(rgb[..., 1] == rgb[..., 2])):
+        return PgmImage(rgb[..., 0].copy(), 255, tuple(notes))
+    return PgmImage(rgb.sum(axis=2, dtype=np.uint16), 765, tuple(notes))
+
+
 __all__ = [
     "PgmImage",
     "RosMapYaml",
+    "read_image",
     "read_map_yaml",
     "read_pgm",
 ]

@@ -83,13 +83,14 @@ from planner.errors import MapError
 from planner.geometry import Pose
 from planner.roadmaps import NetFileError, NetMismatchError
 from sim_hal.faults import FaultSet
-from tools.cli.cmd_plan import parse_pose
-from tools.cli.common import fail as _fail
-from tools.cli.mission import SIM_HALS, MissionInputs, PlanCache, load_inputs, open_sim_backends
-from tools.cli.progress import ProgressBar
 from yamabico.daemon import Daemon
 from yamabico.errors import YamabicoError
 from yamabico.telemetry import JsonlTelemetry
+
+from .common import fail as _fail
+from .common import parse_pose
+from .mission import SIM_HALS, MissionInputs, PlanCache, load_inputs, open_sim_backends
+from .progress import ProgressBar
 
 HALS = ("can", "serial", *SIM_HALS)
 #: Manual timeout when the operator link is served [s]: no DRIVE for this long stops.

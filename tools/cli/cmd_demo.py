@@ -100,7 +100,7 @@ def _pose_arg(p: Pose) -> str:
 
 def run_demo_mission(out_dir: FsPath) -> int:
     """Run ``yamabico sim`` for the demo mission, writing the picture and telemetry."""
-    from tools.cli import cmd_sim
+    from . import cmd_sim
 
     parser = argparse.ArgumentParser(prog="yamabico")
     cmd_sim.register(parser.add_subparsers())
@@ -115,7 +115,7 @@ def run_demo_mission(out_dir: FsPath) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from tools.cli.plot import save_map_figure, save_path_figure
+    from .plot import save_map_figure, save_path_figure
 
     out_dir = FsPath(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)

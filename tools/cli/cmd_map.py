@@ -22,7 +22,8 @@ from pathlib import Path
 
 from planner.errors import MapError
 from planner.world import MapData, World, import_ros_map_report, load_map, save_map
-from tools.cli.common import fail as _fail
+
+from .common import fail as _fail
 
 
 def _region_path(out: Path, index: int) -> Path:

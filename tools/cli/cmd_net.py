@@ -37,9 +37,10 @@ from planner.roadmaps import (
     save_net,
 )
 from planner.world import MapData, World, load_map
-from tools.cli.common import fail as _fail
-from tools.cli.common import load_planner_config
-from tools.cli.progress import ProgressBar
+
+from .common import fail as _fail
+from .common import load_planner_config
+from .progress import ProgressBar
 
 
 def _load_inputs(args: argparse.Namespace) -> tuple[MapData, RobotConfig]:
@@ -88,7 +89,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     except OSError as exc:
         return _fail(f"{out}: cannot write the net ({exc.strerror or exc})")
     if args.plot:
-        from tools.cli.plot import save_net_figure
+        from .plot import save_net_figure
 
         try:
             save_net_figure(data, net, Path(args.plot), r0=config.limits().r0)

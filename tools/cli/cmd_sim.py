@@ -56,9 +56,13 @@ from planner.config import ConfigError
 from planner.errors import MapError, PlannerError
 from planner.roadmaps import NetFileError, NetMismatchError
 from sim_hal.faults import FaultSet
-from tools.cli.cmd_plan import parse_pose
-from tools.cli.common import fail as _fail
-from tools.cli.mission import (
+from yamabico.errors import YamabicoError
+from yamabico.telemetry import JsonlTelemetry, MemoryTelemetry, TelemetrySink, read_jsonl
+from yamabico.trajectory import cruise_speed
+
+from .common import fail as _fail
+from .common import parse_pose
+from .mission import (
     DEFAULT_TIMEOUT,
     SIM_HALS,
     MissionInputs,
@@ -68,10 +72,7 @@ from tools.cli.mission import (
     run_mission,
     sim_config_for,
 )
-from tools.cli.progress import ProgressBar
-from yamabico.errors import YamabicoError
-from yamabico.telemetry import JsonlTelemetry, MemoryTelemetry, TelemetrySink, read_jsonl
-from yamabico.trajectory import cruise_speed
+from .progress import ProgressBar
 
 
 def _finite(summary: dict[str, Any]) -> dict[str, Any]:
@@ -90,7 +91,7 @@ def summary_json(summary: dict[str, Any]) -> str:
 def plot_mission(inputs: MissionInputs, result: MissionResult,
                  records: list[dict[str, Any]], out: Path) -> Path:
     """Draw a finished mission with :func:`tools.cli.plot.save_mission_figure`."""
-    from tools.cli.plot import save_mission_figure
+    from .plot import save_mission_figure
 
     cfg = inputs.config.robot_config
     s = result.summary

@@ -49,7 +49,6 @@ from typing import Any, TextIO
 import serial
 
 from hal.framing import FrameDecoder
-from tools.cli.common import fail as _fail
 from yamabico.operator import (
     MAX_PAYLOAD,
     Ack,
@@ -81,6 +80,8 @@ from yamabico.operator import (
     load_key,
 )
 from yamabico.operator import Request as LinkRequest
+
+from .common import fail as _fail
 
 __all__ = [
     "REPEAT_HZ",

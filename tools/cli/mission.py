@@ -71,7 +71,6 @@ import contextlib
 import math
 import threading
 import time
-import warnings
 from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,16 +83,19 @@ from planner.config import RobotConfig
 from planner.geometry import Pose, wrap_angle
 from planner.query import Plan, QueryPlanner
 from planner.roadmaps import SmoothNet, build_smooth_net, load_net
-from planner.world import MapData, World, load_map
+from planner.world import ImportSettings, MapData, World
 from sim_hal.clock import VirtualClock
+from sim_hal.config import SimSection
 from sim_hal.faults import FaultSet
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimConfig, SimRobot
-from yamabico.config import DaemonConfig, load_daemon_config
+from yamabico.config import DaemonConfig
 from yamabico.core import SpeedProfileLimits, Trajectory
 from yamabico.daemon import Daemon
 from yamabico.states import Mode
 from yamabico.telemetry import TelemetrySink
+
+from .common import load_config, read_map
 
 __all__ = [
     "DEFAULT_TIMEOUT",
@@ -141,6 +143,8 @@ class MissionInputs:
         The smooth net, matching ``map_data`` and ``config``.
     net_built_s
         Seconds spent building the net here [s] (0 when it was loaded).
+    sim
+        The file's ``[sim]``: the simulated robot's imperfections.
     """
 
     map_data: MapData
@@ -148,6 +152,7 @@ class MissionInputs:
     config: DaemonConfig
     net: SmoothNet
     net_built_s: float = 0.0
+    sim: SimSection = field(default_factory=SimSection)
 
     def planner(self) -> QueryPlanner:
         """A query planner on this net."""
@@ -160,20 +165,24 @@ def load_inputs(
     net_path: str | Path | None = None,
     *,
     progress: Callable[[int, int], None] | None = None,
+    map_settings: ImportSettings | None = None,
 ) -> MissionInputs:
     """Load config, map and net (building the net when no file is given).
 
     Parameters
     ----------
     map_source
-        A map file (JSON) or a bundled map's name (``"office"``).
+        A map file (JSON), a bundled map's name (``"office"``) or a ROS ``map_server``
+        YAML (imported with ``map_settings``).
     config_path
-        Robot configuration (TOML, with the daemon's ``[control]``); the defaults when
-        ``None``.
+        Robot configuration (TOML, with the daemon's ``[control]`` and the simulation's
+        ``[sim]``); the defaults when ``None``.
     net_path
         A net file from ``yamabico build-net``; built now when ``None``.
     progress
         ``progress(done, total)`` while the net is built.
+    map_settings
+        How a ROS map is imported.
 
     Raises
     ------
@@ -185,18 +194,17 @@ def load_inputs(
     planner.roadmaps.NetFileError
         For an unreadable or malformed net file.
     """
-    config = load_daemon_config(config_path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
-        data = load_map(map_source)
+    file = load_config(config_path)
+    config = file.daemon
+    data = read_map(str(map_source), map_settings)
     world = World(data)
     if net_path is not None:
         return MissionInputs(data, world, config,
-                             load_net(net_path, data, config.robot_config))
+                             load_net(net_path, data, config.robot_config), sim=file.sim)
     t0 = time.perf_counter()
     robot = config.robot_config
     net = build_smooth_net(world, robot, robot.planner.method, progress=progress)
-    return MissionInputs(data, world, config, net, time.perf_counter() - t0)
+    return MissionInputs(data, world, config, net, time.perf_counter() - t0, sim=file.sim)
 
 
 class PlanCache:

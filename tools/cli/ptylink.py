@@ -1,10 +1,10 @@
 """A local serial link for trying the operator link without hardware or ``socat``.
 
-``python -m tools.cli.ptylink`` opens two pseudo-terminals, prints their device names and
-copies bytes between them until interrupted: give one to ``yamabico daemon
---operator-port`` and the other to ``yamabico teleop --port``, as a radio modem pair would
-be. (With ``socat`` installed, ``socat -d -d pty,raw,echo=0 pty,raw,echo=0`` does the
-same.) POSIX only.
+``yamabico ptylink`` (or ``python -m tools.cli.ptylink`` in the repository) opens two
+pseudo-terminals, prints their device names and copies bytes between them until
+interrupted: give one to ``yamabico daemon --operator-port`` and the other to ``yamabico
+teleop --port``, as a radio modem pair would be. (With ``socat`` installed, ``socat -d -d
+pty,raw,echo=0 pty,raw,echo=0`` does the same.) POSIX only.
 """
 
 from __future__ import annotations
@@ -81,10 +81,8 @@ class PtyLink:
         self.close()
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def serve() -> int:
     """Print the two device names and copy bytes until Ctrl-C."""
-    argparse.ArgumentParser(prog="python -m tools.cli.ptylink",
-                            description=__doc__.splitlines()[0]).parse_args(argv)
     with PtyLink() as link:
         robot, operator = link.names
         print(f"robot side:    yamabico daemon ... --operator-port {robot}", flush=True)
@@ -92,6 +90,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         with contextlib.suppress(KeyboardInterrupt):
             threading.Event().wait()
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m tools.cli.ptylink``: :func:`serve`."""
+    argparse.ArgumentParser(prog="python -m tools.cli.ptylink",
+                            description=__doc__.splitlines()[0]).parse_args(argv)
+    return serve()
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the ``ptylink`` command."""
+    p = subparsers.add_parser(
+        "ptylink",
+        help="open two joined pseudo-terminals, like a pair of radio modems (POSIX)",
+        description=__doc__.splitlines()[0],
+    )
+    p.set_defaults(func=lambda args: serve())
 
 
 if __name__ == "__main__":
