@@ -1,22 +1,25 @@
 """``yamabico daemon``: the onboard program.
 
-``yamabico daemon --config robot.toml --map MAP.json [--net NET] --hal
+``yamabico daemon --config robot.toml --map MAP [--net NET] --hal
 can|serial|sim|sim-can|sim-serial [--start X,Y,THETA_DEG] [--goal X,Y,THETA_DEG]
 [--operator-port URL --key-file F] [--telemetry FILE] [--telemetry-every N]
 [--hal-config hal.toml] [--drive-option KEY=VALUE] [--sonar-option KEY=VALUE]
-[--duration S] [--faults SPEC] [--seed N]``
+[--duration S] [--faults SPEC] [--seed N] [--json]``
 
 At start it loads the config, the map and the net (a stale net is refused with the
 rebuild command; without ``--net`` the net is built, with a progress bar on a terminal),
 opens the wheel drive and the sonar ring of the chosen backend (configure, activate),
 and runs the daemon's loop on the host's monotonic clock until SIGINT or SIGTERM (or for
 ``--duration`` seconds). On the way out the wheels are commanded to zero, the devices are
-deactivated and closed, the telemetry is flushed, and one JSON line of loop statistics and
-the final mode is printed on stdout. Mode changes are logged on stderr.
+deactivated and closed, the telemetry is flushed, and one line with the final mode is
+printed on stdout (with ``--json``: one JSON line of the final mode, its reason, the goal
+``[x, y, theta_deg]``, ``arrived`` and the loop statistics). Mode changes are logged on
+stderr.
 
 ``--start`` is the robot's pose at start (the estimate's initial value; default the
-origin). ``--goal`` requests a mission at once (handy with a simulated robot); goals,
-teleoperation and e-stops otherwise come over ``--operator-port`` (any pyserial URL,
+origin); a start where the robot's disc (``[robot] r0``) is not in free space is refused
+before anything is opened. ``--goal`` requests a mission at once (handy with a simulated
+robot); goals, teleoperation and e-stops otherwise come over ``--operator-port`` (any pyserial URL,
 served by :class:`yamabico.operator.OperatorLink`). The link needs the pre-shared key, from
 ``--key-file F`` (mode 600) or the environment variable ``YAMABICO_OPERATOR_KEY``, never
 the command line; without one the daemon refuses to start (exit 2). With the link the
@@ -24,8 +27,11 @@ manual timeout is 0.3 s: no DRIVE for 0.3 s stops a teleoperated robot.
 
 Backends
 --------
-``sim``, ``sim-can`` and ``sim-serial`` run the simulated robot (:mod:`tools.cli.mission`) in
-**real time**, starting at ``--start``; ``--faults`` and ``--seed`` configure it.
+``sim``, ``sim-can`` and ``sim-serial`` run the simulated robot (:mod:`.mission`) in **real
+time**, starting at ``--start``; ``--faults``, ``--seed``, the config's ``[sim]`` and
+``--wheel-error``, ``--slip``, ``--encoder-resolution`` configure it. ``can``, ``sim-can``
+need the ``can`` extra; ``serial``, ``sim-serial`` and ``--operator-port`` the ``serial``
+extra.
 
 ``can`` and ``serial`` open the hardware through :func:`hal.open_drive` and
 :func:`hal.open_sonars`. Their options are the keyword arguments of the backend classes,
@@ -74,21 +80,36 @@ from collections.abc import AsyncIterator, Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import hal
 from hal.base import Drive, Sonars
 from hal.clock import Clock, MonotonicClock
 from hal.errors import HalError
-from planner.config import ConfigError
+from planner.config import ConfigError, RobotConfig
 from planner.errors import MapError
 from planner.geometry import Pose
 from planner.roadmaps import NetFileError, NetMismatchError
+from planner.world import World
 from sim_hal.faults import FaultSet
 from yamabico.daemon import Daemon
 from yamabico.errors import YamabicoError
 from yamabico.telemetry import JsonlTelemetry
 
+from .cmd_sim import add_sim_options, require_hal_extra, sim_config_of, sim_section
+from .cmd_warmup import note_if_compiling
+from .common import (
+    MissingExtraError,
+    add_json_option,
+    add_map_option,
+    import_settings,
+    load_config,
+    parse_pose,
+    pose_text,
+    read_map,
+    require_extra,
+)
 from .common import fail as _fail
-from .common import parse_pose
 from .mission import SIM_HALS, MissionInputs, PlanCache, load_inputs, open_sim_backends
 from .progress import ProgressBar
 
@@ -203,6 +224,7 @@ async def _serve(args: argparse.Namespace, inputs: MissionInputs, start: Pose,
             be = await stack.enter_async_context(open_sim_backends(
                 args.hal, inputs.world, start, inputs.config.robot_config, seed=args.seed,
                 faults=FaultSet.parse(args.faults or ""), realtime=True,
+                sim_config=sim_config_of(inputs, sim_section(args, inputs.sim)),
             ))
             drive, sonars, truth = be.drive, be.sonars, be.truth
         else:
@@ -266,7 +288,13 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
                              f"{args.duration}")
         if args.key_file and not args.operator_port:
             raise ValueError("--key-file is the operator link's key: it needs --operator-port")
-    except ValueError as exc:
+        settings = import_settings(args)
+        if args.hal in ("can", "serial"):
+            require_extra(args.hal, f"yamabico daemon --hal {args.hal}")
+        require_hal_extra(args.hal, "yamabico daemon")
+        if args.operator_port:
+            require_extra("serial", "yamabico daemon --operator-port")
+    except (ValueError, MissingExtraError) as exc:
         return _fail(str(exc))
     key: bytes | None = None
     if args.operator_port:
@@ -281,16 +309,49 @@ def _cmd_daemon(args: argparse.Namespace) -> int:
     if not logging.getLogger().handlers:
         logging.basicConfig(format="%(levelname)s %(name)s: %(message)s")
     try:
+        data = read_map(args.map, settings)
+        check_start(start, World(data), load_config(args.config).daemon.robot_config)
+        note_if_compiling()
         with ProgressBar("building the net") as bar:
-            inputs = load_inputs(args.map, args.config, args.net, progress=bar)
-    except (MapError, ConfigError, NetMismatchError, NetFileError) as exc:
+            inputs = load_inputs(args.map, args.config, args.net, progress=bar,
+                                 map_settings=settings)
+        sim_section(args, inputs.sim)
+    except (MapError, ConfigError, NetMismatchError, NetFileError, ValueError) as exc:
         return _fail(str(exc))
     try:
         summary = asyncio.run(_serve(args, inputs, start, goal, key))
     except (OptionError, HalError, YamabicoError, ValueError) as exc:
         return _fail(str(exc))
-    print(json.dumps(summary, allow_nan=False), flush=True)
+    if args.json:
+        print(json.dumps(summary, allow_nan=False), flush=True)
+    else:
+        print(f"daemon stopped in {summary['mode']}"
+              + (f" ({summary['reason']})" if summary.get("reason") else "")
+              + (", arrived" if summary["arrived"] else ""), flush=True)
     return 0
+
+
+def check_start(start: Pose, world: World, config: RobotConfig) -> None:
+    """Refuse a start pose where the robot's disc would not be in free space.
+
+    Raises
+    ------
+    ValueError
+        Naming the pose (in degrees), the map and how far it is from the walls.
+    """
+    p = np.array([[start.x, start.y]])
+    r0 = config.robot.r0
+    b = world.map_data.bounds
+    where = (f"the map {world.map_data.name!r} spans x {b.xmin:g}..{b.xmax:g} m, "
+             f"y {b.ymin:g}..{b.ymax:g} m")
+    if not bool(world.contains(p)[0]):
+        raise ValueError(f"--start {pose_text(start)} lies inside a wall or outside the map "
+                         f"({where}); give the robot's pose as --start X,Y,THETA_DEG")
+    d = float(world.distance(p)[0])
+    if d < r0:
+        raise ValueError(f"--start {pose_text(start)} is {d:.3f} m from a wall, closer than "
+                         f"the robot's radius [robot] r0 = {r0:g} m: the robot would be in "
+                         "collision; give its pose as --start X,Y,THETA_DEG")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -311,13 +372,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         ),
     )
     p.add_argument("--config", metavar="robot.toml", help="robot configuration (TOML)")
-    p.add_argument(
-        "--map", required=True, metavar="MAP", help="map file (JSON) or a bundled map's name"
-    )
+    add_map_option(p)
     p.add_argument("--net", metavar="NET", help="net file (default: build the net now)")
     p.add_argument("--hal", required=True, choices=HALS, help="drive and sonar backend")
     p.add_argument("--start", default="0,0,0", metavar="X,Y,THETA_DEG",
-                   help="pose at start [m, m, deg] (default 0,0,0)")
+                   help="pose at start [m, m, deg] (default 0,0,0; refused unless the "
+                        "robot's disc is in free space there)")
     p.add_argument("--goal", metavar="X,Y,THETA_DEG", help="request this goal at start")
     p.add_argument("--operator-port", metavar="URL",
                    help="serve the operator protocol on this pyserial URL (needs the key)")
@@ -339,4 +399,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated robot")
     p.add_argument("--cost", choices=("length", "sonar"), default="length",
                    help="search cost of the planner (default length)")
+    add_sim_options(p)
+    add_json_option(p, "the final summary")
     p.set_defaults(func=_cmd_daemon)

@@ -1,6 +1,6 @@
 """``yamabico demo``: the pictures of ``make demo``.
 
-The demo is a mission: ``yamabico sim`` (:mod:`tools.cli.cmd_sim`) runs the daemon and the
+The demo is a mission: ``yamabico sim`` (:mod:`.cmd_sim`) runs the daemon and the
 simulated robot in virtual time on the bundled office, from the meeting room (south side,
 facing west) to office N5 (north side), both spots taken from the office's own
 description (:func:`planner.world.office.office_layout`). It prints the mission's one-line
@@ -13,8 +13,11 @@ The earlier pictures stay, as they are cheap: the map with its C-space margin
 (``demo_path.png``, ``demo_plan.json``) — a reversal out of the start, a smooth C2 middle
 of lines and cubic spirals at the smallest radius the limits allow, and a final arc,
 checked by the validator before it is drawn (a violation is reported, never drawn as if it
-were fine). A last JSON line lists the files written. Exit code: the mission's (0 when
-it arrived without a collision).
+were fine). It prints the mission's summary, the hand-built path's and the files written,
+as three lines of text, or with ``--json`` as one JSON line ``{"mission": <the summary of
+yamabico sim --json>, "hand_built_path": {"length_m", "reversals", "violations"},
+"files": [...]}``. It needs the ``plot`` extra (checked before the mission runs). Exit
+code: the mission's (0 when it arrived without a collision).
 """
 
 from __future__ import annotations
@@ -22,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -42,6 +44,9 @@ from planner.limits import Limits
 from planner.query import Plan
 from planner.world import World, load_map
 from planner.world.office import office_layout
+
+from .cmd_sim import SimOutcome, summary_text
+from .common import MissingExtraError, add_json_option, fail, json_line, require_extra
 
 
 def demo_path(limits: Limits) -> Path:
@@ -98,7 +103,7 @@ def _pose_arg(p: Pose) -> str:
     return f"{p.x:.3f},{p.y:.3f},{math.degrees(p.theta):.1f}"
 
 
-def run_demo_mission(out_dir: FsPath) -> int:
+def run_demo_mission(out_dir: FsPath) -> SimOutcome:
     """Run ``yamabico sim`` for the demo mission, writing the picture and telemetry."""
     from . import cmd_sim
 
@@ -110,16 +115,24 @@ def run_demo_mission(out_dir: FsPath) -> int:
         "--telemetry", str(out_dir / "demo_telemetry.jsonl"),
         "--plot", str(out_dir / "demo.png"),
     ])
-    code: int = args.func(args)
-    return code
+    return cmd_sim.simulate(args, quiet=True)
 
 
 def _run(args: argparse.Namespace) -> int:
+    try:
+        require_extra("plot", "yamabico demo")
+    except MissingExtraError as exc:
+        return fail(str(exc))
     from .plot import save_map_figure, save_path_figure
 
     out_dir = FsPath(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    mission_code = run_demo_mission(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return fail(f"{out_dir}: cannot make the folder ({exc.strerror or exc})")
+    mission = run_demo_mission(out_dir)
+    if mission.summary is None:
+        return mission.code  # bad input, already reported
     limits = load_config(None).limits()
     office = load_map("office")
     world = World(office)
@@ -128,11 +141,9 @@ def _run(args: argparse.Namespace) -> int:
     path = demo_path(limits)
     violations = validate(path, world, limits)
     if violations:
-        for v in violations:
-            print(
-                f"error: demo path: {v.kind.name} at s = {v.s:.3f} m: {v.detail}", file=sys.stderr
-            )
-        return 2
+        v = violations[0]
+        return fail(f"demo path: {len(violations)} violation(s), the first {v.kind.name} at "
+                    f"s = {v.s:.3f} m: {v.detail}")
     plan = Plan.ok(
         path.start, path.end, path.pieces[1].start, path.pieces[1].end, path, path.length, limits
     )
@@ -151,17 +162,20 @@ def _run(args: argparse.Namespace) -> int:
             ),
         )
     )
-    summary: dict[str, Any] = {
-        "map": office.name,
-        "walls": len(world.walls),
-        "length_m": round(path.length, 3),
-        "reversals": path.reversals,
-        "violations": 0,
-        "files": [str(p) for p in written]
-        + [str(out_dir / "demo.png"), str(out_dir / "demo_telemetry.jsonl")],
-    }
-    print(json.dumps(summary))
-    return mission_code
+    files = [str(out_dir / "demo.png"), str(out_dir / "demo_telemetry.jsonl"),
+             *(str(p) for p in written)]
+    if args.json:
+        print(json_line({
+            "mission": mission.summary,
+            "hand_built_path": {"length_m": path.length, "reversals": path.reversals,
+                                "violations": 0},
+            "files": files,
+        }))
+    else:
+        print(f"mission: {summary_text(mission.summary)}")
+        print(f"hand-built path: {path.length:.2f} m, {path.reversals} reversal, validated")
+        print("wrote " + ", ".join(files))
+    return mission.code
 
 
 def register(subparsers: Any) -> None:
@@ -170,4 +184,5 @@ def register(subparsers: Any) -> None:
         "demo", help="run a simulated mission on the bundled office and draw it"
     )
     p.add_argument("--out", default="out", help="folder for the pictures (default: out)")
+    add_json_option(p, "the mission's summary and the files written")
     p.set_defaults(func=_run)

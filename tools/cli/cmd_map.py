@@ -1,13 +1,21 @@
 """``yamabico map``: import ROS occupancy-grid maps and check map files.
 
-``yamabico map import MAP.yaml --out map.json`` turns a ROS ``map_server`` map (YAML +
-PGM) into a Yamabico map file and prints a one-line summary; ``yamabico map check FILE``
-loads a map file (or a bundled map by name) and prints what the planner will see.
+``yamabico map import MAP.yaml --out map.json`` turns a ROS ``map_server`` map (YAML and
+its image: PGM, PNG, ...) into a Yamabico map file and prints a one-line summary;
+``yamabico map check MAP`` loads a map file, a bundled map by name or a ROS YAML (imported
+on the spot with the same options) and prints what the planner will see.
 
 A laser-scanned map gives one wall per pixel edge. ``--cell-size M`` (a multiple of the
 map's resolution) vectorises square cells of ``M`` metres instead, each free only if all
 its pixels are free, and ``--close-gaps M`` fills free slits and notches narrower than
 ``M`` metres; both only ever turn free space occupied (see :mod:`planner.world`).
+
+``--json`` prints one JSON line instead: for ``import`` ``{"out", "files", "name",
+"width", "height", "cells_occupied", "cells_free", "cells_unknown", "walls",
+"obstacles", "free_area_m2", "specks_dropped", "pinches_closed", "pockets_filled",
+"cell_size_m", "resample_cells", "close_gaps_m", "gap_cells", "notes"}``; for ``check``
+``{"name", "source", "walls", "free_area_m2", "bounds": [xmin, ymin, xmax, ymax],
+"obstacles", "warnings"}`` (lengths [m], areas [m^2]).
 
 Handlers return the exit code: 0 on success, 2 on bad input, with one line on stderr.
 """
@@ -15,14 +23,14 @@ Handlers return the exit code: 0 on success, 2 on bad input, with one line on st
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import warnings
 from pathlib import Path
 
 from planner.errors import MapError
-from planner.world import MapData, World, import_ros_map_report, load_map, save_map
+from planner.world import MapData, World, import_ros_map_report, save_map
 
+from .common import add_import_options, add_json_option, import_settings, json_line, read_map
 from .common import fail as _fail
 
 
@@ -32,12 +40,10 @@ def _region_path(out: Path, index: int) -> Path:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    if args.min_speck < 0.0:
-        return _fail(f"--min-speck must be >= 0, got {args.min_speck}")
-    if args.cell_size is not None and not (math.isfinite(args.cell_size) and args.cell_size > 0):
-        return _fail(f"--cell-size must be positive, got {args.cell_size}")
-    if not (math.isfinite(args.close_gaps) and args.close_gaps >= 0.0):
-        return _fail(f"--close-gaps must be >= 0, got {args.close_gaps}")
+    try:
+        import_settings(args)
+    except ValueError as exc:
+        return _fail(str(exc))
     out = Path(args.out)
     try:
         with warnings.catch_warnings():
@@ -62,9 +68,22 @@ def _cmd_import(args: argparse.Namespace) -> int:
             written.append(path)
     except OSError as exc:
         return _fail(f"{out}: cannot write the map ({exc.strerror or exc})")
+    data = report.map_data
+    if args.json:
+        print(json_line({
+            "out": str(out), "files": [str(p) for p in written], "name": data.name,
+            "width": report.width, "height": report.height,
+            "cells_occupied": report.cells_occupied, "cells_free": report.cells_free,
+            "cells_unknown": report.cells_unknown, "walls": report.wall_count,
+            "obstacles": len(data.obstacles), "free_area_m2": data.free_area,
+            "specks_dropped": report.specks_dropped, "pinches_closed": report.pinches_closed,
+            "pockets_filled": report.pockets_filled, "cell_size_m": report.cell_size,
+            "resample_cells": report.resample_cells, "close_gaps_m": report.close_gaps,
+            "gap_cells": report.gap_cells, "notes": list(report.notes),
+        }))
+        return 0
     for note in report.notes:
         print(f"note: {note}", file=sys.stderr)
-    data = report.map_data
     extra = ""
     if args.cell_size is not None:
         extra += (
@@ -106,12 +125,18 @@ def _summary(data: MapData, walls: int) -> list[str]:
 
 def _cmd_check(args: argparse.Namespace) -> int:
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # listed from MapData.warnings instead
-            data = load_map(args.file)
-    except MapError as exc:
+        data = read_map(args.file, import_settings(args))
+    except (MapError, ValueError) as exc:
         return _fail(str(exc))
     world = World(data)
+    if args.json:
+        b = data.bounds
+        print(json_line({
+            "name": data.name, "source": data.source, "walls": len(world.walls),
+            "free_area_m2": data.free_area, "bounds": [b.xmin, b.ymin, b.xmax, b.ymax],
+            "obstacles": len(data.obstacles), "warnings": [str(w) for w in data.warnings],
+        }))
+        return 0
     print("\n".join(_summary(data, len(world.walls))))
     return 0
 
@@ -134,9 +159,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
     imp = sub.add_parser(
         "import",
-        help="convert a ROS map_server map (YAML + PGM) to a map file",
+        help="convert a ROS map_server map (YAML + image) to a map file",
         description=(
-            "Convert a ROS map_server occupancy grid (YAML + PGM) into a rectilinear "
+            "Convert a ROS map_server occupancy grid (YAML + PGM, PNG, ...) into a rectilinear "
             "Yamabico map: the largest free region becomes the building, occupied islands "
             "inside it the obstacles. A laser-scanned map gives one wall per pixel edge; "
             "--cell-size and --close-gaps give fewer, longer walls and only ever turn free "
@@ -145,52 +170,24 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     imp.add_argument("yaml", metavar="MAP.yaml", help="the map_server YAML file")
     imp.add_argument("--out", required=True, metavar="FILE", help="map file to write (JSON)")
-    imp.add_argument(
-        "--unknown-free",
-        action="store_true",
-        help="count unknown cells as free (default: occupied)",
-    )
-    imp.add_argument(
-        "--min-speck",
-        type=float,
-        default=0.05,
-        metavar="M2",
-        help="drop occupied specks and free pockets below this area [m^2] (default 0.05)",
-    )
-    imp.add_argument(
-        "--cell-size",
-        type=float,
-        default=None,
-        metavar="M",
-        help=(
-            "vectorise square cells of M metres, a multiple of the map's resolution, "
-            "aligned on its origin: a cell is free only if all its pixels are free "
-            "(fewer, longer walls; default: the map's own cells)"
-        ),
-    )
-    imp.add_argument(
-        "--close-gaps",
-        type=float,
-        default=0.0,
-        metavar="M",
-        help=(
-            "fill free slits and notches narrower than M metres (closing of the occupied "
-            "cells with a square of M rounded up to whole cells; never frees a cell; "
-            "default 0: off)"
-        ),
-    )
+    add_import_options(imp)
     imp.add_argument("--name", default=None, help="map name (default: the YAML file's stem)")
     imp.add_argument(
         "--keep-all",
         action="store_true",
         help="also write every other free region, as FILE-2.json, FILE-3.json, ...",
     )
+    add_json_option(imp, "the summary")
     imp.set_defaults(func=_cmd_import)
 
     chk = sub.add_parser(
         "check",
-        help="load a map file and print its summary",
-        description="Load a map file (or a bundled map by name) and print its summary.",
+        help="load a map and print its summary",
+        description=("Load a map file, a bundled map by name or a ROS map_server YAML "
+                     "(imported with the options below) and print its summary."),
     )
-    chk.add_argument("file", metavar="FILE", help="a map file, or the name of a bundled map")
+    chk.add_argument("file", metavar="MAP",
+                     help="a map file, the name of a bundled map, or a ROS map_server YAML")
+    add_import_options(chk)
+    add_json_option(chk, "the summary")
     chk.set_defaults(func=_cmd_check)

@@ -6,11 +6,14 @@ net of a map (spines, junctions, smoothing, graph; for the visibility net the ta
 are the spines and the turns round the circles the junctions' turns), writes the net file
 and prints a summary; ``--json`` prints exactly one
 line ``{"spines": n, "junctions": n, "turns": n, "turns_smoothed": n, "turns_removed":
-{reason: n}, "seconds": t}``. ``--map`` also takes a bundled map's name (``office``).
+{reason: n}, "seconds": t}``. ``--map`` also takes a bundled map's name (``office``) or a
+ROS ``map_server`` YAML (imported with ``--cell-size``, ``--close-gaps``, ...).
 
-``yamabico net why --net NET --map MAP [--config robot.toml] --junction X,Y [--radius R]``
-lists every turn at the junctions near a point, with the radius it was smoothed with or
-the reason it was removed.
+``yamabico net why --net NET --map MAP [--config robot.toml] --junction X,Y [--radius R]
+[--json]`` lists every turn at the junctions near a point, with the radius it was smoothed
+with or the reason it was removed; ``--json``: ``{"junctions": [{"junction", "x", "y",
+"spines", "turns": [{"turn", "incoming", "outgoing", "alpha_deg", "smoothed", "radius_m",
+"reason", "detail"}]}]}``.
 
 Handlers return the exit code: 0 on success, 2 on bad input, with one line on stderr.
 """
@@ -21,8 +24,8 @@ import argparse
 import json
 import math
 import time
-import warnings
 from pathlib import Path
+from typing import Any
 
 from planner.config import METHODS, ConfigError, RobotConfig
 from planner.errors import MapError
@@ -36,17 +39,25 @@ from planner.roadmaps import (
     load_net,
     save_net,
 )
-from planner.world import MapData, World, load_map
+from planner.world import MapData, World
 
+from .cmd_warmup import note_if_compiling
+from .common import (
+    MissingExtraError,
+    add_json_option,
+    add_map_option,
+    check_picture,
+    import_settings,
+    json_line,
+    load_planner_config,
+    read_map,
+)
 from .common import fail as _fail
-from .common import load_planner_config
 from .progress import ProgressBar
 
 
 def _load_inputs(args: argparse.Namespace) -> tuple[MapData, RobotConfig]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # merges are listed by 'yamabico map check'
-        data = load_map(args.map)
+    data = read_map(args.map, import_settings(args))
     config = load_planner_config(args.config)
     return data, config
 
@@ -71,9 +82,12 @@ def _summary(net: SmoothNet, walls: int, out: Path, config: RobotConfig) -> list
 
 def _cmd_build(args: argparse.Namespace) -> int:
     try:
+        if args.plot:
+            check_picture(args.plot)
         data, config = _load_inputs(args)
-    except (MapError, ConfigError) as exc:
+    except (MapError, ConfigError, ValueError, MissingExtraError) as exc:
         return _fail(str(exc))
+    note_if_compiling()
     method = args.method or config.planner.method
     out = Path(args.out)
     t0 = time.perf_counter()
@@ -141,6 +155,24 @@ def _turn_line(net: SmoothNet, turn_index: int) -> str:
     return f"{head}: unknown"
 
 
+def _junction_json(net: SmoothNet, j: int) -> dict[str, Any]:
+    junction = net.spine_net.junctions[j]
+    turns = []
+    for t in (t for t in net.spine_net.turns if t.junction == j):
+        rec = net.smoothed(t.index)
+        why = net.why_removed(turn=t.index) if rec is None else []
+        turns.append({
+            "turn": t.index, "incoming": _ds_name(t.incoming), "outgoing": _ds_name(t.outgoing),
+            "alpha_deg": math.degrees(t.alpha),
+            "smoothed": rec is not None,
+            "radius_m": rec.radius if rec is not None else None,
+            "reason": why[0].reason if why else None,
+            "detail": why[0].detail if why else None,
+        })
+    return {"junction": j, "x": junction.point.x, "y": junction.point.y,
+            "spines": [junction.spine_i, junction.spine_j], "turns": turns}
+
+
 def _cmd_why(args: argparse.Namespace) -> int:
     try:
         point = _parse_point(args.junction)
@@ -151,7 +183,7 @@ def _cmd_why(args: argparse.Namespace) -> int:
     try:
         data, config = _load_inputs(args)
         net = load_net(args.net, data, config)
-    except (MapError, ConfigError, NetMismatchError, NetFileError) as exc:
+    except (MapError, ConfigError, NetMismatchError, NetFileError, ValueError) as exc:
         return _fail(str(exc))
     found = net.junctions_near(point, args.radius)
     if not found:
@@ -163,6 +195,9 @@ def _cmd_why(args: argparse.Namespace) -> int:
         return _fail(
             f"no junction within {args.radius:g} m of {point.x:g},{point.y:g}{hint}"
         )
+    if args.json:
+        print(json_line({"junctions": [_junction_json(net, j) for j in found]}))
+        return 0
     lines = []
     for j in found:
         junction = net.spine_net.junctions[j]
@@ -179,9 +214,7 @@ def _cmd_why(args: argparse.Namespace) -> int:
 
 
 def _add_inputs(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--map", required=True, metavar="MAP", help="map file (JSON) or a bundled map's name"
-    )
+    add_map_option(p)
     p.add_argument("--config", metavar="robot.toml", help="robot configuration (TOML)")
 
 
@@ -238,4 +271,5 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--radius", type=float, default=0.5, metavar="M",
         help="look for junctions within this distance [m] (default 0.5)",
     )
+    add_json_option(why, "the junctions and their turns")
     why.set_defaults(func=_cmd_why)

@@ -87,15 +87,16 @@ def extra_of_module(name: str | None) -> str | None:
 def check_picture(path: str, option: str = "--plot") -> Path:
     """Check, before any work, that a picture can be written to ``path``.
 
-    Needs the ``plot`` extra; the suffix must be one of matplotlib's formats and the folder
-    must exist.
+    Needs the ``plot`` extra; the suffix must be one of matplotlib's formats and no file
+    may stand where a folder of the path must be.
 
     Raises
     ------
     MissingExtraError
         Without matplotlib.
     ValueError
-        For an unknown format or a missing folder (naming the option and the file).
+        For an unknown format or a file in the folder's place (naming the option and the
+        file).
     """
     require_extra("plot", f"{option}")
     from matplotlib.figure import Figure
@@ -106,9 +107,12 @@ def check_picture(path: str, option: str = "--plot") -> Path:
     if suffix not in formats:
         what = f"unknown picture format {suffix!r}" if suffix else "no picture format suffix"
         raise ValueError(f"{option} {path}: {what} (known: {', '.join(sorted(formats))})")
+    # The picture's folders are made when it is saved: only a file in their way is wrong.
     folder = out.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
     if not folder.is_dir():
-        raise ValueError(f"{option} {path}: no folder {str(folder)!r}")
+        raise ValueError(f"{option} {path}: {str(folder)!r} is not a folder")
     return out
 
 

@@ -244,7 +244,7 @@ def test_plot_writes_a_png(
     bad.write_text("")
     assert run(["plan", "--map", "office", "--net", str(office_net), "--start", IN_WALL,
                 "--goal", GOAL, "--plot", str(bad / "x.png")]) == 2
-    assert "no folder" in capsys.readouterr().err  # refused before any planning
+    assert "is not a folder" in capsys.readouterr().err  # refused before any planning
     assert run(["plan", "--map", "office", "--net", str(office_net), "--start", IN_WALL,
                 "--goal", GOAL, "--out", str(bad / "x.json")]) == 2
     assert "cannot write the plan" in capsys.readouterr().err

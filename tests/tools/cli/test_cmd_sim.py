@@ -84,7 +84,7 @@ def test_a_mission_prints_one_json_line_and_writes_telemetry_and_plot(
     tel, png = tmp_path / "t.jsonl", tmp_path / "m.png"
     code, out, err = run(["sim", "--map", str(map_file), "--net", str(net_file),
                           "--start", START, "--goal", GOAL, "--telemetry", str(tel),
-                          "--plot", str(png), "--seed", "3"])
+                          "--plot", str(png), "--seed", "3", "--json"])
     lines = out.splitlines()
     assert len(lines) == 1, out
     s = json.loads(lines[0])
@@ -151,7 +151,7 @@ def test_daemon_shuts_down_cleanly_on_sigint(hall: tuple[Path, Path], tmp_path: 
     )
     proc = subprocess.Popen(
         [sys.executable, "-c", code, "daemon", "--map", str(map_file), "--net", str(net_file),
-         "--hal", "sim", "--start", START, "--telemetry", str(tel)],
+         "--hal", "sim", "--start", START, "--telemetry", str(tel), "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         cwd=Path(__file__).resolve().parents[3],
     )
