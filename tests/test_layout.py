@@ -134,3 +134,33 @@ def test_planner_layers_are_stacked_one_way(layer: int) -> None:
         wrong += [f"{src} -> {dst}" for dst in dsts
                   if dst == "planner" or ((d := _layer(dst)) is not None and d > layer)]
     assert not wrong, "\n".join(sorted(wrong))
+
+
+def test_the_command_imports_no_top_level_tools() -> None:
+    # tools/cli is installed as yamabico_cli: an absolute "tools" import would not resolve
+    # there (or would find PyPI's tools), and benchmarks and dev programs stay out of it.
+    wrong = []
+    for path in (ROOT / "tools" / "cli").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom)
+                     and not node.level else [])
+            wrong += [f"{path.relative_to(ROOT)}: {n}" for n in names
+                      if n.split(".")[0] in ("tools", "yamabico_cli")]
+    graph = _graph()
+    wrong += [f"{src} -> {dst}" for src, dsts in graph.items() if src.startswith("tools.cli")
+              for dst in dsts if dst.startswith("tools.") and not dst.startswith("tools.cli")]
+    assert not wrong, "\n".join(sorted(wrong))
+
+
+def test_the_wheel_lists_every_package() -> None:
+    import tomllib
+
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(setup["packages"])
+    mapped = {name: ROOT / folder for name, folder in setup["package-dir"].items()}
+    found = {_module_name(p.parent) for pkg in ("planner", "hal", "sim_hal", "yamabico")
+             for p in (ROOT / pkg).rglob("__init__.py")}
+    found |= {name + _module_name(p.parent)[len(_module_name(folder)):]
+              for name, folder in mapped.items() for p in folder.rglob("__init__.py")}
+    assert listed == found

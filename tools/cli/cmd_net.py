@@ -83,7 +83,7 @@ def _summary(net: SmoothNet, walls: int, out: Path, config: RobotConfig) -> list
 def _cmd_build(args: argparse.Namespace) -> int:
     try:
         if args.plot:
-            check_picture(args.plot)
+            check_picture(args.plot, job="yamabico build-net")
         data, config = _load_inputs(args)
     except (MapError, ConfigError, ValueError, MissingExtraError) as exc:
         return _fail(str(exc))

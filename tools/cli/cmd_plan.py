@@ -283,7 +283,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         start = parse_pose(args.start, "--start") if args.start is not None else None
         goal = parse_pose(args.goal, "--goal") if args.goal is not None else None
         if args.plot:
-            check_picture(args.plot)
+            check_picture(args.plot, job="yamabico plan")
         if args.out_dir is not None:
             Path(args.out_dir).mkdir(parents=True, exist_ok=True)
     except MissingExtraError as exc:

@@ -268,7 +268,7 @@ def _simulate(args: argparse.Namespace, quiet: bool) -> SimOutcome | int:
             raise ValueError(f"--telemetry-every must be >= 1, got {args.telemetry_every}")
         require_hal_extra(args.hal, "yamabico sim")
         if args.plot:
-            check_picture(args.plot)
+            check_picture(args.plot, job="yamabico sim")
     except (ValueError, MissingExtraError) as exc:
         return _fail(str(exc))
     try:

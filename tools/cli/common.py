@@ -84,7 +84,7 @@ def extra_of_module(name: str | None) -> str | None:
     return _EXTRA_OF_MODULE.get((name or "").split(".")[0])
 
 
-def check_picture(path: str, option: str = "--plot") -> Path:
+def check_picture(path: str, option: str = "--plot", job: str = "yamabico") -> Path:
     """Check, before any work, that a picture can be written to ``path``.
 
     Needs the ``plot`` extra; the suffix must be one of matplotlib's formats and no file
@@ -98,7 +98,7 @@ def check_picture(path: str, option: str = "--plot") -> Path:
         For an unknown format or a file in the folder's place (naming the option and the
         file).
     """
-    require_extra("plot", f"{option}")
+    require_extra("plot", f"{job} {option}")
     from matplotlib.figure import Figure
 
     formats = Figure().canvas.get_supported_filetypes()
