@@ -421,6 +421,11 @@ class SonarCorrector:
         # ray (incidence + b) then ends within this range.
         far = min(self.max_incidence + b, math.radians(85.0))
         self._cast_range = self.w_max / math.cos(far) * (1.0 + 1e-9) + 1e-9
+        walls = world.walls
+        # The walls' normals, starts and ends as Python floats, for the scalar range model.
+        self._wall_rows = (walls.normal[:, 0].tolist(), walls.normal[:, 1].tolist(),
+                           walls.a[:, 0].tolist(), walls.a[:, 1].tolist())
+        self._wall_ends = (walls.b[:, 0].tolist(), walls.b[:, 1].tolist())
         self._x = np.zeros(3)
         self._P = np.eye(3)
         self._last_stamp = np.full(len(self.mounts), -math.inf)
@@ -475,30 +480,38 @@ class SonarCorrector:
             raise ValueError(f"odometry step must be finite, got {step!r}")
         if ds == 0.0 and dth == 0.0:
             return
-        theta = float(self._x[2])
+        x, y, theta = self._x.tolist()
         u = 0.5 * dth
         c = _sinc(u)
         dc = _dsinc(u)
         mid = theta + u
         cm, sm = math.cos(mid), math.sin(mid)
-        f = np.array([
-            [1.0, 0.0, -ds * c * sm],
-            [0.0, 1.0, ds * c * cm],
-            [0.0, 0.0, 1.0],
-        ])
-        # Columns: derivatives of the end pose by delta_s and delta_theta.
-        g = np.array([
-            [c * cm, ds * (0.5 * dc * cm - 0.5 * c * sm)],
-            [c * sm, ds * (0.5 * dc * sm + 0.5 * c * cm)],
-            [0.0, 1.0],
-        ])
+        # F = [[1, 0, f0], [0, 1, f1], [0, 0, 1]]: the end pose's derivative by the start's.
+        f0, f1 = -ds * c * sm, ds * c * cm
+        # G's columns: derivatives of the end pose by delta_s and delta_theta.
+        g00, g01 = c * cm, ds * (0.5 * dc * cm - 0.5 * c * sm)
+        g10, g11 = c * sm, ds * (0.5 * dc * sm + 0.5 * c * cm)
         q = self.process
         var_s = q.k_s**2 * abs(ds)
         var_th = q.k_theta_s**2 * abs(ds) + q.k_theta_theta**2 * abs(dth)
-        new = arc_step(self.pose, ds, dth)
+        new = arc_step(Pose(x, y, theta), ds, dth)
         self._x = np.array([new.x, new.y, new.theta])
-        p = f @ self._P @ f.T + g @ np.diag([var_s, var_th]) @ g.T
-        self._P = 0.5 * (p + p.T)
+        # F P F^T + G diag(var_s, var_th) G^T, written out: the matrices are 3 x 3, where
+        # numpy's per-call cost is many times the arithmetic.
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._P.tolist()
+        r00, r01, r02 = p00 + f0 * p20, p01 + f0 * p21, p02 + f0 * p22
+        r10, r11, r12 = p10 + f1 * p20, p11 + f1 * p21, p12 + f1 * p22
+        a00 = r00 + f0 * r02 + g00 * g00 * var_s + g01 * g01 * var_th
+        a01 = r01 + f1 * r02 + g00 * g10 * var_s + g01 * g11 * var_th
+        a02 = r02 + g01 * var_th
+        a10 = r10 + f0 * r12 + g10 * g00 * var_s + g11 * g01 * var_th
+        a11 = r11 + f1 * r12 + g10 * g10 * var_s + g11 * g11 * var_th
+        a12 = r12 + g11 * var_th
+        a20 = p20 + f0 * p22 + g01 * var_th
+        a21 = p21 + f1 * p22 + g11 * var_th
+        a22 = p22 + var_th
+        o01, o02, o12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
+        self._P = np.array([[a00, o01, o02], [o01, a11, o12], [o02, o12, a22]])
 
     # ------------------------------------------------------------------ measurement model
 
@@ -526,50 +539,60 @@ class SonarCorrector:
         angles = (phi[:, None] + self._offsets[None, :]).ravel()
         origins = np.repeat(p, k, axis=0)
         hits = self.world.ray_cast(origins, angles, self._cast_range)
-        hit = np.asarray(hits.hit).reshape(n_m, k)
-        wall = np.asarray(hits.wall).reshape(n_m, k)
+        hit: list[bool] = np.all(np.asarray(hits.hit).reshape(n_m, k), axis=1).tolist()
+        wall: list[list[int]] = np.asarray(hits.wall).reshape(n_m, k).tolist()
+        p_l: list[list[float]] = p.tolist()
+        dp_l: list[list[float]] = dp_dth.tolist()
+        phi_l: list[float] = phi.tolist()
         return tuple(
-            self._beam(i, p[i], dp_dth[i], float(phi[i]), hit[i], wall[i]) for i in range(n_m)
+            self._beam(i, p_l[i], dp_l[i], phi_l[i], hit[i], wall[i]) for i in range(n_m)
         )
 
     def _beam(
         self,
         i: int,
-        p: FloatArray,
-        dp_dth: FloatArray,
+        p: list[float],
+        dp_dth: list[float],
         phi: float,
-        hit: NDArray[np.bool_],
-        wall: NDArray[np.intp],
+        hit: bool,
+        wall: list[int],
     ) -> RangePrediction:
-        """Prediction of transducer ``i`` at ``p`` looking along ``phi``, from its beam's hits."""
-        w = int(wall[0])
+        """Prediction of transducer ``i`` at ``p`` looking along ``phi``, from its beam's hits.
+
+        Plain floats: the vectors here have two components, where numpy's per-call cost is
+        many times the arithmetic.
+        """
+        w = wall[0]
         nan = math.nan
-        if not bool(np.all(hit)):
+        if not hit:
             return RangePrediction(i, nan, np.zeros(3), w, nan, "no wall in reach")
-        walls = self.world.walls
-        n = walls.normal[w]
-        a = walls.a[w]
-        h = float(n @ (p - a))
-        u = np.array([math.cos(phi), math.sin(phi)])
-        g_axis = float(-(n @ u))
+        nx, ny, ax, ay = self._wall_rows
+        n0, n1 = nx[w], ny[w]
+        a0, a1 = ax[w], ay[w]
+        h = n0 * (p[0] - a0) + n1 * (p[1] - a1)
+        u0, u1 = math.cos(phi), math.sin(phi)
+        g_axis = -(n0 * u0 + n1 * u1)
         if h <= 0.0 or g_axis <= 0.0:
             return RangePrediction(i, nan, np.zeros(3), w, nan, "sensor behind the wall")
         inc = math.acos(min(1.0, g_axis))
-        if wall.size > 1:
+        if len(wall) > 1:
             # The whole beam must fall on the axis wall's line: at a corner the echo may
             # come from either wall.
-            same_dir = walls.normal[wall[1:]] @ n > 1.0 - 1e-9
-            same_off = np.abs((walls.a[wall[1:]] - a) @ n) <= 1e-9 * max(1.0, h)
-            if not bool(np.all(same_dir & same_off)):
-                return RangePrediction(i, nan, np.zeros(3), w, inc, "beam spans several walls")
+            tol = 1e-9 * max(1.0, h)
+            for j in wall[1:]:
+                same_dir = nx[j] * n0 + ny[j] * n1 > 1.0 - 1e-9
+                same_off = abs((ax[j] - a0) * n0 + (ay[j] - a1) * n1) <= tol
+                if not (same_dir and same_off):
+                    return RangePrediction(i, nan, np.zeros(3), w, inc,
+                                           "beam spans several walls")
         # The nearest echo travels along the beam ray closest to the normal.
         turn = min(inc, self.beam_half_width)
-        toward_normal = u[1] * n[0] - u[0] * n[1]  # cross(u, -n): > 0 when -n is to the left
+        toward_normal = u1 * n0 - u0 * n1  # cross(u, -n): > 0 when -n is to the left
         phi_e = phi + math.copysign(turn, toward_normal)
-        u_e = np.array([math.cos(phi_e), math.sin(phi_e)])
-        g = float(-(n @ u_e))
+        e0, e1 = math.cos(phi_e), math.sin(phi_e)
+        g = -(n0 * e0 + n1 * e1)
         r = h / g
-        if wall.size > 1 and not self._on_walls(p + r * u_e, wall):
+        if len(wall) > 1 and not self._on_walls(p[0] + r * e0, p[1] + r * e1, wall):
             return RangePrediction(i, r, np.zeros(3), w, inc, "beam meets a gap in the wall")
         if inc > self.max_incidence:
             return RangePrediction(i, r, np.zeros(3), w, inc, "incidence above max_incidence")
@@ -577,19 +600,21 @@ class SonarCorrector:
             return RangePrediction(
                 i, r, np.zeros(3), w, inc, "expected range outside [w_min, w_max]"
             )
-        dr_dp = n / g
-        u_perp = np.array([-u_e[1], u_e[0]])
-        dr_dphi = h * float(n @ u_perp) / (g * g)
-        jac = np.array([dr_dp[0], dr_dp[1], float(dr_dp @ dp_dth) + dr_dphi])
+        dr0, dr1 = n0 / g, n1 / g
+        dr_dphi = h * (n0 * -e1 + n1 * e0) / (g * g)
+        jac = np.array([dr0, dr1, dr0 * dp_dth[0] + dr1 * dp_dth[1] + dr_dphi])
         return RangePrediction(i, r, jac, w, inc, None)
 
-    def _on_walls(self, q: FloatArray, wall_ids: NDArray[np.intp]) -> bool:
+    def _on_walls(self, qx: float, qy: float, wall_ids: list[int]) -> bool:
         """Whether point ``q`` lies on one of the (collinear) walls ``wall_ids``."""
-        walls = self.world.walls
-        a = walls.a[wall_ids]
-        e = walls.b[wall_ids] - a
-        t = np.einsum("ij,ij->i", q - a, e) / np.einsum("ij,ij->i", e, e)
-        return bool(np.any((t >= -1e-9) & (t <= 1.0 + 1e-9)))
+        _, _, ax, ay = self._wall_rows
+        bx, by = self._wall_ends
+        for j in wall_ids:
+            ex, ey = bx[j] - ax[j], by[j] - ay[j]
+            t = ((qx - ax[j]) * ex + (qy - ay[j]) * ey) / (ex * ex + ey * ey)
+            if -1e-9 <= t <= 1.0 + 1e-9:
+                return True
+        return False
 
     # ------------------------------------------------------------------ correction
 

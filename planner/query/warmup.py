@@ -32,6 +32,7 @@ from planner.endportions.kernels import (
 )
 from planner.parallel import LAUNCH_LOCK
 from planner.query.search import astar_csr
+from planner.world.kernels import ray_walk
 
 
 def warm_up() -> None:
@@ -89,3 +90,9 @@ def warm_up() -> None:
     region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, walls_a, walls_b, 0.1)
     v.setflags(write=False)  # regions keep their vertices read-only
     region_clear(v, True, 0.0, 1.5, 0.5, 0.0, 1.0, walls_a, walls_b, 0.1)
+    # The world's ray casts (the daemon's sonar correction); its wall rows are read-only.
+    rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0]])
+    rows.setflags(write=False)
+    ray_walk(one * 0.5, one, one, one * 0.0, 1.0, 0.0, 0.0, 1.0, 1, 1,
+             np.array([0, 1], dtype=np.intp), np.zeros(1, dtype=np.intp), rows[0], rows[1],
+             rows[2], rows[3], rows[4], 1.0, np.empty(1), np.empty(1, dtype=np.intp))

@@ -189,30 +189,3 @@ def _asd_min(arc: Arc, g2: FloatArray, may_meet: bool = True) -> float:
             return 0.0
     return float(best[best.argmin()])
 
-
-def _ray_ranges(
-    ox: FloatArray, oy: FloatArray, ux: FloatArray, uy: FloatArray, g: FloatArray, scale: float
-) -> FloatArray:
-    """:meth:`World._ray_pairs`: range [m] at which each ray first meets each wall, or inf."""
-    ex, ey, length = g[_ABX], g[_ABY], g[_LEN]
-    wx = g[_AX] - ox
-    wy = g[_AY] - oy
-    denom = ux * ey - uy * ex
-    nonzero = denom != _ZERO
-    safe = np.where(nonzero, denom, _ONE)
-    t = (wx * ey - wy * ex) / safe
-    w_u = wx * uy - wy * ux
-    s = w_u / safe
-    eps = 1e-12
-    crossing = nonzero & (t >= _ZERO) & (s >= -eps) & (s <= 1.0 + eps)
-    t = np.where(crossing, np.maximum(t, _ZERO), _INF)
-    along = np.abs(denom) <= eps * length
-    if not np.count_nonzero(along):
-        return np.asarray(t)
-    # A ray running along a wall meets it where it first reaches it.
-    collinear = (np.abs(w_u) <= eps * np.maximum(length, _ONE) * scale) & along
-    ta = wx * ux + wy * uy
-    tb = ta + (ex * ux + ey * uy)
-    near, far = np.minimum(ta, tb), np.maximum(ta, tb)
-    t_col = np.where(far < _ZERO, _INF, np.maximum(near, _ZERO))
-    return np.asarray(np.where(collinear, np.minimum(t, t_col), t))

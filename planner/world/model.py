@@ -39,13 +39,12 @@ from planner.world.distances import (
     FloatArray,
     IntArray,
     _asd_min,
-    _cross,
     _expand,
     _group_first,
     _psd,
-    _ray_ranges,
     _ssd_min,
 )
+from planner.world.kernels import ray_walk
 from planner.world.maps import Bounds, MapData, PolygonLike, map_from_polygons
 
 # Pairs (point, wall) evaluated at once: bounds the memory of a query to some tens of MB.
@@ -54,10 +53,6 @@ _PAIR_BUDGET = 1 << 21
 
 # Point queries with at most this many points take the small path.
 _SMALL_POINTS = 32
-
-
-# Ray casts with at most this many rays take the small path.
-_SMALL_RAYS = 16
 
 
 # Curve queries gather the walls of the bounding box of the sample blocks when that box
@@ -193,6 +188,10 @@ class World:
         self._table.setflags(write=False)
         self._ox, self._oy = float(self._origin[0]), float(self._origin[1])
         self._steps: dict[int, FloatArray] = {}
+        # The rays' walk reads each wall's start, vector and length from contiguous rows.
+        self._rays = np.ascontiguousarray(
+            np.stack([a[:, 0], a[:, 1], ab[:, 0], ab[:, 1], self.walls.length]))
+        self._rays.setflags(write=False)
 
     @classmethod
     def from_polygons(
@@ -681,36 +680,13 @@ class World:
 
     # ------------------------------------------------------------------ rays
 
-    def _ray_pairs(self, o: FloatArray, u: FloatArray, wall: IntArray) -> FloatArray:
-        """Range [m] at which each ray (unit direction ``u``) first meets ``wall``, or inf."""
-        a = self.walls.a[wall]
-        e = self.walls.b[wall] - a
-        w = a - o
-        denom = _cross(u, e)
-        safe = np.where(denom != 0.0, denom, 1.0)
-        t = _cross(w, e) / safe
-        s = _cross(w, u) / safe
-        eps = 1e-12
-        crossing = (denom != 0.0) & (t >= 0.0) & (s >= -eps) & (s <= 1.0 + eps)
-        t = np.where(crossing, np.maximum(t, 0.0), np.inf)
-        # A ray running along a wall meets it where it first reaches it.
-        length = self.walls.length[wall]
-        collinear = np.abs(_cross(w, u)) <= eps * np.maximum(length, 1.0) * self._scale
-        collinear &= np.abs(denom) <= eps * length
-        ta = np.einsum("ij,ij->i", w, u)
-        tb = ta + np.einsum("ij,ij->i", e, u)
-        near, far = np.minimum(ta, tb), np.maximum(ta, tb)
-        t_col = np.where(far < 0.0, np.inf, np.maximum(near, 0.0))
-        return np.asarray(np.where(collinear, np.minimum(t, t_col), t))
-
     def ray_cast(self, origins: ArrayLike, angles: ArrayLike, max_range: float) -> RayHits:
         """Cast rays and report the first wall each one meets.
 
-        Each ray walks the grid cell by cell (Amanatides-Woo traversal, all rays at once);
-        it stops when the nearest hit found is no farther than the exit of the current
-        cell, because any wall met earlier lies in a cell already visited. A few rays walk
-        in Python up to ``max_range`` instead and test the walls of all their cells in one
-        pass, with the same result.
+        Each ray walks the grid cell by cell (Amanatides-Woo traversal, a compiled loop:
+        :func:`planner.world.kernels.ray_walk`); it stops when the nearest hit found is no
+        farther than the exit of the current cell, because any wall met earlier lies in a
+        cell already visited. Ties go to the earliest cell, then the lowest wall index.
 
         Parameters
         ----------
@@ -726,62 +702,17 @@ class World:
         if not max_range > 0.0 or not math.isfinite(max_range):
             raise ValueError(f"max_range must be positive and finite, got {max_range!r}")
         m = o.shape[0]
-        u = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        if 0 < m <= _SMALL_RAYS:
-            small = self._ray_cast_small(o, u, max_range)
-            if small is not None:
-                return small
-        h = self._h
-        size = np.array([self._nx, self._ny], dtype=float)
-        lo = self._origin
-        hi = self._origin + size * h
-        # Where each ray enters and leaves the grid rectangle (slab method).
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / u
-            t1 = (lo - o) * inv
-            t2 = (hi - o) * inv
-        within = (o >= lo) & (o <= hi)
-        tmin = np.where(u != 0.0, np.minimum(t1, t2), np.where(within, -np.inf, np.inf))
-        tmax = np.where(u != 0.0, np.maximum(t1, t2), np.where(within, np.inf, -np.inf))
-        t_in = np.maximum(tmin.max(axis=1), 0.0)
-        t_out = tmax.min(axis=1)
-        active = (t_in <= t_out) & (t_in <= max_range)
-        start = o + np.where(active, t_in, 0.0)[:, None] * u
-        ij = np.clip(np.floor((start - lo) / h), 0, size - 1).astype(np.intp)
-        step = np.sign(u).astype(np.intp)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            border = lo + (ij + (step > 0)) * h
-            t_next = np.where(step != 0, (border - o) * inv, np.inf)
-            t_delta = np.where(step != 0, h * np.abs(inv), np.inf)
-        best = np.full(m, np.inf)
-        best_wall = np.full(m, -1, dtype=np.intp)
-        while True:
-            rays = np.flatnonzero(active)
-            if rays.size == 0:
-                break
-            cell = ij[rays, 1] * self._nx + ij[rays, 0]
-            flat, owner = self._bins_of(cell)
-            if flat.size:
-                wall = self._bin_walls[flat]
-                ray = rays[owner]
-                t = self._ray_pairs(o[ray], u[ray], wall)
-                better = t < best[ray]
-                if np.any(better):
-                    # Several pairs may improve one ray: keep the smallest via a sort.
-                    order = np.lexsort((t[better], ray[better]))
-                    rb, tb, wb = ray[better][order], t[better][order], wall[better][order]
-                    first = np.ones(rb.size, dtype=bool)
-                    first[1:] = rb[1:] != rb[:-1]
-                    best[rb[first]] = tb[first]
-                    best_wall[rb[first]] = wb[first]
-            exit_t = t_next[rays].min(axis=1)
-            along_x = t_next[rays, 0] <= t_next[rays, 1]
-            axis = np.where(along_x, 0, 1)
-            ij[rays, axis] += step[rays, axis]
-            t_next[rays, axis] += t_delta[rays, axis]
-            off = (ij[rays, axis] < 0) | (ij[rays, axis] >= size[axis].astype(np.intp))
-            done = (best[rays] <= exit_t) | (exit_t > max_range) | off
-            active[rays[done]] = False
+        u = np.empty((m, 2))
+        np.cos(ang, out=u[:, 0])
+        np.sin(ang, out=u[:, 1])
+        best = np.empty(m)
+        best_wall = np.empty(m, dtype=np.intp)
+        ox, oy = np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1])
+        g = self._rays
+        ray_walk(ox, oy, np.ascontiguousarray(u[:, 0]), np.ascontiguousarray(u[:, 1]),
+                 float(max_range), self._ox, self._oy, self._h, self._nx, self._ny,
+                 self._bin_start, self._bin_walls, g[0], g[1], g[2], g[3], g[4],
+                 self._scale, best, best_wall)
         return self._ray_hits(u, best, best_wall, max_range)
 
     def _ray_hits(
@@ -795,94 +726,6 @@ class World:
         # max then min: np.clip's values at a fraction of its fixed cost.
         incidence = np.where(hit, np.arccos(np.minimum(np.maximum(cosine, 0.0), 1.0)), np.nan)
         return RayHits(distance, hit, wall_hit.astype(np.intp), incidence)
-
-    def _ray_cells(self, o: list[float], u: list[float], max_range: float) -> list[int]:
-        """Cells a ray crosses up to ``max_range`` [m], in order, as :meth:`ray_cast` walks.
-
-        The same slab entry and traversal arithmetic in Python floats (IEEE doubles, as
-        numpy's), without the early stop on a hit.
-        """
-        h, nx, ny = self._h, self._nx, self._ny
-        lo = (self._ox, self._oy)
-        hi = (self._ox + nx * h, self._oy + ny * h)
-        size = (nx, ny)
-        t_min, t_max = [0.0, 0.0], [0.0, 0.0]
-        inv = [math.inf, math.inf]
-        for k in range(2):
-            if u[k] != 0.0:
-                inv[k] = 1.0 / u[k]
-                t1, t2 = (lo[k] - o[k]) * inv[k], (hi[k] - o[k]) * inv[k]
-                t_min[k], t_max[k] = min(t1, t2), max(t1, t2)
-            elif lo[k] <= o[k] <= hi[k]:
-                t_min[k], t_max[k] = -math.inf, math.inf
-            else:
-                t_min[k], t_max[k] = math.inf, -math.inf
-        t_in = max(max(t_min), 0.0)
-        if not (t_in <= min(t_max) and t_in <= max_range):
-            return []
-        ij = [0, 0]
-        step = [0, 0]
-        t_next = [math.inf, math.inf]
-        t_delta = [math.inf, math.inf]
-        for k in range(2):
-            ij[k] = min(max(math.floor((o[k] + t_in * u[k] - lo[k]) / h), 0), size[k] - 1)
-            step[k] = (u[k] > 0.0) - (u[k] < 0.0)
-            if step[k] != 0:
-                t_next[k] = (lo[k] + (ij[k] + (step[k] > 0)) * h - o[k]) * inv[k]
-                t_delta[k] = h * abs(inv[k])
-        cells = []
-        while True:
-            cells.append(ij[1] * nx + ij[0])
-            exit_t = min(t_next)
-            k = 0 if t_next[0] <= t_next[1] else 1
-            ij[k] += step[k]
-            t_next[k] += t_delta[k]
-            if exit_t > max_range or not 0 <= ij[k] < size[k]:
-                return cells
-
-    def _ray_cast_small(self, o: FloatArray, u: FloatArray, max_range: float) -> RayHits | None:
-        """:meth:`ray_cast` for a few rays: walls of every cell crossed, then the first hit.
-
-        Same values as the batch walk (ties go to the earliest cell, then the lowest wall
-        index); ``None`` for rays the Python walk does not take (non-finite origins,
-        direction components so small that their inverse overflows).
-        """
-        bs, bw = self._bin_start, self._bin_walls
-        parts: list[IntArray] = []
-        counts: list[int] = []
-        for orr, ur in zip(o.tolist(), u.tolist(), strict=True):
-            if not (math.isfinite(orr[0]) and math.isfinite(orr[1])) or any(
-                0.0 < abs(c) < 1e-300 for c in ur
-            ):
-                return None
-            n_r = 0
-            for c in self._ray_cells(orr, ur, max_range):
-                s, e = int(bs[c]), int(bs[c + 1])
-                if e > s:
-                    parts.append(bw[s:e])
-                    n_r += e - s
-            counts.append(n_r)
-        m = o.shape[0]
-        best = np.full(m, np.inf)
-        best_wall = np.full(m, -1, dtype=np.intp)
-        if parts:
-            wall = np.concatenate(parts)
-            g = self._table.take(wall, axis=1)
-            if m == 1:
-                ox, oy, ux, uy = o[0, 0, ...], o[0, 1, ...], u[0, 0, ...], u[0, 1, ...]
-            else:
-                ox, oy = np.repeat(o[:, 0], counts), np.repeat(o[:, 1], counts)
-                ux, uy = np.repeat(u[:, 0], counts), np.repeat(u[:, 1], counts)
-            t = _ray_ranges(ox, oy, ux, uy, g, self._scale)
-            s = 0
-            for r, n_r in enumerate(counts):
-                if n_r:
-                    j = s + int(t[s : s + n_r].argmin())
-                    # An infinite range is no hit: the batch walk only keeps t < inf.
-                    if t[j] < np.inf:
-                        best[r], best_wall[r] = t[j], wall[j]
-                s += n_r
-        return self._ray_hits(u, best, best_wall, max_range)
 
 
 __all__ = [

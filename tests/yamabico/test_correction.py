@@ -284,6 +284,32 @@ def test_predict_grows_the_covariance_with_distance_and_turn() -> None:
 
 
 @settings(max_examples=examples(30))
+@given(ds=st.floats(-1.5, 1.5), dth=st.floats(-3.0, 3.0), theta=st.floats(-math.pi, math.pi),
+       seed=st.integers(0, 2**32 - 1))
+def test_a_prior_covariance_is_carried_through_the_arc(
+    ds: float, dth: float, theta: float, seed: int
+) -> None:
+    # No process noise: P' = F P F^T with F the derivative of the arc's end pose by the
+    # start pose, here by central differences.
+    q = ProcessNoise(k_s=0.0, k_theta_s=0.0, k_theta_theta=0.0)
+    a = np.random.default_rng(seed).normal(size=(3, 3))
+    prior = a @ a.T * 1e-3
+    start = Pose(1.0, 1.0, theta)
+    ekf = corrector(ROOM, start, prior, process=q)
+    ekf.predict(OdometryStep(start, ds, dth, 0.1))
+    eps = 1e-6
+    f = np.empty((3, 3))
+    for k in range(3):
+        d = np.zeros(3)
+        d[k] = eps
+        hi = arc_step(Pose(*(np.array([start.x, start.y, start.theta]) + d)), ds, dth)
+        lo = arc_step(Pose(*(np.array([start.x, start.y, start.theta]) - d)), ds, dth)
+        f[:, k] = [hi.x - lo.x, hi.y - lo.y, wrap_angle(hi.theta - lo.theta)]
+    f /= 2 * eps
+    np.testing.assert_allclose(ekf.covariance, f @ prior @ f.T, atol=1e-9)
+
+
+@settings(max_examples=examples(30))
 @given(ds=st.floats(-1.5, 1.5), dth=st.floats(-3.0, 3.0), theta=st.floats(-math.pi, math.pi))
 def test_predicted_covariance_is_the_linearised_arc(ds: float, dth: float, theta: float) -> None:
     # Only heading noise per angle turned, from an exact start: P = g g^T var(dtheta) with

@@ -23,6 +23,7 @@ KERNEL_MODULES = (
     "planner.curves.kernels",
     "planner.endportions.kernels",
     "planner.query.search",
+    "planner.world.kernels",
 )
 
 _noted = False
@@ -74,16 +75,10 @@ def note_if_compiling() -> None:
 
 def warm_up_all() -> tuple[int, int]:
     """Compile (or load) every kernel; the number of kernels and of those compiled now."""
-    import numpy as np
-
     from planner.query import warm_up
-    from planner.world import World, map_from_polygons
 
     before = uncached_kernels()
     warm_up()
-    # The world's ray casts (the simulated sonars and the daemon's sonar correction).
-    world = World(map_from_polygons([(0, 0), (1, 0), (1, 1), (0, 1)], name="warmup"))
-    world.ray_cast(np.array([[0.5, 0.5]]), np.array([0.0]), 1.0)
     return len(_dispatchers()), before - uncached_kernels()
 
 

@@ -19,8 +19,8 @@ from planner.geometry import (
     segments_intersect,
 )
 from planner.world import MapWarning, World
-from planner.world.distances import _asd_min, _ray_ranges, _ssd_min
-from planner.world.model import _SMALL_POINTS, _SMALL_RAYS
+from planner.world.distances import _asd_min, _ssd_min
+from planner.world.model import _SMALL_POINTS
 from tests.budget import examples
 from tests.planner.conftest import WorldSpec, rect, world_specs
 
@@ -405,28 +405,20 @@ def test_kernels_repeat_geometry_bitwise() -> None:
         )
         asd = arc_segment_distance(arc, world.walls.a, world.walls.b)
         assert _asd_min(arc, g2) == float(asd.min())
-        angle = float(rng.uniform(-4.0, 4.0))
-        if rng.random() < 0.3:
-            angle = float(rng.integers(-4, 4)) * math.pi / 2
-        u = np.array([math.cos(angle), math.sin(angle)])
-        got = _ray_ranges(p0[0, ...], p0[1, ...], u[0, ...], u[1, ...], g2[:, : len(walls)],
-                          world._scale)
-        expected = world._ray_pairs(
-            np.repeat(p0[None], len(walls), 0), np.repeat(u[None], len(walls), 0), walls
-        )
-        _assert_same(got, expected)
 
 
 @settings(max_examples=examples(30))
 @given(world_specs(), seeds, st.floats(0.5, 12.0))
-def test_small_ray_casts_equal_batch(spec: WorldSpec, seed: int, max_range: float) -> None:
+def test_rays_cast_alone_equal_rays_cast_together(
+    spec: WorldSpec, seed: int, max_range: float
+) -> None:
     world = spec.world()
     rng = np.random.default_rng(seed)
-    o = _points(world, rng, 4 * _SMALL_RAYS)
+    o = _points(world, rng, 64)
     ang = rng.uniform(-math.pi, math.pi, size=len(o))
     ang[::3] = rng.integers(-4, 4, size=ang[::3].size) * (math.pi / 2)
     batch = world.ray_cast(o, ang, max_range)
-    for sl in [slice(i, i + 1) for i in range(20)] + [slice(20, 27), slice(27, 27 + _SMALL_RAYS)]:
+    for sl in [slice(i, i + 1) for i in range(20)] + [slice(20, 27), slice(27, 43)]:
         small = world.ray_cast(o[sl], ang[sl], max_range)
         for field in ("distance", "hit", "wall", "incidence"):
             _assert_same(getattr(small, field), getattr(batch, field)[sl])
