@@ -58,9 +58,6 @@ from sim_hal.faults import FaultSet
 
 FloatArray = NDArray[np.float64]
 
-# The walls within sonar reach are gathered again once the robot moved this far [m].
-_WALL_CACHE_MARGIN = 1.0
-
 __all__ = [
     "YAMABICO11_SONARS",
     "CollisionEvent",
@@ -287,7 +284,6 @@ class SimRobot:
         self._left = _Wheel(1.0 + e_l)
         self._right = _Wheel(1.0 + e_r)
         self._in_contact = False
-        self._wall_cache: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._clear_budget = 0.0  # travel left before the clearance must be checked again
         half = 0.5 * self.config.sonar_cone
         n = self.config.sonar_rays
@@ -466,63 +462,12 @@ class SimRobot:
     def _cast(
         self, origins: FloatArray, angles: FloatArray
     ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
-        """Range [m], hit flag and incidence [rad] of each ray against the world's walls.
-
-        A world that exposes its walls (``planner.world.World``) is cast against locally:
-        the walls within reach of the robot are gathered once per metre travelled and every
-        ray is tested against all of them at once, which for seven sonars beats the world's
-        general grid traversal many times over. Other worlds use their ``ray_cast``.
-        """
+        """Range [m], hit flag and incidence [rad] of each ray against the world's walls."""
         world = self.world
         assert world is not None
-        max_range = self.config.sonar_max_range
-        walls = getattr(world, "walls", None)
-        near = getattr(world, "walls_near", None)
-        if walls is None or near is None:
-            hits = world.ray_cast(origins, angles, max_range)
-            return (np.asarray(hits.distance, dtype=float), np.asarray(hits.hit, dtype=bool),
-                    np.asarray(hits.incidence, dtype=float))
-        here = np.array([self._x, self._y])
-        cache = self._wall_cache
-        if cache is None or math.hypot(*(here - cache[0])) > _WALL_CACHE_MARGIN:
-            reach = max_range + self.config.sonar_mount_radius + _WALL_CACHE_MARGIN
-            idx = np.asarray(near(here, reach), dtype=np.intp)
-            a = np.asarray(walls.a, dtype=float)[idx]
-            e = np.asarray(walls.b, dtype=float)[idx] - a
-            n = np.asarray(walls.normal, dtype=float)[idx]
-            e_hat = e / np.einsum("ij,ij->i", e, e)[:, None]
-            # Columns per wall: [n_x, n_y, n.a] and [e_x, e_y, a.e] / |e|^2, so a ray's
-            # line distance and wall coordinate are one matrix product each.
-            normal_cols = np.stack([n[:, 0], n[:, 1], np.einsum("ij,ij->i", n, a)])
-            along_cols = np.stack([e_hat[:, 0], e_hat[:, 1], np.einsum("ij,ij->i", e_hat, a)])
-            cache = (here, normal_cols, along_cols)
-            self._wall_cache = cache
-        _, normal_cols, along_cols = cache
-        m = origins.shape[0]
-        if normal_cols.shape[1] == 0:
-            return np.full(m, max_range), np.zeros(m, dtype=bool), np.full(m, np.nan)
-        o1 = np.empty((m, 3))
-        o1[:, :2] = origins
-        o1[:, 2] = -1.0
-        u = np.empty((m, 2))
-        np.cos(angles, out=u[:, 0])
-        np.sin(angles, out=u[:, 1])
-        height = o1 @ normal_cols  # signed distance of each origin from each wall's line
-        closing = u @ normal_cols[:2]  # rate at which the ray approaches that line
-        # From free space a ray meets a wall first from the wall's free side, so only walls
-        # the origin is in front of (height >= 0) and the ray heads into (closing < 0) count.
-        facing = (closing < 0.0) & (height >= 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(facing, -height / closing, np.inf)
-            s = o1 @ along_cols + t * (u @ along_cols[:2])
-        t[(s < -1e-12) | (s > 1.0 + 1e-12)] = np.inf
-        k = np.argmin(t, axis=1)
-        rows = np.arange(m)
-        best = t[rows, k]
-        hit = best <= max_range
-        incidence = np.arccos(np.minimum(-closing[rows, k], 1.0))
-        incidence[~hit] = np.nan
-        return np.where(hit, best, max_range), hit, incidence
+        hits = world.ray_cast(origins, angles, self.config.sonar_max_range)
+        return (np.asarray(hits.distance, dtype=float), np.asarray(hits.hit, dtype=bool),
+                np.asarray(hits.incidence, dtype=float))
 
     def sonar_scan(self) -> SonarScan:
         """One reading per transducer, in mount order, stamped with the current time."""

@@ -412,11 +412,11 @@ class SonarCorrector:
         self.beam_half_width = float(beam_half_width)
         self.gate = float(gate)
         self.process = process if process is not None else ProcessNoise()
-        m = np.array([[mt.x, mt.y, mt.theta] for mt in self.mounts], dtype=float)
-        self._mount_xy = m[:, :2]
-        self._mount_theta = m[:, 2]
         b = self.beam_half_width
-        self._offsets = np.array([0.0, -b, b]) if b > 0.0 else np.zeros(1)
+        # Each mount's pose on the robot [m, m, rad] and the beam's rays' offsets [rad].
+        self._mounts_l: list[tuple[float, float, float]] = [
+            (float(mt.x), float(mt.y), float(mt.theta)) for mt in self.mounts]
+        self._offsets_l: list[float] = [0.0, -b, b] if b > 0.0 else [0.0]
         # A usable reading has h <= w_max and incidence <= max_incidence; its farthest beam
         # ray (incidence + b) then ends within this range.
         far = min(self.max_incidence + b, math.radians(85.0))
@@ -531,19 +531,16 @@ class SonarCorrector:
         est = self.pose if pose is None else pose
         x, y, th = float(est.x), float(est.y), float(est.theta)
         c, s = math.cos(th), math.sin(th)
-        mx, my = self._mount_xy[:, 0], self._mount_xy[:, 1]
-        p = np.stack([x + c * mx - s * my, y + s * mx + c * my], axis=1)
-        dp_dth = np.stack([-s * mx - c * my, c * mx - s * my], axis=1)
-        phi = th + self._mount_theta
-        n_m, k = len(self.mounts), self._offsets.size
-        angles = (phi[:, None] + self._offsets[None, :]).ravel()
-        origins = np.repeat(p, k, axis=0)
+        p_l = [[x + c * mx - s * my, y + s * mx + c * my] for mx, my, _ in self._mounts_l]
+        dp_l = [[-s * mx - c * my, c * mx - s * my] for mx, my, _ in self._mounts_l]
+        phi_l = [th + mt for _, _, mt in self._mounts_l]
+        offsets = self._offsets_l
+        n_m, k = len(p_l), len(offsets)
+        origins = np.array([q for q in p_l for _ in offsets])
+        angles = np.array([f + o for f in phi_l for o in offsets])
         hits = self.world.ray_cast(origins, angles, self._cast_range)
         hit: list[bool] = np.all(np.asarray(hits.hit).reshape(n_m, k), axis=1).tolist()
         wall: list[list[int]] = np.asarray(hits.wall).reshape(n_m, k).tolist()
-        p_l: list[list[float]] = p.tolist()
-        dp_l: list[list[float]] = dp_dth.tolist()
-        phi_l: list[float] = phi.tolist()
         return tuple(
             self._beam(i, p_l[i], dp_l[i], phi_l[i], hit[i], wall[i]) for i in range(n_m)
         )

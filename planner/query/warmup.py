@@ -91,8 +91,7 @@ def warm_up() -> None:
     v.setflags(write=False)  # regions keep their vertices read-only
     region_clear(v, True, 0.0, 1.5, 0.5, 0.0, 1.0, walls_a, walls_b, 0.1)
     # The world's ray casts (the daemon's sonar correction); its wall rows are read-only.
-    rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0]])
+    rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [1.0]])
     rows.setflags(write=False)
-    ray_walk(one * 0.5, one, one, one * 0.0, 1.0, 0.0, 0.0, 1.0, 1, 1,
-             np.array([0, 1], dtype=np.intp), np.zeros(1, dtype=np.intp), rows[0], rows[1],
-             rows[2], rows[3], rows[4], 1.0, np.empty(1), np.empty(1, dtype=np.intp))
+    ray_walk(np.array([[0.5, 1.0]]), np.zeros(1), 1.0, 0.0, 0.0, 1.0, 1, 1,
+             np.array([0, 1], dtype=np.intp), np.zeros(1, dtype=np.intp), rows, 1.0)

@@ -49,36 +49,49 @@ def _wall_range(ox: float, oy: float, ux: float, uy: float, ax: float, ay: float
 
 @njit(cache=True, nogil=True)
 def ray_walk(
-    ox: np.ndarray, oy: np.ndarray, ux: np.ndarray, uy: np.ndarray, max_range: float,
-    lo_x: float, lo_y: float, h: float, nx: int, ny: int, bin_start: np.ndarray,
-    bin_walls: np.ndarray, ax: np.ndarray, ay: np.ndarray, ex: np.ndarray, ey: np.ndarray,
-    length: np.ndarray, scale: float, best: np.ndarray, best_wall: np.ndarray,
-) -> None:
-    """The first wall of every ray, in ``best`` [m] (inf: none) and ``best_wall`` (-1).
+    o: np.ndarray, angle: np.ndarray, max_range: float, lo_x: float, lo_y: float, h: float,
+    nx: int, ny: int, bin_start: np.ndarray, bin_walls: np.ndarray, rows: np.ndarray,
+    scale: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The first wall of every ray: ``(distance, hit, wall, incidence)``.
 
     Parameters
     ----------
-    ox, oy, ux, uy
-        Ray origins [m] and unit directions, ``(M,)`` each.
+    o, angle
+        Ray origins ``(M, 2)`` [m] and directions ``(M,)`` [rad].
     max_range
         Rays stop past this range [m].
     lo_x, lo_y, h, nx, ny
         The grid: lower corner [m], cell side [m], cells along x and y.
     bin_start, bin_walls
         The walls of cell ``c`` are ``bin_walls[bin_start[c]:bin_start[c + 1]]``.
-    ax, ay, ex, ey, length
-        Each wall's start [m], its vector to the end [m] and its length [m].
+    rows
+        ``(7, N)``: each wall's start x, y [m], its vector to the end x, y [m], its length
+        [m] and its unit normal x, y.
     scale
         The world's coordinate scale [m] (collinearity tolerance).
-    best, best_wall
-        Outputs, ``(M,)``.
+
+    Returns
+    -------
+    tuple
+        Per ray: the range of its first wall [m] (``max_range`` for none), whether it met
+        one within ``max_range``, the wall's index (-1), and the angle between the ray and
+        the wall's normal [rad] (NaN).
     """
+    m = o.shape[0]
+    distance = np.empty(m)
+    hit = np.zeros(m, dtype=np.bool_)
+    wall = np.full(m, -1, dtype=np.intp)
+    incidence = np.full(m, np.nan)
+    ax, ay, ex, ey, length, wnx, wny = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], \
+        rows[6]
     hi_x = lo_x + nx * h
     hi_y = lo_y + ny * h
-    for r in range(ox.shape[0]):
-        best[r] = math.inf
-        best_wall[r] = -1
-        o0, o1, u0, u1 = ox[r], oy[r], ux[r], uy[r]
+    for r in range(m):
+        best = math.inf
+        best_wall = -1
+        o0, o1 = o[r, 0], o[r, 1]
+        u0, u1 = math.cos(angle[r]), math.sin(angle[r])
         # Where the ray enters and leaves the grid rectangle (slab method).
         inv0 = 1.0 / u0 if u0 != 0.0 else math.inf
         inv1 = 1.0 / u1 if u1 != 0.0 else math.inf
@@ -98,32 +111,43 @@ def ray_walk(
             tmin1, tmax1 = math.inf, -math.inf
         t_in = max(max(tmin0, tmin1), 0.0)
         t_out = min(tmax0, tmax1)
-        if not (t_in <= t_out and t_in <= max_range):
-            continue
-        i = int(min(max(math.floor((o0 + t_in * u0 - lo_x) / h), 0.0), nx - 1.0))
-        j = int(min(max(math.floor((o1 + t_in * u1 - lo_y) / h), 0.0), ny - 1.0))
-        step0 = 1 if u0 > 0.0 else (-1 if u0 < 0.0 else 0)
-        step1 = 1 if u1 > 0.0 else (-1 if u1 < 0.0 else 0)
-        next0 = (lo_x + (i + (1 if step0 > 0 else 0)) * h - o0) * inv0 if step0 else math.inf
-        next1 = (lo_y + (j + (1 if step1 > 0 else 0)) * h - o1) * inv1 if step1 else math.inf
-        delta0 = h * abs(inv0) if step0 else math.inf
-        delta1 = h * abs(inv1) if step1 else math.inf
-        while True:
-            c = j * nx + i
-            for k in range(bin_start[c], bin_start[c + 1]):
-                w = bin_walls[k]
-                t = _wall_range(o0, o1, u0, u1, ax[w], ay[w], ex[w], ey[w], length[w], scale)
-                if t < best[r]:
-                    best[r] = t
-                    best_wall[r] = w
-            exit_t = min(next0, next1)
-            if next0 <= next1:
-                i += step0
-                next0 += delta0
-                off = i < 0 or i >= nx
-            else:
-                j += step1
-                next1 += delta1
-                off = j < 0 or j >= ny
-            if best[r] <= exit_t or exit_t > max_range or off:
-                break
+        if t_in <= t_out and t_in <= max_range:
+            i = int(min(max(math.floor((o0 + t_in * u0 - lo_x) / h), 0.0), nx - 1.0))
+            j = int(min(max(math.floor((o1 + t_in * u1 - lo_y) / h), 0.0), ny - 1.0))
+            step0 = 1 if u0 > 0.0 else (-1 if u0 < 0.0 else 0)
+            step1 = 1 if u1 > 0.0 else (-1 if u1 < 0.0 else 0)
+            next0 = ((lo_x + (i + (1 if step0 > 0 else 0)) * h - o0) * inv0 if step0
+                     else math.inf)
+            next1 = ((lo_y + (j + (1 if step1 > 0 else 0)) * h - o1) * inv1 if step1
+                     else math.inf)
+            delta0 = h * abs(inv0) if step0 else math.inf
+            delta1 = h * abs(inv1) if step1 else math.inf
+            while True:
+                c = j * nx + i
+                for k in range(bin_start[c], bin_start[c + 1]):
+                    w = bin_walls[k]
+                    t = _wall_range(o0, o1, u0, u1, ax[w], ay[w], ex[w], ey[w], length[w],
+                                    scale)
+                    if t < best:
+                        best = t
+                        best_wall = w
+                exit_t = min(next0, next1)
+                if next0 <= next1:
+                    i += step0
+                    next0 += delta0
+                    off = i < 0 or i >= nx
+                else:
+                    j += step1
+                    next1 += delta1
+                    off = j < 0 or j >= ny
+                if best <= exit_t or exit_t > max_range or off:
+                    break
+        if best <= max_range:
+            distance[r] = best
+            hit[r] = True
+            wall[r] = best_wall
+            cosine = abs(u0 * wnx[best_wall] + u1 * wny[best_wall])
+            incidence[r] = math.acos(min(max(cosine, 0.0), 1.0))
+        else:
+            distance[r] = max_range
+    return distance, hit, wall, incidence

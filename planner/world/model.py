@@ -188,9 +188,10 @@ class World:
         self._table.setflags(write=False)
         self._ox, self._oy = float(self._origin[0]), float(self._origin[1])
         self._steps: dict[int, FloatArray] = {}
-        # The rays' walk reads each wall's start, vector and length from contiguous rows.
+        # The rays' walk reads each wall's start, vector, length and normal from rows.
         self._rays = np.ascontiguousarray(
-            np.stack([a[:, 0], a[:, 1], ab[:, 0], ab[:, 1], self.walls.length]))
+            np.stack([a[:, 0], a[:, 1], ab[:, 0], ab[:, 1], self.walls.length,
+                      self.walls.normal[:, 0], self.walls.normal[:, 1]]))
         self._rays.setflags(write=False)
 
     @classmethod
@@ -697,35 +698,17 @@ class World:
         max_range
             Longest range reported [m].
         """
-        o = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
-        ang = np.broadcast_to(np.asarray(angles, dtype=np.float64), (o.shape[0],))
+        o = np.ascontiguousarray(np.asarray(origins, dtype=np.float64).reshape(-1, 2))
+        # A fresh array: one argument type for the compiled walk, whatever the caller gave.
+        ang = np.empty(o.shape[0])
+        ang[:] = np.asarray(angles, dtype=np.float64)
         if not max_range > 0.0 or not math.isfinite(max_range):
             raise ValueError(f"max_range must be positive and finite, got {max_range!r}")
-        m = o.shape[0]
-        u = np.empty((m, 2))
-        np.cos(ang, out=u[:, 0])
-        np.sin(ang, out=u[:, 1])
-        best = np.empty(m)
-        best_wall = np.empty(m, dtype=np.intp)
-        ox, oy = np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1])
-        g = self._rays
-        ray_walk(ox, oy, np.ascontiguousarray(u[:, 0]), np.ascontiguousarray(u[:, 1]),
-                 float(max_range), self._ox, self._oy, self._h, self._nx, self._ny,
-                 self._bin_start, self._bin_walls, g[0], g[1], g[2], g[3], g[4],
-                 self._scale, best, best_wall)
-        return self._ray_hits(u, best, best_wall, max_range)
-
-    def _ray_hits(
-        self, u: FloatArray, best: FloatArray, best_wall: IntArray, max_range: float
-    ) -> RayHits:
-        """Hits of rays of directions ``u`` whose first wall is ``best_wall`` at ``best``."""
-        hit = best <= max_range
-        distance = np.where(hit, best, max_range)
-        wall_hit = np.where(hit, best_wall, -1)
-        cosine = np.abs(np.einsum("ij,ij->i", u, self.walls.normal[np.maximum(wall_hit, 0)]))
-        # max then min: np.clip's values at a fraction of its fixed cost.
-        incidence = np.where(hit, np.arccos(np.minimum(np.maximum(cosine, 0.0), 1.0)), np.nan)
-        return RayHits(distance, hit, wall_hit.astype(np.intp), incidence)
+        distance, hit, wall, incidence = ray_walk(
+            o, ang, float(max_range), self._ox,
+            self._oy, self._h, self._nx, self._ny, self._bin_start, self._bin_walls,
+            self._rays, self._scale)
+        return RayHits(distance, hit, wall, incidence)
 
 
 __all__ = [

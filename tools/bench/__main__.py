@@ -27,6 +27,12 @@ def _sim_speed() -> BenchResult:
     return bench_sim_speed()
 
 
+def _sim_mission() -> BenchResult:
+    from tools.bench.sim import bench_sim
+
+    return bench_sim()
+
+
 def _net() -> BenchResult:
     from tools.bench.net import bench_net
 
@@ -79,7 +85,8 @@ BENCHMARKS: dict[str, Callable[[], BenchResult]] = {
     "realmaps": _realmaps,
     "daemon": _daemon,
     "hal": _hal_frames,
-    "sim": _sim_speed,
+    "simulator": _sim_speed,
+    "sim": _sim_mission,
 }
 
 

@@ -120,6 +120,9 @@ MOTOR_ACCEL_FACTOR = 2.0
 DEFAULT_TIMEOUT = 60.0
 #: Physics steps per second of the in-process simulation in real time [1/s].
 _REALTIME_PHYSICS_RATE = 200.0
+#: Longest physics step of the in-process simulation in virtual time: a step per cycle of
+#: a 100 Hz loop [1/s].
+_VIRTUAL_PHYSICS_RATE = 100.0
 #: Mission timeout before any plan was adopted [s of the daemon's clock].
 _PLANNING_TIMEOUT = 120.0
 
@@ -456,11 +459,13 @@ async def open_sim_backends(
     s_opts = dict(sonar_options or {})
     if hal == "sim":
         clock: Clock = _wall_clock() if realtime else VirtualClock()
-        # In real time the runner's background task wakes once per physics step; the
-        # physics is exact for any step (closed-form wheel lag, arcs, timers at their
-        # instants, and the drive brings it up to date on every read and send), so a
-        # coarser step only spares the daemon's loop the competing wake-ups.
-        rate = _REALTIME_PHYSICS_RATE if realtime else 1000.0
+        # The physics is exact for any step (closed-form wheel lag and travel, timers at
+        # their instants, and the drive brings it up to date on every read and send); only
+        # the pose between a step's ends is one arc. The setpoints change once per cycle,
+        # so a step per cycle loses nothing that finer ones would give: in real time it
+        # spares the daemon's loop the runner's competing wake-ups, in virtual time it
+        # is most of the simulation's cost.
+        rate = _REALTIME_PHYSICS_RATE if realtime else _VIRTUAL_PHYSICS_RATE
         runner = SimRunner(robot, clock, physics_rate=rate, free_run=not realtime)
         drive = runner.drive(**d_opts)
         ring = runner.sonars(**s_opts)
