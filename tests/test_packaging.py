@@ -68,9 +68,15 @@ def _seed_kernel_cache(venv: Path) -> None:
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # Built from a copy: setuptools leaves a build/ folder in the tree it builds, whose
+    # stale files would travel into later wheels.
+    source = tmp_path_factory.mktemp("source") / "yamabico"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        ".venv", "build", ".git", "__pycache__", "*.egg-info", "out", ".*_cache",
+        ".hypothesis", "*.net"))
     out = tmp_path_factory.mktemp("dist")
     run = _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(out),
-                str(ROOT)], cwd=out, timeout=600.0)
+                str(source)], cwd=out, timeout=600.0)
     assert run.returncode == 0, run.stderr[-2000:]
     return next(out.glob("yamabico-*.whl"))
 
