@@ -12,6 +12,7 @@ import asyncio
 import heapq
 import itertools
 import math
+from collections.abc import Callable
 
 from hal.clock import Hold, Holds
 
@@ -44,6 +45,7 @@ class VirtualClock:
         # spinning when no task waits on time.
         self._sleeping = asyncio.Event()
         self._holds = Holds()
+        self._stepper: Callable[[], None] | None = None
 
     def now(self) -> float:
         """Current virtual time [s]."""
@@ -62,10 +64,28 @@ class VirtualClock:
         if not dt > 0.0:
             await asyncio.sleep(0)
             return
-        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[None] = loop.create_future()
         heapq.heappush(self._sleepers, (self._now + dt, next(self._seq), fut))
+        stepper = self._stepper
+        if stepper is not None and not getattr(loop, "_ready", True):
+            # Nothing else can run: the free-running stepper would move time to the next
+            # deadline as soon as this task waits, so it does so now, without a round
+            # through the event loop for every sleep. Tasks it wakes besides this one run
+            # at this task's next wait, before time moves again (the loop is not idle then).
+            stepper()
+            if fut.done():
+                if self._sleepers:
+                    self._sleeping.set()
+                await fut
+                return
         self._sleeping.set()
         await fut
+
+    def attach_stepper(self, stepper: Callable[[], None] | None) -> None:
+        """Let ``stepper()`` (advance to the next deadline) run inside :meth:`sleep` when the
+        event loop has nothing else to run; ``None`` detaches it."""
+        self._stepper = stepper
 
     def next_deadline(self) -> float | None:
         """Earliest deadline of a waiting sleeper [s], ``None`` when nobody waits."""

@@ -190,6 +190,7 @@ class SimRunner(AsyncService):
             if not self.free_run:
                 return
             self._task = asyncio.get_running_loop().create_task(self._free_run(self.clock))
+            self.clock.attach_stepper(self._step_to_next)
         else:
             self._task = asyncio.get_running_loop().create_task(self._follow_wall_clock())
 
@@ -198,6 +199,8 @@ class SimRunner(AsyncService):
         task, self._task = self._task, None
         if task is None:
             return
+        if isinstance(self.clock, VirtualClock):
+            self.clock.attach_stepper(None)
         task.cancel()
         try:
             await task
@@ -220,6 +223,16 @@ class SimRunner(AsyncService):
                 continue
             self.run_until(deadline)
             clock.advance(max(0.0, deadline - clock.now()))
+
+    def _step_to_next(self) -> None:
+        """Step the physics and the clock to the next sleeper's deadline (free run)."""
+        clock = self.clock
+        assert isinstance(clock, VirtualClock)
+        deadline = clock.next_deadline()
+        if deadline is None:
+            return
+        self.run_until(deadline)
+        clock.advance(max(0.0, deadline - clock.now()))
 
     async def _follow_wall_clock(self) -> None:
         while True:

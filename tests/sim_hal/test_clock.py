@@ -113,3 +113,31 @@ async def test_serial_step_clock_in_real_time_only_waits() -> None:
     await clock.sleep(0.001)
     hold.release()
     assert sim.t == 0.0 and sim.settled == 0
+
+
+async def test_a_free_running_clock_wakes_every_sleeper_at_its_deadline_in_order() -> None:
+    # Sleeps step the clock themselves when nothing else can run; with several sleepers
+    # each still wakes exactly at its deadline, and time never moves past a woken task
+    # before it ran.
+    from planner.geometry import Pose
+    from sim_hal.inproc import SimRunner
+    from sim_hal.robot import SimConfig, SimRobot
+
+    clock = VirtualClock()
+    runner = SimRunner(SimRobot(None, Pose(0.0, 0.0, 0.0), SimConfig()), clock,
+                       physics_rate=100.0, free_run=True)
+    woke: list[tuple[float, str, float]] = []
+
+    async def sleeper(name: str, dt: float, n: int) -> None:
+        for k in range(1, n + 1):
+            await clock.sleep(dt)
+            woke.append((clock.now(), name, k * dt))
+
+    async with runner:
+        await asyncio.gather(sleeper("fast", 0.01, 50), sleeper("slow", 0.035, 14),
+                             sleeper("alone", 0.2, 3))
+    assert len(woke) == 67
+    assert [t for t, _, _ in woke] == sorted(t for t, _, _ in woke)
+    for now, name, due in woke:
+        assert now == pytest.approx(due, abs=1e-9), name
+    assert runner.robot.time == pytest.approx(clock.now())
