@@ -47,7 +47,7 @@ def test_the_demo_missions_recording_has_every_topic_and_cycle(tmp_path: Path) -
     with redirect_stdout(out), redirect_stderr(err):
         code = main(["sim", "--map", "office", "--start", "17.6,6.3,0",
                      "--goal", "22.45,13.5,90", "--record", str(run),
-                     "--telemetry", str(jsonl)])
+                     "--telemetry", str(jsonl), "--json"])
     assert code == 0, err.getvalue()
     summary = json.loads(out.getvalue())
     cycles = summary["cycles"]
@@ -92,7 +92,7 @@ def test_a_live_client_receives_poses_and_cannot_command(tmp_path: Path) -> None
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "daemon", "--map", str(room), "--hal", "sim",
          "--start", "1.2,1.2,0", "--goal", "4.5,2.8,90", "--duration", "30",
-         "--live", "127.0.0.1:0"],
+         "--live", "127.0.0.1:0", "--json"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stderr is not None

@@ -16,13 +16,14 @@ from pathlib import Path
 from planner.config import ConfigError
 from planner.errors import MapError, PlannerError
 from planner.roadmaps import NetFileError, NetMismatchError
-from tools.cli.common import fail
-from tools.cli.runs import load_run
 from yamabico.errors import YamabicoError
+
+from .common import fail
+from .runs import load_run
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from tools.cli.plot import save_mission_figure
+    from .plot import save_mission_figure
 
     try:
         run, _ = load_run(args.run, map_source=args.map, config=args.config, net=args.net,

@@ -1,6 +1,6 @@
 """``yamabico view [--live URL | RUN]``: the page of a run, live or as a replay.
 
-Serves a local page (:mod:`tools.viewer`: its files are package data, nothing is
+Serves a local page (:mod:`tools.cli.viewer`: its files are package data, nothing is
 downloaded) on ``--host``/``--port`` (127.0.0.1, any free port by default) and prints its
 address on stdout. With ``--live ws://HOST:PORT`` the page connects to a daemon's live
 server (``--live`` of ``yamabico sim`` or ``yamabico daemon``) and follows the robot;
@@ -18,13 +18,14 @@ import argparse
 from planner.config import ConfigError
 from planner.errors import MapError, PlannerError
 from planner.roadmaps import NetFileError, NetMismatchError
-from tools.cli.common import fail
 from yamabico.errors import YamabicoError
+
+from .common import fail
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from tools.cli.runs import is_mcap, load_run
-    from tools.viewer.server import ViewServer, jsonl_replay, mcap_replay
+    from .runs import is_mcap, load_run
+    from .viewer.server import ViewServer, jsonl_replay, mcap_replay
 
     if (args.live is None) == (args.run is None):
         return fail("yamabico view needs either --live URL or a run (run.mcap or "

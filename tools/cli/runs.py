@@ -19,10 +19,11 @@ from typing import Any
 from hal.types import yamabico11_sonars
 from planner.query import Plan
 from planner.world import MapData, parse_map
-from tools.cli.mission import MissionInputs, load_inputs
-from tools.cli.sinks import robot_info
 from yamabico.recording.model import RobotInfo
 from yamabico.recording.reader import RecordingError, read_recording, records_from_jsonl
+
+from .mission import MissionInputs, load_inputs
+from .sinks import robot_info
 
 __all__ = ["Run", "is_mcap", "load_run"]
 

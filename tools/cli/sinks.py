@@ -22,7 +22,6 @@ from typing import Any
 
 from hal.types import SonarMount
 from planner.world import MapData
-from tools.cli.mission import MissionInputs
 from yamabico.recording.model import RobotInfo, TimeBase, static_messages
 from yamabico.recording.sink import LogForwarder, MessageSink
 from yamabico.telemetry import (
@@ -34,6 +33,8 @@ from yamabico.telemetry import (
     check_target,
 )
 from yamabico.trajectory import cruise_speed
+
+from .mission import MissionInputs
 
 __all__ = ["MissingExtraError", "RunSinks", "add_arguments", "check_arguments", "make_sinks",
            "robot_info"]

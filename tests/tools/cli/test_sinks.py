@@ -54,7 +54,7 @@ def test_a_full_disk_keeps_the_mission_its_summary_and_its_exit_code(room: Path,
     config = tmp_path / "robot.toml"
     config.write_text("[safety]\ndelta_r = 0.03\n")
     r = yamabico("sim", "--map", str(room), "--config", str(config), "--start", "1.2,1.2,0",
-                 "--goal", "4.5,2.8,90", "--telemetry", "/dev/full")
+                 "--goal", "4.5,2.8,90", "--telemetry", "/dev/full", "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["arrived"]
@@ -74,7 +74,7 @@ def _daemon_on_fifo(room: Path, tmp_path: Path, *extra: str
     with out.open("w") as fo, err.open("w") as fe:
         proc = subprocess.Popen(
             [sys.executable, "-m", "tools.cli", "daemon", "--map", str(room), "--hal", "sim",
-             "--start", "1.2,1.2,0", "--telemetry", str(fifo), *extra],
+             "--start", "1.2,1.2,0", "--telemetry", str(fifo), "--json", *extra],
             cwd=ROOT, stdout=fo, stderr=fe, text=True)
     return proc, out, err
 

@@ -1,7 +1,7 @@
 """The local server of ``yamabico view``: the page's static files and the run it shows.
 
 :class:`ViewServer` serves, on 127.0.0.1 by default, the page shipped as package data
-(``tools/viewer/static``: nothing is downloaded at run time), ``config.json`` (live or
+(``tools/cli/viewer/static``: nothing is downloaded at run time), ``config.json`` (live or
 replay) and, for a replay, ``recording.json``: the messages the page draws, from an MCAP
 recording (:func:`~yamabico.recording.reader.read_recording`) or from a JSON Lines
 telemetry file with its map (and net), turned into the same messages by the record
@@ -19,7 +19,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from tools.cli.mission import MissionInputs
 from yamabico.recording.model import (
     MessageBuilder,
     RobotInfo,
@@ -27,6 +26,8 @@ from yamabico.recording.model import (
     static_messages,
 )
 from yamabico.recording.reader import read_recording, records_from_jsonl
+
+from ..mission import MissionInputs
 
 __all__ = ["PAGE_TOPICS", "ViewServer", "jsonl_replay", "mcap_replay"]
 
@@ -108,7 +109,7 @@ class ViewServer:
         config = {"mode": "live", "url": live} if live is not None else {"mode": "replay"}
         content = _Content(json.dumps(config).encode(),
                            None if replay is None else json.dumps(replay).encode())
-        files = resources.files("tools.viewer") / "static"
+        files = resources.files(__package__) / "static"
         pages = {name: (files / name).read_bytes() for name in _STATIC}
 
         class Handler(BaseHTTPRequestHandler):

@@ -28,7 +28,7 @@ pytest.importorskip("websockets", reason="the 'live' extra is not installed")
 
 from websockets.sync.client import connect
 
-from tools.viewer.server import ViewServer
+from tools.cli.viewer.server import ViewServer
 
 ROOT = Path(__file__).resolve().parents[3]
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
