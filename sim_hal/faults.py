@@ -2,7 +2,8 @@
 
 Transport faults (frame loss, latency, bus-off, unplugged port) are applied by the
 simulated transports of the CAN and serial backends; robot faults (sonar dropout, stuck
-encoder, motor stall) by :class:`sim_hal.robot.SimRobot`. A :class:`FaultSet` is mutable so
+encoder, motor stall, a jammed wheel, wheel slip) by :class:`sim_hal.robot.SimRobot`, so
+they show the same on every transport. A :class:`FaultSet` is mutable so
 a test can inject a fault in the middle of a run.
 """
 
@@ -35,6 +36,18 @@ class FaultSet:
         The CAN controller went bus-off.
     port_unplugged
         The serial port disappeared.
+    wheel_jam
+        ``"left"`` or ``"right"``: that wheel is jammed (a brake that did not release, a
+        blocked gearbox): it does not turn, and its controller reports nothing.
+    wheel_slip
+        ``"left"`` or ``"right"``: that wheel slips in bursts of ``slip_burst`` seconds,
+        one starting every ``slip_every`` seconds from the first step the fault is seen.
+    slip_ratio
+        Longitudinal slip during a burst, ``1 - floor travel / wheel travel``, in (0, 1):
+        the unloaded wheel spins ``1 / (1 - slip_ratio)`` times as fast as its controller
+        drives it while the floor moves only as far as the controller meant.
+    slip_burst, slip_every
+        Length of a slip burst and the time between the starts of two bursts [s].
     """
 
     frame_loss: float = 0.0
@@ -44,6 +57,11 @@ class FaultSet:
     motor_stall: str | None = None
     bus_off: bool = False
     port_unplugged: bool = False
+    wheel_jam: str | None = None
+    wheel_slip: str | None = None
+    slip_ratio: float = 0.5
+    slip_burst: float = 0.3
+    slip_every: float = 2.0
 
     def __post_init__(self) -> None:
         self.validate()
@@ -57,7 +75,16 @@ class FaultSet:
         if not (isinstance(self.latency, (int, float)) and math.isfinite(self.latency)
                 and self.latency >= 0.0):
             raise ValueError(f"fault latency must be a finite delay >= 0 [s], got {self.latency!r}")
-        for name in ("stuck_encoder", "motor_stall"):
+        if not (isinstance(self.slip_ratio, (int, float)) and 0.0 < self.slip_ratio < 1.0):
+            raise ValueError(f"fault slip_ratio must be in (0, 1), got {self.slip_ratio!r}")
+        for name in ("slip_burst", "slip_every"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ValueError(f"fault {name} must be a positive duration [s], got {v!r}")
+        if self.slip_burst > self.slip_every:
+            raise ValueError(f"fault slip_burst ({self.slip_burst!r} s) must not exceed "
+                             f"slip_every ({self.slip_every!r} s)")
+        for name in _WHEEL_KEYS:
             w = getattr(self, name)
             if w is not None and w not in WHEELS:
                 raise ValueError(f"fault {name} must be 'left' or 'right', got {w!r}")
@@ -104,8 +131,8 @@ class FaultSet:
         return ",".join(out)
 
 
-_FLOATS = ("frame_loss", "latency", "sonar_dropout")
-_WHEEL_KEYS = ("stuck_encoder", "motor_stall")
+_FLOATS = ("frame_loss", "latency", "sonar_dropout", "slip_ratio", "slip_burst", "slip_every")
+_WHEEL_KEYS = ("stuck_encoder", "motor_stall", "wheel_jam", "wheel_slip")
 
 
 def _convert(key: str, value: str | None, text: str) -> object:

@@ -20,6 +20,12 @@ Modelling choices (the thesis gives no simulator; these are ours):
   step size either.
 - Encoders count ``encoder_resolution`` metres of nominal travel per count; the reported
   velocity is the controller's (unquantised) estimate of the encoder speed.
+- Wheel faults (:class:`~sim_hal.faults.FaultSet`): a stalled motor or a jammed wheel holds
+  still (the stall is reported by the controller, the jam is not); a stuck encoder freezes
+  the feedback while the wheel turns on; during a slip burst the wheel spins
+  ``1 / (1 - slip_ratio)`` times as fast as its controller drives it (encoder speed and
+  counts) while the floor moves only as far as the controller meant. Steps are cut at the
+  bursts' edges, so the result does not depend on the step size.
 - Sonars: ``sonar_rays`` rays spread evenly across the full beam width ``sonar_cone``
   from each transducer; the nearest echo wins. A ray meeting its wall at an incidence
   (angle from the wall normal) above ``specular_angle`` reflects away: no echo from that
@@ -220,6 +226,7 @@ class _Wheel:
     speed: float = 0.0  # encoder-frame speed [m/s]
     counted: float = 0.0  # encoder-frame travel since zero [m] (before quantisation)
     frozen_at: float | None = None  # counted travel when the encoder got stuck
+    spin: float = 1.0  # encoder turning per unit of driven travel (> 1 while slipping)
 
 
 def _lag_step(u: float, target: float, dt: float, a_max: float, tau: float) -> tuple[float, float]:
@@ -287,6 +294,8 @@ class SimRobot:
         self._left = _Wheel(1.0 + e_l)
         self._right = _Wheel(1.0 + e_r)
         self._in_contact = False
+        # Slip bursts: whether one is on, and the time left until the next edge [s].
+        self._slip: tuple[bool, float] | None = None
         self._wall_cache: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._clear_budget = 0.0  # travel left before the clearance must be checked again
         half = 0.5 * self.config.sonar_cone
@@ -340,15 +349,45 @@ class SimRobot:
         cut where the clearance has to be checked again, so collisions are logged in time.
         Zero when the wheels are changing speed.
         """
-        stall = self.faults.motor_stall
+        held = self._held_wheels()
         for name, w in (("left", self._left), ("right", self._right)):
-            if w.speed != w.target and stall != name:
+            if w.speed != w.target and name not in held:
                 return 0.0
         if self._in_contact:
             return 0.0
         v = max(abs(self._left.speed) * self._left.radius_gain,
                 abs(self._right.speed) * self._right.radius_gain)
-        return math.inf if v == 0.0 else max(self._clear_budget, 0.0) / v
+        horizon = math.inf if v == 0.0 else max(self._clear_budget, 0.0) / v
+        edge = self._next_slip_edge()
+        return horizon if edge is None else min(horizon, edge)
+
+    def _held_wheels(self) -> tuple[str | None, ...]:
+        """The wheels that cannot turn: a stalled motor, a jammed wheel."""
+        return self.faults.motor_stall, self.faults.wheel_jam
+
+    def _slip_phase(self) -> tuple[bool, float] | None:
+        """Whether a slip burst is on now and the time left until its next edge [s].
+
+        ``None`` without the slip fault. The phase is kept as the time left in it rather
+        than taken modulo the period, so no rounding can leave a step of a few ulps at an
+        edge.
+        """
+        f = self.faults
+        if f.wheel_slip is None:
+            self._slip = None
+            return None
+        if self._slip is None:
+            self._slip = (True, f.slip_burst)
+        on, left = self._slip
+        while left <= 1e-12:
+            on = not on
+            left += f.slip_burst if on else f.slip_every - f.slip_burst
+        self._slip = (on, left)
+        return self._slip
+
+    def _next_slip_edge(self) -> float | None:
+        phase = self._slip_phase()
+        return None if phase is None else phase[1]
 
     @property
     def targets(self) -> tuple[float, float]:
@@ -361,19 +400,31 @@ class SimRobot:
         """Advance the physics by ``dt`` [s]."""
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"step needs a finite dt >= 0, got {dt!r}")
-        if dt == 0.0:
-            return
+        while dt > 0.0:
+            phase = self._slip_phase()
+            if phase is None:
+                self._step(dt, None)
+                return
+            slipping, left = phase
+            part = min(dt, left)
+            self._step(part, self.faults.wheel_slip if slipping else None)
+            self._slip = (slipping, left - part)
+            dt -= part
+
+    def _step(self, dt: float, slipping: str | None) -> None:
+        """One step of ``dt`` [s] within which no slip burst begins or ends."""
         cfg = self.config
-        stall = self.faults.motor_stall
+        held = self._held_wheels()
         travels = []
         for name, w in (("left", self._left), ("right", self._right)):
-            if stall == name:
-                # A stalled motor's rotor is held: no speed, no travel.
-                w.speed, counted = 0.0, 0.0
+            if name in held:
+                # A stalled motor's rotor or a jammed wheel is held: no speed, no travel.
+                w.speed, driven = 0.0, 0.0
             else:
-                w.speed, counted = _lag_step(w.speed, w.target, dt, cfg.a_wheel_max, cfg.lag_tau)
-            w.counted += counted
-            true = counted * w.radius_gain
+                w.speed, driven = _lag_step(w.speed, w.target, dt, cfg.a_wheel_max, cfg.lag_tau)
+            w.spin = 1.0 / (1.0 - self.faults.slip_ratio) if slipping == name else 1.0
+            w.counted += driven * w.spin
+            true = driven * w.radius_gain
             if cfg.slip_noise > 0.0 and true != 0.0:
                 true += cfg.slip_noise * math.sqrt(abs(true)) * float(self._rng.standard_normal())
             travels.append(true)
@@ -444,7 +495,8 @@ class SimRobot:
     def wheel_state(self) -> tuple[WheelState, WheelState]:
         """Encoder feedback (left, right): quantised position [m], speed [m/s], stamp [s].
 
-        A stuck encoder reports a frozen position and zero speed.
+        A stuck encoder reports a frozen position and zero speed; a slipping wheel reports
+        its spinning.
         """
         res = self.config.encoder_resolution
         out = []
@@ -452,7 +504,7 @@ class SimRobot:
             if w.frozen_at is not None:
                 out.append(WheelState(round(w.frozen_at / res) * res, 0.0, self.time))
             else:
-                out.append(WheelState(round(w.counted / res) * res, w.speed, self.time))
+                out.append(WheelState(round(w.counted / res) * res, w.speed * w.spin, self.time))
         return out[0], out[1]
 
     def controller_faults(self) -> tuple[str | None, str | None]:

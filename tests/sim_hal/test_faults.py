@@ -20,6 +20,17 @@ def test_parse_examples() -> None:
     assert FaultSet.parse("sonar_dropout=1").sonar_dropout == 1.0
 
 
+def test_wheel_faults_parse_and_are_checked() -> None:
+    assert FaultSet.parse("wheel_slip=left,slip_ratio=0.5,slip_burst=0.2,slip_every=1") == \
+        FaultSet(wheel_slip="left", slip_ratio=0.5, slip_burst=0.2, slip_every=1.0)
+    assert FaultSet.parse("wheel_jam=right").wheel_jam == "right"
+    for text, match in (("slip_ratio=1", "slip_ratio"), ("slip_ratio=nan", "slip_ratio"),
+                        ("slip_burst=2,slip_every=1", "must not exceed"),
+                        ("slip_every=inf", "slip_every"), ("wheel_jam=both", "left or right")):
+        with pytest.raises(ValueError, match=match):
+            FaultSet.parse(text)
+
+
 def test_unknown_key_is_named_with_the_known_ones() -> None:
     with pytest.raises(ValueError, match=r"unknown fault 'frameloss'.*known faults: frame_loss"):
         FaultSet.parse("frameloss=0.1")

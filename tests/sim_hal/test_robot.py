@@ -265,6 +265,37 @@ def test_motor_stall_holds_the_wheel_and_reports() -> None:
     assert robot.true_pose.theta < -0.1  # pivots about the held right wheel
 
 
+def test_jammed_wheel_holds_still_and_reports_nothing() -> None:
+    robot = SimRobot(None, Pose(0.0, 0.0, 0.0), faults=FaultSet(wheel_jam="left"))
+    robot.command(0.3, 0.3)
+    run(robot, 0.5)
+    left, right = robot.wheel_state()
+    assert left.velocity == 0.0 and left.position == 0.0 and right.velocity > 0.2
+    assert robot.controller_faults() == (None, None)
+    assert robot.true_pose.theta > 0.1  # pivots about the jammed left wheel
+
+
+@pytest.mark.parametrize("dt", [0.001, 0.005, 0.05])
+def test_slip_bursts_spin_the_encoder_not_the_floor(dt: float) -> None:
+    faults = FaultSet()
+    robot = SimRobot(None, Pose(0.0, 0.0, 0.0), faults=faults)
+    robot.command(0.4, 0.4)
+    run(robot, 1.0, dt=dt)
+    x0, counted0 = robot.true_pose.x, robot.wheel_state()[1].position
+    faults.wheel_slip, faults.slip_ratio = "right", 0.5
+    faults.slip_burst, faults.slip_every = 0.3, 1.0
+    run(robot, 0.2, dt=dt)
+    right = robot.wheel_state()[1]
+    assert right.velocity == pytest.approx(0.8)  # spinning: 1 / (1 - 0.5) times
+    run(robot, 1.5, dt=dt)  # 1.7 s into the fault: bursts over [0, 0.3] and [1, 1.3]
+    assert robot.wheel_state()[1].velocity == pytest.approx(0.4)
+    # The floor moved 0.4 m/s all along; the right encoder counted 0.6 s at double speed.
+    assert robot.true_pose.x - x0 == pytest.approx(0.68, abs=1e-6)
+    assert robot.true_pose.theta == pytest.approx(0.0, abs=1e-9)
+    counted = robot.wheel_state()[1].position - counted0
+    assert counted == pytest.approx(0.68 + 0.6 * 0.4, abs=2e-4)
+
+
 # -- sonars -------------------------------------------------------------------------------
 
 
