@@ -59,6 +59,11 @@ where the file gives a bound and physics gives one too, the tighter (smaller) on
 The planning radius is ``r0 + delta_r + delta_e`` (the bumpers of VIII.E); it is what
 :meth:`RobotConfig.limits` returns as ``Limits.r0``.
 
+Every number must be finite (an integer of hundreds of digits is not) and at most a
+bound that the physics of an office robot leaves room for (``_UPPER``: lengths of the robot
+10 m, sonar ranges 100 m, speeds 100 m/s, ``kappa_max`` 1e3 1/m, ``max_maneuvers`` 10,
+...). Whether the robot fits the map is the net's check (:mod:`planner.roadmaps`).
+
 Errors name the file and the key: ``robot.toml: [sonar] w_min = 0.2 must be greater than
 [robot] r0 = 0.25``.
 """
@@ -252,6 +257,35 @@ _POSITIVE = frozenset({
 })
 
 
+#: Largest values the physics of a robot in an office building leaves room for, with why;
+#: beyond them a number is a typo, and squares of it overflow in the geometry.
+_UPPER: Mapping[tuple[str, str], tuple[float, str]] = MappingProxyType({
+    ("robot", "r0"): (10.0, "m: a disc robot that passes office doors"),
+    ("robot", "half_tread"): (10.0, "m"),
+    ("robot", "wheel_radius"): (10.0, "m"),
+    ("robot", "mass"): (1e5, "kg"),
+    ("limits", "kappa_max"): (1e3, "1/m: a turning radius of 1 mm"),
+    ("limits", "kappa_dot_max"): (1e6, "1/m^2"),
+    ("limits", "v_cruise"): (100.0, "m/s"),
+    ("limits", "f_max"): (1e7, "N"),
+    ("limits", "a_wheel_max"): (1e3, "m/s^2"),
+    ("limits", "v_reverse"): (100.0, "m/s"),
+    ("limits", "v_wheel_max"): (100.0, "m/s"),
+    ("sonar", "w_min"): (100.0, "m: beyond any sonar's reach"),
+    ("sonar", "w_max"): (100.0, "m: beyond any sonar's reach"),
+    ("sonar", "w0"): (100.0, "m: beyond any sonar's reach"),
+    ("safety", "delta_r"): (10.0, "m"),
+    ("safety", "delta_e"): (10.0, "m"),
+    ("planner", "max_maneuvers"): (10, "each level of maneuvers multiplies the end "
+                                   "portions' work"),
+    ("planner", "threads"): (1024, "threads"),
+    ("cost", "c1"): (1e6, "per metre"),
+    ("cost", "c2"): (1e6, "per metre"),
+    ("cost", "turn_penalty"): (1e6, "per turn"),
+    ("cost", "reversal_penalty"): (1e6, "per reversal"),
+})
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """The whole configuration; build it with :func:`load_config` or :func:`parse_config`.
@@ -436,7 +470,19 @@ def _number(value: object) -> bool:
 
 
 def _fmt(value: object) -> str:
-    return json.dumps(value) if isinstance(value, str) else repr(value)
+    text = json.dumps(value) if isinstance(value, str) else repr(value)
+    if len(text) > 40:
+        # An error message stays one readable line, whatever the file holds.
+        text = f"{text[:20]}...{text[-8:]} ({len(text)} characters)"
+    return text
+
+
+def _upper(name: str, key: str, x: float, where: str, source: str | None) -> None:
+    bound = _UPPER.get((name, key))
+    if bound is not None and x > bound[0]:
+        limit, why = bound
+        raise ConfigError(f"{where} must be at most {limit:g} ({why})", source=source,
+                          section=name, key=key)
 
 
 def _parse_section(
@@ -468,6 +514,7 @@ def _parse_section(
                 raise ConfigError(
                     f"{where} must be a whole number >= 0", source=source, section=name, key=key
                 )
+            _upper(name, key, value, where, source)
             kwargs[key] = value
             continue
         if not _number(value):
@@ -475,7 +522,10 @@ def _parse_section(
                 f"{where} must be a number, got {type(value).__name__}",
                 source=source, section=name, key=key,
             )
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            x = math.inf
         if not math.isfinite(x):
             raise ConfigError(
                 f"{where} must be a finite number", source=source, section=name, key=key
@@ -484,6 +534,7 @@ def _parse_section(
             raise ConfigError(f"{where} must be > 0", source=source, section=name, key=key)
         if x < 0.0:
             raise ConfigError(f"{where} must be >= 0", source=source, section=name, key=key)
+        _upper(name, key, x, where, source)
         kwargs[key] = x
     return cls(**kwargs)
 
