@@ -88,6 +88,16 @@ class CorrectorLike(Protocol):
         """Current estimate."""
         ...
 
+    @property
+    def accepted_total(self) -> int:
+        """Readings fused so far (the plausibility check's evidence)."""
+        ...
+
+    @property
+    def rejected_total(self) -> int:
+        """Readings that qualified but failed the gate so far."""
+        ...
+
 
 class TrackerLike(Protocol):
     """A tracking law (see :class:`yamabico.core.KanayamaTracker`)."""

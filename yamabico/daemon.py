@@ -3,15 +3,23 @@
 One cycle, every ``1 / [control] rate_hz`` seconds on deadlines ``start + k * period``::
 
     read     drive.read()
-    guard    watchdogs: stale feedback, drive.health(), a failed read; a trip commands zero
-             at once, then enters FAULT with the reason (zero first, report second)
+    guard    watchdogs: stale feedback, drive.health(), a failed read, and the drive's
+             plausibility (commanded against measured wheel speeds,
+             :mod:`yamabico.plausibility`); a trip commands zero at once, then enters
+             FAULT with the reason (zero first, report second); an implausible drive is
+             also e-stopped (its closed loop cannot be trusted to hold zero)
     read     the latest sonar scan
     update   plain synchronous code: odometry -> EKF predict / sonar correct -> mode
-             -> reference at t -> Kanayama -> wheel limiter -> WheelSetpoint
+             -> reference at t -> Kanayama -> wheel limiter -> WheelSetpoint; an estimate
+             the sonars disagree with trips like the guard before the write
     write    drive.send(setpoint); telemetry record (never waits for a disk)
 
 When a cycle ends after the next deadline it is counted as an overrun and the schedule
 skips to the first deadline still ahead, so a slow cycle never causes a burst of late ones.
+Every cycle yields to the event loop at least once, even when it overran, so that signal
+handlers, the operator link and a ``--duration`` timer run whatever the loop's load.
+Repeated warnings (a sonar ring that keeps failing, refused setpoints, overruns) are
+rate-limited: the first is logged, then a count every few seconds.
 The measured period (time since the previous cycle's start) is what the limiter is given.
 
 The query planner runs in a worker thread (:class:`~yamabico.planning.PlanningWorker`): a
@@ -51,10 +59,12 @@ from hal.types import DriveFeedback, SonarScan, WheelSetpoint
 from planner.geometry import Pose, wrap_angle
 from planner.query import Plan
 from yamabico.components import Components, PlanFunction, QueryPlannerLike, TrajectoryLike
-from yamabico.config import DaemonConfig
+from yamabico.config import RATE_HZ_RANGE, DaemonConfig
 from yamabico.core import ConfigConflict, RefPoint, Twist, check_limits
 from yamabico.estimation import Correction
 from yamabico.planning import PlanningWorker, PlanResult
+from yamabico.plausibility import DrivePlausibility, Implausible
+from yamabico.ratelog import RateLimitedLog
 from yamabico.states import Mode, StateMachine, Transition, TransitionError
 from yamabico.stats import CycleStats
 from yamabico.telemetry import Delta, TelemetryRecord, TelemetrySink, WheelSpeeds
@@ -166,6 +176,9 @@ class Daemon:
             goal_tolerance = ctl.goal_tolerance
         if goal_heading_tolerance is None:
             goal_heading_tolerance = math.radians(ctl.goal_heading_tolerance_deg)
+        lo, hi = RATE_HZ_RANGE
+        if not lo <= rate <= hi:
+            raise ValueError(f"Daemon rate_hz must be within [{lo:g}, {hi:g}], got {rate!r}")
         for name, value in (("rate_hz", rate), ("feedback_timeout", feedback_timeout),
                             ("manual_timeout", manual_timeout),
                             ("settle_timeout", settle_timeout),
@@ -224,6 +237,11 @@ class Daemon:
         self._settle_start: float | None = None
 
         # Watchdog.
+        self.plausibility = DrivePlausibility(config.control.plausibility())
+        self._sonar_counts: tuple[int, int] | None = None
+        self._sonar_log = RateLimitedLog(_log, "sonar read failed")
+        self._send_log = RateLimitedLog(_log, "setpoint refused")
+        self._overrun_log = RateLimitedLog(_log, "control cycle overran")
         self._last_stamps: tuple[float, float] | None = None
         self._advanced_at: list[float] = [clock.now(), clock.now()]
         self._fb: DriveFeedback | None = None
@@ -232,7 +250,6 @@ class Daemon:
         self.fault_reason: str | None = None
         self.reset_refusal: str | None = None
         self._send_errors = 0
-        self._send_error_logged = False
 
         # Statistics.
         self._cycles = 0
@@ -388,8 +405,9 @@ class Daemon:
         self._estop_pending = False
         self.components.limiter.reset()
         self._last_cmd = None
+        self.plausibility.reset()
+        self._sonar_counts = None
         self.fault_reason = None
-        self._send_error_logged = False
         self._sm.to(Mode.IDLE, "reset: drive healthy and feedback fresh", now)
         return True
 
@@ -419,7 +437,13 @@ class Daemon:
         reference while following [m]; ``max_wheel_accel`` is the largest commanded wheel
         acceleration [m/s^2] (``max_wheel_accel_measured`` from the encoder speeds);
         ``sonar_corrections`` counts cycles where a sonar correction was applied;
-        ``reversals`` the direction changes of the plans followed.
+        ``reversals`` the direction changes of the plans followed. The plausibility
+        check's margins (:class:`~yamabico.plausibility.DrivePlausibility`), each a fault
+        at 1: ``wheel_residual_peak``, the largest wheel-speed residual as a share of its
+        tolerance (a brief excess is no fault); ``wheel_off_peak``, the largest count of a
+        wheel's time off as a share of ``wheel_fault_time``; ``sonar_reject_peak``, the largest
+        share of readings rejected within a sonar window of at least
+        ``sonar_min_readings`` readings, as a share of ``sonar_reject_share``.
         """
         final_err: float | None = None
         final_head: float | None = None
@@ -441,6 +465,10 @@ class Daemon:
             "reversals": self._reversals,
             "mode": self._sm.mode.value,
             "fault_reason": self.fault_reason,
+            "wheel_residual_peak": self.plausibility.peak_ratio,
+            "wheel_off_peak": self.plausibility.peak_off_share,
+            "sonar_reject_peak": (self.plausibility.peak_reject_share
+                                  / self.plausibility.limits.sonar_reject_share),
             "cycles": st.cycles,
             "overruns": st.overruns,
         }
@@ -465,14 +493,17 @@ class Daemon:
         t0 = clock.now()
         # Feedback that never arrives counts from the start of the run.
         self._advanced_at = [t0, t0]
+        # Between runs the wheels got the zero of the last run's end, then nothing.
+        self.plausibility.reset()
+        self._sonar_counts = None
         k = 0
         t_prev: float | None = None
         try:
             while True:
                 deadline = t0 + k * period
-                wait = deadline - clock.now()
-                if wait > 0.0:
-                    await clock.sleep(wait)
+                # Sleep even when late (a sleep of <= 0 yields once): a loop that cannot
+                # keep up must still let signals, timers and the link run.
+                await clock.sleep(deadline - clock.now())
                 t = clock.now()
                 self._lateness_max = max(self._lateness_max, t - deadline)
                 dt = period if t_prev is None else t - t_prev
@@ -493,10 +524,17 @@ class Daemon:
                     self._overruns += 1
                     k_next = math.floor((end - t0) / period + _EPS) + 1
                     self._missed += k_next - k
+                    self._overrun_log.warn(end, (
+                        f"t={end:.3f} s: a control cycle overran: {k_next - k} deadline(s) "
+                        f"missed at {self.rate_hz:g} Hz ({self._overruns} overruns in "
+                        f"{self._cycles} cycles)"))
                     k = k_next
         finally:
             self._run_time += clock.now() - t0
             await self._send_quiet(WheelSetpoint(0.0, 0.0))
+            end = clock.now()
+            for log in (self._sonar_log, self._send_log, self._overrun_log):
+                log.clear(end, "when the loop stopped")
             self._planning.close()  # a query still running is dropped
             if self.telemetry is not None:
                 await self.telemetry.flush()
@@ -516,20 +554,23 @@ class Daemon:
         # --- guard: zero first, report second (before waiting for anything else)
         fresh = fb is not None and self._note_feedback(fb, t)
         trip = self._watchdog(t, read_error)
+        disarm = False
+        if trip is None and fresh and not self._sm.stopped:
+            assert fb is not None
+            verdict = self.plausibility.check_wheels(self._last_cmd, fb)
+            if verdict is not None:
+                trip, disarm = (Mode.FAULT, verdict.reason), True
         if trip is not None and not self._sm.stopped:
-            target, reason = trip
-            await self._send_quiet(WheelSetpoint(0.0, 0.0))
-            self._enter_stopped(target, reason, t)
-            if target is Mode.ESTOP:
-                self._estop_pending = True
-                await self._send_estop()
+            await self._trip(trip[0], trip[1], t, disarm=disarm)
         scan: SonarScan | None = None
         if self.sonars is not None:
             try:
                 scan = await self.sonars.read()
             except HalError as exc:
                 # A silent sonar ring only loses corrections; it cannot move the robot.
-                _log.warning("t=%.3f s: sonar read failed: %s", t, exc)
+                self._sonar_log.warn(t, f"t={t:.3f} s: sonar read failed: {exc}")
+            else:
+                self._sonar_log.clear(t)
         if scan is not None:
             self._scan = scan
         # --- update (synchronous)
@@ -542,6 +583,11 @@ class Daemon:
             if not self._sm.stopped:
                 _log.exception("t=%.3f s: update failed", t)
                 self._enter_stopped(Mode.FAULT, f"internal error in update: {exc!r}", t)
+        if not self._sm.stopped:
+            verdict = self._check_sonars(t)
+            if verdict is not None:
+                setpoint = WheelSetpoint(0.0, 0.0)
+                await self._trip(Mode.FAULT, verdict.reason, t, disarm=True)
         # --- write
         if self._sm.stopped:
             await self._send_quiet(setpoint)
@@ -555,6 +601,25 @@ class Daemon:
         self._account(t, dt, setpoint, fb)
         if self.telemetry is not None and self._cycles % self.telemetry.every == 0:
             self.telemetry.submit(self._record(t, setpoint, fb, scan, correction))
+
+    async def _trip(self, target: Mode, reason: str, t: float, *, disarm: bool) -> None:
+        """Zero the wheels (and e-stop the drive when ``disarm`` or ESTOP), then report."""
+        await self._send_quiet(WheelSetpoint(0.0, 0.0))
+        if disarm or target is Mode.ESTOP:
+            self._estop_pending = True
+            await self._send_estop()
+        self._enter_stopped(target, reason, t)
+
+    def _check_sonars(self, t: float) -> Implausible | None:
+        """The sonar half of the plausibility check, from the EKF's reading counts."""
+        c = self.components.corrector
+        if c is None or not self.sonar_correction:
+            return None
+        counts = (int(c.accepted_total), int(c.rejected_total))
+        last, self._sonar_counts = self._sonar_counts, counts
+        if last is None or counts == last:
+            return None
+        return self.plausibility.check_sonars(counts[0] - last[0], counts[1] - last[1], t)
 
     def _note_feedback(self, fb: DriveFeedback, t: float) -> bool:
         """Record which wheels' stamps advanced; whether the feedback is new."""
@@ -814,9 +879,10 @@ class Daemon:
             await self.drive.send(setpoint)
         except HalError as exc:
             self._send_errors += 1
-            if not self._send_error_logged:
-                self._send_error_logged = True
-                _log.warning("setpoint %s refused: %s", setpoint, exc)
+            if self.drive.health().estopped:
+                return  # an e-stopped drive refuses setpoints, as it should
+            now = self.clock.now()
+            self._send_log.warn(now, f"t={now:.3f} s: setpoint {setpoint} refused: {exc}")
 
     def _account(
         self, t: float, dt: float, cmd: WheelSetpoint, fb: DriveFeedback | None

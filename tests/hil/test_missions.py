@@ -7,7 +7,10 @@ the sonar board on a python-can virtual bus, the CAN backend on the simulation's
 
 A mission passes when the robot, by the simulator's ground truth, ends within 3 cm and
 2 deg of G with no collision, the commanded wheel accelerations never exceed
-``[limits] a_wheel_max``, and it reversed only where the plan's end portions do.
+``[limits] a_wheel_max``, and it reversed only where the plan's end portions do; and the
+drive plausibility check's defaults stay clear of a fault with a margin (at most half the
+wheel-speed tolerance, half the fault time, half the sonar rejection share): a healthy
+mission never trips them.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ HEAD_TOL = 2.0
 #: Backward runs of the true motion shorter than this are tracking corrections at a stop,
 #: not reversals [m].
 MIN_RUN = 0.02
+#: How close to a plausibility fault a healthy mission may come (1: a fault) [-].
+PLAUSIBILITY_MARGIN = 0.5
 
 
 def motion_reversals(records: Sequence[dict[str, Any]]) -> int:
@@ -55,6 +60,12 @@ def motion_reversals(records: Sequence[dict[str, Any]]) -> int:
     return sum(1 for a, b in itertools.pairwise(signs) if a != b)
 
 
+def check_plausible(s: dict[str, Any]) -> None:
+    """The plausibility check's defaults were nowhere near tripping (module docstring)."""
+    for key in ("wheel_residual_peak", "wheel_off_peak", "sonar_reject_peak"):
+        assert s[key] <= PLAUSIBILITY_MARGIN, (key, s[key], s)
+
+
 def check_mission(result: MissionResult, records: Sequence[dict[str, Any]],
                   inputs: MissionInputs, *, measured_accel: bool = False) -> None:
     s = result.summary
@@ -62,6 +73,7 @@ def check_mission(result: MissionResult, records: Sequence[dict[str, Any]],
     assert s["final_error_m"] <= POS_TOL, s
     assert s["final_heading_error_deg"] <= HEAD_TOL, s
     assert s["collisions"] == 0, result.backends.robot.collisions[:3]
+    check_plausible(s)
     a_max = inputs.config.robot_config.limits_section.a_wheel_max
     assert s["max_wheel_accel"] <= a_max * (1.0 + 1e-9), s
     if measured_accel:
@@ -193,6 +205,7 @@ async def test_sonar_correction_on_a_long_generated_office(mission_for: MissionF
         if correction:
             assert s["arrived"] and s["collisions"] == 0, s
             assert s["sonar_corrections"] > 100
+            check_plausible(s)
         else:
             assert s["sonar_corrections"] == 0
         errors[correction] = s["final_error_m"]

@@ -23,6 +23,7 @@ from planner.roadmaps import build_smooth_net
 from planner.world import World, map_from_polygons
 from tests.budget import examples
 from tests.hil.conftest import CONFIG_DOC
+from tests.hil.test_missions import check_plausible
 from tools.cli.mission import MissionInputs, run_mission
 from yamabico.config import parse_daemon_config
 
@@ -71,3 +72,4 @@ def test_missions_in_a_small_room_arrive_within_tolerance(start: Pose, goal: Pos
     a_max = inputs.config.robot_config.limits_section.a_wheel_max
     assert s["max_wheel_accel"] <= a_max * (1 + 1e-9), s
     assert s["clock"] == "virtual"
+    check_plausible(s)

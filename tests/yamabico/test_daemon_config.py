@@ -26,6 +26,28 @@ from yamabico.config import ControlSection, DaemonConfig, load_daemon_config, pa
         ({"control": {"k_z": 1.0}}, "k_z", "unknown key [control] k_z (known keys: rate_hz, "),
         ({"robot": {"radius": 0.3}}, "radius", "unknown key [robot] radius"),
         ({"sonar": {"w_min": 0.2}}, "w_min", "must be greater than [robot] r0 = 0.25"),
+        # Bounds from what the loop and the physics serve.
+        ({"control": {"rate_hz": 1e9}}, "rate_hz", "[control] rate_hz = 1000000000.0 must be "
+         "within [20, 1000]"),
+        ({"control": {"rate_hz": 1e-9}}, "rate_hz", "must be within [20, 1000]"),
+        ({"control": {"rate_hz": 50.0, "k_x": 60.0}}, "k_x",
+         "[control] k_x = 60.0 is too fast for [control] rate_hz = 50.0"),
+        ({"control": {"k_theta": 70.0}}, "k_theta", "k_theta * v_wheel_max / rate_hz"),
+        ({"control": {"goal_heading_tolerance_deg": 200.0}}, "goal_heading_tolerance_deg",
+         "must be at most 180"),
+        ({"control": {"wheel_fault_time": 0.6}}, "wheel_fault_time",
+         "must be within [2 / rate_hz, 0.5] = [0.02, 0.5] s"),
+        ({"control": {"rate_hz": 40.0, "wheel_fault_time": 0.04}}, "wheel_fault_time",
+         "[0.05, 0.5] s"),
+        ({"control": {"wheel_response_time": 2.0}}, "wheel_response_time", "at most 0.5 s"),
+        ({"control": {"wheel_speed_window": 0.3}}, "wheel_speed_window",
+         "[1 / rate_hz, wheel_fault_time] = [0.01, 0.2] s"),
+        ({"control": {"wheel_speed_tolerance": 0.0}}, "wheel_speed_tolerance", "must be > 0"),
+        ({"control": {"wheel_speed_tolerance_rel": -0.1}}, "wheel_speed_tolerance_rel",
+         "must be >= 0"),
+        ({"control": {"sonar_reject_share": 1.5}}, "sonar_reject_share", "at most 1"),
+        ({"control": {"sonar_min_readings": 2.5}}, "sonar_min_readings", "a whole number"),
+        ({"control": {"rate_hz": 10**400}}, "rate_hz", "must be a finite number"),
     ],
 )
 def test_bad_values_name_the_file_and_the_key(doc: dict, key: str, words: str) -> None:
@@ -66,10 +88,33 @@ def test_one_file_configures_planner_and_daemon(tmp_path: Path) -> None:
         load_daemon_config(tmp_path / "nope.toml")
 
 
+#: Values of every [control] key that the bounds accept together (rate_hz >= 100 keeps the
+#: gains' and the fault time's bounds, which scale with the rate, out of the way).
+_CONTROL_VALUES: dict[str, st.SearchStrategy[float]] = {
+    "rate_hz": st.floats(100.0, 1000.0),
+    "k_x": st.floats(0.001, 100.0),
+    "k_y": st.floats(0.001, 1000.0),
+    "k_theta": st.floats(0.001, 66.0),
+    "settle_timeout": st.floats(0.001, 1000.0),
+    "goal_tolerance": st.floats(0.001, 1.0),
+    "goal_heading_tolerance_deg": st.floats(0.001, 180.0),
+    "wheel_speed_tolerance": st.floats(0.001, 1.0),
+    "wheel_speed_tolerance_rel": st.floats(0.0, 1.0),
+    "wheel_fault_time": st.floats(0.05, 0.5),
+    "wheel_response_time": st.floats(0.001, 0.5),
+    "wheel_speed_window": st.floats(0.01, 0.02),
+    "sonar_check_window": st.floats(0.001, 60.0),
+    "sonar_reject_share": st.floats(0.001, 1.0),
+    "sonar_min_readings": st.integers(1, 1000).map(float),
+}
+
+
+def test_the_round_trip_covers_every_key() -> None:
+    assert set(_CONTROL_VALUES) == {f.name for f in dataclasses.fields(ControlSection)}
+
+
 @settings(max_examples=examples(40))
-@given(st.fixed_dictionaries({}, optional={
-    f.name: st.floats(0.001, 1000.0) for f in dataclasses.fields(ControlSection)}),
-       st.floats(0.05, 0.35))
+@given(st.fixed_dictionaries({}, optional=_CONTROL_VALUES), st.floats(0.05, 0.35))
 def test_to_toml_round_trips(control: dict[str, float], r0: float) -> None:
     cfg = parse_daemon_config({"robot": {"r0": r0}, "sonar": {"w_min": r0 + 0.1},
                                "control": control})

@@ -555,6 +555,7 @@ async def run_mission(
     hook: MissionHook | None = None,
     drive_options: Mapping[str, Any] | None = None,
     sonar_options: Mapping[str, Any] | None = None,
+    stop_on_fault: bool = True,
 ) -> MissionResult:
     """Run the daemon and the simulated robot for one mission ``start -> goal``.
 
@@ -587,6 +588,9 @@ async def run_mission(
         Slack after the reference's end [s of the daemon's clock].
     hook
         Called after every cycle (fault injection, extra stop conditions).
+    stop_on_fault
+        End the mission when the daemon enters FAULT or ESTOP; ``False`` leaves that to
+        ``hook`` and the timeout (to watch what the daemon does in FAULT).
     drive_options, sonar_options
         Extra keyword arguments of the host-side devices.
 
@@ -624,8 +628,10 @@ async def run_mission(
                 deadline[0] = t + duration + timeout
             if hook is not None and hook(daemon, be, t - t0):
                 return True
-            if daemon.arrived.is_set() or daemon.state in (Mode.FAULT, Mode.ESTOP):
+            if daemon.arrived.is_set():
                 return True
+            if daemon.state in (Mode.FAULT, Mode.ESTOP):
+                return stop_on_fault or t > deadline[0]
             if daemon.state is Mode.IDLE and daemon.transitions:
                 return True  # the query found no path, or the planner failed
             if t > deadline[0]:
@@ -670,6 +676,9 @@ async def run_mission(
             "plan_s": plan_s,
             "cycles": s["cycles"],
             "overruns": s["overruns"],
+            "wheel_residual_peak": s["wheel_residual_peak"],
+            "wheel_off_peak": s["wheel_off_peak"],
+            "sonar_reject_peak": s["sonar_reject_peak"],
         }
         return MissionResult(summary, daemon, daemon.plans[0] if daemon.plans else None, be)
 
