@@ -2,7 +2,7 @@
 
 A serial line has no message boundaries, so each message is framed the usual way for small
 boards: the payload and its CRC16 (CCITT polynomial 0x1021, initial value 0, big-endian,
-the XMODEM configuration of the ``crc`` package, the same CRC the RoboClaw uses) are
+the XMODEM configuration, the same CRC the RoboClaw uses) are
 COBS-encoded, which removes every zero byte, and a single zero byte ends the frame. A
 receiver that starts in the middle of a frame loses at most that frame: the next delimiter
 puts it back in step.
@@ -15,25 +15,25 @@ of a frame cut short by :meth:`FrameDecoder.reset` (after a reconnect), are *dro
 
 from __future__ import annotations
 
+import binascii
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from cobs import cobs
-from crc import Calculator, Crc16
 
 DELIMITER = b"\x00"
 CRC_SIZE = 2
 # Seven sonars' worth of data with room to spare; a longer run without a delimiter is noise.
 DEFAULT_MAX_PAYLOAD = 256
 
-# The CRC package's table-driven XMODEM calculator: polynomial 0x1021, init 0, no
-# reflection, no final xor (the RoboClaw manual's CRC16). Stateless, so shared.
-_CRC16 = Calculator(Crc16.XMODEM.value, optimized=True)
-
-
 def crc16(data: bytes) -> int:
-    """CRC16-CCITT (polynomial 0x1021, initial value 0, XMODEM) of ``data``."""
-    return int(_CRC16.checksum(data))
+    """CRC16-CCITT (polynomial 0x1021, initial value 0, XMODEM) of ``data``.
+
+    ``binascii.crc_hqx`` is this CRC (no reflection, no final xor) in C: a frame costs a
+    fraction of a microsecond, so a flood of frames on a link cannot make checking them
+    the bottleneck.
+    """
+    return binascii.crc_hqx(data, 0)
 
 
 def encode_frame(payload: bytes) -> bytes:

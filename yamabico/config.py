@@ -22,6 +22,7 @@ naming the file, the section and the key)::
     sonar_check_window = 2.0          # the estimate against the sonars over this span [s]:
     sonar_reject_share = 0.9          # ... more than this share of the readings rejected
     sonar_min_readings = 20           # ... out of at least this many is a fault
+    realtime_priority = 0             # SCHED_FIFO priority of the loop's thread (0: off)
 
 Every key has a default. Bounds (each refusal names the key):
 
@@ -37,7 +38,13 @@ Every key has a default. Bounds (each refusal names the key):
   ``wheel_speed_window`` in [1 / rate_hz, wheel_fault_time];
   ``wheel_speed_tolerance`` in (0, 1] [m/s]; ``wheel_speed_tolerance_rel`` in [0, 1];
 - ``sonar_reject_share`` in (0, 1]; ``sonar_check_window`` in (0, 60];
-  ``sonar_min_readings`` a whole number >= 1.
+  ``sonar_min_readings`` a whole number >= 1;
+- ``realtime_priority`` a whole number in [0, 98]: with 1 or more the loop's thread runs
+  under ``SCHED_FIFO`` at that priority while the daemon runs, as ros2_control's
+  controller manager does, so other programs on the computer cannot delay its cycles
+  (it needs ``CAP_SYS_NICE``; without it the daemon warns and runs as usual). The loop
+  sleeps most of each period; a rate the host cannot serve with it would keep a core
+  busy (the kernel leaves other programs 5 % of it).
 """
 
 from __future__ import annotations
@@ -99,6 +106,7 @@ class ControlSection:
     sonar_check_window: float = 2.0
     sonar_reject_share: float = 0.9
     sonar_min_readings: float = 20.0
+    realtime_priority: float = 0.0
 
     def plausibility(self) -> PlausibilityLimits:
         """The drive plausibility monitor's thresholds."""
@@ -118,7 +126,7 @@ _EXTRA: Mapping[str, ExtraSection] = MappingProxyType({
     "control": ExtraSection(
         ControlSection,
         frozenset(f.name for f in dataclasses.fields(ControlSection))
-        - {"wheel_speed_tolerance_rel"},
+        - {"wheel_speed_tolerance_rel", "realtime_priority"},
     ),
 })
 
@@ -170,6 +178,8 @@ def check_control(control: ControlSection, robot: RobotConfig,
         raise bad("sonar_check_window", "must be at most 60 s")
     if c.sonar_min_readings != int(c.sonar_min_readings):
         raise bad("sonar_min_readings", "must be a whole number")
+    if c.realtime_priority != int(c.realtime_priority) or c.realtime_priority > 98:
+        raise bad("realtime_priority", "must be a whole number in [0, 98] (0: off)")
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,16 @@ One cycle, every ``1 / [control] rate_hz`` seconds on deadlines ``start + k * pe
              the sonars disagree with trips like the guard before the write
     write    drive.send(setpoint); telemetry record (never waits for a disk)
 
-When a cycle ends after the next deadline it is counted as an overrun and the schedule
-skips to the first deadline still ahead, so a slow cycle never causes a burst of late ones.
+When a cycle ends after the next deadline it is counted as an overrun. If it ended less
+than half a period after that deadline, the next cycle runs at once, late (a gap of a period
+and a fraction in the setpoints, rather than two periods); otherwise the schedule skips to
+the first deadline still ahead (counted as missed), so a slow cycle never causes a burst of
+late ones: two cycles never start closer than half a period.
 Every cycle yields to the event loop at least once, even when it overran, so that signal
-handlers, the operator link and a ``--duration`` timer run whatever the loop's load.
+handlers, the operator link and a ``--duration`` timer run whatever the loop's load. With
+``[control] realtime_priority`` the thread that runs the loop is scheduled ``SCHED_FIFO``
+while :meth:`Daemon.run` runs (Linux; without the privilege the daemon warns once and runs
+as usual), so other programs on the computer cannot delay its cycles.
 Repeated warnings (a sonar ring that keeps failing, refused setpoints, overruns) are
 rate-limited: the first is logged, then a count every few seconds.
 The measured period (time since the previous cycle's start) is what the limiter is given.
@@ -45,8 +51,10 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import logging
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -78,6 +86,33 @@ _log = logging.getLogger(__name__)
 _EPS = 1e-9
 #: Periods kept for the statistics (10 min at 100 Hz).
 _STATS_WINDOW = 60_000
+
+
+def _realtime(priority: int) -> Callable[[], None]:
+    """Schedule the calling thread ``SCHED_FIFO`` at ``priority`` (0: leave it alone).
+
+    Returns what puts the thread's scheduling back. Where the OS or the privileges do not
+    allow it, one warning says why and nothing changes.
+    """
+    if priority <= 0:
+        return lambda: None
+    setter = getattr(os, "sched_setscheduler", None)
+    if setter is None:
+        _log.warning("realtime_priority %d ignored: this OS has no SCHED_FIFO", priority)
+        return lambda: None
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        setter(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        _log.warning("realtime_priority %d ignored: %s (the loop needs CAP_SYS_NICE)",
+                     priority, exc.strerror or exc)
+        return lambda: None
+
+    def restore() -> None:
+        with contextlib.suppress(OSError):
+            setter(0, policy, param)
+
+    return restore
 
 
 # ------------------------------------------------------------------------- the daemon
@@ -489,6 +524,7 @@ class Daemon:
         if self.telemetry is not None:
             await self.telemetry.start()
         self._planning.open()
+        restore = _realtime(int(self.config.control.realtime_priority))
         clock, period = self.clock, self.period
         t0 = clock.now()
         # Feedback that never arrives counts from the start of the run.
@@ -518,10 +554,15 @@ class Daemon:
                     break
                 k += 1
                 end = clock.now()
-                if end > t0 + k * period + _EPS:
-                    # Overrun: run the next cycle at the first deadline still ahead instead
-                    # of catching up with a burst of late cycles.
+                late = end - (t0 + k * period)
+                if late > _EPS:
                     self._overruns += 1
+                    if late < 0.5 * period:
+                        # A deadline missed by a fraction of a period: its cycle runs at
+                        # once, which leaves a shorter gap in the setpoints than skipping.
+                        continue
+                    # Run the next cycle at the first deadline still ahead instead of
+                    # catching up with a burst of late cycles.
                     k_next = math.floor((end - t0) / period + _EPS) + 1
                     self._missed += k_next - k
                     self._overrun_log.warn(end, (
@@ -536,6 +577,7 @@ class Daemon:
             for log in (self._sonar_log, self._send_log, self._overrun_log):
                 log.clear(end, "when the loop stopped")
             self._planning.close()  # a query still running is dropped
+            restore()
             if self.telemetry is not None:
                 await self.telemetry.flush()
 

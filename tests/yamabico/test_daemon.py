@@ -288,23 +288,28 @@ async def test_cycles_run_on_absolute_deadlines() -> None:
 
 async def test_slow_cycles_are_counted_and_skip_ahead_without_bursting() -> None:
     d, _drive, clock, lim = await make()
-    lim.slow = {10: 0.025, 11: 0.025, 30: 0.005, 50: 0.0105}
+    lim.slow = {10: 0.025, 11: 0.025, 30: 0.005, 50: 0.0105, 60: 0.016}
     t0 = clock.now()
     await d.run(cap(d, 80))
     st = d.stats()
     # 0.005 s fits in the period; the others end after the next deadline.
-    assert st.overruns == 3
+    assert st.overruns == 4
     # 0.025 s from a deadline ends 2.5 periods later: two deadlines are lost, twice;
-    # 0.0105 s loses one.
+    # 0.016 s ends 0.6 periods after the next one: lost too. 0.0105 s ends 0.05 periods
+    # after it: that cycle runs at once, late, instead.
     assert st.missed_deadlines == 2 + 2 + 1
     times = [t for t, _ in lim.calls]
     ks = [(t - t0) / PERIOD for t in times]
-    assert all(abs(k - round(k)) < 1e-6 for k in ks)  # every start on the grid
+    off_grid = [i for i, k in enumerate(ks) if abs(k - round(k)) > 1e-6]
+    assert off_grid == [51]  # every other start on the grid
+    assert ks[51] == pytest.approx(51 + 4 + 0.05)  # cycles 10 and 11 lost four deadlines
     gaps = [b - a for a, b in itertools.pairwise(times)]
-    assert min(gaps) >= PERIOD - 1e-9  # never a burst of late cycles
+    assert min(gaps) >= 0.5 * PERIOD - 1e-9  # never a burst of late cycles
     # The period after a slow cycle is measured, not assumed.
     assert lim.calls[11][1] == pytest.approx(3 * PERIOD)
-    assert lim.calls[51][1] == pytest.approx(2 * PERIOD)
+    assert lim.calls[51][1] == pytest.approx(1.05 * PERIOD)
+    assert lim.calls[52][1] == pytest.approx(0.95 * PERIOD)
+    assert lim.calls[61][1] == pytest.approx(2 * PERIOD)
     assert st.period_max == pytest.approx(3 * PERIOD)
 
 

@@ -48,6 +48,8 @@ from yamabico.config import ControlSection, DaemonConfig, load_daemon_config, pa
         ({"control": {"sonar_reject_share": 1.5}}, "sonar_reject_share", "at most 1"),
         ({"control": {"sonar_min_readings": 2.5}}, "sonar_min_readings", "a whole number"),
         ({"control": {"rate_hz": 10**400}}, "rate_hz", "must be a finite number"),
+        ({"control": {"realtime_priority": 99}}, "realtime_priority", "in [0, 98]"),
+        ({"control": {"realtime_priority": 1.5}}, "realtime_priority", "in [0, 98]"),
     ],
 )
 def test_bad_values_name_the_file_and_the_key(doc: dict, key: str, words: str) -> None:
@@ -106,6 +108,7 @@ _CONTROL_VALUES: dict[str, st.SearchStrategy[float]] = {
     "sonar_check_window": st.floats(0.001, 60.0),
     "sonar_reject_share": st.floats(0.001, 1.0),
     "sonar_min_readings": st.integers(1, 1000).map(float),
+    "realtime_priority": st.integers(0, 98).map(float),
 }
 
 

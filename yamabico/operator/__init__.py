@@ -14,6 +14,8 @@ Modules
   (:class:`LinkCodec`), and the pre-shared key (:func:`load_key`);
 - :mod:`yamabico.operator.status`: what the link needs of the daemon (:class:`DaemonLike`)
   and the daemon's state as a status (:func:`status_of`);
+- :mod:`yamabico.operator.intake`: frames cut from the port's bytes at a bounded cost
+  (:class:`FrameIntake`);
 - :mod:`yamabico.operator.link`: the serial server (:class:`OperatorLink`).
 
 Every public name of these modules can be imported from this package.
@@ -83,6 +85,14 @@ rejected and counted in :class:`LinkStats`; rejections are NACKed (at most ``nac
 per second, so noise cannot make the robot flood the link). ESTOP is honoured whatever its
 tag and counter (``estops_unauthenticated`` counts the ones without a good tag).
 
+Floods cost the daemon a bounded share of a core: frames are checked only as fast as a
+token bucket allows (``check_rate`` a second, 500 by default, and ``check_burst``, 200, at
+once), and every accepted frame gives its token back, so only rejected traffic is
+rate-limited; frames beyond the budget are counted (``shed``) without being checked one by
+one, and searched for ESTOP in bulk (:mod:`yamabico.operator.intake`), so an ESTOP gets
+through any flood. An operator's own DRIVEs may be shed while a flood is on: the keep-alive
+then lapses and the robot stops, which is what a lost link does too.
+
 HELLO is exempt from the floor (it commands nothing): a tool that starts, or restarts,
 sends HELLO with a fresh random nonce and learns the session and the floor from the
 HELLO_REPLY, which echoes the nonce (a recorded reply does not match a new nonce). The tool
@@ -109,10 +119,15 @@ exponential back-off (``reconnect_min`` doubling up to ``reconnect_max``).
 
 Threads and clocks
 ------------------
-Port I/O blocks, so it runs in two worker threads (one reads, one writes); the daemon is
-only ever called from the event loop's thread. The link's own timing (telemetry rate,
-back-off, goal watching) is the event loop's, i.e. wall time; the status's ``"t"`` is the
-daemon's clock.
+Writes block, so they run in a worker thread. A port with a file descriptor (a serial
+device, a pty, a socket) is read from the event loop's own thread: the loop is told when
+it is readable, reads what is there without blocking, and checks at most ``BATCH_FRAMES``
+(16) frames per batch before it yields, so no other thread holds the interpreter's lock
+when the control loop's deadline comes. Other ports (tests' fakes) are read, cut and
+checked in a reader thread. Either way, after a read that had to shed the reader rests
+``shed_pause`` (2 ms), so a flood cannot keep a core busy. The daemon is only ever called
+from the event loop's thread. The link's own timing (telemetry rate, back-off, goal
+watching) is the event loop's, i.e. wall time; the status's ``"t"`` is the daemon's clock.
 """
 
 from __future__ import annotations
@@ -130,6 +145,12 @@ from yamabico.operator.codec import (
     encode_body,
     load_key,
     split_payload,
+)
+from yamabico.operator.intake import (
+    MAX_ESTOP_CANDIDATES,
+    FrameIntake,
+    IntakeBatch,
+    IntakeCounters,
 )
 from yamabico.operator.link import (
     LinkStats,
@@ -181,6 +202,7 @@ from yamabico.operator.status import (
 __all__ = [
     "FLAG_AUTH",
     "KEY_ENV",
+    "MAX_ESTOP_CANDIDATES",
     "MAX_PAYLOAD",
     "MAX_TELEMETRY_HZ",
     "MAX_TEXT",
@@ -194,6 +216,7 @@ __all__ = [
     "Drive",
     "Estop",
     "FaultNote",
+    "FrameIntake",
     "GoalOutcome",
     "GoalResult",
     "Goto",
@@ -201,6 +224,8 @@ __all__ = [
     "HelloReply",
     "HelloResult",
     "Inbound",
+    "IntakeBatch",
+    "IntakeCounters",
     "LinkCodec",
     "LinkStats",
     "Message",

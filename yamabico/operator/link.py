@@ -20,9 +20,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from hal.framing import FrameDecoder
 from yamabico.errors import YamabicoError
-from yamabico.operator.codec import LinkCodec, Rejection, Role
+from yamabico.operator.codec import Inbound, LinkCodec, Rejection, Role
+from yamabico.operator.intake import FrameIntake, IntakeBatch
 from yamabico.operator.messages import (
     MAX_PAYLOAD,
     PROTOCOL_VERSION,
@@ -69,9 +69,12 @@ class LinkStats:
     connections, open_failures, disconnects
         Times the port was opened, failed to open, failed while open.
     frames
-        Frames with a good CRC.
+        Frames checked with a good CRC.
     corrupted, dropped
         Frames that failed COBS/CRC; overlong or cut-short frames (:mod:`hal.framing`).
+    shed
+        Frames skipped unchecked because rejected traffic used up the checking budget
+        (:mod:`yamabico.operator.intake`; ESTOPs among them are still found).
     bad_version, malformed, unknown_type, bad_mac, unauthenticated, replayed
         Frames rejected (:class:`Rejection`).
     accepted
@@ -94,6 +97,7 @@ class LinkStats:
     frames: int = 0
     corrupted: int = 0
     dropped: int = 0
+    shed: int = 0
     bad_version: int = 0
     malformed: int = 0
     unknown_type: int = 0
@@ -117,8 +121,11 @@ class LinkStats:
                 if k != "connected"}
 
 
+#: Frames checked per batch at most when the link is served from the event loop's thread.
+BATCH_FRAMES = 16
+
 _COUNTERS = tuple(k for k in LinkStats.__dataclass_fields__
-                  if k not in ("frames", "corrupted", "dropped", "connected"))
+                  if k not in ("frames", "corrupted", "dropped", "shed", "connected"))
 
 
 class _LinkLostError(Exception):
@@ -171,7 +178,8 @@ class OperatorLink:
         Line speed for real serial ports [baud].
     read_timeout
         Longest a blocking read waits before the reader thread checks for :meth:`stop`
-        [s]: bounds how long :meth:`stop` takes.
+        [s]: bounds how long :meth:`stop` takes (ports without a file descriptor only; the
+        others are read from the event loop without blocking).
     write_timeout
         Longest a write may block [s]; a write that takes longer counts as a lost link.
     reconnect_min, reconnect_max
@@ -183,6 +191,13 @@ class OperatorLink:
     nack_rate
         Most NACKs per second sent for rejected frames (refusals of accepted requests are
         always answered).
+    check_rate, check_burst
+        The checking budget (:class:`~yamabico.operator.intake.FrameIntake`): frames
+        checked per second [1/s] and at once; accepted frames give theirs back, so only
+        rejected traffic is limited, and frames beyond it are shed (ESTOP still found).
+    shed_pause
+        How long the reader thread rests after a read that had to shed [s]: a flood
+        cannot keep a core busy reading, and the port's buffer holds what comes meanwhile.
     session
         The session id (random by default; tests fix it).
     opener
@@ -203,13 +218,17 @@ class OperatorLink:
         reconnect_max: float = 5.0,
         tick: float = 0.02,
         nack_rate: float = 20.0,
+        check_rate: float = 500.0,
+        check_burst: float = 200.0,
+        shed_pause: float = 0.002,
         session: bytes | None = None,
         opener: PortOpener | None = None,
     ) -> None:
         for name, value in (("read_timeout", read_timeout), ("write_timeout", write_timeout),
                             ("reconnect_min", reconnect_min),
                             ("reconnect_max", reconnect_max), ("tick", tick),
-                            ("nack_rate", nack_rate)):
+                            ("nack_rate", nack_rate), ("check_rate", check_rate),
+                            ("shed_pause", shed_pause)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"OperatorLink {name} must be a positive number, got {value!r}")
         if reconnect_max < reconnect_min:
@@ -234,7 +253,9 @@ class OperatorLink:
         self._stopping = asyncio.Event()
         self._stop_requested = False
         self._counts: dict[str, int] = dict.fromkeys(_COUNTERS, 0)
-        self._decoder = FrameDecoder(MAX_PAYLOAD)
+        self._intake = FrameIntake(MAX_PAYLOAD, check_rate=check_rate,
+                                   check_burst=check_burst)
+        self.shed_pause = float(shed_pause)
         self._port: Any = None
         self._write_lock = asyncio.Lock()
         self._telemetry_period: float | None = None
@@ -249,9 +270,9 @@ class OperatorLink:
 
     def stats(self) -> LinkStats:
         """The counters so far."""
-        fc = self._decoder.counters
+        fc = self._intake.counters
         return LinkStats(**self._counts, frames=fc.frames, corrupted=fc.corrupted,
-                         dropped=fc.dropped, connected=self._port is not None)
+                         dropped=fc.dropped, shed=fc.shed, connected=self._port is not None)
 
     @property
     def connected(self) -> bool:
@@ -299,7 +320,7 @@ class OperatorLink:
                 backoff = self.reconnect_min
                 self._counts["connections"] += 1
                 self._port = port
-                self._decoder.reset()
+                self._intake.reset()
                 self._telemetry_period = None
                 self.last_error = None
                 _log.info("operator link open on %s", self.url)
@@ -366,6 +387,55 @@ class OperatorLink:
             raise _LinkLostError(str(exc) or type(exc).__name__) from exc
         return data
 
+    def _read_batch(self, port: Any) -> list[Inbound]:
+        """Read, cut and check what arrived, within the budget (worker thread).
+
+        The frames checked, in the order they came, then any ESTOP found among those
+        shed. Accepted frames give their token back.
+        """
+        data = self._read_chunk(port)
+        if not data:
+            return []
+        batch = self._intake.feed(data, time.monotonic())
+        out = self._check(batch)
+        if batch.shed:
+            # Flooded: rest, and let the port's buffer fill meanwhile.
+            time.sleep(self.shed_pause)
+        return out
+
+    def _check(self, batch: IntakeBatch) -> list[Inbound]:
+        """Open the frames of a batch; accepted ones give their token back."""
+        out: list[Inbound] = []
+        for payload in (*batch.payloads, *batch.estops):
+            inb = self.codec.open(payload)
+            if inb.rejection is None:
+                self._intake.refund()
+            out.append(inb)
+        return out
+
+    def _read_now(self, port: Any) -> bytes:
+        """What the port holds now, up to 64 KiB, without blocking (the event loop's thread).
+
+        The port was found readable: nothing to read then means a device that went away.
+        """
+        out = bytearray()
+        try:
+            more = int(port.in_waiting)
+            if not more:
+                data = bytes(port.read(1))  # a non-blocking read: b"" or an error
+                if not data:
+                    raise _LinkLostError("the port was readable but gave no data")
+                out += data
+                more = int(port.in_waiting)
+            while more and len(out) < 65536:
+                out += bytes(port.read(min(more, 65536 - len(out))))
+                more = int(port.in_waiting)
+        except _LinkLostError:
+            raise
+        except Exception as exc:
+            raise _LinkLostError(str(exc) or type(exc).__name__) from exc
+        return bytes(out)
+
     def _write_blocking(self, port: Any, data: bytes) -> None:
         try:
             port.write(data)
@@ -391,12 +461,16 @@ class OperatorLink:
 
     async def _serve(self, port: Any, reader: concurrent.futures.Executor,
                      writer: concurrent.futures.Executor) -> None:
+        fd = _file_descriptor(port)
+        if fd is not None:
+            await self._serve_fd(port, fd, writer)
+            return
         loop = asyncio.get_running_loop()
         ticker = loop.create_task(self._ticker(port, writer))
-        pending: asyncio.Future[bytes] | None = None
+        pending: asyncio.Future[list[Inbound]] | None = None
         try:
             while not self._stop_requested:
-                pending = loop.run_in_executor(reader, self._read_chunk, port)
+                pending = loop.run_in_executor(reader, self._read_batch, port)
                 # Wait for bytes, or for the ticker to find the port dead.
                 waits: set[asyncio.Future[Any]] = {pending, ticker}
                 await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
@@ -405,9 +479,9 @@ class OperatorLink:
                     await _drain(pending_done)
                     ticker.result()  # raises _LinkLostError
                     raise _LinkLostError("the link's ticker ended")
-                data, pending = pending.result(), None
-                for payload in self._decoder.feed(data):
-                    await self._handle(port, writer, payload)
+                inbounds, pending = pending.result(), None
+                for inb in inbounds:
+                    await self._handle(port, writer, inb)
         finally:
             ticker.cancel()
             with contextlib.suppress(asyncio.CancelledError, _LinkLostError):
@@ -415,6 +489,55 @@ class OperatorLink:
             if pending is not None:
                 # The reader thread returns within read_timeout; close only after it did.
                 await _drain(pending)
+
+    async def _serve_fd(self, port: Any, fd: int,
+                        writer: concurrent.futures.Executor) -> None:
+        """Serve a port with a file descriptor from the event loop's own thread.
+
+        No reader thread, so no other thread holds the interpreter's lock while the
+        control loop wants it: the loop is told when the port is readable, reads what is
+        there without blocking, and checks at most :data:`BATCH_FRAMES` frames before it
+        yields (the rest of what the budget pays for follows in the next batch).
+        """
+        loop = asyncio.get_running_loop()
+        port.timeout = 0  # reads return what is there; writes keep their own timeout
+        ticker = loop.create_task(self._ticker(port, writer))
+        stopping = loop.create_task(self._stopping.wait())
+        try:
+            while not self._stop_requested:
+                data = b""
+                if not self._intake.has_backlog:
+                    ready: asyncio.Future[None] = loop.create_future()
+
+                    def readable(fut: asyncio.Future[None] = ready) -> None:
+                        if not fut.done():
+                            fut.set_result(None)
+
+                    loop.add_reader(fd, readable)
+                    waits: set[asyncio.Future[Any]] = {ready, ticker, stopping}
+                    try:
+                        await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+                    finally:
+                        loop.remove_reader(fd)
+                    if ticker.done():
+                        ticker.result()  # raises _LinkLostError
+                        raise _LinkLostError("the link's ticker ended")
+                    if not ready.done():
+                        continue  # stopping
+                    data = self._read_now(port)
+                batch = self._intake.feed(data, time.monotonic(), BATCH_FRAMES)
+                for inb in self._check(batch):
+                    await self._handle(port, writer, inb)
+                if batch.shed:
+                    # Flooded: rest, and let the port's buffer fill meanwhile.
+                    await self._wait(self.shed_pause)
+                else:
+                    await asyncio.sleep(0)  # one batch, then the others' turn
+        finally:
+            for task in (ticker, stopping):
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, _LinkLostError):
+                    await task
 
     async def _ticker(self, port: Any, writer: concurrent.futures.Executor) -> None:
         while True:
@@ -517,8 +640,7 @@ class OperatorLink:
         return True
 
     async def _handle(self, port: Any, writer: concurrent.futures.Executor,
-                      payload: bytes) -> None:
-        inb = self.codec.open(payload)
+                      inb: Inbound) -> None:
         if inb.rejection is not None:
             self._counts[inb.rejection.value] += 1
             _log.debug("operator frame rejected (%s): %s", inb.rejection.value, inb.detail)
@@ -596,6 +718,18 @@ class OperatorLink:
             _log.exception("operator request %r failed", msg)
             return Nack(ref, t, f"internal error: {exc!r}")
         return Ack(ref, t)
+
+
+def _file_descriptor(port: Any) -> int | None:
+    """The port's file descriptor when it has one the event loop can watch, else None."""
+    fileno = getattr(port, "fileno", None)
+    if not callable(fileno):
+        return None
+    try:
+        fd = fileno()
+    except Exception:
+        return None
+    return fd if isinstance(fd, int) and fd >= 0 else None
 
 
 async def _drain(fut: asyncio.Future[Any]) -> None:

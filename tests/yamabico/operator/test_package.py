@@ -6,7 +6,7 @@ import importlib
 
 import yamabico.operator
 
-MODULES = ("messages", "codec", "status", "link")
+MODULES = ("messages", "codec", "status", "intake", "link")
 
 
 def test_every_public_name_of_the_modules_is_the_packages() -> None:
