@@ -12,6 +12,18 @@ meeting room -> office N5) twice:
    planner's thread is not). Goal: p99 jitter <= 1 ms and CPU <= 10 % of a core.
 2. **virtual time**: the same mission through :func:`tools.mission.run_mission`, as
    ``yamabico sim`` runs it; reported: simulated seconds per wall second.
+3. **flood**: the daemon at 100 Hz in real time as above, serving the operator link on a
+   pty, driving (a manual twist given in process), while a writer process floods the pty
+   with well-framed DRIVEs carrying random tags as fast as the pty takes them, and every
+   second one unauthenticated ESTOP (the daemon is reset in process after each). Reported:
+   the loop's mean rate over the flood, the p99 of its jitter, its overruns, the flood's
+   size and how much of it the link shed unchecked, and the ESTOP latency from the moment
+   the writer's ``write`` put it into the port (behind whatever the flood had filled the
+   port with) to the drive's e-stop (both processes read ``CLOCK_MONOTONIC``).
+   Twice: with plain scheduling and with ``[control] realtime_priority`` (SCHED_FIFO for
+   the loop's thread, where permitted). The writer runs at nice 10, as the far end of a
+   radio link would not share the robot's cores. Goals: the rate within 2 % of 100 Hz,
+   ESTOP within 20 ms.
 
 The query is planned once, before either run, so that neither measures the planner.
 """
@@ -19,18 +31,173 @@ The query is planned once, before either run, so that neither measures the plann
 from __future__ import annotations
 
 import asyncio
+import os
+import statistics
+import subprocess
+import sys
 import time
+import tty
+from pathlib import Path
+from typing import Any
 
 from hal.clock import MonotonicClock
 from planner.geometry import Pose
+from planner.world import World, map_from_polygons
 from tools.bench.result import BenchResult
 from tools.cli.cmd_demo import demo_mission
 from tools.cli.mission import MissionInputs, PlanCache, load_inputs, open_sim_backends, run_mission
+from yamabico.config import DaemonConfig, parse_daemon_config
 from yamabico.daemon import Daemon
+from yamabico.operator import OperatorLink
+from yamabico.states import Mode
+from yamabico.tracking import Twist
 
 #: Speed goals of the loop: the p99 of its jitter [s], its share of one core [-].
 JITTER_GOAL = 1e-3
 CPU_GOAL = 0.10
+#: Goals under a flood: the loop's rate within this of nominal [-], ESTOP latency [s].
+FLOOD_RATE_GOAL = 0.02
+FLOOD_ESTOP_GOAL = 0.020
+#: The priority the flood's second run gives the loop's thread.
+REALTIME_PRIORITY = 10
+_ROOT = Path(__file__).resolve().parents[2]
+#: Bytes of one flood frame on the wire (a DRIVE with its tag, framed).
+_FRAME_BYTES = 63
+
+
+def flood_writer(fd: int, seconds: float, estop_every: float, nice: int = 10) -> None:
+    """Flood ``fd`` for ``seconds`` with garbage DRIVEs, an ESTOP every ``estop_every`` s.
+
+    Run in a process of its own (``python -c``); prints, one line each, the
+    ``time.monotonic()`` once every ESTOP's write returned (the ESTOP is in the port, behind
+    what the flood filled it with), then ``bytes <n>``. What the daemon answers is read and
+    thrown away, as an operator's end would read it.
+    """
+    import threading
+
+    from hal.framing import FrameDecoder, encode_frame
+    from yamabico.operator import MAX_PAYLOAD, Drive, Estop, LinkCodec, Role
+
+    os.nice(nice)
+    op = LinkCodec(b"not the robot's key", Role.OPERATOR, session=bytes(8))
+    payload = FrameDecoder(MAX_PAYLOAD).feed(op.seal(Drive(0.5, 0.0)).data)[0]
+    blob = b"".join(encode_frame(payload[:-32] + os.urandom(32)) for _ in range(1000))
+    stop = op.seal(Estop(), authenticate=False).data
+
+    def write_all(data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+
+    def drain() -> None:
+        while True:
+            try:
+                if not os.read(fd, 65536):
+                    return
+            except OSError:
+                return
+
+    threading.Thread(target=drain, daemon=True).start()
+    t0 = time.monotonic()
+    sent = 0
+    due = t0 + estop_every
+    while time.monotonic() - t0 < seconds:
+        if time.monotonic() >= due:
+            write_all(stop)
+            print(time.monotonic(), flush=True)
+            due += estop_every
+        write_all(blob)
+        sent += len(blob)
+    print("bytes", sent, flush=True)
+
+
+async def _flood(config: DaemonConfig, seconds: float) -> dict[str, Any]:
+    """One flood run (module docstring); its figures."""
+    data = map_from_polygons([(0, 0), (40, 0), (40, 6), (0, 6)], [], name="hall")
+    world = World(data)
+    start = Pose(1.0, 3.0, 0.0)
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    estops: list[float] = []
+    try:
+        async with open_sim_backends("sim", world, start, config.robot_config,
+                                     realtime=True) as be:
+            estop = be.drive.estop
+
+            async def watched_estop() -> None:
+                await estop()
+                estops.append(time.monotonic())
+
+            be.drive.estop = watched_estop  # type: ignore[method-assign]
+            clock = MonotonicClock()
+            daemon = Daemon(config, world, lambda s, g: None, be.drive,  # type: ignore[arg-type, return-value]
+                            be.sonars, clock, start=start, truth=be.truth)
+            link = OperatorLink(os.ttyname(slave), daemon, b"the robot's key")
+            code = ("import sys; from tools.bench.daemon import flood_writer; "
+                    "flood_writer(int(sys.argv[1]), float(sys.argv[2]), 1.0)")
+            proc = await asyncio.create_subprocess_exec(
+                sys.executable, "-c", code, str(master), str(seconds), pass_fds=(master,),
+                cwd=_ROOT, stdout=subprocess.PIPE)
+
+            async def drive() -> None:
+                while proc.returncode is None:
+                    if daemon.state is Mode.ESTOP:
+                        await daemon.reset()
+                    if daemon.state in (Mode.IDLE, Mode.MANUAL):
+                        daemon.manual(Twist(0.2, 0.0))
+                    await asyncio.sleep(0.05)
+
+            async def stop_after() -> bytes:
+                out, _ = await proc.communicate()
+                daemon.stop()
+                link.stop()
+                return out
+
+            t0, cpu0 = time.monotonic(), time.process_time()
+            out, *_ = await asyncio.gather(stop_after(), daemon.run(), link.run(), drive())
+            wall = time.monotonic() - t0
+            cpu = (time.process_time() - cpu0) / wall
+    finally:
+        os.close(master)
+        os.close(slave)
+    lines = out.decode().split()
+    sent = int(lines[lines.index("bytes") + 1])
+    stamps = [float(x) for x in lines[:lines.index("bytes")]]
+    latencies = [min((e for e in estops if e >= s), default=float("inf")) - s for s in stamps]
+    st, ls = daemon.stats(), link.stats()
+    return {"stats": st, "rate": st.cycles / wall, "process_cpu": cpu, "mb": sent / 1e6,
+            "seconds": wall, "frames": sent // _FRAME_BYTES, "shed": ls.shed,
+            "checked": ls.frames, "latencies": latencies, "state": daemon.state.value}
+
+
+def _flood_rows(res: BenchResult, seconds: float) -> None:
+    """Run the flood twice (module docstring, run 3); add its rows and notes to ``res``."""
+    ok = True
+    for label, cfg in (("plain", DaemonConfig()),
+                       (f"SCHED_FIFO {REALTIME_PRIORITY}", parse_daemon_config(
+                           {"control": {"realtime_priority": REALTIME_PRIORITY}}))):
+        f = asyncio.run(_flood(cfg, seconds))
+        st = f["stats"]
+        lat = f["latencies"]
+        res.rows.append([
+            f"flood, {label}, {f['seconds']:.0f} s", str(st.cycles),
+            f"{1e3 * st.period_p50:.3f}", f"{1e3 * st.jitter_p99:.3f}", str(st.overruns),
+            f"{100 * st.cpu_share:.1f} %", f"{100 * f['process_cpu']:.1f} %",
+            "1 (real time)", f["state"],
+        ])
+        res.notes.append(
+            f"flood, {label}: mean rate {f['rate']:.2f} Hz; {f['mb'] / f['seconds']:.1f} "
+            f"MB/s of frames ({f['frames'] / f['seconds']:,.0f} a second), "
+            f"{f['shed'] / max(f['shed'] + f['checked'], 1):.1%} of them shed unchecked; "
+            f"{len(lat)} ESTOPs, in the port -> the drive's e-stop: median "
+            + (f"{1e3 * statistics.median(lat):.1f} ms, max {1e3 * max(lat):.1f} ms"
+               if lat else "-"))
+        ok = ok and abs(f["rate"] - 100.0) <= 100.0 * FLOOD_RATE_GOAL and bool(lat) \
+            and max(lat) <= FLOOD_ESTOP_GOAL
+    res.notes.append(
+        f"flood goals: rate within {100 * FLOOD_RATE_GOAL:g} % of 100 Hz, every ESTOP "
+        f"within {1e3 * FLOOD_ESTOP_GOAL:g} ms: {'met' if ok else 'NOT met'} in both runs; "
+        f"load average of the host afterwards {os.getloadavg()[0]:.1f} (2 cores)")
 
 
 async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: Pose,
@@ -47,13 +214,16 @@ async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: 
         return daemon, wall, (time.process_time() - cpu0) / wall
 
 
-def bench_daemon(seconds: float = 60.0) -> BenchResult:
-    """Daemon loop timing at 100 Hz in real time, and the virtual-time speed of a mission.
+def bench_daemon(seconds: float = 60.0, flood_seconds: float = 10.0) -> BenchResult:
+    """Daemon loop timing at 100 Hz in real time, the virtual-time speed of a mission, and
+    the loop and ESTOP under a flood on the operator port.
 
     Parameters
     ----------
     seconds
         Wall time of the real-time run [s].
+    flood_seconds
+        Wall time of each flood run [s].
     """
     inputs = load_inputs("office")
     start, goal = demo_mission()
@@ -62,7 +232,8 @@ def bench_daemon(seconds: float = 60.0) -> BenchResult:
     plan = cache.plan(start, goal)
     plan_s = time.perf_counter() - t0
     res = BenchResult(
-        "daemon: 100 Hz loop on the in-process sim (real time), and yamabico sim's speed",
+        "daemon: 100 Hz loop on the in-process sim (real time), yamabico sim's speed, and "
+        "the loop under a flood on the operator port",
         ["run", "cycles", "period p50 ms", "jitter p99 ms", "overruns", "loop CPU",
          "process CPU", "sim s / wall s", "state"],
     )
@@ -99,4 +270,5 @@ def bench_daemon(seconds: float = 60.0) -> BenchResult:
         "loop CPU: loop thread inside cycles (includes the in-process physics the drive "
         "steps on each read); process CPU: the whole process, physics task included"
     )
+    _flood_rows(res, flood_seconds)
     return res
