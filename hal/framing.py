@@ -29,9 +29,8 @@ DEFAULT_MAX_PAYLOAD = 256
 def crc16(data: bytes) -> int:
     """CRC16-CCITT (polynomial 0x1021, initial value 0, XMODEM) of ``data``.
 
-    ``binascii.crc_hqx`` is this CRC (no reflection, no final xor) in C: a frame costs a
-    fraction of a microsecond, so a flood of frames on a link cannot make checking them
-    the bottleneck.
+    ``binascii.crc_hqx`` is this CRC (no reflection, no final xor) in C, so a flood of
+    frames on a link cannot make checking their CRCs the bottleneck.
     """
     return binascii.crc_hqx(data, 0)
 

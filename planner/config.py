@@ -687,6 +687,8 @@ def load_config_file(
         obj = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"malformed TOML: {exc}", source=source) from exc
+    except RecursionError:
+        raise ConfigError("malformed TOML: nested too deeply", source=source) from None
     return parse_config_file(obj, source, extra=extra)
 
 

@@ -22,6 +22,7 @@ from planner.roadmaps.smoothing import smooth_net
 from planner.roadmaps.smoothnet import SmoothNet, finish_net
 from planner.roadmaps.spinenet import Spine
 from planner.roadmaps.visibility_smoothing import visibility_net
+from planner.world.maps import check_robot_fits
 from planner.world.model import World
 
 #: ``progress(done, total)`` while turns are smoothed.
@@ -105,8 +106,11 @@ def build_smooth_net(
     ------
     ValueError
         For a method that is not in the table.
+    planner.config.ConfigError
+        For a robot that fits nowhere in the world (:func:`planner.world.check_robot_fits`).
     """
     cfg = config if config is not None else load_config(None)
+    check_robot_fits(world.map_data, cfg)
     how = method if method is not None else cfg.planner.method
     entry = NET_METHODS.get(how)
     if entry is None:

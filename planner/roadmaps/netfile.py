@@ -4,19 +4,30 @@
 ``.json``) with the digests of the map's normalised geometry and of the planning
 parameters; :func:`load_net` refuses a file made for another map or other limits with
 :class:`NetMismatchError`, whose message gives the ``build-net`` line that rebuilds it.
+
+Integrity: the document carries the sha256 of its own content (canonical JSON, every key
+but ``content_digest``), so a file changed after it was written is refused; and whatever
+the digest says, every index is checked against what it indexes (spines, junctions, turns,
+the map's walls), every number for being finite (radii for being lengths, spirals' sizes
+for being positive), and the method against the known ones, before anything is built from
+it. A file that fails is refused with :class:`NetFileError` naming the element, with the
+``build-net`` line that rebuilds it; so is JSON nested too deeply or holding numbers too
+large for a float.
 """
 
 from __future__ import annotations
 
 import gzip
+import hashlib
 import json
+import math
 import os
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 
-from planner.config import RobotConfig, load_config
+from planner.config import METHODS, RobotConfig, load_config
 from planner.curves.spiral import CubicSpiral
 from planner.errors import InvariantError, PlannerError
 from planner.geometry import Point, Pose
@@ -35,7 +46,7 @@ from planner.world.maps import MapData
 NET_FORMAT = "yamabico-net"
 
 
-NET_VERSION = 1
+NET_VERSION = 2
 
 
 class NetMismatchError(PlannerError):
@@ -86,9 +97,18 @@ def net_to_json(net: SmoothNet) -> dict[str, Any]:
     }
 
 
+def content_digest(doc: dict[str, Any]) -> str:
+    """sha256 (hex) of a net document's canonical JSON, its ``content_digest`` left out."""
+    body = {k: v for k, v in doc.items() if k != "content_digest"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 def save_net(net: SmoothNet, path: str | os.PathLike[str]) -> None:
     """Write the net file: JSON, gzip-compressed unless ``path`` ends in ``.json``."""
-    text = json.dumps(net_to_json(net), separators=(",", ":"), allow_nan=False)
+    doc = net_to_json(net)
+    doc["content_digest"] = content_digest(doc)
+    text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
     p = FsPath(path)
     data = text.encode("utf-8")
     p.write_bytes(data if p.suffix == ".json" else gzip.compress(data, compresslevel=6))
@@ -108,6 +128,11 @@ def _read_doc(path: str | os.PathLike[str]) -> dict[str, Any]:
         doc = json.loads(raw.decode("utf-8"))
     except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise NetFileError(f"{p}: not a net file (cannot decode it: {exc})") from exc
+    except RecursionError:
+        raise NetFileError(f"{p}: not a net file (its JSON is nested too deeply)") from None
+    except ValueError as exc:  # an integer of thousands of digits
+        raise NetFileError(f"{p}: not a net file ({str(exc).split('; use sys.')[0]})") \
+            from None
     if not isinstance(doc, dict) or doc.get("format") != NET_FORMAT:
         raise NetFileError(f"{p}: not a net file (no 'format': {NET_FORMAT!r})")
     return doc
@@ -153,6 +178,16 @@ def load_net(
             f"{NET_VERSION}; {hint}"
         )
     try:
+        digest = doc.get("content_digest")
+        try:
+            actual = content_digest(doc)
+        except ValueError:  # NaN or infinity, which no net file holds
+            raise NetFileError(f"{path}: corrupt net file: it holds a number that is not "
+                               f"finite (NaN or infinity); {hint}") from None
+        if not isinstance(digest, str) or digest != actual:
+            raise NetFileError(
+                f"{path}: corrupt net file: its content does not match its digest (changed "
+                f"after it was written); {hint}")
         built_map = doc["map"]
         built_params = doc["parameters"]
         if built_map["digest"] != map_digest(map_data):
@@ -171,11 +206,97 @@ def load_net(
                 f"{path}: the net was built with other parameters ({diff or 'digest differs'});"
                 f" {hint}"
             )
+        problem = _check_doc(doc, sum(len(r) for r in map_data.free_rings()))
+        if problem is not None:
+            raise NetFileError(f"{path}: corrupt net file: {problem}; {hint}")
         return _net_from_doc(doc)
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise NetFileError(f"{path}: malformed net file ({type(exc).__name__}: {exc})") from exc
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
+        raise NetFileError(f"{path}: malformed net file ({type(exc).__name__}: {exc}); "
+                           f"{hint}") from exc
     except InvariantError as exc:
-        raise NetFileError(f"{path}: inconsistent net file ({exc})") from exc
+        raise NetFileError(f"{path}: inconsistent net file ({exc}); {hint}") from exc
+
+
+def _finite(values: Any) -> bool:
+    """Whether ``values`` (a number or nested lists of them) holds only finite numbers."""
+    try:
+        arr = np.asarray(values, dtype=float)
+    except OverflowError:  # an integer of hundreds of digits
+        return False
+    return bool(np.all(np.isfinite(arr)))
+
+
+def _index(value: Any, size: int, *, none: int | None = None) -> bool:
+    """Whether ``value`` is a whole number indexing a list of ``size`` (or is ``none``)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        return False
+    return 0 <= value < size or (none is not None and value == none)
+
+
+def _check_doc(doc: dict[str, Any], n_walls: int) -> str | None:
+    """What is wrong with a net document's content, in words; ``None`` when nothing is.
+
+    Checks the method, every index against what it indexes, and every number for being
+    finite; the layout of each record (how many fields) is left to the decoding, which
+    raises on a wrong one.
+    """
+    if doc.get("method") not in METHODS:
+        return (f"unknown method {str(doc.get('method'))[:40]!r} (known: "
+                f"{', '.join(METHODS)})")
+    spines, junctions, turns = doc["spines"], doc["junctions"], doc["turns"]
+    n_sp, n_j, n_t = len(spines), len(junctions), len(turns)
+    for i, (ax, ay, bx, by, _kind, walls) in enumerate(spines):
+        if not _finite([ax, ay, bx, by]):
+            return f"spine {i} has a coordinate that is not a finite number"
+        bad = next((w for w in walls if not _index(w, n_walls)), None)
+        if bad is not None:
+            return f"spine {i} names wall {str(bad)[:20]} of the map's {n_walls}"
+    for i, (si, sj, x, y, ti, tj) in enumerate(junctions):
+        for s in (si, sj):
+            if not _index(s, n_sp):
+                return f"junction {i} names spine {str(s)[:20]} of {n_sp}"
+        if not _finite([x, y, ti, tj]):
+            return f"junction {i} has a value that is not a finite number"
+    for i, (j, a, _af, b, _bf, al, li, lo, tw) in enumerate(turns):
+        if not _index(j, n_j):
+            return f"turn {i} names junction {str(j)[:20]} of {n_j}"
+        for s in (a, b):
+            if not _index(s, n_sp):
+                return f"turn {i} names spine {str(s)[:20]} of {n_sp}"
+        if not _index(tw, n_t, none=-1):
+            return f"turn {i} names twin turn {str(tw)[:20]} of {n_t}"
+        if not _finite([al, li, lo]):
+            return f"turn {i} has a value that is not a finite number"
+    for v in doc["smoothed"]:
+        k = v["turn"]
+        if not _index(k, n_t):
+            return f"a smoothed turn names turn {str(k)[:20]} of {n_t}"
+        numbers = [v["radius"], v["exit_t"], v["entry_t"], *(x for sp in v["spirals"]
+                                                            for x in sp)]
+        if not _finite(numbers):
+            return f"smoothed turn {k} has a value that is not a finite number"
+        if v["radius"] < 0.0:
+            return f"smoothed turn {k} has radius {v['radius']!r}, not a length"
+        if not v["spirals"] or any(not d > 0.0 for d, _ in v["spirals"]):
+            return f"smoothed turn {k} has a spiral whose size is not positive"
+        for end in ("start", "end"):
+            pose = v[end]
+            values = list(pose.values()) if isinstance(pose, dict) else pose
+            if not _finite(values):
+                return f"smoothed turn {k}'s {end} pose is not finite"
+    for r in doc["removed"]:
+        if not _index(r["turn"], n_t):
+            return f"a removed turn names turn {str(r['turn'])[:20]} of {n_t}"
+    sonar = doc["sonar"]
+    if len(sonar) != n_sp:
+        return f"sonar coverage lists {len(sonar)} spines of {n_sp}"
+    for i, iv in enumerate(sonar):
+        if iv and not _finite(iv):
+            return f"the sonar coverage of spine {i} is not finite"
+    seconds = doc.get("seconds", 0.0)
+    if not (isinstance(seconds, int | float) and math.isfinite(seconds)):
+        return "its build time is not a finite number"
+    return None
 
 
 def _net_from_doc(doc: dict[str, Any]) -> SmoothNet:
@@ -226,6 +347,7 @@ __all__ = [
     "NET_VERSION",
     "NetFileError",
     "NetMismatchError",
+    "content_digest",
     "load_net",
     "net_to_json",
     "save_net",

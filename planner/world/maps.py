@@ -48,12 +48,17 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
+from planner.config import ConfigError, RobotConfig
 from planner.errors import InvariantError, MapError
 
 FloatArray = NDArray[np.float64]
 
 #: An edge is horizontal when |dy| <= AXIS_TOL and vertical when |dx| <= AXIS_TOL [m].
 AXIS_TOL = 1e-9
+#: Largest coordinate magnitude a map may have [m]: a double's spacing there (1.2e-10 m)
+#: is still finer than AXIS_TOL, so the tolerances mean what they say; beyond it they do
+#: not (and a building is far smaller).
+MAX_COORDINATE = 1e6
 
 #: Vertices of a polygon [m]: ``(N, 2)`` array or nested lists of numbers.
 PolygonLike = Sequence[Sequence[float]] | ArrayLike
@@ -344,12 +349,21 @@ def _read_vertices(raw: object, label: str, source: str | None) -> FloatArray:
                 or not all(_is_number(c) for c in vertex)
             ):
                 raise _fail(f"must be a pair of numbers [x, y], got {vertex!r}", source, label, i)
-            rows.append((float(vertex[0]), float(vertex[1])))
+            try:
+                rows.append((float(vertex[0]), float(vertex[1])))
+            except OverflowError:  # an integer of hundreds of digits
+                raise _fail("coordinates must be finite, got an integer too large for a "
+                            "float", source, label, i) from None
         xy = np.array(rows, dtype=np.float64).reshape(-1, 2)
     bad = np.flatnonzero(~np.all(np.isfinite(xy), axis=1))
     if bad.size:
         i = int(bad[0])
         raise _fail(f"coordinates must be finite, got {xy[i].tolist()}", source, label, i)
+    far = np.flatnonzero(np.any(np.abs(xy) > MAX_COORDINATE, axis=1))
+    if far.size:
+        i = int(far[0])
+        raise _fail(f"coordinates must lie within +-{MAX_COORDINATE:g} m, got "
+                    f"{xy[i].tolist()}", source, label, i)
     return xy
 
 
@@ -604,6 +618,38 @@ def map_from_polygons(
     return _build(name, boundary, list(obstacles), source)
 
 
+def check_robot_fits(data: MapData, config: RobotConfig) -> None:
+    """Refuse a robot whose planning radius fits nowhere in the map's free space.
+
+    The robot fits when free space shrunk by the planning radius (the configuration space
+    of its centre) is not empty.
+
+    Raises
+    ------
+    planner.config.ConfigError
+        Naming ``[robot] r0`` (and the bumpers, when they count), the map and how far
+        from the walls its free space reaches (the radius of the largest disc inside it).
+    """
+    r = config.r_planning
+    free = data.free_space()
+    if not free.buffer(-r).is_empty:
+        return
+    best = 0.0
+    for poly in _polygons(free):
+        xmin, ymin, xmax, ymax = poly.bounds
+        tol = 1e-6 * max(xmax - xmin, ymax - ymin)
+        best = max(best, float(shapely.maximum_inscribed_circle(poly, tol).length))
+    where = f"map {data.name!r}" + (f" ({data.source})" if data.source else "")
+    if config.safety.delta_r or config.safety.delta_e:
+        radius_text = (f"the planning radius [robot] r0 + [safety] delta_r + delta_e = "
+                       f"{r!r} m")
+    else:
+        radius_text = f"[robot] r0 = {config.robot.r0!r} m"
+    raise ConfigError(f"{radius_text} does not fit in {where}: no point of its free space "
+                      f"is more than {best:.4g} m from a wall", source=config.source,
+                      section="robot", key="r0")
+
+
 def _bundled_dir() -> Any:
     return resources.files("planner").joinpath("data")
 
@@ -627,6 +673,10 @@ def _decode(text: str, source: str) -> object:
         raise _fail(
             f"malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}", source
         ) from exc
+    except RecursionError:
+        raise _fail("malformed JSON: nested too deeply", source) from None
+    except ValueError as exc:  # an integer of thousands of digits
+        raise _fail(f"malformed JSON: {exc}".split("; use sys.")[0], source) from None
 
 
 def load_map(source: str | os.PathLike[str]) -> MapData:
@@ -669,12 +719,14 @@ def save_map(data: MapData, path: str | os.PathLike[str]) -> None:
 
 __all__ = [
     "AXIS_TOL",
+    "MAX_COORDINATE",
     "Bounds",
     "MapData",
     "MapWarning",
     "Obstacle",
     "PolygonLike",
     "bundled_maps",
+    "check_robot_fits",
     "load_map",
     "map_from_polygons",
     "parse_map",

@@ -542,14 +542,18 @@ def import_ros_map_report(
     ------
     MapError
         Bad YAML or image (naming the file and the reason), a ``cell_size`` that is not
-        a multiple of the map's resolution, or no free cell.
+        a multiple of the map's resolution, a ``cell_size`` or ``close_gaps`` larger than
+        the map, or no free cell.
     ValueError
-        ``cell_size`` not positive, ``close_gaps`` negative.
+        ``cell_size`` not positive, ``close_gaps`` or ``min_speck_area`` negative or not
+        finite.
     """
     if cell_size is not None and not (math.isfinite(cell_size) and cell_size > 0.0):
         raise ValueError(f"cell_size must be positive, got {cell_size}")
     if not (math.isfinite(close_gaps) and close_gaps >= 0.0):
         raise ValueError(f"close_gaps must be >= 0, got {close_gaps}")
+    if not (math.isfinite(min_speck_area) and min_speck_area >= 0.0):
+        raise ValueError(f"min_speck_area must be >= 0, got {min_speck_area}")
     meta = read_map_yaml(yaml_path)
     if cell_size is not None:
         # checked before the image is read: the answer depends only on the YAML
@@ -558,6 +562,15 @@ def import_ros_map_report(
         except ValueError as exc:
             raise MapError(str(exc), source=str(meta.source)) from None
     image = read_pgm(meta.image)
+    # Cells or gaps beyond the map's own size say nothing about it (and would cost
+    # memory in proportion to their square).
+    extent = max(image.pixels.shape) * meta.resolution
+    for what, value in (("cell_size", cell_size), ("close_gaps", close_gaps)):
+        if value is not None and value > extent:
+            raise MapError(f"{what} {value:g} m is larger than the map itself "
+                           f"({image.pixels.shape[1]} x {image.pixels.shape[0]} cells of "
+                           f"{meta.resolution:g} m: {extent:g} m across)",
+                           source=str(meta.source))
     cells = classify_cells(
         image,
         negate=meta.negate,

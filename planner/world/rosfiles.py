@@ -247,6 +247,11 @@ def _resolve_image(source: Path, image_field: str, notes: list[str]) -> Path:
     )
 
 
+#: Largest width or height of a map image [pixels]: 5 km at 5 cm a pixel.
+MAX_PGM_SIDE = 100_000
+_MAX_HEADER_DIGITS = len(str(MAX_PGM_SIDE))
+
+
 def _pgm_header(data: bytes, source: str) -> tuple[str, list[int], int]:
     """Magic, the three header numbers and the offset just past the last one."""
     magic = data[:2]
@@ -273,6 +278,9 @@ def _pgm_header(data: bytes, source: str) -> tuple[str, list[int], int]:
             raise MapError(f"PGM header ends before its {what}", source=source)
         if not token.isdigit():
             raise MapError(f"PGM {what} is not a number: {token[:20]!r}", source=source)
+        if len(token) > _MAX_HEADER_DIGITS:
+            raise MapError(f"PGM {what} has {len(token)} digits; a map image is at most "
+                           f"{MAX_PGM_SIDE} pixels across", source=source)
         numbers.append(int(token))
     return magic.decode(), numbers, pos
 
@@ -306,6 +314,9 @@ def read_pgm(path: str | os.PathLike[str]) -> PgmImage:
     magic, (width, height, maxval), pos = _pgm_header(data, src)
     if width <= 0 or height <= 0:
         raise MapError(f"PGM size {width} x {height} is empty", source=src)
+    if width > MAX_PGM_SIDE or height > MAX_PGM_SIDE:
+        raise MapError(f"PGM size {width} x {height} is larger than {MAX_PGM_SIDE} pixels "
+                       "across", source=src)
     if not 0 < maxval < 65536:
         raise MapError(f"PGM maxval {maxval} is outside 1..65535", source=src)
     count = width * height
@@ -342,6 +353,12 @@ def read_pgm(path: str | os.PathLike[str]) -> PgmImage:
         bad = next((t for t in values_tokens if not t.isdigit()), None)
         if bad is not None:
             raise MapError(f"PGM pixel value is not a number: {bad[:20]!r}", source=src)
+        long = next((i for i, t in enumerate(values_tokens) if len(t) > 5), None)
+        if long is not None:  # more digits than 65535 has: above any maxval
+            row, col = divmod(long, width)
+            raise MapError(f"PGM pixel (row {row}, column {col}) has "
+                           f"{len(values_tokens[long])} digits, above maxval {maxval}",
+                           source=src)
         values = np.array([int(t) for t in values_tokens], dtype=np.int64)
     # compared with maxval before narrowing to 16 bits, so no ASCII value can wrap around
     if int(values.max()) > maxval:
@@ -356,6 +373,7 @@ def read_pgm(path: str | os.PathLike[str]) -> PgmImage:
 
 
 __all__ = [
+    "MAX_PGM_SIDE",
     "PgmImage",
     "RosMapYaml",
     "read_map_yaml",

@@ -172,7 +172,6 @@ async def _flood(config: DaemonConfig, seconds: float) -> dict[str, Any]:
 
 def _flood_rows(res: BenchResult, seconds: float) -> None:
     """Run the flood twice (module docstring, run 3); add its rows and notes to ``res``."""
-    ok = True
     for label, cfg in (("plain", DaemonConfig()),
                        (f"SCHED_FIFO {REALTIME_PRIORITY}", parse_daemon_config(
                            {"control": {"realtime_priority": REALTIME_PRIORITY}}))):
@@ -185,19 +184,20 @@ def _flood_rows(res: BenchResult, seconds: float) -> None:
             f"{100 * st.cpu_share:.1f} %", f"{100 * f['process_cpu']:.1f} %",
             "1 (real time)", f["state"],
         ])
+        ok_rate = abs(f["rate"] - 100.0) <= 100.0 * FLOOD_RATE_GOAL
+        ok_estop = bool(lat) and max(lat) <= FLOOD_ESTOP_GOAL
         res.notes.append(
-            f"flood, {label}: mean rate {f['rate']:.2f} Hz; {f['mb'] / f['seconds']:.1f} "
-            f"MB/s of frames ({f['frames'] / f['seconds']:,.0f} a second), "
+            f"flood, {label}: mean rate {f['rate']:.2f} Hz ({'met' if ok_rate else 'NOT met'}"
+            f"); {f['mb'] / f['seconds']:.1f} MB/s of frames "
+            f"({f['frames'] / f['seconds']:,.0f} a second), "
             f"{f['shed'] / max(f['shed'] + f['checked'], 1):.1%} of them shed unchecked; "
             f"{len(lat)} ESTOPs, in the port -> the drive's e-stop: median "
             + (f"{1e3 * statistics.median(lat):.1f} ms, max {1e3 * max(lat):.1f} ms"
-               if lat else "-"))
-        ok = ok and abs(f["rate"] - 100.0) <= 100.0 * FLOOD_RATE_GOAL and bool(lat) \
-            and max(lat) <= FLOOD_ESTOP_GOAL
+               if lat else "-") + f" ({'met' if ok_estop else 'NOT met'})")
     res.notes.append(
         f"flood goals: rate within {100 * FLOOD_RATE_GOAL:g} % of 100 Hz, every ESTOP "
-        f"within {1e3 * FLOOD_ESTOP_GOAL:g} ms: {'met' if ok else 'NOT met'} in both runs; "
-        f"load average of the host afterwards {os.getloadavg()[0]:.1f} (2 cores)")
+        f"within {1e3 * FLOOD_ESTOP_GOAL:g} ms; load average of the host afterwards "
+        f"{os.getloadavg()[0]:.1f} (2 cores)")
 
 
 async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: Pose,

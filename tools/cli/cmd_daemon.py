@@ -113,7 +113,7 @@ def parse_option(text: str, flag: str) -> tuple[str, Any]:
     raw = raw.strip()
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         value = raw
     return key, value
 
@@ -135,6 +135,9 @@ def hal_options(
             tables = tomllib.loads(Path(hal_config).read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise OptionError(f"{hal_config}: cannot read the HAL config: {exc}") from exc
+        except RecursionError:
+            raise OptionError(f"{hal_config}: cannot read the HAL config: nested too "
+                              "deeply") from None
         unknown = sorted(set(tables) - {"drive", "sonars"})
         if unknown:
             raise OptionError(f"{hal_config}: unknown table(s) {unknown}; known: drive, sonars")

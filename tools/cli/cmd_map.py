@@ -21,7 +21,7 @@ import warnings
 from pathlib import Path
 
 from planner.errors import MapError
-from planner.world import MapData, World, import_ros_map_report, load_map, save_map
+from planner.world import MapData, import_ros_map_report, load_map, save_map
 from tools.cli.common import fail as _fail
 
 
@@ -31,8 +31,8 @@ def _region_path(out: Path, index: int) -> Path:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    if args.min_speck < 0.0:
-        return _fail(f"--min-speck must be >= 0, got {args.min_speck}")
+    if not (math.isfinite(args.min_speck) and args.min_speck >= 0.0):
+        return _fail(f"--min-speck must be a number >= 0, got {args.min_speck}")
     if args.cell_size is not None and not (math.isfinite(args.cell_size) and args.cell_size > 0):
         return _fail(f"--cell-size must be positive, got {args.cell_size}")
     if not (math.isfinite(args.close_gaps) and args.close_gaps >= 0.0):
@@ -110,8 +110,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
             data = load_map(args.file)
     except MapError as exc:
         return _fail(str(exc))
-    world = World(data)
-    print("\n".join(_summary(data, len(world.walls))))
+    # The walls are the free rings' edges; the world's distance index is the planner's
+    # business, not the check's (on some outlines it is far larger than the map).
+    walls = sum(len(ring) for ring in data.free_rings())
+    print("\n".join(_summary(data, walls)))
     return 0
 
 

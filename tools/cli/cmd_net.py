@@ -82,6 +82,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
             net = build_smooth_net(world, config, method, progress=bar)
     except ImportError as exc:
         return _fail(f"method {method!r} is not available in this installation ({exc})")
+    except ConfigError as exc:  # a robot that fits nowhere in the map
+        return _fail(str(exc))
     seconds = time.perf_counter() - t0
     try:
         save_net(net, out)

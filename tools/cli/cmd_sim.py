@@ -52,6 +52,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hal.errors import HalError
 from planner.config import ConfigError
 from planner.errors import MapError, PlannerError
 from planner.roadmaps import NetFileError, NetMismatchError
@@ -145,6 +146,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     except PlannerError as exc:
         return _fail(str(exc))
+    except HalError as exc:  # the simulated devices could not be opened (a fault at start)
+        return _fail(f"{args.hal}: {exc}")
     except OSError as exc:
         return _fail(f"{args.telemetry or 'simulation'}: {exc.strerror or exc}")
     print(summary_json(result.summary), flush=True)

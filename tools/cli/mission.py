@@ -486,9 +486,13 @@ async def open_sim_backends(
     from sim_hal.can_nodes import SimCanRobot
 
     can_sim = SimCanRobot(robot, clock=_wall_clock() if realtime else VirtualClock())
-    async with can_sim:
+    async with can_sim, contextlib.AsyncExitStack() as stack:
         cdrive = can_sim.drive(**d_opts)
         cring = can_sim.sonars(**s_opts)
+        # A device that fails to activate (a fault at start) is configured: close it too,
+        # or its bus is left open.
+        stack.push_async_callback(cring.close)
+        stack.push_async_callback(cdrive.close)
         async with cdrive, cring:
             if realtime:
                 yield SimBackends(hal, robot, cdrive, cring, _wall_clock(), True, can_sim,

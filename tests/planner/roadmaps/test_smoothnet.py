@@ -48,6 +48,7 @@ from planner.roadmaps import (
     save_net,
     sonar_coverage,
 )
+from planner.roadmaps.netfile import NET_VERSION, content_digest
 from planner.world import MapData, MapWarning, World, map_from_polygons
 from tests.budget import examples
 
@@ -508,12 +509,17 @@ def test_load_reports_bad_files(tmp_path: FsPath) -> None:
     (tmp_path / "v99.json").write_text(json.dumps(doc))
     with pytest.raises(NetMismatchError, match="version 99"):
         load_net(tmp_path / "v99.json", data)
-    doc["version"] = 1
+    doc["version"] = NET_VERSION
     doc["smoothed"][0]["exit_t"] += 0.5
+    (tmp_path / "changed.json").write_text(json.dumps(doc))
+    with pytest.raises(NetFileError, match=r"does not match its digest.*rebuild it with"):
+        load_net(tmp_path / "changed.json", data)
+    doc["content_digest"] = content_digest(doc)  # a change that keeps the digest right
     (tmp_path / "moved.json").write_text(json.dumps(doc))
     with pytest.raises(NetFileError, match=r"inconsistent net file.*start pose"):
         load_net(tmp_path / "moved.json", data)
     del doc["turns"]
+    doc["content_digest"] = content_digest(doc)
     (tmp_path / "broken.json").write_text(json.dumps(doc))
     with pytest.raises(NetFileError, match="malformed"):
         load_net(tmp_path / "broken.json", data)
