@@ -689,6 +689,9 @@ def load_config_file(
         raise ConfigError(f"malformed TOML: {exc}", source=source) from exc
     except RecursionError:
         raise ConfigError("malformed TOML: nested too deeply", source=source) from None
+    except ValueError as exc:  # an integer of thousands of digits
+        raise ConfigError(f"malformed TOML: {str(exc).split('; use sys.')[0]}",
+                          source=source) from None
     return parse_config_file(obj, source, extra=extra)
 
 

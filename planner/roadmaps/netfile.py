@@ -210,7 +210,7 @@ def load_net(
         if problem is not None:
             raise NetFileError(f"{path}: corrupt net file: {problem}; {hint}")
         return _net_from_doc(doc)
-    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError, AttributeError) as exc:
         raise NetFileError(f"{path}: malformed net file ({type(exc).__name__}: {exc}); "
                            f"{hint}") from exc
     except InvariantError as exc:

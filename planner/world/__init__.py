@@ -22,6 +22,7 @@ from planner.world.grid import (
 )
 from planner.world.maps import (
     AXIS_TOL,
+    MAX_COORDINATE,
     Bounds,
     MapData,
     MapWarning,
@@ -86,6 +87,7 @@ __all__ = [
     "FRONT_CLEAR",
     "FURNITURE_GAP",
     "GRID",
+    "MAX_COORDINATE",
     "OCCUPIED",
     "UNKNOWN",
     "Bounds",

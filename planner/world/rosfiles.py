@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from planner.errors import MapError
 from planner.geometry import Pose
+from planner.world.maps import MAX_COORDINATE
 
 _MODES = ("trinary", "scale", "raw")
 
@@ -94,14 +95,28 @@ class PgmImage:
     notes: tuple[str, ...] = ()
 
 
+def _show(value: object) -> str:
+    """``repr(value)`` cut to one short line (a file may hold anything)."""
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an integer of thousands of digits, deep lists
+        return f"a {type(value).__name__} too large to show"
+    return text if len(text) <= 40 else f"{text[:30]}... ({len(text)} characters)"
+
+
 def _number(doc: dict[str, Any], key: str, source: Path) -> float:
     value = doc[key]
     # bool is an int to Python, but "resolution: true" is a mistake, not 1.0
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MapError(f"field '{key}' must be a number, got {value!r}", source=str(source))
-    if not math.isfinite(float(value)):
-        raise MapError(f"field '{key}' must be finite, got {value!r}", source=str(source))
-    return float(value)
+        raise MapError(f"field '{key}' must be a number, got {_show(value)}",
+                       source=str(source))
+    try:
+        x = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        x = math.inf
+    if not math.isfinite(x):
+        raise MapError(f"field '{key}' must be finite, got {_show(value)}", source=str(source))
+    return x
 
 
 def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
@@ -143,6 +158,8 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise MapError(f"not valid YAML{where}: {problem}", source=src) from None
+    except RecursionError:
+        raise MapError("not valid YAML: nested too deeply", source=src) from None
     if not isinstance(doc, dict):
         raise MapError("not a map_server YAML file (expected a mapping of fields)", source=src)
     notes: list[str] = []
@@ -151,16 +168,23 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
             raise MapError(f"required field '{key}' is missing", source=src)
 
     resolution = _number(doc, "resolution", source)
-    if resolution <= 0.0:
-        raise MapError(f"field 'resolution' must be positive, got {resolution}", source=src)
+    if not 0.0 < resolution <= MAX_RESOLUTION:
+        raise MapError(f"field 'resolution' must be in (0, {MAX_RESOLUTION:g}] m, got "
+                       f"{resolution}", source=src)
 
     origin = doc["origin"]
     if not isinstance(origin, list) or len(origin) not in (2, 3):
-        raise MapError(f"field 'origin' must be a list [x, y, yaw], got {origin!r}", source=src)
+        raise MapError(f"field 'origin' must be a list [x, y, yaw], got {_show(origin)}",
+                       source=src)
     coords = {f"origin[{k}]": v for k, v in enumerate(origin)}
     ox = _number(coords, "origin[0]", source)
     oy = _number(coords, "origin[1]", source)
     yaw = _number(coords, "origin[2]", source) if len(origin) == 3 else 0.0
+    if max(abs(ox), abs(oy)) > MAX_COORDINATE:
+        raise MapError(f"field 'origin' must lie within +-{MAX_COORDINATE:g} m, got "
+                       f"[{ox:g}, {oy:g}]", source=src)
+    if abs(yaw) > 1e3:
+        raise MapError(f"origin yaw {yaw:g} rad is not an angle", source=src)
     if len(origin) == 2:
         notes.append("origin has no yaw: using 0")
     quarter = round(yaw / (math.pi / 2.0))
@@ -181,7 +205,7 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
     if "negate" not in doc:
         notes.append("field 'negate' missing: using 0")
     if negate_raw not in (0, 1):
-        raise MapError(f"field 'negate' must be 0 or 1, got {negate_raw!r}", source=src)
+        raise MapError(f"field 'negate' must be 0 or 1, got {_show(negate_raw)}", source=src)
     negate = bool(negate_raw)
 
     thresholds: dict[str, float] = {}
@@ -206,12 +230,14 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
 
     mode = doc.get("mode", "trinary")
     if not isinstance(mode, str) or mode.lower() not in _MODES:
-        raise MapError(f"field 'mode' must be one of {', '.join(_MODES)}, got {mode!r}", source=src)
+        raise MapError(f"field 'mode' must be one of {', '.join(_MODES)}, got {_show(mode)}",
+                       source=src)
     mode = mode.lower()
 
     image_field = doc["image"]
     if not isinstance(image_field, str) or not image_field.strip():
-        raise MapError(f"field 'image' must be a file name, got {image_field!r}", source=src)
+        raise MapError(f"field 'image' must be a file name, got {_show(image_field)}",
+                       source=src)
     image = _resolve_image(source, image_field.strip(), notes)
 
     return RosMapYaml(
@@ -247,6 +273,8 @@ def _resolve_image(source: Path, image_field: str, notes: list[str]) -> Path:
     )
 
 
+#: Largest cell of a map image [m]: scanned maps have cells of centimetres.
+MAX_RESOLUTION = 10.0
 #: Largest width or height of a map image [pixels]: 5 km at 5 cm a pixel.
 MAX_PGM_SIDE = 100_000
 _MAX_HEADER_DIGITS = len(str(MAX_PGM_SIDE))

@@ -113,7 +113,7 @@ def parse_option(text: str, flag: str) -> tuple[str, Any]:
     raw = raw.strip()
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except (tomllib.TOMLDecodeError, RecursionError):
+    except (tomllib.TOMLDecodeError, RecursionError, ValueError):
         value = raw
     return key, value
 
@@ -135,9 +135,9 @@ def hal_options(
             tables = tomllib.loads(Path(hal_config).read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise OptionError(f"{hal_config}: cannot read the HAL config: {exc}") from exc
-        except RecursionError:
-            raise OptionError(f"{hal_config}: cannot read the HAL config: nested too "
-                              "deeply") from None
+        except (RecursionError, ValueError):  # nested too deeply, integers too long
+            raise OptionError(f"{hal_config}: cannot read the HAL config: not valid TOML "
+                              "(nested too deeply or a number too long)") from None
         unknown = sorted(set(tables) - {"drive", "sonars"})
         if unknown:
             raise OptionError(f"{hal_config}: unknown table(s) {unknown}; known: drive, sonars")
