@@ -169,8 +169,8 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
 
     resolution = _number(doc, "resolution", source)
     if not 0.0 < resolution <= MAX_RESOLUTION:
-        raise MapError(f"field 'resolution' must be in (0, {MAX_RESOLUTION:g}] m, got "
-                       f"{resolution}", source=src)
+        raise MapError(f"field 'resolution' must be positive and at most "
+                       f"{MAX_RESOLUTION:g} m, got {resolution}", source=src)
 
     origin = doc["origin"]
     if not isinstance(origin, list) or len(origin) not in (2, 3):

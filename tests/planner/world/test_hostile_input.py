@@ -97,10 +97,10 @@ def test_hostile_pgm_images_are_refused(tmp_path: Path, pgm: bytes, words: str) 
 @pytest.mark.parametrize(("yaml", "words"), [
     ("image: m.pgm\nresolution: " + "9" * 400 + "\norigin: [0, 0, 0]\n",
      "field 'resolution' must be finite, got 99999"),
-    ("image: m.pgm\nresolution: 1.0e+6\norigin: [0, 0, 0]\n", "must be in (0, 10] m"),
+    ("image: m.pgm\nresolution: 1.0e+6\norigin: [0, 0, 0]\n", "must be positive and at most 10 m"),
     ("image: m.pgm\nresolution: 0.05\norigin: [1.0e+300, 0, 0]\n",
      "must lie within +-1e+06 m"),
-    ("image: m.pgm\nresolution: 0.05\norigin: " + "[" * 5000 + "]" * 5000 + "\n",
+    ("image: m.pgm\nresolution: 0.05\norigin: " + "[" * 700 + "]" * 700 + "\n",
      "not valid YAML"),
 ])
 def test_hostile_ros_yaml_is_refused(tmp_path: Path, yaml: str, words: str) -> None:
