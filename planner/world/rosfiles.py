@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from planner.errors import MapError
 from planner.geometry import Pose
+from planner.world.maps import MAX_COORDINATE
 
 _MODES = ("trinary", "scale", "raw")
 
@@ -97,14 +98,28 @@ class PgmImage:
     notes: tuple[str, ...] = ()
 
 
+def _show(value: object) -> str:
+    """``repr(value)`` cut to one short line (a file may hold anything)."""
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an integer of thousands of digits, deep lists
+        return f"a {type(value).__name__} too large to show"
+    return text if len(text) <= 40 else f"{text[:30]}... ({len(text)} characters)"
+
+
 def _number(doc: dict[str, Any], key: str, source: Path) -> float:
     value = doc[key]
     # bool is an int to Python, but "resolution: true" is a mistake, not 1.0
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MapError(f"field '{key}' must be a number, got {value!r}", source=str(source))
-    if not math.isfinite(float(value)):
-        raise MapError(f"field '{key}' must be finite, got {value!r}", source=str(source))
-    return float(value)
+        raise MapError(f"field '{key}' must be a number, got {_show(value)}",
+                       source=str(source))
+    try:
+        x = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        x = math.inf
+    if not math.isfinite(x):
+        raise MapError(f"field '{key}' must be finite, got {_show(value)}", source=str(source))
+    return x
 
 
 def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
@@ -146,6 +161,8 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise MapError(f"not valid YAML{where}: {problem}", source=src) from None
+    except RecursionError:
+        raise MapError("not valid YAML: nested too deeply", source=src) from None
     if not isinstance(doc, dict):
         raise MapError("not a map_server YAML file (expected a mapping of fields)", source=src)
     notes: list[str] = []
@@ -154,16 +171,23 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
             raise MapError(f"required field '{key}' is missing", source=src)
 
     resolution = _number(doc, "resolution", source)
-    if resolution <= 0.0:
-        raise MapError(f"field 'resolution' must be positive, got {resolution}", source=src)
+    if not 0.0 < resolution <= MAX_RESOLUTION:
+        raise MapError(f"field 'resolution' must be positive and at most "
+                       f"{MAX_RESOLUTION:g} m, got {resolution}", source=src)
 
     origin = doc["origin"]
     if not isinstance(origin, list) or len(origin) not in (2, 3):
-        raise MapError(f"field 'origin' must be a list [x, y, yaw], got {origin!r}", source=src)
+        raise MapError(f"field 'origin' must be a list [x, y, yaw], got {_show(origin)}",
+                       source=src)
     coords = {f"origin[{k}]": v for k, v in enumerate(origin)}
     ox = _number(coords, "origin[0]", source)
     oy = _number(coords, "origin[1]", source)
     yaw = _number(coords, "origin[2]", source) if len(origin) == 3 else 0.0
+    if max(abs(ox), abs(oy)) > MAX_COORDINATE:
+        raise MapError(f"field 'origin' must lie within +-{MAX_COORDINATE:g} m, got "
+                       f"[{ox:g}, {oy:g}]", source=src)
+    if abs(yaw) > 1e3:
+        raise MapError(f"origin yaw {yaw:g} rad is not an angle", source=src)
     if len(origin) == 2:
         notes.append("origin has no yaw: using 0")
     quarter = round(yaw / (math.pi / 2.0))
@@ -184,7 +208,7 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
     if "negate" not in doc:
         notes.append("field 'negate' missing: using 0")
     if negate_raw not in (0, 1):
-        raise MapError(f"field 'negate' must be 0 or 1, got {negate_raw!r}", source=src)
+        raise MapError(f"field 'negate' must be 0 or 1, got {_show(negate_raw)}", source=src)
     negate = bool(negate_raw)
 
     thresholds: dict[str, float] = {}
@@ -209,12 +233,14 @@ def read_map_yaml(path: str | os.PathLike[str]) -> RosMapYaml:
 
     mode = doc.get("mode", "trinary")
     if not isinstance(mode, str) or mode.lower() not in _MODES:
-        raise MapError(f"field 'mode' must be one of {', '.join(_MODES)}, got {mode!r}", source=src)
+        raise MapError(f"field 'mode' must be one of {', '.join(_MODES)}, got {_show(mode)}",
+                       source=src)
     mode = mode.lower()
 
     image_field = doc["image"]
     if not isinstance(image_field, str) or not image_field.strip():
-        raise MapError(f"field 'image' must be a file name, got {image_field!r}", source=src)
+        raise MapError(f"field 'image' must be a file name, got {_show(image_field)}",
+                       source=src)
     image = _resolve_image(source, image_field.strip(), notes)
 
     return RosMapYaml(
@@ -250,6 +276,13 @@ def _resolve_image(source: Path, image_field: str, notes: list[str]) -> Path:
     )
 
 
+#: Largest cell of a map image [m]: scanned maps have cells of centimetres.
+MAX_RESOLUTION = 10.0
+#: Largest width or height of a map image [pixels]: 5 km at 5 cm a pixel.
+MAX_PGM_SIDE = 100_000
+_MAX_HEADER_DIGITS = len(str(MAX_PGM_SIDE))
+
+
 def _pgm_header(data: bytes, source: str) -> tuple[str, list[int], int]:
     """Magic, the three header numbers and the offset just past the last one."""
     magic = data[:2]
@@ -276,6 +309,9 @@ def _pgm_header(data: bytes, source: str) -> tuple[str, list[int], int]:
             raise MapError(f"PGM header ends before its {what}", source=source)
         if not token.isdigit():
             raise MapError(f"PGM {what} is not a number: {token[:20]!r}", source=source)
+        if len(token) > _MAX_HEADER_DIGITS:
+            raise MapError(f"PGM {what} has {len(token)} digits; a map image is at most "
+                           f"{MAX_PGM_SIDE} pixels across", source=source)
         numbers.append(int(token))
     return magic.decode(), numbers, pos
 
@@ -309,6 +345,9 @@ def read_pgm(path: str | os.PathLike[str]) -> PgmImage:
     magic, (width, height, maxval), pos = _pgm_header(data, src)
     if width <= 0 or height <= 0:
         raise MapError(f"PGM size {width} x {height} is empty", source=src)
+    if width > MAX_PGM_SIDE or height > MAX_PGM_SIDE:
+        raise MapError(f"PGM size {width} x {height} is larger than {MAX_PGM_SIDE} pixels "
+                       "across", source=src)
     if not 0 < maxval < 65536:
         raise MapError(f"PGM maxval {maxval} is outside 1..65535", source=src)
     count = width * height
@@ -345,6 +384,12 @@ def read_pgm(path: str | os.PathLike[str]) -> PgmImage:
         bad = next((t for t in values_tokens if not t.isdigit()), None)
         if bad is not None:
             raise MapError(f"PGM pixel value is not a number: {bad[:20]!r}", source=src)
+        long = next((i for i, t in enumerate(values_tokens) if len(t) > 5), None)
+        if long is not None:  # more digits than 65535 has: above any maxval
+            row, col = divmod(long, width)
+            raise MapError(f"PGM pixel (row {row}, column {col}) has "
+                           f"{len(values_tokens[long])} digits, above maxval {maxval}",
+                           source=src)
         values = np.array([int(t) for t in values_tokens], dtype=np.int64)
     # compared with maxval before narrowing to 16 bits, so no ASCII value can wrap around
     if int(values.max()) > maxval:
@@ -418,6 +463,7 @@ def _grey(img: Any, src: str) -> PgmImage:
 
 
 __all__ = [
+    "MAX_PGM_SIDE",
     "PgmImage",
     "RosMapYaml",
     "read_image",

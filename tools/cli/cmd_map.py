@@ -128,16 +128,18 @@ def _cmd_check(args: argparse.Namespace) -> int:
         data = read_map(args.file, import_settings(args))
     except (MapError, ValueError) as exc:
         return _fail(str(exc))
-    world = World(data)
+    # The walls are the free rings' edges; the world's distance index is the planner's
+    # business, not the check's (on some outlines it is far larger than the map).
+    walls = sum(len(ring) for ring in data.free_rings())
     if args.json:
         b = data.bounds
         print(json_line({
-            "name": data.name, "source": data.source, "walls": len(world.walls),
+            "name": data.name, "source": data.source, "walls": walls,
             "free_area_m2": data.free_area, "bounds": [b.xmin, b.ymin, b.xmax, b.ymax],
             "obstacles": len(data.obstacles), "warnings": [str(w) for w in data.warnings],
         }))
         return 0
-    print("\n".join(_summary(data, len(world.walls))))
+    print("\n".join(_summary(data, walls)))
     return 0
 
 

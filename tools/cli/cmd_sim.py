@@ -63,6 +63,7 @@ from pathlib import Path
 from typing import Any
 
 from hal.types import yamabico11_sonars
+from hal.errors import HalError
 from planner.config import ConfigError
 from planner.errors import MapError, PlannerError
 from planner.roadmaps import NetFileError, NetMismatchError
@@ -308,6 +309,8 @@ def _simulate(args: argparse.Namespace, quiet: bool) -> SimOutcome | int:
         return _fail(str(exc))
     except PlannerError as exc:
         return _fail(str(exc))
+    except HalError as exc:  # the simulated devices could not be opened (a fault at start)
+        return _fail(f"{args.hal}: {exc}")
     except OSError as exc:
         return _fail(f"simulation: {exc.strerror or exc}")
     finally:
