@@ -28,7 +28,7 @@ import warnings
 from pathlib import Path
 
 from planner.errors import MapError
-from planner.world import MapData, World, import_ros_map_report, save_map
+from planner.world import MapData, import_ros_map_report, save_map
 
 from .common import add_import_options, add_json_option, import_settings, json_line, read_map
 from .common import fail as _fail

@@ -18,7 +18,7 @@ from planner.config import ConfigError, RobotConfig, load_config_file
 from planner.geometry import Pose
 from planner.world import ImportSettings, MapData, open_map
 from sim_hal.config import SIM_SECTION, SimSection
-from yamabico.config import CONTROL_SECTION, DaemonConfig
+from yamabico.config import CONTROL_SECTION, DaemonConfig, check_control
 
 #: The project's optional extras and the modules each one brings.
 EXTRAS: dict[str, tuple[str, ...]] = {
@@ -147,7 +147,9 @@ def load_config(path: str | os.PathLike[str] | None) -> FileConfig:
             raise
         # a section's own check of a relation between its keys
         raise ConfigError(str(exc), source=None if path is None else str(path)) from exc
-    daemon = DaemonConfig(parsed.config, parsed.extra["control"])
+    control = parsed.extra["control"]
+    check_control(control, parsed.config, parsed.config.source)
+    daemon = DaemonConfig(parsed.config, control)
     return FileConfig(daemon, parsed.extra["sim"])
 
 

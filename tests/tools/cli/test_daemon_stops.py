@@ -45,7 +45,7 @@ def _start(room: tuple[Path, Path, Path], *extra: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "tools.cli.main", "daemon", "--config", str(cfg), "--map",
          str(map_file), "--net", str(net_file), "--hal", "sim", "--start", "1,1.5,0",
-         "--goal", "4,1.5,0", *extra],
+         "--goal", "4,1.5,0", "--json", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
         env=dict(os.environ))
 
@@ -106,7 +106,7 @@ def test_a_rate_the_loop_cannot_serve_is_refused_naming_the_key(
     cfg = tmp_path / "robot.toml"
     cfg.write_text(text)
     code = main(["daemon", "--config", str(cfg), "--map", "office", "--hal", "sim",
-                 "--duration", "1"])
+                 "--start", "17.6,6.3,0", "--duration", "1"])
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("error: ") and words in err, err

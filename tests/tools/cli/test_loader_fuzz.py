@@ -163,7 +163,7 @@ def test_the_listed_ros_cases_are_refused() -> None:
                               "PGM width has 5000 digits"),
                              (ok, ["--close-gaps=1e12"], "close_gaps 1e+12 m is larger"),
                              (ok, ["--cell-size=1e9"], "cell_size 1e+09 m is larger"),
-                             (ok, ["--min-speck=nan"], "--min-speck must be a number")):
+                             (ok, ["--min-speck=nan"], "--min-speck must be >= 0, got nan")):
         with tempfile.TemporaryDirectory() as tmp:
             (Path(tmp) / "map.yaml").write_text(yaml)
             (Path(tmp) / "map.pgm").write_bytes(pgm)
