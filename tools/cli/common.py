@@ -23,13 +23,13 @@ from yamabico.config import CONTROL_SECTION, DaemonConfig, check_control
 #: The project's optional extras and the modules each one brings.
 EXTRAS: dict[str, tuple[str, ...]] = {
     "can": ("can", "cantools"),
-    "serial": ("serial", "cobs", "crc", "cantools"),
+    "serial": ("serial", "cobs", "cantools"),
     "plot": ("matplotlib",),
 }
 
 #: The extra that brings a top-level module (for an import that fails anyway).
 _EXTRA_OF_MODULE = {"can": "can", "cantools": "can", "serial": "serial", "cobs": "serial",
-                    "crc": "serial", "matplotlib": "plot"}
+                    "matplotlib": "plot"}
 
 
 class MissingExtraError(Exception):

@@ -349,3 +349,27 @@ def test_warmup_reports_the_kernels() -> None:
     line = json.loads(out)
     assert code == 0 and line["kernels"] >= 40 and line["compiled"] >= 0
     assert cmd_warmup.uncached_kernels() == 0
+
+
+def test_each_extra_names_only_modules_its_pyproject_requirements_bring() -> None:
+    """The CLI's extras table must follow pyproject, or a clean install refuses a job."""
+    from importlib.metadata import packages_distributions
+
+    from packaging.requirements import Requirement
+
+    from tools.cli.common import EXTRAS
+
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[3] / "pyproject.toml").read_text())
+    extras = pyproject["project"]["optional-dependencies"]
+    dists_of_module = packages_distributions()
+
+    def canon(name: str) -> str:
+        return re.sub(r"[-_.]+", "-", name).lower()
+
+    for extra, modules in EXTRAS.items():
+        required = {canon(Requirement(r).name) for r in extras[extra]}
+        for module in modules:
+            brought_by = {canon(d) for d in dists_of_module.get(module, [])}
+            assert brought_by & required, (
+                f"extra {extra!r} names module {module!r}, which none of {sorted(required)} "
+                f"brings (it comes from {sorted(brought_by) or 'nothing installed'})")
