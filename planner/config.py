@@ -33,10 +33,12 @@ Every key has a default for a Yamabico-11-like robot, so a file may give only so
     threads = 0           # threads of the compiled loops while planning (0: one per core)
 
     [cost]
+    model = "sonar"       # the search cost of plan, sim and daemon: "sonar" (8.6) or "length"
     c1 = 1.0              # cost per metre along a wall within sonar range (8.6)
     c2 = 2.0              # cost per metre elsewhere
     turn_penalty = 0.0    # per smoothed turn
     reversal_penalty = 5.0  # per cusp
+    stop_penalty = 5.0    # per stop that is not a cusp (the robot halts and goes on)
 
     [control]
     rate_hz = 100.0       # control loop rate [1/s]
@@ -210,12 +212,21 @@ class PlannerSection:
     threads: int = 0
 
 
+#: The search costs ``[cost] model`` may name.
+COST_MODELS = ("sonar", "length")
+
+
 @dataclass(frozen=True)
 class CostSection:
-    """``[cost]``: weights of the path cost (8.6) and per-event penalties.
+    """``[cost]``: the search cost, its weights (8.6) and per-event penalties.
 
     Parameters
     ----------
+    model
+        The cost every query plans with unless it names another: ``"sonar"`` (8.6 with
+        ``c1``, ``c2`` and the penalties; the robot localises only where its sonars see
+        walls, which is what the sensor-oriented net and this cost are for) or
+        ``"length"`` (plain path length, no penalties).
     c1
         Cost per metre of straight runs parallel to a wall within sonar range.
     c2
@@ -224,12 +235,17 @@ class CostSection:
         Added per smoothed turn.
     reversal_penalty
         Added per change of direction (cusp).
+    stop_penalty
+        Added per stop that is not a cusp: the robot halts between two pieces driven the
+        same way (a curvature jump it cannot take moving), which costs time as a cusp does.
     """
 
+    model: str = "sonar"
     c1: float = 1.0
     c2: float = 2.0
     turn_penalty: float = 0.0
     reversal_penalty: float = 5.0
+    stop_penalty: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -444,6 +460,14 @@ def _parse_section(name: str, raw: object, source: str | None) -> Any:
                 )
             kwargs[key] = value
             continue
+        if (name, key) == ("cost", "model"):
+            if not isinstance(value, str) or value not in COST_MODELS:
+                raise ConfigError(
+                    f"{where} must be one of {', '.join(repr(m) for m in COST_MODELS)}",
+                    source=source, section=name, key=key,
+                )
+            kwargs[key] = value
+            continue
         if (name, key) in (("planner", "max_maneuvers"), ("planner", "threads")):
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ConfigError(
@@ -566,6 +590,7 @@ def load_config(path: str | os.PathLike[str] | None = None) -> RobotConfig:
 
 
 __all__ = [
+    "COST_MODELS",
     "DEFAULT_KAPPA_DOT_MAX",
     "DEFAULT_KAPPA_MAX",
     "METHODS",

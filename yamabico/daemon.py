@@ -539,6 +539,7 @@ class Daemon:
         self._xt_n = 0
         self._corrections = 0
         self._reversals = 0
+        self._non_cusp_stops = 0
         self._final: tuple[float, float] | None = None
         self._last_correction: Correction | None = None
 
@@ -724,7 +725,8 @@ class Daemon:
         reference while following [m]; ``max_wheel_accel`` is the largest commanded wheel
         acceleration [m/s^2] (``max_wheel_accel_measured`` from the encoder speeds);
         ``sonar_corrections`` counts cycles where a sonar correction was applied;
-        ``reversals`` the direction changes of the plans followed.
+        ``reversals`` the direction changes of the plans followed and ``non_cusp_stops``
+        their other stops between pieces (where the robot settles without reversing).
         """
         final_err: float | None = None
         final_head: float | None = None
@@ -744,6 +746,7 @@ class Daemon:
             "max_wheel_accel_measured": self._max_accel_meas,
             "sonar_corrections": self._corrections,
             "reversals": self._reversals,
+            "non_cusp_stops": self._non_cusp_stops,
             "mode": self._sm.mode.value,
             "fault_reason": self.fault_reason,
             "cycles": st.cycles,
@@ -1032,6 +1035,7 @@ class Daemon:
         self.plan = plan
         self.plans.append(plan)
         self._reversals += plan.path.reversals
+        self._non_cusp_stops += plan.path.non_cusp_stops
         self._trajectory = traj
         self._follow_start = t
         self._stops = [ts for ts in traj.stop_times if 0.0 < ts < traj.duration]

@@ -233,6 +233,26 @@ class RefPoint:
     piece: int
 
 
+@dataclass(frozen=True, slots=True)
+class TimedStop:
+    """A stop of the reference between two pieces.
+
+    Attributes
+    ----------
+    t
+        When the reference stands still there [s].
+    s
+        Where [m along the path].
+    cusp
+        Whether the direction changes there; otherwise the robot halts and goes on the
+        same way (a curvature jump between two pieces, which it cannot take moving).
+    """
+
+    t: float
+    s: float
+    cusp: bool
+
+
 @dataclass(frozen=True)
 class TrajectoryGrid:
     """The speed profile on its grid; all arrays have the same length N.
@@ -549,6 +569,18 @@ class Trajectory:
         piece = self.grid.piece
         starts = np.flatnonzero(piece[1:] != piece[:-1]) + 1
         return tuple(float(self.grid.t[i]) for i in starts)
+
+    @functools.cached_property
+    def stops(self) -> tuple[TimedStop, ...]:
+        """The stops between pieces with their times, in order (:attr:`stop_times`), each
+        marked as a cusp or as a stop that is not one."""
+        return tuple(TimedStop(t, stop.s, stop.cusp)
+                     for t, stop in zip(self.stop_times, self.path.stops(), strict=True))
+
+    @property
+    def non_cusp_stops(self) -> int:
+        """How many stops between pieces are not cusps."""
+        return self.path.non_cusp_stops
 
     def at(self, t: float) -> RefPoint:
         """The reference at time ``t`` [s], clamped to ``[0, duration]``.

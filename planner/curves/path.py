@@ -2,7 +2,9 @@
 
 A :class:`Path` is a sequence of :class:`Piece` objects (thesis I.B, reading notes "Paths").
 Inside a piece the robot moves without stopping in one direction (``+1`` forward, ``-1``
-backward); between two pieces it stops, and a change of direction is a cusp.
+backward); between two pieces it stops (:meth:`Path.stops`): a change of direction is a
+cusp, and a stop between two pieces driven the same way is a stop that is not a cusp
+(the robot halts at a curvature jump it cannot take moving, footnote 1 of I.B).
 
 Conventions (a contract the validator, the plan JSON and the trajectory generator rely on)
 ------------------------------------------------------------------------------------------
@@ -636,6 +638,26 @@ def sample_positions(length: float, max_step: float) -> FloatArray:
     return s
 
 
+@dataclass(frozen=True, slots=True)
+class Stop:
+    """Where a path stops between two pieces.
+
+    Attributes
+    ----------
+    s
+        Path position of the stop [m].
+    piece
+        Index of the piece that starts there.
+    cusp
+        Whether the direction changes there (a reversal); otherwise the robot stops and
+        goes on the same way.
+    """
+
+    s: float
+    piece: int
+    cusp: bool
+
+
 @dataclass(frozen=True)
 class Path:
     """A path: pieces driven one after the other, stopping between them."""
@@ -689,6 +711,19 @@ class Path:
             for i in range(1, len(self.pieces))
             if self.pieces[i].direction != self.pieces[i - 1].direction
         ]
+
+    def stops(self) -> tuple[Stop, ...]:
+        """Every stop between two pieces, in order (the start and the end are not stops)."""
+        starts = self.piece_starts()
+        return tuple(
+            Stop(float(starts[i]), i, self.pieces[i].direction != self.pieces[i - 1].direction)
+            for i in range(1, len(self.pieces))
+        )
+
+    @property
+    def non_cusp_stops(self) -> int:
+        """Number of stops between pieces driven the same way (stops that are not cusps)."""
+        return sum(1 for a, b in itertools.pairwise(self.pieces) if a.direction == b.direction)
 
     def locations(self) -> Iterator[SegmentLocation]:
         """Every segment in order with its indices and start position (``s_local`` = 0)."""

@@ -5,7 +5,7 @@ Document (angles in [rad], lengths in [m])::
     {"status": "ok" | "no_path", "reason": str | null,
      "start": [x, y, theta], "goal": [x, y, theta],
      "s0": [x, y, theta] | null, "g0": [x, y, theta] | null,
-     "length": m, "cost": float | null, "reversals": int,
+     "length": m, "cost": float | null, "reversals": int, "non_cusp_stops": int,
      "limits": {"r0": m, "kappa_max": 1/m, "kappa_dot_max": 1/m^2},
      "pieces": [{"direction": 1 | -1, "smooth": bool,
                  "segments": [{"type": "line" | "arc" | "spiral", ...}]}],
@@ -20,10 +20,16 @@ robot's front points).
 Rules of an ``ok`` document (checked by :func:`check_plan_json`): exactly one piece has
 ``"smooth": true`` (S0 -> G0: ``s0`` is its start, ``g0`` its end); ``start`` and ``goal``
 are the path's first and last poses; ``length`` is the sum of the segment lengths and
-``reversals`` the number of direction changes between pieces; samples are at most
+``reversals`` the number of direction changes between pieces (the cusps) and
+``non_cusp_stops`` the number of the other stops between pieces (two pieces driven the
+same way: the robot halts and goes on); samples are at most
 :data:`MAX_SAMPLE_STEP` apart in s, start at 0, end at ``length``, include both end points
 of every piece, and agree with the segments. A ``no_path`` document has a reason,
-``s0``/``g0``/``cost`` null, no pieces and no samples, length 0 and no reversals.
+``s0``/``g0``/``cost`` null, no pieces and no samples, length 0, no reversals and no
+stops.
+
+Compatibility: ``non_cusp_stops`` was added to the contract later; a document without it
+(written before) is still read and checked, and every document written has it.
 
 Headings in ``samples`` are wrapped to (-pi, pi]; headings in ``start``, ``goal`` and
 segment starts are compared modulo 2 pi.
@@ -57,6 +63,8 @@ KEYS = (
     "status", "reason", "start", "goal", "s0", "g0", "length", "cost", "reversals",
     "limits", "pieces", "samples",
 )
+#: Keys written in every document but optional on reading (added to the contract later).
+OPTIONAL_KEYS = ("non_cusp_stops",)
 LIMIT_KEYS = ("r0", "kappa_max", "kappa_dot_max")
 
 Status = Literal["ok", "no_path"]
@@ -218,6 +226,7 @@ class Plan:
             "length": path.length if path is not None else 0.0,
             "cost": self.cost,
             "reversals": path.reversals if path is not None else 0,
+            "non_cusp_stops": path.non_cusp_stops if path is not None else 0,
             "limits": self.limits.as_dict(),
             "pieces": path.to_json() if path is not None else [],
             "samples": samples,
@@ -248,7 +257,7 @@ def _plan_from_json(obj: object) -> Plan:
     for key in KEYS:
         if key not in obj:
             raise PlanFormatError(key, "missing")
-    extra = sorted(set(obj) - set(KEYS))
+    extra = sorted(set(obj) - set(KEYS) - set(OPTIONAL_KEYS))
     if extra:
         raise PlanFormatError(extra[0], "unknown key")
     status = obj["status"]
@@ -295,7 +304,7 @@ def check_plan_json(obj: object) -> list[str]:
         return [f"document: expected an object, got {type(obj).__name__}"]
     errs: list[str] = []
     errs += [f"{k}: missing" for k in KEYS if k not in obj]
-    errs += [f"{k}: unknown key" for k in sorted(set(obj) - set(KEYS))]
+    errs += [f"{k}: unknown key" for k in sorted(set(obj) - set(KEYS) - set(OPTIONAL_KEYS))]
     status = obj.get("status")
     if status not in ("ok", "no_path"):
         errs.append(f"status: expected 'ok' or 'no_path', got {status!r}")
@@ -313,6 +322,10 @@ def check_plan_json(obj: object) -> list[str]:
     rev: Any = obj.get("reversals")
     if "reversals" in obj and (isinstance(rev, bool) or not isinstance(rev, int) or rev < 0):
         errs.append(f"reversals: expected a non-negative integer, got {rev!r}")
+    stops: Any = obj.get("non_cusp_stops")
+    if "non_cusp_stops" in obj and (isinstance(stops, bool) or not isinstance(stops, int)
+                                    or stops < 0):
+        errs.append(f"non_cusp_stops: expected a non-negative integer, got {stops!r}")
     samples = obj.get("samples")
     if "samples" in obj and not isinstance(samples, list):
         errs.append(f"samples: expected a list, got {samples!r}")
@@ -345,6 +358,8 @@ def _check_no_path(obj: Mapping[str, Any]) -> list[str]:
         errs.append(f"length: must be 0 for no_path, got {obj['length']!r}")
     if "reversals" in obj and obj["reversals"] != 0:
         errs.append(f"reversals: must be 0 for no_path, got {obj['reversals']!r}")
+    if obj.get("non_cusp_stops", 0) != 0:
+        errs.append(f"non_cusp_stops: must be 0 for no_path, got {obj['non_cusp_stops']!r}")
     return errs
 
 
@@ -374,6 +389,11 @@ def _check_ok(obj: Mapping[str, Any]) -> list[str]:
     rev: Any = obj.get("reversals")
     if isinstance(rev, int) and not isinstance(rev, bool) and rev != path.reversals:
         errs.append(f"reversals: {rev!r} but the pieces change direction {path.reversals} times")
+    stops: Any = obj.get("non_cusp_stops")
+    if (isinstance(stops, int) and not isinstance(stops, bool)
+            and stops != path.non_cusp_stops):
+        errs.append(f"non_cusp_stops: {stops!r} but the path stops {path.non_cusp_stops} "
+                    "times between pieces driven the same way")
     expected = {"start": path.start, "goal": path.end}
     if len(smooth) == 1:
         expected["s0"] = pieces[smooth[0]].start

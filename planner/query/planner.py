@@ -10,7 +10,8 @@ pass :func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a 
 :class:`~planner.errors.InvariantError` is raised, never a path returned.
 
 Costs are :class:`CostModel` (8.6: ``c1`` per metre along walls within sonar range,
-``c2`` elsewhere, penalties per turn and per cusp); the A* bound is the larger of the
+``c2`` elsewhere, penalties per turn, per cusp and per stop that is not a cusp; by default
+the config's ``[cost] model``); the A* bound is the larger of the
 straight-line and the landmark (ALT) bounds. When ``S`` (``G``) has no forward merge
 (diverge), the reversed-start refinement of VI.F plans for it turned around and backs
 along the spine to a junction. ``docs/query.md`` has the details.
@@ -89,7 +90,7 @@ class NoPathError(PlannerError):
 
 @dataclass(frozen=True)
 class CostModel:
-    """The search cost: ``integral c(p) ds`` (8.6) plus per-turn and per-cusp penalties.
+    """The search cost: ``integral c(p) ds`` (8.6) plus per-turn and per-stop penalties.
 
     Attributes
     ----------
@@ -103,6 +104,9 @@ class CostModel:
         Added per smoothed turn (>= 0).
     reversal_penalty
         Added per cusp of the end portions (>= 0).
+    stop_penalty
+        Added per stop of the end portions that is not a cusp (>= 0): two pieces driven
+        the same way, between which the robot halts.
     """
 
     name: str
@@ -110,6 +114,7 @@ class CostModel:
     c2: float
     turn_penalty: float = 0.0
     reversal_penalty: float = 0.0
+    stop_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         for label, v in (("c1", self.c1), ("c2", self.c2)):
@@ -118,21 +123,31 @@ class CostModel:
         if not self.c2 >= self.c1:
             raise ValueError(f"c2 = {self.c2!r} must be at least c1 = {self.c1!r}")
         for label, v in (("turn_penalty", self.turn_penalty),
-                         ("reversal_penalty", self.reversal_penalty)):
+                         ("reversal_penalty", self.reversal_penalty),
+                         ("stop_penalty", self.stop_penalty)):
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{label} must be finite and >= 0, got {v!r}")
 
     @classmethod
-    def length(cls, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0) -> CostModel:
+    def length(cls, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0,
+               stop_penalty: float = 0.0) -> CostModel:
         """Path length (``c1 = c2 = 1``); without penalties the cost is the length [m]."""
-        return cls("length", 1.0, 1.0, turn_penalty, reversal_penalty)
+        return cls("length", 1.0, 1.0, turn_penalty, reversal_penalty, stop_penalty)
 
     @classmethod
     def sonar(
-        cls, c1: float, c2: float, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0
+        cls, c1: float, c2: float, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0,
+        stop_penalty: float = 0.0,
     ) -> CostModel:
         """The sonar cost of VIII.D: ``c1`` per metre along walls in sonar range, ``c2`` else."""
-        return cls("sonar", c1, c2, turn_penalty, reversal_penalty)
+        return cls("sonar", c1, c2, turn_penalty, reversal_penalty, stop_penalty)
+
+    def stops_cost(self, directions: Sequence[int]) -> float:
+        """The penalties of the stops between pieces driven in ``directions`` (+1/-1, in
+        order): ``reversal_penalty`` per cusp, ``stop_penalty`` per other stop."""
+        cusps = _cusps(directions)
+        return (self.reversal_penalty * cusps
+                + self.stop_penalty * (max(len(directions) - 1, 0) - cusps))
 
     @property
     def c_min(self) -> float:
@@ -414,16 +429,21 @@ class QueryPlanner:
 
     # ------------------------------------------------------------------ costs
 
-    def cost_model(self, cost: str | CostModel) -> CostModel:
-        """``"length"``, ``"sonar"`` (with the config's ``[cost]``) or a model as given."""
+    def cost_model(self, cost: str | CostModel | None = None) -> CostModel:
+        """``"length"``, ``"sonar"`` (with the config's ``[cost]``), a model as given, or
+        for ``None`` the config's ``[cost] model`` (``"sonar"`` by default: what a user
+        plans is what the robot drives)."""
         if isinstance(cost, CostModel):
             return cost
+        if cost is None:
+            cost = self.config.cost.model
         if cost == "length":
             return CostModel.length()
         if cost == "sonar":
             c = self.config.cost
             return CostModel.sonar(c.c1, c.c2, turn_penalty=c.turn_penalty,
-                                   reversal_penalty=c.reversal_penalty)
+                                   reversal_penalty=c.reversal_penalty,
+                                   stop_penalty=c.stop_penalty)
         raise ValueError(f"cost must be 'length', 'sonar' or a CostModel, got {cost!r}")
 
     def edge_costs(self, model: CostModel) -> list[float]:
@@ -452,7 +472,7 @@ class QueryPlanner:
             self._landmarks[model] = marks
         return marks
 
-    def prepare(self, cost: str | CostModel = "length") -> CostModel:
+    def prepare(self, cost: str | CostModel | None = None) -> CostModel:
         """Compute what the queries under ``cost`` share now: edge costs, the search
         landmarks, the directed spines' frames and the plain search's adjacency lists;
         returns the model.
@@ -479,7 +499,7 @@ class QueryPlanner:
 
     # ------------------------------------------------------------------ public API
 
-    def plan(self, start: Pose, goal: Pose, *, cost: str | CostModel = "length") -> Plan:
+    def plan(self, start: Pose, goal: Pose, *, cost: str | CostModel | None = None) -> Plan:
         """Plan ``start -> goal``: a :class:`Plan` that is ok, or no_path with the reason."""
         try:
             res = self.query(start, goal, cost=cost)
@@ -492,12 +512,12 @@ class QueryPlanner:
             remark = f"reversed {' and '.join(ends)} (VI.F refinement)"
         return Plan.ok(start, goal, res.s0, res.g0, res.path, res.cost, self.limits, remark)
 
-    def path(self, start: Pose, goal: Pose, *, cost: str | CostModel = "length") -> Path:
+    def path(self, start: Pose, goal: Pose, *, cost: str | CostModel | None = None) -> Path:
         """The validated path ``start -> goal``; raises :class:`NoPathError`."""
         return self.query(start, goal, cost=cost).path
 
     def query(
-        self, start: Pose, goal: Pose, *, cost: str | CostModel = "length"
+        self, start: Pose, goal: Pose, *, cost: str | CostModel | None = None
     ) -> QueryResult:
         """Plan ``start -> goal`` with every detail (module docstring for the steps).
 
@@ -638,17 +658,16 @@ class QueryPlanner:
         # An end's cost is c2 per metre (end pieces and lead) plus a penalty per cusp:
         # what the entries give, without assembling their pieces.
         ends.n_merges += len(merges)
-        pen = model.reversal_penalty
         for m in merges:
             if not reverse:
-                c = model.c2 * m.length + pen * _cusps([*m.directions, 1])
+                c = model.c2 * m.length + model.stops_cost([*m.directions, 1])
                 ends.sources.append(NetEnd(DirectedSpine(m.spine, m.forward), m.t, c, False,
                                            partial(_merge_ends, m)))
                 continue
             ds = DirectedSpine(m.spine, not m.forward)
             p1 = self.spines[m.spine].length - m.t
             # Driven turned around: every direction negated, the lead-in one more piece.
-            base = model.c2 * m.length + pen * _cusps([*(-d for d in m.directions), -1, 1])
+            base = model.c2 * m.length + model.stops_cost([*(-d for d in m.directions), -1, 1])
             flipped = _Flipped(partial(_merge_flipped, m))
             ends.sources.append(NetEnd(ds, p1, base, True, flipped.ends))
             nodes, pos = self._wp(ds)
@@ -660,16 +679,15 @@ class QueryPlanner:
     def _add_targets(self, ends: _Ends, model: CostModel,
                      diverges: Sequence[Entry[DivergeCandidate]], *, reverse: bool) -> None:
         ends.n_diverges += len(diverges)
-        pen = model.reversal_penalty
         for d in diverges:
             if not reverse:
-                c = model.c2 * d.length + pen * _cusps([1, *d.directions])
+                c = model.c2 * d.length + model.stops_cost([1, *d.directions])
                 ends.targets.append(NetEnd(DirectedSpine(d.spine, d.forward), d.t, c, False,
                                            partial(_diverge_ends, d)))
                 continue
             ds = DirectedSpine(d.spine, not d.forward)
             q1 = self.spines[d.spine].length - d.t
-            base = model.c2 * d.length + pen * _cusps([1, -1, *(-x for x in d.directions)])
+            base = model.c2 * d.length + model.stops_cost([1, -1, *(-x for x in d.directions)])
             flipped = _Flipped(partial(_diverge_flipped, d))
             ends.targets.append(NetEnd(ds, q1, base, True, flipped.ends))
             nodes, pos = self._wp(ds)

@@ -34,8 +34,10 @@ Facing = Literal["nearest", "half-planes"]
 Candidates = Literal["auto", "all", "rays"]
 """How candidate pairs are found (see ``docs/roadmaps.md``)."""
 
-#: Default cap on the distance between two facing walls [m] (see ``docs/roadmaps.md``).
-DEFAULT_MAX_GAP = 10.0
+#: Default cap on the distance between two facing walls [m]: none (``None``, the map's
+#: diagonal), as in the thesis: a cap drops the freeway of every hall wider than it. The
+#: candidate search needs none to stay fast (``docs/roadmaps.md``).
+DEFAULT_MAX_GAP: float | None = None
 
 # Spines are cut this much [m] inside the exact clearance bound so rounding cannot put a
 # spine end closer than r0 to a wall.

@@ -7,9 +7,14 @@ symmetric pair) or two (a non-symmetric pair split at a split configuration), an
 it when a spiral breaks a limit or meets a wall (V.C). The thesis presents the method as
 a counter-example (V.C.3); it is built so that its weakness can be measured.
 
-Our extensions, not the thesis's: the *gate spines* (short spines through the gates that
-let end portions attach to a net the thesis says end portions do not apply to) and the
-split configuration of a non-parallel pair. ``docs/roadmaps.md`` gives the reading.
+Two parts are our own derivations, not the thesis's (which says end portions do not apply
+to this net, VI.A note 1, and leaves the split of a non-parallel pair to Kanayama's
+paper): the *gate spines*, short spines through the gates along their orientation, onto
+which end portions merge and from which they diverge; and the split configuration of a
+non-parallel non-symmetric pair (:func:`split_general`). :func:`nominal_net` can leave
+either out (``gate_spines=False``: each spine only holds its gate, so end portions must
+meet the nominal configuration itself; ``split_nonparallel=False``: such pairs are
+removed), which measures what they add. ``docs/roadmaps.md`` gives the reading.
 """
 
 from __future__ import annotations
@@ -80,6 +85,12 @@ _MIN_SPINE = 1e-6
 """A gate's spine shorter than this [m] cannot carry a net; the gate is dropped."""
 
 
+GATE_ONLY_REACH = 1e-3
+
+
+"""Reach of a gate's spine on each side without the gate spines [m]: just the gate."""
+
+
 _BISECT_STEPS = 40
 
 
@@ -105,6 +116,7 @@ class NominalRemoval(enum.Enum):
     KAPPA_MAX = "kappa_above_kappa_max"
     KAPPA_DOT_MAX = "kappa_dot_above_kappa_dot_max"
     COLLISION = "collision"
+    NO_SPLIT = "non_parallel_pair_without_split"
 
 
 @dataclass(frozen=True)
@@ -559,14 +571,19 @@ class NominalSpineNet:
 
 
 def build_nominal_spine_net(
-    world: World, limits: Limits, *, min_reach: float = MIN_REACH
+    world: World, limits: Limits, *, min_reach: float = MIN_REACH, gate_spines: bool = True
 ) -> NominalSpineNet:
-    """The nominal graph of ``world`` encoded as a :class:`SpineNet` (``docs/roadmaps.md``)."""
+    """The nominal graph of ``world`` encoded as a :class:`SpineNet` (``docs/roadmaps.md``).
+
+    With ``gate_spines=False`` every spine reaches only :data:`GATE_ONLY_REACH` on each
+    side of its gate (the thesis's net has none of our gate spines)."""
     graph = nominal_graph(world, limits, min_reach=min_reach)
     spines: list[Spine] = []
     gate_t: list[float] = []
     for g in graph.gates:
         back, fwd = g.reach_back, g.reach_fwd
+        if not gate_spines:
+            back, fwd = min(back, GATE_ONLY_REACH), min(fwd, GATE_ONLY_REACH)
         u = _unit(g.theta)
         a = Point(g.point.x - back * float(u[0]), g.point.y - back * float(u[1]))
         b = Point(g.point.x + fwd * float(u[0]), g.point.y + fwd * float(u[1]))
@@ -661,14 +678,15 @@ def split_general(p1: Pose, p2: Pose) -> tuple[CubicSpiral, CubicSpiral]:
     return best[1], best[2]
 
 
-def edge_spirals(p1: Pose, p2: Pose) -> EdgeSpirals:
+def edge_spirals(p1: Pose, p2: Pose, *, split_nonparallel: bool = True) -> EdgeSpirals:
     """The spiral(s) joining two nominal configurations (V.C.1).
 
     Raises
     ------
     ValueError
         If the configurations coincide or every construction needs a deflection above
-        280 deg.
+        280 deg; and, with ``split_nonparallel=False``, for a non-parallel non-symmetric
+        pair (whose split, :func:`split_general`, is ours).
     """
     if math.hypot(p2.x - p1.x, p2.y - p1.y) == 0.0:
         raise ValueError("the two configurations are at the same point")
@@ -679,8 +697,14 @@ def edge_spirals(p1: Pose, p2: Pose) -> EdgeSpirals:
     if abs(wrap_angle(p2.theta - p1.theta)) <= PARALLEL_TOL:
         pair = split_parallel(p1, p2, tol=PARALLEL_TOL)
         return EdgeSpirals((pair.first, pair.second), "split_parallel")
+    if not split_nonparallel:
+        raise _NoSplitError("a non-parallel non-symmetric pair, and no split of such pairs")
     s1, s2 = split_general(p1, p2)
     return EdgeSpirals((s1, s2), "split_kanayama")
+
+
+class _NoSplitError(ValueError):
+    """A non-parallel non-symmetric pair that is not to be split."""
 
 
 @dataclass(frozen=True)
@@ -690,7 +714,8 @@ class _Outcome:
 
 
 def _smooth_edge(
-    turn: Turn, p1: Pose, p2: Pose, exit_t: float, entry_t: float, world: World, limits: Limits
+    turn: Turn, p1: Pose, p2: Pose, exit_t: float, entry_t: float, world: World,
+    limits: Limits, split_nonparallel: bool = True,
 ) -> _Outcome:
     def removed(reason: NominalRemoval, detail: str) -> _Outcome:
         return _Outcome(None, Removal(turn.index, reason.value, detail))
@@ -698,7 +723,9 @@ def _smooth_edge(
     if math.hypot(p2.x - p1.x, p2.y - p1.y) <= _POINT_TOL:
         return removed(NominalRemoval.COINCIDENT, "the two gates are at one point")
     try:
-        es = edge_spirals(p1, p2)
+        es = edge_spirals(p1, p2, split_nonparallel=split_nonparallel)
+    except _NoSplitError as exc:
+        return removed(NominalRemoval.NO_SPLIT, str(exc))
     except ValueError as exc:
         return removed(NominalRemoval.DEFLECTION, str(exc))
     for sp in es.spirals:
@@ -741,8 +768,11 @@ def smooth_nominal(
     world: World,
     limits: Limits,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    split_nonparallel: bool = True,
 ) -> tuple[list[SmoothedTurn], list[Removal]]:
-    """Smooth every directed logical edge (V.C.1), or remove it with a reason.
+    """Smooth every directed logical edge (V.C.1), or remove it with a reason
+    (``split_nonparallel`` as :func:`edge_spirals`).
 
     The twin of a removed edge (the same pair of gates driven the other way, between the
     opposite configurations) is removed with the same reason without a second check: its
@@ -764,7 +794,8 @@ def smooth_nominal(
             r = twin_out.removed
             out = _Outcome(None, Removal(turn.index, r.reason, f"as its twin: {r.detail}"))
         else:
-            out = _smooth_edge(turn, c1, c2, exit_t, entry_t, world, limits)
+            out = _smooth_edge(turn, c1, c2, exit_t, entry_t, world, limits,
+                               split_nonparallel)
         done[turn.index] = out
         if out.smoothed is not None:
             smoothed.append(out.smoothed)
@@ -779,6 +810,9 @@ def nominal_net(
     world: World,
     config: RobotConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    gate_spines: bool = True,
+    split_nonparallel: bool = True,
 ) -> SmoothNet:
     """The smoothed nominal configuration net of a world, as a :class:`SmoothNet`.
 
@@ -790,18 +824,22 @@ def nominal_net(
         Robot configuration (default: :func:`planner.config.load_config` defaults).
     progress
         Called as ``progress(done, total)`` while edges are smoothed.
+    gate_spines, split_nonparallel
+        Our two extensions (module docstring); leaving one out measures what it adds.
     """
     from planner.config import load_config
 
     cfg = config if config is not None else load_config(None)
     limits = cfg.limits()
     t0 = time.perf_counter()
-    nsn = build_nominal_spine_net(world, limits)
-    smoothed, removed = smooth_nominal(nsn, world, limits, progress)
+    nsn = build_nominal_spine_net(world, limits, gate_spines=gate_spines)
+    smoothed, removed = smooth_nominal(nsn, world, limits, progress,
+                                       split_nonparallel=split_nonparallel)
     return finish_net(nsn.net, smoothed, removed, world, cfg, t0)
 
 
 __all__ = [
+    "GATE_ONLY_REACH",
     "METHOD",
     "MIN_REACH",
     "DroppedGate",

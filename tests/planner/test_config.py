@@ -37,8 +37,9 @@ def test_defaults_are_the_contract() -> None:
     assert (cfg.safety.delta_r, cfg.safety.delta_e) == (0.0, 0.0)
     assert (cfg.planner.method, cfg.planner.max_maneuvers, cfg.planner.threads) == (
         "sensor", 3, 0)
-    assert (cfg.cost.c1, cfg.cost.c2, cfg.cost.turn_penalty, cfg.cost.reversal_penalty) == (
-        1.0, 2.0, 0.0, 5.0)
+    assert (cfg.cost.model, cfg.cost.c1, cfg.cost.c2, cfg.cost.turn_penalty,
+            cfg.cost.reversal_penalty, cfg.cost.stop_penalty) == ("sonar", 1.0, 2.0, 0.0, 5.0,
+                                                                 5.0)
     assert cfg.limits() == Limits(0.25, 2.0, 8.0)
     assert cfg.limit_sources() == {"kappa_max": "default", "kappa_dot_max": "default"}
     assert cfg == RobotConfig()
@@ -108,6 +109,10 @@ def test_physics_derives_missing_bounds_and_the_tighter_wins() -> None:
         ({"planner": {"threads": 1.5}}, "threads", "whole number"),
         ({"planner": {"threads": True}}, "threads", "whole number"),
         ({"cost": {"c1": 3.0}}, "c2", "[cost] c2 = 2.0 must be at least [cost] c1 = 3.0"),
+        ({"cost": {"model": "time"}}, "model",
+         "[cost] model = \"time\" must be one of 'sonar', 'length'"),
+        ({"cost": {"model": 1}}, "model", "[cost] model = 1 must be one of"),
+        ({"cost": {"stop_penalty": -1.0}}, "stop_penalty", "[cost] stop_penalty = -1.0 must be"),
         ({"control": {"rate_hz": 0.0}}, "rate_hz", "[control] rate_hz = 0.0 must be > 0"),
         ({"control": {"goal_tolerance": 0.0}}, "goal_tolerance",
          "[control] goal_tolerance = 0.0 must be > 0"),
@@ -160,6 +165,7 @@ def test_digest_covers_exactly_the_net_parameters() -> None:
         assert parse_config(doc).digest() != base, doc
     same: tuple[dict[str, dict[str, object]], ...] = (
         {"cost": {"c2": 4.0}},
+        {"cost": {"model": "length", "stop_penalty": 1.0}},
         {"planner": {"method": "freeway"}},
         {"control": {"k_x": 3.0}},
         {"limits": {"kappa_max": 2.0}},  # the default, written out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 from planner.config import LimitsSection, RobotConfig, RobotSection
 from planner.curves import ArcSpec, CubicSpiral, LineSpec, Path, PieceSpec, SegmentSpec, SpiralSpec
 from planner.geometry import Pose, wrap_angles
+from tests.budget import examples
 from yamabico.core import DEFAULT_V_CRUISE, SpeedProfileLimits, Trajectory
 
 # ----------------------------------------------------------------------- strategies
@@ -59,7 +61,7 @@ def profile_limits(draw: st.DrawFn) -> SpeedProfileLimits:
     )
 
 
-FAST = settings(max_examples=30, deadline=None)
+FAST = settings(max_examples=examples(30))
 
 # ------------------------------------------------------------------------ helpers
 
@@ -179,6 +181,11 @@ def test_stops_at_piece_boundaries_and_curvature_jumps(path: Path, lim: SpeedPro
     for t in times:
         ref = traj.at(t)
         assert ref.v == 0.0 and ref.omega == 0.0
+    # Every stop is marked a cusp exactly where the direction changes.
+    assert [x.t for x in traj.stops] == pytest.approx(times)
+    assert [x.cusp for x in traj.stops] == [
+        a.direction != b.direction for a, b in itertools.pairwise(path.pieces)]
+    assert traj.non_cusp_stops == sum(not x.cusp for x in traj.stops)
     # Starts of the pieces in s are where the grid repeats s.
     for k, s0 in enumerate(path.piece_starts()[1:], start=1):
         nodes = np.nonzero(np.isclose(traj.grid.s, s0, atol=1e-12) & (traj.grid.piece >= k - 1))
@@ -265,7 +272,7 @@ def test_at_is_exact_at_the_grid_and_continuous(path: Path, lim: SpeedProfileLim
         assert (one.direction, one.piece) == (ref.direction, ref.piece)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40))
 @given(
     st.floats(0.05, 8.0), st.floats(0.1, 1.0), st.floats(0.2, 2.0), st.sampled_from([1, -1])
 )

@@ -335,6 +335,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     p.add_argument("--faults", metavar="SPEC", help="injected faults (sim backends only)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated robot")
-    p.add_argument("--cost", choices=("length", "sonar"), default="length",
-                   help="search cost of the planner (default length)")
+    p.add_argument("--cost", choices=("sonar", "length"), default=None,
+                   help="search cost of the planner (default: [cost] model of the config, "
+                        "sonar)")
     p.set_defaults(func=_cmd_daemon)

@@ -2,7 +2,10 @@
 
 ``yamabico plan --map MAP.json [--net NET] [--config robot.toml] [--method
 sensor|freeway|visibility|nominal] --start X,Y,THETA_DEG --goal X,Y,THETA_DEG [--cost
-length|sonar] [--out plan.json] [--plot plan.png]``
+sonar|length] [--out plan.json] [--plot plan.png]``
+
+``--cost`` defaults to the config's ``[cost] model`` (``sonar``), the cost the daemon
+drives with.
 
 The smooth net is loaded from ``--net`` (it must have been built for this map and these
 parameters: a stale net is refused with the rebuild command; with ``--method`` it must also
@@ -20,9 +23,10 @@ Output: the plan JSON contract of :mod:`planner.query.plan_json` to ``--out`` (a
 ``no_path``, whose document carries the reason), the picture of
 :func:`tools.cli.plot.save_plan_figure` to ``--plot``, and one summary line on stdout::
 
-    status ok, length 23.412 m, cost 31.204, reversals 1, seconds 0.013
+    status ok, length 23.412 m, cost 31.204, reversals 1, non-cusp stops 0, seconds 0.013
 
-(``cost -`` for no path; ``seconds`` is the query's planning time, without loading or
+(``cost -`` for no path; ``reversals`` counts the cusps, ``non-cusp stops`` the other
+stops between pieces; ``seconds`` is the query's planning time, without loading or
 building the net). Exit code 0 for a path; 2 for no path (``no path: <reason>`` on
 stderr, after the summary line) and for bad input (``error: <message>`` on stderr).
 """
@@ -73,13 +77,15 @@ def parse_pose(text: str, option: str = "pose") -> Pose:
 
 
 def summary_line(plan: Plan, seconds: float) -> str:
-    """The one-line summary: status, length [m], cost, reversals, planning time [s]."""
+    """The one-line summary: status, length [m], cost, reversals (the cusps), the other
+    stops (between pieces driven the same way), planning time [s]."""
     length = plan.path.length if plan.path is not None else 0.0
     reversals = plan.path.reversals if plan.path is not None else 0
+    stops = plan.path.non_cusp_stops if plan.path is not None else 0
     cost = "-" if plan.cost is None else f"{plan.cost:.3f}"
     return (
         f"status {plan.status}, length {length:.3f} m, cost {cost}, reversals {reversals}, "
-        f"seconds {seconds:.3f}"
+        f"non-cusp stops {stops}, seconds {seconds:.3f}"
     )
 
 
@@ -200,8 +206,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="goal pose [m, m, deg]; write --goal=-1,2,90 when X is negative",
     )
     p.add_argument(
-        "--cost", choices=COSTS, default="length",
-        help="search cost: path length, or the sonar cost c1/c2 of [cost] (default length)",
+        "--cost", choices=COSTS, default=None,
+        help="search cost: the sonar cost c1/c2 of [cost] or the path length (default: "
+             "[cost] model of the config, sonar)",
     )
     p.add_argument("--out", metavar="plan.json", help="write the plan JSON document here")
     p.add_argument("--plot", metavar="plan.png", help="draw the plan to this picture")

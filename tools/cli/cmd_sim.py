@@ -3,7 +3,7 @@
 ``yamabico sim --map MAP.json [--net NET] [--config robot.toml] --start X,Y,THETA_DEG
 --goal X,Y,THETA_DEG [--hal sim|sim-can|sim-serial] [--faults SPEC] [--no-sonar-correction]
 [--telemetry FILE] [--telemetry-every N] [--plot FILE] [--seed N] [--timeout S]
-[--cost length|sonar]``
+[--cost sonar|length]`` (``--cost`` defaults to the config's ``[cost] model``, ``sonar``)
 
 The daemon (:class:`yamabico.daemon.Daemon`) runs its loop against the simulated robot
 behind the chosen transport (wiring and clocks: :mod:`tools.cli.mission`):
@@ -26,7 +26,8 @@ Output: exactly ONE JSON line on stdout::
 
     {"arrived": bool, "final_error_m": x, "final_heading_error_deg": x, "collisions": n,
      "max_cross_track_m": x, "rms_cross_track_m": x, "max_wheel_accel": x,
-     "sonar_corrections": n, "reversals": n, "virtual_s": x, "wall_s": x, ...}
+     "sonar_corrections": n, "reversals": n, "non_cusp_stops": n, "virtual_s": x,
+     "wall_s": x, ...}
 
 Errors compare the simulator's ground truth with the goal; cross-track errors are the true
 pose's lateral offsets from the reference [m]; ``max_wheel_accel`` is the largest
@@ -209,6 +210,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--timeout", type=float, default=DEFAULT_TIMEOUT, metavar="S",
         help=f"give up S seconds after the reference ends (default {DEFAULT_TIMEOUT:g})",
     )
-    p.add_argument("--cost", choices=("length", "sonar"), default="length",
-                   help="search cost of the planner (default length)")
+    p.add_argument("--cost", choices=("sonar", "length"), default=None,
+                   help="search cost of the planner (default: [cost] model of the config, "
+                        "sonar)")
     p.set_defaults(func=_cmd_sim)

@@ -213,7 +213,8 @@ class PlanCache:
     planner
         The query planner.
     cost
-        The search cost (``"length"`` or ``"sonar"``).
+        The search cost (``"sonar"`` or ``"length"``; ``None``: the config's ``[cost]
+        model``).
     start_tol, heading_tol
         Largest start offset answered from memory [m], [rad].
     """
@@ -221,16 +222,15 @@ class PlanCache:
     def __init__(
         self,
         planner: QueryPlanner,
-        cost: str = "length",
+        cost: str | None = None,
         *,
         start_tol: float = 0.02,
         heading_tol: float = math.radians(1.0),
     ) -> None:
         self.planner = planner
-        self.cost = cost
         # What every query shares (edge costs, search landmarks) is computed here, at
         # start-up, so that the first goal is not the slow one.
-        planner.prepare(cost)
+        self.cost = planner.prepare(cost)
         self.start_tol = start_tol
         self.heading_tol = heading_tol
         self._plans: list[Plan] = []
@@ -726,6 +726,7 @@ async def run_mission(
             "max_wheel_accel": s["max_wheel_accel"],
             "sonar_corrections": s["sonar_corrections"],
             "reversals": s["reversals"],
+            "non_cusp_stops": s["non_cusp_stops"],
             "virtual_s": virtual_s,
             "wall_s": wall_s,
             "hal": hal,

@@ -280,6 +280,12 @@ def test_path_summary_properties() -> None:
     # a stop without a change of direction is not a cusp
     same = Path((path.pieces[1], Piece(1, (Line(path.pieces[1].end, 1.0),))))
     assert same.reversals == 0 and same.cusps() == []
+    assert path.non_cusp_stops == 0 and same.non_cusp_stops == 1
+    assert [(x.piece, x.cusp) for x in path.stops()] == [(1, True), (2, True)]
+    assert [x.s for x in path.stops()] == pytest.approx(path.cusps())
+    (stop,) = same.stops()
+    assert (stop.piece, stop.cusp) == (1, False)
+    assert stop.s == pytest.approx(path.pieces[1].length)
     assert path.segment_at(0.7).piece == 1  # a boundary belongs to the later segment
     assert path.segment_at(path.length).piece == 2
     with pytest.raises(ValueError):

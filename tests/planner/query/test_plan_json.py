@@ -58,7 +58,7 @@ def test_good_document_passes_and_has_the_contract_shape() -> None:
     doc = copy.deepcopy(GOOD_DOC)
     assert check_plan_json(doc) == []
     assert doc["status"] == "ok" and doc["reason"] is None
-    assert doc["reversals"] == 2
+    assert doc["reversals"] == 2 and doc["non_cusp_stops"] == 0
     assert doc["limits"] == {"r0": 0.25, "kappa_max": 2.0, "kappa_dot_max": 5.0}
     assert [p["smooth"] for p in doc["pieces"]] == [False, True, False]
     assert [p["direction"] for p in doc["pieces"]] == [-1, 1, -1]
@@ -186,6 +186,8 @@ BROKEN: list[tuple[str, Mutation, str]] = [
     ("length", _set("length", 3.0), "length:"),
     ("reversals", _set("reversals", 1), "reversals:"),
     ("reversals type", _set("reversals", 2.0), "reversals:"),
+    ("non-cusp stops", _set("non_cusp_stops", 1), "non_cusp_stops:"),
+    ("non-cusp stops type", _set("non_cusp_stops", -1), "non_cusp_stops:"),
     ("cost", _set("cost", "cheap"), "cost:"),
     ("two smooth pieces", _smooth([True, True, False]), "pieces: exactly one"),
     ("no smooth piece", _smooth([False, False, False]), "pieces: exactly one"),
@@ -226,6 +228,26 @@ def test_any_perturbed_sample_is_flagged(row: int, col: int, size: float, sign: 
     assert any(e.startswith(f"samples[{row}]") for e in errs), errs
 
 
+def test_non_cusp_stops_are_counted_and_old_documents_still_read() -> None:
+    # A stop between two forward pieces: the robot halts after the arc and goes on.
+    path = Path.from_segments(
+        START,
+        PieceSpec(1, (ArcSpec(0.8, 1.0),)),
+        PieceSpec(1, (LineSpec(1.0), SpiralSpec(TURN), LineSpec(2.0)), smooth=True),
+        PieceSpec(-1, (LineSpec(0.5),)),
+    )
+    doc = round_trip(ok_plan(path).to_json())
+    assert (doc["reversals"], doc["non_cusp_stops"]) == (1, 1)
+    assert check_plan_json(doc) == []
+    # Written before the key was added to the contract: read and checked all the same.
+    old = copy.deepcopy(doc)
+    del old["non_cusp_stops"]
+    assert check_plan_json(old) == []
+    assert Plan.from_json(old) == Plan.from_json(doc)
+    doc["non_cusp_stops"] = 0
+    assert any(e.startswith("non_cusp_stops: 0 but") for e in check_plan_json(doc))
+
+
 def test_check_plan_json_on_non_objects() -> None:
     assert check_plan_json([1, 2]) == ["document: expected an object, got list"]
 
@@ -252,7 +274,8 @@ def test_no_path_document() -> None:
 @pytest.mark.parametrize(
     ("key", "value"),
     [("reason", None), ("s0", [0, 0, 0]), ("g0", [1, 1, 0]), ("cost", 3.0), ("length", 1.0),
-     ("reversals", 1), ("samples", [[0, 0, 0, 0, 0, 1, 0]]), ("pieces", GOOD_DOC["pieces"])],
+     ("reversals", 1), ("non_cusp_stops", 2), ("samples", [[0, 0, 0, 0, 0, 1, 0]]),
+     ("pieces", GOOD_DOC["pieces"])],
 )
 def test_broken_no_path_documents(key: str, value: Any) -> None:
     doc = no_path_doc()

@@ -139,8 +139,11 @@ def test_edge_costs_follow_8_6(offices: list[Office]) -> None:
     assert planner.edge_costs(model) is planner.edge_costs(model)
     assert planner.cost_model("sonar") == CostModel.sonar(
         CFG.cost.c1, CFG.cost.c2, turn_penalty=CFG.cost.turn_penalty,
-        reversal_penalty=CFG.cost.reversal_penalty,
+        reversal_penalty=CFG.cost.reversal_penalty, stop_penalty=CFG.cost.stop_penalty,
     )
+    # Without a cost the config's [cost] model: sonar by default.
+    assert CFG.cost.model == "sonar"
+    assert planner.cost_model(None) == planner.cost_model("sonar")
     with pytest.raises(ValueError):
         planner.cost_model("time")
 
@@ -154,7 +157,7 @@ def test_seeded_batch_validates_and_mostly_succeeds(offices: list[Office]) -> No
     for k, office in enumerate(offices):
         for start, goal in room_queries(office, BATCH_PER_MAP, seed=100 + k):
             total += 1
-            plan = office.planner.plan(start, goal)
+            plan = office.planner.plan(start, goal, cost="length")
             if plan.status != "ok":
                 failures.append(plan.reason)
                 continue
@@ -228,7 +231,7 @@ def test_start_and_goal_on_spines_start_and_end_the_smooth_piece(
     other = Pose(room.x0 + 0.5 * room.width, room.y0 + 0.5 * room.height, 0.3)
     start, goal = (other, on) if at_goal else (on, other)
     try:
-        res = office.planner.query(start, goal)
+        res = office.planner.query(start, goal, cost="length")
     except NoPathError as exc:
         assert exc.reason is NoPathReason.DISCONNECTED, exc
         return
@@ -363,12 +366,14 @@ def brute_force_cost(net: SmoothNet, res: QueryResult) -> float:
 
 
 def _end_cost(model: CostModel, end: NetEnd, source: bool) -> float:
-    """Cost of a forward end: c2 per metre of end pieces and lead, a penalty per cusp."""
+    """Cost of a forward end: c2 per metre of end pieces and lead, a penalty per cusp and
+    per other stop between pieces."""
     length = sum(p.length for p in end.pieces) + sum(seg.length for seg in end.lead)
     dirs = [p.direction for p in end.pieces]
     dirs = [*dirs, 1] if source else [1, *dirs]
     cusps = sum(1 for a, b in itertools.pairwise(dirs) if a != b)
-    return model.c2 * length + model.reversal_penalty * cusps
+    stops = sum(1 for a, b in itertools.pairwise(dirs) if a == b)
+    return model.c2 * length + model.reversal_penalty * cusps + model.stop_penalty * stops
 
 
 def test_planner_threads_change_the_time_not_the_path(offices: list[Office]) -> None:
@@ -593,7 +598,11 @@ def test_two_reversed_ends_at_one_junction_still_get_a_smooth_piece() -> None:
     planner = QueryPlanner(world, build_smooth_net(world, cfg, "nominal"), cfg)
     start = Pose(5.625621391930773, 6.42719072330293, 2.242175843205411)
     goal = Pose(2.5909825290789312, 17.0666705032799, 1.6573354419296127)
-    res = planner.query(start, goal, cost="sonar")
+    # The sonar cost as the benchmark had it, without a penalty for stops that are not
+    # cusps (which leads this query elsewhere).
+    c = cfg.cost
+    model = CostModel.sonar(c.c1, c.c2, reversal_penalty=c.reversal_penalty)
+    res = planner.query(start, goal, cost=model)
     assert res.start_reversed and res.goal_reversed
     assert [str(v) for v in validate(res.path, world, cfg.limits())] == []
     smooth = next(p for p in res.path.pieces if p.smooth)

@@ -480,12 +480,25 @@ def test_synthetic_office_spines(n_rooms: int) -> None:
 
 
 def test_cap_on_facing_distance() -> None:
-    """Walls 6 m apart give a mid line with the default cap and none with a 5 m cap."""
+    """Walls 6 m apart give a mid line without a cap and none with a 5 m cap."""
     world = _world(rect(0.0, 0.0, 20.0, 6.0), [])
     bottom, top = _wall_of(world, 0, 0, 20, 0), _wall_of(world, 20, 6, 0, 6)
-    assert DEFAULT_MAX_GAP >= 6.0
     assert len(_pieces_of(freeway_pieces(world, r0=R0), bottom, top)) == 1
     assert _pieces_of(freeway_pieces(world, r0=R0, max_gap=5.0), bottom, top) == []
+
+
+def test_a_wide_hall_keeps_its_mid_line() -> None:
+    """An empty 30 x 12 m room: the thesis's freeway net is its 4 corner diagonals and the
+    mid-line between the long walls (the straight Voronoi edges); no default cap drops it."""
+    assert DEFAULT_MAX_GAP is None
+    world = _world(rect(0.0, 0.0, 30.0, 12.0), [])
+    spines = freeway_spines(world, r0=R0)
+    classes = sorted(round(_heading_class(s), 6) % 180.0 for s in spines)
+    assert classes == [0.0, 45.0, 45.0, 135.0, 135.0]
+    (mid,) = [s for s in spines if round(_heading_class(s), 6) % 180.0 == 0.0]
+    assert mid.a.y == pytest.approx(6.0) and mid.b.y == pytest.approx(6.0)
+    # Extended to the short walls (step b), r0 clear of them (step e).
+    assert sorted([mid.a.x, mid.b.x]) == pytest.approx([R0, 30.0 - R0])
 
 
 @settings(max_examples=examples(20))

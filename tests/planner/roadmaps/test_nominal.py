@@ -40,6 +40,7 @@ from planner.roadmaps import (
     save_net,
     split_general,
 )
+from planner.roadmaps.nominal import GATE_ONLY_REACH
 from planner.world import World
 from tests.budget import examples
 from tests.planner.conftest import WorldSpec, world_specs
@@ -338,6 +339,26 @@ def test_removed_edges_really_break_a_limit() -> None:
         clear = validate(edge_path(type("R", (), {"spirals": es.spirals, "start": p1})()),
                          world, LIMITS) == []
         assert not (fine and clear), r
+
+
+def test_our_extensions_can_be_left_out() -> None:
+    """Without the split of non-parallel pairs exactly the edges that used it are removed,
+    and without gate spines every spine only holds its gate."""
+    world, net = office()
+    bare = nominal_net(world, CFG, split_nonparallel=False)
+    split = {rec.turn for rec in net.vertices if rec.method == "split_kanayama"}
+    assert split
+    kept = {rec.turn for rec in bare.vertices}
+    assert kept == {rec.turn for rec in net.vertices} - split
+    no_split = {r.turn for r in bare.removals() if r.reason == NominalRemoval.NO_SPLIT.value}
+    assert split <= no_split
+    assert edge_spirals(Pose(0, 0, 0), Pose(1, 2, math.pi / 2),
+                        split_nonparallel=True).method == "split_kanayama"
+    with pytest.raises(ValueError, match="no split"):
+        edge_spirals(Pose(0, 0, 0), Pose(1, 2, math.pi / 2), split_nonparallel=False)
+    points = nominal_net(world, CFG, gate_spines=False)
+    assert max(s.length for s in points.spine_net.spines) <= 2 * GATE_ONLY_REACH + 1e-12
+    assert max(s.length for s in net.spine_net.spines) > 1.0
 
 
 def test_net_file_round_trip(tmp_path: FsPath) -> None:

@@ -31,7 +31,7 @@ IN_WALL = "21.18,4.0,0"
 
 SUMMARY = re.compile(
     r"^status (ok|no_path), length (\d+\.\d{3}) m, cost (-|\d+\.\d{3}), "
-    r"reversals (\d+), seconds (\d+\.\d{3})$"
+    r"reversals (\d+), non-cusp stops (\d+), seconds (\d+\.\d{3})$"
 )
 
 
@@ -83,7 +83,7 @@ def _run_files(argv: list[str], folder: Path) -> Run:
 @pytest.fixture(scope="module")
 def length_run(office_net: Path, tmp_path_factory: pytest.TempPathFactory) -> Run:
     return _run_files(["plan", "--map", "office", "--net", str(office_net), "--start", START,
-                       "--goal", GOAL], tmp_path_factory.mktemp("length"))
+                       "--goal", GOAL, "--cost", "length"], tmp_path_factory.mktemp("length"))
 
 
 @pytest.fixture(scope="module")
@@ -109,14 +109,15 @@ def test_room_to_room_query(length_run: Run) -> None:
     assert float(m.group(3)) == pytest.approx(doc["cost"], abs=5e-4)
     assert doc["cost"] == pytest.approx(doc["length"], abs=1e-6)
     assert int(m.group(4)) == doc["reversals"]
+    assert int(m.group(5)) == doc["non_cusp_stops"]
     plan = Plan.from_json(doc)
     assert plan.path is not None
     assert validate(plan.path, World(load_map("office")), plan.limits) == []
 
 
-def test_builds_the_net_without_net_and_sonar_cost(tmp_path: Path) -> None:
-    res = _run_files(["plan", "--map", "office", "--start", START, "--goal", GOAL,
-                      "--cost", "sonar"], tmp_path)
+def test_builds_the_net_without_net_and_plans_with_the_sonar_cost(tmp_path: Path) -> None:
+    # Without --cost: the config's [cost] model, sonar by default.
+    res = _run_files(["plan", "--map", "office", "--start", START, "--goal", GOAL], tmp_path)
     assert res.code == 0, res.err
     assert res.err == ""  # no bar: stderr is not a terminal
     m = _summary(res.out)
@@ -128,7 +129,7 @@ def test_builds_the_net_without_net_and_sonar_cost(tmp_path: Path) -> None:
     cost = RobotConfig().cost
     assert cost.c1 * doc["length"] < doc["cost"]
     assert doc["cost"] <= (cost.c2 * doc["length"] + cost.reversal_penalty * doc["reversals"]
-                           + 1e-9)
+                           + cost.stop_penalty * doc["non_cusp_stops"] + 1e-9)
 
 
 @pytest.mark.parametrize(

@@ -43,7 +43,7 @@ from yamabico.telemetry import read_jsonl, validate_record
 
 KEYS = ("arrived", "final_error_m", "final_heading_error_deg", "collisions",
         "max_cross_track_m", "rms_cross_track_m", "max_wheel_accel", "sonar_corrections",
-        "reversals", "virtual_s", "wall_s")
+        "reversals", "non_cusp_stops", "virtual_s", "wall_s")
 START = "1.5,2.0,0"
 GOAL = "8.0,2.0,0"
 
