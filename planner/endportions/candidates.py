@@ -9,6 +9,7 @@ with its pieces assembled on first use. :class:`NoCandidate` says why there is n
 from __future__ import annotations
 
 import enum
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Generic, TypeVar
@@ -39,6 +40,12 @@ class NoCandidate:
 
 def _pieces_length(pieces: Sequence[Piece]) -> float:
     return float(sum(p.length for p in pieces))
+
+
+def non_cusp_stops(directions: Sequence[int]) -> int:
+    """Stops between consecutive pieces driven the same way, of pieces driven in
+    ``directions`` (+1/-1, in order)."""
+    return sum(1 for a, b in itertools.pairwise(directions) if a == b)
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,12 @@ class MergeCandidate:
         """The entry configuration on the spine."""
         return self.lead_in[-1].end(1)
 
+    @property
+    def non_cusp_stops(self) -> int:
+        """Stops of ``S -> S1`` that are not cusps (0 when the robot leaves ``S``, or the
+        last cusp, without halting before it is on the spine)."""
+        return non_cusp_stops([*(p.direction for p in self.end_pieces), 1])
+
     def path(self) -> Path:
         """``S -> S1`` as a path: the end pieces and the lead-in as the smooth piece."""
         return Path((*self.end_pieces, Piece(1, self.lead_in, smooth=True)))
@@ -138,6 +151,11 @@ class DivergeCandidate:
         """The exit configuration on the spine."""
         return self.lead_out[0].start
 
+    @property
+    def non_cusp_stops(self) -> int:
+        """Stops of ``G1 -> G`` that are not cusps."""
+        return non_cusp_stops([1, *(p.direction for p in self.end_pieces)])
+
     def path(self) -> Path:
         """``G1 -> G`` as a path: the lead-out as the smooth piece, then the end pieces."""
         return Path((Piece(1, self.lead_out, smooth=True), *self.end_pieces))
@@ -169,6 +187,9 @@ class Entry(Generic[_C]):
         The directions of the end pieces, in the order of the path (+1 forward).
     backward_arcs, arcs, merge_deflection
         As the candidate's.
+    stops
+        Its stops that are not cusps (default: those of a merge, ``directions`` then the
+        forward lead-in).
     """
 
     __slots__ = (
@@ -181,15 +202,18 @@ class Entry(Generic[_C]):
         "length",
         "merge_deflection",
         "spine",
+        "stops",
         "t",
     )
 
     def __init__(self, spine: int, forward: bool, t: float, length: float,
                  directions: tuple[int, ...], backward_arcs: int, arcs: int,
-                 merge_deflection: float, build: Callable[[], _C]) -> None:
+                 merge_deflection: float, build: Callable[[], _C], *,
+                 stops: int | None = None) -> None:
         self.spine, self.forward, self.t, self.length = spine, forward, t, length
         self.directions, self.backward_arcs, self.arcs = directions, backward_arcs, arcs
         self.merge_deflection = merge_deflection
+        self.stops = non_cusp_stops([*directions, 1]) if stops is None else stops
         self._build: Callable[[], _C] = build
         self._made: _C | None = None
 
@@ -198,7 +222,8 @@ class Entry(Generic[_C]):
         """The entry of a candidate already assembled."""
         t = c.entry_t if isinstance(c, MergeCandidate) else c.exit_t
         out = cls(c.spine, c.forward, t, c.length, tuple(p.direction for p in c.end_pieces),
-                  c.backward_arcs, c.arcs, c.merge_deflection, lambda: c)
+                  c.backward_arcs, c.arcs, c.merge_deflection, lambda: c,
+                  stops=c.non_cusp_stops)
         out._made = c
         return out
 
@@ -210,9 +235,11 @@ class Entry(Generic[_C]):
         return self._made
 
     @property
-    def key(self) -> tuple[int, int, float, float]:
-        """The step-10 order: fewest backward arcs, fewest arcs, shortest, larger alpha."""
-        return (self.backward_arcs, self.arcs, self.length, -self.merge_deflection)
+    def key(self) -> tuple[int, int, int, float, float]:
+        """The step-10 order: fewest backward arcs, fewest stops that are not cusps,
+        fewest arcs, shortest, larger alpha."""
+        return (self.backward_arcs, self.stops, self.arcs, self.length,
+                -self.merge_deflection)
 
     def __repr__(self) -> str:
         return (f"Entry(spine={self.spine}, forward={self.forward}, t={self.t:.6g}, "

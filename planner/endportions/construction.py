@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.curves.path import Line, Piece, Segment, SpiralSegment
-from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D
+from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D, subspiral_sequence_equal
 from planner.curves.validator import validate
 from planner.endportions import kernels
 from planner.endportions.candidates import MergeCandidate
@@ -153,6 +153,22 @@ def _geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
     return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
 
 
+def _smooth_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
+                     t_lo: float, t_hi: float, beta_: float, kappa_dot_max: float
+                     ) -> _Geometry:
+    """The smooth merges from a forward ``arc``'s start at the deflections ``alpha``
+    (:func:`planner.endportions.kernels.smooth_geometry`)."""
+    a = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
+    c = arc.centre
+    st = arc.start
+    psi, qx, qy, lam, t, delta, ok = kernels.smooth_geometry(
+        float(arc.radius), float(c[0]), float(c[1]), float(arc.mode), float(st.theta),
+        float(st.x), float(st.y), float(sigma), float(t_lo), float(fr.phi), float(fr.e0[0]),
+        float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]), float(fr.n[1]),
+        float(t_hi), a, float(beta_), float(kappa_dot_max), _MIN_LENGTH)
+    return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
+
+
 def _mode_name(z: float, r: float, mode: int) -> str:
     pos = "L" if z >= r else ("R" if z <= -r else "O")
     return pos + ("L" if mode > 0 else "R")
@@ -166,6 +182,24 @@ class _Context:
     local: _LocalWalls | None
     fast: bool = False
     failures: dict[str, int] = field(default_factory=dict)
+
+    def departure_count(self, arc: ManeuverArc, delta: float) -> int:
+        """:func:`planner.endportions.kernels.departure_count` of a departure of deflection
+        ``delta`` [rad] from the forward ``arc``'s start: the sub-spirals it is driven as
+        (0: it cannot be driven without a stop), on the local walls when they cover the
+        question, else on all the world's walls."""
+        lw = self.local
+        w = self.world.walls
+        la, lb, px, py, cover = ((lw.a, lw.b, lw.px, lw.py, lw.cover) if lw is not None
+                                 else (w.a, w.b, 0.0, 0.0, math.inf))
+        st = arc.start
+        n = int(kernels.departure_count(float(st.x), float(st.y), float(st.theta),
+                                        float(arc.radius), float(arc.mode), float(delta),
+                                        self.beta, ALPHA_MAX, self.limits.kappa_dot_max, la,
+                                        lb, px, py, cover, w.a, w.b, self.limits.r0))
+        if n == kernels.COUNT_UNANSWERED:
+            raise InvariantError(f"departure check from {st}: all the walls do not cover it")
+        return n
 
     def merge_checks(self, q: FloatArray, psi: float, lam: float, radius: float,
                      alpha: float) -> int:
@@ -241,13 +275,29 @@ def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: floa
     return True
 
 
+def _departure_spirals(ctx: _Context, arc: ManeuverArc, delta: float, count: int
+                       ) -> tuple[CubicSpiral, ...]:
+    """The spirals of a smooth departure of deflection ``delta`` [rad] driven as ``count``
+    of them (:meth:`_Context.departure_count`): below beta one spiral of the least size
+    that meets kappa_dot_max, else ``count`` equal sub-spirals on the arc's circle."""
+    r = arc.radius
+    if delta < ctx.beta:
+        d = kernels.departure_size(float(delta), float(r), ctx.beta,
+                                   ctx.limits.kappa_dot_max)
+        return (CubicSpiral.from_size(d, arc.mode * delta),)
+    return subspiral_sequence_equal(r, arc.mode * delta, count)
+
+
 def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float,
               psi: float, q: FloatArray, lam: float, t: float, delta: float,
               spine: Spine, forward: bool, mode: str,
-              departure_clear: bool | None = None) -> MergeCandidate:
+              departure_clear: bool | None = None, smooth: bool = False) -> MergeCandidate:
     """The merge at ``alpha`` whose checks :func:`_passes`: departure (step 6.5), segments.
 
-    ``departure_clear``: the answer of the departure spiral's BR2 test when already known.
+    ``departure_clear``: whether the departure is known to be drivable as spirals (False:
+    it is not; None: find out). ``smooth``: the construction is the smooth merge of
+    :func:`planner.endportions.kernels.smooth_point` (its ``q`` ends the departure
+    spirals, whose clearance the caller has checked).
     """
     r = arc.radius
     final = CubicSpiral.from_radius(r, sigma * alpha)
@@ -259,14 +309,17 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
     if has_departure:
         arcs += 1
     pose = arc.start
-    if has_departure and arc.direction > 0 and ctx.beta <= delta <= ALPHA_MAX:
-        dep = CubicSpiral.from_radius(r, arc.mode * delta)
-        if departure_clear is None:
-            departure_clear = ctx.spiral_clear(arc.start, r, arc.mode * delta)
-        if departure_clear:
-            lead.append(SpiralSegment(arc.start, dep))
-            pose = lead[-1].end(1)
+    if (has_departure and arc.direction > 0 and (smooth or delta >= ctx.beta)
+            and departure_clear is not False):
+        count = ctx.departure_count(arc, delta)
+        if count:
+            for sp in _departure_spirals(ctx, arc, delta, count):
+                lead.append(SpiralSegment(pose, sp))
+                pose = lead[-1].end(1)
             has_departure = False
+    if has_departure and smooth:
+        raise InvariantError(f"a smooth merge from {arc.start} whose departure of "
+                             f"{math.degrees(delta):.3f} deg cannot be driven as spirals")
     if has_departure:
         seg = arc.segment(delta)
         end_pieces.append(Piece(arc.direction, (seg,)))
@@ -302,11 +355,6 @@ _SCREEN_WORDS = {kernels.PASS: "", kernels.LINE_BLOCKED: "tangent line",
 _SCREEN_CODES = {word: code for code, word in _SCREEN_WORDS.items()}
 
 
-def _spiral_departure(g: _Geometry, beta_: float) -> NDArray[np.bool_]:
-    """Where the departure turn can become the smooth part's first spiral (step 6.5)."""
-    return np.asarray((g.delta >= beta_) & (g.delta <= ALPHA_MAX))
-
-
 def _nonstop(c: MergeCandidate, arc: ManeuverArc) -> bool:
     """Whether the smooth part starts where the last maneuvering arc starts (no stop at q)."""
     return len(c.end_pieces) == len(arc.prefix)
@@ -329,8 +377,8 @@ def _sides(z_c: float, r: float) -> tuple[int, ...]:
     return (1, -1)
 
 
-def _selection_key(c: MergeCandidate) -> tuple[int, int, float, float]:
-    return (c.backward_arcs, c.arcs, c.length, -c.merge_deflection)
+def _selection_key(c: MergeCandidate) -> tuple[int, int, int, float, float]:
+    return (c.backward_arcs, c.non_cusp_stops, c.arcs, c.length, -c.merge_deflection)
 
 
 def _valid(c: MergeCandidate, world: World, limits: Limits) -> bool:

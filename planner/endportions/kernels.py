@@ -227,6 +227,165 @@ def merge_geometry(r: float, cx: float, cy: float, mode: float, dirn: float, the
     return psi, qx, qy, lam, t, delta, ok
 
 
+#: Relative margin on the size of a departure spiral below beta, so that rounding never
+#: puts its curvature rate above kappa_dot_max (the validator allows 1e-9).
+_KDOT_MARGIN = 1e-10
+
+
+#: Most sub-spirals a departure sequence is split into (proposition 4.11).
+MAX_SUBSPIRALS = 8
+
+
+#: :func:`departure_count`'s answer when neither wall set covers a question.
+COUNT_UNANSWERED = -1
+
+
+@njit(cache=True, nogil=True)
+def departure_size(delta: float, r: float, beta: float, kdot: float) -> float:
+    """Size ``d`` [m] of the spiral a smooth departure of deflection ``delta`` [rad] starts
+    with: for ``delta >= beta`` the chord of the maneuvering circle of radius ``r``
+    (``r_min``: its spirals meet both limits), below ``beta`` the least size that meets
+    ``kappa_dot_max`` (4.12, ``D(delta) sqrt(6 delta / kdot)``), whose inscribing circle
+    is larger than ``r`` (it meets kappa_max too: 4.11 needs less)."""
+    if delta >= beta:
+        return 2.0 * r * math.sin(0.5 * delta)
+    return spiral_dh(delta)[0] * math.sqrt(6.0 * delta / kdot) * (1.0 + _KDOT_MARGIN)
+
+
+@njit(cache=True, nogil=True)
+def _smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx: float,
+                  sy: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+                  ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
+                  sa: float, ca: float, beta: float, kdot: float, min_length: float
+                  ) -> tuple[float, float, float, float, float, float, bool]:
+    """The smooth merge of deflection ``alpha`` from a forward arc's start ``s = (sx, sy,
+    theta)`` (``docs/endportions.md``, "Smooth departures"): the departure spiral(s) of
+    deflection ``delta`` (turning with the arc's ``mode``) end at ``q`` with heading
+    ``psi = phi - sigma alpha``; ``q`` is the point of the arc's circle for ``delta >=
+    beta`` (a spiral or a sequence of sub-spirals on it) and the end of the spiral of
+    :func:`departure_size` below it. Then as :func:`_merge_point`: ``psi``, ``q``,
+    ``lam``, ``t``, ``delta`` and whether the construction exists (``lam >= 0``, ``S1``
+    within ``[t_lo, length]``; the departure's clearance is
+    :func:`departure_count`'s)."""
+    psi = phi - sigma * alpha
+    delta = ((psi - theta) * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        delta = 0.0
+    if not delta * r > min_length:
+        qx = sx
+        qy = sy
+    elif delta < beta:
+        d = departure_size(delta, r, beta, kdot)
+        h = theta + mode * 0.5 * delta
+        qx = sx + d * math.cos(h)
+        qy = sy + d * math.sin(h)
+    else:
+        qx = cx + mode * r * math.sin(psi)
+        qy = cy - mode * r * math.cos(psi)
+    rx = qx - e0x
+    ry = qy - e0y
+    z_q = rx * nx + ry * ny
+    t_q = rx * ux + ry * uy
+    lam = (sigma * z_q - r * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r * sa
+    ok = lam >= -1e-12 and t >= t_lo and t <= length
+    return psi, qx, qy, max(lam, 0.0), t, delta, ok
+
+
+@njit(cache=True, nogil=True)
+def smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx: float,
+                 sy: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+                 ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
+                 beta: float, kdot: float, min_length: float
+                 ) -> tuple[float, float, float, float, float, float, bool]:
+    """:func:`_smooth_point` of one deflection ``alpha`` [rad]."""
+    return _smooth_point(r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                         nx, ny, length, alpha, math.sin(alpha), math.cos(alpha), beta,
+                         kdot, min_length)
+
+
+@njit(cache=True, nogil=True)
+def smooth_geometry(r: float, cx: float, cy: float, mode: float, theta: float, sx: float,
+                    sy: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
+                    ux: float, uy: float, nx: float, ny: float, length: float,
+                    alphas: np.ndarray, beta: float, kdot: float, min_length: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                               np.ndarray, np.ndarray]:
+    """:func:`_smooth_point` for each of ``alphas`` (arrays as :func:`merge_geometry`)."""
+    m = alphas.shape[0]
+    psi = np.empty(m)
+    qx = np.empty(m)
+    qy = np.empty(m)
+    lam = np.empty(m)
+    t = np.empty(m)
+    delta = np.empty(m)
+    ok = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        a = alphas[k]
+        psi[k], qx[k], qy[k], lam[k], t[k], delta[k], ok[k] = _smooth_point(
+            r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, a, math.sin(a), math.cos(a), beta, kdot, min_length)
+    return psi, qx, qy, lam, t, delta, ok
+
+
+@njit(cache=True, nogil=True)
+def departure_count(sx: float, sy: float, theta: float, r: float, mode: float,
+                    delta: float, beta: float, alpha_max: float, kdot: float,
+                    la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+                    wa: np.ndarray, wb: np.ndarray, r0: float) -> int:
+    """How many sub-spirals the smooth departure of deflection ``delta`` [rad] from ``s``
+    is driven as (proposition 4.11): below ``beta`` the one spiral of
+    :func:`departure_size`; from ``beta`` on, the most ``n`` equal sub-spirals on the
+    circle of radius ``r`` (each of deflection ``delta / n``, at least ``beta``, at most
+    ``alpha_max``, ``n`` at most :data:`MAX_SUBSPIRALS`) whose bounding regions BR2 all
+    keep ``r0`` from the walls: the more sub-spirals, the closer they keep to the circle
+    (smaller regions, a shorter way; one spiral near 280 deg would swing metres out).
+    0: no such departure; :data:`COUNT_UNANSWERED` when a question is covered by neither
+    wall set. Checked on the local walls, else on all of them."""
+    if delta < beta:
+        d = departure_size(delta, r, beta, kdot)
+        s_half = math.sin(0.5 * delta)
+        if not s_half > 0.0:
+            return 1
+        res = _spiral_anywhere(sx, sy, theta, d / (2.0 * s_half), mode * delta, la, lb, px,
+                               py, cover, wa, wb, r0)
+        if res == UNANSWERED:
+            return COUNT_UNANSWERED
+        return 1 if res == CLEAR else 0
+    n0 = 1 if delta <= alpha_max else math.ceil(delta / alpha_max)
+    n_hi = min(MAX_SUBSPIRALS, math.floor(delta / beta))
+    cx = sx - mode * r * math.sin(theta)
+    cy = sy + mode * r * math.cos(theta)
+    for n in range(n_hi, n0 - 1, -1):
+        part = delta / n
+        clear = True
+        for k in range(n):
+            h = theta + mode * k * part
+            x = cx + mode * r * math.sin(h)
+            y = cy - mode * r * math.cos(h)
+            if k == 0:
+                x = sx
+                y = sy
+            res = _spiral_anywhere(x, y, h, r, mode * part, la, lb, px, py, cover, wa, wb,
+                                   r0)
+            if res == UNANSWERED:
+                return COUNT_UNANSWERED
+            if res != CLEAR:
+                clear = False
+                break
+        if clear:
+            return n
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def departure_length(r: float, delta: float, beta: float, kdot: float, count: int) -> float:
+    """Length [m] of the smooth departure of :func:`departure_count` ``count``."""
+    if delta < beta:
+        return departure_size(delta, r, beta, kdot) / spiral_dh(delta)[0]
+    return count * _spiral_length(r, delta / count)
+
+
 @njit(cache=True, nogil=True)
 def _t_at(alpha: float, m: float, a: float, t_c: float, r: float) -> float:
     """``t`` of :func:`_merge_point` in closed form: ``t_c + a cot(alpha)`` when the arc's
@@ -314,21 +473,17 @@ def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
               sa: float, ca: float, sp: float, cp: float, masked: bool, beta: float,
-              alpha_max: float, stop: float) -> bool:
-    """:func:`_merge_ok`, and with ``masked`` also a departure deflection in ``[beta,
-    alpha_max]`` and ``alpha < stop`` (the step-6.4 descent of
+              stop: float, sx: float, sy: float, kdot: float, min_length: float) -> bool:
+    """:func:`_merge_ok`; with ``masked`` instead the smooth merge of :func:`_smooth_point`
+    with ``alpha <= stop`` (the step-6.4 descent of
     ``planner.endportions.merging._range_candidate``)."""
-    if not _merge_ok(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                     uy, nx, ny, length, alpha, sa, ca, sp, cp):
-        return False
     if not masked:
-        return True
-    if not alpha < stop:
+        return _merge_ok(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, alpha, sa, ca, sp, cp)
+    if not alpha <= stop:
         return False
-    delta = ((phi - sigma * alpha - theta) * dirn * mode) % TWO_PI
-    if delta > TWO_PI - 1e-9:
-        delta = 0.0
-    return beta <= delta <= alpha_max
+    return _smooth_point(r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                         nx, ny, length, alpha, sa, ca, beta, kdot, min_length)[6]
 
 
 @njit(cache=True, nogil=True)
@@ -336,10 +491,13 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
              ux: float, uy: float, nx: float, ny: float, length: float, scan: bool,
              grid: np.ndarray, g_sin: np.ndarray, g_cos: np.ndarray, a0: float, a0_ok: bool,
-             masked: bool, beta: float, alpha_max: float, stop: float, alpha_tol: float,
-             split_k: int, max_tries: int, vals: np.ndarray, out: np.ndarray) -> int:
+             masked: bool, beta: float, stop: float, sx: float, sy: float, kdot: float,
+             min_length: float, alpha_tol: float, split_k: int, max_tries: int,
+             vals: np.ndarray, out: np.ndarray) -> int:
     """One triple's descent (``planner.endportions.merging._descending``) into ``out``; returns
-    how many tries it holds (``vals``: scratch of ``grid.shape[0] + 2``)."""
+    how many tries it holds (``vals``: scratch of ``grid.shape[0] + 2``). ``masked``: the
+    smooth merges of step 6.4 (:func:`_feasible`), scanned over the whole grid (the
+    closed-form window is that of the arc's construction)."""
     g_n = grid.shape[0]
     if not t_lo <= length:
         return 0
@@ -347,7 +505,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
     cp = math.cos(phi)
     m = 0
     k_from, k_to = 0, g_n - 1
-    if scan and g_n > 1:
+    if scan and g_n > 1 and not masked:
         # Only the grid points in the closed-form window of lambda >= 0 and S1 on the
         # spine can be feasible: scan those (and a few more for the rounding).
         w_lo, w_hi = feasible_window(r, cx, cy, mode, sigma, t_lo, e0x, e0y, ux, uy, nx, ny,
@@ -365,7 +523,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
         for k in range(k_from, k_to + 1):
             if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, grid[k], g_sin[k], g_cos[k], sp, cp, masked,
-                         beta, alpha_max, stop):
+                         beta, stop, sx, sy, kdot, min_length):
                 if first < 0:
                     first = k
                     lo_ok = grid[k]
@@ -379,7 +537,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                                 if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma,
                                              t_lo, phi, e0x, e0y, ux, uy, nx, ny, length, a,
                                              math.sin(a), math.cos(a), sp, cp, masked, beta,
-                                             alpha_max, stop):
+                                             stop, sx, sy, kdot, min_length):
                                     found = j
                                     break
                                 prev = a
@@ -397,7 +555,8 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                     m += 1
     with_a0 = a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
                                   e0x, e0y, ux, uy, nx, ny, length, a0, math.sin(a0),
-                                  math.cos(a0), sp, cp, masked, beta, alpha_max, stop)
+                                  math.cos(a0), sp, cp, masked, beta, stop, sx, sy, kdot,
+                                  min_length)
     if with_a0:
         vals[m] = a0
         m += 1
@@ -485,8 +644,8 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
             counts[i] = _descend(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i],
                                  sigma[i], t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0],
                                  u[i, 1], n[i, 0], n[i, 1], length[i], enters, grid, g_sin,
-                                 g_cos, a0, a0_ok, False, 0.0, 0.0, 0.0, alpha_tol,
-                                 split_k, max_tries, vals, tries[i])
+                                 g_cos, a0, a0_ok, False, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+                                 alpha_tol, split_k, max_tries, vals, tries[i])
     return tries, counts
 
 
@@ -657,8 +816,8 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
                  sx: float, sy: float, tries: np.ndarray, codes: np.ndarray, la: np.ndarray,
                  lb: np.ndarray, px: float, py: float, cover: float, wa: np.ndarray,
                  wb: np.ndarray, r0: float, min_length: float, beta: float, alpha_max: float,
-                 grid: np.ndarray, alpha_tol: float, split_k: int, max_tries: int,
-                 pass_tol: float) -> tuple[float, float, int, int, int]:
+                 kdot: float, grid: np.ndarray, alpha_tol: float, split_k: int,
+                 max_tries: int, pass_tol: float) -> tuple[float, float, int, int, int]:
     """The deflections of one limited solution range's candidate (the fast search of
     ``planner.endportions.merging._range_candidate``): ``(top, better, n_line, n_spiral,
     status)``.
@@ -667,47 +826,47 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     :data:`PASS` / :data:`LINE_BLOCKED` / :data:`SPIRAL_BLOCKED`, or :data:`UNDECIDED`),
     the first that passes the exact checks, bisected to ``pass_tol`` against the failing
     try before it; NaN when none passes. ``better``: for a forward arc whose merge at
-    ``top`` stops at the departure point ``q`` (start ``(sx, sy, theta)``), the same
-    search over the step-6.4 descent (departure deflection in ``[beta, alpha_max]``,
-    below ``top``) for a try whose departure becomes the first spiral of the smooth part
-    (its BR2 clear); NaN when there is none or no need. ``n_line``, ``n_spiral``: the
-    failed checks met. ``status``: :data:`UNANSWERED` when a question was covered by no
-    wall set (a broken invariant; the deflections are then meaningless), else 0.
-    Checks run on the local walls ``la``, ``lb`` (within ``cover`` of ``p``) and, where
-    those do not cover them, on all the walls ``wa``, ``wb``.
+    ``top`` stops at the departure point ``q`` (start ``(sx, sy, theta)``; it does not
+    when the departure is driven as spirals, :func:`departure_count`), the same search
+    over the step-6.4 descent of the smooth merges (:func:`_smooth_point`, ``alpha <=
+    top``) for one whose departure spirals are clear; NaN when there is none or no need.
+    ``n_line``, ``n_spiral``: the failed checks met. ``status``: :data:`UNANSWERED` when a
+    question was covered by no wall set (a broken invariant; the deflections are then
+    meaningless), else 0. Checks run on the local walls ``la``, ``lb`` (within ``cover``
+    of ``p``) and, where those do not cover them, on all the walls ``wa``, ``wb``.
     """
     top, n_line, n_spiral, status = _first_passing(
         r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
         length, sx, sy, tries, codes, tries.shape[0], False, la, lb, px, py, cover, wa, wb,
-        r0, min_length, beta, alpha_max, pass_tol)
+        r0, min_length, beta, alpha_max, kdot, pass_tol)
     if status == UNANSWERED:
         return math.nan, math.nan, n_line, n_spiral, UNANSWERED
     if math.isnan(top) or dirn < 0.0:
         return top, math.nan, n_line, n_spiral, 0
     # Does the merge at top stop at q? Not without a departure turn, nor when that turn
-    # can become the smooth part's first spiral (step 6.5).
+    # can be driven as the smooth part's first spirals (step 6.5, proposition 4.11).
     delta = _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, top, math.sin(top), math.cos(top))[5]
     if not delta * r > min_length:
         return top, math.nan, n_line, n_spiral, 0
-    if beta <= delta <= alpha_max:
-        res = _spiral_anywhere(sx, sy, theta, r, mode * delta, la, lb, px, py, cover, wa, wb,
-                               r0)
-        if res == UNANSWERED:
+    if delta >= beta:
+        count = departure_count(sx, sy, theta, r, mode, delta, beta, alpha_max, kdot, la, lb,
+                                px, py, cover, wa, wb, r0)
+        if count == COUNT_UNANSWERED:
             return math.nan, math.nan, n_line, n_spiral, UNANSWERED
-        if res == CLEAR:
+        if count > 0:
             return top, math.nan, n_line, n_spiral, 0
-    # Step 6.4: the largest alpha below top whose departure turn the smooth part can
-    # start with.
+    # Step 6.4: the largest alpha up to top whose smooth merge passes.
     vals = np.empty(grid.shape[0] + 2)
     order = np.empty(max_tries)
     c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
                  nx, ny, length, True, grid, np.sin(grid), np.cos(grid), 0.0, False, True,
-                 beta, alpha_max, top, alpha_tol, split_k, max_tries, vals, order)
+                 beta, top, sx, sy, kdot, min_length, alpha_tol, split_k, max_tries, vals,
+                 order)
     better, nl, ns, status = _first_passing(
         r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
         length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c, True, la, lb, px,
-        py, cover, wa, wb, r0, min_length, beta, alpha_max, pass_tol)
+        py, cover, wa, wb, r0, min_length, beta, alpha_max, kdot, pass_tol)
     if status == UNANSWERED:
         return math.nan, math.nan, n_line + nl, n_spiral + ns, UNANSWERED
     return top, better, n_line + nl, n_spiral + ns, 0
@@ -720,13 +879,13 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
                    sx: float, sy: float, order: np.ndarray, codes: np.ndarray, count: int,
                    smooth: bool, la: np.ndarray, lb: np.ndarray, px: float, py: float,
                    cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
-                   min_length: float, beta: float, alpha_max: float, pass_tol: float
-                   ) -> tuple[float, int, int, int]:
+                   min_length: float, beta: float, alpha_max: float, kdot: float,
+                   pass_tol: float) -> tuple[float, int, int, int]:
     """The first of the descending tries ``order[:count]`` that passes (``codes``: their
     screen's codes, :data:`UNDECIDED` to evaluate), bisected to ``pass_tol`` against the
     failing try before it (``planner.endportions.merging._first_passing``): ``(alpha, n_line,
-    n_spiral, status)``, alpha NaN when none passes. With ``smooth`` a try must also
-    start without a stop (:func:`_try`)."""
+    n_spiral, status)``, alpha NaN when none passes. With ``smooth`` the tries are smooth
+    merges (:func:`_try`)."""
     n_line = 0
     n_spiral = 0
     rejected = math.nan
@@ -736,7 +895,7 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
         if code == UNDECIDED:
             code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x,
                                 e0y, ux, uy, nx, ny, length, sx, sy, a, la, lb, px, py,
-                                cover, wa, wb, r0, min_length, beta, alpha_max, smooth)
+                                cover, wa, wb, r0, min_length, beta, alpha_max, kdot, smooth)
         else:
             accept = code == PASS
         if code == UNANSWERED:
@@ -754,7 +913,7 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
                 code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
                                     e0x, e0y, ux, uy, nx, ny, length, sx, sy, mid, la, lb,
                                     px, py, cover, wa, wb, r0, min_length, beta, alpha_max,
-                                    smooth)
+                                    kdot, smooth)
                 if code == UNANSWERED:
                     return math.nan, n_line, n_spiral, UNANSWERED
                 n_line += code == LINE_BLOCKED
@@ -768,7 +927,7 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
 
 
 #: :func:`range_searches`' departure kinds of a candidate: none, an arc with a stop at
-#: ``q``, or the spiral the smooth part starts with.
+#: ``q``, or the spiral(s) the smooth part starts with.
 NO_DEPARTURE, DEPARTURE_ARC, DEPARTURE_SPIRAL = 0, 1, 2
 
 
@@ -789,15 +948,17 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
                    sy: np.ndarray, rows: np.ndarray, tries: np.ndarray, counts: np.ndarray,
                    codes: np.ndarray, la: np.ndarray, lb: np.ndarray, px: float, py: float,
                    cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
-                   min_length: float, beta: float, alpha_max: float, grid: np.ndarray,
-                   alpha_tol: float, split_k: int, max_tries: int, pass_tol: float
+                   min_length: float, beta: float, alpha_max: float, kdot: float,
+                   grid: np.ndarray, alpha_tol: float, split_k: int, max_tries: int,
+                   pass_tol: float
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                              np.ndarray, int]:
+                              np.ndarray, np.ndarray, int]:
     """:func:`range_search` for the triples ``rows`` (arrays as :func:`first_orders`, arc
     starts ``sx``, ``sy``; row ``i``'s tries ``tries[i, :counts[i]]`` with their screen
     ``codes``). Returns, per row, the chosen deflection (step 6.4's when it found one,
     else the first descent's; NaN: no candidate), its departure kind
-    (:data:`NO_DEPARTURE`, :data:`DEPARTURE_ARC`, :data:`DEPARTURE_SPIRAL`), the length
+    (:data:`NO_DEPARTURE`, :data:`DEPARTURE_ARC`, :data:`DEPARTURE_SPIRAL`), the
+    sub-spirals of a spiral departure (:func:`departure_count`; 0 otherwise), the length
     [m] of the construction after the arc's prefix (departure, line, final spiral; to
     rounding), where ``S1`` lies on the spine [m from its start], the failed line and
     spiral checks met, and a status (:data:`UNANSWERED` when a question was covered by no
@@ -805,6 +966,7 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     m = rows.shape[0]
     alpha = np.full(m, np.nan)
     kind = np.zeros(m, dtype=np.int64)
+    sub = np.zeros(m, dtype=np.int64)
     rest = np.full(m, np.nan)
     at = np.full(m, np.nan)
     n_line = np.zeros(m, dtype=np.int64)
@@ -817,44 +979,52 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
             r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
             phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], sx[i],
             sy[i], tries[i, :c], codes[i, :c], la, lb, px, py, cover, wa, wb, r0,
-            min_length, beta, alpha_max, grid, alpha_tol, split_k, max_tries, pass_tol)
+            min_length, beta, alpha_max, kdot, grid, alpha_tol, split_k, max_tries, pass_tol)
         n_line[k] = nl
         n_spiral[k] = ns
         status[k] = st
-        if st != UNANSWERED and not math.isnan(top):
-            a = top if math.isnan(better) else better
+        if st == UNANSWERED or math.isnan(top):
+            continue
+        ri = r[i]
+        smooth = not math.isnan(better)
+        a = better if smooth else top
+        if smooth:
+            _, _, _, lam, t_s1, delta, _ = _smooth_point(
+                ri, cx[i], cy[i], mode[i], theta[i], sx[i], sy[i], sigma[i], t_lo[i],
+                phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], a,
+                math.sin(a), math.cos(a), beta, kdot, min_length)
+        else:
             _, _, _, lam, t_s1, delta, _ = _merge_point(
-                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                ri, cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
                 t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
                 length[i], a, math.sin(a), math.cos(a))
-            ri = r[i]
-            dep = NO_DEPARTURE
-            if delta * ri > min_length:
-                dep = DEPARTURE_ARC
-                if not math.isnan(better):
-                    dep = DEPARTURE_SPIRAL  # step 6.4 only takes smooth starts
-                elif dirn[i] > 0.0 and beta <= delta <= alpha_max:
-                    res = _spiral_anywhere(sx[i], sy[i], theta[i], ri, mode[i] * delta, la,
-                                           lb, px, py, cover, wa, wb, r0)
-                    if res == UNANSWERED:
-                        status[k] = UNANSWERED
-                    elif res == CLEAR:
-                        dep = DEPARTURE_SPIRAL
-            if status[k] != UNANSWERED:
-                dep_len = 0.0
-                if dep == DEPARTURE_ARC:
-                    dep_len = ri * delta
-                elif dep == DEPARTURE_SPIRAL:
-                    dep_len = _spiral_length(ri, delta)
-                line = lam if lam > min_length else 0.0
-                alpha[k] = a
-                kind[k] = dep
-                rest[k] = dep_len + line + _spiral_length(ri, a)
-                at[k] = t_s1
+        dep = NO_DEPARTURE
+        count = 0
+        if delta * ri > min_length:
+            dep = DEPARTURE_ARC
+            if dirn[i] > 0.0 and (smooth or delta >= beta):
+                count = departure_count(sx[i], sy[i], theta[i], ri, mode[i], delta, beta,
+                                        alpha_max, kdot, la, lb, px, py, cover, wa, wb, r0)
+                if count == COUNT_UNANSWERED:
+                    status[k] = UNANSWERED
+                    continue
+                if count > 0:
+                    dep = DEPARTURE_SPIRAL
+        dep_len = 0.0
+        if dep == DEPARTURE_ARC:
+            dep_len = ri * delta
+        elif dep == DEPARTURE_SPIRAL:
+            dep_len = departure_length(ri, delta, beta, kdot, count)
+        line = lam if lam > min_length else 0.0
+        alpha[k] = a
+        kind[k] = dep
+        sub[k] = count
+        rest[k] = dep_len + line + _spiral_length(ri, a)
+        at[k] = t_s1
     for k in range(m):
         if status[k] == UNANSWERED:
-            return alpha, kind, rest, at, n_line, n_spiral, UNANSWERED
-    return alpha, kind, rest, at, n_line, n_spiral, 0
+            return alpha, kind, sub, rest, at, n_line, n_spiral, UNANSWERED
+    return alpha, kind, sub, rest, at, n_line, n_spiral, 0
 
 
 @njit(cache=True, nogil=True)
@@ -863,13 +1033,21 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
          ux: float, uy: float, nx: float, ny: float, length: float, sx: float, sy: float,
          a: float, la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
          wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float, beta: float,
-         alpha_max: float, smooth: bool) -> tuple[int, bool]:
+         alpha_max: float, kdot: float, smooth: bool) -> tuple[int, bool]:
     """One try of :func:`_first_passing`: its merge-check code (or :data:`INFEASIBLE`,
-    :data:`UNANSWERED`) and whether it passes; with ``smooth`` (step 6.4) also with a
-    departure that needs no stop (none, or one whose spiral has a clear BR2)."""
-    psi, qx, qy, lam, _, delta, ok = _merge_point(
-        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-        length, a, math.sin(a), math.cos(a))
+    :data:`UNANSWERED`) and whether it passes; with ``smooth`` (step 6.4) the smooth merge
+    of :func:`_smooth_point`, which also needs its departure spirals clear
+    (:func:`departure_count`)."""
+    sa = math.sin(a)
+    ca = math.cos(a)
+    if smooth:
+        psi, qx, qy, lam, _, delta, ok = _smooth_point(
+            r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, a, sa, ca, beta, kdot, min_length)
+    else:
+        psi, qx, qy, lam, _, delta, ok = _merge_point(
+            r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, a, sa, ca)
     if not ok:
         return INFEASIBLE, False
     code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py, cover, wa, wb,
@@ -878,12 +1056,11 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
         return code, code == PASS
     if not delta * r > min_length:
         return code, True
-    if not beta <= delta <= alpha_max:
-        return code, False
-    res = _spiral_anywhere(sx, sy, theta, r, mode * delta, la, lb, px, py, cover, wa, wb, r0)
-    if res == UNANSWERED:
+    count = departure_count(sx, sy, theta, r, mode, delta, beta, alpha_max, kdot, la, lb, px,
+                            py, cover, wa, wb, r0)
+    if count == COUNT_UNANSWERED:
         return UNANSWERED, False
-    return code, res == CLEAR
+    return code, count > 0
 
 
 #: :func:`circle_extent`'s status: the whole circle keeps the clearance.

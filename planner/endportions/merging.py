@@ -47,8 +47,9 @@ from planner.endportions.construction import (
     _geometry,
     _mode_name,
     _nonstop,
+    _passes,
     _selection_key,
-    _spiral_departure,
+    _smooth_geometry,
     _Targets,
     _valid,
 )
@@ -101,14 +102,18 @@ _KEY_CHECK = 1e-7
 
 def _descending(arc: ManeuverArc, fr: _Frame, sigma: int, grid: FloatArray,
                 mask_of: Callable[[_Geometry], NDArray[np.bool_]], t_lo: float, t_hi: float,
-                extra: Sequence[float]) -> list[float]:
+                extra: Sequence[float],
+                geometry: Callable[[FloatArray], _Geometry] | None = None) -> list[float]:
     """Alphas to try, largest first: the exact top of the feasible set, the feasible grid
     points below it (spread over the range when there are many) and ``extra`` ones.
 
-    ``mask_of`` maps a :class:`_Geometry` to the boolean feasibility of its alphas.
+    ``mask_of`` maps a :class:`_Geometry` to the boolean feasibility of its alphas;
+    ``geometry`` gives the constructions of some alphas (default: the arc's merges,
+    :func:`_geometry`).
     """
     def feasible(alphas: FloatArray) -> NDArray[np.bool_]:
-        g = _geometry(arc, fr, sigma, alphas, t_lo, t_hi)
+        g = (_geometry(arc, fr, sigma, alphas, t_lo, t_hi) if geometry is None
+             else geometry(alphas))
         return np.asarray(g.ok & mask_of(g))
 
     ok = feasible(grid)
@@ -232,6 +237,34 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         return _assemble(ctx, arc, fr, sigma, a, psi, np.array([qx, qy]), lam, t, delta,
                          spine, forward, mode, departure_clear)
 
+    kdot = ctx.limits.kappa_dot_max
+
+    def smooth_geo(a: float) -> tuple[float, float, float, float, float, float, bool]:
+        st = arc.start
+        return kernels.smooth_point(float(r), float(c[0]), float(c[1]), float(arc.mode),
+                                    float(st.theta), float(st.x), float(st.y), float(sigma),
+                                    float(t_lo), float(fr.phi), float(fr.e0[0]),
+                                    float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
+                                    float(fr.n[0]), float(fr.n[1]), float(t_hi), a,
+                                    ctx.beta, kdot, _MIN_LENGTH)
+
+    def made_smooth(a: float) -> MergeCandidate:
+        psi, qx, qy, lam, t, delta, _ = smooth_geo(a)
+        return _assemble(ctx, arc, fr, sigma, a, psi, np.array([qx, qy]), lam, t, delta,
+                         spine, forward, mode, smooth=True)
+
+    def attempt_smooth(a: float) -> MergeCandidate | None:
+        psi, qx, qy, lam, t, delta, ok = smooth_geo(a)
+        if not ok:
+            return None
+        q = np.array([qx, qy])
+        if not _passes(ctx, arc, sigma, a, psi, q, lam):
+            return None
+        if delta * r > _MIN_LENGTH and not ctx.departure_count(arc, delta):
+            return None
+        return _assemble(ctx, arc, fr, sigma, a, psi, q, lam, t, delta, spine, forward, mode,
+                         smooth=True)
+
     def anything(g: _Geometry) -> NDArray[np.bool_]:
         return np.ones(g.alpha.shape, dtype=bool)
 
@@ -252,7 +285,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         k_top, k_better, n_line, n_spiral, status = kernels.range_search(
             *gargs, float(arc.start.x), float(arc.start.y),
             np.array(first_order, dtype=float), codes, lw.a, lw.b, lw.px, lw.py, lw.cover,
-            walls.a, walls.b, ctx.limits.r0, _MIN_LENGTH, ctx.beta, ALPHA_MAX,
+            walls.a, walls.b, ctx.limits.r0, _MIN_LENGTH, ctx.beta, ALPHA_MAX, kdot,
             _alpha_grid(ctx.beta), _ALPHA_TOL, _SPLIT_K, _MAX_TRIES, _PASS_TOL)
         if status == kernels.UNANSWERED:
             raise InvariantError(f"merge checks from {arc.start}: all the walls do not "
@@ -263,23 +296,24 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         if math.isnan(k_top):
             return None
         if not math.isnan(k_better):
-            return made(k_better, departure_clear=True)
+            return made_smooth(k_better)
         return made(k_top)
     stopping = _first_passing(first_order, attempt, passes)
     if stopping is None or arc.direction < 0 or _nonstop(stopping, arc):
         return stopping
     # Step 6.4: the robot would stop at q. Look along the range for the largest alpha whose
-    # departure turn the smooth part can start with.
+    # smooth merge passes (its departure driven as spirals: docs/endportions.md).
+    top = stopping.merge_deflection
 
-    def spiral_ok(g: _Geometry) -> NDArray[np.bool_]:
-        return np.asarray(_spiral_departure(g, ctx.beta) & (g.alpha < stopping.merge_deflection))
+    def up_to_top(g: _Geometry) -> NDArray[np.bool_]:
+        return np.asarray(g.alpha <= top)
 
-    def smooth_start(c: MergeCandidate | None) -> bool:
-        return c is not None and _nonstop(c, arc)
+    def smooth_geometry(alphas: FloatArray) -> _Geometry:
+        return _smooth_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
-    order = screen(_descending(arc, fr, sigma, _alpha_grid(ctx.beta), spiral_ok, t_lo, t_hi,
-                               ()))
-    better = _first_passing(order, attempt, smooth_start)
+    order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
+                        smooth_geometry)
+    better = _first_passing(order, attempt_smooth, passes)
     return better if better is not None else stopping
 
 
@@ -296,7 +330,7 @@ class _Contexts(dict[int, _Context]):
 
 
 def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
-                ) -> dict[int, tuple[int, int, float, float]]:
+                ) -> dict[int, tuple[int, int, int, float, float]]:
     """Lower bounds of the :func:`_selection_key` of each triple's candidate, per row.
 
     The candidate of a triple (if any) has its ``alpha`` in ``[beta, top]``, ``top`` the
@@ -309,9 +343,12 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     chord by ``g(alpha) = l(alpha) - d(alpha)``, increasing in ``alpha`` below 180 deg), or
     ``r delta_min`` (a departure arc, or the spiral replacing it, which is longer) plus the
     final spiral's length at ``beta`` (also increasing in ``alpha``). ``-alpha`` is bounded
-    by ``-top``. All bounds carry :data:`_BOUND_SLACK`.
+    by ``-top``. All bounds carry :data:`_BOUND_SLACK`. A stop that is not a cusp may
+    always be avoided (a smooth departure): its bound is 0. The smooth departures of step
+    6.4 keep these bounds: their ``S1`` lies on the same part of the spine, and a spiral
+    below beta is longer than the arc of the same deflection on the ``r_min`` circle.
     """
-    out: dict[int, tuple[int, int, float, float]] = {}
+    out: dict[int, tuple[int, int, int, float, float]] = {}
     if not rows:
         return out
     idx = np.array(rows, dtype=np.intp)
@@ -348,7 +385,7 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     keys = zip(rows, (back + dep_back).tolist(), (n_arcs + departs).tolist(),
                (prefix + rest - _BOUND_SLACK).tolist(), (-top - _BOUND_SLACK).tolist(),
                strict=True)
-    return {i: (b_k, a_k, length, neg) for i, b_k, a_k, length, neg in keys}
+    return {i: (b_k, 0, a_k, length, neg) for i, b_k, a_k, length, neg in keys}
 
 
 def _triple_candidate(ctx: _Context, triple: Callable[[int], tuple[ManeuverArc, int, _Frame]],
@@ -360,7 +397,8 @@ def _triple_candidate(ctx: _Context, triple: Callable[[int], tuple[ManeuverArc, 
                             first_order=orders.of(i), blocked=blocked[i])
 
 
-def _first_valid(rows: Sequence[int], bounds: dict[int, tuple[int, int, float, float]],
+def _first_valid(rows: Sequence[int],
+                 bounds: dict[int, tuple[int, int, int, float, float]],
                  compute: Callable[[int], MergeCandidate | None], world: World,
                  limits: Limits, ctx: _Context, check: bool = True) -> MergeCandidate | None:
     """The first validated candidate in step-10 order, building only what can come first.
@@ -373,7 +411,7 @@ def _first_valid(rows: Sequence[int], bounds: dict[int, tuple[int, int, float, f
     ``check`` the first built candidate in that order is taken unvalidated.
     """
     todo = sorted(rows, key=lambda i: (bounds[i], i))
-    built: list[tuple[tuple[int, int, float, float], int, MergeCandidate]] = []
+    built: list[tuple[tuple[int, int, int, float, float], int, MergeCandidate]] = []
     k = 0
     while True:
         nxt = (bounds[todo[k]], todo[k]) if k < len(todo) else None
@@ -609,12 +647,13 @@ class _MergeRun:
         sx = np.array([a.start.x for a in arcs], dtype=float)[ps.arc_i]
         sy = np.array([a.start.y for a in arcs], dtype=float)[ps.arc_i]
         with parallel.LAUNCH_LOCK:
-            alpha, kind, rest, at, n_line, n_spiral, status = kernels.range_searches(
+            alpha, kind, _, rest, at, n_line, n_spiral, status = kernels.range_searches(
                 ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma,
                 ps.t_lo, ps.phi, ps.e0, ps.u, ps.n, ps.length, sx, sy, rows, orders.tries,
                 orders.counts, screen.codes, lw.a, lw.b, lw.px, lw.py, lw.cover, walls.a,
                 walls.b, self.limits.r0, _MIN_LENGTH, man.beta, ALPHA_MAX,
-                _alpha_grid(man.beta), _ALPHA_TOL, _SPLIT_K, _MAX_TRIES, _PASS_TOL)
+                self.limits.kappa_dot_max, _alpha_grid(man.beta), _ALPHA_TOL, _SPLIT_K,
+                _MAX_TRIES, _PASS_TOL)
         if status == kernels.UNANSWERED:
             raise InvariantError(f"merge checks from {self.p}: all the walls do not cover a "
                                  "construction")
@@ -630,23 +669,26 @@ class _MergeRun:
         departs = kind == kernels.DEPARTURE_ARC
         back = (np.array([a.backward_count for a in arcs], dtype=np.int64)[arc_of]
                 + (departs & (ps.dirn[rows] < 0)))
-        # A departure turn counts as an arc whether it stays one or becomes a spiral.
+        # A forward departure arc is a stop at q that is not a cusp.
+        stops = (departs & (ps.dirn[rows] > 0)).astype(np.int64)
+        # A departure turn counts as an arc whether it stays one or becomes spirals.
         turns = kind != kernels.NO_DEPARTURE
         n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[arc_of] + turns
         total = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[arc_of] + rest
-        keys = list(zip(back.tolist(), n_arcs.tolist(), total.tolist(), (-alpha).tolist(),
-                        rows.tolist(), strict=True))
+        keys = list(zip(back.tolist(), stops.tolist(), n_arcs.tolist(), total.tolist(),
+                        (-alpha).tolist(), rows.tolist(), strict=True))
         by_target: dict[int, list[int]] = {}
         for k, j in enumerate(owners.tolist()):
             by_target.setdefault(j, []).append(k)
         for j, ks in by_target.items():
             ks.sort(key=keys.__getitem__)
             best = ks[0]
-            b_back, b_arcs, b_total, neg_alpha, b_row = keys[best]
+            b_back, b_stops, b_arcs, b_total, neg_alpha, b_row = keys[best]
             if len(ks) > 1:
-                n_back, n_n, n_total = keys[ks[1]][:3]
-                if n_back == b_back and n_n == b_arcs and abs(n_total - b_total) <= _KEY_TOL:
-                    self._first_exact(j, [keys[k][4] for k in ks], ps, orders, screen,
+                n_key = keys[ks[1]]
+                if (n_key[:3] == keys[best][:3]
+                        and abs(n_key[3] - b_total) <= _KEY_TOL):
+                    self._first_exact(j, [keys[k][5] for k in ks], ps, orders, screen,
                                       triple)
                     continue
             arc = arcs[int(arc_of[best])]
@@ -654,11 +696,12 @@ class _MergeRun:
             if kind[best] == kernels.DEPARTURE_ARC:
                 dirs = (*dirs, arc.direction)
             spine, forward = self.targets[j]
-            key = (b_back, b_arcs, b_total)
+            key = (b_back, b_stops, b_arcs, b_total)
             t_s1 = float(at[best])
             self.results[j] = Entry(
                 spine.index, forward, t_s1, b_total, dirs, b_back, b_arcs, -neg_alpha,
-                partial(self._made, j, b_row, -neg_alpha, int(kind[best]), triple, key, t_s1))
+                partial(self._made, j, b_row, -neg_alpha, int(kind[best]), triple, key, t_s1),
+                stops=b_stops)
 
     def _first_exact(self, j: int, rows: list[int], ps: _Pairs, orders: _Orders,
                      screen: _Screen,
@@ -674,26 +717,37 @@ class _MergeRun:
 
     def _made(self, j: int, i: int, alpha: float, kind: int,
               triple: Callable[[int], tuple[ManeuverArc, int, _Frame]],
-              key: tuple[int, int, float], t_s1: float) -> MergeCandidate:
+              key: tuple[int, int, int, float], t_s1: float) -> MergeCandidate:
         """Target ``j``'s candidate from triple ``i`` at ``alpha`` with departure ``kind``,
         checked against the key its compiled lengths gave and against their entry point
-        ``t_s1``."""
+        ``t_s1``. A departure driven as spirals is the smooth merge's construction (the
+        same as the arc's where the departure reaches beta)."""
         arc, sigma, fr = triple(i)
         spine, forward = self.targets[j]
         c = arc.centre
         r = arc.radius
         t_lo = max(0.0, float((c - fr.e0) @ fr.u) - r)
-        psi, qx, qy, lam, t, delta, _ = kernels.merge_point(
-            float(r), float(c[0]), float(c[1]), float(arc.mode), float(arc.direction),
-            float(arc.start.theta), float(arc.extent), float(sigma), t_lo, float(fr.phi),
-            float(fr.e0[0]), float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
-            float(fr.n[0]), float(fr.n[1]), float(fr.length), alpha)
-        clear = None if kind == kernels.NO_DEPARTURE else kind == kernels.DEPARTURE_SPIRAL
+        smooth = kind == kernels.DEPARTURE_SPIRAL
+        if smooth:
+            st = arc.start
+            psi, qx, qy, lam, t, delta, _ = kernels.smooth_point(
+                float(r), float(c[0]), float(c[1]), float(arc.mode), float(st.theta),
+                float(st.x), float(st.y), float(sigma), t_lo, float(fr.phi),
+                float(fr.e0[0]), float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
+                float(fr.n[0]), float(fr.n[1]), float(fr.length), alpha, self.man.beta,
+                self.limits.kappa_dot_max, _MIN_LENGTH)
+        else:
+            psi, qx, qy, lam, t, delta, _ = kernels.merge_point(
+                float(r), float(c[0]), float(c[1]), float(arc.mode), float(arc.direction),
+                float(arc.start.theta), float(arc.extent), float(sigma), t_lo,
+                float(fr.phi), float(fr.e0[0]), float(fr.e0[1]), float(fr.u[0]),
+                float(fr.u[1]), float(fr.n[0]), float(fr.n[1]), float(fr.length), alpha)
+        clear = None if kind == kernels.NO_DEPARTURE else smooth
         mode = _mode_name(float((c - fr.e0) @ fr.n), r, arc.mode)
         cand = _assemble(self.ctxs[0], arc, fr, sigma, alpha, psi, np.array([qx, qy]), lam, t,
-                         delta, spine, forward, mode, clear)
+                         delta, spine, forward, mode, clear, smooth=smooth)
         got = _selection_key(cand)
-        if (got[:2] != key[:2] or abs(got[2] - key[2]) > _KEY_CHECK
+        if (got[:3] != key[:3] or abs(got[3] - key[3]) > _KEY_CHECK
                 or abs(cand.entry_t - t_s1) > _CHAIN_TOL):
             raise InvariantError(f"merge into spine {spine.index}: key {got} and entry "
                                  f"{cand.entry_t} built, {key} and {t_s1} computed")

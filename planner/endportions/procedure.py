@@ -217,7 +217,7 @@ class _EndPortionSearch:
                                 reason=reason)
 
 
-def _entry_key(e: Entry[_C]) -> tuple[int, int, float, float]:
+def _entry_key(e: Entry[_C]) -> tuple[int, int, int, float, float]:
     return e.key
 
 
@@ -227,7 +227,7 @@ def _inverted_entry(m: Entry[MergeCandidate], spine: Spine, forward: bool
     use): the end pieces run in the opposite order, each in its own direction."""
     return Entry(spine.index, forward, spine.length - m.t, m.length, m.directions[::-1],
                  m.backward_arcs, m.arcs, m.merge_deflection,
-                 lambda: _invert_candidate(m.candidate, spine, forward))
+                 lambda: _invert_candidate(m.candidate, spine, forward), stops=m.stops)
 
 
 def end_portions(

@@ -20,6 +20,8 @@ from planner.curves.kernels import (
 from planner.endportions.kernels import (
     UNDECIDED,
     circle_extent,
+    departure_count,
+    departure_size,
     first_orders,
     level_triples,
     merge_checks,
@@ -28,6 +30,8 @@ from planner.endportions.kernels import (
     range_search,
     range_searches,
     screen_merges,
+    smooth_geometry,
+    smooth_point,
     spiral_clear,
 )
 from planner.parallel import LAUNCH_LOCK
@@ -76,11 +80,19 @@ def warm_up() -> None:
         range_searches(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
                        one, one, np.zeros(1, dtype=np.intp), np.ones((1, 1)),
                        np.ones(1, dtype=np.int64), codes, walls_a, walls_b, 0.0, 0.0, 5.0,
-                       ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32, 12, 1e-4)
+                       ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, 8.0, ro_grid, 1e-9, 32, 12, 1e-4)
     range_search(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                  1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
-                 walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, ro_grid, 1e-9, 32,
-                 12, 1e-4)
+                 walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, 8.0, ro_grid, 1e-9,
+                 32, 12, 1e-4)
+    smooth_point(0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                 1.0, 5.0, 1.0, 0.5, 8.0, 1e-9)
+    smooth_geometry(0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+                    1.0, 5.0, one, 0.5, 8.0, 1e-9)
+    for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
+        departure_count(0.0, 0.0, 0.0, 0.5, 1.0, 1.0, 0.5, 4.9, 8.0, la, lb, 0.0, 0.0, 5.0,
+                        ro_a, ro_b, 0.1)
+    departure_size(0.2, 0.5, 0.5, 8.0)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
                        [0.0, 1.0, 0.0, 1.0, 0.5]])
     clearance_proofs(np.array([PROOF_LINE, PROOF_ARC, PROOF_SPIRAL], dtype=np.int64), proofs,

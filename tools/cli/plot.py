@@ -115,18 +115,17 @@ def draw_path(ax: Any, path: Path, *, max_step: float = 0.01) -> None:
             zorder=5,
             label=f"piece {k} ({kind})",
         )
-    for k in range(1, n_pieces):
-        p = path.pieces[k].segments[0].start
-        cusp = path.pieces[k].direction != path.pieces[k - 1].direction
+    for stop in path.stops():
+        p = path.pieces[stop.piece].segments[0].start
         ax.plot(
             p.x,
             p.y,
-            marker="x" if cusp else "o",
-            color="black",
+            marker="x" if stop.cusp else "o",
+            color="black" if stop.cusp else "red",
             markersize=8,
             zorder=6,
             linestyle="none",
-            label="cusp" if cusp else "stop",
+            label="cusp" if stop.cusp else "stop, not a cusp",
         )
     for pose, name in ((path.start, "start"), (path.end, "goal")):
         ax.annotate(
@@ -144,7 +143,8 @@ def draw_path(ax: Any, path: Path, *, max_step: float = 0.01) -> None:
 
 
 def draw_curvature(ax: Any, path: Path, limits: Limits, *, max_step: float = 0.01) -> None:
-    """kappa(s) by piece with the bounds +-kappa_max; cusps as vertical lines."""
+    """kappa(s) by piece with the bounds +-kappa_max; cusps as dashed vertical lines, the
+    other stops as dotted red ones."""
     smp = path.sample(max_step)
     for k, piece in enumerate(path.pieces):
         sel = smp.piece_index == k
@@ -152,8 +152,11 @@ def draw_curvature(ax: Any, path: Path, limits: Limits, *, max_step: float = 0.0
         ax.plot(smp.s[sel], smp.kappa[sel], color=colour, linewidth=1.5)
     for bound in (limits.kappa_max, -limits.kappa_max):
         ax.axhline(bound, color="grey", linestyle=":", linewidth=1)
-    for s in path.cusps():
-        ax.axvline(s, color="black", linestyle="--", linewidth=0.8)
+    for stop in path.stops():
+        if stop.cusp:
+            ax.axvline(stop.s, color="black", linestyle="--", linewidth=0.8)
+        else:
+            ax.axvline(stop.s, color="red", linestyle=":", linewidth=1.0)
     ax.set_xlabel("s [m]")
     ax.set_ylabel("kappa [1/m]")
     ax.set_title(
@@ -398,7 +401,7 @@ def _plan_title(plan: Plan) -> str:
     cost = "-" if plan.cost is None else f"{plan.cost:.2f}"
     return (
         f"plan: {plan.path.length:.2f} m, cost {cost}, {plan.path.reversals} reversal(s), "
-        f"{len(plan.path.pieces)} piece(s)"
+        f"{plan.path.non_cusp_stops} other stop(s), {len(plan.path.pieces)} piece(s)"
     )
 
 

@@ -50,6 +50,7 @@ from planner.endportions import (
     merge_candidates,
     reverse_pieces,
 )
+from planner.endportions.construction import _Context, _departure_spirals
 from planner.geometry import Point, Pose, point_segment_distance
 from planner.limits import Limits
 from planner.roadmaps import Spine, SpineKind, directed_heading, directed_pose
@@ -329,7 +330,10 @@ def test_deep_maneuvers_in_a_small_room() -> None:
     cand = merge(p, ROOM_SPINE, False, ROOM, LIMITS, max_maneuvers=3)
     assert isinstance(cand, MergeCandidate)
     dirs = [piece.direction for piece in cand.end_pieces]
-    assert len(dirs) == 4 and all(a != b for a, b in itertools.pairwise(dirs))
+    # Three arcs to their extremities, then from the last cusp the smooth part starts at
+    # once (its departure driven as spirals): every stop is a cusp.
+    assert len(dirs) == 3 and all(a != b for a, b in itertools.pairwise([*dirs, 1]))
+    assert cand.non_cusp_stops == 0 and cand.path().non_cusp_stops == 0
     assert _violations(cand.path(), ROOM) == []
 
 
@@ -1096,3 +1100,96 @@ def test_a_start_beside_its_spine_is_not_on_it(dy: float, dth: float) -> None:
     p = Pose(3.0, 0.4 + dy, dth)
     res = merge(p, CORRIDOR_SPINE, True, CORRIDOR, LIMITS)
     assert isinstance(res, NoCandidate)
+
+
+# --- smooth departures (VI.E with proposition 4.11) -----------------------------------------
+
+
+@settings(max_examples=examples(40))
+@given(st.floats(1e-4, 2.0 * math.pi - 1e-3), st.sampled_from([1, -1]),
+       st.sampled_from([LIMITS, BENCH_LIMITS]), st.integers(0, 3),
+       st.floats(-math.pi, math.pi), st.floats(0.3, 2.8))
+def test_smooth_departures_meet_the_limits_and_end_where_the_merge_leaves(
+    delta: float, mode: int, limits: Limits, extra: int, theta: float, alpha: float
+) -> None:
+    """A departure of any deflection from rest is C2 spirals within both limits (one
+    below beta, of the least size kappa_dot_max allows; else equal sub-spirals on the r_min
+    circle), whose end is the departure point of the smooth merge's construction, with its
+    heading, and whose length the compiled search counts."""
+    from planner.curves import Piece, chain_starts
+    from planner.endportions import ManeuverArc
+    from planner.endportions import kernels as k
+
+    r = r_min_circle(limits.kappa_max)
+    b = beta(limits.kappa_max, limits.kappa_dot_max)
+    start = Pose(10.0, 6.0, theta)  # 6 m from every wall: room for every departure
+    arc = ManeuverArc(start, mode, 1, r, 2.0 * math.pi, True, (), 0)
+    ctx = _Context(OPEN, limits, b, None)
+    if delta < b:
+        count = 1
+    else:
+        least = 1 if delta <= ALPHA_MAX else math.ceil(delta / ALPHA_MAX)
+        most = min(k.MAX_SUBSPIRALS, math.floor(delta / b))
+        assume(least <= most)
+        count = max(most - extra, least)
+        # Spirals near 280 deg swing tens of metres out (F1 grows without bound): such a
+        # departure is taken only where its region is clear, which OPEN is too small for.
+        assume(delta / count <= math.radians(200.0))
+    spirals = _departure_spirals(ctx, arc, delta, count)
+    assert len(spirals) == count
+    for sp in spirals:
+        assert sp.meets(limits.kappa_max, limits.kappa_dot_max)
+    assert sum(sp.alpha for sp in spirals) == pytest.approx(mode * delta, abs=1e-12)
+    starts = chain_starts(spirals, start)
+    end = spirals[-1].end(starts[-1])
+    # The merge construction of any deflection alpha with the same departure heading.
+    psi = theta + mode * delta
+    phi = psi + alpha
+    _, qx, qy, _, _, d_got, _ = k.smooth_point(r, *arc.centre, float(mode), theta, start.x,
+                                               start.y, 1.0, 0.0, phi, 0.0, 0.0,
+                                               math.cos(phi), math.sin(phi), -math.sin(phi),
+                                               math.cos(phi), 10.0, alpha, b,
+                                               limits.kappa_dot_max, 1e-9)
+    assert d_got == pytest.approx(delta, abs=1e-9)
+    assert math.hypot(end.x - qx, end.y - qy) <= 1e-9
+    assert abs(math.remainder(end.theta - psi, 2.0 * math.pi)) <= 1e-9
+    piece = Piece(1, tuple(SpiralSegment(s, sp) for s, sp in zip(starts, spirals,
+                                                                   strict=True)), smooth=True)
+    assert [str(v) for v in validate(Path((piece,)), OPEN, limits)] == []
+    length = k.departure_length(r, delta, b, limits.kappa_dot_max, count)
+    assert length == pytest.approx(sum(sp.length for sp in spirals), rel=1e-12)
+    # The key bounds count a departure at least as long as the arc it replaces.
+    assert length >= r * delta * (1.0 - 1e-12)
+
+
+@settings(max_examples=examples(6))
+@given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([LIMITS, BENCH_LIMITS]),
+       st.booleans())
+def test_unvalidated_candidates_validate_and_stop_only_where_no_spiral_fits(seed: int, n_rooms: int,
+                                                         limits: Limits, turned: bool) -> None:
+    """The candidates the query planner takes (checked by construction, assembled from
+    their entries) pass the validator; a stop that is not a cusp is never where the
+    departure's own spirals would fit."""
+    world, spines, p = _generated_start(seed, n_rooms, turned)
+    index = SpineIndex(spines)
+    ep = end_portions(p, spines, world, limits, index=index, validated=False)
+    man = Maneuvers(p, world, limits)
+    ctx = _Context(world, limits, man.beta, None)
+    for m in ep.merges:
+        assert [str(v) for v in validate(m.path(), world, limits)] == []
+        if not m.non_cusp_stops:
+            continue
+        # The stop is after the last end piece, a forward departure arc.
+        last = m.end_pieces[-1]
+        seg = last.segments[0]
+        assert last.direction == 1 and isinstance(seg, ArcSegment)
+        (arc,) = [a for a in man.level(len(m.end_pieces) - 1)
+                  if a.start == seg.start and a.direction == 1
+                  and a.mode == (1 if seg.curvature > 0 else -1)]
+        delta = seg.length / arc.radius
+        if delta >= man.beta:
+            # From beta on the spirals end where the arc does: they would not be clear.
+            assert ctx.departure_count(arc, delta) == 0
+    dp = diverge_portions(p, spines, world, limits, index=index, validated=False)
+    for d in dp.diverges:
+        assert [str(v) for v in validate(d.path(), world, limits)] == []

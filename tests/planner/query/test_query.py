@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner import parallel
@@ -649,3 +649,44 @@ def test_a_refused_end_portion_is_planned_around_with_a_warning(
     _assert_good_path(office, got, start, goal)
     assert got.length == pytest.approx(want.length, rel=1e-9)
     assert calls[0] is False and True in calls
+
+
+# --- non-stop from start to goal -------------------------------------------------------------
+
+# A hall with a pillar: room everywhere for the departure and arrival spirals of a start or
+# goal 2 m clear of every wall.
+HALL = World.from_polygons([[0, 0], [20, 0], [20, 12], [0, 12]],
+                           [[[8, 5], [12, 5], [12, 7], [8, 7]]], name="hall")
+HALL_CLEARANCE = 2.0
+
+
+@pytest.fixture(scope="module")
+def hall() -> QueryPlanner:
+    return QueryPlanner(HALL, build_smooth_net(HALL, CFG), CFG)
+
+
+def _pose_close(a: Pose, b: Pose, tol: float = 1e-6) -> bool:
+    return a.distance_to(b) <= tol and abs(wrap_angle(a.theta - b.theta)) <= tol
+
+
+hall_poses = st.builds(Pose, st.floats(2.0, 18.0), st.floats(2.0, 10.0),
+                       st.floats(-math.pi, math.pi))
+
+
+@settings(max_examples=examples(10))
+@given(hall_poses, hall_poses, st.sampled_from(["sonar", "length"]))
+def test_a_robot_at_rest_drives_one_smooth_piece_to_the_goal(
+    hall: QueryPlanner, start: Pose, goal: Pose, cost: str
+) -> None:
+    """At rest at S (curvature 0, a spiral's end) the robot leaves on the smooth piece's
+    first spiral, and arrives at G on its last: where no reversal is needed the path is
+    one smooth piece from S to G, and it never stops without reversing."""
+    pts = np.array([[start.x, start.y], [goal.x, goal.y]])
+    assume(bool(np.all(HALL.distance(pts) >= HALL_CLEARANCE)))
+    res = hall.query(start, goal, cost=cost)
+    assert [str(v) for v in validate(res.path, HALL, LIMITS)] == []
+    assert res.path.non_cusp_stops == 0
+    assert res.path.reversals == 0
+    (piece,) = res.path.pieces
+    assert piece.smooth and piece.direction == 1
+    assert _pose_close(piece.start, start) and _pose_close(piece.end, goal)
