@@ -2,8 +2,11 @@
 
 A start ``S`` is brought onto a directed spine by end pieces (arcs driven forward or
 backward, with a stop after each) and a forward C2 lead-in ``S0 -> S1`` that ends on the
-spine with its heading and zero curvature (Procedure Merge, VI.C, VI.E); diverging out of
-a spine into a goal ``G`` is merging with the problem inverted (VI.D). :func:`end_portions`
+spine with its heading and zero curvature (Procedure Merge, VI.C, VI.E); the last forward
+departure is driven as spirals from rest wherever they fit (a sub-spiral sequence on the
+``r_min`` circle, proposition 4.11, or one spiral on a larger admissible circle), so that
+the robot stops only at cusps. Diverging out of a spine into a goal ``G`` is merging with
+the problem inverted (VI.D). :func:`end_portions`
 and :func:`diverge_portions` apply them to every directed spine the configuration can
 reach (VI.F). ``docs/endportions.md`` has the geometry we rebuilt for the lost figures.
 """

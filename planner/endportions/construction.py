@@ -4,7 +4,8 @@ From an arc the robot departs at ``q``, follows the tangent line to a final circ
 radius ``r_min`` tangent to the spine at ``S1`` and turns onto it by the merging
 deflection ``alpha`` (VI.C); every merge is fixed by ``alpha`` alone. This module builds
 a construction, checks it exactly (the tangent line against the walls, the final
-spiral's BR2) and assembles its pieces: departure arc or spiral, line, final spiral.
+spiral's BR2) and assembles its pieces: departure arc or spirals (the smooth departures
+of proposition 4.11), line, final spiral.
 ``docs/endportions.md`` derives the parametrisation.
 """
 

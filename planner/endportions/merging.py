@@ -3,9 +3,10 @@
 The search over levels of maneuvers for one configuration and many directed spines: per
 (arc, side) pair the largest feasible merging deflection whose construction passes its
 checks (the limited solution range of VI.C.2, descended from ``alpha`` close to 180 deg),
-step 6.4's search for a departure the smooth part can start with, and step 10's
-selection (fewest backward arcs, fewest arcs, shortest, larger ``alpha``), with lower
-bounds of the selection key so that candidates that cannot come first are never built.
+step 6.4's search for a smooth merge (its departure driven as spirals), and step 10's
+selection (fewest backward arcs, fewest stops that are not cusps, fewest arcs, shortest,
+larger ``alpha``), with lower bounds of the selection key so that candidates that cannot
+come first are never built.
 """
 
 from __future__ import annotations
