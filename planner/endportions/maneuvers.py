@@ -166,6 +166,19 @@ class Maneuvers:
             self._local = _LocalWalls(self.world, np.array([self.p.x, self.p.y]), cover)
         return self._local
 
+    def reach(self, distance: float) -> None:
+        """Make the walls near ``p`` cover the constructions onto spines up to
+        ``distance`` [m] from it (the final turn ends within ``2 r`` of the spine, the
+        tangent line starts within the maneuvers' reach): the checks then stop at the
+        nearest walls first instead of scanning all of the world's. The answers are the
+        same either way (every check is exact on whichever walls cover it). The cover
+        grows by half again at least, so that few rounds rebuild it."""
+        need = distance + 2.0 * self.radius * (DEFAULT_MAX_MANEUVERS + 3)
+        cover = self.local.cover
+        if cover < need:
+            self._local = _LocalWalls(self.world, np.array([self.p.x, self.p.y]),
+                                      max(need, 1.5 * cover))
+
     def level(self, i: int) -> tuple[ManeuverArc, ...]:
         """The arcs after ``i`` cusps (empty when every chain has ended)."""
         while len(self._levels) <= i:

@@ -1,9 +1,10 @@
 """Procedure End Portions (thesis VI.F): merges from ``S`` and diverges into ``G``.
 
-For a configuration, every directed spine within reach (from the :class:`SpineIndex`) is
-given Procedure Merge (or Diverge); the result holds one candidate per spine (or its
-entry, assembled on first use) and, when there is none, the reason. ``reverse=True``
-plans for the configuration turned around (the reversed-start refinement).
+For a configuration, every directed spine within reach (from the :class:`SpineIndex`), or
+those of the spines the caller names, is given Procedure Merge (or Diverge); the result
+holds one candidate per spine (or its entry, assembled on first use) and, when there is
+none, the reason. ``reverse=True`` plans for the configuration turned around (the
+reversed-start refinement).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planner.endportions.candidates import (
     _C,
@@ -88,7 +90,7 @@ class _EndPortionSearch:
     ----------
     p
         The configuration (``S`` to merge from, or ``G`` to diverge into).
-    spines, world, limits, index, max_maneuvers, radius, reverse, validated
+    spines, world, limits, index, max_maneuvers, radius, reverse, validated, rows, maneuvers
         As :func:`end_portions`.
     diverge
         Diverge out of the spines into ``p`` (VI.D) instead of merging ``p`` into them.
@@ -115,6 +117,8 @@ class _EndPortionSearch:
         reverse: bool = False,
         diverge: bool = False,
         validated: bool = True,
+        rows: NDArray[np.intp] | None = None,
+        maneuvers: Maneuvers | None = None,
     ) -> None:
         self.pose = p.flipped() if reverse else p
         self.diverge = diverge
@@ -122,11 +126,15 @@ class _EndPortionSearch:
         self.radius = default_radius(limits, max_maneuvers) if radius is None else radius
         # Diverging from (k, fwd) into G is merging G turned around into (k, not fwd).
         start = self.pose.flipped() if diverge else self.pose
-        man = Maneuvers(start, world, limits)
+        man = maneuvers if maneuvers is not None else Maneuvers(start, world, limits)
+        if man.p != start:
+            raise ValueError("maneuvers were built for another configuration")
         self._free = man.start_free
         self._converted: dict[int, Entry[DivergeCandidate]] = {}
-        rows = (idx.near_rows(self.pose.point, self.radius) if self._free
-                else np.zeros(0, dtype=np.intp))
+        if not self._free:
+            rows = np.zeros(0, dtype=np.intp)
+        elif rows is None:
+            rows = idx.near_rows(self.pose.point, self.radius)
         #: Target j: the directed spine ``keys[j]``, and the one merged into.
         self._tried = idx.directed(rows)
         merged = idx.directed(rows, turned=diverge)
@@ -186,16 +194,18 @@ class _EndPortionSearch:
         """Whether a candidate has been found."""
         return self._run is not None and bool(self._run.found_rows())
 
-    def finish(self, reasons: bool = True) -> EndPortionResult:
+    def finish(self, reasons: bool | None = True) -> EndPortionResult:
         """Search every level left; the result (``reasons`` as :meth:`result`)."""
         while self.step():
             pass
         return self.result(reasons)
 
-    def result(self, reasons: bool = True) -> EndPortionResult:
+    def result(self, reasons: bool | None = True) -> EndPortionResult:
         """The result so far (directed spines still pending count as having failed);
         without ``reasons`` the failures of the spines are left out when a candidate was
-        found."""
+        found; with ``None`` always, and the overall reason of a search without any
+        candidate says only whether the configuration is free, blocked, or has no merge
+        (diverge) at all (no spine's reason is looked at)."""
         pose = self.pose
         no_candidate = EndReason.NO_DIVERGE if self.diverge else EndReason.NO_MERGE
         if self._run is None:
@@ -205,6 +215,17 @@ class _EndPortionSearch:
         if not reasons and self.found():
             return EndPortionResult(pose, tuple(self.merge_entries()),
                                     tuple(self.diverge_entries()))
+        if reasons is None:
+            n = len(self.keys)
+            if self._run.man.blocked():
+                why = NoCandidate(EndReason.START_BLOCKED, f"no maneuvering arc of {pose} "
+                                  "can move")
+            elif not n:
+                why = NoCandidate(EndReason.NO_SPINE_NEAR, f"no spine given near {pose}")
+            else:
+                why = NoCandidate(no_candidate, f"none of the {n} directed spines tried near "
+                                  f"{pose} gives a candidate")
+            return EndPortionResult(pose, reason=why)
         for key, res in zip(self.keys, self._run.outcomes(), strict=True):
             if isinstance(res, NoCandidate):
                 if self.diverge and res.reason is EndReason.NO_MERGE:
@@ -241,7 +262,9 @@ def end_portions(
     radius: float | None = None,
     reverse: bool = False,
     validated: bool = True,
-    reasons: bool = True,
+    reasons: bool | None = True,
+    rows: NDArray[np.intp] | None = None,
+    maneuvers: Maneuvers | None = None,
 ) -> EndPortionResult:
     """Procedure End Portions, merging side (VI.F steps 1-2) over the spines near ``p``.
 
@@ -269,11 +292,20 @@ def end_portions(
         Give every directed spine without a candidate its reason in ``failures``. With
         ``False`` they are left out when some candidate was found (the overall reason of
         a search without any is always given): for a caller that only uses the
-        candidates.
+        candidates. With ``None`` the overall reason is the cheap one of
+        :meth:`_EndPortionSearch.result` (for a caller that tries many sets of spines).
+    rows
+        The spines to try, as positions in ``index.spines`` (both directions of each),
+        instead of those within ``radius``: for a caller that chooses them itself (the
+        query planner examines spines in the order of a bound on the path's cost).
+    maneuvers
+        The maneuvering arcs of the configuration planned for (``p``, or ``p`` turned
+        around with ``reverse``), shared between calls for the same configuration.
     """
     return _EndPortionSearch(p, spines, world, limits, index=index,
                              max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
-                             validated=validated).finish(reasons)
+                             validated=validated, rows=rows,
+                             maneuvers=maneuvers).finish(reasons)
 
 
 def diverge_portions(
@@ -287,16 +319,21 @@ def diverge_portions(
     radius: float | None = None,
     reverse: bool = False,
     validated: bool = True,
-    reasons: bool = True,
+    reasons: bool | None = True,
+    rows: NDArray[np.intp] | None = None,
+    maneuvers: Maneuvers | None = None,
 ) -> EndPortionResult:
     """Procedure End Portions, diverging side (VI.F steps 3-4) over the spines near ``g``.
 
     ``reverse=True`` plans for ``g`` turned around (the robot then reverses into ``g``);
-    ``validated`` and ``reasons`` as in :func:`end_portions`.
+    ``validated``, ``reasons`` and ``rows`` as in :func:`end_portions`; ``maneuvers``
+    must be built for the configuration the inverted merge starts from (``g`` turned
+    around, or ``g`` itself with ``reverse``).
     """
     return _EndPortionSearch(g, spines, world, limits, index=index,
                              max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
-                             diverge=True, validated=validated).finish(reasons)
+                             diverge=True, validated=validated, rows=rows,
+                             maneuvers=maneuvers).finish(reasons)
 
 
 __all__ = [

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property, partial
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planner import parallel
 from planner.config import RobotConfig
@@ -38,12 +39,21 @@ from planner.curves.path import Line, Path, Piece, Segment
 from planner.curves.validator import PathInvariantError, check
 from planner.endportions.candidates import DivergeCandidate, EndReason, Entry, MergeCandidate
 from planner.endportions.index import SpineIndex
+from planner.endportions.maneuvers import Maneuvers, default_radius
 from planner.endportions.procedure import EndPortionResult, diverge_portions, end_portions
 from planner.endportions.reversal import flip_pieces
 from planner.errors import InvariantError, PlannerError, PlannerWarning
 from planner.geometry import FloatArray, Pose, wrap_angle
 from planner.limits import Limits
 from planner.query.plan_json import Plan
+from planner.query.reach import (
+    SpineMarks,
+    end_bounds,
+    spine_distances,
+    walk_from_start,
+    walk_to_goal,
+    walk_to_nodes,
+)
 from planner.query.search import (
     GoalBound,
     Landmarks,
@@ -322,7 +332,10 @@ def _pose_gap(a: Pose, b: Pose) -> tuple[float, float]:
 
 @dataclass
 class _Ends:
-    """The sources and targets of one query, and what was tried."""
+    """The sources and targets of one query, and what was tried.
+
+    ``target_costs`` are the net nodes the last search ended at with their final costs
+    (the start's bounds of the next round of examination are made from them)."""
 
     sources: list[NetEnd] = field(default_factory=list)
     targets: list[NetEnd] = field(default_factory=list)
@@ -330,6 +343,71 @@ class _Ends:
     goal_tried_reverse: bool = False
     n_merges: int = 0
     n_diverges: int = 0
+    target_costs: dict[int, float] = field(default_factory=dict)
+
+
+#: Spines each end examines first (nearest first): at least this many, and every spine
+#: within :data:`FIRST_RADIUS` [m] of the end's pose.
+FIRST_SPINES = 24
+FIRST_RADIUS = 2.0
+
+#: Most spines an end examines per round after the first, cheapest bound first.
+EXAMINE_BATCH = 128
+
+
+@dataclass
+class _Side:
+    """One way a query meets the net at one of its ends (the start or the goal, driven
+    forward or turned around, VI.F): the spines examined so far (``docs/query.md``,
+    "Reach").
+
+    Attributes
+    ----------
+    goal
+        The goal's end (diverges) rather than the start's (merges).
+    reverse
+        The reversed-start refinement (the robot turned around).
+    maneuvers
+        The maneuvering arcs of the configuration the merges start from, shared by every
+        round of examination.
+    dist
+        Per spine (position in the net's spines), its distance from this end's pose [m].
+    bound
+        Per spine, a lower bound on the cost of any path with this end on it
+        (:func:`planner.query.reach.end_bounds` plus the end's least penalty).
+    order
+        The spines by ``bound``, ascending.
+    examined
+        Per spine, whether it has been examined (both of its directions).
+    results
+        Every round's result, for the reasons when none of them has a candidate.
+    found
+        How many candidates the rounds gave.
+    found_near
+        How many of them lie on spines within the thesis's practical reach
+        (:func:`planner.endportions.default_radius`).
+    """
+
+    goal: bool
+    reverse: bool
+    maneuvers: Maneuvers
+    dist: FloatArray
+    bound: FloatArray
+    order: NDArray[np.intp]
+    examined: NDArray[np.bool_]
+    results: list[EndPortionResult] = field(default_factory=list)
+    found: int = 0
+    found_near: int = 0
+
+    def next_rows(self, best: float, count: int) -> NDArray[np.intp]:
+        """Up to ``count`` spines not examined yet whose bound is below ``best``, in the
+        order of their bounds."""
+        left = self.order[~self.examined[self.order]]
+        return left[self.bound[left] < best][:count]
+
+    def exhausted_within(self, radius: float) -> bool:
+        """Whether every spine within ``radius`` [m] has been examined."""
+        return bool(np.all(self.examined[self.dist <= radius]))
 
 
 class QueryPlanner:
@@ -372,6 +450,7 @@ class QueryPlanner:
         self._csr = (np.array(net.edge_start, dtype=np.int64),
                      np.array(net.edge_dst, dtype=np.int64))
         self._landmarks: dict[CostModel, Landmarks] = {}
+        self._spine_marks: dict[CostModel, SpineMarks] = {}
         n_v = net.n_vertices
         n = net.n_nodes
         self._adj_lists: list[list[tuple[int, int]]] | None = None
@@ -393,11 +472,23 @@ class QueryPlanner:
         self._waypoints: dict[int, tuple[np.ndarray, FloatArray]] = {}
         self._no_waypoints = (np.zeros(0, dtype=np.intp), np.zeros(0))
         wds = net.node_ds[n_v:]
+        # The same, as ranges of node numbers per directed spine id, for the bounds.
+        m = len(self.spines)
+        self._wp_lo = np.zeros(2 * m, dtype=np.intp)
+        self._wp_count = np.zeros(2 * m, dtype=np.intp)
         if wds.size:
             cuts = np.flatnonzero(np.diff(wds)) + 1
             for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, wds.size], strict=True):
                 nodes = n_v + np.arange(lo, hi, dtype=np.intp)
                 self._waypoints[int(wds[lo])] = (nodes, net.node_t[nodes])
+                self._wp_lo[int(wds[lo])] = n_v + lo
+                self._wp_count[int(wds[lo])] = hi - lo
+        if any(sp.index != k for k, sp in enumerate(self.spines)):
+            raise InvariantError("the net's spines are not numbered by their position")
+        self._seg_a = np.array([[sp.a.x, sp.a.y] for sp in self.spines], dtype=float
+                               ).reshape(m, 2)
+        self._seg_b = np.array([[sp.b.x, sp.b.y] for sp in self.spines], dtype=float
+                               ).reshape(m, 2)
         kind = net.edge_kind
         self._is_exit = np.zeros(n, dtype=bool)
         self._is_exit[net.edge_src[kind == EdgeKind.EXIT]] = True
@@ -546,50 +637,76 @@ class QueryPlanner:
                 res = self._query(start, goal, model, validated=True)
         return replace(res, seconds=time.perf_counter() - t_begin)
 
-    def _query(self, start: Pose, goal: Pose, model: CostModel, *, validated: bool
-               ) -> QueryResult:
+    def _query(self, start: Pose, goal: Pose, model: CostModel, *, validated: bool,
+               exhaustive: bool = False) -> QueryResult:
         """:meth:`query` with end-portion candidates ``validated`` one by one, or checked
-        by construction only (the assembled path is validated either way)."""
+        by construction only (the assembled path is validated either way).
+
+        The spines are examined lazily (``docs/query.md``, "Reach"): those with the least
+        bounds first, then, after each search, those whose bound could still beat the
+        best path found; the reversed ends (VI.F) join when an end has no forward
+        candidate within :func:`planner.endportions.default_radius`, or when no path is
+        found without them. ``exhaustive`` examines every spine instead (the reference the
+        tests compare the lazy examination with)."""
         ends = _Ends()
-        fwd_s = end_portions(start, self.spines, self.world, self.limits, index=self.index,
-                             max_maneuvers=self.max_maneuvers, validated=validated,
-                             reasons=False)
-        rev_s: EndPortionResult | None = None
-        if not fwd_s.merge_entries:
-            rev_s = self._reversed_start(start, validated)
-            ends.start_tried_reverse = True
-            if not rev_s.merge_entries:
-                raise self._end_error(fwd_s, rev_s, start=True)
-        fwd_g = diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
-                                 max_maneuvers=self.max_maneuvers, validated=validated,
-                                 reasons=False)
-        rev_g: EndPortionResult | None = None
-        if not fwd_g.diverge_entries:
-            rev_g = self._reversed_goal(goal, validated)
-            ends.goal_tried_reverse = True
-            if not rev_g.diverge_entries:
-                raise self._end_error(fwd_g, rev_g, start=False)
-        self._add_sources(ends, model, fwd_s.merge_entries, reverse=False)
-        if rev_s is not None:
-            self._add_sources(ends, model, rev_s.merge_entries, reverse=True)
-        self._add_targets(ends, model, fwd_g.diverge_entries, reverse=False)
-        if rev_g is not None:
-            self._add_targets(ends, model, rev_g.diverge_entries, reverse=True)
-        found = self._search(ends, model, goal)
-        if found is None and not (ends.start_tried_reverse and ends.goal_tried_reverse):
-            # Forward candidates exist but do not connect: try leaving S / reaching G
-            # backwards before calling the two disconnected.
-            if not ends.start_tried_reverse:
-                ends.start_tried_reverse = True
-                self._add_sources(ends, model, self._reversed_start(start,
-                                                                       validated).merge_entries,
-                                  reverse=True)
-            if not ends.goal_tried_reverse:
-                ends.goal_tried_reverse = True
-                self._add_targets(ends, model, self._reversed_goal(goal,
-                                                                      validated).diverge_entries,
-                                  reverse=True)
-            found = self._search(ends, model, goal)
+        d_start = spine_distances(self._seg_a, self._seg_b, start.x, start.y)
+        d_goal = spine_distances(self._seg_a, self._seg_b, goal.x, goal.y)
+        b_start, b_goal = self._end_bounds(model, d_start, d_goal)
+        sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model),
+                 self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model)]
+        bounds = {False: (start, d_start, b_start), True: (goal, d_goal, b_goal)}
+        reach = default_radius(self.limits, self.max_maneuvers)
+        for side in sides:
+            self._examine(side, start, goal, self._first_rows(side), ends, model, validated)
+        found: _Found | None = None
+        while True:
+            for goal_end in (False, True):
+                mine = [sd for sd in sides if sd.goal == goal_end]
+                if (len(mine) == 1 and not mine[0].found_near
+                        and mine[0].exhausted_within(reach)):
+                    # No forward candidate within the thesis's reach: turned around.
+                    pose, dist, bound = bounds[goal_end]
+                    sides.append(self._side(pose, dist, bound, goal=goal_end, reverse=True,
+                                            model=model))
+                    self._examine(sides[-1], start, goal, self._first_rows(sides[-1]), ends,
+                                  model, validated)
+            found = self._search(ends, model, goal) if ends.sources and ends.targets else None
+            best = found[3] if found is not None else math.inf
+            if exhaustive or not math.isfinite(best):
+                # Nothing to beat yet: both ends on, the least bounds first.
+                count = len(self.spines) if exhaustive else EXAMINE_BATCH
+                rounds = [(sd, sd.next_rows(math.inf, count)) for sd in sides]
+            else:
+                # The goal's ends first, on bounds that need nothing of the start's; once
+                # no spine of theirs can beat the best path, the start's bounds may count
+                # on the targets they gave (docs/query.md, "Reach").
+                rounds = [(sd, sd.next_rows(best, EXAMINE_BATCH)) for sd in sides
+                          if sd.goal]
+                if not any(rows.size for _, rows in rounds):
+                    self._tighten_start(sides, model, ends, d_goal)
+                    rounds = [(sd, sd.next_rows(best, EXAMINE_BATCH)) for sd in sides
+                              if not sd.goal]
+            rounds = [(sd, rows) for sd, rows in rounds if rows.size]
+            if not rounds:
+                if found is None and len(sides) < 4:
+                    # Forward ends everywhere and no path: try them turned around.
+                    for goal_end in (False, True):
+                        if not any(sd.goal == goal_end and sd.reverse for sd in sides):
+                            pose, dist, bound = bounds[goal_end]
+                            sides.append(self._side(pose, dist, bound, goal=goal_end,
+                                                    reverse=True, model=model))
+                            self._examine(sides[-1], start, goal,
+                                          self._first_rows(sides[-1]), ends, model, validated)
+                    continue
+                break
+            for sd, rows in rounds:
+                self._examine(sd, start, goal, rows, ends, model, validated)
+        ends.start_tried_reverse = any(sd.reverse and not sd.goal for sd in sides)
+        ends.goal_tried_reverse = any(sd.reverse and sd.goal for sd in sides)
+        for goal_end in (False, True):
+            mine = [sd for sd in sides if sd.goal == goal_end]
+            if not any(sd.found for sd in mine):
+                raise self._end_error(mine, start=not goal_end)
         if found is None:
             raise NoPathError(
                 NoPathReason.DISCONNECTED,
@@ -626,32 +743,154 @@ class QueryPlanner:
             )
 
     def _reversed_start(self, start: Pose, validated: bool) -> EndPortionResult:
+        """The reversed-start candidates within the default reach (for the tests)."""
         return end_portions(start, self.spines, self.world, self.limits, index=self.index,
                             max_maneuvers=self.max_maneuvers, reverse=True,
                             validated=validated, reasons=False)
 
     def _reversed_goal(self, goal: Pose, validated: bool) -> EndPortionResult:
+        """The reversed-goal candidates within the default reach (for the tests)."""
         return diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
                                 max_maneuvers=self.max_maneuvers, reverse=True,
                                 validated=validated, reasons=False)
 
-    def _end_error(
-        self, fwd: EndPortionResult, rev: EndPortionResult, *, start: bool
-    ) -> NoPathError:
-        reasons = {r.reason for r in (fwd.reason, rev.reason) if r is not None}
+    def _end_error(self, sides: Sequence[_Side], *, start: bool) -> NoPathError:
+        """Why the ends ``sides`` of one end of the query (forward, and turned around)
+        gave no candidate in any round of examination."""
         which = "start" if start else "goal"
+        parts = []
+        reasons: set[EndReason] = set()
+        for sd in sides:
+            why = [r.reason for r in sd.results if r.reason is not None]
+            kinds = {w.reason for w in why}
+            reasons |= kinds
+            tried = int(sd.examined.sum())
+            if EndReason.START_NOT_FREE in kinds or EndReason.START_BLOCKED in kinds:
+                first = next(w for w in why if w.reason in (EndReason.START_NOT_FREE,
+                                                             EndReason.START_BLOCKED))
+                detail = f"{first.reason.value} ({first.detail})"
+            elif not tried:
+                detail = "no spine in the net"
+            else:
+                detail = (f"{'no merge' if start else 'no diverge'} candidate into any of "
+                          f"the {tried} spines examined (both directions of each), every "
+                          "one of them that could end a path")
+            parts.append(f"{'reversed' if sd.reverse else 'forward'}: {detail}")
         if EndReason.START_NOT_FREE in reasons:
             reason = NoPathReason.START_NOT_FREE if start else NoPathReason.GOAL_NOT_FREE
         elif reasons == {EndReason.START_BLOCKED}:
             reason = NoPathReason.START_TOO_CLOSE if start else NoPathReason.GOAL_TOO_CLOSE
         else:
             reason = NoPathReason.NO_MERGE if start else NoPathReason.NO_DIVERGE
-        parts = [f"{label}: {r.reason.value} ({r.detail})"
-                 for label, r in (("forward", fwd.reason), ("reversed", rev.reason))
-                 if r is not None]
+        pose = sides[0].results[0].pose if sides and sides[0].results else None
         return NoPathError(
-            reason, f"{which} {fwd.pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
+            reason, f"{which} {pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
         )
+
+    # ------------------------------------------------------------------ reach
+
+    def _side(self, pose: Pose, dist: FloatArray, bound: FloatArray, *, goal: bool,
+              reverse: bool, model: CostModel) -> _Side:
+        """An end of the query (``pose`` the start or the goal, ``dist`` its distance to
+        every spine, ``bound`` the bound of a path ending on each) with nothing examined
+        yet; a reversed end pays at least one cusp more."""
+        turned = pose.flipped() if reverse else pose
+        # A diverge into G is a merge of G turned around (VI.D).
+        merge_from = turned.flipped() if goal else turned
+        bound = bound + (model.reversal_penalty if reverse else 0.0)
+        order = np.lexsort((dist, bound)).astype(np.intp)
+        return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist, bound,
+                     order, np.zeros(dist.shape[0], dtype=bool))
+
+    def _first_rows(self, side: _Side) -> NDArray[np.intp]:
+        """The spines an end examines first: the :data:`FIRST_SPINES` with the least
+        bounds and every spine within :data:`FIRST_RADIUS`."""
+        within = np.flatnonzero(side.dist <= FIRST_RADIUS)
+        return np.union1d(side.order[:FIRST_SPINES], within).astype(np.intp)
+
+    def _tighten_start(self, sides: Sequence[_Side], model: CostModel, ends: _Ends,
+                       d_goal: FloatArray) -> None:
+        """Raise the bounds of the start's spines not examined yet once the goal's ends
+        are complete (none of their spines left can beat the best path): a path from a
+        start spine ``d`` then ends on a target found (its cost from ``d``'s waypoints on
+        is at least the landmark bound for those targets) or runs along ``d`` itself off
+        to ``G`` (at least ``c2 dist(d, G)``, only where ``d`` has a target)."""
+        sm = self._spine_marks.get(model)
+        marks = self._landmarks.get(model)
+        if sm is None or marks is None:
+            return
+        c2, c_min = model.c2, model.c_min
+        via = walk_to_nodes(sm, marks, ends.target_costs)
+        w = np.minimum(via[0::2], via[1::2])
+        exits = self._ends_on(ends, goal_side=True)
+        direct = np.where(exits, c2 * d_goal, math.inf)
+        rest = np.maximum(c_min * d_goal, np.minimum(w, direct))
+        for sd in sides:
+            if sd.goal:
+                continue
+            extra = model.reversal_penalty if sd.reverse else 0.0
+            sd.bound = np.maximum(sd.bound, c2 * sd.dist + extra + rest)
+            sd.order = np.lexsort((sd.dist, sd.bound)).astype(np.intp)
+
+    def _ends_on(self, ends: _Ends, *, goal_side: bool) -> NDArray[np.bool_]:
+        """Per spine, whether the query has a target (``goal_side``) or a source on it."""
+        out = np.zeros(len(self.spines), dtype=bool)
+        for e in (ends.targets if goal_side else ends.sources):
+            out[e.ds.spine] = True
+        return out
+
+    def _end_bounds(self, model: CostModel, d_start: FloatArray, d_goal: FloatArray
+                    ) -> tuple[FloatArray, FloatArray]:
+        """Per spine, lower bounds on the cost of any path that starts on it and of any
+        that ends on it (:mod:`planner.query.reach`; the landmark terms only once
+        :meth:`prepare` has made the landmarks)."""
+        sm = self._spine_marks.get(model)
+        if sm is None:
+            marks = self._landmarks.get(model)
+            if marks is not None:
+                sm = self._spine_marks[model] = SpineMarks.of(marks, self._wp_lo,
+                                                              self._wp_count)
+        c2, c_min = model.c2, model.c_min
+        ids_a = np.repeat(d_start, 2)  # per directed spine id
+        ids_b = np.repeat(d_goal, 2)
+        if sm is None:
+            walk_g = walk_s = np.zeros(ids_a.shape[0])
+        else:
+            # Every waypoint a target of final cost c2 dist(G) (a source of initial cost
+            # c2 dist(S)): bounds that hold whatever the examination finds.
+            walk_g = walk_to_goal(sm, c2 * ids_b)
+            walk_s = walk_from_start(sm, c2 * ids_a)
+        return (end_bounds(d_start, d_goal, c2, c_min, walk_g),
+                end_bounds(d_goal, d_start, c2, c_min, walk_s))
+
+    def _examine(self, side: _Side, start: Pose, goal: Pose, rows: NDArray[np.intp],
+                 ends: _Ends, model: CostModel, validated: bool) -> None:
+        """Procedure End Portions for ``side`` on the spines ``rows`` (both directions of
+        each); its candidates join the query's sources or targets."""
+        rows = rows[~side.examined[rows]]
+        if not rows.size:
+            return
+        side.examined[rows] = True
+        side.maneuvers.reach(float(side.dist[rows].max()))
+        reach = default_radius(self.limits, self.max_maneuvers)
+        if side.goal:
+            res = diverge_portions(goal, self.spines, self.world, self.limits,
+                                   index=self.index, max_maneuvers=self.max_maneuvers,
+                                   reverse=side.reverse, validated=validated, reasons=None,
+                                   rows=rows, maneuvers=side.maneuvers)
+            side.found += len(res.diverge_entries)
+            side.found_near += sum(1 for e in res.diverge_entries
+                                   if side.dist[e.spine] <= reach)
+            self._add_targets(ends, model, res.diverge_entries, reverse=side.reverse)
+        else:
+            res = end_portions(start, self.spines, self.world, self.limits, index=self.index,
+                               max_maneuvers=self.max_maneuvers, reverse=side.reverse,
+                               validated=validated, reasons=None, rows=rows,
+                               maneuvers=side.maneuvers)
+            side.found += len(res.merge_entries)
+            side.found_near += sum(1 for e in res.merge_entries if side.dist[e.spine] <= reach)
+            self._add_sources(ends, model, res.merge_entries, reverse=side.reverse)
+        side.results.append(res)
 
     def _add_sources(self, ends: _Ends, model: CostModel,
                      merges: Sequence[Entry[MergeCandidate]], *, reverse: bool) -> None:
@@ -754,6 +993,9 @@ class QueryPlanner:
                         tgt_of[twin[v]] = tgt_moving[v]
             src_of[twin[node]] = (c, s)
         best: _Found | None = None
+        # The real nodes' costs, for the next round's bounds (a twin is a copy of a node
+        # with a cost no lower: the bounds over the real nodes hold for it too).
+        ends.target_costs = {k: v[0] for k, v in tgt_of.items() if k < n}
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
             marks = self._landmarks.get(model)

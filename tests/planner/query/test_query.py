@@ -690,3 +690,67 @@ def test_a_robot_at_rest_drives_one_smooth_piece_to_the_goal(
     (piece,) = res.path.pieces
     assert piece.smooth and piece.direction == 1
     assert _pose_close(piece.start, start) and _pose_close(piece.end, goal)
+
+
+# --- no fixed reach ----------------------------------------------------------------------------
+
+BIG_HALL = World.from_polygons([[0, 0], [60, 0], [60, 60], [0, 60]], name="big hall")
+
+
+def test_a_start_in_the_middle_of_a_hall_larger_than_any_radius() -> None:
+    """Every spine of a 60 x 60 m hall runs along its walls, 29 m from its middle: beyond
+    the end portions' old reach, which left such a start without a path."""
+    from planner.endportions import default_radius
+
+    planner = QueryPlanner(BIG_HALL, build_smooth_net(BIG_HALL, CFG), CFG)
+    start, goal = Pose(30.0, 30.0, 0.7), Pose(4.0, 50.0, math.pi / 2)
+    spines = planner.spines
+    nearest = min(float(np.hypot(*(np.array([start.x, start.y]) - _closest(sp, start))))
+                  for sp in spines)
+    assert nearest > default_radius(LIMITS, CFG.planner.max_maneuvers)
+    for prepared in (False, True):
+        if prepared:
+            planner.prepare("sonar")
+        res = planner.query(start, goal, cost="sonar")
+        assert [str(v) for v in validate(res.path, BIG_HALL, LIMITS)] == []
+        assert _pose_close(res.path.start, start) and _pose_close(res.path.end, goal)
+
+
+def _closest(spine: Any, p: Pose) -> np.ndarray:
+    a = np.array([spine.a.x, spine.a.y])
+    b = np.array([spine.b.x, spine.b.y])
+    u = b - a
+    t = float(np.clip(np.dot(np.array([p.x, p.y]) - a, u) / np.dot(u, u), 0.0, 1.0))
+    return a + t * u
+
+
+@settings(max_examples=examples(8))
+@given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from(["sonar", "length"]),
+       st.booleans())
+def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int, cost: str,
+                                                        prepared: bool) -> None:
+    """Examining the spines in the order of their bounds and stopping when none left can
+    beat the best path gives the cost of examining every spine (both directions of each,
+    both ends), on generated offices, with and without the landmark bounds."""
+    import planner.query.planner as query_mod
+
+    office = _office(n_rooms, seed)
+    planner = office.planner
+    model = planner.prepare(cost) if prepared else planner.cost_model(cost)
+    (start, goal), = room_queries(office, 1, seed)
+    # Few spines per round, so that the rounds and their bounds decide (an office of a few
+    # rooms has a few dozen spines).
+    first, batch = query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH
+    query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = 2, 3
+    try:
+        lazy = planner._query(start, goal, model, validated=False)
+    except NoPathError as exc:
+        with pytest.raises(NoPathError) as info:
+            planner._query(start, goal, model, validated=False, exhaustive=True)
+        assert info.value.reason is exc.reason
+        return
+    finally:
+        query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = first, batch
+    every = planner._query(start, goal, model, validated=False, exhaustive=True)
+    assert lazy.cost == pytest.approx(every.cost, rel=1e-12, abs=1e-9)
+    assert [str(v) for v in validate(lazy.path, office.world, LIMITS)] == []
