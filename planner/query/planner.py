@@ -344,6 +344,10 @@ class _Ends:
     n_merges: int = 0
     n_diverges: int = 0
     target_costs: dict[int, float] = field(default_factory=dict)
+    #: Per source (target), where it meets the net, made once: its waypoint node, the
+    #: cost to it, the waypoint's position in its chain, and whether it is still (a
+    #: reversed end without a run to its waypoint). ``None``: no waypoint.
+    attached: dict[int, tuple[int, float, int, bool] | None] = field(default_factory=dict)
 
 
 #: Spines each end examines first (nearest first): at least this many, and every spine
@@ -950,31 +954,29 @@ class QueryPlanner:
         src_of: dict[int, tuple[float, NetEnd]] = {}
         src_still: dict[int, tuple[float, NetEnd, int]] = {}
         for s in ends.sources:
-            nodes, pos = self._wp(s.ds)
-            i = int(np.searchsorted(pos, s.t - T_TOL, side="left"))
-            if i < pos.shape[0]:
-                node = int(nodes[i])
-                c = s.cost + self._run_cost(model, s.ds, s.t, float(pos[i]))
-                if not s.has_lead and float(pos[i]) - s.t <= T_TOL:
-                    if c < src_still.get(node, (math.inf,))[0]:
-                        src_still[node] = (c, s, i)
-                elif c < src_of.get(node, (math.inf, s))[0]:
-                    src_of[node] = (c, s)
+            at = self._attach(ends, model, s, source=True)
+            if at is None:
+                continue
+            node, c, i, still = at
+            if still:
+                if c < src_still.get(node, (math.inf,))[0]:
+                    src_still[node] = (c, s, i)
+            elif c < src_of.get(node, (math.inf, s))[0]:
+                src_of[node] = (c, s)
         tgt_of: dict[int, tuple[float, NetEnd]] = {}
         tgt_moving: dict[int, tuple[float, NetEnd]] = {}
         still_at: set[int] = set()
         for g in ends.targets:
-            nodes, pos = self._wp(g.ds)
-            j = int(np.searchsorted(pos, g.t + T_TOL, side="right")) - 1
-            if j >= 0:
-                node = int(nodes[j])
-                c = g.cost + self._run_cost(model, g.ds, float(pos[j]), g.t)
-                if c < tgt_of.get(node, (math.inf, g))[0]:
-                    tgt_of[node] = (c, g)
-                if not g.has_lead and g.t - float(pos[j]) <= T_TOL:
-                    still_at.add(node)
-                elif c < tgt_moving.get(node, (math.inf, g))[0]:
-                    tgt_moving[node] = (c, g)
+            at = self._attach(ends, model, g, source=False)
+            if at is None:
+                continue
+            node, c, _, still = at
+            if c < tgt_of.get(node, (math.inf, g))[0]:
+                tgt_of[node] = (c, g)
+            if still:
+                still_at.add(node)
+            elif c < tgt_moving.get(node, (math.inf, g))[0]:
+                tgt_moving[node] = (c, g)
         twin_of: list[int] = []  # twin n + k copies node twin_of[k]
         twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
         for node, (c, s, i) in src_still.items():
@@ -1047,6 +1049,30 @@ class QueryPlanner:
                 if best is None or c < best[3]:
                     best = (s, g, [], c, None)
         return best
+
+    def _attach(self, ends: _Ends, model: CostModel, end: NetEnd, *, source: bool
+                ) -> tuple[int, float, int, bool] | None:
+        """Where a source (the first waypoint at or after its ``t``) or a target (the last
+        at or before) meets the net, with the cost to (from) it: made once per end."""
+        key = id(end)
+        if key in ends.attached:
+            return ends.attached[key]
+        nodes, pos = self._wp(end.ds)
+        out: tuple[int, float, int, bool] | None = None
+        if source:
+            i = int(np.searchsorted(pos, end.t - T_TOL, side="left"))
+            if i < pos.shape[0]:
+                x = float(pos[i])
+                c = end.cost + self._run_cost(model, end.ds, end.t, x)
+                out = (int(nodes[i]), c, i, not end.has_lead and x - end.t <= T_TOL)
+        else:
+            j = int(np.searchsorted(pos, end.t + T_TOL, side="right")) - 1
+            if j >= 0:
+                x = float(pos[j])
+                c = end.cost + self._run_cost(model, end.ds, x, end.t)
+                out = (int(nodes[j]), c, j, not end.has_lead and end.t - x <= T_TOL)
+        ends.attached[key] = out
+        return out
 
     # ------------------------------------------------------------------ assembly
 
