@@ -43,7 +43,7 @@ from planner.endportions.maneuvers import Maneuvers, default_radius
 from planner.endportions.procedure import EndPortionResult, diverge_portions, end_portions
 from planner.endportions.reversal import flip_pieces
 from planner.errors import InvariantError, PlannerError, PlannerWarning
-from planner.geometry import FloatArray, Pose, wrap_angle
+from planner.geometry import FloatArray, Point, Pose, wrap_angle
 from planner.limits import Limits
 from planner.query.plan_json import Plan
 from planner.query.reach import (
@@ -64,7 +64,7 @@ from planner.query.search import (
 from planner.query.warmup import warm_up
 from planner.roadmaps.netfile import NetMismatchError
 from planner.roadmaps.smoothnet import EdgeKind, SmoothNet, map_digest
-from planner.roadmaps.spinenet import DirectedSpine, directed_pose
+from planner.roadmaps.spinenet import DirectedSpine, Spine, SpineKind, directed_pose
 from planner.world.model import World
 
 #: Slack when positions along a directed spine are compared [m].
@@ -320,6 +320,24 @@ class QueryResult:
 
 _Found = tuple[NetEnd, NetEnd, list[int], float, SearchResult | None]
 """(source, target, turns, cost, search) of the best path found."""
+
+
+@dataclass(frozen=True)
+class _Near:
+    """A path that does not use the net: the start merged onto the goal's heading line
+    and run along it into ``G``, or the start's line run along and diverged off into
+    ``G`` (``docs/query.md``, "Near goals").
+
+    Attributes
+    ----------
+    cost
+        Its cost under the query's model.
+    pieces
+        The whole path's pieces (end pieces, the one smooth piece, end pieces).
+    """
+
+    cost: float
+    pieces: tuple[Piece, ...]
 
 
 def _cusps(directions: Sequence[int]) -> int:
@@ -658,6 +676,8 @@ class QueryPlanner:
         b_start, b_goal = self._end_bounds(model, d_start, d_goal)
         sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model),
                  self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model)]
+        near = self._near_path(start, goal, model, sides[0].maneuvers, sides[1].maneuvers,
+                               validated)
         bounds = {False: (start, d_start, b_start), True: (goal, d_goal, b_goal)}
         reach = default_radius(self.limits, self.max_maneuvers)
         for side in sides:
@@ -676,6 +696,8 @@ class QueryPlanner:
                                   model, validated)
             found = self._search(ends, model, goal) if ends.sources and ends.targets else None
             best = found[3] if found is not None else math.inf
+            if near is not None:
+                best = min(best, near.cost)
             if exhaustive or not math.isfinite(best):
                 # Nothing to beat yet: both ends on, the least bounds first.
                 count = len(self.spines) if exhaustive else EXAMINE_BATCH
@@ -692,7 +714,7 @@ class QueryPlanner:
                               if not sd.goal]
             rounds = [(sd, rows) for sd, rows in rounds if rows.size]
             if not rounds:
-                if found is None and len(sides) < 4:
+                if found is None and near is None and len(sides) < 4:
                     # Forward ends everywhere and no path: try them turned around.
                     for goal_end in (False, True):
                         if not any(sd.goal == goal_end and sd.reverse for sd in sides):
@@ -707,6 +729,16 @@ class QueryPlanner:
                 self._examine(sd, start, goal, rows, ends, model, validated)
         ends.start_tried_reverse = any(sd.reverse and not sd.goal for sd in sides)
         ends.goal_tried_reverse = any(sd.reverse and sd.goal for sd in sides)
+        if near is not None and (found is None or near.cost < found[3]):
+            path = Path(near.pieces)
+            self._check_path(path, start, goal)
+            smooth = next(p for p in path.pieces if p.smooth)
+            return QueryResult(
+                start=start, goal=goal, path=path, cost=near.cost, model=model,
+                s0=smooth.start, g0=smooth.end, start_reversed=False, goal_reversed=False,
+                merges=ends.n_merges, diverges=ends.n_diverges, search=None,
+                sources=tuple(ends.sources), targets=tuple(ends.targets), seconds=0.0,
+            )
         for goal_end in (False, True):
             mine = [sd for sd in sides if sd.goal == goal_end]
             if not any(sd.found for sd in mine):
@@ -790,6 +822,83 @@ class QueryPlanner:
         return NoPathError(
             reason, f"{which} {pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
         )
+
+    # ------------------------------------------------------------------ near goals
+
+    def _pose_line(self, pose: Pose, *, ahead: bool) -> Spine | None:
+        """The heading line of ``pose`` as a spine directed along the heading: from the
+        pose ahead (``ahead``) or from behind up to it, as far as it keeps ``r0`` from the
+        walls (exact); None when that is too short to drive on."""
+        u = np.array([math.cos(pose.theta), math.sin(pose.theta)])
+        p = np.array([pose.x, pose.y])
+        sign = 1.0 if ahead else -1.0
+        r0 = self.limits.r0
+        w = self.world.walls
+        far = min(_first_contact(w.a, w.b, p, sign * u, r0), _LINE_RANGE) * (1.0 - 1e-9)
+
+        def clear(length: float) -> bool:
+            return bool(self.world.segment_is_clear(p, p + sign * length * u, r0))
+
+        # The closed form, confirmed by the world's own test (a bisection where they
+        # disagree by rounding).
+        if clear(far):
+            length = far
+        else:
+            lo, hi = 0.0, far
+            while hi - lo > _LINE_TOL:
+                mid = 0.5 * (lo + hi)
+                if clear(mid):
+                    lo = mid
+                else:
+                    hi = mid
+            length = lo
+        if length < _LINE_MIN:
+            return None
+        q = p + sign * length * u
+        a, b = (p, q) if ahead else (q, p)
+        index = len(self.spines) + (0 if ahead else 1)
+        return Spine(index, Point(float(a[0]), float(a[1])), Point(float(b[0]), float(b[1])),
+                     SpineKind.POSE_LINE)
+
+    def _near_path(self, start: Pose, goal: Pose, model: CostModel, man_start: Maneuvers,
+                   man_goal: Maneuvers, validated: bool) -> _Near | None:
+        """The cheaper of the two paths that need not use the net (:class:`_Near`), or
+        None: the start merged onto the line that ends at ``G`` with its heading and run
+        along it into ``G``; the start's own line run along from ``S`` and diverged off
+        into ``G``. Built by Procedure Merge (Diverge) on that line, validated; costed like
+        the net's ends (``c2`` per metre of end portions and of the line, which follows
+        no wall of the net's, and the penalties of their stops)."""
+        out: _Near | None = None
+        one = np.zeros(1, dtype=np.intp)
+        line_g = self._pose_line(goal, ahead=False)
+        if line_g is not None:
+            res = end_portions(start, [line_g], self.world, self.limits,
+                               index=SpineIndex([line_g]), max_maneuvers=self.max_maneuvers,
+                               validated=validated, reasons=None, rows=one,
+                               maneuvers=man_start)
+            for m in (e.candidate for e in res.merge_entries if e.forward):
+                run = line_g.length - m.entry_t
+                lead = (*m.lead_in, Line(m.s1, run)) if run > _LINE_MIN else m.lead_in
+                pieces = (*m.end_pieces, Piece(1, lead, smooth=True))
+                cost = (model.c2 * (m.length + max(run, 0.0))
+                        + model.stops_cost([*(p.direction for p in m.end_pieces), 1]))
+                if _ends_at(pieces, goal):
+                    out = _Near(cost, pieces)
+        line_s = self._pose_line(start, ahead=True)
+        if line_s is not None:
+            res = diverge_portions(goal, [line_s], self.world, self.limits,
+                                   index=SpineIndex([line_s]),
+                                   max_maneuvers=self.max_maneuvers, validated=validated,
+                                   reasons=None, rows=one, maneuvers=man_goal)
+            for d in (e.candidate for e in res.diverge_entries if e.forward):
+                run = d.exit_t
+                lead = (Line(start, run), *d.lead_out) if run > _LINE_MIN else d.lead_out
+                pieces = (Piece(1, lead, smooth=True), *d.end_pieces)
+                cost = (model.c2 * (d.length + max(run, 0.0))
+                        + model.stops_cost([1, *(p.direction for p in d.end_pieces)]))
+                if _starts_at(pieces, start) and (out is None or cost < out.cost):
+                    out = _Near(cost, pieces)
+        return out
 
     # ------------------------------------------------------------------ reach
 
@@ -1124,6 +1233,64 @@ class QueryPlanner:
                     f"the path's {which} {got} misses the query's {which} {want} "
                     f"({dp:.3g} m, {dt:.3g} rad)"
                 )
+
+
+#: Longest heading line of a near-goal path [m] (ray range), its least length [m] and
+#: the resolution of its end where a wall comes within r0 of it [m].
+_LINE_RANGE = 1e4
+_LINE_MIN = 1e-6
+_LINE_TOL = 1e-6
+
+
+def _first_contact(wa: FloatArray, wb: FloatArray, p: FloatArray, u: FloatArray,
+                   r0: float) -> float:
+    """The least ``t >= 0`` where ``p + t u`` (``u`` a unit vector) comes within ``r0`` of
+    a wall ``wa[i] - wb[i]`` [m]: where the ray enters the wall's capsule (the two lines
+    parallel to it at ``r0`` over its extent, and the circles of radius ``r0`` at its
+    ends); 0 where ``p`` already is within ``r0``, inf where the ray never comes so
+    close."""
+    if not wa.shape[0]:
+        return math.inf
+    e = wb - wa
+    length = np.hypot(e[:, 0], e[:, 1])
+    ok = length > 0.0
+    e = np.where(ok[:, None], e / np.where(ok, length, 1.0)[:, None], 0.0)
+    n = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    rel = p[None, :] - wa
+    along = np.einsum("ij,ij->i", rel, e)
+    across = np.einsum("ij,ij->i", rel, n)
+    d_along = e @ u
+    d_across = n @ u
+    best = np.full(wa.shape[0], math.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for side in (-r0, r0):
+            t = (side - across) / d_across
+            s = along + t * d_along
+            hit = (t >= 0.0) & (s >= 0.0) & (s <= length) & np.isfinite(t) & ok
+            best = np.where(hit, np.minimum(best, t), best)
+        for end in (wa, wb):
+            c = p[None, :] - end
+            bb = c @ u
+            cc = np.einsum("ij,ij->i", c, c) - r0 * r0
+            disc = bb * bb - cc
+            t = -bb - np.sqrt(np.maximum(disc, 0.0))
+            hit = (disc >= 0.0) & (t >= 0.0)
+            best = np.where(hit, np.minimum(best, t), best)
+    seg = np.clip(along, 0.0, length)
+    inside = np.hypot(along - seg, across) < r0
+    return 0.0 if bool(inside.any()) else float(best.min())
+
+
+def _ends_at(pieces: Sequence[Piece], pose: Pose) -> bool:
+    """Whether ``pieces`` end at ``pose`` within :data:`END_TOL`."""
+    dp, dt = _pose_gap(pieces[-1].end, pose)
+    return dp <= END_TOL and dt <= END_TOL
+
+
+def _starts_at(pieces: Sequence[Piece], pose: Pose) -> bool:
+    """Whether ``pieces`` start at ``pose`` within :data:`END_TOL`."""
+    dp, dt = _pose_gap(pieces[0].start, pose)
+    return dp <= END_TOL and dt <= END_TOL
 
 
 def _ds_key(ds: DirectedSpine) -> int:

@@ -36,6 +36,9 @@ class SpineKind(enum.Enum):
     """Bisector of two facing walls, possibly at 45 deg (freeway method)."""
     TANGENT = "tangent"
     """Common tangent of two circles of the visibility net (:mod:`planner.roadmaps`)."""
+    POSE_LINE = "pose_line"
+    """The heading line of a query's start or goal: a spine of that query only
+    (:mod:`planner.query.planner`, near goals), never of a net."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -754,3 +754,50 @@ def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int,
     every = planner._query(start, goal, model, validated=False, exhaustive=True)
     assert lazy.cost == pytest.approx(every.cost, rel=1e-12, abs=1e-9)
     assert [str(v) for v in validate(lazy.path, office.world, LIMITS)] == []
+
+
+# --- near goals ---------------------------------------------------------------------------
+
+
+def test_a_goal_straight_ahead_is_a_straight_line(hall: QueryPlanner) -> None:
+    """A goal 2 m straight ahead: the start runs along its own heading line into it, one
+    smooth piece of 2 m, instead of a walk of the net."""
+    start, goal = Pose(5.0, 3.0, 0.3), Pose(5.0 + 2.0 * math.cos(0.3), 3.0 + 2.0 * math.sin(0.3),
+                                             0.3)
+    res = hall.query(start, goal, cost="length")
+    assert [str(v) for v in validate(res.path, HALL, LIMITS)] == []
+    (piece,) = res.path.pieces
+    assert piece.smooth and res.path.length == pytest.approx(2.0, abs=1e-6)
+    assert res.search is None
+
+
+@settings(max_examples=examples(10))
+@given(st.integers(0, 10_000), st.floats(1.0, 3.0), st.floats(-math.pi, math.pi),
+       st.floats(-math.pi, math.pi), st.sampled_from(["sonar", "length"]))
+def test_near_goals_cost_no_more_than_through_the_net(seed: int, r: float, bearing: float,
+                                                      heading: float, cost: str) -> None:
+    """A goal 1-3 m from the start: the planner's path is valid and costs no more than
+    the best path through the net alone."""
+    office = _office(3, 1)
+    planner = office.planner
+    (start, _), = room_queries(office, 1, seed)
+    goal = Pose(start.x + r * math.cos(bearing), start.y + r * math.sin(bearing), heading)
+    pts = np.array([[goal.x, goal.y]])
+    assume(bool(office.world.contains(pts)[0]) and office.world.is_clear(pts, R_MIN)[0])
+    model = planner.cost_model(cost)
+    try:
+        through = planner._query(start, goal, model, validated=False).cost
+    except NoPathError:
+        through = math.inf
+    near = planner._near_path
+    planner._near_path = lambda *args: None  # type: ignore[method-assign]
+    try:
+        net_only = planner._query(start, goal, model, validated=False).cost
+    except NoPathError:
+        net_only = math.inf
+    finally:
+        planner._near_path = near  # type: ignore[method-assign]
+    assert through <= net_only + 1e-9
+    if math.isfinite(through):
+        res = planner.query(start, goal, cost=model)
+        assert [str(v) for v in validate(res.path, office.world, LIMITS)] == []

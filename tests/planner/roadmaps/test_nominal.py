@@ -23,7 +23,7 @@ from planner.curves import (
 )
 from planner.geometry import Pose, wrap_angle
 from planner.limits import Limits
-from planner.query import NoPathError, NoPathReason, QueryPlanner
+from planner.query import QueryPlanner
 from planner.roadmaps import (
     ArcKind,
     GateKind,
@@ -456,14 +456,14 @@ def test_fails_on_a_narrow_bend_that_the_spine_net_passes() -> None:
     horizontal = {i for i, sp in enumerate(net.spine_net.spines) if abs(sp.a.y - sp.b.y) < 1e-6}
     assert horizontal and len(horizontal) < len(net.spine_net.spines)
     assert not _net_joins(net, horizontal)
-    # Near the bend, end portions can still bridge the cut (a goal's diverge may start its
-    # turn on the x corridor's spine). With legs longer than their reach the query fails
-    # where the freeway net, which starts its turn earlier, plans it.
+    # End portions bridge the cut: with no fixed reach the goal's diverge may leave the x
+    # corridor's spine and run the tangent line up the whole y corridor (its spines lie
+    # in a part of the net the x corridor does not reach). The freeway net, which starts
+    # its turn earlier, plans it through the net.
     long_world = l_bend(1.2, legs=(20.0, 20.0))
     start, goal = Pose(-18.0, 0.6, 0.0), Pose(0.6, 18.0, math.pi / 2)
-    with pytest.raises(NoPathError) as exc:
-        QueryPlanner(long_world, nominal_net(long_world, CFG), CFG).query(start, goal)
-    assert exc.value.reason is NoPathReason.DISCONNECTED
+    bridged = QueryPlanner(long_world, nominal_net(long_world, CFG), CFG).query(start, goal)
+    assert validate(bridged.path, long_world, LIMITS) == []
     spine_net = build_smooth_net(long_world, CFG, method="freeway")
     res = QueryPlanner(long_world, spine_net, CFG).query(start, goal)
     assert validate(res.path, long_world, LIMITS) == []
