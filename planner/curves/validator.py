@@ -15,8 +15,10 @@ Rules
   which lies at the middle).
 - ``|dkappa/ds| <= kappa_dot_max`` in the smooth piece (spirals by their peak at the ends;
   lines and arcs have none; jumps are the curvature rule above).
-- With ``require_smooth_middle``: exactly one piece is marked smooth (S0 -> G0) and it is
-  driven forward.
+- With ``require_smooth_middle``: at least one piece is marked smooth (S0 -> G0; a path
+  through a junction whose turns were all removed has one smooth piece on each side of
+  the maneuvers that bridge it, and stops between them), and every smooth piece is driven
+  forward. With ``single_smooth`` exactly one is (a path whose net connects).
 - Clearance ``>= r0`` from every wall: lines and arcs exactly through the world's exact
   distances; a spiral by its bounding region BR2 (proposition 4.10: the spiral lies in
   it), whose exact clearance proves the spiral clear, and otherwise on samples at most
@@ -345,17 +347,18 @@ def _check_limits(
                 )
 
 
-def _check_smooth_middle(path: Path, out: list[Violation]) -> None:
+def _check_smooth_middle(path: Path, out: list[Violation], single: bool) -> None:
     starts = _piece_starts(path)
     smooth = [i for i, p in enumerate(path.pieces) if p.smooth]
     if not smooth:
+        need = "exactly one" if single else "at least one"
         out.append(
             Violation(
                 ViolationKind.SMOOTH_PIECE_COUNT, 0.0, None, None,
-                f"no piece is marked smooth; exactly one must be (of {len(path.pieces)} pieces)",
+                f"no piece is marked smooth; {need} must be (of {len(path.pieces)} pieces)",
             )
         )
-    elif len(smooth) > 1:
+    elif single and len(smooth) > 1:
         out.append(
             Violation(
                 ViolationKind.SMOOTH_PIECE_COUNT, starts[smooth[1]], smooth[1], None,
@@ -509,6 +512,7 @@ def validate(
     limits: Limits,
     *,
     require_smooth_middle: bool = True,
+    single_smooth: bool = False,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
 ) -> list[Violation]:
     """Every violation of the path rules (see the module docstring), sorted by s.
@@ -522,7 +526,10 @@ def validate(
     limits
         r0 [m], kappa_max [1/m], kappa_dot_max [1/m^2].
     require_smooth_middle
-        Whether exactly one forward piece must be marked smooth (the S0 -> G0 part).
+        Whether some piece must be marked smooth (the S0 -> G0 part), every smooth piece
+        forward.
+    single_smooth
+        With ``require_smooth_middle``: exactly one piece marked smooth.
     tolerances
         The fixed tolerances; the default is the contract.
 
@@ -539,7 +546,7 @@ def validate(
     _check_continuity(locs, tolerances, out)
     _check_limits(path, locs, limits, tolerances, out)
     if require_smooth_middle:
-        _check_smooth_middle(path, out)
+        _check_smooth_middle(path, out, single_smooth)
     _check_clearance(world, locs, limits, tolerances, out)
     order = {k: i for i, k in enumerate(ViolationKind)}
     return sorted(out, key=lambda v: (v.s, order[v.kind]))
@@ -558,9 +565,11 @@ def _locations(path: Path) -> list[SegmentLocation]:
 
 
 def check(
-    path: Path, world: WorldLike, limits: Limits, *, require_smooth_middle: bool = True
+    path: Path, world: WorldLike, limits: Limits, *, require_smooth_middle: bool = True,
+    single_smooth: bool = False,
 ) -> None:
     """Raise :class:`PathInvariantError` (an ``InvariantError``) listing every violation."""
-    violations = validate(path, world, limits, require_smooth_middle=require_smooth_middle)
+    violations = validate(path, world, limits, require_smooth_middle=require_smooth_middle,
+                          single_smooth=single_smooth)
     if violations:
         raise PathInvariantError(violations)

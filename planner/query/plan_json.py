@@ -17,8 +17,12 @@ Segments: ``{"type": "line", "start": [x, y, theta], "length": l}``, arcs add
 heading follow :mod:`planner.curves.path` (``d theta/ds = direction * kappa``, theta is where the
 robot's front points).
 
-Rules of an ``ok`` document (checked by :func:`check_plan_json`): exactly one piece has
-``"smooth": true`` (S0 -> G0: ``s0`` is its start, ``g0`` its end); ``start`` and ``goal``
+Rules of an ``ok`` document (checked by :func:`check_plan_json`): every smooth piece has
+``"smooth": true``, and there is at least one (S0 -> G0: ``s0`` is the first one's start,
+``g0`` the last one's end). A path whose net connects has exactly one; a path that crosses
+a junction whose turns were all removed (a door too narrow for a smoothed turn) has one
+on each side of the maneuvers that bridge it, which stop (and may reverse) between them;
+``start`` and ``goal``
 are the path's first and last poses; ``length`` is the sum of the segment lengths and
 ``reversals`` the number of direction changes between pieces (the cusps) and
 ``non_cusp_stops`` the number of the other stops between pieces (two pieces driven the
@@ -294,7 +298,7 @@ def _plan_from_json(obj: object) -> Plan:
 def check_plan_json(obj: object) -> list[str]:
     """Every broken rule of the plan contract, as ``"field: reason"`` strings.
 
-    Checks keys, types, the ``no_path`` form, and for ``ok`` documents: exactly one smooth
+    Checks keys, types, the ``no_path`` form, and for ``ok`` documents: at least one smooth
     piece, ``start``/``goal``/``s0``/``g0``/``length``/``reversals`` against the segments,
     and the samples (row form, spacing, first and last s, both end points of every piece,
     direction and piece index, poses and curvature equal to the segments' at their s).
@@ -381,8 +385,8 @@ def _check_ok(obj: Mapping[str, Any]) -> list[str]:
         return [*errs, "pieces: an ok document needs at least one piece"]
     path = Path(pieces)
     smooth = [i for i, p in enumerate(pieces) if p.smooth]
-    if len(smooth) != 1:
-        errs.append(f"pieces: exactly one piece must be smooth, found {len(smooth)} ({smooth})")
+    if not smooth:
+        errs.append("pieces: at least one piece must be smooth, found none")
     length: Any = obj.get("length")
     if _finite(length) and abs(length - path.length) > S_TOL * max(1.0, path.length):
         errs.append(f"length: {length!r} differs from the sum of the segments {path.length!r}")
@@ -395,9 +399,9 @@ def _check_ok(obj: Mapping[str, Any]) -> list[str]:
         errs.append(f"non_cusp_stops: {stops!r} but the path stops {path.non_cusp_stops} "
                     "times between pieces driven the same way")
     expected = {"start": path.start, "goal": path.end}
-    if len(smooth) == 1:
+    if smooth:
         expected["s0"] = pieces[smooth[0]].start
-        expected["g0"] = pieces[smooth[0]].end
+        expected["g0"] = pieces[smooth[-1]].end
     for key, want in expected.items():
         try:
             got = _pose(obj.get(key), key)

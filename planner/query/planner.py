@@ -45,6 +45,7 @@ from planner.endportions.reversal import flip_pieces
 from planner.errors import InvariantError, PlannerError, PlannerWarning
 from planner.geometry import FloatArray, Point, Pose, wrap_angle
 from planner.limits import Limits
+from planner.query.bridges import Bridge, Overlay, reached, reversed_csr, turn_bridges
 from planner.query.plan_json import Plan
 from planner.query.reach import (
     SpineMarks,
@@ -318,8 +319,11 @@ class QueryResult:
     seconds: float = 0.0
 
 
-_Found = tuple[NetEnd, NetEnd, list[int], float, SearchResult | None]
-"""(source, target, turns, cost, search) of the best path found."""
+_Leg = tuple[list[int], "Bridge | None"]
+"""The turns of one smooth piece of a walk, and the bridge that ends it (None: the last)."""
+
+_Found = tuple[NetEnd, NetEnd, list[_Leg], float, SearchResult | None]
+"""(source, target, legs, cost, search) of the best path found."""
 
 
 @dataclass(frozen=True)
@@ -365,7 +369,8 @@ class _Ends:
     #: Per source (target), where it meets the net, made once: its waypoint node, the
     #: cost to it, the waypoint's position in its chain, and whether it is still (a
     #: reversed end without a run to its waypoint). ``None``: no waypoint.
-    attached: dict[int, tuple[int, float, int, bool] | None] = field(default_factory=dict)
+    attached: dict[tuple[int, int], tuple[int, float, int, bool] | None] = field(
+        default_factory=dict)
 
 
 #: Spines each end examines first (nearest first): at least this many, and every spine
@@ -375,6 +380,11 @@ FIRST_RADIUS = 2.0
 
 #: Most spines an end examines per round after the first, cheapest bound first.
 EXAMINE_BATCH = 128
+
+#: Removed turns bridged per round (those joining the two parts first, then the nearest
+#: at the smaller part's edge), and the most a query tries.
+BRIDGE_BATCH = 16
+BRIDGE_BUDGET = 400
 
 
 @dataclass
@@ -473,6 +483,10 @@ class QueryPlanner:
                      np.array(net.edge_dst, dtype=np.int64))
         self._landmarks: dict[CostModel, Landmarks] = {}
         self._spine_marks: dict[CostModel, SpineMarks] = {}
+        #: Bridges over the junctions whose turns were all removed, per junction, built
+        #: when a query first needs them and kept for the next.
+        self._bridges: dict[int, tuple[Bridge, ...]] = {}
+        self._removed: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None
         n_v = net.n_vertices
         n = net.n_nodes
         self._adj_lists: list[list[tuple[int, int]]] | None = None
@@ -531,13 +545,19 @@ class QueryPlanner:
             ]
         return self._adj_lists
 
-    def _xy_same(self, u: int, v: int) -> bool:
+    def _xy_same(self, u: int, v: int, xy: FloatArray | None = None) -> bool:
         """Whether nodes ``u`` and ``v`` lie at one point (within :data:`T_TOL`)."""
-        return bool(abs(self._xy[u, 0] - self._xy[v, 0]) <= T_TOL
-                    and abs(self._xy[u, 1] - self._xy[v, 1]) <= T_TOL)
+        xy = self._xy if xy is None else xy
+        return bool(abs(xy[u, 0] - xy[v, 0]) <= T_TOL and abs(xy[u, 1] - xy[v, 1]) <= T_TOL)
 
-    def _wp(self, ds: DirectedSpine) -> tuple[np.ndarray, FloatArray]:
-        """Waypoint nodes of a directed spine in chain order and their positions [m]."""
+    def _wp(self, ds: DirectedSpine, overlay: Overlay | None = None
+            ) -> tuple[np.ndarray, FloatArray]:
+        """Waypoint nodes of a directed spine in chain order and their positions [m] (with
+        the bridges' stops and landings of ``overlay``)."""
+        if overlay is not None:
+            got = overlay.waypoints(ds)
+            if got is not None:
+                return got
         return self._waypoints.get(_ds_key(ds), self._no_waypoints)
 
     # ------------------------------------------------------------------ costs
@@ -744,18 +764,16 @@ class QueryPlanner:
             if not any(sd.found for sd in mine):
                 raise self._end_error(mine, start=not goal_end)
         if found is None:
-            raise NoPathError(
-                NoPathReason.DISCONNECTED,
-                f"none of the {ends.n_merges} merge candidates of {start} reaches any of the "
-                f"{ends.n_diverges} diverge candidates of {goal} through the net",
-            )
-        src, tgt, turns, total, search = found
-        path = self._assemble(src, tgt, turns)
-        self._check_path(path, start, goal)
-        smooth = next(p for p in path.pieces if p.smooth)
+            # The net does not join them: bridge the junctions it lost (docs/query.md,
+            # "Bridges").
+            found = self._bridged(ends, model, start, goal)
+        src, tgt, legs, total, search = found
+        path = self._assemble(src, tgt, legs)
+        self._check_path(path, start, goal, single=len(legs) == 1)
+        firsts = [p for p in path.pieces if p.smooth]
         return QueryResult(
-            start=start, goal=goal, path=path, cost=total, model=model, s0=smooth.start,
-            g0=smooth.end, start_reversed=src.reversed, goal_reversed=tgt.reversed,
+            start=start, goal=goal, path=path, cost=total, model=model, s0=firsts[0].start,
+            g0=firsts[-1].end, start_reversed=src.reversed, goal_reversed=tgt.reversed,
             merges=ends.n_merges, diverges=ends.n_diverges, search=search,
             sources=tuple(ends.sources), targets=tuple(ends.targets), seconds=0.0,
         )
@@ -822,6 +840,125 @@ class QueryPlanner:
         return NoPathError(
             reason, f"{which} {pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
         )
+
+    # ------------------------------------------------------------------ bridges
+
+    def _removed_turns(self) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+        """The removed turns (spine-net indices) with their incoming and outgoing spines
+        (made once)."""
+        if self._removed is None:
+            sn = self.net.spine_net
+            rem = np.array([t.index for t in sn.turns if self.net.vertex_of_turn(t.index)
+                            is None], dtype=np.intp)
+            inc = np.array([sn.turns[k].incoming.spine for k in rem.tolist()], dtype=np.intp)
+            out = np.array([sn.turns[k].outgoing.spine for k in rem.tolist()], dtype=np.intp)
+            self._removed = (rem, inc, out)
+        return self._removed
+
+    def _bridged(self, ends: _Ends, model: CostModel, start: Pose, goal: Pose) -> _Found:
+        """The best path through the net with bridges over its removed turns, built as
+        needed: from the part of the net the sources reach and the part the targets are
+        reached from, the removed turns that lead from the first into the second first,
+        else those at the edge of the smaller part (into it, or out of it), nearest to the
+        other end of the query first, until the parts meet; a :class:`NoPathError` naming
+        where the building cuts the net when none joins them (``docs/query.md``,
+        "Bridges")."""
+        sn = self.net.spine_net
+        rem, inc, out = self._removed_turns()
+        mid = np.array([[sn.junctions[sn.turns[k].junction].point.x,
+                         sn.junctions[sn.turns[k].junction].point.y] for k in rem.tolist()],
+                       dtype=float).reshape(-1, 2)
+        to_s = np.hypot(mid[:, 0] - start.x, mid[:, 1] - start.y)
+        to_g = np.hypot(mid[:, 0] - goal.x, mid[:, 1] - goal.y)
+        tried = np.zeros(rem.shape[0], dtype=bool)
+        overlay: Overlay | None = None
+        known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+        budget = BRIDGE_BUDGET
+        while True:
+            if known:
+                overlay = Overlay(self.net, known, self._xy)
+                found = self._search(ends, model, goal, overlay)
+                if found is not None:
+                    return found
+            part_s, part_g = self._parts(ends, model, overlay)
+            in_s = np.zeros(len(sn.spines), dtype=bool)
+            in_s[list(part_s)] = True
+            in_g = np.zeros(len(sn.spines), dtype=bool)
+            in_g[list(part_g)] = True
+            open_ = ~tried
+            meet = open_ & in_s[inc] & in_g[out]
+            if meet.any():
+                pick = np.flatnonzero(meet)[np.argsort(np.minimum(to_s, to_g)[meet],
+                                                       kind="stable")]
+            elif len(part_g) <= len(part_s):
+                edge = open_ & in_g[out] & ~in_g[inc]
+                pick = np.flatnonzero(edge)[np.argsort(to_s[edge], kind="stable")]
+            else:
+                edge = open_ & in_s[inc] & ~in_s[out]
+                pick = np.flatnonzero(edge)[np.argsort(to_g[edge], kind="stable")]
+            if not pick.size or budget <= 0:
+                raise self._disconnected(ends, start, goal, part_s, part_g,
+                                         rem[tried], budget <= 0 and bool(pick.size))
+            pick = pick[:BRIDGE_BATCH]
+            budget -= int(pick.size)
+            tried[pick] = True
+            todo = [int(k) for k in rem[pick].tolist() if int(k) not in self._bridges]
+            for k in todo:
+                self._bridges[k] = turn_bridges(self.net, [k], self.world, self.limits,
+                                                self.index, self.max_maneuvers)
+            known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+
+    def _parts(self, ends: _Ends, model: CostModel, overlay: Overlay | None
+               ) -> tuple[set[int], set[int]]:
+        """The spines of the part of the graph the sources reach, and of the part the
+        targets are reached from."""
+        start_csr = self._csr if overlay is None else (overlay.edge_start, overlay.edge_dst)
+        node_ds = self.net.node_ds if overlay is None else overlay.node_ds
+        seeds_s, seeds_g = [], []
+        for e in ends.sources:
+            at = self._attach(ends, model, e, source=True, overlay=overlay)
+            if at is not None:
+                seeds_s.append(at[0])
+        for e in ends.targets:
+            at = self._attach(ends, model, e, source=False, overlay=overlay)
+            if at is not None:
+                seeds_g.append(at[0])
+        fwd = reached(*start_csr, seeds_s)
+        bwd = reached(*reversed_csr(*start_csr), seeds_g)
+        part_s = {int(k) // 2 for k in np.unique(node_ds[fwd]).tolist()}
+        part_s |= {e.ds.spine for e in ends.sources}
+        part_g = {int(k) // 2 for k in np.unique(node_ds[bwd]).tolist()}
+        part_g |= {e.ds.spine for e in ends.targets}
+        return part_s, part_g
+
+    def _disconnected(self, ends: _Ends, start: Pose, goal: Pose, part_s: set[int],
+                      part_g: set[int], tried: NDArray[np.intp], gave_up: bool
+                      ) -> NoPathError:
+        """Why no path joins the start's part of the net and the goal's: their sizes, and
+        the junctions between them whose removed turns no bridge crosses, nearest first,
+        with why those turns were removed (``gave_up``: the bridge budget ran out first)."""
+        sn = self.net.spine_net
+        junctions = sorted({sn.turns[k].junction for k in tried.tolist()}, key=lambda j: min(
+            math.hypot(sn.junctions[j].point.x - start.x, sn.junctions[j].point.y - start.y),
+            math.hypot(sn.junctions[j].point.x - goal.x, sn.junctions[j].point.y - goal.y)))
+        where = []
+        for j in junctions[:3]:
+            p = sn.junctions[j].point
+            why = sorted({r.reason for r in self.net.why_removed(junction=j)})
+            where.append(f"({p.x:.2f}, {p.y:.2f}) (turns removed: {', '.join(why)})")
+        detail = (f"none of the {ends.n_merges} merge candidates of {start} reaches any of "
+                  f"the {ends.n_diverges} diverge candidates of {goal}: the part of the net "
+                  f"the start reaches ({len(part_s)} spines) and the part that reaches the "
+                  f"goal ({len(part_g)} spines) meet nowhere")
+        if where:
+            detail += (f"; no maneuver bridges the {len(junctions)} junctions between them "
+                       "where turns were removed, nearest " + "; ".join(where))
+        else:
+            detail += "; no junction between them lost a turn"
+        if gave_up:
+            detail += (f" (after {BRIDGE_BUDGET} removed turns tried; more remain, not "
+                       "tried)")
+        return NoPathError(NoPathReason.DISCONNECTED, detail)
 
     # ------------------------------------------------------------------ near goals
 
@@ -1049,11 +1186,12 @@ class QueryPlanner:
                     ends.targets.append(NetEnd(ds, y, c, True, flipped.ends, backing=y - q1))
 
     def _search(
-        self, ends: _Ends, model: CostModel, goal: Pose
+        self, ends: _Ends, model: CostModel, goal: Pose, overlay: Overlay | None = None
     ) -> _Found | None:
-        """Best (source, target, turns, cost, search) over the graph and the direct runs."""
+        """Best (source, target, legs, cost, search) over the graph (the net, or the net
+        with bridges) and the direct runs."""
         net = self.net
-        n = net.n_nodes
+        n = net.n_nodes if overlay is None else overlay.n_nodes
         # A source and a target without leads, at one position x of a directed spine, joined
         # by a walk that does not move (no turn, only runs of length 0 between waypoints at
         # x) would give a smooth piece of length zero: two reversed ends backing onto one
@@ -1063,7 +1201,7 @@ class QueryPlanner:
         src_of: dict[int, tuple[float, NetEnd]] = {}
         src_still: dict[int, tuple[float, NetEnd, int]] = {}
         for s in ends.sources:
-            at = self._attach(ends, model, s, source=True)
+            at = self._attach(ends, model, s, source=True, overlay=overlay)
             if at is None:
                 continue
             node, c, i, still = at
@@ -1076,7 +1214,7 @@ class QueryPlanner:
         tgt_moving: dict[int, tuple[float, NetEnd]] = {}
         still_at: set[int] = set()
         for g in ends.targets:
-            at = self._attach(ends, model, g, source=False)
+            at = self._attach(ends, model, g, source=False, overlay=overlay)
             if at is None:
                 continue
             node, c, _, still = at
@@ -1089,7 +1227,7 @@ class QueryPlanner:
         twin_of: list[int] = []  # twin n + k copies node twin_of[k]
         twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
         for node, (c, s, i) in src_still.items():
-            nodes, pos = self._wp(s.ds)
+            nodes, pos = self._wp(s.ds, overlay)
             group = [int(v) for v, x in zip(nodes[i:].tolist(), pos[i:].tolist(), strict=True)
                      if x - float(pos[i]) <= T_TOL]
             if not still_at.intersection(group):
@@ -1106,44 +1244,53 @@ class QueryPlanner:
         best: _Found | None = None
         # The real nodes' costs, for the next round's bounds (a twin is a copy of a node
         # with a cost no lower: the bounds over the real nodes hold for it too).
-        ends.target_costs = {k: v[0] for k, v in tgt_of.items() if k < n}
+        if overlay is None:
+            ends.target_costs = {k: v[0] for k, v in tgt_of.items() if k < n}
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
-            marks = self._landmarks.get(model)
-            adj = self._adj
+            # The landmarks measured the net without bridges: a bridge may shorten their
+            # distances, so with one only the straight-line bound holds.
+            marks = self._landmarks.get(model) if overlay is None else None
+            xy = self._xy if overlay is None else overlay.xy
+            if overlay is None:
+                csr: tuple[np.ndarray, np.ndarray] = self._csr
+                weights = self._edge_cost_array(model)
+                adj = self._adj
+            else:
+                csr = (overlay.edge_start, overlay.edge_dst)
+                weights = overlay.costs(self._edge_cost_array(model), model.c1, model.c2,
+                                        [model.stops_cost(b.directions)
+                                         for b in overlay.bridges])
+                adj = _adjacency(*csr)
 
             def twin_out(u: int) -> list[tuple[int, int]]:
                 if u < n:
                     return adj[u]
                 here = twin_of[u - n]
                 # a run of length 0 to another waypoint at x stays among the twins
-                return [(e, twin[v] if v in twin and self._xy_same(here, v) else v)
+                return [(e, twin[v] if v in twin and self._xy_same(here, v, xy) else v)
                         for e, v in adj[here]]
 
             sources = {k: v[0] for k, v in src_of.items()}
-            bound = GoalBound(self._xy, (goal.x, goal.y), model.c_min, marks)
+            bound = GoalBound(xy, (goal.x, goal.y), model.c_min, marks)
             if twin_of:
                 h_arr = bound.values({k: c for k, c in targets.items() if k < n})
                 h = h_arr.tolist() + [h_arr[k] for k in twin_of]
-                res = shortest_path(n + len(twin_of), twin_out,
-                                    self.edge_costs(model).__getitem__, sources, targets,
-                                    heuristic=h.__getitem__)
+                res = shortest_path(n + len(twin_of), twin_out, weights.__getitem__, sources,
+                                    targets, heuristic=h.__getitem__)
             else:
-                # The same search, compiled, on the net's arrays, the bound made only
+                # The same search, compiled, on the graph's arrays, the bound made only
                 # where the search goes.
-                res = shortest_path_arrays(*self._csr, self._edge_cost_array(model), sources,
-                                           targets, heuristic=bound)
+                res = shortest_path_arrays(*csr, weights, sources, targets, heuristic=bound)
             if res is not None:
-                walked = np.array(res.edges, dtype=np.intp)
-                turn_src = net.edge_src[walked[net.edge_kind[walked] == int(EdgeKind.TURN)]]
-                turns = [int(net.vertices[v].turn) for v in turn_src.tolist()]
+                legs = self._legs(res.edges, overlay)
                 src, tgt = src_of[res.source][1], tgt_of[res.target][1]
                 if twin_of:
-                    # Report the net's own nodes, not the twins.
+                    # Report the graph's own nodes, not the twins.
                     real_nodes = tuple(u if u < n else twin_of[u - n] for u in res.nodes)
                     res = replace(res, nodes=real_nodes, source=real_nodes[0],
                                   target=real_nodes[-1])
-                best = (src, tgt, turns, res.cost, res)
+                best = (src, tgt, legs, res.cost, res)
         # Direct runs S1 -> G1 along one directed spine, without a waypoint in between.
         by_ds: dict[DirectedSpine, list[NetEnd]] = {}
         for g in ends.targets:
@@ -1156,17 +1303,35 @@ class QueryPlanner:
                     continue  # no smooth piece at all
                 c = s.cost + self._run_cost(model, s.ds, s.t, g.t) + g.cost
                 if best is None or c < best[3]:
-                    best = (s, g, [], c, None)
+                    best = (s, g, [([], None)], c, None)
         return best
 
-    def _attach(self, ends: _Ends, model: CostModel, end: NetEnd, *, source: bool
-                ) -> tuple[int, float, int, bool] | None:
+    def _legs(self, walked: Sequence[int], overlay: Overlay | None) -> list[_Leg]:
+        """The walk of CSR edges ``walked`` cut into its smooth pieces: each one's turns
+        and the bridge that ends it."""
+        net = self.net
+        legs: list[_Leg] = []
+        turns: list[int] = []
+        for e in walked:
+            edge = int(e) if overlay is None else overlay.edge_of(int(e))
+            bridge = None if overlay is None else overlay.bridge_of(edge)
+            if bridge is not None:
+                legs.append((turns, bridge))
+                turns = []
+            elif edge < net.n_edges and int(net.edge_kind[edge]) == int(EdgeKind.TURN):
+                turns.append(int(net.vertices[int(net.edge_src[edge])].turn))
+        legs.append((turns, None))
+        return legs
+
+    def _attach(self, ends: _Ends, model: CostModel, end: NetEnd, *, source: bool,
+                overlay: Overlay | None = None) -> tuple[int, float, int, bool] | None:
         """Where a source (the first waypoint at or after its ``t``) or a target (the last
-        at or before) meets the net, with the cost to (from) it: made once per end."""
-        key = id(end)
+        at or before) meets the graph, with the cost to (from) it: made once per end and
+        graph."""
+        key = (id(end), id(overlay))
         if key in ends.attached:
             return ends.attached[key]
-        nodes, pos = self._wp(end.ds)
+        nodes, pos = self._wp(end.ds, overlay)
         out: tuple[int, float, int, bool] | None = None
         if source:
             i = int(np.searchsorted(pos, end.t - T_TOL, side="left"))
@@ -1205,27 +1370,44 @@ class QueryPlanner:
             raise InvariantError("a reversed goal does not start backing off the spine")
         return (Piece(-1, (back, *first.segments)), *g.pieces[1:])
 
-    def _assemble(self, s: NetEnd, g: NetEnd, turns: list[int]) -> Path:
-        if turns:
-            last = self.net.spine_net.turns[turns[-1]].outgoing
-            if last != g.ds:
-                raise InvariantError(f"the walk ends on {last}, not on the exit's spine {g.ds}")
-        elif s.ds != g.ds:
-            raise InvariantError(f"a walk without turns joins {s.ds} and {g.ds}")
-        try:
-            route = self.net.route_path(turns, s.t, g.t, spine=s.ds)
-        except ValueError as exc:
-            raise InvariantError(f"the search's walk is not a walk of the net: {exc}") from exc
+    def _assemble(self, s: NetEnd, g: NetEnd, legs: list[_Leg]) -> Path:
+        """The path of a walk: the start's pieces, one smooth piece per leg (the bridges'
+        maneuvers between them), the goal's pieces."""
         for end in (s, g):
             if bool(end.lead) != end.has_lead:
                 raise InvariantError(f"the end {end} was searched as having a lead "
                                      f"({end.has_lead}) and was assembled otherwise")
-        segments = (*s.lead, *route.pieces[0].segments, *g.lead)
-        smooth = Piece(1, segments, smooth=True)
-        return Path((*self._start_pieces(s), smooth, *self._goal_pieces(g)))
+        pieces: list[Piece] = list(self._start_pieces(s))
+        ds, t_from = s.ds, s.t
+        lead: tuple[Segment, ...] = s.lead
+        for turns, bridge in legs:
+            end_ds, t_to = (g.ds, g.t) if bridge is None else (bridge.stop_ds, bridge.stop_t)
+            if turns:
+                last = self.net.spine_net.turns[turns[-1]].outgoing
+                if last != end_ds:
+                    raise InvariantError(f"a leg of the walk ends on {last}, not on {end_ds}")
+            elif ds != end_ds:
+                raise InvariantError(f"a leg without turns joins {ds} and {end_ds}")
+            try:
+                route = self.net.route_path(turns, t_from, t_to, spine=ds)
+            except ValueError as exc:
+                raise InvariantError(f"the search's walk is not a walk of the net: {exc}"
+                                     ) from exc
+            tail = g.lead if bridge is None else ()
+            segments = (*lead, *route.pieces[0].segments, *tail)
+            if segments:
+                pieces.append(Piece(1, segments, smooth=True))
+            if bridge is not None:
+                pieces.extend(bridge.end_pieces)
+                ds, t_from, lead = bridge.land_ds, bridge.land_t, bridge.lead_in
+        pieces.extend(self._goal_pieces(g))
+        return Path(tuple(pieces))
 
-    def _check_path(self, path: Path, start: Pose, goal: Pose) -> None:
-        check(path, self.world, self.limits, require_smooth_middle=True)
+    def _check_path(self, path: Path, start: Pose, goal: Pose, *, single: bool = True
+                    ) -> None:
+        """The validator's rules (``single``: exactly one smooth piece, as a walk of the
+        net without bridges has) and the path's ends at ``S`` and ``G``."""
+        check(path, self.world, self.limits, require_smooth_middle=True, single_smooth=single)
         for which, want, got in (("start", start, path.start), ("goal", goal, path.end)):
             dp, dt = _pose_gap(want, got)
             if dp > END_TOL or dt > END_TOL:
@@ -1240,6 +1422,14 @@ class QueryPlanner:
 _LINE_RANGE = 1e4
 _LINE_MIN = 1e-6
 _LINE_TOL = 1e-6
+
+
+def _adjacency(edge_start: np.ndarray, edge_dst: np.ndarray) -> list[list[tuple[int, int]]]:
+    """Out-edges ``(CSR edge, head)`` per node as Python lists."""
+    start = edge_start.tolist()
+    dst = edge_dst.tolist()
+    return [list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]], strict=True))
+            for u in range(len(start) - 1)]
 
 
 def _first_contact(wa: FloatArray, wb: FloatArray, p: FloatArray, u: FloatArray,

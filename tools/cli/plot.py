@@ -486,12 +486,16 @@ def save_plan_figure(
     if path is not None:
         draw_curvature(ax_k, path, plan.limits, max_step=max_step)
         starts = path.piece_starts()
-        for k, piece in enumerate(path.pieces):
-            if piece.smooth:
-                a, b = float(starts[k]), float(starts[k]) + piece.length
-                ax_k.axvspan(a, b, color=SMOOTH_COLOUR, alpha=0.08, zorder=0)
-                top = 1.1 * plan.limits.kappa_max
+        smooth = [k for k, piece in enumerate(path.pieces) if piece.smooth]
+        top = 1.1 * plan.limits.kappa_max
+        for k in smooth:
+            # Every smooth piece shaded; S0 and G0 are the first one's start and the
+            # last one's end (more than one where maneuvers bridge a cut in the net).
+            a, b = float(starts[k]), float(starts[k]) + path.pieces[k].length
+            ax_k.axvspan(a, b, color=SMOOTH_COLOUR, alpha=0.08, zorder=0)
+            if k == smooth[0]:
                 ax_k.text(a, top, "S0", fontsize=8, ha="center", va="bottom")
+            if k == smooth[-1]:
                 ax_k.text(b, top, "G0", fontsize=8, ha="center", va="bottom")
         ax_k.set_ylim(-1.3 * plan.limits.kappa_max, 1.3 * plan.limits.kappa_max)
         ax_k.set_xlim(0.0, max(path.length, 1e-9))

@@ -380,10 +380,13 @@ def test_backward_middle_piece() -> None:
 
 
 def test_two_smooth_pieces() -> None:
+    # Two smooth pieces with a stop between them (a path bridged over a junction whose
+    # turns were all removed) are a path; exactly one is asked for where the net connects.
     design = good_design(last_direction=1)
     design[2] = replace(design[2], smooth=True)
     path = assemble(START, design)
-    vs = validate(path, OPEN.world, LIMITS)
+    assert validate(path, OPEN.world, LIMITS) == []
+    vs = validate(path, OPEN.world, LIMITS, single_smooth=True)
     assert [(v.kind, v.piece) for v in vs] == [(K.SMOOTH_PIECE_COUNT, 2)]
     assert vs[0].s == pytest.approx(path.pieces[0].length + path.pieces[1].length)
     assert validate(path, OPEN.world, LIMITS, require_smooth_middle=False) == []
@@ -395,6 +398,7 @@ def test_no_smooth_piece() -> None:
     path = assemble(START, design)
     vs = validate(path, OPEN.world, LIMITS)
     assert [(v.kind, v.s, v.piece) for v in vs] == [(K.SMOOTH_PIECE_COUNT, 0.0, None)]
+    assert "at least one" in vs[0].detail
     assert validate(path, OPEN.world, LIMITS, require_smooth_middle=False) == []
 
 
@@ -551,14 +555,14 @@ def test_every_violation_is_reported_at_once() -> None:
     design[0] = PieceSpec(-1, (ArcSpec(0.4, 3.0),))
     design[2] = replace(design[2], smooth=True)
     path = assemble(START, design, tweak)
-    vs = validate(path, OPEN.world, LIMITS)
+    vs = validate(path, OPEN.world, LIMITS, single_smooth=True)
     assert kinds(vs) == {
         K.KAPPA_MAX, K.POSITION_GAP, K.HEADING_GAP, K.SMOOTH_PIECE_COUNT,
         K.BACKWARD_SMOOTH_PIECE,
     }
     assert [v.s for v in vs] == sorted(v.s for v in vs)
     with pytest.raises(InvariantError) as info:
-        check(path, OPEN.world, LIMITS)
+        check(path, OPEN.world, LIMITS, single_smooth=True)
     text = str(info.value)
     for v in vs:
         assert v.kind.name in text

@@ -189,8 +189,8 @@ BROKEN: list[tuple[str, Mutation, str]] = [
     ("non-cusp stops", _set("non_cusp_stops", 1), "non_cusp_stops:"),
     ("non-cusp stops type", _set("non_cusp_stops", -1), "non_cusp_stops:"),
     ("cost", _set("cost", "cheap"), "cost:"),
-    ("two smooth pieces", _smooth([True, True, False]), "pieces: exactly one"),
-    ("no smooth piece", _smooth([False, False, False]), "pieces: exactly one"),
+    ("no smooth piece", _smooth([False, False, False]), "pieces: at least one"),
+    ("g0 of two smooth pieces", _smooth([False, True, True]), "g0:"),
     ("segment field", _segment(0, 0, "kappa", None), "pieces[0].segments[0].kappa:"),
     ("segment type", _segment(1, 2, "type", "bezier"), "pieces[1].segments[2].type:"),
     ("direction", lambda d: d["pieces"][2].__setitem__("direction", 0), "pieces[2].direction:"),
@@ -246,6 +246,24 @@ def test_non_cusp_stops_are_counted_and_old_documents_still_read() -> None:
     assert Plan.from_json(old) == Plan.from_json(doc)
     doc["non_cusp_stops"] = 0
     assert any(e.startswith("non_cusp_stops: 0 but") for e in check_plan_json(doc))
+
+
+def test_a_path_bridged_over_a_cut_has_two_smooth_pieces() -> None:
+    # Smooth up to a stop, a reversing maneuver, smooth again: every smooth piece is
+    # flagged, s0 is the first one's start and g0 the last one's end.
+    path = Path.from_segments(
+        START,
+        PieceSpec(1, (LineSpec(1.0), SpiralSpec(TURN), LineSpec(1.0)), smooth=True),
+        PieceSpec(-1, (ArcSpec(0.8, 1.0),)),
+        PieceSpec(1, (LineSpec(2.0),), smooth=True),
+    )
+    doc = round_trip(Plan.ok(path.start, path.end, path.start, path.end, path, 9.0,
+                             LIMITS).to_json())
+    assert [p["smooth"] for p in doc["pieces"]] == [True, False, True]
+    assert check_plan_json(doc) == []
+    assert doc["reversals"] == 2 and doc["non_cusp_stops"] == 0
+    doc["g0"] = path.pieces[0].end.to_json()
+    assert any(e.startswith("g0:") for e in check_plan_json(doc))
 
 
 def test_check_plan_json_on_non_objects() -> None:

@@ -801,3 +801,56 @@ def test_near_goals_cost_no_more_than_through_the_net(seed: int, r: float, beari
     if math.isfinite(through):
         res = planner.query(start, goal, cost=model)
         assert [str(v) for v in validate(res.path, office.world, LIMITS)] == []
+
+
+# --- bridges over a cut net ----------------------------------------------------------------
+
+
+def test_bridges_join_a_net_cut_at_a_junction() -> None:
+    """Two corridors joined by a door, its junctions' turns all taken out of the net: with
+    the start's candidates on the upper corridor and the goal's on the lower one only, the
+    net alone gives no path; bridges (stops and merges at the removed turns) give a valid
+    one of several smooth pieces, every stop paid."""
+    import planner.query.planner as query_mod
+    from planner.roadmaps.smoothnet import Removal
+
+    cw, dw = 1.4, 1.0
+    y1, y2, y3 = cw, cw + 1.6, 2 * cw + 1.6
+    world = World.from_polygons([[0, 0], [12, 0], [12, y1], [6 + dw / 2, y1], [6 + dw / 2, y2],
+                                 [12, y2], [12, y3], [0, y3], [0, y2], [6 - dw / 2, y2],
+                                 [6 - dw / 2, y1], [0, y1]], name="two corridors")
+    net = build_smooth_net(world, CFG)
+    sn = net.spine_net
+    door = {j.index for j in sn.junctions if 5.0 <= j.point.x <= 7.0}
+    assert door
+    cut = SmoothNet.assemble(
+        sn, [v for v in net.vertices if sn.turns[v.turn].junction not in door],
+        [*net.removed, *(Removal(v.turn, "cut_by_the_test", "") for v in net.vertices
+                         if sn.turns[v.turn].junction in door)], sonar=net.sonar)
+    planner = QueryPlanner(world, cut, CFG)
+    model = planner.cost_model("sonar")
+    start, goal = Pose(1.0, y2 + cw / 2, 0.0), Pose(11.0, cw / 2, 0.0)
+    ends = query_mod._Ends()
+    d_s = query_mod.spine_distances(planner._seg_a, planner._seg_b, start.x, start.y)
+    d_g = query_mod.spine_distances(planner._seg_a, planner._seg_b, goal.x, goal.y)
+    b_s, b_g = planner._end_bounds(model, d_s, d_g)
+    side_s = planner._side(start, d_s, b_s, goal=False, reverse=False, model=model)
+    side_g = planner._side(goal, d_g, b_g, goal=True, reverse=False, model=model)
+    flat = [k for k, sp in enumerate(sn.spines) if abs(sp.a.y - sp.b.y) < 1e-9]
+    upper = np.array([k for k in flat if sn.spines[k].a.y > y2], dtype=np.intp)
+    lower = np.array([k for k in flat if sn.spines[k].a.y < y1], dtype=np.intp)
+    planner._examine(side_s, start, goal, upper, ends, model, False)
+    planner._examine(side_g, start, goal, lower, ends, model, False)
+    assert ends.sources and ends.targets
+    assert planner._search(ends, model, goal) is None
+    src, tgt, legs, total, _ = planner._bridged(ends, model, start, goal)
+    assert len(legs) > 1 and all(b is not None for _, b in legs[:-1])
+    path = planner._assemble(src, tgt, legs)
+    assert [str(v) for v in validate(path, world, LIMITS)] == []
+    assert sum(p.smooth for p in path.pieces) > 1
+    assert validate(path, world, LIMITS, single_smooth=True) != []
+    assert _pose_close(path.start, start) and _pose_close(path.end, goal)
+    # The cost pays every stop between the pieces, cusp or not.
+    stops = len(path.pieces) - 1
+    assert total >= model.c1 * path.length + min(model.reversal_penalty,
+                                                 model.stop_penalty) * stops - 1e-9

@@ -1,0 +1,318 @@
+"""Bridges: maneuvers over the junctions the smoothing layer cut out of the net.
+
+Where a door or a corridor is too narrow for a smoothed turn, the smoothing layer removes
+the turns of a junction (V.D) and the net may fall apart there, although the robot can
+still get through by stopping and maneuvering. A *bridge* is such a maneuver: the robot
+drives along a removed turn's incoming directed spine into the junction, stops on it at
+``P``, and merges into the other spine with the end portions' own construction
+(Procedure Merge from the pose at ``P``: arcs with cusps, the smooth departure, the
+tangent line and the final spiral, VI.C-VI.E), landing at ``Q`` from where the next
+smooth piece goes on. Bridges are built only for removed turns where the net is cut,
+once each, validated like end portions.
+
+:class:`Overlay` is the net's graph with bridges: their stops and landings become
+waypoints of their directed spines, joined to the chains by runs, and each bridge an
+edge from its stop to its landing. A walk through a bridge is two smooth pieces with a
+stop (and maybe cusps) between them; the query planner pays them through the reversal
+and stop penalties (``docs/query.md``, "Bridges").
+
+Lengths in [m], costs in the model's units.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from planner.curves.path import Piece, Segment
+from planner.endportions.candidates import MergeCandidate, non_cusp_stops
+from planner.endportions.index import SpineIndex
+from planner.endportions.procedure import end_portions
+from planner.geometry import FloatArray
+from planner.limits import Limits
+from planner.roadmaps.smoothnet import EdgeKind, SmoothNet
+from planner.roadmaps.spinenet import DirectedSpine, directed_pose
+from planner.world.model import World
+
+#: How far before the junction a bridge may also stop [m] (besides on the junction).
+STOP_BACK = 1.5
+
+
+@dataclass(frozen=True)
+class Bridge:
+    """A maneuver from a stop on one directed spine onto another (module docstring).
+
+    Attributes
+    ----------
+    junction
+        The junction (its turns were all removed).
+    stop_ds, stop_t
+        The directed spine the robot stops on, and where [m from its start].
+    land_ds, land_t
+        The directed spine it merges into, and where the merge lands [m].
+    merge
+        The maneuver from the pose at the stop: its end pieces, then the lead-in of the
+        smooth piece that lands on ``land_ds``.
+    """
+
+    junction: int
+    stop_ds: DirectedSpine
+    stop_t: float
+    land_ds: DirectedSpine
+    land_t: float
+    merge: MergeCandidate
+
+    @property
+    def end_pieces(self) -> tuple[Piece, ...]:
+        """The pieces driven between the two smooth pieces."""
+        return self.merge.end_pieces
+
+    @property
+    def lead_in(self) -> tuple[Segment, ...]:
+        """The first segments of the smooth piece after the bridge."""
+        return self.merge.lead_in
+
+    @property
+    def length(self) -> float:
+        """Length of the maneuver from the stop to the landing [m]."""
+        return self.merge.length
+
+    @property
+    def directions(self) -> tuple[int, ...]:
+        """Directions of every piece from the smooth piece before the bridge to the one
+        after it, both included (+1 forward)."""
+        return (1, *(p.direction for p in self.merge.end_pieces), 1)
+
+    @property
+    def stops(self) -> int:
+        """Its stops that are not cusps (the stop at ``P`` is one when the robot leaves it
+        forward)."""
+        return non_cusp_stops(self.directions)
+
+
+def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Limits,
+                 index: SpineIndex, max_maneuvers: int) -> tuple[Bridge, ...]:
+    """The bridges of removed ``turns`` (spine-net turn indices): from a stop on the
+    junction on the turn's incoming directed spine, and from one :data:`STOP_BACK` before
+    it, the merge (validated) into each direction of the other spine; each stop once."""
+    sn = net.spine_net
+    out: list[Bridge] = []
+    seen: set[tuple[int, bool, float]] = set()
+    for k in turns:
+        turn = sn.turns[k]
+        j = sn.junctions[turn.junction]
+        junction = turn.junction
+        a = turn.incoming
+        spine_a = sn.spines[a.spine]
+        other = j.spine_j if a.spine == j.spine_i else j.spine_i
+        for t in (turn.lg_in, turn.lg_in - STOP_BACK):
+            t = min(max(t, 0.0), spine_a.length)
+            key = (a.spine, a.forward, round(t, 9))
+            if key in seen:
+                continue
+            seen.add(key)
+            pose = directed_pose(spine_a, a.forward, t)
+            res = end_portions(pose, sn.spines, world, limits, index=index,
+                               max_maneuvers=max_maneuvers, validated=True, reasons=None,
+                               rows=np.array([other], dtype=np.intp))
+            for m in res.merges:
+                out.append(Bridge(junction, a, t, DirectedSpine(m.spine, m.forward),
+                                  m.entry_t, m))
+    return tuple(out)
+
+
+def _ds_id(ds: DirectedSpine) -> int:
+    return 2 * ds.spine + (0 if ds.forward else 1)
+
+
+@dataclass(frozen=True)
+class _NewEdge:
+    """An edge the overlay adds: a run on ``ds`` from ``t0`` to ``t1``, or a bridge."""
+
+    kind: int
+    ds: DirectedSpine | None
+    t0: float
+    t1: float
+    bridge: int
+
+
+#: :class:`_NewEdge` kinds.
+RUN, BRIDGE = 0, 1
+
+
+class Overlay:
+    """The net's graph with bridges (module docstring).
+
+    Node numbers: the net's, then two per bridge (its stop, its landing). Edge ids: the
+    net's, then the overlay's runs and bridges (:attr:`new_edges`, in order).
+    :attr:`edge_start` and :attr:`edge_dst` are the CSR arrays of all of them, edge
+    ``k`` of the CSR being the edge id ``perm[k]``.
+
+    Parameters
+    ----------
+    net
+        The smooth net.
+    bridges
+        The bridges.
+    xy
+        The net's node positions ``(N, 2)`` [m].
+    """
+
+    def __init__(self, net: SmoothNet, bridges: Sequence[Bridge], xy: FloatArray) -> None:
+        self.net = net
+        self.bridges = tuple(bridges)
+        n = net.n_nodes
+        self.n_base = n
+        spines = net.spine_net.spines
+        # Every waypoint of every directed spine a bridge touches, old and new, in order.
+        chains: dict[int, list[tuple[float, int]]] = {}
+        new_xy: list[tuple[float, float]] = []
+        new_ds: list[int] = []
+        new_t: list[float] = []
+        ends: list[tuple[int, int]] = []
+
+        def add_node(ds: DirectedSpine, t: float) -> int:
+            node = n + len(new_ds)
+            p = directed_pose(spines[ds.spine], ds.forward, t)
+            new_xy.append((p.x, p.y))
+            new_ds.append(_ds_id(ds))
+            new_t.append(t)
+            key = _ds_id(ds)
+            if key not in chains:
+                nodes, pos = net.waypoints(ds)
+                chains[key] = list(zip(pos.tolist(), nodes.tolist(), strict=True))
+            chains[key].append((t, node))
+            return node
+
+        for b in self.bridges:
+            ends.append((add_node(b.stop_ds, b.stop_t), add_node(b.land_ds, b.land_t)))
+        self.new_edges: list[_NewEdge] = []
+        src: list[int] = []
+        dst: list[int] = []
+        for key, chain in chains.items():
+            chain.sort()
+            ds = DirectedSpine(key // 2, key % 2 == 0)
+            for (t0, u), (t1, v) in itertools.pairwise(chain):
+                if u >= n or v >= n:
+                    src.append(u)
+                    dst.append(v)
+                    self.new_edges.append(_NewEdge(RUN, ds, t0, t1, -1))
+        for k, (u, v) in enumerate(ends):
+            src.append(u)
+            dst.append(v)
+            self.new_edges.append(_NewEdge(BRIDGE, None, 0.0, 0.0, k))
+        self.n_nodes = n + len(new_ds)
+        self.node_ds = np.concatenate([net.node_ds, np.array(new_ds, dtype=net.node_ds.dtype)])
+        self.node_t = np.concatenate([net.node_t, np.array(new_t, dtype=float)])
+        self.xy = np.concatenate([xy, np.array(new_xy, dtype=float).reshape(-1, 2)])
+        all_src = np.concatenate([net.edge_src, np.array(src, dtype=np.intp)])
+        all_dst = np.concatenate([net.edge_dst, np.array(dst, dtype=np.intp)])
+        self.perm: NDArray[np.intp] = np.argsort(all_src, kind="stable").astype(np.intp)
+        self.edge_dst = np.ascontiguousarray(all_dst[self.perm], dtype=np.int64)
+        start = np.zeros(self.n_nodes + 1, dtype=np.int64)
+        np.add.at(start, all_src + 1, 1)
+        self.edge_start = np.cumsum(start).astype(np.int64)
+        self.n_base_edges = int(net.edge_src.shape[0])
+        # The chains as arrays, for the sources' and targets' waypoints.
+        self._chains = {key: (np.array([v for _, v in c], dtype=np.intp),
+                              np.array([t for t, _ in c], dtype=float))
+                        for key, c in chains.items()}
+        self.bridge_nodes = tuple(ends)
+        self.new_nodes = len(new_ds)
+
+    def waypoints(self, ds: DirectedSpine) -> tuple[NDArray[np.intp], FloatArray] | None:
+        """The waypoints of ``ds`` in chain order with their positions, where a bridge
+        added some (None: the net's)."""
+        return self._chains.get(_ds_id(ds))
+
+    def costs(self, base: FloatArray, c1: float, c2: float, stop_cost: Sequence[float]
+              ) -> FloatArray:
+        """Per CSR edge, its cost: the net's ``base`` (per edge id), the overlay's runs
+        under 8.6 (``c1`` where the sonar covers them, else ``c2``), the bridges ``c2``
+        per metre plus ``stop_cost[k]`` (bridge ``k``'s penalties)."""
+        extra = np.zeros(len(self.new_edges))
+        for k, e in enumerate(self.new_edges):
+            if e.kind == RUN and e.ds is not None:
+                length = max(e.t1 - e.t0, 0.0)
+                covered = self.net.sonar_length(e.ds, e.t0, e.t1) if c2 != c1 else 0.0
+                extra[k] = max(c2 * length - (c2 - c1) * covered, 0.0)
+            else:
+                b = self.bridges[e.bridge]
+                extra[k] = c2 * b.length + stop_cost[e.bridge]
+        return np.concatenate([base, extra])[self.perm]
+
+    def edge_of(self, csr_edge: int) -> int:
+        """The edge id of CSR edge ``csr_edge``."""
+        return int(self.perm[csr_edge])
+
+    def is_turn(self, edge_id: int) -> bool:
+        """Whether an edge id is one of the net's TURN edges."""
+        return edge_id < self.n_base_edges and int(self.net.edge_kind[edge_id]) == int(
+            EdgeKind.TURN)
+
+    def bridge_of(self, edge_id: int) -> Bridge | None:
+        """The bridge an edge id stands for, None for any other edge."""
+        k = edge_id - self.n_base_edges
+        if k < 0:
+            return None
+        e = self.new_edges[k]
+        return self.bridges[e.bridge] if e.kind == BRIDGE else None
+
+
+def reached(edge_start: NDArray[np.int64], edge_dst: NDArray[np.int64],
+            seeds: Sequence[int]) -> NDArray[np.bool_]:
+    """The nodes a walk from ``seeds`` reaches (the seeds included)."""
+    return _reached(np.ascontiguousarray(edge_start, dtype=np.int64),
+                    np.ascontiguousarray(edge_dst, dtype=np.int64),
+                    np.array(list(seeds), dtype=np.int64))
+
+
+@njit(cache=True, nogil=True)
+def _reached(edge_start: np.ndarray, edge_dst: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """:func:`reached`, compiled: a depth-first walk with an explicit stack."""
+    n = edge_start.shape[0] - 1
+    out = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n + seeds.shape[0], dtype=np.int64)
+    top = 0
+    for k in range(seeds.shape[0]):
+        u = seeds[k]
+        if not out[u]:
+            out[u] = True
+            stack[top] = u
+            top += 1
+    while top > 0:
+        top -= 1
+        u = stack[top]
+        for e in range(edge_start[u], edge_start[u + 1]):
+            v = edge_dst[e]
+            if not out[v]:
+                out[v] = True
+                stack[top] = v
+                top += 1
+    return out
+
+
+def reversed_csr(edge_start: NDArray[np.int64], edge_dst: NDArray[np.int64]
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The CSR arrays of the graph with every edge turned around."""
+    n = edge_start.shape[0] - 1
+    src = np.repeat(np.arange(n, dtype=np.int64), np.diff(edge_start))
+    order = np.argsort(edge_dst, kind="stable")
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(start, edge_dst + 1, 1)
+    return np.cumsum(start).astype(np.int64), src[order]
+
+
+__all__ = [
+    "STOP_BACK",
+    "Bridge",
+    "Overlay",
+    "reached",
+    "reversed_csr",
+    "turn_bridges",
+]
