@@ -384,7 +384,7 @@ EXAMINE_BATCH = 128
 #: Removed turns bridged per round (those joining the two parts first, then the nearest
 #: at the smaller part's edge), and the most a query tries.
 BRIDGE_BATCH = 16
-BRIDGE_BUDGET = 400
+BRIDGE_BUDGET = 64
 
 
 @dataclass
@@ -432,10 +432,11 @@ class _Side:
     found_near: int = 0
 
     def next_rows(self, best: float, count: int) -> NDArray[np.intp]:
-        """Up to ``count`` spines not examined yet whose bound is below ``best``, in the
-        order of their bounds."""
+        """Up to ``count`` times the rounds so far spines not examined yet whose bound is
+        below ``best``, in the order of their bounds (the rounds grow, so that a dense
+        net does not cost a search per few spines)."""
         left = self.order[~self.examined[self.order]]
-        return left[self.bound[left] < best][:count]
+        return left[self.bound[left] < best][:count * max(1, len(self.results))]
 
     def exhausted_within(self, radius: float) -> bool:
         """Whether every spine within ``radius`` [m] has been examined."""
@@ -725,13 +726,13 @@ class QueryPlanner:
             else:
                 # The goal's ends first, on bounds that need nothing of the start's; once
                 # no spine of theirs can beat the best path, the start's bounds may count
-                # on the targets they gave (docs/query.md, "Reach").
-                rounds = [(sd, sd.next_rows(best, EXAMINE_BATCH)) for sd in sides
-                          if sd.goal]
+                # on the targets they gave (docs/query.md, "Reach"). Every spine whose
+                # bound is below the best path at once: a later search can only lower it.
+                every = len(self.spines)
+                rounds = [(sd, sd.next_rows(best, every)) for sd in sides if sd.goal]
                 if not any(rows.size for _, rows in rounds):
                     self._tighten_start(sides, model, ends, d_goal)
-                    rounds = [(sd, sd.next_rows(best, EXAMINE_BATCH)) for sd in sides
-                              if not sd.goal]
+                    rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
             rounds = [(sd, rows) for sd, rows in rounds if rows.size]
             if not rounds:
                 if found is None and near is None and len(sides) < 4:
@@ -1228,8 +1229,8 @@ class QueryPlanner:
         twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
         for node, (c, s, i) in src_still.items():
             nodes, pos = self._wp(s.ds, overlay)
-            group = [int(v) for v, x in zip(nodes[i:].tolist(), pos[i:].tolist(), strict=True)
-                     if x - float(pos[i]) <= T_TOL]
+            j = int(np.searchsorted(pos, float(pos[i]) + T_TOL, side="right"))
+            group = [int(v) for v in nodes[i:j].tolist()]
             if not still_at.intersection(group):
                 if c < src_of.get(node, (math.inf, s))[0]:
                     src_of[node] = (c, s)
@@ -1255,13 +1256,13 @@ class QueryPlanner:
             if overlay is None:
                 csr: tuple[np.ndarray, np.ndarray] = self._csr
                 weights = self._edge_cost_array(model)
-                adj = self._adj
             else:
                 csr = (overlay.edge_start, overlay.edge_dst)
                 weights = overlay.costs(self._edge_cost_array(model), model.c1, model.c2,
                                         [model.stops_cost(b.directions)
                                          for b in overlay.bridges])
-                adj = _adjacency(*csr)
+            # The plain search's adjacency lists, only for a search with twins.
+            adj = (self._adj if overlay is None else _adjacency(*csr)) if twin_of else []
 
             def twin_out(u: int) -> list[tuple[int, int]]:
                 if u < n:
