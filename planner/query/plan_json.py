@@ -155,7 +155,7 @@ class Plan:
     start, goal
         The query S and G.
     s0, g0
-        Start and end of the smooth piece; ``None`` for ``no_path``.
+        Start of the first smooth piece and end of the last; ``None`` for ``no_path``.
     path
         The path; ``None`` for ``no_path``.
     cost

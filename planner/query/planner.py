@@ -1,13 +1,19 @@
 """The query planner: end portions, one graph search, and the assembled, validated plan.
 
 A query ``S -> G`` (thesis VI.F and VII): ``S`` and ``G`` must have clearance ``r0``;
-Procedure End Portions merges ``S`` into the directed spines it reaches and diverges
-``G`` out of those near it; one A* over the smooth net (:mod:`planner.query.search`) runs
+Procedure End Portions merges ``S`` into directed spines and diverges ``G`` out of them,
+every spine a candidate, examined lazily in the order of a bound on the path's cost
+(:mod:`planner.query.reach`); an A* over the smooth net (:mod:`planner.query.search`) runs
 from a super source (every entry ``S1`` with its initial cost) to a super sink (every
 exit ``G1`` with its final cost); the path is the end pieces, ONE forward smooth piece
-(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. It must
-pass :func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
-:class:`~planner.errors.InvariantError` is raised, never a path returned.
+(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. Two paths
+that need not use the net (the goal's and the start's heading lines) compete; where the
+net does not join the ends, bridges over its removed turns may (:mod:`planner.query.
+bridges`: a smooth piece per leg, maneuvers between). The path must pass
+:func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
+:class:`~planner.errors.InvariantError` is raised, never a path returned. The lazy
+examination, near goals and bridges are our reading of VI.F's "every directed spine"
+(``docs/query.md``).
 
 Costs are :class:`CostModel` (8.6: ``c1`` per metre along walls within sonar range,
 ``c2`` elsewhere, penalties per turn, per cusp and per stop that is not a cusp; by default
@@ -288,7 +294,8 @@ class QueryResult:
     model
         The cost model.
     s0, g0
-        Start and end of the smooth piece.
+        Start of the first smooth piece and end of the last (the one smooth piece
+        where no bridge is used).
     start_reversed, goal_reversed
         Whether the reversed-start refinement was used at either end.
     merges, diverges
