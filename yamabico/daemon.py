@@ -305,6 +305,7 @@ class Daemon:
         self._xt_n = 0
         self._corrections = 0
         self._reversals = 0
+        self._non_cusp_stops = 0
         self._final: tuple[float, float] | None = None
         self._last_correction: Correction | None = None
 
@@ -472,13 +473,14 @@ class Daemon:
         reference while following [m]; ``max_wheel_accel`` is the largest commanded wheel
         acceleration [m/s^2] (``max_wheel_accel_measured`` from the encoder speeds);
         ``sonar_corrections`` counts cycles where a sonar correction was applied;
-        ``reversals`` the direction changes of the plans followed. The plausibility
-        check's margins (:class:`~yamabico.plausibility.DrivePlausibility`), each a fault
-        at 1: ``wheel_residual_peak``, the largest wheel-speed residual as a share of its
-        tolerance (a brief excess is no fault); ``wheel_off_peak``, the largest count of a
-        wheel's time off as a share of ``wheel_fault_time``; ``sonar_reject_peak``, the largest
-        share of readings rejected within a sonar window of at least
-        ``sonar_min_readings`` readings, as a share of ``sonar_reject_share``.
+        ``reversals`` the direction changes of the plans followed and ``non_cusp_stops``
+        their other stops between pieces (where the robot settles without reversing). The
+        plausibility check's margins (:class:`~yamabico.plausibility.DrivePlausibility`),
+        each a fault at 1: ``wheel_residual_peak``, the largest wheel-speed residual as a
+        share of its tolerance (a brief excess is no fault); ``wheel_off_peak``, the largest
+        count of a wheel's time off as a share of ``wheel_fault_time``;
+        ``sonar_reject_peak``, the largest share of readings rejected within a sonar window
+        of at least ``sonar_min_readings`` readings, as a share of ``sonar_reject_share``.
         """
         final_err: float | None = None
         final_head: float | None = None
@@ -498,6 +500,7 @@ class Daemon:
             "max_wheel_accel_measured": self._max_accel_meas,
             "sonar_corrections": self._corrections,
             "reversals": self._reversals,
+            "non_cusp_stops": self._non_cusp_stops,
             "mode": self._sm.mode.value,
             "fault_reason": self.fault_reason,
             "wheel_residual_peak": self.plausibility.peak_ratio,
@@ -789,6 +792,7 @@ class Daemon:
         self.plan = plan
         self.plans.append(plan)
         self._reversals += plan.path.reversals
+        self._non_cusp_stops += plan.path.non_cusp_stops
         self._trajectory = traj
         self._follow_start = t
         self._stops = [ts for ts in traj.stop_times if 0.0 < ts < traj.duration]

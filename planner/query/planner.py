@@ -1,16 +1,23 @@
 """The query planner: end portions, one graph search, and the assembled, validated plan.
 
 A query ``S -> G`` (thesis VI.F and VII): ``S`` and ``G`` must have clearance ``r0``;
-Procedure End Portions merges ``S`` into the directed spines it reaches and diverges
-``G`` out of those near it; one A* over the smooth net (:mod:`planner.query.search`) runs
+Procedure End Portions merges ``S`` into directed spines and diverges ``G`` out of them,
+every spine a candidate, examined lazily in the order of a bound on the path's cost
+(:mod:`planner.query.reach`); an A* over the smooth net (:mod:`planner.query.search`) runs
 from a super source (every entry ``S1`` with its initial cost) to a super sink (every
 exit ``G1`` with its final cost); the path is the end pieces, ONE forward smooth piece
-(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. It must
-pass :func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
-:class:`~planner.errors.InvariantError` is raised, never a path returned.
+(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. Two paths
+that need not use the net (the goal's and the start's heading lines) compete; where the
+net does not join the ends, bridges over its removed turns may (:mod:`planner.query.
+bridges`: a smooth piece per leg, maneuvers between). The path must pass
+:func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
+:class:`~planner.errors.InvariantError` is raised, never a path returned. The lazy
+examination, near goals and bridges are our reading of VI.F's "every directed spine"
+(``docs/query.md``).
 
 Costs are :class:`CostModel` (8.6: ``c1`` per metre along walls within sonar range,
-``c2`` elsewhere, penalties per turn and per cusp); the A* bound is the larger of the
+``c2`` elsewhere, penalties per turn, per cusp and per stop that is not a cusp; by default
+the config's ``[cost] model``); the A* bound is the larger of the
 straight-line and the landmark (ALT) bounds. When ``S`` (``G``) has no forward merge
 (diverge), the reversed-start refinement of VI.F plans for it turned around and backs
 along the spine to a junction. ``docs/query.md`` has the details.
@@ -30,6 +37,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property, partial
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planner import parallel
 from planner.config import RobotConfig
@@ -37,12 +45,22 @@ from planner.curves.path import Line, Path, Piece, Segment
 from planner.curves.validator import PathInvariantError, check
 from planner.endportions.candidates import DivergeCandidate, EndReason, Entry, MergeCandidate
 from planner.endportions.index import SpineIndex
+from planner.endportions.maneuvers import Maneuvers, default_radius
 from planner.endportions.procedure import EndPortionResult, diverge_portions, end_portions
 from planner.endportions.reversal import flip_pieces
 from planner.errors import InvariantError, PlannerError, PlannerWarning
-from planner.geometry import FloatArray, Pose, wrap_angle
+from planner.geometry import FloatArray, Point, Pose, wrap_angle
 from planner.limits import Limits
+from planner.query.bridges import Bridge, Overlay, reached, reversed_csr, turn_bridges
 from planner.query.plan_json import Plan
+from planner.query.reach import (
+    SpineMarks,
+    end_bounds,
+    spine_distances,
+    walk_from_start,
+    walk_to_goal,
+    walk_to_nodes,
+)
 from planner.query.search import (
     GoalBound,
     Landmarks,
@@ -53,7 +71,7 @@ from planner.query.search import (
 from planner.query.warmup import warm_up
 from planner.roadmaps.netfile import NetMismatchError
 from planner.roadmaps.smoothnet import EdgeKind, SmoothNet, map_digest
-from planner.roadmaps.spinenet import DirectedSpine, directed_pose
+from planner.roadmaps.spinenet import DirectedSpine, Spine, SpineKind, directed_pose
 from planner.world.model import World
 
 #: Slack when positions along a directed spine are compared [m].
@@ -89,7 +107,7 @@ class NoPathError(PlannerError):
 
 @dataclass(frozen=True)
 class CostModel:
-    """The search cost: ``integral c(p) ds`` (8.6) plus per-turn and per-cusp penalties.
+    """The search cost: ``integral c(p) ds`` (8.6) plus per-turn and per-stop penalties.
 
     Attributes
     ----------
@@ -103,6 +121,9 @@ class CostModel:
         Added per smoothed turn (>= 0).
     reversal_penalty
         Added per cusp of the end portions (>= 0).
+    stop_penalty
+        Added per stop of the end portions that is not a cusp (>= 0): two pieces driven
+        the same way, between which the robot halts.
     """
 
     name: str
@@ -110,6 +131,7 @@ class CostModel:
     c2: float
     turn_penalty: float = 0.0
     reversal_penalty: float = 0.0
+    stop_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         for label, v in (("c1", self.c1), ("c2", self.c2)):
@@ -118,21 +140,31 @@ class CostModel:
         if not self.c2 >= self.c1:
             raise ValueError(f"c2 = {self.c2!r} must be at least c1 = {self.c1!r}")
         for label, v in (("turn_penalty", self.turn_penalty),
-                         ("reversal_penalty", self.reversal_penalty)):
+                         ("reversal_penalty", self.reversal_penalty),
+                         ("stop_penalty", self.stop_penalty)):
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{label} must be finite and >= 0, got {v!r}")
 
     @classmethod
-    def length(cls, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0) -> CostModel:
+    def length(cls, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0,
+               stop_penalty: float = 0.0) -> CostModel:
         """Path length (``c1 = c2 = 1``); without penalties the cost is the length [m]."""
-        return cls("length", 1.0, 1.0, turn_penalty, reversal_penalty)
+        return cls("length", 1.0, 1.0, turn_penalty, reversal_penalty, stop_penalty)
 
     @classmethod
     def sonar(
-        cls, c1: float, c2: float, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0
+        cls, c1: float, c2: float, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0,
+        stop_penalty: float = 0.0,
     ) -> CostModel:
         """The sonar cost of VIII.D: ``c1`` per metre along walls in sonar range, ``c2`` else."""
-        return cls("sonar", c1, c2, turn_penalty, reversal_penalty)
+        return cls("sonar", c1, c2, turn_penalty, reversal_penalty, stop_penalty)
+
+    def stops_cost(self, directions: Sequence[int]) -> float:
+        """The penalties of the stops between pieces driven in ``directions`` (+1/-1, in
+        order): ``reversal_penalty`` per cusp, ``stop_penalty`` per other stop."""
+        cusps = _cusps(directions)
+        return (self.reversal_penalty * cusps
+                + self.stop_penalty * (max(len(directions) - 1, 0) - cusps))
 
     @property
     def c_min(self) -> float:
@@ -262,7 +294,8 @@ class QueryResult:
     model
         The cost model.
     s0, g0
-        Start and end of the smooth piece.
+        Start of the first smooth piece and end of the last (the one smooth piece
+        where no bridge is used).
     start_reversed, goal_reversed
         Whether the reversed-start refinement was used at either end.
     merges, diverges
@@ -293,8 +326,29 @@ class QueryResult:
     seconds: float = 0.0
 
 
-_Found = tuple[NetEnd, NetEnd, list[int], float, SearchResult | None]
-"""(source, target, turns, cost, search) of the best path found."""
+_Leg = tuple[list[int], "Bridge | None"]
+"""The turns of one smooth piece of a walk, and the bridge that ends it (None: the last)."""
+
+_Found = tuple[NetEnd, NetEnd, list[_Leg], float, SearchResult | None]
+"""(source, target, legs, cost, search) of the best path found."""
+
+
+@dataclass(frozen=True)
+class _Near:
+    """A path that does not use the net: the start merged onto the goal's heading line
+    and run along it into ``G``, or the start's line run along and diverged off into
+    ``G`` (``docs/query.md``, "Near goals").
+
+    Attributes
+    ----------
+    cost
+        Its cost under the query's model.
+    pieces
+        The whole path's pieces (end pieces, the one smooth piece, end pieces).
+    """
+
+    cost: float
+    pieces: tuple[Piece, ...]
 
 
 def _cusps(directions: Sequence[int]) -> int:
@@ -307,7 +361,10 @@ def _pose_gap(a: Pose, b: Pose) -> tuple[float, float]:
 
 @dataclass
 class _Ends:
-    """The sources and targets of one query, and what was tried."""
+    """The sources and targets of one query, and what was tried.
+
+    ``target_costs`` are the net nodes the last search ended at with their final costs
+    (the start's bounds of the next round of examination are made from them)."""
 
     sources: list[NetEnd] = field(default_factory=list)
     targets: list[NetEnd] = field(default_factory=list)
@@ -315,6 +372,82 @@ class _Ends:
     goal_tried_reverse: bool = False
     n_merges: int = 0
     n_diverges: int = 0
+    target_costs: dict[int, float] = field(default_factory=dict)
+    #: Per source (target), where it meets the net, made once: its waypoint node, the
+    #: cost to it, the waypoint's position in its chain, and whether it is still (a
+    #: reversed end without a run to its waypoint). ``None``: no waypoint.
+    attached: dict[tuple[int, int], tuple[int, float, int, bool] | None] = field(
+        default_factory=dict)
+
+
+#: Spines each end examines first (nearest first): at least this many, and every spine
+#: within :data:`FIRST_RADIUS` [m] of the end's pose.
+FIRST_SPINES = 24
+FIRST_RADIUS = 2.0
+
+#: Most spines an end examines per round after the first, cheapest bound first.
+EXAMINE_BATCH = 128
+
+#: Removed turns bridged per round (those joining the two parts first, then the nearest
+#: at the smaller part's edge), and the most a query tries.
+BRIDGE_BATCH = 16
+BRIDGE_BUDGET = 64
+
+
+@dataclass
+class _Side:
+    """One way a query meets the net at one of its ends (the start or the goal, driven
+    forward or turned around, VI.F): the spines examined so far (``docs/query.md``,
+    "Reach").
+
+    Attributes
+    ----------
+    goal
+        The goal's end (diverges) rather than the start's (merges).
+    reverse
+        The reversed-start refinement (the robot turned around).
+    maneuvers
+        The maneuvering arcs of the configuration the merges start from, shared by every
+        round of examination.
+    dist
+        Per spine (position in the net's spines), its distance from this end's pose [m].
+    bound
+        Per spine, a lower bound on the cost of any path with this end on it
+        (:func:`planner.query.reach.end_bounds` plus the end's least penalty).
+    order
+        The spines by ``bound``, ascending.
+    examined
+        Per spine, whether it has been examined (both of its directions).
+    results
+        Every round's result, for the reasons when none of them has a candidate.
+    found
+        How many candidates the rounds gave.
+    found_near
+        How many of them lie on spines within the thesis's practical reach
+        (:func:`planner.endportions.default_radius`).
+    """
+
+    goal: bool
+    reverse: bool
+    maneuvers: Maneuvers
+    dist: FloatArray
+    bound: FloatArray
+    order: NDArray[np.intp]
+    examined: NDArray[np.bool_]
+    results: list[EndPortionResult] = field(default_factory=list)
+    found: int = 0
+    found_near: int = 0
+
+    def next_rows(self, best: float, count: int) -> NDArray[np.intp]:
+        """Up to ``count`` times the rounds so far spines not examined yet whose bound is
+        below ``best``, in the order of their bounds (the rounds grow, so that a dense
+        net does not cost a search per few spines)."""
+        left = self.order[~self.examined[self.order]]
+        return left[self.bound[left] < best][:count * max(1, len(self.results))]
+
+    def exhausted_within(self, radius: float) -> bool:
+        """Whether every spine within ``radius`` [m] has been examined."""
+        return bool(np.all(self.examined[self.dist <= radius]))
 
 
 class QueryPlanner:
@@ -357,6 +490,11 @@ class QueryPlanner:
         self._csr = (np.array(net.edge_start, dtype=np.int64),
                      np.array(net.edge_dst, dtype=np.int64))
         self._landmarks: dict[CostModel, Landmarks] = {}
+        self._spine_marks: dict[CostModel, SpineMarks] = {}
+        #: Bridges over the junctions whose turns were all removed, per junction, built
+        #: when a query first needs them and kept for the next.
+        self._bridges: dict[int, tuple[Bridge, ...]] = {}
+        self._removed: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None
         n_v = net.n_vertices
         n = net.n_nodes
         self._adj_lists: list[list[tuple[int, int]]] | None = None
@@ -378,11 +516,23 @@ class QueryPlanner:
         self._waypoints: dict[int, tuple[np.ndarray, FloatArray]] = {}
         self._no_waypoints = (np.zeros(0, dtype=np.intp), np.zeros(0))
         wds = net.node_ds[n_v:]
+        # The same, as ranges of node numbers per directed spine id, for the bounds.
+        m = len(self.spines)
+        self._wp_lo = np.zeros(2 * m, dtype=np.intp)
+        self._wp_count = np.zeros(2 * m, dtype=np.intp)
         if wds.size:
             cuts = np.flatnonzero(np.diff(wds)) + 1
             for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, wds.size], strict=True):
                 nodes = n_v + np.arange(lo, hi, dtype=np.intp)
                 self._waypoints[int(wds[lo])] = (nodes, net.node_t[nodes])
+                self._wp_lo[int(wds[lo])] = n_v + lo
+                self._wp_count[int(wds[lo])] = hi - lo
+        if any(sp.index != k for k, sp in enumerate(self.spines)):
+            raise InvariantError("the net's spines are not numbered by their position")
+        self._seg_a = np.array([[sp.a.x, sp.a.y] for sp in self.spines], dtype=float
+                               ).reshape(m, 2)
+        self._seg_b = np.array([[sp.b.x, sp.b.y] for sp in self.spines], dtype=float
+                               ).reshape(m, 2)
         kind = net.edge_kind
         self._is_exit = np.zeros(n, dtype=bool)
         self._is_exit[net.edge_src[kind == EdgeKind.EXIT]] = True
@@ -403,27 +553,38 @@ class QueryPlanner:
             ]
         return self._adj_lists
 
-    def _xy_same(self, u: int, v: int) -> bool:
+    def _xy_same(self, u: int, v: int, xy: FloatArray | None = None) -> bool:
         """Whether nodes ``u`` and ``v`` lie at one point (within :data:`T_TOL`)."""
-        return bool(abs(self._xy[u, 0] - self._xy[v, 0]) <= T_TOL
-                    and abs(self._xy[u, 1] - self._xy[v, 1]) <= T_TOL)
+        xy = self._xy if xy is None else xy
+        return bool(abs(xy[u, 0] - xy[v, 0]) <= T_TOL and abs(xy[u, 1] - xy[v, 1]) <= T_TOL)
 
-    def _wp(self, ds: DirectedSpine) -> tuple[np.ndarray, FloatArray]:
-        """Waypoint nodes of a directed spine in chain order and their positions [m]."""
+    def _wp(self, ds: DirectedSpine, overlay: Overlay | None = None
+            ) -> tuple[np.ndarray, FloatArray]:
+        """Waypoint nodes of a directed spine in chain order and their positions [m] (with
+        the bridges' stops and landings of ``overlay``)."""
+        if overlay is not None:
+            got = overlay.waypoints(ds)
+            if got is not None:
+                return got
         return self._waypoints.get(_ds_key(ds), self._no_waypoints)
 
     # ------------------------------------------------------------------ costs
 
-    def cost_model(self, cost: str | CostModel) -> CostModel:
-        """``"length"``, ``"sonar"`` (with the config's ``[cost]``) or a model as given."""
+    def cost_model(self, cost: str | CostModel | None = None) -> CostModel:
+        """``"length"``, ``"sonar"`` (with the config's ``[cost]``), a model as given, or
+        for ``None`` the config's ``[cost] model`` (``"sonar"`` by default: what a user
+        plans is what the robot drives)."""
         if isinstance(cost, CostModel):
             return cost
+        if cost is None:
+            cost = self.config.cost.model
         if cost == "length":
             return CostModel.length()
         if cost == "sonar":
             c = self.config.cost
             return CostModel.sonar(c.c1, c.c2, turn_penalty=c.turn_penalty,
-                                   reversal_penalty=c.reversal_penalty)
+                                   reversal_penalty=c.reversal_penalty,
+                                   stop_penalty=c.stop_penalty)
         raise ValueError(f"cost must be 'length', 'sonar' or a CostModel, got {cost!r}")
 
     def edge_costs(self, model: CostModel) -> list[float]:
@@ -452,7 +613,7 @@ class QueryPlanner:
             self._landmarks[model] = marks
         return marks
 
-    def prepare(self, cost: str | CostModel = "length") -> CostModel:
+    def prepare(self, cost: str | CostModel | None = None) -> CostModel:
         """Compute what the queries under ``cost`` share now: edge costs, the search
         landmarks, the directed spines' frames and the plain search's adjacency lists;
         returns the model.
@@ -479,7 +640,7 @@ class QueryPlanner:
 
     # ------------------------------------------------------------------ public API
 
-    def plan(self, start: Pose, goal: Pose, *, cost: str | CostModel = "length") -> Plan:
+    def plan(self, start: Pose, goal: Pose, *, cost: str | CostModel | None = None) -> Plan:
         """Plan ``start -> goal``: a :class:`Plan` that is ok, or no_path with the reason."""
         try:
             res = self.query(start, goal, cost=cost)
@@ -492,12 +653,12 @@ class QueryPlanner:
             remark = f"reversed {' and '.join(ends)} (VI.F refinement)"
         return Plan.ok(start, goal, res.s0, res.g0, res.path, res.cost, self.limits, remark)
 
-    def path(self, start: Pose, goal: Pose, *, cost: str | CostModel = "length") -> Path:
+    def path(self, start: Pose, goal: Pose, *, cost: str | CostModel | None = None) -> Path:
         """The validated path ``start -> goal``; raises :class:`NoPathError`."""
         return self.query(start, goal, cost=cost).path
 
     def query(
-        self, start: Pose, goal: Pose, *, cost: str | CostModel = "length"
+        self, start: Pose, goal: Pose, *, cost: str | CostModel | None = None
     ) -> QueryResult:
         """Plan ``start -> goal`` with every detail (module docstring for the steps).
 
@@ -526,63 +687,101 @@ class QueryPlanner:
                 res = self._query(start, goal, model, validated=True)
         return replace(res, seconds=time.perf_counter() - t_begin)
 
-    def _query(self, start: Pose, goal: Pose, model: CostModel, *, validated: bool
-               ) -> QueryResult:
+    def _query(self, start: Pose, goal: Pose, model: CostModel, *, validated: bool,
+               exhaustive: bool = False) -> QueryResult:
         """:meth:`query` with end-portion candidates ``validated`` one by one, or checked
-        by construction only (the assembled path is validated either way)."""
+        by construction only (the assembled path is validated either way).
+
+        The spines are examined lazily (``docs/query.md``, "Reach"): those with the least
+        bounds first, then, after each search, those whose bound could still beat the
+        best path found; the reversed ends (VI.F) join when an end has no forward
+        candidate within :func:`planner.endportions.default_radius`, or when no path is
+        found without them. ``exhaustive`` examines every spine instead (the reference the
+        tests compare the lazy examination with)."""
         ends = _Ends()
-        fwd_s = end_portions(start, self.spines, self.world, self.limits, index=self.index,
-                             max_maneuvers=self.max_maneuvers, validated=validated,
-                             reasons=False)
-        rev_s: EndPortionResult | None = None
-        if not fwd_s.merge_entries:
-            rev_s = self._reversed_start(start, validated)
-            ends.start_tried_reverse = True
-            if not rev_s.merge_entries:
-                raise self._end_error(fwd_s, rev_s, start=True)
-        fwd_g = diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
-                                 max_maneuvers=self.max_maneuvers, validated=validated,
-                                 reasons=False)
-        rev_g: EndPortionResult | None = None
-        if not fwd_g.diverge_entries:
-            rev_g = self._reversed_goal(goal, validated)
-            ends.goal_tried_reverse = True
-            if not rev_g.diverge_entries:
-                raise self._end_error(fwd_g, rev_g, start=False)
-        self._add_sources(ends, model, fwd_s.merge_entries, reverse=False)
-        if rev_s is not None:
-            self._add_sources(ends, model, rev_s.merge_entries, reverse=True)
-        self._add_targets(ends, model, fwd_g.diverge_entries, reverse=False)
-        if rev_g is not None:
-            self._add_targets(ends, model, rev_g.diverge_entries, reverse=True)
-        found = self._search(ends, model, goal)
-        if found is None and not (ends.start_tried_reverse and ends.goal_tried_reverse):
-            # Forward candidates exist but do not connect: try leaving S / reaching G
-            # backwards before calling the two disconnected.
-            if not ends.start_tried_reverse:
-                ends.start_tried_reverse = True
-                self._add_sources(ends, model, self._reversed_start(start,
-                                                                       validated).merge_entries,
-                                  reverse=True)
-            if not ends.goal_tried_reverse:
-                ends.goal_tried_reverse = True
-                self._add_targets(ends, model, self._reversed_goal(goal,
-                                                                      validated).diverge_entries,
-                                  reverse=True)
-            found = self._search(ends, model, goal)
-        if found is None:
-            raise NoPathError(
-                NoPathReason.DISCONNECTED,
-                f"none of the {ends.n_merges} merge candidates of {start} reaches any of the "
-                f"{ends.n_diverges} diverge candidates of {goal} through the net",
+        d_start = spine_distances(self._seg_a, self._seg_b, start.x, start.y)
+        d_goal = spine_distances(self._seg_a, self._seg_b, goal.x, goal.y)
+        b_start, b_goal = self._end_bounds(model, d_start, d_goal)
+        sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model),
+                 self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model)]
+        near = self._near_path(start, goal, model, sides[0].maneuvers, sides[1].maneuvers,
+                               validated)
+        bounds = {False: (start, d_start, b_start), True: (goal, d_goal, b_goal)}
+        reach = default_radius(self.limits, self.max_maneuvers)
+        for side in sides:
+            self._examine(side, start, goal, self._first_rows(side), ends, model, validated)
+        found: _Found | None = None
+        while True:
+            for goal_end in (False, True):
+                mine = [sd for sd in sides if sd.goal == goal_end]
+                if (len(mine) == 1 and not mine[0].found_near
+                        and mine[0].exhausted_within(reach)):
+                    # No forward candidate within the thesis's reach: turned around.
+                    pose, dist, bound = bounds[goal_end]
+                    sides.append(self._side(pose, dist, bound, goal=goal_end, reverse=True,
+                                            model=model))
+                    self._examine(sides[-1], start, goal, self._first_rows(sides[-1]), ends,
+                                  model, validated)
+            found = self._search(ends, model, goal) if ends.sources and ends.targets else None
+            best = found[3] if found is not None else math.inf
+            if near is not None:
+                best = min(best, near.cost)
+            if exhaustive or not math.isfinite(best):
+                # Nothing to beat yet: both ends on, the least bounds first.
+                count = len(self.spines) if exhaustive else EXAMINE_BATCH
+                rounds = [(sd, sd.next_rows(math.inf, count)) for sd in sides]
+            else:
+                # The goal's ends first, on bounds that need nothing of the start's; once
+                # no spine of theirs can beat the best path, the start's bounds may count
+                # on the targets they gave (docs/query.md, "Reach"). Every spine whose
+                # bound is below the best path at once: a later search can only lower it.
+                every = len(self.spines)
+                rounds = [(sd, sd.next_rows(best, every)) for sd in sides if sd.goal]
+                if not any(rows.size for _, rows in rounds):
+                    self._tighten_start(sides, model, ends, d_goal)
+                    rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
+            rounds = [(sd, rows) for sd, rows in rounds if rows.size]
+            if not rounds:
+                if found is None and near is None and len(sides) < 4:
+                    # Forward ends everywhere and no path: try them turned around.
+                    for goal_end in (False, True):
+                        if not any(sd.goal == goal_end and sd.reverse for sd in sides):
+                            pose, dist, bound = bounds[goal_end]
+                            sides.append(self._side(pose, dist, bound, goal=goal_end,
+                                                    reverse=True, model=model))
+                            self._examine(sides[-1], start, goal,
+                                          self._first_rows(sides[-1]), ends, model, validated)
+                    continue
+                break
+            for sd, rows in rounds:
+                self._examine(sd, start, goal, rows, ends, model, validated)
+        ends.start_tried_reverse = any(sd.reverse and not sd.goal for sd in sides)
+        ends.goal_tried_reverse = any(sd.reverse and sd.goal for sd in sides)
+        if near is not None and (found is None or near.cost < found[3]):
+            path = Path(near.pieces)
+            self._check_path(path, start, goal)
+            smooth = next(p for p in path.pieces if p.smooth)
+            return QueryResult(
+                start=start, goal=goal, path=path, cost=near.cost, model=model,
+                s0=smooth.start, g0=smooth.end, start_reversed=False, goal_reversed=False,
+                merges=ends.n_merges, diverges=ends.n_diverges, search=None,
+                sources=tuple(ends.sources), targets=tuple(ends.targets), seconds=0.0,
             )
-        src, tgt, turns, total, search = found
-        path = self._assemble(src, tgt, turns)
-        self._check_path(path, start, goal)
-        smooth = next(p for p in path.pieces if p.smooth)
+        for goal_end in (False, True):
+            mine = [sd for sd in sides if sd.goal == goal_end]
+            if not any(sd.found for sd in mine):
+                raise self._end_error(mine, start=not goal_end)
+        if found is None:
+            # The net does not join them: bridge the junctions it lost (docs/query.md,
+            # "Bridges").
+            found = self._bridged(ends, model, start, goal)
+        src, tgt, legs, total, search = found
+        path = self._assemble(src, tgt, legs)
+        self._check_path(path, start, goal, single=len(legs) == 1)
+        firsts = [p for p in path.pieces if p.smooth]
         return QueryResult(
-            start=start, goal=goal, path=path, cost=total, model=model, s0=smooth.start,
-            g0=smooth.end, start_reversed=src.reversed, goal_reversed=tgt.reversed,
+            start=start, goal=goal, path=path, cost=total, model=model, s0=firsts[0].start,
+            g0=firsts[-1].end, start_reversed=src.reversed, goal_reversed=tgt.reversed,
             merges=ends.n_merges, diverges=ends.n_diverges, search=search,
             sources=tuple(ends.sources), targets=tuple(ends.targets), seconds=0.0,
         )
@@ -606,49 +805,366 @@ class QueryPlanner:
             )
 
     def _reversed_start(self, start: Pose, validated: bool) -> EndPortionResult:
+        """The reversed-start candidates within the default reach (for the tests)."""
         return end_portions(start, self.spines, self.world, self.limits, index=self.index,
                             max_maneuvers=self.max_maneuvers, reverse=True,
                             validated=validated, reasons=False)
 
     def _reversed_goal(self, goal: Pose, validated: bool) -> EndPortionResult:
+        """The reversed-goal candidates within the default reach (for the tests)."""
         return diverge_portions(goal, self.spines, self.world, self.limits, index=self.index,
                                 max_maneuvers=self.max_maneuvers, reverse=True,
                                 validated=validated, reasons=False)
 
-    def _end_error(
-        self, fwd: EndPortionResult, rev: EndPortionResult, *, start: bool
-    ) -> NoPathError:
-        reasons = {r.reason for r in (fwd.reason, rev.reason) if r is not None}
+    def _end_error(self, sides: Sequence[_Side], *, start: bool) -> NoPathError:
+        """Why the ends ``sides`` of one end of the query (forward, and turned around)
+        gave no candidate in any round of examination."""
         which = "start" if start else "goal"
+        parts = []
+        reasons: set[EndReason] = set()
+        for sd in sides:
+            why = [r.reason for r in sd.results if r.reason is not None]
+            kinds = {w.reason for w in why}
+            reasons |= kinds
+            tried = int(sd.examined.sum())
+            if EndReason.START_NOT_FREE in kinds or EndReason.START_BLOCKED in kinds:
+                first = next(w for w in why if w.reason in (EndReason.START_NOT_FREE,
+                                                             EndReason.START_BLOCKED))
+                detail = f"{first.reason.value} ({first.detail})"
+            elif not tried:
+                detail = "no spine in the net"
+            else:
+                detail = (f"{'no merge' if start else 'no diverge'} candidate into any of "
+                          f"the {tried} spines examined (both directions of each), every "
+                          "one of them that could end a path")
+            parts.append(f"{'reversed' if sd.reverse else 'forward'}: {detail}")
         if EndReason.START_NOT_FREE in reasons:
             reason = NoPathReason.START_NOT_FREE if start else NoPathReason.GOAL_NOT_FREE
         elif reasons == {EndReason.START_BLOCKED}:
             reason = NoPathReason.START_TOO_CLOSE if start else NoPathReason.GOAL_TOO_CLOSE
         else:
             reason = NoPathReason.NO_MERGE if start else NoPathReason.NO_DIVERGE
-        parts = [f"{label}: {r.reason.value} ({r.detail})"
-                 for label, r in (("forward", fwd.reason), ("reversed", rev.reason))
-                 if r is not None]
+        pose = sides[0].results[0].pose if sides and sides[0].results else None
         return NoPathError(
-            reason, f"{which} {fwd.pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
+            reason, f"{which} {pose}, k = {self.max_maneuvers}; " + "; ".join(parts)
         )
+
+    # ------------------------------------------------------------------ bridges
+
+    def _removed_turns(self) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+        """The removed turns (spine-net indices) with their incoming and outgoing spines
+        (made once)."""
+        if self._removed is None:
+            sn = self.net.spine_net
+            rem = np.array([t.index for t in sn.turns if self.net.vertex_of_turn(t.index)
+                            is None], dtype=np.intp)
+            inc = np.array([sn.turns[k].incoming.spine for k in rem.tolist()], dtype=np.intp)
+            out = np.array([sn.turns[k].outgoing.spine for k in rem.tolist()], dtype=np.intp)
+            self._removed = (rem, inc, out)
+        return self._removed
+
+    def _bridged(self, ends: _Ends, model: CostModel, start: Pose, goal: Pose) -> _Found:
+        """The best path through the net with bridges over its removed turns, built as
+        needed: from the part of the net the sources reach and the part the targets are
+        reached from, the removed turns that lead from the first into the second first,
+        else those at the edge of the smaller part (into it, or out of it), nearest to the
+        other end of the query first, until the parts meet; a :class:`NoPathError` naming
+        where the building cuts the net when none joins them (``docs/query.md``,
+        "Bridges")."""
+        sn = self.net.spine_net
+        rem, inc, out = self._removed_turns()
+        mid = np.array([[sn.junctions[sn.turns[k].junction].point.x,
+                         sn.junctions[sn.turns[k].junction].point.y] for k in rem.tolist()],
+                       dtype=float).reshape(-1, 2)
+        to_s = np.hypot(mid[:, 0] - start.x, mid[:, 1] - start.y)
+        to_g = np.hypot(mid[:, 0] - goal.x, mid[:, 1] - goal.y)
+        tried = np.zeros(rem.shape[0], dtype=bool)
+        overlay: Overlay | None = None
+        known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+        budget = BRIDGE_BUDGET
+        while True:
+            if known:
+                overlay = Overlay(self.net, known, self._xy)
+                found = self._search(ends, model, goal, overlay)
+                if found is not None:
+                    return found
+            part_s, part_g = self._parts(ends, model, overlay)
+            in_s = np.zeros(len(sn.spines), dtype=bool)
+            in_s[list(part_s)] = True
+            in_g = np.zeros(len(sn.spines), dtype=bool)
+            in_g[list(part_g)] = True
+            open_ = ~tried
+            meet = open_ & in_s[inc] & in_g[out]
+            if meet.any():
+                pick = np.flatnonzero(meet)[np.argsort(np.minimum(to_s, to_g)[meet],
+                                                       kind="stable")]
+            elif len(part_g) <= len(part_s):
+                edge = open_ & in_g[out] & ~in_g[inc]
+                pick = np.flatnonzero(edge)[np.argsort(to_s[edge], kind="stable")]
+            else:
+                edge = open_ & in_s[inc] & ~in_s[out]
+                pick = np.flatnonzero(edge)[np.argsort(to_g[edge], kind="stable")]
+            if not pick.size or budget <= 0:
+                raise self._disconnected(ends, start, goal, part_s, part_g,
+                                         rem[tried], budget <= 0 and bool(pick.size))
+            pick = pick[:BRIDGE_BATCH]
+            budget -= int(pick.size)
+            tried[pick] = True
+            todo = [int(k) for k in rem[pick].tolist() if int(k) not in self._bridges]
+            for k in todo:
+                self._bridges[k] = turn_bridges(self.net, [k], self.world, self.limits,
+                                                self.index, self.max_maneuvers)
+            known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+
+    def _parts(self, ends: _Ends, model: CostModel, overlay: Overlay | None
+               ) -> tuple[set[int], set[int]]:
+        """The spines of the part of the graph the sources reach, and of the part the
+        targets are reached from."""
+        start_csr = self._csr if overlay is None else (overlay.edge_start, overlay.edge_dst)
+        node_ds = self.net.node_ds if overlay is None else overlay.node_ds
+        seeds_s, seeds_g = [], []
+        for e in ends.sources:
+            at = self._attach(ends, model, e, source=True, overlay=overlay)
+            if at is not None:
+                seeds_s.append(at[0])
+        for e in ends.targets:
+            at = self._attach(ends, model, e, source=False, overlay=overlay)
+            if at is not None:
+                seeds_g.append(at[0])
+        fwd = reached(*start_csr, seeds_s)
+        bwd = reached(*reversed_csr(*start_csr), seeds_g)
+        part_s = {int(k) // 2 for k in np.unique(node_ds[fwd]).tolist()}
+        part_s |= {e.ds.spine for e in ends.sources}
+        part_g = {int(k) // 2 for k in np.unique(node_ds[bwd]).tolist()}
+        part_g |= {e.ds.spine for e in ends.targets}
+        return part_s, part_g
+
+    def _disconnected(self, ends: _Ends, start: Pose, goal: Pose, part_s: set[int],
+                      part_g: set[int], tried: NDArray[np.intp], gave_up: bool
+                      ) -> NoPathError:
+        """Why no path joins the start's part of the net and the goal's: their sizes, and
+        the junctions between them whose removed turns no bridge crosses, nearest first,
+        with why those turns were removed (``gave_up``: the bridge budget ran out first)."""
+        sn = self.net.spine_net
+        junctions = sorted({sn.turns[k].junction for k in tried.tolist()}, key=lambda j: min(
+            math.hypot(sn.junctions[j].point.x - start.x, sn.junctions[j].point.y - start.y),
+            math.hypot(sn.junctions[j].point.x - goal.x, sn.junctions[j].point.y - goal.y)))
+        where = []
+        for j in junctions[:3]:
+            p = sn.junctions[j].point
+            why = sorted({r.reason for r in self.net.why_removed(junction=j)})
+            where.append(f"({p.x:.2f}, {p.y:.2f}) (turns removed: {', '.join(why)})")
+        detail = (f"none of the {ends.n_merges} merge candidates of {start} reaches any of "
+                  f"the {ends.n_diverges} diverge candidates of {goal}: the part of the net "
+                  f"the start reaches ({len(part_s)} spines) and the part that reaches the "
+                  f"goal ({len(part_g)} spines) meet nowhere")
+        if where:
+            detail += (f"; no maneuver bridges the {len(junctions)} junctions between them "
+                       "where turns were removed, nearest " + "; ".join(where))
+        else:
+            detail += "; no junction between them lost a turn"
+        if gave_up:
+            detail += (f" (after {BRIDGE_BUDGET} removed turns tried; more remain, not "
+                       "tried)")
+        return NoPathError(NoPathReason.DISCONNECTED, detail)
+
+    # ------------------------------------------------------------------ near goals
+
+    def _pose_line(self, pose: Pose, *, ahead: bool) -> Spine | None:
+        """The heading line of ``pose`` as a spine directed along the heading: from the
+        pose ahead (``ahead``) or from behind up to it, as far as it keeps ``r0`` from the
+        walls (exact); None when that is too short to drive on."""
+        u = np.array([math.cos(pose.theta), math.sin(pose.theta)])
+        p = np.array([pose.x, pose.y])
+        sign = 1.0 if ahead else -1.0
+        r0 = self.limits.r0
+        w = self.world.walls
+        far = min(_first_contact(w.a, w.b, p, sign * u, r0), _LINE_RANGE) * (1.0 - 1e-9)
+
+        def clear(length: float) -> bool:
+            return bool(self.world.segment_is_clear(p, p + sign * length * u, r0))
+
+        # The closed form, confirmed by the world's own test (a bisection where they
+        # disagree by rounding).
+        if clear(far):
+            length = far
+        else:
+            lo, hi = 0.0, far
+            while hi - lo > _LINE_TOL:
+                mid = 0.5 * (lo + hi)
+                if clear(mid):
+                    lo = mid
+                else:
+                    hi = mid
+            length = lo
+        if length < _LINE_MIN:
+            return None
+        q = p + sign * length * u
+        a, b = (p, q) if ahead else (q, p)
+        index = len(self.spines) + (0 if ahead else 1)
+        return Spine(index, Point(float(a[0]), float(a[1])), Point(float(b[0]), float(b[1])),
+                     SpineKind.POSE_LINE)
+
+    def _near_path(self, start: Pose, goal: Pose, model: CostModel, man_start: Maneuvers,
+                   man_goal: Maneuvers, validated: bool) -> _Near | None:
+        """The cheaper of the two paths that need not use the net (:class:`_Near`), or
+        None: the start merged onto the line that ends at ``G`` with its heading and run
+        along it into ``G``; the start's own line run along from ``S`` and diverged off
+        into ``G``. Built by Procedure Merge (Diverge) on that line, validated; costed like
+        the net's ends (``c2`` per metre of end portions and of the line, which follows
+        no wall of the net's, and the penalties of their stops)."""
+        out: _Near | None = None
+        one = np.zeros(1, dtype=np.intp)
+        line_g = self._pose_line(goal, ahead=False)
+        if line_g is not None:
+            res = end_portions(start, [line_g], self.world, self.limits,
+                               index=SpineIndex([line_g]), max_maneuvers=self.max_maneuvers,
+                               validated=validated, reasons=None, rows=one,
+                               maneuvers=man_start)
+            for m in (e.candidate for e in res.merge_entries if e.forward):
+                run = line_g.length - m.entry_t
+                lead = (*m.lead_in, Line(m.s1, run)) if run > _LINE_MIN else m.lead_in
+                pieces = (*m.end_pieces, Piece(1, lead, smooth=True))
+                cost = (model.c2 * (m.length + max(run, 0.0))
+                        + model.stops_cost([*(p.direction for p in m.end_pieces), 1]))
+                if _ends_at(pieces, goal):
+                    out = _Near(cost, pieces)
+        line_s = self._pose_line(start, ahead=True)
+        if line_s is not None:
+            res = diverge_portions(goal, [line_s], self.world, self.limits,
+                                   index=SpineIndex([line_s]),
+                                   max_maneuvers=self.max_maneuvers, validated=validated,
+                                   reasons=None, rows=one, maneuvers=man_goal)
+            for d in (e.candidate for e in res.diverge_entries if e.forward):
+                run = d.exit_t
+                lead = (Line(start, run), *d.lead_out) if run > _LINE_MIN else d.lead_out
+                pieces = (Piece(1, lead, smooth=True), *d.end_pieces)
+                cost = (model.c2 * (d.length + max(run, 0.0))
+                        + model.stops_cost([1, *(p.direction for p in d.end_pieces)]))
+                if _starts_at(pieces, start) and (out is None or cost < out.cost):
+                    out = _Near(cost, pieces)
+        return out
+
+    # ------------------------------------------------------------------ reach
+
+    def _side(self, pose: Pose, dist: FloatArray, bound: FloatArray, *, goal: bool,
+              reverse: bool, model: CostModel) -> _Side:
+        """An end of the query (``pose`` the start or the goal, ``dist`` its distance to
+        every spine, ``bound`` the bound of a path ending on each) with nothing examined
+        yet; a reversed end pays at least one cusp more."""
+        turned = pose.flipped() if reverse else pose
+        # A diverge into G is a merge of G turned around (VI.D).
+        merge_from = turned.flipped() if goal else turned
+        bound = bound + (model.reversal_penalty if reverse else 0.0)
+        order = np.lexsort((dist, bound)).astype(np.intp)
+        return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist, bound,
+                     order, np.zeros(dist.shape[0], dtype=bool))
+
+    def _first_rows(self, side: _Side) -> NDArray[np.intp]:
+        """The spines an end examines first: the :data:`FIRST_SPINES` with the least
+        bounds and every spine within :data:`FIRST_RADIUS`."""
+        within = np.flatnonzero(side.dist <= FIRST_RADIUS)
+        return np.union1d(side.order[:FIRST_SPINES], within).astype(np.intp)
+
+    def _tighten_start(self, sides: Sequence[_Side], model: CostModel, ends: _Ends,
+                       d_goal: FloatArray) -> None:
+        """Raise the bounds of the start's spines not examined yet once the goal's ends
+        are complete (none of their spines left can beat the best path): a path from a
+        start spine ``d`` then ends on a target found (its cost from ``d``'s waypoints on
+        is at least the landmark bound for those targets) or runs along ``d`` itself off
+        to ``G`` (at least ``c2 dist(d, G)``, only where ``d`` has a target)."""
+        sm = self._spine_marks.get(model)
+        marks = self._landmarks.get(model)
+        if sm is None or marks is None:
+            return
+        c2, c_min = model.c2, model.c_min
+        via = walk_to_nodes(sm, marks, ends.target_costs)
+        w = np.minimum(via[0::2], via[1::2])
+        exits = self._ends_on(ends, goal_side=True)
+        direct = np.where(exits, c2 * d_goal, math.inf)
+        rest = np.maximum(c_min * d_goal, np.minimum(w, direct))
+        for sd in sides:
+            if sd.goal:
+                continue
+            extra = model.reversal_penalty if sd.reverse else 0.0
+            sd.bound = np.maximum(sd.bound, c2 * sd.dist + extra + rest)
+            sd.order = np.lexsort((sd.dist, sd.bound)).astype(np.intp)
+
+    def _ends_on(self, ends: _Ends, *, goal_side: bool) -> NDArray[np.bool_]:
+        """Per spine, whether the query has a target (``goal_side``) or a source on it."""
+        out = np.zeros(len(self.spines), dtype=bool)
+        for e in (ends.targets if goal_side else ends.sources):
+            out[e.ds.spine] = True
+        return out
+
+    def _end_bounds(self, model: CostModel, d_start: FloatArray, d_goal: FloatArray
+                    ) -> tuple[FloatArray, FloatArray]:
+        """Per spine, lower bounds on the cost of any path that starts on it and of any
+        that ends on it (:mod:`planner.query.reach`; the landmark terms only once
+        :meth:`prepare` has made the landmarks)."""
+        sm = self._spine_marks.get(model)
+        if sm is None:
+            marks = self._landmarks.get(model)
+            if marks is not None:
+                sm = self._spine_marks[model] = SpineMarks.of(marks, self._wp_lo,
+                                                              self._wp_count)
+        c2, c_min = model.c2, model.c_min
+        ids_a = np.repeat(d_start, 2)  # per directed spine id
+        ids_b = np.repeat(d_goal, 2)
+        if sm is None:
+            walk_g = walk_s = np.zeros(ids_a.shape[0])
+        else:
+            # Every waypoint a target of final cost c2 dist(G) (a source of initial cost
+            # c2 dist(S)): bounds that hold whatever the examination finds.
+            walk_g = walk_to_goal(sm, c2 * ids_b)
+            walk_s = walk_from_start(sm, c2 * ids_a)
+        return (end_bounds(d_start, d_goal, c2, c_min, walk_g),
+                end_bounds(d_goal, d_start, c2, c_min, walk_s))
+
+    def _examine(self, side: _Side, start: Pose, goal: Pose, rows: NDArray[np.intp],
+                 ends: _Ends, model: CostModel, validated: bool) -> None:
+        """Procedure End Portions for ``side`` on the spines ``rows`` (both directions of
+        each); its candidates join the query's sources or targets."""
+        rows = rows[~side.examined[rows]]
+        if not rows.size:
+            return
+        side.examined[rows] = True
+        side.maneuvers.reach(float(side.dist[rows].max()))
+        reach = default_radius(self.limits, self.max_maneuvers)
+        if side.goal:
+            res = diverge_portions(goal, self.spines, self.world, self.limits,
+                                   index=self.index, max_maneuvers=self.max_maneuvers,
+                                   reverse=side.reverse, validated=validated, reasons=None,
+                                   rows=rows, maneuvers=side.maneuvers)
+            side.found += len(res.diverge_entries)
+            side.found_near += sum(1 for e in res.diverge_entries
+                                   if side.dist[e.spine] <= reach)
+            self._add_targets(ends, model, res.diverge_entries, reverse=side.reverse)
+        else:
+            res = end_portions(start, self.spines, self.world, self.limits, index=self.index,
+                               max_maneuvers=self.max_maneuvers, reverse=side.reverse,
+                               validated=validated, reasons=None, rows=rows,
+                               maneuvers=side.maneuvers)
+            side.found += len(res.merge_entries)
+            side.found_near += sum(1 for e in res.merge_entries if side.dist[e.spine] <= reach)
+            self._add_sources(ends, model, res.merge_entries, reverse=side.reverse)
+        side.results.append(res)
 
     def _add_sources(self, ends: _Ends, model: CostModel,
                      merges: Sequence[Entry[MergeCandidate]], *, reverse: bool) -> None:
         # An end's cost is c2 per metre (end pieces and lead) plus a penalty per cusp:
         # what the entries give, without assembling their pieces.
         ends.n_merges += len(merges)
-        pen = model.reversal_penalty
         for m in merges:
             if not reverse:
-                c = model.c2 * m.length + pen * _cusps([*m.directions, 1])
+                c = model.c2 * m.length + model.stops_cost([*m.directions, 1])
                 ends.sources.append(NetEnd(DirectedSpine(m.spine, m.forward), m.t, c, False,
                                            partial(_merge_ends, m)))
                 continue
             ds = DirectedSpine(m.spine, not m.forward)
             p1 = self.spines[m.spine].length - m.t
             # Driven turned around: every direction negated, the lead-in one more piece.
-            base = model.c2 * m.length + pen * _cusps([*(-d for d in m.directions), -1, 1])
+            base = model.c2 * m.length + model.stops_cost([*(-d for d in m.directions), -1, 1])
             flipped = _Flipped(partial(_merge_flipped, m))
             ends.sources.append(NetEnd(ds, p1, base, True, flipped.ends))
             nodes, pos = self._wp(ds)
@@ -660,16 +1176,15 @@ class QueryPlanner:
     def _add_targets(self, ends: _Ends, model: CostModel,
                      diverges: Sequence[Entry[DivergeCandidate]], *, reverse: bool) -> None:
         ends.n_diverges += len(diverges)
-        pen = model.reversal_penalty
         for d in diverges:
             if not reverse:
-                c = model.c2 * d.length + pen * _cusps([1, *d.directions])
+                c = model.c2 * d.length + model.stops_cost([1, *d.directions])
                 ends.targets.append(NetEnd(DirectedSpine(d.spine, d.forward), d.t, c, False,
                                            partial(_diverge_ends, d)))
                 continue
             ds = DirectedSpine(d.spine, not d.forward)
             q1 = self.spines[d.spine].length - d.t
-            base = model.c2 * d.length + pen * _cusps([1, -1, *(-x for x in d.directions)])
+            base = model.c2 * d.length + model.stops_cost([1, -1, *(-x for x in d.directions)])
             flipped = _Flipped(partial(_diverge_flipped, d))
             ends.targets.append(NetEnd(ds, q1, base, True, flipped.ends))
             nodes, pos = self._wp(ds)
@@ -679,11 +1194,12 @@ class QueryPlanner:
                     ends.targets.append(NetEnd(ds, y, c, True, flipped.ends, backing=y - q1))
 
     def _search(
-        self, ends: _Ends, model: CostModel, goal: Pose
+        self, ends: _Ends, model: CostModel, goal: Pose, overlay: Overlay | None = None
     ) -> _Found | None:
-        """Best (source, target, turns, cost, search) over the graph and the direct runs."""
+        """Best (source, target, legs, cost, search) over the graph (the net, or the net
+        with bridges) and the direct runs."""
         net = self.net
-        n = net.n_nodes
+        n = net.n_nodes if overlay is None else overlay.n_nodes
         # A source and a target without leads, at one position x of a directed spine, joined
         # by a walk that does not move (no turn, only runs of length 0 between waypoints at
         # x) would give a smooth piece of length zero: two reversed ends backing onto one
@@ -693,37 +1209,35 @@ class QueryPlanner:
         src_of: dict[int, tuple[float, NetEnd]] = {}
         src_still: dict[int, tuple[float, NetEnd, int]] = {}
         for s in ends.sources:
-            nodes, pos = self._wp(s.ds)
-            i = int(np.searchsorted(pos, s.t - T_TOL, side="left"))
-            if i < pos.shape[0]:
-                node = int(nodes[i])
-                c = s.cost + self._run_cost(model, s.ds, s.t, float(pos[i]))
-                if not s.has_lead and float(pos[i]) - s.t <= T_TOL:
-                    if c < src_still.get(node, (math.inf,))[0]:
-                        src_still[node] = (c, s, i)
-                elif c < src_of.get(node, (math.inf, s))[0]:
-                    src_of[node] = (c, s)
+            at = self._attach(ends, model, s, source=True, overlay=overlay)
+            if at is None:
+                continue
+            node, c, i, still = at
+            if still:
+                if c < src_still.get(node, (math.inf,))[0]:
+                    src_still[node] = (c, s, i)
+            elif c < src_of.get(node, (math.inf, s))[0]:
+                src_of[node] = (c, s)
         tgt_of: dict[int, tuple[float, NetEnd]] = {}
         tgt_moving: dict[int, tuple[float, NetEnd]] = {}
         still_at: set[int] = set()
         for g in ends.targets:
-            nodes, pos = self._wp(g.ds)
-            j = int(np.searchsorted(pos, g.t + T_TOL, side="right")) - 1
-            if j >= 0:
-                node = int(nodes[j])
-                c = g.cost + self._run_cost(model, g.ds, float(pos[j]), g.t)
-                if c < tgt_of.get(node, (math.inf, g))[0]:
-                    tgt_of[node] = (c, g)
-                if not g.has_lead and g.t - float(pos[j]) <= T_TOL:
-                    still_at.add(node)
-                elif c < tgt_moving.get(node, (math.inf, g))[0]:
-                    tgt_moving[node] = (c, g)
+            at = self._attach(ends, model, g, source=False, overlay=overlay)
+            if at is None:
+                continue
+            node, c, _, still = at
+            if c < tgt_of.get(node, (math.inf, g))[0]:
+                tgt_of[node] = (c, g)
+            if still:
+                still_at.add(node)
+            elif c < tgt_moving.get(node, (math.inf, g))[0]:
+                tgt_moving[node] = (c, g)
         twin_of: list[int] = []  # twin n + k copies node twin_of[k]
         twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
         for node, (c, s, i) in src_still.items():
-            nodes, pos = self._wp(s.ds)
-            group = [int(v) for v, x in zip(nodes[i:].tolist(), pos[i:].tolist(), strict=True)
-                     if x - float(pos[i]) <= T_TOL]
+            nodes, pos = self._wp(s.ds, overlay)
+            j = int(np.searchsorted(pos, float(pos[i]) + T_TOL, side="right"))
+            group = [int(v) for v in nodes[i:j].tolist()]
             if not still_at.intersection(group):
                 if c < src_of.get(node, (math.inf, s))[0]:
                     src_of[node] = (c, s)
@@ -736,43 +1250,55 @@ class QueryPlanner:
                         tgt_of[twin[v]] = tgt_moving[v]
             src_of[twin[node]] = (c, s)
         best: _Found | None = None
+        # The real nodes' costs, for the next round's bounds (a twin is a copy of a node
+        # with a cost no lower: the bounds over the real nodes hold for it too).
+        if overlay is None:
+            ends.target_costs = {k: v[0] for k, v in tgt_of.items() if k < n}
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
-            marks = self._landmarks.get(model)
-            adj = self._adj
+            # The landmarks measured the net without bridges: a bridge may shorten their
+            # distances, so with one only the straight-line bound holds.
+            marks = self._landmarks.get(model) if overlay is None else None
+            xy = self._xy if overlay is None else overlay.xy
+            if overlay is None:
+                csr: tuple[np.ndarray, np.ndarray] = self._csr
+                weights = self._edge_cost_array(model)
+            else:
+                csr = (overlay.edge_start, overlay.edge_dst)
+                weights = overlay.costs(self._edge_cost_array(model), model.c1, model.c2,
+                                        [model.stops_cost(b.directions)
+                                         for b in overlay.bridges])
+            # The plain search's adjacency lists, only for a search with twins.
+            adj = (self._adj if overlay is None else _adjacency(*csr)) if twin_of else []
 
             def twin_out(u: int) -> list[tuple[int, int]]:
                 if u < n:
                     return adj[u]
                 here = twin_of[u - n]
                 # a run of length 0 to another waypoint at x stays among the twins
-                return [(e, twin[v] if v in twin and self._xy_same(here, v) else v)
+                return [(e, twin[v] if v in twin and self._xy_same(here, v, xy) else v)
                         for e, v in adj[here]]
 
             sources = {k: v[0] for k, v in src_of.items()}
-            bound = GoalBound(self._xy, (goal.x, goal.y), model.c_min, marks)
+            bound = GoalBound(xy, (goal.x, goal.y), model.c_min, marks)
             if twin_of:
                 h_arr = bound.values({k: c for k, c in targets.items() if k < n})
                 h = h_arr.tolist() + [h_arr[k] for k in twin_of]
-                res = shortest_path(n + len(twin_of), twin_out,
-                                    self.edge_costs(model).__getitem__, sources, targets,
-                                    heuristic=h.__getitem__)
+                res = shortest_path(n + len(twin_of), twin_out, weights.__getitem__, sources,
+                                    targets, heuristic=h.__getitem__)
             else:
-                # The same search, compiled, on the net's arrays, the bound made only
+                # The same search, compiled, on the graph's arrays, the bound made only
                 # where the search goes.
-                res = shortest_path_arrays(*self._csr, self._edge_cost_array(model), sources,
-                                           targets, heuristic=bound)
+                res = shortest_path_arrays(*csr, weights, sources, targets, heuristic=bound)
             if res is not None:
-                walked = np.array(res.edges, dtype=np.intp)
-                turn_src = net.edge_src[walked[net.edge_kind[walked] == int(EdgeKind.TURN)]]
-                turns = [int(net.vertices[v].turn) for v in turn_src.tolist()]
+                legs = self._legs(res.edges, overlay)
                 src, tgt = src_of[res.source][1], tgt_of[res.target][1]
                 if twin_of:
-                    # Report the net's own nodes, not the twins.
+                    # Report the graph's own nodes, not the twins.
                     real_nodes = tuple(u if u < n else twin_of[u - n] for u in res.nodes)
                     res = replace(res, nodes=real_nodes, source=real_nodes[0],
                                   target=real_nodes[-1])
-                best = (src, tgt, turns, res.cost, res)
+                best = (src, tgt, legs, res.cost, res)
         # Direct runs S1 -> G1 along one directed spine, without a waypoint in between.
         by_ds: dict[DirectedSpine, list[NetEnd]] = {}
         for g in ends.targets:
@@ -785,8 +1311,50 @@ class QueryPlanner:
                     continue  # no smooth piece at all
                 c = s.cost + self._run_cost(model, s.ds, s.t, g.t) + g.cost
                 if best is None or c < best[3]:
-                    best = (s, g, [], c, None)
+                    best = (s, g, [([], None)], c, None)
         return best
+
+    def _legs(self, walked: Sequence[int], overlay: Overlay | None) -> list[_Leg]:
+        """The walk of CSR edges ``walked`` cut into its smooth pieces: each one's turns
+        and the bridge that ends it."""
+        net = self.net
+        legs: list[_Leg] = []
+        turns: list[int] = []
+        for e in walked:
+            edge = int(e) if overlay is None else overlay.edge_of(int(e))
+            bridge = None if overlay is None else overlay.bridge_of(edge)
+            if bridge is not None:
+                legs.append((turns, bridge))
+                turns = []
+            elif edge < net.n_edges and int(net.edge_kind[edge]) == int(EdgeKind.TURN):
+                turns.append(int(net.vertices[int(net.edge_src[edge])].turn))
+        legs.append((turns, None))
+        return legs
+
+    def _attach(self, ends: _Ends, model: CostModel, end: NetEnd, *, source: bool,
+                overlay: Overlay | None = None) -> tuple[int, float, int, bool] | None:
+        """Where a source (the first waypoint at or after its ``t``) or a target (the last
+        at or before) meets the graph, with the cost to (from) it: made once per end and
+        graph."""
+        key = (id(end), id(overlay))
+        if key in ends.attached:
+            return ends.attached[key]
+        nodes, pos = self._wp(end.ds, overlay)
+        out: tuple[int, float, int, bool] | None = None
+        if source:
+            i = int(np.searchsorted(pos, end.t - T_TOL, side="left"))
+            if i < pos.shape[0]:
+                x = float(pos[i])
+                c = end.cost + self._run_cost(model, end.ds, end.t, x)
+                out = (int(nodes[i]), c, i, not end.has_lead and x - end.t <= T_TOL)
+        else:
+            j = int(np.searchsorted(pos, end.t + T_TOL, side="right")) - 1
+            if j >= 0:
+                x = float(pos[j])
+                c = end.cost + self._run_cost(model, end.ds, x, end.t)
+                out = (int(nodes[j]), c, j, not end.has_lead and end.t - x <= T_TOL)
+        ends.attached[key] = out
+        return out
 
     # ------------------------------------------------------------------ assembly
 
@@ -810,27 +1378,44 @@ class QueryPlanner:
             raise InvariantError("a reversed goal does not start backing off the spine")
         return (Piece(-1, (back, *first.segments)), *g.pieces[1:])
 
-    def _assemble(self, s: NetEnd, g: NetEnd, turns: list[int]) -> Path:
-        if turns:
-            last = self.net.spine_net.turns[turns[-1]].outgoing
-            if last != g.ds:
-                raise InvariantError(f"the walk ends on {last}, not on the exit's spine {g.ds}")
-        elif s.ds != g.ds:
-            raise InvariantError(f"a walk without turns joins {s.ds} and {g.ds}")
-        try:
-            route = self.net.route_path(turns, s.t, g.t, spine=s.ds)
-        except ValueError as exc:
-            raise InvariantError(f"the search's walk is not a walk of the net: {exc}") from exc
+    def _assemble(self, s: NetEnd, g: NetEnd, legs: list[_Leg]) -> Path:
+        """The path of a walk: the start's pieces, one smooth piece per leg (the bridges'
+        maneuvers between them), the goal's pieces."""
         for end in (s, g):
             if bool(end.lead) != end.has_lead:
                 raise InvariantError(f"the end {end} was searched as having a lead "
                                      f"({end.has_lead}) and was assembled otherwise")
-        segments = (*s.lead, *route.pieces[0].segments, *g.lead)
-        smooth = Piece(1, segments, smooth=True)
-        return Path((*self._start_pieces(s), smooth, *self._goal_pieces(g)))
+        pieces: list[Piece] = list(self._start_pieces(s))
+        ds, t_from = s.ds, s.t
+        lead: tuple[Segment, ...] = s.lead
+        for turns, bridge in legs:
+            end_ds, t_to = (g.ds, g.t) if bridge is None else (bridge.stop_ds, bridge.stop_t)
+            if turns:
+                last = self.net.spine_net.turns[turns[-1]].outgoing
+                if last != end_ds:
+                    raise InvariantError(f"a leg of the walk ends on {last}, not on {end_ds}")
+            elif ds != end_ds:
+                raise InvariantError(f"a leg without turns joins {ds} and {end_ds}")
+            try:
+                route = self.net.route_path(turns, t_from, t_to, spine=ds)
+            except ValueError as exc:
+                raise InvariantError(f"the search's walk is not a walk of the net: {exc}"
+                                     ) from exc
+            tail = g.lead if bridge is None else ()
+            segments = (*lead, *route.pieces[0].segments, *tail)
+            if segments:
+                pieces.append(Piece(1, segments, smooth=True))
+            if bridge is not None:
+                pieces.extend(bridge.end_pieces)
+                ds, t_from, lead = bridge.land_ds, bridge.land_t, bridge.lead_in
+        pieces.extend(self._goal_pieces(g))
+        return Path(tuple(pieces))
 
-    def _check_path(self, path: Path, start: Pose, goal: Pose) -> None:
-        check(path, self.world, self.limits, require_smooth_middle=True)
+    def _check_path(self, path: Path, start: Pose, goal: Pose, *, single: bool = True
+                    ) -> None:
+        """The validator's rules (``single``: exactly one smooth piece, as a walk of the
+        net without bridges has) and the path's ends at ``S`` and ``G``."""
+        check(path, self.world, self.limits, require_smooth_middle=True, single_smooth=single)
         for which, want, got in (("start", start, path.start), ("goal", goal, path.end)):
             dp, dt = _pose_gap(want, got)
             if dp > END_TOL or dt > END_TOL:
@@ -838,6 +1423,72 @@ class QueryPlanner:
                     f"the path's {which} {got} misses the query's {which} {want} "
                     f"({dp:.3g} m, {dt:.3g} rad)"
                 )
+
+
+#: Longest heading line of a near-goal path [m] (ray range), its least length [m] and
+#: the resolution of its end where a wall comes within r0 of it [m].
+_LINE_RANGE = 1e4
+_LINE_MIN = 1e-6
+_LINE_TOL = 1e-6
+
+
+def _adjacency(edge_start: np.ndarray, edge_dst: np.ndarray) -> list[list[tuple[int, int]]]:
+    """Out-edges ``(CSR edge, head)`` per node as Python lists."""
+    start = edge_start.tolist()
+    dst = edge_dst.tolist()
+    return [list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]], strict=True))
+            for u in range(len(start) - 1)]
+
+
+def _first_contact(wa: FloatArray, wb: FloatArray, p: FloatArray, u: FloatArray,
+                   r0: float) -> float:
+    """The least ``t >= 0`` where ``p + t u`` (``u`` a unit vector) comes within ``r0`` of
+    a wall ``wa[i] - wb[i]`` [m]: where the ray enters the wall's capsule (the two lines
+    parallel to it at ``r0`` over its extent, and the circles of radius ``r0`` at its
+    ends); 0 where ``p`` already is within ``r0``, inf where the ray never comes so
+    close."""
+    if not wa.shape[0]:
+        return math.inf
+    e = wb - wa
+    length = np.hypot(e[:, 0], e[:, 1])
+    ok = length > 0.0
+    e = np.where(ok[:, None], e / np.where(ok, length, 1.0)[:, None], 0.0)
+    n = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    rel = p[None, :] - wa
+    along = np.einsum("ij,ij->i", rel, e)
+    across = np.einsum("ij,ij->i", rel, n)
+    d_along = e @ u
+    d_across = n @ u
+    best = np.full(wa.shape[0], math.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for side in (-r0, r0):
+            t = (side - across) / d_across
+            s = along + t * d_along
+            hit = (t >= 0.0) & (s >= 0.0) & (s <= length) & np.isfinite(t) & ok
+            best = np.where(hit, np.minimum(best, t), best)
+        for end in (wa, wb):
+            c = p[None, :] - end
+            bb = c @ u
+            cc = np.einsum("ij,ij->i", c, c) - r0 * r0
+            disc = bb * bb - cc
+            t = -bb - np.sqrt(np.maximum(disc, 0.0))
+            hit = (disc >= 0.0) & (t >= 0.0)
+            best = np.where(hit, np.minimum(best, t), best)
+    seg = np.clip(along, 0.0, length)
+    inside = np.hypot(along - seg, across) < r0
+    return 0.0 if bool(inside.any()) else float(best.min())
+
+
+def _ends_at(pieces: Sequence[Piece], pose: Pose) -> bool:
+    """Whether ``pieces`` end at ``pose`` within :data:`END_TOL`."""
+    dp, dt = _pose_gap(pieces[-1].end, pose)
+    return dp <= END_TOL and dt <= END_TOL
+
+
+def _starts_at(pieces: Sequence[Piece], pose: Pose) -> bool:
+    """Whether ``pieces`` start at ``pose`` within :data:`END_TOL`."""
+    dp, dt = _pose_gap(pieces[0].start, pose)
+    return dp <= END_TOL and dt <= END_TOL
 
 
 def _ds_key(ds: DirectedSpine) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -180,6 +181,11 @@ def test_stops_at_piece_boundaries_and_curvature_jumps(path: Path, lim: SpeedPro
     for t in times:
         ref = traj.at(t)
         assert ref.v == 0.0 and ref.omega == 0.0
+    # Every stop is marked a cusp exactly where the direction changes.
+    assert [x.t for x in traj.stops] == pytest.approx(times)
+    assert [x.cusp for x in traj.stops] == [
+        a.direction != b.direction for a, b in itertools.pairwise(path.pieces)]
+    assert traj.non_cusp_stops == sum(not x.cusp for x in traj.stops)
     # Starts of the pieces in s are where the grid repeats s.
     for k, s0 in enumerate(path.piece_starts()[1:], start=1):
         nodes = np.nonzero(np.isclose(traj.grid.s, s0, atol=1e-12) & (traj.grid.piece >= k - 1))

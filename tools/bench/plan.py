@@ -150,7 +150,7 @@ def run_ours(
             c2 = c2_bounded(poses, limits.kappa_max, limits.kappa_dot_max)
         valid = not validate(plan.path, world, limits)
         out.append(QueryOutcome(q, seconds, True, None, plan.path.length, c2, valid,
-                                plan.path.stops().other))
+                                plan.path.non_cusp_stops))
     return out
 
 

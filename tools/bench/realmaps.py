@@ -142,9 +142,9 @@ def run_ours(planner: QueryPlanner, model: CostModel, queries: Sequence[Query], 
             reason = (plan.reason or "no reason given").split(":")[0]
             out.append(Outcome(False, seconds, None, 0, 0, None, reason))
             continue
-        stops = path.stops()
         valid = not validate(path, world, limits)
-        out.append(Outcome(True, seconds, path.length, stops.cusps, stops.other, valid, None))
+        out.append(Outcome(True, seconds, path.length, path.reversals, path.non_cusp_stops,
+                           valid, None))
     return out
 
 

@@ -2,7 +2,10 @@
 
 ``yamabico plan --map MAP [--net NET] [--config robot.toml] [--method
 sensor|freeway|visibility|nominal] --start X,Y,THETA_DEG --goal X,Y,THETA_DEG [--cost
-length|sonar] [--out FILE [--format json|csv|nav-path]] [--plot plan.png] [--json]``
+sonar|length] [--out FILE [--format json|csv|nav-path]] [--plot plan.png] [--json]``
+
+``--cost`` defaults to the config's ``[cost] model`` (``sonar``), the cost the daemon
+drives with.
 
 The smooth net is loaded from ``--net`` (it must have been built for this map and these
 parameters: a stale net is refused with the rebuild command; with ``--method`` it must also
@@ -20,15 +23,15 @@ radians): ``--start 1,2,90``, ``--start=-1,2,-90``, ``--start -1,2,-90`` or ``--
 Output: the plan to ``--out`` in ``--format`` (:mod:`.export`; also for ``no_path``), the
 picture of :func:`.plot.save_plan_figure` to ``--plot``, and one summary line on stdout::
 
-    status ok, length 23.412 m, cost 31.204, reversals 1, seconds 0.013
+    status ok, length 23.412 m, cost 31.204, reversals 1, non-cusp stops 0, seconds 0.013
 
-(``cost -`` for no path; ``seconds`` is the query's planning time, without loading or
+(``cost -`` for no path; ``reversals`` counts the cusps, ``non-cusp stops`` the other
+stops between pieces; ``seconds`` is the query's planning time, without loading or
 building the net), or with ``--json`` one JSON line ``{"status", "length_m", "cost",
-"reversals", "seconds", "start", "goal", "reason", "out", "plot"}`` (poses as ``[x, y,
-theta_deg]``, ``reason`` null for a path). Exit code 0 for a path; 2 for no path (``no
-path: <reason>`` on stderr, after the summary line) and for bad input (``error:
-<message>`` on stderr).
-
+"reversals", "non_cusp_stops", "seconds", "start", "goal", "reason", "out", "plot"}``
+(poses as ``[x, y, theta_deg]``, ``reason`` null for a path). Exit code 0 for a path; 2
+for no path (``no path: <reason>`` on stderr, after the summary line) and for bad input
+(``error: <message>`` on stderr).
 Many queries: ``yamabico plan --map MAP [--net NET] --queries FILE --out-dir DIR`` reads
 one query per line, ``X,Y,THETA_DEG X,Y,THETA_DEG`` (start then goal; blank lines and
 ``#`` comments skipped), prepares the planner once, writes each plan to ``DIR/<i>.json``
@@ -110,13 +113,15 @@ def user_units(text: str) -> str:
 
 
 def summary_line(plan: Plan, seconds: float) -> str:
-    """The one-line summary: status, length [m], cost, reversals, planning time [s]."""
+    """The one-line summary: status, length [m], cost, reversals (the cusps), the other
+    stops (between pieces driven the same way), planning time [s]."""
     length = plan.path.length if plan.path is not None else 0.0
     reversals = plan.path.reversals if plan.path is not None else 0
+    stops = plan.path.non_cusp_stops if plan.path is not None else 0
     cost = "-" if plan.cost is None else f"{plan.cost:.3f}"
     return (
         f"status {plan.status}, length {length:.3f} m, cost {cost}, reversals {reversals}, "
-        f"seconds {seconds:.3f}"
+        f"non-cusp stops {stops}, seconds {seconds:.3f}"
     )
 
 
@@ -327,6 +332,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             "length_m": path.length if path is not None else None,
             "cost": plan.cost,
             "reversals": path.reversals if path is not None else None,
+            "non_cusp_stops": path.non_cusp_stops if path is not None else None,
             "seconds": seconds,
             "start": UserPose.of(start).to_json(),
             "goal": UserPose.of(goal).to_json(),
@@ -376,8 +382,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--start", metavar="X,Y,THETA_DEG", help="start pose [m, m, deg]")
     p.add_argument("--goal", metavar="X,Y,THETA_DEG", help="goal pose [m, m, deg]")
     p.add_argument(
-        "--cost", choices=COSTS, default="length",
-        help="search cost: path length, or the sonar cost c1/c2 of [cost] (default length)",
+        "--cost", choices=COSTS, default=None,
+        help="search cost: the sonar cost c1/c2 of [cost] or the path length (default: "
+             "[cost] model of the config, sonar)",
     )
     p.add_argument("--out", metavar="FILE", help="write the plan here (see --format)")
     p.add_argument(

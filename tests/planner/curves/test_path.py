@@ -27,7 +27,7 @@ from planner.curves import (
     SegmentSpec,
     SpiralSegment,
     SpiralSpec,
-    Stops,
+    Stop,
     chain,
     place,
     sample_positions,
@@ -281,6 +281,12 @@ def test_path_summary_properties() -> None:
     # a stop without a change of direction is not a cusp
     same = Path((path.pieces[1], Piece(1, (Line(path.pieces[1].end, 1.0),))))
     assert same.reversals == 0 and same.cusps() == []
+    assert path.non_cusp_stops == 0 and same.non_cusp_stops == 1
+    assert [(x.piece, x.cusp) for x in path.stops()] == [(1, True), (2, True)]
+    assert [x.s for x in path.stops()] == pytest.approx(path.cusps())
+    (stop,) = same.stops()
+    assert (stop.piece, stop.cusp) == (1, False)
+    assert stop.s == pytest.approx(path.pieces[1].length)
     assert path.segment_at(0.7).piece == 1  # a boundary belongs to the later segment
     assert path.segment_at(path.length).piece == 2
     with pytest.raises(ValueError):
@@ -296,17 +302,19 @@ def test_stops_are_the_piece_boundaries_cusps_where_the_direction_changes(
                               *(PieceSpec(d, (LineSpec(0.5),)) for d in directions))
     changes = sum(a != b for a, b in itertools.pairwise(directions))
     stops = path.stops()
-    assert stops == Stops(cusps=changes, other=len(directions) - 1 - changes)
-    assert stops.total == len(directions) - 1
-    assert stops.cusps == len(path.cusps())
+    assert len(stops) == len(directions) - 1
+    assert [x.piece for x in stops] == list(range(1, len(directions)))
+    assert sum(x.cusp for x in stops) == changes == path.reversals == len(path.cusps())
+    assert path.non_cusp_stops == len(directions) - 1 - changes
 
 
 def test_stops_of_a_one_piece_path_and_of_a_forward_halt() -> None:
     line = Piece(1, (Line(Pose(0.0, 0.0, 0.0), 1.0),))
-    assert Path((line,)).stops() == Stops(0, 0)
+    assert Path((line,)).stops() == ()
     # forward, halt, forward: one stop that is not a cusp
     halted = Path((line, Piece(1, (Line(line.end, 1.0),))))
-    assert halted.stops() == Stops(cusps=0, other=1)
+    assert halted.stops() == (Stop(1.0, 1, False),)
+    assert halted.non_cusp_stops == 1
 
 
 def test_sample_positions_bounds() -> None:

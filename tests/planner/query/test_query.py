@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner import parallel
@@ -139,8 +139,11 @@ def test_edge_costs_follow_8_6(offices: list[Office]) -> None:
     assert planner.edge_costs(model) is planner.edge_costs(model)
     assert planner.cost_model("sonar") == CostModel.sonar(
         CFG.cost.c1, CFG.cost.c2, turn_penalty=CFG.cost.turn_penalty,
-        reversal_penalty=CFG.cost.reversal_penalty,
+        reversal_penalty=CFG.cost.reversal_penalty, stop_penalty=CFG.cost.stop_penalty,
     )
+    # Without a cost the config's [cost] model: sonar by default.
+    assert CFG.cost.model == "sonar"
+    assert planner.cost_model(None) == planner.cost_model("sonar")
     with pytest.raises(ValueError):
         planner.cost_model("time")
 
@@ -154,7 +157,7 @@ def test_seeded_batch_validates_and_mostly_succeeds(offices: list[Office]) -> No
     for k, office in enumerate(offices):
         for start, goal in room_queries(office, BATCH_PER_MAP, seed=100 + k):
             total += 1
-            plan = office.planner.plan(start, goal)
+            plan = office.planner.plan(start, goal, cost="length")
             if plan.status != "ok":
                 failures.append(plan.reason)
                 continue
@@ -228,7 +231,7 @@ def test_start_and_goal_on_spines_start_and_end_the_smooth_piece(
     other = Pose(room.x0 + 0.5 * room.width, room.y0 + 0.5 * room.height, 0.3)
     start, goal = (other, on) if at_goal else (on, other)
     try:
-        res = office.planner.query(start, goal)
+        res = office.planner.query(start, goal, cost="length")
     except NoPathError as exc:
         assert exc.reason is NoPathReason.DISCONNECTED, exc
         return
@@ -363,12 +366,14 @@ def brute_force_cost(net: SmoothNet, res: QueryResult) -> float:
 
 
 def _end_cost(model: CostModel, end: NetEnd, source: bool) -> float:
-    """Cost of a forward end: c2 per metre of end pieces and lead, a penalty per cusp."""
+    """Cost of a forward end: c2 per metre of end pieces and lead, a penalty per cusp and
+    per other stop between pieces."""
     length = sum(p.length for p in end.pieces) + sum(seg.length for seg in end.lead)
     dirs = [p.direction for p in end.pieces]
     dirs = [*dirs, 1] if source else [1, *dirs]
     cusps = sum(1 for a, b in itertools.pairwise(dirs) if a != b)
-    return model.c2 * length + model.reversal_penalty * cusps
+    stops = sum(1 for a, b in itertools.pairwise(dirs) if a == b)
+    return model.c2 * length + model.reversal_penalty * cusps + model.stop_penalty * stops
 
 
 def test_planner_threads_change_the_time_not_the_path(offices: list[Office]) -> None:
@@ -593,7 +598,11 @@ def test_two_reversed_ends_at_one_junction_still_get_a_smooth_piece() -> None:
     planner = QueryPlanner(world, build_smooth_net(world, cfg, "nominal"), cfg)
     start = Pose(5.625621391930773, 6.42719072330293, 2.242175843205411)
     goal = Pose(2.5909825290789312, 17.0666705032799, 1.6573354419296127)
-    res = planner.query(start, goal, cost="sonar")
+    # The sonar cost as the benchmark had it, without a penalty for stops that are not
+    # cusps (which leads this query elsewhere).
+    c = cfg.cost
+    model = CostModel.sonar(c.c1, c.c2, reversal_penalty=c.reversal_penalty)
+    res = planner.query(start, goal, cost=model)
     assert res.start_reversed and res.goal_reversed
     assert [str(v) for v in validate(res.path, world, cfg.limits())] == []
     smooth = next(p for p in res.path.pieces if p.smooth)
@@ -640,3 +649,208 @@ def test_a_refused_end_portion_is_planned_around_with_a_warning(
     _assert_good_path(office, got, start, goal)
     assert got.length == pytest.approx(want.length, rel=1e-9)
     assert calls[0] is False and True in calls
+
+
+# --- non-stop from start to goal -------------------------------------------------------------
+
+# A hall with a pillar: room everywhere for the departure and arrival spirals of a start or
+# goal 2 m clear of every wall.
+HALL = World.from_polygons([[0, 0], [20, 0], [20, 12], [0, 12]],
+                           [[[8, 5], [12, 5], [12, 7], [8, 7]]], name="hall")
+HALL_CLEARANCE = 2.0
+
+
+@pytest.fixture(scope="module")
+def hall() -> QueryPlanner:
+    return QueryPlanner(HALL, build_smooth_net(HALL, CFG), CFG)
+
+
+def _pose_close(a: Pose, b: Pose, tol: float = 1e-6) -> bool:
+    return a.distance_to(b) <= tol and abs(wrap_angle(a.theta - b.theta)) <= tol
+
+
+hall_poses = st.builds(Pose, st.floats(2.0, 18.0), st.floats(2.0, 10.0),
+                       st.floats(-math.pi, math.pi))
+
+
+@settings(max_examples=examples(10))
+@given(hall_poses, hall_poses, st.sampled_from(["sonar", "length"]))
+def test_a_robot_at_rest_drives_one_smooth_piece_to_the_goal(
+    hall: QueryPlanner, start: Pose, goal: Pose, cost: str
+) -> None:
+    """At rest at S (curvature 0, a spiral's end) the robot leaves on the smooth piece's
+    first spiral, and arrives at G on its last: where no reversal is needed the path is
+    one smooth piece from S to G, and it never stops without reversing."""
+    pts = np.array([[start.x, start.y], [goal.x, goal.y]])
+    assume(bool(np.all(HALL.distance(pts) >= HALL_CLEARANCE)))
+    res = hall.query(start, goal, cost=cost)
+    assert [str(v) for v in validate(res.path, HALL, LIMITS)] == []
+    assert res.path.non_cusp_stops == 0
+    assert res.path.reversals == 0
+    (piece,) = res.path.pieces
+    assert piece.smooth and piece.direction == 1
+    assert _pose_close(piece.start, start) and _pose_close(piece.end, goal)
+
+
+# --- no fixed reach ----------------------------------------------------------------------------
+
+BIG_HALL = World.from_polygons([[0, 0], [60, 0], [60, 60], [0, 60]], name="big hall")
+
+
+def test_a_start_in_the_middle_of_a_hall_larger_than_any_radius() -> None:
+    """Every spine of a 60 x 60 m hall runs along its walls, 29 m from its middle: beyond
+    the end portions' old reach, which left such a start without a path."""
+    from planner.endportions import default_radius
+
+    planner = QueryPlanner(BIG_HALL, build_smooth_net(BIG_HALL, CFG), CFG)
+    start, goal = Pose(30.0, 30.0, 0.7), Pose(4.0, 50.0, math.pi / 2)
+    spines = planner.spines
+    nearest = min(float(np.hypot(*(np.array([start.x, start.y]) - _closest(sp, start))))
+                  for sp in spines)
+    assert nearest > default_radius(LIMITS, CFG.planner.max_maneuvers)
+    for prepared in (False, True):
+        if prepared:
+            planner.prepare("sonar")
+        res = planner.query(start, goal, cost="sonar")
+        assert [str(v) for v in validate(res.path, BIG_HALL, LIMITS)] == []
+        assert _pose_close(res.path.start, start) and _pose_close(res.path.end, goal)
+
+
+def _closest(spine: Any, p: Pose) -> np.ndarray:
+    a = np.array([spine.a.x, spine.a.y])
+    b = np.array([spine.b.x, spine.b.y])
+    u = b - a
+    t = float(np.clip(np.dot(np.array([p.x, p.y]) - a, u) / np.dot(u, u), 0.0, 1.0))
+    return a + t * u
+
+
+@settings(max_examples=examples(8))
+@given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from(["sonar", "length"]),
+       st.booleans())
+def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int, cost: str,
+                                                        prepared: bool) -> None:
+    """Examining the spines in the order of their bounds and stopping when none left can
+    beat the best path gives the cost of examining every spine (both directions of each,
+    both ends), on generated offices, with and without the landmark bounds."""
+    import planner.query.planner as query_mod
+
+    office = _office(n_rooms, seed)
+    planner = office.planner
+    model = planner.prepare(cost) if prepared else planner.cost_model(cost)
+    (start, goal), = room_queries(office, 1, seed)
+    # Few spines per round, so that the rounds and their bounds decide (an office of a few
+    # rooms has a few dozen spines).
+    first, batch = query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH
+    query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = 2, 3
+    try:
+        lazy = planner._query(start, goal, model, validated=False)
+    except NoPathError as exc:
+        with pytest.raises(NoPathError) as info:
+            planner._query(start, goal, model, validated=False, exhaustive=True)
+        assert info.value.reason is exc.reason
+        return
+    finally:
+        query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = first, batch
+    every = planner._query(start, goal, model, validated=False, exhaustive=True)
+    assert lazy.cost == pytest.approx(every.cost, rel=1e-12, abs=1e-9)
+    assert [str(v) for v in validate(lazy.path, office.world, LIMITS)] == []
+
+
+# --- near goals ---------------------------------------------------------------------------
+
+
+def test_a_goal_straight_ahead_is_a_straight_line(hall: QueryPlanner) -> None:
+    """A goal 2 m straight ahead: the start runs along its own heading line into it, one
+    smooth piece of 2 m, instead of a walk of the net."""
+    start, goal = Pose(5.0, 3.0, 0.3), Pose(5.0 + 2.0 * math.cos(0.3), 3.0 + 2.0 * math.sin(0.3),
+                                             0.3)
+    res = hall.query(start, goal, cost="length")
+    assert [str(v) for v in validate(res.path, HALL, LIMITS)] == []
+    (piece,) = res.path.pieces
+    assert piece.smooth and res.path.length == pytest.approx(2.0, abs=1e-6)
+    assert res.search is None
+
+
+@settings(max_examples=examples(10))
+@given(st.integers(0, 10_000), st.floats(1.0, 3.0), st.floats(-math.pi, math.pi),
+       st.floats(-math.pi, math.pi), st.sampled_from(["sonar", "length"]))
+def test_near_goals_cost_no_more_than_through_the_net(seed: int, r: float, bearing: float,
+                                                      heading: float, cost: str) -> None:
+    """A goal 1-3 m from the start: the planner's path is valid and costs no more than
+    the best path through the net alone."""
+    office = _office(3, 1)
+    planner = office.planner
+    (start, _), = room_queries(office, 1, seed)
+    goal = Pose(start.x + r * math.cos(bearing), start.y + r * math.sin(bearing), heading)
+    pts = np.array([[goal.x, goal.y]])
+    assume(bool(office.world.contains(pts)[0]) and office.world.is_clear(pts, R_MIN)[0])
+    model = planner.cost_model(cost)
+    try:
+        through = planner._query(start, goal, model, validated=False).cost
+    except NoPathError:
+        through = math.inf
+    near = planner._near_path
+    planner._near_path = lambda *args: None  # type: ignore[method-assign]
+    try:
+        net_only = planner._query(start, goal, model, validated=False).cost
+    except NoPathError:
+        net_only = math.inf
+    finally:
+        planner._near_path = near  # type: ignore[method-assign]
+    assert through <= net_only + 1e-9
+    if math.isfinite(through):
+        res = planner.query(start, goal, cost=model)
+        assert [str(v) for v in validate(res.path, office.world, LIMITS)] == []
+
+
+# --- bridges over a cut net ----------------------------------------------------------------
+
+
+def test_bridges_join_a_net_cut_at_a_junction() -> None:
+    """Two corridors joined by a door, its junctions' turns all taken out of the net: with
+    the start's candidates on the upper corridor and the goal's on the lower one only, the
+    net alone gives no path; bridges (stops and merges at the removed turns) give a valid
+    one of several smooth pieces, every stop paid."""
+    import planner.query.planner as query_mod
+    from planner.roadmaps.smoothnet import Removal
+
+    cw, dw = 1.4, 1.0
+    y1, y2, y3 = cw, cw + 1.6, 2 * cw + 1.6
+    world = World.from_polygons([[0, 0], [12, 0], [12, y1], [6 + dw / 2, y1], [6 + dw / 2, y2],
+                                 [12, y2], [12, y3], [0, y3], [0, y2], [6 - dw / 2, y2],
+                                 [6 - dw / 2, y1], [0, y1]], name="two corridors")
+    net = build_smooth_net(world, CFG)
+    sn = net.spine_net
+    door = {j.index for j in sn.junctions if 5.0 <= j.point.x <= 7.0}
+    assert door
+    cut = SmoothNet.assemble(
+        sn, [v for v in net.vertices if sn.turns[v.turn].junction not in door],
+        [*net.removed, *(Removal(v.turn, "cut_by_the_test", "") for v in net.vertices
+                         if sn.turns[v.turn].junction in door)], sonar=net.sonar)
+    planner = QueryPlanner(world, cut, CFG)
+    model = planner.cost_model("sonar")
+    start, goal = Pose(1.0, y2 + cw / 2, 0.0), Pose(11.0, cw / 2, 0.0)
+    ends = query_mod._Ends()
+    d_s = query_mod.spine_distances(planner._seg_a, planner._seg_b, start.x, start.y)
+    d_g = query_mod.spine_distances(planner._seg_a, planner._seg_b, goal.x, goal.y)
+    b_s, b_g = planner._end_bounds(model, d_s, d_g)
+    side_s = planner._side(start, d_s, b_s, goal=False, reverse=False, model=model)
+    side_g = planner._side(goal, d_g, b_g, goal=True, reverse=False, model=model)
+    flat = [k for k, sp in enumerate(sn.spines) if abs(sp.a.y - sp.b.y) < 1e-9]
+    upper = np.array([k for k in flat if sn.spines[k].a.y > y2], dtype=np.intp)
+    lower = np.array([k for k in flat if sn.spines[k].a.y < y1], dtype=np.intp)
+    planner._examine(side_s, start, goal, upper, ends, model, False)
+    planner._examine(side_g, start, goal, lower, ends, model, False)
+    assert ends.sources and ends.targets
+    assert planner._search(ends, model, goal) is None
+    src, tgt, legs, total, _ = planner._bridged(ends, model, start, goal)
+    assert len(legs) > 1 and all(b is not None for _, b in legs[:-1])
+    path = planner._assemble(src, tgt, legs)
+    assert [str(v) for v in validate(path, world, LIMITS)] == []
+    assert sum(p.smooth for p in path.pieces) > 1
+    assert validate(path, world, LIMITS, single_smooth=True) != []
+    assert _pose_close(path.start, start) and _pose_close(path.end, goal)
+    # The cost pays every stop between the pieces, cusp or not.
+    stops = len(path.pieces) - 1
+    assert total >= model.c1 * path.length + min(model.reversal_penalty,
+                                                 model.stop_penalty) * stops - 1e-9

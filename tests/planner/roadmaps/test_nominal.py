@@ -23,7 +23,7 @@ from planner.curves import (
 )
 from planner.geometry import Pose, wrap_angle
 from planner.limits import Limits
-from planner.query import NoPathError, NoPathReason, QueryPlanner
+from planner.query import QueryPlanner
 from planner.roadmaps import (
     ArcKind,
     GateKind,
@@ -40,6 +40,7 @@ from planner.roadmaps import (
     save_net,
     split_general,
 )
+from planner.roadmaps.nominal import GATE_ONLY_REACH
 from planner.world import World
 from tests.budget import examples
 from tests.planner.conftest import WorldSpec, world_specs
@@ -340,6 +341,26 @@ def test_removed_edges_really_break_a_limit() -> None:
         assert not (fine and clear), r
 
 
+def test_our_extensions_can_be_left_out() -> None:
+    """Without the split of non-parallel pairs exactly the edges that used it are removed,
+    and without gate spines every spine only holds its gate."""
+    world, net = office()
+    bare = nominal_net(world, CFG, split_nonparallel=False)
+    split = {rec.turn for rec in net.vertices if rec.method == "split_kanayama"}
+    assert split
+    kept = {rec.turn for rec in bare.vertices}
+    assert kept == {rec.turn for rec in net.vertices} - split
+    no_split = {r.turn for r in bare.removals() if r.reason == NominalRemoval.NO_SPLIT.value}
+    assert split <= no_split
+    assert edge_spirals(Pose(0, 0, 0), Pose(1, 2, math.pi / 2),
+                        split_nonparallel=True).method == "split_kanayama"
+    with pytest.raises(ValueError, match="no split"):
+        edge_spirals(Pose(0, 0, 0), Pose(1, 2, math.pi / 2), split_nonparallel=False)
+    points = nominal_net(world, CFG, gate_spines=False)
+    assert max(s.length for s in points.spine_net.spines) <= 2 * GATE_ONLY_REACH + 1e-12
+    assert max(s.length for s in net.spine_net.spines) > 1.0
+
+
 def test_net_file_round_trip(tmp_path: FsPath) -> None:
     world, net = office()
     path = tmp_path / "nominal.json"
@@ -435,14 +456,14 @@ def test_fails_on_a_narrow_bend_that_the_spine_net_passes() -> None:
     horizontal = {i for i, sp in enumerate(net.spine_net.spines) if abs(sp.a.y - sp.b.y) < 1e-6}
     assert horizontal and len(horizontal) < len(net.spine_net.spines)
     assert not _net_joins(net, horizontal)
-    # Near the bend, end portions can still bridge the cut (a goal's diverge may start its
-    # turn on the x corridor's spine). With legs longer than their reach the query fails
-    # where the freeway net, which starts its turn earlier, plans it.
+    # End portions bridge the cut: with no fixed reach the goal's diverge may leave the x
+    # corridor's spine and run the tangent line up the whole y corridor (its spines lie
+    # in a part of the net the x corridor does not reach). The freeway net, which starts
+    # its turn earlier, plans it through the net.
     long_world = l_bend(1.2, legs=(20.0, 20.0))
     start, goal = Pose(-18.0, 0.6, 0.0), Pose(0.6, 18.0, math.pi / 2)
-    with pytest.raises(NoPathError) as exc:
-        QueryPlanner(long_world, nominal_net(long_world, CFG), CFG).query(start, goal)
-    assert exc.value.reason is NoPathReason.DISCONNECTED
+    bridged = QueryPlanner(long_world, nominal_net(long_world, CFG), CFG).query(start, goal)
+    assert validate(bridged.path, long_world, LIMITS) == []
     spine_net = build_smooth_net(long_world, CFG, method="freeway")
     res = QueryPlanner(long_world, spine_net, CFG).query(start, goal)
     assert validate(res.path, long_world, LIMITS) == []
