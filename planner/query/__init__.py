@@ -6,6 +6,8 @@ the validator; :class:`Plan` is the document it writes. ``docs/query.md`` has th
 reading of the search and of the reversed-start refinement.
 """
 
+from planner.query.cost import CostModel, edge_costs
+from planner.query.netend import NetEnd
 from planner.query.plan_json import (
     KAPPA_TOL,
     KEYS,
@@ -18,15 +20,8 @@ from planner.query.plan_json import (
     Status,
     check_plan_json,
 )
-from planner.query.planner import (
-    CostModel,
-    NetEnd,
-    NoPathError,
-    NoPathReason,
-    QueryPlanner,
-    QueryResult,
-    edge_costs,
-)
+from planner.query.planner import QueryPlanner
+from planner.query.result import NoPathError, NoPathReason, QueryResult
 from planner.query.search import (
     GoalBound,
     Heuristic,

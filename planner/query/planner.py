@@ -1,40 +1,13 @@
-"""The query planner: end portions, one graph search, and the assembled, validated plan.
-
-A query ``S -> G`` (thesis VI.F and VII): ``S`` and ``G`` must have clearance ``r0``;
-Procedure End Portions merges ``S`` into directed spines and diverges ``G`` out of them,
-every spine a candidate, examined lazily in the order of a bound on the path's cost
-(:mod:`planner.query.reach`); an A* over the smooth net (:mod:`planner.query.search`) runs
-from a super source (every entry ``S1`` with its initial cost) to a super sink (every
-exit ``G1`` with its final cost); the path is the end pieces, ONE forward smooth piece
-(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. Two paths
-that need not use the net (the goal's and the start's heading lines) compete; where the
-net does not join the ends, bridges over its removed turns may (:mod:`planner.query.
-bridges`: a smooth piece per leg, maneuvers between). The path must pass
-:func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
-:class:`~planner.errors.InvariantError` is raised, never a path returned. The lazy
-examination, near goals and bridges are our reading of VI.F's "every directed spine"
-(``docs/query.md``).
-
-Costs are :class:`CostModel` (8.6: ``c1`` per metre along walls within sonar range,
-``c2`` elsewhere, penalties per turn, per cusp and per stop that is not a cusp; by default
-the config's ``[cost] model``); the A* bound is the larger of the
-straight-line and the landmark (ALT) bounds. When ``S`` (``G``) has no forward merge
-(diverge), the reversed-start refinement of VI.F plans for it turned around and backs
-along the spine to a junction. ``docs/query.md`` has the details.
-
-Lengths in [m], angles in [rad], costs in the model's units (metres for ``length``).
-"""
+"""TODO docstring."""
 
 from __future__ import annotations
 
-import enum
-import itertools
 import math
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from functools import cached_property, partial
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,11 +20,20 @@ from planner.endportions.candidates import DivergeCandidate, EndReason, Entry, M
 from planner.endportions.index import SpineIndex
 from planner.endportions.maneuvers import Maneuvers, default_radius
 from planner.endportions.procedure import EndPortionResult, diverge_portions, end_portions
-from planner.endportions.reversal import flip_pieces
-from planner.errors import InvariantError, PlannerError, PlannerWarning
-from planner.geometry import FloatArray, Point, Pose, wrap_angle
+from planner.errors import InvariantError, PlannerWarning
+from planner.geometry import FloatArray, Pose
 from planner.limits import Limits
 from planner.query.bridges import Bridge, Overlay, reached, reversed_csr, turn_bridges
+from planner.query.cost import CostModel, edge_costs
+from planner.query.near import END_TOL, near_path, pose_gap
+from planner.query.netend import (
+    NetEnd,
+    _diverge_ends,
+    _diverge_flipped,
+    _Flipped,
+    _merge_ends,
+    _merge_flipped,
+)
 from planner.query.plan_json import Plan
 from planner.query.reach import (
     SpineMarks,
@@ -61,6 +43,7 @@ from planner.query.reach import (
     walk_to_goal,
     walk_to_nodes,
 )
+from planner.query.result import NoPathError, NoPathReason, QueryResult
 from planner.query.search import (
     GoalBound,
     Landmarks,
@@ -71,292 +54,29 @@ from planner.query.search import (
 from planner.query.warmup import warm_up
 from planner.roadmaps.netfile import NetMismatchError
 from planner.roadmaps.smoothnet import EdgeKind, SmoothNet, map_digest
-from planner.roadmaps.spinenet import DirectedSpine, Spine, SpineKind, directed_pose
+from planner.roadmaps.spinenet import DirectedSpine, directed_pose
 from planner.world.model import World
 
 #: Slack when positions along a directed spine are compared [m].
 T_TOL = 1e-9
 
-#: Largest gap between the path's ends and ``S`` / ``G`` [m] / [rad].
-END_TOL = 1e-6
+
+
 
 #: ALT landmarks per cost model (:class:`planner.query.Landmarks`).
 LANDMARKS = 8
 
 
-class NoPathReason(enum.Enum):
-    """Why a query has no path (the value is the reason in words)."""
-
-    START_NOT_FREE = "start not in free space"
-    GOAL_NOT_FREE = "goal not in free space"
-    START_TOO_CLOSE = "start too close to a wall for any maneuver"
-    GOAL_TOO_CLOSE = "goal too close to a wall for any maneuver"
-    NO_MERGE = "no merge candidate within k maneuvers"
-    NO_DIVERGE = "no diverge candidate within k maneuvers"
-    DISCONNECTED = "start and goal in disconnected parts of the net"
-
-
-class NoPathError(PlannerError):
-    """A query without a path: ``reason`` (:class:`NoPathReason`) and ``detail`` (numbers)."""
-
-    def __init__(self, reason: NoPathReason, detail: str) -> None:
-        self.reason = reason
-        self.detail = detail
-        super().__init__(f"{reason.value}: {detail}" if detail else reason.value)
-
-
-@dataclass(frozen=True)
-class CostModel:
-    """The search cost: ``integral c(p) ds`` (8.6) plus per-turn and per-stop penalties.
-
-    Attributes
-    ----------
-    name
-        ``"length"``, ``"sonar"`` or a user's label.
-    c1
-        Cost per metre of straight runs along a spine covered by the sonar (> 0).
-    c2
-        Cost per metre everywhere else (``>= c1``).
-    turn_penalty
-        Added per smoothed turn (>= 0).
-    reversal_penalty
-        Added per cusp of the end portions (>= 0).
-    stop_penalty
-        Added per stop of the end portions that is not a cusp (>= 0): two pieces driven
-        the same way, between which the robot halts.
-    """
-
-    name: str
-    c1: float
-    c2: float
-    turn_penalty: float = 0.0
-    reversal_penalty: float = 0.0
-    stop_penalty: float = 0.0
-
-    def __post_init__(self) -> None:
-        for label, v in (("c1", self.c1), ("c2", self.c2)):
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"{label} must be finite and > 0, got {v!r}")
-        if not self.c2 >= self.c1:
-            raise ValueError(f"c2 = {self.c2!r} must be at least c1 = {self.c1!r}")
-        for label, v in (("turn_penalty", self.turn_penalty),
-                         ("reversal_penalty", self.reversal_penalty),
-                         ("stop_penalty", self.stop_penalty)):
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{label} must be finite and >= 0, got {v!r}")
-
-    @classmethod
-    def length(cls, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0,
-               stop_penalty: float = 0.0) -> CostModel:
-        """Path length (``c1 = c2 = 1``); without penalties the cost is the length [m]."""
-        return cls("length", 1.0, 1.0, turn_penalty, reversal_penalty, stop_penalty)
-
-    @classmethod
-    def sonar(
-        cls, c1: float, c2: float, *, turn_penalty: float = 0.0, reversal_penalty: float = 0.0,
-        stop_penalty: float = 0.0,
-    ) -> CostModel:
-        """The sonar cost of VIII.D: ``c1`` per metre along walls in sonar range, ``c2`` else."""
-        return cls("sonar", c1, c2, turn_penalty, reversal_penalty, stop_penalty)
-
-    def stops_cost(self, directions: Sequence[int]) -> float:
-        """The penalties of the stops between pieces driven in ``directions`` (+1/-1, in
-        order): ``reversal_penalty`` per cusp, ``stop_penalty`` per other stop."""
-        cusps = _cusps(directions)
-        return (self.reversal_penalty * cusps
-                + self.stop_penalty * (max(len(directions) - 1, 0) - cusps))
-
-    @property
-    def c_min(self) -> float:
-        """Least cost per metre (the A* heuristic's factor)."""
-        return min(self.c1, self.c2)
-
-    def run_cost(self, length: float, covered: float) -> float:
-        """Cost of a straight run along a spine of ``length`` [m], ``covered`` by the sonar."""
-        return self.c2 * length - (self.c2 - self.c1) * covered
-
-
-def edge_costs(net: SmoothNet, model: CostModel) -> FloatArray:
-    """Per-edge cost of a net under a model (RUN: 8.6 with the sonar fraction; EXIT: 0;
-    TURN: ``c2`` times the spiral length plus the turn penalty)."""
-    kind = net.edge_kind
-    length = net.edge_length
-    out = np.zeros(length.shape[0])
-    run = kind == EdgeKind.RUN
-    out[run] = model.c2 * length[run] - (model.c2 - model.c1) * length[run] * net.edge_sonar[run]
-    turn = kind == EdgeKind.TURN
-    out[turn] = model.c2 * length[turn] + model.turn_penalty
-    return np.maximum(out, 0.0)
-
-
-_MakeEnds = Callable[[], tuple[tuple[Piece, ...], tuple[Segment, ...]]]
-
-
-@dataclass(frozen=True)
-class NetEnd:
-    """One way onto the net (a source of the search) or off it (a target).
-
-    Attributes
-    ----------
-    ds
-        The directed spine the smooth piece starts (source) or ends (target) on.
-    t
-        Where on ``ds`` it starts or ends [m from the directed spine's start]: ``S1`` /
-        ``G1``, or for a reversed end the stop on the opposite directed spine.
-    cost
-        The initial cost ``S -> S0 -> (ds, t)`` or final cost ``(ds, t) -> G0 -> G``.
-    reversed
-        Whether this end uses the reversed-start refinement.
-    make
-        Assembles :attr:`pieces` and :attr:`lead` (on first use: the search needs only
-        the costs, the path only its two ends' pieces).
-    backing
-        Length of the backing line along the spine of a reversed end [m] (0 if none); it
-        is appended to (prepended to) the last (first) backward piece at assembly.
-    """
-
-    ds: DirectedSpine
-    t: float
-    cost: float
-    reversed: bool
-    make: _MakeEnds = field(compare=False, repr=False)
-    backing: float = 0.0
-
-    @cached_property
-    def _built(self) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
-        return self.make()
-
-    @property
-    def pieces(self) -> tuple[Piece, ...]:
-        """The end pieces ``S -> S0`` (``G0 -> G``), without the backing line."""
-        return self._built[0]
-
-    @property
-    def lead(self) -> tuple[Segment, ...]:
-        """Forward segments that belong to the smooth piece (lead-in / lead-out; empty for
-        a reversed end)."""
-        return self._built[1]
-
-    @property
-    def has_lead(self) -> bool:
-        """Whether :attr:`lead` is not empty, known without assembling it: a forward end
-        always has one (at least the final spiral, or the short lead of a pose on the
-        spine), a reversed end never."""
-        return not self.reversed
-
-
-def _merge_ends(m: Entry[MergeCandidate]) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
-    c = m.candidate
-    return c.end_pieces, c.lead_in
-
-
-def _diverge_ends(d: Entry[DivergeCandidate]) -> tuple[tuple[Piece, ...],
-                                                        tuple[Segment, ...]]:
-    c = d.candidate
-    return c.end_pieces, c.lead_out
-
-
-def _merge_flipped(m: Entry[MergeCandidate]) -> tuple[Piece, ...]:
-    c = m.candidate
-    return flip_pieces((*c.end_pieces, Piece(1, c.lead_in)))
-
-
-def _diverge_flipped(d: Entry[DivergeCandidate]) -> tuple[Piece, ...]:
-    c = d.candidate
-    return flip_pieces((Piece(1, c.lead_out), *c.end_pieces))
-
-
-class _Flipped:
-    """A reversed end's pieces, flipped once for all the net ends that share them."""
-
-    def __init__(self, make: Callable[[], tuple[Piece, ...]]) -> None:
-        self._make = make
-        self._pieces: tuple[Piece, ...] | None = None
-
-    def ends(self) -> tuple[tuple[Piece, ...], tuple[Segment, ...]]:
-        if self._pieces is None:
-            self._pieces = self._make()
-        return self._pieces, ()
-
-
-@dataclass(frozen=True)
-class QueryResult:
-    """A planned query.
-
-    Attributes
-    ----------
-    start, goal
-        ``S`` and ``G``.
-    path
-        The validated path ``S -> S0 -> G0 -> G``.
-    cost
-        Its cost under ``model``.
-    model
-        The cost model.
-    s0, g0
-        Start of the first smooth piece and end of the last (the one smooth piece
-        where no bridge is used).
-    start_reversed, goal_reversed
-        Whether the reversed-start refinement was used at either end.
-    merges, diverges
-        Numbers of merge and diverge candidates given to the search.
-    search
-        The graph search's result, ``None`` when a direct run along one spine won.
-    sources, targets
-        Every way onto and off the net the final search was given, the chosen ones
-        among them.
-    seconds
-        Time spent on the query [s].
-    """
-
-    start: Pose
-    goal: Pose
-    path: Path
-    cost: float
-    model: CostModel
-    s0: Pose
-    g0: Pose
-    start_reversed: bool
-    goal_reversed: bool
-    merges: int
-    diverges: int
-    search: SearchResult | None
-    sources: tuple[NetEnd, ...] = ()
-    targets: tuple[NetEnd, ...] = ()
-    seconds: float = 0.0
-
-
 _Leg = tuple[list[int], "Bridge | None"]
+
+
 """The turns of one smooth piece of a walk, and the bridge that ends it (None: the last)."""
 
+
 _Found = tuple[NetEnd, NetEnd, list[_Leg], float, SearchResult | None]
+
+
 """(source, target, legs, cost, search) of the best path found."""
-
-
-@dataclass(frozen=True)
-class _Near:
-    """A path that does not use the net: the start merged onto the goal's heading line
-    and run along it into ``G``, or the start's line run along and diverged off into
-    ``G`` (``docs/query.md``, "Near goals").
-
-    Attributes
-    ----------
-    cost
-        Its cost under the query's model.
-    pieces
-        The whole path's pieces (end pieces, the one smooth piece, end pieces).
-    """
-
-    cost: float
-    pieces: tuple[Piece, ...]
-
-
-def _cusps(directions: Sequence[int]) -> int:
-    return sum(1 for a, b in itertools.pairwise(directions) if a != b)
-
-
-def _pose_gap(a: Pose, b: Pose) -> tuple[float, float]:
-    return a.distance_to(b), abs(wrap_angle(a.theta - b.theta))
 
 
 @dataclass
@@ -383,14 +103,20 @@ class _Ends:
 #: Spines each end examines first (nearest first): at least this many, and every spine
 #: within :data:`FIRST_RADIUS` [m] of the end's pose.
 FIRST_SPINES = 24
+
+
 FIRST_RADIUS = 2.0
+
 
 #: Most spines an end examines per round after the first, cheapest bound first.
 EXAMINE_BATCH = 128
 
+
 #: Removed turns bridged per round (those joining the two parts first, then the nearest
 #: at the smaller part's edge), and the most a query tries.
 BRIDGE_BATCH = 16
+
+
 BRIDGE_BUDGET = 64
 
 
@@ -704,8 +430,8 @@ class QueryPlanner:
         b_start, b_goal = self._end_bounds(model, d_start, d_goal)
         sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model),
                  self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model)]
-        near = self._near_path(start, goal, model, sides[0].maneuvers, sides[1].maneuvers,
-                               validated)
+        near = near_path(self.world, self.limits, self.max_maneuvers, len(self.spines), start,
+                         goal, model, sides[0].maneuvers, sides[1].maneuvers, validated)
         bounds = {False: (start, d_start, b_start), True: (goal, d_goal, b_goal)}
         reach = default_radius(self.limits, self.max_maneuvers)
         for side in sides:
@@ -967,83 +693,6 @@ class QueryPlanner:
             detail += (f" (after {BRIDGE_BUDGET} removed turns tried; more remain, not "
                        "tried)")
         return NoPathError(NoPathReason.DISCONNECTED, detail)
-
-    # ------------------------------------------------------------------ near goals
-
-    def _pose_line(self, pose: Pose, *, ahead: bool) -> Spine | None:
-        """The heading line of ``pose`` as a spine directed along the heading: from the
-        pose ahead (``ahead``) or from behind up to it, as far as it keeps ``r0`` from the
-        walls (exact); None when that is too short to drive on."""
-        u = np.array([math.cos(pose.theta), math.sin(pose.theta)])
-        p = np.array([pose.x, pose.y])
-        sign = 1.0 if ahead else -1.0
-        r0 = self.limits.r0
-        w = self.world.walls
-        far = min(_first_contact(w.a, w.b, p, sign * u, r0), _LINE_RANGE) * (1.0 - 1e-9)
-
-        def clear(length: float) -> bool:
-            return bool(self.world.segment_is_clear(p, p + sign * length * u, r0))
-
-        # The closed form, confirmed by the world's own test (a bisection where they
-        # disagree by rounding).
-        if clear(far):
-            length = far
-        else:
-            lo, hi = 0.0, far
-            while hi - lo > _LINE_TOL:
-                mid = 0.5 * (lo + hi)
-                if clear(mid):
-                    lo = mid
-                else:
-                    hi = mid
-            length = lo
-        if length < _LINE_MIN:
-            return None
-        q = p + sign * length * u
-        a, b = (p, q) if ahead else (q, p)
-        index = len(self.spines) + (0 if ahead else 1)
-        return Spine(index, Point(float(a[0]), float(a[1])), Point(float(b[0]), float(b[1])),
-                     SpineKind.POSE_LINE)
-
-    def _near_path(self, start: Pose, goal: Pose, model: CostModel, man_start: Maneuvers,
-                   man_goal: Maneuvers, validated: bool) -> _Near | None:
-        """The cheaper of the two paths that need not use the net (:class:`_Near`), or
-        None: the start merged onto the line that ends at ``G`` with its heading and run
-        along it into ``G``; the start's own line run along from ``S`` and diverged off
-        into ``G``. Built by Procedure Merge (Diverge) on that line, validated; costed like
-        the net's ends (``c2`` per metre of end portions and of the line, which follows
-        no wall of the net's, and the penalties of their stops)."""
-        out: _Near | None = None
-        one = np.zeros(1, dtype=np.intp)
-        line_g = self._pose_line(goal, ahead=False)
-        if line_g is not None:
-            res = end_portions(start, [line_g], self.world, self.limits,
-                               index=SpineIndex([line_g]), max_maneuvers=self.max_maneuvers,
-                               validated=validated, reasons=None, rows=one,
-                               maneuvers=man_start)
-            for m in (e.candidate for e in res.merge_entries if e.forward):
-                run = line_g.length - m.entry_t
-                lead = (*m.lead_in, Line(m.s1, run)) if run > _LINE_MIN else m.lead_in
-                pieces = (*m.end_pieces, Piece(1, lead, smooth=True))
-                cost = (model.c2 * (m.length + max(run, 0.0))
-                        + model.stops_cost([*(p.direction for p in m.end_pieces), 1]))
-                if _ends_at(pieces, goal):
-                    out = _Near(cost, pieces)
-        line_s = self._pose_line(start, ahead=True)
-        if line_s is not None:
-            res = diverge_portions(goal, [line_s], self.world, self.limits,
-                                   index=SpineIndex([line_s]),
-                                   max_maneuvers=self.max_maneuvers, validated=validated,
-                                   reasons=None, rows=one, maneuvers=man_goal)
-            for d in (e.candidate for e in res.diverge_entries if e.forward):
-                run = d.exit_t
-                lead = (Line(start, run), *d.lead_out) if run > _LINE_MIN else d.lead_out
-                pieces = (Piece(1, lead, smooth=True), *d.end_pieces)
-                cost = (model.c2 * (d.length + max(run, 0.0))
-                        + model.stops_cost([1, *(p.direction for p in d.end_pieces)]))
-                if _starts_at(pieces, start) and (out is None or cost < out.cost):
-                    out = _Near(cost, pieces)
-        return out
 
     # ------------------------------------------------------------------ reach
 
@@ -1417,19 +1066,12 @@ class QueryPlanner:
         net without bridges has) and the path's ends at ``S`` and ``G``."""
         check(path, self.world, self.limits, require_smooth_middle=True, single_smooth=single)
         for which, want, got in (("start", start, path.start), ("goal", goal, path.end)):
-            dp, dt = _pose_gap(want, got)
+            dp, dt = pose_gap(want, got)
             if dp > END_TOL or dt > END_TOL:
                 raise InvariantError(
                     f"the path's {which} {got} misses the query's {which} {want} "
                     f"({dp:.3g} m, {dt:.3g} rad)"
                 )
-
-
-#: Longest heading line of a near-goal path [m] (ray range), its least length [m] and
-#: the resolution of its end where a wall comes within r0 of it [m].
-_LINE_RANGE = 1e4
-_LINE_MIN = 1e-6
-_LINE_TOL = 1e-6
 
 
 def _adjacency(edge_start: np.ndarray, edge_dst: np.ndarray) -> list[list[tuple[int, int]]]:
@@ -1440,68 +1082,11 @@ def _adjacency(edge_start: np.ndarray, edge_dst: np.ndarray) -> list[list[tuple[
             for u in range(len(start) - 1)]
 
 
-def _first_contact(wa: FloatArray, wb: FloatArray, p: FloatArray, u: FloatArray,
-                   r0: float) -> float:
-    """The least ``t >= 0`` where ``p + t u`` (``u`` a unit vector) comes within ``r0`` of
-    a wall ``wa[i] - wb[i]`` [m]: where the ray enters the wall's capsule (the two lines
-    parallel to it at ``r0`` over its extent, and the circles of radius ``r0`` at its
-    ends); 0 where ``p`` already is within ``r0``, inf where the ray never comes so
-    close."""
-    if not wa.shape[0]:
-        return math.inf
-    e = wb - wa
-    length = np.hypot(e[:, 0], e[:, 1])
-    ok = length > 0.0
-    e = np.where(ok[:, None], e / np.where(ok, length, 1.0)[:, None], 0.0)
-    n = np.stack([-e[:, 1], e[:, 0]], axis=1)
-    rel = p[None, :] - wa
-    along = np.einsum("ij,ij->i", rel, e)
-    across = np.einsum("ij,ij->i", rel, n)
-    d_along = e @ u
-    d_across = n @ u
-    best = np.full(wa.shape[0], math.inf)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for side in (-r0, r0):
-            t = (side - across) / d_across
-            s = along + t * d_along
-            hit = (t >= 0.0) & (s >= 0.0) & (s <= length) & np.isfinite(t) & ok
-            best = np.where(hit, np.minimum(best, t), best)
-        for end in (wa, wb):
-            c = p[None, :] - end
-            bb = c @ u
-            cc = np.einsum("ij,ij->i", c, c) - r0 * r0
-            disc = bb * bb - cc
-            t = -bb - np.sqrt(np.maximum(disc, 0.0))
-            hit = (disc >= 0.0) & (t >= 0.0)
-            best = np.where(hit, np.minimum(best, t), best)
-    seg = np.clip(along, 0.0, length)
-    inside = np.hypot(along - seg, across) < r0
-    return 0.0 if bool(inside.any()) else float(best.min())
-
-
-def _ends_at(pieces: Sequence[Piece], pose: Pose) -> bool:
-    """Whether ``pieces`` end at ``pose`` within :data:`END_TOL`."""
-    dp, dt = _pose_gap(pieces[-1].end, pose)
-    return dp <= END_TOL and dt <= END_TOL
-
-
-def _starts_at(pieces: Sequence[Piece], pose: Pose) -> bool:
-    """Whether ``pieces`` start at ``pose`` within :data:`END_TOL`."""
-    dp, dt = _pose_gap(pieces[0].start, pose)
-    return dp <= END_TOL and dt <= END_TOL
-
-
 def _ds_key(ds: DirectedSpine) -> int:
     """The net's directed-spine id: ``2 * spine`` forward, ``2 * spine + 1`` backward."""
     return 2 * ds.spine + (0 if ds.forward else 1)
 
 
 __all__ = [
-    "CostModel",
-    "NetEnd",
-    "NoPathError",
-    "NoPathReason",
     "QueryPlanner",
-    "QueryResult",
-    "edge_costs",
 ]

@@ -36,6 +36,7 @@ from planner.limits import Limits
 from planner.roadmaps.smoothnet import Removal, SmoothedTurn, SmoothNet, finish_net
 from planner.roadmaps.spinenet import DirectedSpine, Junction, Spine, SpineKind, SpineNet, Turn
 from planner.roadmaps.voronoi import _POINT_TOL, ArcKind, VoronoiGraph, voronoi_graph
+from planner.world.contact import first_contact
 from planner.world.model import World
 
 METHOD = "nominal"
@@ -346,8 +347,8 @@ def nominal_graph(
     blocked: set[int] = set()
     origin = np.array([[vg.nodes[c[0]].x, vg.nodes[c[0]].y] for c in candidates]).reshape(-1, 2)
     ahead = np.array([_unit(c[2]) for c in candidates]).reshape(-1, 2)
-    contact_fwd = _first_contact(world, origin, ahead, r0)
-    contact_back = _first_contact(world, origin, -ahead, r0)
+    contact_fwd = first_contact(world, origin, ahead, r0)
+    contact_back = first_contact(world, origin, -ahead, r0)
     for i, (node, kind, theta, walls) in enumerate(candidates):
         p = vg.nodes[node]
         w = vg.clearance[node]
@@ -436,7 +437,8 @@ def _reach_neighbours(
 ) -> tuple[MinimumGate, ...]:
     """Each gate's reach: its neighbours' extent (at least ``min_reach``), walls permitting.
 
-    On entry a gate's reach is the exact first-contact distance of :func:`_first_contact`.
+    On entry a gate's reach is the exact first-contact distance of
+    :func:`planner.world.contact.first_contact`.
     """
     far = {g.index: [0.0, 0.0] for g in gates}  # back, forward
     for lk in links:
@@ -461,60 +463,14 @@ def _reach_neighbours(
     return tuple(out)
 
 
-def _first_contact(
-    world: World, origin: FloatArray, u: FloatArray, r0: float
-) -> FloatArray:
-    """Distance [m] a disc of radius ``r0`` slides from each origin along ``u`` to a wall.
-
-    Exact: the first ``t >= 0`` where ``origin + t u`` comes within ``r0`` of a wall, i.e.
-    enters the wall's capsule (two lines parallel to the wall at ``r0`` over its extent, and
-    two circles of radius ``r0`` at its ends). 0 where the disc already touches a wall, inf
-    where it never does. ``origin`` and ``u`` are ``(M, 2)``.
-    """
-    wa, wb = world.walls.a, world.walls.b
-    e = wb - wa
-    length = np.hypot(e[:, 0], e[:, 1])
-    e = e / length[:, None]
-    n = np.stack([-e[:, 1], e[:, 0]], axis=1)
-    out = np.full(origin.shape[0], np.inf)
-    for lo in range(0, origin.shape[0], 128):
-        o = origin[lo:lo + 128, None, :]
-        d = u[lo:lo + 128, None, :]
-        rel = o - wa[None, :, :]
-        along = np.einsum("mwk,wk->mw", rel, e)
-        across = np.einsum("mwk,wk->mw", rel, n)
-        d_along = np.einsum("mwk,wk->mw", d, e)
-        d_across = np.einsum("mwk,wk->mw", d, n)
-        best = np.full(along.shape, np.inf)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for side in (-r0, r0):
-                t = (side - across) / d_across
-                s_ = along + t * d_along
-                ok = (t >= 0.0) & (s_ >= 0.0) & (s_ <= length[None, :]) & np.isfinite(t)
-                best = np.where(ok, np.minimum(best, t), best)
-        for end in (wa, wb):
-            c = o - end[None, :, :]
-            bb = np.einsum("mwk,mwk->mw", c, np.broadcast_to(d, c.shape))
-            cc = np.einsum("mwk,mwk->mw", c, c) - r0 * r0
-            disc = bb * bb - cc
-            t = -bb - np.sqrt(np.maximum(disc, 0.0))
-            ok = (disc >= 0.0) & (t >= 0.0)
-            best = np.where(ok, np.minimum(best, t), best)
-        # Already within r0 of a wall: no room at all.
-        seg_t = np.clip(along, 0.0, length[None, :])
-        near = np.hypot(along - seg_t, across) < r0
-        best = np.where(near, 0.0, best)
-        out[lo:lo + 128] = best.min(axis=1)
-    return out
-
-
 def _spine_reach(
     world: World, p: Point, theta: float, r0: float, cap: float, exact: float
 ) -> float:
     """How far [m] a disc of radius r0 slides from ``p`` along ``theta``, at most ``cap``.
 
-    ``exact`` is :func:`_first_contact`'s answer; it is confirmed with the world's own
-    segment test (a hair short of the contact), and bisection decides where that disagrees.
+    ``exact`` is :func:`planner.world.contact.first_contact`'s answer; it is confirmed with
+    the world's own segment test (a hair short of the contact), and bisection decides where
+    that disagrees.
     """
     origin = np.array([p.x, p.y])
     u = _unit(theta)

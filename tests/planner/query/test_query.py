@@ -789,14 +789,12 @@ def test_near_goals_cost_no_more_than_through_the_net(seed: int, r: float, beari
         through = planner._query(start, goal, model, validated=False).cost
     except NoPathError:
         through = math.inf
-    near = planner._near_path
-    planner._near_path = lambda *args: None  # type: ignore[method-assign]
-    try:
-        net_only = planner._query(start, goal, model, validated=False).cost
-    except NoPathError:
-        net_only = math.inf
-    finally:
-        planner._near_path = near  # type: ignore[method-assign]
+    from unittest import mock
+    with mock.patch("planner.query.planner.near_path", lambda *args: None):
+        try:
+            net_only = planner._query(start, goal, model, validated=False).cost
+        except NoPathError:
+            net_only = math.inf
     assert through <= net_only + 1e-9
     if math.isfinite(through):
         res = planner.query(start, goal, cost=model)

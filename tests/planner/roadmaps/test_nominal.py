@@ -490,7 +490,7 @@ def _net_joins(net: SmoothNet, spines: set[int]) -> bool:
 @settings(max_examples=examples(10))
 @given(world_specs(max_obstacles=4), st.integers(0, 2**32 - 1))
 def test_first_contact_is_where_the_sliding_disc_meets_a_wall(spec: WorldSpec, seed: int) -> None:
-    from planner.roadmaps.nominal import _first_contact
+    from planner.world.contact import first_contact
 
     world = spec.world()
     rng = np.random.default_rng(seed)
@@ -499,7 +499,7 @@ def test_first_contact_is_where_the_sliding_disc_meets_a_wall(spec: WorldSpec, s
     pts = pts[world.is_clear(pts, LIMITS.r0 + 1e-3)]
     ang = rng.uniform(-math.pi, math.pi, size=pts.shape[0])
     u = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    t = _first_contact(world, pts, u, LIMITS.r0)
+    t = first_contact(world, pts, u, LIMITS.r0)
     for p, d, ti in zip(pts, u, t, strict=True):
         assert math.isfinite(ti)  # every building is closed
         assert world.segment_is_clear(p, p + ti * (1.0 - 1e-7) * d, LIMITS.r0)
