@@ -93,6 +93,7 @@ __all__ = [
 
 # 99% quantile of the chi-square distribution with one degree of freedom.
 CHI2_1DOF_99 = 6.6349
+_NO_JACOBIAN = (0.0, 0.0, 0.0)
 
 
 def _sinc(u: float) -> float:
@@ -324,8 +325,8 @@ class RangePrediction:
     range
         Expected range [m] (NaN when no single wall is in view).
     jacobian
-        ``(3,)`` derivative of the range with respect to ``(x, y, theta)`` [1, 1, m/rad]
-        (zeros when unusable).
+        Derivative of the range with respect to ``(x, y, theta)`` [1, 1, m/rad] (zeros
+        when unusable).
     wall
         Index of the wall in ``world.walls`` (-1 for none).
     incidence
@@ -336,7 +337,7 @@ class RangePrediction:
 
     index: int
     range: float
-    jacobian: FloatArray
+    jacobian: tuple[float, float, float]
     wall: int
     incidence: float
     reason: str | None
@@ -426,9 +427,11 @@ class SonarCorrector:
         self._wall_rows = (walls.normal[:, 0].tolist(), walls.normal[:, 1].tolist(),
                            walls.a[:, 0].tolist(), walls.a[:, 1].tolist())
         self._wall_ends = (walls.b[:, 0].tolist(), walls.b[:, 1].tolist())
-        self._x = np.zeros(3)
-        self._P = np.eye(3)
-        self._last_stamp = np.full(len(self.mounts), -math.inf)
+        # The state and the covariance's rows as Python floats: they are 3-vectors and
+        # 3 x 3 matrices, where numpy's per-call cost is many times the arithmetic.
+        self._x: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._P: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        self._last_stamp: list[float] = [-math.inf] * len(self.mounts)
         self.accepted_total = 0
         self.rejected_total = 0
         self.reset(pose if pose is not None else Pose(0.0, 0.0, 0.0), covariance)
@@ -438,12 +441,13 @@ class SonarCorrector:
     @property
     def pose(self) -> Pose:
         """The estimated pose."""
-        return Pose(float(self._x[0]), float(self._x[1]), float(self._x[2]))
+        x, y, theta = self._x
+        return Pose(x, y, theta)
 
     @property
     def covariance(self) -> FloatArray:
         """A copy of the ``(3, 3)`` covariance of ``(x, y, theta)`` [m^2, m rad, rad^2]."""
-        return np.array(self._P, copy=True)
+        return np.array(self._P, dtype=float).reshape(3, 3)
 
     def reset(self, pose: Pose, cov: ArrayLike | None = None) -> None:
         """Restart the filter at ``pose`` with covariance ``cov`` (default
@@ -458,9 +462,9 @@ class SonarCorrector:
         values = (pose.x, pose.y, pose.theta)
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"pose must be finite, got {pose!r}")
-        self._x = np.array([pose.x, pose.y, wrap_angle(pose.theta)], dtype=float)
-        self._P = p
-        self._last_stamp[:] = -math.inf
+        self._x = (float(pose.x), float(pose.y), wrap_angle(float(pose.theta)))
+        self._P = tuple(p.reshape(-1).tolist())
+        self._last_stamp = [-math.inf] * len(self.mounts)
         self.accepted_total = 0
         self.rejected_total = 0
 
@@ -480,7 +484,7 @@ class SonarCorrector:
             raise ValueError(f"odometry step must be finite, got {step!r}")
         if ds == 0.0 and dth == 0.0:
             return
-        x, y, theta = self._x.tolist()
+        x, y, theta = self._x
         u = 0.5 * dth
         c = _sinc(u)
         dc = _dsinc(u)
@@ -494,11 +498,11 @@ class SonarCorrector:
         q = self.process
         var_s = q.k_s**2 * abs(ds)
         var_th = q.k_theta_s**2 * abs(ds) + q.k_theta_theta**2 * abs(dth)
-        new = arc_step(Pose(x, y, theta), ds, dth)
-        self._x = np.array([new.x, new.y, new.theta])
-        # F P F^T + G diag(var_s, var_th) G^T, written out: the matrices are 3 x 3, where
-        # numpy's per-call cost is many times the arithmetic.
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._P.tolist()
+        # arc_step's arithmetic, on the values already at hand.
+        chord = ds * c
+        self._x = (x + chord * cm, y + chord * sm, wrap_angle(theta + dth))
+        # F P F^T + G diag(var_s, var_th) G^T, written out.
+        p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
         r00, r01, r02 = p00 + f0 * p20, p01 + f0 * p21, p02 + f0 * p22
         r10, r11, r12 = p10 + f1 * p20, p11 + f1 * p21, p12 + f1 * p22
         a00 = r00 + f0 * r02 + g00 * g00 * var_s + g01 * g01 * var_th
@@ -511,7 +515,7 @@ class SonarCorrector:
         a21 = p21 + f1 * p22 + g11 * var_th
         a22 = p22 + var_th
         o01, o02, o12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
-        self._P = np.array([[a00, o01, o02], [o01, a11, o12], [o02, o12, a22]])
+        self._P = (a00, o01, o02, o01, a11, o12, o02, o12, a22)
 
     # ------------------------------------------------------------------ measurement model
 
@@ -539,10 +543,12 @@ class SonarCorrector:
         origins = np.array([q for q in p_l for _ in offsets])
         angles = np.array([f + o for f in phi_l for o in offsets])
         hits = self.world.ray_cast(origins, angles, self._cast_range)
-        hit: list[bool] = np.all(np.asarray(hits.hit).reshape(n_m, k), axis=1).tolist()
-        wall: list[list[int]] = np.asarray(hits.wall).reshape(n_m, k).tolist()
+        hit_l: list[bool] = hits.hit.tolist()
+        wall_l: list[int] = hits.wall.tolist()
         return tuple(
-            self._beam(i, p_l[i], dp_l[i], phi_l[i], hit[i], wall[i]) for i in range(n_m)
+            self._beam(i, p_l[i], dp_l[i], phi_l[i], all(hit_l[i * k:(i + 1) * k]),
+                       wall_l[i * k:(i + 1) * k])
+            for i in range(n_m)
         )
 
     def _beam(
@@ -562,7 +568,7 @@ class SonarCorrector:
         w = wall[0]
         nan = math.nan
         if not hit:
-            return RangePrediction(i, nan, np.zeros(3), w, nan, "no wall in reach")
+            return RangePrediction(i, nan, _NO_JACOBIAN, w, nan, "no wall in reach")
         nx, ny, ax, ay = self._wall_rows
         n0, n1 = nx[w], ny[w]
         a0, a1 = ax[w], ay[w]
@@ -570,7 +576,7 @@ class SonarCorrector:
         u0, u1 = math.cos(phi), math.sin(phi)
         g_axis = -(n0 * u0 + n1 * u1)
         if h <= 0.0 or g_axis <= 0.0:
-            return RangePrediction(i, nan, np.zeros(3), w, nan, "sensor behind the wall")
+            return RangePrediction(i, nan, _NO_JACOBIAN, w, nan, "sensor behind the wall")
         inc = math.acos(min(1.0, g_axis))
         if len(wall) > 1:
             # The whole beam must fall on the axis wall's line: at a corner the echo may
@@ -580,7 +586,7 @@ class SonarCorrector:
                 same_dir = nx[j] * n0 + ny[j] * n1 > 1.0 - 1e-9
                 same_off = abs((ax[j] - a0) * n0 + (ay[j] - a1) * n1) <= tol
                 if not (same_dir and same_off):
-                    return RangePrediction(i, nan, np.zeros(3), w, inc,
+                    return RangePrediction(i, nan, _NO_JACOBIAN, w, inc,
                                            "beam spans several walls")
         # The nearest echo travels along the beam ray closest to the normal.
         turn = min(inc, self.beam_half_width)
@@ -590,16 +596,16 @@ class SonarCorrector:
         g = -(n0 * e0 + n1 * e1)
         r = h / g
         if len(wall) > 1 and not self._on_walls(p[0] + r * e0, p[1] + r * e1, wall):
-            return RangePrediction(i, r, np.zeros(3), w, inc, "beam meets a gap in the wall")
+            return RangePrediction(i, r, _NO_JACOBIAN, w, inc, "beam meets a gap in the wall")
         if inc > self.max_incidence:
-            return RangePrediction(i, r, np.zeros(3), w, inc, "incidence above max_incidence")
+            return RangePrediction(i, r, _NO_JACOBIAN, w, inc, "incidence above max_incidence")
         if not self.w_min <= r <= self.w_max:
             return RangePrediction(
-                i, r, np.zeros(3), w, inc, "expected range outside [w_min, w_max]"
+                i, r, _NO_JACOBIAN, w, inc, "expected range outside [w_min, w_max]"
             )
         dr0, dr1 = n0 / g, n1 / g
         dr_dphi = h * (n0 * -e1 + n1 * e0) / (g * g)
-        jac = np.array([dr0, dr1, dr0 * dp_dth[0] + dr1 * dp_dth[1] + dr_dphi])
+        jac = (dr0, dr1, dr0 * dp_dth[0] + dr1 * dp_dth[1] + dr_dphi)
         return RangePrediction(i, r, jac, w, inc, None)
 
     def _on_walls(self, qx: float, qy: float, wall_ids: list[int]) -> bool:
@@ -643,10 +649,11 @@ class SonarCorrector:
         if not fresh:
             return None
         preds = self.predict_ranges()
-        rows: list[FloatArray] = []
+        rows: list[tuple[float, float, float]] = []
         innov: list[float] = []
         rejected = 0
         var_r = self.sigma_range**2
+        p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
         for rd in fresh:
             pr = preds[rd.index]
             z = rd.range
@@ -654,7 +661,9 @@ class SonarCorrector:
                 skipped += 1
                 continue
             nu = z - pr.range
-            s = float(pr.jacobian @ self._P @ pr.jacobian) + var_r
+            h0, h1, h2 = pr.jacobian
+            s = ((h0 * p00 + h1 * p10 + h2 * p20) * h0 + (h0 * p01 + h1 * p11 + h2 * p21) * h1
+                 + (h0 * p02 + h1 * p12 + h2 * p22) * h2) + var_r
             if nu * nu / s > self.gate:
                 rejected += 1
                 continue
@@ -663,16 +672,78 @@ class SonarCorrector:
         self.rejected_total += rejected
         if not rows:
             return None
-        hm = np.array(rows)
-        nu_v = np.array(innov)
-        r_m = var_r * np.eye(len(rows))
-        s_m = hm @ self._P @ hm.T + r_m
-        gain = np.linalg.solve(s_m, hm @ self._P).T
-        dx = gain @ nu_v
-        ikh = np.eye(3) - gain @ hm
-        p = ikh @ self._P @ ikh.T + gain @ r_m @ gain.T
-        self._P = 0.5 * (p + p.T)
-        self._x = self._x + dx
-        self._x[2] = wrap_angle(float(self._x[2]))
+        (d0, d1, d2), cov = _fuse(self._P, rows, innov, var_r)
+        self._P = cov
+        x, y, theta = self._x
+        self._x = (x + d0, y + d1, wrap_angle(theta + d2))
         self.accepted_total += len(rows)
-        return Correction(float(dx[0]), float(dx[1]), float(dx[2]), len(rows), rejected, skipped)
+        return Correction(d0, d1, d2, len(rows), rejected, skipped)
+
+
+def _fuse(
+    cov: tuple[float, ...],
+    rows: list[tuple[float, float, float]],
+    innov: list[float],
+    var_r: float,
+) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+    """The EKF update of ``(x, y, theta)`` by independent range readings.
+
+    Fuses the readings one after another, each a scalar Kalman update with the Joseph
+    form: with independent readings (diagonal R) and every row linearised at the prior,
+    this is the batch update ``K = P H^T (H P H^T + R)^-1`` exactly (in exact arithmetic),
+    without the ``m x m`` solve. Each reading's innovation is taken against the prior
+    plus what the readings before it moved the state (``nu_j - H_j dx``), as the batch
+    update's linear model has it.
+
+    Parameters
+    ----------
+    cov
+        The prior covariance, row-major ``(9,)`` [m^2, m rad, rad^2].
+    rows
+        Each reading's Jacobian ``dr/d(x, y, theta)`` [1, 1, m/rad].
+    innov
+        Each reading's innovation against the prior [m].
+    var_r
+        Variance of a reading [m^2].
+
+    Returns
+    -------
+    tuple
+        The state change ``dx, dy, dtheta`` [m, m, rad] and the posterior covariance,
+        row-major and symmetric.
+    """
+    p00, p01, p02, _, p11, p12, _, _, p22 = cov
+    d0 = d1 = d2 = 0.0
+    for (h0, h1, h2), nu in zip(rows, innov, strict=True):
+        # b = P h^T, s = h P h^T + var_r, K = b / s.
+        b0 = p00 * h0 + p01 * h1 + p02 * h2
+        b1 = p01 * h0 + p11 * h1 + p12 * h2
+        b2 = p02 * h0 + p12 * h1 + p22 * h2
+        s = h0 * b0 + h1 * b1 + h2 * b2 + var_r
+        k0, k1, k2 = b0 / s, b1 / s, b2 / s
+        e = nu - (h0 * d0 + h1 * d1 + h2 * d2)
+        d0 += k0 * e
+        d1 += k1 * e
+        d2 += k2 * e
+        # Joseph form: A P A^T + var_r K K^T with A = I - K h, which stays symmetric
+        # positive definite under rounding. M = A P first (rows of A times P).
+        a00, a01, a02 = 1.0 - k0 * h0, -k0 * h1, -k0 * h2
+        a10, a11, a12 = -k1 * h0, 1.0 - k1 * h1, -k1 * h2
+        a20, a21, a22 = -k2 * h0, -k2 * h1, 1.0 - k2 * h2
+        m00 = a00 * p00 + a01 * p01 + a02 * p02
+        m01 = a00 * p01 + a01 * p11 + a02 * p12
+        m02 = a00 * p02 + a01 * p12 + a02 * p22
+        m10 = a10 * p00 + a11 * p01 + a12 * p02
+        m11 = a10 * p01 + a11 * p11 + a12 * p12
+        m12 = a10 * p02 + a11 * p12 + a12 * p22
+        m20 = a20 * p00 + a21 * p01 + a22 * p02
+        m21 = a20 * p01 + a21 * p11 + a22 * p12
+        m22 = a20 * p02 + a21 * p12 + a22 * p22
+        # The upper triangle of M A^T + var_r K K^T; the lower one is its mirror.
+        p00 = m00 * a00 + m01 * a01 + m02 * a02 + var_r * k0 * k0
+        p01 = m00 * a10 + m01 * a11 + m02 * a12 + var_r * k0 * k1
+        p02 = m00 * a20 + m01 * a21 + m02 * a22 + var_r * k0 * k2
+        p11 = m10 * a10 + m11 * a11 + m12 * a12 + var_r * k1 * k1
+        p12 = m10 * a20 + m11 * a21 + m12 * a22 + var_r * k1 * k2
+        p22 = m20 * a20 + m21 * a21 + m22 * a22 + var_r * k2 * k2
+    return (d0, d1, d2), (p00, p01, p02, p01, p11, p12, p02, p12, p22)

@@ -20,6 +20,7 @@ from yamabico.estimation import (
     OdometryStep,
     ProcessNoise,
     SonarCorrector,
+    _fuse,
     arc_step,
 )
 
@@ -390,3 +391,31 @@ def test_bad_arguments_raise() -> None:
     ekf = SonarCorrector(ROOM, MOUNTS, w_min=0.4, w_max=1.6)
     with pytest.raises(ValueError, match="semi-definite"):
         ekf.reset(Pose(1, 1, 0), -np.eye(3))
+
+
+def _batch_update(p: np.ndarray, hm: np.ndarray, nu: np.ndarray, var_r: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The textbook batch EKF update with the Joseph form, in numpy."""
+    r_m = var_r * np.eye(len(hm))
+    gain = np.linalg.solve(hm @ p @ hm.T + r_m, hm @ p).T
+    ikh = np.eye(3) - gain @ hm
+    return gain @ nu, ikh @ p @ ikh.T + gain @ r_m @ gain.T
+
+
+@settings(max_examples=examples(60))
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 7),
+       scale=st.sampled_from([1e-6, 1e-3, 1.0]))
+def test_sequential_fusion_is_the_batch_update(seed: int, m: int, scale: float) -> None:
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(3, 3)) * math.sqrt(scale)
+    p = a @ a.T + 1e-3 * scale * np.eye(3)
+    hm = rng.normal(size=(m, 3))
+    nu = rng.normal(size=m) * 0.05
+    var_r = 0.01**2
+    dx, cov = _fuse(tuple(p.reshape(-1).tolist()), [tuple(r) for r in hm.tolist()],
+                    nu.tolist(), var_r)
+    want_dx, want_p = _batch_update(p, hm, nu, var_r)
+    np.testing.assert_allclose(dx, want_dx, rtol=1e-9,
+                               atol=1e-12 * max(1.0, float(np.abs(want_dx).max())))
+    np.testing.assert_allclose(np.reshape(cov, (3, 3)), want_p, rtol=1e-8,
+                               atol=1e-10 * float(np.abs(want_p).max()))

@@ -13,13 +13,21 @@ somebody listens), and, where ``../shared/data/ros-maps`` is present, the first 
 query of ``python -m tools.bench realmaps`` on the TurtleBot3 office (imported with
 ``--cell-size 0.1 --close-gaps 0.15``).
 
-``python -m tools.dev.sim_identity --out FILE [--compare OLD_FILE]``
+How close is "within floating point"? These missions amplify rounding: an encoder count
+(0.1 mm) that rounds the other way moves the estimate, the tracker answers, and the end
+pose moves by tens of micrometres. ``--nudge`` runs every mission with the simulated
+robot's true start moved by one ulp in x (the plan and the daemon's estimate unchanged)
+and prints how many numbers then differ at a few tolerances: that is the missions' own
+floating-point noise, the scale a change that only reorders arithmetic is measured against.
+
+``python -m tools.dev.sim_identity --out FILE [--compare OLD_FILE] [--nudge]``
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import math
 from collections.abc import Iterator
@@ -29,6 +37,7 @@ from typing import Any
 from planner.curves import r_min_circle
 from planner.geometry import Pose
 from planner.world import ImportSettings
+from sim_hal.robot import SimRobot
 from tools.bench.queries import random_queries
 from tools.bench.realmaps import CELL_SIZE, CLOSE_GAPS, MAPS, MAPS_DIR
 from tools.cli.cmd_demo import demo_mission
@@ -41,6 +50,24 @@ WALL_KEYS = ("wall_s", "plan_s")
 KEEP_EVERY = 100
 #: The map of the real-map mission (a name of :data:`tools.bench.realmaps.MAPS`).
 REAL_MAP = "turtlebot3 office"
+#: The tolerances ``--compare`` reports the number of differences at.
+TOLERANCES = (1e-12, 1e-9, 1e-6, 1e-4, 1e-3)
+
+
+@contextlib.contextmanager
+def nudged_start() -> Iterator[None]:
+    """Meanwhile every new simulated robot starts one ulp east of where it is asked to."""
+    init = SimRobot.__init__
+
+    def nudged(self: SimRobot, world: Any, start: Pose, *args: Any, **kwargs: Any) -> None:
+        init(self, world, Pose(math.nextafter(start.x, math.inf), start.y, start.theta),
+             *args, **kwargs)
+
+    SimRobot.__init__ = nudged  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        SimRobot.__init__ = init  # type: ignore[method-assign]
 
 
 def _pose(p: Pose) -> list[float]:
@@ -156,16 +183,21 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tools.dev.sim_identity")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--compare", type=Path, default=None)
+    ap.add_argument("--nudge", action="store_true",
+                    help="start the simulated robots one ulp east (module docstring)")
     args = ap.parse_args(argv)
-    prints = fingerprints()
+    with nudged_start() if args.nudge else contextlib.nullcontext():
+        prints = fingerprints()
     args.out.write_text(json.dumps(prints, indent=1, sort_keys=True) + "\n")
     if args.compare is None:
         return 0
     old = json.loads(args.compare.read_text())
-    diffs = compare(old, json.loads(args.out.read_text()))
-    for d in diffs[:50]:
+    new = json.loads(args.out.read_text())
+    for tol in TOLERANCES:
+        print(f"at {tol:g}: {len(compare(old, new, rel=tol, abs_tol=tol))} difference(s)")
+    diffs = compare(old, new)
+    for d in diffs[:20]:
         print(d)
-    print(f"{len(diffs)} difference(s)")
     return 1 if diffs else 0
 
 
