@@ -556,53 +556,77 @@ class Trajectory:
         Scalar code path (the control loop calls this every cycle); it computes the same
         numbers as :meth:`samples`.
         """
-        g = self.grid
-        iv = self._iv
         t_nodes = self._t_list
-        tt = 0.0 if math.isnan(t) else min(max(float(t), 0.0), t_nodes[-1])
+        t_end = t_nodes[-1]
+        tt = 0.0 if math.isnan(t) else min(max(float(t), 0.0), t_end)
         last = len(t_nodes) - 1
         i = min(max(bisect.bisect_right(t_nodes, tt) - 1, 0), last - 1)
+        s0, h, u0, u1, a, d, th0, dth, k0, k1, x0, y0, piece = self._rows[i]
         tau = tt - t_nodes[i]
-        u0 = float(g.speed[i])
-        u1 = float(g.speed[i + 1])
-        a = float(iv.accel[i])
-        h = float(g.s[i + 1] - g.s[i])
-        if tt >= t_nodes[-1]:
-            sig, u = h, float(g.speed[-1])
+        if tt >= t_end:
+            sig, u = h, self._speed_end
         else:
             sig = min(max(u0 * tau + 0.5 * a * tau * tau, 0.0), h)
             u = min(max(u0 + a * tau, min(u0, u1)), max(u0, u1))
-        d = int(iv.direction[i])
         hs = h if h > 0.0 else 1.0
-        th0 = float(iv.th0[i])
-        dth = float(iv.dth[i])
-        m0 = d * float(iv.k0[i])
-        m1 = d * float(iv.k1[i])
+        m0 = d * k0
+        m1 = d * k1
         theta, slope = _hermite_scalar(sig, hs, th0, dth, m0, m1)
+        # _hermite_scalar's value at every quadrature node, written out (same arithmetic):
+        # one call per node costs more than the sum.
+        t1 = th0 + dth
+        s0h = hs * m0
+        s1h = hs * m1
         cx = 0.0
         cy = 0.0
         for node, weight in self._gl:
-            th_q, _ = _hermite_scalar(sig * node, hs, th0, dth, m0, m1)
+            uu = sig * node / hs
+            u2 = uu * uu
+            u3 = u2 * uu
+            th_q = ((2 * u3 - 3 * u2 + 1) * th0 + (u3 - 2 * u2 + uu) * s0h
+                    + (-2 * u3 + 3 * u2) * t1 + (u3 - u2) * s1h)
             cx += weight * math.cos(th_q)
             cy += weight * math.sin(th_q)
         kappa = d * slope
         v = d * u + 0.0
         return RefPoint(
             t=tt,
-            s=float(g.s[i]) + sig,
-            x=float(iv.x0[i]) + d * sig * cx,
-            y=float(iv.y0[i]) + d * sig * cy,
+            s=s0 + sig,
+            x=x0 + d * sig * cx,
+            y=y0 + d * sig * cy,
             theta=wrap_angle(theta),
             v=v,
             omega=v * kappa + 0.0,
             kappa=kappa,
             direction=d,
-            piece=int(iv.piece[i]),
+            piece=piece,
         )
 
     @functools.cached_property
     def _t_list(self) -> list[float]:
         return [float(x) for x in self.grid.t]
+
+    @functools.cached_property
+    def _rows(self) -> list[tuple[float, float, float, float, float, int, float, float, float,
+                                  float, float, float, int]]:
+        """Per grid interval, what :meth:`at` reads, as Python numbers: start s, length
+        [m], end speeds [m/s], acceleration [m/s^2], direction, start heading and its
+        change [rad], end curvatures [1/m], start position [m], piece."""
+        g = self.grid
+        iv = self._iv
+        s = g.s.tolist()
+        speed = g.speed.tolist()
+        return [
+            (s[i], s[i + 1] - s[i], speed[i], speed[i + 1], a, d, th0, dth, k0, k1, x0, y0, pc)
+            for i, (a, d, th0, dth, k0, k1, x0, y0, pc) in enumerate(zip(
+                iv.accel.tolist(), iv.direction.tolist(), iv.th0.tolist(), iv.dth.tolist(),
+                iv.k0.tolist(), iv.k1.tolist(), iv.x0.tolist(), iv.y0.tolist(),
+                iv.piece.tolist(), strict=True))
+        ]
+
+    @functools.cached_property
+    def _speed_end(self) -> float:
+        return float(self.grid.speed[-1])
 
     @functools.cached_property
     def _gl(self) -> list[tuple[float, float]]:

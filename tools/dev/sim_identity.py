@@ -51,7 +51,7 @@ KEEP_EVERY = 100
 #: The map of the real-map mission (a name of :data:`tools.bench.realmaps.MAPS`).
 REAL_MAP = "turtlebot3 office"
 #: The tolerances ``--compare`` reports the number of differences at.
-TOLERANCES = (1e-12, 1e-9, 1e-6, 1e-4, 1e-3)
+TOLERANCES = (0.0, 1e-12, 1e-9, 1e-6, 1e-4, 1e-3)
 
 
 @contextlib.contextmanager
