@@ -337,6 +337,7 @@ class SimDrive(Drive):
         self._watchdog_armed = False
         self._frames_out = 0
         self._frames_in = 0
+        self._health: tuple[tuple[object, ...], DriveHealth] | None = None
 
     @property
     def robot(self) -> SimRobot:
@@ -403,13 +404,16 @@ class SimDrive(Drive):
 
     async def _read(self) -> DriveFeedback:
         self.runner.sync()
-        left, right = (self._stamp(w) for w in self.robot.wheel_state())
+        left, right = self.robot.wheel_state()
+        if self.runner.now() != self.robot.time:
+            left, right = self._stamp(left), self._stamp(right)
         if "left" in self._silenced:
             left = self._silenced["left"][1]
         if "right" in self._silenced:
             right = self._silenced["right"][1]
-        if self._link_fault() is not None:
-            raise HalOperationError(f"SimDrive: no feedback, link down ({self._link_fault()})")
+        link = self._link_fault()
+        if link is not None:
+            raise HalOperationError(f"SimDrive: no feedback, link down ({link})")
         self._frames_in += 2 - len(self._silenced)
         return DriveFeedback(left, right)
 
@@ -430,14 +434,26 @@ class SimDrive(Drive):
     def health(self) -> DriveHealth:
         """Heartbeats, controller faults, the link and the e-stop latch (no I/O)."""
         now = self.runner.now()
-        robot_faults = dict(zip(WHEELS, self.robot.controller_faults(), strict=True))
-        statuses = []
-        for name in WHEELS:
-            seen = self._last_seen(name, now)
-            alive = seen is not None and now - seen < 3.0 * self.heartbeat_period - _EPS
-            fault = self._latched.get(name) or robot_faults[name]
-            statuses.append(ControllerStatus(name, alive, fault, seen))
-        return DriveHealth(tuple(statuses), self._link_fault(), self._estopped)
+        fault_l, fault_r = self.robot.controller_faults()
+        key = (self._link_fault(), self._estopped, self._status(WHEELS[0], now, fault_l),
+               self._status(WHEELS[1], now, fault_r))
+        # Between heartbeats nothing in it changes: the answer is the last one (frozen).
+        last = self._health
+        if last is not None and last[0] == key:
+            return last[1]
+        link, estopped, left, right = key
+        health = DriveHealth((ControllerStatus(WHEELS[0], *left),
+                              ControllerStatus(WHEELS[1], *right)), link, estopped)
+        self._health = (key, health)
+        return health
+
+    def _status(
+        self, name: str, now: float, robot_fault: str | None
+    ) -> tuple[bool, str | None, float | None]:
+        """``alive``, ``fault`` and ``last_seen`` of one controller's status."""
+        seen = self._last_seen(name, now)
+        alive = seen is not None and now - seen < 3.0 * self.heartbeat_period - _EPS
+        return alive, self._latched.get(name) or robot_fault, seen
 
     def counters(self) -> LinkCounters:
         """Setpoints sent and feedback frames received in process."""
@@ -591,7 +607,7 @@ class SimSonars(Sonars):
         if self._latest is None or now - self._latest_at >= self.scan_period - _EPS:
             offset = now - self.runner.robot.time
             raw = self.runner.robot.sonar_scan()
-            self._latest = SonarScan(tuple(
+            self._latest = raw if offset == 0.0 else SonarScan(tuple(
                 SonarReading(r.index, r.range, r.status, r.stamp + offset) for r in raw.readings
             ))
             self._latest_at = now

@@ -683,6 +683,11 @@ class Daemon:
 
     def _watchdog(self, t: float, read_error: str | None) -> tuple[Mode, str] | None:
         """What trips this cycle: ``(FAULT or ESTOP, reason)``, ``None`` when all is well."""
+        health = self.drive.health()
+        late = self.feedback_timeout - _EPS
+        at_l, at_r = self._advanced_at
+        if read_error is None and t - at_l < late and t - at_r < late and health.ok:
+            return None  # the common case, without building the lists below
         reasons: list[str] = []
         if read_error is not None:
             reasons.append(read_error)
@@ -692,7 +697,6 @@ class Daemon:
                 f"no wheel feedback from {', '.join(stale)} for "
                 f"{self.feedback_timeout * 1e3:.0f} ms"
             )
-        health = self.drive.health()
         reasons += [r for r in health.reasons() if r != "emergency stop"]
         if reasons:
             return Mode.FAULT, "; ".join(reasons)

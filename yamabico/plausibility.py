@@ -53,7 +53,7 @@ import collections
 import math
 from dataclasses import dataclass, field
 
-from hal.types import DriveFeedback, WheelSetpoint
+from hal.types import DriveFeedback, WheelSetpoint, WheelState
 
 __all__ = ["DrivePlausibility", "Implausible", "PlausibilityLimits", "WheelResidual"]
 
@@ -189,7 +189,9 @@ class DrivePlausibility:
         self.peak_off_share = 0.0
         #: Largest rejected share over a window of at least ``sonar_min_readings`` [-].
         self.peak_reject_share = 0.0
-        self.last: tuple[WheelResidual, WheelResidual] | None = None
+        # The numbers of the last residuals; WheelResiduals are made only when asked for.
+        self._last: tuple[tuple[str, float, float, float, float],
+                          tuple[str, float, float, float, float]] | None = None
 
     def reset(self) -> None:
         """Forget the wheels' history: the next feedback starts the model afresh.
@@ -200,7 +202,7 @@ class DrivePlausibility:
         self._wheels = None
         self._sonar.clear()
         self._sonar_sums = [0, 0]
-        self.last = None
+        self._last = None
 
     # ------------------------------------------------------------------ wheels
 
@@ -222,54 +224,70 @@ class DrivePlausibility:
         Implausible or None
             The fault, once a wheel has been off for ``fault_time``.
         """
-        states = (fb.left, fb.right)
         if self._wheels is None:
             self._wheels = (_Wheel(fb.left.velocity), _Wheel(fb.right.velocity))
-            for w, st in zip(self._wheels, states, strict=True):
+            for w, st in zip(self._wheels, (fb.left, fb.right), strict=True):
                 w.history.append((st.stamp, st.position, 0.0))
             return None
-        lim = self.limits
-        cmd = (0.0, 0.0) if commanded is None else (commanded.left, commanded.right)
-        residuals: list[WheelResidual] = []
-        verdict: Implausible | None = None
-        for name, w, st, c in zip(_WHEELS, self._wheels, states, cmd, strict=True):
-            last_stamp = w.history[-1][0]
-            dt = st.stamp - last_stamp
-            if not dt > _EPS:
-                tol = lim.speed_tolerance + lim.speed_tolerance_rel * abs(w.expected)
-                residuals.append(WheelResidual(name, c, w.expected, w.expected, tol))
-                continue
-            # The lag's exact step (speed and travel) for a setpoint held over the interval.
-            decay = math.exp(-dt / lim.response_time)
-            w.travel += c * dt + (w.expected - c) * lim.response_time * (1.0 - decay)
-            w.expected = c + (w.expected - c) * decay
-            h = w.history
-            h.append((st.stamp, st.position, w.travel))
-            # Keep one feedback at least speed_window old: both speeds are taken over that
-            # span, which bounds the encoder's quantisation (two counts over the span).
-            while len(h) > 2 and st.stamp - h[1][0] >= lim.speed_window - _EPS:
-                h.popleft()
-            t0, p0, d0 = h[0]
-            span = st.stamp - t0
-            measured = (st.position - p0) / span
-            expected = (w.travel - d0) / span
-            tol = lim.speed_tolerance + lim.speed_tolerance_rel * max(abs(expected), abs(c))
-            r = WheelResidual(name, c, expected, measured, tol)
-            residuals.append(r)
-            self.peak_ratio = max(self.peak_ratio, r.ratio)
-            if r.ratio <= 1.0:
-                w.off = max(0.0, w.off - dt)
-                if w.off == 0.0:
-                    w.off_since = None
-                continue
-            if w.off_since is None:
-                w.off_since = st.stamp - dt
-            w.off += dt
-            self.peak_off_share = max(self.peak_off_share, w.off / lim.fault_time)
-            if w.off >= lim.fault_time - _EPS and verdict is None:
-                verdict = Implausible(_wheel_reason(r, w.off, st.stamp - w.off_since), name)
-        self.last = (residuals[0], residuals[1])
+        c_l, c_r = (0.0, 0.0) if commanded is None else (commanded.left, commanded.right)
+        wl, wr = self._wheels
+        res_l, verdict = self._check_wheel(_WHEELS[0], wl, fb.left, c_l, None)
+        res_r, verdict = self._check_wheel(_WHEELS[1], wr, fb.right, c_r, verdict)
+        self._last = (res_l, res_r)
         return verdict
+
+    def _check_wheel(
+        self, name: str, w: _Wheel, st: WheelState, c: float, verdict: Implausible | None
+    ) -> tuple[tuple[str, float, float, float, float], Implausible | None]:
+        """One wheel of :meth:`check_wheels`: its residual's numbers (the fields of
+        :class:`WheelResidual`) and the verdict so far (the first fault wins)."""
+        lim = self.limits
+        dt = st.stamp - w.history[-1][0]
+        if not dt > _EPS:
+            tol = lim.speed_tolerance + lim.speed_tolerance_rel * abs(w.expected)
+            return (name, c, w.expected, w.expected, tol), verdict
+        # The lag's exact step (speed and travel) for a setpoint held over the interval.
+        response = lim.response_time
+        decay = math.exp(-dt / response)
+        w.travel += c * dt + (w.expected - c) * response * (1.0 - decay)
+        w.expected = c + (w.expected - c) * decay
+        h = w.history
+        h.append((st.stamp, st.position, w.travel))
+        # Keep one feedback at least speed_window old: both speeds are taken over that
+        # span, which bounds the encoder's quantisation (two counts over the span).
+        window = lim.speed_window - _EPS
+        while len(h) > 2 and st.stamp - h[1][0] >= window:
+            h.popleft()
+        t0, p0, d0 = h[0]
+        span = st.stamp - t0
+        measured = (st.position - p0) / span
+        expected = (w.travel - d0) / span
+        tol = lim.speed_tolerance + lim.speed_tolerance_rel * max(abs(expected), abs(c))
+        ratio = abs(measured - expected) / tol  # WheelResidual.ratio
+        if ratio > self.peak_ratio:
+            self.peak_ratio = ratio
+        numbers = (name, c, expected, measured, tol)
+        if ratio <= 1.0:
+            w.off = max(0.0, w.off - dt)
+            if w.off == 0.0:
+                w.off_since = None
+            return numbers, verdict
+        if w.off_since is None:
+            w.off_since = st.stamp - dt
+        w.off += dt
+        self.peak_off_share = max(self.peak_off_share, w.off / lim.fault_time)
+        if w.off >= lim.fault_time - _EPS and verdict is None:
+            verdict = Implausible(_wheel_reason(WheelResidual(*numbers), w.off,
+                                                st.stamp - w.off_since), name)
+        return numbers, verdict
+
+    @property
+    def last(self) -> tuple[WheelResidual, WheelResidual] | None:
+        """Both wheels' residuals at the last checked feedback, ``None`` before one."""
+        if self._last is None:
+            return None
+        left, right = self._last
+        return WheelResidual(*left), WheelResidual(*right)
 
     # ------------------------------------------------------------------ sonars
 
