@@ -536,33 +536,40 @@ class SimRobot:
         ray_origins += (self._x, self._y)
         ray_angles = self._ray_base_angle + self._theta
         d_flat, hit_flat, inc_flat = self._cast(ray_origins, ray_angles)
-        dist = d_flat.reshape(n_mounts, -1)
-        hit = hit_flat.reshape(n_mounts, -1)
-        echo = hit & (inc_flat.reshape(n_mounts, -1) <= cfg.specular_angle)
-        best_echo = np.where(echo, dist, np.inf).min(axis=1)
-        best_any = np.where(hit, dist, np.inf).min(axis=1)
         # Draw every random number every scan, so one fault or config change does not shift
         # the random stream of everything after it.
         u_drop, u_multi, u_extra = self._rng.random((3, n_mounts))
         noise = self._rng.standard_normal(n_mounts) * cfg.sonar_noise
         lo, hi = cfg.multipath_extra
-        # Plain floats: indexing numpy scalars one by one costs more than the ray cast.
-        best_echo_l, best_any_l = best_echo.tolist(), best_any.tolist()
+        # Plain floats: numpy's per-call cost on a few dozen rays is many times the work.
+        d_l, hit_l, inc_l = d_flat.tolist(), hit_flat.tolist(), inc_flat.tolist()
         u_drop_l, u_multi_l, u_extra_l = u_drop.tolist(), u_multi.tolist(), u_extra.tolist()
         noise_l = noise.tolist()
+        n_rays = len(d_l) // n_mounts
+        specular = cfg.specular_angle
         dropout, multipath = self.faults.sonar_dropout, cfg.multipath_prob
         max_range = cfg.sonar_max_range
         readings = []
+        inf = math.inf
         for i in range(n_mounts):
+            # The nearest echo of the transducer's rays, and the nearest hit at all.
+            best_echo = best_any = inf
+            for k in range(i * n_rays, (i + 1) * n_rays):
+                if hit_l[k]:
+                    dk = d_l[k]
+                    if dk < best_any:
+                        best_any = dk
+                    if dk < best_echo and inc_l[k] <= specular:
+                        best_echo = dk
             rng_i: float | None
             if u_drop_l[i] < dropout:
                 status, rng_i = SonarStatus.NO_ECHO, None
-            elif best_echo_l[i] != math.inf:
-                status, rng_i = SonarStatus.OK, best_echo_l[i] + noise_l[i]
-            elif best_any_l[i] != math.inf:
+            elif best_echo != inf:
+                status, rng_i = SonarStatus.OK, best_echo + noise_l[i]
+            elif best_any != inf:
                 if u_multi_l[i] < multipath:
                     status = SonarStatus.OK
-                    rng_i = best_any_l[i] * (1.0 + lo + (hi - lo) * u_extra_l[i]) + noise_l[i]
+                    rng_i = best_any * (1.0 + lo + (hi - lo) * u_extra_l[i]) + noise_l[i]
                 else:
                     status, rng_i = SonarStatus.NO_ECHO, None
             else:

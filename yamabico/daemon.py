@@ -936,7 +936,8 @@ class Daemon:
         last = self._last_cmd
         if last is not None and dt > 0.0:
             a = max(abs(cmd.left - last.left), abs(cmd.right - last.right)) / dt
-            self._max_accel_cmd = max(self._max_accel_cmd, a)
+            if a > self._max_accel_cmd:
+                self._max_accel_cmd = a
         self._last_cmd = cmd
         if fb is not None:
             m = (fb.left.velocity, fb.right.velocity, fb.left.stamp, fb.right.stamp)
@@ -945,9 +946,9 @@ class Daemon:
                 for i in (0, 1):
                     dts = m[2 + i] - prev[2 + i]
                     if dts > _EPS:
-                        self._max_accel_meas = max(
-                            self._max_accel_meas, abs(m[i] - prev[i]) / dts
-                        )
+                        a = abs(m[i] - prev[i]) / dts
+                        if a > self._max_accel_meas:
+                            self._max_accel_meas = a
             self._last_meas = m
 
     def _record(

@@ -226,10 +226,13 @@ class Odometry:
             The step since the last integrated feedback and the resulting pose.
         """
         left, right = fb.left, fb.right
-        for name, value in (("left.position", left.position), ("right.position", right.position),
-                            ("left.stamp", left.stamp), ("right.stamp", right.stamp)):
-            if not math.isfinite(value):
-                raise ValueError(f"wheel feedback {name} must be finite, got {value!r}")
+        if not (math.isfinite(left.position) and math.isfinite(right.position)
+                and math.isfinite(left.stamp) and math.isfinite(right.stamp)):
+            for name, value in (("left.position", left.position),
+                                ("right.position", right.position),
+                                ("left.stamp", left.stamp), ("right.stamp", right.stamp)):
+                if not math.isfinite(value):
+                    raise ValueError(f"wheel feedback {name} must be finite, got {value!r}")
         if self._last is None:
             self._last = (left.position, right.position, left.stamp, right.stamp)
             return OdometryStep(self._pose, 0.0, 0.0, 0.0)

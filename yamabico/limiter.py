@@ -46,7 +46,8 @@ def _ray_interval(
 ) -> tuple[float, float] | None:
     """``[lam_lo, lam_hi]`` with ``lam >= 0`` and ``lo <= lam d <= hi``, or ``None``."""
     lam_lo, lam_hi = 0.0, math.inf
-    for dk, lk, hk in zip(d, lo, hi, strict=True):
+    for k in (0, 1):
+        dk, lk, hk = d[k], lo[k], hi[k]
         if dk == 0.0:
             if not lk <= 0.0 <= hk:
                 return None
@@ -54,8 +55,10 @@ def _ray_interval(
         a, b = lk / dk, hk / dk
         if a > b:
             a, b = b, a
-        lam_lo = max(lam_lo, a)
-        lam_hi = min(lam_hi, b)
+        if a > lam_lo:
+            lam_lo = a
+        if b < lam_hi:
+            lam_hi = b
     if lam_lo > lam_hi:
         # Rounding can make a single-point intersection look empty.
         if lam_lo - lam_hi <= _SLACK * max(1.0, lam_lo):
@@ -102,15 +105,17 @@ def _box(
     to :meth:`WheelLimiter.reset` beyond ``vmax`` is brought back at the largest
     deceleration (the acceleration bound wins over the speed bound).
     """
-    lo: list[float] = []
-    hi: list[float] = []
-    for pk in p:
-        a, b = max(-vmax, pk - step), min(vmax, pk + step)
-        if a > b:
-            a = b = pk - step if pk > 0.0 else pk + step
-        lo.append(a)
-        hi.append(b)
-    return (lo[0], lo[1]), (hi[0], hi[1])
+    lo_l, hi_l = _wheel_box(p[0], step, vmax)
+    lo_r, hi_r = _wheel_box(p[1], step, vmax)
+    return (lo_l, lo_r), (hi_l, hi_r)
+
+
+def _wheel_box(pk: float, step: float, vmax: float) -> tuple[float, float]:
+    """One wheel's interval of :func:`_box` [m/s]."""
+    a, b = max(-vmax, pk - step), min(vmax, pk + step)
+    if a > b:
+        a = b = pk - step if pk > 0.0 else pk + step
+    return a, b
 
 
 class WheelLimiter:
