@@ -282,6 +282,7 @@ class Daemon:
         self._fb: DriveFeedback | None = None
         self._scan: SonarScan | None = None
         self._scan_key: tuple[float, ...] | None = None
+        self._scan_fused: SonarScan | None = None
         self.fault_reason: str | None = None
         self.reset_refusal: str | None = None
         self._send_errors = 0
@@ -716,8 +717,10 @@ class Daemon:
             if comp.corrector is not None:
                 comp.corrector.predict(step)
         correction: Correction | None = None
-        if scan is not None and comp.corrector is not None and self.sonar_correction:
+        if (scan is not None and comp.corrector is not None and self.sonar_correction
+                and scan is not self._scan_fused):
             key = tuple(r.stamp for r in scan.readings)
+            self._scan_fused = scan  # frozen: the same scan object has the same stamps
             if key != self._scan_key:
                 # Sonar rings repeat the latest scan between pings; fuse each scan once.
                 self._scan_key = key

@@ -433,6 +433,7 @@ class SonarCorrector:
         # The state and the covariance's rows as Python floats: they are 3-vectors and
         # 3 x 3 matrices, where numpy's per-call cost is many times the arithmetic.
         self._x: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._pose: Pose | None = None  # the state as a Pose, made when first asked for
         self._P: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
         self._last_stamp: list[float] = [-math.inf] * len(self.mounts)
         self.accepted_total = 0
@@ -444,8 +445,10 @@ class SonarCorrector:
     @property
     def pose(self) -> Pose:
         """The estimated pose."""
-        x, y, theta = self._x
-        return Pose(x, y, theta)
+        pose = self._pose
+        if pose is None:
+            pose = self._pose = Pose(*self._x)
+        return pose
 
     @property
     def covariance(self) -> FloatArray:
@@ -466,6 +469,7 @@ class SonarCorrector:
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"pose must be finite, got {pose!r}")
         self._x = (float(pose.x), float(pose.y), wrap_angle(float(pose.theta)))
+        self._pose = None
         self._P = tuple(p.reshape(-1).tolist())
         self._last_stamp = [-math.inf] * len(self.mounts)
         self.accepted_total = 0
@@ -504,6 +508,7 @@ class SonarCorrector:
         # arc_step's arithmetic, on the values already at hand.
         chord = ds * c
         self._x = (x + chord * cm, y + chord * sm, wrap_angle(theta + dth))
+        self._pose = None
         # F P F^T + G diag(var_s, var_th) G^T, written out.
         p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
         r00, r01, r02 = p00 + f0 * p20, p01 + f0 * p21, p02 + f0 * p22
@@ -679,6 +684,7 @@ class SonarCorrector:
         self._P = cov
         x, y, theta = self._x
         self._x = (x + d0, y + d1, wrap_angle(theta + d2))
+        self._pose = None
         self.accepted_total += len(rows)
         return Correction(d0, d1, d2, len(rows), rejected, skipped)
 
