@@ -488,6 +488,8 @@ class SimDrive(Drive):
 
     def _fault_text(self) -> str | None:
         """The latched faults in words (after :meth:`_monitor_now`), ``None`` when none."""
+        if self._link_latched is None and not self._latched:
+            return None
         parts = [f"link: {self._link_latched}"] if self._link_latched is not None else []
         parts += [f"{name}: {why}" for name, why in self._latched.items()]
         return "; ".join(parts) if parts else None
