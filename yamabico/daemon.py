@@ -282,6 +282,7 @@ class Daemon:
         self._fb: DriveFeedback | None = None
         self._scan: SonarScan | None = None
         self._scan_key: tuple[float, ...] | None = None
+        self._scan_fused: SonarScan | None = None
         self.fault_reason: str | None = None
         self.reset_refusal: str | None = None
         self._send_errors = 0
@@ -686,6 +687,11 @@ class Daemon:
 
     def _watchdog(self, t: float, read_error: str | None) -> tuple[Mode, str] | None:
         """What trips this cycle: ``(FAULT or ESTOP, reason)``, ``None`` when all is well."""
+        health = self.drive.health()
+        late = self.feedback_timeout - _EPS
+        at_l, at_r = self._advanced_at
+        if read_error is None and t - at_l < late and t - at_r < late and health.ok:
+            return None  # the common case, without building the lists below
         reasons: list[str] = []
         if read_error is not None:
             reasons.append(read_error)
@@ -695,7 +701,6 @@ class Daemon:
                 f"no wheel feedback from {', '.join(stale)} for "
                 f"{self.feedback_timeout * 1e3:.0f} ms"
             )
-        health = self.drive.health()
         reasons += [r for r in health.reasons() if r != "emergency stop"]
         if reasons:
             return Mode.FAULT, "; ".join(reasons)
@@ -715,8 +720,10 @@ class Daemon:
             if comp.corrector is not None:
                 comp.corrector.predict(step)
         correction: Correction | None = None
-        if scan is not None and comp.corrector is not None and self.sonar_correction:
+        if (scan is not None and comp.corrector is not None and self.sonar_correction
+                and scan is not self._scan_fused):
             key = tuple(r.stamp for r in scan.readings)
+            self._scan_fused = scan  # frozen: the same scan object has the same stamps
             if key != self._scan_key:
                 # Sonar rings repeat the latest scan between pings; fuse each scan once.
                 self._scan_key = key
@@ -936,7 +943,8 @@ class Daemon:
         last = self._last_cmd
         if last is not None and dt > 0.0:
             a = max(abs(cmd.left - last.left), abs(cmd.right - last.right)) / dt
-            self._max_accel_cmd = max(self._max_accel_cmd, a)
+            if a > self._max_accel_cmd:
+                self._max_accel_cmd = a
         self._last_cmd = cmd
         if fb is not None:
             m = (fb.left.velocity, fb.right.velocity, fb.left.stamp, fb.right.stamp)
@@ -945,9 +953,9 @@ class Daemon:
                 for i in (0, 1):
                     dts = m[2 + i] - prev[2 + i]
                     if dts > _EPS:
-                        self._max_accel_meas = max(
-                            self._max_accel_meas, abs(m[i] - prev[i]) / dts
-                        )
+                        a = abs(m[i] - prev[i]) / dts
+                        if a > self._max_accel_meas:
+                            self._max_accel_meas = a
             self._last_meas = m
 
     def _record(
