@@ -14,7 +14,11 @@ Every planner gets the same queries:
 
 * **ours**: the sensor net and :meth:`QueryPlanner.prepare` once per map (timed apart, its
   landmarks on their own), then one :meth:`QueryPlanner.plan` per query with the length
-  cost; every path it returns is checked again by :func:`planner.curves.validate`;
+  cost (the bar RRT*'s lengths are measured by); every path it returns is checked again
+  by :func:`planner.curves.validate`;
+* **ours, default cost**: the same queries planned with the config's ``[cost] model``
+  (``sonar``, with its stop and reversal penalties), the cost the robot drives: its
+  stops that are not cusps are the ones a mission meets;
 * **OMPL RRTConnect** (5 s budget; it returns its first solution) and **OMPL RRT\\*** (1 s,
   its best path at the end of the budget), Reeds-Shepp with turning radius
   ``1 / kappa_max``, states checked on the map's precomputed clearance grid
@@ -81,6 +85,8 @@ GOAL_SUCCESS = 0.99
 GOAL_MEDIAN_S = 0.020
 GOAL_LENGTH_RATIO = 1.1
 GOAL_NEAR_LENGTH_RATIO = 1.3
+#: Largest share of paths with a stop that is not a cusp, planned with the default cost.
+GOAL_STOP_SHARE = 0.05
 
 COLUMNS = ["map", "queries", "planner", "success", "median s", "p95 s", "median length m",
            "reversals/path", "non-cusp stops", "invalid"]
@@ -289,6 +295,7 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
         t_marks = time.perf_counter() - t0
         model = planner.prepare("length")
         t_prepare = time.perf_counter() - t0
+        default = planner.prepare(None)
         grid: ClearanceGrid | None = None
         t_grid = 0.0
         if ompl:
@@ -309,12 +316,21 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
             for o in ours:
                 if o.reason is not None:
                     reasons[f"{case.name}, {set_name}: {o.reason}"] += 1
+            driven = run_ours(planner, default, queries, world, limits)
+            res.rows.append(row(case.name, set_name, f"ours, {default.name} cost (default)",
+                                driven))
             ok = sum(o.ok for o in ours) / len(ours)
             median = _median([o.seconds for o in ours])
             goals.append(f"{case.name}, {set_name}: success {100 * ok:.0f}% (goal >= "
                          f"{100 * GOAL_SUCCESS:.0f}%: {_verdict(ok >= GOAL_SUCCESS)}), median "
                          f"{1e3 * median:.1f} ms (goal <= {1e3 * GOAL_MEDIAN_S:g} ms: "
                          f"{_verdict(median <= GOAL_MEDIAN_S)})")
+            solved = [o for o in driven if o.ok]
+            share = sum(o.other_stops > 0 for o in solved) / max(len(solved), 1)
+            goals.append(f"{case.name}, {set_name}: paths with a stop that is not a cusp, "
+                         f"with the cost the robot drives ({default.name}): {100 * share:.0f}% "
+                         f"(goal <= {100 * GOAL_STOP_SHARE:.0f}%: "
+                         f"{_verdict(share <= GOAL_STOP_SHARE)})")
             if grid is None:
                 continue
             runs: dict[str, list[Outcome]] = {}
