@@ -133,6 +133,7 @@ watching) is the event loop's, i.e. wall time; the status's ``"t"`` is the daemo
 from __future__ import annotations
 
 from yamabico.operator.codec import (
+    HEADER_SIZE,
     KEY_ENV,
     Inbound,
     LinkCodec,
@@ -147,10 +148,12 @@ from yamabico.operator.codec import (
     split_payload,
 )
 from yamabico.operator.intake import (
-    MAX_ESTOP_CANDIDATES,
+    ESTOP_FRAME_SIZES,
+    EstopsFound,
     FrameIntake,
     IntakeBatch,
     IntakeCounters,
+    find_estops,
 )
 from yamabico.operator.link import (
     LinkStats,
@@ -200,9 +203,10 @@ from yamabico.operator.status import (
 )
 
 __all__ = [
+    "ESTOP_FRAME_SIZES",
     "FLAG_AUTH",
+    "HEADER_SIZE",
     "KEY_ENV",
-    "MAX_ESTOP_CANDIDATES",
     "MAX_PAYLOAD",
     "MAX_TELEMETRY_HZ",
     "MAX_TEXT",
@@ -215,6 +219,7 @@ __all__ = [
     "DaemonLike",
     "Drive",
     "Estop",
+    "EstopsFound",
     "FaultNote",
     "FrameIntake",
     "GoalOutcome",
@@ -253,6 +258,7 @@ __all__ = [
     "WirePose",
     "decode_body",
     "encode_body",
+    "find_estops",
     "load_key",
     "split_payload",
     "status_of",

@@ -60,6 +60,7 @@ from yamabico.operator.messages import (
 )
 
 __all__ = [
+    "HEADER_SIZE",
     "KEY_ENV",
     "Inbound",
     "LinkCodec",
@@ -78,6 +79,8 @@ __all__ = [
 KEY_ENV = "YAMABICO_OPERATOR_KEY"
 
 _HEADER = struct.Struct(">BBBQ")
+#: Bytes of a payload's header: version, type, flags, counter.
+HEADER_SIZE = _HEADER.size
 _ZERO_SESSION = bytes(SESSION_SIZE)
 _HANDSHAKE = frozenset({MsgType.HELLO, MsgType.HELLO_REPLY})
 _OUTCOMES: tuple[GoalOutcome, ...] = tuple(GoalOutcome)

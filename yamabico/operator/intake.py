@@ -8,15 +8,25 @@ second, ``check_burst`` at once), and every frame the link accepts gives its tok
 only rejected traffic (wrong or missing tags, corruption) drains the bucket, and an
 operator's own frames pass as long as no flood is on. Beyond the budget, frames are shed
 without being looked at one by one: they are counted by their delimiters (C code, not a
-loop per frame), and searched for ESTOP with one regular expression.
+loop per frame), and searched for ESTOP in bulk.
 
-Finding ESTOP in a flood: a frame is ``COBS(payload + CRC) + 0x00`` and COBS copies the
-bytes before the payload's first zero behind one code byte, so the encoded frame of every
-payload that starts with ``PROTOCOL_VERSION, ESTOP`` starts with a code byte of at least 3
-followed by those two bytes. Those candidates, and only those, are decoded and their CRC
-checked; the first good ESTOP of a batch is kept (the daemon needs one), at most
-:data:`MAX_ESTOP_CANDIDATES` are tried per batch. Everything else the bucket does not pay
-for is dropped and counted as ``shed``.
+Finding ESTOP in a flood: the link honours an ESTOP whatever its tag and counter, so an
+ESTOP frame is any frame whose payload the codec accepts as one: the header (version
+:data:`~yamabico.operator.messages.PROTOCOL_VERSION`, type ESTOP, flags 0 or
+:data:`~yamabico.operator.messages.FLAG_AUTH`, any counter), no body, the tag when the
+flag says so, and a good CRC. Those payloads have two lengths, so their frames
+(``COBS(payload + CRC) + 0x00``) have two, and the search takes every frame of the bytes
+not checked one by one, picks those of an ESTOP's length, and decodes (COBS) and checks
+(header, CRC) all of them at once as rows of a numpy array: a handful of array operations
+per byte of the frame, whatever the number of candidates. Nothing is capped, so no flood,
+of ESTOP look-alikes or anything else, can hide an ESTOP, and an ESTOP-only flood costs a
+batch O(its bytes) in C plus a fixed number of numpy calls (about a hundred).
+
+Every ESTOP is reported by the :meth:`FrameIntake.feed` that completes it: checked within
+the budget (among the payloads, in order), or found among the frames shed, or found among
+the whole frames left for the next call by ``max_frames``; these last are reported at once
+(stop first) and checked again, in order, when their turn comes. A batch carries the first
+ESTOP it found and how many it found (the daemon needs one: they all mean the same).
 
 The intake is used by one thread (the link's reader); its counters may be read from any.
 """
@@ -24,21 +34,131 @@ The intake is used by one thread (the link's reader); its counters may be read f
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 
-from hal.framing import DELIMITER, FrameDecoder
-from yamabico.operator.messages import PROTOCOL_VERSION, MsgType
+import numpy as np
+import numpy.typing as npt
 
-__all__ = ["MAX_ESTOP_CANDIDATES", "FrameIntake", "IntakeBatch", "IntakeCounters"]
+from hal.framing import CRC_SIZE, DELIMITER, FrameDecoder
+from yamabico.operator.codec import HEADER_SIZE
+from yamabico.operator.messages import FLAG_AUTH, PROTOCOL_VERSION, TAG_SIZE, MsgType
 
-#: ESTOP candidates decoded per batch at most (each costs a COBS decode and a CRC).
-MAX_ESTOP_CANDIDATES = 2000
+__all__ = ["ESTOP_FRAME_SIZES", "EstopsFound", "FrameIntake", "IntakeBatch",
+           "IntakeCounters", "find_estops"]
 
-_ESTOP_START = bytes([PROTOCOL_VERSION, int(MsgType.ESTOP)])
-# A delimiter, then a COBS code byte >= 3 and the payload's first two bytes, then the rest
-# of the frame up to (not including) its delimiter.
-_ESTOP_FRAME = re.compile(b"\\x00([\\x03-\\xff]" + re.escape(_ESTOP_START) + b"[^\\x00]*)")
+_U8 = npt.NDArray[np.uint8]
+
+#: The flags byte of an ESTOP payload -> the length of its frame without the delimiter
+#: [bytes]: COBS adds one code byte to a payload (plus CRC) under 254 bytes.
+ESTOP_FRAME_SIZES: dict[int, int] = {
+    0: HEADER_SIZE + CRC_SIZE + 1,
+    FLAG_AUTH: HEADER_SIZE + TAG_SIZE + CRC_SIZE + 1,
+}
+
+
+def _crc_table() -> npt.NDArray[np.uint16]:
+    # CRC16 XMODEM (hal.framing.crc16) one byte at a time: crc' = crc << 8 ^ T[crc >> 8 ^ b].
+    table = np.zeros(256, np.uint16)
+    for i in range(256):
+        c = i << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1021) if c & 0x8000 else c << 1
+        table[i] = c & 0xFFFF
+    return table
+
+
+_CRC_TABLE = _crc_table()
+
+
+@dataclass(frozen=True, slots=True)
+class EstopsFound:
+    """What :func:`find_estops` found.
+
+    Parameters
+    ----------
+    count
+        ESTOP frames found.
+    first
+        The payload of the first of them (``None`` when none was).
+    """
+
+    count: int = 0
+    first: bytes | None = None
+
+
+def find_estops(frames: bytes) -> EstopsFound:
+    """The ESTOP frames (module docstring) among whole frames, checked all at once.
+
+    Parameters
+    ----------
+    frames
+        Bytes that start where a frame starts and end with a delimiter (or are empty).
+
+    Returns
+    -------
+    EstopsFound
+        How many frames are ESTOPs, and the first one's payload.
+    """
+    if not frames:
+        return EstopsFound()
+    if frames[-1:] != DELIMITER:
+        raise ValueError("find_estops needs whole frames: the bytes must end with a delimiter")
+    data = np.frombuffer(frames, np.uint8)
+    ends = np.flatnonzero(data == 0)
+    starts = np.empty_like(ends)
+    starts[0] = 0
+    starts[1:] = ends[:-1] + 1
+    sizes = ends - starts
+    count = 0
+    first_at = len(frames)
+    first: bytes | None = None
+    for flags, size in ESTOP_FRAME_SIZES.items():
+        at = starts[sizes == size]
+        # Every ESTOP passes this (its first zero, the flags byte or later, comes after the
+        # version and the type, so COBS copied them right behind a code byte >= 3); most
+        # other frames do not, and the decoding below is for the rest.
+        at = at[(data[at] >= 3) & (data[at + 1] == PROTOCOL_VERSION)
+                & (data[at + 2] == int(MsgType.ESTOP))]
+        if not at.size:
+            continue
+        body, whole = _cobs_decode(data[at[:, None] + np.arange(size)])
+        payload = body[:, :-CRC_SIZE]
+        crc = (body[:, -2].astype(np.uint16) << 8) | body[:, -1]
+        good = (whole & (payload[:, 0] == PROTOCOL_VERSION)
+                & (payload[:, 1] == int(MsgType.ESTOP)) & (payload[:, 2] == flags)
+                & (_crc16(payload) == crc))
+        hits = np.flatnonzero(good)
+        count += int(hits.size)
+        if hits.size and int(at[hits[0]]) < first_at:
+            first_at = int(at[hits[0]])
+            first = payload[hits[0]].tobytes()
+    return EstopsFound(count, first)
+
+
+def _cobs_decode(rows: _U8) -> tuple[_U8, npt.NDArray[np.bool_]]:
+    """COBS-decode frames of one length (rows, no zero byte, no delimiter) at once.
+
+    Returns the decoded rows (one byte shorter) and whether each row's chain of code bytes
+    ends exactly at its end (else it is not COBS: the library raises for it). A group of
+    254 bytes (code 0xFF) cannot fit in an ESTOP's frame, so every code byte after the
+    first stands for a zero.
+    """
+    n, size = rows.shape
+    out = np.empty((n, size - 1), np.uint8)
+    code_at = rows[:, 0].astype(np.int64)
+    for j in range(1, size):
+        is_code = code_at == j
+        out[:, j - 1] = np.where(is_code, 0, rows[:, j])
+        code_at = np.where(is_code, j + rows[:, j], code_at)
+    return out, code_at == size
+
+
+def _crc16(rows: _U8) -> npt.NDArray[np.uint16]:
+    """CRC16 XMODEM of every row at once (:func:`hal.framing.crc16`)."""
+    crc = np.zeros(rows.shape[0], np.uint16)
+    for j in range(rows.shape[1]):
+        crc = (crc << 8) ^ _CRC_TABLE[(crc >> 8) ^ rows[:, j]]
+    return crc
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,9 +171,10 @@ class IntakeCounters:
         Frames checked with a good CRC; checked frames that failed COBS or the CRC; frames
         longer than the limit or cut short by a reset (:mod:`hal.framing`).
     shed
-        Frames skipped unchecked beyond the budget (counted by their delimiters).
+        Frames skipped unchecked beyond the budget (ESTOPs among them included).
     estops_found
-        ESTOPs found among the frames shed.
+        ESTOPs found among the frames not checked when they arrived (shed, or left for the
+        next call, where they are checked again).
     """
 
     frames: int = 0
@@ -72,14 +193,19 @@ class IntakeBatch:
     payloads
         Payloads of the frames checked (good CRC), in the order they came.
     estops
-        Payloads of ESTOP frames found among those shed (good CRC); at most one.
+        The payload of the first ESTOP found among the frames not checked in this call
+        (shed, or left for the next call); at most one.
     shed
-        Frames skipped unchecked.
+        Frames skipped unchecked (ESTOPs among them included).
+    estops_found
+        ESTOPs found among the frames not checked in this call (``estops`` holds the
+        first).
     """
 
     payloads: tuple[bytes, ...] = ()
     estops: tuple[bytes, ...] = ()
     shed: int = 0
+    estops_found: int = 0
 
 
 class FrameIntake:
@@ -104,12 +230,12 @@ class FrameIntake:
         self.check_rate = float(check_rate)
         self.check_burst = float(check_burst)
         self._decoder = FrameDecoder(max_payload)
-        self._estop_decoder = FrameDecoder(max_payload)
         # Longest encoded frame the decoder takes: a partial frame beyond it is noise.
         self._max_encoded = max_payload + 2 + (max_payload + 2) // 254 + 1
         self._partial = b""
         self._overflow = False  # the partial frame grew too long: drop it at its end
         self._backlog = b""  # whole frames (and a partial one) left by max_frames
+        self._searched = 0  # bytes of the backlog already searched for ESTOP
         self._tokens = self.check_burst
         self._stamp: float | None = None
         self._dropped = 0
@@ -139,6 +265,7 @@ class FrameIntake:
         self._partial = b""
         self._overflow = False
         self._backlog = b""
+        self._searched = 0
 
     @property
     def has_backlog(self) -> bool:
@@ -148,11 +275,17 @@ class FrameIntake:
     def feed(self, chunk: bytes, now: float, max_frames: int | None = None) -> IntakeBatch:
         """Take the next bytes from the port, received at ``now`` [s] (any monotonic clock).
 
-        Returns the frames checked within the budget and any ESTOP among those shed. With
-        ``max_frames``, at most that many frames are checked in this call; whole frames
-        beyond it that the budget would pay for are kept (:attr:`has_backlog`) for the
-        next call, which may pass an empty ``chunk``, so a caller in a control loop's
-        thread works in bounded batches and sheds nothing it could afford.
+        Returns the frames checked within the budget and the ESTOPs among the others (the
+        module docstring). With ``max_frames``, at most that many frames are checked in
+        this call; whole frames beyond it that the budget would pay for are kept
+        (:attr:`has_backlog`) for the next call, which may pass an empty ``chunk``, so a
+        caller in a control loop's thread works in bounded batches and sheds nothing it
+        could afford.
+
+        The cost of a call is at most ``max_frames`` frames checked one by one, plus C and
+        numpy work in proportion to the bytes not searched before (each byte is searched
+        for ESTOP once, whatever the calls it waits through) and a fixed number of numpy
+        calls.
         """
         if max_frames is not None and max_frames < 1:
             raise ValueError(f"max_frames must be >= 1, got {max_frames!r}")
@@ -161,9 +294,12 @@ class FrameIntake:
                                self._tokens + (now - self._stamp) * self.check_rate)
         self._stamp = now if self._stamp is None else max(self._stamp, now)
         data = bytes(chunk)
+        searched = 0  # bytes at the start of ``data`` already searched for ESTOP
         if self._backlog:
             data = self._backlog + data
+            searched = self._searched
             self._backlog = b""
+            self._searched = 0
         elif self._overflow:
             # Inside a frame too long to be one: skip to its end.
             i = data.find(DELIMITER)
@@ -192,25 +328,23 @@ class FrameIntake:
         if end > last:
             self._keep_partial(data[last + 1:])
             return IntakeBatch(payloads)
+        # The whole frames not checked now, from a frame's start (``end`` and ``searched``
+        # both follow a delimiter) to the last delimiter, searched unless they were before.
+        found = find_estops(data[max(end, searched):last + 1])
+        self._estops += found.count
+        estops = () if found.first is None else (found.first,)
         if self._tokens >= 1.0:
-            # Stopped by max_frames, not by the budget: the rest waits for the next call.
+            # Stopped by max_frames, not by the budget: the rest waits for the next call
+            # (its ESTOPs are reported now, and again when they are checked).
             self._backlog = data[end:]
-            return IntakeBatch(payloads)
+            self._searched = last + 1 - end
+            return IntakeBatch(payloads, estops, 0, found.count)
         self._keep_partial(data[last + 1:])
-        rest = data[end:last + 1]
-        shed = rest.count(DELIMITER)
-        estops: list[bytes] = []
-        # ``rest`` follows a delimiter (or starts the data): give the pattern its delimiter.
-        for tried, m in enumerate(_ESTOP_FRAME.finditer(DELIMITER + rest)):
-            if tried >= MAX_ESTOP_CANDIDATES:
-                break
-            found = self._estop_decoder.feed(m.group(1) + DELIMITER)
-            if found and found[0][:2] == _ESTOP_START:
-                estops.append(found[0])
-                break
-        self._shed += shed - len(estops)
-        self._estops += len(estops)
-        return IntakeBatch(payloads, tuple(estops), shed - len(estops))
+        zero = np.frombuffer(data, np.uint8, last + 1 - end, end) == 0
+        # Frames, not delimiters: a delimiter right after another (or first) is idle filler.
+        shed = int(np.count_nonzero(zero[1:] & ~zero[:-1]))
+        self._shed += shed
+        return IntakeBatch(payloads, estops, shed, found.count)
 
     def _keep_partial(self, tail: bytes) -> None:
         if len(tail) > self._max_encoded:

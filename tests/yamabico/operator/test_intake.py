@@ -1,17 +1,33 @@
-"""The operator link's intake: a checking budget, shedding, and ESTOP found in a flood."""
+"""The operator link's intake: a checking budget, shedding, and every ESTOP found in any stream."""
 
 from __future__ import annotations
 
 import itertools
 import os
+import struct
+from dataclasses import dataclass
+from unittest.mock import patch
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 
 from hal.framing import FrameDecoder, encode_frame
 from tests.budget import examples
-from yamabico.operator import MAX_PAYLOAD, Drive, Estop, FrameIntake, LinkCodec, Role
+from yamabico.operator import (
+    FLAG_AUTH,
+    MAX_PAYLOAD,
+    PROTOCOL_VERSION,
+    TAG_SIZE,
+    Drive,
+    Estop,
+    EstopsFound,
+    FrameIntake,
+    LinkCodec,
+    MsgType,
+    Role,
+)
+from yamabico.operator import intake as intake_module
 
 KEY = b"k" * 32
 
@@ -53,31 +69,148 @@ def test_within_the_budget_it_yields_what_the_decoder_does(
     assert intake.counters.frames == len(payloads)
 
 
-@settings(max_examples=examples(40))
-@given(n_before=st.integers(0, 400), n_after=st.integers(0, 50), auth=st.booleans(),
-       cuts=st.lists(st.integers(0, 100_000), max_size=8))
-def test_an_estop_is_found_among_the_frames_shed(n_before: int, n_after: int, auth: bool,
-                                                 cuts: list[int]) -> None:
-    flood = garbage_drive()
-    stream = flood * n_before + estop(auth) + flood * n_after
-    intake = FrameIntake(MAX_PAYLOAD, check_rate=1.0, check_burst=5.0)
-    checked: list[bytes] = []
-    found: list[bytes] = []
-    shed = 0
-    for chunk in cut(stream, cuts):
-        batch = intake.feed(chunk, 0.0)  # no time passes: the budget is the burst
-        checked += batch.payloads
-        found += batch.estops
-        shed += batch.shed
-    total = n_before + 1 + n_after
-    assert len(checked) == min(5, total)
-    estops_checked = sum(p[1] == 0x05 for p in checked)
-    assert estops_checked + len(found) == 1  # the ESTOP, checked or found, exactly once
-    assert len(checked) + len(found) + shed == total
-    assert intake.counters.shed == shed
-    if found:
-        inb = LinkCodec(KEY, Role.ROBOT, session=bytes(8)).open(found[0])
-        assert isinstance(inb.message, Estop)
+# --- ESTOP in any stream -------------------------------------------------------------
+
+ROBOT = LinkCodec(KEY, Role.ROBOT, session=bytes(8))
+_DRIVE_PAYLOAD = FrameDecoder(MAX_PAYLOAD).feed(operator().seal(Drive(0.5, 0.0)).data)[0]
+
+
+def is_estop(payload: bytes) -> bool:
+    """The oracle: what the link does with the payload (an ESTOP is honoured whatever its
+    tag and counter)."""
+    return isinstance(ROBOT.open(payload).message, Estop)
+
+
+def flip(frame: bytes, at: int, to: int) -> bytes:
+    """``frame`` with one byte before its delimiter changed to another non-zero value."""
+    i = at % (len(frame) - 1)
+    value = to % 255 + 1
+    if value == frame[i]:
+        value = value % 255 + 1
+    return frame[:i] + bytes([value]) + frame[i + 1:]
+
+
+_counters = st.integers(0, 2**64 - 1)
+_estop = st.builds(
+    lambda auth, counter, tag: encode_frame(
+        struct.pack(">BBBQ", PROTOCOL_VERSION, int(MsgType.ESTOP), FLAG_AUTH if auth else 0,
+                    counter) + (tag if auth else b"")),
+    st.booleans(), _counters, st.binary(min_size=TAG_SIZE, max_size=TAG_SIZE))
+_pieces = st.one_of(
+    _estop,
+    # ESTOP look-alikes: a flipped byte (mostly a bad CRC), or the right start and a good
+    # CRC but the wrong length (the codec refuses the body).
+    st.builds(flip, _estop, st.integers(0, 99), st.integers(0, 254)),
+    st.builds(lambda flags, body: encode_frame(
+        bytes([PROTOCOL_VERSION, int(MsgType.ESTOP), flags]) + body),
+        st.sampled_from([0, FLAG_AUTH]), st.binary(max_size=50)),
+    # The flood: well-framed DRIVEs with random tags, some corrupted or cut short.
+    st.builds(lambda tag: encode_frame(_DRIVE_PAYLOAD[:-TAG_SIZE] + tag),
+              st.binary(min_size=TAG_SIZE, max_size=TAG_SIZE)),
+    st.builds(lambda tag, at, to: flip(encode_frame(_DRIVE_PAYLOAD[:-TAG_SIZE] + tag), at, to),
+              st.binary(min_size=TAG_SIZE, max_size=TAG_SIZE), st.integers(0, 99),
+              st.integers(0, 254)),
+    st.builds(lambda tag, n: encode_frame(_DRIVE_PAYLOAD[:-TAG_SIZE] + tag)[:n] + b"\x00",
+              st.binary(min_size=TAG_SIZE, max_size=TAG_SIZE), st.integers(1, 60)),
+    # Garbage (it may run into the next frame, which is then not an ESTOP any more) and
+    # idle delimiters.
+    st.binary(max_size=120),
+    st.integers(1, 3).map(lambda n: b"\x00" * n),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Feed:
+    """One read: how many bytes, after how long [s], how many frames at most, and how many
+    of the frames checked before it the link accepted (tokens given back)."""
+
+    size: int
+    dt: float
+    max_frames: int | None
+    refunds: int
+
+
+_feeds = st.builds(Feed, st.one_of(st.integers(1, 80), st.integers(1, 3000)),
+                   st.sampled_from([0.0, 1e-4, 2e-3, 0.05, 1.0]),
+                   st.one_of(st.none(), st.integers(1, 4)), st.integers(0, 3))
+
+
+def expected_estops(stream: bytes, max_payload: int) -> list[tuple[int, bytes]]:
+    """Every ESTOP frame of the stream: its delimiter's offset and its payload."""
+    out = []
+    start = 0
+    while (end := stream.find(b"\x00", start)) >= 0:
+        found = FrameDecoder(max_payload).feed(stream[start:end + 1])
+        if found and is_estop(found[0]):
+            out.append((end, found[0]))
+        start = end + 1
+    return out
+
+
+@settings(max_examples=examples(150))
+@given(pieces=st.lists(_pieces, max_size=80), feeds=st.lists(_feeds, min_size=1, max_size=30),
+       rate=st.sampled_from([1.0, 50.0, 500.0]), burst=st.sampled_from([1.0, 3.0, 20.0, 200.0]),
+       max_payload=st.sampled_from([64, MAX_PAYLOAD]))
+def test_every_estop_is_reported_by_the_batch_that_completes_it(
+        pieces: list[bytes], feeds: list[Feed], rate: float, burst: float,
+        max_payload: int) -> None:
+    stream = b"".join(pieces)
+    estops = expected_estops(stream, max_payload)
+    # Told apart by their payloads (a twin would be indistinguishable from a re-report).
+    assume(len({p for _, p in estops}) == len(estops))
+    intake = FrameIntake(max_payload, check_rate=rate, check_burst=burst)
+    at, now = 0, 0.0
+    searched = 0
+    real_find = intake_module.find_estops
+
+    def counting_find(frames: bytes) -> EstopsFound:
+        nonlocal searched
+        searched += len(frames)
+        return real_find(frames)
+
+    with patch.object(intake_module, "find_estops", counting_find):
+        k = 0
+        while at < len(stream) or intake.has_backlog:
+            f = feeds[k % len(feeds)]
+            k += 1
+            chunk = stream[at:at + f.size]
+            now += f.dt
+            batch = intake.feed(chunk, now, f.max_frames)
+            done = [p for end, p in estops if at <= end < at + len(chunk)]
+            at += len(chunk)
+            checked = {p for p in batch.payloads if is_estop(p)}
+            missed = [p for p in done if p not in checked]
+            # Completed now and not checked now: found, all of them, the first reported.
+            assert batch.estops_found == len(missed)
+            assert batch.estops == tuple(missed[:1])
+            if missed:
+                event("an ESTOP found " + ("in the backlog" if intake.has_backlog else
+                                           "among the frames shed"))
+            if f.max_frames is not None:
+                assert len(batch.payloads) <= f.max_frames
+            for _ in range(f.refunds):
+                intake.refund()
+    # Each byte was searched at most once, however many calls its frame waited through.
+    assert searched <= len(stream)
+    # And every frame was checked, shed or dropped (idle delimiters are no frames).
+    c = intake.counters
+    whole = stream[:stream.rfind(b"\x00") + 1]
+    assert c.frames + c.corrupted + c.dropped + c.shed == len(
+        [f for f in whole.split(b"\x00") if f])
+
+
+def test_an_estop_only_flood_is_searched_in_bulk() -> None:
+    """A flood of ESTOP look-alikes (bad CRCs) with one real ESTOP at its end: found, with
+    nothing capped, and the real ones of an ESTOP-only flood all counted."""
+    real = estop(False)
+    fake = flip(real, len(real) - 2, real[-2])  # the CRC's last byte changed
+    intake = FrameIntake(MAX_PAYLOAD, check_rate=1.0, check_burst=1.0)
+    batch = intake.feed(fake * 4000 + real, 0.0)
+    assert intake.counters.corrupted == 1  # the budget: one frame checked
+    assert batch.estops_found == 1 and is_estop(batch.estops[0])
+    assert batch.shed == 4000
+    batch = intake.feed(estop(True) * 3000, 0.0)
+    assert batch.estops_found == 3000 and batch.shed == 3000
 
 
 def test_the_bucket_refills_at_its_rate_and_accepted_frames_refund() -> None:
