@@ -21,8 +21,9 @@ meeting room -> office N5) twice:
    second one unauthenticated ESTOP (the daemon is reset in process after each). Reported:
    the loop's mean rate over the flood, the p99 of its jitter, its overruns, the flood's
    size and how much of it the link shed unchecked, and the ESTOP latency from the moment
-   the writer's ``write`` put it into the port (behind whatever the flood had filled the
-   port with) to the drive's e-stop (both processes read ``CLOCK_MONOTONIC``).
+   the writer's ``write`` of it began (it goes into the port behind whatever the flood had
+   filled the port with) to the drive's e-stop (both processes read ``CLOCK_MONOTONIC``;
+   :func:`pair_estops`), with the ESTOPs never honoured.
    Twice: with plain scheduling and with ``[control] realtime_priority`` (SCHED_FIFO for
    the loop's thread, where permitted). The writer runs at nice 10, as the far end of a
    radio link would not share the robot's cores. Goals: the rate within 2 % of 100 Hz,
@@ -35,7 +36,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import bisect
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -43,6 +46,7 @@ import sys
 import tempfile
 import time
 import tty
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -82,10 +86,11 @@ _FRAME_BYTES = 63
 def flood_writer(fd: int, seconds: float, estop_every: float, nice: int = 10) -> None:
     """Flood ``fd`` for ``seconds`` with garbage DRIVEs, an ESTOP every ``estop_every`` s.
 
-    Run in a process of its own (``python -c``); prints, one line each, the
-    ``time.monotonic()`` once every ESTOP's write returned (the ESTOP is in the port, behind
-    what the flood filled it with), then ``bytes <n>``. What the daemon answers is read and
-    thrown away, as an operator's end would read it.
+    Run in a process of its own (``python -c``); prints, one line each, ``estop <before>
+    <after>``: the ``time.monotonic()`` just before every ESTOP's write began and just after
+    it returned (the ESTOP went into the port, behind what the flood filled it with,
+    between the two), then ``bytes <n>``. What the daemon answers is read and thrown away,
+    as an operator's end would read it.
     """
     import threading
 
@@ -117,8 +122,12 @@ def flood_writer(fd: int, seconds: float, estop_every: float, nice: int = 10) ->
     due = t0 + estop_every
     while time.monotonic() - t0 < seconds:
         if time.monotonic() >= due:
+            before = time.monotonic()
             write_all(stop)
-            print(time.monotonic(), flush=True)
+            after = time.monotonic()
+            # The reader may stop the drive before this (niced) process runs again: only
+            # the stamp taken before the write is sure to precede the e-stop.
+            print("estop", before, after, flush=True)
             due += estop_every
         write_all(blob)
         sent += len(blob)
@@ -155,7 +164,9 @@ async def _flood(config: DaemonConfig, seconds: float) -> dict[str, Any]:
 
             async def drive() -> None:
                 while proc.returncode is None:
-                    if daemon.state is Mode.ESTOP:
+                    # Reset only once the e-stop reached the drive: a reset in between
+                    # would clear it before it was sent, and the ESTOP would go unmeasured.
+                    if daemon.state is Mode.ESTOP and be.drive.health().estopped:
                         await daemon.reset()
                     if daemon.state in (Mode.IDLE, Mode.MANUAL):
                         daemon.manual(Twist(0.2, 0.0))
@@ -174,14 +185,55 @@ async def _flood(config: DaemonConfig, seconds: float) -> dict[str, Any]:
     finally:
         os.close(master)
         os.close(slave)
-    lines = out.decode().split()
-    sent = int(lines[lines.index("bytes") + 1])
-    stamps = [float(x) for x in lines[:lines.index("bytes")]]
-    latencies = [min((e for e in estops if e >= s), default=float("inf")) - s for s in stamps]
+    writes: list[EstopWrite] = []
+    sent = 0
+    for line in out.decode().splitlines():
+        word, *values = line.split()
+        if word == "estop":
+            writes.append(EstopWrite(float(values[0]), float(values[1])))
+        elif word == "bytes":
+            sent = int(values[0])
+    latencies = pair_estops(writes, estops)
+    # How often the drive stopped before the writer's stamp after its write.
+    early = sum(w.before + lat < w.after for w, lat in zip(writes, latencies, strict=True))
     st, ls = daemon.stats(), link.stats()
     return {"stats": st, "rate": st.cycles / wall, "process_cpu": cpu, "mb": sent / 1e6,
             "seconds": wall, "frames": sent // _FRAME_BYTES, "shed": ls.shed,
-            "checked": ls.frames, "latencies": latencies, "state": daemon.state.value}
+            "checked": ls.frames, "latencies": latencies, "early": early,
+            "state": daemon.state.value}
+
+
+@dataclass(frozen=True, slots=True)
+class EstopWrite:
+    """One ESTOP the flood writer put into the port.
+
+    Parameters
+    ----------
+    before, after
+        ``time.monotonic()`` just before the write began and just after it returned [s].
+    """
+
+    before: float
+    after: float
+
+
+def pair_estops(writes: list[EstopWrite], stops: list[float]) -> list[float]:
+    """Each write's latency to the drive's e-stop [s]; ``inf`` for one never honoured.
+
+    Write ``k`` owns the first e-stop at or after its ``before`` and before the next
+    write's ``before``: the ESTOP cannot act before its write began, and an e-stop after
+    the next write began may be that one's. The latency is counted from ``before``, so it
+    includes any wait for room in the port and is never below the true one; counting from
+    ``after`` would pair a write with the next second's e-stop whenever the drive stopped
+    before the (niced) writer ran again to take its stamp.
+    """
+    stops = sorted(stops)
+    out: list[float] = []
+    for k, w in enumerate(writes):
+        limit = writes[k + 1].before if k + 1 < len(writes) else math.inf
+        i = bisect.bisect_left(stops, w.before)
+        out.append(stops[i] - w.before if i < len(stops) and stops[i] < limit else math.inf)
+    return out
 
 
 def _flood_rows(res: BenchResult, seconds: float) -> None:
@@ -205,9 +257,11 @@ def _flood_rows(res: BenchResult, seconds: float) -> None:
             f"); {f['mb'] / f['seconds']:.1f} MB/s of frames "
             f"({f['frames'] / f['seconds']:,.0f} a second), "
             f"{f['shed'] / max(f['shed'] + f['checked'], 1):.1%} of them shed unchecked; "
-            f"{len(lat)} ESTOPs, in the port -> the drive's e-stop: median "
+            f"{len(lat)} ESTOPs ({sum(math.isinf(x) for x in lat)} never honoured), from "
+            f"the start of the write into the port to the drive's e-stop: median "
             + (f"{1e3 * statistics.median(lat):.1f} ms, max {1e3 * max(lat):.1f} ms"
-               if lat else "-") + f" ({'met' if ok_estop else 'NOT met'})")
+               if lat else "-") + f" ({'met' if ok_estop else 'NOT met'}); "
+            f"{f['early']} stopped before the writer's write returned")
     res.notes.append(
         f"flood goals: rate within {100 * FLOOD_RATE_GOAL:g} % of 100 Hz, every ESTOP "
         f"within {1e3 * FLOOD_ESTOP_GOAL:g} ms; load average of the host afterwards "
