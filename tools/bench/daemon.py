@@ -28,6 +28,8 @@ meeting room -> office N5) twice:
    the loop's thread, where permitted). The writer runs at nice 10, as the far end of a
    radio link would not share the robot's cores. Goals: the rate within 2 % of 100 Hz,
    ESTOP within 20 ms.
+4. **intake**: what one 64 KiB read costs the link's intake with its budget spent, for
+   floods of random-tag DRIVEs, ESTOP look-alikes and ESTOPs (:func:`_intake_costs`).
 
 The query is planned once, before either run, so that neither measures the planner.
 """
@@ -236,6 +238,53 @@ def pair_estops(writes: list[EstopWrite], stops: list[float]) -> list[float]:
     return out
 
 
+def _intake_costs(res: BenchResult, repeats: int = 50) -> None:
+    """What one 64 KiB read costs the operator link's intake once its budget is spent.
+
+    :meth:`~yamabico.operator.FrameIntake.feed` timed (``time.perf_counter``, the median
+    and the longest of ``repeats``) on four floods cut to whole frames: random-tag DRIVEs,
+    ESTOP look-alikes with a bad CRC, unauthenticated ESTOPs and ESTOPs with (wrong)
+    tags; a note on ``res`` with the frames and ESTOPs found per read.
+    """
+    from hal.framing import FrameDecoder, encode_frame
+    from yamabico.operator import MAX_PAYLOAD, Drive, Estop, FrameIntake, LinkCodec, Role
+
+    op = LinkCodec(b"not the robot's key", Role.OPERATOR, session=bytes(8))
+    drive = FrameDecoder(MAX_PAYLOAD).feed(op.seal(Drive(0.5, 0.0)).data)[0]
+    real = op.seal(Estop(), authenticate=False).data
+    # The last byte before the delimiter changed: the CRC no longer matches.
+    fake = real[:-2] + bytes([real[-2] % 255 + 1]) + real[-1:]
+
+    def read_of(make: Any) -> bytes:
+        out = bytearray()
+        while True:
+            frame = make()
+            if len(out) + len(frame) > 65536:
+                return bytes(out)
+            out += frame
+
+    floods = {
+        "random-tag DRIVEs": read_of(lambda: encode_frame(drive[:-32] + os.urandom(32))),
+        "ESTOP look-alikes (bad CRC)": read_of(lambda: fake),
+        "unauthenticated ESTOPs": read_of(
+            lambda: op.seal(Estop(), authenticate=False).data),
+        "ESTOPs with tags": read_of(lambda: op.seal(Estop()).data),
+    }
+    parts = []
+    for name, data in floods.items():
+        intake = FrameIntake(MAX_PAYLOAD, check_rate=1e-6, check_burst=1.0)
+        intake.feed(data, 0.0)  # spends the one token; no time passes after
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            batch = intake.feed(data, 0.0)
+            times.append(time.perf_counter() - t0)
+        parts.append(f"{name}: {batch.shed:,} frames, {batch.estops_found:,} ESTOPs found, "
+                     f"median {1e3 * statistics.median(times):.2f} ms, max "
+                     f"{1e3 * max(times):.2f} ms")
+    res.notes.append("intake, budget spent, one read of 64 KiB: " + "; ".join(parts))
+
+
 def _flood_rows(res: BenchResult, seconds: float) -> None:
     """Run the flood twice (module docstring, run 3); add its rows and notes to ``res``."""
     for label, cfg in (("plain", DaemonConfig()),
@@ -376,4 +425,5 @@ def bench_daemon(seconds: float = 60.0, flood_seconds: float = 10.0) -> BenchRes
         "steps on each read); process CPU: the whole process, physics task included"
     )
     _flood_rows(res, flood_seconds)
+    _intake_costs(res)
     return res

@@ -17,10 +17,13 @@ ESTOP frame is any frame whose payload the codec accepts as one: the header (ver
 flag says so, and a good CRC. Those payloads have two lengths, so their frames
 (``COBS(payload + CRC) + 0x00``) have two, and the search takes every frame of the bytes
 not checked one by one, picks those of an ESTOP's length, and decodes (COBS) and checks
-(header, CRC) all of them at once as rows of a numpy array: a handful of array operations
-per byte of the frame, whatever the number of candidates. Nothing is capped, so no flood,
-of ESTOP look-alikes or anything else, can hide an ESTOP, and an ESTOP-only flood costs a
-batch O(its bytes) in C plus a fixed number of numpy calls (about a hundred).
+(header, CRC) all of them at once as rows of a numpy array: five array operations per
+byte of an ESTOP's frame, whatever the number of candidates. Nothing is capped, so no
+flood, of ESTOP look-alikes or anything else, can hide an ESTOP. The bound on a batch's
+search, an ESTOP-only flood included: O(its bytes) of C and numpy work (one pass to find
+the delimiters, one row of 15 or 47 bytes per candidate) in at most about 600 numpy calls
+(five per byte of the two frame lengths, and a few more), whatever the number of frames;
+``python -m tools.bench daemon`` times it.
 
 Every ESTOP is reported by the :meth:`FrameIntake.feed` that completes it: checked within
 the budget (among the payloads, in order), or found among the frames shed, or found among
@@ -282,10 +285,11 @@ class FrameIntake:
         caller in a control loop's thread works in bounded batches and sheds nothing it
         could afford.
 
-        The cost of a call is at most ``max_frames`` frames checked one by one, plus C and
-        numpy work in proportion to the bytes not searched before (each byte is searched
-        for ESTOP once, whatever the calls it waits through) and a fixed number of numpy
-        calls.
+        The cost of a call is at most ``max_frames`` frames checked one by one (with
+        ``max_frames=None``, as many as the budget pays for), plus C and numpy work in
+        proportion to the bytes not searched before (each byte is searched for ESTOP once,
+        whatever the calls it waits through) in a bounded number of numpy calls
+        (:func:`find_estops`).
         """
         if max_frames is not None and max_frames < 1:
             raise ValueError(f"max_frames must be >= 1, got {max_frames!r}")
