@@ -407,13 +407,17 @@ class OperatorLink:
         return out
 
     def _check(self, batch: IntakeBatch) -> list[Inbound]:
-        """Open the frames of a batch; accepted ones give their token back."""
+        """Open the frames of a batch; accepted ones give their token back.
+
+        An ESTOP found among the frames not checked took no token, so gives none back.
+        """
         out: list[Inbound] = []
-        for payload in (*batch.payloads, *batch.estops):
+        for payload in batch.payloads:
             inb = self.codec.open(payload)
             if inb.rejection is None:
                 self._intake.refund()
             out.append(inb)
+        out.extend(self.codec.open(payload) for payload in batch.estops)
         return out
 
     def _read_now(self, port: Any) -> bytes:
