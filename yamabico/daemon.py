@@ -255,6 +255,7 @@ class Daemon:
         self._goal_request: Pose | None = None
         self._manual: _ManualCommand | None = None
         self._estop_pending = False
+        self._estop_requests = 0
         self._stop = False
         self._tasks: set[asyncio.Task[None]] = set()
 
@@ -400,6 +401,7 @@ class Daemon:
         if self._sm.mode is not Mode.ESTOP:
             self._enter_stopped(Mode.ESTOP, reason, self.clock.now())
         self._estop_pending = True
+        self._estop_requests += 1
         try:
             loop = asyncio.get_running_loop()
         except RuntimeError:
@@ -421,6 +423,12 @@ class Daemon:
         if not self._sm.stopped:
             return True
         self.reset_refusal = None
+        # Stop first: an e-stop still on its way to the drive goes out before the reset
+        # may clear it, and one asked for while the reset awaits the drive wins.
+        await self._send_estop()
+        if self._estop_pending:
+            return self._refuse_reset("the drive's emergency stop has not been delivered")
+        requests = self._estop_requests
         try:
             await self.drive.clear_faults()
         except HalError as exc:
@@ -439,7 +447,8 @@ class Daemon:
                            f"{self.feedback_timeout * 1e3:.0f} ms")
         if reasons:
             return self._refuse_reset("; ".join(reasons))
-        self._estop_pending = False
+        if self._estop_requests != requests:
+            return self._refuse_reset("an emergency stop was requested during the reset")
         self.components.limiter.reset()
         self._last_cmd = None
         self.plausibility.reset()

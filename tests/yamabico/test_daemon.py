@@ -746,6 +746,38 @@ async def test_estop_outside_the_loop_is_sent_by_the_next_cycle() -> None:
     assert drive.estop_calls == 1
 
 
+async def test_a_reset_in_the_same_turn_as_an_estop_does_not_swallow_it() -> None:
+    """ESTOP then RESET before the event loop ran the e-stop's task: the drive is still
+    e-stopped first (stop first), and only then may the reset clear it."""
+    d, drive, _clock, _ = await make()
+    d.request_goal(Pose(5.0, 0.0, 0.0))
+    await d.run(cap(d, 50))
+    d.estop("button")
+    assert await d.reset() is True
+    assert drive.estop_calls == 1
+    assert d.state is Mode.IDLE
+
+
+async def test_an_estop_during_a_reset_wins() -> None:
+    """An ESTOP that arrives while a reset awaits the drive keeps the daemon in ESTOP."""
+    d, drive, _clock, _ = await make()
+    d.estop("first")
+    await asyncio.sleep(0)
+    assert drive.estop_calls == 1
+    clear = drive.clear_faults
+
+    async def clear_then_estop() -> None:
+        await clear()
+        d.estop("second")
+
+    drive.clear_faults = clear_then_estop  # type: ignore[method-assign]
+    assert await d.reset() is False
+    assert "emergency stop" in (d.reset_refusal or "")
+    assert d.state is Mode.ESTOP
+    await asyncio.sleep(0)
+    assert drive.estop_calls == 2
+
+
 async def test_reset_in_a_running_mode_does_nothing() -> None:
     d, _drive, _clock, _ = await make()
     assert await d.reset() is True and d.state is Mode.IDLE and d.transitions == ()
