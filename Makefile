@@ -38,7 +38,7 @@ bench: $(VENV)/.installed-bench
 # numba keys a cached kernel on its own file only: after editing a kernel module that
 # others call, drop every compiled copy.
 clean-cache:
-	find planner -name '*.nbi' -delete -o -name '*.nbc' -delete
+	find planner sim_hal yamabico -name '*.nbi' -delete -o -name '*.nbc' -delete
 
 clean: clean-cache
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -60,7 +60,9 @@ from hal.types import (
     yamabico11_sonars,
 )
 from planner.geometry import Pose, wrap_angle
+from planner.world import RayGrid
 from sim_hal.faults import FaultSet
+from sim_hal.kernels import scan_echoes
 
 FloatArray = NDArray[np.float64]
 
@@ -74,19 +76,6 @@ __all__ = [
 ]
 
 
-class RayHitsLike(Protocol):
-    """What :meth:`WorldLike.ray_cast` returns (``planner.world.RayHits``)."""
-
-    @property
-    def distance(self) -> FloatArray: ...
-
-    @property
-    def hit(self) -> NDArray[np.bool_]: ...
-
-    @property
-    def incidence(self) -> FloatArray: ...
-
-
 class WorldLike(Protocol):
     """The part of ``planner.world.World`` the simulation uses."""
 
@@ -94,8 +83,9 @@ class WorldLike(Protocol):
         """Distance from each point ``(..., 2)`` to the nearest wall segment [m]."""
         ...
 
-    def ray_cast(self, origins: ArrayLike, angles: ArrayLike, max_range: float) -> RayHitsLike:
-        """First wall hit by each ray: distance [m], hit flag, incidence [rad] from normal."""
+    @property
+    def ray_grid(self) -> RayGrid:
+        """The wall grid the sonars' rays walk (``World.ray_cast``'s walk)."""
         ...
 
 
@@ -260,7 +250,7 @@ class SimRobot:
     ----------
     world
         The walls (``planner.world.World`` or anything with its ``distance`` and
-        ``ray_cast``); ``None`` for an empty plane (no echoes, no collisions).
+        ``ray_grid``); ``None`` for an empty plane (no echoes, no collisions).
     start
         True initial pose.
     config
@@ -305,6 +295,10 @@ class SimRobot:
         self._ray_mount_xy = m[self._ray_mount, :2]
         self._ray_base_angle = m[self._ray_mount, 2] + self._ray_offsets
         self._check_clearance()
+        if world is not None:
+            # Compile the scan's kernel now (or load it from the cache), so that the first
+            # scan of a run on the wall clock does not wait for it.
+            self._echoes(*self._rays())
 
     @classmethod
     def from_options(
@@ -512,15 +506,23 @@ class SimRobot:
             "motor stalled" if stall == "right" else None,
         )
 
-    def _cast(
-        self, origins: FloatArray, angles: FloatArray
-    ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
-        """Range [m], hit flag and incidence [rad] of each ray against the world's walls."""
+    def _rays(self) -> tuple[FloatArray, FloatArray]:
+        """Every transducer's rays from the true pose: origins ``(M, 2)`` [m], angles [rad]."""
+        c, s = math.cos(self._theta), math.sin(self._theta)
+        rot_t = np.array([[c, s], [-s, c]])
+        origins = self._ray_mount_xy @ rot_t
+        origins += (self._x, self._y)
+        return origins, self._ray_base_angle + self._theta
+
+    def _echoes(self, origins: FloatArray, angles: FloatArray) -> tuple[list[float], list[float]]:
+        """Per transducer, the nearest echo and the nearest hit of its rays [m] (inf for
+        none), against the world's walls (:func:`sim_hal.kernels.scan_echoes`)."""
         world = self.world
         assert world is not None
-        hits = world.ray_cast(origins, angles, self.config.sonar_max_range)
-        return (np.asarray(hits.distance, dtype=float), np.asarray(hits.hit, dtype=bool),
-                np.asarray(hits.incidence, dtype=float))
+        cfg = self.config
+        echo, nearest = scan_echoes(origins, angles, len(self.mounts), cfg.specular_angle,
+                                    cfg.sonar_max_range, *world.ray_grid.args())
+        return echo.tolist(), nearest.tolist()
 
     def sonar_scan(self) -> SonarScan:
         """One reading per transducer, in mount order, stamped with the current time."""
@@ -530,37 +532,21 @@ class SimRobot:
             return SonarScan(tuple(
                 SonarReading(i, None, SonarStatus.OUT_OF_RANGE, self.time) for i in range(n_mounts)
             ))
-        c, s = math.cos(self._theta), math.sin(self._theta)
-        rot_t = np.array([[c, s], [-s, c]])
-        ray_origins = self._ray_mount_xy @ rot_t
-        ray_origins += (self._x, self._y)
-        ray_angles = self._ray_base_angle + self._theta
-        d_flat, hit_flat, inc_flat = self._cast(ray_origins, ray_angles)
+        echo_l, nearest_l = self._echoes(*self._rays())
         # Draw every random number every scan, so one fault or config change does not shift
         # the random stream of everything after it.
         u_drop, u_multi, u_extra = self._rng.random((3, n_mounts))
         noise = self._rng.standard_normal(n_mounts) * cfg.sonar_noise
         lo, hi = cfg.multipath_extra
-        # Plain floats: numpy's per-call cost on a few dozen rays is many times the work.
-        d_l, hit_l, inc_l = d_flat.tolist(), hit_flat.tolist(), inc_flat.tolist()
+        # Plain floats: numpy's per-call cost on seven values is many times the work.
         u_drop_l, u_multi_l, u_extra_l = u_drop.tolist(), u_multi.tolist(), u_extra.tolist()
         noise_l = noise.tolist()
-        n_rays = len(d_l) // n_mounts
-        specular = cfg.specular_angle
         dropout, multipath = self.faults.sonar_dropout, cfg.multipath_prob
         max_range = cfg.sonar_max_range
         readings = []
         inf = math.inf
         for i in range(n_mounts):
-            # The nearest echo of the transducer's rays, and the nearest hit at all.
-            best_echo = best_any = inf
-            for k in range(i * n_rays, (i + 1) * n_rays):
-                if hit_l[k]:
-                    dk = d_l[k]
-                    if dk < best_any:
-                        best_any = dk
-                    if dk < best_echo and inc_l[k] <= specular:
-                        best_echo = dk
+            best_echo, best_any = echo_l[i], nearest_l[i]
             rng_i: float | None
             if u_drop_l[i] < dropout:
                 status, rng_i = SonarStatus.NO_ECHO, None

@@ -39,6 +39,7 @@ from planner.world.maps import (
 )
 from planner.world.model import (
     NearestWall,
+    RayGrid,
     RayHits,
     Walls,
     World,
@@ -111,6 +112,7 @@ __all__ = [
     "OfficeLayout",
     "PgmImage",
     "PolygonLike",
+    "RayGrid",
     "RayHits",
     "Rect",
     "Ring",

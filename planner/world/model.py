@@ -139,6 +139,49 @@ class RayHits:
     incidence: FloatArray
 
 
+@dataclass(frozen=True, eq=False)
+class RayGrid:
+    """The world's wall grid as plain values, for compiled code that walks rays.
+
+    The arguments after the ray of :func:`planner.world.kernels.first_wall` (and of
+    :func:`~planner.world.kernels.ray_walk`), in that order (:meth:`args`): a kernel
+    given them walks rays exactly as :meth:`World.ray_cast` does. The arrays are
+    read-only.
+
+    Attributes
+    ----------
+    lo_x, lo_y
+        The grid's lower corner [m].
+    h
+        A cell's side [m].
+    nx, ny
+        Cells along x and y.
+    bin_start, bin_walls
+        The walls of cell ``c`` are ``bin_walls[bin_start[c]:bin_start[c + 1]]``.
+    rows
+        ``(7, N)``: each wall's start x, y [m], its vector to the end x, y [m], its length
+        [m] and its unit normal x, y (into free space).
+    scale
+        The world's coordinate scale [m] (collinearity tolerance).
+    """
+
+    lo_x: float
+    lo_y: float
+    h: float
+    nx: int
+    ny: int
+    bin_start: IntArray
+    bin_walls: IntArray
+    rows: FloatArray
+    scale: float
+
+    def args(self) -> tuple[float, float, float, int, int, IntArray, IntArray, FloatArray,
+                            float]:
+        """The fields in the kernels' argument order."""
+        return (self.lo_x, self.lo_y, self.h, self.nx, self.ny, self.bin_start,
+                self.bin_walls, self.rows, self.scale)
+
+
 class World:
     """Free space of a map with exact, vectorised distance and visibility queries.
 
@@ -193,6 +236,9 @@ class World:
             np.stack([a[:, 0], a[:, 1], ab[:, 0], ab[:, 1], self.walls.length,
                       self.walls.normal[:, 0], self.walls.normal[:, 1]]))
         self._rays.setflags(write=False)
+        #: The grid for compiled ray walks of other layers (:class:`RayGrid`).
+        self.ray_grid = RayGrid(self._ox, self._oy, self._h, self._nx, self._ny,
+                                self._bin_start, self._bin_walls, self._rays, self._scale)
 
     @classmethod
     def from_polygons(
@@ -713,6 +759,7 @@ class World:
 
 __all__ = [
     "NearestWall",
+    "RayGrid",
     "RayHits",
     "Walls",
     "World",

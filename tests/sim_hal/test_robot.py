@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from hal.types import SonarStatus
 from planner.geometry import Pose, wrap_angle
-from planner.world import World
+from planner.world import World, load_map
 from sim_hal.faults import FaultSet
 from sim_hal.robot import YAMABICO11_SONARS, SimConfig, SimRobot, _lag_step
 from tests.budget import examples
@@ -383,28 +383,61 @@ def test_sonar_dropout_fault() -> None:
     assert front(robot)[0] is SonarStatus.OK
 
 
-@settings(max_examples=examples(25))
-@given(x=st.floats(0.4, 11.6), y=st.floats(0.4, 5.6), theta=st.floats(-math.pi, math.pi))
-def test_local_ray_cast_agrees_with_world_ray_cast(x: float, y: float, theta: float) -> None:
+def _echoes_by_ray_cast(
+    world: World, origins: np.ndarray, angles: np.ndarray, n_mounts: int, specular: float,
+    max_range: float,
+) -> tuple[list[float], list[float]]:
+    """Per transducer, the nearest echo and nearest hit, reduced in Python from
+    ``World.ray_cast`` (what the scan computed before it had a kernel of its own)."""
+    hits = world.ray_cast(origins, angles, max_range)
+    n_rays = len(angles) // n_mounts
+    echo, nearest = [], []
+    for i in range(n_mounts):
+        sl = slice(i * n_rays, (i + 1) * n_rays)
+        d, hit, inc = hits.distance[sl], hits.hit[sl], hits.incidence[sl]
+        nearest.append(float(d[hit].min()) if hit.any() else math.inf)
+        ok = hit & (inc <= specular)
+        echo.append(float(d[ok].min()) if ok.any() else math.inf)
+    return echo, nearest
+
+
+@settings(max_examples=examples(40))
+@given(x=st.floats(0.4, 11.6), y=st.floats(0.4, 5.6), theta=st.floats(-math.pi, math.pi),
+       specular_deg=st.floats(0.0, 90.0), rays=st.integers(1, 9))
+def test_scan_echoes_equal_world_ray_cast_bit_for_bit(
+    x: float, y: float, theta: float, specular_deg: float, rays: int
+) -> None:
     world = World.from_polygons(
         [(0.0, 0.0), (12.0, 0.0), (12.0, 6.0), (0.0, 6.0)],
         [[(3.0, 2.0), (5.0, 2.0), (5.0, 4.0), (3.0, 4.0)]],
     )
-    robot = SimRobot(world, Pose(x, y, theta))
-    if world.distance(np.array([x, y])) < 0.2 or not world.contains(np.array([x, y])):
-        return
-    origins = np.tile([[x, y]], (24, 1))
-    angles = np.linspace(-math.pi, math.pi, 24, endpoint=False)
-    d, hit, inc = robot._cast(origins, angles)
-    ref = world.ray_cast(origins, angles, robot.config.sonar_max_range)
-    assert np.array_equal(hit, ref.hit)
-    assert np.allclose(d, ref.distance, atol=1e-9)
-    # Where a ray meets a corner exactly, either wall may be called the one hit.
-    points = origins + d[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    corners = world.walls.a
-    at_corner = np.min(np.hypot(*(points[:, None, :] - corners[None, :, :]).T), axis=0) < 1e-9
-    same = np.isclose(inc, ref.incidence, atol=1e-7)
-    assert np.all(same[hit] | at_corner[hit])
+    config = SimConfig(specular_angle=math.radians(specular_deg), sonar_rays=rays)
+    robot = SimRobot(world, Pose(x, y, theta), config)
+    origins, angles = robot._rays()
+    echo, nearest = robot._echoes(origins, angles)
+    ref = _echoes_by_ray_cast(world, origins, angles, len(robot.mounts),
+                              config.specular_angle, config.sonar_max_range)
+    # The same walk and the same comparisons: equal, not close.
+    assert (echo, nearest) == ref
+
+
+def test_scan_echoes_on_the_office_equal_world_ray_cast() -> None:
+    world = World(load_map("office"))
+    rng = np.random.default_rng(3)
+    b = world.bounds
+    lo, hi = np.array([b.xmin, b.ymin]), np.array([b.xmax, b.ymax])
+    checked = 0
+    while checked < 200:
+        x, y = rng.uniform(lo, hi)
+        if not world.contains(np.array([x, y])) or world.distance(np.array([x, y])) < 0.3:
+            continue
+        robot = SimRobot(world, Pose(float(x), float(y), float(rng.uniform(-4.0, 4.0))))
+        origins, angles = robot._rays()
+        cfg = robot.config
+        assert robot._echoes(origins, angles) == _echoes_by_ray_cast(
+            world, origins, angles, len(robot.mounts), cfg.specular_angle,
+            cfg.sonar_max_range)
+        checked += 1
 
 
 # -- collisions, determinism --------------------------------------------------------------

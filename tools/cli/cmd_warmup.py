@@ -18,12 +18,13 @@ from typing import Any
 
 from .common import add_json_option, json_line, note
 
-#: The modules whose numba kernels a query uses.
+#: The modules whose numba kernels a query or a mission uses.
 KERNEL_MODULES = (
     "planner.curves.kernels",
     "planner.endportions.kernels",
     "planner.query.search",
     "planner.world.kernels",
+    "sim_hal.kernels",
 )
 
 _noted = False
@@ -76,9 +77,11 @@ def note_if_compiling() -> None:
 def warm_up_all() -> tuple[int, int]:
     """Compile (or load) every kernel; the number of kernels and of those compiled now."""
     from planner.query import warm_up
+    from sim_hal.kernels import warm_up as warm_up_sim
 
     before = uncached_kernels()
     warm_up()
+    warm_up_sim()
     return len(_dispatchers()), before - uncached_kernels()
 
 
