@@ -40,18 +40,22 @@ def _pip(venv: Path, *args: str) -> None:
 
 
 def _seed_kernel_cache(venv: Path) -> None:
-    """Copy the repository's compiled kernels into the venv's ``planner`` and ``sim_hal``.
+    """Copy the repository's compiled kernels into the venv's ``planner``, ``sim_hal`` and
+    ``yamabico``.
 
     numba takes a cached kernel when its source file has the same modification time and
     size as when it was compiled, so the installed sources get the repository's times.
     """
     from planner.query import warm_up
     from sim_hal.kernels import warm_up as warm_up_sim
+    from yamabico.kernels import warm_up as warm_up_daemon
 
     warm_up()  # the repository's cache, compiled or loaded
     warm_up_sim()
+    warm_up_daemon()
     site = next((venv / "lib").glob("python*/site-packages"))
-    for cache in [*ROOT.glob("planner/**/__pycache__"), *ROOT.glob("sim_hal/**/__pycache__")]:
+    for cache in [path for package in ("planner", "sim_hal", "yamabico")
+                  for path in ROOT.glob(f"{package}/**/__pycache__")]:
         module_dir = cache.parent
         target = site / module_dir.relative_to(ROOT) / "__pycache__"
         files = [f for f in cache.iterdir() if f.suffix in (".nbi", ".nbc")]

@@ -47,11 +47,13 @@ normal itself, where ``n . u_perp = 0`` and the range is the perpendicular dista
 (and ``phi_e`` does not move with ``theta``, which the vanishing term already accounts for).
 ``beam_half_width = 0`` gives the plain axis ray.
 
-*Which ranges are used.* The expected range comes from :meth:`planner.world.World.ray_cast`
-at the predicted sensor pose (the axis ray and, for a beam, both edge rays: the whole beam
-must fall on one wall line, which rules out corners, where the echo may come from either
-wall or from both). A reading is used only when the expected range lies within
-``[w_min, w_max]`` and the incidence on the wall is at most ``max_incidence``; then its
+*Which ranges are used.* The expected range comes from rays cast as
+:meth:`planner.world.World.ray_cast` casts them (its walk, compiled with the rest of this
+model in :mod:`yamabico.kernels`) at the predicted sensor pose (the axis ray and, for a
+beam, both edge rays: the whole beam must fall on one wall line, which rules out
+corners, where the echo may come from either wall or from both). A reading is used only
+when the expected range lies within ``[w_min, w_max]`` and the incidence on the wall is at
+most ``max_incidence``; then its
 innovation ``nu = z - r`` is gated on the Mahalanobis distance ``nu^2 / S``,
 ``S = H P H^T + sigma^2``, against a chi-square threshold with one degree of freedom, which
 rejects specular and multipath returns (both come back longer than the wall) and echoes of
@@ -76,6 +78,7 @@ from numpy.typing import ArrayLike, NDArray
 from hal.types import DriveFeedback, SonarMount, SonarScan
 from planner.geometry import Pose, wrap_angle
 from planner.world import World
+from yamabico.kernels import OK, REASONS, beam_predictions
 
 FloatArray = NDArray[np.float64]
 
@@ -93,7 +96,6 @@ __all__ = [
 
 # 99% quantile of the chi-square distribution with one degree of freedom.
 CHI2_1DOF_99 = 6.6349
-_NO_JACOBIAN = (0.0, 0.0, 0.0)
 
 
 def _sinc(u: float) -> float:
@@ -425,11 +427,17 @@ class SonarCorrector:
         # ray (incidence + b) then ends within this range.
         far = min(self.max_incidence + b, math.radians(85.0))
         self._cast_range = self.w_max / math.cos(far) * (1.0 + 1e-9) + 1e-9
+        # Each mount's pose on the robot and the beam's offsets, the walls' normals, starts
+        # and ends [m]: the arrays of the compiled range model (yamabico.kernels).
+        self._mounts_a = np.array(self._mounts_l, dtype=float).reshape(-1, 3)
+        self._offsets_a = np.array(self._offsets_l, dtype=float)
         walls = world.walls
-        # The walls' normals, starts and ends as Python floats, for the scalar range model.
-        self._wall_rows = (walls.normal[:, 0].tolist(), walls.normal[:, 1].tolist(),
-                           walls.a[:, 0].tolist(), walls.a[:, 1].tolist())
-        self._wall_ends = (walls.b[:, 0].tolist(), walls.b[:, 1].tolist())
+        self._walls_a = np.ascontiguousarray(np.stack(
+            [walls.normal[:, 0], walls.normal[:, 1], walls.a[:, 0], walls.a[:, 1],
+             walls.b[:, 0], walls.b[:, 1]]), dtype=float)
+        for arr in (self._mounts_a, self._offsets_a, self._walls_a):
+            arr.setflags(write=False)
+        self._grid = world.ray_grid.args()
         # The state and the covariance's rows as Python floats: they are 3-vectors and
         # 3 x 3 matrices, where numpy's per-call cost is many times the arithmetic.
         self._x: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -439,6 +447,9 @@ class SonarCorrector:
         self.accepted_total = 0
         self.rejected_total = 0
         self.reset(pose if pose is not None else Pose(0.0, 0.0, 0.0), covariance)
+        # Compile the range model now (or load it from the cache), so that the first scan
+        # of a run on the wall clock does not wait for it.
+        self._model(*self._x)
 
     # ------------------------------------------------------------------ state
 
@@ -541,91 +552,24 @@ class SonarCorrector:
             One per mount, in mount order.
         """
         est = self.pose if pose is None else pose
-        x, y, th = float(est.x), float(est.y), float(est.theta)
-        c, s = math.cos(th), math.sin(th)
-        p_l = [[x + c * mx - s * my, y + s * mx + c * my] for mx, my, _ in self._mounts_l]
-        dp_l = [[-s * mx - c * my, c * mx - s * my] for mx, my, _ in self._mounts_l]
-        phi_l = [th + mt for _, _, mt in self._mounts_l]
-        offsets = self._offsets_l
-        n_m, k = len(p_l), len(offsets)
-        origins = np.array([q for q in p_l for _ in offsets])
-        angles = np.array([f + o for f in phi_l for o in offsets])
-        hits = self.world.ray_cast(origins, angles, self._cast_range)
-        hit_l: list[bool] = hits.hit.tolist()
-        wall_l: list[int] = hits.wall.tolist()
+        r, jac, wall, inc, code = self._model(float(est.x), float(est.y), float(est.theta))
         return tuple(
-            self._beam(i, p_l[i], dp_l[i], phi_l[i], all(hit_l[i * k:(i + 1) * k]),
-                       wall_l[i * k:(i + 1) * k])
-            for i in range(n_m)
+            RangePrediction(i, r[i], (jac[i][0], jac[i][1], jac[i][2]), wall[i], inc[i],
+                            REASONS[code[i]])
+            for i in range(len(self.mounts))
         )
 
-    def _beam(
-        self,
-        i: int,
-        p: list[float],
-        dp_dth: list[float],
-        phi: float,
-        hit: bool,
-        wall: list[int],
-    ) -> RangePrediction:
-        """Prediction of transducer ``i`` at ``p`` looking along ``phi``, from its beam's hits.
-
-        Plain floats: the vectors here have two components, where numpy's per-call cost is
-        many times the arithmetic.
-        """
-        w = wall[0]
-        nan = math.nan
-        if not hit:
-            return RangePrediction(i, nan, _NO_JACOBIAN, w, nan, "no wall in reach")
-        nx, ny, ax, ay = self._wall_rows
-        n0, n1 = nx[w], ny[w]
-        a0, a1 = ax[w], ay[w]
-        h = n0 * (p[0] - a0) + n1 * (p[1] - a1)
-        u0, u1 = math.cos(phi), math.sin(phi)
-        g_axis = -(n0 * u0 + n1 * u1)
-        if h <= 0.0 or g_axis <= 0.0:
-            return RangePrediction(i, nan, _NO_JACOBIAN, w, nan, "sensor behind the wall")
-        inc = math.acos(min(1.0, g_axis))
-        if len(wall) > 1:
-            # The whole beam must fall on the axis wall's line: at a corner the echo may
-            # come from either wall.
-            tol = 1e-9 * max(1.0, h)
-            for j in wall[1:]:
-                same_dir = nx[j] * n0 + ny[j] * n1 > 1.0 - 1e-9
-                same_off = abs((ax[j] - a0) * n0 + (ay[j] - a1) * n1) <= tol
-                if not (same_dir and same_off):
-                    return RangePrediction(i, nan, _NO_JACOBIAN, w, inc,
-                                           "beam spans several walls")
-        # The nearest echo travels along the beam ray closest to the normal.
-        turn = min(inc, self.beam_half_width)
-        toward_normal = u1 * n0 - u0 * n1  # cross(u, -n): > 0 when -n is to the left
-        phi_e = phi + math.copysign(turn, toward_normal)
-        e0, e1 = math.cos(phi_e), math.sin(phi_e)
-        g = -(n0 * e0 + n1 * e1)
-        r = h / g
-        if len(wall) > 1 and not self._on_walls(p[0] + r * e0, p[1] + r * e1, wall):
-            return RangePrediction(i, r, _NO_JACOBIAN, w, inc, "beam meets a gap in the wall")
-        if inc > self.max_incidence:
-            return RangePrediction(i, r, _NO_JACOBIAN, w, inc, "incidence above max_incidence")
-        if not self.w_min <= r <= self.w_max:
-            return RangePrediction(
-                i, r, _NO_JACOBIAN, w, inc, "expected range outside [w_min, w_max]"
-            )
-        dr0, dr1 = n0 / g, n1 / g
-        dr_dphi = h * (n0 * -e1 + n1 * e0) / (g * g)
-        jac = (dr0, dr1, dr0 * dp_dth[0] + dr1 * dp_dth[1] + dr_dphi)
-        return RangePrediction(i, r, jac, w, inc, None)
-
-    def _on_walls(self, qx: float, qy: float, wall_ids: list[int]) -> bool:
-        """Whether point ``q`` lies on one of the (collinear) walls ``wall_ids``."""
-        _, _, ax, ay = self._wall_rows
-        bx, by = self._wall_ends
-        for j in wall_ids:
-            ex, ey = bx[j] - ax[j], by[j] - ay[j]
-            t = ((qx - ax[j]) * ex + (qy - ay[j]) * ey) / (ex * ex + ey * ey)
-            if -1e-9 <= t <= 1.0 + 1e-9:
-                return True
-        return False
+    def _model(
+        self, x: float, y: float, th: float
+    ) -> tuple[list[float], list[list[float]], list[int], list[float], list[int]]:
+        """The range model of every transducer from pose ``(x, y, th)`` [m, m, rad]: range
+        [m], Jacobian rows, wall, incidence [rad] and code (:func:`yamabico.kernels.
+        beam_predictions`), as Python values."""
+        r, jac, wall, inc, code = beam_predictions(
+            x, y, th, self._mounts_a, self._offsets_a, self._cast_range,
+            self.beam_half_width, self.max_incidence, self.w_min, self.w_max,
+            self._walls_a, *self._grid)
+        return r.tolist(), jac.tolist(), wall.tolist(), inc.tolist(), code.tolist()
 
     # ------------------------------------------------------------------ correction
 
@@ -656,26 +600,26 @@ class SonarCorrector:
             fresh.append(rd)
         if not fresh:
             return None
-        preds = self.predict_ranges()
+        r_l, jac_l, _, _, code_l = self._model(*self._x)
         rows: list[tuple[float, float, float]] = []
         innov: list[float] = []
         rejected = 0
         var_r = self.sigma_range**2
         p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
         for rd in fresh:
-            pr = preds[rd.index]
+            i = rd.index
             z = rd.range
-            if pr.reason is not None or z is None or not math.isfinite(z):
+            if code_l[i] != OK or z is None or not math.isfinite(z):
                 skipped += 1
                 continue
-            nu = z - pr.range
-            h0, h1, h2 = pr.jacobian
+            nu = z - r_l[i]
+            h0, h1, h2 = jac_l[i]
             s = ((h0 * p00 + h1 * p10 + h2 * p20) * h0 + (h0 * p01 + h1 * p11 + h2 * p21) * h1
                  + (h0 * p02 + h1 * p12 + h2 * p22) * h2) + var_r
             if nu * nu / s > self.gate:
                 rejected += 1
                 continue
-            rows.append(pr.jacobian)
+            rows.append((h0, h1, h2))
             innov.append(nu)
         self.rejected_total += rejected
         if not rows:

@@ -25,6 +25,7 @@ KERNEL_MODULES = (
     "planner.query.search",
     "planner.world.kernels",
     "sim_hal.kernels",
+    "yamabico.kernels",
 )
 
 _noted = False
@@ -78,10 +79,12 @@ def warm_up_all() -> tuple[int, int]:
     """Compile (or load) every kernel; the number of kernels and of those compiled now."""
     from planner.query import warm_up
     from sim_hal.kernels import warm_up as warm_up_sim
+    from yamabico.kernels import warm_up as warm_up_daemon
 
     before = uncached_kernels()
     warm_up()
     warm_up_sim()
+    warm_up_daemon()
     return len(_dispatchers()), before - uncached_kernels()
 
 

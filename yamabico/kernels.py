@@ -1,0 +1,191 @@
+"""Compiled loop of the onboard application: the sonar correction's range prediction.
+
+:func:`beam_predictions` is :meth:`yamabico.estimation.SonarCorrector.predict_ranges`'s
+model (the estimation module's docstring derives it) for every transducer in one call:
+the beam's rays walked through the world's wall grid
+(:func:`planner.world.kernels.first_wall`, the walk of ``World.ray_cast``), then the
+expected range of the nearest echo, its Jacobian and whether the reading is usable, in
+the same arithmetic, operation for operation, as the scalar model it replaces. A scan is
+a few dozen rays, where the fixed cost of a cast and of the model's Python per
+transducer is most of the work.
+
+Cached on disk (``cache=True``); numba keys a cached kernel on its own file only: after
+editing this module or the world's kernels it calls, ``make clean-cache``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from planner.world.kernels import first_wall
+
+__all__ = [
+    "BEHIND",
+    "GAP",
+    "INCIDENCE",
+    "NO_WALL",
+    "OK",
+    "OUTSIDE",
+    "REASONS",
+    "SPANS",
+    "beam_predictions",
+    "warm_up",
+]
+
+#: Codes of :func:`beam_predictions`: usable, or why a transducer's reading is not.
+OK, NO_WALL, BEHIND, SPANS, GAP, INCIDENCE, OUTSIDE = range(7)
+
+#: Each code's reason (``None`` for usable), indexed by code.
+REASONS: tuple[str | None, ...] = (
+    None,
+    "no wall in reach",
+    "sensor behind the wall",
+    "beam spans several walls",
+    "beam meets a gap in the wall",
+    "incidence above max_incidence",
+    "expected range outside [w_min, w_max]",
+)
+
+
+@njit(cache=True, nogil=True)
+def _on_walls(qx: float, qy: float, walls: np.ndarray, ax: np.ndarray, ay: np.ndarray,
+              bx: np.ndarray, by: np.ndarray) -> bool:
+    """Whether point ``q`` lies on one of the (collinear) walls ``walls``."""
+    for j in walls:
+        ex, ey = bx[j] - ax[j], by[j] - ay[j]
+        t = ((qx - ax[j]) * ex + (qy - ay[j]) * ey) / (ex * ex + ey * ey)
+        if -1e-9 <= t <= 1.0 + 1e-9:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def beam_predictions(
+    x: float, y: float, th: float, mounts: np.ndarray, offsets: np.ndarray,
+    cast_range: float, beam_half_width: float, max_incidence: float, w_min: float,
+    w_max: float, walls: np.ndarray, lo_x: float, lo_y: float, h: float, nx: int, ny: int,
+    bin_start: np.ndarray, bin_walls: np.ndarray, rows: np.ndarray, scale: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Expected range, Jacobian and usability of every transducer from pose ``(x, y, th)``.
+
+    Parameters
+    ----------
+    x, y, th
+        The robot pose [m, m, rad].
+    mounts
+        ``(n, 3)``: each transducer's position on the robot [m] and direction [rad].
+    offsets
+        ``(k,)``: the beam's rays' directions from its axis [rad], the axis (0) first.
+    cast_range
+        The rays' reach [m].
+    beam_half_width, max_incidence
+        The beam's half width and the largest usable incidence [rad].
+    w_min, w_max
+        The usable expected ranges [m].
+    walls
+        ``(6, N)``: each wall's unit normal x, y, start x, y and end x, y [m].
+    lo_x, lo_y, h, nx, ny, bin_start, bin_walls, rows, scale
+        The world's grid (:meth:`planner.world.RayGrid.args`).
+
+    Returns
+    -------
+    tuple
+        Per transducer: the expected range [m] (NaN where there is none), the Jacobian
+        ``dr/d(x, y, theta)`` ``(n, 3)`` [1, 1, m/rad] (zeros unless usable), the axis
+        ray's wall (-1), the axis's incidence on it [rad] (NaN where not known) and the
+        code (:data:`OK` or why not usable).
+    """
+    n, k = mounts.shape[0], offsets.shape[0]
+    rng = np.full(n, np.nan)
+    jac = np.zeros((n, 3))
+    wall_of = np.full(n, -1, dtype=np.intp)
+    inc_of = np.full(n, np.nan)
+    code = np.zeros(n, dtype=np.intp)
+    wnx, wny, wax, way, wbx, wby = walls[0], walls[1], walls[2], walls[3], walls[4], walls[5]
+    beam = np.empty(k, dtype=np.intp)
+    c, s = math.cos(th), math.sin(th)
+    for i in range(n):
+        mx, my, mt = mounts[i, 0], mounts[i, 1], mounts[i, 2]
+        p0 = x + c * mx - s * my
+        p1 = y + s * mx + c * my
+        dp0 = -s * mx - c * my
+        dp1 = c * mx - s * my
+        phi = th + mt
+        hit = True
+        for q in range(k):
+            a = phi + offsets[q]
+            best, w = first_wall(p0, p1, math.cos(a), math.sin(a), cast_range, lo_x, lo_y,
+                                 h, nx, ny, bin_start, bin_walls, rows, scale)
+            if best <= cast_range:
+                beam[q] = w
+            else:
+                beam[q] = -1
+                hit = False
+        w = beam[0]
+        wall_of[i] = w
+        if not hit:
+            code[i] = NO_WALL
+            continue
+        n0, n1 = wnx[w], wny[w]
+        a0, a1 = wax[w], way[w]
+        hh = n0 * (p0 - a0) + n1 * (p1 - a1)
+        u0, u1 = math.cos(phi), math.sin(phi)
+        g_axis = -(n0 * u0 + n1 * u1)
+        if hh <= 0.0 or g_axis <= 0.0:
+            code[i] = BEHIND
+            continue
+        inc = math.acos(min(1.0, g_axis))
+        inc_of[i] = inc
+        if k > 1:
+            # The whole beam must fall on the axis wall's line: at a corner the echo may
+            # come from either wall.
+            tol = 1e-9 * max(1.0, hh)
+            spans = False
+            for q in range(1, k):
+                j = beam[q]
+                same_dir = wnx[j] * n0 + wny[j] * n1 > 1.0 - 1e-9
+                same_off = abs((wax[j] - a0) * n0 + (way[j] - a1) * n1) <= tol
+                if not (same_dir and same_off):
+                    spans = True
+                    break
+            if spans:
+                code[i] = SPANS
+                continue
+        # The nearest echo travels along the beam ray closest to the normal.
+        turn = min(inc, beam_half_width)
+        toward_normal = u1 * n0 - u0 * n1  # cross(u, -n): > 0 when -n is to the left
+        phi_e = phi + math.copysign(turn, toward_normal)
+        e0, e1 = math.cos(phi_e), math.sin(phi_e)
+        g = -(n0 * e0 + n1 * e1)
+        r = hh / g
+        rng[i] = r
+        if k > 1 and not _on_walls(p0 + r * e0, p1 + r * e1, beam, wax, way, wbx, wby):
+            code[i] = GAP
+            continue
+        if inc > max_incidence:
+            code[i] = INCIDENCE
+            continue
+        if not w_min <= r <= w_max:
+            code[i] = OUTSIDE
+            continue
+        dr0, dr1 = n0 / g, n1 / g
+        dr_dphi = hh * (n0 * -e1 + n1 * e0) / (g * g)
+        jac[i, 0] = dr0
+        jac[i, 1] = dr1
+        jac[i, 2] = dr0 * dp0 + dr1 * dp1 + dr_dphi
+    return rng, jac, wall_of, inc_of, code
+
+
+def warm_up() -> None:
+    """Compile :func:`beam_predictions` for the argument types the sonar correction
+    passes (or load it from the on-disk cache)."""
+    rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [1.0]])
+    rows.setflags(write=False)  # the world's wall rows are read-only
+    walls = np.array([[0.0], [1.0], [0.0], [0.0], [1.0], [0.0]])
+    walls.setflags(write=False)  # and so are the corrector's
+    beam_predictions(0.5, 0.5, 0.0, np.zeros((1, 3)), np.zeros(1), 1.0, 0.1, 0.3, 0.1, 1.0,
+                     walls, 0.0, 0.0, 1.0, 1, 1, np.array([0, 1], dtype=np.intp),
+                     np.zeros(1, dtype=np.intp), rows, 1.0)
