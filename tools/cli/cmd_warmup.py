@@ -1,6 +1,7 @@
-"""``yamabico warmup``: compile the planner's kernels now, so that no later run waits.
+"""``yamabico warmup``: compile the numba kernels now, so that no later run waits.
 
-The planner's innermost loops are numba kernels compiled on their first use and cached
+The planner's innermost loops and the sonar models of the simulator and of the
+estimator are numba kernels compiled on their first use and cached
 on disk next to their modules. The first run after an install would spend a while on
 that in silence; the commands that plan say so on stderr once (:func:`note_if_compiling`),
 and ``yamabico warmup`` does the compiling ahead of time, e.g. in a container image or a
@@ -18,12 +19,14 @@ from typing import Any
 
 from .common import add_json_option, json_line, note
 
-#: The modules whose numba kernels a query uses.
+#: The modules whose numba kernels a query or a mission uses.
 KERNEL_MODULES = (
     "planner.curves.kernels",
     "planner.endportions.kernels",
     "planner.query.search",
     "planner.world.kernels",
+    "sim_hal.kernels",
+    "yamabico.kernels",
 )
 
 _noted = False
@@ -69,16 +72,20 @@ def note_if_compiling() -> None:
         return
     _noted = True
     if uncached_kernels():
-        note("compiling the planner's kernels for their first use: this takes a while, "
+        note("compiling the numba kernels for their first use: this takes a while, "
              "once per install ('yamabico warmup' does it ahead of time)")
 
 
 def warm_up_all() -> tuple[int, int]:
     """Compile (or load) every kernel; the number of kernels and of those compiled now."""
     from planner.query import warm_up
+    from sim_hal.kernels import warm_up as warm_up_sim
+    from yamabico.kernels import warm_up as warm_up_daemon
 
     before = uncached_kernels()
     warm_up()
+    warm_up_sim()
+    warm_up_daemon()
     return len(_dispatchers()), before - uncached_kernels()
 
 
@@ -99,7 +106,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     """Add the ``warmup`` command."""
     p = subparsers.add_parser(
         "warmup",
-        help="compile the planner's kernels now (for images and start-up scripts)",
+        help="compile the numba kernels now (for images and start-up scripts)",
         description=__doc__.splitlines()[0],
     )
     add_json_option(p, "the counts")
