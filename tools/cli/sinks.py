@@ -1,10 +1,12 @@
 """The sinks of a run as ``yamabico sim`` and ``yamabico daemon`` make them.
 
-``--telemetry FILE`` (JSON Lines, for scripts), ``--record FILE`` (MCAP, the ``record``
-extra) and ``--live [HOST:]PORT`` (the Foxglove WebSocket server, the ``live`` extra; on
-127.0.0.1 unless a host is given) each make one sink; :class:`RunSinks` holds them, hands
-the daemon one sink for all (:attr:`RunSinks.sink`), forwards the application's log lines
-to the recorder and the live view, and reports what each sink did for the run's summary.
+``--telemetry FILE`` (JSON Lines, for scripts; a writer thread in the loop's process),
+``--record FILE`` (MCAP, the ``record`` extra) and ``--live [HOST:]PORT`` (the Foxglove
+WebSocket server, the ``live`` extra; on 127.0.0.1 unless a host is given; both in worker
+processes of their own, :mod:`yamabico.recording.process`) each make one sink;
+:class:`RunSinks` holds them, hands the daemon one sink for all (:attr:`RunSinks.sink`),
+forwards the application's log lines to the recorder and the live view, and reports what
+each sink did for the run's summary.
 
 Everything that can be refused is refused before the run starts: a path no file can be
 written to, a missing extra (:func:`check_arguments`), an address the live server cannot
@@ -14,6 +16,8 @@ bind (when the sinks are made).
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
 import json
 import logging
 from collections.abc import Callable, Sequence
@@ -23,7 +27,8 @@ from typing import Any
 from hal.types import SonarMount
 from planner.world import MapData
 from yamabico.recording.model import RobotInfo, TimeBase, static_messages
-from yamabico.recording.sink import LogForwarder, MessageSink
+from yamabico.recording.process import SinkProcess
+from yamabico.recording.sink import LogForwarder, MessageSink, encode
 from yamabico.telemetry import (
     JsonlTelemetry,
     MemoryTelemetry,
@@ -38,6 +43,10 @@ from .mission import MissionInputs
 
 __all__ = ["MissingExtraError", "RunSinks", "add_arguments", "check_arguments", "make_sinks",
            "robot_info"]
+
+
+#: Longest a simulation in virtual time waits for a worker to take a record [s].
+VIRTUAL_WAIT = 2.0
 
 
 class MissingExtraError(ValueError):
@@ -112,8 +121,8 @@ class RunSinks:
     """
 
     telemetry: JsonlTelemetry | None = None
-    recorder: MessageSink | None = None
-    live: Any = None
+    recorder: SinkProcess | None = None
+    live: SinkProcess | None = None
     memory: MemoryTelemetry | None = None
     _forwarder: LogForwarder | None = field(default=None, repr=False)
 
@@ -143,13 +152,12 @@ class RunSinks:
             logging.getLogger("yamabico").addHandler(self._forwarder)
 
     async def close(self) -> None:
-        """Close every sink and stop forwarding log lines."""
+        """Close every sink (their workers side by side) and stop forwarding log lines."""
         if self._forwarder is not None:
             logging.getLogger("yamabico").removeHandler(self._forwarder)
             self._forwarder = None
-        for s in (self.telemetry, self.recorder, self.live):
-            if s is not None:
-                await s.close()
+        await asyncio.gather(*(s.close() for s in (self.telemetry, self.recorder, self.live)
+                               if s is not None))
 
     def stats(self) -> dict[str, Any]:
         """What each sink did, for the summary (``{"telemetry": {...}, ...}``)."""
@@ -186,7 +194,9 @@ def make_sinks(
         The robot of the run.
     wall_clock
         Whether the daemon runs on the wall clock (else its virtual time is shifted to the
-        wall-clock start for the log times: :class:`~yamabico.recording.model.TimeBase`).
+        wall-clock start for the log times: :class:`~yamabico.recording.model.TimeBase`;
+        and the simulation waits for the recorder's worker rather than drop records:
+        :class:`~yamabico.recording.process.SinkProcess`'s ``wait``).
     keep_records
         Also keep the records in memory.
 
@@ -196,6 +206,8 @@ def make_sinks(
         When the live server cannot bind its address.
     ValueError
         For a bad ``--telemetry-every``.
+    yamabico.recording.process.SinkProcessError
+        When a worker cannot be started.
     """
     every = args.telemetry_every
     out = RunSinks()
@@ -204,17 +216,32 @@ def make_sinks(
     if args.telemetry:
         out.telemetry = JsonlTelemetry(args.telemetry, every=every)
     time_base = TimeBase(wall=wall_clock)
-    static = (static_messages(time_base.epoch_ns, inputs.map_data, inputs.net, robot)
+    # Encoded once for both workers, before the run (the net's scene is megabytes).
+    static = ([encode(m) for m in static_messages(time_base.epoch_ns, inputs.map_data,
+                                                  inputs.net, robot)]
               if args.record or args.live else [])
-    if args.record:
-        from yamabico.recording.mcap_writer import McapRecorder
+    wait = 0.0 if wall_clock else VIRTUAL_WAIT
+    try:
+        if args.record:
+            from yamabico.recording.process import recorder_process
 
-        out.recorder = McapRecorder(args.record, robot, static,
-                                    attachments=_map_attachment(inputs.map_data),
-                                    time_base=time_base, every=every)
-    if args.live:
-        from yamabico.recording.live import LiveServer, parse_listen
+            out.recorder = recorder_process(args.record, robot, static,
+                                            attachments=_map_attachment(inputs.map_data),
+                                            time_base=time_base, every=every, wait=wait)
+        if args.live:
+            from yamabico.recording.live import parse_listen
+            from yamabico.recording.process import live_process
 
-        host, port = parse_listen(args.live)
-        out.live = LiveServer(host, port, robot, static, time_base=time_base, every=every)
+            host, port = parse_listen(args.live)
+            out.live = live_process(host, port, robot, static, time_base=time_base,
+                                    every=every, wait=wait)
+        for w in (out.recorder, out.live):
+            if w is not None:
+                w.ready()
+    except BaseException:
+        for w in (out.recorder, out.live):
+            if w is not None:
+                with contextlib.suppress(Exception):
+                    w.close_now()
+        raise
     return out

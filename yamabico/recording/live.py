@@ -15,7 +15,7 @@ ignored, and the server holds no reference to the daemon: nothing a client sends
 reach the robot.
 
 The control loop's timing does not suffer: the server's event loop runs in a thread of
-its own, the loop only hands records over (:class:`~yamabico.recording.sink.MessageSink`),
+its own, the loop only hands records over (:class:`~yamabico.recording.sink.ThreadedMessageSink`),
 messages are built and encoded in that thread, and each client has a bounded queue of
 frames with a sender of its own: a client that reads too slowly loses frames (counted),
 never delays the others or the robot.
@@ -37,9 +37,9 @@ from typing import Any
 
 from yamabico.recording.model import Message, RobotInfo, TimeBase, topics
 from yamabico.recording.schemas import SCHEMAS
-from yamabico.recording.sink import Encoded, MessageSink
+from yamabico.recording.sink import Encoded, ThreadedMessageSink
 
-__all__ = ["DEFAULT_HOST", "SUBPROTOCOL", "LiveServer", "parse_listen"]
+__all__ = ["DEFAULT_HOST", "SUBPROTOCOL", "LiveServer", "listen", "parse_listen"]
 
 _log = logging.getLogger(__name__)
 
@@ -73,6 +73,26 @@ def parse_listen(text: str) -> tuple[str, int]:
     return host, port
 
 
+def listen(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to ``host:port`` and listening (port 0: any free port).
+
+    Raises
+    ------
+    OSError
+        When the address cannot be bound (in use, not local).
+    """
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+        sock.listen(16)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 @dataclass
 class _Client:
     ws: Any
@@ -85,7 +105,7 @@ class _Client:
     sent: int = 0
 
 
-class LiveServer(MessageSink):
+class LiveServer(ThreadedMessageSink):
     """The Foxglove WebSocket server of the live view (module docstring).
 
     Parameters
@@ -97,11 +117,14 @@ class LiveServer(MessageSink):
     static
         The static messages, latched for every client.
     time_base, clock, every, max_pending, poll, timeout
-        See :class:`~yamabico.recording.sink.MessageSink`.
+        See :class:`~yamabico.recording.sink.ThreadedMessageSink`.
     client_frames
         Frames held per client while it reads too slowly; beyond, frames are dropped.
     max_clients
         Clients served at once; more are refused.
+    sock
+        A socket already listening (:func:`listen`) to serve instead of binding
+        ``host:port`` (which then only name it); the server closes it.
 
     Raises
     ------
@@ -116,7 +139,7 @@ class LiveServer(MessageSink):
         host: str,
         port: int,
         robot: RobotInfo,
-        static: Sequence[Message] = (),
+        static: Sequence[Message | Encoded] = (),
         *,
         time_base: TimeBase | None = None,
         clock: Callable[[], float] | None = None,
@@ -126,18 +149,12 @@ class LiveServer(MessageSink):
         timeout: float = 2.0,
         client_frames: int = 2_000,
         max_clients: int = 8,
+        sock: socket.socket | None = None,
     ) -> None:
         import websockets.asyncio.server  # noqa: F401 (the extra must be there at start)
 
-        family = socket.AF_INET6 if ":" in host else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_STREAM)
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.bind((host, port))
-            sock.listen(16)
-        except OSError:
-            sock.close()
-            raise
+        if sock is None:
+            sock = listen(host, port)
         sock.setblocking(False)
         self._sock = sock
         self.host = host

@@ -32,7 +32,7 @@ from typing import IO, Any
 
 from yamabico.recording.model import Message, RobotInfo, TimeBase, topics
 from yamabico.recording.schemas import schema_bytes
-from yamabico.recording.sink import Encoded, MessageSink
+from yamabico.recording.sink import Encoded, ThreadedMessageSink
 from yamabico.telemetry import check_target
 
 __all__ = ["PROFILE", "McapRecorder"]
@@ -42,7 +42,7 @@ PROFILE = ""
 _LIBRARY = "yamabico"
 
 
-class McapRecorder(MessageSink):
+class McapRecorder(ThreadedMessageSink):
     """Writes the run to an MCAP file (module docstring).
 
     Parameters
@@ -57,7 +57,7 @@ class McapRecorder(MessageSink):
     attachments
         Files to attach: name -> (media type, bytes).
     time_base, clock, every, max_pending, poll, timeout
-        See :class:`~yamabico.recording.sink.MessageSink`.
+        See :class:`~yamabico.recording.sink.ThreadedMessageSink`.
     flush_every
         Longest a chunk stays open [s] (wall time): bounds what a crash loses.
     chunk_size
@@ -75,7 +75,7 @@ class McapRecorder(MessageSink):
         self,
         path: str | os.PathLike[str],
         robot: RobotInfo,
-        static: Sequence[Message] = (),
+        static: Sequence[Message | Encoded] = (),
         *,
         attachments: Mapping[str, tuple[str, bytes]] | None = None,
         time_base: TimeBase | None = None,

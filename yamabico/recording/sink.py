@@ -1,11 +1,17 @@
 """The common part of the recorder and the live server: records in, messages out.
 
-:class:`MessageSink` is a :class:`~yamabico.telemetry.ThreadedSink` whose queue holds the
-daemon's records, log lines and operator events, each stamped with its log time as it is
-handed over (:class:`~yamabico.recording.model.TimeBase`); the writer thread turns them
-into messages (:class:`~yamabico.recording.model.MessageBuilder`), encodes them as JSON and
-hands them to the subclass (:meth:`MessageSink._emit`). The loop pays for a stamp and a
-queue append per record; the building and encoding happen in the writer thread.
+:class:`MessageSink` is what takes the daemon's records, log lines and operator events
+for a recording or a live view: the in-process :class:`ThreadedMessageSink` here, or its
+proxy in the loop's process when it runs in a process of its own
+(:class:`~yamabico.recording.process.SinkProcess`, as ``yamabico sim`` and ``yamabico
+daemon`` run them).
+
+:class:`ThreadedMessageSink` is a :class:`~yamabico.telemetry.ThreadedSink` whose queue
+holds those items, each stamped with its log time as it is handed over
+(:class:`~yamabico.recording.model.TimeBase`), or with the time its sender stamped
+(:meth:`ThreadedMessageSink.submit_at`); the writer thread turns them into messages
+(:class:`~yamabico.recording.model.MessageBuilder`), encodes them as JSON and hands them
+to the subclass (:meth:`ThreadedMessageSink._emit`).
 
 :class:`LogForwarder` is a :class:`logging.Handler` that hands the application's log lines
 to sinks (``/log``).
@@ -19,11 +25,12 @@ import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 from yamabico.recording.model import LogEntry, Message, MessageBuilder, RobotInfo, TimeBase
 from yamabico.telemetry import OperatorEvent, TelemetryRecord, ThreadedSink
 
-__all__ = ["Encoded", "LogForwarder", "MessageSink"]
+__all__ = ["Encoded", "LogForwarder", "MessageSink", "ThreadedMessageSink", "encode"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +79,27 @@ def encode(msg: Message) -> Encoded:
     return Encoded(msg.topic, msg.log_time, _ENCODER.encode(msg.data).encode())
 
 
-class MessageSink(ThreadedSink[_Entry]):
+class MessageSink(Protocol):
+    """A recorder or a live view, as the daemon, the operator link and the logs see it.
+
+    Besides the records of a :class:`~yamabico.telemetry.TelemetrySink`, it takes log
+    lines and operator events; none of its methods blocks.
+    """
+
+    def bind_clock(self, now: Callable[[], float]) -> None:
+        """Time log lines and operator events on this clock (the daemon's ``now``)."""
+        ...
+
+    def log(self, entry: LogEntry) -> None:
+        """Take a log line (any thread); ``ValueError`` once closed."""
+        ...
+
+    def operator(self, event: OperatorEvent) -> None:
+        """Take a request of the operator link and its answer."""
+        ...
+
+
+class ThreadedMessageSink(ThreadedSink[_Entry]):
     """Records, log lines and operator events to messages, off the loop (module docstring).
 
     Parameters
@@ -83,7 +110,7 @@ class MessageSink(ThreadedSink[_Entry]):
         The robot, for the messages' frames and the wheels' curvature.
     static
         Messages to send first (:func:`~yamabico.recording.model.static_messages`),
-        encoded here.
+        encoded here unless they come encoded.
     time_base
         How the daemon's clock becomes log time.
     clock
@@ -96,7 +123,7 @@ class MessageSink(ThreadedSink[_Entry]):
         self,
         target: str,
         robot: RobotInfo,
-        static: Sequence[Message] = (),
+        static: Sequence[Message | Encoded] = (),
         *,
         time_base: TimeBase | None = None,
         clock: Callable[[], float] | None = None,
@@ -110,7 +137,7 @@ class MessageSink(ThreadedSink[_Entry]):
         self.robot = robot
         # Encoded now, before the run: the net's scene is megabytes of JSON, and encoding
         # it in a writer thread while the loop runs would hold the interpreter for long.
-        self.static = tuple(encode(m) for m in static)
+        self.static = tuple(m if isinstance(m, Encoded) else encode(m) for m in static)
         self.time_base = time_base if time_base is not None else TimeBase()
         self._clock = clock
         self._builder = MessageBuilder(robot)
@@ -118,6 +145,18 @@ class MessageSink(ThreadedSink[_Entry]):
     def submit(self, record: TelemetryRecord) -> None:
         """Queue one cycle's record (never blocks)."""
         self._put(_Cycle(self.time_base.log_time(record.t), record))
+
+    def submit_at(self, log_time: int, record: TelemetryRecord) -> None:
+        """Queue a record its sender stamped with its log time [ns] (never blocks)."""
+        self._put(_Cycle(log_time, record))
+
+    def log_at(self, log_time: int, entry: LogEntry) -> None:
+        """Queue a log line its sender stamped (never blocks)."""
+        self._put(_Log(log_time, entry))
+
+    def operator_at(self, log_time: int, monotonic: float, event: OperatorEvent) -> None:
+        """Queue an operator event its sender stamped, with the daemon's clock [s]."""
+        self._put(_Operator(log_time, monotonic, event))
 
     def bind_clock(self, now: Callable[[], float]) -> None:
         """Time log lines and operator events on this clock (the daemon's ``now``)."""
