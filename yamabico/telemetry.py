@@ -25,8 +25,9 @@ the loop nothing:
   sink logs one error line naming its target and the reason, closes the target, and from
   then on drops and counts what it is given; the mission goes on;
 - the target is opened in the writer thread, so a FIFO with no reader blocks that thread
-  only; :meth:`~ThreadedSink.flush` and :meth:`~ThreadedSink.close` wait at most
-  ``timeout`` seconds [s] for it, then give up and count what was not written.
+  only; :meth:`~ThreadedSink.flush` waits at most ``timeout`` seconds [s] for it and
+  :meth:`~ThreadedSink.close` as long as it writes and at most ``timeout`` without
+  progress, then gives up and counts what was not written.
 
 A target that cannot be a file (a folder, a path in a missing folder, one without write
 permission) is refused when the sink is made, with :class:`SinkPathError`.
@@ -400,7 +401,7 @@ class ThreadedSink(abc.ABC, Generic[T]):
     poll
         How often the writer thread takes what is queued [s].
     timeout
-        Longest :meth:`flush` and :meth:`close` wait for the writer [s].
+        Longest :meth:`flush` waits for the writer, and :meth:`close` for its progress [s].
     """
 
     def __init__(
@@ -505,8 +506,9 @@ class ThreadedSink(abc.ABC, Generic[T]):
     async def close(self) -> None:
         """Write what is queued, close the target and stop the thread (idempotent).
 
-        Waits at most ``timeout`` for the writer; when it does not finish (its target
-        accepts nothing), logs one error line and counts what was not written as dropped.
+        Waits while the writer makes progress and at most ``timeout`` without; when it
+        does not finish (its target accepts nothing), logs one error line and counts what
+        was not written as dropped.
         """
         if self._closed:
             return
@@ -515,7 +517,14 @@ class ThreadedSink(abc.ABC, Generic[T]):
         self._kick.set()
         thread = self._thread
         assert thread is not None
-        await asyncio.to_thread(thread.join, self._timeout)
+        done = self._done
+        while True:
+            # A writer that still makes progress (a backlog after a stall) gets to finish:
+            # only one that takes nothing for ``timeout`` is given up on.
+            await asyncio.to_thread(thread.join, self._timeout)
+            if not thread.is_alive() or self._done == done:
+                break
+            done = self._done
         self._closed = True
         if thread.is_alive():
             self._abandoned = True

@@ -10,9 +10,12 @@ meeting room -> office N5) twice:
    CPU share of one core the loop thread spends inside cycles (``time.thread_time``; the
    simulated physics the in-process drive steps when it is read is included, the
    planner's thread is not). Goal: p99 jitter <= 1 ms and CPU <= 10 % of a core.
-   The same run again with the MCAP recorder and the live server on, and a live-view
-   client subscribed to every topic (:mod:`tools.bench.live_client`, in a process of its
-   own): the p99 jitter and the loop's CPU share with recording and a client.
+   The same run again with the MCAP recorder on; again with the recorder, the live
+   server and a live-view client subscribed to every topic
+   (:mod:`tools.bench.live_client`, in a process of its own); and once with the JSON
+   Lines telemetry (a writer thread in the loop's process). The recorder and the live
+   server run in worker processes (:mod:`yamabico.recording.process`): the notes give
+   their CPU share beside the loop's.
 2. **virtual time**: the same mission through :func:`tools.mission.run_mission`, as
    ``yamabico sim`` runs it; reported: simulated seconds per wall second.
 3. **flood**: the daemon at 100 Hz in real time as above, serving the operator link on a
@@ -43,6 +46,7 @@ import sys
 import tempfile
 import time
 import tty
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +63,7 @@ from tools.cli.mission import (
     realtime_interpreter,
     run_mission,
 )
-from tools.cli.sinks import RunSinks, make_sinks, robot_info
+from tools.cli.sinks import make_sinks, robot_info
 from yamabico.config import DaemonConfig, parse_daemon_config
 from yamabico.daemon import Daemon
 from yamabico.operator import OperatorLink
@@ -214,53 +218,93 @@ def _flood_rows(res: BenchResult, seconds: float) -> None:
         f"{os.getloadavg()[0]:.1f} (2 cores)")
 
 
+@dataclass(frozen=True)
+class _Sinks:
+    """What a real-time run records: the MCAP file, the live view (with a client), JSONL."""
+
+    label: str
+    record: bool = False
+    live: bool = False
+    jsonl: bool = False
+
+
+#: The real-time runs, in order (module docstring).
+_REALTIME_RUNS = (
+    _Sinks("nothing recorded"),
+    _Sinks("recording", record=True),
+    _Sinks("recording + live client", record=True, live=True),
+    _Sinks("JSON Lines telemetry", jsonl=True),
+)
+
+
+def _worker_cpu(pid: int) -> float:
+    """CPU time a worker process used so far [s] (Linux's /proc; 0 elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: Pose,
-                    seconds: float, folder: Path | None) -> tuple[Daemon, float, float, str]:
+                    seconds: float, folder: Path, what: _Sinks
+                    ) -> tuple[Daemon, float, float, str]:
     async with open_sim_backends("sim", inputs.world, start, inputs.config.robot_config,
                                  realtime=True) as be:
         clock = MonotonicClock()
-        sinks = RunSinks()
         client: subprocess.Popen[str] | None = None
-        if folder is not None:
-            args = argparse.Namespace(telemetry=None, telemetry_every=1,
-                                      record=str(folder / "bench.mcap"), live="127.0.0.1:0")
-            sinks = make_sinks(args, inputs, robot_info(inputs, be.sonars.mounts, "bench"),
-                               wall_clock=True)
-            sinks.bind_clock(clock.now)
+        args = argparse.Namespace(
+            telemetry=str(folder / "bench.jsonl") if what.jsonl else None, telemetry_every=1,
+            record=str(folder / "bench.mcap") if what.record else None,
+            live="127.0.0.1:0" if what.live else None)
+        sinks = make_sinks(args, inputs, robot_info(inputs, be.sonars.mounts, "bench"),
+                           wall_clock=True)
+        sinks.bind_clock(clock.now)
+        if sinks.live is not None:
             # The live view's client is another program (Foxglove, a browser): another
             # process, as it would be.
             client = subprocess.Popen(
                 [sys.executable, "-m", "tools.bench.live_client", sinks.live.url,
                  str(seconds + 1.0)], stdout=subprocess.PIPE, text=True)
+        workers = [w for w in (sinks.recorder, sinks.live) if w is not None]
         daemon = Daemon(inputs.config, inputs.world, cache, be.drive, be.sonars, clock,
                         start=start, truth=be.truth, rate_hz=100.0, telemetry=sinks.sink)
         daemon.request_goal(goal)
         t0, cpu0 = clock.now(), time.process_time()
+        w0 = [_worker_cpu(w.pid) for w in workers]
         await daemon.run(lambda: clock.now() - t0 >= seconds)
         wall = clock.now() - t0
         process_cpu = (time.process_time() - cpu0) / wall
+        worker_cpu = [(_worker_cpu(w.pid) - c) / wall for w, c in zip(workers, w0, strict=True)]
         await sinks.close()
-        seen = ""
-        if client is not None:
+        st = sinks.stats()
+        seen = []
+        for name, share in zip(("recorder", "live server"), worker_cpu, strict=False):
+            seen.append(f"{name}'s worker {100 * share:.1f} % of a core")
+        if "record" in st:
+            seen.append(f"recorder wrote {st['record']['written']} records, dropped "
+                        f"{st['record']['dropped']}")
+        if client is not None and sinks.live is not None:
             out, _ = await asyncio.to_thread(client.communicate)
             counts = json.loads(out)["counts"] if out.strip() else {}
-            st = sinks.stats()
-            seen = (f"client received {counts.get('/pose/estimate', 0)} estimates of "
-                    f"{daemon.cycles} cycles, {sum(counts.values())} messages; recorder "
-                    f"wrote {st['record']['written']} records, dropped "
-                    f"{st['record']['dropped']}; live server dropped "
-                    f"{st['live']['dropped']} records and {sinks.live.frames_dropped} frames")
-        return daemon, wall, process_cpu, seen
+            seen.append(f"client received {counts.get('/pose/estimate', 0)} estimates of "
+                        f"{daemon.cycles} cycles, {sum(counts.values())} messages; live "
+                        f"server dropped {st['live']['dropped']} records and "
+                        f"{sinks.live.frames_dropped} frames")
+        if "telemetry" in st:
+            seen.append(f"JSON Lines wrote {st['telemetry']['written']} records, dropped "
+                        f"{st['telemetry']['dropped']}")
+        return daemon, wall, process_cpu, f"real time, {what.label}: " + "; ".join(seen)
 
 
-def bench_daemon(seconds: float = 60.0, flood_seconds: float = 10.0) -> BenchResult:
+def bench_daemon(seconds: float = 30.0, flood_seconds: float = 10.0) -> BenchResult:
     """Daemon loop timing at 100 Hz in real time, the virtual-time speed of a mission, and
     the loop and ESTOP under a flood on the operator port.
 
     Parameters
     ----------
     seconds
-        Wall time of the real-time run [s].
+        Wall time of each real-time run [s].
     flood_seconds
         Wall time of each flood run [s].
     """
@@ -283,19 +327,19 @@ def bench_daemon(seconds: float = 60.0, flood_seconds: float = 10.0) -> BenchRes
     # As yamabico daemon runs it.
     previous = realtime_interpreter()
     with tempfile.TemporaryDirectory() as tmp:
-        for label, folder in (("", None), (", recording + live client", Path(tmp))):
+        for what in _REALTIME_RUNS:
             daemon, wall, process_cpu, seen = asyncio.run(
-                _realtime(inputs, cache, start, goal, seconds, folder))
+                _realtime(inputs, cache, start, goal, seconds, Path(tmp), what))
             st = daemon.stats()
             res.rows.append([
-                f"real time, {wall:.0f} s{label}", str(st.cycles),
+                f"real time, {wall:.0f} s, {what.label}", str(st.cycles),
                 f"{1e3 * st.period_p50:.3f}", f"{1e3 * st.jitter_p99:.3f}", str(st.overruns),
                 f"{100 * st.cpu_share:.1f} %", f"{100 * process_cpu:.1f} %", "1 (real time)",
                 daemon.state.value,
             ])
-            if seen:
+            if what != _REALTIME_RUNS[0]:
                 res.notes.append(seen)
-            verdicts.append((label or ", nothing recorded", st))
+            verdicts.append((f", {what.label}", st))
     sys.setswitchinterval(previous)
     result = asyncio.run(run_mission(inputs, start, goal, planner=cache))
     s = result.summary

@@ -75,6 +75,11 @@ _log = logging.getLogger(__name__)
 #: The pipe's capacity asked for (Linux's default ceiling for unprivileged users) [bytes].
 PIPE_SIZE = 1 << 20
 _F_SETPIPE_SZ = 1031
+#: Bytes of records a proxy holds while its worker's pipe is full (beyond: dropped).
+MAX_BACKLOG = 32 << 20
+#: Longest :meth:`SinkProcess.close` waits for its worker's account [s]: a backstop; the
+#: worker's sink gives up by itself after its ``timeout`` without progress.
+CLOSE_LIMIT = 30.0
 #: The worker's niceness: below the loop's process when the two share a core.
 WORKER_NICE = 5
 
@@ -214,8 +219,7 @@ class SinkProcess:
     max_backlog
         Bytes held while the pipe is full; beyond, records are dropped and counted.
     timeout
-        Longest :meth:`flush` waits, and what :meth:`close` gives the worker beyond its
-        sink's own bounded wait [s].
+        Longest :meth:`flush` waits, and :meth:`close` for the backlog to go [s].
     pass_fds
         File descriptors the worker inherits (the live server's socket).
 
@@ -235,7 +239,7 @@ class SinkProcess:
         clock: Callable[[], float] | None = None,
         every: int = 1,
         wait: float = 0.0,
-        max_backlog: int = 32 << 20,
+        max_backlog: int = MAX_BACKLOG,
         timeout: float = 2.0,
         pass_fds: Sequence[int] = (),
     ) -> None:
@@ -251,7 +255,6 @@ class SinkProcess:
         self._wait = float(wait)
         self._max_backlog = int(max_backlog)
         self._timeout = float(timeout)
-        self._sink_timeout = float(spec.timeout)
         self._encoder = RecordEncoder(len(robot.mounts))
         self._lock = threading.Lock()
         self._backlog = bytearray()
@@ -442,9 +445,10 @@ class SinkProcess:
     async def close(self) -> None:
         """Hand over the backlog, end the worker and collect its counts (idempotent).
 
-        Waits at most ``timeout`` for the backlog and ``timeout`` plus the sink's own
-        bounded wait for the worker's counts; a worker still running then is killed, and
-        what it did not account for is counted as dropped.
+        Waits at most ``timeout`` for the backlog to go into the pipe, then for the
+        worker's counts while its sink writes (the sink gives up after its ``timeout``
+        without progress; :data:`CLOSE_LIMIT` bounds the whole); a worker still running
+        then is killed, and what it did not account for is counted as dropped.
         """
         if self._closed:
             return
@@ -464,13 +468,12 @@ class SinkProcess:
         with contextlib.suppress(OSError):
             self._pipe.close()  # the worker's end of input: it finishes and answers
         with self._said:
-            self._said.wait_for(lambda: self._account.over,
-                                self._sink_timeout + self._timeout)
+            self._said.wait_for(lambda: self._account.over, CLOSE_LIMIT)
         try:
             self._proc.wait(self._timeout)
         except subprocess.TimeoutExpired:
             _log.error("%s: its worker did not finish in %g s; killed", self.target,
-                       self._sink_timeout + 2 * self._timeout)
+                       CLOSE_LIMIT + self._timeout)
             self._kill()
         self._reader.join(self._timeout)
 
@@ -545,6 +548,7 @@ def recorder_process(
     every: int = 1,
     wait: float = 0.0,
     flush_every: float = 1.0,
+    max_backlog: int = MAX_BACKLOG,
     nice: int = WORKER_NICE,
 ) -> SinkProcess:
     """An MCAP recorder in a worker process (module docstring).
@@ -555,7 +559,7 @@ def recorder_process(
         The file (checked now; the worker opens it).
     robot, static, attachments, flush_every
         See :class:`~yamabico.recording.mcap_writer.McapRecorder`.
-    time_base, every, wait
+    time_base, every, wait, max_backlog
         See :class:`SinkProcess`.
     nice
         The worker's niceness increment.
@@ -570,7 +574,8 @@ def recorder_process(
     p = check_target(path, "recording")
     spec = RecorderSpec(str(p), robot, tuple(static), dict(attachments or {}),
                         flush_every=flush_every, nice=nice)
-    return SinkProcess(str(path), spec, robot, time_base=time_base, every=every, wait=wait)
+    return SinkProcess(str(path), spec, robot, time_base=time_base, every=every, wait=wait,
+                       max_backlog=max_backlog)
 
 
 def live_process(
@@ -582,6 +587,7 @@ def live_process(
     time_base: TimeBase | None = None,
     every: int = 1,
     wait: float = 0.0,
+    max_backlog: int = MAX_BACKLOG,
     nice: int = WORKER_NICE,
 ) -> SinkProcess:
     """A live server in a worker process, on a socket bound here (module docstring).
@@ -593,7 +599,7 @@ def live_process(
         use fails here.
     robot, static
         See :class:`~yamabico.recording.live.LiveServer`.
-    time_base, every, wait
+    time_base, every, wait, max_backlog
         See :class:`SinkProcess`.
     nice
         The worker's niceness increment.
@@ -612,6 +618,7 @@ def live_process(
         bound = sock.getsockname()[1]
         spec = LiveSpec(host, bound, sock.fileno(), robot, tuple(static), nice=nice)
         return SinkProcess(f"ws://{host}:{bound}", spec, robot, time_base=time_base,
-                           every=every, wait=wait, pass_fds=(sock.fileno(),))
+                           every=every, wait=wait, max_backlog=max_backlog,
+                           pass_fds=(sock.fileno(),))
     finally:
         sock.close()  # the worker holds its own copy
