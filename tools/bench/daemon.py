@@ -15,7 +15,10 @@ meeting room -> office N5) twice:
    (:mod:`tools.bench.live_client`, in a process of its own); and once with the JSON
    Lines telemetry (a writer thread in the loop's process). The recorder and the live
    server run in worker processes (:mod:`yamabico.recording.process`): the notes give
-   their CPU share beside the loop's.
+   their CPU share beside the loop's. All four with plain scheduling, then again with
+   ``[control] realtime_priority`` (SCHED_FIFO for the loop's thread, where permitted):
+   on a shared, loaded computer plain scheduling measures the other programs as much as
+   the loop.
 2. **virtual time**: the same mission through :func:`tools.mission.run_mission`, as
    ``yamabico sim`` runs it; reported: simulated seconds per wall second.
 3. **flood**: the daemon at 100 Hz in real time as above, serving the operator link on a
@@ -38,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import json
 import os
 import statistics
@@ -46,7 +50,6 @@ import sys
 import tempfile
 import time
 import tty
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -218,7 +221,7 @@ def _flood_rows(res: BenchResult, seconds: float) -> None:
         f"{os.getloadavg()[0]:.1f} (2 cores)")
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class _Sinks:
     """What a real-time run records: the MCAP file, the live view (with a client), JSONL."""
 
@@ -294,10 +297,10 @@ async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: 
         if "telemetry" in st:
             seen.append(f"JSON Lines wrote {st['telemetry']['written']} records, dropped "
                         f"{st['telemetry']['dropped']}")
-        return daemon, wall, process_cpu, f"real time, {what.label}: " + "; ".join(seen)
+        return daemon, wall, process_cpu, f"{what.label}: " + "; ".join(seen)
 
 
-def bench_daemon(seconds: float = 30.0, flood_seconds: float = 10.0) -> BenchResult:
+def bench_daemon(seconds: float = 20.0, flood_seconds: float = 10.0) -> BenchResult:
     """Daemon loop timing at 100 Hz in real time, the virtual-time speed of a mission, and
     the loop and ESTOP under a flood on the operator port.
 
@@ -326,20 +329,25 @@ def bench_daemon(seconds: float = 30.0, flood_seconds: float = 10.0) -> BenchRes
     verdicts = []
     # As yamabico daemon runs it.
     previous = realtime_interpreter()
+    fifo = dataclasses.replace(inputs, config=dataclasses.replace(
+        inputs.config, control=dataclasses.replace(inputs.config.control,
+                                                   realtime_priority=REALTIME_PRIORITY)))
     with tempfile.TemporaryDirectory() as tmp:
-        for what in _REALTIME_RUNS:
-            daemon, wall, process_cpu, seen = asyncio.run(
-                _realtime(inputs, cache, start, goal, seconds, Path(tmp), what))
-            st = daemon.stats()
-            res.rows.append([
-                f"real time, {wall:.0f} s, {what.label}", str(st.cycles),
-                f"{1e3 * st.period_p50:.3f}", f"{1e3 * st.jitter_p99:.3f}", str(st.overruns),
-                f"{100 * st.cpu_share:.1f} %", f"{100 * process_cpu:.1f} %", "1 (real time)",
-                daemon.state.value,
-            ])
-            if what != _REALTIME_RUNS[0]:
-                res.notes.append(seen)
-            verdicts.append((f", {what.label}", st))
+        for sched, run_inputs in (("plain", inputs), (f"SCHED_FIFO {REALTIME_PRIORITY}", fifo)):
+            for what in _REALTIME_RUNS:
+                daemon, wall, process_cpu, seen = asyncio.run(
+                    _realtime(run_inputs, cache, start, goal, seconds, Path(tmp), what))
+                st = daemon.stats()
+                label = f"{sched}, {what.label}"
+                res.rows.append([
+                    f"real time, {wall:.0f} s, {label}", str(st.cycles),
+                    f"{1e3 * st.period_p50:.3f}", f"{1e3 * st.jitter_p99:.3f}",
+                    str(st.overruns), f"{100 * st.cpu_share:.1f} %",
+                    f"{100 * process_cpu:.1f} %", "1 (real time)", daemon.state.value,
+                ])
+                if what != _REALTIME_RUNS[0]:
+                    res.notes.append(f"real time, {sched}, {seen}")
+                verdicts.append((f", {label}", st))
     sys.setswitchinterval(previous)
     result = asyncio.run(run_mission(inputs, start, goal, planner=cache))
     s = result.summary
