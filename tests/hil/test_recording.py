@@ -6,7 +6,9 @@
   log times increasing; its JSON Lines telemetry alongside;
 - a client speaking the Foxglove WebSocket protocol subscribes to a daemon's live server
   and receives poses while the mission runs, and its requests to do anything else are
-  refused.
+  refused; the same daemon records the run (its recorder's worker process on the wall
+  clock), stopped by SIGTERM: a whole file with one message per cycle, and both worker
+  processes gone.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from tools.bench.live_client import watch
 from tools.cli.main import main
 from tools.cli.runs import load_run
 from yamabico.recording.model import topics
+from yamabico.recording.reader import read_recording
 
 pytestmark = pytest.mark.hil
 ROOT = Path(__file__).resolve().parents[2]
@@ -84,7 +87,20 @@ def test_the_demo_missions_recording_has_every_topic_and_cycle(tmp_path: Path) -
     assert back.plan.path.length == pytest.approx(summary["length_m"])
 
 
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
 def test_a_live_client_receives_poses_and_cannot_command(tmp_path: Path) -> None:
+    run = tmp_path / "run.mcap"
     room = tmp_path / "room.json"
     room.write_text(json.dumps({"name": "room", "units": "m",
                                 "boundary": [[0, 0], [6, 0], [6, 4], [0, 4]],
@@ -92,7 +108,7 @@ def test_a_live_client_receives_poses_and_cannot_command(tmp_path: Path) -> None
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "daemon", "--map", str(room), "--hal", "sim",
          "--start", "1.2,1.2,0", "--goal", "4.5,2.8,90", "--duration", "30",
-         "--live", "127.0.0.1:0", "--json"],
+         "--live", "127.0.0.1:0", "--record", str(run), "--json"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stderr is not None
@@ -105,14 +121,22 @@ def test_a_live_client_receives_poses_and_cannot_command(tmp_path: Path) -> None
             m = re.search(r"live view on (ws://\S+)", line)
             url = m.group(1) if m else None
         assert url is not None, "no live server"
+        # The live server serves from the start; the poses come once the loop runs.
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if not line or "-> PLANNING" in line:
+                break
         seen = watch(url, 4.0, topics=["/pose/estimate", "/pose/true", "/map", "/mode"],
                      send=[{"op": "advertise", "channels": [{"id": 1, "topic": "/cmd_vel",
                                                                "encoding": "json",
                                                                "schemaName": "x"}]},
                            {"op": "setParameters", "parameters": []}])
+        workers = _children(proc.pid)
     finally:
         proc.terminate()
-        out, _ = proc.communicate(timeout=30)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0
+    assert len(workers) == 2 and not any(Path(f"/proc/{w}").exists() for w in workers)
     assert seen.server["name"] == "yamabico" and seen.server["capabilities"] == []
     # 4 s at 100 Hz: hundreds of poses (a loaded host drops a few, never most).
     assert seen.counts["/pose/estimate"] > 200
@@ -122,3 +146,10 @@ def test_a_live_client_receives_poses_and_cannot_command(tmp_path: Path) -> None
     assert len(refused) == 2 and all("read-only" in s["message"] for s in refused)
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["sinks"]["live"]["error"] is None
+    rec = summary["sinks"]["record"]
+    assert rec["dropped"] == rec["invalid"] == 0 and rec["error"] is None
+    back = read_recording(run)
+    assert back.complete
+    # Besides the records, the daemon's log lines (its mode changes).
+    assert rec["written"] == summary["cycles"] + len(back.of("/log"))
+    assert [m.data["cycle"] for m in back.of("/cycle")] == list(range(summary["cycles"]))

@@ -5,10 +5,14 @@
 - :mod:`yamabico.recording.sink`: records to messages off the loop, and the log forwarder;
 - :mod:`yamabico.recording.mcap_writer`: the MCAP recorder (the ``record`` extra);
 - :mod:`yamabico.recording.live`: the Foxglove WebSocket server (the ``live`` extra);
-- :mod:`yamabico.recording.reader`: reading recordings (and JSON Lines telemetry) back.
+- :mod:`yamabico.recording.reader`: reading recordings (and JSON Lines telemetry) back;
+- :mod:`yamabico.recording.process`, :mod:`yamabico.recording.worker`,
+  :mod:`yamabico.recording.wire`: the recorder and the live server in worker processes,
+  fed compact records through a pipe.
 
-Every sink here is a :class:`~yamabico.telemetry.ThreadedSink`: the control loop only
-hands records over; nothing here can slow it, stop it, or move the robot.
+The recorder and the live server are :class:`~yamabico.telemetry.ThreadedSink` s run in a
+worker process each; the control loop's process only packs records and writes them to a
+pipe without blocking: nothing here can slow the loop, stop it, or move the robot.
 """
 
 from yamabico.recording.model import (

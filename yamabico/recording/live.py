@@ -14,11 +14,12 @@ services is offered, every other request is answered with an error status and
 ignored, and the server holds no reference to the daemon: nothing a client sends can
 reach the robot.
 
-The control loop's timing does not suffer: the server's event loop runs in a thread of
-its own, the loop only hands records over (:class:`~yamabico.recording.sink.ThreadedMessageSink`),
-messages are built and encoded in that thread, and each client has a bounded queue of
-frames with a sender of its own: a client that reads too slowly loses frames (counted),
-never delays the others or the robot.
+The control loop's timing does not suffer: ``yamabico sim`` and ``yamabico daemon`` run
+the server in a worker process (:mod:`yamabico.recording.process`) on a socket they bind;
+there its event loop runs in a thread of its own, messages are built and encoded in that
+thread (:class:`~yamabico.recording.sink.ThreadedMessageSink`), and each client has a
+bounded queue of frames with a sender of its own: a client that reads too slowly loses
+frames (counted), never delays the others or the robot.
 """
 
 from __future__ import annotations

@@ -12,7 +12,9 @@ written out (with the file flushed to the operating system) at least every
 ``flush_every`` seconds. So when the daemon crashes, the file holds every message up to
 the last chunk written: what is lost is the chunk in progress (at most ``flush_every``
 seconds), what was still queued (at most ``poll`` seconds of records) and the summary
-section (chunk indexes, statistics), which only :meth:`close` writes.
+section (chunk indexes, statistics), which only :meth:`close` writes. (Run in a worker
+process, :mod:`yamabico.recording.process`, the recorder outlives a crash of the daemon
+and closes the file whole; this is what a crash of the recorder's own process loses.)
 :func:`~yamabico.recording.reader.read_recording` reads such a file to its last whole
 record; ``mcap recover`` (the mcap command-line tool) rewrites it with a summary.
 

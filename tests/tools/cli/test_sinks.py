@@ -1,11 +1,13 @@
 """Sinks through the commands: bad paths refused at start, a full disk and a FIFO nobody
-reads never stop a run, its summary or its exit code."""
+reads never stop a run, its summary or its exit code; a live port in use stops the
+recorder's worker already started."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -107,3 +109,32 @@ def test_sigint_stops_a_daemon_whose_fifo_nobody_reads(room: Path, tmp_path: Pat
             proc.kill()
     assert proc.returncode == 0, err.read_text()[-2000:]
     assert json.loads(out.read_text().strip().splitlines()[-1])["mode"]
+
+
+def test_a_full_disk_under_the_daemons_recorder_is_one_error_line(room: Path) -> None:
+    if not os.path.exists("/dev/full"):
+        pytest.skip("this system has no /dev/full")
+    r = yamabico("daemon", "--map", str(room), "--hal", "sim", "--start", "1.2,1.2,0",
+                 "--duration", "2", "--record", "/dev/full", "--json", timeout=180)
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    rec = summary["sinks"]["record"]
+    assert rec["error"] == "No space left on device" and rec["written"] == 0
+    assert rec["dropped"] >= summary["cycles"] > 50
+    assert len([x for x in r.stderr.splitlines() if "/dev/full" in x]) == 1, r.stderr
+
+
+def test_a_live_port_in_use_is_refused_and_the_recorder_closed(room: Path,
+                                                               tmp_path: Path) -> None:
+    from yamabico.recording.reader import read_recording
+
+    run = tmp_path / "run.mcap"
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = yamabico("daemon", "--map", str(room), "--hal", "sim", "--start", "1.2,1.2,0",
+                     "--record", str(run), "--live", f"127.0.0.1:{port}", timeout=180)
+    assert r.returncode == 2 and str(port) in r.stderr
+    # Its worker had started: it finished the file before the daemon exited.
+    assert read_recording(run).complete
