@@ -28,6 +28,11 @@ import signal
 import sys
 from typing import IO, Any
 
+# A PLAN frame's pickle names the planner's classes: importing them on the first plan, in
+# the middle of the run, holds the worker for seconds on a loaded machine (the whole
+# planner package) while no record is read; imported here, it costs the worker's start-up,
+# before it says it is ready.
+import planner.query  # noqa: F401
 from yamabico.recording.sink import ThreadedMessageSink
 from yamabico.recording.wire import (
     CycleDecoder,
