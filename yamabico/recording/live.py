@@ -215,9 +215,23 @@ class LiveServer(ThreadedMessageSink):
                 self._drain()
                 if stopping or self._abandoned:
                     break
-            for c in list(self._clients):
-                with contextlib.suppress(Exception):
-                    await c.ws.close()
+            # Half the sink's timeout: the thread ends before the sink's close gives up on
+            # it for making no progress.
+            await asyncio.gather(*(self._close_client(c, self._timeout / 2)
+                                   for c in list(self._clients)))
+
+    async def _close_client(self, c: _Client, bound: float) -> None:
+        """Close a client's connection, waiting at most ``bound`` [s] for it.
+
+        A client that reads nothing has a full socket buffer: the close frame would wait
+        behind the frames it does not read (websockets bounds the handshake, not that
+        wait), so after ``bound`` the connection is cut.
+        """
+        try:
+            await asyncio.wait_for(c.ws.close(1001, "the run is over"), bound)
+        except Exception as exc:  # a timeout, or a client already gone: cut it either way
+            _log.debug("live client %s: closing: %r", c.peer, exc)
+            c.ws.transport.abort()
 
     def _emit(self, messages: list[Encoded]) -> None:
         for m in messages:
@@ -260,7 +274,9 @@ class LiveServer(ThreadedMessageSink):
         finally:
             self._clients.remove(client)
             sender.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
+            # A sender cut off mid-send (the connection closed under it) ends with
+            # ConnectionClosed rather than cancelled: either way it is done.
+            with contextlib.suppress(asyncio.CancelledError, Exception):
                 await sender
 
     async def _sender(self, c: _Client) -> None:

@@ -468,12 +468,16 @@ class SinkProcess:
         with contextlib.suppress(OSError):
             self._pipe.close()  # the worker's end of input: it finishes and answers
         with self._said:
-            self._said.wait_for(lambda: self._account.over, CLOSE_LIMIT)
+            told = self._said.wait_for(lambda: self._account.over, CLOSE_LIMIT)
         try:
             self._proc.wait(self._timeout)
         except subprocess.TimeoutExpired:
-            _log.error("%s: its worker did not finish in %g s; killed", self.target,
-                       CLOSE_LIMIT + self._timeout)
+            if told:
+                _log.error("%s: its worker did not exit %g s after its account; killed",
+                           self.target, self._timeout)
+            else:
+                _log.error("%s: its worker gave no account in %g s; killed", self.target,
+                           CLOSE_LIMIT + self._timeout)
             self._kill()
         self._reader.join(self._timeout)
 

@@ -26,7 +26,7 @@ import os
 import pickle
 import signal
 import sys
-from typing import IO, Any
+from typing import IO, Any, NoReturn
 
 # A PLAN frame's pickle names the planner's classes: importing them on the first plan, in
 # the middle of the run, holds the worker for seconds on a loaded machine (the whole
@@ -132,13 +132,21 @@ async def serve(fd: int, out: IO[str]) -> int:
     return 0
 
 
-def main() -> int:
-    """Run the worker on standard input and output (module docstring)."""
+def main() -> NoReturn:
+    """Run the worker on standard input and output (module docstring), then exit."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
     logging.basicConfig(format="%(levelname)s %(name)s: %(message)s", level=logging.WARNING)
-    return asyncio.run(serve(sys.stdin.fileno(), sys.stdout))
+    code = asyncio.run(serve(sys.stdin.fileno(), sys.stdout))
+    # The file is closed and the counts are told: what is left is the interpreter's
+    # teardown (the planner's modules, the live server's thread), which for a niced
+    # process on a loaded machine outlasts the loop's process's wait for the exit, after
+    # which it kills the worker.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
