@@ -12,7 +12,9 @@ written out (with the file flushed to the operating system) at least every
 ``flush_every`` seconds. So when the daemon crashes, the file holds every message up to
 the last chunk written: what is lost is the chunk in progress (at most ``flush_every``
 seconds), what was still queued (at most ``poll`` seconds of records) and the summary
-section (chunk indexes, statistics), which only :meth:`close` writes.
+section (chunk indexes, statistics), which only :meth:`close` writes. (Run in a worker
+process, :mod:`yamabico.recording.process`, the recorder outlives a crash of the daemon
+and closes the file whole; this is what a crash of the recorder's own process loses.)
 :func:`~yamabico.recording.reader.read_recording` reads such a file to its last whole
 record; ``mcap recover`` (the mcap command-line tool) rewrites it with a summary.
 
@@ -32,7 +34,7 @@ from typing import IO, Any
 
 from yamabico.recording.model import Message, RobotInfo, TimeBase, topics
 from yamabico.recording.schemas import schema_bytes
-from yamabico.recording.sink import Encoded, MessageSink
+from yamabico.recording.sink import Encoded, ThreadedMessageSink
 from yamabico.telemetry import check_target
 
 __all__ = ["PROFILE", "McapRecorder"]
@@ -42,7 +44,7 @@ PROFILE = ""
 _LIBRARY = "yamabico"
 
 
-class McapRecorder(MessageSink):
+class McapRecorder(ThreadedMessageSink):
     """Writes the run to an MCAP file (module docstring).
 
     Parameters
@@ -57,7 +59,7 @@ class McapRecorder(MessageSink):
     attachments
         Files to attach: name -> (media type, bytes).
     time_base, clock, every, max_pending, poll, timeout
-        See :class:`~yamabico.recording.sink.MessageSink`.
+        See :class:`~yamabico.recording.sink.ThreadedMessageSink`.
     flush_every
         Longest a chunk stays open [s] (wall time): bounds what a crash loses.
     chunk_size
@@ -75,7 +77,7 @@ class McapRecorder(MessageSink):
         self,
         path: str | os.PathLike[str],
         robot: RobotInfo,
-        static: Sequence[Message] = (),
+        static: Sequence[Message | Encoded] = (),
         *,
         attachments: Mapping[str, tuple[str, bytes]] | None = None,
         time_base: TimeBase | None = None,
