@@ -12,7 +12,8 @@ meeting room -> office N5) twice:
    planner's thread is not). Goal: p99 jitter <= 1 ms and CPU <= 10 % of a core.
    The same run again with the MCAP recorder on; again with the recorder, the live
    server and a live-view client subscribed to every topic
-   (:mod:`tools.bench.live_client`, in a process of its own); and once with the JSON
+   (:mod:`tools.bench.live_client`, in a process of its own at nice 10, as a viewer on
+   the operator's computer would not share the robot's cores); and once with the JSON
    Lines telemetry (a writer thread in the loop's process). The recorder and the live
    server run in worker processes (:mod:`yamabico.recording.process`): the notes give
    their CPU share beside the loop's. All four with plain scheduling, then again with
@@ -31,8 +32,9 @@ meeting room -> office N5) twice:
    filled the port with) to the drive's e-stop (both processes read ``CLOCK_MONOTONIC``;
    :func:`pair_estops`), with the ESTOPs never honoured.
    Twice: with plain scheduling and with ``[control] realtime_priority`` (SCHED_FIFO for
-   the loop's thread, where permitted). The writer runs at nice 10, as the far end of a
-   radio link would not share the robot's cores. Goals: the rate within 2 % of 100 Hz,
+   the loop's thread, where permitted). The writer runs at nice 10
+   (:data:`FAR_END_NICE`), as the far end of a radio link would not share the robot's
+   cores. Goals: the rate within 2 % of 100 Hz,
    ESTOP within 20 ms.
 4. **intake**: what one 64 KiB read costs the link's intake with its budget spent, for
    floods of random-tag DRIVEs, ESTOP look-alikes and ESTOPs (:func:`_intake_costs`).
@@ -87,12 +89,16 @@ FLOOD_RATE_GOAL = 0.02
 FLOOD_ESTOP_GOAL = 0.020
 #: The priority the flood's second run gives the loop's thread.
 REALTIME_PRIORITY = 10
+#: Niceness of the processes that stand for the far end (the flood's writer, the live
+#: view's client): they would run on the operator's computer, not the robot's cores.
+FAR_END_NICE = 10
 _ROOT = Path(__file__).resolve().parents[2]
 #: Bytes of one flood frame on the wire (a DRIVE with its tag, framed).
 _FRAME_BYTES = 63
 
 
-def flood_writer(fd: int, seconds: float, estop_every: float, nice: int = 10) -> None:
+def flood_writer(fd: int, seconds: float, estop_every: float, nice: int = FAR_END_NICE
+                 ) -> None:
     """Flood ``fd`` for ``seconds`` with garbage DRIVEs, an ESTOP every ``estop_every`` s.
 
     Run in a process of its own (``python -c``); prints, one line each, ``estop <before>
@@ -352,6 +358,11 @@ def _worker_cpu(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _niced() -> None:
+    """In a far-end child process before it runs: lower its priority."""
+    os.nice(FAR_END_NICE)
+
+
 async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: Pose,
                     seconds: float, folder: Path, what: _Sinks
                     ) -> tuple[Daemon, float, float, str]:
@@ -367,11 +378,12 @@ async def _realtime(inputs: MissionInputs, cache: PlanCache, start: Pose, goal: 
                            wall_clock=True)
         sinks.bind_clock(clock.now)
         if sinks.live is not None:
-            # The live view's client is another program (Foxglove, a browser): another
-            # process, as it would be.
+            # The live view's client is another program (Foxglove, a browser) on the
+            # operator's computer: another process, niced as the flood's writer is.
             client = subprocess.Popen(
                 [sys.executable, "-m", "tools.bench.live_client", sinks.live.url,
-                 str(seconds + 1.0)], stdout=subprocess.PIPE, text=True)
+                 str(seconds + 1.0)], stdout=subprocess.PIPE, text=True,
+                preexec_fn=_niced)
         workers = [w for w in (sinks.recorder, sinks.live) if w is not None]
         daemon = Daemon(inputs.config, inputs.world, cache, be.drive, be.sonars, clock,
                         start=start, truth=be.truth, rate_hz=100.0, telemetry=sinks.sink)
