@@ -80,7 +80,7 @@ MAX_BACKLOG = 32 << 20
 #: Longest :meth:`SinkProcess.close` waits for its worker's account [s]: a backstop; the
 #: worker's sink gives up by itself after its ``timeout`` without progress.
 CLOSE_LIMIT = 30.0
-#: The worker's niceness: below the loop's process when the two share a core.
+#: The worker's niceness (it also runs under SCHED_IDLE where the system has it).
 WORKER_NICE = 5
 
 

@@ -100,6 +100,11 @@ async def serve(fd: int, out: IO[str]) -> int:
     int
         The exit code: 0, or 1 when the set-up failed.
     """
+    # Below every ordinary task, before any thread exists (threads inherit it): a worker
+    # gets the cores only when the control loop does not want them, and a waking loop
+    # never waits behind it.
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     reader = FrameReader()
     try:
         spec, pending = await asyncio.to_thread(_read_spec, fd, reader)

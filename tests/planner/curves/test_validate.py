@@ -608,14 +608,17 @@ def test_spiral_clearance_verdict_is_the_dense_one(x: float, y: float, theta: fl
                                                    d: float, a: float, sign: float,
                                                    direction: int) -> None:
     """A spiral, driven either way near an obstacle, breaks the clearance rule exactly when
-    its dense samples (0.1 mm apart) come closer than r0: the BR2 proof never hides a
+    its dense samples (0.5 mm apart) come closer than r0: the BR2 proof never hides a
     violation, and never invents one."""
     sp = CubicSpiral(d, sign * a)
     seg = SpiralSegment(Pose(x, y, theta), sp)
-    pts = seg.poses(np.linspace(0.0, sp.length, int(sp.length / 1e-4) + 2), direction)[:, :2]
+    # Samples 0.5 mm apart miss the true least distance by at most 0.25 mm (the distance
+    # is 1-Lipschitz along the arc length), well inside the 1 mm margin assumed below, so
+    # they decide the truth exactly.
+    pts = seg.poses(np.linspace(0.0, sp.length, int(sp.length / 5e-4) + 2), direction)[:, :2]
     inside = shapely_inside(BLOCK, pts)
     dist = shapely_distance(BLOCK, pts)
-    # Away from the borderline, where 0.1 mm samples decide the truth.
+    # Away from the borderline, where those samples decide the truth.
     assume(bool(inside.all()) or not bool(inside.any()))
     assume(abs(float(dist.min()) - LIMITS.r0) > 1e-3)
     path = Path((Piece(direction, (seg,), smooth=direction > 0),))
