@@ -26,7 +26,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from planner.curves.path import Piece, Segment
@@ -35,6 +34,7 @@ from planner.endportions.index import SpineIndex
 from planner.endportions.procedure import end_portions
 from planner.geometry import FloatArray
 from planner.limits import Limits
+from planner.query.search import reached_from_csr
 from planner.roadmaps.smoothnet import EdgeKind, SmoothNet
 from planner.roadmaps.spinenet import DirectedSpine, directed_pose
 from planner.world.model import World
@@ -267,33 +267,10 @@ class Overlay:
 def reached(edge_start: NDArray[np.int64], edge_dst: NDArray[np.int64],
             seeds: Sequence[int]) -> NDArray[np.bool_]:
     """The nodes a walk from ``seeds`` reaches (the seeds included)."""
-    return _reached(np.ascontiguousarray(edge_start, dtype=np.int64),
-                    np.ascontiguousarray(edge_dst, dtype=np.int64),
-                    np.array(list(seeds), dtype=np.int64))
-
-
-@njit(cache=True, nogil=True)
-def _reached(edge_start: np.ndarray, edge_dst: np.ndarray, seeds: np.ndarray) -> np.ndarray:
-    """:func:`reached`, compiled: a depth-first walk with an explicit stack."""
-    n = edge_start.shape[0] - 1
-    out = np.zeros(n, dtype=np.bool_)
-    stack = np.empty(n + seeds.shape[0], dtype=np.int64)
-    top = 0
-    for k in range(seeds.shape[0]):
-        u = seeds[k]
-        if not out[u]:
-            out[u] = True
-            stack[top] = u
-            top += 1
-    while top > 0:
-        top -= 1
-        u = stack[top]
-        for e in range(edge_start[u], edge_start[u + 1]):
-            v = edge_dst[e]
-            if not out[v]:
-                out[v] = True
-                stack[top] = v
-                top += 1
+    out: NDArray[np.bool_] = reached_from_csr(
+        np.ascontiguousarray(edge_start, dtype=np.int64),
+        np.ascontiguousarray(edge_dst, dtype=np.int64),
+        np.array(list(seeds), dtype=np.int64))
     return out
 
 

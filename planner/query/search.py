@@ -542,14 +542,20 @@ def dijkstra_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarra
 
 
 @njit(cache=True, nogil=True)
-def reached_csr(edge_start: np.ndarray, edge_dst: np.ndarray, start: int) -> np.ndarray:
-    """The nodes a walk from ``start`` reaches on CSR arrays (``start`` included)."""
+def reached_from_csr(edge_start: np.ndarray, edge_dst: np.ndarray, seeds: np.ndarray
+                     ) -> np.ndarray:
+    """The nodes a walk from any of ``seeds`` reaches on CSR arrays (the seeds included):
+    a depth-first walk with an explicit stack."""
     n = edge_start.shape[0] - 1
     seen = np.zeros(n, dtype=np.bool_)
-    seen[start] = True
-    todo = np.empty(n, dtype=np.int64)
-    todo[0] = start
-    top = 1
+    todo = np.empty(n + seeds.shape[0], dtype=np.int64)
+    top = 0
+    for k in range(seeds.shape[0]):
+        u = seeds[k]
+        if not seen[u]:
+            seen[u] = True
+            todo[top] = u
+            top += 1
     while top > 0:
         top -= 1
         u = todo[top]
@@ -560,6 +566,14 @@ def reached_csr(edge_start: np.ndarray, edge_dst: np.ndarray, start: int) -> np.
                 todo[top] = v
                 top += 1
     return seen
+
+
+@njit(cache=True, nogil=True)
+def reached_csr(edge_start: np.ndarray, edge_dst: np.ndarray, start: int) -> np.ndarray:
+    """The nodes a walk from ``start`` reaches on CSR arrays (``start`` included)."""
+    seeds = np.empty(1, dtype=np.int64)
+    seeds[0] = start
+    return reached_from_csr(edge_start, edge_dst, seeds)
 
 
 @njit(cache=True, nogil=True)
