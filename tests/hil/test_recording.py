@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import io
 import json
-import re
 import subprocess
 import sys
 import time
@@ -32,6 +31,7 @@ import itertools
 from mcap.reader import make_reader
 
 from hal.types import yamabico11_sonars
+from tests.live_daemon import live_url
 from tools.bench.live_client import watch
 from tools.cli.main import main
 from tools.cli.runs import load_run
@@ -112,14 +112,8 @@ def test_a_live_client_receives_poses_and_cannot_command(tmp_path: Path) -> None
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stderr is not None
-        url = None
         deadline = time.monotonic() + 120
-        while url is None and time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            if not line:
-                break
-            m = re.search(r"live view on (ws://\S+)", line)
-            url = m.group(1) if m else None
+        url = live_url(proc, deadline)
         assert url is not None, "no live server"
         # The live server serves from the start; the poses come once the loop runs.
         while time.monotonic() < deadline:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -28,6 +27,7 @@ pytest.importorskip("websockets", reason="the 'live' extra is not installed")
 
 from websockets.sync.client import connect
 
+from tests.live_daemon import live_url
 from tools.cli.viewer.server import ViewServer
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -105,15 +105,8 @@ def live_run(tmp_path: Path) -> Iterator[str]:
          "--live", "127.0.0.1:0"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert proc.stderr is not None
-        url = None
         deadline = time.monotonic() + 120
-        while url is None and time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            if not line:
-                break
-            m = re.search(r"live view on (ws://\S+)", line)
-            url = m.group(1) if m else None
+        url = live_url(proc, deadline)
         assert url, "the daemon did not start its live server"
         yield url
     finally:
