@@ -29,8 +29,16 @@ chromium:
 		&& (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
 		|| echo "chromium not installed: the page's browser test will skip"; }
 
-test: lint chromium
-	$(VENV)/bin/pytest -q
+# The numba kernels compile (once per clone) while ruff and mypy run. The suite then runs
+# on TEST_WORKERS processes, except the tests marked `wallclock` (they time real clocks or
+# real links and would measure the other worker): those run alone after it.
+TEST_WORKERS ?= 2
+test: $(VENV)/.installed-test chromium
+	@$(VENV)/bin/yamabico warmup & warm=$$!; \
+	$(VENV)/bin/ruff check && $(VENV)/bin/mypy; lint=$$?; \
+	wait $$warm; warmed=$$?; [ $$lint -eq 0 ] && [ $$warmed -eq 0 ]
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist worksteal -m 'not wallclock'
+	$(VENV)/bin/pytest -q -m wallclock
 
 bench: $(VENV)/.installed-bench
 	$(PY) -m tools.bench

@@ -10,7 +10,10 @@ Two hypothesis profiles, chosen by ``YAMABICO_HYPOTHESIS`` (``default`` when uns
   (``YAMABICO_HYPOTHESIS=thorough make test``).
 
 Markers: ``hil`` marks the hardware-in-the-loop missions (whole missions of the daemon on
-the simulated HAL); ``pytest -m 'not hil'`` runs the rest alone.
+the simulated HAL); ``pytest -m 'not hil'`` runs the rest alone. ``wallclock`` marks the
+tests whose verdict depends on wall time: rates, latencies and reply timeouts of real
+processes, ptys and sockets. ``make test`` runs the rest on several workers
+(pytest-xdist) and then these alone, so that no worker's load is what they measure.
 """
 
 from __future__ import annotations
@@ -34,3 +37,6 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "hil: a hardware-in-the-loop mission on the simulated HAL "
         "(deselect with -m 'not hil')")
+    config.addinivalue_line(
+        "markers", "wallclock: times real clocks, real links or real processes; "
+        "`make test` runs these alone, after the rest has run on several workers")

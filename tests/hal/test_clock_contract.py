@@ -24,7 +24,7 @@ from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
 from sim_hal.serial_devices import SerialSimulation
 
-pytestmark = pytest.mark.asyncio
+pytestmark = [pytest.mark.asyncio, pytest.mark.wallclock]
 
 CLOCKS = ("monotonic", "monotonic-plain", "virtual", "sim-can-step", "sim-serial-step")
 WAIT = 10.0  # longest any wait may take before the test fails as hung [s, wall]

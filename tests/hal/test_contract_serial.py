@@ -21,7 +21,7 @@ from sim_hal.serial_devices import SerialSimulation
 from tests.hal.contract import Advance, BreakLink, DriveContract, SilenceNode, SonarContract
 from tests.hal.sim_room import ROOM_START, pillar_room
 
-pytestmark = pytest.mark.asyncio
+pytestmark = [pytest.mark.asyncio, pytest.mark.wallclock]
 
 
 @pytest.fixture

@@ -27,7 +27,7 @@ from sim_hal.faults import FaultSet
 from sim_hal.robot import SimRobot
 from sim_hal.serial_devices import SerialSimulation, SimSerialDrive, SimSerialSonars
 
-pytestmark = pytest.mark.asyncio
+pytestmark = [pytest.mark.asyncio, pytest.mark.wallclock]
 
 CRUISE = 0.2
 PERIOD = 0.02

@@ -36,6 +36,10 @@ LONG_OFFICE = (8, 0, (16.0, 5.0))
 #: a true pose a tracking error of a tenth of a millimetre off such a path touches a wall.
 CONFIG_DOC = {"safety": {"delta_r": 0.03}}
 
+#: The serial transport as a test parameter: its simulated controllers answer over real
+#: ptys from threads, within reply timeouts of wall time, so its runs are ``wallclock``.
+SIM_SERIAL = pytest.param("sim-serial", marks=pytest.mark.wallclock, id="sim-serial")
+
 
 @dataclass(frozen=True)
 class Query:

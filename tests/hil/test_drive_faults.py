@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from tests.hil.conftest import Query
+from tests.hil.conftest import SIM_SERIAL, Query
 from tools.cli.mission import MissionInputs, PlanCache, SimBackends, run_mission
 from yamabico.daemon import Daemon
 from yamabico.states import Mode
@@ -30,7 +30,7 @@ MissionFor = Callable[[str], tuple[MissionInputs, PlanCache, Query]]
 INJECT_AT = 2.0
 #: The detection budget [s].
 DETECT_WITHIN = 0.5
-HALS = ("sim", "sim-can", "sim-serial")
+HALS = ("sim", "sim-can", SIM_SERIAL)
 
 
 class Injector:

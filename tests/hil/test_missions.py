@@ -23,7 +23,7 @@ from typing import Any
 import pytest
 
 from sim_hal.faults import FaultSet
-from tests.hil.conftest import Query
+from tests.hil.conftest import SIM_SERIAL, Query
 from tools.cli.mission import MissionInputs, MissionResult, PlanCache, run_mission, sim_config_for
 from yamabico.states import Mode
 from yamabico.telemetry import MemoryTelemetry
@@ -100,14 +100,14 @@ async def _run(mission_for: MissionFor, name: str, **kw: Any) -> tuple[
 # ----------------------------------------------------------------------------- missions
 
 
-@pytest.mark.parametrize("hal", ["sim", "sim-can", "sim-serial"])
+@pytest.mark.parametrize("hal", ["sim", "sim-can", SIM_SERIAL])
 async def test_short_mission_on_every_transport(mission_for: MissionFor, hal: str) -> None:
     result, records, inputs = await _run(mission_for, "office_short", hal=hal)
     check_mission(result, records, inputs, measured_accel=hal == "sim")
     assert result.summary["clock"] == "virtual"
 
 
-@pytest.mark.parametrize("hal", ["sim-serial", "sim-can"])
+@pytest.mark.parametrize("hal", [SIM_SERIAL, "sim-can"])
 async def test_mission_arrives_with_5_percent_frame_loss(
     mission_for: MissionFor, hal: str
 ) -> None:
@@ -137,7 +137,7 @@ async def test_mission_arrives_with_5_percent_frame_loss(
         assert result.backends.handle.port.frames_lost > 0
 
 
-@pytest.mark.parametrize("hal", ["sim", "sim-serial", "sim-can"])
+@pytest.mark.parametrize("hal", ["sim", SIM_SERIAL, "sim-can"])
 async def test_feedback_cut_zeroes_the_wheels_and_faults(
     mission_for: MissionFor, hal: str
 ) -> None:

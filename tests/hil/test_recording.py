@@ -38,7 +38,7 @@ from tools.cli.runs import load_run
 from yamabico.recording.model import topics
 from yamabico.recording.reader import read_recording
 
-pytestmark = pytest.mark.hil
+pytestmark = [pytest.mark.hil, pytest.mark.wallclock]
 ROOT = Path(__file__).resolve().parents[2]
 #: Topics with one message per cycle (the reference only while following).
 PER_CYCLE = ("/cycle", "/tf", "/pose/estimate", "/pose/true", "/odom", "/wheels")

@@ -24,6 +24,8 @@ from planner.world import World, map_from_polygons, save_map
 from tools.cli.main import main
 from yamabico.config import load_daemon_config
 
+pytestmark = pytest.mark.wallclock
+
 ROOT = Path(__file__).resolve().parents[3]
 WAIT = 60.0  # longest a start-up or a stop may take before the test fails as hung [s]
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.wallclock
+
 ROOT = Path(__file__).resolve().parents[3]
 ROOM = {"name": "room", "units": "m", "boundary": [[0, 0], [6, 0], [6, 4], [0, 4]],
         "obstacles": []}

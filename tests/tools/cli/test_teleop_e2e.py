@@ -62,6 +62,8 @@ from yamabico.operator import (
 )
 from yamabico.telemetry import read_jsonl
 
+pytestmark = pytest.mark.wallclock
+
 ROOT = Path(__file__).resolve().parents[3]
 WAIT = 20.0  # longest any wait may take before the test fails as hung [s]
 START = (1.0, 1.5, 0.0)

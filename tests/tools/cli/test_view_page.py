@@ -30,6 +30,8 @@ from websockets.sync.client import connect
 from tests.live_daemon import live_url
 from tools.cli.viewer.server import ViewServer
 
+pytestmark = pytest.mark.wallclock
+
 ROOT = Path(__file__).resolve().parents[3]
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                   "--no-first-run", "--disable-background-networking",

@@ -37,7 +37,7 @@ from yamabico.operator import OperatorLink
 from yamabico.states import Mode
 from yamabico.tracking import Twist
 
-pytestmark = [pytest.mark.asyncio, pytest.mark.hil]
+pytestmark = [pytest.mark.asyncio, pytest.mark.hil, pytest.mark.wallclock]
 
 ROOT = Path(__file__).resolve().parents[3]
 KEY = b"the operator's key"

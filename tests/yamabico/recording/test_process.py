@@ -22,6 +22,8 @@ from yamabico.recording.process import recorder_process
 from yamabico.recording.reader import read_recording
 from yamabico.telemetry import OperatorEvent, TelemetryRecord, WheelSpeeds
 
+pytestmark = pytest.mark.wallclock
+
 ROBOT = RobotInfo(0.165, 0.25, yamabico11_sonars(), "room", 2.0, 0.3, 0.1, "test")
 ROOT = Path(__file__).resolve().parents[3]
 

@@ -29,6 +29,8 @@ from yamabico.recording.model import RobotInfo, topics
 from yamabico.recording.sink import Encoded
 from yamabico.telemetry import TelemetryRecord, WheelSpeeds
 
+pytestmark = pytest.mark.wallclock
+
 ROOT = Path(__file__).resolve().parents[3]
 
 _UNPICKLE = textwrap.dedent("""
