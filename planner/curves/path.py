@@ -1,4 +1,4 @@
-"""The path model: line, arc and cubic-spiral segments grouped into pieces and paths.
+"""The path model: line, arc, cubic-spiral and half-spiral segments in pieces and paths.
 
 A :class:`Path` is a sequence of :class:`Piece` objects (thesis I.B, reading notes "Paths").
 Inside a piece the robot moves without stopping in one direction (``+1`` forward, ``-1``
@@ -399,13 +399,152 @@ class SpiralSegment:
         return cls(start, spiral)
 
 
-Segment = Line | ArcSegment | SpiralSegment
+def _half_ends(spiral: CubicSpiral) -> tuple[Pose, Pose]:
+    """The middle of ``spiral`` in its start frame, and its end in the middle's frame
+    (:meth:`CubicSpiral.middle_local`)."""
+    mid = spiral.middle_local()
+    return mid, Pose(0.5 * spiral.d, math.copysign(spiral.height, spiral.alpha), mid.theta)
+
+
+@dataclass(frozen=True, slots=True)
+class HalfSpiralSegment:
+    """One half of a symmetric cubic spiral, from a robot start pose.
+
+    ``first`` is the half from the spiral's start to its middle (curvature 0 up to the
+    peak ``3 alpha / (2 l)``); otherwise the half from the middle to its end (peak down to
+    0). The curvature rate is 0 at the peak end, so a half joins a circular arc of the
+    peak curvature and a line (or a spiral's end) with continuous curvature: the join of
+    a maneuvering arc with the smooth piece. Its length is half the spiral's [m]; the
+    signed deflection ``alpha`` is the whole spiral's, in the robot's curvature
+    convention (the heading changes by ``direction * alpha / 2`` over the segment).
+    """
+
+    start: Pose
+    spiral: CubicSpiral
+    first: bool
+
+    type_name: ClassVar[str] = "half_spiral"
+
+    @property
+    def length(self) -> float:
+        """Arc length of the half [m]."""
+        return 0.5 * float(self.spiral.length)
+
+    def _offset(self) -> float:
+        return 0.0 if self.first else self.length
+
+    def local_poses(self, s: ArrayLike) -> FloatArray:
+        """Forward poses from the origin with heading 0, ``(M, 3)``."""
+        s_ = _as_s(s)
+        full = np.asarray(self.spiral.local_poses(s_ + self._offset()), dtype=float)
+        full = full.reshape(-1, 3)
+        if self.first:
+            return full
+        mid, _ = _half_ends(self.spiral)
+        c, sn = math.cos(mid.theta), math.sin(mid.theta)
+        dx = full[:, 0] - mid.x
+        dy = full[:, 1] - mid.y
+        return np.stack([c * dx + sn * dy, -sn * dx + c * dy, full[:, 2] - mid.theta],
+                        axis=-1)
+
+    def poses(self, s: ArrayLike, direction: int = 1) -> FloatArray:
+        """Robot poses ``(M, 3)`` of ``(x [m], y [m], theta [rad])`` at distances ``s`` [m]."""
+        return _place(self.start, direction, self.local_poses(s))
+
+    def kappa(self, s: ArrayLike) -> FloatArray:
+        """Curvature [1/m] at ``s``."""
+        return np.asarray(self.spiral.kappa(_as_s(s) + self._offset()), dtype=float).ravel()
+
+    def kappa_dot(self, s: ArrayLike) -> FloatArray:
+        """Curvature rate d(kappa)/ds [1/m^2] at ``s``."""
+        return np.asarray(self.spiral.kappa_dot(_as_s(s) + self._offset()),
+                          dtype=float).ravel()
+
+    @property
+    def max_abs_kappa(self) -> float:
+        """Largest |kappa| on the half, at its peak end [1/m]."""
+        return abs(float(self.spiral.kappa_peak))
+
+    @property
+    def max_abs_kappa_dot(self) -> float:
+        """Largest |d(kappa)/ds| on the half, at its zero-curvature end [1/m^2]."""
+        return abs(float(self.spiral.kappa_dot_peak))
+
+    @property
+    def peak_at(self) -> float:
+        """Where the curvature peaks, from the half's start [m]."""
+        return self.length if self.first else 0.0
+
+    def end(self, direction: int = 1) -> Pose:
+        """Robot pose after the whole half driven in ``direction``."""
+        mid, rest = _half_ends(self.spiral)
+        e = mid if self.first else rest
+        return _place_end(self.start, direction, e.x, e.y, e.theta)
+
+    def issues(self) -> list[str]:
+        """What makes the segment unusable (empty when it is well formed)."""
+        out = _pose_issues(self.start)
+        if not isinstance(self.spiral, CubicSpiral):
+            return [*out, f"spiral is not a CubicSpiral: {self.spiral!r}"]
+        if not _finite(self.spiral.d) or self.spiral.d <= 0.0:
+            out.append(f"spiral size d must be a positive finite number, got {self.spiral.d!r}")
+        if not _finite(self.spiral.alpha) or self.spiral.alpha == 0.0:
+            out.append(f"half-spiral alpha must be finite and non-zero, got "
+                       f"{self.spiral.alpha!r}")
+        if not isinstance(self.first, bool):
+            out.append(f"first must be true or false, got {self.first!r}")
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"type": "half_spiral", "start": [x, y, theta], "d": d, "alpha": a, "half":
+        "first" | "second", "length": l / 2}`` (``d``, ``alpha``: the whole spiral's)."""
+        return {
+            "type": "half_spiral",
+            "start": self.start.to_json(),
+            "d": float(self.spiral.d),
+            "alpha": float(self.spiral.alpha),
+            "half": "first" if self.first else "second",
+            "length": self.length,
+        }
+
+    @classmethod
+    def from_json(cls, obj: Mapping[str, Any]) -> HalfSpiralSegment:
+        """Inverse of :meth:`to_json`; ``length`` must be half the spiral's."""
+        _check_keys(obj, {"type", "start", "d", "alpha", "half", "length"})
+        start = _pose_from_json(obj.get("start"), "start")
+        d = _number_from_json(obj, "d")
+        alpha = _number_from_json(obj, "alpha")
+        length = _number_from_json(obj, "length")
+        half = obj.get("half")
+        if half not in ("first", "second"):
+            raise SegmentFormatError("half", f"expected 'first' or 'second', got {half!r}")
+        if d <= 0.0:
+            raise SegmentFormatError("d", f"must be positive, got {d!r}")
+        if alpha == 0.0:
+            raise SegmentFormatError("alpha", "a half-spiral needs a non-zero deflection")
+        try:
+            spiral = CubicSpiral.from_size(d, alpha)
+        except ValueError as exc:
+            raise SegmentFormatError("alpha", f"no cubic spiral with d={d!r}: {exc}") from exc
+        seg = cls(start, spiral, half == "first")
+        if abs(seg.length - length) > SPIRAL_LENGTH_RTOL * max(1.0, abs(length)):
+            raise SegmentFormatError(
+                "length",
+                f"{length!r} is not half the length of the spiral d={d!r}, alpha={alpha!r} "
+                f"({seg.length!r})",
+            )
+        return seg
+
+
+Segment = Line | ArcSegment | SpiralSegment | HalfSpiralSegment
 """Any path segment."""
 
-_SEGMENT_TYPES: dict[str, type[Line] | type[ArcSegment] | type[SpiralSegment]] = {
+_SEGMENT_TYPES: dict[str, type[Line] | type[ArcSegment] | type[SpiralSegment]
+                     | type[HalfSpiralSegment]] = {
     "line": Line,
     "arc": ArcSegment,
     "spiral": SpiralSegment,
+    "half_spiral": HalfSpiralSegment,
 }
 
 

@@ -326,6 +326,35 @@ def br2(spiral: CubicSpiral, start: Pose) -> BoundingRegion:
     return _closed(chain, spiral, start)
 
 
+def half_region(spiral: CubicSpiral, start: Pose, first: bool) -> BoundingRegion:
+    """A region holding one half of ``spiral`` (our bound for a half-spiral segment).
+
+    ``start`` is where the half starts: the spiral's start for the ``first`` half, its
+    middle for the second. The half turns one way by ``|alpha| / 2 <= 140 deg``, so it
+    is convex and lies in the triangle of its chord and its two end tangents. Those
+    tangents are BR2's: the one at the middle is BR2's cap line, which the tangent at the
+    spiral's end (start) meets at BR2's vertex ``Q2`` (``Q1``), ``t = h / sin(|alpha|/2)``
+    from that end (proposition 4.10), so the triangle lies inside BR2.
+    """
+    a = abs(spiral.alpha)
+    if not math.sin(0.5 * a) > 0.0:
+        raise ValueError(f"a half-spiral needs a non-zero deflection, got {spiral.alpha!r}")
+    t = spiral.height / math.sin(0.5 * a)
+    h = math.copysign(spiral.height, spiral.alpha)
+    if first:
+        p1 = start
+        mid = start.compose(spiral.middle_local())
+        corner = (p1.x + t * math.cos(p1.theta), p1.y + t * math.sin(p1.theta))
+        chain = [[p1.x, p1.y], list(corner), [mid.x, mid.y]]
+    else:
+        mid = start
+        # The end seen from the middle: half the chord along it, h back to the inside.
+        end = mid.compose(Pose(0.5 * spiral.d, h, 0.5 * spiral.alpha))
+        corner = (end.x - t * math.cos(end.theta), end.y - t * math.sin(end.theta))
+        chain = [[mid.x, mid.y], list(corner), [end.x, end.y]]
+    return BoundingRegion(np.array(chain, dtype=float), None)
+
+
 def sequence_region(spirals: Sequence[CubicSpiral], start: Pose) -> list[BoundingRegion]:
     """BR2 of each spiral of a sequence driven from ``start``; their union bounds the sequence.
 
@@ -334,4 +363,4 @@ def sequence_region(spirals: Sequence[CubicSpiral], start: Pose) -> list[Boundin
     return [br2(sp, pose) for sp, pose in zip(spirals, chain_starts(spirals, start), strict=True)]
 
 
-__all__ = ["BoundingRegion", "br1", "br2", "sequence_region"]
+__all__ = ["BoundingRegion", "br1", "br2", "half_region", "sequence_region"]

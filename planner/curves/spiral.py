@@ -488,6 +488,20 @@ class CubicSpiral:
         half = 0.5 * self.alpha
         return Pose(self.d * math.cos(half), self.d * math.sin(half), self.alpha)
 
+    def middle_local(self) -> Pose:
+        """Middle configuration (the curvature peak) in the start frame, closed form.
+
+        By the symmetry about the perpendicular bisector of the chord: half the chord
+        along it (direction ``alpha/2``) and the height ``h`` (4.18) to the outside of
+        the turn, with the chord's heading. Seen from the middle, the end lies half the
+        chord ahead and ``h`` to the inside, with the same heading change ``alpha/2``.
+        """
+        half = 0.5 * self.alpha
+        h = math.copysign(self.height, self.alpha)
+        c, sn = math.cos(half), math.sin(half)
+        hd = 0.5 * self.d
+        return Pose(c * hd + sn * h, sn * hd - c * h, half)
+
     def end(self, start: Pose) -> Pose:
         """End configuration when the spiral starts at ``start`` (heading not wrapped)."""
         return start.compose(self.end_local())

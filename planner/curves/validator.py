@@ -21,7 +21,9 @@ Rules
   forward. With ``single_smooth`` exactly one is (a path whose net connects).
 - Clearance ``>= r0`` from every wall: lines and arcs exactly through the world's exact
   distances; a spiral by its bounding region BR2 (proposition 4.10: the spiral lies in
-  it), whose exact clearance proves the spiral clear, and otherwise on samples at most
+  it) and a half-spiral by the triangle of its chord and end tangents
+  (:func:`planner.curves.regions.half_region`), whose exact clearance proves the
+  segment clear, and otherwise on samples at most
   :data:`SAMPLE_STEP` apart, refined by branch and bound wherever the distance could dip
   below r0 between samples (the wall distance is 1-Lipschitz), so that a dip between
   samples is not missed; the worst point is reported.
@@ -64,6 +66,7 @@ from numpy.typing import NDArray
 from planner.curves import kernels as curve_kernels
 from planner.curves.path import (
     ArcSegment,
+    HalfSpiralSegment,
     Line,
     Path,
     Segment,
@@ -71,7 +74,7 @@ from planner.curves.path import (
     SpiralSegment,
     sample_positions,
 )
-from planner.curves.regions import BoundingRegion, br2
+from planner.curves.regions import BoundingRegion, br2, half_region
 from planner.curves.spiral import CubicSpiral
 from planner.errors import InvariantError
 from planner.geometry import Arc, FloatArray, wrap_angle
@@ -326,8 +329,12 @@ def _check_limits(
         seg = loc.item
         k = seg.max_abs_kappa
         if k > k_bound:
-            # Arcs break the bound from their start; a spiral's curvature peaks at its middle.
-            peak = 0.0 if isinstance(seg, (Line, ArcSegment)) else seg.length / 2
+            # Arcs break the bound from their start; a spiral's curvature peaks at its middle,
+            # a half-spiral's at one end.
+            if isinstance(seg, HalfSpiralSegment):
+                peak = seg.peak_at
+            else:
+                peak = 0.0 if isinstance(seg, (Line, ArcSegment)) else seg.length / 2
             at = loc.s_start + peak
             out.append(
                 Violation(
@@ -388,12 +395,19 @@ def _piece_starts(path: Path) -> list[float]:
 def _proofs(world: WorldLike, locs: list[SegmentLocation], bound: float) -> list[bool]:
     """:meth:`WorldLike.clearance_proofs` of the segments of ``locs`` (``bound`` > 0 [m]):
     lines by their end points, arcs by the arc traced, spirals by the BR2 of the trace
-    (driven backward, the mirrored spiral from the flipped start)."""
+    (driven backward, the mirrored spiral from the flipped start). Half-spirals are not
+    in the compiled pass (False: their region is tested one by one)."""
     kinds = np.empty(len(locs), dtype=np.int64)
     geo = np.zeros((len(locs), 5))
+    halves = []
     for k, loc in enumerate(locs):
         seg = loc.item
-        if isinstance(seg, Line):
+        if isinstance(seg, HalfSpiralSegment):
+            # A zero-length line stands in; its proof is discarded below.
+            halves.append(k)
+            kinds[k] = curve_kernels.PROOF_LINE
+            geo[k, :4] = (seg.start.x, seg.start.y, seg.start.x, seg.start.y)
+        elif isinstance(seg, Line):
             a, b = seg.endpoints(loc.direction)
             kinds[k] = curve_kernels.PROOF_LINE
             geo[k, :4] = (a[0], a[1], b[0], b[1])
@@ -409,7 +423,10 @@ def _proofs(world: WorldLike, locs: list[SegmentLocation], bound: float) -> list
                       sp.alpha if loc.direction > 0 else -sp.alpha)
     if not len(locs):
         return []
-    return [bool(v) for v in world.clearance_proofs(kinds, geo, bound).tolist()]
+    out = [bool(v) for v in world.clearance_proofs(kinds, geo, bound).tolist()]
+    for k in halves:
+        out[k] = False
+    return out
 
 
 def _check_clearance(
@@ -445,6 +462,12 @@ def _check_clearance(
             trace = (br2(seg.spiral, seg.start) if loc.direction > 0 else
                      br2(CubicSpiral(seg.spiral.d, -seg.spiral.alpha), seg.start.flipped()))
             proven = world.region_is_clear(trace, bound)
+        elif isinstance(seg, HalfSpiralSegment) and bound > 0.0:
+            # The half lies in the triangle of its chord and end tangents (half_region).
+            half = (half_region(seg.spiral, seg.start, seg.first) if loc.direction > 0 else
+                    half_region(CubicSpiral(seg.spiral.d, -seg.spiral.alpha),
+                                seg.start.flipped(), seg.first))
+            proven = world.region_is_clear(half, bound)
         if proven and bound > 0.0:
             # A segment that keeps a positive distance from every wall never crosses one,
             # so it lies wholly in free space or wholly outside it: one point decides.

@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.curves.path import Line, Piece, Segment, SpiralSegment
+from planner.curves.path import HalfSpiralSegment, Line, Piece, Segment, SpiralSegment
 from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D, subspiral_sequence_equal
 from planner.curves.validator import validate
 from planner.endportions import kernels
@@ -170,6 +170,30 @@ def _smooth_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray
     return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
 
 
+def _join_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
+                   t_lo: float, t_hi: float, kappa_dot_max: float) -> _Geometry:
+    """The joined merges from a forward ``arc`` at the deflections ``alpha``
+    (:func:`planner.endportions.kernels.join_geometry`)."""
+    a = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
+    c = arc.centre
+    psi, qx, qy, lam, t, delta, ok = kernels.join_geometry(
+        float(arc.radius), float(c[0]), float(c[1]), float(arc.mode), float(arc.start.theta),
+        float(arc.extent), float(sigma), float(t_lo), float(fr.phi), float(fr.e0[0]),
+        float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]), float(fr.n[1]),
+        float(t_hi), a, float(kappa_dot_max), ALPHA_MAX)
+    return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
+
+
+def join_spiral(radius: float, kappa_dot_max: float) -> CubicSpiral | None:
+    """The (left-turning) cubic spiral whose second half joins a forward maneuvering arc
+    of ``radius`` [m] to a line (:func:`planner.endportions.kernels.join_shape`), or None
+    when it would turn by more than ``ALPHA_MAX``."""
+    _, alpha, d, _, _, _ = kernels.join_shape(float(radius), float(kappa_dot_max), ALPHA_MAX)
+    if math.isnan(alpha):
+        return None
+    return CubicSpiral.from_size(d, alpha)
+
+
 def _mode_name(z: float, r: float, mode: int) -> str:
     pos = "L" if z >= r else ("R" if z <= -r else "O")
     return pos + ("L" if mode > 0 else "R")
@@ -243,6 +267,23 @@ class _Context:
             raise InvariantError(f"spiral check at {start}: all the walls do not cover it")
         return res == kernels.CLEAR
 
+    def join_clear(self, arc: ManeuverArc, q: FloatArray, psi: float) -> bool:
+        """Whether the half-spiral of a joined departure from ``arc`` that ends at ``q``
+        with heading ``psi`` keeps ``r0`` from the walls
+        (:func:`planner.endportions.kernels.join_clear`)."""
+        _, a_j, d_j, h_j, _, _ = kernels.join_shape(float(arc.radius),
+                                                    self.limits.kappa_dot_max, ALPHA_MAX)
+        if math.isnan(a_j):
+            return False
+        lw = self.local
+        w = self.world.walls
+        la, lb, px, py, cover = ((lw.a, lw.b, lw.px, lw.py, lw.cover) if lw is not None
+                                 else (w.a, w.b, 0.0, 0.0, math.inf))
+        res = int(kernels.join_clear(float(q[0]), float(q[1]), float(psi), float(arc.mode),
+                                     a_j, d_j, h_j, la, lb, px, py, cover, w.a, w.b,
+                                     self.limits.r0))
+        return res == kernels.CLEAR
+
     def fail(self, what: str) -> None:
         self.failures[what] = self.failures.get(what, 0) + 1
 
@@ -292,13 +333,16 @@ def _departure_spirals(ctx: _Context, arc: ManeuverArc, delta: float, count: int
 def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float,
               psi: float, q: FloatArray, lam: float, t: float, delta: float,
               spine: Spine, forward: bool, mode: str,
-              departure_clear: bool | None = None, smooth: bool = False) -> MergeCandidate:
+              departure_clear: bool | None = None, smooth: bool = False,
+              joined: bool = False) -> MergeCandidate:
     """The merge at ``alpha`` whose checks :func:`_passes`: departure (step 6.5), segments.
 
     ``departure_clear``: whether the departure is known to be drivable as spirals (False:
     it is not; None: find out). ``smooth``: the construction is the smooth merge of
     :func:`planner.endportions.kernels.smooth_point` (its ``q`` ends the departure
-    spirals, whose clearance the caller has checked).
+    spirals, whose clearance the caller has checked). ``joined``: the joined merge of
+    :func:`planner.endportions.kernels.join_point` (its ``q`` ends the half-spiral after
+    the arc, whose clearance the caller has checked); the smooth part starts with the arc.
     """
     r = arc.radius
     final = CubicSpiral.from_radius(r, sigma * alpha)
@@ -310,7 +354,20 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
     if has_departure:
         arcs += 1
     pose = arc.start
-    if (has_departure and arc.direction > 0 and (smooth or delta >= ctx.beta)
+    if joined:
+        half = join_spiral(r, ctx.limits.kappa_dot_max)
+        if not has_departure or arc.direction < 0 or half is None:
+            raise InvariantError(f"a joined merge from {arc.start} without a forward "
+                                 f"departure turn ({math.degrees(delta):.3f} deg)")
+        on_arc = delta - 0.5 * half.alpha
+        if on_arc * r > _MIN_LENGTH:
+            lead.append(arc.segment(on_arc))
+            pose = lead[-1].end(1)
+        lead.append(HalfSpiralSegment(pose, CubicSpiral(half.d, arc.mode * half.alpha),
+                                      False))
+        pose = lead[-1].end(1)
+        has_departure = False
+    elif (has_departure and arc.direction > 0 and (smooth or delta >= ctx.beta)
             and departure_clear is not False):
         count = ctx.departure_count(arc, delta)
         if count:

@@ -387,6 +387,149 @@ def departure_length(r: float, delta: float, beta: float, kdot: float, count: in
 
 
 @njit(cache=True, nogil=True)
+def join_shape(r: float, kdot: float, alpha_max: float
+               ) -> tuple[float, float, float, float, float, float]:
+    """The half-spiral that joins a forward maneuvering arc of radius ``r`` [m] to the
+    line it departs on (``docs/endportions.md``, "Joined departures"): the second half
+    of the cubic spiral whose peak curvature is the arc's ``k = 1 / r`` and whose
+    curvature rate at its zero-curvature end is ``kdot`` (the least length that meets
+    kappa_dot_max: ``2 k / half_length`` by 4.7 with ``l = 2 half_length``). Its
+    curvature rate is 0 at the peak, so it meets the arc and the line C2.
+
+    Returns ``(half_length, alpha, d, height, r_eff, tau)``: the half's length [m], the
+    whole spiral's deflection ``4 k half_length / 3`` [rad] (the half turns by half of
+    it), size and height [m]; ``r_eff``, the distance from the arc's centre of the line
+    the half ends on, and ``tau``, how far along that line its end lies beyond the foot
+    of the centre's perpendicular [m]. NaNs when the spiral would exceed ``alpha_max``.
+    """
+    k = 1.0 / r
+    half_length = 2.0 * k / kdot * (1.0 + _KDOT_MARGIN)
+    alpha = 4.0 * k * half_length / 3.0
+    if not alpha <= alpha_max:
+        return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
+    dd, hh = spiral_dh(alpha)
+    full = 2.0 * half_length
+    d = full * dd
+    height = full * hh
+    # The half's end seen from its start (the spiral's middle): half the chord ahead and
+    # the height to the inside, heading eta = alpha / 2; from the arc's centre, r - height
+    # to the inside of the start.
+    eta = 0.5 * alpha
+    x = 0.5 * d
+    inner = r - height
+    r_eff = x * math.sin(eta) + inner * math.cos(eta)
+    tau = x * math.cos(eta) - inner * math.sin(eta)
+    return half_length, alpha, d, height, r_eff, tau
+
+
+@njit(cache=True, nogil=True)
+def _join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
+                sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
+                uy: float, nx: float, ny: float, length: float, alpha: float, sa: float,
+                ca: float, eta: float, r_eff: float, tau: float
+                ) -> tuple[float, float, float, float, float, float, bool]:
+    """The joined merge of deflection ``alpha`` from a forward arc (start heading
+    ``theta``): the arc to the point ``q'`` of heading ``psi - mode eta``, the half-spiral
+    of :func:`join_shape` (turning by ``eta``) to ``q`` with heading ``psi = phi - sigma
+    alpha``, the tangent line, the final spiral. The half-spiral's end lies on the line
+    tangent to the circle of radius ``r_eff`` about the arc's centre, ``tau`` beyond its
+    point of contact. As :func:`_merge_point`: ``psi``, ``q``, ``lam``, ``t``, ``delta``
+    (the whole departure turn, arc and half) and whether it exists (the arc's part
+    ``delta - eta`` within ``[0, extent]``, ``lam >= 0``, ``S1`` within ``[t_lo,
+    length]``)."""
+    psi = phi - sigma * alpha
+    delta = ((psi - theta) * mode) % TWO_PI
+    if delta > TWO_PI - 1e-9:
+        delta = 0.0
+    sp = math.sin(psi)
+    cp = math.cos(psi)
+    qx = cx + mode * r_eff * sp + tau * cp
+    qy = cy - mode * r_eff * cp + tau * sp
+    rx = qx - e0x
+    ry = qy - e0y
+    z_q = rx * nx + ry * ny
+    t_q = rx * ux + ry * uy
+    lam = (sigma * z_q - r * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r * sa
+    on_arc = delta - eta
+    ok = (on_arc >= -1e-12 and on_arc <= extent and lam >= -1e-12 and t >= t_lo
+          and t <= length)
+    return psi, qx, qy, max(lam, 0.0), t, delta, ok
+
+
+@njit(cache=True, nogil=True)
+def join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
+               sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
+               uy: float, nx: float, ny: float, length: float, alpha: float, kdot: float,
+               alpha_max: float) -> tuple[float, float, float, float, float, float, bool]:
+    """:func:`_join_point` of one deflection ``alpha`` [rad] (not ok when the arc has no
+    half-spiral within ``alpha_max``, :func:`join_shape`)."""
+    _, a_j, _, _, r_eff, tau = join_shape(r, kdot, alpha_max)
+    if math.isnan(a_j):
+        return math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, False
+    return _join_point(r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                       nx, ny, length, alpha, math.sin(alpha), math.cos(alpha), 0.5 * a_j,
+                       r_eff, tau)
+
+
+@njit(cache=True, nogil=True)
+def join_geometry(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
+                  sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
+                  uy: float, nx: float, ny: float, length: float, alphas: np.ndarray,
+                  kdot: float, alpha_max: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray, np.ndarray]:
+    """:func:`join_point` for each of ``alphas`` (arrays as :func:`merge_geometry`)."""
+    m = alphas.shape[0]
+    psi = np.empty(m)
+    qx = np.empty(m)
+    qy = np.empty(m)
+    lam = np.empty(m)
+    t = np.empty(m)
+    delta = np.empty(m)
+    ok = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        psi[k], qx[k], qy[k], lam[k], t[k], delta[k], ok[k] = join_point(
+            r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, alphas[k], kdot, alpha_max)
+    return psi, qx, qy, lam, t, delta, ok
+
+
+@njit(cache=True, nogil=True)
+def join_clear(qx: float, qy: float, psi: float, mode: float, alpha: float, d: float,
+               height: float, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+               cover: float, wa: np.ndarray, wb: np.ndarray, r0: float) -> int:
+    """Whether the half-spiral of :func:`join_shape` (whole deflection ``alpha``, size
+    ``d``, height [m]) that ends at ``q`` with heading ``psi``, turning with ``mode``,
+    keeps ``r0`` from the walls: its triangle of chord and end tangents
+    (``planner.curves.regions.half_region``) on the local walls when they cover it, else
+    on all of them: :data:`CLEAR` or :data:`BLOCKED`."""
+    eta = 0.5 * alpha
+    h0 = psi - mode * eta
+    # The half's start (on the arc, heading h0): q less the end's offset in h0's frame,
+    # half the chord ahead and the height to the inside of the turn.
+    c0 = math.cos(h0)
+    s0 = math.sin(h0)
+    x0 = qx - (0.5 * d * c0 - mode * height * s0)
+    y0 = qy - (0.5 * d * s0 + mode * height * c0)
+    t = height / math.sin(eta)
+    v = np.empty((3, 2))
+    v[0, 0] = x0
+    v[0, 1] = y0
+    v[1, 0] = qx - t * math.cos(psi)
+    v[1, 1] = qy - t * math.sin(psi)
+    v[2, 0] = qx
+    v[2, 1] = qy
+    covered = True
+    for i in range(3):
+        if not _covers(v[i, 0], v[i, 1], r0, px, py, cover):
+            covered = False
+    if covered:
+        return CLEAR if region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, la, lb, r0) else BLOCKED
+    return CLEAR if region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, wa, wb, r0) else BLOCKED
+
+
+@njit(cache=True, nogil=True)
 def _t_at(alpha: float, m: float, a: float, t_c: float, r: float) -> float:
     """``t`` of :func:`_merge_point` in closed form: ``t_c + a cot(alpha)`` when the arc's
     mode and the final side agree (``m = sigma mode = 1``), else ``t_c + a cot(alpha) +
@@ -468,20 +611,34 @@ def feasible_window(r: float, cx: float, cy: float, mode: float, sigma: float, t
 _WINDOW_PAD = 3
 
 
+#: The constructions a descent tries (:func:`_feasible`, :func:`_try`): the arc's merge,
+#: the smooth merge (departure spirals from rest) and the joined one (the arc, then a
+#: half-spiral onto the line).
+WAY_ARC, WAY_SMOOTH, WAY_JOIN = 0, 1, 2
+
+
 @njit(cache=True, nogil=True)
 def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
-              sa: float, ca: float, sp: float, cp: float, masked: bool, beta: float,
-              stop: float, sx: float, sy: float, kdot: float, min_length: float) -> bool:
-    """:func:`_merge_ok`; with ``masked`` instead the smooth merge of :func:`_smooth_point`
-    with ``alpha <= stop`` (the step-6.4 descent of
-    ``planner.endportions.merging._range_candidate``)."""
-    if not masked:
+              sa: float, ca: float, sp: float, cp: float, way: int, beta: float,
+              stop: float, sx: float, sy: float, kdot: float, min_length: float,
+              alpha_max: float) -> bool:
+    """:func:`_merge_ok` (``way`` :data:`WAY_ARC`); otherwise, with ``alpha <= stop`` (the
+    step-6.4 descents of ``planner.endportions.merging._range_candidate``), the smooth
+    merge of :func:`_smooth_point` (:data:`WAY_SMOOTH`) or the joined one of
+    :func:`_join_point` (:data:`WAY_JOIN`)."""
+    if way == WAY_ARC:
         return _merge_ok(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, alpha, sa, ca, sp, cp)
     if not alpha <= stop:
         return False
+    if way == WAY_JOIN:
+        _, a_j, _, _, r_eff, tau = join_shape(r, kdot, alpha_max)
+        if math.isnan(a_j):
+            return False
+        return _join_point(r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                           uy, nx, ny, length, alpha, sa, ca, 0.5 * a_j, r_eff, tau)[6]
     return _smooth_point(r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy,
                          nx, ny, length, alpha, sa, ca, beta, kdot, min_length)[6]
 
@@ -491,13 +648,15 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
              ux: float, uy: float, nx: float, ny: float, length: float, scan: bool,
              grid: np.ndarray, g_sin: np.ndarray, g_cos: np.ndarray, a0: float, a0_ok: bool,
-             masked: bool, beta: float, stop: float, sx: float, sy: float, kdot: float,
+             way: int, beta: float, stop: float, sx: float, sy: float, kdot: float,
              min_length: float, alpha_tol: float, split_k: int, max_tries: int,
-             vals: np.ndarray, out: np.ndarray) -> int:
+             vals: np.ndarray, out: np.ndarray, alpha_max: float) -> int:
     """One triple's descent (``planner.endportions.merging._descending``) into ``out``; returns
-    how many tries it holds (``vals``: scratch of ``grid.shape[0] + 2``). ``masked``: the
-    smooth merges of step 6.4 (:func:`_feasible`), scanned over the whole grid (the
-    closed-form window is that of the arc's construction)."""
+    how many tries it holds (``vals``: scratch of ``grid.shape[0] + 2``). ``way`` other
+    than :data:`WAY_ARC`: the smooth or joined merges of step 6.4 (:func:`_feasible`),
+    scanned over the whole grid (the closed-form window is that of the arc's
+    construction)."""
+    masked = way != WAY_ARC
     g_n = grid.shape[0]
     if not t_lo <= length:
         return 0
@@ -522,8 +681,8 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
         first = -1
         for k in range(k_from, k_to + 1):
             if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
-                         ux, uy, nx, ny, length, grid[k], g_sin[k], g_cos[k], sp, cp, masked,
-                         beta, stop, sx, sy, kdot, min_length):
+                         ux, uy, nx, ny, length, grid[k], g_sin[k], g_cos[k], sp, cp, way,
+                         beta, stop, sx, sy, kdot, min_length, alpha_max):
                 if first < 0:
                     first = k
                     lo_ok = grid[k]
@@ -536,8 +695,8 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                                 a = hi_bad + (lo_ok - hi_bad) * (j / split_k)
                                 if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma,
                                              t_lo, phi, e0x, e0y, ux, uy, nx, ny, length, a,
-                                             math.sin(a), math.cos(a), sp, cp, masked, beta,
-                                             stop, sx, sy, kdot, min_length):
+                                             math.sin(a), math.cos(a), sp, cp, way, beta,
+                                             stop, sx, sy, kdot, min_length, alpha_max):
                                     found = j
                                     break
                                 prev = a
@@ -555,8 +714,8 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                     m += 1
     with_a0 = a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
                                   e0x, e0y, ux, uy, nx, ny, length, a0, math.sin(a0),
-                                  math.cos(a0), sp, cp, masked, beta, stop, sx, sy, kdot,
-                                  min_length)
+                                  math.cos(a0), sp, cp, way, beta, stop, sx, sy, kdot,
+                                  min_length, alpha_max)
     if with_a0:
         vals[m] = a0
         m += 1
@@ -644,8 +803,8 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
             counts[i] = _descend(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i],
                                  sigma[i], t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0],
                                  u[i, 1], n[i, 0], n[i, 1], length[i], enters, grid, g_sin,
-                                 g_cos, a0, a0_ok, False, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
-                                 alpha_tol, split_k, max_tries, vals, tries[i])
+                                 g_cos, a0, a0_ok, WAY_ARC, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+                                 alpha_tol, split_k, max_tries, vals, tries[i], 0.0)
     return tries, counts
 
 
@@ -818,10 +977,11 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
                  lb: np.ndarray, px: float, py: float, cover: float, wa: np.ndarray,
                  wb: np.ndarray, r0: float, min_length: float, beta: float, alpha_max: float,
                  kdot: float, grid: np.ndarray, alpha_tol: float, split_k: int,
-                 max_tries: int, pass_tol: float) -> tuple[float, float, int, int, int]:
+                 max_tries: int, pass_tol: float
+                 ) -> tuple[float, float, float, int, int, int]:
     """The deflections of one limited solution range's candidate (the fast search of
-    ``planner.endportions.merging._range_candidate``): ``(top, better, n_line, n_spiral,
-    status)``.
+    ``planner.endportions.merging._range_candidate``): ``(top, better, joined, n_line,
+    n_spiral, status)``.
 
     ``top``: descending the first descent's ``tries`` (``codes``: their screen's
     :data:`PASS` / :data:`LINE_BLOCKED` / :data:`SPIRAL_BLOCKED`, or :data:`UNDECIDED`),
@@ -831,6 +991,9 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     when the departure is driven as spirals, :func:`departure_count`), the same search
     over the step-6.4 descent of the smooth merges (:func:`_smooth_point`, ``alpha <=
     top``) for one whose departure spirals are clear; NaN when there is none or no need.
+    ``joined``: in the same case, the same search over the joined merges
+    (:func:`_join_point`, ``alpha <= top``: the arc, then a half-spiral onto the line)
+    whose half-spiral is clear (:func:`join_clear`); NaN when there is none or no need.
     ``n_line``, ``n_spiral``: the failed checks met. ``status``: :data:`UNANSWERED` when a
     question was covered by no wall set (a broken invariant; the deflections are then
     meaningless), else 0. Checks run on the local walls ``la``, ``lb`` (within ``cover``
@@ -838,39 +1001,48 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
     """
     top, n_line, n_spiral, status = _first_passing(
         r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-        length, sx, sy, tries, codes, tries.shape[0], False, la, lb, px, py, cover, wa, wb,
-        r0, min_length, beta, alpha_max, kdot, pass_tol)
+        length, sx, sy, tries, codes, tries.shape[0], WAY_ARC, la, lb, px, py, cover, wa,
+        wb, r0, min_length, beta, alpha_max, kdot, pass_tol)
     if status == UNANSWERED:
-        return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+        return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
     if math.isnan(top) or dirn < 0.0:
-        return top, math.nan, n_line, n_spiral, 0
+        return top, math.nan, math.nan, n_line, n_spiral, 0
     # Does the merge at top stop at q? Not without a departure turn, nor when that turn
     # can be driven as the smooth part's first spirals (step 6.5, proposition 4.11).
     delta = _merge_point(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, top, math.sin(top), math.cos(top))[5]
     if not delta * r > min_length:
-        return top, math.nan, n_line, n_spiral, 0
+        return top, math.nan, math.nan, n_line, n_spiral, 0
     if delta >= beta:
         count = departure_count(sx, sy, theta, r, mode, delta, beta, alpha_max, kdot, la, lb,
                                 px, py, cover, wa, wb, r0)
         if count == COUNT_UNANSWERED:
-            return math.nan, math.nan, n_line, n_spiral, UNANSWERED
+            return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
         if count > 0:
-            return top, math.nan, n_line, n_spiral, 0
-    # Step 6.4: the largest alpha up to top whose smooth merge passes.
+            return top, math.nan, math.nan, n_line, n_spiral, 0
+    # Step 6.4: the largest alpha up to top whose smooth merge passes, and the largest
+    # whose joined merge does.
     vals = np.empty(grid.shape[0] + 2)
     order = np.empty(max_tries)
-    c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
-                 nx, ny, length, True, grid, np.sin(grid), np.cos(grid), 0.0, False, True,
-                 beta, top, sx, sy, kdot, min_length, alpha_tol, split_k, max_tries, vals,
-                 order)
-    better, nl, ns, status = _first_passing(
-        r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-        length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c, True, la, lb, px,
-        py, cover, wa, wb, r0, min_length, beta, alpha_max, kdot, pass_tol)
-    if status == UNANSWERED:
-        return math.nan, math.nan, n_line + nl, n_spiral + ns, UNANSWERED
-    return top, better, n_line + nl, n_spiral + ns, 0
+    g_sin = np.sin(grid)
+    g_cos = np.cos(grid)
+    found = np.full(2, math.nan)
+    for w in range(2):
+        way = WAY_SMOOTH if w == 0 else WAY_JOIN
+        c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
+                     uy, nx, ny, length, True, grid, g_sin, g_cos, 0.0, False, way, beta,
+                     top, sx, sy, kdot, min_length, alpha_tol, split_k, max_tries, vals,
+                     order, alpha_max)
+        a_w, nl, ns, status = _first_passing(
+            r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c, way, la, lb,
+            px, py, cover, wa, wb, r0, min_length, beta, alpha_max, kdot, pass_tol)
+        n_line += nl
+        n_spiral += ns
+        if status == UNANSWERED:
+            return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
+        found[w] = a_w
+    return top, found[0], found[1], n_line, n_spiral, 0
 
 
 @njit(cache=True, nogil=True)
@@ -878,15 +1050,15 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
                    extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
                    e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
                    sx: float, sy: float, order: np.ndarray, codes: np.ndarray, count: int,
-                   smooth: bool, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+                   way: int, la: np.ndarray, lb: np.ndarray, px: float, py: float,
                    cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
                    min_length: float, beta: float, alpha_max: float, kdot: float,
                    pass_tol: float) -> tuple[float, int, int, int]:
     """The first of the descending tries ``order[:count]`` that passes (``codes``: their
     screen's codes, :data:`UNDECIDED` to evaluate), bisected to ``pass_tol`` against the
     failing try before it (``planner.endportions.merging._first_passing``): ``(alpha, n_line,
-    n_spiral, status)``, alpha NaN when none passes. With ``smooth`` the tries are smooth
-    merges (:func:`_try`)."""
+    n_spiral, status)``, alpha NaN when none passes. ``way``: the construction tried
+    (:func:`_try`)."""
     n_line = 0
     n_spiral = 0
     rejected = math.nan
@@ -896,7 +1068,7 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
         if code == UNDECIDED:
             code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x,
                                 e0y, ux, uy, nx, ny, length, sx, sy, a, la, lb, px, py,
-                                cover, wa, wb, r0, min_length, beta, alpha_max, kdot, smooth)
+                                cover, wa, wb, r0, min_length, beta, alpha_max, kdot, way)
         else:
             accept = code == PASS
         if code == UNANSWERED:
@@ -914,7 +1086,7 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
                 code, accept = _try(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
                                     e0x, e0y, ux, uy, nx, ny, length, sx, sy, mid, la, lb,
                                     px, py, cover, wa, wb, r0, min_length, beta, alpha_max,
-                                    kdot, smooth)
+                                    kdot, way)
                 if code == UNANSWERED:
                     return math.nan, n_line, n_spiral, UNANSWERED
                 n_line += code == LINE_BLOCKED
@@ -928,8 +1100,20 @@ def _first_passing(r: float, cx: float, cy: float, mode: float, dirn: float, the
 
 
 #: :func:`range_searches`' departure kinds of a candidate: none, an arc with a stop at
-#: ``q``, or the spiral(s) the smooth part starts with.
-NO_DEPARTURE, DEPARTURE_ARC, DEPARTURE_SPIRAL = 0, 1, 2
+#: ``q``, the spiral(s) the smooth part starts with, or the arc joined to the line by a
+#: half-spiral (the smooth part starts with the arc).
+NO_DEPARTURE, DEPARTURE_ARC, DEPARTURE_SPIRAL, DEPARTURE_JOINED = 0, 1, 2, 3
+
+
+@njit(cache=True, nogil=True)
+def join_departure_length(r: float, delta: float, kdot: float, alpha_max: float,
+                          min_length: float) -> float:
+    """Length [m] of a joined departure of deflection ``delta`` [rad] on the arc of radius
+    ``r``: the arc's part (left out when shorter than ``min_length``) and the half-spiral
+    of :func:`join_shape`."""
+    half_length, a_j, _, _, _, _ = join_shape(r, kdot, alpha_max)
+    on_arc = r * (delta - 0.5 * a_j)
+    return (on_arc if on_arc > min_length else 0.0) + half_length
 
 
 @njit(cache=True, nogil=True)
@@ -956,9 +1140,10 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
                               np.ndarray, np.ndarray, int]:
     """:func:`range_search` for the triples ``rows`` (arrays as :func:`first_orders`, arc
     starts ``sx``, ``sy``; row ``i``'s tries ``tries[i, :counts[i]]`` with their screen
-    ``codes``). Returns, per row, the chosen deflection (step 6.4's when it found one,
-    else the first descent's; NaN: no candidate), its departure kind
-    (:data:`NO_DEPARTURE`, :data:`DEPARTURE_ARC`, :data:`DEPARTURE_SPIRAL`), the
+    ``codes``). Returns, per row, the chosen deflection (step 6.4's when it found one:
+    of the smooth and the joined merge the shorter, then the larger deflection; else the
+    first descent's; NaN: no candidate), its departure kind (:data:`NO_DEPARTURE`,
+    :data:`DEPARTURE_ARC`, :data:`DEPARTURE_SPIRAL`, :data:`DEPARTURE_JOINED`), the
     sub-spirals of a spiral departure (:func:`departure_count`; 0 otherwise), the length
     [m] of the construction after the arc's prefix (departure, line, final spiral; to
     rounding), where ``S1`` lies on the spine [m from its start], the failed line and
@@ -976,7 +1161,7 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     for k in prange(m):
         i = rows[k]
         c = counts[i]
-        top, better, nl, ns, st = range_search(
+        top, better, joined, nl, ns, st = range_search(
             r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
             phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], sx[i],
             sy[i], tries[i, :c], codes[i, :c], la, lb, px, py, cover, wa, wb, r0,
@@ -1022,6 +1207,21 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
         sub[k] = count
         rest[k] = dep_len + line + _spiral_length(ri, a)
         at[k] = t_s1
+        if not math.isnan(joined):
+            _, _, _, lam_j, t_j, delta_j, _ = join_point(
+                ri, cx[i], cy[i], mode[i], theta[i], extent[i], sigma[i], t_lo[i], phi[i],
+                e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], joined,
+                kdot, alpha_max)
+            rest_j = (join_departure_length(ri, delta_j, kdot, alpha_max, min_length)
+                      + (lam_j if lam_j > min_length else 0.0) + _spiral_length(ri, joined))
+            # Without a smooth merge the arc's stops at q: the joined one has no stop.
+            if (not smooth or rest_j < rest[k]
+                    or (rest_j == rest[k] and joined > a)):
+                alpha[k] = joined
+                kind[k] = DEPARTURE_JOINED
+                sub[k] = 0
+                rest[k] = rest_j
+                at[k] = t_j
     for k in range(m):
         if status[k] == UNANSWERED:
             return alpha, kind, sub, rest, at, n_line, n_spiral, UNANSWERED
@@ -1034,17 +1234,26 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
          ux: float, uy: float, nx: float, ny: float, length: float, sx: float, sy: float,
          a: float, la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
          wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float, beta: float,
-         alpha_max: float, kdot: float, smooth: bool) -> tuple[int, bool]:
+         alpha_max: float, kdot: float, way: int) -> tuple[int, bool]:
     """One try of :func:`_first_passing`: its merge-check code (or :data:`INFEASIBLE`,
-    :data:`UNANSWERED`) and whether it passes; with ``smooth`` (step 6.4) the smooth merge
-    of :func:`_smooth_point`, which also needs its departure spirals clear
-    (:func:`departure_count`)."""
+    :data:`UNANSWERED`) and whether it passes. ``way`` (step 6.4): :data:`WAY_SMOOTH`, the
+    smooth merge of :func:`_smooth_point`, which also needs its departure spirals clear
+    (:func:`departure_count`); :data:`WAY_JOIN`, the joined merge of :func:`_join_point`,
+    which also needs its half-spiral clear (:func:`join_clear`)."""
     sa = math.sin(a)
     ca = math.cos(a)
-    if smooth:
+    a_j = d_j = h_j = 0.0
+    if way == WAY_SMOOTH:
         psi, qx, qy, lam, _, delta, ok = _smooth_point(
             r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
             length, a, sa, ca, beta, kdot, min_length)
+    elif way == WAY_JOIN:
+        _, a_j, d_j, h_j, r_eff, tau = join_shape(r, kdot, alpha_max)
+        if math.isnan(a_j):
+            return INFEASIBLE, False
+        psi, qx, qy, lam, _, delta, ok = _join_point(
+            r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
+            length, a, sa, ca, 0.5 * a_j, r_eff, tau)
     else:
         psi, qx, qy, lam, _, delta, ok = _merge_point(
             r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
@@ -1053,8 +1262,11 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
         return INFEASIBLE, False
     code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py, cover, wa, wb,
                             r0, min_length)
-    if code != PASS or not smooth:
+    if code != PASS or way == WAY_ARC:
         return code, code == PASS
+    if way == WAY_JOIN:
+        return code, join_clear(qx, qy, psi, mode, a_j, d_j, h_j, la, lb, px, py, cover, wa,
+                                wb, r0) == CLEAR
     if not delta * r > min_length:
         return code, True
     count = departure_count(sx, sy, theta, r, mode, delta, beta, alpha_max, kdot, la, lb, px,

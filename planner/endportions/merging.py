@@ -46,6 +46,7 @@ from planner.endportions.construction import (
     _frame,
     _Geometry,
     _geometry,
+    _join_geometry,
     _mode_name,
     _nonstop,
     _passes,
@@ -266,6 +267,31 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         return _assemble(ctx, arc, fr, sigma, a, psi, q, lam, t, delta, spine, forward, mode,
                          smooth=True)
 
+    def join_geo(a: float) -> tuple[float, float, float, float, float, float, bool]:
+        return kernels.join_point(float(r), float(c[0]), float(c[1]), float(arc.mode),
+                                  float(arc.start.theta), float(arc.extent), float(sigma),
+                                  float(t_lo), float(fr.phi), float(fr.e0[0]),
+                                  float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
+                                  float(fr.n[0]), float(fr.n[1]), float(t_hi), a, kdot,
+                                  ALPHA_MAX)
+
+    def made_joined(a: float) -> MergeCandidate:
+        psi, qx, qy, lam, t, delta, _ = join_geo(a)
+        return _assemble(ctx, arc, fr, sigma, a, psi, np.array([qx, qy]), lam, t, delta,
+                         spine, forward, mode, joined=True)
+
+    def attempt_joined(a: float) -> MergeCandidate | None:
+        psi, qx, qy, lam, t, delta, ok = join_geo(a)
+        if not ok:
+            return None
+        q = np.array([qx, qy])
+        if not _passes(ctx, arc, sigma, a, psi, q, lam):
+            return None
+        if not ctx.join_clear(arc, q, psi):
+            return None
+        return _assemble(ctx, arc, fr, sigma, a, psi, q, lam, t, delta, spine, forward, mode,
+                         joined=True)
+
     def anything(g: _Geometry) -> NDArray[np.bool_]:
         return np.ones(g.alpha.shape, dtype=bool)
 
@@ -283,7 +309,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         lw, walls = ctx.local, ctx.world.walls
         if lw is None:
             raise ValueError("the fast search needs the local walls")
-        k_top, k_better, n_line, n_spiral, status = kernels.range_search(
+        k_top, k_better, k_joined, n_line, n_spiral, status = kernels.range_search(
             *gargs, float(arc.start.x), float(arc.start.y),
             np.array(first_order, dtype=float), codes, lw.a, lw.b, lw.px, lw.py, lw.cover,
             walls.a, walls.b, ctx.limits.r0, _MIN_LENGTH, ctx.beta, ALPHA_MAX, kdot,
@@ -296,14 +322,18 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
                 ctx.failures[what] = ctx.failures.get(what, 0) + count
         if math.isnan(k_top):
             return None
+        ways = []
         if not math.isnan(k_better):
-            return made_smooth(k_better)
-        return made(k_top)
+            ways.append(made_smooth(k_better))
+        if not math.isnan(k_joined):
+            ways.append(made_joined(k_joined))
+        return min(ways, key=_selection_key) if ways else made(k_top)
     stopping = _first_passing(first_order, attempt, passes)
     if stopping is None or arc.direction < 0 or _nonstop(stopping, arc):
         return stopping
     # Step 6.4: the robot would stop at q. Look along the range for the largest alpha whose
-    # smooth merge passes (its departure driven as spirals: docs/endportions.md).
+    # smooth merge passes (its departure driven as spirals: docs/endportions.md), and for
+    # the largest whose joined merge does (the arc, then a half-spiral onto the line).
     top = stopping.merge_deflection
 
     def up_to_top(g: _Geometry) -> NDArray[np.bool_]:
@@ -312,10 +342,17 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     def smooth_geometry(alphas: FloatArray) -> _Geometry:
         return _smooth_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
+    def join_geometry(alphas: FloatArray) -> _Geometry:
+        return _join_geometry(arc, fr, sigma, alphas, t_lo, t_hi, kdot)
+
     order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
                         smooth_geometry)
     better = _first_passing(order, attempt_smooth, passes)
-    return better if better is not None else stopping
+    order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
+                        join_geometry)
+    joined = _first_passing(order, attempt_joined, passes)
+    ways = [c for c in (better, joined) if c is not None]
+    return min(ways, key=_selection_key) if ways else stopping
 
 
 class _Contexts(dict[int, _Context]):
@@ -729,7 +766,15 @@ class _MergeRun:
         r = arc.radius
         t_lo = max(0.0, float((c - fr.e0) @ fr.u) - r)
         smooth = kind == kernels.DEPARTURE_SPIRAL
-        if smooth:
+        joined = kind == kernels.DEPARTURE_JOINED
+        if joined:
+            psi, qx, qy, lam, t, delta, _ = kernels.join_point(
+                float(r), float(c[0]), float(c[1]), float(arc.mode), float(arc.start.theta),
+                float(arc.extent), float(sigma), t_lo, float(fr.phi), float(fr.e0[0]),
+                float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]),
+                float(fr.n[1]), float(fr.length), alpha, self.limits.kappa_dot_max,
+                ALPHA_MAX)
+        elif smooth:
             st = arc.start
             psi, qx, qy, lam, t, delta, _ = kernels.smooth_point(
                 float(r), float(c[0]), float(c[1]), float(arc.mode), float(st.theta),
@@ -746,7 +791,7 @@ class _MergeRun:
         clear = None if kind == kernels.NO_DEPARTURE else smooth
         mode = _mode_name(float((c - fr.e0) @ fr.n), r, arc.mode)
         cand = _assemble(self.ctxs[0], arc, fr, sigma, alpha, psi, np.array([qx, qy]), lam, t,
-                         delta, spine, forward, mode, clear, smooth=smooth)
+                         delta, spine, forward, mode, clear, smooth=smooth, joined=joined)
         got = _selection_key(cand)
         if (got[:3] != key[:3] or abs(got[3] - key[3]) > _KEY_CHECK
                 or abs(cand.entry_t - t_s1) > _CHAIN_TOL):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from planner.curves.path import ArcSegment, Line, Piece, Segment, SpiralSegment
+from planner.curves.path import ArcSegment, HalfSpiralSegment, Line, Piece, Segment, SpiralSegment
 from planner.curves.spiral import CubicSpiral
 
 
@@ -21,6 +21,9 @@ def _flip_segment(seg: Segment) -> Segment:
         return Line(start, seg.length)
     if isinstance(seg, ArcSegment):
         return ArcSegment(start, seg.length, -seg.curvature)
+    if isinstance(seg, HalfSpiralSegment):
+        return HalfSpiralSegment(start, CubicSpiral(seg.spiral.d, -seg.spiral.alpha),
+                                 seg.first)
     return SpiralSegment(start, CubicSpiral(seg.spiral.d, -seg.spiral.alpha))
 
 
@@ -31,6 +34,9 @@ def _reverse_segment(seg: Segment, direction: int) -> Segment:
         return Line(start, seg.length)
     if isinstance(seg, ArcSegment):
         return ArcSegment(start, seg.length, seg.curvature)
+    if isinstance(seg, HalfSpiralSegment):
+        # Played backwards the second half is the first half of the same spiral.
+        return HalfSpiralSegment(start, seg.spiral, not seg.first)
     # A cubic spiral is symmetric: played backwards it is the same spiral from the end.
     return SpiralSegment(start, seg.spiral)
 
