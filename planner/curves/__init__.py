@@ -13,6 +13,7 @@ from planner.curves.path import (
     ArcSegment,
     ArcSpec,
     HalfSpiralSegment,
+    HalfSpiralSpec,
     Line,
     LineSpec,
     Path,
@@ -35,6 +36,7 @@ from planner.curves.regions import (
     BoundingRegion,
     br1,
     br2,
+    half_region,
     sequence_region,
 )
 from planner.curves.spiral import (
@@ -96,6 +98,7 @@ __all__ = [
     "D",
     "H",
     "HalfSpiralSegment",
+    "HalfSpiralSpec",
     "Line",
     "LineSpec",
     "Path",
@@ -123,6 +126,7 @@ __all__ = [
     "chain_starts",
     "check",
     "d_min",
+    "half_region",
     "place",
     "r_min_circle",
     "r_min_turn",

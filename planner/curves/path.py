@@ -587,7 +587,15 @@ class SpiralSpec:
     spiral: CubicSpiral
 
 
-SegmentSpec = LineSpec | ArcSpec | SpiralSpec
+@dataclass(frozen=True, slots=True)
+class HalfSpiralSpec:
+    """Half of a cubic spiral (the ``first`` or the second) placed at the previous end."""
+
+    spiral: CubicSpiral
+    first: bool
+
+
+SegmentSpec = LineSpec | ArcSpec | SpiralSpec | HalfSpiralSpec
 """A segment shape without its start pose."""
 
 
@@ -597,6 +605,8 @@ def place(spec: SegmentSpec, start: Pose) -> Segment:
         return Line(start, spec.length)
     if isinstance(spec, ArcSpec):
         return ArcSegment(start, spec.length, spec.kappa)
+    if isinstance(spec, HalfSpiralSpec):
+        return HalfSpiralSegment(start, spec.spiral, spec.first)
     return SpiralSegment(start, spec.spiral)
 
 

@@ -17,6 +17,8 @@ from planner.curves import (
     ArcSegment,
     ArcSpec,
     CubicSpiral,
+    HalfSpiralSegment,
+    HalfSpiralSpec,
     Line,
     LineSpec,
     Path,
@@ -53,7 +55,22 @@ spiral_specs = st.builds(
     st.floats(0.1, 3.0),
     st.floats(-ALPHA_MAX, ALPHA_MAX),
 )
-specs: st.SearchStrategy[SegmentSpec] = st.one_of(line_specs, arc_specs, spiral_specs)
+half_specs = st.builds(
+    lambda d, a, first: HalfSpiralSpec(CubicSpiral.from_size(d, a), first),
+    st.floats(0.1, 3.0),
+    st.floats(0.01, ALPHA_MAX).flatmap(lambda a: st.sampled_from([a, -a])),
+    st.booleans(),
+)
+specs: st.SearchStrategy[SegmentSpec] = st.one_of(line_specs, arc_specs, spiral_specs,
+                                                   half_specs)
+
+
+def _reversed(spec: SegmentSpec) -> SegmentSpec:
+    """The shape that retraces ``spec`` driven the other way (a half-spiral's other half;
+    lines, arcs and cubic spirals are their own)."""
+    if isinstance(spec, HalfSpiralSpec):
+        return HalfSpiralSpec(spec.spiral, not spec.first)
+    return spec
 
 
 def _angle_err(a: ArrayLike, b: ArrayLike) -> float:
@@ -151,8 +168,9 @@ def test_driving_back_over_a_segment_retraces_it(
     there = place(spec, start)
     end = there.end(direction)
     # The same shape from the end pose in the other direction retraces the curve
-    # (line, arc and cubic-spiral curvature profiles are symmetric in s).
-    back = place(spec, end)
+    # (line, arc and cubic-spiral curvature profiles are symmetric in s; a half-spiral's
+    # reverse is the other half).
+    back = place(_reversed(spec), end)
     home = back.end(-direction)
     assert math.hypot(home.x - start.x, home.y - start.y) <= 1e-9 * max(1.0, there.length)
     assert _angle_err(home.theta, start.theta) <= 1e-9
@@ -164,7 +182,7 @@ def test_driving_back_over_a_segment_retraces_it(
 
 
 @settings(max_examples=examples(40))
-@given(poses, st.one_of(arc_specs, spiral_specs))
+@given(poses, st.one_of(arc_specs, spiral_specs, half_specs))
 def test_backward_is_forward_geometry_of_flipped_heading_with_negated_curvature(
     start: Pose, spec: SegmentSpec
 ) -> None:
@@ -172,6 +190,9 @@ def test_backward_is_forward_geometry_of_flipped_heading_with_negated_curvature(
     mirrored: Segment
     if isinstance(seg, ArcSegment):
         mirrored = ArcSegment(start.flipped(), seg.length, -seg.curvature)
+    elif isinstance(seg, HalfSpiralSegment):
+        mirrored = HalfSpiralSegment(start.flipped(),
+                                     CubicSpiral(seg.spiral.d, -seg.spiral.alpha), seg.first)
     else:
         assert isinstance(seg, SpiralSegment)
         mirrored = SpiralSegment(start.flipped(), CubicSpiral(seg.spiral.d, -seg.spiral.alpha))
@@ -366,3 +387,50 @@ def test_issues_report_bad_numbers() -> None:
     assert Line(Pose(0, 0, float("nan")), 1.0).issues()
     assert ArcSegment(Pose(0, 0, 0), 1.0, 0.0).issues()
     assert ArcSegment(Pose(0, 0, 0), -1.0, 1.0).issues()
+
+
+# --- half-spirals ---------------------------------------------------------------------------
+
+
+@settings(max_examples=examples(40))
+@given(poses, directions, st.floats(0.1, 3.0),
+       st.floats(0.01, ALPHA_MAX).flatmap(lambda a: st.sampled_from([a, -a])))
+def test_two_halves_are_the_spiral(start: Pose, direction: int, d: float, a: float) -> None:
+    """The first half then the second half is the whole cubic spiral: same end, same
+    curvature along s; curvature peaks at the halves' shared end with curvature rate 0,
+    and is 0 at the outer ends."""
+    sp = CubicSpiral.from_size(d, a)
+    whole = SpiralSegment(start, sp)
+    first = HalfSpiralSegment(start, sp, True)
+    second = HalfSpiralSegment(first.end(direction), sp, False)
+    e, w = second.end(direction), whole.end(direction)
+    assert math.hypot(e.x - w.x, e.y - w.y) <= 1e-9 * max(1.0, sp.length)
+    assert _angle_err(e.theta, w.theta) <= 1e-9
+    s = np.linspace(0.0, first.length, 11)
+    np.testing.assert_allclose(first.kappa(s), whole.kappa(s), atol=1e-12)
+    np.testing.assert_allclose(second.kappa(s), whole.kappa(s + first.length), atol=1e-12)
+    np.testing.assert_allclose(second.poses(s, direction)[:, :2],
+                               whole.poses(s + first.length, direction)[:, :2],
+                               atol=1e-9 * max(1.0, sp.length))
+    assert float(first.kappa(first.length)[0]) == pytest.approx(sp.kappa_peak, rel=1e-12)
+    assert abs(float(second.kappa_dot(0.0)[0])) <= 1e-9 * sp.kappa_dot_peak
+    assert float(second.kappa(second.length)[0]) == pytest.approx(0.0, abs=1e-12)
+    assert first.max_abs_kappa == second.max_abs_kappa == abs(sp.kappa_peak)
+    assert second.max_abs_kappa_dot == pytest.approx(sp.kappa_dot_peak, rel=1e-12)
+    assert (first.peak_at, second.peak_at) == (first.length, 0.0)
+
+
+def test_half_spiral_json_round_trip_and_errors() -> None:
+    seg = HalfSpiralSegment(Pose(1.0, 2.0, 0.3), CubicSpiral.from_size(0.7, -1.1), False)
+    doc = json.loads(json.dumps(seg.to_json()))
+    assert doc["type"] == "half_spiral" and doc["half"] == "second"
+    back = segment_from_json(doc)
+    assert isinstance(back, HalfSpiralSegment) and back.first is False
+    assert back.end(1).distance_to(seg.end(1)) <= 1e-12
+    for key, value, field in (("half", "middle", "half"), ("length", 9.0, "length"),
+                              ("alpha", 0.0, "alpha"), ("d", -1.0, "d")):
+        bad = dict(doc, **{key: value})
+        with pytest.raises(SegmentFormatError) as err:
+            segment_from_json(bad)
+        assert err.value.field == field
+    assert HalfSpiralSegment(Pose(0, 0, 0), CubicSpiral(1.0, 0.0), True).issues()

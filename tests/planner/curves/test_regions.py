@@ -14,8 +14,10 @@ from planner.curves import (
     ALPHA_MAX,
     BoundingRegion,
     CubicSpiral,
+    HalfSpiralSegment,
     br1,
     br2,
+    half_region,
     r_min_circle,
     sequence_region,
     subspiral_sequence,
@@ -278,3 +280,20 @@ def test_is_clear_is_the_distance_test(
                     expected = bool(np.all(exact[part] >= c))
                     assert region.is_clear(sa[part], sb[part], float(c)) == expected
         assert region.is_clear(sa[:0], sb[:0], clearance)
+
+
+@settings(max_examples=examples(40))
+@given(sizes, up_to_280, turn_sign, poses, st.booleans())
+def test_half_spiral_lies_in_its_triangle_inside_br2(d: float, a: float, sign: float,
+                                                     start: Pose, first: bool) -> None:
+    """Each half of a spiral lies in the triangle of its chord and end tangents, which
+    lies in the spiral's BR2."""
+    sp = CubicSpiral(d, sign * a)
+    seg = HalfSpiralSegment(start, sp, True)
+    if not first:
+        seg = HalfSpiralSegment(seg.end(1), sp, False)
+    pts = seg.poses(np.linspace(0.0, seg.length, 2000))[:, :2]
+    tri = half_region(sp, seg.start, first)
+    assert tri.arc is None and tri.vertices.shape == (3, 2)
+    assert np.all(tri.contains(pts, tol=1e-9))
+    assert np.all(br2(sp, start).contains(tri.vertices, tol=1e-9))

@@ -26,6 +26,7 @@ from planner.curves import (
     ArcSpec,
     CubicSpiral,
     D,
+    HalfSpiralSegment,
     Line,
     LineSpec,
     Path,
@@ -626,3 +627,67 @@ def test_spiral_clearance_verdict_is_the_dense_one(x: float, y: float, theta: fl
                                       require_smooth_middle=False)}
     assert (K.CLEARANCE in kinds) == (float(dist.min()) < LIMITS.r0)
     assert (K.OUTSIDE_FREE_SPACE in kinds) == (not bool(inside.all()))
+
+
+# --- half-spirals: an arc joined to a line -----------------------------------------------------
+
+
+def _joined(k: float, half_length: float, arc_length: float = 0.8, start: Pose = START
+            ) -> Path:
+    """A smooth piece: an arc of curvature ``k``, the second half of the cubic spiral of
+    peak ``k`` and half length ``half_length`` (curvature down to 0), a line."""
+    alpha = 4.0 * k * half_length / 3.0  # deflection of the whole spiral (4.5)
+    sp = CubicSpiral.from_size(2.0 * half_length * D(abs(alpha)), alpha)
+    arc = ArcSegment(start, arc_length, k)
+    half = HalfSpiralSegment(arc.end(1), sp, False)
+    line = Line(half.end(1), 1.0)
+    return Path((Piece(1, (arc, half, line), smooth=True),))
+
+
+@settings(max_examples=examples(20))
+@given(st.floats(0.3, 1.9).flatmap(lambda k: st.sampled_from([k, -k])), st.floats(1.0, 1.5))
+def test_an_arc_joined_by_a_half_spiral_is_c2(k: float, stretch: float) -> None:
+    """The half of least length for kappa_dot_max (``2 |k| / kappa_dot_max``) or longer
+    joins the arc and the line without a curvature jump; shorter, it breaks
+    kappa_dot_max at that segment only."""
+    least = 2.0 * abs(k) / LIMITS.kappa_dot_max
+    assert validate(_joined(k, least * stretch * (1.0 + 1e-12)), OPEN.world, LIMITS) == []
+    vs = validate(_joined(k, least / stretch * 0.999), OPEN.world, LIMITS)
+    assert [(v.kind, v.piece, v.segment) for v in vs] == [(K.KAPPA_DOT_MAX, 0, 1)]
+
+
+def test_a_half_spiral_of_another_peak_is_a_curvature_jump() -> None:
+    path = _joined(1.0, 1.0)
+    arc, half, line = path.pieces[0].segments
+    other = ArcSegment(arc.start, arc.length, 1.2)
+    bad = Path((Piece(1, (other, replace(half, start=other.end(1)),
+                          replace(line, start=replace(half, start=other.end(1)).end(1))),
+                      smooth=True),))
+    assert kinds(validate(bad, OPEN.world, LIMITS)) == {K.CURVATURE_JUMP}
+
+
+@settings(max_examples=examples(30))
+@given(st.floats(0.0, 1.0), st.floats(-0.15, 0.4), st.floats(0.05, 0.3),
+       st.sampled_from([1.0, -1.0]))
+def test_half_spiral_clearance_matches_the_distance_to_a_box(u: float, off: float,
+                                                             size: float, side: float
+                                                             ) -> None:
+    """A box beside the half-spiral breaks r0 exactly where the curve comes closer than
+    r0 to it (its bound, a triangle, may be blocked while the curve is clear)."""
+    path = _joined(1.2, 0.6, arc_length=0.3)
+    half = path.pieces[0].segments[1]
+    p = half.poses([u * half.length], 1)[0]
+    n = np.array([-math.sin(p[2]), math.cos(p[2])])
+    c = p[:2] + side * n * (LIMITS.r0 + off + size)
+    scene = make_scene(box(-30.0, -30.0, 30.0, 30.0),
+                       [box(c[0] - size, c[1] - size, c[0] + size, c[1] + size)])
+    _, pts = dense(half, 1, 1e-4)
+    d_half = float(shapely_distance(scene, pts).min())
+    others = [seg for j, seg in enumerate(path.pieces[0].segments) if j != 1]
+    assume(all(float(shapely_distance(scene, dense(seg, 1, 1e-3)[1]).min()) > LIMITS.r0 + 1e-2
+               for seg in others))
+    assume(abs(d_half - LIMITS.r0) > 2e-3)
+    assume(bool(np.all(shapely_inside(scene, pts))))
+    vs = validate(path, scene.world, LIMITS)
+    got = [(v.kind, v.segment) for v in vs]
+    assert got == ([(K.CLEARANCE, 1)] if d_half < LIMITS.r0 else [])

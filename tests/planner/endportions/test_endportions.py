@@ -20,6 +20,7 @@ from planner.curves import (
     ArcSegment,
     ArcSpec,
     CubicSpiral,
+    HalfSpiralSegment,
     Line,
     LineSpec,
     Path,
@@ -50,12 +51,13 @@ from planner.endportions import (
     merge_candidates,
     reverse_pieces,
 )
-from planner.endportions.construction import _Context, _departure_spirals
+from planner.endportions.construction import _Context, _departure_spirals, join_spiral
 from planner.geometry import Point, Pose, point_segment_distance
 from planner.limits import Limits
 from planner.roadmaps import Spine, SpineKind, directed_heading, directed_pose
 from planner.world import OfficeLayout, World, synthetic_office_layout
 from tests.budget import examples
+from tests.planner.endportions.joins import assert_stops_are_real_and_joins_c2
 from tests.planner.endportions.tangents import common_tangents
 
 LIMITS = Limits(0.25, 2.0, 4.0)
@@ -1177,6 +1179,7 @@ def test_unvalidated_candidates_validate_and_stop_only_where_no_spiral_fits(seed
     ctx = _Context(world, limits, man.beta, None)
     for m in ep.merges:
         assert [str(v) for v in validate(m.path(), world, limits)] == []
+        assert_stops_are_real_and_joins_c2(m.path(), limits)
         if not m.non_cusp_stops:
             continue
         # The stop is after the last end piece, a forward departure arc.
@@ -1193,3 +1196,88 @@ def test_unvalidated_candidates_validate_and_stop_only_where_no_spiral_fits(seed
     dp = diverge_portions(p, spines, world, limits, index=index, validated=False)
     for d in dp.diverges:
         assert [str(v) for v in validate(d.path(), world, limits)] == []
+        assert_stops_are_real_and_joins_c2(d.path(), limits)
+
+
+# --- joined departures: the arc, then half a cubic spiral onto the line -----------------------
+
+
+@settings(max_examples=examples(40))
+@given(st.floats(0.0, 2.0 * math.pi - 1e-3), st.sampled_from([1, -1]),
+       st.sampled_from([LIMITS, BENCH_LIMITS]), st.floats(-math.pi, math.pi),
+       st.floats(0.3, 2.8))
+def test_joined_departures_are_c2_and_end_where_the_merge_leaves(
+    delta: float, mode: int, limits: Limits, theta: float, alpha: float
+) -> None:
+    """A forward arc joined to its tangent line by the second half of a cubic spiral is
+    C2 (the half starts at the arc's curvature with curvature rate 0 and ends at 0 with
+    kappa_dot_max) and ends where the compiled construction puts the line's start, with
+    its heading; its length is the compiled one and at least the arc's of the same
+    deflection (the key bounds' fact). Below the half's own turn there is no join."""
+    from planner.curves import Piece
+    from planner.endportions import ManeuverArc
+    from planner.endportions import kernels as k
+
+    r = r_min_circle(limits.kappa_max)
+    half = join_spiral(r, limits.kappa_dot_max)
+    assert half is not None
+    eta = 0.5 * half.alpha
+    start = Pose(10.0, 6.0, theta)  # 6 m from every wall
+    arc = ManeuverArc(start, mode, 1, r, 2.0 * math.pi, True, (), 0)
+    psi = theta + mode * delta
+    phi = psi + alpha
+    _, qx, qy, lam, _, d_got, ok = k.join_point(
+        r, *arc.centre, float(mode), theta, arc.extent, 1.0, -math.inf, phi, 0.0, 0.0,
+        math.cos(phi), math.sin(phi), -math.sin(phi), math.cos(phi), math.inf, alpha,
+        limits.kappa_dot_max, ALPHA_MAX)
+    if delta < eta - 1e-9:
+        assert not ok
+        return
+    assume(delta >= eta + 1e-9)
+    assert d_got == pytest.approx(delta, abs=1e-9)
+    segs: list = []
+    pose = start
+    if r * (delta - eta) > 1e-9:
+        segs.append(arc.segment(delta - eta))
+        pose = segs[-1].end(1)
+    segs.append(HalfSpiralSegment(pose, CubicSpiral(half.d, mode * half.alpha), False))
+    end = segs[-1].end(1)
+    assert math.hypot(end.x - qx, end.y - qy) <= 1e-9
+    assert abs(math.remainder(end.theta - psi, 2.0 * math.pi)) <= 1e-9
+    hs = segs[-1]
+    assert float(hs.kappa(0.0)[0]) == pytest.approx(mode / r, rel=1e-9)
+    assert float(hs.kappa_dot(0.0)[0]) == pytest.approx(0.0, abs=1e-9)
+    assert float(hs.kappa(hs.length)[0]) == pytest.approx(0.0, abs=1e-12)
+    assert abs(float(hs.kappa_dot(hs.length)[0])) == pytest.approx(limits.kappa_dot_max,
+                                                                    rel=1e-9)
+    segs.append(Line(end, 1.0))
+    path = Path((Piece(1, tuple(segs), smooth=True),))
+    assert [str(v) for v in validate(path, OPEN, limits)] == []
+    assert_stops_are_real_and_joins_c2(path, limits)
+    length = k.join_departure_length(r, delta, limits.kappa_dot_max, ALPHA_MAX, 1e-9)
+    assert length == pytest.approx(sum(s.length for s in segs[:-1]), rel=1e-12)
+    assert length >= r * delta * (1.0 - 1e-12)
+    assert lam >= 0.0
+
+
+def test_joined_departures_leave_forward_arcs_without_a_stop() -> None:
+    """On the shared office with the tight robot (beta 124 deg, kappa_dot_max 4), some
+    candidates leave a forward arc by a half-spiral: they stop nowhere but at cusps, the
+    arc starts at rest (S or a cusp) and belongs to the smooth piece."""
+    layout, world = OFFICE_LAYOUT, OFFICE
+    spines = office_spines(layout, world)
+    index = SpineIndex(spines)
+    joined = 0
+    for p in _office_starts(8, 11):
+        ep = end_portions(p, spines, world, LIMITS, index=index, validated=False)
+        for m in ep.merges:
+            if not any(isinstance(s, HalfSpiralSegment) for s in m.lead_in):
+                continue
+            joined += 1
+            assert m.non_cusp_stops == 0
+            rest = m.end_pieces[-1].end if m.end_pieces else p
+            assert _pose_close(m.s0, rest)
+            assert isinstance(m.lead_in[0], (ArcSegment, HalfSpiralSegment))
+            assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
+            assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
+    assert joined > 0

@@ -20,7 +20,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner import parallel
-from planner.config import PlannerSection, RobotConfig, load_config
+from planner.config import LimitsSection, PlannerSection, RobotConfig, load_config
 from planner.curves import Path, r_min_circle, validate
 from planner.endportions import Entry
 from planner.errors import InvariantError
@@ -852,3 +852,36 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
     stops = len(path.pieces) - 1
     assert total >= model.c1 * path.length + min(model.reversal_penalty,
                                                  model.stop_penalty) * stops - 1e-9
+
+
+# --- stops: only at real curvature jumps -------------------------------------------------------
+
+TIGHT = RobotConfig(limits_section=LimitsSection(kappa_max=2.0, kappa_dot_max=4.0))
+
+
+@pytest.fixture(scope="module")
+def tight_office() -> Office:
+    layout = synthetic_office_layout(3, seed=5)
+    world = World(layout.to_map())
+    net = build_smooth_net(world, TIGHT)
+    return Office(layout, world, net, QueryPlanner(world, net, TIGHT))
+
+
+@settings(max_examples=examples(8))
+@given(st.integers(0, 10_000), st.sampled_from(["sonar", "length"]))
+def test_paths_stop_only_at_cusps_and_curvature_jumps(tight_office: Office, seed: int,
+                                                      cost: str) -> None:
+    """On a generated office with the tight robot (kappa_dot_max 4), every returned path
+    passes the validator, stops without reversing only where the curvature really jumps
+    (each such stop counted), and joins its segments (arcs, half-spirals, spirals, lines)
+    with continuous curvature, within kappa_dot_max in the smooth piece."""
+    from tests.planner.endportions.joins import assert_stops_are_real_and_joins_c2
+
+    ((start, goal),) = room_queries(tight_office, 1, seed)
+    plan = tight_office.planner.plan(start, goal, cost=cost)
+    assert plan.status == "ok" or plan.reason
+    if plan.path is None:
+        return
+    limits = TIGHT.limits()
+    assert [str(v) for v in validate(plan.path, tight_office.world, limits)] == []
+    assert_stops_are_real_and_joins_c2(plan.path, limits)
