@@ -5,7 +5,8 @@ radius ``r_min`` tangent to the spine at ``S1`` and turns onto it by the merging
 deflection ``alpha`` (VI.C); every merge is fixed by ``alpha`` alone. This module builds
 a construction, checks it exactly (the tangent line against the walls, the final
 spiral's BR2) and assembles its pieces: departure arc or spirals (the smooth departures
-of proposition 4.11), line, final spiral.
+of proposition 4.11) or the arc joined to the line by a half-spiral (our joined
+departures), line, final spiral.
 ``docs/endportions.md`` derives the parametrisation.
 """
 

@@ -1,6 +1,7 @@
 """Compiled kernels of the merges (numba, nopython).
 
-The geometry of one merging deflection (:func:`merge_point`, :func:`merge_geometry`), the
+The geometry of one merging deflection (:func:`merge_point`, :func:`merge_geometry`; the
+smooth and the joined departures', :func:`smooth_point`, :func:`join_point`), the
 exact checks of a construction (:func:`merge_checks`), a level's triples
 (:func:`level_triples`), their first descents (:func:`first_orders`) and screens
 (:func:`screen_merges`), the deflections a solution range's descent stops at

@@ -3,7 +3,8 @@
 The search over levels of maneuvers for one configuration and many directed spines: per
 (arc, side) pair the largest feasible merging deflection whose construction passes its
 checks (the limited solution range of VI.C.2, descended from ``alpha`` close to 180 deg),
-step 6.4's search for a smooth merge (its departure driven as spirals), and step 10's
+step 6.4's search for a smooth merge (its departure driven as spirals, or its arc joined
+to the line by a half-spiral), and step 10's
 selection (fewest backward arcs, fewest stops that are not cusps, fewest arcs, shortest,
 larger ``alpha``), with lower bounds of the selection key so that candidates that cannot
 come first are never built.
@@ -384,7 +385,9 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     by ``-top``. All bounds carry :data:`_BOUND_SLACK`. A stop that is not a cusp may
     always be avoided (a smooth departure): its bound is 0. The smooth departures of step
     6.4 keep these bounds: their ``S1`` lies on the same part of the spine, and a spiral
-    below beta is longer than the arc of the same deflection on the ``r_min`` circle.
+    below beta is longer than the arc of the same deflection on the ``r_min`` circle; so
+    are the joined departures, ``r (delta - eta) + l / 2 >= r delta`` since the half turns
+    by ``eta = 2 (l / 2) / (3 r)``.
     """
     out: dict[int, tuple[int, int, int, float, float]] = {}
     if not rows:

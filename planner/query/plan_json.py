@@ -8,12 +8,14 @@ Document (angles in [rad], lengths in [m])::
      "length": m, "cost": float | null, "reversals": int, "non_cusp_stops": int,
      "limits": {"r0": m, "kappa_max": 1/m, "kappa_dot_max": 1/m^2},
      "pieces": [{"direction": 1 | -1, "smooth": bool,
-                 "segments": [{"type": "line" | "arc" | "spiral", ...}]}],
+                 "segments": [{"type": "line" | "arc" | "spiral" | "half_spiral", ...}]}],
      "samples": [[s, x, y, theta, kappa, direction, piece_index], ...]}
 
 Segments: ``{"type": "line", "start": [x, y, theta], "length": l}``, arcs add
 ``"kappa": k``, spirals are ``{"type": "spiral", "start": [...], "d": d, "alpha": a,
-"length": l}`` (``length`` is implied by ``d`` and ``alpha`` and must agree). Curvature and
+"length": l}`` (``length`` is implied by ``d`` and ``alpha`` and must agree), half-spirals
+``{"type": "half_spiral", ..., "half": "first" | "second"}`` with the whole spiral's ``d``
+and ``alpha`` and half its length (:class:`planner.curves.HalfSpiralSegment`). Curvature and
 heading follow :mod:`planner.curves.path` (``d theta/ds = direction * kappa``, theta is where the
 robot's front points).
 
