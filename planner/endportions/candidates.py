@@ -65,7 +65,8 @@ class MergeCandidate:
         ``S0 == S``.
     lead_in
         Forward C2 segments ``S0 -> S1``, ending on the spine with its heading and zero
-        curvature.
+        curvature. ``S0`` is a pose at rest (``S``, a cusp or a stop), so the lead-in may
+        start with any curvature: a joined departure starts with its maneuvering arc.
     backward_arcs, arcs
         Backward maneuvering arcs and all maneuvering arcs of the path (a departure arc
         replaced by a spiral counts).
@@ -121,7 +122,7 @@ class DivergeCandidate:
         Distance of ``G1`` from the directed spine's start [m].
     lead_out
         Forward C2 segments ``G1 -> G0`` starting on the spine with its heading and zero
-        curvature.
+        curvature; it may end with a maneuvering arc into ``G0``, where the robot stops.
     g0
         Where the smooth part ends.
     end_pieces
