@@ -23,6 +23,10 @@ from planner.endportions.kernels import (
     departure_count,
     departure_size,
     first_orders,
+    join_clear,
+    join_geometry,
+    join_point,
+    join_shape,
     level_triples,
     merge_checks,
     merge_geometry,
@@ -94,6 +98,13 @@ def warm_up() -> None:
         departure_count(0.0, 0.0, 0.0, 0.5, 1.0, 1.0, 0.5, 4.9, 8.0, la, lb, 0.0, 0.0, 5.0,
                         ro_a, ro_b, 0.1)
     departure_size(0.2, 0.5, 0.5, 8.0)
+    join_shape(0.5, 8.0, 4.9)
+    join_point(0.5, 0.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 5.0,
+               1.0, 8.0, 4.9)
+    join_geometry(0.5, 0.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0,
+                  5.0, one, 8.0, 4.9)
+    for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
+        join_clear(0.0, 0.0, 0.0, 1.0, 1.0, 0.5, 0.1, la, lb, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
                        [0.0, 1.0, 0.0, 1.0, 0.5]])
     clearance_proofs(np.array([PROOF_LINE, PROOF_ARC, PROOF_SPIRAL], dtype=np.int64), proofs,
