@@ -12,6 +12,8 @@ from planner.curves.path import (
     SPIRAL_LENGTH_RTOL,
     ArcSegment,
     ArcSpec,
+    HalfSpiralSegment,
+    HalfSpiralSpec,
     Line,
     LineSpec,
     Path,
@@ -34,6 +36,7 @@ from planner.curves.regions import (
     BoundingRegion,
     br1,
     br2,
+    half_region,
     sequence_region,
 )
 from planner.curves.spiral import (
@@ -94,6 +97,8 @@ __all__ = [
     "CubicSpiral",
     "D",
     "H",
+    "HalfSpiralSegment",
+    "HalfSpiralSpec",
     "Line",
     "LineSpec",
     "Path",
@@ -121,6 +126,7 @@ __all__ = [
     "chain_starts",
     "check",
     "d_min",
+    "half_region",
     "place",
     "r_min_circle",
     "r_min_turn",
