@@ -132,7 +132,9 @@ def test_a_no_path_reason_names_the_typed_pose_in_degrees(office_net: Path) -> N
     line = json.loads(out)
     assert line["status"] == "no_path" and line["start"] == [21.18, 4.0, -90.0]
     assert "(21.180, 4.000, -90.0 deg)" in line["reason"] and "Pose(" not in err
-    assert err.startswith("no path: ") and "-90.0 deg" in err
+    # The first command of a process that finds kernels to compile says so first.
+    said = [ln for ln in err.splitlines() if not ln.startswith("note: compiling")]
+    assert said[0].startswith("no path: ") and "-90.0 deg" in said[0]
 
 
 # ------------------------------------------------------------------ maps in
