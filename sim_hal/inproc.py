@@ -114,6 +114,8 @@ class SimRunner(AsyncService):
         self.robot = robot
         self.clock: Clock = clock if clock is not None else VirtualClock()
         self.free_run = free_run
+        # The clock's kind is fixed for the runner's life; sync() asks on every device call.
+        self._virtual = isinstance(self.clock, VirtualClock)
         self._h = 1.0 / physics_rate
         self._offset = self.clock.now() - robot.time
         self._timers: list[tuple[float, int, Callable[[], None]]] = []
@@ -123,7 +125,7 @@ class SimRunner(AsyncService):
     @property
     def virtual(self) -> bool:
         """Whether time is virtual (advances only when asked)."""
-        return isinstance(self.clock, VirtualClock)
+        return self._virtual
 
     def now(self) -> float:
         """Time of the physics' present on the runner's clock [s]."""
@@ -241,7 +243,7 @@ class SimRunner(AsyncService):
 
     def sync(self) -> None:
         """With a real clock, bring the physics up to the wall clock now (no-op if virtual)."""
-        if not self.virtual:
+        if not self._virtual:
             self.run_until(self.clock.now())
 
     # -- devices -----------------------------------------------------------------------

@@ -5,7 +5,8 @@ grid (:func:`planner.world.kernels.first_wall`, the walk of ``World.ray_cast``) 
 keeps, per transducer, the nearest hit whose incidence allows an echo and the nearest hit
 at all: what :meth:`sim_hal.robot.SimRobot.sonar_scan` makes its readings from. A scan
 is a few dozen rays, where the fixed cost of a cast and of a loop in Python over its
-results is most of the work: one compiled call does both.
+results is most of the work: one compiled call does both, and it places the rays at the
+robot's pose and writes into arrays the caller keeps, so that a scan allocates nothing.
 
 Cached on disk (``cache=True``); numba keys a cached kernel on its own file only: after
 editing this module or the world's kernels it calls, ``make clean-cache``.
@@ -25,43 +26,45 @@ __all__ = ["scan_echoes", "warm_up"]
 
 @njit(cache=True, nogil=True)
 def scan_echoes(
-    o: np.ndarray, angle: np.ndarray, n_mounts: int, specular: float, max_range: float,
+    rel: np.ndarray, base_angle: np.ndarray, x: float, y: float, theta: float,
+    n_mounts: int, specular: float, max_range: float, echo: np.ndarray, nearest: np.ndarray,
     lo_x: float, lo_y: float, h: float, nx: int, ny: int, bin_start: np.ndarray,
     bin_walls: np.ndarray, rows: np.ndarray, scale: float,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> None:
     """Per transducer, the nearest echo and the nearest hit of its beam's rays [m].
 
     Parameters
     ----------
-    o, angle
-        Ray origins ``(M, 2)`` [m] and directions ``(M,)`` [rad]; transducer ``i`` owns
-        rays ``i * M / n_mounts`` up to ``(i + 1) * M / n_mounts``.
+    rel, base_angle
+        Ray origins ``(M, 2)`` [m] relative to the robot's position (the mounts turned by
+        the heading, in the world's axes) and directions ``(M,)`` relative to the heading
+        [rad]; transducer ``i`` owns rays ``i * M / n_mounts`` up to
+        ``(i + 1) * M / n_mounts``.
+    x, y, theta
+        The robot's position [m] and heading [rad]: ray ``k`` starts at
+        ``rel[k] + (x, y)`` in direction ``base_angle[k] + theta``.
     n_mounts
         Transducers (``M`` is a multiple of it).
     specular
         Largest incidence that still returns an echo [rad].
     max_range
         Rays stop past this range [m].
+    echo, nearest
+        ``(n_mounts,)`` each, written: the range of the nearest hit within ``max_range``
+        whose incidence is at most ``specular``, and of the nearest hit within
+        ``max_range`` at all [m]; inf where there is none.
     lo_x, lo_y, h, nx, ny, bin_start, bin_walls, rows, scale
         The world's grid (:meth:`planner.world.RayGrid.args`).
-
-    Returns
-    -------
-    tuple
-        ``(n_mounts,)`` each: the range of the nearest hit within ``max_range`` whose
-        incidence is at most ``specular``, and of the nearest hit within ``max_range`` at
-        all [m]; inf where there is none.
     """
-    n_rays = o.shape[0] // n_mounts
-    echo = np.full(n_mounts, math.inf)
-    nearest = np.full(n_mounts, math.inf)
+    n_rays = rel.shape[0] // n_mounts
     for i in range(n_mounts):
         best_echo = math.inf
         best_any = math.inf
         for k in range(i * n_rays, (i + 1) * n_rays):
-            u0, u1 = math.cos(angle[k]), math.sin(angle[k])
-            d, w = first_wall(o[k, 0], o[k, 1], u0, u1, max_range, lo_x, lo_y, h, nx, ny,
-                              bin_start, bin_walls, rows, scale)
+            angle = base_angle[k] + theta
+            u0, u1 = math.cos(angle), math.sin(angle)
+            d, w = first_wall(rel[k, 0] + x, rel[k, 1] + y, u0, u1, max_range, lo_x, lo_y,
+                              h, nx, ny, bin_start, bin_walls, rows, scale)
             if d <= max_range:
                 if d < best_any:
                     best_any = d
@@ -69,7 +72,6 @@ def scan_echoes(
                     best_echo = d
         echo[i] = best_echo
         nearest[i] = best_any
-    return echo, nearest
 
 
 def warm_up() -> None:
@@ -77,5 +79,6 @@ def warm_up() -> None:
     it from the on-disk cache)."""
     rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [1.0]])
     rows.setflags(write=False)  # the world's wall rows are read-only
-    scan_echoes(np.array([[0.5, 1.0]]), np.zeros(1), 1, 0.5, 1.0, 0.0, 0.0, 1.0, 1, 1,
-                np.array([0, 1], dtype=np.intp), np.zeros(1, dtype=np.intp), rows, 1.0)
+    scan_echoes(np.array([[0.5, 1.0]]), np.zeros(1), 0.0, 0.0, 0.0, 1, 0.5, 1.0, np.zeros(1),
+                np.zeros(1), 0.0, 0.0, 1.0, 1, 1, np.array([0, 1], dtype=np.intp),
+                np.zeros(1, dtype=np.intp), rows, 1.0)

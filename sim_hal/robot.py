@@ -294,11 +294,17 @@ class SimRobot:
         # Per ray: its transducer's position in the robot frame and its direction there.
         self._ray_mount_xy = m[self._ray_mount, :2]
         self._ray_base_angle = m[self._ray_mount, 2] + self._ray_offsets
+        # Buffers of every scan: the heading's rotation, the rays' origins relative to the
+        # robot, and the kernel's outputs.
+        self._ray_rot = np.empty((2, 2))
+        self._ray_rel = np.empty_like(self._ray_mount_xy)
+        self._echo_out = np.empty(len(self.mounts))
+        self._nearest_out = np.empty(len(self.mounts))
         self._check_clearance()
         if world is not None:
             # Compile the scan's kernel now (or load it from the cache), so that the first
             # scan of a run on the wall clock does not wait for it.
-            self._echoes(*self._rays())
+            self._echoes()
 
     @classmethod
     def from_options(
@@ -507,21 +513,37 @@ class SimRobot:
         )
 
     def _rays(self) -> tuple[FloatArray, FloatArray]:
-        """Every transducer's rays from the true pose: origins ``(M, 2)`` [m], angles [rad]."""
-        c, s = math.cos(self._theta), math.sin(self._theta)
-        rot_t = np.array([[c, s], [-s, c]])
-        origins = self._ray_mount_xy @ rot_t
+        """Every transducer's rays from the true pose: origins ``(M, 2)`` [m], angles [rad].
+
+        What :meth:`_echoes` casts, in the same arithmetic (it adds the position and the
+        heading inside the kernel).
+        """
+        origins = self._relative_origins().copy()
         origins += (self._x, self._y)
         return origins, self._ray_base_angle + self._theta
 
-    def _echoes(self, origins: FloatArray, angles: FloatArray) -> tuple[list[float], list[float]]:
-        """Per transducer, the nearest echo and the nearest hit of its rays [m] (inf for
-        none), against the world's walls (:func:`sim_hal.kernels.scan_echoes`)."""
+    def _relative_origins(self) -> FloatArray:
+        """The rays' origins relative to the robot's position ``(M, 2)`` [m] (the mounts
+        turned by the true heading), in a buffer the next call overwrites."""
+        c, s = math.cos(self._theta), math.sin(self._theta)
+        rot = self._ray_rot
+        rot[0, 0] = c
+        rot[0, 1] = s
+        rot[1, 0] = -s
+        rot[1, 1] = c
+        return np.matmul(self._ray_mount_xy, rot, out=self._ray_rel)
+
+    def _echoes(self) -> tuple[list[float], list[float]]:
+        """Per transducer, the nearest echo and the nearest hit of its rays from the true
+        pose [m] (inf for none), against the world's walls
+        (:func:`sim_hal.kernels.scan_echoes`)."""
         world = self.world
         assert world is not None
         cfg = self.config
-        echo, nearest = scan_echoes(origins, angles, len(self.mounts), cfg.specular_angle,
-                                    cfg.sonar_max_range, *world.ray_grid.args())
+        echo, nearest = self._echo_out, self._nearest_out
+        scan_echoes(self._relative_origins(), self._ray_base_angle, self._x, self._y,
+                    self._theta, len(self.mounts), cfg.specular_angle, cfg.sonar_max_range,
+                    echo, nearest, *world.ray_grid.args())
         return echo.tolist(), nearest.tolist()
 
     def sonar_scan(self) -> SonarScan:
@@ -532,39 +554,42 @@ class SimRobot:
             return SonarScan(tuple(
                 SonarReading(i, None, SonarStatus.OUT_OF_RANGE, self.time) for i in range(n_mounts)
             ))
-        echo_l, nearest_l = self._echoes(*self._rays())
+        echo_l, nearest_l = self._echoes()
         # Draw every random number every scan, so one fault or config change does not shift
-        # the random stream of everything after it.
-        u_drop, u_multi, u_extra = self._rng.random((3, n_mounts))
-        noise = self._rng.standard_normal(n_mounts) * cfg.sonar_noise
-        lo, hi = cfg.multipath_extra
+        # the random stream of everything after it: per transducer a dropout, a multipath
+        # and an extra-path draw (the stream of a (3, n) array, row by row) and a noise.
         # Plain floats: numpy's per-call cost on seven values is many times the work.
-        u_drop_l, u_multi_l, u_extra_l = u_drop.tolist(), u_multi.tolist(), u_extra.tolist()
-        noise_l = noise.tolist()
+        u = self._rng.random(3 * n_mounts).tolist()
+        noise_l = self._rng.standard_normal(n_mounts).tolist()
+        sigma = cfg.sonar_noise
+        lo, hi = cfg.multipath_extra
         dropout, multipath = self.faults.sonar_dropout, cfg.multipath_prob
         max_range = cfg.sonar_max_range
+        now = self.time
         readings = []
         inf = math.inf
+        ok, no_echo, out_of_range = SonarStatus.OK, SonarStatus.NO_ECHO, SonarStatus.OUT_OF_RANGE
         for i in range(n_mounts):
             best_echo, best_any = echo_l[i], nearest_l[i]
             rng_i: float | None
-            if u_drop_l[i] < dropout:
-                status, rng_i = SonarStatus.NO_ECHO, None
+            if u[i] < dropout:
+                status, rng_i = no_echo, None
             elif best_echo != inf:
-                status, rng_i = SonarStatus.OK, best_echo + noise_l[i]
+                status, rng_i = ok, best_echo + noise_l[i] * sigma
             elif best_any != inf:
-                if u_multi_l[i] < multipath:
-                    status = SonarStatus.OK
-                    rng_i = best_any * (1.0 + lo + (hi - lo) * u_extra_l[i]) + noise_l[i]
+                if u[n_mounts + i] < multipath:
+                    status = ok
+                    rng_i = (best_any * (1.0 + lo + (hi - lo) * u[2 * n_mounts + i])
+                             + noise_l[i] * sigma)
                 else:
-                    status, rng_i = SonarStatus.NO_ECHO, None
+                    status, rng_i = no_echo, None
             else:
-                status, rng_i = SonarStatus.OUT_OF_RANGE, None
+                status, rng_i = out_of_range, None
             if rng_i is not None:
                 if rng_i > max_range:
-                    status, rng_i = SonarStatus.OUT_OF_RANGE, None
-                else:
-                    rng_i = max(rng_i, 1e-3)  # noise cannot make a range non-positive
-            readings.append(SonarReading(i, rng_i, status, self.time))
+                    status, rng_i = out_of_range, None
+                elif rng_i < 1e-3:
+                    rng_i = 1e-3  # noise cannot make a range non-positive
+            readings.append(SonarReading(i, rng_i, status, now))
         return SonarScan(tuple(readings))
 

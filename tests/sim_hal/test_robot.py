@@ -414,7 +414,9 @@ def test_scan_echoes_equal_world_ray_cast_bit_for_bit(
     config = SimConfig(specular_angle=math.radians(specular_deg), sonar_rays=rays)
     robot = SimRobot(world, Pose(x, y, theta), config)
     origins, angles = robot._rays()
-    echo, nearest = robot._echoes(origins, angles)
+    # The kernel places the rays at the pose itself: the same numbers as _rays, so the
+    # same walk and the same comparisons.
+    echo, nearest = robot._echoes()
     ref = _echoes_by_ray_cast(world, origins, angles, len(robot.mounts),
                               config.specular_angle, config.sonar_max_range)
     # The same walk and the same comparisons: equal, not close.
@@ -434,7 +436,7 @@ def test_scan_echoes_on_the_office_equal_world_ray_cast() -> None:
         robot = SimRobot(world, Pose(float(x), float(y), float(rng.uniform(-4.0, 4.0))))
         origins, angles = robot._rays()
         cfg = robot.config
-        assert robot._echoes(origins, angles) == _echoes_by_ray_cast(
+        assert robot._echoes() == _echoes_by_ray_cast(
             world, origins, angles, len(robot.mounts), cfg.specular_angle,
             cfg.sonar_max_range)
         checked += 1
