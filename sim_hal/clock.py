@@ -60,7 +60,8 @@ class VirtualClock:
 
         The ``dt`` counts from when no hold is held any more.
         """
-        await self._holds.wait()
+        if self._holds.held:
+            await self._holds.wait()
         if not dt > 0.0:
             await asyncio.sleep(0)
             return

@@ -340,6 +340,8 @@ class SimDrive(Drive):
         self._frames_out = 0
         self._frames_in = 0
         self._health: tuple[tuple[object, ...], DriveHealth] | None = None
+        # health() while all is well: (configured at, heartbeat count, alive, the answer).
+        self._health_ok: tuple[float, int, bool, DriveHealth] | None = None
 
     @property
     def robot(self) -> SimRobot:
@@ -436,6 +438,27 @@ class SimDrive(Drive):
     def health(self) -> DriveHealth:
         """Heartbeats, controller faults, the link and the e-stop latch (no I/O)."""
         now = self.runner.now()
+        t0 = self._configured_at
+        f = self.runner.robot.faults
+        if (t0 is not None and not self._silenced and not self._latched and not self._estopped
+                and self._link_latched is None and self._link_down_since is None
+                and f.motor_stall is None and not f.bus_off and not f.port_unplugged):
+            # All is well: both controllers were last seen at the same heartbeat, so the
+            # answer can change only when another heartbeat is due (_last_seen's count).
+            beat = math.floor((now - t0) / self.heartbeat_period + _EPS)
+            seen = t0 + max(beat, 0) * self.heartbeat_period
+            alive = now - seen < 3.0 * self.heartbeat_period - _EPS
+            last_ok = self._health_ok
+            if (last_ok is not None and last_ok[0] == t0 and last_ok[1] == beat
+                    and last_ok[2] == alive):
+                return last_ok[3]
+            health = self._health_of(now)
+            self._health_ok = (t0, beat, alive, health)
+            return health
+        return self._health_of(now)
+
+    def _health_of(self, now: float) -> DriveHealth:
+        """:meth:`health` at ``now``, from every controller's status."""
         fault_l, fault_r = self.robot.controller_faults()
         key = (self._link_fault(), self._estopped, self._status(WHEELS[0], now, fault_l),
                self._status(WHEELS[1], now, fault_r))

@@ -496,13 +496,16 @@ class SimRobot:
         its spinning.
         """
         res = self.config.encoder_resolution
-        out = []
-        for w in (self._left, self._right):
-            if w.frozen_at is not None:
-                out.append(WheelState(round(w.frozen_at / res) * res, 0.0, self.time))
-            else:
-                out.append(WheelState(round(w.counted / res) * res, w.speed * w.spin, self.time))
-        return out[0], out[1]
+        now = self.time
+        left, right = self._left, self._right
+        return (
+            WheelState(round(left.frozen_at / res) * res, 0.0, now)
+            if left.frozen_at is not None
+            else WheelState(round(left.counted / res) * res, left.speed * left.spin, now),
+            WheelState(round(right.frozen_at / res) * res, 0.0, now)
+            if right.frozen_at is not None
+            else WheelState(round(right.counted / res) * res, right.speed * right.spin, now),
+        )
 
     def controller_faults(self) -> tuple[str | None, str | None]:
         """Fault each motor controller reports (left, right); ``None`` when healthy."""

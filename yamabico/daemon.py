@@ -86,6 +86,8 @@ _log = logging.getLogger(__name__)
 _EPS = 1e-9
 #: Periods kept for the statistics (10 min at 100 Hz).
 _STATS_WINDOW = 60_000
+#: The command of a cycle with nothing to follow (frozen, so one serves every cycle).
+_STILL = Twist(0.0, 0.0)
 
 
 def _realtime(priority: int) -> Callable[[], None]:
@@ -554,7 +556,8 @@ class Daemon:
                 # keep up must still let signals, timers and the link run.
                 await clock.sleep(deadline - clock.now())
                 t = clock.now()
-                self._lateness_max = max(self._lateness_max, t - deadline)
+                if t - deadline > self._lateness_max:
+                    self._lateness_max = t - deadline
                 dt = period if t_prev is None else t - t_prev
                 if t_prev is not None:
                     self._periods.append(dt)
@@ -681,9 +684,10 @@ class Daemon:
         stamps = (fb.left.stamp, fb.right.stamp)
         last = self._last_stamps
         new = last is None or stamps != last
-        for i in (0, 1):
-            if last is None or stamps[i] > last[i]:
-                self._advanced_at[i] = t
+        if last is None or stamps[0] > last[0]:
+            self._advanced_at[0] = t
+        if last is None or stamps[1] > last[1]:
+            self._advanced_at[1] = t
         self._fb = fb
         self._last_stamps = stamps
         return new
@@ -748,7 +752,7 @@ class Daemon:
         if mode in (Mode.FAULT, Mode.ESTOP):
             comp.limiter.reset()
             return WheelSetpoint(0.0, 0.0), correction
-        twist = Twist(0.0, 0.0)
+        twist = _STILL
         if mode is Mode.FOLLOWING and self._trajectory is not None:
             twist = self._follow(t, est)
         elif mode is Mode.MANUAL and self._manual is not None:
@@ -905,7 +909,8 @@ class Daemon:
         pose = self.truth() if self.truth is not None else est
         c, s = math.cos(ref.theta), math.sin(ref.theta)
         e_y = abs(-s * (pose.x - ref.x) + c * (pose.y - ref.y))
-        self._xt_max = max(self._xt_max, e_y)
+        if e_y > self._xt_max:
+            self._xt_max = e_y
         self._xt_sq += e_y * e_y
         self._xt_n += 1
 

@@ -112,7 +112,12 @@ def _box(
 
 def _wheel_box(pk: float, step: float, vmax: float) -> tuple[float, float]:
     """One wheel's interval of :func:`_box` [m/s]."""
-    a, b = max(-vmax, pk - step), min(vmax, pk + step)
+    a, b = pk - step, pk + step
+    # max(-vmax, a) and min(vmax, b), in the builtins' order of comparison.
+    if not a > -vmax:
+        a = -vmax
+    if not b < vmax:
+        b = vmax
     if a > b:
         a = b = pk - step if pk > 0.0 else pk + step
     return a, b
@@ -181,12 +186,16 @@ class WheelLimiter:
             raise ValueError(f"dt must be a positive finite number, got {dt!r}")
         if not (math.isfinite(cmd.v) and math.isfinite(cmd.omega)):
             raise ValueError(f"command must be finite, got {cmd!r}")
-        want = self.wheel_speeds(cmd)
-        p = (self._last.left, self._last.right)
+        w = self.half_tread
+        d = (cmd.v - w * cmd.omega, cmd.v + w * cmd.omega)  # wheel_speeds(cmd)
+        last = self._last
+        p = (last.left, last.right)
         step = self.a_wheel_max * dt
         vmax = self.v_wheel_max
-        lo, hi = _box(p, step, vmax)
-        d = (want.left, want.right)
+        # _box(p, step, vmax), written out: this runs every cycle.
+        lo_l, hi_l = _wheel_box(p[0], step, vmax)
+        lo_r, hi_r = _wheel_box(p[1], step, vmax)
+        lo, hi = (lo_l, lo_r), (hi_l, hi_r)
         if d == (0.0, 0.0):
             if p == (0.0, 0.0):
                 out = (0.0, 0.0)
@@ -201,9 +210,18 @@ class WheelLimiter:
                 out = (lam * d[0], lam * d[1])
             else:
                 out = _nearest_to_ray(d, lo, hi)
-        # Rounding of lam * d must not step outside the box.
-        out = (min(max(out[0], lo[0]), hi[0]), min(max(out[1], lo[1]), hi[1]))
-        self._last = WheelSetpoint(out[0], out[1])
+        # Rounding of lam * d must not step outside the box: min(max(out, lo), hi) per
+        # wheel, in the builtins' order of comparison.
+        q_l, q_r = out
+        if lo_l > q_l:
+            q_l = lo_l
+        if hi_l < q_l:
+            q_l = hi_l
+        if lo_r > q_r:
+            q_r = lo_r
+        if hi_r < q_r:
+            q_r = hi_r
+        self._last = WheelSetpoint(q_l, q_r)
         return self._last
 
     def twist(self, setpoint: WheelSetpoint) -> Twist:

@@ -129,6 +129,9 @@ class StateMachine:
         if history_limit < 1:
             raise ValueError(f"history_limit must be >= 1, got {history_limit!r}")
         self._mode = initial
+        # Asked several times a cycle; an enum's hash is Python code, a set lookup is not
+        # free, and the mode changes only in to().
+        self._stopped = initial in _STOPPED
         self._reason = "start"
         self._since = float(t)
         self._log = logger if logger is not None else _log
@@ -158,7 +161,7 @@ class StateMachine:
     @property
     def stopped(self) -> bool:
         """Whether the mode holds the wheels at zero until a reset (FAULT or ESTOP)."""
-        return self._mode in _STOPPED
+        return self._stopped
 
     def can(self, target: Mode) -> bool:
         """Whether a transition from the current mode to ``target`` is allowed."""
@@ -180,6 +183,7 @@ class StateMachine:
             raise TransitionError(self._mode, target, reason)
         tr = Transition(float(t), self._mode, target, reason)
         self._mode = target
+        self._stopped = target in _STOPPED
         self._reason = reason
         self._since = float(t)
         self._history.append(tr)

@@ -53,7 +53,7 @@ from yamabico.config import DaemonConfig
 from yamabico.trajectory import RefPoint
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Twist:
     """A velocity command of the robot.
 
@@ -69,7 +69,7 @@ class Twist:
     omega: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class TrackingError:
     """The reference minus the estimate in the robot's frame.
 
@@ -132,10 +132,15 @@ class KanayamaTracker:
         est
             Estimated pose of the robot.
         """
-        e = tracking_error(ref, est)
+        # tracking_error(ref, est), written out: this runs every cycle.
+        c, s = math.cos(est.theta), math.sin(est.theta)
+        dx, dy = ref.x - est.x, ref.y - est.y
+        e_x = c * dx + s * dy
+        e_y = -s * dx + c * dy
+        e_theta = wrap_angle(ref.theta - est.theta)
         v_r = ref.v
-        v = v_r * math.cos(e.theta) + self.k_x * e.x
-        omega = ref.omega + v_r * self.k_y * e.y + abs(v_r) * self.k_theta * math.sin(e.theta)
+        v = v_r * math.cos(e_theta) + self.k_x * e_x
+        omega = ref.omega + v_r * self.k_y * e_y + abs(v_r) * self.k_theta * math.sin(e_theta)
         return Twist(v, omega)
 
 
@@ -150,7 +155,7 @@ class SettleStatus(enum.Enum):
     TIMED_OUT = "timed out"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class SettleStep:
     """One cycle of a settle phase.
 

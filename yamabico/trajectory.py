@@ -197,7 +197,7 @@ class SpeedProfileLimits:
         return np.asarray(np.minimum(out, self.v_wheel_profile / (1.0 + w * k)))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RefPoint:
     """A point of the reference trajectory.
 
@@ -548,7 +548,7 @@ class Trajectory:
     @property
     def duration(self) -> float:
         """Time from start to end [s]."""
-        return float(self.grid.t[-1])
+        return self._t_list[-1]
 
     @property
     def length(self) -> float:
@@ -586,29 +586,57 @@ class Trajectory:
         """The reference at time ``t`` [s], clamped to ``[0, duration]``.
 
         Scalar code path (the control loop calls this every cycle); it computes the same
-        numbers as :meth:`samples`.
+        numbers as :meth:`samples`, in the same arithmetic. The clamps are written as
+        comparisons in the order the builtins ``min`` and ``max`` make them, and
+        :func:`_hermite_terms` is written out: calls cost more than the sums here.
         """
         t_nodes = self._t_list
         t_end = t_nodes[-1]
-        tt = 0.0 if math.isnan(t) else min(max(float(t), 0.0), t_end)
-        last = len(t_nodes) - 1
-        i = min(max(bisect.bisect_right(t_nodes, tt) - 1, 0), last - 1)
+        if math.isnan(t):
+            tt = 0.0
+        else:
+            tt = float(t)
+            if tt < 0.0:
+                tt = 0.0
+            if t_end < tt:
+                tt = t_end
+        i = bisect.bisect_right(t_nodes, tt) - 1
+        if i < 0:
+            i = 0
+        if self._last_interval < i:
+            i = self._last_interval
         s0, h, u0, u1, a, d, th0, dth, k0, k1, x0, y0, piece = self._rows[i]
         tau = tt - t_nodes[i]
         if tt >= t_end:
             sig, u = h, self._speed_end
         else:
-            sig = min(max(u0 * tau + 0.5 * a * tau * tau, 0.0), h)
-            u = min(max(u0 + a * tau, min(u0, u1)), max(u0, u1))
+            sig = u0 * tau + 0.5 * a * tau * tau
+            if sig < 0.0:
+                sig = 0.0
+            if h < sig:
+                sig = h
+            u = u0 + a * tau
+            lo_u = u1 if u1 < u0 else u0
+            hi_u = u1 if u1 > u0 else u0
+            if lo_u > u:
+                u = lo_u
+            if hi_u < u:
+                u = hi_u
         hs = h if h > 0.0 else 1.0
         m0 = d * k0
         m1 = d * k1
-        theta, slope = _hermite_scalar(sig, hs, th0, dth, m0, m1)
-        # _hermite_scalar's value at every quadrature node, written out (same arithmetic):
-        # one call per node costs more than the sum.
+        # The Hermite heading and its slope at sig (_hermite_terms of sig / hs), then the
+        # heading at every quadrature node on [0, sig].
         t1 = th0 + dth
         s0h = hs * m0
         s1h = hs * m1
+        uu = sig / hs
+        u2 = uu * uu
+        u3 = u2 * uu
+        theta = ((2 * u3 - 3 * u2 + 1) * th0 + (u3 - 2 * u2 + uu) * s0h
+                 + (-2 * u3 + 3 * u2) * t1 + (u3 - u2) * s1h)
+        slope = ((6 * u2 - 6 * uu) * th0 + (3 * u2 - 4 * uu + 1) * s0h
+                 + (-6 * u2 + 6 * uu) * t1 + (3 * u2 - 2 * uu) * s1h) / hs
         cx = 0.0
         cy = 0.0
         for node, weight in self._gl:
@@ -633,6 +661,11 @@ class Trajectory:
             direction=d,
             piece=piece,
         )
+
+    @functools.cached_property
+    def _last_interval(self) -> int:
+        """Index of the last grid interval."""
+        return len(self._t_list) - 2
 
     @functools.cached_property
     def _t_list(self) -> list[float]:
@@ -720,7 +753,8 @@ class Trajectory:
 def _hermite_terms(uu: _F, h: _F, t0: _F, t1: _F, s0: _F, s1: _F) -> tuple[_F, _F]:
     """Cubic Hermite value and slope at ``uu`` in [0, 1] on an interval of length ``h``.
 
-    Plain arithmetic, so that floats (the per-cycle lookup) and arrays share it.
+    Plain arithmetic on floats or arrays; :meth:`Trajectory.at` writes the same out for
+    one point.
     """
     u2 = uu * uu
     u3 = u2 * uu
@@ -733,13 +767,6 @@ def _hermite_terms(uu: _F, h: _F, t0: _F, t1: _F, s0: _F, s1: _F) -> tuple[_F, _
         + (-6 * u2 + 6 * uu) * t1 + (3 * u2 - 2 * uu) * s1
     ) / h
     return value, slope
-
-
-def _hermite_scalar(
-    sigma: float, h: float, th0: float, dth: float, m0: float, m1: float
-) -> tuple[float, float]:
-    """:func:`_hermite` for one point."""
-    return _hermite_terms(sigma / h, h, th0, th0 + dth, h * m0, h * m1)
 
 
 def _hermite(
