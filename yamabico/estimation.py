@@ -438,6 +438,10 @@ class SonarCorrector:
         for arr in (self._mounts_a, self._offsets_a, self._walls_a):
             arr.setflags(write=False)
         self._grid = world.ray_grid.args()
+        # What the range model writes: per mount the range, Jacobian, wall, incidence, code.
+        n = len(self.mounts)
+        self._model_out = (np.empty(n), np.empty((n, 3)), np.empty(n, dtype=np.intp),
+                           np.empty(n), np.empty(n, dtype=np.intp))
         # The state and the covariance's rows as Python floats: they are 3-vectors and
         # 3 x 3 matrices, where numpy's per-call cost is many times the arithmetic.
         self._x: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -565,10 +569,11 @@ class SonarCorrector:
         """The range model of every transducer from pose ``(x, y, th)`` [m, m, rad]: range
         [m], Jacobian rows, wall, incidence [rad] and code (:func:`yamabico.kernels.
         beam_predictions`), as Python values."""
-        r, jac, wall, inc, code = beam_predictions(
+        r, jac, wall, inc, code = out = self._model_out
+        beam_predictions(
             x, y, th, self._mounts_a, self._offsets_a, self._cast_range,
             self.beam_half_width, self.max_incidence, self.w_min, self.w_max,
-            self._walls_a, *self._grid)
+            self._walls_a, *out, *self._grid)
         return r.tolist(), jac.tolist(), wall.tolist(), inc.tolist(), code.tolist()
 
     # ------------------------------------------------------------------ correction

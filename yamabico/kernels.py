@@ -7,7 +7,7 @@ the beam's rays walked through the world's wall grid
 expected range of the nearest echo, its Jacobian and whether the reading is usable, in
 the same arithmetic, operation for operation, as the scalar model it replaces. A scan is
 a few dozen rays, where the fixed cost of a cast and of the model's Python per
-transducer is most of the work.
+transducer is most of the work; the outputs are arrays the caller keeps.
 
 Cached on disk (``cache=True``); numba keys a cached kernel on its own file only: after
 editing this module or the world's kernels it calls, ``make clean-cache``.
@@ -66,9 +66,10 @@ def _on_walls(qx: float, qy: float, walls: np.ndarray, ax: np.ndarray, ay: np.nd
 def beam_predictions(
     x: float, y: float, th: float, mounts: np.ndarray, offsets: np.ndarray,
     cast_range: float, beam_half_width: float, max_incidence: float, w_min: float,
-    w_max: float, walls: np.ndarray, lo_x: float, lo_y: float, h: float, nx: int, ny: int,
-    bin_start: np.ndarray, bin_walls: np.ndarray, rows: np.ndarray, scale: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    w_max: float, walls: np.ndarray, rng: np.ndarray, jac: np.ndarray, wall_of: np.ndarray,
+    inc_of: np.ndarray, code: np.ndarray, lo_x: float, lo_y: float, h: float, nx: int,
+    ny: int, bin_start: np.ndarray, bin_walls: np.ndarray, rows: np.ndarray, scale: float,
+) -> None:
     """Expected range, Jacobian and usability of every transducer from pose ``(x, y, th)``.
 
     Parameters
@@ -87,23 +88,21 @@ def beam_predictions(
         The usable expected ranges [m].
     walls
         ``(6, N)``: each wall's unit normal x, y, start x, y and end x, y [m].
+    rng, jac, wall_of, inc_of, code
+        Written, per transducer: the expected range [m] (NaN where there is none), the
+        Jacobian ``dr/d(x, y, theta)`` ``(n, 3)`` [1, 1, m/rad] (zeros unless usable),
+        the axis ray's wall (-1), the axis's incidence on it [rad] (NaN where not known)
+        and the code (:data:`OK` or why not usable). The caller keeps them, so that a
+        scan allocates nothing.
     lo_x, lo_y, h, nx, ny, bin_start, bin_walls, rows, scale
         The world's grid (:meth:`planner.world.RayGrid.args`).
-
-    Returns
-    -------
-    tuple
-        Per transducer: the expected range [m] (NaN where there is none), the Jacobian
-        ``dr/d(x, y, theta)`` ``(n, 3)`` [1, 1, m/rad] (zeros unless usable), the axis
-        ray's wall (-1), the axis's incidence on it [rad] (NaN where not known) and the
-        code (:data:`OK` or why not usable).
     """
     n, k = mounts.shape[0], offsets.shape[0]
-    rng = np.full(n, np.nan)
-    jac = np.zeros((n, 3))
-    wall_of = np.full(n, -1, dtype=np.intp)
-    inc_of = np.full(n, np.nan)
-    code = np.zeros(n, dtype=np.intp)
+    rng[:] = np.nan
+    jac[:, :] = 0.0
+    wall_of[:] = -1
+    inc_of[:] = np.nan
+    code[:] = OK
     wnx, wny, wax, way, wbx, wby = walls[0], walls[1], walls[2], walls[3], walls[4], walls[5]
     beam = np.empty(k, dtype=np.intp)
     c, s = math.cos(th), math.sin(th)
@@ -176,7 +175,6 @@ def beam_predictions(
         jac[i, 0] = dr0
         jac[i, 1] = dr1
         jac[i, 2] = dr0 * dp0 + dr1 * dp1 + dr_dphi
-    return rng, jac, wall_of, inc_of, code
 
 
 def warm_up() -> None:
@@ -186,6 +184,8 @@ def warm_up() -> None:
     rows.setflags(write=False)  # the world's wall rows are read-only
     walls = np.array([[0.0], [1.0], [0.0], [0.0], [1.0], [0.0]])
     walls.setflags(write=False)  # and so are the corrector's
+    out = (np.zeros(1), np.zeros((1, 3)), np.zeros(1, dtype=np.intp), np.zeros(1),
+           np.zeros(1, dtype=np.intp))
     beam_predictions(0.5, 0.5, 0.0, np.zeros((1, 3)), np.zeros(1), 1.0, 0.1, 0.3, 0.1, 1.0,
-                     walls, 0.0, 0.0, 1.0, 1, 1, np.array([0, 1], dtype=np.intp),
+                     walls, *out, 0.0, 0.0, 1.0, 1, 1, np.array([0, 1], dtype=np.intp),
                      np.zeros(1, dtype=np.intp), rows, 1.0)
