@@ -569,11 +569,11 @@ class SonarCorrector:
         """The range model of every transducer from pose ``(x, y, th)`` [m, m, rad]: range
         [m], Jacobian rows, wall, incidence [rad] and code (:func:`yamabico.kernels.
         beam_predictions`), as Python values."""
-        r, jac, wall, inc, code = out = self._model_out
+        r, jac, wall, inc, code = self._model_out
         beam_predictions(
             x, y, th, self._mounts_a, self._offsets_a, self._cast_range,
             self.beam_half_width, self.max_incidence, self.w_min, self.w_max,
-            self._walls_a, *out, *self._grid)
+            self._walls_a, r, jac, wall, inc, code, *self._grid)
         return r.tolist(), jac.tolist(), wall.tolist(), inc.tolist(), code.tolist()
 
     # ------------------------------------------------------------------ correction
