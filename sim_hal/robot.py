@@ -216,6 +216,13 @@ class _Wheel:
     spin: float = 1.0  # encoder turning per unit of driven travel (> 1 while slipping)
 
 
+def _clip(x: float, bound: float) -> float:
+    """``min(bound, max(-bound, x))``, in the builtins' order of comparison."""
+    if not x > -bound:
+        x = -bound
+    return x if x < bound else bound
+
+
 def _lag_step(u: float, target: float, dt: float, a_max: float, tau: float) -> tuple[float, float]:
     """Exact solution of du/dt = clip((target - u) / tau, -a_max, a_max) over ``dt``.
 
@@ -280,6 +287,7 @@ class SimRobot:
         e_l, e_r = self.config.wheel_radius_error
         self._left = _Wheel(1.0 + e_l)
         self._right = _Wheel(1.0 + e_r)
+        self._wheels = (("left", self._left), ("right", self._right))
         self._in_contact = False
         # Slip bursts: whether one is on, and the time left until the next edge [s].
         self._slip: tuple[bool, float] | None = None
@@ -330,8 +338,8 @@ class SimRobot:
         if not (math.isfinite(left) and math.isfinite(right)):
             raise ValueError(f"wheel targets must be finite, got ({left!r}, {right!r})")
         vmax = self.config.v_wheel_max
-        self._left.target = min(vmax, max(-vmax, float(left)))
-        self._right.target = min(vmax, max(-vmax, float(right)))
+        self._left.target = _clip(float(left), vmax)
+        self._right.target = _clip(float(right), vmax)
 
     def stop(self) -> None:
         """Set both targets to zero; the wheels decelerate at most at ``a_wheel_max``."""
@@ -347,7 +355,7 @@ class SimRobot:
         Zero when the wheels are changing speed.
         """
         held = self._held_wheels()
-        for name, w in (("left", self._left), ("right", self._right)):
+        for name, w in self._wheels:
             if w.speed != w.target and name not in held:
                 return 0.0
         if self._in_contact:
@@ -413,7 +421,7 @@ class SimRobot:
         cfg = self.config
         held = self._held_wheels()
         travels = []
-        for name, w in (("left", self._left), ("right", self._right)):
+        for name, w in self._wheels:
             if name in held:
                 # A stalled motor's rotor or a jammed wheel is held: no speed, no travel.
                 w.speed, driven = 0.0, 0.0
@@ -448,7 +456,7 @@ class SimRobot:
 
     def _track_encoder_faults(self) -> None:
         stuck = self.faults.stuck_encoder
-        for name, w in (("left", self._left), ("right", self._right)):
+        for name, w in self._wheels:
             if stuck == name:
                 if w.frozen_at is None:
                     w.frozen_at = w.counted

@@ -245,7 +245,9 @@ class Odometry:
         d_r = right.position - pr
         delta_s = 0.5 * (d_r + d_l)
         delta_theta = (d_r - d_l) / (2.0 * self.half_tread)
-        dt = max(left.stamp, right.stamp) - max(tl, tr)
+        # max(stamps) - max(last stamps), in the builtin's order of comparison.
+        dt = ((right.stamp if right.stamp > left.stamp else left.stamp)
+              - (tr if tr > tl else tl))
         self._last = (left.position, right.position, left.stamp, right.stamp)
         self._pose = arc_step(self._pose, delta_s, delta_theta)
         return OdometryStep(self._pose, delta_s, delta_theta, dt, d_l, d_r)

@@ -242,7 +242,9 @@ class DrivePlausibility:
         """One wheel of :meth:`check_wheels`: its residual's numbers (the fields of
         :class:`WheelResidual`) and the verdict so far (the first fault wins)."""
         lim = self.limits
-        dt = st.stamp - w.history[-1][0]
+        stamp = st.stamp
+        h = w.history
+        dt = stamp - h[-1][0]
         if not dt > _EPS:
             tol = lim.speed_tolerance + lim.speed_tolerance_rel * abs(w.expected)
             return (name, c, w.expected, w.expected, tol), verdict
@@ -251,26 +253,29 @@ class DrivePlausibility:
         decay = math.exp(-dt / response)
         w.travel += c * dt + (w.expected - c) * response * (1.0 - decay)
         w.expected = c + (w.expected - c) * decay
-        h = w.history
-        h.append((st.stamp, st.position, w.travel))
+        h.append((stamp, st.position, w.travel))
         # Keep one feedback at least speed_window old: both speeds are taken over that
         # span, which bounds the encoder's quantisation (two counts over the span).
         window = lim.speed_window - _EPS
-        while len(h) > 2 and st.stamp - h[1][0] >= window:
+        while len(h) > 2 and stamp - h[1][0] >= window:
             h.popleft()
         t0, p0, d0 = h[0]
-        span = st.stamp - t0
+        span = stamp - t0
         measured = (st.position - p0) / span
         expected = (w.travel - d0) / span
-        tol = lim.speed_tolerance + lim.speed_tolerance_rel * max(abs(expected), abs(c))
+        # max(|expected|, |c|), in the builtin's order of comparison.
+        a_exp, a_c = abs(expected), abs(c)
+        tol = lim.speed_tolerance + lim.speed_tolerance_rel * (a_c if a_c > a_exp else a_exp)
         ratio = abs(measured - expected) / tol  # WheelResidual.ratio
         if ratio > self.peak_ratio:
             self.peak_ratio = ratio
         numbers = (name, c, expected, measured, tol)
         if ratio <= 1.0:
-            w.off = max(0.0, w.off - dt)
-            if w.off == 0.0:
-                w.off_since = None
+            if w.off != 0.0 or w.off_since is not None:
+                off = w.off - dt
+                w.off = off if off > 0.0 else 0.0  # max(0.0, off)
+                if w.off == 0.0:
+                    w.off_since = None
             return numbers, verdict
         if w.off_since is None:
             w.off_since = st.stamp - dt
