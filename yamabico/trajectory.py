@@ -605,7 +605,7 @@ class Trajectory:
             i = 0
         if self._last_interval < i:
             i = self._last_interval
-        s0, h, u0, u1, a, d, th0, dth, k0, k1, x0, y0, piece = self._rows[i]
+        s0, h, u0, u1, a, d, th0, dth, k0, k1, x0, y0, piece, df = self._rows[i]
         tau = tt - t_nodes[i]
         if tt >= t_end:
             sig, u = h, self._speed_end
@@ -623,8 +623,11 @@ class Trajectory:
             if hi_u < u:
                 u = hi_u
         hs = h if h > 0.0 else 1.0
-        m0 = d * k0
-        m1 = d * k1
+        # The arithmetic below is in floats only (the direction too, df = float(d)): the
+        # interpreter's fast path for float operations, and the same numbers as with ints,
+        # which convert exactly.
+        m0 = df * k0
+        m1 = df * k1
         # The Hermite heading and its slope at sig (_hermite_terms of sig / hs), then the
         # heading at every quadrature node on [0, sig].
         t1 = th0 + dth
@@ -633,27 +636,27 @@ class Trajectory:
         uu = sig / hs
         u2 = uu * uu
         u3 = u2 * uu
-        theta = ((2 * u3 - 3 * u2 + 1) * th0 + (u3 - 2 * u2 + uu) * s0h
-                 + (-2 * u3 + 3 * u2) * t1 + (u3 - u2) * s1h)
-        slope = ((6 * u2 - 6 * uu) * th0 + (3 * u2 - 4 * uu + 1) * s0h
-                 + (-6 * u2 + 6 * uu) * t1 + (3 * u2 - 2 * uu) * s1h) / hs
+        theta = ((2.0 * u3 - 3.0 * u2 + 1.0) * th0 + (u3 - 2.0 * u2 + uu) * s0h
+                 + (-2.0 * u3 + 3.0 * u2) * t1 + (u3 - u2) * s1h)
+        slope = ((6.0 * u2 - 6.0 * uu) * th0 + (3.0 * u2 - 4.0 * uu + 1.0) * s0h
+                 + (-6.0 * u2 + 6.0 * uu) * t1 + (3.0 * u2 - 2.0 * uu) * s1h) / hs
         cx = 0.0
         cy = 0.0
         for node, weight in self._gl:
             uu = sig * node / hs
             u2 = uu * uu
             u3 = u2 * uu
-            th_q = ((2 * u3 - 3 * u2 + 1) * th0 + (u3 - 2 * u2 + uu) * s0h
-                    + (-2 * u3 + 3 * u2) * t1 + (u3 - u2) * s1h)
+            th_q = ((2.0 * u3 - 3.0 * u2 + 1.0) * th0 + (u3 - 2.0 * u2 + uu) * s0h
+                    + (-2.0 * u3 + 3.0 * u2) * t1 + (u3 - u2) * s1h)
             cx += weight * math.cos(th_q)
             cy += weight * math.sin(th_q)
-        kappa = d * slope
-        v = d * u + 0.0
+        kappa = df * slope
+        v = df * u + 0.0
         return RefPoint(
             t=tt,
             s=s0 + sig,
-            x=x0 + d * sig * cx,
-            y=y0 + d * sig * cy,
+            x=x0 + df * sig * cx,
+            y=y0 + df * sig * cy,
             theta=wrap_angle(theta),
             v=v,
             omega=v * kappa + 0.0,
@@ -673,16 +676,18 @@ class Trajectory:
 
     @functools.cached_property
     def _rows(self) -> list[tuple[float, float, float, float, float, int, float, float, float,
-                                  float, float, float, int]]:
+                                  float, float, float, int, float]]:
         """Per grid interval, what :meth:`at` reads, as Python numbers: start s, length
         [m], end speeds [m/s], acceleration [m/s^2], direction, start heading and its
-        change [rad], end curvatures [1/m], start position [m], piece."""
+        change [rad], end curvatures [1/m], start position [m], piece, and the direction
+        as a float."""
         g = self.grid
         iv = self._iv
         s = g.s.tolist()
         speed = g.speed.tolist()
         return [
-            (s[i], s[i + 1] - s[i], speed[i], speed[i + 1], a, d, th0, dth, k0, k1, x0, y0, pc)
+            (s[i], s[i + 1] - s[i], speed[i], speed[i + 1], a, d, th0, dth, k0, k1, x0, y0, pc,
+             float(d))
             for i, (a, d, th0, dth, k0, k1, x0, y0, pc) in enumerate(zip(
                 iv.accel.tolist(), iv.direction.tolist(), iv.th0.tolist(), iv.dth.tolist(),
                 iv.k0.tolist(), iv.k1.tolist(), iv.x0.tolist(), iv.y0.tolist(),
