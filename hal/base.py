@@ -125,7 +125,8 @@ class Drive(Device):
 
     async def send(self, setpoint: WheelSetpoint) -> None:
         """Command both wheel velocities [m/s] for this cycle (active only)."""
-        self._require_active("send a setpoint")
+        if self._state is not LifecycleState.ACTIVE:  # _require_active, asked every cycle
+            self._require_active("send a setpoint")
         await self._send(setpoint)
 
     async def read(self) -> DriveFeedback:
@@ -175,7 +176,8 @@ class Sonars(Device):
 
     async def read(self) -> SonarScan:
         """The latest range of every transducer (active only)."""
-        self._require_active("read sonars")
+        if self._state is not LifecycleState.ACTIVE:  # _require_active, asked every cycle
+            self._require_active("read sonars")
         return await self._read()
 
     @abc.abstractmethod

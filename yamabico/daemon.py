@@ -673,9 +673,12 @@ class Daemon:
         c = self.components.corrector
         if c is None or not self.sonar_correction:
             return None
-        counts = (int(c.accepted_total), int(c.rejected_total))
-        last, self._sonar_counts = self._sonar_counts, counts
-        if last is None or counts == last:
+        accepted, rejected = c.accepted_total, c.rejected_total
+        last = self._sonar_counts
+        if last is not None and last[0] == accepted and last[1] == rejected:
+            return None  # no reading fused or rejected since (most cycles)
+        counts = self._sonar_counts = (int(accepted), int(rejected))
+        if last is None:
             return None
         return self.plausibility.check_sonars(counts[0] - last[0], counts[1] - last[1], t)
 
@@ -956,20 +959,26 @@ class Daemon:
     ) -> None:
         last = self._last_cmd
         if last is not None and dt > 0.0:
-            a = max(abs(cmd.left - last.left), abs(cmd.right - last.right)) / dt
+            d_l, d_r = abs(cmd.left - last.left), abs(cmd.right - last.right)
+            a = (d_r if d_r > d_l else d_l) / dt  # max(d_l, d_r) / dt
             if a > self._max_accel_cmd:
                 self._max_accel_cmd = a
         self._last_cmd = cmd
         if fb is not None:
-            m = (fb.left.velocity, fb.right.velocity, fb.left.stamp, fb.right.stamp)
+            left, right = fb.left, fb.right
+            m = (left.velocity, right.velocity, left.stamp, right.stamp)
             prev = self._last_meas
             if prev is not None:
-                for i in (0, 1):
-                    dts = m[2 + i] - prev[2 + i]
-                    if dts > _EPS:
-                        a = abs(m[i] - prev[i]) / dts
-                        if a > self._max_accel_meas:
-                            self._max_accel_meas = a
+                dts = m[2] - prev[2]
+                if dts > _EPS:
+                    a = abs(m[0] - prev[0]) / dts
+                    if a > self._max_accel_meas:
+                        self._max_accel_meas = a
+                dts = m[3] - prev[3]
+                if dts > _EPS:
+                    a = abs(m[1] - prev[1]) / dts
+                    if a > self._max_accel_meas:
+                        self._max_accel_meas = a
             self._last_meas = m
 
     def _record(
