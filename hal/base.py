@@ -26,6 +26,11 @@ class LifecycleState(enum.Enum):
     CLOSED = "closed"
 
 
+# The states every control cycle checks, looked up once: reading a member off its Enum class
+# is a slow attribute lookup.
+_ACTIVE, _INACTIVE = LifecycleState.ACTIVE, LifecycleState.INACTIVE
+
+
 class Device(abc.ABC):
     """Lifecycle shared by every device.
 
@@ -125,13 +130,14 @@ class Drive(Device):
 
     async def send(self, setpoint: WheelSetpoint) -> None:
         """Command both wheel velocities [m/s] for this cycle (active only)."""
-        if self._state is not LifecycleState.ACTIVE:  # _require_active, asked every cycle
+        if self._state is not _ACTIVE:  # _require_active, asked every cycle
             self._require_active("send a setpoint")
         await self._send(setpoint)
 
     async def read(self) -> DriveFeedback:
         """The latest encoder feedback of both wheels (active or inactive)."""
-        if self._state not in (LifecycleState.ACTIVE, LifecycleState.INACTIVE):
+        state = self._state
+        if state is not _ACTIVE and state is not _INACTIVE:
             raise HalStateError(f"{type(self).__name__}: cannot read in state {self._state.value}")
         return await self._read()
 
@@ -176,7 +182,7 @@ class Sonars(Device):
 
     async def read(self) -> SonarScan:
         """The latest range of every transducer (active only)."""
-        if self._state is not LifecycleState.ACTIVE:  # _require_active, asked every cycle
+        if self._state is not _ACTIVE:  # _require_active, asked every cycle
             self._require_active("read sonars")
         return await self._read()
 

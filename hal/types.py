@@ -121,6 +121,10 @@ class SonarStatus(enum.Enum):
     OUT_OF_RANGE = "out_of_range"
 
 
+# Asked of every reading: reading a member off its Enum class is a slow attribute lookup.
+_SONAR_OK = SonarStatus.OK
+
+
 @dataclass(frozen=True, slots=True)
 class SonarReading:
     """One range of one transducer; ``range`` is ``None`` unless ``status`` is OK."""
@@ -133,7 +137,7 @@ class SonarReading:
     @property
     def valid(self) -> bool:
         """Whether the range may be used."""
-        return self.status is SonarStatus.OK and self.range is not None
+        return self.status is _SONAR_OK and self.range is not None
 
 
 @dataclass(frozen=True, slots=True)

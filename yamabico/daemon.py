@@ -88,6 +88,9 @@ _EPS = 1e-9
 _STATS_WINDOW = 60_000
 #: The command of a cycle with nothing to follow (frozen, so one serves every cycle).
 _STILL = Twist(0.0, 0.0)
+# The modes every cycle compares with, looked up once: reading a member off its Enum class
+# is a slow attribute lookup.
+_FOLLOWING, _MANUAL = Mode.FOLLOWING, Mode.MANUAL
 
 
 def _realtime(priority: int) -> Callable[[], None]:
@@ -750,15 +753,16 @@ class Daemon:
         est = self.estimate
         # --- mode
         self._take_requests(t, est)
-        mode = self._sm.mode
+        sm = self._sm
         self._ref = None
-        if mode in (Mode.FAULT, Mode.ESTOP):
+        if sm.stopped:  # FAULT or ESTOP
             comp.limiter.reset()
             return WheelSetpoint(0.0, 0.0), correction
         twist = _STILL
-        if mode is Mode.FOLLOWING and self._trajectory is not None:
+        mode = sm.mode
+        if mode is _FOLLOWING and self._trajectory is not None:
             twist = self._follow(t, est)
-        elif mode is Mode.MANUAL and self._manual is not None:
+        elif mode is _MANUAL and self._manual is not None:
             twist = self._manual.twist
         setpoint = comp.limiter.limit(twist, dt)
         if self._ref is not None:
