@@ -181,6 +181,11 @@ class Daemon:
     initial_covariance
         Covariance of the start pose for the EKF, ``(3, 3)`` in [m^2] and [rad^2]
         (the corrector's default when ``None``).
+    cpu_time
+        Measure the loop thread's CPU time inside cycles (:attr:`CycleStats.cpu_s` and
+        ``cpu_share``, ``nan`` without): two reads of the thread's CPU clock a cycle,
+        which are system calls. A simulation on a virtual clock that never reports them
+        can spare them.
     """
 
     def __init__(
@@ -204,6 +209,7 @@ class Daemon:
         goal_heading_tolerance: float | None = None,
         components: Components | None = None,
         initial_covariance: Any = None,
+        cpu_time: bool = True,
     ) -> None:
         problems = check_limits(config.robot_config)
         if problems:
@@ -299,6 +305,7 @@ class Daemon:
         self._missed = 0
         self._periods: collections.deque[float] = collections.deque(maxlen=_STATS_WINDOW)
         self._lateness_max = 0.0
+        self.cpu_time = bool(cpu_time)
         self._cpu = 0.0
         self._run_time = 0.0
 
@@ -475,7 +482,8 @@ class Daemon:
         """Cycle statistics so far."""
         return CycleStats.from_periods(
             self._periods, self.period, cycles=self._cycles, overruns=self._overruns,
-            missed_deadlines=self._missed, lateness_max=self._lateness_max, cpu_s=self._cpu,
+            missed_deadlines=self._missed, lateness_max=self._lateness_max,
+            cpu_s=self._cpu if self.cpu_time else math.nan,
             run_time=self._run_time,
         )
 
@@ -565,9 +573,12 @@ class Daemon:
                 if t_prev is not None:
                     self._periods.append(dt)
                 t_prev = t
-                cpu0 = time.thread_time()
-                await self._cycle(t, dt)
-                self._cpu += time.thread_time() - cpu0
+                if self.cpu_time:
+                    cpu0 = time.thread_time()
+                    await self._cycle(t, dt)
+                    self._cpu += time.thread_time() - cpu0
+                else:
+                    await self._cycle(t, dt)
                 self._cycles += 1
                 if self._stop or (until is not None and until()):
                     break

@@ -33,7 +33,8 @@ class CycleStats:
         Largest delay of a cycle's start after its deadline [s].
     cpu_s
         CPU time of the loop thread spent inside cycles [s] (thread CPU time, so the
-        planner's worker thread is not included).
+        planner's worker thread is not included); ``nan`` when the daemon does not
+        measure it (``Daemon(cpu_time=False)``).
     cpu_share
         ``cpu_s`` over the clock time the loop ran (meaningful on a real clock only).
     """

@@ -825,6 +825,19 @@ async def test_stats_and_summary_are_json_ready() -> None:
     assert d.summary()["arrived"] is False and d.summary()["final_error_m"] is None
 
 
+async def test_cpu_time_off_reports_nan_and_changes_nothing_else() -> None:
+    runs = {}
+    for cpu_time in (True, False):
+        mem = MemoryTelemetry()
+        d, _drive, _clock, _ = await make(telemetry=mem, cpu_time=cpu_time)
+        await d.run(cap(d, 30))
+        runs[cpu_time] = (d.stats(), [(r.t, r.est, r.v_cmd) for r in mem.records])
+    (on, rec_on), (off, rec_off) = runs[True], runs[False]
+    assert on.cpu_s >= 0.0 and math.isfinite(on.cpu_share)
+    assert math.isnan(off.cpu_s) and math.isnan(off.cpu_share)
+    assert off.cycles == on.cycles == 30 and rec_off == rec_on
+
+
 async def test_runs_on_the_monotonic_clock() -> None:
     # Smoke test of the real clock (no timing asserts: speed goals live in make bench).
     clock = MonotonicClock()

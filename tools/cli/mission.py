@@ -651,6 +651,9 @@ async def run_mission(
         daemon = Daemon(
             inputs.config, inputs.world, cache, be.drive, be.sonars, clock, start=start,
             telemetry=telemetry, sonar_correction=sonar_correction, truth=be.truth,
+            # The loop's CPU time (two system calls a cycle) means something in real time
+            # only, and nothing here reports it in virtual time.
+            cpu_time=be.realtime,
         )
         for r in recorders:
             r.bind_clock(clock.now)
