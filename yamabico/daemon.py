@@ -752,7 +752,7 @@ class Daemon:
         correction: Correction | None = None
         if (scan is not None and comp.corrector is not None and self.sonar_correction
                 and scan is not self._scan_fused):
-            key = tuple(r.stamp for r in scan.readings)
+            key = tuple([r.stamp for r in scan.readings])  # a list is quicker to build
             self._scan_fused = scan  # frozen: the same scan object has the same stamps
             if key != self._scan_key:
                 # Sonar rings repeat the latest scan between pings; fuse each scan once.
