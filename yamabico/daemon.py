@@ -63,7 +63,7 @@ from typing import Any
 from hal.base import Drive, Sonars
 from hal.clock import Clock
 from hal.errors import HalError
-from hal.types import DriveFeedback, SonarScan, WheelSetpoint
+from hal.types import DriveFeedback, DriveHealth, SonarScan, WheelSetpoint
 from planner.geometry import Pose, wrap_angle
 from planner.query import Plan
 from yamabico.components import Components, PlanFunction, QueryPlannerLike, TrajectoryLike
@@ -290,6 +290,7 @@ class Daemon:
         self._send_log = RateLimitedLog(_log, "setpoint refused")
         self._overrun_log = RateLimitedLog(_log, "control cycle overran")
         self._last_stamps: tuple[float, float] | None = None
+        self._health_seen: tuple[DriveHealth, bool] | None = None
         self._advanced_at: list[float] = [clock.now(), clock.now()]
         self._fb: DriveFeedback | None = None
         self._scan: SonarScan | None = None
@@ -718,9 +719,17 @@ class Daemon:
     def _watchdog(self, t: float, read_error: str | None) -> tuple[Mode, str] | None:
         """What trips this cycle: ``(FAULT or ESTOP, reason)``, ``None`` when all is well."""
         health = self.drive.health()
+        # DriveHealth is frozen and a drive may hand back the same one while nothing
+        # changes: its verdict is then the one worked out last time.
+        seen = self._health_seen
+        if seen is not None and seen[0] is health:
+            ok = seen[1]
+        else:
+            ok = health.ok
+            self._health_seen = (health, ok)
         late = self.feedback_timeout - _EPS
         at_l, at_r = self._advanced_at
-        if read_error is None and t - at_l < late and t - at_r < late and health.ok:
+        if read_error is None and t - at_l < late and t - at_r < late and ok:
             return None  # the common case, without building the lists below
         reasons: list[str] = []
         if read_error is not None:

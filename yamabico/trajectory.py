@@ -197,7 +197,7 @@ class SpeedProfileLimits:
         return np.asarray(np.minimum(out, self.v_wheel_profile / (1.0 + w * k)))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, init=False)
 class RefPoint:
     """A point of the reference trajectory.
 
@@ -231,6 +231,14 @@ class RefPoint:
     kappa: float
     direction: int
     piece: int
+
+    def __init__(self, t: float, s: float, x: float, y: float, theta: float, v: float,
+                 omega: float, kappa: float, direction: int, piece: int) -> None:
+        # The dataclass's own __init__, made every control cycle: a frozen dataclass sets
+        # each field through object.__setattr__, and filling the instance's dict at once
+        # is several times cheaper (tests check it sets exactly the fields).
+        self.__dict__.update(t=t, s=s, x=x, y=y, theta=theta, v=v, omega=omega, kappa=kappa,
+                             direction=direction, piece=piece)
 
 
 @dataclass(frozen=True, slots=True)

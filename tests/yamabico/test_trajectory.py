@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -15,7 +16,7 @@ from planner.config import LimitsSection, RobotConfig, RobotSection
 from planner.curves import ArcSpec, CubicSpiral, LineSpec, Path, PieceSpec, SegmentSpec, SpiralSpec
 from planner.geometry import Pose, wrap_angles
 from tests.budget import examples
-from yamabico.core import DEFAULT_V_CRUISE, SpeedProfileLimits, Trajectory
+from yamabico.core import DEFAULT_V_CRUISE, RefPoint, SpeedProfileLimits, Trajectory
 
 # ----------------------------------------------------------------------- strategies
 
@@ -380,3 +381,14 @@ def test_bad_arguments_are_value_errors() -> None:
     with pytest.raises(ValueError, match="dt"):
         traj.samples(0.0)
     assert traj.at(-5.0).t == 0.0 and traj.at(1e9).t == traj.duration
+
+
+def test_refpoint_init_sets_exactly_its_fields_and_stays_frozen() -> None:
+    names = [f.name for f in dataclasses.fields(RefPoint)]
+    values = [0.5 + i for i in range(len(names))]
+    ref = RefPoint(*values)  # type: ignore[arg-type]
+    assert vars(ref) == dict(zip(names, values, strict=True))
+    assert ref == RefPoint(**dict(zip(names, values, strict=True)))  # type: ignore[arg-type]
+    assert dataclasses.replace(ref, x=9.0).x == 9.0 and ref.x == values[names.index("x")]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ref.x = 1.0  # type: ignore[misc]
