@@ -141,7 +141,7 @@ def arc_step(pose: Pose, delta_s: float, delta_theta: float) -> Pose:
 # ---------------------------------------------------------------------------- odometry
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, init=False)
 class OdometryStep:
     """What the robot did between two wheel feedbacks.
 
@@ -165,6 +165,14 @@ class OdometryStep:
     dt: float
     d_left: float = 0.0
     d_right: float = 0.0
+
+    def __init__(self, pose: Pose, delta_s: float, delta_theta: float, dt: float,
+                 d_left: float = 0.0, d_right: float = 0.0) -> None:
+        # The dataclass's own __init__, made every control cycle: a frozen dataclass sets
+        # each field through object.__setattr__, and filling the instance's dict at once
+        # is several times cheaper (tests check it sets exactly the fields).
+        self.__dict__.update(pose=pose, delta_s=delta_s, delta_theta=delta_theta, dt=dt,
+                             d_left=d_left, d_right=d_right)
 
 
 class Odometry:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -12,7 +13,7 @@ from hal.types import DriveFeedback, WheelState
 from planner.geometry import Pose, wrap_angle
 from sim_hal.robot import SimConfig, SimRobot
 from tests.budget import examples
-from yamabico.estimation import Odometry, arc_step
+from yamabico.estimation import Odometry, OdometryStep, arc_step
 
 W = 0.165
 
@@ -199,3 +200,14 @@ def test_bad_arguments_raise() -> None:
     odo = Odometry(W)
     with pytest.raises(ValueError, match="finite"):
         odo.update(fb(math.nan, 0.0, 0.0))
+
+
+def test_odometry_step_init_sets_exactly_its_fields_and_stays_frozen() -> None:
+    pose = Pose(1.0, 2.0, 0.5)
+    step = OdometryStep(pose, 0.1, 0.02, 0.01, 0.09, 0.11)
+    assert vars(step) == {"pose": pose, "delta_s": 0.1, "delta_theta": 0.02, "dt": 0.01,
+                          "d_left": 0.09, "d_right": 0.11}
+    assert [f.name for f in dataclasses.fields(OdometryStep)] == list(vars(step))
+    assert OdometryStep(pose, 0.0, 0.0, 0.0) == OdometryStep(pose, 0.0, 0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        step.dt = 1.0  # type: ignore[misc]
