@@ -19,7 +19,7 @@ class WheelSetpoint:
     right: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, init=False)
 class WheelState:
     """Encoder feedback of one wheel.
 
@@ -36,6 +36,12 @@ class WheelState:
     position: float
     velocity: float
     stamp: float
+
+    def __init__(self, position: float, velocity: float, stamp: float) -> None:
+        # The dataclass's own __init__ (two a control cycle): a frozen dataclass sets each
+        # field through object.__setattr__, and filling the instance's dict at once is
+        # several times cheaper (tests check it sets exactly the fields).
+        self.__dict__.update(position=position, velocity=velocity, stamp=stamp)
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,7 +131,7 @@ class SonarStatus(enum.Enum):
 _SONAR_OK = SonarStatus.OK
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, init=False)
 class SonarReading:
     """One range of one transducer; ``range`` is ``None`` unless ``status`` is OK."""
 
@@ -133,6 +139,11 @@ class SonarReading:
     range: float | None
     status: SonarStatus
     stamp: float
+
+    def __init__(self, index: int, range: float | None, status: SonarStatus,
+                 stamp: float) -> None:
+        # The dataclass's own __init__ (a ring's worth every scan), as for WheelState.
+        self.__dict__.update(index=index, range=range, status=status, stamp=stamp)
 
     @property
     def valid(self) -> bool:

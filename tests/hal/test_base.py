@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import subprocess
 import sys
 
@@ -10,7 +11,15 @@ import pytest
 
 import hal
 from hal.base import Drive, LifecycleState
-from hal.types import ControllerStatus, DriveFeedback, DriveHealth, WheelSetpoint, WheelState
+from hal.types import (
+    ControllerStatus,
+    DriveFeedback,
+    DriveHealth,
+    SonarReading,
+    SonarStatus,
+    WheelSetpoint,
+    WheelState,
+)
 
 
 class FakeDrive(Drive):
@@ -117,3 +126,16 @@ def test_unknown_backend_is_a_value_error_listing_the_known_ones() -> None:
 def test_import_hal_needs_neither_python_can_nor_pyserial() -> None:
     code = "import sys, hal; assert 'can' not in sys.modules and 'serial' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_hand_written_inits_set_exactly_the_fields_and_stay_frozen() -> None:
+    ws = WheelState(0.25, 0.5, 1.0)
+    rd = SonarReading(3, 1.5, SonarStatus.OK, 2.0)
+    for obj, cls in ((ws, WheelState), (rd, SonarReading)):
+        assert list(vars(obj)) == [f.name for f in dataclasses.fields(cls)]
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            obj.stamp = 0.0  # type: ignore[misc]
+    assert vars(ws) == {"position": 0.25, "velocity": 0.5, "stamp": 1.0}
+    assert vars(rd) == {"index": 3, "range": 1.5, "status": SonarStatus.OK, "stamp": 2.0}
+    assert rd == SonarReading(index=3, range=1.5, status=SonarStatus.OK, stamp=2.0)
+    assert hash(ws) == hash(WheelState(0.25, 0.5, 1.0)) and rd.valid
