@@ -19,7 +19,7 @@ class WheelSetpoint:
     right: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, init=False)
 class WheelState:
     """Encoder feedback of one wheel.
 
@@ -36,6 +36,12 @@ class WheelState:
     position: float
     velocity: float
     stamp: float
+
+    def __init__(self, position: float, velocity: float, stamp: float) -> None:
+        # The dataclass's own __init__ (two a control cycle): a frozen dataclass sets each
+        # field through object.__setattr__, and filling the instance's dict at once is
+        # several times cheaper (tests check it sets exactly the fields).
+        self.__dict__.update(position=position, velocity=velocity, stamp=stamp)
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,7 +127,11 @@ class SonarStatus(enum.Enum):
     OUT_OF_RANGE = "out_of_range"
 
 
-@dataclass(frozen=True, slots=True)
+# Asked of every reading: reading a member off its Enum class is a slow attribute lookup.
+_SONAR_OK = SonarStatus.OK
+
+
+@dataclass(frozen=True, init=False)
 class SonarReading:
     """One range of one transducer; ``range`` is ``None`` unless ``status`` is OK."""
 
@@ -130,10 +140,15 @@ class SonarReading:
     status: SonarStatus
     stamp: float
 
+    def __init__(self, index: int, range: float | None, status: SonarStatus,
+                 stamp: float) -> None:
+        # The dataclass's own __init__ (a ring's worth every scan), as for WheelState.
+        self.__dict__.update(index=index, range=range, status=status, stamp=stamp)
+
     @property
     def valid(self) -> bool:
         """Whether the range may be used."""
-        return self.status is SonarStatus.OK and self.range is not None
+        return self.status is _SONAR_OK and self.range is not None
 
 
 @dataclass(frozen=True, slots=True)

@@ -63,7 +63,7 @@ from typing import Any
 from hal.base import Drive, Sonars
 from hal.clock import Clock
 from hal.errors import HalError
-from hal.types import DriveFeedback, SonarScan, WheelSetpoint
+from hal.types import DriveFeedback, DriveHealth, SonarScan, WheelSetpoint
 from planner.geometry import Pose, wrap_angle
 from planner.query import Plan
 from yamabico.components import Components, PlanFunction, QueryPlannerLike, TrajectoryLike
@@ -86,6 +86,11 @@ _log = logging.getLogger(__name__)
 _EPS = 1e-9
 #: Periods kept for the statistics (10 min at 100 Hz).
 _STATS_WINDOW = 60_000
+#: The command of a cycle with nothing to follow (frozen, so one serves every cycle).
+_STILL = Twist(0.0, 0.0)
+# The modes every cycle compares with, looked up once: reading a member off its Enum class
+# is a slow attribute lookup.
+_FOLLOWING, _MANUAL = Mode.FOLLOWING, Mode.MANUAL
 
 
 def _realtime(priority: int) -> Callable[[], None]:
@@ -176,6 +181,11 @@ class Daemon:
     initial_covariance
         Covariance of the start pose for the EKF, ``(3, 3)`` in [m^2] and [rad^2]
         (the corrector's default when ``None``).
+    cpu_time
+        Measure the loop thread's CPU time inside cycles (:attr:`CycleStats.cpu_s` and
+        ``cpu_share``, ``nan`` without): two reads of the thread's CPU clock a cycle,
+        which are system calls. A simulation on a virtual clock that never reports them
+        can spare them.
     """
 
     def __init__(
@@ -199,6 +209,7 @@ class Daemon:
         goal_heading_tolerance: float | None = None,
         components: Components | None = None,
         initial_covariance: Any = None,
+        cpu_time: bool = True,
     ) -> None:
         problems = check_limits(config.robot_config)
         if problems:
@@ -279,6 +290,7 @@ class Daemon:
         self._send_log = RateLimitedLog(_log, "setpoint refused")
         self._overrun_log = RateLimitedLog(_log, "control cycle overran")
         self._last_stamps: tuple[float, float] | None = None
+        self._health_seen: tuple[DriveHealth, bool] | None = None
         self._advanced_at: list[float] = [clock.now(), clock.now()]
         self._fb: DriveFeedback | None = None
         self._scan: SonarScan | None = None
@@ -294,6 +306,7 @@ class Daemon:
         self._missed = 0
         self._periods: collections.deque[float] = collections.deque(maxlen=_STATS_WINDOW)
         self._lateness_max = 0.0
+        self.cpu_time = bool(cpu_time)
         self._cpu = 0.0
         self._run_time = 0.0
 
@@ -470,7 +483,8 @@ class Daemon:
         """Cycle statistics so far."""
         return CycleStats.from_periods(
             self._periods, self.period, cycles=self._cycles, overruns=self._overruns,
-            missed_deadlines=self._missed, lateness_max=self._lateness_max, cpu_s=self._cpu,
+            missed_deadlines=self._missed, lateness_max=self._lateness_max,
+            cpu_s=self._cpu if self.cpu_time else math.nan,
             run_time=self._run_time,
         )
 
@@ -554,14 +568,18 @@ class Daemon:
                 # keep up must still let signals, timers and the link run.
                 await clock.sleep(deadline - clock.now())
                 t = clock.now()
-                self._lateness_max = max(self._lateness_max, t - deadline)
+                if t - deadline > self._lateness_max:
+                    self._lateness_max = t - deadline
                 dt = period if t_prev is None else t - t_prev
                 if t_prev is not None:
                     self._periods.append(dt)
                 t_prev = t
-                cpu0 = time.thread_time()
-                await self._cycle(t, dt)
-                self._cpu += time.thread_time() - cpu0
+                if self.cpu_time:
+                    cpu0 = time.thread_time()
+                    await self._cycle(t, dt)
+                    self._cpu += time.thread_time() - cpu0
+                else:
+                    await self._cycle(t, dt)
                 self._cycles += 1
                 if self._stop or (until is not None and until()):
                     break
@@ -670,9 +688,12 @@ class Daemon:
         c = self.components.corrector
         if c is None or not self.sonar_correction:
             return None
-        counts = (int(c.accepted_total), int(c.rejected_total))
-        last, self._sonar_counts = self._sonar_counts, counts
-        if last is None or counts == last:
+        accepted, rejected = c.accepted_total, c.rejected_total
+        last = self._sonar_counts
+        if last is not None and last[0] == accepted and last[1] == rejected:
+            return None  # no reading fused or rejected since (most cycles)
+        counts = self._sonar_counts = (int(accepted), int(rejected))
+        if last is None:
             return None
         return self.plausibility.check_sonars(counts[0] - last[0], counts[1] - last[1], t)
 
@@ -681,9 +702,10 @@ class Daemon:
         stamps = (fb.left.stamp, fb.right.stamp)
         last = self._last_stamps
         new = last is None or stamps != last
-        for i in (0, 1):
-            if last is None or stamps[i] > last[i]:
-                self._advanced_at[i] = t
+        if last is None or stamps[0] > last[0]:
+            self._advanced_at[0] = t
+        if last is None or stamps[1] > last[1]:
+            self._advanced_at[1] = t
         self._fb = fb
         self._last_stamps = stamps
         return new
@@ -697,9 +719,17 @@ class Daemon:
     def _watchdog(self, t: float, read_error: str | None) -> tuple[Mode, str] | None:
         """What trips this cycle: ``(FAULT or ESTOP, reason)``, ``None`` when all is well."""
         health = self.drive.health()
+        # DriveHealth is frozen and a drive may hand back the same one while nothing
+        # changes: its verdict is then the one worked out last time.
+        seen = self._health_seen
+        if seen is not None and seen[0] is health:
+            ok = seen[1]
+        else:
+            ok = health.ok
+            self._health_seen = (health, ok)
         late = self.feedback_timeout - _EPS
         at_l, at_r = self._advanced_at
-        if read_error is None and t - at_l < late and t - at_r < late and health.ok:
+        if read_error is None and t - at_l < late and t - at_r < late and ok:
             return None  # the common case, without building the lists below
         reasons: list[str] = []
         if read_error is not None:
@@ -731,7 +761,7 @@ class Daemon:
         correction: Correction | None = None
         if (scan is not None and comp.corrector is not None and self.sonar_correction
                 and scan is not self._scan_fused):
-            key = tuple(r.stamp for r in scan.readings)
+            key = tuple([r.stamp for r in scan.readings])  # a list is quicker to build
             self._scan_fused = scan  # frozen: the same scan object has the same stamps
             if key != self._scan_key:
                 # Sonar rings repeat the latest scan between pings; fuse each scan once.
@@ -743,15 +773,16 @@ class Daemon:
         est = self.estimate
         # --- mode
         self._take_requests(t, est)
-        mode = self._sm.mode
+        sm = self._sm
         self._ref = None
-        if mode in (Mode.FAULT, Mode.ESTOP):
+        if sm.stopped:  # FAULT or ESTOP
             comp.limiter.reset()
             return WheelSetpoint(0.0, 0.0), correction
-        twist = Twist(0.0, 0.0)
-        if mode is Mode.FOLLOWING and self._trajectory is not None:
+        twist = _STILL
+        mode = sm.mode
+        if mode is _FOLLOWING and self._trajectory is not None:
             twist = self._follow(t, est)
-        elif mode is Mode.MANUAL and self._manual is not None:
+        elif mode is _MANUAL and self._manual is not None:
             twist = self._manual.twist
         setpoint = comp.limiter.limit(twist, dt)
         if self._ref is not None:
@@ -905,7 +936,8 @@ class Daemon:
         pose = self.truth() if self.truth is not None else est
         c, s = math.cos(ref.theta), math.sin(ref.theta)
         e_y = abs(-s * (pose.x - ref.x) + c * (pose.y - ref.y))
-        self._xt_max = max(self._xt_max, e_y)
+        if e_y > self._xt_max:
+            self._xt_max = e_y
         self._xt_sq += e_y * e_y
         self._xt_n += 1
 
@@ -951,20 +983,26 @@ class Daemon:
     ) -> None:
         last = self._last_cmd
         if last is not None and dt > 0.0:
-            a = max(abs(cmd.left - last.left), abs(cmd.right - last.right)) / dt
+            d_l, d_r = abs(cmd.left - last.left), abs(cmd.right - last.right)
+            a = (d_r if d_r > d_l else d_l) / dt  # max(d_l, d_r) / dt
             if a > self._max_accel_cmd:
                 self._max_accel_cmd = a
         self._last_cmd = cmd
         if fb is not None:
-            m = (fb.left.velocity, fb.right.velocity, fb.left.stamp, fb.right.stamp)
+            left, right = fb.left, fb.right
+            m = (left.velocity, right.velocity, left.stamp, right.stamp)
             prev = self._last_meas
             if prev is not None:
-                for i in (0, 1):
-                    dts = m[2 + i] - prev[2 + i]
-                    if dts > _EPS:
-                        a = abs(m[i] - prev[i]) / dts
-                        if a > self._max_accel_meas:
-                            self._max_accel_meas = a
+                dts = m[2] - prev[2]
+                if dts > _EPS:
+                    a = abs(m[0] - prev[0]) / dts
+                    if a > self._max_accel_meas:
+                        self._max_accel_meas = a
+                dts = m[3] - prev[3]
+                if dts > _EPS:
+                    a = abs(m[1] - prev[1]) / dts
+                    if a > self._max_accel_meas:
+                        self._max_accel_meas = a
             self._last_meas = m
 
     def _record(

@@ -141,7 +141,7 @@ def arc_step(pose: Pose, delta_s: float, delta_theta: float) -> Pose:
 # ---------------------------------------------------------------------------- odometry
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, init=False)
 class OdometryStep:
     """What the robot did between two wheel feedbacks.
 
@@ -165,6 +165,14 @@ class OdometryStep:
     dt: float
     d_left: float = 0.0
     d_right: float = 0.0
+
+    def __init__(self, pose: Pose, delta_s: float, delta_theta: float, dt: float,
+                 d_left: float = 0.0, d_right: float = 0.0) -> None:
+        # The dataclass's own __init__, made every control cycle: a frozen dataclass sets
+        # each field through object.__setattr__, and filling the instance's dict at once
+        # is several times cheaper (tests check it sets exactly the fields).
+        self.__dict__.update(pose=pose, delta_s=delta_s, delta_theta=delta_theta, dt=dt,
+                             d_left=d_left, d_right=d_right)
 
 
 class Odometry:
@@ -245,7 +253,9 @@ class Odometry:
         d_r = right.position - pr
         delta_s = 0.5 * (d_r + d_l)
         delta_theta = (d_r - d_l) / (2.0 * self.half_tread)
-        dt = max(left.stamp, right.stamp) - max(tl, tr)
+        # max(stamps) - max(last stamps), in the builtin's order of comparison.
+        dt = ((right.stamp if right.stamp > left.stamp else left.stamp)
+              - (tr if tr > tl else tl))
         self._last = (left.position, right.position, left.stamp, right.stamp)
         self._pose = arc_step(self._pose, delta_s, delta_theta)
         return OdometryStep(self._pose, delta_s, delta_theta, dt, d_l, d_r)
@@ -438,6 +448,10 @@ class SonarCorrector:
         for arr in (self._mounts_a, self._offsets_a, self._walls_a):
             arr.setflags(write=False)
         self._grid = world.ray_grid.args()
+        # What the range model writes: per mount the range, Jacobian, wall, incidence, code.
+        n = len(self.mounts)
+        self._model_out = (np.empty(n), np.empty((n, 3)), np.empty(n, dtype=np.intp),
+                           np.empty(n), np.empty(n, dtype=np.intp))
         # The state and the covariance's rows as Python floats: they are 3-vectors and
         # 3 x 3 matrices, where numpy's per-call cost is many times the arithmetic.
         self._x: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -565,10 +579,11 @@ class SonarCorrector:
         """The range model of every transducer from pose ``(x, y, th)`` [m, m, rad]: range
         [m], Jacobian rows, wall, incidence [rad] and code (:func:`yamabico.kernels.
         beam_predictions`), as Python values."""
-        r, jac, wall, inc, code = beam_predictions(
+        r, jac, wall, inc, code = self._model_out
+        beam_predictions(
             x, y, th, self._mounts_a, self._offsets_a, self._cast_range,
             self.beam_half_width, self.max_incidence, self.w_min, self.w_max,
-            self._walls_a, *self._grid)
+            self._walls_a, r, jac, wall, inc, code, *self._grid)
         return r.tolist(), jac.tolist(), wall.tolist(), inc.tolist(), code.tolist()
 
     # ------------------------------------------------------------------ correction
