@@ -1,4 +1,30 @@
-"""TODO docstring."""
+"""The query planner: end portions, one graph search, and the assembled, validated plan.
+
+A query ``S -> G`` (thesis VI.F and VII): ``S`` and ``G`` must have clearance ``r0``;
+Procedure End Portions merges ``S`` into directed spines and diverges ``G`` out of them,
+every spine a candidate, examined lazily in the order of a bound on the path's cost
+(:mod:`planner.query.reach`, its distances the geodesic bounds of
+:mod:`planner.query.geodesic`); an A* over the smooth net (:mod:`planner.query.search`) runs
+from a super source (every entry ``S1`` with its initial cost) to a super sink (every
+exit ``G1`` with its final cost); the path is the end pieces, ONE forward smooth piece
+(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. Two paths
+that need not use the net (the goal's and the start's heading lines) compete; where the
+net does not join the ends, bridges over its removed turns may (:mod:`planner.query.
+bridges`: a smooth piece per leg, maneuvers between). The path must pass
+:func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
+:class:`~planner.errors.InvariantError` is raised, never a path returned. The lazy
+examination, near goals and bridges are our reading of VI.F's "every directed spine"
+(``docs/query.md``).
+
+Costs are :class:`CostModel` (8.6: ``c1`` per metre along walls within sonar range,
+``c2`` elsewhere, penalties per turn, per cusp and per stop that is not a cusp; by default
+the config's ``[cost] model``); the A* bound is the larger of the
+straight-line and the landmark (ALT) bounds. When ``S`` (``G``) has no forward merge
+(diverge), the reversed-start refinement of VI.F plans for it turned around and backs
+along the spine to a junction. ``docs/query.md`` has the details.
+
+Lengths in [m], angles in [rad], costs in the model's units (metres for ``length``).
+"""
 
 from __future__ import annotations
 
@@ -25,7 +51,8 @@ from planner.geometry import FloatArray, Pose
 from planner.limits import Limits
 from planner.query.bridges import Bridge, Overlay, reached, reversed_csr, turn_bridges
 from planner.query.cost import CostModel, edge_costs
-from planner.query.near import END_TOL, near_path, pose_gap
+from planner.query.geodesic import FreeGrid
+from planner.query.near import END_TOL, NearPath, near_path, pose_gap
 from planner.query.netend import (
     NetEnd,
     _diverge_ends,
@@ -137,6 +164,10 @@ class _Side:
         round of examination.
     dist
         Per spine (position in the net's spines), its distance from this end's pose [m].
+    lower
+        Per spine, a lower bound on the length of any end portion from this end's pose
+        onto it [m]: ``dist``, or the geodesic bound of :mod:`planner.query.geodesic`
+        where that is larger.
     bound
         Per spine, a lower bound on the cost of any path with this end on it
         (:func:`planner.query.reach.end_bounds` plus the end's least penalty).
@@ -157,6 +188,7 @@ class _Side:
     reverse: bool
     maneuvers: Maneuvers
     dist: FloatArray
+    lower: FloatArray
     bound: FloatArray
     order: NDArray[np.intp]
     examined: NDArray[np.bool_]
@@ -221,6 +253,7 @@ class QueryPlanner:
         #: when a query first needs them and kept for the next.
         self._bridges: dict[int, tuple[Bridge, ...]] = {}
         self._removed: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None
+        self._grid: FreeGrid | None = None
         n_v = net.n_vertices
         n = net.n_nodes
         self._adj_lists: list[list[tuple[int, int]]] | None = None
@@ -264,6 +297,16 @@ class QueryPlanner:
         self._is_exit[net.edge_src[kind == EdgeKind.EXIT]] = True
         self._is_entry = np.zeros(n, dtype=bool)
         self._is_entry[net.edge_dst[kind == EdgeKind.TURN]] = True
+
+    @property
+    def free_grid(self) -> FreeGrid:
+        """The open cells of the world for the robot's disc and the spines' cells, whose
+        breadth-first steps bound the length of any path from below
+        (:class:`planner.query.geodesic.FreeGrid`; made on first use)."""
+        if self._grid is None:
+            w = self.world.walls
+            self._grid = FreeGrid.build(w.a, w.b, self.limits.r0, self._seg_a, self._seg_b)
+        return self._grid
 
     @property
     def _adj(self) -> list[list[tuple[int, int]]]:
@@ -354,6 +397,7 @@ class QueryPlanner:
         self._edge_cost_array(model)
         self.index.frames(())
         _ = self._adj  # for the rare query with twin nodes
+        _ = self.free_grid
         warm_up()
         return model
 
@@ -427,12 +471,26 @@ class QueryPlanner:
         ends = _Ends()
         d_start = spine_distances(self._seg_a, self._seg_b, start.x, start.y)
         d_goal = spine_distances(self._seg_a, self._seg_b, goal.x, goal.y)
-        b_start, b_goal = self._end_bounds(model, d_start, d_goal)
-        sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model),
-                 self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model)]
-        near = near_path(self.world, self.limits, self.max_maneuvers, len(self.spines), start,
-                         goal, model, sides[0].maneuvers, sides[1].maneuvers, validated)
-        bounds = {False: (start, d_start, b_start), True: (goal, d_goal, b_goal)}
+        # Every path keeps the disc clear of the walls: at least as long as the geodesic
+        # bounds of the free grid, which see the walls the straight lines cross.
+        grid = self.free_grid
+        steps_s = grid.steps_from(start.x, start.y)
+        m = len(self.spines)
+        lb_start = np.maximum(d_start, grid.spine_bounds(steps_s, m))
+        lb_goal = np.maximum(d_goal, grid.spine_bounds(grid.steps_from(goal.x, goal.y), m))
+        b_start, b_goal = self._end_bounds(model, lb_start, lb_goal)
+        sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model,
+                            lower=lb_start),
+                 self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model,
+                            lower=lb_goal)]
+        # The near paths cost c2 per metre and are at least as long as the geodesic bound
+        # from S to G: tried only once the best path found so far does not beat that.
+        near: NearPath | None = None
+        near_low = model.c2 * max(start.distance_to(goal),
+                                  grid.point_bound(steps_s, goal.x, goal.y))
+        near_tried = False
+        bounds = {False: (start, d_start, lb_start, b_start),
+                  True: (goal, d_goal, lb_goal, b_goal)}
         reach = default_radius(self.limits, self.max_maneuvers)
         for side in sides:
             self._examine(side, start, goal, self._first_rows(side), ends, model, validated)
@@ -443,19 +501,28 @@ class QueryPlanner:
                 if (len(mine) == 1 and not mine[0].found_near
                         and mine[0].exhausted_within(reach)):
                     # No forward candidate within the thesis's reach: turned around.
-                    pose, dist, bound = bounds[goal_end]
+                    pose, dist, low, bound = bounds[goal_end]
                     sides.append(self._side(pose, dist, bound, goal=goal_end, reverse=True,
-                                            model=model))
+                                            model=model, lower=low))
                     self._examine(sides[-1], start, goal, self._first_rows(sides[-1]), ends,
                                   model, validated)
             found = self._search(ends, model, goal) if ends.sources and ends.targets else None
             best = found[3] if found is not None else math.inf
+            if not near_tried and (exhaustive or near_low < best):
+                # A later search only lowers the best path: a near path skipped here costs
+                # at least near_low >= best and could never win.
+                near_tried = True
+                near = near_path(self.world, self.limits, self.max_maneuvers,
+                                 len(self.spines), start, goal, model, sides[0].maneuvers,
+                                 sides[1].maneuvers, validated)
             if near is not None:
                 best = min(best, near.cost)
-            if exhaustive or not math.isfinite(best):
+            if exhaustive:
+                # The reference: every spine, whatever its bound.
+                rounds = [(sd, sd.order[~sd.examined[sd.order]]) for sd in sides]
+            elif not math.isfinite(best):
                 # Nothing to beat yet: both ends on, the least bounds first.
-                count = len(self.spines) if exhaustive else EXAMINE_BATCH
-                rounds = [(sd, sd.next_rows(math.inf, count)) for sd in sides]
+                rounds = [(sd, sd.next_rows(math.inf, EXAMINE_BATCH)) for sd in sides]
             else:
                 # The goal's ends first, on bounds that need nothing of the start's; once
                 # no spine of theirs can beat the best path, the start's bounds may count
@@ -464,7 +531,7 @@ class QueryPlanner:
                 every = len(self.spines)
                 rounds = [(sd, sd.next_rows(best, every)) for sd in sides if sd.goal]
                 if not any(rows.size for _, rows in rounds):
-                    self._tighten_start(sides, model, ends, d_goal)
+                    self._tighten_start(sides, model, ends, lb_goal)
                     rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
             rounds = [(sd, rows) for sd, rows in rounds if rows.size]
             if not rounds:
@@ -472,9 +539,9 @@ class QueryPlanner:
                     # Forward ends everywhere and no path: try them turned around.
                     for goal_end in (False, True):
                         if not any(sd.goal == goal_end and sd.reverse for sd in sides):
-                            pose, dist, bound = bounds[goal_end]
+                            pose, dist, low, bound = bounds[goal_end]
                             sides.append(self._side(pose, dist, bound, goal=goal_end,
-                                                    reverse=True, model=model))
+                                                    reverse=True, model=model, lower=low))
                             self._examine(sides[-1], start, goal,
                                           self._first_rows(sides[-1]), ends, model, validated)
                     continue
@@ -697,17 +764,19 @@ class QueryPlanner:
     # ------------------------------------------------------------------ reach
 
     def _side(self, pose: Pose, dist: FloatArray, bound: FloatArray, *, goal: bool,
-              reverse: bool, model: CostModel) -> _Side:
+              reverse: bool, model: CostModel, lower: FloatArray | None = None) -> _Side:
         """An end of the query (``pose`` the start or the goal, ``dist`` its distance to
-        every spine, ``bound`` the bound of a path ending on each) with nothing examined
-        yet; a reversed end pays at least one cusp more."""
+        every spine, ``bound`` the bound of a path ending on each, ``lower`` a lower bound
+        on the length of an end portion onto each, by default ``dist``) with nothing
+        examined yet; a reversed end pays at least one cusp more."""
         turned = pose.flipped() if reverse else pose
         # A diverge into G is a merge of G turned around (VI.D).
         merge_from = turned.flipped() if goal else turned
         bound = bound + (model.reversal_penalty if reverse else 0.0)
         order = np.lexsort((dist, bound)).astype(np.intp)
-        return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist, bound,
-                     order, np.zeros(dist.shape[0], dtype=bool))
+        return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist,
+                     dist if lower is None else lower, bound, order,
+                     np.zeros(dist.shape[0], dtype=bool))
 
     def _first_rows(self, side: _Side) -> NDArray[np.intp]:
         """The spines an end examines first: the :data:`FIRST_SPINES` with the least
@@ -736,7 +805,7 @@ class QueryPlanner:
             if sd.goal:
                 continue
             extra = model.reversal_penalty if sd.reverse else 0.0
-            sd.bound = np.maximum(sd.bound, c2 * sd.dist + extra + rest)
+            sd.bound = np.maximum(sd.bound, c2 * sd.lower + extra + rest)
             sd.order = np.lexsort((sd.dist, sd.bound)).astype(np.intp)
 
     def _ends_on(self, ends: _Ends, *, goal_side: bool) -> NDArray[np.bool_]:

@@ -35,6 +35,7 @@ from planner.endportions.kernels import (
     spiral_clear,
 )
 from planner.parallel import LAUNCH_LOCK
+from planner.query.geodesic import close_cells, grid_steps
 from planner.query.search import astar_csr
 from planner.world.kernels import ray_walk
 
@@ -76,6 +77,7 @@ def warm_up() -> None:
     no_marks = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     astar_csr(*csr, np.zeros(2), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
     astar_csr(*csr, np.zeros(0), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
+    grid_steps(close_cells(walls_a, walls_b, -1.0, -1.0, 0.5, 6, 6, 0.1), 6, 6, 14)
     codes = np.full((1, 1), UNDECIDED, dtype=np.int64)
     with LAUNCH_LOCK:
         range_searches(one, one, one, one, one, one, one, one, one, one, two, two, two, one,

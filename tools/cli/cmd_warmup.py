@@ -23,6 +23,7 @@ from .common import add_json_option, json_line, note
 KERNEL_MODULES = (
     "planner.curves.kernels",
     "planner.endportions.kernels",
+    "planner.query.geodesic",
     "planner.query.search",
     "planner.world.kernels",
     "sim_hal.kernels",
