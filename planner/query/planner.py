@@ -75,6 +75,7 @@ from planner.query.search import (
     GoalBound,
     Landmarks,
     SearchResult,
+    extend_reached,
     shortest_path,
     shortest_path_arrays,
 )
@@ -125,6 +126,9 @@ class _Ends:
     #: reversed end without a run to its waypoint). ``None``: no waypoint.
     attached: dict[tuple[int, int], tuple[int, float, int, bool] | None] = field(
         default_factory=dict)
+    #: The net's nodes a walk from the sources' nodes reaches (grown as sources join),
+    #: so that a search that cannot reach a target is not run.
+    reached: NDArray[np.bool_] | None = None
 
 
 #: Spines each end examines first (nearest first): at least this many, and every spine
@@ -254,6 +258,8 @@ class QueryPlanner:
         self._bridges: dict[int, tuple[Bridge, ...]] = {}
         self._removed: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None
         self._grid: FreeGrid | None = None
+        self._removed_xy: FloatArray | None = None
+        self._removed_rank: dict[int, int] | None = None
         n_v = net.n_vertices
         n = net.n_nodes
         self._adj_lists: list[list[tuple[int, int]]] | None = None
@@ -666,14 +672,12 @@ class QueryPlanner:
         "Bridges")."""
         sn = self.net.spine_net
         rem, inc, out = self._removed_turns()
-        mid = np.array([[sn.junctions[sn.turns[k].junction].point.x,
-                         sn.junctions[sn.turns[k].junction].point.y] for k in rem.tolist()],
-                       dtype=float).reshape(-1, 2)
+        mid = self._removed_at()
         to_s = np.hypot(mid[:, 0] - start.x, mid[:, 1] - start.y)
         to_g = np.hypot(mid[:, 0] - goal.x, mid[:, 1] - goal.y)
         tried = np.zeros(rem.shape[0], dtype=bool)
         overlay: Overlay | None = None
-        known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+        known = self._known_bridges()
         budget = BRIDGE_BUDGET
         while True:
             if known:
@@ -707,7 +711,23 @@ class QueryPlanner:
             for k in todo:
                 self._bridges[k] = turn_bridges(self.net, [k], self.world, self.limits,
                                                 self.index, self.max_maneuvers)
-            known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+            known = self._known_bridges()
+
+    def _removed_at(self) -> FloatArray:
+        """The junction points of :meth:`_removed_turns` [m] (made once)."""
+        if self._removed_xy is None:
+            sn = self.net.spine_net
+            pts = [sn.junctions[sn.turns[k].junction].point
+                   for k in self._removed_turns()[0].tolist()]
+            self._removed_xy = np.array([[p.x, p.y] for p in pts], dtype=float).reshape(-1, 2)
+        return self._removed_xy
+
+    def _known_bridges(self) -> list[Bridge]:
+        """The bridges built so far, in the order of the removed turns they cross."""
+        if self._removed_rank is None:
+            self._removed_rank = {k: i for i, k in enumerate(self._removed_turns()[0].tolist())}
+        rank = self._removed_rank
+        return [b for k in sorted(self._bridges, key=rank.__getitem__) for b in self._bridges[k]]
 
     def _parts(self, ends: _Ends, model: CostModel, overlay: Overlay | None
                ) -> tuple[set[int], set[int]]:
@@ -972,6 +992,10 @@ class QueryPlanner:
         # with a cost no lower: the bounds over the real nodes hold for it too).
         if overlay is None:
             ends.target_costs = {k: v[0] for k, v in tgt_of.items() if k < n}
+        if src_of and tgt_of and not self._can_reach(ends, src_of, tgt_of, twin_of, overlay):
+            # No target is reachable from any source: the search would find nothing (its
+            # walks are walks of the graph), and it would walk all the sources reach.
+            src_of = {}
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
             # The landmarks measured the net without bridges: a bridge may shorten their
@@ -1031,6 +1055,23 @@ class QueryPlanner:
                 if best is None or c < best[3]:
                     best = (s, g, [([], None)], c, None)
         return best
+
+    def _can_reach(self, ends: _Ends, src_of: dict[int, tuple[float, NetEnd]],
+                   tgt_of: dict[int, tuple[float, NetEnd]], twin_of: list[int],
+                   overlay: Overlay | None) -> bool:
+        """Whether a walk of the graph (the net, or the net with bridges) from a source's
+        node reaches a target's node (a twin counts as the node it copies)."""
+        n = self.net.n_nodes if overlay is None else overlay.n_nodes
+        seeds = np.array(sorted({k if k < n else twin_of[k - n] for k in src_of}),
+                         dtype=np.int64)
+        if overlay is None:
+            if ends.reached is None:
+                ends.reached = np.zeros(n, dtype=bool)
+            seen = ends.reached
+            extend_reached(*self._csr, seen, seeds)
+        else:
+            seen = reached(overlay.edge_start, overlay.edge_dst, seeds.tolist())
+        return any(bool(seen[k if k < n else twin_of[k - n]]) for k in tgt_of)
 
     def _legs(self, walked: Sequence[int], overlay: Overlay | None) -> list[_Leg]:
         """The walk of CSR edges ``walked`` cut into its smooth pieces: each one's turns

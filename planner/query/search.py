@@ -544,10 +544,19 @@ def dijkstra_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarra
 @njit(cache=True, nogil=True)
 def reached_from_csr(edge_start: np.ndarray, edge_dst: np.ndarray, seeds: np.ndarray
                      ) -> np.ndarray:
-    """The nodes a walk from any of ``seeds`` reaches on CSR arrays (the seeds included):
-    a depth-first walk with an explicit stack."""
+    """The nodes a walk from any of ``seeds`` reaches on CSR arrays (the seeds included)."""
+    seen = np.zeros(edge_start.shape[0] - 1, dtype=np.bool_)
+    extend_reached(edge_start, edge_dst, seen, seeds)
+    return seen
+
+
+@njit(cache=True, nogil=True)
+def extend_reached(edge_start: np.ndarray, edge_dst: np.ndarray, seen: np.ndarray,
+                   seeds: np.ndarray) -> None:
+    """Mark in ``seen`` every node a walk from any of ``seeds`` reaches on CSR arrays (the
+    seeds included), walking only nodes not marked yet: ``seen`` marked from earlier seeds
+    grows to the nodes of all of them. A depth-first walk with an explicit stack."""
     n = edge_start.shape[0] - 1
-    seen = np.zeros(n, dtype=np.bool_)
     todo = np.empty(n + seeds.shape[0], dtype=np.int64)
     top = 0
     for k in range(seeds.shape[0]):
@@ -565,7 +574,6 @@ def reached_from_csr(edge_start: np.ndarray, edge_dst: np.ndarray, seeds: np.nda
                 seen[v] = True
                 todo[top] = v
                 top += 1
-    return seen
 
 
 @njit(cache=True, nogil=True)
