@@ -172,26 +172,26 @@ class FreeGrid:
 
     def _spine_cells(self, a: FloatArray, b: FloatArray
                      ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        parts: list[NDArray[np.intp]] = []
-        for k in range(a.shape[0]):
-            length = float(np.hypot(*(b[k] - a[k])))
-            n = max(2, math.ceil(4.0 * length / self.h) + 1)
-            s = np.linspace(0.0, 1.0, n)[:, None]
-            p = a[k][None, :] + s * (b[k] - a[k])[None, :]
-            i = np.floor((p[:, 0] - self.x0) / self.h).astype(np.intp)
-            j = np.floor((p[:, 1] - self.y0) / self.h).astype(np.intp)
-            ii = (i[:, None] + np.array([-1, 0, 1])[None, :]).ravel()
-            jj = j[:, None].repeat(3, axis=1).ravel()
-            ii = np.concatenate([ii, ii, ii])
-            jj = np.concatenate([jj - 1, jj, jj + 1])
-            ii = np.clip(ii, 0, self.nx - 1)
-            jj = np.clip(jj, 0, self.ny - 1)
-            parts.append(np.unique(jj * self.nx + ii))
-        counts = np.array([p.size for p in parts], dtype=np.intp)
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
-        cells = (np.concatenate(parts).astype(np.intp) if parts
-                 else np.zeros(0, dtype=np.intp))
-        return cells, starts
+        m = a.shape[0]
+        if not m:
+            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+        length = np.hypot(*(b - a).T)
+        n = np.maximum(2, np.ceil(4.0 * length / self.h).astype(np.intp) + 1)
+        owner = np.repeat(np.arange(m, dtype=np.intp), n)
+        first = np.concatenate([[0], np.cumsum(n)[:-1]])
+        s = ((np.arange(owner.size) - first[owner]) / (n - 1)[owner])[:, None]
+        p = a[owner] + s * (b - a)[owner]
+        i = np.floor((p[:, 0] - self.x0) / self.h).astype(np.intp)
+        j = np.floor((p[:, 1] - self.y0) / self.h).astype(np.intp)
+        # Each sample's cell and its 8-neighbours, clipped to the grid.
+        d = np.array([-1, 0, 1], dtype=np.intp)
+        ii = np.clip(i[:, None, None] + d[None, None, :], 0, self.nx - 1)
+        jj = np.clip(j[:, None, None] + d[None, :, None], 0, self.ny - 1)
+        cell = (jj * self.nx + ii).reshape(owner.size, 9)
+        key = np.unique(owner[:, None] * (self.nx * self.ny) + cell)
+        spine, cells = np.divmod(key, self.nx * self.ny)
+        starts = np.searchsorted(spine, np.arange(m, dtype=np.intp)).astype(np.intp)
+        return cells.astype(np.intp), starts
 
     def cell_of(self, x: float, y: float) -> int:
         """The flat index of the cell of ``(x, y)`` [m]; -1 outside the grid."""
