@@ -477,26 +477,20 @@ class QueryPlanner:
         ends = _Ends()
         d_start = spine_distances(self._seg_a, self._seg_b, start.x, start.y)
         d_goal = spine_distances(self._seg_a, self._seg_b, goal.x, goal.y)
-        # Every path keeps the disc clear of the walls: at least as long as the geodesic
-        # bounds of the free grid, which see the walls the straight lines cross.
-        grid = self.free_grid
-        steps_s = grid.steps_from(start.x, start.y)
-        m = len(self.spines)
-        lb_start = np.maximum(d_start, grid.spine_bounds(steps_s, m))
-        lb_goal = np.maximum(d_goal, grid.spine_bounds(grid.steps_from(goal.x, goal.y), m))
-        b_start, b_goal = self._end_bounds(model, lb_start, lb_goal)
-        sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model,
-                            lower=lb_start),
-                 self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model,
-                            lower=lb_goal)]
-        # The near paths cost c2 per metre and are at least as long as the geodesic bound
-        # from S to G: tried only once the best path found so far does not beat that.
+        b_start, b_goal = self._end_bounds(model, d_start, d_goal)
+        sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model),
+                 self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model)]
+        # The near paths cost c2 per metre and are at least as long as the distance from
+        # S to G (the geodesic bound, once made): tried only once the best path found so
+        # far does not beat that.
         near: NearPath | None = None
-        near_low = model.c2 * max(start.distance_to(goal),
-                                  grid.point_bound(steps_s, goal.x, goal.y))
         near_tried = False
-        bounds = {False: (start, d_start, lb_start, b_start),
-                  True: (goal, d_goal, lb_goal, b_goal)}
+        s_to_g = start.distance_to(goal)
+        # The straight-line bounds first; the geodesic ones (_see_walls) once a round
+        # after the first would examine a spine.
+        seen_walls = exhaustive
+        bounds = {False: (start, d_start, d_start, b_start),
+                  True: (goal, d_goal, d_goal, b_goal)}
         reach = default_radius(self.limits, self.max_maneuvers)
         for side in sides:
             self._examine(side, start, goal, self._first_rows(side), ends, model, validated)
@@ -514,7 +508,10 @@ class QueryPlanner:
                                   model, validated)
             found = self._search(ends, model, goal) if ends.sources and ends.targets else None
             best = found[3] if found is not None else math.inf
-            if not near_tried and (exhaustive or near_low < best):
+            if not seen_walls and _rows_left(sides, best):
+                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds))
+                seen_walls = True
+            if not near_tried and (exhaustive or model.c2 * s_to_g < best):
                 # A later search only lowers the best path: a near path skipped here costs
                 # at least near_low >= best and could never win.
                 near_tried = True
@@ -523,6 +520,9 @@ class QueryPlanner:
                                  sides[1].maneuvers, validated)
             if near is not None:
                 best = min(best, near.cost)
+            if not seen_walls and _rows_left(sides, best):
+                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds))
+                seen_walls = True
             if exhaustive:
                 # The reference: every spine, whatever its bound.
                 rounds = [(sd, sd.order[~sd.examined[sd.order]]) for sd in sides]
@@ -537,7 +537,7 @@ class QueryPlanner:
                 every = len(self.spines)
                 rounds = [(sd, sd.next_rows(best, every)) for sd in sides if sd.goal]
                 if not any(rows.size for _, rows in rounds):
-                    self._tighten_start(sides, model, ends, lb_goal)
+                    self._tighten_start(sides, model, ends, bounds[True][2])
                     rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
             rounds = [(sd, rows) for sd, rows in rounds if rows.size]
             if not rounds:
@@ -797,6 +797,30 @@ class QueryPlanner:
         return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist,
                      dist if lower is None else lower, bound, order,
                      np.zeros(dist.shape[0], dtype=bool))
+
+    def _see_walls(self, start: Pose, goal: Pose, model: CostModel, sides: Sequence[_Side],
+                   bounds: dict[bool, tuple[Pose, FloatArray, FloatArray, FloatArray]]
+                   ) -> float:
+        """Raise the bounds of every end with the geodesic lower bounds of the free grid
+        (:mod:`planner.query.geodesic`: every path keeps the disc clear of the walls, so it
+        is at least as long as they), and the ``bounds`` the ends turned around start
+        from; returns the bound from ``S`` to ``G`` [m]. Two breadth-first walks, made
+        only for a query whose rounds go beyond its first."""
+        grid = self.free_grid
+        m = len(self.spines)
+        steps_s = grid.steps_from(start.x, start.y)
+        d_start, d_goal = bounds[False][1], bounds[True][1]
+        lb_start = np.maximum(d_start, grid.spine_bounds(steps_s, m))
+        lb_goal = np.maximum(d_goal, grid.spine_bounds(grid.steps_from(goal.x, goal.y), m))
+        b_start, b_goal = self._end_bounds(model, lb_start, lb_goal)
+        bounds[False] = (start, d_start, lb_start, b_start)
+        bounds[True] = (goal, d_goal, lb_goal, b_goal)
+        for sd in sides:
+            extra = model.reversal_penalty if sd.reverse else 0.0
+            sd.lower = lb_goal if sd.goal else lb_start
+            sd.bound = np.maximum(sd.bound, (b_goal if sd.goal else b_start) + extra)
+            sd.order = np.lexsort((sd.dist, sd.bound)).astype(np.intp)
+        return grid.point_bound(steps_s, goal.x, goal.y)
 
     def _first_rows(self, side: _Side) -> NDArray[np.intp]:
         """The spines an end examines first: the :data:`FIRST_SPINES` with the least
@@ -1190,6 +1214,11 @@ def _adjacency(edge_start: np.ndarray, edge_dst: np.ndarray) -> list[list[tuple[
     dst = edge_dst.tolist()
     return [list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]], strict=True))
             for u in range(len(start) - 1)]
+
+
+def _rows_left(sides: Sequence[_Side], best: float) -> bool:
+    """Whether some end has a spine not examined yet whose bound is below ``best``."""
+    return any(sd.next_rows(best, 1).size for sd in sides)
 
 
 def _ds_key(ds: DirectedSpine) -> int:
