@@ -1,4 +1,30 @@
-"""TODO docstring."""
+"""The query planner: end portions, one graph search, and the assembled, validated plan.
+
+A query ``S -> G`` (thesis VI.F and VII): ``S`` and ``G`` must have clearance ``r0``;
+Procedure End Portions merges ``S`` into directed spines and diverges ``G`` out of them,
+every spine a candidate, examined lazily in the order of a bound on the path's cost
+(:mod:`planner.query.reach`, its distances the geodesic bounds of
+:mod:`planner.query.geodesic`); an A* over the smooth net (:mod:`planner.query.search`) runs
+from a super source (every entry ``S1`` with its initial cost) to a super sink (every
+exit ``G1`` with its final cost); the path is the end pieces, ONE forward smooth piece
+(lead-in, the walk's lines and spirals, lead-out) and the end pieces to ``G``. Two paths
+that need not use the net (the goal's and the start's heading lines) compete; where the
+net does not join the ends, bridges over its removed turns may (:mod:`planner.query.
+bridges`: a smooth piece per leg, maneuvers between). The path must pass
+:func:`planner.curves.check` and meet ``S`` and ``G``; otherwise that is a bug and
+:class:`~planner.errors.InvariantError` is raised, never a path returned. The lazy
+examination, near goals and bridges are our reading of VI.F's "every directed spine"
+(``docs/query.md``).
+
+Costs are :class:`CostModel` (8.6: ``c1`` per metre along walls within sonar range,
+``c2`` elsewhere, penalties per turn, per cusp and per stop that is not a cusp; by default
+the config's ``[cost] model``); the A* bound is the larger of the
+straight-line and the landmark (ALT) bounds. When ``S`` (``G``) has no forward merge
+(diverge), the reversed-start refinement of VI.F plans for it turned around and backs
+along the spine to a junction. ``docs/query.md`` has the details.
+
+Lengths in [m], angles in [rad], costs in the model's units (metres for ``length``).
+"""
 
 from __future__ import annotations
 
@@ -25,7 +51,8 @@ from planner.geometry import FloatArray, Pose
 from planner.limits import Limits
 from planner.query.bridges import Bridge, Overlay, reached, reversed_csr, turn_bridges
 from planner.query.cost import CostModel, edge_costs
-from planner.query.near import END_TOL, near_path, pose_gap
+from planner.query.geodesic import FreeGrid
+from planner.query.near import END_TOL, NearPath, near_path, pose_gap
 from planner.query.netend import (
     NetEnd,
     _diverge_ends,
@@ -48,6 +75,7 @@ from planner.query.search import (
     GoalBound,
     Landmarks,
     SearchResult,
+    extend_reached,
     shortest_path,
     shortest_path_arrays,
 )
@@ -98,6 +126,9 @@ class _Ends:
     #: reversed end without a run to its waypoint). ``None``: no waypoint.
     attached: dict[tuple[int, int], tuple[int, float, int, bool] | None] = field(
         default_factory=dict)
+    #: The net's nodes a walk from the sources' nodes reaches (grown as sources join),
+    #: so that a search that cannot reach a target is not run.
+    reached: NDArray[np.bool_] | None = None
 
 
 #: Spines each end examines first (nearest first): at least this many, and every spine
@@ -137,6 +168,10 @@ class _Side:
         round of examination.
     dist
         Per spine (position in the net's spines), its distance from this end's pose [m].
+    lower
+        Per spine, a lower bound on the length of any end portion from this end's pose
+        onto it [m]: ``dist``, or the geodesic bound of :mod:`planner.query.geodesic`
+        where that is larger.
     bound
         Per spine, a lower bound on the cost of any path with this end on it
         (:func:`planner.query.reach.end_bounds` plus the end's least penalty).
@@ -157,6 +192,7 @@ class _Side:
     reverse: bool
     maneuvers: Maneuvers
     dist: FloatArray
+    lower: FloatArray
     bound: FloatArray
     order: NDArray[np.intp]
     examined: NDArray[np.bool_]
@@ -221,6 +257,9 @@ class QueryPlanner:
         #: when a query first needs them and kept for the next.
         self._bridges: dict[int, tuple[Bridge, ...]] = {}
         self._removed: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None
+        self._grid: FreeGrid | None = None
+        self._removed_xy: FloatArray | None = None
+        self._removed_rank: dict[int, int] | None = None
         n_v = net.n_vertices
         n = net.n_nodes
         self._adj_lists: list[list[tuple[int, int]]] | None = None
@@ -264,6 +303,16 @@ class QueryPlanner:
         self._is_exit[net.edge_src[kind == EdgeKind.EXIT]] = True
         self._is_entry = np.zeros(n, dtype=bool)
         self._is_entry[net.edge_dst[kind == EdgeKind.TURN]] = True
+
+    @property
+    def free_grid(self) -> FreeGrid:
+        """The open cells of the world for the robot's disc and the spines' cells, whose
+        breadth-first steps bound the length of any path from below
+        (:class:`planner.query.geodesic.FreeGrid`; made on first use)."""
+        if self._grid is None:
+            w = self.world.walls
+            self._grid = FreeGrid.build(w.a, w.b, self.limits.r0, self._seg_a, self._seg_b)
+        return self._grid
 
     @property
     def _adj(self) -> list[list[tuple[int, int]]]:
@@ -354,6 +403,7 @@ class QueryPlanner:
         self._edge_cost_array(model)
         self.index.frames(())
         _ = self._adj  # for the rare query with twin nodes
+        _ = self.free_grid
         warm_up()
         return model
 
@@ -430,9 +480,17 @@ class QueryPlanner:
         b_start, b_goal = self._end_bounds(model, d_start, d_goal)
         sides = [self._side(start, d_start, b_start, goal=False, reverse=False, model=model),
                  self._side(goal, d_goal, b_goal, goal=True, reverse=False, model=model)]
-        near = near_path(self.world, self.limits, self.max_maneuvers, len(self.spines), start,
-                         goal, model, sides[0].maneuvers, sides[1].maneuvers, validated)
-        bounds = {False: (start, d_start, b_start), True: (goal, d_goal, b_goal)}
+        # The near paths cost c2 per metre and are at least as long as the distance from
+        # S to G (the geodesic bound, once made): tried only once the best path found so
+        # far does not beat that.
+        near: NearPath | None = None
+        near_tried = False
+        s_to_g = start.distance_to(goal)
+        # The straight-line bounds first; the geodesic ones (_see_walls) once a round
+        # after the first would examine a spine.
+        seen_walls = exhaustive
+        bounds = {False: (start, d_start, d_start, b_start),
+                  True: (goal, d_goal, d_goal, b_goal)}
         reach = default_radius(self.limits, self.max_maneuvers)
         for side in sides:
             self._examine(side, start, goal, self._first_rows(side), ends, model, validated)
@@ -443,19 +501,34 @@ class QueryPlanner:
                 if (len(mine) == 1 and not mine[0].found_near
                         and mine[0].exhausted_within(reach)):
                     # No forward candidate within the thesis's reach: turned around.
-                    pose, dist, bound = bounds[goal_end]
+                    pose, dist, low, bound = bounds[goal_end]
                     sides.append(self._side(pose, dist, bound, goal=goal_end, reverse=True,
-                                            model=model))
+                                            model=model, lower=low))
                     self._examine(sides[-1], start, goal, self._first_rows(sides[-1]), ends,
                                   model, validated)
             found = self._search(ends, model, goal) if ends.sources and ends.targets else None
             best = found[3] if found is not None else math.inf
+            if not seen_walls and _rows_left(sides, best):
+                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds))
+                seen_walls = True
+            if not near_tried and (exhaustive or model.c2 * s_to_g < best):
+                # A later search only lowers the best path: a near path skipped here costs
+                # at least near_low >= best and could never win.
+                near_tried = True
+                near = near_path(self.world, self.limits, self.max_maneuvers,
+                                 len(self.spines), start, goal, model, sides[0].maneuvers,
+                                 sides[1].maneuvers, validated)
             if near is not None:
                 best = min(best, near.cost)
-            if exhaustive or not math.isfinite(best):
+            if not seen_walls and _rows_left(sides, best):
+                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds))
+                seen_walls = True
+            if exhaustive:
+                # The reference: every spine, whatever its bound.
+                rounds = [(sd, sd.order[~sd.examined[sd.order]]) for sd in sides]
+            elif not math.isfinite(best):
                 # Nothing to beat yet: both ends on, the least bounds first.
-                count = len(self.spines) if exhaustive else EXAMINE_BATCH
-                rounds = [(sd, sd.next_rows(math.inf, count)) for sd in sides]
+                rounds = [(sd, sd.next_rows(math.inf, EXAMINE_BATCH)) for sd in sides]
             else:
                 # The goal's ends first, on bounds that need nothing of the start's; once
                 # no spine of theirs can beat the best path, the start's bounds may count
@@ -464,7 +537,7 @@ class QueryPlanner:
                 every = len(self.spines)
                 rounds = [(sd, sd.next_rows(best, every)) for sd in sides if sd.goal]
                 if not any(rows.size for _, rows in rounds):
-                    self._tighten_start(sides, model, ends, d_goal)
+                    self._tighten_start(sides, model, ends, bounds[True][2])
                     rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
             rounds = [(sd, rows) for sd, rows in rounds if rows.size]
             if not rounds:
@@ -472,9 +545,9 @@ class QueryPlanner:
                     # Forward ends everywhere and no path: try them turned around.
                     for goal_end in (False, True):
                         if not any(sd.goal == goal_end and sd.reverse for sd in sides):
-                            pose, dist, bound = bounds[goal_end]
+                            pose, dist, low, bound = bounds[goal_end]
                             sides.append(self._side(pose, dist, bound, goal=goal_end,
-                                                    reverse=True, model=model))
+                                                    reverse=True, model=model, lower=low))
                             self._examine(sides[-1], start, goal,
                                           self._first_rows(sides[-1]), ends, model, validated)
                     continue
@@ -599,14 +672,12 @@ class QueryPlanner:
         "Bridges")."""
         sn = self.net.spine_net
         rem, inc, out = self._removed_turns()
-        mid = np.array([[sn.junctions[sn.turns[k].junction].point.x,
-                         sn.junctions[sn.turns[k].junction].point.y] for k in rem.tolist()],
-                       dtype=float).reshape(-1, 2)
+        mid = self._removed_at()
         to_s = np.hypot(mid[:, 0] - start.x, mid[:, 1] - start.y)
         to_g = np.hypot(mid[:, 0] - goal.x, mid[:, 1] - goal.y)
         tried = np.zeros(rem.shape[0], dtype=bool)
         overlay: Overlay | None = None
-        known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+        known = self._known_bridges()
         budget = BRIDGE_BUDGET
         while True:
             if known:
@@ -640,7 +711,23 @@ class QueryPlanner:
             for k in todo:
                 self._bridges[k] = turn_bridges(self.net, [k], self.world, self.limits,
                                                 self.index, self.max_maneuvers)
-            known = [b for k in rem.tolist() for b in self._bridges.get(k, ())]
+            known = self._known_bridges()
+
+    def _removed_at(self) -> FloatArray:
+        """The junction points of :meth:`_removed_turns` [m] (made once)."""
+        if self._removed_xy is None:
+            sn = self.net.spine_net
+            pts = [sn.junctions[sn.turns[k].junction].point
+                   for k in self._removed_turns()[0].tolist()]
+            self._removed_xy = np.array([[p.x, p.y] for p in pts], dtype=float).reshape(-1, 2)
+        return self._removed_xy
+
+    def _known_bridges(self) -> list[Bridge]:
+        """The bridges built so far, in the order of the removed turns they cross."""
+        if self._removed_rank is None:
+            self._removed_rank = {k: i for i, k in enumerate(self._removed_turns()[0].tolist())}
+        rank = self._removed_rank
+        return [b for k in sorted(self._bridges, key=rank.__getitem__) for b in self._bridges[k]]
 
     def _parts(self, ends: _Ends, model: CostModel, overlay: Overlay | None
                ) -> tuple[set[int], set[int]]:
@@ -697,17 +784,43 @@ class QueryPlanner:
     # ------------------------------------------------------------------ reach
 
     def _side(self, pose: Pose, dist: FloatArray, bound: FloatArray, *, goal: bool,
-              reverse: bool, model: CostModel) -> _Side:
+              reverse: bool, model: CostModel, lower: FloatArray | None = None) -> _Side:
         """An end of the query (``pose`` the start or the goal, ``dist`` its distance to
-        every spine, ``bound`` the bound of a path ending on each) with nothing examined
-        yet; a reversed end pays at least one cusp more."""
+        every spine, ``bound`` the bound of a path ending on each, ``lower`` a lower bound
+        on the length of an end portion onto each, by default ``dist``) with nothing
+        examined yet; a reversed end pays at least one cusp more."""
         turned = pose.flipped() if reverse else pose
         # A diverge into G is a merge of G turned around (VI.D).
         merge_from = turned.flipped() if goal else turned
         bound = bound + (model.reversal_penalty if reverse else 0.0)
         order = np.lexsort((dist, bound)).astype(np.intp)
-        return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist, bound,
-                     order, np.zeros(dist.shape[0], dtype=bool))
+        return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist,
+                     dist if lower is None else lower, bound, order,
+                     np.zeros(dist.shape[0], dtype=bool))
+
+    def _see_walls(self, start: Pose, goal: Pose, model: CostModel, sides: Sequence[_Side],
+                   bounds: dict[bool, tuple[Pose, FloatArray, FloatArray, FloatArray]]
+                   ) -> float:
+        """Raise the bounds of every end with the geodesic lower bounds of the free grid
+        (:mod:`planner.query.geodesic`: every path keeps the disc clear of the walls, so it
+        is at least as long as they), and the ``bounds`` the ends turned around start
+        from; returns the bound from ``S`` to ``G`` [m]. Two breadth-first walks, made
+        only for a query whose rounds go beyond its first."""
+        grid = self.free_grid
+        m = len(self.spines)
+        steps_s = grid.steps_from(start.x, start.y)
+        d_start, d_goal = bounds[False][1], bounds[True][1]
+        lb_start = np.maximum(d_start, grid.spine_bounds(steps_s, m))
+        lb_goal = np.maximum(d_goal, grid.spine_bounds(grid.steps_from(goal.x, goal.y), m))
+        b_start, b_goal = self._end_bounds(model, lb_start, lb_goal)
+        bounds[False] = (start, d_start, lb_start, b_start)
+        bounds[True] = (goal, d_goal, lb_goal, b_goal)
+        for sd in sides:
+            extra = model.reversal_penalty if sd.reverse else 0.0
+            sd.lower = lb_goal if sd.goal else lb_start
+            sd.bound = np.maximum(sd.bound, (b_goal if sd.goal else b_start) + extra)
+            sd.order = np.lexsort((sd.dist, sd.bound)).astype(np.intp)
+        return grid.point_bound(steps_s, goal.x, goal.y)
 
     def _first_rows(self, side: _Side) -> NDArray[np.intp]:
         """The spines an end examines first: the :data:`FIRST_SPINES` with the least
@@ -736,7 +849,7 @@ class QueryPlanner:
             if sd.goal:
                 continue
             extra = model.reversal_penalty if sd.reverse else 0.0
-            sd.bound = np.maximum(sd.bound, c2 * sd.dist + extra + rest)
+            sd.bound = np.maximum(sd.bound, c2 * sd.lower + extra + rest)
             sd.order = np.lexsort((sd.dist, sd.bound)).astype(np.intp)
 
     def _ends_on(self, ends: _Ends, *, goal_side: bool) -> NDArray[np.bool_]:
@@ -903,6 +1016,10 @@ class QueryPlanner:
         # with a cost no lower: the bounds over the real nodes hold for it too).
         if overlay is None:
             ends.target_costs = {k: v[0] for k, v in tgt_of.items() if k < n}
+        if src_of and tgt_of and not self._can_reach(ends, src_of, tgt_of, twin_of, overlay):
+            # No target is reachable from any source: the search would find nothing (its
+            # walks are walks of the graph), and it would walk all the sources reach.
+            src_of = {}
         if src_of and tgt_of:
             targets = {k: v[0] for k, v in tgt_of.items()}
             # The landmarks measured the net without bridges: a bridge may shorten their
@@ -962,6 +1079,23 @@ class QueryPlanner:
                 if best is None or c < best[3]:
                     best = (s, g, [([], None)], c, None)
         return best
+
+    def _can_reach(self, ends: _Ends, src_of: dict[int, tuple[float, NetEnd]],
+                   tgt_of: dict[int, tuple[float, NetEnd]], twin_of: list[int],
+                   overlay: Overlay | None) -> bool:
+        """Whether a walk of the graph (the net, or the net with bridges) from a source's
+        node reaches a target's node (a twin counts as the node it copies)."""
+        n = self.net.n_nodes if overlay is None else overlay.n_nodes
+        seeds = np.array(sorted({k if k < n else twin_of[k - n] for k in src_of}),
+                         dtype=np.int64)
+        if overlay is None:
+            if ends.reached is None:
+                ends.reached = np.zeros(n, dtype=bool)
+            seen = ends.reached
+            extend_reached(*self._csr, seen, seeds)
+        else:
+            seen = reached(overlay.edge_start, overlay.edge_dst, seeds.tolist())
+        return any(bool(seen[k if k < n else twin_of[k - n]]) for k in tgt_of)
 
     def _legs(self, walked: Sequence[int], overlay: Overlay | None) -> list[_Leg]:
         """The walk of CSR edges ``walked`` cut into its smooth pieces: each one's turns
@@ -1080,6 +1214,11 @@ def _adjacency(edge_start: np.ndarray, edge_dst: np.ndarray) -> list[list[tuple[
     dst = edge_dst.tolist()
     return [list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]], strict=True))
             for u in range(len(start) - 1)]
+
+
+def _rows_left(sides: Sequence[_Side], best: float) -> bool:
+    """Whether some end has a spine not examined yet whose bound is below ``best``."""
+    return any(sd.next_rows(best, 1).size for sd in sides)
 
 
 def _ds_key(ds: DirectedSpine) -> int:
