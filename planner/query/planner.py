@@ -262,7 +262,7 @@ class QueryPlanner:
         self._removed_rank: dict[int, int] | None = None
         n_v = net.n_vertices
         n = net.n_nodes
-        self._adj_lists: list[list[tuple[int, int]]] | None = None
+        self._csr_as_lists: tuple[list[int], list[int]] | None = None
         # Node positions for the heuristic (``docs/query.md``, "A* heuristic").
         xy = np.zeros((n, 2))
         if n_v:
@@ -315,18 +315,12 @@ class QueryPlanner:
         return self._grid
 
     @property
-    def _adj(self) -> list[list[tuple[int, int]]]:
-        """Out-edges ``(edge, head)`` per node as Python lists, for the plain search of a
-        query with twin nodes (made on first use)."""
-        if self._adj_lists is None:
-            start = self.net.edge_start.tolist()
-            dst = self.net.edge_dst.tolist()
-            self._adj_lists = [
-                list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]],
-                         strict=True))
-                for u in range(self.net.n_nodes)
-            ]
-        return self._adj_lists
+    def _csr_lists(self) -> tuple[list[int], list[int]]:
+        """The net's CSR arrays as Python lists, for the plain search of a query with twin
+        nodes (made on first use)."""
+        if self._csr_as_lists is None:
+            self._csr_as_lists = _as_lists(*self._csr)
+        return self._csr_as_lists
 
     def _xy_same(self, u: int, v: int, xy: FloatArray | None = None) -> bool:
         """Whether nodes ``u`` and ``v`` lie at one point (within :data:`T_TOL`)."""
@@ -390,8 +384,8 @@ class QueryPlanner:
 
     def prepare(self, cost: str | CostModel | None = None) -> CostModel:
         """Compute what the queries under ``cost`` share now: edge costs, the search
-        landmarks, the directed spines' frames and the plain search's adjacency lists;
-        returns the model.
+        landmarks, the directed spines' frames, the free grid and the net's arrays as lists
+        for the plain search; returns the model.
 
         A planner that answers many queries (the daemon, the benchmarks) calls it once at
         start-up; its searches then use the landmark bound, and the planner's compiled
@@ -402,7 +396,7 @@ class QueryPlanner:
         self.landmarks(model)
         self._edge_cost_array(model)
         self.index.frames(())
-        _ = self._adj  # for the rare query with twin nodes
+        _ = self._csr_lists  # for the rare query with twin nodes
         _ = self.free_grid
         warm_up()
         return model
@@ -1034,16 +1028,21 @@ class QueryPlanner:
                 weights = overlay.costs(self._edge_cost_array(model), model.c1, model.c2,
                                         [model.stops_cost(b.directions)
                                          for b in overlay.bridges])
-            # The plain search's adjacency lists, only for a search with twins.
-            adj = (self._adj if overlay is None else _adjacency(*csr)) if twin_of else []
+            # The plain search's out-edges, only for a search with twins.
+            starts, heads = ((self._csr_lists if overlay is None else _as_lists(*csr))
+                             if twin_of else ([], []))
+
+            def out(u: int) -> list[tuple[int, int]]:
+                lo, hi = starts[u], starts[u + 1]
+                return list(zip(range(lo, hi), heads[lo:hi], strict=True))
 
             def twin_out(u: int) -> list[tuple[int, int]]:
                 if u < n:
-                    return adj[u]
+                    return out(u)
                 here = twin_of[u - n]
                 # a run of length 0 to another waypoint at x stays among the twins
                 return [(e, twin[v] if v in twin and self._xy_same(here, v, xy) else v)
-                        for e, v in adj[here]]
+                        for e, v in out(here)]
 
             sources = {k: v[0] for k, v in src_of.items()}
             bound = GoalBound(xy, (goal.x, goal.y), model.c_min, marks)
@@ -1208,12 +1207,10 @@ class QueryPlanner:
                 )
 
 
-def _adjacency(edge_start: np.ndarray, edge_dst: np.ndarray) -> list[list[tuple[int, int]]]:
-    """Out-edges ``(CSR edge, head)`` per node as Python lists."""
-    start = edge_start.tolist()
-    dst = edge_dst.tolist()
-    return [list(zip(range(start[u], start[u + 1]), dst[start[u]:start[u + 1]], strict=True))
-            for u in range(len(start) - 1)]
+def _as_lists(edge_start: np.ndarray, edge_dst: np.ndarray) -> tuple[list[int], list[int]]:
+    """A CSR graph's arrays as Python lists: node ``u``'s out-edges are the CSR edges
+    ``start[u] .. start[u + 1] - 1``, their heads ``dst[start[u]:start[u + 1]]``."""
+    return edge_start.tolist(), edge_dst.tolist()
 
 
 def _rows_left(sides: Sequence[_Side], best: float) -> bool:
