@@ -78,7 +78,10 @@ def _crossing_parity(points: FloatArray, a: FloatArray, b: FloatArray) -> NDArra
     bx, by = b[None, :, 0], b[None, :, 1]
     straddle = (ay > py) != (by > py)
     dy = np.where(by != ay, by - ay, 1.0)
-    x_cross = ax + (py - ay) * (bx - ax) / dy
+    # Only the straddling pairs count (for them |py - ay| <= |dy|); the others may
+    # overflow to inf harmlessly.
+    with np.errstate(over="ignore", invalid="ignore"):
+        x_cross = ax + (py - ay) * (bx - ax) / dy
     hits = straddle & (x_cross > px)
     return np.asarray(np.count_nonzero(hits, axis=1) % 2 == 1)
 

@@ -44,7 +44,9 @@ def first_contact(
         d_along = np.einsum("mwk,wk->mw", d, e)
         d_across = np.einsum("mwk,wk->mw", d, n)
         best = np.full(along.shape, np.inf)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # A motion (nearly) parallel to a wall divides by (nearly) 0: t is then inf or
+        # nan, which the test below refuses.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for side in (-r0, r0):
                 t = (side - across) / d_across
                 s_ = along + t * d_along
