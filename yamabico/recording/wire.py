@@ -32,7 +32,7 @@ import math
 import pickle
 import struct
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from planner.geometry import Pose
 from yamabico.recording.model import LogEntry
@@ -272,6 +272,17 @@ class CycleDecoder:
             reason=self._reason, plan=self._plan)
 
 
+_F = TypeVar("_F")
+
+
+def _unpickled(payload: bytes, kind: type[_F], frame: str) -> _F:
+    """The ``kind`` object a ``frame`` frame's payload holds (ValueError for another)."""
+    obj = pickle.loads(payload)
+    if not isinstance(obj, kind):
+        raise ValueError(f"{frame} frame holds a {type(obj).__name__}")
+    return obj
+
+
 def unpickle_log(payload: bytes) -> LogFrame:
     """A ``LOG`` frame's line.
 
@@ -280,10 +291,7 @@ def unpickle_log(payload: bytes) -> LogFrame:
     ValueError
         When the payload is not a log line.
     """
-    obj = pickle.loads(payload)
-    if not isinstance(obj, LogFrame):
-        raise ValueError(f"a LOG frame holds a {type(obj).__name__}")
-    return obj
+    return _unpickled(payload, LogFrame, "a LOG")
 
 
 def unpickle_operator(payload: bytes) -> OperatorFrame:
@@ -294,10 +302,7 @@ def unpickle_operator(payload: bytes) -> OperatorFrame:
     ValueError
         When the payload is not an operator event.
     """
-    obj = pickle.loads(payload)
-    if not isinstance(obj, OperatorFrame):
-        raise ValueError(f"an OPERATOR frame holds a {type(obj).__name__}")
-    return obj
+    return _unpickled(payload, OperatorFrame, "an OPERATOR")
 
 
 def flush_token(payload: bytes) -> int:
