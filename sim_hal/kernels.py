@@ -26,7 +26,7 @@ __all__ = ["scan_echoes", "warm_up"]
 
 @njit(cache=True, nogil=True)
 def scan_echoes(
-    rel: np.ndarray, base_angle: np.ndarray, x: float, y: float, theta: float,
+    mount_xy: np.ndarray, base_angle: np.ndarray, x: float, y: float, theta: float,
     n_mounts: int, specular: float, max_range: float, echo: np.ndarray, nearest: np.ndarray,
     lo_x: float, lo_y: float, h: float, nx: int, ny: int, bin_start: np.ndarray,
     bin_walls: np.ndarray, rows: np.ndarray, scale: float,
@@ -35,14 +35,14 @@ def scan_echoes(
 
     Parameters
     ----------
-    rel, base_angle
-        Ray origins ``(M, 2)`` [m] relative to the robot's position (the mounts turned by
-        the heading, in the world's axes) and directions ``(M,)`` relative to the heading
-        [rad]; transducer ``i`` owns rays ``i * M / n_mounts`` up to
-        ``(i + 1) * M / n_mounts``.
+    mount_xy, base_angle
+        Per ray ``(M, 2)`` its transducer's position [m] and ``(M,)`` its direction
+        [rad], in the robot's frame; transducer ``i`` owns rays ``i * M / n_mounts`` up
+        to ``(i + 1) * M / n_mounts``.
     x, y, theta
-        The robot's position [m] and heading [rad]: ray ``k`` starts at
-        ``rel[k] + (x, y)`` in direction ``base_angle[k] + theta``.
+        The robot's position [m] and heading [rad]: ray ``k`` starts at ``mount_xy[k]``
+        turned by ``theta`` plus ``(x, y)`` (:func:`ray_origins`), in direction
+        ``base_angle[k] + theta``.
     n_mounts
         Transducers (``M`` is a multiple of it).
     specular
@@ -56,15 +56,18 @@ def scan_echoes(
     lo_x, lo_y, h, nx, ny, bin_start, bin_walls, rows, scale
         The world's grid (:meth:`planner.world.RayGrid.args`).
     """
-    n_rays = rel.shape[0] // n_mounts
+    n_rays = mount_xy.shape[0] // n_mounts
+    c, s = math.cos(theta), math.sin(theta)
     for i in range(n_mounts):
         best_echo = math.inf
         best_any = math.inf
         for k in range(i * n_rays, (i + 1) * n_rays):
             angle = base_angle[k] + theta
             u0, u1 = math.cos(angle), math.sin(angle)
-            d, w = first_wall(rel[k, 0] + x, rel[k, 1] + y, u0, u1, max_range, lo_x, lo_y,
-                              h, nx, ny, bin_start, bin_walls, rows, scale)
+            mx, my = mount_xy[k, 0], mount_xy[k, 1]
+            d, w = first_wall((mx * c - my * s) + x, (mx * s + my * c) + y, u0, u1,
+                              max_range, lo_x, lo_y, h, nx, ny, bin_start, bin_walls, rows,
+                              scale)
             if d <= max_range:
                 if d < best_any:
                     best_any = d

@@ -302,10 +302,7 @@ class SimRobot:
         # Per ray: its transducer's position in the robot frame and its direction there.
         self._ray_mount_xy = m[self._ray_mount, :2]
         self._ray_base_angle = m[self._ray_mount, 2] + self._ray_offsets
-        # Buffers of every scan: the heading's rotation, the rays' origins relative to the
-        # robot, and the kernel's outputs.
-        self._ray_rot = np.empty((2, 2))
-        self._ray_rel = np.empty_like(self._ray_mount_xy)
+        # The kernel's outputs, kept from scan to scan.
         self._echo_out = np.empty(len(self.mounts))
         self._nearest_out = np.empty(len(self.mounts))
         self._check_clearance()
@@ -526,23 +523,13 @@ class SimRobot:
     def _rays(self) -> tuple[FloatArray, FloatArray]:
         """Every transducer's rays from the true pose: origins ``(M, 2)`` [m], angles [rad].
 
-        What :meth:`_echoes` casts, in the same arithmetic (it adds the position and the
-        heading inside the kernel).
+        What :meth:`_echoes` casts, in the same arithmetic (its kernel turns the mounts by
+        the heading and adds the position ray by ray).
         """
-        origins = self._relative_origins().copy()
-        origins += (self._x, self._y)
-        return origins, self._ray_base_angle + self._theta
-
-    def _relative_origins(self) -> FloatArray:
-        """The rays' origins relative to the robot's position ``(M, 2)`` [m] (the mounts
-        turned by the true heading), in a buffer the next call overwrites."""
         c, s = math.cos(self._theta), math.sin(self._theta)
-        rot = self._ray_rot
-        rot[0, 0] = c
-        rot[0, 1] = s
-        rot[1, 0] = -s
-        rot[1, 1] = c
-        return np.matmul(self._ray_mount_xy, rot, out=self._ray_rel)
+        mx, my = self._ray_mount_xy[:, 0], self._ray_mount_xy[:, 1]
+        origins = np.column_stack([(mx * c - my * s) + self._x, (mx * s + my * c) + self._y])
+        return origins, self._ray_base_angle + self._theta
 
     def _echoes(self) -> tuple[list[float], list[float]]:
         """Per transducer, the nearest echo and the nearest hit of its rays from the true
@@ -552,7 +539,7 @@ class SimRobot:
         assert world is not None
         cfg = self.config
         echo, nearest = self._echo_out, self._nearest_out
-        scan_echoes(self._relative_origins(), self._ray_base_angle, self._x, self._y,
+        scan_echoes(self._ray_mount_xy, self._ray_base_angle, self._x, self._y,
                     self._theta, len(self.mounts), cfg.specular_angle, cfg.sonar_max_range,
                     echo, nearest, *world.ray_grid.args())
         return echo.tolist(), nearest.tolist()

@@ -1,4 +1,5 @@
-"""Compiled loop of the onboard application: the sonar correction's range prediction.
+"""Compiled loops of the onboard application: the sonar correction's range prediction
+and the reference's point at a time.
 
 :func:`beam_predictions` is :meth:`yamabico.estimation.SonarCorrector.predict_ranges`'s
 model (the estimation module's docstring derives it) for every transducer in one call:
@@ -8,6 +9,11 @@ expected range of the nearest echo, its Jacobian and whether the reading is usab
 the same arithmetic, operation for operation, as the scalar model it replaces. A scan is
 a few dozen rays, where the fixed cost of a cast and of the model's Python per
 transducer is most of the work; the outputs are arrays the caller keeps.
+
+:func:`reference_at` is :meth:`yamabico.trajectory.Trajectory.at` (one grid interval's
+speed, arc length, Hermite heading and Gauss-Legendre position) in one call: the control
+loop asks for it every cycle, and in the interpreter the quadrature's few dozen float
+operations cost several times the call.
 
 Cached on disk (``cache=True``); numba keys a cached kernel on its own file only: after
 editing this module or the world's kernels it calls, ``make clean-cache``.
@@ -32,6 +38,7 @@ __all__ = [
     "REASONS",
     "SPANS",
     "beam_predictions",
+    "reference_at",
     "warm_up",
 ]
 
@@ -177,15 +184,114 @@ def beam_predictions(
         jac[i, 2] = dr0 * dp0 + dr1 * dp1 + dr_dphi
 
 
+@njit(cache=True, nogil=True)
+def reference_at(
+    t: float, t_nodes: np.ndarray, rows: np.ndarray, speed_end: float, gl_nodes: np.ndarray,
+    gl_weights: np.ndarray,
+) -> tuple[float, float, float, float, float, float, float, float, int, int]:
+    """The reference at time ``t`` [s] on a trajectory's grid, clamped to its span.
+
+    Parameters
+    ----------
+    t
+        Time [s] (NaN reads as 0).
+    t_nodes
+        ``(n,)`` the grid's node times [s], ascending (equal at a piece boundary).
+    rows
+        ``(n - 1, 13)`` per grid interval: start arc length, length [m], start and end
+        speed [m/s], acceleration [m/s^2], direction (+1 or -1), start heading and its
+        change [rad], start and end curvature [1/m], start position x, y [m] and piece.
+    speed_end
+        The speed at the last node [m/s].
+    gl_nodes, gl_weights
+        The Gauss-Legendre rule on ``[0, 1]`` for the position inside an interval.
+
+    Returns
+    -------
+    tuple
+        ``(t, s, x, y, theta, v, omega, kappa, direction, piece)`` in the units of
+        :class:`yamabico.trajectory.RefPoint`, theta wrapped to ``(-pi, pi]``.
+    """
+    t_end = t_nodes[-1]
+    if math.isnan(t):
+        tt = 0.0
+    else:
+        tt = t
+        if tt < 0.0:
+            tt = 0.0
+        if t_end < tt:
+            tt = t_end
+    i = int(np.searchsorted(t_nodes, tt, side="right")) - 1
+    if i < 0:
+        i = 0
+    last = rows.shape[0] - 1
+    if last < i:
+        i = last
+    s0, h, u0, u1, a = rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 3], rows[i, 4]
+    df, th0, dth, k0, k1 = rows[i, 5], rows[i, 6], rows[i, 7], rows[i, 8], rows[i, 9]
+    x0, y0, piece = rows[i, 10], rows[i, 11], rows[i, 12]
+    tau = tt - t_nodes[i]
+    if tt >= t_end:
+        sig, u = h, speed_end
+    else:
+        sig = u0 * tau + 0.5 * a * tau * tau
+        if sig < 0.0:
+            sig = 0.0
+        if h < sig:
+            sig = h
+        u = u0 + a * tau
+        lo_u = u1 if u1 < u0 else u0
+        hi_u = u1 if u1 > u0 else u0
+        if lo_u > u:
+            u = lo_u
+        if hi_u < u:
+            u = hi_u
+    hs = h if h > 0.0 else 1.0
+    m0 = df * k0
+    m1 = df * k1
+    # The Hermite heading and its slope at sig, then the heading at every quadrature node
+    # on [0, sig] (the module's _hermite_terms written out, in its order of operations).
+    t1 = th0 + dth
+    s0h = hs * m0
+    s1h = hs * m1
+    uu = sig / hs
+    u2 = uu * uu
+    u3 = u2 * uu
+    theta = ((2.0 * u3 - 3.0 * u2 + 1.0) * th0 + (u3 - 2.0 * u2 + uu) * s0h
+             + (-2.0 * u3 + 3.0 * u2) * t1 + (u3 - u2) * s1h)
+    slope = ((6.0 * u2 - 6.0 * uu) * th0 + (3.0 * u2 - 4.0 * uu + 1.0) * s0h
+             + (-6.0 * u2 + 6.0 * uu) * t1 + (3.0 * u2 - 2.0 * uu) * s1h) / hs
+    cx = 0.0
+    cy = 0.0
+    for q in range(gl_nodes.shape[0]):
+        uu = sig * gl_nodes[q] / hs
+        u2 = uu * uu
+        u3 = u2 * uu
+        th_q = ((2.0 * u3 - 3.0 * u2 + 1.0) * th0 + (u3 - 2.0 * u2 + uu) * s0h
+                + (-2.0 * u3 + 3.0 * u2) * t1 + (u3 - u2) * s1h)
+        cx += gl_weights[q] * math.cos(th_q)
+        cy += gl_weights[q] * math.sin(th_q)
+    kappa = df * slope
+    v = df * u + 0.0
+    # planner.geometry.wrap_angle: (-pi, pi]
+    w = np.fmod(theta + math.pi, 2.0 * math.pi)
+    if w <= 0.0:
+        w += 2.0 * math.pi
+    return (tt, s0 + sig, x0 + df * sig * cx, y0 + df * sig * cy, w - math.pi, v,
+            v * kappa + 0.0, kappa, int(df), int(piece))
+
+
 def warm_up() -> None:
-    """Compile :func:`beam_predictions` for the argument types the sonar correction
-    passes (or load it from the on-disk cache)."""
+    """Compile :func:`beam_predictions` and :func:`reference_at` for the argument types
+    the sonar correction and the trajectory pass (or load them from the on-disk cache)."""
     rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [1.0]])
     rows.setflags(write=False)  # the world's wall rows are read-only
     walls = np.array([[0.0], [1.0], [0.0], [0.0], [1.0], [0.0]])
     walls.setflags(write=False)  # and so are the corrector's
     out = (np.zeros(1), np.zeros((1, 3)), np.zeros(1, dtype=np.intp), np.zeros(1),
            np.zeros(1, dtype=np.intp))
+    reference_at(0.5, np.array([0.0, 1.0]), np.zeros((1, 13)), 0.0, np.array([0.5]),
+                 np.array([1.0]))
     beam_predictions(0.5, 0.5, 0.0, np.zeros((1, 3)), np.zeros(1), 1.0, 0.1, 0.3, 0.1, 1.0,
                      walls, *out, 0.0, 0.0, 1.0, 1, 1, np.array([0, 1], dtype=np.intp),
                      np.zeros(1, dtype=np.intp), rows, 1.0)

@@ -52,7 +52,6 @@ interval, so it is exact at the grid, ``s(t)`` is C1 and ``v(t)`` continuous.
 
 from __future__ import annotations
 
-import bisect
 import functools
 import math
 from dataclasses import dataclass, field
@@ -63,8 +62,9 @@ from numpy.typing import NDArray
 
 from planner.config import RobotConfig
 from planner.curves import Path, Segment, SpiralSegment, sample_positions
-from planner.geometry import FloatArray, wrap_angle, wrap_angles
+from planner.geometry import FloatArray, wrap_angles
 from yamabico.errors import InvariantError
+from yamabico.kernels import reference_at
 
 #: A float or an array of floats: the Hermite formulas serve both.
 _F = TypeVar("_F", float, FloatArray)
@@ -551,7 +551,11 @@ class Trajectory:
             direction=np.concatenate(iv_dir),
             piece=np.concatenate(iv_piece),
         )
-        return cls(path, profile, grid, iv)
+        traj = cls(path, profile, grid, iv)
+        # The first call compiles (or loads) the kernel and builds at()'s arrays: here,
+        # where the reference is made (the planner's thread), not in a control cycle.
+        traj.at(0.0)
+        return traj
 
     @property
     def duration(self) -> float:
@@ -593,122 +597,39 @@ class Trajectory:
     def at(self, t: float) -> RefPoint:
         """The reference at time ``t`` [s], clamped to ``[0, duration]``.
 
-        Scalar code path (the control loop calls this every cycle); it computes the same
-        numbers as :meth:`samples`, in the same arithmetic. The clamps are written as
-        comparisons in the order the builtins ``min`` and ``max`` make them, and
-        :func:`_hermite_terms` is written out: calls cost more than the sums here.
+        Scalar code path (the control loop calls this every cycle): one compiled call,
+        :func:`yamabico.kernels.reference_at`, that computes the same numbers as
+        :meth:`samples` in the same arithmetic.
         """
-        t_nodes = self._t_list
-        t_end = t_nodes[-1]
-        if math.isnan(t):
-            tt = 0.0
-        else:
-            tt = float(t)
-            if tt < 0.0:
-                tt = 0.0
-            if t_end < tt:
-                tt = t_end
-        i = bisect.bisect_right(t_nodes, tt) - 1
-        if i < 0:
-            i = 0
-        if self._last_interval < i:
-            i = self._last_interval
-        s0, h, u0, u1, a, d, th0, dth, k0, k1, x0, y0, piece, df = self._rows[i]
-        tau = tt - t_nodes[i]
-        if tt >= t_end:
-            sig, u = h, self._speed_end
-        else:
-            sig = u0 * tau + 0.5 * a * tau * tau
-            if sig < 0.0:
-                sig = 0.0
-            if h < sig:
-                sig = h
-            u = u0 + a * tau
-            lo_u = u1 if u1 < u0 else u0
-            hi_u = u1 if u1 > u0 else u0
-            if lo_u > u:
-                u = lo_u
-            if hi_u < u:
-                u = hi_u
-        hs = h if h > 0.0 else 1.0
-        # The arithmetic below is in floats only (the direction too, df = float(d)): the
-        # interpreter's fast path for float operations, and the same numbers as with ints,
-        # which convert exactly.
-        m0 = df * k0
-        m1 = df * k1
-        # The Hermite heading and its slope at sig (_hermite_terms of sig / hs), then the
-        # heading at every quadrature node on [0, sig].
-        t1 = th0 + dth
-        s0h = hs * m0
-        s1h = hs * m1
-        uu = sig / hs
-        u2 = uu * uu
-        u3 = u2 * uu
-        theta = ((2.0 * u3 - 3.0 * u2 + 1.0) * th0 + (u3 - 2.0 * u2 + uu) * s0h
-                 + (-2.0 * u3 + 3.0 * u2) * t1 + (u3 - u2) * s1h)
-        slope = ((6.0 * u2 - 6.0 * uu) * th0 + (3.0 * u2 - 4.0 * uu + 1.0) * s0h
-                 + (-6.0 * u2 + 6.0 * uu) * t1 + (3.0 * u2 - 2.0 * uu) * s1h) / hs
-        cx = 0.0
-        cy = 0.0
-        for node, weight in self._gl:
-            uu = sig * node / hs
-            u2 = uu * uu
-            u3 = u2 * uu
-            th_q = ((2.0 * u3 - 3.0 * u2 + 1.0) * th0 + (u3 - 2.0 * u2 + uu) * s0h
-                    + (-2.0 * u3 + 3.0 * u2) * t1 + (u3 - u2) * s1h)
-            cx += weight * math.cos(th_q)
-            cy += weight * math.sin(th_q)
-        kappa = df * slope
-        v = df * u + 0.0
-        return RefPoint(
-            t=tt,
-            s=s0 + sig,
-            x=x0 + df * sig * cx,
-            y=y0 + df * sig * cy,
-            theta=wrap_angle(theta),
-            v=v,
-            omega=v * kappa + 0.0,
-            kappa=kappa,
-            direction=d,
-            piece=piece,
-        )
-
-    @functools.cached_property
-    def _last_interval(self) -> int:
-        """Index of the last grid interval."""
-        return len(self._t_list) - 2
+        return RefPoint(*reference_at(t, self._t_nodes, self._rows, self._speed_end,
+                                      _GL_NODES, _GL_WEIGHTS))
 
     @functools.cached_property
     def _t_list(self) -> list[float]:
         return [float(x) for x in self.grid.t]
 
     @functools.cached_property
-    def _rows(self) -> list[tuple[float, float, float, float, float, int, float, float, float,
-                                  float, float, float, int, float]]:
-        """Per grid interval, what :meth:`at` reads, as Python numbers: start s, length
-        [m], end speeds [m/s], acceleration [m/s^2], direction, start heading and its
-        change [rad], end curvatures [1/m], start position [m], piece, and the direction
-        as a float."""
+    def _t_nodes(self) -> FloatArray:
+        t: FloatArray = np.ascontiguousarray(self.grid.t, dtype=float)
+        return t
+
+    @functools.cached_property
+    def _rows(self) -> FloatArray:
+        """Per grid interval, what :meth:`at` reads (:func:`yamabico.kernels.reference_at`'s
+        ``rows``): start s, length [m], end speeds [m/s], acceleration [m/s^2], direction,
+        start heading and its change [rad], end curvatures [1/m], start position [m] and
+        piece."""
         g = self.grid
         iv = self._iv
-        s = g.s.tolist()
-        speed = g.speed.tolist()
-        return [
-            (s[i], s[i + 1] - s[i], speed[i], speed[i + 1], a, d, th0, dth, k0, k1, x0, y0, pc,
-             float(d))
-            for i, (a, d, th0, dth, k0, k1, x0, y0, pc) in enumerate(zip(
-                iv.accel.tolist(), iv.direction.tolist(), iv.th0.tolist(), iv.dth.tolist(),
-                iv.k0.tolist(), iv.k1.tolist(), iv.x0.tolist(), iv.y0.tolist(),
-                iv.piece.tolist(), strict=True))
-        ]
+        rows: FloatArray = np.column_stack([
+            g.s[:-1], np.diff(g.s), g.speed[:-1], g.speed[1:], iv.accel, iv.direction,
+            iv.th0, iv.dth, iv.k0, iv.k1, iv.x0, iv.y0, iv.piece,
+        ]).astype(float)
+        return np.ascontiguousarray(rows)
 
     @functools.cached_property
     def _speed_end(self) -> float:
         return float(self.grid.speed[-1])
-
-    @functools.cached_property
-    def _gl(self) -> list[tuple[float, float]]:
-        return list(zip(_GL_NODES.tolist(), _GL_WEIGHTS.tolist(), strict=True))
 
     def samples(self, dt: float) -> list[RefPoint]:
         """Reference points every ``dt`` [s] from 0, plus the end point."""
