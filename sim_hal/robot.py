@@ -62,9 +62,20 @@ from hal.types import (
 from planner.geometry import Pose, wrap_angle
 from planner.world import RayGrid
 from sim_hal.faults import FaultSet
-from sim_hal.kernels import scan_echoes
+from sim_hal.kernels import (
+    READ_NO_ECHO,
+    READ_OK,
+    READ_OUT_OF_RANGE,
+    classify_readings,
+    scan_echoes,
+)
 
 FloatArray = NDArray[np.float64]
+
+#: The status of each of :func:`sim_hal.kernels.classify_readings`'s codes.
+_STATUSES: tuple[SonarStatus, ...] = tuple(
+    {READ_OK: SonarStatus.OK, READ_NO_ECHO: SonarStatus.NO_ECHO,
+     READ_OUT_OF_RANGE: SonarStatus.OUT_OF_RANGE}[c] for c in range(3))
 
 __all__ = [
     "YAMABICO11_SONARS",
@@ -302,9 +313,11 @@ class SimRobot:
         # Per ray: its transducer's position in the robot frame and its direction there.
         self._ray_mount_xy = m[self._ray_mount, :2]
         self._ray_base_angle = m[self._ray_mount, 2] + self._ray_offsets
-        # The kernel's outputs, kept from scan to scan.
+        # The kernels' outputs, kept from scan to scan.
         self._echo_out = np.empty(len(self.mounts))
         self._nearest_out = np.empty(len(self.mounts))
+        self._range_out = np.empty(len(self.mounts))
+        self._code_out = np.empty(len(self.mounts), dtype=np.intp)
         self._check_clearance()
         if world is not None:
             # Compile the scan's kernel now (or load it from the cache), so that the first
@@ -552,42 +565,24 @@ class SimRobot:
             return SonarScan(tuple(
                 SonarReading(i, None, SonarStatus.OUT_OF_RANGE, self.time) for i in range(n_mounts)
             ))
-        echo_l, nearest_l = self._echoes()
+        world = self.world
+        echo, nearest = self._echo_out, self._nearest_out
+        scan_echoes(self._ray_mount_xy, self._ray_base_angle, self._x, self._y,
+                    self._theta, n_mounts, cfg.specular_angle, cfg.sonar_max_range,
+                    echo, nearest, *world.ray_grid.args())
         # Draw every random number every scan, so one fault or config change does not shift
         # the random stream of everything after it: per transducer a dropout, a multipath
         # and an extra-path draw (the stream of a (3, n) array, row by row) and a noise.
-        # Plain floats: numpy's per-call cost on seven values is many times the work.
-        u = self._rng.random(3 * n_mounts).tolist()
-        noise_l = self._rng.standard_normal(n_mounts).tolist()
-        sigma = cfg.sonar_noise
         lo, hi = cfg.multipath_extra
-        dropout, multipath = self.faults.sonar_dropout, cfg.multipath_prob
-        max_range = cfg.sonar_max_range
+        rng, code = self._range_out, self._code_out
+        classify_readings(echo, nearest, self._rng.random(3 * n_mounts),
+                          self._rng.standard_normal(n_mounts), self.faults.sonar_dropout,
+                          cfg.multipath_prob, lo, hi, cfg.sonar_noise, cfg.sonar_max_range,
+                          rng, code)
         now = self.time
-        readings = []
-        inf = math.inf
-        ok, no_echo, out_of_range = SonarStatus.OK, SonarStatus.NO_ECHO, SonarStatus.OUT_OF_RANGE
-        for i in range(n_mounts):
-            best_echo, best_any = echo_l[i], nearest_l[i]
-            rng_i: float | None
-            if u[i] < dropout:
-                status, rng_i = no_echo, None
-            elif best_echo != inf:
-                status, rng_i = ok, best_echo + noise_l[i] * sigma
-            elif best_any != inf:
-                if u[n_mounts + i] < multipath:
-                    status = ok
-                    rng_i = (best_any * (1.0 + lo + (hi - lo) * u[2 * n_mounts + i])
-                             + noise_l[i] * sigma)
-                else:
-                    status, rng_i = no_echo, None
-            else:
-                status, rng_i = out_of_range, None
-            if rng_i is not None:
-                if rng_i > max_range:
-                    status, rng_i = out_of_range, None
-                elif rng_i < 1e-3:
-                    rng_i = 1e-3  # noise cannot make a range non-positive
-            readings.append(SonarReading(i, rng_i, status, now))
-        return SonarScan(tuple(readings))
+        statuses, ok = _STATUSES, READ_OK
+        return SonarScan(tuple([
+            SonarReading(i, r if c == ok else None, statuses[c], now)
+            for i, (r, c) in enumerate(zip(rng.tolist(), code.tolist(), strict=True))
+        ]))
 
