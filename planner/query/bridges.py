@@ -10,6 +10,15 @@ tangent line and the final spiral, VI.C-VI.E), landing at ``Q`` from where the n
 smooth piece goes on. Bridges are built only for removed turns where the net is cut,
 once each, validated like end portions.
 
+A spine may also end without a junction (a *dead end*: the stretch past its last
+junction leads nowhere in the net), as where the spine through a narrow door stops short
+of the room's spines, a little to its side: no turn was ever made there, so none was
+removed, yet the robot can drive to the end, stop, and merge into a spine nearby. The
+same construction bridges that gap: a stop at the dead end (or :data:`STOP_BACK` before
+it), the merge into each spine within :data:`DEAD_END_REACH` of it; and the other way,
+a stop on such a spine beside the dead end and the merge into the dead end's spine.
+These are our extension of the thesis's net (which joins spines only where they cross).
+
 :class:`Overlay` is the net's graph with bridges: their stops and landings become
 waypoints of their directed spines, joined to the chains by runs, and each bridge an
 edge from its stop to its landing. A walk through a bridge is two smooth pieces with a
@@ -32,15 +41,23 @@ from planner.curves.path import Piece, Segment
 from planner.endportions.candidates import MergeCandidate, non_cusp_stops
 from planner.endportions.index import SpineIndex
 from planner.endportions.procedure import end_portions
-from planner.geometry import FloatArray
+from planner.geometry import FloatArray, Point
 from planner.limits import Limits
 from planner.query.search import reached_from_csr
 from planner.roadmaps.smoothnet import EdgeKind, SmoothNet
-from planner.roadmaps.spinenet import DirectedSpine, directed_pose
+from planner.roadmaps.spinenet import DirectedSpine, SpineNet, directed_param, directed_pose
 from planner.world.model import World
 
 #: How far before the junction a bridge may also stop [m] (besides on the junction).
 STOP_BACK = 1.5
+
+#: How far from a dead end a spine it may be bridged into may lie [m]: beyond the gap a
+#: narrow door leaves between a spine's end and the next spine, within what three
+#: maneuvers of the end portions reach from a stop.
+DEAD_END_REACH = 2.0
+
+#: Two positions on a spine closer than this are the same [m].
+_T_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -50,7 +67,7 @@ class Bridge:
     Attributes
     ----------
     junction
-        The junction (its turns were all removed).
+        The junction (its turns were all removed), ``None`` for a bridge from a dead end.
     stop_ds, stop_t
         The directed spine the robot stops on, and where [m from its start].
     land_ds, land_t
@@ -60,7 +77,7 @@ class Bridge:
         smooth piece that lands on ``land_ds``.
     """
 
-    junction: int
+    junction: int | None
     stop_ds: DirectedSpine
     stop_t: float
     land_ds: DirectedSpine
@@ -123,6 +140,116 @@ def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Lim
             for m in res.merges:
                 out.append(Bridge(junction, a, t, DirectedSpine(m.spine, m.forward),
                                   m.entry_t, m))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class DeadEnd:
+    """The end of a directed spine that no junction is at (module docstring).
+
+    Attributes
+    ----------
+    ds
+        The directed spine.
+    point
+        Its end [m].
+    """
+
+    ds: DirectedSpine
+    point: Point
+
+
+def dead_ends(sn: SpineNet) -> tuple[DeadEnd, ...]:
+    """Every directed spine whose end no junction is at, in the order of the spines
+    (forward first)."""
+    n = len(sn.spines)
+    length = np.array([sp.length for sp in sn.spines], dtype=float)
+    spine = np.array([[j.spine_i, j.spine_j] for j in sn.junctions],
+                     dtype=np.intp).reshape(-1)
+    t = np.array([[j.t_i, j.t_j] for j in sn.junctions], dtype=float).reshape(-1)
+    at_b = np.zeros(n, dtype=bool)  # a junction at the b end: the forward end is not dead
+    at_a = np.zeros(n, dtype=bool)
+    at_b[spine[t >= length[spine] - _T_TOL]] = True
+    at_a[spine[t <= _T_TOL]] = True
+    out: list[DeadEnd] = []
+    for k, sp in enumerate(sn.spines):
+        if not at_b[k]:
+            out.append(DeadEnd(DirectedSpine(k, True), sp.b))
+        if not at_a[k]:
+            out.append(DeadEnd(DirectedSpine(k, False), sp.a))
+    return tuple(out)
+
+
+def spines_near(points: FloatArray, a: FloatArray, b: FloatArray, radius: float
+                ) -> list[NDArray[np.intp]]:
+    """Per point ``(n, 2)`` [m], the spines (segments ``a[i] - b[i]``) within ``radius``
+    [m] of it, ascending."""
+    out: list[NDArray[np.intp]] = [np.zeros(0, dtype=np.intp)] * points.shape[0]
+    if not points.shape[0] or not a.shape[0]:
+        return out
+    lo_seg, hi_seg = np.minimum(a, b) - radius, np.maximum(a, b) + radius
+    # Points in cells of the radius's size, a block of nearby points at a time: only the
+    # spines whose box (grown by the radius) meets the block's box are measured.
+    cell = max(4.0 * radius, 1e-9)
+    order = np.lexsort((points[:, 1], np.floor(points[:, 0] / cell)))
+    for lo in range(0, order.size, 64):
+        idx = order[lo:lo + 64]
+        p = points[idx]
+        box_lo, box_hi = p.min(axis=0), p.max(axis=0)
+        cand = np.flatnonzero(np.all(lo_seg <= box_hi, axis=1)
+                              & np.all(hi_seg >= box_lo, axis=1))
+        if not cand.size:
+            continue
+        ca, d = a[cand], b[cand] - a[cand]
+        dd = np.einsum("ij,ij->i", d, d)
+        u = np.einsum("pij,ij->pi", p[:, None, :] - ca, d) / np.where(dd > 0.0, dd, 1.0)
+        u = np.where(dd > 0.0, np.clip(u, 0.0, 1.0), 0.0)
+        foot = ca + u[..., None] * d
+        dist = np.hypot(p[:, None, 0] - foot[..., 0], p[:, None, 1] - foot[..., 1])
+        for k, row in zip(idx.tolist(), dist, strict=True):
+            out[k] = cand[row <= radius].astype(np.intp)
+    return out
+
+
+def dead_end_bridges(net: SmoothNet, end: DeadEnd, onto: NDArray[np.intp], world: World,
+                     limits: Limits, index: SpineIndex, max_maneuvers: int
+                     ) -> tuple[Bridge, ...]:
+    """The bridges from a dead end into the spines ``onto``: from a stop at the end, and
+    from one :data:`STOP_BACK` before it, the merges (validated) into each direction of
+    each."""
+    spine = net.spine_net.spines[end.ds.spine]
+    out: list[Bridge] = []
+    stops = sorted({spine.length, max(spine.length - STOP_BACK, 0.0)}, reverse=True)
+    for t in stops:
+        pose = directed_pose(spine, end.ds.forward, t)
+        res = end_portions(pose, net.spine_net.spines, world, limits, index=index,
+                           max_maneuvers=max_maneuvers, validated=True, reasons=None,
+                           rows=onto)
+        out.extend(Bridge(None, end.ds, t, DirectedSpine(m.spine, m.forward), m.entry_t, m)
+                   for m in res.merges)
+    return tuple(out)
+
+
+def dead_start_bridges(net: SmoothNet, end: DeadEnd, spine: int, world: World,
+                       limits: Limits, index: SpineIndex, max_maneuvers: int
+                       ) -> tuple[Bridge, ...]:
+    """The bridges into the spine of a dead end from spine ``spine`` near it: from a stop
+    on each direction of ``spine`` beside the dead end (at the dead end's projection),
+    the merges (validated) into the dead end's spine (into the directed spine that starts
+    there, or the other way)."""
+    spines = net.spine_net.spines
+    other = spines[spine]
+    out: list[Bridge] = []
+    t_a = min(max(other.param_of(end.point), 0.0), other.length)
+    for fwd in (True, False):
+        t = directed_param(other, fwd, t_a)
+        pose = directed_pose(other, fwd, t)
+        res = end_portions(pose, spines, world, limits, index=index,
+                           max_maneuvers=max_maneuvers, validated=True, reasons=None,
+                           rows=np.array([end.ds.spine], dtype=np.intp))
+        out.extend(Bridge(None, DirectedSpine(spine, fwd), t,
+                          DirectedSpine(m.spine, m.forward), m.entry_t, m)
+                   for m in res.merges)
     return tuple(out)
 
 
@@ -286,10 +413,16 @@ def reversed_csr(edge_start: NDArray[np.int64], edge_dst: NDArray[np.int64]
 
 
 __all__ = [
+    "DEAD_END_REACH",
     "STOP_BACK",
     "Bridge",
+    "DeadEnd",
     "Overlay",
+    "dead_end_bridges",
+    "dead_ends",
+    "dead_start_bridges",
     "reached",
     "reversed_csr",
+    "spines_near",
     "turn_bridges",
 ]

@@ -49,7 +49,19 @@ from planner.endportions.procedure import EndPortionResult, diverge_portions, en
 from planner.errors import InvariantError, PlannerWarning
 from planner.geometry import FloatArray, Pose
 from planner.limits import Limits
-from planner.query.bridges import Bridge, Overlay, reached, reversed_csr, turn_bridges
+from planner.query.bridges import (
+    DEAD_END_REACH,
+    Bridge,
+    DeadEnd,
+    Overlay,
+    dead_end_bridges,
+    dead_ends,
+    dead_start_bridges,
+    reached,
+    reversed_csr,
+    spines_near,
+    turn_bridges,
+)
 from planner.query.cost import CostModel, edge_costs
 from planner.query.geodesic import FreeGrid
 from planner.query.near import END_TOL, NearPath, near_path, pose_gap
@@ -143,12 +155,37 @@ FIRST_RADIUS = 2.0
 EXAMINE_BATCH = 128
 
 
-#: Removed turns bridged per round (those joining the two parts first, then the nearest
-#: at the smaller part's edge), and the most a query tries.
+#: Removed turns and dead ends bridged per round (those joining the two parts first,
+#: then the nearest at the smaller part's edge), and the most a query tries.
 BRIDGE_BATCH = 16
 
 
-BRIDGE_BUDGET = 64
+BRIDGE_BUDGET = 160
+
+
+#: :class:`_Gaps` kinds of a dead-end pair: from the dead end into a spine near it, and
+#: from that spine into the dead end's.
+_FROM_END, _INTO_END = 1, 2
+
+
+@dataclass(frozen=True)
+class _Gaps:
+    """Where the net may be bridged (:meth:`QueryPlanner._gaps`): per gap its key (a
+    removed turn's index, or ``-1 - p`` for dead-end pair ``p``), the spine it leaves and
+    the spine it lands on, its point ``(n, 2)`` [m], its dead end (an index into
+    ``ends``, -1 for a turn) and its kind (0 a turn, :data:`_FROM_END` or
+    :data:`_INTO_END`); the turns' count (they come first, the pairs after them); per dead
+    end, the spines near it."""
+
+    keys: NDArray[np.intp]
+    inc: NDArray[np.intp]
+    out: NDArray[np.intp]
+    xy: FloatArray
+    end_of: NDArray[np.intp]
+    kind: NDArray[np.int8]
+    n_turns: int
+    ends: tuple[DeadEnd, ...]
+    near: tuple[NDArray[np.intp], ...]
 
 
 @dataclass
@@ -253,13 +290,16 @@ class QueryPlanner:
                      np.array(net.edge_dst, dtype=np.int64))
         self._landmarks: dict[CostModel, Landmarks] = {}
         self._spine_marks: dict[CostModel, SpineMarks] = {}
-        #: Bridges over the junctions whose turns were all removed, per junction, built
-        #: when a query first needs them and kept for the next.
+        #: Bridges over the net's gaps (removed turns, dead-end pairs), per gap key, built
+        #: when a query first needs them and kept for the next; a dead end's bridges into
+        #: all its spines, per dead end.
         self._bridges: dict[int, tuple[Bridge, ...]] = {}
         self._removed: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None
         self._grid: FreeGrid | None = None
         self._removed_xy: FloatArray | None = None
         self._removed_rank: dict[int, int] | None = None
+        self._gaps_made: _Gaps | None = None
+        self._end_bridges: dict[int, tuple[Bridge, ...]] = {}
         n_v = net.n_vertices
         n = net.n_nodes
         self._csr_as_lists: tuple[list[int], list[int]] | None = None
@@ -657,16 +697,15 @@ class QueryPlanner:
         return self._removed
 
     def _bridged(self, ends: _Ends, model: CostModel, start: Pose, goal: Pose) -> _Found:
-        """The best path through the net with bridges over its removed turns, built as
-        needed: from the part of the net the sources reach and the part the targets are
-        reached from, the removed turns that lead from the first into the second first,
-        else those at the edge of the smaller part (into it, or out of it), nearest to the
-        other end of the query first, until the parts meet; a :class:`NoPathError` naming
-        where the building cuts the net when none joins them (``docs/query.md``,
-        "Bridges")."""
-        sn = self.net.spine_net
-        rem, inc, out = self._removed_turns()
-        mid = self._removed_at()
+        """The best path through the net with bridges over its gaps (removed turns and
+        dead ends, :meth:`_gaps`), built as needed: from the part of the net the sources
+        reach and the part the targets are reached from, the gaps that lead from the first
+        into the second first, else those at the edge of the smaller part (into it, or out
+        of it), nearest to the other end of the query first, until the parts meet; a
+        :class:`NoPathError` naming where the building cuts the net when none joins them
+        (``docs/query.md``, "Bridges")."""
+        gaps = self._gaps()
+        rem, inc, out, mid = gaps.keys, gaps.inc, gaps.out, gaps.xy
         to_s = np.hypot(mid[:, 0] - start.x, mid[:, 1] - start.y)
         to_g = np.hypot(mid[:, 0] - goal.x, mid[:, 1] - goal.y)
         tried = np.zeros(rem.shape[0], dtype=bool)
@@ -680,9 +719,9 @@ class QueryPlanner:
                 if found is not None:
                     return found
             part_s, part_g = self._parts(ends, model, overlay)
-            in_s = np.zeros(len(sn.spines), dtype=bool)
+            in_s = np.zeros(len(self.spines), dtype=bool)
             in_s[list(part_s)] = True
-            in_g = np.zeros(len(sn.spines), dtype=bool)
+            in_g = np.zeros(len(self.spines), dtype=bool)
             in_g[list(part_g)] = True
             open_ = ~tried
             meet = open_ & in_s[inc] & in_g[out]
@@ -698,14 +737,74 @@ class QueryPlanner:
             if not pick.size or budget <= 0:
                 raise self._disconnected(ends, start, goal, part_s, part_g,
                                          rem[tried], budget <= 0 and bool(pick.size))
-            pick = pick[:BRIDGE_BATCH]
-            budget -= int(pick.size)
+            # A round takes BRIDGE_BATCH turns or dead ends, in the order of their first
+            # gap: of a dead end, the picked pairs into it, and every pair out of it (its
+            # bridges into all its spines come from one construction).
+            end_of, kind = gaps.end_of[pick], gaps.kind[pick]
+            unit = np.where(kind == _FROM_END, -1 - 2 * end_of,
+                            np.where(kind == _INTO_END, -2 - 2 * end_of, pick))
+            _, first = np.unique(unit, return_index=True)
+            units = unit[np.sort(first)[:BRIDGE_BATCH]]
+            pick = pick[np.isin(unit, units)]
+            budget -= int(units.size)
+            out_of = (-1 - units[(units < 0) & (units % 2 == 1)]) // 2
+            if out_of.size:
+                pick = np.union1d(pick, np.flatnonzero(
+                    (gaps.kind == _FROM_END) & np.isin(gaps.end_of, out_of)))
             tried[pick] = True
             todo = [int(k) for k in rem[pick].tolist() if int(k) not in self._bridges]
             for k in todo:
-                self._bridges[k] = turn_bridges(self.net, [k], self.world, self.limits,
-                                                self.index, self.max_maneuvers)
+                self._bridges[k] = self._gap_bridges(gaps, k)
             known = self._known_bridges()
+
+    def _gaps(self) -> _Gaps:
+        """Where the net may be bridged (made once): its removed turns, then every dead end
+        with each spine within :data:`planner.query.bridges.DEAD_END_REACH` of it (from the
+        dead end into that spine), then the same pairs the other way (from that spine into
+        the dead end's)."""
+        if self._gaps_made is None:
+            rem, inc, out = self._removed_turns()
+            ends = dead_ends(self.net.spine_net)
+            pts = np.array([[e.point.x, e.point.y] for e in ends], dtype=float).reshape(-1, 2)
+            near = [rows[rows != e.ds.spine] for e, rows in zip(
+                ends, spines_near(pts, self._seg_a, self._seg_b, DEAD_END_REACH),
+                strict=True)]
+            n_near = np.array([r.size for r in near], dtype=np.intp)
+            end_of = np.repeat(np.arange(len(ends), dtype=np.intp), n_near)
+            onto = np.concatenate([*near, np.zeros(0, dtype=np.intp)])
+            own = np.array([e.ds.spine for e in ends], dtype=np.intp)[end_of]
+            n_pairs = int(onto.size)
+            self._gaps_made = _Gaps(
+                keys=np.concatenate([rem, -1 - np.arange(2 * n_pairs, dtype=np.intp)]),
+                inc=np.concatenate([inc, own, onto]),
+                out=np.concatenate([out, onto, own]),
+                xy=np.concatenate([self._removed_at(), pts[end_of], pts[end_of]]),
+                end_of=np.concatenate([np.full(rem.size, -1, dtype=np.intp), end_of, end_of]),
+                kind=np.concatenate([np.zeros(rem.size, dtype=np.int8),
+                                     np.full(n_pairs, _FROM_END, dtype=np.int8),
+                                     np.full(n_pairs, _INTO_END, dtype=np.int8)]),
+                n_turns=int(rem.size), ends=ends, near=tuple(near))
+        return self._gaps_made
+
+    def _gap_bridges(self, gaps: _Gaps, key: int) -> tuple[Bridge, ...]:
+        """The bridges of one gap of :meth:`_gaps` (``key``: a removed turn's index, or
+        ``-1 - p`` for the pair ``p`` after them); a dead end's bridges into all its
+        spines are built at once."""
+        if key >= 0:
+            return turn_bridges(self.net, [key], self.world, self.limits, self.index,
+                                self.max_maneuvers)
+        row = gaps.n_turns - 1 - key  # the pair's row: after the turns
+        e = int(gaps.end_of[row])
+        if gaps.kind[row] == _INTO_END:
+            return dead_start_bridges(self.net, gaps.ends[e], int(gaps.inc[row]), self.world,
+                                      self.limits, self.index, self.max_maneuvers)
+        built = self._end_bridges.get(e)
+        if built is None:
+            built = self._end_bridges[e] = dead_end_bridges(
+                self.net, gaps.ends[e], gaps.near[e], self.world, self.limits, self.index,
+                self.max_maneuvers)
+        onto = int(gaps.out[row])
+        return tuple(b for b in built if b.land_ds.spine == onto)
 
     def _removed_at(self) -> FloatArray:
         """The junction points of :meth:`_removed_turns` [m] (made once)."""
@@ -717,9 +816,9 @@ class QueryPlanner:
         return self._removed_xy
 
     def _known_bridges(self) -> list[Bridge]:
-        """The bridges built so far, in the order of the removed turns they cross."""
+        """The bridges built so far, in the order of the gaps (:meth:`_gaps`) they cross."""
         if self._removed_rank is None:
-            self._removed_rank = {k: i for i, k in enumerate(self._removed_turns()[0].tolist())}
+            self._removed_rank = {k: i for i, k in enumerate(self._gaps().keys.tolist())}
         rank = self._removed_rank
         return [b for k in sorted(self._bridges, key=rank.__getitem__) for b in self._bridges[k]]
 
@@ -749,11 +848,13 @@ class QueryPlanner:
     def _disconnected(self, ends: _Ends, start: Pose, goal: Pose, part_s: set[int],
                       part_g: set[int], tried: NDArray[np.intp], gave_up: bool
                       ) -> NoPathError:
-        """Why no path joins the start's part of the net and the goal's: their sizes, and
-        the junctions between them whose removed turns no bridge crosses, nearest first,
-        with why those turns were removed (``gave_up``: the bridge budget ran out first)."""
+        """Why no path joins the start's part of the net and the goal's: their sizes, the
+        junctions between them whose removed turns no bridge crosses, nearest first, with
+        why those turns were removed, and the dead ends tried (``gave_up``: the bridge
+        budget ran out first)."""
         sn = self.net.spine_net
-        junctions = sorted({sn.turns[k].junction for k in tried.tolist()}, key=lambda j: min(
+        keys = tried.tolist()
+        junctions = sorted({sn.turns[k].junction for k in keys if k >= 0}, key=lambda j: min(
             math.hypot(sn.junctions[j].point.x - start.x, sn.junctions[j].point.y - start.y),
             math.hypot(sn.junctions[j].point.x - goal.x, sn.junctions[j].point.y - goal.y)))
         where = []
@@ -765,14 +866,28 @@ class QueryPlanner:
                   f"the {ends.n_diverges} diverge candidates of {goal}: the part of the net "
                   f"the start reaches ({len(part_s)} spines) and the part that reaches the "
                   f"goal ({len(part_g)} spines) meet nowhere")
+        gaps = self._gaps()
+        ends_tried = {gaps.ends[int(gaps.end_of[gaps.n_turns - 1 - k])] for k in keys if k < 0}
+        near_end = sorted(ends_tried, key=lambda e: min(
+            math.hypot(e.point.x - start.x, e.point.y - start.y),
+            math.hypot(e.point.x - goal.x, e.point.y - goal.y)))
+        tried_what = []
         if where:
-            detail += (f"; no maneuver bridges the {len(junctions)} junctions between them "
-                       "where turns were removed, nearest " + "; ".join(where))
+            tried_what.append(f"the {len(junctions)} junctions between them where turns were "
+                              "removed, nearest " + "; ".join(where))
+        if near_end:
+            tried_what.append(
+                f"the {len(near_end)} dead ends of spines between them (into the spines "
+                f"within {DEAD_END_REACH:g} m), nearest "
+                + "; ".join(f"({e.point.x:.2f}, {e.point.y:.2f})" for e in near_end[:3]))
+        if tried_what:
+            detail += "; no maneuver bridges " + ", nor ".join(tried_what)
         else:
-            detail += "; no junction between them lost a turn"
+            detail += ("; no junction between them lost a turn and no spine ends short of "
+                       "another there")
         if gave_up:
-            detail += (f" (after {BRIDGE_BUDGET} removed turns tried; more remain, not "
-                       "tried)")
+            detail += (f" (after {BRIDGE_BUDGET} removed turns and dead ends tried; more "
+                       "remain, not tried)")
         return NoPathError(NoPathReason.DISCONNECTED, detail)
 
     # ------------------------------------------------------------------ reach

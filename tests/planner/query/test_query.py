@@ -35,6 +35,7 @@ from planner.query import (
     check_plan_json,
     edge_costs,
 )
+from planner.query.bridges import dead_ends
 from planner.roadmaps import DirectedSpine, EdgeKind, SmoothNet, build_smooth_net
 from planner.roadmaps import directed_pose as directed_pose_on
 from planner.world import MapWarning, OfficeLayout, Rect, World, load_map, synthetic_office_layout
@@ -96,13 +97,17 @@ def _pose_gap(a: Pose, b: Pose) -> tuple[float, float]:
     return a.distance_to(b), abs(wrap_angle(a.theta - b.theta))
 
 
-def _assert_good_path(office: Office, path: Path, start: Pose, goal: Pose) -> None:
+def _assert_good_path(office: Office, path: Path, start: Pose, goal: Pose, *,
+                      bridged: bool = False) -> None:
+    """Valid, from ``start`` to ``goal``, with one forward smooth piece (with ``bridged``:
+    at least one, every one forward)."""
     assert [str(v) for v in validate(path, office.world, LIMITS)] == []
     for want, got in ((start, path.start), (goal, path.end)):
         dp, dt = _pose_gap(want, got)
         assert dp <= 1e-6 and dt <= 1e-6
     smooth = [p for p in path.pieces if p.smooth]
-    assert len(smooth) == 1 and smooth[0].direction == 1
+    assert smooth and all(p.direction == 1 for p in smooth)
+    assert bridged or len(smooth) == 1
 
 
 # --- cost models --------------------------------------------------------------------------
@@ -301,7 +306,9 @@ def test_without_maneuvers_reversed_ends_still_validate(
     except NoPathError as exc:
         assert isinstance(exc.reason, NoPathReason) and exc.detail
         return
-    _assert_good_path(office, res.path, start, goal)
+    # Without maneuvers the net may be cut for these ends (a dead end beside a room's
+    # spines, say); a bridged path has a smooth piece per leg.
+    _assert_good_path(office, res.path, start, goal, bridged=True)
     assert next(p for p in res.path.pieces if p.smooth).length > 0.0
 
 
@@ -852,6 +859,105 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
     stops = len(path.pieces) - 1
     assert total >= model.c1 * path.length + min(model.reversal_penalty,
                                                  model.stop_penalty) * stops - 1e-9
+
+
+def _two_corridors_with_a_short_door_spine(short: float, cw: float = 1.4, dw: float = 1.0
+                                           ) -> tuple[World, SmoothNet, float, float]:
+    """Two corridors joined by a door, with hand-made spines: one along each corridor and
+    one down the door from the upper corridor's spine, stopping ``short`` [m] before the
+    lower one (no junction there, as where a scanned door's spine ends to the side)."""
+    from planner.geometry import Point
+    from planner.roadmaps.junctions import build_spine_net
+    from planner.roadmaps.smoothing import smooth_net
+    from planner.roadmaps.smoothnet import finish_net
+    from planner.roadmaps.spinenet import Spine, SpineKind
+
+    y1, y2, y3 = cw, cw + 1.6, 2 * cw + 1.6
+    world = World.from_polygons([[0, 0], [12, 0], [12, y1], [6 + dw / 2, y1], [6 + dw / 2, y2],
+                                 [12, y2], [12, y3], [0, y3], [0, y2], [6 - dw / 2, y2],
+                                 [6 - dw / 2, y1], [0, y1]], name="two corridors")
+    lo_y, up_y = cw / 2, y2 + cw / 2
+    spines = [Spine(0, Point(0.5, up_y), Point(11.5, up_y), SpineKind.BISECTOR),
+              Spine(1, Point(0.5, lo_y), Point(11.5, lo_y), SpineKind.BISECTOR),
+              Spine(2, Point(6.0, up_y), Point(6.0, lo_y + short), SpineKind.BISECTOR)]
+    sn = build_spine_net(world, spines, method="sensor", r0=LIMITS.r0)
+    result = smooth_net(sn, world, LIMITS)
+    return world, finish_net(sn, result.smoothed, result.removed, world, CFG, 0.0), lo_y, up_y
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_dead_ends_are_the_spine_ends_no_junction_is_at(offices: list[Office],
+                                                        which: int) -> None:
+    """Checked against the junctions' points, on generated offices: a directed spine's
+    end is dead exactly when no junction on that spine lies at it."""
+    sn = offices[which].net.spine_net
+    dead = {(e.ds.spine, e.ds.forward) for e in dead_ends(sn)}
+    at: dict[int, list[tuple[float, float]]] = {}
+    for j in sn.junctions:
+        for k in (j.spine_i, j.spine_j):
+            at.setdefault(k, []).append((j.point.x, j.point.y))
+    for k, sp in enumerate(sn.spines):
+        for fwd, end in ((True, sp.b), (False, sp.a)):
+            near = any(math.hypot(x - end.x, y - end.y) <= 1e-6 for x, y in at.get(k, []))
+            assert ((k, fwd) in dead) == (not near), (k, fwd)
+    assert dead, "an office net has spines that end against a wall"
+
+
+def _bridged_between(planner: QueryPlanner, start: Pose, goal: Pose, from_spine: int,
+                     to_spine: int) -> Path:
+    """The path :meth:`QueryPlanner._bridged` gives when the start's candidates are on
+    ``from_spine`` only and the goal's on ``to_spine`` only (the net alone joins none)."""
+    import planner.query.planner as query_mod
+
+    model = planner.cost_model("length")
+    ends = query_mod._Ends()
+    d_s = query_mod.spine_distances(planner._seg_a, planner._seg_b, start.x, start.y)
+    d_g = query_mod.spine_distances(planner._seg_a, planner._seg_b, goal.x, goal.y)
+    b_s, b_g = planner._end_bounds(model, d_s, d_g)
+    side_s = planner._side(start, d_s, b_s, goal=False, reverse=False, model=model)
+    side_g = planner._side(goal, d_g, b_g, goal=True, reverse=False, model=model)
+    planner._examine(side_s, start, goal, np.array([from_spine], dtype=np.intp), ends, model,
+                     False)
+    planner._examine(side_g, start, goal, np.array([to_spine], dtype=np.intp), ends, model,
+                     False)
+    assert ends.sources and ends.targets
+    assert planner._search(ends, model, goal) is None
+    src, tgt, legs, total, _ = planner._bridged(ends, model, start, goal)
+    assert len(legs) > 1 and all(b is not None and b.junction is None for _, b in legs[:-1])
+    path = planner._assemble(src, tgt, legs)
+    stops = len(path.pieces) - 1
+    assert total >= path.length + min(model.reversal_penalty, model.stop_penalty) * stops - 1e-9
+    return path
+
+
+def test_a_door_spine_that_stops_short_is_bridged_at_its_dead_end() -> None:
+    """The door's spine ends 0.35 m above the lower corridor's spine, beside no junction
+    (corridors and door 2.4 m wide, room for the merge up the door as well as down):
+    the net cannot go from one corridor to the other there, and no turn was removed; with
+    the start's candidates on the upper corridor and the goal's on the lower one, bridges
+    at the dead end join them, down the door (a stop at the dead end, then the end
+    portions' merge) and up it (a stop on the lower spine beside the dead end, then the
+    merge into the door's spine): valid paths of several smooth pieces, every stop paid."""
+    world, net, lo_y, up_y = _two_corridors_with_a_short_door_spine(0.35, cw=2.4, dw=2.4)
+    sn = net.spine_net
+    assert not any({j.spine_i, j.spine_j} == {1, 2} for j in sn.junctions)
+    assert DirectedSpine(2, True) in {e.ds for e in dead_ends(sn)}
+    planner = QueryPlanner(world, net, CFG)
+    upper, lower = Pose(1.5, up_y, 0.0), Pose(10.5, lo_y, 0.0)
+    # Up the door to a goal facing west: the door's turn into the upper spine leads to it.
+    upper_west = Pose(1.5, up_y, math.pi)
+    for start, goal, a, b in ((upper, lower, 0, 1), (lower, upper_west, 1, 0)):
+        path = _bridged_between(planner, start, goal, a, b)
+        assert [str(v) for v in validate(path, world, LIMITS)] == []
+        assert sum(p.smooth for p in path.pieces) > 1
+        assert _pose_close(path.start, start) and _pose_close(path.end, goal)
+    # The plain query needs no bridge, and with a door spine that reaches the lower one
+    # there is no dead end beside it.
+    plan = planner.plan(upper, lower, cost="length")
+    assert plan.status == "ok" and plan.path is not None
+    assert [str(v) for v in validate(plan.path, world, LIMITS)] == []
+    _, joined, _, _ = _two_corridors_with_a_short_door_spine(0.0, cw=2.4, dw=2.4)
+    assert DirectedSpine(2, True) not in {e.ds for e in dead_ends(joined.spine_net)}
 
 
 # --- stops: only at real curvature jumps -------------------------------------------------------
