@@ -903,6 +903,54 @@ def test_dead_ends_are_the_spine_ends_no_junction_is_at(offices: list[Office],
     assert dead, "an office net has spines that end against a wall"
 
 
+@settings(max_examples=examples(12))
+@given(st.integers(0, 1), st.integers(0, 10_000), st.booleans())
+def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
+    offices: list[Office], m: int, pick: int, into: bool
+) -> None:
+    """On generated offices, every bridge of a dead end (out of it into a spine nearby,
+    or from a spine nearby into it) starts at a stop on its directed spine, lands on the
+    spine it names with that spine's heading, and drives a path the validator passes."""
+    from planner.query.bridges import (
+        DEAD_END_REACH,
+        STOP_BACK,
+        dead_end_bridges,
+        dead_start_bridges,
+        spines_near,
+    )
+
+    office = offices[m]
+    sn = office.net.spine_net
+    ends = dead_ends(sn)
+    end = ends[pick % len(ends)]
+    planner = office.planner
+    pts = np.array([[end.point.x, end.point.y]])
+    near = spines_near(pts, planner._seg_a, planner._seg_b, DEAD_END_REACH)[0]
+    near = near[near != end.ds.spine]
+    assume(near.size)
+    if into:
+        other = int(near[pick % near.size])
+        bridges = dead_start_bridges(office.net, end, other, office.world, LIMITS,
+                                     planner.index, planner.max_maneuvers)
+        assert all(b.land_ds.spine == end.ds.spine and b.stop_ds.spine == other
+                   for b in bridges)
+    else:
+        bridges = dead_end_bridges(office.net, end, near, office.world, LIMITS,
+                                   planner.index, planner.max_maneuvers)
+        length = sn.spines[end.ds.spine].length
+        assert all(b.stop_ds == end.ds and b.land_ds.spine in set(near.tolist())
+                   and min(abs(b.stop_t - length),
+                           abs(b.stop_t - max(length - STOP_BACK, 0.0))) <= 1e-9
+                   for b in bridges)
+    for b in bridges:
+        stop = directed_pose_on(sn.spines[b.stop_ds.spine], b.stop_ds.forward, b.stop_t)
+        path = b.merge.path()
+        assert _pose_gap(path.start, stop)[0] <= 1e-6 and _pose_gap(path.start, stop)[1] <= 1e-6
+        land = directed_pose_on(sn.spines[b.land_ds.spine], b.land_ds.forward, b.land_t)
+        assert _pose_gap(path.end, land)[0] <= 1e-6 and _pose_gap(path.end, land)[1] <= 1e-6
+        assert [str(v) for v in validate(path, office.world, LIMITS)] == []
+
+
 def _bridged_between(planner: QueryPlanner, start: Pose, goal: Pose, from_spine: int,
                      to_spine: int) -> Path:
     """The path :meth:`QueryPlanner._bridged` gives when the start's candidates are on
