@@ -172,7 +172,8 @@ def _smooth_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray
 
 
 def _join_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
-                   t_lo: float, t_hi: float, kappa_dot_max: float) -> _Geometry:
+                   t_lo: float, t_hi: float, beta_: float, kappa_dot_max: float
+                   ) -> _Geometry:
     """The joined merges from a forward ``arc`` at the deflections ``alpha``
     (:func:`planner.endportions.kernels.join_geometry`)."""
     a = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
@@ -181,7 +182,7 @@ def _join_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
         float(arc.radius), float(c[0]), float(c[1]), float(arc.mode), float(arc.start.theta),
         float(arc.extent), float(sigma), float(t_lo), float(fr.phi), float(fr.e0[0]),
         float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]), float(fr.n[1]),
-        float(t_hi), a, float(kappa_dot_max), ALPHA_MAX)
+        float(t_hi), a, float(kappa_dot_max), ALPHA_MAX, float(beta_))
     return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
 
 
@@ -299,16 +300,19 @@ def _build(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float
 
 
 def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: float,
-            q: FloatArray, lam: float) -> bool:
+            q: FloatArray, lam: float, final_radius: float | None = None) -> bool:
     """:func:`_build`'s checks (tangent line, final spiral), failures counted: whether the
     merge at ``alpha`` exists. The departure turn only decides how it starts.
+    ``final_radius``: the circle the final spiral circumscribes [m] (default the arc's,
+    ``r_min``; a joined merge's below beta is larger).
 
     The checks are exact (:func:`planner.endportions.kernels.merge_checks`): the line's ends and the
     line keep ``r0`` (``q`` lies on the clear sweep of a maneuvering arc from the free
     start, so in free space, and a line that keeps ``r0`` crosses no wall), and the final
     spiral's BR2 keeps ``r0``.
     """
-    res = ctx.merge_checks(q, psi, lam, arc.radius, sigma * alpha)
+    radius = arc.radius if final_radius is None else final_radius
+    res = ctx.merge_checks(q, psi, lam, radius, sigma * alpha)
     if res == kernels.LINE_BLOCKED:
         ctx.fail("tangent line")
         return False
@@ -343,10 +347,14 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
     :func:`planner.endportions.kernels.smooth_point` (its ``q`` ends the departure
     spirals, whose clearance the caller has checked). ``joined``: the joined merge of
     :func:`planner.endportions.kernels.join_point` (its ``q`` ends the half-spiral after
-    the arc, whose clearance the caller has checked); the smooth part starts with the arc.
+    the arc, whose clearance the caller has checked); the smooth part starts with the arc,
+    and its final spiral circumscribes the circle of
+    :func:`planner.endportions.kernels.final_radius` (larger than ``r_min`` below beta).
     """
     r = arc.radius
-    final = CubicSpiral.from_radius(r, sigma * alpha)
+    r_final = (kernels.final_radius(float(alpha), float(r), ctx.beta,
+                                    ctx.limits.kappa_dot_max) if joined else r)
+    final = CubicSpiral.from_radius(r_final, sigma * alpha)
     end_pieces = list(arc.prefix)
     lead: list[Segment] = []
     arcs = len(arc.prefix)
@@ -424,6 +432,16 @@ def _alpha_grid(beta_: float) -> FloatArray:
     """The grid of merging deflections of every range, descending to ``beta`` [rad]
     (one read-only array per ``beta``)."""
     grid = np.append(np.arange(ALPHA_CAP, beta_, -_ALPHA_STEP), beta_)
+    grid.setflags(write=False)
+    return grid
+
+
+@lru_cache(maxsize=16)
+def _join_grid(beta_: float) -> FloatArray:
+    """The grid of a joined merge's descent: :func:`_alpha_grid` continued below ``beta``
+    (:func:`planner.endportions.kernels.join_grid`; one read-only array per ``beta``)."""
+    base = _alpha_grid(beta_)
+    grid = kernels.join_grid(base, float(base[0] - base[1])) if base.size > 1 else base
     grid.setflags(write=False)
     return grid
 

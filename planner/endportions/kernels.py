@@ -253,6 +253,41 @@ def departure_size(delta: float, r: float, beta: float, kdot: float) -> float:
     return spiral_dh(delta)[0] * math.sqrt(6.0 * delta / kdot) * (1.0 + _KDOT_MARGIN)
 
 
+#: Smallest final turn of a joined merge, as a fraction of beta (``docs/endportions.md``,
+#: "Joined departures": below beta its final spiral is the least one that meets
+#: kappa_dot_max). Smaller turns put ``S1`` ever further along the spine, beyond the
+#: places the larger turns have tried.
+JOIN_TURN_FRACTION = 0.5
+
+
+@njit(cache=True, nogil=True)
+def final_radius(alpha: float, r: float, beta: float, kdot: float) -> float:
+    """Radius [m] of the circle a final spiral of deflection ``alpha`` [rad]
+    circumscribes: the ``r_min`` circle ``r`` from ``beta`` up (VI.E.2), and below
+    ``beta`` the larger circle of the least spiral that meets kappa_dot_max
+    (:func:`departure_size`, 4.12 and 4.16), which is ``r`` again at ``beta``."""
+    a = abs(alpha)
+    if a >= beta:
+        return r
+    return departure_size(a, r, beta, kdot) / (2.0 * math.sin(0.5 * a))
+
+
+@njit(cache=True, nogil=True)
+def join_grid(grid: np.ndarray, step: float) -> np.ndarray:
+    """The merging deflections a joined merge's descent scans [rad]: ``grid`` (descending
+    to ``beta``, its last point) continued below ``beta`` by ``step`` down to
+    :data:`JOIN_TURN_FRACTION` of it."""
+    beta = grid[grid.shape[0] - 1]
+    floor = JOIN_TURN_FRACTION * beta
+    n_low = max(math.ceil((beta - floor) / step) - 1, 0)
+    out = np.empty(grid.shape[0] + n_low + 1)
+    out[:grid.shape[0]] = grid
+    for j in range(n_low):
+        out[grid.shape[0] + j] = beta - (j + 1) * step
+    out[out.shape[0] - 1] = floor
+    return out
+
+
 @njit(cache=True, nogil=True)
 def _smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx: float,
                   sy: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
@@ -427,17 +462,18 @@ def join_shape(r: float, kdot: float, alpha_max: float
 def _join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
                 sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
                 uy: float, nx: float, ny: float, length: float, alpha: float, sa: float,
-                ca: float, eta: float, r_eff: float, tau: float
+                ca: float, eta: float, r_eff: float, tau: float, beta: float, kdot: float
                 ) -> tuple[float, float, float, float, float, float, bool]:
     """The joined merge of deflection ``alpha`` from a forward arc (start heading
     ``theta``): the arc to the point ``q'`` of heading ``psi - mode eta``, the half-spiral
     of :func:`join_shape` (turning by ``eta``) to ``q`` with heading ``psi = phi - sigma
     alpha``, the tangent line, the final spiral. The half-spiral's end lies on the line
     tangent to the circle of radius ``r_eff`` about the arc's centre, ``tau`` beyond its
-    point of contact. As :func:`_merge_point`: ``psi``, ``q``, ``lam``, ``t``, ``delta``
-    (the whole departure turn, arc and half) and whether it exists (the arc's part
-    ``delta - eta`` within ``[0, extent]``, ``lam >= 0``, ``S1`` within ``[t_lo,
-    length]``)."""
+    point of contact. The final spiral circumscribes the circle of :func:`final_radius`
+    (``r`` from ``beta`` up, larger below it). As :func:`_merge_point`: ``psi``, ``q``,
+    ``lam``, ``t``, ``delta`` (the whole departure turn, arc and half) and whether it
+    exists (the arc's part ``delta - eta`` within ``[0, extent]``, ``lam >= 0``, ``S1``
+    within ``[t_lo, length]``)."""
     psi = phi - sigma * alpha
     delta = ((psi - theta) * mode) % TWO_PI
     if delta > TWO_PI - 1e-9:
@@ -450,8 +486,9 @@ def _join_point(r: float, cx: float, cy: float, mode: float, theta: float, exten
     ry = qy - e0y
     z_q = rx * nx + ry * ny
     t_q = rx * ux + ry * uy
-    lam = (sigma * z_q - r * (1.0 - ca)) / sa
-    t = t_q + lam * ca + r * sa
+    r_f = final_radius(alpha, r, beta, kdot)
+    lam = (sigma * z_q - r_f * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r_f * sa
     on_arc = delta - eta
     ok = (on_arc >= -1e-12 and on_arc <= extent and lam >= -1e-12 and t >= t_lo
           and t <= length)
@@ -462,7 +499,8 @@ def _join_point(r: float, cx: float, cy: float, mode: float, theta: float, exten
 def join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
                sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
                uy: float, nx: float, ny: float, length: float, alpha: float, kdot: float,
-               alpha_max: float) -> tuple[float, float, float, float, float, float, bool]:
+               alpha_max: float, beta: float
+               ) -> tuple[float, float, float, float, float, float, bool]:
     """:func:`_join_point` of one deflection ``alpha`` [rad] (not ok when the arc has no
     half-spiral within ``alpha_max``, :func:`join_shape`)."""
     _, a_j, _, _, r_eff, tau = join_shape(r, kdot, alpha_max)
@@ -470,14 +508,14 @@ def join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent
         return math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, False
     return _join_point(r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
                        nx, ny, length, alpha, math.sin(alpha), math.cos(alpha), 0.5 * a_j,
-                       r_eff, tau)
+                       r_eff, tau, beta, kdot)
 
 
 @njit(cache=True, nogil=True)
 def join_geometry(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
                   sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
                   uy: float, nx: float, ny: float, length: float, alphas: np.ndarray,
-                  kdot: float, alpha_max: float
+                  kdot: float, alpha_max: float, beta: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                              np.ndarray, np.ndarray]:
     """:func:`join_point` for each of ``alphas`` (arrays as :func:`merge_geometry`)."""
@@ -492,7 +530,7 @@ def join_geometry(r: float, cx: float, cy: float, mode: float, theta: float, ext
     for k in range(m):
         psi[k], qx[k], qy[k], lam[k], t[k], delta[k], ok[k] = join_point(
             r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-            length, alphas[k], kdot, alpha_max)
+            length, alphas[k], kdot, alpha_max, beta)
     return psi, qx, qy, lam, t, delta, ok
 
 
@@ -639,7 +677,8 @@ def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
         if math.isnan(a_j):
             return False
         return _join_point(r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                           uy, nx, ny, length, alpha, sa, ca, 0.5 * a_j, r_eff, tau)[6]
+                           uy, nx, ny, length, alpha, sa, ca, 0.5 * a_j, r_eff, tau, beta,
+                           kdot)[6]
     return _smooth_point(r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy,
                          nx, ny, length, alpha, sa, ca, beta, kdot, min_length)[6]
 
@@ -1023,15 +1062,17 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
             return top, math.nan, math.nan, n_line, n_spiral, 0
     # Step 6.4: the largest alpha up to top whose smooth merge passes, and the largest
     # whose joined merge does.
-    vals = np.empty(grid.shape[0] + 2)
+    j_grid = join_grid(grid, grid[0] - grid[1]) if grid.shape[0] > 1 else grid
+    vals = np.empty(j_grid.shape[0] + 2)
     order = np.empty(max_tries)
-    g_sin = np.sin(grid)
-    g_cos = np.cos(grid)
     found = np.full(2, math.nan)
     for w in range(2):
         way = WAY_SMOOTH if w == 0 else WAY_JOIN
+        w_grid = grid if w == 0 else j_grid
+        g_sin = np.sin(w_grid)
+        g_cos = np.cos(w_grid)
         c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                     uy, nx, ny, length, True, grid, g_sin, g_cos, 0.0, False, way, beta,
+                     uy, nx, ny, length, True, w_grid, g_sin, g_cos, 0.0, False, way, beta,
                      top, sx, sy, kdot, min_length, alpha_tol, split_k, max_tries, vals,
                      order, alpha_max)
         a_w, nl, ns, status = _first_passing(
@@ -1212,9 +1253,10 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
             _, _, _, lam_j, t_j, delta_j, _ = join_point(
                 ri, cx[i], cy[i], mode[i], theta[i], extent[i], sigma[i], t_lo[i], phi[i],
                 e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], joined,
-                kdot, alpha_max)
+                kdot, alpha_max, beta)
             rest_j = (join_departure_length(ri, delta_j, kdot, alpha_max, min_length)
-                      + (lam_j if lam_j > min_length else 0.0) + _spiral_length(ri, joined))
+                      + (lam_j if lam_j > min_length else 0.0)
+                      + _spiral_length(final_radius(joined, ri, beta, kdot), joined))
             # Without a smooth merge the arc's stops at q: the joined one has no stop.
             if (not smooth or rest_j < rest[k]
                     or (rest_j == rest[k] and joined > a)):
@@ -1244,6 +1286,7 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
     sa = math.sin(a)
     ca = math.cos(a)
     a_j = d_j = h_j = 0.0
+    radius = r
     if way == WAY_SMOOTH:
         psi, qx, qy, lam, _, delta, ok = _smooth_point(
             r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
@@ -1254,15 +1297,16 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
             return INFEASIBLE, False
         psi, qx, qy, lam, _, delta, ok = _join_point(
             r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-            length, a, sa, ca, 0.5 * a_j, r_eff, tau)
+            length, a, sa, ca, 0.5 * a_j, r_eff, tau, beta, kdot)
+        radius = final_radius(a, r, beta, kdot)
     else:
         psi, qx, qy, lam, _, delta, ok = _merge_point(
             r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
             length, a, sa, ca)
     if not ok:
         return INFEASIBLE, False
-    code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py, cover, wa, wb,
-                            r0, min_length)
+    code = _checks_anywhere(qx, qy, psi, lam, radius, sigma * a, la, lb, px, py, cover, wa,
+                            wb, r0, min_length)
     if code != PASS or way == WAY_ARC:
         return code, code == PASS
     if way == WAY_JOIN:

@@ -48,6 +48,7 @@ from planner.endportions.construction import (
     _Geometry,
     _geometry,
     _join_geometry,
+    _join_grid,
     _mode_name,
     _nonstop,
     _passes,
@@ -274,7 +275,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
                                   float(t_lo), float(fr.phi), float(fr.e0[0]),
                                   float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
                                   float(fr.n[0]), float(fr.n[1]), float(t_hi), a, kdot,
-                                  ALPHA_MAX)
+                                  ALPHA_MAX, ctx.beta)
 
     def made_joined(a: float) -> MergeCandidate:
         psi, qx, qy, lam, t, delta, _ = join_geo(a)
@@ -286,7 +287,8 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         if not ok:
             return None
         q = np.array([qx, qy])
-        if not _passes(ctx, arc, sigma, a, psi, q, lam):
+        r_f = kernels.final_radius(float(a), float(r), ctx.beta, kdot)
+        if not _passes(ctx, arc, sigma, a, psi, q, lam, r_f):
             return None
         if not ctx.join_clear(arc, q, psi):
             return None
@@ -344,12 +346,12 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         return _smooth_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
     def join_geometry(alphas: FloatArray) -> _Geometry:
-        return _join_geometry(arc, fr, sigma, alphas, t_lo, t_hi, kdot)
+        return _join_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
     order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
                         smooth_geometry)
     better = _first_passing(order, attempt_smooth, passes)
-    order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
+    order = _descending(arc, fr, sigma, _join_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
                         join_geometry)
     joined = _first_passing(order, attempt_joined, passes)
     ways = [c for c in (better, joined) if c is not None]
@@ -368,8 +370,8 @@ class _Contexts(dict[int, _Context]):
         return ctx
 
 
-def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
-                ) -> dict[int, tuple[int, int, int, float, float]]:
+def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
+                kappa_dot_max: float) -> dict[int, tuple[int, int, int, float, float]]:
     """Lower bounds of the :func:`_selection_key` of each triple's candidate, per row.
 
     The candidate of a triple (if any) has its ``alpha`` in ``[beta, top]``, ``top`` the
@@ -387,7 +389,12 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     6.4 keep these bounds: their ``S1`` lies on the same part of the spine, and a spiral
     below beta is longer than the arc of the same deflection on the ``r_min`` circle; so
     are the joined departures, ``r (delta - eta) + l / 2 >= r delta`` since the half turns
-    by ``eta = 2 (l / 2) / (3 r)``.
+    by ``eta = 2 (l / 2) / (3 r)``. A joined merge of a forward arc may also turn below
+    beta, down to ``JOIN_TURN_FRACTION beta`` with the least final spiral of its turn
+    (:func:`planner.endportions.kernels.final_radius`), whose length and excess over its
+    chord also grow with the turn: for forward arcs the length bound is the smaller of the
+    one above and the same bound over ``[JOIN_TURN_FRACTION beta, top]``. Such a join
+    always departs (``delta >= eta``), so the count of arcs holds.
     """
     out: dict[int, tuple[int, int, int, float, float]] = {}
     if not rows:
@@ -396,14 +403,19 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     top = np.where(orders.counts[idx] > 0, orders.tries[idx, 0], beta_)
     r = ps.r[idx]
     sigma, mode, dirn = ps.sigma[idx], ps.mode[idx], ps.dirn[idx]
-    psi = ps.phi[idx] - sigma * beta_
-    d_beta = np.mod((psi - ps.theta[idx]) * dirn * mode, TWO_PI)
-    d_beta = np.where(d_beta > TWO_PI - 1e-9, 0.0, d_beta)
-    span = np.maximum(top - beta_, 0.0)
     rising = -sigma * dirn * mode > 0.0
-    d_min = np.where(rising, np.where(d_beta + span >= TWO_PI - _BOUND_SLACK, 0.0, d_beta),
-                     np.maximum(d_beta - span, 0.0))
-    d_min = np.maximum(d_min - _BOUND_SLACK, 0.0)
+
+    def least_departure(lo: float) -> NDArray[np.float64]:
+        # The smallest departure deflection over alpha in [lo, top].
+        psi = ps.phi[idx] - sigma * lo
+        d_lo = np.mod((psi - ps.theta[idx]) * dirn * mode, TWO_PI)
+        d_lo = np.where(d_lo > TWO_PI - 1e-9, 0.0, d_lo)
+        span = np.maximum(top - lo, 0.0)
+        d = np.where(rising, np.where(d_lo + span >= TWO_PI - _BOUND_SLACK, 0.0, d_lo),
+                     np.maximum(d_lo - span, 0.0))
+        return np.asarray(np.maximum(d - _BOUND_SLACK, 0.0), dtype=float)
+
+    d_min = least_departure(beta_)
     departs = d_min * r > _MIN_LENGTH
     # Distance from the arc's start to the part of the spine S1 can lie on.
     arcs = ps.arcs
@@ -419,6 +431,13 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     final = 2.0 * r * s_b / d_b
     excess = 2.0 * r * s_b * (1.0 / d_b - 1.0)
     rest = np.maximum(dist + excess, r * d_min + final)
+    # The joined merges of forward arcs below beta (their least final spirals).
+    a_lo = kernels.JOIN_TURN_FRACTION * beta_
+    size_lo = float(kernels.departure_size(a_lo, 1.0, beta_, kappa_dot_max))
+    final_lo = size_lo / _d_of(a_lo)
+    excess_lo = final_lo - size_lo
+    rest_lo = np.maximum(dist + excess_lo, r * least_departure(a_lo) + final_lo)
+    rest = np.where(ps.dirn[idx] > 0.0, np.minimum(rest, rest_lo), rest)
     back = np.array([a.backward_count for a in arcs], dtype=np.int64)[of_arc]
     n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[of_arc]
     prefix = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[of_arc]
@@ -629,7 +648,7 @@ class _MergeRun:
             blocked = screen.tries
             tried = list(blocked)
             if self.first_only:
-                bounds = _key_bounds(ps, tried, orders, man.beta)
+                bounds = _key_bounds(ps, tried, orders, man.beta, limits.kappa_dot_max)
                 rows_of: dict[int, list[int]] = {}
                 for i in tried:
                     rows_of.setdefault(owner[i], []).append(i)
@@ -748,7 +767,8 @@ class _MergeRun:
                      screen: _Screen,
                      triple: Callable[[int], tuple[ManeuverArc, int, _Frame]]) -> None:
         """Target ``j``'s step 10 over its live triples ``rows`` by :func:`_first_valid`."""
-        bounds = _key_bounds(ps, rows, orders, self.man.beta)
+        bounds = _key_bounds(ps, rows, orders, self.man.beta,
+                             self.limits.kappa_dot_max)
         compute = partial(_triple_candidate, self.ctxs[j], triple, self.targets[j], orders,
                           screen.tries)
         best = _first_valid(rows, bounds, compute, self.world, self.limits, self.ctxs[j],
@@ -776,7 +796,7 @@ class _MergeRun:
                 float(arc.extent), float(sigma), t_lo, float(fr.phi), float(fr.e0[0]),
                 float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]),
                 float(fr.n[1]), float(fr.length), alpha, self.limits.kappa_dot_max,
-                ALPHA_MAX)
+                ALPHA_MAX, self.man.beta)
         elif smooth:
             st = arc.start
             psi, qx, qy, lam, t, delta, _ = kernels.smooth_point(

@@ -22,9 +22,11 @@ from planner.endportions.kernels import (
     circle_extent,
     departure_count,
     departure_size,
+    final_radius,
     first_orders,
     join_clear,
     join_geometry,
+    join_grid,
     join_point,
     join_shape,
     level_triples,
@@ -102,9 +104,11 @@ def warm_up() -> None:
     departure_size(0.2, 0.5, 0.5, 8.0)
     join_shape(0.5, 8.0, 4.9)
     join_point(0.5, 0.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 5.0,
-               1.0, 8.0, 4.9)
+               1.0, 8.0, 4.9, 0.5)
     join_geometry(0.5, 0.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0,
-                  5.0, one, 8.0, 4.9)
+                  5.0, one, 8.0, 4.9, 0.5)
+    final_radius(0.2, 0.5, 0.5, 8.0)
+    join_grid(np.array([1.0, 0.5]), 0.5)
     for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
         join_clear(0.0, 0.0, 0.0, 1.0, 1.0, 0.5, 0.1, la, lb, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],

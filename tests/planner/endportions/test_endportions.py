@@ -977,7 +977,7 @@ def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limit
         ps = _Pairs.of(triples)
         orders = _first_orders(ps, man.beta)
         tried = orders.rows().tolist()
-        bounds = _key_bounds(ps, tried, orders, man.beta)
+        bounds = _key_bounds(ps, tried, orders, man.beta, limits.kappa_dot_max)
         ctx = _Context(world, limits, man.beta, man.local, True)
         for i in tried:
             arc, sigma, fr = triples[i]
@@ -1229,7 +1229,7 @@ def test_joined_departures_are_c2_and_end_where_the_merge_leaves(
     _, qx, qy, lam, _, d_got, ok = k.join_point(
         r, *arc.centre, float(mode), theta, arc.extent, 1.0, -math.inf, phi, 0.0, 0.0,
         math.cos(phi), math.sin(phi), -math.sin(phi), math.cos(phi), math.inf, alpha,
-        limits.kappa_dot_max, ALPHA_MAX)
+        limits.kappa_dot_max, ALPHA_MAX, beta(limits.kappa_max, limits.kappa_dot_max))
     if delta < eta - 1e-9:
         assert not ok
         return
@@ -1281,3 +1281,77 @@ def test_joined_departures_leave_forward_arcs_without_a_stop() -> None:
             assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
             assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
     assert joined > 0
+
+
+# --- joined merges whose final turn is below beta (the least spiral of its turn) ----------
+
+
+def _final_below_beta(m: MergeCandidate, b: float) -> bool:
+    final = m.lead_in[-1]
+    return isinstance(final, SpiralSegment) and abs(final.spiral.alpha) < b - 1e-9
+
+
+@settings(max_examples=examples(20))
+@given(st.floats(4.0, 9.0), st.floats(3.0, 6.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
+       st.floats(-math.pi, math.pi), st.booleans())
+def test_joins_below_beta_are_c2_within_the_limits_clear_and_the_reference(
+    width: float, height: float, fx: float, fy: float, theta: float, forward: bool
+) -> None:
+    """In a generated room with a spine along its middle, every merge (checked by
+    construction only, as the query planner takes them) validates, and one whose final
+    turn is below beta is a joined merge: no stop, C2, its final spiral within kappa_max
+    and kappa_dot_max and ending on the spine with its heading and curvature 0. The fast
+    search picks the plain reference's candidate."""
+    from planner.endportions.merging import _merge_candidates
+
+    world = World.from_polygons([[0, 0], [width, 0], [width, height], [0, height]],
+                                name="room")
+    spine = Spine(0, Point(0.8, 0.5 * height), Point(width - 0.8, 0.5 * height),
+                  SpineKind.WALL)
+    margin = LIMITS.r0 + 0.05
+    p = Pose(margin + fx * (width - 2 * margin), margin + fy * (height - 2 * margin), theta)
+    ep = end_portions(p, [spine], world, LIMITS, validated=False)
+    for m in ep.merges:
+        assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
+        assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
+        if not _final_below_beta(m, BETA):
+            continue
+        assert any(isinstance(s, HalfSpiralSegment) for s in m.lead_in)
+        assert m.non_cusp_stops == 0
+        final = m.lead_in[-1]
+        assert final.max_abs_kappa <= LIMITS.kappa_max
+        assert final.max_abs_kappa_dot <= LIMITS.kappa_dot_max * (1.0 + 1e-9)
+        end = final.end(1)
+        assert abs(float(final.kappa(final.length)[0])) <= 1e-12
+        assert abs(math.remainder(end.theta - directed_heading(spine, m.forward),
+                                  2 * math.pi)) <= 1e-6
+        assert point_segment_distance(np.array([[end.x, end.y]]),
+                                      np.array([spine.a.x, spine.a.y]),
+                                      np.array([spine.b.x, spine.b.y]))[0] <= 1e-6
+    fast = merge_candidates(p, spine, forward, world, LIMITS, first_only=True)
+    ref = _merge_candidates(p, spine, forward, world, LIMITS,
+                            max_maneuvers=DEFAULT_MAX_MANEUVERS, maneuvers=None,
+                            first_only=True, fast=False)
+    assert isinstance(fast, NoCandidate) == isinstance(ref, NoCandidate)
+    if not isinstance(fast, NoCandidate) and not isinstance(ref, NoCandidate):
+        assert _same_candidate(fast[0], ref[0])
+
+
+def test_a_final_turn_below_beta_lets_a_join_fit_near_the_spine() -> None:
+    """Starts 1.3 to 2 m beside a spine of the tight robot (beta 124 deg): where the arc's
+    own merge at beta leaves less line than the half-spiral takes, some joined merges turn
+    below beta at the end; they stop nowhere, validate, and are C2."""
+    world = OPEN
+    below = 0
+    for z, th in itertools.product((1.3, 1.5, 1.7, 2.0), np.linspace(-math.pi, math.pi, 13)):
+        for side in (1.0, -1.0):
+            p = Pose(8.0, 6.0 + side * z, float(th))
+            ep = end_portions(p, [OPEN_SPINE], world, LIMITS, validated=False)
+            for m in ep.merges:
+                if not _final_below_beta(m, BETA):
+                    continue
+                below += 1
+                assert m.non_cusp_stops == 0
+                assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
+                assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
+    assert below > 0
