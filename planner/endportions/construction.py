@@ -300,18 +300,19 @@ def _build(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float
 
 
 def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: float,
-            q: FloatArray, lam: float, final_radius: float | None = None) -> bool:
+            q: FloatArray, lam: float) -> bool:
     """:func:`_build`'s checks (tangent line, final spiral), failures counted: whether the
-    merge at ``alpha`` exists. The departure turn only decides how it starts.
-    ``final_radius``: the circle the final spiral circumscribes [m] (default the arc's,
-    ``r_min``; a joined merge's below beta is larger).
+    merge at ``alpha`` exists. The departure turn only decides how it starts. The final
+    spiral circumscribes the circle of :func:`planner.endportions.kernels.final_radius`
+    (the arc's ``r_min`` circle from beta up, a larger one below).
 
     The checks are exact (:func:`planner.endportions.kernels.merge_checks`): the line's ends and the
     line keep ``r0`` (``q`` lies on the clear sweep of a maneuvering arc from the free
     start, so in free space, and a line that keeps ``r0`` crosses no wall), and the final
     spiral's BR2 keeps ``r0``.
     """
-    radius = arc.radius if final_radius is None else final_radius
+    radius = kernels.final_radius(float(alpha), float(arc.radius), ctx.beta,
+                                  ctx.limits.kappa_dot_max)
     res = ctx.merge_checks(q, psi, lam, radius, sigma * alpha)
     if res == kernels.LINE_BLOCKED:
         ctx.fail("tangent line")
@@ -347,14 +348,15 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
     :func:`planner.endportions.kernels.smooth_point` (its ``q`` ends the departure
     spirals, whose clearance the caller has checked). ``joined``: the joined merge of
     :func:`planner.endportions.kernels.join_point` (its ``q`` ends the half-spiral after
-    the arc, whose clearance the caller has checked); the smooth part starts with the arc,
-    and its final spiral circumscribes the circle of
-    :func:`planner.endportions.kernels.final_radius` (larger than ``r_min`` below beta).
+    the arc, whose clearance the caller has checked); the smooth part starts with the arc.
+    The final spiral circumscribes the circle of
+    :func:`planner.endportions.kernels.final_radius` (``r_min`` from beta up; step 6.4's
+    smooth and joined merges may turn less, on a larger circle).
     """
     r = arc.radius
-    r_final = (kernels.final_radius(float(alpha), float(r), ctx.beta,
-                                    ctx.limits.kappa_dot_max) if joined else r)
-    final = CubicSpiral.from_radius(r_final, sigma * alpha)
+    final = CubicSpiral.from_radius(
+        kernels.final_radius(float(alpha), float(r), ctx.beta, ctx.limits.kappa_dot_max),
+        sigma * alpha)
     end_pieces = list(arc.prefix)
     lead: list[Segment] = []
     arcs = len(arc.prefix)
@@ -437,11 +439,11 @@ def _alpha_grid(beta_: float) -> FloatArray:
 
 
 @lru_cache(maxsize=16)
-def _join_grid(beta_: float) -> FloatArray:
-    """The grid of a joined merge's descent: :func:`_alpha_grid` continued below ``beta``
-    (:func:`planner.endportions.kernels.join_grid`; one read-only array per ``beta``)."""
-    base = _alpha_grid(beta_)
-    grid = kernels.join_grid(base, float(base[0] - base[1])) if base.size > 1 else base
+def _low_turn_grid(beta_: float) -> FloatArray:
+    """The grid below ``beta`` of step 6.4's second descents (smooth and joined merges),
+    :func:`_alpha_grid`'s continued (:func:`planner.endportions.kernels.low_turn_grid`;
+    one read-only array per ``beta``)."""
+    grid = kernels.low_turn_grid(beta_, kernels.LOW_TURN_STEP)
     grid.setflags(write=False)
     return grid
 

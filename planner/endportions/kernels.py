@@ -253,11 +253,20 @@ def departure_size(delta: float, r: float, beta: float, kdot: float) -> float:
     return spiral_dh(delta)[0] * math.sqrt(6.0 * delta / kdot) * (1.0 + _KDOT_MARGIN)
 
 
-#: Smallest final turn of a joined merge, as a fraction of beta (``docs/endportions.md``,
-#: "Joined departures": below beta its final spiral is the least one that meets
-#: kappa_dot_max). Smaller turns put ``S1`` ever further along the spine, beyond the
-#: places the larger turns have tried.
-JOIN_TURN_FRACTION = 0.5
+#: Smallest final turn of a smooth or joined merge (step 6.4), as a fraction of beta
+#: (``docs/endportions.md``, "Final turns below beta": there the final spiral is the least
+#: one that meets kappa_dot_max). Smaller turns put ``S1`` ever further along the spine,
+#: beyond the places the larger turns have tried.
+LOW_TURN_FRACTION = 0.5
+
+
+#: Grid step of those final turns below beta [rad] (the descent refines by bisection).
+LOW_TURN_STEP = math.radians(2.0)
+
+
+#: Most tries of a descent below beta: a fallback where every try from beta up failed,
+#: so fewer than the first descent's (the first four, then spread; at least five).
+LOW_TURN_TRIES = 6
 
 
 @njit(cache=True, nogil=True)
@@ -273,18 +282,16 @@ def final_radius(alpha: float, r: float, beta: float, kdot: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def join_grid(grid: np.ndarray, step: float) -> np.ndarray:
-    """The merging deflections a joined merge's descent scans [rad]: ``grid`` (descending
-    to ``beta``, its last point) continued below ``beta`` by ``step`` down to
-    :data:`JOIN_TURN_FRACTION` of it."""
-    beta = grid[grid.shape[0] - 1]
-    floor = JOIN_TURN_FRACTION * beta
+def low_turn_grid(beta: float, step: float) -> np.ndarray:
+    """The merging deflections below ``beta`` that step 6.4's descents (smooth and joined
+    merges) scan when none from ``beta`` up passes [rad]: descending by ``step`` from
+    ``beta - step`` to :data:`LOW_TURN_FRACTION` of ``beta``, its last point."""
+    floor = LOW_TURN_FRACTION * beta
     n_low = max(math.ceil((beta - floor) / step) - 1, 0)
-    out = np.empty(grid.shape[0] + n_low + 1)
-    out[:grid.shape[0]] = grid
+    out = np.empty(n_low + 1)
     for j in range(n_low):
-        out[grid.shape[0] + j] = beta - (j + 1) * step
-    out[out.shape[0] - 1] = floor
+        out[j] = beta - (j + 1) * step
+    out[n_low] = floor
     return out
 
 
@@ -299,10 +306,10 @@ def _smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx:
     deflection ``delta`` (turning with the arc's ``mode``) end at ``q`` with heading
     ``psi = phi - sigma alpha``; ``q`` is the point of the arc's circle for ``delta >=
     beta`` (a spiral or a sequence of sub-spirals on it) and the end of the spiral of
-    :func:`departure_size` below it. Then as :func:`_merge_point`: ``psi``, ``q``,
-    ``lam``, ``t``, ``delta`` and whether the construction exists (``lam >= 0``, ``S1``
-    within ``[t_lo, length]``; the departure's clearance is
-    :func:`departure_count`'s)."""
+    :func:`departure_size` below it. The final spiral circumscribes the circle of
+    :func:`final_radius`. Then as :func:`_merge_point`: ``psi``, ``q``, ``lam``, ``t``,
+    ``delta`` and whether the construction exists (``lam >= 0``, ``S1`` within ``[t_lo,
+    length]``; the departure's clearance is :func:`departure_count`'s)."""
     psi = phi - sigma * alpha
     delta = ((psi - theta) * mode) % TWO_PI
     if delta > TWO_PI - 1e-9:
@@ -322,8 +329,9 @@ def _smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx:
     ry = qy - e0y
     z_q = rx * nx + ry * ny
     t_q = rx * ux + ry * uy
-    lam = (sigma * z_q - r * (1.0 - ca)) / sa
-    t = t_q + lam * ca + r * sa
+    r_f = final_radius(alpha, r, beta, kdot)
+    lam = (sigma * z_q - r_f * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r_f * sa
     ok = lam >= -1e-12 and t >= t_lo and t <= length
     return psi, qx, qy, max(lam, 0.0), t, delta, ok
 
@@ -1019,6 +1027,27 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
                  kdot: float, grid: np.ndarray, alpha_tol: float, split_k: int,
                  max_tries: int, pass_tol: float
                  ) -> tuple[float, float, float, int, int, int]:
+    """:func:`_range_search` with the grid below ``beta`` (:func:`low_turn_grid`) and the
+    sines and cosines of both grids made here."""
+    low = low_turn_grid(beta, LOW_TURN_STEP)
+    return _range_search(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, sx, sy, tries, codes, la, lb, px, py, cover,
+                         wa, wb, r0, min_length, beta, alpha_max, kdot, grid, np.sin(grid),
+                         np.cos(grid), low, np.sin(low), np.cos(low), alpha_tol, split_k,
+                         max_tries, pass_tol)
+
+
+@njit(cache=True, nogil=True)
+def _range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                  extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                  e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                  sx: float, sy: float, tries: np.ndarray, codes: np.ndarray,
+                  la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+                  wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float, beta: float,
+                  alpha_max: float, kdot: float, grid: np.ndarray, g_sin: np.ndarray,
+                  g_cos: np.ndarray, low: np.ndarray, l_sin: np.ndarray,
+                  l_cos: np.ndarray, alpha_tol: float, split_k: int, max_tries: int,
+                  pass_tol: float) -> tuple[float, float, float, int, int, int]:
     """The deflections of one limited solution range's candidate (the fast search of
     ``planner.endportions.merging._range_candidate``): ``(top, better, joined, n_line,
     n_spiral, status)``.
@@ -1061,29 +1090,34 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
         if count > 0:
             return top, math.nan, math.nan, n_line, n_spiral, 0
     # Step 6.4: the largest alpha up to top whose smooth merge passes, and the largest
-    # whose joined merge does.
-    j_grid = join_grid(grid, grid[0] - grid[1]) if grid.shape[0] > 1 else grid
-    vals = np.empty(j_grid.shape[0] + 2)
+    # whose joined merge does; from beta up first, and below it (``low``, with its sines
+    # ``l_sin`` and cosines ``l_cos``) only when none passes.
+    vals = np.empty(max(grid.shape[0], low.shape[0]) + 2)
     order = np.empty(max_tries)
     found = np.full(2, math.nan)
     for w in range(2):
         way = WAY_SMOOTH if w == 0 else WAY_JOIN
-        w_grid = grid if w == 0 else j_grid
-        g_sin = np.sin(w_grid)
-        g_cos = np.cos(w_grid)
-        c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                     uy, nx, ny, length, True, w_grid, g_sin, g_cos, 0.0, False, way, beta,
-                     top, sx, sy, kdot, min_length, alpha_tol, split_k, max_tries, vals,
-                     order, alpha_max)
-        a_w, nl, ns, status = _first_passing(
-            r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-            length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c, way, la, lb,
-            px, py, cover, wa, wb, r0, min_length, beta, alpha_max, kdot, pass_tol)
-        n_line += nl
-        n_spiral += ns
-        if status == UNANSWERED:
-            return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
-        found[w] = a_w
+        for part in range(2):
+            w_grid = grid if part == 0 else low
+            w_sin = g_sin if part == 0 else l_sin
+            w_cos = g_cos if part == 0 else l_cos
+            w_tries = max_tries if part == 0 else min(max_tries, LOW_TURN_TRIES)
+            c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, True, w_grid, w_sin, w_cos, 0.0, False,
+                         way, beta, top, sx, sy, kdot,
+                         min_length, alpha_tol, split_k, w_tries, vals, order, alpha_max)
+            a_w, nl, ns, status = _first_passing(
+                r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                nx, ny, length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c,
+                way, la, lb, px, py, cover, wa, wb, r0, min_length, beta, alpha_max, kdot,
+                pass_tol)
+            n_line += nl
+            n_spiral += ns
+            if status == UNANSWERED:
+                return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
+            found[w] = a_w
+            if not math.isnan(a_w):
+                break
     return top, found[0], found[1], n_line, n_spiral, 0
 
 
@@ -1200,14 +1234,20 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     n_line = np.zeros(m, dtype=np.int64)
     n_spiral = np.zeros(m, dtype=np.int64)
     status = np.zeros(m, dtype=np.int64)
+    g_sin = np.sin(grid)
+    g_cos = np.cos(grid)
+    low = low_turn_grid(beta, LOW_TURN_STEP)
+    l_sin = np.sin(low)
+    l_cos = np.cos(low)
     for k in prange(m):
         i = rows[k]
         c = counts[i]
-        top, better, joined, nl, ns, st = range_search(
+        top, better, joined, nl, ns, st = _range_search(
             r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
             phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], sx[i],
             sy[i], tries[i, :c], codes[i, :c], la, lb, px, py, cover, wa, wb, r0,
-            min_length, beta, alpha_max, kdot, grid, alpha_tol, split_k, max_tries, pass_tol)
+            min_length, beta, alpha_max, kdot, grid, g_sin, g_cos, low, l_sin, l_cos,
+            alpha_tol, split_k, max_tries, pass_tol)
         n_line[k] = nl
         n_spiral[k] = ns
         status[k] = st
@@ -1247,7 +1287,7 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
         alpha[k] = a
         kind[k] = dep
         sub[k] = count
-        rest[k] = dep_len + line + _spiral_length(ri, a)
+        rest[k] = dep_len + line + _spiral_length(final_radius(a, ri, beta, kdot), a)
         at[k] = t_s1
         if not math.isnan(joined):
             _, _, _, lam_j, t_j, delta_j, _ = join_point(
@@ -1291,6 +1331,7 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
         psi, qx, qy, lam, _, delta, ok = _smooth_point(
             r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
             length, a, sa, ca, beta, kdot, min_length)
+        radius = final_radius(a, r, beta, kdot)
     elif way == WAY_JOIN:
         _, a_j, d_j, h_j, r_eff, tau = join_shape(r, kdot, alpha_max)
         if math.isnan(a_j):

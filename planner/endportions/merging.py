@@ -48,7 +48,7 @@ from planner.endportions.construction import (
     _Geometry,
     _geometry,
     _join_geometry,
-    _join_grid,
+    _low_turn_grid,
     _mode_name,
     _nonstop,
     _passes,
@@ -107,9 +107,11 @@ _KEY_CHECK = 1e-7
 def _descending(arc: ManeuverArc, fr: _Frame, sigma: int, grid: FloatArray,
                 mask_of: Callable[[_Geometry], NDArray[np.bool_]], t_lo: float, t_hi: float,
                 extra: Sequence[float],
-                geometry: Callable[[FloatArray], _Geometry] | None = None) -> list[float]:
+                geometry: Callable[[FloatArray], _Geometry] | None = None,
+                max_tries: int = _MAX_TRIES) -> list[float]:
     """Alphas to try, largest first: the exact top of the feasible set, the feasible grid
-    points below it (spread over the range when there are many) and ``extra`` ones.
+    points below it (spread over the range when there are more than ``max_tries``, at
+    least 5) and ``extra`` ones.
 
     ``mask_of`` maps a :class:`_Geometry` to the boolean feasibility of its alphas;
     ``geometry`` gives the constructions of some alphas (default: the arc's merges,
@@ -146,10 +148,10 @@ def _descending(arc: ManeuverArc, fr: _Frame, sigma: int, grid: FloatArray,
         good = feasible(np.array(extra, dtype=float))
         order.extend(a for a, k in zip(extra, good, strict=True) if k)
     order = sorted(set(order), reverse=True)
-    if len(order) > _MAX_TRIES:
+    if len(order) > max_tries:
         # The first few (closest to the projection), then spread evenly over the range.
         idx = np.unique(
-            np.concatenate([np.arange(4), np.linspace(4, len(order) - 1, _MAX_TRIES - 4)])
+            np.concatenate([np.arange(4), np.linspace(4, len(order) - 1, max_tries - 4)])
         ).astype(int)
         order = [order[k] for k in idx]
     return order
@@ -287,8 +289,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         if not ok:
             return None
         q = np.array([qx, qy])
-        r_f = kernels.final_radius(float(a), float(r), ctx.beta, kdot)
-        if not _passes(ctx, arc, sigma, a, psi, q, lam, r_f):
+        if not _passes(ctx, arc, sigma, a, psi, q, lam):
             return None
         if not ctx.join_clear(arc, q, psi):
             return None
@@ -348,12 +349,21 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     def join_geometry(alphas: FloatArray) -> _Geometry:
         return _join_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
-    order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
-                        smooth_geometry)
-    better = _first_passing(order, attempt_smooth, passes)
-    order = _descending(arc, fr, sigma, _join_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
-                        join_geometry)
-    joined = _first_passing(order, attempt_joined, passes)
+    def highest_range_first(geometry: Callable[[FloatArray], _Geometry],
+                     attempt: Callable[[float], MergeCandidate | None]
+                     ) -> MergeCandidate | None:
+        # From beta up first; below it (the least final spirals) only when none passes.
+        for grid, tries in ((_alpha_grid(ctx.beta), _MAX_TRIES),
+                            (_low_turn_grid(ctx.beta), kernels.LOW_TURN_TRIES)):
+            order = _descending(arc, fr, sigma, grid, up_to_top, t_lo, t_hi, (), geometry,
+                                min(tries, _MAX_TRIES))
+            found = _first_passing(order, attempt, passes)
+            if found is not None:
+                return found
+        return None
+
+    better = highest_range_first(smooth_geometry, attempt_smooth)
+    joined = highest_range_first(join_geometry, attempt_joined)
     ways = [c for c in (better, joined) if c is not None]
     return min(ways, key=_selection_key) if ways else stopping
 
@@ -389,12 +399,12 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
     6.4 keep these bounds: their ``S1`` lies on the same part of the spine, and a spiral
     below beta is longer than the arc of the same deflection on the ``r_min`` circle; so
     are the joined departures, ``r (delta - eta) + l / 2 >= r delta`` since the half turns
-    by ``eta = 2 (l / 2) / (3 r)``. A joined merge of a forward arc may also turn below
-    beta, down to ``JOIN_TURN_FRACTION beta`` with the least final spiral of its turn
-    (:func:`planner.endportions.kernels.final_radius`), whose length and excess over its
-    chord also grow with the turn: for forward arcs the length bound is the smaller of the
-    one above and the same bound over ``[JOIN_TURN_FRACTION beta, top]``. Such a join
-    always departs (``delta >= eta``), so the count of arcs holds.
+    by ``eta = 2 (l / 2) / (3 r)``. The smooth and joined merges of a forward arc may also
+    turn below beta, down to ``LOW_TURN_FRACTION beta`` with the least final spiral of
+    their turn (:func:`planner.endportions.kernels.final_radius`), whose length and excess
+    over its chord also grow with the turn: for forward arcs the length bound is the
+    smaller of the one above and the same bound over ``[LOW_TURN_FRACTION beta, top]``,
+    and so is the count of arcs (a departure that vanishes there counts none).
     """
     out: dict[int, tuple[int, int, int, float, float]] = {}
     if not rows:
@@ -416,7 +426,11 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
         return np.asarray(np.maximum(d - _BOUND_SLACK, 0.0), dtype=float)
 
     d_min = least_departure(beta_)
-    departs = d_min * r > _MIN_LENGTH
+    # Step 6.4's merges of forward arcs turn down to a_lo at the end.
+    a_lo = kernels.LOW_TURN_FRACTION * beta_
+    d_min_lo = least_departure(a_lo)
+    forward = dirn > 0.0
+    departs = np.where(forward, d_min_lo, d_min) * r > _MIN_LENGTH
     # Distance from the arc's start to the part of the spine S1 can lie on.
     arcs = ps.arcs
     of_arc = ps.arc_i[idx]
@@ -431,13 +445,13 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
     final = 2.0 * r * s_b / d_b
     excess = 2.0 * r * s_b * (1.0 / d_b - 1.0)
     rest = np.maximum(dist + excess, r * d_min + final)
-    # The joined merges of forward arcs below beta (their least final spirals).
-    a_lo = kernels.JOIN_TURN_FRACTION * beta_
+    # Below beta the final spiral is the least of its turn (the length of the spiral of
+    # a departure below beta, not r_min's).
     size_lo = float(kernels.departure_size(a_lo, 1.0, beta_, kappa_dot_max))
     final_lo = size_lo / _d_of(a_lo)
     excess_lo = final_lo - size_lo
-    rest_lo = np.maximum(dist + excess_lo, r * least_departure(a_lo) + final_lo)
-    rest = np.where(ps.dirn[idx] > 0.0, np.minimum(rest, rest_lo), rest)
+    rest_lo = np.maximum(dist + excess_lo, r * d_min_lo + final_lo)
+    rest = np.where(forward, np.minimum(rest, rest_lo), rest)
     back = np.array([a.backward_count for a in arcs], dtype=np.int64)[of_arc]
     n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[of_arc]
     prefix = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[of_arc]

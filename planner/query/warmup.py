@@ -26,10 +26,10 @@ from planner.endportions.kernels import (
     first_orders,
     join_clear,
     join_geometry,
-    join_grid,
     join_point,
     join_shape,
     level_triples,
+    low_turn_grid,
     merge_checks,
     merge_geometry,
     merge_point,
@@ -108,7 +108,7 @@ def warm_up() -> None:
     join_geometry(0.5, 0.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0,
                   5.0, one, 8.0, 4.9, 0.5)
     final_radius(0.2, 0.5, 0.5, 8.0)
-    join_grid(np.array([1.0, 0.5]), 0.5)
+    low_turn_grid(1.0, 0.1)
     for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
         join_clear(0.0, 0.0, 0.0, 1.0, 1.0, 0.5, 0.1, la, lb, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],

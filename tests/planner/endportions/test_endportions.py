@@ -293,8 +293,15 @@ def test_open_world_merges_validate(x: float, y: float, theta: float, forward: b
     assert _violations(res.path(), OPEN) == []
     assert res.path().start == p or _pose_close(res.path().start, p)
     assert 0.0 <= res.entry_t <= OPEN_SPINE.length
-    assert res.merge_deflection >= BETA
-    # The pruning radius of End Portions never hides a spine that gives a merge.
+    if res.merge_deflection < BETA:
+        # Only step 6.4's smooth and joined merges turn below beta, down to a floor.
+        from planner.endportions.kernels import LOW_TURN_FRACTION
+
+        assert res.non_cusp_stops == 0
+        assert res.merge_deflection >= LOW_TURN_FRACTION * BETA - 1e-12
+        return
+    # The pruning radius of End Portions never hides a spine that gives a merge of the
+    # thesis's final turn (the query planner examines spines by cost, not by radius).
     dist = point_segment_distance(
         np.array([x, y]), OPEN_SPINE.a.as_array(), OPEN_SPINE.b.as_array()
     )
@@ -1283,7 +1290,7 @@ def test_joined_departures_leave_forward_arcs_without_a_stop() -> None:
     assert joined > 0
 
 
-# --- joined merges whose final turn is below beta (the least spiral of its turn) ----------
+# --- step 6.4's merges whose final turn is below beta (the least spiral of its turn) ------
 
 
 def _final_below_beta(m: MergeCandidate, b: float) -> bool:
@@ -1294,14 +1301,14 @@ def _final_below_beta(m: MergeCandidate, b: float) -> bool:
 @settings(max_examples=examples(20))
 @given(st.floats(4.0, 9.0), st.floats(3.0, 6.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
        st.floats(-math.pi, math.pi), st.booleans())
-def test_joins_below_beta_are_c2_within_the_limits_clear_and_the_reference(
+def test_final_turns_below_beta_are_c2_within_the_limits_clear_and_the_reference(
     width: float, height: float, fx: float, fy: float, theta: float, forward: bool
 ) -> None:
     """In a generated room with a spine along its middle, every merge (checked by
     construction only, as the query planner takes them) validates, and one whose final
-    turn is below beta is a joined merge: no stop, C2, its final spiral within kappa_max
-    and kappa_dot_max and ending on the spine with its heading and curvature 0. The fast
-    search picks the plain reference's candidate."""
+    turn is below beta is a smooth or joined merge of step 6.4: no stop, C2, its final
+    spiral within kappa_max and kappa_dot_max and ending on the spine with its heading
+    and curvature 0. The fast search picks the plain reference's candidate."""
     from planner.endportions.merging import _merge_candidates
 
     world = World.from_polygons([[0, 0], [width, 0], [width, height], [0, height]],
@@ -1316,8 +1323,9 @@ def test_joins_below_beta_are_c2_within_the_limits_clear_and_the_reference(
         assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
         if not _final_below_beta(m, BETA):
             continue
-        assert any(isinstance(s, HalfSpiralSegment) for s in m.lead_in)
         assert m.non_cusp_stops == 0
+        # The smooth part starts at rest: S, or the cusp after the last end piece.
+        assert _pose_close(m.s0, m.end_pieces[-1].end if m.end_pieces else p)
         final = m.lead_in[-1]
         assert final.max_abs_kappa <= LIMITS.kappa_max
         assert final.max_abs_kappa_dot <= LIMITS.kappa_dot_max * (1.0 + 1e-9)
@@ -1339,10 +1347,11 @@ def test_joins_below_beta_are_c2_within_the_limits_clear_and_the_reference(
 
 def test_a_final_turn_below_beta_lets_a_join_fit_near_the_spine() -> None:
     """Starts 1.3 to 2 m beside a spine of the tight robot (beta 124 deg): where the arc's
-    own merge at beta leaves less line than the half-spiral takes, some joined merges turn
-    below beta at the end; they stop nowhere, validate, and are C2."""
+    own merge at beta leaves less line than a half-spiral or a departure spiral takes,
+    some merges turn below beta at the end, joined ones among them; they stop nowhere,
+    validate, and are C2."""
     world = OPEN
-    below = 0
+    below = joined = 0
     for z, th in itertools.product((1.3, 1.5, 1.7, 2.0), np.linspace(-math.pi, math.pi, 13)):
         for side in (1.0, -1.0):
             p = Pose(8.0, 6.0 + side * z, float(th))
@@ -1351,7 +1360,9 @@ def test_a_final_turn_below_beta_lets_a_join_fit_near_the_spine() -> None:
                 if not _final_below_beta(m, BETA):
                     continue
                 below += 1
+                joined += any(isinstance(s, HalfSpiralSegment) for s in m.lead_in)
                 assert m.non_cusp_stops == 0
                 assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
                 assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
-    assert below > 0
+    assert joined > 0
+    assert below > joined
