@@ -241,6 +241,8 @@ def default_radius(limits: Limits, max_maneuvers: int) -> float:
     ``beta > 90 deg`` a forward merging also bounds it: ``S1`` lies ``lambda cos(alpha) +
     r sin(alpha)`` beyond ``q``'s projection, ``q`` at most ``r`` beyond the circle
     centre's, and ``S1`` not more than ``r`` behind it, so ``lambda |cos(alpha)| <= 3 r``.
+    It is the thesis's reach: step 6.4's merges that turn below beta (ours) may enter a
+    spine further away, which callers that choose the spines (``rows``) still find.
     """
     r = r_min_circle(limits.kappa_max)
     line = VISIBILITY_RANGE

@@ -4,7 +4,8 @@ The search over levels of maneuvers for one configuration and many directed spin
 (arc, side) pair the largest feasible merging deflection whose construction passes its
 checks (the limited solution range of VI.C.2, descended from ``alpha`` close to 180 deg),
 step 6.4's search for a smooth merge (its departure driven as spirals, or its arc joined
-to the line by a half-spiral), and step 10's
+to the line by a half-spiral; ours: below beta, with the least final spiral of its turn,
+where nothing fits from beta up), and step 10's
 selection (fewest backward arcs, fewest stops that are not cusps, fewest arcs, shortest,
 larger ``alpha``), with lower bounds of the selection key so that candidates that cannot
 come first are never built.
