@@ -172,7 +172,8 @@ def _smooth_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray
 
 
 def _join_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
-                   t_lo: float, t_hi: float, kappa_dot_max: float) -> _Geometry:
+                   t_lo: float, t_hi: float, beta_: float, kappa_dot_max: float
+                   ) -> _Geometry:
     """The joined merges from a forward ``arc`` at the deflections ``alpha``
     (:func:`planner.endportions.kernels.join_geometry`)."""
     a = np.ascontiguousarray(alpha, dtype=float).reshape(-1)
@@ -181,7 +182,7 @@ def _join_geometry(arc: ManeuverArc, fr: _Frame, sigma: int, alpha: FloatArray,
         float(arc.radius), float(c[0]), float(c[1]), float(arc.mode), float(arc.start.theta),
         float(arc.extent), float(sigma), float(t_lo), float(fr.phi), float(fr.e0[0]),
         float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]), float(fr.n[1]),
-        float(t_hi), a, float(kappa_dot_max), ALPHA_MAX)
+        float(t_hi), a, float(kappa_dot_max), ALPHA_MAX, float(beta_))
     return _Geometry(a, psi, np.stack([qx, qy], axis=1), lam, t, delta, ok)
 
 
@@ -301,14 +302,18 @@ def _build(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: float
 def _passes(ctx: _Context, arc: ManeuverArc, sigma: int, alpha: float, psi: float,
             q: FloatArray, lam: float) -> bool:
     """:func:`_build`'s checks (tangent line, final spiral), failures counted: whether the
-    merge at ``alpha`` exists. The departure turn only decides how it starts.
+    merge at ``alpha`` exists. The departure turn only decides how it starts. The final
+    spiral circumscribes the circle of :func:`planner.endportions.kernels.final_radius`
+    (the arc's ``r_min`` circle from beta up, a larger one below).
 
     The checks are exact (:func:`planner.endportions.kernels.merge_checks`): the line's ends and the
     line keep ``r0`` (``q`` lies on the clear sweep of a maneuvering arc from the free
     start, so in free space, and a line that keeps ``r0`` crosses no wall), and the final
     spiral's BR2 keeps ``r0``.
     """
-    res = ctx.merge_checks(q, psi, lam, arc.radius, sigma * alpha)
+    radius = kernels.final_radius(float(alpha), float(arc.radius), ctx.beta,
+                                  ctx.limits.kappa_dot_max)
+    res = ctx.merge_checks(q, psi, lam, radius, sigma * alpha)
     if res == kernels.LINE_BLOCKED:
         ctx.fail("tangent line")
         return False
@@ -344,9 +349,14 @@ def _assemble(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int, alpha: fl
     spirals, whose clearance the caller has checked). ``joined``: the joined merge of
     :func:`planner.endportions.kernels.join_point` (its ``q`` ends the half-spiral after
     the arc, whose clearance the caller has checked); the smooth part starts with the arc.
+    The final spiral circumscribes the circle of
+    :func:`planner.endportions.kernels.final_radius` (``r_min`` from beta up; step 6.4's
+    smooth and joined merges may turn less, on a larger circle).
     """
     r = arc.radius
-    final = CubicSpiral.from_radius(r, sigma * alpha)
+    final = CubicSpiral.from_radius(
+        kernels.final_radius(float(alpha), float(r), ctx.beta, ctx.limits.kappa_dot_max),
+        sigma * alpha)
     end_pieces = list(arc.prefix)
     lead: list[Segment] = []
     arcs = len(arc.prefix)
@@ -424,6 +434,16 @@ def _alpha_grid(beta_: float) -> FloatArray:
     """The grid of merging deflections of every range, descending to ``beta`` [rad]
     (one read-only array per ``beta``)."""
     grid = np.append(np.arange(ALPHA_CAP, beta_, -_ALPHA_STEP), beta_)
+    grid.setflags(write=False)
+    return grid
+
+
+@lru_cache(maxsize=16)
+def _low_turn_grid(beta_: float) -> FloatArray:
+    """The grid below ``beta`` of step 6.4's second descents (smooth and joined merges),
+    :func:`_alpha_grid`'s continued (:func:`planner.endportions.kernels.low_turn_grid`;
+    one read-only array per ``beta``)."""
+    grid = kernels.low_turn_grid(beta_, kernels.LOW_TURN_STEP)
     grid.setflags(write=False)
     return grid
 

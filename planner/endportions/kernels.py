@@ -253,6 +253,48 @@ def departure_size(delta: float, r: float, beta: float, kdot: float) -> float:
     return spiral_dh(delta)[0] * math.sqrt(6.0 * delta / kdot) * (1.0 + _KDOT_MARGIN)
 
 
+#: Smallest final turn of a smooth or joined merge (step 6.4), as a fraction of beta
+#: (``docs/endportions.md``, "Final turns below beta": there the final spiral is the least
+#: one that meets kappa_dot_max). Smaller turns put ``S1`` ever further along the spine,
+#: beyond the places the larger turns have tried.
+LOW_TURN_FRACTION = 0.5
+
+
+#: Grid step of those final turns below beta [rad] (the descent refines by bisection).
+LOW_TURN_STEP = math.radians(2.0)
+
+
+#: Most tries of a descent below beta: a fallback where every try from beta up failed,
+#: so fewer than the first descent's (the first four, then spread; at least five).
+LOW_TURN_TRIES = 6
+
+
+@njit(cache=True, nogil=True)
+def final_radius(alpha: float, r: float, beta: float, kdot: float) -> float:
+    """Radius [m] of the circle a final spiral of deflection ``alpha`` [rad]
+    circumscribes: the ``r_min`` circle ``r`` from ``beta`` up (VI.E.2), and below
+    ``beta`` the larger circle of the least spiral that meets kappa_dot_max
+    (:func:`departure_size`, 4.12 and 4.16), which is ``r`` again at ``beta``."""
+    a = abs(alpha)
+    if a >= beta:
+        return r
+    return departure_size(a, r, beta, kdot) / (2.0 * math.sin(0.5 * a))
+
+
+@njit(cache=True, nogil=True)
+def low_turn_grid(beta: float, step: float) -> np.ndarray:
+    """The merging deflections below ``beta`` that step 6.4's descents (smooth and joined
+    merges) scan when none from ``beta`` up passes [rad]: descending by ``step`` from
+    ``beta - step`` to :data:`LOW_TURN_FRACTION` of ``beta``, its last point."""
+    floor = LOW_TURN_FRACTION * beta
+    n_low = max(math.ceil((beta - floor) / step) - 1, 0)
+    out = np.empty(n_low + 1)
+    for j in range(n_low):
+        out[j] = beta - (j + 1) * step
+    out[n_low] = floor
+    return out
+
+
 @njit(cache=True, nogil=True)
 def _smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx: float,
                   sy: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
@@ -264,10 +306,10 @@ def _smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx:
     deflection ``delta`` (turning with the arc's ``mode``) end at ``q`` with heading
     ``psi = phi - sigma alpha``; ``q`` is the point of the arc's circle for ``delta >=
     beta`` (a spiral or a sequence of sub-spirals on it) and the end of the spiral of
-    :func:`departure_size` below it. Then as :func:`_merge_point`: ``psi``, ``q``,
-    ``lam``, ``t``, ``delta`` and whether the construction exists (``lam >= 0``, ``S1``
-    within ``[t_lo, length]``; the departure's clearance is
-    :func:`departure_count`'s)."""
+    :func:`departure_size` below it. The final spiral circumscribes the circle of
+    :func:`final_radius`. Then as :func:`_merge_point`: ``psi``, ``q``, ``lam``, ``t``,
+    ``delta`` and whether the construction exists (``lam >= 0``, ``S1`` within ``[t_lo,
+    length]``; the departure's clearance is :func:`departure_count`'s)."""
     psi = phi - sigma * alpha
     delta = ((psi - theta) * mode) % TWO_PI
     if delta > TWO_PI - 1e-9:
@@ -287,8 +329,9 @@ def _smooth_point(r: float, cx: float, cy: float, mode: float, theta: float, sx:
     ry = qy - e0y
     z_q = rx * nx + ry * ny
     t_q = rx * ux + ry * uy
-    lam = (sigma * z_q - r * (1.0 - ca)) / sa
-    t = t_q + lam * ca + r * sa
+    r_f = final_radius(alpha, r, beta, kdot)
+    lam = (sigma * z_q - r_f * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r_f * sa
     ok = lam >= -1e-12 and t >= t_lo and t <= length
     return psi, qx, qy, max(lam, 0.0), t, delta, ok
 
@@ -427,17 +470,18 @@ def join_shape(r: float, kdot: float, alpha_max: float
 def _join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
                 sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
                 uy: float, nx: float, ny: float, length: float, alpha: float, sa: float,
-                ca: float, eta: float, r_eff: float, tau: float
+                ca: float, eta: float, r_eff: float, tau: float, beta: float, kdot: float
                 ) -> tuple[float, float, float, float, float, float, bool]:
     """The joined merge of deflection ``alpha`` from a forward arc (start heading
     ``theta``): the arc to the point ``q'`` of heading ``psi - mode eta``, the half-spiral
     of :func:`join_shape` (turning by ``eta``) to ``q`` with heading ``psi = phi - sigma
     alpha``, the tangent line, the final spiral. The half-spiral's end lies on the line
     tangent to the circle of radius ``r_eff`` about the arc's centre, ``tau`` beyond its
-    point of contact. As :func:`_merge_point`: ``psi``, ``q``, ``lam``, ``t``, ``delta``
-    (the whole departure turn, arc and half) and whether it exists (the arc's part
-    ``delta - eta`` within ``[0, extent]``, ``lam >= 0``, ``S1`` within ``[t_lo,
-    length]``)."""
+    point of contact. The final spiral circumscribes the circle of :func:`final_radius`
+    (``r`` from ``beta`` up, larger below it). As :func:`_merge_point`: ``psi``, ``q``,
+    ``lam``, ``t``, ``delta`` (the whole departure turn, arc and half) and whether it
+    exists (the arc's part ``delta - eta`` within ``[0, extent]``, ``lam >= 0``, ``S1``
+    within ``[t_lo, length]``)."""
     psi = phi - sigma * alpha
     delta = ((psi - theta) * mode) % TWO_PI
     if delta > TWO_PI - 1e-9:
@@ -450,8 +494,9 @@ def _join_point(r: float, cx: float, cy: float, mode: float, theta: float, exten
     ry = qy - e0y
     z_q = rx * nx + ry * ny
     t_q = rx * ux + ry * uy
-    lam = (sigma * z_q - r * (1.0 - ca)) / sa
-    t = t_q + lam * ca + r * sa
+    r_f = final_radius(alpha, r, beta, kdot)
+    lam = (sigma * z_q - r_f * (1.0 - ca)) / sa
+    t = t_q + lam * ca + r_f * sa
     on_arc = delta - eta
     ok = (on_arc >= -1e-12 and on_arc <= extent and lam >= -1e-12 and t >= t_lo
           and t <= length)
@@ -462,7 +507,8 @@ def _join_point(r: float, cx: float, cy: float, mode: float, theta: float, exten
 def join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
                sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
                uy: float, nx: float, ny: float, length: float, alpha: float, kdot: float,
-               alpha_max: float) -> tuple[float, float, float, float, float, float, bool]:
+               alpha_max: float, beta: float
+               ) -> tuple[float, float, float, float, float, float, bool]:
     """:func:`_join_point` of one deflection ``alpha`` [rad] (not ok when the arc has no
     half-spiral within ``alpha_max``, :func:`join_shape`)."""
     _, a_j, _, _, r_eff, tau = join_shape(r, kdot, alpha_max)
@@ -470,14 +516,14 @@ def join_point(r: float, cx: float, cy: float, mode: float, theta: float, extent
         return math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, False
     return _join_point(r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
                        nx, ny, length, alpha, math.sin(alpha), math.cos(alpha), 0.5 * a_j,
-                       r_eff, tau)
+                       r_eff, tau, beta, kdot)
 
 
 @njit(cache=True, nogil=True)
 def join_geometry(r: float, cx: float, cy: float, mode: float, theta: float, extent: float,
                   sigma: float, t_lo: float, phi: float, e0x: float, e0y: float, ux: float,
                   uy: float, nx: float, ny: float, length: float, alphas: np.ndarray,
-                  kdot: float, alpha_max: float
+                  kdot: float, alpha_max: float, beta: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                              np.ndarray, np.ndarray]:
     """:func:`join_point` for each of ``alphas`` (arrays as :func:`merge_geometry`)."""
@@ -492,7 +538,7 @@ def join_geometry(r: float, cx: float, cy: float, mode: float, theta: float, ext
     for k in range(m):
         psi[k], qx[k], qy[k], lam[k], t[k], delta[k], ok[k] = join_point(
             r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-            length, alphas[k], kdot, alpha_max)
+            length, alphas[k], kdot, alpha_max, beta)
     return psi, qx, qy, lam, t, delta, ok
 
 
@@ -639,7 +685,8 @@ def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
         if math.isnan(a_j):
             return False
         return _join_point(r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                           uy, nx, ny, length, alpha, sa, ca, 0.5 * a_j, r_eff, tau)[6]
+                           uy, nx, ny, length, alpha, sa, ca, 0.5 * a_j, r_eff, tau, beta,
+                           kdot)[6]
     return _smooth_point(r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy,
                          nx, ny, length, alpha, sa, ca, beta, kdot, min_length)[6]
 
@@ -980,6 +1027,27 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
                  kdot: float, grid: np.ndarray, alpha_tol: float, split_k: int,
                  max_tries: int, pass_tol: float
                  ) -> tuple[float, float, float, int, int, int]:
+    """:func:`_range_search` with the grid below ``beta`` (:func:`low_turn_grid`) and the
+    sines and cosines of both grids made here."""
+    low = low_turn_grid(beta, LOW_TURN_STEP)
+    return _range_search(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, sx, sy, tries, codes, la, lb, px, py, cover,
+                         wa, wb, r0, min_length, beta, alpha_max, kdot, grid, np.sin(grid),
+                         np.cos(grid), low, np.sin(low), np.cos(low), alpha_tol, split_k,
+                         max_tries, pass_tol)
+
+
+@njit(cache=True, nogil=True)
+def _range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
+                  extent: float, sigma: float, t_lo: float, phi: float, e0x: float,
+                  e0y: float, ux: float, uy: float, nx: float, ny: float, length: float,
+                  sx: float, sy: float, tries: np.ndarray, codes: np.ndarray,
+                  la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+                  wa: np.ndarray, wb: np.ndarray, r0: float, min_length: float, beta: float,
+                  alpha_max: float, kdot: float, grid: np.ndarray, g_sin: np.ndarray,
+                  g_cos: np.ndarray, low: np.ndarray, l_sin: np.ndarray,
+                  l_cos: np.ndarray, alpha_tol: float, split_k: int, max_tries: int,
+                  pass_tol: float) -> tuple[float, float, float, int, int, int]:
     """The deflections of one limited solution range's candidate (the fast search of
     ``planner.endportions.merging._range_candidate``): ``(top, better, joined, n_line,
     n_spiral, status)``.
@@ -1022,27 +1090,34 @@ def range_search(r: float, cx: float, cy: float, mode: float, dirn: float, theta
         if count > 0:
             return top, math.nan, math.nan, n_line, n_spiral, 0
     # Step 6.4: the largest alpha up to top whose smooth merge passes, and the largest
-    # whose joined merge does.
-    vals = np.empty(grid.shape[0] + 2)
+    # whose joined merge does; from beta up first, and below it (``low``, with its sines
+    # ``l_sin`` and cosines ``l_cos``) only when none passes.
+    vals = np.empty(max(grid.shape[0], low.shape[0]) + 2)
     order = np.empty(max_tries)
-    g_sin = np.sin(grid)
-    g_cos = np.cos(grid)
     found = np.full(2, math.nan)
     for w in range(2):
         way = WAY_SMOOTH if w == 0 else WAY_JOIN
-        c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux,
-                     uy, nx, ny, length, True, grid, g_sin, g_cos, 0.0, False, way, beta,
-                     top, sx, sy, kdot, min_length, alpha_tol, split_k, max_tries, vals,
-                     order, alpha_max)
-        a_w, nl, ns, status = _first_passing(
-            r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-            length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c, way, la, lb,
-            px, py, cover, wa, wb, r0, min_length, beta, alpha_max, kdot, pass_tol)
-        n_line += nl
-        n_spiral += ns
-        if status == UNANSWERED:
-            return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
-        found[w] = a_w
+        for part in range(2):
+            w_grid = grid if part == 0 else low
+            w_sin = g_sin if part == 0 else l_sin
+            w_cos = g_cos if part == 0 else l_cos
+            w_tries = max_tries if part == 0 else min(max_tries, LOW_TURN_TRIES)
+            c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
+                         ux, uy, nx, ny, length, True, w_grid, w_sin, w_cos, 0.0, False,
+                         way, beta, top, sx, sy, kdot,
+                         min_length, alpha_tol, split_k, w_tries, vals, order, alpha_max)
+            a_w, nl, ns, status = _first_passing(
+                r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,
+                nx, ny, length, sx, sy, order, np.full(c, UNDECIDED, dtype=np.int64), c,
+                way, la, lb, px, py, cover, wa, wb, r0, min_length, beta, alpha_max, kdot,
+                pass_tol)
+            n_line += nl
+            n_spiral += ns
+            if status == UNANSWERED:
+                return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
+            found[w] = a_w
+            if not math.isnan(a_w):
+                break
     return top, found[0], found[1], n_line, n_spiral, 0
 
 
@@ -1159,14 +1234,20 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     n_line = np.zeros(m, dtype=np.int64)
     n_spiral = np.zeros(m, dtype=np.int64)
     status = np.zeros(m, dtype=np.int64)
+    g_sin = np.sin(grid)
+    g_cos = np.cos(grid)
+    low = low_turn_grid(beta, LOW_TURN_STEP)
+    l_sin = np.sin(low)
+    l_cos = np.cos(low)
     for k in prange(m):
         i = rows[k]
         c = counts[i]
-        top, better, joined, nl, ns, st = range_search(
+        top, better, joined, nl, ns, st = _range_search(
             r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
             phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], sx[i],
             sy[i], tries[i, :c], codes[i, :c], la, lb, px, py, cover, wa, wb, r0,
-            min_length, beta, alpha_max, kdot, grid, alpha_tol, split_k, max_tries, pass_tol)
+            min_length, beta, alpha_max, kdot, grid, g_sin, g_cos, low, l_sin, l_cos,
+            alpha_tol, split_k, max_tries, pass_tol)
         n_line[k] = nl
         n_spiral[k] = ns
         status[k] = st
@@ -1206,15 +1287,16 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
         alpha[k] = a
         kind[k] = dep
         sub[k] = count
-        rest[k] = dep_len + line + _spiral_length(ri, a)
+        rest[k] = dep_len + line + _spiral_length(final_radius(a, ri, beta, kdot), a)
         at[k] = t_s1
         if not math.isnan(joined):
             _, _, _, lam_j, t_j, delta_j, _ = join_point(
                 ri, cx[i], cy[i], mode[i], theta[i], extent[i], sigma[i], t_lo[i], phi[i],
                 e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], joined,
-                kdot, alpha_max)
+                kdot, alpha_max, beta)
             rest_j = (join_departure_length(ri, delta_j, kdot, alpha_max, min_length)
-                      + (lam_j if lam_j > min_length else 0.0) + _spiral_length(ri, joined))
+                      + (lam_j if lam_j > min_length else 0.0)
+                      + _spiral_length(final_radius(joined, ri, beta, kdot), joined))
             # Without a smooth merge the arc's stops at q: the joined one has no stop.
             if (not smooth or rest_j < rest[k]
                     or (rest_j == rest[k] and joined > a)):
@@ -1244,25 +1326,28 @@ def _try(r: float, cx: float, cy: float, mode: float, dirn: float, theta: float,
     sa = math.sin(a)
     ca = math.cos(a)
     a_j = d_j = h_j = 0.0
+    radius = r
     if way == WAY_SMOOTH:
         psi, qx, qy, lam, _, delta, ok = _smooth_point(
             r, cx, cy, mode, theta, sx, sy, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
             length, a, sa, ca, beta, kdot, min_length)
+        radius = final_radius(a, r, beta, kdot)
     elif way == WAY_JOIN:
         _, a_j, d_j, h_j, r_eff, tau = join_shape(r, kdot, alpha_max)
         if math.isnan(a_j):
             return INFEASIBLE, False
         psi, qx, qy, lam, _, delta, ok = _join_point(
             r, cx, cy, mode, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
-            length, a, sa, ca, 0.5 * a_j, r_eff, tau)
+            length, a, sa, ca, 0.5 * a_j, r_eff, tau, beta, kdot)
+        radius = final_radius(a, r, beta, kdot)
     else:
         psi, qx, qy, lam, _, delta, ok = _merge_point(
             r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy, nx, ny,
             length, a, sa, ca)
     if not ok:
         return INFEASIBLE, False
-    code = _checks_anywhere(qx, qy, psi, lam, r, sigma * a, la, lb, px, py, cover, wa, wb,
-                            r0, min_length)
+    code = _checks_anywhere(qx, qy, psi, lam, radius, sigma * a, la, lb, px, py, cover, wa,
+                            wb, r0, min_length)
     if code != PASS or way == WAY_ARC:
         return code, code == PASS
     if way == WAY_JOIN:

@@ -4,7 +4,8 @@ The search over levels of maneuvers for one configuration and many directed spin
 (arc, side) pair the largest feasible merging deflection whose construction passes its
 checks (the limited solution range of VI.C.2, descended from ``alpha`` close to 180 deg),
 step 6.4's search for a smooth merge (its departure driven as spirals, or its arc joined
-to the line by a half-spiral), and step 10's
+to the line by a half-spiral; ours: below beta, with the least final spiral of its turn,
+where nothing fits from beta up), and step 10's
 selection (fewest backward arcs, fewest stops that are not cusps, fewest arcs, shortest,
 larger ``alpha``), with lower bounds of the selection key so that candidates that cannot
 come first are never built.
@@ -48,6 +49,7 @@ from planner.endportions.construction import (
     _Geometry,
     _geometry,
     _join_geometry,
+    _low_turn_grid,
     _mode_name,
     _nonstop,
     _passes,
@@ -106,9 +108,11 @@ _KEY_CHECK = 1e-7
 def _descending(arc: ManeuverArc, fr: _Frame, sigma: int, grid: FloatArray,
                 mask_of: Callable[[_Geometry], NDArray[np.bool_]], t_lo: float, t_hi: float,
                 extra: Sequence[float],
-                geometry: Callable[[FloatArray], _Geometry] | None = None) -> list[float]:
+                geometry: Callable[[FloatArray], _Geometry] | None = None,
+                max_tries: int = _MAX_TRIES) -> list[float]:
     """Alphas to try, largest first: the exact top of the feasible set, the feasible grid
-    points below it (spread over the range when there are many) and ``extra`` ones.
+    points below it (spread over the range when there are more than ``max_tries``, at
+    least 5) and ``extra`` ones.
 
     ``mask_of`` maps a :class:`_Geometry` to the boolean feasibility of its alphas;
     ``geometry`` gives the constructions of some alphas (default: the arc's merges,
@@ -145,10 +149,10 @@ def _descending(arc: ManeuverArc, fr: _Frame, sigma: int, grid: FloatArray,
         good = feasible(np.array(extra, dtype=float))
         order.extend(a for a, k in zip(extra, good, strict=True) if k)
     order = sorted(set(order), reverse=True)
-    if len(order) > _MAX_TRIES:
+    if len(order) > max_tries:
         # The first few (closest to the projection), then spread evenly over the range.
         idx = np.unique(
-            np.concatenate([np.arange(4), np.linspace(4, len(order) - 1, _MAX_TRIES - 4)])
+            np.concatenate([np.arange(4), np.linspace(4, len(order) - 1, max_tries - 4)])
         ).astype(int)
         order = [order[k] for k in idx]
     return order
@@ -274,7 +278,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
                                   float(t_lo), float(fr.phi), float(fr.e0[0]),
                                   float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]),
                                   float(fr.n[0]), float(fr.n[1]), float(t_hi), a, kdot,
-                                  ALPHA_MAX)
+                                  ALPHA_MAX, ctx.beta)
 
     def made_joined(a: float) -> MergeCandidate:
         psi, qx, qy, lam, t, delta, _ = join_geo(a)
@@ -344,14 +348,23 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         return _smooth_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
     def join_geometry(alphas: FloatArray) -> _Geometry:
-        return _join_geometry(arc, fr, sigma, alphas, t_lo, t_hi, kdot)
+        return _join_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
-    order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
-                        smooth_geometry)
-    better = _first_passing(order, attempt_smooth, passes)
-    order = _descending(arc, fr, sigma, _alpha_grid(ctx.beta), up_to_top, t_lo, t_hi, (),
-                        join_geometry)
-    joined = _first_passing(order, attempt_joined, passes)
+    def highest_range_first(geometry: Callable[[FloatArray], _Geometry],
+                     attempt: Callable[[float], MergeCandidate | None]
+                     ) -> MergeCandidate | None:
+        # From beta up first; below it (the least final spirals) only when none passes.
+        for grid, tries in ((_alpha_grid(ctx.beta), _MAX_TRIES),
+                            (_low_turn_grid(ctx.beta), kernels.LOW_TURN_TRIES)):
+            order = _descending(arc, fr, sigma, grid, up_to_top, t_lo, t_hi, (), geometry,
+                                min(tries, _MAX_TRIES))
+            found = _first_passing(order, attempt, passes)
+            if found is not None:
+                return found
+        return None
+
+    better = highest_range_first(smooth_geometry, attempt_smooth)
+    joined = highest_range_first(join_geometry, attempt_joined)
     ways = [c for c in (better, joined) if c is not None]
     return min(ways, key=_selection_key) if ways else stopping
 
@@ -368,8 +381,8 @@ class _Contexts(dict[int, _Context]):
         return ctx
 
 
-def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
-                ) -> dict[int, tuple[int, int, int, float, float]]:
+def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
+                kappa_dot_max: float) -> dict[int, tuple[int, int, int, float, float]]:
     """Lower bounds of the :func:`_selection_key` of each triple's candidate, per row.
 
     The candidate of a triple (if any) has its ``alpha`` in ``[beta, top]``, ``top`` the
@@ -387,7 +400,12 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     6.4 keep these bounds: their ``S1`` lies on the same part of the spine, and a spiral
     below beta is longer than the arc of the same deflection on the ``r_min`` circle; so
     are the joined departures, ``r (delta - eta) + l / 2 >= r delta`` since the half turns
-    by ``eta = 2 (l / 2) / (3 r)``.
+    by ``eta = 2 (l / 2) / (3 r)``. The smooth and joined merges of a forward arc may also
+    turn below beta, down to ``LOW_TURN_FRACTION beta`` with the least final spiral of
+    their turn (:func:`planner.endportions.kernels.final_radius`), whose length and excess
+    over its chord also grow with the turn: for forward arcs the length bound is the
+    smaller of the one above and the same bound over ``[LOW_TURN_FRACTION beta, top]``,
+    and so is the count of arcs (a departure that vanishes there counts none).
     """
     out: dict[int, tuple[int, int, int, float, float]] = {}
     if not rows:
@@ -396,15 +414,24 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     top = np.where(orders.counts[idx] > 0, orders.tries[idx, 0], beta_)
     r = ps.r[idx]
     sigma, mode, dirn = ps.sigma[idx], ps.mode[idx], ps.dirn[idx]
-    psi = ps.phi[idx] - sigma * beta_
-    d_beta = np.mod((psi - ps.theta[idx]) * dirn * mode, TWO_PI)
-    d_beta = np.where(d_beta > TWO_PI - 1e-9, 0.0, d_beta)
-    span = np.maximum(top - beta_, 0.0)
     rising = -sigma * dirn * mode > 0.0
-    d_min = np.where(rising, np.where(d_beta + span >= TWO_PI - _BOUND_SLACK, 0.0, d_beta),
-                     np.maximum(d_beta - span, 0.0))
-    d_min = np.maximum(d_min - _BOUND_SLACK, 0.0)
-    departs = d_min * r > _MIN_LENGTH
+
+    def least_departure(lo: float) -> NDArray[np.float64]:
+        # The smallest departure deflection over alpha in [lo, top].
+        psi = ps.phi[idx] - sigma * lo
+        d_lo = np.mod((psi - ps.theta[idx]) * dirn * mode, TWO_PI)
+        d_lo = np.where(d_lo > TWO_PI - 1e-9, 0.0, d_lo)
+        span = np.maximum(top - lo, 0.0)
+        d = np.where(rising, np.where(d_lo + span >= TWO_PI - _BOUND_SLACK, 0.0, d_lo),
+                     np.maximum(d_lo - span, 0.0))
+        return np.asarray(np.maximum(d - _BOUND_SLACK, 0.0), dtype=float)
+
+    d_min = least_departure(beta_)
+    # Step 6.4's merges of forward arcs turn down to a_lo at the end.
+    a_lo = kernels.LOW_TURN_FRACTION * beta_
+    d_min_lo = least_departure(a_lo)
+    forward = dirn > 0.0
+    departs = np.where(forward, d_min_lo, d_min) * r > _MIN_LENGTH
     # Distance from the arc's start to the part of the spine S1 can lie on.
     arcs = ps.arcs
     of_arc = ps.arc_i[idx]
@@ -419,6 +446,13 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float
     final = 2.0 * r * s_b / d_b
     excess = 2.0 * r * s_b * (1.0 / d_b - 1.0)
     rest = np.maximum(dist + excess, r * d_min + final)
+    # Below beta the final spiral is the least of its turn (the length of the spiral of
+    # a departure below beta, not r_min's).
+    size_lo = float(kernels.departure_size(a_lo, 1.0, beta_, kappa_dot_max))
+    final_lo = size_lo / _d_of(a_lo)
+    excess_lo = final_lo - size_lo
+    rest_lo = np.maximum(dist + excess_lo, r * d_min_lo + final_lo)
+    rest = np.where(forward, np.minimum(rest, rest_lo), rest)
     back = np.array([a.backward_count for a in arcs], dtype=np.int64)[of_arc]
     n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[of_arc]
     prefix = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[of_arc]
@@ -629,7 +663,7 @@ class _MergeRun:
             blocked = screen.tries
             tried = list(blocked)
             if self.first_only:
-                bounds = _key_bounds(ps, tried, orders, man.beta)
+                bounds = _key_bounds(ps, tried, orders, man.beta, limits.kappa_dot_max)
                 rows_of: dict[int, list[int]] = {}
                 for i in tried:
                     rows_of.setdefault(owner[i], []).append(i)
@@ -748,7 +782,8 @@ class _MergeRun:
                      screen: _Screen,
                      triple: Callable[[int], tuple[ManeuverArc, int, _Frame]]) -> None:
         """Target ``j``'s step 10 over its live triples ``rows`` by :func:`_first_valid`."""
-        bounds = _key_bounds(ps, rows, orders, self.man.beta)
+        bounds = _key_bounds(ps, rows, orders, self.man.beta,
+                             self.limits.kappa_dot_max)
         compute = partial(_triple_candidate, self.ctxs[j], triple, self.targets[j], orders,
                           screen.tries)
         best = _first_valid(rows, bounds, compute, self.world, self.limits, self.ctxs[j],
@@ -776,7 +811,7 @@ class _MergeRun:
                 float(arc.extent), float(sigma), t_lo, float(fr.phi), float(fr.e0[0]),
                 float(fr.e0[1]), float(fr.u[0]), float(fr.u[1]), float(fr.n[0]),
                 float(fr.n[1]), float(fr.length), alpha, self.limits.kappa_dot_max,
-                ALPHA_MAX)
+                ALPHA_MAX, self.man.beta)
         elif smooth:
             st = arc.start
             psi, qx, qy, lam, t, delta, _ = kernels.smooth_point(
