@@ -23,7 +23,9 @@ These are our extension of the thesis's net (which joins spines only where they 
 waypoints of their directed spines, joined to the chains by runs, and each bridge an
 edge from its stop to its landing. A walk through a bridge is two smooth pieces with a
 stop (and maybe cusps) between them; the query planner pays them through the reversal
-and stop penalties (``docs/query.md``, "Bridges").
+and stop penalties (``docs/query.md``, "Bridges"). Where the maneuver is a departure
+from ``P`` with curvature 0 and no end pieces, the robot need not stop there: the spine
+arrives at ``P`` on its line, so the two smooth pieces are one (:attr:`Bridge.moving`).
 
 Lengths in [m], costs in the model's units.
 """
@@ -58,6 +60,9 @@ DEAD_END_REACH = 2.0
 
 #: Two positions on a spine closer than this are the same [m].
 _T_TOL = 1e-6
+
+#: A curvature this small is zero [1/m].
+_KAPPA_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -100,9 +105,22 @@ class Bridge:
         return self.merge.length
 
     @property
+    def moving(self) -> bool:
+        """Whether the robot drives through ``P`` without stopping: the maneuver has no end
+        pieces and its lead-in leaves ``P`` with curvature 0 (a departure spiral or a line),
+        as the spine it stops on arrives there, so the smooth pieces before and after it
+        are one."""
+        if self.merge.end_pieces or not self.merge.lead_in:
+            return False
+        return abs(float(self.merge.lead_in[0].kappa([0.0])[0])) <= _KAPPA_TOL
+
+    @property
     def directions(self) -> tuple[int, ...]:
         """Directions of every piece from the smooth piece before the bridge to the one
-        after it, both included (+1 forward)."""
+        after it, both included (+1 forward); one when the robot does not stop
+        (:attr:`moving`)."""
+        if self.moving:
+            return (1,)
         return (1, *(p.direction for p in self.merge.end_pieces), 1)
 
     @property

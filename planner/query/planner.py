@@ -1277,7 +1277,8 @@ class QueryPlanner:
 
     def _assemble(self, s: NetEnd, g: NetEnd, legs: list[_Leg]) -> Path:
         """The path of a walk: the start's pieces, one smooth piece per leg (the bridges'
-        maneuvers between them), the goal's pieces."""
+        maneuvers between them; a bridge the robot drives through without stopping joins
+        its two legs' pieces), the goal's pieces."""
         for end in (s, g):
             if bool(end.lead) != end.has_lead:
                 raise InvariantError(f"the end {end} was searched as having a lead "
@@ -1300,6 +1301,12 @@ class QueryPlanner:
                                      ) from exc
             tail = g.lead if bridge is None else ()
             segments = (*lead, *route.pieces[0].segments, *tail)
+            if (bridge is not None and bridge.moving and segments
+                    and abs(float(segments[-1].kappa([segments[-1].length])[0])) <= 1e-9):
+                # The robot drives on through P: the next leg continues this smooth piece.
+                ds, t_from, lead = bridge.land_ds, bridge.land_t, (*segments,
+                                                                   *bridge.lead_in)
+                continue
             if segments:
                 pieces.append(Piece(1, segments, smooth=True))
             if bridge is not None:

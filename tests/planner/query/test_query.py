@@ -815,7 +815,8 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
     """Two corridors joined by a door, its junctions' turns all taken out of the net: with
     the start's candidates on the upper corridor and the goal's on the lower one only, the
     net alone gives no path; bridges (stops and merges at the removed turns) give a valid
-    one of several smooth pieces, every stop paid."""
+    one, a smooth piece per leg except where the robot drives through a bridge, every stop
+    paid."""
     import planner.query.planner as query_mod
     from planner.roadmaps.smoothnet import Removal
 
@@ -852,8 +853,11 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
     assert len(legs) > 1 and all(b is not None for _, b in legs[:-1])
     path = planner._assemble(src, tgt, legs)
     assert [str(v) for v in validate(path, world, LIMITS)] == []
-    assert sum(p.smooth for p in path.pieces) > 1
-    assert validate(path, world, LIMITS, single_smooth=True) != []
+    # One smooth piece per leg, but a bridge the robot drives through joins two.
+    moving = sum(1 for _, b in legs[:-1] if b is not None and b.moving)
+    smooth = sum(p.smooth for p in path.pieces)
+    assert smooth == len(legs) - moving
+    assert (validate(path, world, LIMITS, single_smooth=True) == []) == (smooth == 1)
     assert _pose_close(path.start, start) and _pose_close(path.end, goal)
     # The cost pays every stop between the pieces, cusp or not.
     stops = len(path.pieces) - 1
@@ -973,6 +977,9 @@ def _bridged_between(planner: QueryPlanner, start: Pose, goal: Pose, from_spine:
     src, tgt, legs, total, _ = planner._bridged(ends, model, start, goal)
     assert len(legs) > 1 and all(b is not None and b.junction is None for _, b in legs[:-1])
     path = planner._assemble(src, tgt, legs)
+    # One smooth piece per leg, but a bridge the robot drives through joins two.
+    moving = sum(1 for _, b in legs[:-1] if b is not None and b.moving)
+    assert sum(p.smooth for p in path.pieces) == len(legs) - moving
     stops = len(path.pieces) - 1
     assert total >= path.length + min(model.reversal_penalty, model.stop_penalty) * stops - 1e-9
     return path
@@ -983,9 +990,9 @@ def test_a_door_spine_that_stops_short_is_bridged_at_its_dead_end() -> None:
     (corridors and door 2.4 m wide, room for the merge up the door as well as down):
     the net cannot go from one corridor to the other there, and no turn was removed; with
     the start's candidates on the upper corridor and the goal's on the lower one, bridges
-    at the dead end join them, down the door (a stop at the dead end, then the end
-    portions' merge) and up it (a stop on the lower spine beside the dead end, then the
-    merge into the door's spine): valid paths of several smooth pieces, every stop paid."""
+    at the dead end join them, down the door (from the dead end, the end portions' merge)
+    and up it (from the lower spine beside the dead end, the merge into the door's
+    spine): valid paths, every stop paid."""
     world, net, lo_y, up_y = _two_corridors_with_a_short_door_spine(0.35, cw=2.4, dw=2.4)
     sn = net.spine_net
     assert not any({j.spine_i, j.spine_j} == {1, 2} for j in sn.junctions)
@@ -997,7 +1004,6 @@ def test_a_door_spine_that_stops_short_is_bridged_at_its_dead_end() -> None:
     for start, goal, a, b in ((upper, lower, 0, 1), (lower, upper_west, 1, 0)):
         path = _bridged_between(planner, start, goal, a, b)
         assert [str(v) for v in validate(path, world, LIMITS)] == []
-        assert sum(p.smooth for p in path.pieces) > 1
         assert _pose_close(path.start, start) and _pose_close(path.end, goal)
     # The plain query needs no bridge, and with a door spine that reaches the lower one
     # there is no dead end beside it.
