@@ -18,6 +18,9 @@ from hal.clock import Hold, Holds
 
 __all__ = ["VirtualClock"]
 
+#: A sleeper whose deadline is this close past the present is due [s].
+_DUE_TOL = 1e-9
+
 
 class VirtualClock:
     """Simulated time that advances only through :meth:`advance`.
@@ -45,7 +48,7 @@ class VirtualClock:
         # spinning when no task waits on time.
         self._sleeping = asyncio.Event()
         self._holds = Holds()
-        self._stepper: Callable[[], None] | None = None
+        self._stepper: Callable[[float | None], None] | None = None
 
     def now(self) -> float:
         """Current virtual time [s]."""
@@ -66,15 +69,25 @@ class VirtualClock:
             await asyncio.sleep(0)
             return
         loop = asyncio.get_running_loop()
+        stepper = self._stepper
+        if stepper is not None and not getattr(loop, "_ready", True):
+            deadline = self._now + dt
+            first = self.next_deadline()
+            if first is None or first > deadline + _DUE_TOL:
+                # Nothing else can run and no other sleeper is due first: the stepper
+                # moves time to this deadline, and this task goes on without waiting.
+                stepper(deadline)
+                if self._sleepers:
+                    self._sleeping.set()
+                return
         fut: asyncio.Future[None] = loop.create_future()
         heapq.heappush(self._sleepers, (self._now + dt, next(self._seq), fut))
-        stepper = self._stepper
         if stepper is not None and not getattr(loop, "_ready", True):
             # Nothing else can run: the free-running stepper would move time to the next
             # deadline as soon as this task waits, so it does so now, without a round
             # through the event loop for every sleep. Tasks it wakes besides this one run
             # at this task's next wait, before time moves again (the loop is not idle then).
-            stepper()
+            stepper(None)
             if fut.done():
                 if self._sleepers:
                     self._sleeping.set()
@@ -83,9 +96,10 @@ class VirtualClock:
         self._sleeping.set()
         await fut
 
-    def attach_stepper(self, stepper: Callable[[], None] | None) -> None:
-        """Let ``stepper()`` (advance to the next deadline) run inside :meth:`sleep` when the
-        event loop has nothing else to run; ``None`` detaches it."""
+    def attach_stepper(self, stepper: Callable[[float | None], None] | None) -> None:
+        """Let ``stepper(t)`` (advance the simulation and this clock to time ``t``, or with
+        ``None`` to the next deadline) run inside :meth:`sleep` when the event loop has
+        nothing else to run; ``None`` detaches it."""
         self._stepper = stepper
 
     def next_deadline(self) -> float | None:
@@ -103,7 +117,7 @@ class VirtualClock:
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"VirtualClock.advance needs a finite dt >= 0, got {dt!r}")
         self._now += dt
-        while self._sleepers and self._sleepers[0][0] <= self._now + 1e-9:
+        while self._sleepers and self._sleepers[0][0] <= self._now + _DUE_TOL:
             _, _, fut = heapq.heappop(self._sleepers)
             if not fut.done():
                 fut.set_result(None)

@@ -226,13 +226,15 @@ class SimRunner(AsyncService):
             self.run_until(deadline)
             clock.advance(max(0.0, deadline - clock.now()))
 
-    def _step_to_next(self) -> None:
-        """Step the physics and the clock to the next sleeper's deadline (free run)."""
+    def _step_to_next(self, deadline: float | None = None) -> None:
+        """Step the physics and the clock to ``deadline`` [s], by default the next
+        sleeper's (free run)."""
         clock = self.clock
         assert isinstance(clock, VirtualClock)
-        deadline = clock.next_deadline()
         if deadline is None:
-            return
+            deadline = clock.next_deadline()
+            if deadline is None:
+                return
         self.run_until(deadline)
         clock.advance(max(0.0, deadline - clock.now()))
 
