@@ -817,7 +817,6 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
     net alone gives no path; bridges (stops and merges at the removed turns) give a valid
     one, a smooth piece per leg except where the robot drives through a bridge, every stop
     paid."""
-    import planner.query.planner as query_mod
     from planner.roadmaps.smoothnet import Removal
 
     cw, dw = 1.4, 1.0
@@ -836,20 +835,10 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
     planner = QueryPlanner(world, cut, CFG)
     model = planner.cost_model("sonar")
     start, goal = Pose(1.0, y2 + cw / 2, 0.0), Pose(11.0, cw / 2, 0.0)
-    ends = query_mod._Ends()
-    d_s = query_mod.spine_distances(planner._seg_a, planner._seg_b, start.x, start.y)
-    d_g = query_mod.spine_distances(planner._seg_a, planner._seg_b, goal.x, goal.y)
-    b_s, b_g = planner._end_bounds(model, d_s, d_g)
-    side_s = planner._side(start, d_s, b_s, goal=False, reverse=False, model=model)
-    side_g = planner._side(goal, d_g, b_g, goal=True, reverse=False, model=model)
     flat = [k for k, sp in enumerate(sn.spines) if abs(sp.a.y - sp.b.y) < 1e-9]
     upper = np.array([k for k in flat if sn.spines[k].a.y > y2], dtype=np.intp)
     lower = np.array([k for k in flat if sn.spines[k].a.y < y1], dtype=np.intp)
-    planner._examine(side_s, start, goal, upper, ends, model, False)
-    planner._examine(side_g, start, goal, lower, ends, model, False)
-    assert ends.sources and ends.targets
-    assert planner._search(ends, model, goal) is None
-    src, tgt, legs, total, _ = planner._bridged(ends, model, start, goal)
+    src, tgt, legs, total = _bridged_over(planner, model, start, goal, upper, lower)
     assert len(legs) > 1 and all(b is not None for _, b in legs[:-1])
     path = planner._assemble(src, tgt, legs)
     assert [str(v) for v in validate(path, world, LIMITS)] == []
@@ -955,26 +944,35 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
         assert [str(v) for v in validate(path, office.world, LIMITS)] == []
 
 
-def _bridged_between(planner: QueryPlanner, start: Pose, goal: Pose, from_spine: int,
-                     to_spine: int) -> Path:
-    """The path :meth:`QueryPlanner._bridged` gives when the start's candidates are on
-    ``from_spine`` only and the goal's on ``to_spine`` only (the net alone joins none)."""
+def _bridged_over(planner: QueryPlanner, model: CostModel, start: Pose, goal: Pose,
+                  start_rows: np.ndarray, goal_rows: np.ndarray) -> tuple[Any, Any, Any, float]:
+    """What :meth:`QueryPlanner._bridged` gives when the start's candidates are on
+    ``start_rows`` only and the goal's on ``goal_rows`` only, where the net alone joins
+    none of them: the source, the target, the legs and the cost."""
     import planner.query.planner as query_mod
 
-    model = planner.cost_model("length")
     ends = query_mod._Ends()
     d_s = query_mod.spine_distances(planner._seg_a, planner._seg_b, start.x, start.y)
     d_g = query_mod.spine_distances(planner._seg_a, planner._seg_b, goal.x, goal.y)
     b_s, b_g = planner._end_bounds(model, d_s, d_g)
     side_s = planner._side(start, d_s, b_s, goal=False, reverse=False, model=model)
     side_g = planner._side(goal, d_g, b_g, goal=True, reverse=False, model=model)
-    planner._examine(side_s, start, goal, np.array([from_spine], dtype=np.intp), ends, model,
-                     False)
-    planner._examine(side_g, start, goal, np.array([to_spine], dtype=np.intp), ends, model,
-                     False)
+    planner._examine(side_s, start, goal, start_rows, ends, model, False)
+    planner._examine(side_g, start, goal, goal_rows, ends, model, False)
     assert ends.sources and ends.targets
     assert planner._search(ends, model, goal) is None
     src, tgt, legs, total, _ = planner._bridged(ends, model, start, goal)
+    return src, tgt, legs, total
+
+
+def _bridged_between(planner: QueryPlanner, start: Pose, goal: Pose, from_spine: int,
+                     to_spine: int) -> Path:
+    """The path bridged from spine ``from_spine`` to spine ``to_spine`` over dead ends
+    (:func:`_bridged_over`), every stop paid."""
+    model = planner.cost_model("length")
+    src, tgt, legs, total = _bridged_over(planner, model, start, goal,
+                                          np.array([from_spine], dtype=np.intp),
+                                          np.array([to_spine], dtype=np.intp))
     assert len(legs) > 1 and all(b is not None and b.junction is None for _, b in legs[:-1])
     path = planner._assemble(src, tgt, legs)
     # One smooth piece per leg, but a bridge the robot drives through joins two.
