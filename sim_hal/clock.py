@@ -70,7 +70,9 @@ class VirtualClock:
             return
         loop = asyncio.get_running_loop()
         stepper = self._stepper
-        if stepper is not None and not getattr(loop, "_ready", True):
+        # Nothing but this task can run: the loop has no ready callbacks.
+        idle = not getattr(loop, "_ready", True)
+        if stepper is not None and idle:
             deadline = self._now + dt
             first = self.next_deadline()
             if first is None or first > deadline + _DUE_TOL:
@@ -82,7 +84,7 @@ class VirtualClock:
                 return
         fut: asyncio.Future[None] = loop.create_future()
         heapq.heappush(self._sleepers, (self._now + dt, next(self._seq), fut))
-        if stepper is not None and not getattr(loop, "_ready", True):
+        if stepper is not None and idle:
             # Nothing else can run: the free-running stepper would move time to the next
             # deadline as soon as this task waits, so it does so now, without a round
             # through the event loop for every sleep. Tasks it wakes besides this one run

@@ -69,6 +69,7 @@ from sim_hal.kernels import (
     classify_readings,
     scan_echoes,
 )
+from sim_hal.kernels import warm_up as warm_up_scan
 
 FloatArray = NDArray[np.float64]
 
@@ -320,9 +321,9 @@ class SimRobot:
         self._code_out = np.empty(len(self.mounts), dtype=np.intp)
         self._check_clearance()
         if world is not None:
-            # Compile the scan's kernel now (or load it from the cache), so that the first
-            # scan of a run on the wall clock does not wait for it.
-            self._echoes()
+            # Compile the scan's kernels now (or load them from the cache), so that the
+            # first scan of a run on the wall clock does not wait for them.
+            warm_up_scan()
 
     @classmethod
     def from_options(
@@ -544,10 +545,10 @@ class SimRobot:
         origins = np.column_stack([(mx * c - my * s) + self._x, (mx * s + my * c) + self._y])
         return origins, self._ray_base_angle + self._theta
 
-    def _echoes(self) -> tuple[list[float], list[float]]:
+    def _echo_arrays(self) -> tuple[FloatArray, FloatArray]:
         """Per transducer, the nearest echo and the nearest hit of its rays from the true
         pose [m] (inf for none), against the world's walls
-        (:func:`sim_hal.kernels.scan_echoes`)."""
+        (:func:`sim_hal.kernels.scan_echoes`), in buffers the next scan overwrites."""
         world = self.world
         assert world is not None
         cfg = self.config
@@ -555,6 +556,11 @@ class SimRobot:
         scan_echoes(self._ray_mount_xy, self._ray_base_angle, self._x, self._y,
                     self._theta, len(self.mounts), cfg.specular_angle, cfg.sonar_max_range,
                     echo, nearest, *world.ray_grid.args())
+        return echo, nearest
+
+    def _echoes(self) -> tuple[list[float], list[float]]:
+        """:meth:`_echo_arrays` as lists."""
+        echo, nearest = self._echo_arrays()
         return echo.tolist(), nearest.tolist()
 
     def sonar_scan(self) -> SonarScan:
@@ -565,11 +571,7 @@ class SimRobot:
             return SonarScan(tuple(
                 SonarReading(i, None, SonarStatus.OUT_OF_RANGE, self.time) for i in range(n_mounts)
             ))
-        world = self.world
-        echo, nearest = self._echo_out, self._nearest_out
-        scan_echoes(self._ray_mount_xy, self._ray_base_angle, self._x, self._y,
-                    self._theta, n_mounts, cfg.specular_angle, cfg.sonar_max_range,
-                    echo, nearest, *world.ray_grid.args())
+        echo, nearest = self._echo_arrays()
         # Draw every random number every scan, so one fault or config change does not shift
         # the random stream of everything after it: per transducer a dropout, a multipath
         # and an extra-path draw (the stream of a (3, n) array, row by row) and a noise.

@@ -560,7 +560,7 @@ class Trajectory:
     @property
     def duration(self) -> float:
         """Time from start to end [s]."""
-        return self._t_list[-1]
+        return float(self._t_nodes[-1])
 
     @property
     def length(self) -> float:
@@ -603,10 +603,6 @@ class Trajectory:
         """
         return RefPoint(*reference_at(t, self._t_nodes, self._rows, self._speed_end,
                                       _GL_NODES, _GL_WEIGHTS))
-
-    @functools.cached_property
-    def _t_list(self) -> list[float]:
-        return [float(x) for x in self.grid.t]
 
     @functools.cached_property
     def _t_nodes(self) -> FloatArray:

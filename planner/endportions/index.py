@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from planner.endportions.construction import _frame, _Targets
 from planner.geometry import (
+    FloatArray,
     Point,
     point_segment_distance,
 )
@@ -98,6 +99,32 @@ class SpineIndex:
         kept = rows[d <= radius]
         return kept[np.argsort(self._ids[kept], kind="stable")]
 
+
+    def near_rows_of(self, points: FloatArray, radius: float) -> list[NDArray[np.intp]]:
+        """:meth:`near_rows` of each point ``(n, 2)`` [m], for many points at once: the
+        points are taken in blocks of neighbours, and a block measures only the spines whose
+        box, grown by ``radius``, meets the block's."""
+        if not radius >= 0.0:
+            raise ValueError(f"radius must be >= 0, got {radius!r}")
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        out: list[NDArray[np.intp]] = [np.zeros(0, dtype=np.intp)] * pts.shape[0]
+        if not pts.shape[0] or not self._a.shape[0]:
+            return out
+        lo_seg = np.minimum(self._a, self._b) - radius
+        hi_seg = np.maximum(self._a, self._b) + radius
+        order = np.lexsort((pts[:, 1], np.floor(pts[:, 0] / max(4.0 * radius, self.cell))))
+        for start in range(0, order.size, 64):
+            idx = order[start:start + 64]
+            block = pts[idx]
+            rows = np.flatnonzero(np.all(lo_seg <= block.max(axis=0), axis=1)
+                                  & np.all(hi_seg >= block.min(axis=0), axis=1))
+            if not rows.size:
+                continue
+            d = point_segment_distance(block[:, None, :], self._a[rows], self._b[rows])
+            for k, row in zip(idx.tolist(), d, strict=True):
+                kept = rows[row <= radius]
+                out[k] = kept[np.argsort(self._ids[kept], kind="stable")]
+        return out
 
 class _DirectedSpines(Sequence[tuple[Spine, bool]]):
     """Row ``2 i`` (``2 i + 1``) is the spine ``index.spines[rows[i]]`` forward (backward),

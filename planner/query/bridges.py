@@ -32,6 +32,7 @@ Lengths in [m], costs in the model's units.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -104,7 +105,7 @@ class Bridge:
         """Length of the maneuver from the stop to the landing [m]."""
         return self.merge.length
 
-    @property
+    @functools.cached_property
     def moving(self) -> bool:
         """Whether the robot drives through ``P`` without stopping: the maneuver has no end
         pieces and its lead-in leaves ``P`` with curvature 0 (a departure spiral or a line),
@@ -130,6 +131,19 @@ class Bridge:
         return non_cusp_stops(self.directions)
 
 
+def _stop_and_merge(net: SmoothNet, junction: int | None, ds: DirectedSpine, t: float,
+                    rows: NDArray[np.intp], world: World, limits: Limits, index: SpineIndex,
+                    max_maneuvers: int) -> list[Bridge]:
+    """The bridges from a stop on ``ds`` at ``t`` [m]: Procedure Merge (validated) from the
+    pose there into each direction of the spines ``rows``."""
+    spines = net.spine_net.spines
+    pose = directed_pose(spines[ds.spine], ds.forward, t)
+    res = end_portions(pose, spines, world, limits, index=index, max_maneuvers=max_maneuvers,
+                       validated=True, reasons=None, rows=rows)
+    return [Bridge(junction, ds, t, DirectedSpine(m.spine, m.forward), m.entry_t, m)
+            for m in res.merges]
+
+
 def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Limits,
                  index: SpineIndex, max_maneuvers: int) -> tuple[Bridge, ...]:
     """The bridges of removed ``turns`` (spine-net turn indices): from a stop on the
@@ -141,7 +155,6 @@ def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Lim
     for k in turns:
         turn = sn.turns[k]
         j = sn.junctions[turn.junction]
-        junction = turn.junction
         a = turn.incoming
         spine_a = sn.spines[a.spine]
         other = j.spine_j if a.spine == j.spine_i else j.spine_i
@@ -151,13 +164,9 @@ def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Lim
             if key in seen:
                 continue
             seen.add(key)
-            pose = directed_pose(spine_a, a.forward, t)
-            res = end_portions(pose, sn.spines, world, limits, index=index,
-                               max_maneuvers=max_maneuvers, validated=True, reasons=None,
-                               rows=np.array([other], dtype=np.intp))
-            for m in res.merges:
-                out.append(Bridge(junction, a, t, DirectedSpine(m.spine, m.forward),
-                                  m.entry_t, m))
+            out += _stop_and_merge(net, turn.junction, a, t,
+                                   np.array([other], dtype=np.intp), world, limits, index,
+                                   max_maneuvers)
     return tuple(out)
 
 
@@ -198,37 +207,6 @@ def dead_ends(sn: SpineNet) -> tuple[DeadEnd, ...]:
     return tuple(out)
 
 
-def spines_near(points: FloatArray, a: FloatArray, b: FloatArray, radius: float
-                ) -> list[NDArray[np.intp]]:
-    """Per point ``(n, 2)`` [m], the spines (segments ``a[i] - b[i]``) within ``radius``
-    [m] of it, ascending."""
-    out: list[NDArray[np.intp]] = [np.zeros(0, dtype=np.intp)] * points.shape[0]
-    if not points.shape[0] or not a.shape[0]:
-        return out
-    lo_seg, hi_seg = np.minimum(a, b) - radius, np.maximum(a, b) + radius
-    # Points in cells of the radius's size, a block of nearby points at a time: only the
-    # spines whose box (grown by the radius) meets the block's box are measured.
-    cell = max(4.0 * radius, 1e-9)
-    order = np.lexsort((points[:, 1], np.floor(points[:, 0] / cell)))
-    for lo in range(0, order.size, 64):
-        idx = order[lo:lo + 64]
-        p = points[idx]
-        box_lo, box_hi = p.min(axis=0), p.max(axis=0)
-        cand = np.flatnonzero(np.all(lo_seg <= box_hi, axis=1)
-                              & np.all(hi_seg >= box_lo, axis=1))
-        if not cand.size:
-            continue
-        ca, d = a[cand], b[cand] - a[cand]
-        dd = np.einsum("ij,ij->i", d, d)
-        u = np.einsum("pij,ij->pi", p[:, None, :] - ca, d) / np.where(dd > 0.0, dd, 1.0)
-        u = np.where(dd > 0.0, np.clip(u, 0.0, 1.0), 0.0)
-        foot = ca + u[..., None] * d
-        dist = np.hypot(p[:, None, 0] - foot[..., 0], p[:, None, 1] - foot[..., 1])
-        for k, row in zip(idx.tolist(), dist, strict=True):
-            out[k] = cand[row <= radius].astype(np.intp)
-    return out
-
-
 def dead_end_bridges(net: SmoothNet, end: DeadEnd, onto: NDArray[np.intp], world: World,
                      limits: Limits, index: SpineIndex, max_maneuvers: int
                      ) -> tuple[Bridge, ...]:
@@ -239,12 +217,8 @@ def dead_end_bridges(net: SmoothNet, end: DeadEnd, onto: NDArray[np.intp], world
     out: list[Bridge] = []
     stops = sorted({spine.length, max(spine.length - STOP_BACK, 0.0)}, reverse=True)
     for t in stops:
-        pose = directed_pose(spine, end.ds.forward, t)
-        res = end_portions(pose, net.spine_net.spines, world, limits, index=index,
-                           max_maneuvers=max_maneuvers, validated=True, reasons=None,
-                           rows=onto)
-        out.extend(Bridge(None, end.ds, t, DirectedSpine(m.spine, m.forward), m.entry_t, m)
-                   for m in res.merges)
+        out += _stop_and_merge(net, None, end.ds, t, onto, world, limits, index,
+                               max_maneuvers)
     return tuple(out)
 
 
@@ -255,19 +229,14 @@ def dead_start_bridges(net: SmoothNet, end: DeadEnd, spine: int, world: World,
     on each direction of ``spine`` beside the dead end (at the dead end's projection),
     the merges (validated) into the dead end's spine (into the directed spine that starts
     there, or the other way)."""
-    spines = net.spine_net.spines
-    other = spines[spine]
+    other = net.spine_net.spines[spine]
     out: list[Bridge] = []
     t_a = min(max(other.param_of(end.point), 0.0), other.length)
     for fwd in (True, False):
-        t = directed_param(other, fwd, t_a)
-        pose = directed_pose(other, fwd, t)
-        res = end_portions(pose, spines, world, limits, index=index,
-                           max_maneuvers=max_maneuvers, validated=True, reasons=None,
-                           rows=np.array([end.ds.spine], dtype=np.intp))
-        out.extend(Bridge(None, DirectedSpine(spine, fwd), t,
-                          DirectedSpine(m.spine, m.forward), m.entry_t, m)
-                   for m in res.merges)
+        out += _stop_and_merge(net, None, DirectedSpine(spine, fwd),
+                               directed_param(other, fwd, t_a),
+                               np.array([end.ds.spine], dtype=np.intp), world, limits, index,
+                               max_maneuvers)
     return tuple(out)
 
 
@@ -441,6 +410,5 @@ __all__ = [
     "dead_start_bridges",
     "reached",
     "reversed_csr",
-    "spines_near",
     "turn_bridges",
 ]

@@ -59,7 +59,6 @@ from planner.query.bridges import (
     dead_start_bridges,
     reached,
     reversed_csr,
-    spines_near,
     turn_bridges,
 )
 from planner.query.cost import CostModel, edge_costs
@@ -297,7 +296,7 @@ class QueryPlanner:
         self._removed: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None
         self._grid: FreeGrid | None = None
         self._removed_xy: FloatArray | None = None
-        self._removed_rank: dict[int, int] | None = None
+        self._gap_rank: dict[int, int] | None = None
         self._gaps_made: _Gaps | None = None
         self._end_bridges: dict[int, tuple[Bridge, ...]] = {}
         n_v = net.n_vertices
@@ -767,8 +766,7 @@ class QueryPlanner:
             ends = dead_ends(self.net.spine_net)
             pts = np.array([[e.point.x, e.point.y] for e in ends], dtype=float).reshape(-1, 2)
             near = [rows[rows != e.ds.spine] for e, rows in zip(
-                ends, spines_near(pts, self._seg_a, self._seg_b, DEAD_END_REACH),
-                strict=True)]
+                ends, self.index.near_rows_of(pts, DEAD_END_REACH), strict=True)]
             n_near = np.array([r.size for r in near], dtype=np.intp)
             end_of = np.repeat(np.arange(len(ends), dtype=np.intp), n_near)
             onto = np.concatenate([*near, np.zeros(0, dtype=np.intp)])
@@ -817,9 +815,9 @@ class QueryPlanner:
 
     def _known_bridges(self) -> list[Bridge]:
         """The bridges built so far, in the order of the gaps (:meth:`_gaps`) they cross."""
-        if self._removed_rank is None:
-            self._removed_rank = {k: i for i, k in enumerate(self._gaps().keys.tolist())}
-        rank = self._removed_rank
+        if self._gap_rank is None:
+            self._gap_rank = {k: i for i, k in enumerate(self._gaps().keys.tolist())}
+        rank = self._gap_rank
         return [b for k in sorted(self._bridges, key=rank.__getitem__) for b in self._bridges[k]]
 
     def _parts(self, ends: _Ends, model: CostModel, overlay: Overlay | None

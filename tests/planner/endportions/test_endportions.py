@@ -545,6 +545,10 @@ def test_spine_index_matches_brute_force(
     # The positions, and both directed spines of each (turned or not) with their frames.
     rows = index.near_rows(Point(x, y), radius)
     assert [index.spines[i].index for i in rows.tolist()] == expected
+    # Many points at once: each point's rows as it alone gets them.
+    others = np.array([[x, y], [y, x], [x + radius, y - 1.0], [x, y]])
+    for p, got in zip(others, index.near_rows_of(others, radius), strict=True):
+        np.testing.assert_array_equal(got, index.near_rows(Point(*p.tolist()), radius))
     for turned in (False, True):
         directed = index.directed(rows, turned)
         keys = [(k, fwd != turned) for k in expected for fwd in (True, False)]

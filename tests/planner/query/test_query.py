@@ -909,7 +909,6 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
         STOP_BACK,
         dead_end_bridges,
         dead_start_bridges,
-        spines_near,
     )
 
     office = offices[m]
@@ -917,8 +916,7 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
     ends = dead_ends(sn)
     end = ends[pick % len(ends)]
     planner = office.planner
-    pts = np.array([[end.point.x, end.point.y]])
-    near = spines_near(pts, planner._seg_a, planner._seg_b, DEAD_END_REACH)[0]
+    near = planner.index.near_rows(end.point, DEAD_END_REACH)
     near = near[near != end.ds.spine]
     assume(near.size)
     if into:
