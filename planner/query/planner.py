@@ -574,8 +574,10 @@ class QueryPlanner:
                     rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
             rounds = [(sd, rows) for sd, rows in rounds if rows.size]
             if not rounds:
-                if found is None and near is None and len(sides) < 4:
-                    # Forward ends everywhere and no path: try them turned around.
+                if found is None and len(sides) < 4:
+                    # Forward ends everywhere and no path over the net: try them turned
+                    # around (a near path does not settle it: the net with an end turned
+                    # around may cost less).
                     for goal_end in (False, True):
                         if not any(sd.goal == goal_end and sd.reverse for sd in sides):
                             pose, dist, low, bound = bounds[goal_end]
