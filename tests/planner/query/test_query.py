@@ -779,18 +779,25 @@ def test_a_goal_straight_ahead_is_a_straight_line(hall: QueryPlanner) -> None:
 
 
 @settings(max_examples=examples(10))
-@given(st.integers(0, 10_000), st.floats(1.0, 3.0), st.floats(-math.pi, math.pi),
+@given(st.integers(0, 10_000),
+       st.lists(st.tuples(st.floats(1.0, 3.0), st.floats(-math.pi, math.pi)), min_size=8,
+                max_size=8),
        st.floats(-math.pi, math.pi), st.sampled_from(["sonar", "length"]))
-def test_near_goals_cost_no_more_than_through_the_net(seed: int, r: float, bearing: float,
-                                                      heading: float, cost: str) -> None:
+def test_near_goals_cost_no_more_than_through_the_net(
+    seed: int, places: list[tuple[float, float]], heading: float, cost: str
+) -> None:
     """A goal 1-3 m from the start: the planner's path is valid and costs no more than
     the best path through the net alone."""
     office = _office(3, 1)
     planner = office.planner
     (start, _), = room_queries(office, 1, seed)
-    goal = Pose(start.x + r * math.cos(bearing), start.y + r * math.sin(bearing), heading)
-    pts = np.array([[goal.x, goal.y]])
-    assume(bool(office.world.contains(pts)[0]) and office.world.is_clear(pts, R_MIN)[0])
+    # The first of the drawn (distance, bearing) places that is clear of the walls: most
+    # single draws fall within R_MIN of a wall of these small rooms.
+    pts = np.array([[start.x + r * math.cos(b), start.y + r * math.sin(b)] for r, b in places])
+    ok = office.world.contains(pts) & office.world.is_clear(pts, R_MIN)
+    assume(bool(ok.any()))
+    x, y = pts[int(np.argmax(ok))]
+    goal = Pose(float(x), float(y), heading)
     model = planner.cost_model(cost)
     try:
         through = planner._query(start, goal, model, validated=False).cost
