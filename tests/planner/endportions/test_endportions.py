@@ -12,7 +12,7 @@ import sys
 import numba
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from planner.curves import (
@@ -526,6 +526,9 @@ def test_diverge_is_the_inverted_merge(
     st.floats(0.0, 15.0),
     st.sampled_from([None, 0.7, 5.0]),
 )
+# One of the other points, (1, -1), is at the radius from the spine up to rounding.
+@example(segs=[(-2.318357697200943e-86, 0.0, -2.2250738585072014e-308, -2.0)],
+         x=0.0, y=0.0, radius=1.0, cell=None)
 def test_spine_index_matches_brute_force(
     segs: list[tuple[float, float, float, float]], x: float, y: float, radius: float,
     cell: float | None,
@@ -534,21 +537,34 @@ def test_spine_index_matches_brute_force(
     assume(segs)
     spines = [Spine(10 + i, Point(s[0], s[1]), Point(s[2], s[3]), SpineKind.WALL)
               for i, s in enumerate(segs)]
-    dist = [float(point_segment_distance(np.array([x, y]), sp.a.as_array(), sp.b.as_array()))
-            for sp in spines]
-    # A spine at the radius up to rounding (or to underflow, at a distance of 1e-226 and a
-    # radius of 0) may fall either way.
-    assume(all(abs(d - radius) > 1e-9 for d in dist))
+
+    def distances(px: float, py: float) -> list[float]:
+        return [float(point_segment_distance(np.array([px, py]), sp.a.as_array(),
+                                             sp.b.as_array())) for sp in spines]
+
+    def clear_of_radius(ds: list[float]) -> bool:
+        # A spine at the radius up to rounding (or to underflow, at a distance of 1e-226 and
+        # a radius of 0) may fall either way.
+        return all(abs(d - radius) > 1e-9 for d in ds)
+
+    dist = distances(x, y)
+    assume(clear_of_radius(dist))
     expected = sorted(sp.index for sp, d in zip(spines, dist, strict=True) if d <= radius)
     index = SpineIndex(spines, cell)
     assert index.near(Point(x, y), radius) == expected
     # The positions, and both directed spines of each (turned or not) with their frames.
     rows = index.near_rows(Point(x, y), radius)
     assert [index.spines[i].index for i in rows.tolist()] == expected
-    # Many points at once: each point's rows as it alone gets them.
+    # Many points at once: each point's rows as it alone gets them, and as brute force
+    # finds them (points with a spine at the radius up to rounding are not compared).
     others = np.array([[x, y], [y, x], [x + radius, y - 1.0], [x, y]])
     for p, got in zip(others, index.near_rows_of(others, radius), strict=True):
+        ds = distances(*p.tolist())
+        if not clear_of_radius(ds):
+            continue
         np.testing.assert_array_equal(got, index.near_rows(Point(*p.tolist()), radius))
+        assert sorted(index.spines[i].index for i in got.tolist()) == sorted(
+            sp.index for sp, d in zip(spines, ds, strict=True) if d <= radius)
     for turned in (False, True):
         directed = index.directed(rows, turned)
         keys = [(k, fwd != turned) for k in expected for fwd in (True, False)]
