@@ -28,6 +28,7 @@ class EndReason(enum.Enum):
     SPINE_TOO_SHORT = "spine too short"
     NO_SPINE_NEAR = "no spine within the search radius"
     NO_DIVERGE = "no diverge candidate within k maneuvers"
+    GIVEN_UP = "not searched beyond a level its caller had no use for"
 
 
 @dataclass(frozen=True, slots=True)

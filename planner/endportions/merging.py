@@ -859,6 +859,13 @@ class _MergeRun:
                 out[what] = out.get(what, 0) + c
         return out
 
+    def give_up(self, targets: Sequence[int], why: NoCandidate) -> None:
+        """End the search of the pending ``targets``: they get ``why`` instead of the
+        levels left."""
+        for j in targets:
+            if self.results[j] is None:
+                self.results[j] = why
+
     def outcomes(self) -> list[tuple[MergeCandidate, ...] | NoCandidate]:
         """Each target's candidates, or why it has none (the targets still pending are
         given their reasons as if the search had ended)."""

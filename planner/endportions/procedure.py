@@ -9,7 +9,7 @@ reversed-start refinement).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -82,6 +82,11 @@ def _overall_reason(pose: Pose, failures: dict[tuple[int, bool], NoCandidate], t
                        f"gives a candidate ({len(failures)} tried)")
 
 
+#: ``give_up(level, rows)`` of :func:`end_portions`: per spine of ``rows`` still searching,
+#: whether to end its search before the level ``level``.
+GiveUp = Callable[[int, NDArray[np.intp]], NDArray[np.bool_]]
+
+
 class _EndPortionSearch:
     """Procedure End Portions (VI.F) for one configuration, level by level: the one
     implementation of :func:`end_portions` and :func:`diverge_portions`.
@@ -91,6 +96,7 @@ class _EndPortionSearch:
     p
         The configuration (``S`` to merge from, or ``G`` to diverge into).
     spines, world, limits, index, max_maneuvers, radius, reverse, validated, rows, maneuvers
+    give_up
         As :func:`end_portions`.
     diverge
         Diverge out of the spines into ``p`` (VI.D) instead of merging ``p`` into them.
@@ -119,8 +125,10 @@ class _EndPortionSearch:
         validated: bool = True,
         rows: NDArray[np.intp] | None = None,
         maneuvers: Maneuvers | None = None,
+        give_up: GiveUp | None = None,
     ) -> None:
         self.pose = p.flipped() if reverse else p
+        self._give_up = give_up
         self.diverge = diverge
         idx = index if index is not None else SpineIndex(spines)
         self.radius = default_radius(limits, max_maneuvers) if radius is None else radius
@@ -135,7 +143,9 @@ class _EndPortionSearch:
             rows = np.zeros(0, dtype=np.intp)
         elif rows is None:
             rows = idx.near_rows(self.pose.point, self.radius)
-        #: Target j: the directed spine ``keys[j]``, and the one merged into.
+        #: Target j: the directed spine ``keys[j]`` (spine ``rows[j // 2]``), and the one
+        #: merged into.
+        self._rows = rows
         self._tried = idx.directed(rows)
         merged = idx.directed(rows, turned=diverge)
         if not self._free:
@@ -153,7 +163,17 @@ class _EndPortionSearch:
 
     def step(self) -> bool:
         """Search the next level; whether there was one to search."""
-        return self._run.step() if self._run is not None else False
+        run = self._run
+        if run is None:
+            return False
+        if self._give_up is not None and run.level > 0:
+            pending = np.array(run.pending(), dtype=np.intp)
+            if pending.size:
+                stop = self._give_up(run.level, self._rows[pending // 2])
+                level = run.level
+                run.give_up(pending[stop].tolist(), NoCandidate(
+                    EndReason.GIVEN_UP, f"not searched from level {level} on"))
+        return run.step()
 
     def merge_entries(self) -> list[Entry[MergeCandidate]]:
         """The merge candidates found so far as entries, in the step-10 order (none when
@@ -265,6 +285,7 @@ def end_portions(
     reasons: bool | None = True,
     rows: NDArray[np.intp] | None = None,
     maneuvers: Maneuvers | None = None,
+    give_up: GiveUp | None = None,
 ) -> EndPortionResult:
     """Procedure End Portions, merging side (VI.F steps 1-2) over the spines near ``p``.
 
@@ -301,11 +322,20 @@ def end_portions(
     maneuvers
         The maneuvering arcs of the configuration planned for (``p``, or ``p`` turned
         around with ``reverse``), shared between calls for the same configuration.
+    give_up
+        Called before each level after the first (``maneuvers.level(level)``, its arcs
+        after ``level`` cusps) with the spines still searching (positions in
+        ``index.spines``, one per pending direction); the spines it marks are searched no
+        further and have no candidate from that level on (reason
+        :attr:`EndReason.GIVEN_UP`): for a caller that knows no candidate of theirs from
+        there on could be of use (the query planner, from a lower bound on the cost of
+        the paths through them). A spine's candidate, when it has one, is the one it
+        would have had without it.
     """
     return _EndPortionSearch(p, spines, world, limits, index=index,
                              max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
-                             validated=validated, rows=rows,
-                             maneuvers=maneuvers).finish(reasons)
+                             validated=validated, rows=rows, maneuvers=maneuvers,
+                             give_up=give_up).finish(reasons)
 
 
 def diverge_portions(
@@ -322,18 +352,19 @@ def diverge_portions(
     reasons: bool | None = True,
     rows: NDArray[np.intp] | None = None,
     maneuvers: Maneuvers | None = None,
+    give_up: GiveUp | None = None,
 ) -> EndPortionResult:
     """Procedure End Portions, diverging side (VI.F steps 3-4) over the spines near ``g``.
 
     ``reverse=True`` plans for ``g`` turned around (the robot then reverses into ``g``);
-    ``validated``, ``reasons`` and ``rows`` as in :func:`end_portions`; ``maneuvers``
-    must be built for the configuration the inverted merge starts from (``g`` turned
-    around, or ``g`` itself with ``reverse``).
+    ``validated``, ``reasons``, ``rows`` and ``give_up`` as in :func:`end_portions`;
+    ``maneuvers`` must be built for the configuration the inverted merge starts from
+    (``g`` turned around, or ``g`` itself with ``reverse``).
     """
     return _EndPortionSearch(g, spines, world, limits, index=index,
                              max_maneuvers=max_maneuvers, radius=radius, reverse=reverse,
                              diverge=True, validated=validated, rows=rows,
-                             maneuvers=maneuvers).finish(reasons)
+                             maneuvers=maneuvers, give_up=give_up).finish(reasons)
 
 
 __all__ = [

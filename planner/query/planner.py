@@ -47,7 +47,7 @@ from planner.endportions.index import SpineIndex
 from planner.endportions.maneuvers import Maneuvers, default_radius
 from planner.endportions.procedure import EndPortionResult, diverge_portions, end_portions
 from planner.errors import InvariantError, PlannerWarning
-from planner.geometry import FloatArray, Pose
+from planner.geometry import FloatArray, Pose, point_segment_distance
 from planner.limits import Limits
 from planner.query.bridges import (
     DEAD_END_REACH,
@@ -528,6 +528,9 @@ class QueryPlanner:
         for side in sides:
             self._examine(side, start, goal, self._first_rows(side), ends, model, validated)
         found: _Found | None = None
+        # The best cost found so far, below which the spines' searches must stay (none in
+        # the exhaustive reference).
+        cut = math.inf
         while True:
             for goal_end in (False, True):
                 mine = [sd for sd in sides if sd.goal == goal_end]
@@ -538,7 +541,7 @@ class QueryPlanner:
                     sides.append(self._side(pose, dist, bound, goal=goal_end, reverse=True,
                                             model=model, lower=low))
                     self._examine(sides[-1], start, goal, self._first_rows(sides[-1]), ends,
-                                  model, validated)
+                                  model, validated, cut)
             found = self._search(ends, model, goal) if ends.sources and ends.targets else None
             best = found[3] if found is not None else math.inf
             if not seen_walls and _rows_left(sides, best):
@@ -553,6 +556,7 @@ class QueryPlanner:
                                  sides[1].maneuvers, validated)
             if near is not None:
                 best = min(best, near.cost)
+            cut = math.inf if exhaustive else best
             if not seen_walls and _rows_left(sides, best):
                 s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds))
                 seen_walls = True
@@ -584,11 +588,12 @@ class QueryPlanner:
                             sides.append(self._side(pose, dist, bound, goal=goal_end,
                                                     reverse=True, model=model, lower=low))
                             self._examine(sides[-1], start, goal,
-                                          self._first_rows(sides[-1]), ends, model, validated)
+                                          self._first_rows(sides[-1]), ends, model, validated,
+                                          cut)
                     continue
                 break
             for sd, rows in rounds:
-                self._examine(sd, start, goal, rows, ends, model, validated)
+                self._examine(sd, start, goal, rows, ends, model, validated, cut)
         ends.start_tried_reverse = any(sd.reverse and not sd.goal for sd in sides)
         ends.goal_tried_reverse = any(sd.reverse and sd.goal for sd in sides)
         if near is not None and (found is None or near.cost < found[3]):
@@ -993,20 +998,25 @@ class QueryPlanner:
                 end_bounds(d_goal, d_start, c2, c_min, walk_s))
 
     def _examine(self, side: _Side, start: Pose, goal: Pose, rows: NDArray[np.intp],
-                 ends: _Ends, model: CostModel, validated: bool) -> None:
+                 ends: _Ends, model: CostModel, validated: bool, best: float = math.inf
+                 ) -> None:
         """Procedure End Portions for ``side`` on the spines ``rows`` (both directions of
-        each); its candidates join the query's sources or targets."""
+        each); its candidates join the query's sources or targets. A spine's search ends
+        at the first level whose candidates cannot cost less than ``best``
+        (:meth:`_beyond_best`)."""
         rows = rows[~side.examined[rows]]
         if not rows.size:
             return
         side.examined[rows] = True
         side.maneuvers.reach(float(side.dist[rows].max()))
         reach = default_radius(self.limits, self.max_maneuvers)
+        give_up = (partial(self._beyond_best, side, model, best) if math.isfinite(best)
+                   else None)
         if side.goal:
             res = diverge_portions(goal, self.spines, self.world, self.limits,
                                    index=self.index, max_maneuvers=self.max_maneuvers,
                                    reverse=side.reverse, validated=validated, reasons=None,
-                                   rows=rows, maneuvers=side.maneuvers)
+                                   rows=rows, maneuvers=side.maneuvers, give_up=give_up)
             side.found += len(res.diverge_entries)
             side.found_near += sum(1 for e in res.diverge_entries
                                    if side.dist[e.spine] <= reach)
@@ -1015,11 +1025,34 @@ class QueryPlanner:
             res = end_portions(start, self.spines, self.world, self.limits, index=self.index,
                                max_maneuvers=self.max_maneuvers, reverse=side.reverse,
                                validated=validated, reasons=None, rows=rows,
-                               maneuvers=side.maneuvers)
+                               maneuvers=side.maneuvers, give_up=give_up)
             side.found += len(res.merge_entries)
             side.found_near += sum(1 for e in res.merge_entries if side.dist[e.spine] <= reach)
             self._add_sources(ends, model, res.merge_entries, reverse=side.reverse)
         side.results.append(res)
+
+    def _beyond_best(self, side: _Side, model: CostModel, best: float, level: int,
+                     rows: NDArray[np.intp]) -> NDArray[np.bool_]:
+        """Per spine of ``rows``, whether no end portion of ``side`` onto it from the level
+        ``level`` on can give a path that costs less than ``best``.
+
+        Such an end portion starts with the prefix of one of the level's arcs (``level``
+        cusps, each at least the reversal penalty, and the arcs driven to them) and goes on
+        from that arc's start to the spine, at least the straight line: its length is at
+        least ``max(lower, min over the arcs (prefix + distance))``. The spine's bound
+        counts ``c2 lower`` for it (``docs/query.md``, "Reach"); the rest of the bound
+        holds for any end portion. Deeper levels only add cusps and prefixes."""
+        arcs = side.maneuvers.level(level)
+        if not arcs:
+            return np.ones(rows.shape[0], dtype=bool)
+        starts = np.array([[a.start.x, a.start.y] for a in arcs], dtype=float)
+        prefix = np.array([sum(p.length for p in a.prefix) for a in arcs], dtype=float)
+        dist = point_segment_distance(starts[:, None, :], self._seg_a[rows], self._seg_b[rows])
+        reach = np.min(prefix[:, None] + dist, axis=0)
+        lower = side.lower[rows]
+        bound = (side.bound[rows] + model.c2 * np.maximum(reach - lower, 0.0)
+                 + model.reversal_penalty * level)
+        return ~(bound < best)
 
     def _add_sources(self, ends: _Ends, model: CostModel,
                      merges: Sequence[Entry[MergeCandidate]], *, reverse: bool) -> None:

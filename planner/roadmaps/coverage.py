@@ -25,9 +25,16 @@ def _covered(intervals: FloatArray, a: float, b: float) -> float:
     """Length of ``[a, b]`` inside the union of disjoint ``intervals`` ``(K, 2)``."""
     if b <= a or intervals.shape[0] == 0:
         return 0.0
-    lo = np.maximum(intervals[:, 0], a)
-    hi = np.minimum(intervals[:, 1], b)
-    return float(np.clip(hi - lo, 0.0, None).sum())
+    # A loop over the few intervals of a spine: numpy's calls cost more than the sums
+    # (the query planner asks this once per end it attaches to the net).
+    total = 0.0
+    for lo, hi in intervals.tolist():
+        if lo >= b:
+            break
+        over = min(hi, b) - max(lo, a)
+        if over > 0.0:
+            total += over
+    return total
 
 
 def sonar_coverage(

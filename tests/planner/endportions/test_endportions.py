@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+from typing import Any
 
 import numba
 import numpy as np
@@ -36,6 +37,7 @@ from planner.endportions import (
     ALPHA_CAP,
     DEFAULT_MAX_MANEUVERS,
     DivergeCandidate,
+    EndPortionResult,
     EndReason,
     Maneuvers,
     MergeCandidate,
@@ -903,6 +905,50 @@ def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limi
                 k: f.reason for k, f in lazy.failures.items()}
     finally:
         ep._KEY_TOL = saved
+
+
+@settings(max_examples=examples(8))
+@given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([LIMITS, BENCH_LIMITS]),
+       st.booleans(), st.integers(1, 3), st.integers(0, 2**32 - 1))
+def test_giving_up_spines_keeps_the_others_candidates(seed: int, n_rooms: int,
+                                                      limits: Limits, turned: bool,
+                                                      level: int, pick: int) -> None:
+    """Spines given up before a level have the candidates of the levels before it or
+    none (reason ``GIVEN_UP``); the others have exactly the candidates they have without
+    it. Giving every spine up before level 1 is searching level 0 alone."""
+    world, spines, p = _generated_start(seed, n_rooms, turned)
+    index = SpineIndex(spines)
+    rng = np.random.default_rng(pick)
+    marked = rng.random(len(spines)) < 0.5
+    position = {sp.index: i for i, sp in enumerate(index.spines)}
+    asked: list[tuple[int, list[int]]] = []
+
+    def give_up(lvl: int, rows: np.ndarray) -> np.ndarray:
+        asked.append((lvl, rows.tolist()))
+        return marked[rows] & (lvl >= level)
+
+    def every(lvl: int, rows: np.ndarray) -> np.ndarray:
+        return np.ones(rows.shape[0], dtype=bool)
+
+    def entries(r: EndPortionResult) -> dict[tuple[int, bool], tuple[float, float, Any]]:
+        return {(e.spine, e.forward): (e.t, e.length, e.directions)
+                for e in (*r.merge_entries, *r.diverge_entries)}
+
+    for call in (end_portions, diverge_portions):
+        plain = call(p, spines, world, limits, index=index, validated=False)
+        cut = call(p, spines, world, limits, index=index, validated=False, give_up=give_up)
+        before, after = entries(plain), entries(cut)
+        for key, got in after.items():
+            assert before[key] == got
+        for key in before.keys() - after.keys():
+            assert marked[position[key[0]]]
+            assert cut.failures[key].reason is EndReason.GIVEN_UP
+        assert all(lvl >= 1 for lvl, _ in asked)
+        asked.clear()
+        level0 = call(p, spines, world, limits, index=index, validated=False,
+                      max_maneuvers=0)
+        assert entries(call(p, spines, world, limits, index=index, validated=False,
+                            give_up=every)) == entries(level0)
 
 
 @settings(max_examples=examples(8))
