@@ -119,6 +119,27 @@ _Found = tuple[NetEnd, NetEnd, list[_Leg], float, SearchResult | None]
 
 
 @dataclass
+class _Attached:
+    """The ends of a query met with one graph so far (:meth:`QueryPlanner._attach_new`):
+    how many of the sources and targets, per node the least cost onto (off) it and its
+    end (``src_still``: the sources without a run to their waypoint, with its position in
+    the chain; ``tgt_moving``: the targets with a lead or a run; ``still_at``: the nodes
+    of the others), the ends' numbers per directed spine, and the best direct run along
+    one directed spine ``(cost, source number, target number, source, target)``."""
+
+    n_sources: int = 0
+    n_targets: int = 0
+    src_of: dict[int, tuple[float, NetEnd]] = field(default_factory=dict)
+    src_still: dict[int, tuple[float, NetEnd, int]] = field(default_factory=dict)
+    tgt_of: dict[int, tuple[float, NetEnd]] = field(default_factory=dict)
+    tgt_moving: dict[int, tuple[float, NetEnd]] = field(default_factory=dict)
+    still_at: set[int] = field(default_factory=set)
+    src_by_ds: dict[DirectedSpine, list[int]] = field(default_factory=dict)
+    tgt_by_ds: dict[DirectedSpine, list[int]] = field(default_factory=dict)
+    direct: tuple[float, int, int, NetEnd, NetEnd] | None = None
+
+
+@dataclass
 class _Ends:
     """The sources and targets of one query, and what was tried.
 
@@ -140,6 +161,8 @@ class _Ends:
     #: The net's nodes a walk from the sources' nodes reaches (grown as sources join),
     #: so that a search that cannot reach a target is not run.
     reached: NDArray[np.bool_] | None = None
+    #: The ends met with the net so far.
+    on_net: _Attached = field(default_factory=_Attached)
 
 
 #: Spines each end examines first (nearest first): at least this many, and every spine
@@ -1110,32 +1133,13 @@ class QueryPlanner:
         # junction. Such sources start on twins of the waypoints at x (their out-edges; a
         # run to another waypoint at x goes to its twin) where only the targets that add
         # a lead or a run are attached; leaving x, a walk is back on the net itself.
-        src_of: dict[int, tuple[float, NetEnd]] = {}
-        src_still: dict[int, tuple[float, NetEnd, int]] = {}
-        for s in ends.sources:
-            at = self._attach(ends, model, s, source=True, overlay=overlay)
-            if at is None:
-                continue
-            node, c, i, still = at
-            if still:
-                if c < src_still.get(node, (math.inf,))[0]:
-                    src_still[node] = (c, s, i)
-            elif c < src_of.get(node, (math.inf, s))[0]:
-                src_of[node] = (c, s)
-        tgt_of: dict[int, tuple[float, NetEnd]] = {}
-        tgt_moving: dict[int, tuple[float, NetEnd]] = {}
-        still_at: set[int] = set()
-        for g in ends.targets:
-            at = self._attach(ends, model, g, source=False, overlay=overlay)
-            if at is None:
-                continue
-            node, c, _, still = at
-            if c < tgt_of.get(node, (math.inf, g))[0]:
-                tgt_of[node] = (c, g)
-            if still:
-                still_at.add(node)
-            elif c < tgt_moving.get(node, (math.inf, g))[0]:
-                tgt_moving[node] = (c, g)
+        # The ends met so far on the net are kept from one round to the next (a round only
+        # adds ends); a graph with bridges takes them all afresh.
+        acc = ends.on_net if overlay is None else _Attached()
+        self._attach_new(ends, model, acc, overlay)
+        src_of = dict(acc.src_of)
+        tgt_of = dict(acc.tgt_of)
+        src_still, tgt_moving, still_at = acc.src_still, acc.tgt_moving, acc.still_at
         twin_of: list[int] = []  # twin n + k copies node twin_of[k]
         twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
         for node, (c, s, i) in src_still.items():
@@ -1212,20 +1216,60 @@ class QueryPlanner:
                     res = replace(res, nodes=real_nodes, source=real_nodes[0],
                                   target=real_nodes[-1])
                 best = (src, tgt, legs, res.cost, res)
-        # Direct runs S1 -> G1 along one directed spine, without a waypoint in between.
-        by_ds: dict[DirectedSpine, list[NetEnd]] = {}
-        for g in ends.targets:
-            by_ds.setdefault(g.ds, []).append(g)
-        for s in ends.sources:
-            for g in by_ds.get(s.ds, ()):
-                if g.t < s.t - T_TOL:
-                    continue
-                if g.t - s.t <= T_TOL and not (s.has_lead or g.has_lead):
-                    continue  # no smooth piece at all
-                c = s.cost + self._run_cost(model, s.ds, s.t, g.t) + g.cost
-                if best is None or c < best[3]:
-                    best = (s, g, [([], None)], c, None)
+        # Direct runs S1 -> G1 along one directed spine, without a waypoint in between (the
+        # first of the least cost in the order of the sources, then of the targets).
+        if acc.direct is not None and (best is None or acc.direct[0] < best[3]):
+            c, _, _, src, tgt = acc.direct
+            best = (src, tgt, [([], None)], c, None)
         return best
+
+    def _attach_new(self, ends: _Ends, model: CostModel, acc: _Attached,
+                    overlay: Overlay | None) -> None:
+        """Meet the graph with the ends of ``ends`` that ``acc`` has not met yet: their
+        nodes' least costs (the first end of the least cost at a node, in the order the
+        ends were found) and the direct runs they make with the others."""
+        new_src = range(acc.n_sources, len(ends.sources))
+        new_tgt = range(acc.n_targets, len(ends.targets))
+        for k in new_src:
+            s = ends.sources[k]
+            acc.src_by_ds.setdefault(s.ds, []).append(k)
+            at = self._attach(ends, model, s, source=True, overlay=overlay)
+            if at is None:
+                continue
+            node, c, i, still = at
+            if still:
+                if c < acc.src_still.get(node, (math.inf,))[0]:
+                    acc.src_still[node] = (c, s, i)
+            elif c < acc.src_of.get(node, (math.inf, s))[0]:
+                acc.src_of[node] = (c, s)
+        for k in new_tgt:
+            g = ends.targets[k]
+            acc.tgt_by_ds.setdefault(g.ds, []).append(k)
+            at = self._attach(ends, model, g, source=False, overlay=overlay)
+            if at is None:
+                continue
+            node, c, _, still = at
+            if c < acc.tgt_of.get(node, (math.inf, g))[0]:
+                acc.tgt_of[node] = (c, g)
+            if still:
+                acc.still_at.add(node)
+            elif c < acc.tgt_moving.get(node, (math.inf, g))[0]:
+                acc.tgt_moving[node] = (c, g)
+        # The pairs with a new source, then those of an old source with a new target.
+        pairs = [(si, gi) for si in new_src
+                 for gi in acc.tgt_by_ds.get(ends.sources[si].ds, ())]
+        pairs += [(si, gi) for gi in new_tgt
+                  for si in acc.src_by_ds.get(ends.targets[gi].ds, ()) if si < acc.n_sources]
+        for si, gi in pairs:
+            s, g = ends.sources[si], ends.targets[gi]
+            if g.t < s.t - T_TOL:
+                continue
+            if g.t - s.t <= T_TOL and not (s.has_lead or g.has_lead):
+                continue  # no smooth piece at all
+            c = s.cost + self._run_cost(model, s.ds, s.t, g.t) + g.cost
+            if acc.direct is None or (c, si, gi) < acc.direct[:3]:
+                acc.direct = (c, si, gi, s, g)
+        acc.n_sources, acc.n_targets = len(ends.sources), len(ends.targets)
 
     def _can_reach(self, ends: _Ends, src_of: dict[int, tuple[float, NetEnd]],
                    tgt_of: dict[int, tuple[float, NetEnd]], twin_of: list[int],
