@@ -236,7 +236,7 @@ class _EndPortionSearch:
             return EndPortionResult(pose, tuple(self.merge_entries()),
                                     tuple(self.diverge_entries()))
         if reasons is None:
-            n = len(self.keys)
+            n = len(self._tried)
             if self._run.man.blocked():
                 why = NoCandidate(EndReason.START_BLOCKED, f"no maneuvering arc of {pose} "
                                   "can move")

@@ -137,6 +137,8 @@ class _Attached:
     src_by_ds: dict[DirectedSpine, list[int]] = field(default_factory=dict)
     tgt_by_ds: dict[DirectedSpine, list[int]] = field(default_factory=dict)
     direct: tuple[float, int, int, NetEnd, NetEnd] | None = None
+    #: Per node of a still source, the waypoints of its directed spine at its position.
+    groups: dict[int, list[int]] = field(default_factory=dict)
 
 
 @dataclass
@@ -1143,9 +1145,11 @@ class QueryPlanner:
         twin_of: list[int] = []  # twin n + k copies node twin_of[k]
         twin: dict[int, int] = {}  # node -> its twin, for the waypoints at a still source
         for node, (c, s, i) in src_still.items():
-            nodes, pos = self._wp(s.ds, overlay)
-            j = int(np.searchsorted(pos, float(pos[i]) + T_TOL, side="right"))
-            group = [int(v) for v in nodes[i:j].tolist()]
+            group = acc.groups.get(node)
+            if group is None:
+                nodes, pos = self._wp(s.ds, overlay)
+                j = int(np.searchsorted(pos, float(pos[i]) + T_TOL, side="right"))
+                group = acc.groups[node] = [int(v) for v in nodes[i:j].tolist()]
             if not still_at.intersection(group):
                 if c < src_of.get(node, (math.inf, s))[0]:
                     src_of[node] = (c, s)
