@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from planner.curves.kernels import (
+    TOUCH,
     TWO_PI,
     psd,
     region_clear,
@@ -796,6 +797,166 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
     return c
 
 
+#: Side of the cells of :func:`wall_cells` [m].
+WALL_CELL = 1.0
+
+
+#: Margin [m], in units of the circles' radius, around a triple's arc circle and spine
+#: segment that holds its constructions' questions (:func:`_row_walls`): departures near
+#: the circle, the final spiral near the spine. A question outside it is answered on the
+#: walls the row was given instead.
+ROW_MARGIN = 3.0
+
+
+@njit(cache=True, nogil=True)
+def _cell(x: float, x0: float, cell: float, n: int) -> int:
+    k = math.floor((x - x0) / cell)
+    return min(max(k, 0), n - 1)
+
+
+@njit(cache=True, nogil=True)
+def wall_cells(wa: np.ndarray, wb: np.ndarray, cell: float
+               ) -> tuple[float, float, float, int, int, np.ndarray, np.ndarray, np.ndarray,
+                          np.ndarray]:
+    """The walls ``wa[j]``-``wb[j]`` in square cells of side ``cell`` [m] over their extent,
+    each listed (in its order) in every cell its box meets: ``(x0, y0, cell, nx, ny,
+    start, walls, ci0, cj0)``, cell ``(i, j)``'s walls ``walls[start[c]:start[c + 1]]``
+    with ``c = i ny + j``, and each wall's first cell ``(ci0, cj0)``."""
+    n = wa.shape[0]
+    if n == 0:
+        return (0.0, 0.0, cell, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    x0 = min(wa[0, 0], wb[0, 0])
+    y0 = min(wa[0, 1], wb[0, 1])
+    x1 = max(wa[0, 0], wb[0, 0])
+    y1 = max(wa[0, 1], wb[0, 1])
+    for j in range(1, n):
+        x0 = min(x0, wa[j, 0], wb[j, 0])
+        y0 = min(y0, wa[j, 1], wb[j, 1])
+        x1 = max(x1, wa[j, 0], wb[j, 0])
+        y1 = max(y1, wa[j, 1], wb[j, 1])
+    nx = math.floor((x1 - x0) / cell) + 1
+    ny = math.floor((y1 - y0) / cell) + 1
+    ci0 = np.empty(n, dtype=np.int64)
+    ci1 = np.empty(n, dtype=np.int64)
+    cj0 = np.empty(n, dtype=np.int64)
+    cj1 = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for j in range(n):
+        ci0[j] = _cell(min(wa[j, 0], wb[j, 0]), x0, cell, nx)
+        ci1[j] = _cell(max(wa[j, 0], wb[j, 0]), x0, cell, nx)
+        cj0[j] = _cell(min(wa[j, 1], wb[j, 1]), y0, cell, ny)
+        cj1[j] = _cell(max(wa[j, 1], wb[j, 1]), y0, cell, ny)
+        for ci in range(ci0[j], ci1[j] + 1):
+            for cj in range(cj0[j], cj1[j] + 1):
+                start[ci * ny + cj + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    walls = np.empty(start[nx * ny], dtype=np.int64)
+    fill = start[:nx * ny].copy()
+    for j in range(n):
+        for ci in range(ci0[j], ci1[j] + 1):
+            for cj in range(cj0[j], cj1[j] + 1):
+                c = ci * ny + cj
+                walls[fill[c]] = j
+                fill[c] += 1
+    return x0, y0, cell, nx, ny, start, walls, ci0, cj0
+
+
+@njit(cache=True, nogil=True)
+def walls_in_box(cells: tuple[float, float, float, int, int, np.ndarray, np.ndarray,
+                              np.ndarray, np.ndarray],
+                 wa: np.ndarray, wb: np.ndarray, lox: float, loy: float, hix: float,
+                 hiy: float, out_a: np.ndarray, out_b: np.ndarray) -> int:
+    """Copy into ``out_a``, ``out_b`` every wall of :func:`wall_cells` ``cells`` (of the
+    walls ``wa``, ``wb``) whose box meets the box ``[lox, hix] x [loy, hiy]``, and some
+    others near it, each once; returns how many."""
+    x0, y0, cell, nx, ny, start, walls, w_ci0, w_cj0 = cells
+    ci0 = _cell(lox, x0, cell, nx)
+    ci1 = _cell(hix, x0, cell, nx)
+    cj0 = _cell(loy, y0, cell, ny)
+    cj1 = _cell(hiy, y0, cell, ny)
+    m = 0
+    for ci in range(ci0, ci1 + 1):
+        for cj in range(cj0, cj1 + 1):
+            c = ci * ny + cj
+            for k in range(start[c], start[c + 1]):
+                j = walls[k]
+                # Once, in the first cell both boxes meet.
+                if max(w_ci0[j], ci0) != ci or max(w_cj0[j], cj0) != cj:
+                    continue
+                out_a[m, 0] = wa[j, 0]
+                out_a[m, 1] = wa[j, 1]
+                out_b[m, 0] = wb[j, 0]
+                out_b[m, 1] = wb[j, 1]
+                m += 1
+    return m
+
+
+#: Slack [m] of the boxes of :func:`merge_checks_near` over the checks' own boxes (their
+#: extremes are computed another way, to rounding).
+_BOX_SLACK = 1e-9
+
+
+@njit(cache=True, nogil=True)
+def merge_checks_near(cells: tuple[float, float, float, int, int, np.ndarray, np.ndarray,
+                                   np.ndarray, np.ndarray],
+                      qx: float, qy: float, psi: float, lam: float, radius: float,
+                      alpha: float, wa: np.ndarray, wb: np.ndarray, px: float, py: float,
+                      cover: float, r0: float, min_length: float, buf_a: np.ndarray,
+                      buf_b: np.ndarray) -> int:
+    """:func:`merge_checks` on the walls ``wa``, ``wb`` (:func:`wall_cells` ``cells``),
+    scanning only those whose box meets the box of the line grown by ``r0`` or of the
+    disc that holds the final spiral's region grown by the region test's pad: the checks
+    skip every other wall by its box, so the answer is the same."""
+    q2x = qx + lam * math.cos(psi)
+    q2y = qy + lam * math.sin(psi)
+    _, _, _, _, _, _, _, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
+    pad = max(r0, TOUCH) + _BOX_SLACK
+    lox = min(qx, q2x, mx - reach) - pad
+    loy = min(qy, q2y, my - reach) - pad
+    hix = max(qx, q2x, mx + reach) + pad
+    hiy = max(qy, q2y, my + reach) + pad
+    k = walls_in_box(cells, wa, wb, lox, loy, hix, hiy, buf_a, buf_b)
+    return merge_checks(qx, qy, psi, lam, radius, alpha, buf_a[:k], buf_b[:k], px, py, cover,
+                        r0, min_length)
+
+
+@njit(cache=True, nogil=True)
+def _row_walls(cells: tuple[float, float, float, int, int, np.ndarray, np.ndarray,
+                            np.ndarray, np.ndarray],
+               la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float,
+               r: float, cx: float, cy: float, e0x: float, e0y: float, ux: float, uy: float,
+               t_lo: float, length: float, buf_a: np.ndarray, buf_b: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """The walls one triple's questions are asked on, as ``(a, b, px, py, cover)`` with
+    the meaning of the local walls: every wall within ``cover`` of ``(px, py)``.
+
+    The disc holds the box of the arc's circle (centre ``c``, radius ``r``) and of the
+    spine from ``t_lo`` to its end, grown by :data:`ROW_MARGIN` radii; where it lies
+    within the local walls' cover (``la``, ``lb`` within ``cover`` of ``p``), its walls
+    are those of the local walls whose box meets its box (:func:`walls_in_box`, into the
+    buffers): all the walls within it, so every answer is the local walls' answer, and a
+    question it does not cover is asked on all the walls as before. Elsewhere the local
+    walls themselves."""
+    margin = ROW_MARGIN * r
+    ax = e0x + ux * t_lo
+    ay = e0y + uy * t_lo
+    bx = e0x + ux * length
+    by = e0y + uy * length
+    lox = min(cx - r, ax, bx) - margin
+    hix = max(cx + r, ax, bx) + margin
+    loy = min(cy - r, ay, by) - margin
+    hiy = max(cy + r, ay, by) + margin
+    mx = 0.5 * (lox + hix)
+    my = 0.5 * (loy + hiy)
+    rho = 0.5 * math.hypot(hix - lox, hiy - loy)
+    if not _covers(mx, my, rho, px, py, cover):
+        return la, lb, px, py, cover
+    m = walls_in_box(cells, la, lb, mx - rho, my - rho, mx + rho, my + rho, buf_a, buf_b)
+    return buf_a[:m], buf_b[:m], mx, my, rho
+
+
 #: Triples per task of the parallel kernels: enough work per task to pay for the thread
 #: pool's scheduling, and many tasks per level for both cores.
 _CHUNK = 32
@@ -945,6 +1106,8 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
                   t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
                   n: np.ndarray, length: np.ndarray, tries: np.ndarray, counts: np.ndarray,
                   wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
+                  cells: tuple[float, float, float, int, int, np.ndarray, np.ndarray,
+                               np.ndarray, np.ndarray],
                   r0: float, min_length: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`merge_checks` of every try of :func:`first_orders`' result: row ``i``'s
@@ -953,22 +1116,29 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
 
     Returns the code of every try, laid out as ``tries`` (:data:`UNDECIDED` for a try
     with infeasible geometry, one the walls do not cover, and the unused columns), and
-    per row how many tries fail on the tangent line and on the final spiral. The rows are
-    independent and run in parallel."""
+    per row how many tries fail on the tangent line and on the final spiral. Each try
+    scans only the walls near it (:func:`merge_checks_near`, ``cells`` the
+    :func:`wall_cells` of ``wa``, ``wb``). The rows are independent and run in parallel,
+    in tasks of :data:`_CHUNK`."""
     m = r.shape[0]
     codes = np.full(tries.shape, UNDECIDED, dtype=np.int64)
     n_line = np.zeros(m, dtype=np.int64)
     n_spiral = np.zeros(m, dtype=np.int64)
-    for i in prange(m):
-        for c in range(counts[i]):
-            alpha = tries[i, c]
-            psi, qx, qy, lam, _, _, ok = _merge_point(
-                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
-                t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
-                length[i], alpha, math.sin(alpha), math.cos(alpha))
-            if ok:
-                res = merge_checks(qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py,
-                                   cover, r0, min_length)
+    n_tasks = (m + _CHUNK - 1) // _CHUNK
+    for task in prange(n_tasks):
+        buf_a = np.empty_like(wa)
+        buf_b = np.empty_like(wb)
+        for i in range(task * _CHUNK, min(m, (task + 1) * _CHUNK)):
+            for c in range(counts[i]):
+                alpha = tries[i, c]
+                psi, qx, qy, lam, _, _, ok = _merge_point(
+                    r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                    t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                    length[i], alpha, math.sin(alpha), math.cos(alpha))
+                if not ok:
+                    continue
+                res = merge_checks_near(cells, qx, qy, psi, lam, r[i], sigma[i] * alpha, wa,
+                                        wb, px, py, cover, r0, min_length, buf_a, buf_b)
                 if res != UNCOVERED:
                     codes[i, c] = res
                     if res == LINE_BLOCKED:
@@ -1208,7 +1378,9 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
                    u: np.ndarray, n: np.ndarray, length: np.ndarray, sx: np.ndarray,
                    sy: np.ndarray, rows: np.ndarray, tries: np.ndarray, counts: np.ndarray,
                    codes: np.ndarray, la: np.ndarray, lb: np.ndarray, px: float, py: float,
-                   cover: float, wa: np.ndarray, wb: np.ndarray, r0: float,
+                   cover: float, cells: tuple[float, float, float, int, int, np.ndarray,
+                                              np.ndarray, np.ndarray, np.ndarray],
+                   wa: np.ndarray, wb: np.ndarray, r0: float,
                    min_length: float, beta: float, alpha_max: float, kdot: float,
                    grid: np.ndarray, alpha_tol: float, split_k: int, max_tries: int,
                    pass_tol: float
@@ -1224,7 +1396,10 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     [m] of the construction after the arc's prefix (departure, line, final spiral; to
     rounding), where ``S1`` lies on the spine [m from its start], the failed line and
     spiral checks met, and a status (:data:`UNANSWERED` when a question was covered by no
-    wall set, else 0). The rows are independent and run in parallel."""
+    wall set, else 0). A row's questions are asked on the walls near it
+    (:func:`_row_walls`, from ``cells``, the :func:`wall_cells` of the local walls ``la``,
+    ``lb``), then on all the walls ``wa``, ``wb``. The rows are independent and run in
+    parallel, in tasks of :data:`_CHUNK`."""
     m = rows.shape[0]
     alpha = np.full(m, np.nan)
     kind = np.zeros(m, dtype=np.int64)
@@ -1239,72 +1414,81 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     low = low_turn_grid(beta, LOW_TURN_STEP)
     l_sin = np.sin(low)
     l_cos = np.cos(low)
-    for k in prange(m):
-        i = rows[k]
-        c = counts[i]
-        top, better, joined, nl, ns, st = _range_search(
-            r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
-            phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], sx[i],
-            sy[i], tries[i, :c], codes[i, :c], la, lb, px, py, cover, wa, wb, r0,
-            min_length, beta, alpha_max, kdot, grid, g_sin, g_cos, low, l_sin, l_cos,
-            alpha_tol, split_k, max_tries, pass_tol)
-        n_line[k] = nl
-        n_spiral[k] = ns
-        status[k] = st
-        if st == UNANSWERED or math.isnan(top):
-            continue
-        ri = r[i]
-        smooth = not math.isnan(better)
-        a = better if smooth else top
-        if smooth:
-            _, _, _, lam, t_s1, delta, _ = _smooth_point(
-                ri, cx[i], cy[i], mode[i], theta[i], sx[i], sy[i], sigma[i], t_lo[i],
-                phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], a,
-                math.sin(a), math.cos(a), beta, kdot, min_length)
-        else:
-            _, _, _, lam, t_s1, delta, _ = _merge_point(
-                ri, cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
-                t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
-                length[i], a, math.sin(a), math.cos(a))
-        dep = NO_DEPARTURE
-        count = 0
-        if delta * ri > min_length:
-            dep = DEPARTURE_ARC
-            if dirn[i] > 0.0 and (smooth or delta >= beta):
-                count = departure_count(sx[i], sy[i], theta[i], ri, mode[i], delta, beta,
-                                        alpha_max, kdot, la, lb, px, py, cover, wa, wb, r0)
-                if count == COUNT_UNANSWERED:
-                    status[k] = UNANSWERED
-                    continue
-                if count > 0:
-                    dep = DEPARTURE_SPIRAL
-        dep_len = 0.0
-        if dep == DEPARTURE_ARC:
-            dep_len = ri * delta
-        elif dep == DEPARTURE_SPIRAL:
-            dep_len = departure_length(ri, delta, beta, kdot, count)
-        line = lam if lam > min_length else 0.0
-        alpha[k] = a
-        kind[k] = dep
-        sub[k] = count
-        rest[k] = dep_len + line + _spiral_length(final_radius(a, ri, beta, kdot), a)
-        at[k] = t_s1
-        if not math.isnan(joined):
-            _, _, _, lam_j, t_j, delta_j, _ = join_point(
-                ri, cx[i], cy[i], mode[i], theta[i], extent[i], sigma[i], t_lo[i], phi[i],
-                e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i], joined,
-                kdot, alpha_max, beta)
-            rest_j = (join_departure_length(ri, delta_j, kdot, alpha_max, min_length)
-                      + (lam_j if lam_j > min_length else 0.0)
-                      + _spiral_length(final_radius(joined, ri, beta, kdot), joined))
-            # Without a smooth merge the arc's stops at q: the joined one has no stop.
-            if (not smooth or rest_j < rest[k]
-                    or (rest_j == rest[k] and joined > a)):
-                alpha[k] = joined
-                kind[k] = DEPARTURE_JOINED
-                sub[k] = 0
-                rest[k] = rest_j
-                at[k] = t_j
+    n_tasks = (m + _CHUNK - 1) // _CHUNK
+    for task in prange(n_tasks):
+        buf_a = np.empty_like(la)
+        buf_b = np.empty_like(lb)
+        for k in range(task * _CHUNK, min(m, (task + 1) * _CHUNK)):
+            i = rows[k]
+            c = counts[i]
+            ra, rb, rpx, rpy, rcover = _row_walls(
+                cells, la, lb, px, py, cover, r[i], cx[i], cy[i], e0[i, 0], e0[i, 1],
+                u[i, 0], u[i, 1], t_lo[i], length[i], buf_a, buf_b)
+            top, better, joined, nl, ns, st = _range_search(
+                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
+                phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i],
+                sx[i], sy[i], tries[i, :c], codes[i, :c], ra, rb, rpx, rpy, rcover, wa, wb,
+                    r0,
+                min_length, beta, alpha_max, kdot, grid, g_sin, g_cos, low, l_sin, l_cos,
+                alpha_tol, split_k, max_tries, pass_tol)
+            n_line[k] = nl
+            n_spiral[k] = ns
+            status[k] = st
+            if st == UNANSWERED or math.isnan(top):
+                continue
+            ri = r[i]
+            smooth = not math.isnan(better)
+            a = better if smooth else top
+            if smooth:
+                _, _, _, lam, t_s1, delta, _ = _smooth_point(
+                    ri, cx[i], cy[i], mode[i], theta[i], sx[i], sy[i], sigma[i], t_lo[i],
+                    phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i],
+                    a, math.sin(a), math.cos(a), beta, kdot, min_length)
+            else:
+                _, _, _, lam, t_s1, delta, _ = _merge_point(
+                    ri, cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                    t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                    length[i], a, math.sin(a), math.cos(a))
+            dep = NO_DEPARTURE
+            count = 0
+            if delta * ri > min_length:
+                dep = DEPARTURE_ARC
+                if dirn[i] > 0.0 and (smooth or delta >= beta):
+                    count = departure_count(sx[i], sy[i], theta[i], ri, mode[i], delta, beta,
+                                            alpha_max, kdot, ra, rb, rpx, rpy, rcover, wa, wb,
+                                            r0)
+                    if count == COUNT_UNANSWERED:
+                        status[k] = UNANSWERED
+                        continue
+                    if count > 0:
+                        dep = DEPARTURE_SPIRAL
+            dep_len = 0.0
+            if dep == DEPARTURE_ARC:
+                dep_len = ri * delta
+            elif dep == DEPARTURE_SPIRAL:
+                dep_len = departure_length(ri, delta, beta, kdot, count)
+            line = lam if lam > min_length else 0.0
+            alpha[k] = a
+            kind[k] = dep
+            sub[k] = count
+            rest[k] = dep_len + line + _spiral_length(final_radius(a, ri, beta, kdot), a)
+            at[k] = t_s1
+            if not math.isnan(joined):
+                _, _, _, lam_j, t_j, delta_j, _ = join_point(
+                    ri, cx[i], cy[i], mode[i], theta[i], extent[i], sigma[i], t_lo[i],
+                    phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                    length[i], joined, kdot, alpha_max, beta)
+                rest_j = (join_departure_length(ri, delta_j, kdot, alpha_max, min_length)
+                          + (lam_j if lam_j > min_length else 0.0)
+                          + _spiral_length(final_radius(joined, ri, beta, kdot), joined))
+                # Without a smooth merge the arc's stops at q: the joined one has no stop.
+                if (not smooth or rest_j < rest[k]
+                        or (rest_j == rest[k] and joined > a)):
+                    alpha[k] = joined
+                    kind[k] = DEPARTURE_JOINED
+                    sub[k] = 0
+                    rest[k] = rest_j
+                    at[k] = t_j
     for k in range(m):
         if status[k] == UNANSWERED:
             return alpha, kind, sub, rest, at, n_line, n_spiral, UNANSWERED

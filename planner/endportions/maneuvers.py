@@ -124,6 +124,8 @@ class _LocalWalls:
         order = np.argsort(point_segment_distance(p, a, b), kind="stable")
         self.a = np.ascontiguousarray(a[order])
         self.b = np.ascontiguousarray(b[order])
+        # In cells, so that a triple's questions scan only the walls near it.
+        self.cells = kernels.wall_cells(self.a, self.b, kernels.WALL_CELL)
 
 
 class Maneuvers:

@@ -725,8 +725,8 @@ class _MergeRun:
             alpha, kind, _, rest, at, n_line, n_spiral, status = kernels.range_searches(
                 ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma,
                 ps.t_lo, ps.phi, ps.e0, ps.u, ps.n, ps.length, sx, sy, rows, orders.tries,
-                orders.counts, screen.codes, lw.a, lw.b, lw.px, lw.py, lw.cover, walls.a,
-                walls.b, self.limits.r0, _MIN_LENGTH, man.beta, ALPHA_MAX,
+                orders.counts, screen.codes, lw.a, lw.b, lw.px, lw.py, lw.cover, lw.cells,
+                walls.a, walls.b, self.limits.r0, _MIN_LENGTH, man.beta, ALPHA_MAX,
                 self.limits.kappa_dot_max, _alpha_grid(man.beta), _ALPHA_TOL, _SPLIT_K,
                 _MAX_TRIES, _PASS_TOL)
         if status == kernels.UNANSWERED:

@@ -19,6 +19,7 @@ from planner.curves.kernels import (
 )
 from planner.endportions.kernels import (
     UNDECIDED,
+    WALL_CELL,
     circle_extent,
     departure_count,
     departure_size,
@@ -39,6 +40,7 @@ from planner.endportions.kernels import (
     smooth_geometry,
     smooth_point,
     spiral_clear,
+    wall_cells,
 )
 from planner.parallel import LAUNCH_LOCK
 from planner.query.geodesic import close_cells, grid_steps
@@ -56,6 +58,7 @@ def warm_up() -> None:
     walls_b = np.array([[1.0, 0.0]])
     ro_grid = np.array([1.0, 0.5])
     ro_grid.setflags(write=False)  # the alpha grid is one cached read-only array per beta
+    cells = wall_cells(walls_a, walls_b, WALL_CELL)
     level_triples(one, one, one, one, one, one, one, two, one, two, two, one,
                   np.zeros(1, dtype=np.intp))
     with LAUNCH_LOCK:
@@ -63,7 +66,7 @@ def warm_up() -> None:
                      ro_grid, 0.5, 3.0, 1e-6, 1e-9, 32, 12)
         screen_merges(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
                       np.ones((1, 12)), np.ones(1, dtype=np.int64), walls_a, walls_b, 0.0,
-                      0.0, 1.0, 0.1, 1e-9)
+                      0.0, 1.0, cells, 0.1, 1e-9)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1, 1e-9)
     merge_geometry(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                    1.0, 5.0, one)
@@ -91,7 +94,7 @@ def warm_up() -> None:
         range_searches(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
                        one, one, np.zeros(1, dtype=np.intp), np.ones((1, 1)),
                        np.ones(1, dtype=np.int64), codes, walls_a, walls_b, 0.0, 0.0, 5.0,
-                       ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, 8.0, ro_grid, 1e-9, 32, 12, 1e-4)
+                       cells, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, 8.0, ro_grid, 1e-9, 32, 12, 1e-4)
     range_search(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                  1.0, 5.0, 0.0, 0.0, one, np.full(1, UNDECIDED, dtype=np.int64), walls_a,
                  walls_b, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1, 1e-9, 0.5, 4.9, 8.0, ro_grid, 1e-9,

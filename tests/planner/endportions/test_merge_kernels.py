@@ -15,7 +15,7 @@ from planner.endportions.construction import _alpha_grid, _Context, _frame, _geo
 from planner.endportions.maneuvers import _LocalWalls
 from planner.endportions.merging import _descending
 from planner.endportions.triples import _first_orders, _Pairs
-from planner.geometry import Pose
+from planner.geometry import Pose, point_segment_distance
 from planner.limits import Limits
 from planner.world import World, synthetic_office_layout
 from tests.budget import examples
@@ -58,6 +58,95 @@ def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: f
     ctx = _Context(world, LIMITS, beta(LIMITS.kappa_max, LIMITS.kappa_dot_max), local)
     assert ctx.merge_checks(q, psi, lam, radius, alpha) == want
     assert ctx.spiral_clear(Pose(float(q2[0]), float(q2[1]), psi), radius, alpha) == spiral_ok
+
+
+@settings(max_examples=examples(40))
+@given(st.lists(st.tuples(*[st.floats(-20.0, 20.0)] * 4), min_size=0, max_size=40),
+       st.tuples(*[st.floats(-25.0, 25.0)] * 4), st.sampled_from([0.3, 1.0, 4.0]))
+def test_walls_in_a_box_are_every_wall_whose_box_meets_it_once(
+        segs: list[tuple[float, float, float, float]],
+        box: tuple[float, float, float, float], cell: float) -> None:
+    """The walls the cells give for a box hold every wall whose box meets it, each once
+    (those near it as well, but no wall twice)."""
+    wa = np.array([[s[0], s[1]] for s in segs], dtype=float).reshape(-1, 2)
+    wb = np.array([[s[2], s[3]] for s in segs], dtype=float).reshape(-1, 2)
+    lox, hix = sorted(box[:2])
+    loy, hiy = sorted(box[2:])
+    cells = merge_kernels.wall_cells(wa, wb, cell)
+    out_a, out_b = np.empty_like(wa), np.empty_like(wb)
+    k = merge_kernels.walls_in_box(cells, wa, wb, lox, loy, hix, hiy, out_a, out_b)
+    got = [tuple(x) for x in np.hstack([out_a[:k], out_b[:k]]).tolist()]
+    want = [tuple(x) for x, a, b in zip(np.hstack([wa, wb]).tolist(), wa, wb, strict=True)
+            if min(a[0], b[0]) <= hix and max(a[0], b[0]) >= lox
+            and min(a[1], b[1]) <= hiy and max(a[1], b[1]) >= loy]
+    every = [tuple(x) for x in np.hstack([wa, wb]).tolist()]
+    for w in [*want, *got]:
+        assert got.count(w) == every.count(w)
+
+
+@settings(max_examples=examples(60))
+@given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
+       st.sampled_from([0.5, 1.0, 3.0]))
+def test_merge_checks_near_answer_as_on_all_the_walls_given(seed: int, draw: int,
+                                                            radius: float,
+                                                            cell: float) -> None:
+    """The checks that scan only the walls of the cells near the construction answer as
+    the checks on every wall given, the local walls of a configuration near it."""
+    world = _office(seed)
+    rng = np.random.default_rng(draw)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    q = lo + rng.random(2) * (hi - lo)
+    assume(bool(world.is_clear(q[None, :], LIMITS.r0)[0]))
+    psi = float(rng.uniform(-math.pi, math.pi))
+    lam = float(rng.choice([0.0, rng.uniform(0.0, 4.0)]))
+    alpha = float(rng.choice([1.0, -1.0]) * rng.uniform(0.2, math.pi - 1e-3))
+    local = _LocalWalls(world, q + rng.uniform(-2.0, 2.0, 2), 6.0)
+    cells = merge_kernels.wall_cells(local.a, local.b, cell)
+    buf_a, buf_b = np.empty_like(local.a), np.empty_like(local.b)
+    args = (float(q[0]), float(q[1]), psi, lam, radius, alpha)
+    want = merge_kernels.merge_checks(*args, local.a, local.b, local.px, local.py,
+                                      local.cover, LIMITS.r0, 1e-9)
+    got = merge_kernels.merge_checks_near(cells, *args, local.a, local.b, local.px,
+                                          local.py, local.cover, LIMITS.r0, 1e-9, buf_a,
+                                          buf_b)
+    assert got == want
+
+
+@settings(max_examples=examples(40))
+@given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
+       st.floats(0.0, 8.0))
+def test_a_rows_walls_are_every_wall_within_its_disc(seed: int, draw: int, r: float,
+                                                     length: float) -> None:
+    """The walls a triple's questions are asked on are every wall of the world within
+    their disc (or the local walls themselves, where the disc leaves their cover), and
+    the disc holds the arc's circle and the spine."""
+    world = _office(seed)
+    rng = np.random.default_rng(draw)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    p = lo + rng.random(2) * (hi - lo)
+    local = _LocalWalls(world, p, float(rng.uniform(3.0, 15.0)))
+    c = p + rng.uniform(-3.0, 3.0, 2)
+    e0 = p + rng.uniform(-6.0, 6.0, 2)
+    phi = float(rng.uniform(-math.pi, math.pi))
+    u = np.array([math.cos(phi), math.sin(phi)])
+    t_lo = float(rng.uniform(0.0, length))
+    buf_a, buf_b = np.empty_like(local.a), np.empty_like(local.b)
+    ra, rb, mx, my, rho = merge_kernels._row_walls(
+        local.cells, local.a, local.b, local.px, local.py, local.cover, r, float(c[0]),
+        float(c[1]), float(e0[0]), float(e0[1]), float(u[0]), float(u[1]), t_lo, length,
+        buf_a, buf_b)
+    if rho == local.cover:
+        assert np.array_equal(ra, local.a) and (mx, my) == (local.px, local.py)
+        return
+    assert math.hypot(mx - local.px, my - local.py) + rho <= local.cover
+    m = np.array([mx, my])
+    for point in (c, e0 + t_lo * u, e0 + length * u):
+        assert float(np.hypot(*(point - m))) <= rho
+    assert float(np.hypot(*(c - m))) + r <= rho + 1e-9
+    near = point_segment_distance(m, world.walls.a, world.walls.b) <= rho
+    given_walls = {tuple(x) for x in np.hstack([ra, rb]).tolist()}
+    for a, b in zip(world.walls.a[near], world.walls.b[near], strict=True):
+        assert (*a.tolist(), *b.tolist()) in given_walls
 
 
 @settings(max_examples=examples(300))
