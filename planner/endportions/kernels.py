@@ -82,6 +82,31 @@ def spiral_clear(x: float, y: float, theta: float, radius: float, alpha: float,
 
 
 @njit(cache=True, nogil=True)
+def _line_blocked(qx: float, qy: float, q2x: float, q2y: float, segment: bool,
+                  wa: np.ndarray, wb: np.ndarray, r0: float) -> bool:
+    """Whether a wall comes within ``r0`` of the line's ends ``q``, ``q2`` or, for a
+    ``segment``, of the line, in one pass that stops at the first: only walls whose box
+    meets the line's box grown by ``r0`` can."""
+    lox = min(qx, q2x) - r0
+    loy = min(qy, q2y) - r0
+    hix = max(qx, q2x) + r0
+    hiy = max(qy, q2y) + r0
+    for j in range(wa.shape[0]):
+        ax = wa[j, 0]
+        ay = wa[j, 1]
+        bx = wb[j, 0]
+        by = wb[j, 1]
+        if (min(ax, bx) > hix or max(ax, bx) < lox or min(ay, by) > hiy
+                or max(ay, by) < loy):
+            continue
+        if psd(qx, qy, ax, ay, bx, by) < r0 or psd(q2x, q2y, ax, ay, bx, by) < r0:
+            return True
+        if segment and segment_closer(qx, qy, q2x, q2y, ax, ay, bx, by, r0):
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
 def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
                  alpha: float, wa: np.ndarray, wb: np.ndarray,
                  px: float, py: float, cover: float, r0: float, min_length: float) -> int:
@@ -103,26 +128,11 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
     q2y = qy + lam * math.sin(psi)
     if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
         return UNCOVERED
-    # The line first (most tries fail there), in one pass that stops at the first wall
-    # within r0 of its ends or of the line: only walls whose box meets the line's box
-    # grown by r0 can be. A wall found blocks the line whatever the cover (it is a wall).
+    # The line first (most tries fail there). A wall found blocks the line whatever the
+    # cover (it is a wall).
     segment = lam > min_length
-    lox = min(qx, q2x) - r0
-    loy = min(qy, q2y) - r0
-    hix = max(qx, q2x) + r0
-    hiy = max(qy, q2y) + r0
-    for j in range(wa.shape[0]):
-        ax = wa[j, 0]
-        ay = wa[j, 1]
-        bx = wb[j, 0]
-        by = wb[j, 1]
-        if (min(ax, bx) > hix or max(ax, bx) < lox or min(ay, by) > hiy
-                or max(ay, by) < loy):
-            continue
-        if psd(qx, qy, ax, ay, bx, by) < r0 or psd(q2x, q2y, ax, ay, bx, by) < r0:
-            return LINE_BLOCKED
-        if segment and segment_closer(qx, qy, q2x, q2y, ax, ay, bx, by, r0):
-            return LINE_BLOCKED
+    if _line_blocked(qx, qy, q2x, q2y, segment, wa, wb, r0):
+        return LINE_BLOCKED
     if segment:
         hx = 0.5 * (qx + q2x)
         hy = 0.5 * (qy + q2y)
@@ -906,20 +916,34 @@ def merge_checks_near(cells: tuple[float, float, float, int, int, np.ndarray, np
                       cover: float, r0: float, min_length: float, buf_a: np.ndarray,
                       buf_b: np.ndarray) -> int:
     """:func:`merge_checks` on the walls ``wa``, ``wb`` (:func:`wall_cells` ``cells``),
-    scanning only those whose box meets the box of the line grown by ``r0`` or of the
-    disc that holds the final spiral's region grown by the region test's pad: the checks
-    skip every other wall by its box, so the answer is the same."""
+    the same questions in the same order, each scanning only the walls whose box meets
+    the box of its line grown by ``r0`` or of the disc that holds the final spiral's
+    region grown by the region test's pad: the checks skip every other wall by its box,
+    so the answer is the same."""
     q2x = qx + lam * math.cos(psi)
     q2y = qy + lam * math.sin(psi)
-    _, _, _, _, _, _, _, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
+    if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
+        return UNCOVERED
+    segment = lam > min_length
+    pad = r0 + _BOX_SLACK
+    k = walls_in_box(cells, wa, wb, min(qx, q2x) - pad, min(qy, q2y) - pad,
+                     max(qx, q2x) + pad, max(qy, q2y) + pad, buf_a, buf_b)
+    if _line_blocked(qx, qy, q2x, q2y, segment, buf_a[:k], buf_b[:k], r0):
+        return LINE_BLOCKED
+    if segment:
+        hx = 0.5 * (qx + q2x)
+        hy = 0.5 * (qy + q2y)
+        if not _covers(hx, hy, 0.5 * math.hypot(q2x - qx, q2y - qy) + r0, px, py, cover):
+            return UNCOVERED
+    v, has_arc, cx, cy, rr, st, sw, mx, my, reach = _spiral_disc(q2x, q2y, psi, radius, alpha)
+    if not _covers(mx, my, reach + r0, px, py, cover):
+        return UNCOVERED
     pad = max(r0, TOUCH) + _BOX_SLACK
-    lox = min(qx, q2x, mx - reach) - pad
-    loy = min(qy, q2y, my - reach) - pad
-    hix = max(qx, q2x, mx + reach) + pad
-    hiy = max(qy, q2y, my + reach) + pad
-    k = walls_in_box(cells, wa, wb, lox, loy, hix, hiy, buf_a, buf_b)
-    return merge_checks(qx, qy, psi, lam, radius, alpha, buf_a[:k], buf_b[:k], px, py, cover,
-                        r0, min_length)
+    k = walls_in_box(cells, wa, wb, mx - reach - pad, my - reach - pad, mx + reach + pad,
+                     my + reach + pad, buf_a, buf_b)
+    if not region_clear(v, has_arc, cx, cy, rr, st, sw, buf_a[:k], buf_b[:k], r0):
+        return SPIRAL_BLOCKED
+    return PASS
 
 
 @njit(cache=True, nogil=True)
