@@ -1320,13 +1320,13 @@ class QueryPlanner:
         nodes, pos = self._wp(end.ds, overlay)
         out: tuple[int, float, int, bool] | None = None
         if source:
-            i = int(np.searchsorted(pos, end.t - T_TOL, side="left"))
+            i = int(pos.searchsorted(end.t - T_TOL, side="left"))
             if i < pos.shape[0]:
                 x = float(pos[i])
                 c = end.cost + self._run_cost(model, end.ds, end.t, x)
                 out = (int(nodes[i]), c, i, not end.has_lead and x - end.t <= T_TOL)
         else:
-            j = int(np.searchsorted(pos, end.t + T_TOL, side="right")) - 1
+            j = int(pos.searchsorted(end.t + T_TOL, side="right")) - 1
             if j >= 0:
                 x = float(pos[j])
                 c = end.cost + self._run_cost(model, end.ds, x, end.t)
