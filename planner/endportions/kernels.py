@@ -128,11 +128,26 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
     q2y = qy + lam * math.sin(psi)
     if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
         return UNCOVERED
-    # The line first (most tries fail there). A wall found blocks the line whatever the
-    # cover (it is a wall).
+    # The line first (most tries fail there), in one pass that stops at the first wall
+    # within r0 of its ends or of the line: only walls whose box meets the line's box
+    # grown by r0 can be. A wall found blocks the line whatever the cover (it is a wall).
     segment = lam > min_length
-    if _line_blocked(qx, qy, q2x, q2y, segment, wa, wb, r0):
-        return LINE_BLOCKED
+    lox = min(qx, q2x) - r0
+    loy = min(qy, q2y) - r0
+    hix = max(qx, q2x) + r0
+    hiy = max(qy, q2y) + r0
+    for j in range(wa.shape[0]):
+        ax = wa[j, 0]
+        ay = wa[j, 1]
+        bx = wb[j, 0]
+        by = wb[j, 1]
+        if (min(ax, bx) > hix or max(ax, bx) < lox or min(ay, by) > hiy
+                or max(ay, by) < loy):
+            continue
+        if psd(qx, qy, ax, ay, bx, by) < r0 or psd(q2x, q2y, ax, ay, bx, by) < r0:
+            return LINE_BLOCKED
+        if segment and segment_closer(qx, qy, q2x, q2y, ax, ay, bx, by, r0):
+            return LINE_BLOCKED
     if segment:
         hx = 0.5 * (qx + q2x)
         hy = 0.5 * (qy + q2y)
@@ -811,6 +826,16 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
 WALL_CELL = 1.0
 
 
+#: Local walls from which they are kept in cells: fewer are scanned faster in their order
+#: (nearest first, most tries stop at one of the first) than gathered from cells.
+CELLS_FROM = 768
+
+
+#: Mean length of the local walls [m] up to which they are kept in cells (a wall is met
+#: in every cell it crosses).
+SHORT_WALL = 0.5 * WALL_CELL
+
+
 #: Margin [m], in units of the circles' radius, around a triple's arc circle and spine
 #: segment that holds its constructions' questions (:func:`_row_walls`): departures near
 #: the circle, the final spiral near the spine. A question outside it is answered on the
@@ -831,8 +856,12 @@ def wall_cells(wa: np.ndarray, wb: np.ndarray, cell: float
     """The walls ``wa[j]``-``wb[j]`` in square cells of side ``cell`` [m] over their extent,
     each listed (in its order) in every cell its box meets: ``(x0, y0, cell, nx, ny,
     start, walls, ci0, cj0)``, cell ``(i, j)``'s walls ``walls[start[c]:start[c + 1]]``
-    with ``c = i ny + j``, and each wall's first cell ``(ci0, cj0)``."""
+    with ``c = i ny + j``, and each wall's first cell ``(ci0, cj0)``; ``cell <= 0``: no
+    cells (``nx = 0``), the kernels then scan every wall."""
     n = wa.shape[0]
+    if not cell > 0.0:
+        return (0.0, 0.0, cell, 0, 1, np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     if n == 0:
         return (0.0, 0.0, cell, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64),
                 np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
@@ -920,6 +949,9 @@ def merge_checks_near(cells: tuple[float, float, float, int, int, np.ndarray, np
     the box of its line grown by ``r0`` or of the disc that holds the final spiral's
     region grown by the region test's pad: the checks skip every other wall by its box,
     so the answer is the same."""
+    if cells[3] == 0:
+        return merge_checks(qx, qy, psi, lam, radius, alpha, wa, wb, px, py, cover, r0,
+                            min_length)
     q2x = qx + lam * math.cos(psi)
     q2y = qy + lam * math.sin(psi)
     if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
@@ -962,7 +994,9 @@ def _row_walls(cells: tuple[float, float, float, int, int, np.ndarray, np.ndarra
     are those of the local walls whose box meets its box (:func:`walls_in_box`, into the
     buffers): all the walls within it, so every answer is the local walls' answer, and a
     question it does not cover is asked on all the walls as before. Elsewhere the local
-    walls themselves."""
+    walls themselves (and without cells)."""
+    if cells[3] == 0:
+        return la, lb, px, py, cover
     margin = ROW_MARGIN * r
     ax = e0x + ux * t_lo
     ay = e0y + uy * t_lo
@@ -984,6 +1018,18 @@ def _row_walls(cells: tuple[float, float, float, int, int, np.ndarray, np.ndarra
 #: Triples per task of the parallel kernels: enough work per task to pay for the thread
 #: pool's scheduling, and many tasks per level for both cores.
 _CHUNK = 32
+
+
+#: Tasks of the kernels whose rows need scratch buffers (:func:`_spread`): several per
+#: thread of the machines the planner runs on, so that the threads share rows of unequal
+#: work evenly.
+_TASKS = 16
+
+
+@njit(cache=True, nogil=True)
+def _spread(m: int) -> int:
+    """Tasks for ``m`` rows, each task with its own scratch buffers (at least 1)."""
+    return max(1, min(m, _TASKS))
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -1130,8 +1176,6 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
                   t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray, u: np.ndarray,
                   n: np.ndarray, length: np.ndarray, tries: np.ndarray, counts: np.ndarray,
                   wa: np.ndarray, wb: np.ndarray, px: float, py: float, cover: float,
-                  cells: tuple[float, float, float, int, int, np.ndarray, np.ndarray,
-                               np.ndarray, np.ndarray],
                   r0: float, min_length: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`merge_checks` of every try of :func:`first_orders`' result: row ``i``'s
@@ -1140,36 +1184,73 @@ def screen_merges(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarra
 
     Returns the code of every try, laid out as ``tries`` (:data:`UNDECIDED` for a try
     with infeasible geometry, one the walls do not cover, and the unused columns), and
-    per row how many tries fail on the tangent line and on the final spiral. Each try
-    scans only the walls near it (:func:`merge_checks_near`, ``cells`` the
-    :func:`wall_cells` of ``wa``, ``wb``). The rows are independent and run in parallel,
-    in tasks of :data:`_CHUNK`."""
+    per row how many tries fail on the tangent line and on the final spiral. The rows are
+    independent and run in parallel."""
     m = r.shape[0]
     codes = np.full(tries.shape, UNDECIDED, dtype=np.int64)
     n_line = np.zeros(m, dtype=np.int64)
     n_spiral = np.zeros(m, dtype=np.int64)
-    n_tasks = (m + _CHUNK - 1) // _CHUNK
-    for task in prange(n_tasks):
+    for i in prange(m):
+        for c in range(counts[i]):
+            alpha = tries[i, c]
+            psi, qx, qy, lam, _, _, ok = _merge_point(
+                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                length[i], alpha, math.sin(alpha), math.cos(alpha))
+            if ok:
+                _record(codes, n_line, n_spiral, i, c, merge_checks(
+                    qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py, cover, r0,
+                    min_length))
+    return codes, n_line, n_spiral
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def screen_merges_near(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray,
+                       dirn: np.ndarray, theta: np.ndarray, extent: np.ndarray,
+                       sigma: np.ndarray, t_lo: np.ndarray, phi: np.ndarray, e0: np.ndarray,
+                       u: np.ndarray, n: np.ndarray, length: np.ndarray, tries: np.ndarray,
+                       counts: np.ndarray, wa: np.ndarray, wb: np.ndarray, px: float,
+                       py: float, cover: float,
+                       cells: tuple[float, float, float, int, int, np.ndarray, np.ndarray,
+                                    np.ndarray, np.ndarray],
+                       r0: float, min_length: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`screen_merges` where the walls are many: each try scans only the walls near
+    it (:func:`merge_checks_near`, ``cells`` the :func:`wall_cells` of ``wa``, ``wb``),
+    with the same codes."""
+    m = r.shape[0]
+    codes = np.full(tries.shape, UNDECIDED, dtype=np.int64)
+    n_line = np.zeros(m, dtype=np.int64)
+    n_spiral = np.zeros(m, dtype=np.int64)
+    for i in prange(m):
+        if not counts[i]:
+            continue
+        # A row's own scratch for the walls gathered (rows run in parallel).
         buf_a = np.empty_like(wa)
         buf_b = np.empty_like(wb)
-        for i in range(task * _CHUNK, min(m, (task + 1) * _CHUNK)):
-            for c in range(counts[i]):
-                alpha = tries[i, c]
-                psi, qx, qy, lam, _, _, ok = _merge_point(
-                    r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
-                    t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
-                    length[i], alpha, math.sin(alpha), math.cos(alpha))
-                if not ok:
-                    continue
-                res = merge_checks_near(cells, qx, qy, psi, lam, r[i], sigma[i] * alpha, wa,
-                                        wb, px, py, cover, r0, min_length, buf_a, buf_b)
-                if res != UNCOVERED:
-                    codes[i, c] = res
-                    if res == LINE_BLOCKED:
-                        n_line[i] += 1
-                    elif res == SPIRAL_BLOCKED:
-                        n_spiral[i] += 1
+        for c in range(counts[i]):
+            alpha = tries[i, c]
+            psi, qx, qy, lam, _, _, ok = _merge_point(
+                r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i],
+                t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1],
+                length[i], alpha, math.sin(alpha), math.cos(alpha))
+            if ok:
+                _record(codes, n_line, n_spiral, i, c, merge_checks_near(
+                    cells, qx, qy, psi, lam, r[i], sigma[i] * alpha, wa, wb, px, py, cover,
+                    r0, min_length, buf_a, buf_b))
     return codes, n_line, n_spiral
+
+
+@njit(cache=True, nogil=True)
+def _record(codes: np.ndarray, n_line: np.ndarray, n_spiral: np.ndarray, i: int, c: int,
+            res: int) -> None:
+    """Try ``c`` of row ``i`` of the screen gave ``res``."""
+    if res != UNCOVERED:
+        codes[i, c] = res
+        if res == LINE_BLOCKED:
+            n_line[i] += 1
+        elif res == SPIRAL_BLOCKED:
+            n_spiral[i] += 1
 
 
 #: :func:`range_search`'s code of a try whose construction does not exist.
@@ -1423,7 +1504,7 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     wall set, else 0). A row's questions are asked on the walls near it
     (:func:`_row_walls`, from ``cells``, the :func:`wall_cells` of the local walls ``la``,
     ``lb``), then on all the walls ``wa``, ``wb``. The rows are independent and run in
-    parallel, in tasks of :data:`_CHUNK`."""
+    parallel (:func:`_spread`)."""
     m = rows.shape[0]
     alpha = np.full(m, np.nan)
     kind = np.zeros(m, dtype=np.int64)
@@ -1438,11 +1519,11 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
     low = low_turn_grid(beta, LOW_TURN_STEP)
     l_sin = np.sin(low)
     l_cos = np.cos(low)
-    n_tasks = (m + _CHUNK - 1) // _CHUNK
+    n_tasks = _spread(m)
     for task in prange(n_tasks):
         buf_a = np.empty_like(la)
         buf_b = np.empty_like(lb)
-        for k in range(task * _CHUNK, min(m, (task + 1) * _CHUNK)):
+        for k in range(task * m // n_tasks, (task + 1) * m // n_tasks):
             i = rows[k]
             c = counts[i]
             ra, rb, rpx, rpy, rcover = _row_walls(

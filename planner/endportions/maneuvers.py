@@ -124,8 +124,12 @@ class _LocalWalls:
         order = np.argsort(point_segment_distance(p, a, b), kind="stable")
         self.a = np.ascontiguousarray(a[order])
         self.b = np.ascontiguousarray(b[order])
-        # In cells, so that a triple's questions scan only the walls near it.
-        self.cells = kernels.wall_cells(self.a, self.b, kernels.WALL_CELL)
+        # In cells, so that a triple's questions scan only the walls near it, where there
+        # are many short ones (a scanned map's): few walls are scanned faster in their
+        # order, and long ones would be met again in every cell they cross.
+        many = self.a.shape[0] >= kernels.CELLS_FROM
+        short = many and float(np.mean(np.hypot(*(self.b - self.a).T))) <= kernels.SHORT_WALL
+        self.cells = kernels.wall_cells(self.a, self.b, kernels.WALL_CELL if short else 0.0)
 
 
 class Maneuvers:

@@ -124,11 +124,16 @@ def _screen_pairs(ctx: _Context, ps: _Pairs, orders: _Orders, drop_dead: bool = 
     local = ctx.local
     if not listed.size or local is None:
         return _Screen(listed, orders)
-    with parallel.LAUNCH_LOCK:
-        codes, n_line, n_spiral = kernels.screen_merges(
-            ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
+    args = (ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma, ps.t_lo,
             ps.phi, ps.e0, ps.u, ps.n, ps.length, orders.tries, orders.counts, local.a,
-            local.b, local.px, local.py, local.cover, local.cells, ctx.limits.r0, _MIN_LENGTH)
+            local.b, local.px, local.py, local.cover)
+    with parallel.LAUNCH_LOCK:
+        if local.cells[3] > 0:
+            codes, n_line, n_spiral = kernels.screen_merges_near(
+                *args, local.cells, ctx.limits.r0, _MIN_LENGTH)
+        else:
+            codes, n_line, n_spiral = kernels.screen_merges(*args, ctx.limits.r0,
+                                                            _MIN_LENGTH)
     if not drop_dead:
         return _Screen(listed, orders, codes)
     dead = (orders.counts > 0) & (n_line + n_spiral == orders.counts)

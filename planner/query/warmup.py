@@ -37,6 +37,7 @@ from planner.endportions.kernels import (
     range_search,
     range_searches,
     screen_merges,
+    screen_merges_near,
     smooth_geometry,
     smooth_point,
     spiral_clear,
@@ -66,7 +67,10 @@ def warm_up() -> None:
                      ro_grid, 0.5, 3.0, 1e-6, 1e-9, 32, 12)
         screen_merges(one, one, one, one, one, one, one, one, one, one, two, two, two, one,
                       np.ones((1, 12)), np.ones(1, dtype=np.int64), walls_a, walls_b, 0.0,
-                      0.0, 1.0, cells, 0.1, 1e-9)
+                      0.0, 1.0, 0.1, 1e-9)
+        screen_merges_near(one, one, one, one, one, one, one, one, one, one, two, two, two,
+                           one, np.ones((1, 12)), np.ones(1, dtype=np.int64), walls_a,
+                           walls_b, 0.0, 0.0, 1.0, cells, 0.1, 1e-9)
     merge_checks(0.5, 1.0, 0.0, 1.0, 0.5, 1.0, walls_a, walls_b, 0.0, 0.0, 5.0, 0.1, 1e-9)
     merge_geometry(0.5, 0.0, 1.0, 1.0, 1.0, 0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
                    1.0, 5.0, one)

@@ -881,19 +881,23 @@ def _generated_start(seed: int, n_rooms: int, turned: bool = False
 
 @settings(max_examples=examples(8))
 @given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([LIMITS, BENCH_LIMITS]),
-       st.booleans(), st.booleans())
+       st.booleans(), st.booleans(), st.booleans())
 def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limits,
-                                           turned: bool, force_exact: bool) -> None:
+                                           turned: bool, force_exact: bool,
+                                           cells: bool) -> None:
     """Unvalidated candidates (every live triple's deflections at once, selection keys
     from the compiled lengths) are those of the lazy step-10 selection over assembled,
     validated candidates; so are they when every target with two candidates takes the
-    exact fallback (``force_exact``)."""
+    exact fallback (``force_exact``), and with the local walls in cells."""
+    import planner.endportions.kernels as ek
     import planner.endportions.merging as ep
 
     world, spines, p = _generated_start(seed, n_rooms, turned)
     index = SpineIndex(spines)
     saved = ep._KEY_TOL
+    saved_cells = ek.CELLS_FROM, ek.SHORT_WALL
     try:
+        ek.CELLS_FROM, ek.SHORT_WALL = (0, math.inf) if cells else (10**9, 0.0)
         if force_exact:
             ep._KEY_TOL = math.inf
         for call in (end_portions, diverge_portions):
@@ -905,6 +909,7 @@ def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limi
                 k: f.reason for k, f in lazy.failures.items()}
     finally:
         ep._KEY_TOL = saved
+        ek.CELLS_FROM, ek.SHORT_WALL = saved_cells
 
 
 @settings(max_examples=examples(8))
@@ -1065,15 +1070,24 @@ def test_key_bounds_bound_every_candidate(seed: int, n_rooms: int, limits: Limit
 
 
 @settings(max_examples=examples(6))
-@given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]))
+@given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from([LIMITS, BENCH_LIMITS]),
+       st.booleans())
 def test_screen_gives_the_plain_checks_answers(seed: int, n_rooms: int,
-                                                          limits: Limits) -> None:
-    """Every try the screen decides gets the plain search's answer, with the same failure."""
+                                                          limits: Limits, cells: bool) -> None:
+    """Every try the screen decides gets the plain search's answer, with the same failure,
+    with the local walls in cells or not."""
+    import planner.endportions.kernels as ek
     from planner.endportions.construction import _Context, _geometry, _passes
     from planner.endportions.triples import _first_orders, _Pairs, _screen_pairs
 
     world, spines, p = _generated_start(seed, n_rooms)
-    man = Maneuvers(p, world, limits)
+    saved = ek.CELLS_FROM, ek.SHORT_WALL
+    ek.CELLS_FROM, ek.SHORT_WALL = (0, math.inf) if cells else (10**9, 0.0)
+    try:
+        man = Maneuvers(p, world, limits)
+        assert (man.local.cells[3] > 0) == cells
+    finally:
+        ek.CELLS_FROM, ek.SHORT_WALL = saved
     near = SpineIndex(spines).near(p.point, default_radius(limits, DEFAULT_MAX_MANEUVERS))
     targets = [(spines[k], fwd) for k in near for fwd in (True, False)]
     marked = 0

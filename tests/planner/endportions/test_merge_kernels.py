@@ -86,12 +86,13 @@ def test_walls_in_a_box_are_every_wall_whose_box_meets_it_once(
 
 @settings(max_examples=examples(60))
 @given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
-       st.sampled_from([0.5, 1.0, 3.0]))
+       st.sampled_from([0.0, 0.5, 1.0, 3.0]))
 def test_merge_checks_near_answer_as_on_all_the_walls_given(seed: int, draw: int,
                                                             radius: float,
                                                             cell: float) -> None:
     """The checks that scan only the walls of the cells near the construction answer as
-    the checks on every wall given, the local walls of a configuration near it."""
+    the checks on every wall given, the local walls of a configuration near it (without
+    cells, ``cell = 0``, they scan them all)."""
     world = _office(seed)
     rng = np.random.default_rng(draw)
     lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
@@ -131,8 +132,9 @@ def test_a_rows_walls_are_every_wall_within_its_disc(seed: int, draw: int, r: fl
     u = np.array([math.cos(phi), math.sin(phi)])
     t_lo = float(rng.uniform(0.0, length))
     buf_a, buf_b = np.empty_like(local.a), np.empty_like(local.b)
+    cells = merge_kernels.wall_cells(local.a, local.b, merge_kernels.WALL_CELL)
     ra, rb, mx, my, rho = merge_kernels._row_walls(
-        local.cells, local.a, local.b, local.px, local.py, local.cover, r, float(c[0]),
+        cells, local.a, local.b, local.px, local.py, local.cover, r, float(c[0]),
         float(c[1]), float(e0[0]), float(e0[1]), float(u[0]), float(u[1]), t_lo, length,
         buf_a, buf_b)
     if rho == local.cover:
