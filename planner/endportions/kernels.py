@@ -128,26 +128,11 @@ def merge_checks(qx: float, qy: float, psi: float, lam: float, radius: float,
     q2y = qy + lam * math.sin(psi)
     if not (_covers(qx, qy, r0, px, py, cover) and _covers(q2x, q2y, r0, px, py, cover)):
         return UNCOVERED
-    # The line first (most tries fail there), in one pass that stops at the first wall
-    # within r0 of its ends or of the line: only walls whose box meets the line's box
-    # grown by r0 can be. A wall found blocks the line whatever the cover (it is a wall).
+    # The line first (most tries fail there). A wall found blocks the line whatever the
+    # cover (it is a wall).
     segment = lam > min_length
-    lox = min(qx, q2x) - r0
-    loy = min(qy, q2y) - r0
-    hix = max(qx, q2x) + r0
-    hiy = max(qy, q2y) + r0
-    for j in range(wa.shape[0]):
-        ax = wa[j, 0]
-        ay = wa[j, 1]
-        bx = wb[j, 0]
-        by = wb[j, 1]
-        if (min(ax, bx) > hix or max(ax, bx) < lox or min(ay, by) > hiy
-                or max(ay, by) < loy):
-            continue
-        if psd(qx, qy, ax, ay, bx, by) < r0 or psd(q2x, q2y, ax, ay, bx, by) < r0:
-            return LINE_BLOCKED
-        if segment and segment_closer(qx, qy, q2x, q2y, ax, ay, bx, by, r0):
-            return LINE_BLOCKED
+    if _line_blocked(qx, qy, q2x, q2y, segment, wa, wb, r0):
+        return LINE_BLOCKED
     if segment:
         hx = 0.5 * (qx + q2x)
         hy = 0.5 * (qy + q2y)

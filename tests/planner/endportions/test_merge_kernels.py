@@ -26,14 +26,11 @@ from tests.planner.world.test_world_kernels import _office
 LIMITS = Limits(0.25, 2.0, 8.0)
 
 
-@settings(max_examples=examples(60))
-@given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
-       st.booleans())
-def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: float,
-                                                 use_local: bool) -> None:
-    """The code of the merge checks is the one the exact distances give: the line's ends
-    and the line (exact segment clearance) first, then the final spiral's BR2 (exact
-    region distance)."""
+def _construction(seed: int, draw: int
+                  ) -> tuple[World, np.random.Generator, np.ndarray, float, float, float]:
+    """A generated office, and a merge construction in it drawn from ``draw``: the line's
+    start ``q`` (clear of the walls), heading, length and the final spiral's deflection
+    (the generator goes on)."""
     world = _office(seed)
     rng = np.random.default_rng(draw)
     lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
@@ -42,6 +39,18 @@ def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: f
     psi = float(rng.uniform(-math.pi, math.pi))
     lam = float(rng.choice([0.0, rng.uniform(0.0, 4.0)]))
     alpha = float(rng.choice([1.0, -1.0]) * rng.uniform(0.2, math.pi - 1e-3))
+    return world, rng, q, psi, lam, alpha
+
+
+@settings(max_examples=examples(60))
+@given(st.integers(0, 50), st.integers(0, 2**32 - 1), st.floats(0.3, 1.5),
+       st.booleans())
+def test_merge_checks_answer_the_exact_distances(seed: int, draw: int, radius: float,
+                                                 use_local: bool) -> None:
+    """The code of the merge checks is the one the exact distances give: the line's ends
+    and the line (exact segment clearance) first, then the final spiral's BR2 (exact
+    region distance)."""
+    world, rng, q, psi, lam, alpha = _construction(seed, draw)
     r0 = LIMITS.r0
     q2 = q + lam * np.array([math.cos(psi), math.sin(psi)])
     region = br2(CubicSpiral.from_radius(radius, alpha), Pose(float(q2[0]), float(q2[1]), psi))
@@ -93,14 +102,7 @@ def test_merge_checks_near_answer_as_on_all_the_walls_given(seed: int, draw: int
     """The checks that scan only the walls of the cells near the construction answer as
     the checks on every wall given, the local walls of a configuration near it (without
     cells, ``cell = 0``, they scan them all)."""
-    world = _office(seed)
-    rng = np.random.default_rng(draw)
-    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
-    q = lo + rng.random(2) * (hi - lo)
-    assume(bool(world.is_clear(q[None, :], LIMITS.r0)[0]))
-    psi = float(rng.uniform(-math.pi, math.pi))
-    lam = float(rng.choice([0.0, rng.uniform(0.0, 4.0)]))
-    alpha = float(rng.choice([1.0, -1.0]) * rng.uniform(0.2, math.pi - 1e-3))
+    world, rng, q, psi, lam, alpha = _construction(seed, draw)
     local = _LocalWalls(world, q + rng.uniform(-2.0, 2.0, 2), 6.0)
     cells = merge_kernels.wall_cells(local.a, local.b, cell)
     buf_a, buf_b = np.empty_like(local.a), np.empty_like(local.b)
