@@ -99,7 +99,6 @@ class SpineIndex:
         kept = rows[d <= radius]
         return kept[np.argsort(self._ids[kept], kind="stable")]
 
-
     def near_rows_of(self, points: FloatArray, radius: float) -> list[NDArray[np.intp]]:
         """:meth:`near_rows` of each point ``(n, 2)`` [m], for many points at once: the
         points are taken in blocks of neighbours, and a block measures only the spines whose
@@ -125,6 +124,7 @@ class SpineIndex:
                 kept = rows[row <= radius]
                 out[k] = kept[np.argsort(self._ids[kept], kind="stable")]
         return out
+
 
 class _DirectedSpines(Sequence[tuple[Spine, bool]]):
     """Row ``2 i`` (``2 i + 1``) is the spine ``index.spines[rows[i]]`` forward (backward),

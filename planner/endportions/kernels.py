@@ -1518,8 +1518,7 @@ def range_searches(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarr
                 r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i], sigma[i], t_lo[i],
                 phi[i], e0[i, 0], e0[i, 1], u[i, 0], u[i, 1], n[i, 0], n[i, 1], length[i],
                 sx[i], sy[i], tries[i, :c], codes[i, :c], ra, rb, rpx, rpy, rcover, wa, wb,
-                    r0,
-                min_length, beta, alpha_max, kdot, grid, g_sin, g_cos, low, l_sin, l_cos,
+                r0, min_length, beta, alpha_max, kdot, grid, g_sin, g_cos, low, l_sin, l_cos,
                 alpha_tol, split_k, max_tries, pass_tol)
             n_line[k] = nl
             n_spiral[k] = ns
