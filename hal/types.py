@@ -39,9 +39,12 @@ class WheelState:
 
     def __init__(self, position: float, velocity: float, stamp: float) -> None:
         # The dataclass's own __init__ (two a control cycle): a frozen dataclass sets each
-        # field through object.__setattr__, and filling the instance's dict at once is
+        # field through object.__setattr__, and storing into the instance's dict is
         # several times cheaper (tests check it sets exactly the fields).
-        self.__dict__.update(position=position, velocity=velocity, stamp=stamp)
+        d = self.__dict__
+        d["position"] = position
+        d["velocity"] = velocity
+        d["stamp"] = stamp
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,7 +146,11 @@ class SonarReading:
     def __init__(self, index: int, range: float | None, status: SonarStatus,
                  stamp: float) -> None:
         # The dataclass's own __init__ (a ring's worth every scan), as for WheelState.
-        self.__dict__.update(index=index, range=range, status=status, stamp=stamp)
+        d = self.__dict__
+        d["index"] = index
+        d["range"] = range
+        d["status"] = status
+        d["stamp"] = stamp
 
     @property
     def valid(self) -> bool:

@@ -279,6 +279,7 @@ class Daemon:
         self._follow_start = 0.0
         self._ref: RefPoint | None = None
         # Settling: the reference's stops still ahead, and when the current phase began.
+        # The reference's stops between pieces, then its end [s]: where it is held.
         self._stops: list[float] = []
         self._stop_index = 0
         self._settle_start: float | None = None
@@ -842,7 +843,8 @@ class Daemon:
         self._non_cusp_stops += plan.path.non_cusp_stops
         self._trajectory = traj
         self._follow_start = t
-        self._stops = [ts for ts in traj.stop_times if 0.0 < ts < traj.duration]
+        end = traj.duration
+        self._stops = [*(ts for ts in traj.stop_times if 0.0 < ts < end), end]
         self._stop_index = 0
         self._settle_start = None
         sm.to(Mode.FOLLOWING, f"plan of {plan.path.length:.2f} m, {traj.duration:.1f} s", t)
@@ -857,8 +859,9 @@ class Daemon:
         """
         tr = self._trajectory
         assert tr is not None
-        final = self._stop_index >= len(self._stops)
-        stop = tr.duration if final else self._stops[self._stop_index]
+        stops = self._stops
+        final = self._stop_index >= len(stops) - 1
+        stop = stops[self._stop_index]
         if self._settle_start is None:
             t_rel = t - self._follow_start
             if t_rel < stop - _EPS:

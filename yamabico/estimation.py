@@ -169,10 +169,15 @@ class OdometryStep:
     def __init__(self, pose: Pose, delta_s: float, delta_theta: float, dt: float,
                  d_left: float = 0.0, d_right: float = 0.0) -> None:
         # The dataclass's own __init__, made every control cycle: a frozen dataclass sets
-        # each field through object.__setattr__, and filling the instance's dict at once
-        # is several times cheaper (tests check it sets exactly the fields).
-        self.__dict__.update(pose=pose, delta_s=delta_s, delta_theta=delta_theta, dt=dt,
-                             d_left=d_left, d_right=d_right)
+        # each field through object.__setattr__, and storing into the instance's dict is
+        # several times cheaper (tests check it sets exactly the fields).
+        d = self.__dict__
+        d["pose"] = pose
+        d["delta_s"] = delta_s
+        d["delta_theta"] = delta_theta
+        d["dt"] = dt
+        d["d_left"] = d_left
+        d["d_right"] = d_right
 
 
 class Odometry:

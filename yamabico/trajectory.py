@@ -235,10 +235,19 @@ class RefPoint:
     def __init__(self, t: float, s: float, x: float, y: float, theta: float, v: float,
                  omega: float, kappa: float, direction: int, piece: int) -> None:
         # The dataclass's own __init__, made every control cycle: a frozen dataclass sets
-        # each field through object.__setattr__, and filling the instance's dict at once
-        # is several times cheaper (tests check it sets exactly the fields).
-        self.__dict__.update(t=t, s=s, x=x, y=y, theta=theta, v=v, omega=omega, kappa=kappa,
-                             direction=direction, piece=piece)
+        # each field through object.__setattr__, and storing into the instance's dict is
+        # several times cheaper (tests check it sets exactly the fields).
+        d = self.__dict__
+        d["t"] = t
+        d["s"] = s
+        d["x"] = x
+        d["y"] = y
+        d["theta"] = theta
+        d["v"] = v
+        d["omega"] = omega
+        d["kappa"] = kappa
+        d["direction"] = direction
+        d["piece"] = piece
 
 
 @dataclass(frozen=True, slots=True)

@@ -663,19 +663,21 @@ async def run_mission(
         deadline = [t0 + _PLANNING_TIMEOUT]
         seen_plans = [0]
         timed_out = [False]
+        # Asked after every control cycle: the lookups are made once.
+        plans, arrived, stopped = daemon.plans, daemon.arrived, (Mode.FAULT, Mode.ESTOP)
 
         def until() -> bool:
             t = clock.now()
-            if len(daemon.plans) != seen_plans[0]:
-                seen_plans[0] = len(daemon.plans)
-                path = daemon.plans[-1].path
+            if len(plans) != seen_plans[0]:
+                seen_plans[0] = len(plans)
+                path = plans[-1].path
                 duration = 0.0 if path is None else Trajectory.from_path(path, profile).duration
                 deadline[0] = t + duration + timeout
             if hook is not None and hook(daemon, be, t - t0):
                 return True
-            if daemon.arrived.is_set():
+            if arrived.is_set():
                 return True
-            if daemon.state in (Mode.FAULT, Mode.ESTOP):
+            if daemon.state in stopped:
                 return stop_on_fault or t > deadline[0]
             if daemon.state is Mode.IDLE and daemon.transitions:
                 return True  # the query found no path, or the planner failed
