@@ -3,7 +3,8 @@
 Each benchmark is a function returning a :class:`~tools.bench.result.BenchResult`;
 :func:`main` runs the ones asked for (all by default) and prints one table per
 benchmark. Figures depend on the machine: the goals are stated for the project's 2-core
-reference machine.
+reference machine. Each table ends with the host's reference time before and after it
+(:mod:`tools.bench.host`), which tells a slow host from slow code.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import argparse
 from collections.abc import Callable, Sequence
 
 from tools.bench.distance import bench_distance
+from tools.bench.host import reference_ms
 from tools.bench.result import BenchResult
 
 
@@ -99,7 +101,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(BENCHMARKS)}")
     for name in args.names or list(BENCHMARKS):
-        print(BENCHMARKS[name]().render(), flush=True)
+        before = reference_ms()
+        res = BENCHMARKS[name]()
+        res.notes.append(f"host ref (tools.bench.host): {before:.1f} ms before, "
+                         f"{reference_ms():.1f} ms after; larger is a slower host")
+        print(res.render(), flush=True)
         print()
     return 0
 

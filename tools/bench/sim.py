@@ -7,7 +7,9 @@ planner, uninstrumented. Reported per run: simulated seconds, wall seconds of th
 simulated seconds per wall second (and per CPU second of the process, which another
 program on the machine disturbs less), and the planner's time: the query, planned before
 the loop starts, and what the daemon's requests cost inside the loop. Goal: at least 100
-simulated seconds per wall second.
+simulated seconds per wall second. Before each run the host's speed is timed
+(:func:`tools.bench.host.reference_ms`): a run with a slower reference ran on a slower
+host.
 
 Then one more run with every component's calls timed (:data:`COMPONENTS`; the wrappers'
 own cost, a few tenths of a microsecond per call, lands in the components): the wall
@@ -27,6 +29,7 @@ from typing import Any
 
 from sim_hal.inproc import SimRunner
 from sim_hal.robot import SimRobot
+from tools.bench.host import reference_ms
 from tools.bench.result import BenchResult
 from tools.cli.cmd_demo import demo_mission
 from tools.cli.mission import MissionInputs, PlanCache, load_inputs, run_mission
@@ -82,7 +85,8 @@ def _timed(owner: type, name: str, acc: _Clock) -> Iterator[None]:
 
 @dataclass(frozen=True)
 class SimRun:
-    """One mission: simulated, wall and CPU seconds, the planner's seconds [s], cycles."""
+    """One mission: simulated, wall and CPU seconds, the planner's seconds [s], cycles, and
+    the host's reference time just before it [ms]."""
 
     virtual_s: float
     wall_s: float
@@ -91,6 +95,7 @@ class SimRun:
     planner_s: float
     cycles: int
     arrived: bool
+    host_ms: float
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,7 @@ class Breakdown:
 
 def _run(inputs: MissionInputs, cache: PlanCache) -> SimRun:
     start, goal = demo_mission()
+    host = reference_ms()
     planner = _Clock()
     with _timed(PlanCache, "plan", planner):
         c0 = time.process_time()
@@ -119,7 +125,7 @@ def _run(inputs: MissionInputs, cache: PlanCache) -> SimRun:
     # the rest of the planner's time.
     return SimRun(s["virtual_s"], s["wall_s"], cpu, s["plan_s"],
                   max(planner.seconds - s["plan_s"], 0.0), int(s["cycles"]),
-                  bool(s["arrived"]))
+                  bool(s["arrived"]), host)
 
 
 def measure(repeats: int = 3) -> list[SimRun]:
@@ -152,19 +158,22 @@ def bench_sim(repeats: int = 3) -> BenchResult:
     res = BenchResult(
         "yamabico sim: the demo mission (office, meeting room -> office N5, in process)",
         ["run", "sim s", "wall s", "sim s / wall s", "sim s / CPU s", "planning s (before)",
-         "planner in loop s", "us per cycle", "arrived"],
+         "planner in loop s", "us per cycle", "arrived", "host ref ms"],
     )
     for i, r in enumerate(runs):
         res.rows.append([
             str(i + 1), f"{r.virtual_s:.1f}", f"{r.wall_s:.2f}", f"{r.virtual_s / r.wall_s:.0f}x",
             f"{r.virtual_s / r.cpu_s:.0f}x", f"{r.plan_s:.3f}", f"{r.planner_s:.3f}",
             f"{1e6 * r.wall_s / r.cycles:.0f}", "yes" if r.arrived else "no",
+            f"{r.host_ms:.1f}",
         ])
     median = statistics.median(r.virtual_s / r.wall_s for r in runs)
     res.notes.append(f"median {median:.0f}x real time; goal: at least {GOAL:.0f}x "
                      f"({'met' if median >= GOAL else 'not met'})")
     res.notes.append("the CPU column counts the whole process (the loop and any other "
                      "thread)")
+    res.notes.append("host ref: a fixed pure-Python loop timed before the run "
+                     "(tools.bench.host); a larger value is a slower host")
     b = breakdown()
     parts = [*b.parts.items(), ("the rest: daemon cycle, HAL, clock, event loop", b.rest)]
     res.notes.append(f"wall time per cycle, one timed run ({1e6 * b.wall_s / b.cycles:.0f} us "
