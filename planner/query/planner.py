@@ -142,6 +142,15 @@ class _Attached:
 
 
 @dataclass
+class _OverlayMemo:
+    """The graph with ``bridges`` (:class:`Overlay`) and its edge costs per model."""
+
+    bridges: tuple[Bridge, ...]
+    overlay: Overlay
+    weights: dict[CostModel, FloatArray] = field(default_factory=dict)
+
+
+@dataclass
 class _Ends:
     """The sources and targets of one query, and what was tried.
 
@@ -160,6 +169,9 @@ class _Ends:
     #: reversed end without a run to its waypoint). ``None``: no waypoint.
     attached: dict[tuple[int, int], tuple[int, float, int, bool] | None] = field(
         default_factory=dict)
+    #: The graphs with bridges whose ids key :attr:`attached`, held so that no later
+    #: graph of the query takes one of their ids.
+    overlays: dict[int, Overlay] = field(default_factory=dict)
     #: The net's nodes a walk from the sources' nodes reaches (grown as sources join),
     #: so that a search that cannot reach a target is not run.
     reached: NDArray[np.bool_] | None = None
@@ -324,6 +336,9 @@ class QueryPlanner:
         self._gap_rank: dict[int, int] | None = None
         self._gaps_made: _Gaps | None = None
         self._end_bridges: dict[int, tuple[Bridge, ...]] = {}
+        # The graph with the bridges last searched, and its edge costs per model: a later
+        # query that needs no new bridge searches the same graph.
+        self._overlay: _OverlayMemo | None = None
         n_v = net.n_vertices
         n = net.n_nodes
         self._csr_as_lists: tuple[list[int], list[int]] | None = None
@@ -745,7 +760,7 @@ class QueryPlanner:
         budget = BRIDGE_BUDGET
         while True:
             if known:
-                overlay = Overlay(self.net, known, self._xy)
+                overlay = self._overlay_of(known)
                 found = self._search(ends, model, goal, overlay)
                 if found is not None:
                     return found
@@ -844,6 +859,26 @@ class QueryPlanner:
                    for k in self._removed_turns()[0].tolist()]
             self._removed_xy = np.array([[p.x, p.y] for p in pts], dtype=float).reshape(-1, 2)
         return self._removed_xy
+
+    def _overlay_of(self, bridges: Sequence[Bridge]) -> Overlay:
+        """The net with ``bridges`` (the one made last when they are the same bridges)."""
+        memo = self._overlay
+        if memo is None or len(memo.bridges) != len(bridges) or any(
+                a is not b for a, b in zip(memo.bridges, bridges, strict=True)):
+            memo = self._overlay = _OverlayMemo(tuple(bridges),
+                                                Overlay(self.net, bridges, self._xy))
+        return memo.overlay
+
+    def _overlay_weights(self, overlay: Overlay, model: CostModel) -> FloatArray:
+        """Per CSR edge of ``overlay``, its cost under ``model`` (kept with the overlay)."""
+        memo = self._overlay
+        kept = memo.weights if memo is not None and memo.overlay is overlay else {}
+        weights = kept.get(model)
+        if weights is None:
+            weights = kept[model] = overlay.costs(
+                self._edge_cost_array(model), model.c1, model.c2,
+                [model.stops_cost(b.directions) for b in overlay.bridges])
+        return weights
 
     def _known_bridges(self) -> list[Bridge]:
         """The bridges built so far, in the order of the gaps (:meth:`_gaps`) they cross."""
@@ -1181,9 +1216,7 @@ class QueryPlanner:
                 weights = self._edge_cost_array(model)
             else:
                 csr = (overlay.edge_start, overlay.edge_dst)
-                weights = overlay.costs(self._edge_cost_array(model), model.c1, model.c2,
-                                        [model.stops_cost(b.directions)
-                                         for b in overlay.bridges])
+                weights = self._overlay_weights(overlay, model)
             # The plain search's out-edges, only for a search with twins.
             starts, heads = ((self._csr_lists if overlay is None else _as_lists(*csr))
                              if twin_of else ([], []))
@@ -1317,6 +1350,8 @@ class QueryPlanner:
         key = (id(end), id(overlay))
         if key in ends.attached:
             return ends.attached[key]
+        if overlay is not None:
+            ends.overlays[id(overlay)] = overlay
         nodes, pos = self._wp(end.ds, overlay)
         out: tuple[int, float, int, bool] | None = None
         if source:

@@ -818,15 +818,12 @@ def test_near_goals_cost_no_more_than_through_the_net(
 # --- bridges over a cut net ----------------------------------------------------------------
 
 
-def test_bridges_join_a_net_cut_at_a_junction() -> None:
-    """Two corridors joined by a door, its junctions' turns all taken out of the net: with
-    the start's candidates on the upper corridor and the goal's on the lower one only, the
-    net alone gives no path; bridges (stops and merges at the removed turns) give a valid
-    one, a smooth piece per leg except where the robot drives through a bridge, every stop
-    paid."""
+def _two_corridors_cut_at_the_door(cw: float = 1.4, dw: float = 1.0
+                                   ) -> tuple[World, SmoothNet, float, float]:
+    """Two corridors joined by a door, its junctions' turns all taken out of the net; the
+    world, that net, and the upper and lower corridor's walls ``y2``, ``y1`` [m]."""
     from planner.roadmaps.smoothnet import Removal
 
-    cw, dw = 1.4, 1.0
     y1, y2, y3 = cw, cw + 1.6, 2 * cw + 1.6
     world = World.from_polygons([[0, 0], [12, 0], [12, y1], [6 + dw / 2, y1], [6 + dw / 2, y2],
                                  [12, y2], [12, y3], [0, y3], [0, y2], [6 - dw / 2, y2],
@@ -839,6 +836,18 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
         sn, [v for v in net.vertices if sn.turns[v.turn].junction not in door],
         [*net.removed, *(Removal(v.turn, "cut_by_the_test", "") for v in net.vertices
                          if sn.turns[v.turn].junction in door)], sonar=net.sonar)
+    return world, cut, y2, y1
+
+
+def test_bridges_join_a_net_cut_at_a_junction() -> None:
+    """Two corridors joined by a door, its junctions' turns all taken out of the net: with
+    the start's candidates on the upper corridor and the goal's on the lower one only, the
+    net alone gives no path; bridges (stops and merges at the removed turns) give a valid
+    one, a smooth piece per leg except where the robot drives through a bridge, every stop
+    paid."""
+    cw = 1.4
+    world, cut, y2, y1 = _two_corridors_cut_at_the_door(cw)
+    sn = cut.spine_net
     planner = QueryPlanner(world, cut, CFG)
     model = planner.cost_model("sonar")
     start, goal = Pose(1.0, y2 + cw / 2, 0.0), Pose(11.0, cw / 2, 0.0)
@@ -859,6 +868,34 @@ def test_bridges_join_a_net_cut_at_a_junction() -> None:
     stops = len(path.pieces) - 1
     assert total >= model.c1 * path.length + min(model.reversal_penalty,
                                                  model.stop_penalty) * stops - 1e-9
+
+
+@pytest.mark.parametrize("cost", ["sonar", "length"])
+def test_a_later_query_over_the_same_bridges_searches_the_same_graph(cost: str) -> None:
+    """Bridges are kept from one query to the next, and so is the graph with them: a
+    query that needs no new bridge searches the graph the last one made (its costs kept
+    per model) and gets what a graph made afresh gives."""
+    cw = 1.4
+    world, cut, y2, y1 = _two_corridors_cut_at_the_door(cw)
+    sn = cut.spine_net
+    planner = QueryPlanner(world, cut, CFG)
+    model = planner.cost_model(cost)
+    flat = [k for k, sp in enumerate(sn.spines) if abs(sp.a.y - sp.b.y) < 1e-9]
+    upper = np.array([k for k in flat if sn.spines[k].a.y > y2], dtype=np.intp)
+    lower = np.array([k for k in flat if sn.spines[k].a.y < y1], dtype=np.intp)
+    _bridged_over(planner, model, Pose(1.0, y2 + cw / 2, 0.0), Pose(11.0, cw / 2, 0.0),
+                  upper, lower)
+    memo = planner._overlay
+    assert memo is not None and memo.bridges and model in memo.weights
+    start, goal = Pose(2.0, y2 + cw / 2, 0.0), Pose(10.0, cw / 2, 0.0)
+    src, tgt, legs, total = _bridged_over(planner, model, start, goal, upper, lower)
+    assert planner._overlay is memo, "the same bridges: the same graph"
+    planner._overlay = None
+    src2, tgt2, legs2, total2 = _bridged_over(planner, model, start, goal, upper, lower)
+    assert planner._overlay is not memo
+    assert total == total2
+    assert (planner._assemble(src, tgt, legs).to_json()
+            == planner._assemble(src2, tgt2, legs2).to_json())
 
 
 def _two_corridors_with_a_short_door_spine(short: float, cw: float = 1.4, dw: float = 1.0
