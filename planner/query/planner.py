@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 
@@ -151,6 +151,16 @@ class _OverlayMemo:
 
 
 @dataclass
+class _LastSearch:
+    """A search of the net without bridges: its sources' and targets' costs (node ->
+    cost) and what it found."""
+
+    sources: dict[int, float]
+    targets: dict[int, float]
+    found: _Found | None
+
+
+@dataclass
 class _Ends:
     """The sources and targets of one query, and what was tried.
 
@@ -177,6 +187,8 @@ class _Ends:
     reached: NDArray[np.bool_] | None = None
     #: The ends met with the net so far.
     on_net: _Attached = field(default_factory=_Attached)
+    #: The last search of the net (without twins), for the next round's.
+    last_search: _LastSearch | None = None
 
 
 #: Spines each end examines first (nearest first): at least this many, and every spine
@@ -1201,6 +1213,16 @@ class QueryPlanner:
         # with a cost no lower: the bounds over the real nodes hold for it too).
         if overlay is None:
             ends.target_costs = {k: v[0] for k, v in tgt_of.items() if k < n}
+        last = ends.last_search if overlay is None and not twin_of else None
+        if last is not None and self._nothing_better(last, src_of, tgt_of, model, goal):
+            # The ends this round added cannot beat the last search's path: searching
+            # again would find it again.
+            best = last.found
+            src_of = {}
+        elif overlay is None:
+            ends.last_search = None if twin_of else _LastSearch(
+                {k: v[0] for k, v in src_of.items()}, {k: v[0] for k, v in tgt_of.items()},
+                None)
         if src_of and tgt_of and not self._can_reach(ends, src_of, tgt_of, twin_of, overlay):
             # No target is reachable from any source: the search would find nothing (its
             # walks are walks of the graph), and it would walk all the sources reach.
@@ -1253,6 +1275,8 @@ class QueryPlanner:
                     res = replace(res, nodes=real_nodes, source=real_nodes[0],
                                   target=real_nodes[-1])
                 best = (src, tgt, legs, res.cost, res)
+                if ends.last_search is not None and overlay is None and not twin_of:
+                    ends.last_search.found = best
         # Direct runs S1 -> G1 along one directed spine, without a waypoint in between (the
         # first of the least cost in the order of the sources, then of the targets).
         if acc.direct is not None and (best is None or acc.direct[0] < best[3]):
@@ -1307,6 +1331,43 @@ class QueryPlanner:
             if acc.direct is None or (c, si, gi) < acc.direct[:3]:
                 acc.direct = (c, si, gi, s, g)
         acc.n_sources, acc.n_targets = len(ends.sources), len(ends.targets)
+
+    def _nothing_better(self, last: _LastSearch, src_of: Mapping[int, tuple[float, NetEnd]],
+                        tgt_of: Mapping[int, tuple[float, NetEnd]], model: CostModel,
+                        goal: Pose) -> bool:
+        """Whether the search of the net over ``src_of`` and ``tgt_of`` would find no path
+        cheaper than the ``last`` one's, which found a path (so would find that one).
+
+        Ends only join from round to round, and a node's cost only falls. A walk between
+        ends the last search had costs no less than its path. A walk from a source new or
+        cheaper at its node costs at least its cost plus the search's bound from there
+        (:meth:`planner.query.search.GoalBound.at`, over every target); a walk to a new or
+        cheaper target, at least the least over the sources of their cost plus the pair's
+        bound (:meth:`planner.query.search.GoalBound.between`), plus the target's cost.
+        Nothing better when every such bound is above the last path's cost."""
+        if last.found is None:
+            return False
+        top = last.found[3]
+        new_s = [k for k, (c, _) in src_of.items() if c < last.sources.get(k, math.inf)]
+        new_t = [k for k, (c, _) in tgt_of.items() if c < last.targets.get(k, math.inf)]
+        if not new_s and not new_t:
+            return True
+        bound = GoalBound(self._xy, (goal.x, goal.y), model.c_min, self._landmarks.get(model))
+        if new_s:
+            targets = {k: v[0] for k, v in tgt_of.items()}
+            nodes = np.array(new_s, dtype=np.intp)
+            cost = np.array([src_of[k][0] for k in new_s])
+            if bool(np.any(cost + bound.at(nodes, targets) <= top)):
+                return False
+        if new_t:
+            s_nodes = np.fromiter(src_of.keys(), dtype=np.intp, count=len(src_of))
+            s_cost = np.array([v[0] for v in src_of.values()])
+            t_nodes = np.array(new_t, dtype=np.intp)
+            t_cost = np.array([tgt_of[k][0] for k in new_t])
+            reach = (s_cost[:, None] + bound.between(s_nodes, t_nodes)).min(axis=0)
+            if bool(np.any(reach + t_cost <= top)):
+                return False
+        return True
 
     def _can_reach(self, ends: _Ends, src_of: dict[int, tuple[float, NetEnd]],
                    tgt_of: dict[int, tuple[float, NetEnd]], twin_of: list[int],

@@ -250,6 +250,24 @@ class GoalBound:
             h = np.maximum(self.marks.bounds(targets), h)
         return h
 
+    def at(self, nodes: NDArray[np.intp], targets: Mapping[int, float]) -> FloatArray:
+        """:meth:`values` at ``nodes`` only."""
+        xy = self.xy[nodes]
+        h = self.c_min * np.hypot(xy[:, 0] - self.goal[0], xy[:, 1] - self.goal[1])
+        if self.marks is not None:
+            h = np.maximum(self.marks.bounds(targets, nodes), h)
+        return np.asarray(h, dtype=float)
+
+    def between(self, sources: NDArray[np.intp], targets: NDArray[np.intp]) -> FloatArray:
+        """A lower bound on the least cost from each of ``sources`` to each of
+        ``targets`` ``(S, T)``: ``c_min`` times the displacement, and the landmarks'
+        (:meth:`Landmarks.between`), the larger."""
+        a, b = self.xy[sources], self.xy[targets]
+        h = self.c_min * np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+        if self.marks is not None:
+            h = np.maximum(self.marks.between(sources, targets), h)
+        return np.asarray(h, dtype=float)
+
 
 def shortest_path_arrays(
     edge_start: NDArray[np.integer],
@@ -449,18 +467,37 @@ class Landmarks:
             b = (self.d_to[:, t] - f).max(axis=1)
         return a, b
 
-    def bounds(self, targets: Mapping[int, float]) -> FloatArray:
-        """``h(n)`` for every node: a consistent lower bound on the cost from ``n`` to the
-        super sink over ``targets`` (node -> final cost), ``inf`` where no target is
-        reachable (module docstring)."""
+    def bounds(self, targets: Mapping[int, float],
+               nodes: NDArray[np.intp] | None = None) -> FloatArray:
+        """``h(n)`` for every node (or for ``nodes``): a consistent lower bound on the
+        cost from ``n`` to the super sink over ``targets`` (node -> final cost), ``inf``
+        where no target is reachable (module docstring)."""
         n = self.d_from.shape[1] if self.d_from.ndim == 2 else 0
+        if nodes is not None:
+            n = int(nodes.shape[0])
         if not self.nodes or not targets:
             return np.zeros(n)
         a, b = self.terms(targets)
+        d_from = self.d_from if nodes is None else self.d_from[:, nodes]
+        d_to = self.d_to if nodes is None else self.d_to[:, nodes]
         with np.errstate(invalid="ignore"):
             # inf - inf is NaN: a term that says nothing, which fmax skips.
-            h = np.fmax.reduce(a[:, None] - self.d_from, axis=0)
-            h = np.fmax(h, np.fmax.reduce(self.d_to - b[:, None], axis=0))
+            h = np.fmax.reduce(a[:, None] - d_from, axis=0)
+            h = np.fmax(h, np.fmax.reduce(d_to - b[:, None], axis=0))
+        return np.fmax(h, 0.0)
+
+    def between(self, sources: NDArray[np.intp], targets: NDArray[np.intp]) -> FloatArray:
+        """A lower bound on the least cost from each of ``sources`` to each of ``targets``
+        ``(S, T)``, by the triangle inequality through every landmark ``L``: ``d(s, t) >=
+        d(L, t) - d(L, s)`` and ``d(s, t) >= d(s, L) - d(t, L)`` (``inf`` where ``t``
+        cannot be reached from ``s``; a term of two infinite distances says nothing)."""
+        shape = (int(sources.shape[0]), int(targets.shape[0]))
+        if not self.nodes or 0 in shape:
+            return np.zeros(shape)
+        with np.errstate(invalid="ignore"):
+            via_from = self.d_from[:, None, targets] - self.d_from[:, sources, None]
+            via_to = self.d_to[:, sources, None] - self.d_to[:, None, targets]
+            h = np.fmax(np.fmax.reduce(via_from, axis=0), np.fmax.reduce(via_to, axis=0))
         return np.fmax(h, 0.0)
 
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, given, note, settings
 from hypothesis import strategies as st
 
 from planner import parallel
@@ -761,6 +761,85 @@ def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int,
     every = planner._query(start, goal, model, validated=False, exhaustive=True)
     assert lazy.cost == pytest.approx(every.cost, rel=1e-12, abs=1e-9)
     assert [str(v) for v in validate(lazy.path, office.world, LIMITS)] == []
+
+
+@settings(max_examples=examples(6))
+@given(st.integers(0, 10_000), st.integers(2, 3), st.sampled_from(["sonar", "length"]),
+       st.booleans())
+def test_a_round_whose_ends_cannot_win_keeps_the_last_search(
+    seed: int, n_rooms: int, cost: str, prepared: bool
+) -> None:
+    """A round of examination whose new ends cannot beat the last search's path keeps
+    that search instead of searching again: the same path and cost as searching in every
+    round, on generated offices, with and without the landmark bounds."""
+    from unittest import mock
+
+    import planner.query.planner as query_mod
+
+    office = _office(n_rooms, seed)
+    planner = office.planner
+    model = planner.prepare(cost) if prepared else planner.cost_model(cost)
+    queries = room_queries(office, 2, seed)
+    first, batch = query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH
+    query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = 2, 3
+    kept: list[bool] = []
+    check = query_mod.QueryPlanner._nothing_better
+
+    def counted(self: QueryPlanner, *args: Any) -> bool:
+        out = check(self, *args)
+        kept.append(out)
+        return out
+
+    try:
+        for start, goal in queries:
+            with mock.patch.object(query_mod.QueryPlanner, "_nothing_better", counted):
+                try:
+                    lazy = planner._query(start, goal, model, validated=False)
+                except NoPathError as exc:
+                    lazy_err: NoPathError | None = exc
+                else:
+                    lazy_err = None
+            with mock.patch.object(query_mod.QueryPlanner, "_nothing_better",
+                                   lambda *args: False):
+                try:
+                    every = planner._query(start, goal, model, validated=False)
+                except NoPathError as exc:
+                    assert lazy_err is not None and lazy_err.reason is exc.reason
+                    continue
+            assert lazy_err is None
+            assert lazy.cost == every.cost
+            assert lazy.path.to_json() == every.path.to_json()
+    finally:
+        query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = first, batch
+    note(f"rounds that kept the last search: {sum(kept)} of {len(kept)}")
+
+
+def test_some_rounds_keep_the_last_search(offices: list[Office]) -> None:
+    """On an office with few spines a round, some rounds add ends that cannot beat the
+    last search's path, and keep it."""
+    from unittest import mock
+
+    import planner.query.planner as query_mod
+
+    planner = offices[1].planner
+    model = planner.prepare("sonar")
+    kept: list[bool] = []
+    check = query_mod.QueryPlanner._nothing_better
+
+    def counted(self: QueryPlanner, *args: Any) -> bool:
+        out = check(self, *args)
+        kept.append(out)
+        return out
+
+    first, batch = query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH
+    query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = 2, 3
+    try:
+        with mock.patch.object(query_mod.QueryPlanner, "_nothing_better", counted):
+            for start, goal in room_queries(offices[1], 6, 3):
+                planner._query(start, goal, model, validated=False)
+    finally:
+        query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = first, batch
+    assert any(kept) and not all(kept)
 
 
 # --- near goals ---------------------------------------------------------------------------

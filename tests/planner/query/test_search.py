@@ -298,6 +298,49 @@ def test_goal_bound_is_its_full_array(problem: Problem, seed: int, with_marks: b
         assert lazy.cost == pytest.approx(plain.cost, abs=1e-9)
 
 
+@settings(max_examples=examples(200))
+@given(problems(max_nodes=12), st.integers(1, 5))
+def test_landmark_pair_bounds_bound_every_pair(problem: Problem, count: int) -> None:
+    """:meth:`Landmarks.between` never exceeds the least cost from a node to another, and
+    is infinite only where there is no way."""
+    g, _sources, _targets = problem
+    marks = Landmarks.build(np.array(g.src), np.array(g.dst), g.w, g.n, count=count)
+    nodes = np.arange(g.n, dtype=np.intp)
+    lb = marks.between(nodes, nodes)
+    assert lb.shape == (g.n, g.n)
+    for s in range(g.n):
+        for t in range(g.n):
+            exact = bellman_ford_best(g, {s: 0.0}, {t: 0.0})
+            assert lb[s, t] <= exact + 1e-9 or (math.isinf(lb[s, t]) and math.isinf(exact))
+            assert lb[s, t] >= 0.0
+
+
+@settings(max_examples=examples(200))
+@given(problems(max_nodes=12), st.integers(0, 2**31 - 1), st.booleans())
+def test_goal_bound_at_some_nodes_is_its_full_array_there(
+    problem: Problem, seed: int, with_marks: bool
+) -> None:
+    """:meth:`GoalBound.at` is :meth:`GoalBound.values` at the nodes asked, and
+    :meth:`GoalBound.between` bounds the least cost of every pair where every edge costs
+    at least its displacement."""
+    g, _sources, targets = problem
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-1.0, 1.0, (g.n, 2))
+    w = [max(g.w[e], float(np.hypot(*(xy[g.dst[e]] - xy[g.src[e]])))) for e in range(len(g.src))]
+    g2 = Graph(g.n, [(g.src[e], g.dst[e], w[e]) for e in range(len(g.src))])
+    marks = (Landmarks.build(np.array(g2.src), np.array(g2.dst), g2.w, g2.n, count=3)
+             if with_marks else None)
+    bound = GoalBound(xy, (float(xy[0, 0]), float(xy[0, 1])), 1.0, marks)
+    nodes = rng.permutation(g.n)[: max(1, g.n // 2)].astype(np.intp)
+    assert bound.at(nodes, targets).tolist() == bound.values(targets)[nodes].tolist()
+    every = np.arange(g.n, dtype=np.intp)
+    lb = bound.between(every, every)
+    for s in range(g.n):
+        for t in range(g.n):
+            exact = bellman_ford_best(g2, {s: 0.0}, {t: 0.0})
+            assert lb[s, t] <= exact + 1e-9 or (math.isinf(lb[s, t]) and math.isinf(exact))
+
+
 def test_compiled_search_refuses_bad_arrays() -> None:
     start, dst = np.array([0, 1, 1]), np.array([1])
     with pytest.raises(ValueError, match="finite and >= 0"):
