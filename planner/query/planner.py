@@ -1216,7 +1216,7 @@ class QueryPlanner:
         last = ends.last_search if overlay is None and not twin_of else None
         if last is not None and self._nothing_better(last, src_of, tgt_of, model, goal):
             # The ends this round added cannot beat the last search's path: searching
-            # again would find it again.
+            # again would find none cheaper.
             best = last.found
             src_of = {}
         elif overlay is None:
@@ -1336,7 +1336,7 @@ class QueryPlanner:
                         tgt_of: Mapping[int, tuple[float, NetEnd]], model: CostModel,
                         goal: Pose) -> bool:
         """Whether the search of the net over ``src_of`` and ``tgt_of`` would find no path
-        cheaper than the ``last`` one's, which found a path (so would find that one).
+        cheaper than the ``last`` one's, which found a path; the last path then stands.
 
         Ends only join from round to round, and a node's cost only falls. A walk between
         ends the last search had costs no less than its path. A walk from a source new or
