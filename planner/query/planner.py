@@ -83,6 +83,7 @@ from planner.query.reach import (
 )
 from planner.query.result import NoPathError, NoPathReason, QueryResult
 from planner.query.search import (
+    Frontier,
     GoalBound,
     Landmarks,
     SearchResult,
@@ -158,6 +159,7 @@ class _LastSearch:
     sources: dict[int, float]
     targets: dict[int, float]
     found: _Found | None
+    frontier: Frontier | None = None
 
 
 @dataclass
@@ -1274,9 +1276,12 @@ class QueryPlanner:
                     real_nodes = tuple(u if u < n else twin_of[u - n] for u in res.nodes)
                     res = replace(res, nodes=real_nodes, source=real_nodes[0],
                                   target=real_nodes[-1])
+                # The frontier is for the next round only: the result does not keep it.
+                frontier, res = res.frontier, replace(res, frontier=None)
                 best = (src, tgt, legs, res.cost, res)
                 if ends.last_search is not None and overlay is None and not twin_of:
                     ends.last_search.found = best
+                    ends.last_search.frontier = frontier
         # Direct runs S1 -> G1 along one directed spine, without a waypoint in between (the
         # first of the least cost in the order of the sources, then of the targets).
         if acc.direct is not None and (best is None or acc.direct[0] < best[3]):
@@ -1342,12 +1347,17 @@ class QueryPlanner:
         ends the last search had costs no less than its path. A walk from a source new or
         cheaper at its node costs at least its cost plus the search's bound from there
         (:meth:`planner.query.search.GoalBound.at`, over every target); a walk to a new or
-        cheaper target, at least the least over the sources of their cost plus the pair's
-        bound (:meth:`planner.query.search.GoalBound.between`), plus the target's cost.
-        Nothing better when every such bound is above the last path's cost."""
+        cheaper target, at least the target's cost plus the larger of: the least over the
+        sources of their cost plus the pair's bound
+        (:meth:`planner.query.search.GoalBound.between`), and, from the sources the last
+        search had, what it knew of the target's node (its :class:`Frontier`, with the
+        bound it searched with). Nothing better when every such bound is above the last
+        path's cost (by more than rounding)."""
         if last.found is None:
             return False
         top = last.found[3]
+        # A bound equal to the path's cost up to rounding does not rule a walk out.
+        top += 1e-9 * max(1.0, abs(top))
         new_s = [k for k, (c, _) in src_of.items() if c < last.sources.get(k, math.inf)]
         new_t = [k for k, (c, _) in tgt_of.items() if c < last.targets.get(k, math.inf)]
         if not new_s and not new_t:
@@ -1365,6 +1375,11 @@ class QueryPlanner:
             t_nodes = np.array(new_t, dtype=np.intp)
             t_cost = np.array([tgt_of[k][0] for k in new_t])
             reach = (s_cost[:, None] + bound.between(s_nodes, t_nodes)).min(axis=0)
+            if last.frontier is not None:
+                # From the sources of the last search (a new or cheaper source was ruled
+                # out above, whatever the target).
+                reach = np.maximum(reach, last.frontier.lower_bounds(
+                    t_nodes, bound.at(t_nodes, last.targets)))
             if bool(np.any(reach + t_cost <= top)):
                 return False
         return True

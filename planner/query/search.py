@@ -53,7 +53,7 @@ import heapq
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -73,6 +73,35 @@ Heuristic = Callable[[int], float]
 
 
 @dataclass(frozen=True)
+class Frontier:
+    """What a search that found its path knows of every node when it stops.
+
+    With a consistent heuristic ``h``, a node the search did not settle has
+    ``g(n) + h(n) >= cost`` (it would have been settled before the path otherwise), so its
+    least cost from the sources is at least ``cost - h(n)``; a settled node's is exact.
+
+    Attributes
+    ----------
+    dist
+        Per node, the least cost from the sources found (exact where ``settled``).
+    settled
+        Per node, whether the search settled it.
+    cost
+        The cost of the path the search found.
+    """
+
+    dist: FloatArray
+    settled: NDArray[np.bool_]
+    cost: float
+
+    def lower_bounds(self, nodes: NDArray[np.intp], h: FloatArray) -> FloatArray:
+        """A lower bound on the least cost from the sources to each of ``nodes``, given
+        the search's heuristic ``h`` there."""
+        out: FloatArray = np.where(self.settled[nodes], self.dist[nodes], self.cost - h)
+        return out
+
+
+@dataclass(frozen=True)
 class SearchResult:
     """The least expensive super-source-to-super-sink path.
 
@@ -88,6 +117,9 @@ class SearchResult:
         Initial cost of the source + edge weights + final cost of the target.
     expanded
         Number of nodes settled (taken from the queue for good).
+    frontier
+        What the compiled search knows of every node when it stops (``None`` from the
+        plain search); not part of the result's equality.
     """
 
     nodes: tuple[int, ...]
@@ -96,6 +128,7 @@ class SearchResult:
     target: int
     cost: float
     expanded: int
+    frontier: Frontier | None = field(default=None, compare=False, repr=False)
 
 
 def _csr_out_edges(edge_start: NDArray[np.integer], edge_dst: NDArray[np.integer]) -> OutEdges:
@@ -323,7 +356,7 @@ def shortest_path_arrays(
     src = np.fromiter((int(u) for u in sources), dtype=np.int64, count=len(sources))
     src_cost = np.fromiter((float(c) for c in sources.values()), dtype=float,
                            count=len(sources))
-    target, cost, expanded, pred_node, pred_edge = astar_csr(
+    target, cost, expanded, pred_node, pred_edge, dist, settled = astar_csr(
         start, dst, w, src, src_cost, final, h, xy, gx, gy, c_min, d_from, d_to, a_l, b_l)
     if target < 0:
         return None
@@ -335,7 +368,7 @@ def shortest_path_arrays(
     nodes.reverse()
     edges.reverse()
     return SearchResult(tuple(nodes), tuple(edges), nodes[0], int(target), float(cost),
-                        int(expanded))
+                        int(expanded), Frontier(dist[:n_nodes], settled, float(cost)))
 
 
 def distances(
@@ -647,14 +680,15 @@ def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
               src_nodes: np.ndarray, src_cost: np.ndarray, final: np.ndarray,
               h_given: np.ndarray, xy: np.ndarray, gx: float, gy: float, c_min: float,
               d_from: np.ndarray, d_to: np.ndarray, a_l: np.ndarray, b_l: np.ndarray
-              ) -> tuple[int, float, int, np.ndarray, np.ndarray]:
+              ) -> tuple[int, float, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A* from a super source to a super sink on CSR arrays (``planner.query.search.
     shortest_path``, same queue order): ``src_nodes`` with initial costs ``src_cost``,
     ``final[u]`` the final cost of target ``u`` (NaN: not a target). The heuristic is
     ``h_given`` per node, or when that is empty :func:`_heuristic`'s straight-line and
     landmark bound, computed for the nodes the search reaches only. Returns ``(target,
-    cost, expanded, pred_node, pred_edge)``; target ``-1`` when no target is reachable
-    (``pred_node[v] = -1``: no predecessor)."""
+    cost, expanded, pred_node, pred_edge, dist, settled)``; target ``-1`` when no target
+    is reachable (``pred_node[v] = -1``: no predecessor); ``dist`` the least costs found
+    (one more entry, the sink's), ``settled`` the nodes settled (:class:`Frontier`)."""
     n = edge_start.shape[0] - 1
     sink = n
     dist = np.full(n + 1, np.inf)
@@ -677,7 +711,7 @@ def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
         if u == sink:
             if best_target < 0 or g > dist[sink]:
                 continue
-            return best_target, dist[sink], expanded, pred_node, pred_edge
+            return best_target, dist[sink], expanded, pred_node, pred_edge, dist, settled
         if settled[u] or g > dist[u]:
             continue
         settled[u] = True
@@ -698,10 +732,11 @@ def astar_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarray,
                 pred_edge[v] = e
                 hv = _heuristic(v, h_given, xy, gx, gy, c_min, d_from, d_to, a_l, b_l)
                 heapq.heappush(heap, (gv + hv, gv, np.int64(v)))
-    return -1, np.inf, expanded, pred_node, pred_edge
+    return -1, np.inf, expanded, pred_node, pred_edge, dist, settled
 
 
 __all__ = [
+    "Frontier",
     "GoalBound",
     "Heuristic",
     "Landmarks",

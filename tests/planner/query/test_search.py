@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner.query import (
@@ -339,6 +339,30 @@ def test_goal_bound_at_some_nodes_is_its_full_array_there(
         for t in range(g.n):
             exact = bellman_ford_best(g2, {s: 0.0}, {t: 0.0})
             assert lb[s, t] <= exact + 1e-9 or (math.isinf(lb[s, t]) and math.isinf(exact))
+
+
+@settings(max_examples=examples(200))
+@given(problems(max_nodes=12), st.booleans())
+def test_a_searchs_frontier_bounds_every_node(problem: Problem, with_marks: bool) -> None:
+    """After a compiled search that found its path, :meth:`Frontier.lower_bounds` (with
+    the heuristic it searched with) never exceeds a node's least cost from the sources, and
+    is that cost where the search settled the node."""
+    g, sources, targets = problem
+    start = np.array(g.start, dtype=np.int64)
+    dst = np.array(g.dst, dtype=np.int64)
+    w = np.array(g.w)
+    h = (Landmarks.build(np.array(g.src), dst, w, g.n, count=3).bounds(targets)
+         if with_marks else np.zeros(g.n))
+    res = shortest_path_arrays(start, dst, w, sources, targets, heuristic=h)
+    assume(res is not None)
+    assert res is not None and res.frontier is not None
+    nodes = np.arange(g.n, dtype=np.intp)
+    lb = res.frontier.lower_bounds(nodes, h)
+    for v in range(g.n):
+        exact = bellman_ford_best(g, sources, {v: 0.0})
+        assert lb[v] <= exact + 1e-9
+        if res.frontier.settled[v]:
+            assert lb[v] == pytest.approx(exact, abs=1e-9)
 
 
 def test_compiled_search_refuses_bad_arrays() -> None:
