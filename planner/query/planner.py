@@ -273,6 +273,9 @@ class _Side:
     found_near
         How many of them lie on spines within the thesis's practical reach
         (:func:`planner.endportions.default_radius`).
+    given_up
+        Per spine, whether a search onto it was given up at a level that could not beat
+        the best path (:meth:`QueryPlanner._beyond_best`): it may have had a candidate.
     """
 
     goal: bool
@@ -286,6 +289,7 @@ class _Side:
     results: list[EndPortionResult] = field(default_factory=list)
     found: int = 0
     found_near: int = 0
+    given_up: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     def next_rows(self, best: float, count: int) -> NDArray[np.intp]:
         """Up to ``count`` times the rounds so far spines not examined yet whose bound is
@@ -297,6 +301,13 @@ class _Side:
     def exhausted_within(self, radius: float) -> bool:
         """Whether every spine within ``radius`` [m] has been examined."""
         return bool(np.all(self.examined[self.dist <= radius]))
+
+    def none_within(self, radius: float) -> bool:
+        """Whether every spine within ``radius`` [m] has been examined to the end and gave
+        no candidate (a search given up proves nothing)."""
+        near = self.dist <= radius
+        return (not self.found_near and bool(np.all(self.examined[near]))
+                and not bool(self.given_up[near].any()))
 
 
 class QueryPlanner:
@@ -590,6 +601,11 @@ class QueryPlanner:
                 mine = [sd for sd in sides if sd.goal == goal_end]
                 if (len(mine) == 1 and not mine[0].found_near
                         and mine[0].exhausted_within(reach)):
+                    # A search given up for the best path may still have a candidate: it
+                    # is finished before the end is declared to have none.
+                    self._finish_given_up(mine[0], start, goal, ends, model, validated,
+                                          mine[0].dist <= reach)
+                if len(mine) == 1 and mine[0].none_within(reach):
                     # No forward candidate within the thesis's reach: turned around.
                     pose, dist, low, bound = bounds[goal_end]
                     sides.append(self._side(pose, dist, bound, goal=goal_end, reverse=True,
@@ -632,6 +648,14 @@ class QueryPlanner:
                     rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
             rounds = [(sd, rows) for sd, rows in rounds if rows.size]
             if not rounds:
+                if found is None and any(sd.given_up.any() for sd in sides):
+                    # No path over the net, but searches given up for the best path so far
+                    # (a near path) may give one: the reversed ends join only where the
+                    # forward ones give none, as when nothing is given up.
+                    for sd in sides:
+                        self._finish_given_up(sd, start, goal, ends, model, validated,
+                                              sd.given_up)
+                    continue
                 if found is None and len(sides) < 4:
                     # Forward ends everywhere and no path over the net: try them turned
                     # around (a near path does not settle it: the net with an end turned
@@ -984,7 +1008,8 @@ class QueryPlanner:
         order = np.lexsort((dist, bound)).astype(np.intp)
         return _Side(goal, reverse, Maneuvers(merge_from, self.world, self.limits), dist,
                      dist if lower is None else lower, bound, order,
-                     np.zeros(dist.shape[0], dtype=bool))
+                     np.zeros(dist.shape[0], dtype=bool),
+                     given_up=np.zeros(dist.shape[0], dtype=bool))
 
     def _see_walls(self, start: Pose, goal: Pose, model: CostModel, sides: Sequence[_Side],
                    bounds: dict[bool, tuple[Pose, FloatArray, FloatArray, FloatArray]]
@@ -1084,7 +1109,7 @@ class QueryPlanner:
         side.examined[rows] = True
         side.maneuvers.reach(float(side.dist[rows].max()))
         reach = default_radius(self.limits, self.max_maneuvers)
-        give_up = (partial(self._beyond_best, side, model, best) if math.isfinite(best)
+        give_up = (partial(self._give_up, side, model, best) if math.isfinite(best)
                    else None)
         if side.goal:
             res = diverge_portions(goal, self.spines, self.world, self.limits,
@@ -1104,6 +1129,25 @@ class QueryPlanner:
             side.found_near += sum(1 for e in res.merge_entries if side.dist[e.spine] <= reach)
             self._add_sources(ends, model, res.merge_entries, reverse=side.reverse)
         side.results.append(res)
+
+    def _finish_given_up(self, side: _Side, start: Pose, goal: Pose, ends: _Ends,
+                         model: CostModel, validated: bool, where: NDArray[np.bool_]) -> None:
+        """Search the spines of ``side`` given up where ``where`` holds to the end. A spine
+        is given up only at a level below which it had no candidate, so this adds only
+        what the cut left out."""
+        rows = np.flatnonzero(side.given_up & where).astype(np.intp)
+        if not rows.size:
+            return
+        side.given_up[rows] = False
+        side.examined[rows] = False
+        self._examine(side, start, goal, rows, ends, model, validated)
+
+    def _give_up(self, side: _Side, model: CostModel, best: float, level: int,
+                 rows: NDArray[np.intp]) -> NDArray[np.bool_]:
+        """:meth:`_beyond_best`, noting the spines given up on ``side``."""
+        out = self._beyond_best(side, model, best, level, rows)
+        side.given_up[rows[out]] = True
+        return out
 
     def _beyond_best(self, side: _Side, model: CostModel, best: float, level: int,
                      rows: NDArray[np.intp]) -> NDArray[np.bool_]:

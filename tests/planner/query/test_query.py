@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, note, settings
+from hypothesis import assume, example, given, note, settings
 from hypothesis import strategies as st
 
 from planner import parallel
@@ -734,6 +734,9 @@ def _closest(spine: Any, p: Pose) -> np.ndarray:
 @settings(max_examples=examples(8))
 @given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from(["sonar", "length"]),
        st.booleans())
+# The net gave no path, only a near one, and the searches given up for it hid a forward
+# one: the reversed ends must not join before those are finished.
+@example(562, 2, "sonar", False)
 def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int, cost: str,
                                                         prepared: bool) -> None:
     """Examining the spines in the order of their bounds and stopping when none left can
