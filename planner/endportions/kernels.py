@@ -680,17 +680,15 @@ def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
               sa: float, ca: float, sp: float, cp: float, way: int, beta: float,
-              stop: float, sx: float, sy: float, kdot: float, min_length: float,
+              sx: float, sy: float, kdot: float, min_length: float,
               alpha_max: float) -> bool:
-    """:func:`_merge_ok` (``way`` :data:`WAY_ARC`); otherwise, with ``alpha <= stop`` (the
-    step-6.4 descents of ``planner.endportions.merging._range_candidate``), the smooth
-    merge of :func:`_smooth_point` (:data:`WAY_SMOOTH`) or the joined one of
-    :func:`_join_point` (:data:`WAY_JOIN`)."""
+    """:func:`_merge_ok` (``way`` :data:`WAY_ARC`); otherwise (the step-6.4 descents of
+    ``planner.endportions.merging._range_candidate``, each over its own construction's
+    range) the smooth merge of :func:`_smooth_point` (:data:`WAY_SMOOTH`) or the joined
+    one of :func:`_join_point` (:data:`WAY_JOIN`)."""
     if way == WAY_ARC:
         return _merge_ok(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, alpha, sa, ca, sp, cp)
-    if not alpha <= stop:
-        return False
     if way == WAY_JOIN:
         _, a_j, _, _, r_eff, tau = join_shape(r, kdot, alpha_max)
         if math.isnan(a_j):
@@ -707,7 +705,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
              ux: float, uy: float, nx: float, ny: float, length: float, scan: bool,
              grid: np.ndarray, g_sin: np.ndarray, g_cos: np.ndarray, a0: float, a0_ok: bool,
-             way: int, beta: float, stop: float, sx: float, sy: float, kdot: float,
+             way: int, beta: float, sx: float, sy: float, kdot: float,
              min_length: float, alpha_tol: float, split_k: int, max_tries: int,
              vals: np.ndarray, out: np.ndarray, alpha_max: float) -> int:
     """One triple's descent (``planner.endportions.merging._descending``) into ``out``; returns
@@ -741,7 +739,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
         for k in range(k_from, k_to + 1):
             if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, grid[k], g_sin[k], g_cos[k], sp, cp, way,
-                         beta, stop, sx, sy, kdot, min_length, alpha_max):
+                         beta, sx, sy, kdot, min_length, alpha_max):
                 if first < 0:
                     first = k
                     lo_ok = grid[k]
@@ -755,7 +753,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                                 if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma,
                                              t_lo, phi, e0x, e0y, ux, uy, nx, ny, length, a,
                                              math.sin(a), math.cos(a), sp, cp, way, beta,
-                                             stop, sx, sy, kdot, min_length, alpha_max):
+                                             sx, sy, kdot, min_length, alpha_max):
                                     found = j
                                     break
                                 prev = a
@@ -773,7 +771,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                     m += 1
     with_a0 = a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
                                   e0x, e0y, ux, uy, nx, ny, length, a0, math.sin(a0),
-                                  math.cos(a0), sp, cp, way, beta, stop, sx, sy, kdot,
+                                  math.cos(a0), sp, cp, way, beta, sx, sy, kdot,
                                   min_length, alpha_max)
     if with_a0:
         vals[m] = a0
@@ -1067,7 +1065,7 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
             counts[i] = _descend(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i],
                                  sigma[i], t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0],
                                  u[i, 1], n[i, 0], n[i, 1], length[i], enters, grid, g_sin,
-                                 g_cos, a0, a0_ok, WAY_ARC, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+                                 g_cos, a0, a0_ok, WAY_ARC, 0.0, 0.0, 0.0, 1.0, 0.0,
                                  alpha_tol, split_k, max_tries, vals, tries[i], 0.0)
     return tries, counts
 
@@ -1318,11 +1316,13 @@ def _range_search(r: float, cx: float, cy: float, mode: float, dirn: float, thet
     try before it; NaN when none passes. ``better``: for a forward arc whose merge at
     ``top`` stops at the departure point ``q`` (start ``(sx, sy, theta)``; it does not
     when the departure is driven as spirals, :func:`departure_count`), the same search
-    over the step-6.4 descent of the smooth merges (:func:`_smooth_point`, ``alpha <=
-    top``) for one whose departure spirals are clear; NaN when there is none or no need.
-    ``joined``: in the same case, the same search over the joined merges
-    (:func:`_join_point`, ``alpha <= top``: the arc, then a half-spiral onto the line)
-    whose half-spiral is clear (:func:`join_clear`); NaN when there is none or no need.
+    over the step-6.4 descent of the smooth merges (:func:`_smooth_point`, over their own
+    range: their departure moves ``q``, so their ``S1`` lies elsewhere than the arc's at
+    the same ``alpha``, and ``alpha`` may exceed ``top``) for one whose departure spirals
+    are clear; NaN when there is none or no need. ``joined``: in the same case, the same
+    search over the joined merges (:func:`_join_point`, over their own range: the arc,
+    then a half-spiral onto the line) whose half-spiral is clear (:func:`join_clear`);
+    NaN when there is none or no need.
     ``n_line``, ``n_spiral``: the failed checks met. ``status``: :data:`UNANSWERED` when a
     question was covered by no wall set (a broken invariant; the deflections are then
     meaningless), else 0. Checks run on the local walls ``la``, ``lb`` (within ``cover``
@@ -1349,9 +1349,9 @@ def _range_search(r: float, cx: float, cy: float, mode: float, dirn: float, thet
             return math.nan, math.nan, math.nan, n_line, n_spiral, UNANSWERED
         if count > 0:
             return top, math.nan, math.nan, n_line, n_spiral, 0
-    # Step 6.4: the largest alpha up to top whose smooth merge passes, and the largest
-    # whose joined merge does; from beta up first, and below it (``low``, with its sines
-    # ``l_sin`` and cosines ``l_cos``) only when none passes.
+    # Step 6.4: the largest alpha whose smooth merge passes, and the largest whose joined
+    # merge does, each over its own range; from beta up first, and below it (``low``,
+    # with its sines ``l_sin`` and cosines ``l_cos``) only when none passes.
     vals = np.empty(max(grid.shape[0], low.shape[0]) + 2)
     order = np.empty(max_tries)
     found = np.full(2, math.nan)
@@ -1364,7 +1364,7 @@ def _range_search(r: float, cx: float, cy: float, mode: float, dirn: float, thet
             w_tries = max_tries if part == 0 else min(max_tries, LOW_TURN_TRIES)
             c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, True, w_grid, w_sin, w_cos, 0.0, False,
-                         way, beta, top, sx, sy, kdot,
+                         way, beta, sx, sy, kdot,
                          min_length, alpha_tol, split_k, w_tries, vals, order, alpha_max)
             a_w, nl, ns, status = _first_passing(
                 r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,

@@ -336,14 +336,10 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     stopping = _first_passing(first_order, attempt, passes)
     if stopping is None or arc.direction < 0 or _nonstop(stopping, arc):
         return stopping
-    # Step 6.4: the robot would stop at q. Look along the range for the largest alpha whose
-    # smooth merge passes (its departure driven as spirals: docs/endportions.md), and for
-    # the largest whose joined merge does (the arc, then a half-spiral onto the line).
-    top = stopping.merge_deflection
-
-    def up_to_top(g: _Geometry) -> NDArray[np.bool_]:
-        return np.asarray(g.alpha <= top)
-
+    # Step 6.4: the robot would stop at q. Look for the largest alpha whose smooth merge
+    # passes (its departure driven as spirals: docs/endportions.md), and for the largest
+    # whose joined merge does (the arc, then a half-spiral onto the line), each over its
+    # own range: both move q, so their S1 is not the arc's at the same alpha.
     def smooth_geometry(alphas: FloatArray) -> _Geometry:
         return _smooth_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
@@ -356,7 +352,7 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
         # From beta up first; below it (the least final spirals) only when none passes.
         for grid, tries in ((_alpha_grid(ctx.beta), _MAX_TRIES),
                             (_low_turn_grid(ctx.beta), kernels.LOW_TURN_TRIES)):
-            order = _descending(arc, fr, sigma, grid, up_to_top, t_lo, t_hi, (), geometry,
+            order = _descending(arc, fr, sigma, grid, anything, t_lo, t_hi, (), geometry,
                                 min(tries, _MAX_TRIES))
             found = _first_passing(order, attempt, passes)
             if found is not None:
@@ -385,27 +381,29 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
                 kappa_dot_max: float) -> dict[int, tuple[int, int, int, float, float]]:
     """Lower bounds of the :func:`_selection_key` of each triple's candidate, per row.
 
-    The candidate of a triple (if any) has its ``alpha`` in ``[beta, top]``, ``top`` the
-    first try of its first descent (every later try, bisection point and step-6.4 try lies
-    below it). Over that interval the departure deflection ``delta`` moves linearly (mod
+    The arc's merge of a triple (if any) has its ``alpha`` in ``[beta, top]``, ``top`` the
+    first try of its first descent (every later try and bisection point lies below it); step
+    6.4's smooth and joined merges of a forward arc search their own ranges, up to
+    ``ALPHA_CAP``. Over that interval the departure deflection ``delta`` moves linearly (mod
     2 pi) with slope ``-sigma * direction * mode``, which gives its smallest value; a
     departure that cannot vanish adds an arc (and a backward arc for a backward arc).
     Lengths: the prefix, then either the straight distance from the arc's start to the
-    reachable part of the spine plus ``g(beta)`` (the final spiral is longer than its
-    chord by ``g(alpha) = l(alpha) - d(alpha)``, increasing in ``alpha`` below 180 deg), or
-    ``r delta_min`` (a departure arc, or the spiral replacing it, which is longer) plus the
+    reachable part of the spine plus ``g(beta)`` (the final spiral is longer than its chord
+    by ``g(alpha) = l(alpha) - d(alpha)``, increasing in ``alpha`` below 180 deg), or ``r
+    delta_min`` (a departure arc, or the spiral replacing it, which is longer) plus the
     final spiral's length at ``beta`` (also increasing in ``alpha``). ``-alpha`` is bounded
-    by ``-top``. All bounds carry :data:`_BOUND_SLACK`. A stop that is not a cusp may
-    always be avoided (a smooth departure): its bound is 0. The smooth departures of step
-    6.4 keep these bounds: their ``S1`` lies on the same part of the spine, and a spiral
-    below beta is longer than the arc of the same deflection on the ``r_min`` circle; so
-    are the joined departures, ``r (delta - eta) + l / 2 >= r delta`` since the half turns
-    by ``eta = 2 (l / 2) / (3 r)``. The smooth and joined merges of a forward arc may also
-    turn below beta, down to ``LOW_TURN_FRACTION beta`` with the least final spiral of
-    their turn (:func:`planner.endportions.kernels.final_radius`), whose length and excess
-    over its chord also grow with the turn: for forward arcs the length bound is the
-    smaller of the one above and the same bound over ``[LOW_TURN_FRACTION beta, top]``,
-    and so is the count of arcs (a departure that vanishes there counts none).
+    by ``-top`` (by ``-ALPHA_CAP`` for forward arcs). All bounds carry :data:`_BOUND_SLACK`.
+    A stop that is not a cusp may always be avoided (a smooth departure): its bound is 0.
+    The smooth departures of step 6.4 keep these bounds: their ``S1`` lies on the same part
+    of the spine, and a spiral below beta is longer than the arc of the same deflection on
+    the ``r_min`` circle; so are the joined departures, ``r (delta - eta) + l / 2 >= r
+    delta`` since the half turns by ``eta = 2 (l / 2) / (3 r)``. The smooth and joined
+    merges of a forward arc may also turn below beta, down to ``LOW_TURN_FRACTION beta``
+    with the least final spiral of their turn
+    (:func:`planner.endportions.kernels.final_radius`), whose length and excess over its
+    chord also grow with the turn: for forward arcs the length bound is the smaller of the
+    one above and the same bound over ``[LOW_TURN_FRACTION beta, ALPHA_CAP]``, and so is the
+    count of arcs (a departure that vanishes there counts none).
     """
     out: dict[int, tuple[int, int, int, float, float]] = {}
     if not rows:
@@ -415,13 +413,16 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
     r = ps.r[idx]
     sigma, mode, dirn = ps.sigma[idx], ps.mode[idx], ps.dirn[idx]
     rising = -sigma * dirn * mode > 0.0
+    forward = dirn > 0.0
+    # The largest alpha of any candidate of the triple: step 6.4's over their own ranges.
+    hi = np.where(forward, ALPHA_CAP, top)
 
     def least_departure(lo: float) -> NDArray[np.float64]:
-        # The smallest departure deflection over alpha in [lo, top].
+        # The smallest departure deflection over alpha in [lo, hi].
         psi = ps.phi[idx] - sigma * lo
         d_lo = np.mod((psi - ps.theta[idx]) * dirn * mode, TWO_PI)
         d_lo = np.where(d_lo > TWO_PI - 1e-9, 0.0, d_lo)
-        span = np.maximum(top - lo, 0.0)
+        span = np.maximum(hi - lo, 0.0)
         d = np.where(rising, np.where(d_lo + span >= TWO_PI - _BOUND_SLACK, 0.0, d_lo),
                      np.maximum(d_lo - span, 0.0))
         return np.asarray(np.maximum(d - _BOUND_SLACK, 0.0), dtype=float)
@@ -430,7 +431,6 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
     # Step 6.4's merges of forward arcs turn down to a_lo at the end.
     a_lo = kernels.LOW_TURN_FRACTION * beta_
     d_min_lo = least_departure(a_lo)
-    forward = dirn > 0.0
     departs = np.where(forward, d_min_lo, d_min) * r > _MIN_LENGTH
     # Distance from the arc's start to the part of the spine S1 can lie on.
     arcs = ps.arcs
@@ -458,7 +458,7 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
     prefix = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[of_arc]
     dep_back = departs & (ps.dirn[idx] < 0)
     keys = zip(rows, (back + dep_back).tolist(), (n_arcs + departs).tolist(),
-               (prefix + rest - _BOUND_SLACK).tolist(), (-top - _BOUND_SLACK).tolist(),
+               (prefix + rest - _BOUND_SLACK).tolist(), (-hi - _BOUND_SLACK).tolist(),
                strict=True)
     return {i: (b_k, 0, a_k, length, neg) for i, b_k, a_k, length, neg in keys}
 

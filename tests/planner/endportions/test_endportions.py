@@ -1370,6 +1370,115 @@ def test_joined_departures_leave_forward_arcs_without_a_stop() -> None:
     assert joined > 0
 
 
+# --- step 6.4's merges over their own range -------------------------------------------------
+
+
+#: A spine shorter than the reach of a final turn: where S1 may lie is a short window.
+SHORT_SPINE = Spine(0, Point(9.0, 6.0), Point(10.0, 6.0), SpineKind.WALL)
+
+
+def _departure_mode(m: MergeCandidate) -> tuple[int, int] | None:
+    """``(mode, sigma)`` of a merge whose smooth part leaves ``S`` turning (a departure
+    driven as spirals, or an arc joined by a half-spiral), None for any other."""
+    if m.end_pieces or len(m.lead_in) < 2:
+        return None
+    first, final = m.lead_in[0], m.lead_in[-1]
+    if not isinstance(final, SpiralSegment):
+        return None
+    if isinstance(first, ArcSegment | HalfSpiralSegment):
+        k = float(first.kappa(0.0)[0])
+    elif isinstance(first, SpiralSegment):
+        k = float(first.spiral.alpha)
+    else:
+        return None
+    return (1 if k > 0.0 else -1), (1 if final.spiral.alpha > 0.0 else -1)
+
+
+def _arc_top(p: Pose, mode: int, sigma: int, spine: Spine, forward: bool) -> float:
+    """The largest deflection at which the forward arc of ``p`` (a clear circle) has a
+    merge into the directed spine at all (line >= 0, S1 on the spine), on the first
+    descent's grid refined by bisection; -inf without one."""
+    from planner.endportions import ManeuverArc
+    from planner.endportions.construction import _alpha_grid, _frame, _geometry
+
+    arc = ManeuverArc(p, mode, 1, R, 2.0 * math.pi, True, (), 0)
+    fr = _frame(spine, forward)
+    t_lo = max(0.0, float((arc.centre - fr.e0) @ fr.u) - R)
+
+    def ok(a: float) -> bool:
+        return bool(_geometry(arc, fr, sigma, np.array([a]), t_lo, fr.length).ok[0])
+
+    grid = _alpha_grid(BETA)
+    feasible = [float(a) for a in grid if ok(float(a))]
+    if not feasible:
+        return -math.inf
+    lo = feasible[0]
+    hi = min((float(a) for a in grid if a > lo), default=lo)
+    while hi - lo > 1e-9:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def test_step_64_merges_may_turn_more_than_the_arc_can() -> None:
+    """Starts 1.3 to 2.5 m beside a 1 m spine of the tight robot: a smooth or joined merge
+    leaves the line from further along than the arc's point of the same deflection, so
+    its range is not the arc's: some turn more at the end than any merge of the arc's
+    own exists for, where the arc's merge would stop at its departure point. They stop
+    nowhere, validate and are C2."""
+    world = OPEN
+    above = 0
+    for z, th in itertools.product((1.3, 1.6, 1.9, 2.2, 2.5),
+                                   np.linspace(-math.pi, math.pi, 25)[:-1]):
+        for side, x in itertools.product((1.0, -1.0), (8.0, 9.5, 11.0)):
+            p = Pose(x, 6.0 + side * z, float(th))
+            ep = end_portions(p, [SHORT_SPINE], world, LIMITS, validated=False)
+            for m in ep.merges:
+                turn = _departure_mode(m)
+                if turn is None:
+                    continue
+                assert m.non_cusp_stops == 0
+                if m.merge_deflection <= _arc_top(p, *turn, SHORT_SPINE, m.forward) + 1e-9:
+                    continue
+                above += 1
+                assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
+                assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
+    assert above > 0
+
+
+@settings(max_examples=examples(20))
+@given(st.floats(4.0, 9.0), st.floats(3.0, 6.0), st.floats(0.3, 2.5), st.floats(0.0, 1.0),
+       st.floats(0.0, 1.0), st.floats(-math.pi, math.pi), st.booleans())
+def test_merges_into_short_spines_validate_and_match_the_reference(
+    width: float, height: float, length: float, fx: float, fy: float, theta: float,
+    forward: bool
+) -> None:
+    """In a generated room with a short spine (0.3 to 2.5 m) across its middle, where the
+    smooth and joined merges of step 6.4 find their own ranges, every merge (checked by
+    construction only, as the query planner takes them) validates with its stops real and
+    its joins C2, and the fast search picks the plain reference's candidate."""
+    from planner.endportions.merging import _merge_candidates
+
+    world = World.from_polygons([[0, 0], [width, 0], [width, height], [0, height]],
+                                name="room")
+    x0 = 0.5 * (width - min(length, width - 1.6))
+    spine = Spine(0, Point(x0, 0.5 * height), Point(width - x0, 0.5 * height),
+                  SpineKind.WALL)
+    margin = LIMITS.r0 + 0.05
+    p = Pose(margin + fx * (width - 2 * margin), margin + fy * (height - 2 * margin), theta)
+    ep = end_portions(p, [spine], world, LIMITS, validated=False)
+    for m in ep.merges:
+        assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
+        assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
+    fast = merge_candidates(p, spine, forward, world, LIMITS, first_only=True)
+    ref = _merge_candidates(p, spine, forward, world, LIMITS,
+                            max_maneuvers=DEFAULT_MAX_MANEUVERS, maneuvers=None,
+                            first_only=True, fast=False)
+    assert isinstance(fast, NoCandidate) == isinstance(ref, NoCandidate)
+    if not isinstance(fast, NoCandidate) and not isinstance(ref, NoCandidate):
+        assert _same_candidate(fast[0], ref[0])
+
+
 # --- step 6.4's merges whose final turn is below beta (the least spiral of its turn) ------
 
 
