@@ -680,15 +680,18 @@ def _feasible(r: float, cx: float, cy: float, mode: float, dirn: float, theta: f
               extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
               ux: float, uy: float, nx: float, ny: float, length: float, alpha: float,
               sa: float, ca: float, sp: float, cp: float, way: int, beta: float,
-              sx: float, sy: float, kdot: float, min_length: float,
-              alpha_max: float) -> bool:
-    """:func:`_merge_ok` (``way`` :data:`WAY_ARC`); otherwise (the step-6.4 descents of
-    ``planner.endportions.merging._range_candidate``, each over its own construction's
-    range) the smooth merge of :func:`_smooth_point` (:data:`WAY_SMOOTH`) or the joined
-    one of :func:`_join_point` (:data:`WAY_JOIN`)."""
+              above: float, stop: float, sx: float, sy: float, kdot: float,
+              min_length: float, alpha_max: float) -> bool:
+    """:func:`_merge_ok` (``way`` :data:`WAY_ARC`); otherwise, with ``above < alpha <=
+    stop`` (the step-6.4 descents of ``planner.endportions.merging._range_candidate``,
+    over their own construction's range in parts), the smooth merge of
+    :func:`_smooth_point` (:data:`WAY_SMOOTH`) or the joined one of :func:`_join_point`
+    (:data:`WAY_JOIN`)."""
     if way == WAY_ARC:
         return _merge_ok(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, alpha, sa, ca, sp, cp)
+    if not above < alpha <= stop:
+        return False
     if way == WAY_JOIN:
         _, a_j, _, _, r_eff, tau = join_shape(r, kdot, alpha_max)
         if math.isnan(a_j):
@@ -705,7 +708,8 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
              extent: float, sigma: float, t_lo: float, phi: float, e0x: float, e0y: float,
              ux: float, uy: float, nx: float, ny: float, length: float, scan: bool,
              grid: np.ndarray, g_sin: np.ndarray, g_cos: np.ndarray, a0: float, a0_ok: bool,
-             way: int, beta: float, sx: float, sy: float, kdot: float,
+             way: int, beta: float, above: float, stop: float, sx: float, sy: float,
+             kdot: float,
              min_length: float, alpha_tol: float, split_k: int, max_tries: int,
              vals: np.ndarray, out: np.ndarray, alpha_max: float) -> int:
     """One triple's descent (``planner.endportions.merging._descending``) into ``out``; returns
@@ -739,7 +743,7 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
         for k in range(k_from, k_to + 1):
             if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, grid[k], g_sin[k], g_cos[k], sp, cp, way,
-                         beta, sx, sy, kdot, min_length, alpha_max):
+                         beta, above, stop, sx, sy, kdot, min_length, alpha_max):
                 if first < 0:
                     first = k
                     lo_ok = grid[k]
@@ -753,7 +757,8 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                                 if _feasible(r, cx, cy, mode, dirn, theta, extent, sigma,
                                              t_lo, phi, e0x, e0y, ux, uy, nx, ny, length, a,
                                              math.sin(a), math.cos(a), sp, cp, way, beta,
-                                             sx, sy, kdot, min_length, alpha_max):
+                                             above, stop, sx, sy, kdot, min_length,
+                                             alpha_max):
                                     found = j
                                     break
                                 prev = a
@@ -771,7 +776,8 @@ def _descend(r: float, cx: float, cy: float, mode: float, dirn: float, theta: fl
                     m += 1
     with_a0 = a0_ok and _feasible(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi,
                                   e0x, e0y, ux, uy, nx, ny, length, a0, math.sin(a0),
-                                  math.cos(a0), sp, cp, way, beta, sx, sy, kdot,
+                                  math.cos(a0), sp, cp, way, beta, above, stop, sx, sy,
+                                  kdot,
                                   min_length, alpha_max)
     if with_a0:
         vals[m] = a0
@@ -1065,7 +1071,8 @@ def first_orders(r: np.ndarray, cx: np.ndarray, cy: np.ndarray, mode: np.ndarray
             counts[i] = _descend(r[i], cx[i], cy[i], mode[i], dirn[i], theta[i], extent[i],
                                  sigma[i], t_lo[i], phi[i], e0[i, 0], e0[i, 1], u[i, 0],
                                  u[i, 1], n[i, 0], n[i, 1], length[i], enters, grid, g_sin,
-                                 g_cos, a0, a0_ok, WAY_ARC, 0.0, 0.0, 0.0, 1.0, 0.0,
+                                 g_cos, a0, a0_ok, WAY_ARC, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+                                 0.0,
                                  alpha_tol, split_k, max_tries, vals, tries[i], 0.0)
     return tries, counts
 
@@ -1316,13 +1323,14 @@ def _range_search(r: float, cx: float, cy: float, mode: float, dirn: float, thet
     try before it; NaN when none passes. ``better``: for a forward arc whose merge at
     ``top`` stops at the departure point ``q`` (start ``(sx, sy, theta)``; it does not
     when the departure is driven as spirals, :func:`departure_count`), the same search
-    over the step-6.4 descent of the smooth merges (:func:`_smooth_point`, over their own
+    over the step-6.4 descents of the smooth merges (:func:`_smooth_point`, over their own
     range: their departure moves ``q``, so their ``S1`` lies elsewhere than the arc's at
-    the same ``alpha``, and ``alpha`` may exceed ``top``) for one whose departure spirals
-    are clear; NaN when there is none or no need. ``joined``: in the same case, the same
-    search over the joined merges (:func:`_join_point`, over their own range: the arc,
-    then a half-spiral onto the line) whose half-spiral is clear (:func:`join_clear`);
-    NaN when there is none or no need.
+    the same ``alpha``; up to ``top`` from beta, then below beta, then above ``top``, each
+    part only when none before passes) for one whose departure spirals are clear; NaN
+    when there is none or no need. ``joined``: in the same case, the same search over the
+    joined merges (:func:`_join_point`, in the same parts: the arc, then a half-spiral
+    onto the line) whose half-spiral is clear (:func:`join_clear`); NaN when there is none
+    or no need.
     ``n_line``, ``n_spiral``: the failed checks met. ``status``: :data:`UNANSWERED` when a
     question was covered by no wall set (a broken invariant; the deflections are then
     meaningless), else 0. Checks run on the local walls ``la``, ``lb`` (within ``cover``
@@ -1350,21 +1358,24 @@ def _range_search(r: float, cx: float, cy: float, mode: float, dirn: float, thet
         if count > 0:
             return top, math.nan, math.nan, n_line, n_spiral, 0
     # Step 6.4: the largest alpha whose smooth merge passes, and the largest whose joined
-    # merge does, each over its own range; from beta up first, and below it (``low``,
-    # with its sines ``l_sin`` and cosines ``l_cos``) only when none passes.
+    # merge does, over their own ranges in parts, each only when none passes in the ones
+    # before: from beta up to top, below beta (``low``, with its sines ``l_sin`` and
+    # cosines ``l_cos``), above top.
     vals = np.empty(max(grid.shape[0], low.shape[0]) + 2)
     order = np.empty(max_tries)
     found = np.full(2, math.nan)
     for w in range(2):
         way = WAY_SMOOTH if w == 0 else WAY_JOIN
-        for part in range(2):
-            w_grid = grid if part == 0 else low
-            w_sin = g_sin if part == 0 else l_sin
-            w_cos = g_cos if part == 0 else l_cos
-            w_tries = max_tries if part == 0 else min(max_tries, LOW_TURN_TRIES)
+        for part in range(3):
+            w_grid = low if part == 1 else grid
+            w_sin = l_sin if part == 1 else g_sin
+            w_cos = l_cos if part == 1 else g_cos
+            w_tries = min(max_tries, LOW_TURN_TRIES) if part == 1 else max_tries
+            above = top if part == 2 else -math.inf
+            stop = math.inf if part == 2 else top
             c = _descend(r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y,
                          ux, uy, nx, ny, length, True, w_grid, w_sin, w_cos, 0.0, False,
-                         way, beta, sx, sy, kdot,
+                         way, beta, above, stop, sx, sy, kdot,
                          min_length, alpha_tol, split_k, w_tries, vals, order, alpha_max)
             a_w, nl, ns, status = _first_passing(
                 r, cx, cy, mode, dirn, theta, extent, sigma, t_lo, phi, e0x, e0y, ux, uy,

@@ -340,6 +340,14 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     # passes (its departure driven as spirals: docs/endportions.md), and for the largest
     # whose joined merge does (the arc, then a half-spiral onto the line), each over its
     # own range: both move q, so their S1 is not the arc's at the same alpha.
+    top = stopping.merge_deflection
+
+    def up_to_top(g: _Geometry) -> NDArray[np.bool_]:
+        return np.asarray(g.alpha <= top)
+
+    def above_top(g: _Geometry) -> NDArray[np.bool_]:
+        return np.asarray(g.alpha > top)
+
     def smooth_geometry(alphas: FloatArray) -> _Geometry:
         return _smooth_geometry(arc, fr, sigma, alphas, t_lo, t_hi, ctx.beta, kdot)
 
@@ -349,10 +357,13 @@ def _range_candidate(ctx: _Context, arc: ManeuverArc, fr: _Frame, sigma: int,
     def highest_range_first(geometry: Callable[[FloatArray], _Geometry],
                      attempt: Callable[[float], MergeCandidate | None]
                      ) -> MergeCandidate | None:
-        # From beta up first; below it (the least final spirals) only when none passes.
-        for grid, tries in ((_alpha_grid(ctx.beta), _MAX_TRIES),
-                            (_low_turn_grid(ctx.beta), kernels.LOW_TURN_TRIES)):
-            order = _descending(arc, fr, sigma, grid, anything, t_lo, t_hi, (), geometry,
+        # From beta up to top first; below beta (the least final spirals) only when none
+        # passes; above top only when none passes below it.
+        for grid, tries, part in ((_alpha_grid(ctx.beta), _MAX_TRIES, up_to_top),
+                                  (_low_turn_grid(ctx.beta), kernels.LOW_TURN_TRIES,
+                                   up_to_top),
+                                  (_alpha_grid(ctx.beta), _MAX_TRIES, above_top)):
+            order = _descending(arc, fr, sigma, grid, part, t_lo, t_hi, (), geometry,
                                 min(tries, _MAX_TRIES))
             found = _first_passing(order, attempt, passes)
             if found is not None:

@@ -1424,8 +1424,9 @@ def test_step_64_merges_may_turn_more_than_the_arc_can() -> None:
     """Starts 1.3 to 2.5 m beside a 1 m spine of the tight robot: a smooth or joined merge
     leaves the line from further along than the arc's point of the same deflection, so
     its range is not the arc's: some turn more at the end than any merge of the arc's
-    own exists for, where the arc's merge would stop at its departure point. They stop
-    nowhere, validate and are C2."""
+    own exists for (step 6.4's last part, above the arc's stopping deflection), where the
+    arc's merge would stop at its departure point. They stop nowhere, validate and are
+    C2."""
     world = OPEN
     above = 0
     for z, th in itertools.product((1.3, 1.6, 1.9, 2.2, 2.5),
