@@ -766,6 +766,23 @@ def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int,
     assert [str(v) for v in validate(lazy.path, office.world, LIMITS)] == []
 
 
+def _noting_kept_searches(kept: list[bool]) -> Any:
+    """A patch of :meth:`QueryPlanner._nothing_better` that appends each answer to
+    ``kept`` (a context manager)."""
+    from unittest import mock
+
+    import planner.query.planner as query_mod
+
+    check = query_mod.QueryPlanner._nothing_better
+
+    def counted(self: QueryPlanner, *args: Any) -> bool:
+        out = check(self, *args)
+        kept.append(out)
+        return out
+
+    return mock.patch.object(query_mod.QueryPlanner, "_nothing_better", counted)
+
+
 @settings(max_examples=examples(6))
 @given(st.integers(0, 10_000), st.integers(2, 3), st.sampled_from(["sonar", "length"]),
        st.booleans())
@@ -786,16 +803,9 @@ def test_a_round_whose_ends_cannot_win_keeps_the_last_search(
     first, batch = query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH
     query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = 2, 3
     kept: list[bool] = []
-    check = query_mod.QueryPlanner._nothing_better
-
-    def counted(self: QueryPlanner, *args: Any) -> bool:
-        out = check(self, *args)
-        kept.append(out)
-        return out
-
     try:
         for start, goal in queries:
-            with mock.patch.object(query_mod.QueryPlanner, "_nothing_better", counted):
+            with _noting_kept_searches(kept):
                 try:
                     lazy = planner._query(start, goal, model, validated=False)
                 except NoPathError as exc:
@@ -820,24 +830,16 @@ def test_a_round_whose_ends_cannot_win_keeps_the_last_search(
 def test_some_rounds_keep_the_last_search(offices: list[Office]) -> None:
     """On an office with few spines a round, some rounds add ends that cannot beat the
     last search's path, and keep it."""
-    from unittest import mock
 
     import planner.query.planner as query_mod
 
     planner = offices[1].planner
     model = planner.prepare("sonar")
     kept: list[bool] = []
-    check = query_mod.QueryPlanner._nothing_better
-
-    def counted(self: QueryPlanner, *args: Any) -> bool:
-        out = check(self, *args)
-        kept.append(out)
-        return out
-
     first, batch = query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH
     query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = 2, 3
     try:
-        with mock.patch.object(query_mod.QueryPlanner, "_nothing_better", counted):
+        with _noting_kept_searches(kept):
             for start, goal in room_queries(offices[1], 6, 3):
                 planner._query(start, goal, model, validated=False)
     finally:
