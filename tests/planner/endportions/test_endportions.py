@@ -1458,19 +1458,32 @@ def test_merges_into_short_spines_validate_and_match_the_reference(
     smooth and joined merges of step 6.4 find their own ranges, every merge (checked by
     construction only, as the query planner takes them) validates with its stops real and
     its joins C2, and the fast search picks the plain reference's candidate."""
-    from planner.endportions.merging import _merge_candidates
-
-    world = World.from_polygons([[0, 0], [width, 0], [width, height], [0, height]],
-                                name="room")
     x0 = 0.5 * (width - min(length, width - 1.6))
-    spine = Spine(0, Point(x0, 0.5 * height), Point(width - x0, 0.5 * height),
-                  SpineKind.WALL)
-    margin = LIMITS.r0 + 0.05
-    p = Pose(margin + fx * (width - 2 * margin), margin + fy * (height - 2 * margin), theta)
+    world, spine, p = _room_with_a_spine(width, height, x0, fx, fy, theta)
     ep = end_portions(p, [spine], world, LIMITS, validated=False)
     for m in ep.merges:
         assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
         assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
+    _assert_fast_is_the_reference(p, spine, forward, world)
+
+
+def _room_with_a_spine(width: float, height: float, x0: float, fx: float, fy: float,
+                       theta: float) -> tuple[World, Spine, Pose]:
+    """A room ``width`` x ``height`` [m] with a spine along its middle from ``x0`` to
+    ``width - x0`` [m], and a pose at the fractions ``fx``, ``fy`` of its clear part."""
+    world = World.from_polygons([[0, 0], [width, 0], [width, height], [0, height]],
+                                name="room")
+    spine = Spine(0, Point(x0, 0.5 * height), Point(width - x0, 0.5 * height),
+                  SpineKind.WALL)
+    margin = LIMITS.r0 + 0.05
+    p = Pose(margin + fx * (width - 2 * margin), margin + fy * (height - 2 * margin), theta)
+    return world, spine, p
+
+
+def _assert_fast_is_the_reference(p: Pose, spine: Spine, forward: bool, world: World) -> None:
+    """The fast search picks the plain reference's first candidate (or both have none)."""
+    from planner.endportions.merging import _merge_candidates
+
     fast = merge_candidates(p, spine, forward, world, LIMITS, first_only=True)
     ref = _merge_candidates(p, spine, forward, world, LIMITS,
                             max_maneuvers=DEFAULT_MAX_MANEUVERS, maneuvers=None,
@@ -1499,14 +1512,7 @@ def test_final_turns_below_beta_are_c2_within_the_limits_clear_and_the_reference
     turn is below beta is a smooth or joined merge of step 6.4: no stop, C2, its final
     spiral within kappa_max and kappa_dot_max and ending on the spine with its heading
     and curvature 0. The fast search picks the plain reference's candidate."""
-    from planner.endportions.merging import _merge_candidates
-
-    world = World.from_polygons([[0, 0], [width, 0], [width, height], [0, height]],
-                                name="room")
-    spine = Spine(0, Point(0.8, 0.5 * height), Point(width - 0.8, 0.5 * height),
-                  SpineKind.WALL)
-    margin = LIMITS.r0 + 0.05
-    p = Pose(margin + fx * (width - 2 * margin), margin + fy * (height - 2 * margin), theta)
+    world, spine, p = _room_with_a_spine(width, height, 0.8, fx, fy, theta)
     ep = end_portions(p, [spine], world, LIMITS, validated=False)
     for m in ep.merges:
         assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
@@ -1526,13 +1532,7 @@ def test_final_turns_below_beta_are_c2_within_the_limits_clear_and_the_reference
         assert point_segment_distance(np.array([[end.x, end.y]]),
                                       np.array([spine.a.x, spine.a.y]),
                                       np.array([spine.b.x, spine.b.y]))[0] <= 1e-6
-    fast = merge_candidates(p, spine, forward, world, LIMITS, first_only=True)
-    ref = _merge_candidates(p, spine, forward, world, LIMITS,
-                            max_maneuvers=DEFAULT_MAX_MANEUVERS, maneuvers=None,
-                            first_only=True, fast=False)
-    assert isinstance(fast, NoCandidate) == isinstance(ref, NoCandidate)
-    if not isinstance(fast, NoCandidate) and not isinstance(ref, NoCandidate):
-        assert _same_candidate(fast[0], ref[0])
+    _assert_fast_is_the_reference(p, spine, forward, world)
 
 
 def test_a_final_turn_below_beta_lets_a_join_fit_near_the_spine() -> None:
