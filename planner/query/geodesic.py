@@ -86,9 +86,13 @@ def close_cells(wa: np.ndarray, wb: np.ndarray, x0: float, y0: float, h: float, 
 
 
 @njit(cache=True, nogil=True)
-def grid_steps(open_: np.ndarray, nx: int, ny: int, seed: int) -> np.ndarray:
+def grid_steps(open_: np.ndarray, nx: int, ny: int, seed: int, limit: int) -> np.ndarray:
     """Breadth-first steps from cell ``seed`` to every cell over 8-neighbours through
-    open cells (-1: not reached). The cells of the grid's border are never open."""
+    open cells (-1: not reached). The cells of the grid's border are never open.
+
+    With ``limit >= 0`` the walk stops at ``limit`` steps: every open cell it did not
+    reach gets ``limit + 1``, a lower bound on its steps (it is further, or unreachable).
+    """
     n = nx * ny
     steps = np.full(n, -1, dtype=np.int32)
     if seed < 0 or seed >= n or not open_[seed]:
@@ -101,6 +105,8 @@ def grid_steps(open_: np.ndarray, nx: int, ny: int, seed: int) -> np.ndarray:
     while head < tail:
         c = queue[head]
         head += 1
+        if limit >= 0 and steps[c] >= limit:
+            continue
         s = steps[c] + 1
         for k in range(8):
             v = c + offsets[k]
@@ -108,6 +114,10 @@ def grid_steps(open_: np.ndarray, nx: int, ny: int, seed: int) -> np.ndarray:
                 steps[v] = s
                 queue[tail] = v
                 tail += 1
+    if limit >= 0:
+        for c in range(n):
+            if open_[c] and steps[c] < 0:
+                steps[c] = limit + 1
     return steps
 
 
@@ -201,13 +211,21 @@ class FreeGrid:
             return -1
         return int(j * self.nx + i)
 
-    def steps_from(self, x: float, y: float) -> NDArray[np.int32] | None:
+    def steps_from(self, x: float, y: float, up_to: float = math.inf
+                   ) -> NDArray[np.int32] | None:
         """Breadth-first steps from the cell of ``(x, y)`` [m] to every cell (-1: not
-        reached); None when that cell is off the grid or closed (the grid says nothing)."""
+        reached); None when that cell is off the grid or closed (the grid says nothing).
+
+        With a finite ``up_to`` [m] the walk goes only as far as the bounds below need to
+        reach ``up_to``: every open cell beyond (or unreachable) counts the steps that put
+        its bounds at ``up_to`` or more.
+        """
         seed = self.cell_of(x, y)
         if seed < 0 or not self.open[seed]:
             return None
-        return np.asarray(grid_steps(self.open, self.nx, self.ny, seed))
+        # A bound is h (D - 1): D = ceil(up_to / h) + 1 puts it at up_to.
+        limit = -1 if not math.isfinite(up_to) else max(math.ceil(up_to / self.h), 0)
+        return np.asarray(grid_steps(self.open, self.nx, self.ny, seed, limit))
 
     def spine_bounds(self, steps: NDArray[np.int32] | None, n_spines: int) -> FloatArray:
         """Per spine (of the ``n_spines`` the grid was built with), a lower bound [m] on

@@ -615,7 +615,7 @@ class QueryPlanner:
             found = self._search(ends, model, goal) if ends.sources and ends.targets else None
             best = found[3] if found is not None else math.inf
             if not seen_walls and _rows_left(sides, best):
-                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds))
+                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds, best))
                 seen_walls = True
             if not near_tried and (exhaustive or model.c2 * s_to_g < best):
                 # A later search only lowers the best path: a near path skipped here costs
@@ -628,7 +628,7 @@ class QueryPlanner:
                 best = min(best, near.cost)
             cut = math.inf if exhaustive else best
             if not seen_walls and _rows_left(sides, best):
-                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds))
+                s_to_g = max(s_to_g, self._see_walls(start, goal, model, sides, bounds, best))
                 seen_walls = True
             if exhaustive:
                 # The reference: every spine, whatever its bound.
@@ -1012,19 +1012,26 @@ class QueryPlanner:
                      given_up=np.zeros(dist.shape[0], dtype=bool))
 
     def _see_walls(self, start: Pose, goal: Pose, model: CostModel, sides: Sequence[_Side],
-                   bounds: dict[bool, tuple[Pose, FloatArray, FloatArray, FloatArray]]
-                   ) -> float:
+                   bounds: dict[bool, tuple[Pose, FloatArray, FloatArray, FloatArray]],
+                   best: float) -> float:
         """Raise the bounds of every end with the geodesic lower bounds of the free grid
         (:mod:`planner.query.geodesic`: every path keeps the disc clear of the walls, so it
         is at least as long as they), and the ``bounds`` the ends turned around start
         from; returns the bound from ``S`` to ``G`` [m]. Two breadth-first walks, made
-        only for a query whose rounds go beyond its first."""
+        only for a query whose rounds go beyond its first.
+
+        The walks go only as far as ``best / c_min`` [m], the best path's cost (``best``)
+        in metres: a spine further away gets that bound, which already puts every bound
+        it enters (the spine's own, the other end's on it, the near paths') at ``best``
+        or above, as its own would; ``best`` only falls from here."""
         grid = self.free_grid
         m = len(self.spines)
-        steps_s = grid.steps_from(start.x, start.y)
+        up_to = best / model.c_min if model.c_min > 0.0 else math.inf
+        steps_s = grid.steps_from(start.x, start.y, up_to)
         d_start, d_goal = bounds[False][1], bounds[True][1]
         lb_start = np.maximum(d_start, grid.spine_bounds(steps_s, m))
-        lb_goal = np.maximum(d_goal, grid.spine_bounds(grid.steps_from(goal.x, goal.y), m))
+        lb_goal = np.maximum(d_goal, grid.spine_bounds(grid.steps_from(goal.x, goal.y, up_to),
+                                                       m))
         b_start, b_goal = self._end_bounds(model, lb_start, lb_goal)
         bounds[False] = (start, d_start, lb_start, b_start)
         bounds[True] = (goal, d_goal, lb_goal, b_goal)

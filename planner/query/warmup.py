@@ -92,7 +92,7 @@ def warm_up() -> None:
     astar_csr(*csr, np.zeros(0), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
     # The search's reach test walks the net's own CSR arrays from Python.
     extend_reached(csr[0], csr[1], np.zeros(2, dtype=np.bool_), np.zeros(1, dtype=np.int64))
-    grid_steps(close_cells(walls_a, walls_b, -1.0, -1.0, 0.5, 6, 6, 0.1), 6, 6, 14)
+    grid_steps(close_cells(walls_a, walls_b, -1.0, -1.0, 0.5, 6, 6, 0.1), 6, 6, 14, -1)
     codes = np.full((1, 1), UNDECIDED, dtype=np.int64)
     with LAUNCH_LOCK:
         range_searches(one, one, one, one, one, one, one, one, one, one, two, two, two, one,

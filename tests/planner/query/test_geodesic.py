@@ -105,3 +105,29 @@ def test_a_corridor_just_wide_enough_stays_open() -> None:
     steps = grid.steps_from(*p)
     assert 0.0 < grid.point_bound(steps, *q) <= 6.0
     assert grid.spine_bounds(steps, 1)[0] <= 6.0
+
+
+@settings(max_examples=examples(20))
+@given(st.integers(0, 10_000), st.integers(2, 5), st.floats(0.0, 30.0))
+def test_a_walk_cut_short_bounds_up_to_its_reach(seed: int, n_rooms: int, up_to: float
+                                                 ) -> None:
+    """A walk that stops at ``up_to`` gives every spine and point the full walk's bound
+    where that is below ``up_to``, and otherwise a bound between ``up_to`` and it: still
+    a lower bound, at least ``up_to`` wherever the full one is."""
+    world = World(synthetic_office_layout(n_rooms, seed=seed).to_map())
+    walk = _clear_walk(world, np.random.default_rng(seed), 40)
+    grid = _grid(world, walk[:-1], walk[1:])
+    full = grid.steps_from(*walk[0])
+    cut = grid.steps_from(*walk[0], up_to)
+    assert full is not None and cut is not None
+    m = walk.shape[0] - 1
+    b_full, b_cut = grid.spine_bounds(full, m), grid.spine_bounds(cut, m)
+    below = b_full < up_to
+    assert np.array_equal(b_cut[below], b_full[below])
+    assert np.all(b_cut[~below] >= up_to) and np.all(b_cut[~below] <= b_full[~below])
+    rng = np.random.default_rng(seed + 1)
+    lo = np.minimum(world.walls.a.min(axis=0), world.walls.b.min(axis=0))
+    hi = np.maximum(world.walls.a.max(axis=0), world.walls.b.max(axis=0))
+    for x, y in rng.uniform(lo, hi, (50, 2)):
+        f, c = grid.point_bound(full, x, y), grid.point_bound(cut, x, y)
+        assert c == f if f < up_to else up_to <= c <= f
