@@ -305,9 +305,8 @@ class _Side:
     def none_within(self, radius: float) -> bool:
         """Whether every spine within ``radius`` [m] has been examined to the end and gave
         no candidate (a search given up proves nothing)."""
-        near = self.dist <= radius
-        return (not self.found_near and bool(np.all(self.examined[near]))
-                and not bool(self.given_up[near].any()))
+        return (not self.found_near and self.exhausted_within(radius)
+                and not bool(self.given_up[self.dist <= radius].any()))
 
 
 class QueryPlanner:
