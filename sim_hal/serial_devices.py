@@ -422,13 +422,34 @@ class Transport(Protocol):
         """Make the port disappear (the host's next I/O fails)."""
         ...
 
-    def read(self, timeout: float) -> bytes:
-        """Bytes from the host, waiting at most ``timeout`` [s]; empty when none."""
+    def read(self, timeout: float, wake: int | None = None) -> bytes:
+        """Bytes from the host, waiting at most ``timeout`` [s]; empty when none.
+
+        A byte written to the pipe end ``wake`` (a file descriptor) cuts the wait short;
+        the read empties that pipe.
+        """
         ...
 
     def write(self, data: bytes) -> None:
         """Bytes to the host; dropped when nobody listens or the buffer is full."""
         ...
+
+
+def _wait_readable(fds: list[Any], timeout: float, wake: int | None) -> list[Any]:
+    """Which of ``fds`` became readable within ``timeout`` [s]; a byte on the pipe end
+    ``wake`` ends the wait early (the pipe is emptied, and is not among the result)."""
+    if wake is None:
+        if not fds:
+            time.sleep(timeout)
+            return []
+        ready, _, _ = select.select(fds, [], [], timeout)
+        return ready
+    ready, _, _ = select.select([*fds, wake], [], [], timeout)
+    if wake in ready:
+        with contextlib.suppress(BlockingIOError):
+            os.read(wake, 4096)
+        ready = [fd for fd in ready if fd != wake]
+    return ready
 
 
 class PtyTransport:
@@ -486,19 +507,20 @@ class PtyTransport:
                         os.close(fd)
             self._master = self._slave = None
 
-    def read(self, timeout: float) -> bytes:
-        """Bytes the host wrote, waiting at most ``timeout`` [s]."""
+    def read(self, timeout: float, wake: int | None = None) -> bytes:
+        """Bytes the host wrote, waiting at most ``timeout`` [s] or until ``wake``
+        (:meth:`Transport.read`)."""
         with self._lock:
             master = self._master
             if master is not None:
-                ready, _, _ = select.select([master], [], [], timeout)
+                ready = _wait_readable([master], timeout, wake)
                 if ready:
                     try:
                         return os.read(master, 4096)
                     except OSError:
                         return b""
                 return b""
-        time.sleep(timeout)
+        _wait_readable([], timeout, wake)
         return b""
 
     def write(self, data: bytes) -> None:
@@ -566,13 +588,14 @@ class SocketTransport:
                         s.close()
             self._client = self._server = None
 
-    def read(self, timeout: float) -> bytes:
-        """Accept a client if one knocks; bytes it sent, waiting at most ``timeout`` [s]."""
+    def read(self, timeout: float, wake: int | None = None) -> bytes:
+        """Accept a client if one knocks; bytes it sent, waiting at most ``timeout`` [s]
+        or until ``wake`` (:meth:`Transport.read`)."""
         with self._lock:
             server, client = self._server, self._client
             if server is not None:
                 waiting = [server] if client is None else [server, client]
-                ready, _, _ = select.select(waiting, [], [], timeout)
+                ready = _wait_readable(waiting, timeout, wake)
                 if server in ready:
                     with contextlib.suppress(BlockingIOError):
                         new, _ = server.accept()
@@ -590,7 +613,7 @@ class SocketTransport:
                         self._client = None
                     return data
                 return b""
-        time.sleep(timeout)
+        _wait_readable([], timeout, wake)
         return b""
 
     def write(self, data: bytes) -> None:
@@ -629,7 +652,15 @@ class _Link:
         self._faults = faults
         self._poll = poll
         self._stop = threading.Event()
-        self._idle = threading.Event()
+        # Iterations of the I/O loop begun and ended, and whether one was asked to drain
+        # at once: wait_idle() waits for an iteration that began after it was called.
+        self._cv = threading.Condition()
+        self._begun = 0
+        self._ended = 0
+        self._kicked = False
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
         self._thread = threading.Thread(target=self._run, name="sim-serial-link", daemon=True)
 
     def start(self) -> None:
@@ -637,32 +668,58 @@ class _Link:
 
     def stop(self) -> None:
         self._stop.set()
+        self.kick()
         self._thread.join(timeout=2.0)
+        if not self._thread.is_alive():
+            for fd in (self._wake_r, self._wake_w):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
 
     def wanted_unplugged(self) -> bool:
         return self.forced_unplug or self._faults().port_unplugged
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            with self._cv:
+                self._begun += 1
+                n = self._begun
+                kicked, self._kicked = self._kicked, False
             unplugged = self.wanted_unplugged()
             if unplugged and self.transport.plugged:
                 self.transport.unplug()
             elif not unplugged and not self.transport.plugged:
                 self.transport.plug()
-            data = self.transport.read(self._poll)
+            # A kicked iteration only looks: what the step queued goes out without a poll.
+            data = self.transport.read(0.0 if kicked else self._poll, self._wake_r)
             with self._lock:
                 out = self.device.receive(data) if data else self.device.drain()
                 latency = self._faults().latency
             if out:
-                self._idle.clear()
                 if latency > 0.0:
                     time.sleep(latency)
                 self.transport.write(out)
-            self._idle.set()
+            with self._cv:
+                self._ended = n
+                self._cv.notify_all()
 
-    def wait_idle(self, timeout: float) -> bool:
-        self._idle.clear()
-        return self._idle.wait(timeout)
+    def kick(self) -> int:
+        """Make the I/O loop drain the device now (its wait for host bytes is cut short);
+        the first iteration that will have done so (for :meth:`wait_idle`)."""
+        with self._cv:
+            self._kicked = True
+            target = self._begun + 1
+        with contextlib.suppress(BlockingIOError, OSError):
+            os.write(self._wake_w, b"\0")
+        return target
+
+    def wait_idle(self, timeout: float, target: int | None = None) -> bool:
+        """Wait (wall clock, at most ``timeout`` [s]) until an iteration of the I/O loop
+        begun after the call (or :meth:`kick`'s ``target``) has written what the device
+        had queued; whether it did in time."""
+        if target is None:
+            target = self.kick()
+        with self._cv:
+            return self._cv.wait_for(lambda: self._ended >= target, timeout)
 
 
 class SerialSimulation:
@@ -822,7 +879,9 @@ class SerialSimulation:
 
     def settle(self, timeout: float = 1.0) -> bool:
         """Wait (wall clock) until both I/O threads have written what was queued."""
-        return all(link.wait_idle(timeout) for link in self._links.values())
+        # Both threads drain at once; each wait is bounded by ``timeout`` alone.
+        targets = [(link, link.kick()) for link in self._links.values()]
+        return all([link.wait_idle(timeout, target) for link, target in targets])
 
     def unplug(self, device: Literal["drive", "sonar", "both"] = "both") -> None:
         """Pull the port(s) now; the host's next I/O on them fails."""
