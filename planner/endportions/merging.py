@@ -59,6 +59,7 @@ from planner.endportions.construction import (
     _valid,
 )
 from planner.endportions.maneuvers import _MIN_LENGTH, DEFAULT_MAX_MANEUVERS, ManeuverArc, Maneuvers
+from planner.endportions.restjoin import rest_joins
 from planner.endportions.reversal import invert_pieces
 from planner.endportions.triples import (
     _ALPHA_TOL,
@@ -607,6 +608,9 @@ class _MergeRun:
         # A target's candidates; an entry (assembled on use) from the batched selection.
         self.results: list[tuple[MergeCandidate, ...] | Entry[MergeCandidate] | NoCandidate
                            | None] = [None] * len(targets)
+        # Per target, the candidate a rest join displaced from its step-10 choice, kept
+        # (first_only) so that the caller's cost may still choose it (_join_at_rest).
+        self.alternatives: dict[int, Entry[MergeCandidate]] = {}
         # Per target, the compiled tries that failed on the line or on the spiral.
         self._line_fails = np.zeros(len(targets), dtype=np.int64)
         self._spiral_fails = np.zeros(len(targets), dtype=np.int64)
@@ -647,9 +651,54 @@ class _MergeRun:
             self.level = self.max_maneuvers + 1
             return False
         arcs = self.man.level(self.level)
+        level = self.level
         self.level += 1
         self._search_level(arcs, pending)
+        self._join_at_rest(arcs, level, pending)
         return True
+
+    def _join_at_rest(self, arcs: Sequence[ManeuverArc], level: int, pending: list[int]
+                      ) -> None:
+        """Where a target's candidate of this level stops on the way (a forward departure
+        arc met by its tangent line with a curvature jump), offer the rest joins
+        (:mod:`planner.endportions.restjoin`) from the level's poses at rest: ``S`` on
+        level 0, the cusps that the level's forward arcs start from after it. A valid
+        join with a better selection key (it has no such stop) becomes the target's
+        choice; the candidate it displaced stays beside it in :attr:`alternatives`, for
+        a cost that counts a stop for less than the join's extra length (all candidates
+        kept: it joins them)."""
+        rests: list[tuple[Pose, tuple[Piece, ...], int]]
+        if level == 0:
+            rests = [(self.p, (), 0)] if any(a.direction > 0 for a in arcs) else []
+        else:
+            rests = [(a.start, a.prefix, a.backward_count) for a in arcs if a.direction > 0]
+        if not rests:
+            return
+        for j in pending:
+            res = self.results[j]
+            if isinstance(res, Entry):
+                key = res.key
+            elif isinstance(res, tuple) and res:
+                key = _selection_key(res[0])
+            else:
+                continue
+            if key[1] == 0:
+                continue
+            spine, forward = self.targets[j]
+            fr = self.tg.frame(j)
+            joins = [c for start, prefix, back in rests
+                     for c in rest_joins(start, prefix, back, fr, spine, forward,
+                                         self.limits)]
+            joins = [c for c in sorted(joins, key=_selection_key)
+                     if _selection_key(c) < key and _valid(c, self.world, self.limits)]
+            if not joins:
+                continue
+            if self.first_only:
+                self.alternatives[j] = res if isinstance(res, Entry) else Entry.of(res[0])
+                self.results[j] = (joins[0],)
+            else:
+                kept = [res.candidate] if isinstance(res, Entry) else list(res)
+                self.results[j] = tuple(sorted([*kept, *joins], key=_selection_key))
 
     def _search_level(self, arcs: Sequence[ManeuverArc], pending: list[int]) -> None:
         targets, ctxs, results = self.targets, self.ctxs, self.results

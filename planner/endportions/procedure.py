@@ -139,6 +139,7 @@ class _EndPortionSearch:
             raise ValueError("maneuvers were built for another configuration")
         self._free = man.start_free
         self._converted: dict[int, Entry[DivergeCandidate]] = {}
+        self._converted_alt: dict[int, Entry[DivergeCandidate]] = {}
         if not self._free:
             rows = np.zeros(0, dtype=np.intp)
         elif rows is None:
@@ -182,6 +183,7 @@ class _EndPortionSearch:
             return []
         run = self._run
         found = [run.entry(j) for j in run.found_rows()]
+        found += [run.alternatives[j] for j in sorted(run.alternatives)]
         found.sort(key=_entry_key)
         return found
 
@@ -196,6 +198,13 @@ class _EndPortionSearch:
             if made is None:
                 spine, fwd = self._tried[j]
                 made = self._converted[j] = _inverted_entry(self._run.entry(j), spine, fwd)
+            found.append(made)
+        for j in sorted(self._run.alternatives):
+            made = self._converted_alt.get(j)
+            if made is None:
+                spine, fwd = self._tried[j]
+                made = self._converted_alt[j] = _inverted_entry(self._run.alternatives[j],
+                                                                spine, fwd)
             found.append(made)
         found.sort(key=_entry_key)
         return found
