@@ -78,9 +78,10 @@ from numpy.typing import ArrayLike, NDArray
 from hal.types import DriveFeedback, SonarMount, SonarScan
 from planner.geometry import Pose, wrap_angle
 from planner.world import World
-from yamabico.kernels import OK, REASONS, beam_predictions
+from yamabico.kernels import REASONS, beam_predictions, fuse_readings
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 
 __all__ = [
     "CHI2_1DOF_99",
@@ -457,6 +458,7 @@ class SonarCorrector:
         n = len(self.mounts)
         self._model_out = (np.empty(n), np.empty((n, 3)), np.empty(n, dtype=np.intp),
                            np.empty(n), np.empty(n, dtype=np.intp))
+        self._cov_out = np.empty(9)  # what a correction's fusion writes
         # The state and the covariance's rows as Python floats: they are 3-vectors and
         # 3 x 3 matrices, where numpy's per-call cost is many times the arithmetic.
         self._x: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -584,12 +586,19 @@ class SonarCorrector:
         """The range model of every transducer from pose ``(x, y, th)`` [m, m, rad]: range
         [m], Jacobian rows, wall, incidence [rad] and code (:func:`yamabico.kernels.
         beam_predictions`), as Python values."""
+        r, jac, wall, inc, code = self._predict(x, y, th)
+        return r.tolist(), jac.tolist(), wall.tolist(), inc.tolist(), code.tolist()
+
+    def _predict(self, x: float, y: float, th: float
+                 ) -> tuple[FloatArray, FloatArray, IntArray, FloatArray, IntArray]:
+        """:meth:`_model` as the buffers :func:`yamabico.kernels.beam_predictions` wrote
+        (the next call overwrites them)."""
         r, jac, wall, inc, code = self._model_out
         beam_predictions(
             x, y, th, self._mounts_a, self._offsets_a, self._cast_range,
             self.beam_half_width, self.max_incidence, self.w_min, self.w_max,
             self._walls_a, r, jac, wall, inc, code, *self._grid)
-        return r.tolist(), jac.tolist(), wall.tolist(), inc.tolist(), code.tolist()
+        return r, jac, wall, inc, code
 
     # ------------------------------------------------------------------ correction
 
@@ -607,50 +616,36 @@ class SonarCorrector:
             What was applied; ``None`` when no reading was accepted (the state is then
             unchanged; rejections still count in :attr:`rejected_total`).
         """
-        fresh = []
+        index: list[int] = []
+        ranges: list[float] = []
         skipped = 0
+        n_mounts = len(self.mounts)
+        last = self._last_stamp
         for rd in scan.readings:
-            if not (rd.valid and 0 <= rd.index < len(self.mounts)):
-                skipped += 1
-                continue
-            if not rd.stamp > self._last_stamp[rd.index]:
-                skipped += 1
-                continue
-            self._last_stamp[rd.index] = rd.stamp
-            fresh.append(rd)
-        if not fresh:
-            return None
-        r_l, jac_l, _, _, code_l = self._model(*self._x)
-        rows: list[tuple[float, float, float]] = []
-        innov: list[float] = []
-        rejected = 0
-        var_r = self.sigma_range**2
-        p00, p01, p02, p10, p11, p12, p20, p21, p22 = self._P
-        for rd in fresh:
             i = rd.index
-            z = rd.range
-            if code_l[i] != OK or z is None or not math.isfinite(z):
+            if not (rd.valid and 0 <= i < n_mounts) or not rd.stamp > last[i]:
                 skipped += 1
                 continue
-            nu = z - r_l[i]
-            h0, h1, h2 = jac_l[i]
-            s = ((h0 * p00 + h1 * p10 + h2 * p20) * h0 + (h0 * p01 + h1 * p11 + h2 * p21) * h1
-                 + (h0 * p02 + h1 * p12 + h2 * p22) * h2) + var_r
-            if nu * nu / s > self.gate:
-                rejected += 1
-                continue
-            rows.append((h0, h1, h2))
-            innov.append(nu)
-        self.rejected_total += rejected
-        if not rows:
+            last[i] = rd.stamp
+            index.append(i)
+            ranges.append(rd.range)  # type: ignore[arg-type]  # valid: not None
+        if not index:
             return None
-        (d0, d1, d2), cov = _fuse(self._P, rows, innov, var_r)
-        self._P = cov
         x, y, theta = self._x
+        r, jac, _, _, code = self._predict(x, y, theta)
+        cov = self._cov_out
+        d0, d1, d2, fused, rejected, unusable = fuse_readings(
+            np.array(self._P), r, jac, code, np.array(index, dtype=np.intp),
+            np.array(ranges, dtype=float), self.sigma_range**2, self.gate, cov)
+        skipped += unusable
+        self.rejected_total += rejected
+        if not fused:
+            return None
+        self._P = tuple(cov.tolist())
         self._x = (x + d0, y + d1, wrap_angle(theta + d2))
         self._pose = None
-        self.accepted_total += len(rows)
-        return Correction(d0, d1, d2, len(rows), rejected, skipped)
+        self.accepted_total += fused
+        return Correction(d0, d1, d2, fused, rejected, skipped)
 
 
 def _fuse(

@@ -1,5 +1,5 @@
-"""Compiled loops of the onboard application: the sonar correction's range prediction
-and the reference's point at a time.
+"""Compiled loops of the onboard application: the sonar correction's range prediction,
+its fusion of a scan's readings, and the reference's point at a time.
 
 :func:`beam_predictions` is :meth:`yamabico.estimation.SonarCorrector.predict_ranges`'s
 model (the estimation module's docstring derives it) for every transducer in one call:
@@ -9,6 +9,10 @@ expected range of the nearest echo, its Jacobian and whether the reading is usab
 the same arithmetic, operation for operation, as the scalar model it replaces. A scan is
 a few dozen rays, where the fixed cost of a cast and of the model's Python per
 transducer is most of the work; the outputs are arrays the caller keeps.
+
+:func:`fuse_readings` is the rest of a correction (the gate and the sequential Kalman
+updates of :func:`yamabico.estimation._fuse`) on those arrays, in the same arithmetic:
+a scan's few readings cost the interpreter a few dozen float operations each.
 
 :func:`reference_at` is :meth:`yamabico.trajectory.Trajectory.at` (one grid interval's
 speed, arc length, Hermite heading and Gauss-Legendre position) in one call: the control
@@ -38,6 +42,7 @@ __all__ = [
     "REASONS",
     "SPANS",
     "beam_predictions",
+    "fuse_readings",
     "reference_at",
     "warm_up",
 ]
@@ -182,6 +187,109 @@ def beam_predictions(
         jac[i, 0] = dr0
         jac[i, 1] = dr1
         jac[i, 2] = dr0 * dp0 + dr1 * dp1 + dr_dphi
+
+
+@njit(cache=True, nogil=True)
+def fuse_readings(
+    cov: np.ndarray, rng: np.ndarray, jac: np.ndarray, code: np.ndarray, index: np.ndarray,
+    z: np.ndarray, var_r: float, gate: float, out: np.ndarray,
+) -> tuple[float, float, float, int, int, int]:
+    """Gate and fuse a scan's fresh readings against the model of :func:`beam_predictions`.
+
+    The arithmetic of :meth:`yamabico.estimation.SonarCorrector.correct` and of
+    :func:`yamabico.estimation._fuse`, operation for operation: a reading whose model is
+    not usable (``code`` not :data:`OK`) or whose range is not finite is skipped; one
+    whose innovation's squared Mahalanobis distance (against the prior ``cov``) exceeds
+    ``gate`` is rejected; the others are fused one after another, each a scalar Kalman
+    update in the Joseph form, their innovations taken against the prior plus what the
+    readings before them moved the state.
+
+    Parameters
+    ----------
+    cov
+        The prior covariance, row-major ``(9,)`` [m^2, m rad, rad^2].
+    rng, jac, code
+        The model of every transducer (:func:`beam_predictions`'s outputs).
+    index, z
+        The fresh readings in scan order: transducer and range [m] (NaN for none).
+    var_r
+        Variance of a reading [m^2].
+    gate
+        Largest squared Mahalanobis distance of an innovation that is fused.
+    out
+        Written: the posterior covariance, row-major and symmetric ``(9,)`` (the prior
+        when nothing is fused).
+
+    Returns
+    -------
+    tuple
+        The state change ``dx, dy, dtheta`` [m, m, rad] and the numbers of readings
+        fused, rejected and skipped.
+    """
+    p00, p01, p02, p10, p11, p12, p20, p21, p22 = (cov[0], cov[1], cov[2], cov[3], cov[4],
+                                                    cov[5], cov[6], cov[7], cov[8])
+    m = index.shape[0]
+    take = np.empty(m, dtype=np.intp)
+    nus = np.empty(m)
+    n_take = 0
+    rejected = 0
+    skipped = 0
+    for k in range(m):
+        i = index[k]
+        zk = z[k]
+        if code[i] != OK or not math.isfinite(zk):
+            skipped += 1
+            continue
+        nu = zk - rng[i]
+        h0, h1, h2 = jac[i, 0], jac[i, 1], jac[i, 2]
+        s = ((h0 * p00 + h1 * p10 + h2 * p20) * h0 + (h0 * p01 + h1 * p11 + h2 * p21) * h1
+             + (h0 * p02 + h1 * p12 + h2 * p22) * h2) + var_r
+        if nu * nu / s > gate:
+            rejected += 1
+            continue
+        take[n_take] = i
+        nus[n_take] = nu
+        n_take += 1
+    for q in range(9):
+        out[q] = cov[q]
+    d0 = d1 = d2 = 0.0
+    if n_take == 0:
+        return d0, d1, d2, 0, rejected, skipped
+    for k in range(n_take):
+        i = take[k]
+        h0, h1, h2 = jac[i, 0], jac[i, 1], jac[i, 2]
+        nu = nus[k]
+        b0 = p00 * h0 + p01 * h1 + p02 * h2
+        b1 = p01 * h0 + p11 * h1 + p12 * h2
+        b2 = p02 * h0 + p12 * h1 + p22 * h2
+        s = h0 * b0 + h1 * b1 + h2 * b2 + var_r
+        k0, k1, k2 = b0 / s, b1 / s, b2 / s
+        e = nu - (h0 * d0 + h1 * d1 + h2 * d2)
+        d0 += k0 * e
+        d1 += k1 * e
+        d2 += k2 * e
+        a00, a01, a02 = 1.0 - k0 * h0, -k0 * h1, -k0 * h2
+        a10, a11, a12 = -k1 * h0, 1.0 - k1 * h1, -k1 * h2
+        a20, a21, a22 = -k2 * h0, -k2 * h1, 1.0 - k2 * h2
+        m00 = a00 * p00 + a01 * p01 + a02 * p02
+        m01 = a00 * p01 + a01 * p11 + a02 * p12
+        m02 = a00 * p02 + a01 * p12 + a02 * p22
+        m10 = a10 * p00 + a11 * p01 + a12 * p02
+        m11 = a10 * p01 + a11 * p11 + a12 * p12
+        m12 = a10 * p02 + a11 * p12 + a12 * p22
+        m20 = a20 * p00 + a21 * p01 + a22 * p02
+        m21 = a20 * p01 + a21 * p11 + a22 * p12
+        m22 = a20 * p02 + a21 * p12 + a22 * p22
+        p00 = m00 * a00 + m01 * a01 + m02 * a02 + var_r * k0 * k0
+        p01 = m00 * a10 + m01 * a11 + m02 * a12 + var_r * k0 * k1
+        p02 = m00 * a20 + m01 * a21 + m02 * a22 + var_r * k0 * k2
+        p11 = m10 * a10 + m11 * a11 + m12 * a12 + var_r * k1 * k1
+        p12 = m10 * a20 + m11 * a21 + m12 * a22 + var_r * k1 * k2
+        p22 = m20 * a20 + m21 * a21 + m22 * a22 + var_r * k2 * k2
+    out[0], out[1], out[2] = p00, p01, p02
+    out[3], out[4], out[5] = p01, p11, p12
+    out[6], out[7], out[8] = p02, p12, p22
+    return d0, d1, d2, n_take, rejected, skipped
 
 
 @njit(cache=True, nogil=True)
