@@ -390,8 +390,9 @@ def reference_at(
 
 
 def warm_up() -> None:
-    """Compile :func:`beam_predictions` and :func:`reference_at` for the argument types
-    the sonar correction and the trajectory pass (or load them from the on-disk cache)."""
+    """Compile :func:`beam_predictions`, :func:`fuse_readings` and :func:`reference_at`
+    for the argument types the sonar correction and the trajectory pass (or load them from
+    the on-disk cache)."""
     rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [1.0]])
     rows.setflags(write=False)  # the world's wall rows are read-only
     walls = np.array([[0.0], [1.0], [0.0], [0.0], [1.0], [0.0]])
@@ -403,3 +404,5 @@ def warm_up() -> None:
     beam_predictions(0.5, 0.5, 0.0, np.zeros((1, 3)), np.zeros(1), 1.0, 0.1, 0.3, 0.1, 1.0,
                      walls, *out, 0.0, 0.0, 1.0, 1, 1, np.array([0, 1], dtype=np.intp),
                      np.zeros(1, dtype=np.intp), rows, 1.0)
+    fuse_readings(np.eye(3).reshape(-1), out[0], out[1], out[4], np.zeros(1, dtype=np.intp),
+                  np.ones(1), 1e-4, 9.0, np.zeros(9))

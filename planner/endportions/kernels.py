@@ -1737,3 +1737,114 @@ def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
                 return max(0.0, prev - angle_eps), EXTREMITY
         prev = nxt
     return TWO_PI, FULL_TURN
+
+
+@njit(cache=True, nogil=True)
+def _rest_join_end(sx: float, sy: float, sth: float, mode: float, rho: float, r_eff: float,
+                   tau: float, phi: float, e0x: float, e0y: float, ux: float, uy: float,
+                   nx: float, ny: float) -> tuple[float, float, float, float]:
+    """Where the half-spiral of a rest join on radius ``rho`` (``r_eff``, ``tau`` of
+    :func:`join_shape` there) ends with the spine's heading ``phi``: ``(z, t, qx, qy)``,
+    its offset from the spine's line (left positive) and position along it [m], and the
+    point itself [m]."""
+    cx = sx - mode * rho * math.sin(sth)
+    cy = sy + mode * rho * math.cos(sth)
+    sp = math.sin(phi)
+    cp = math.cos(phi)
+    qx = cx + mode * r_eff * sp + tau * cp
+    qy = cy - mode * r_eff * cp + tau * sp
+    rx = qx - e0x
+    ry = qy - e0y
+    return rx * nx + ry * ny, rx * ux + ry * uy, qx, qy
+
+
+@njit(cache=True, nogil=True)
+def rest_join_search(
+    sx: float, sy: float, sth: float, grid_rho: np.ndarray, grid_r_eff: np.ndarray,
+    grid_tau: np.ndarray, e0: np.ndarray, phi: np.ndarray, u: np.ndarray, nrm: np.ndarray,
+    length: np.ndarray, rows: np.ndarray, kdot: float, alpha_max: float, r0: float,
+    la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float, wa: np.ndarray,
+    wb: np.ndarray, angle_eps: float, bisect: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The shortest clear rest join (``planner.endportions.restjoin``) from the pose at
+    rest ``(sx, sy, sth)`` [m, m, rad] onto each directed spine ``rows`` of the frame
+    arrays (``e0 (m, 2)``, ``phi``, ``u``, left normal ``nrm``, ``length``).
+
+    Per spine and turning side (``mode`` +1 left, -1 right), the end's offset from the
+    spine's line is bracketed on the grid of radii (``grid_rho`` with :func:`join_shape`'s
+    ``r_eff`` and ``tau`` there) and each bracket refined by ``bisect`` halvings with
+    :func:`join_shape` itself. A zero is a join when the arc sweeps forward (the turn to
+    the spine's heading less the half's ``eta``), its end lies on the spine, the arc keeps
+    ``r0`` over its sweep (:func:`circle_extent`, on the local walls ``la``, ``lb`` within
+    ``cover`` of ``p`` or else on all walls ``wa``, ``wb``) and so does the half
+    (:func:`join_clear`).
+
+    Returns
+    -------
+    tuple of arrays
+        Per row: the radius [m] (NaN for none), the mode, where the join ends on the spine
+        [m], its length [m] and its turn to the spine's heading [rad].
+    """
+    m = rows.shape[0]
+    out_rho = np.full(m, np.nan)
+    out_mode = np.zeros(m)
+    out_t = np.zeros(m)
+    out_len = np.full(m, np.inf)
+    out_turn = np.zeros(m)
+    g = grid_rho.shape[0]
+    for k in range(m):
+        j = rows[k]
+        f_phi = phi[j]
+        e0x, e0y = e0[j, 0], e0[j, 1]
+        ux, uy, nx, ny = u[j, 0], u[j, 1], nrm[j, 0], nrm[j, 1]
+        for mode in (1.0, -1.0):
+            turn = ((f_phi - sth) * mode) % TWO_PI
+            z_prev = 0.0
+            for i in range(g):
+                z, _, _, _ = _rest_join_end(sx, sy, sth, mode, grid_rho[i], grid_r_eff[i],
+                                            grid_tau[i], f_phi, e0x, e0y, ux, uy, nx, ny)
+                if i == 0 or (z > 0.0) == (z_prev > 0.0):
+                    z_prev = z
+                    continue
+                lo, hi, z_lo = grid_rho[i - 1], grid_rho[i], z_prev
+                z_prev = z
+                for _ in range(bisect):
+                    mid = 0.5 * (lo + hi)
+                    _, _, _, _, r_eff, tau = join_shape(mid, kdot, alpha_max)
+                    z_mid = _rest_join_end(sx, sy, sth, mode, mid, r_eff, tau, f_phi, e0x,
+                                           e0y, ux, uy, nx, ny)[0]
+                    if (z_mid > 0.0) == (z_lo > 0.0):
+                        lo, z_lo = mid, z_mid
+                    else:
+                        hi = mid
+                rho = 0.5 * (lo + hi)
+                half, alpha, d, height, r_eff, tau = join_shape(rho, kdot, alpha_max)
+                if math.isnan(alpha):
+                    continue
+                sweep = turn - 0.5 * alpha
+                _, t, qx, qy = _rest_join_end(sx, sy, sth, mode, rho, r_eff, tau, f_phi,
+                                              e0x, e0y, ux, uy, nx, ny)
+                if sweep < -1e-12 or not 0.0 <= t <= length[j]:
+                    continue
+                total = rho * max(sweep, 0.0) + half
+                if total >= out_len[k]:
+                    continue
+                cx = sx - mode * rho * math.sin(sth)
+                cy = sy + mode * rho * math.cos(sth)
+                phi0 = math.atan2(sy - cy, sx - cx)
+                ext, status = circle_extent(cx, cy, rho, phi0, mode, la, lb, r0, px, py,
+                                            cover, angle_eps)
+                if status == CIRCLE_NOT_COVERED:
+                    ext, status = circle_extent(cx, cy, rho, phi0, mode, wa, wb, r0, 0.0,
+                                                0.0, math.inf, angle_eps)
+                if sweep > ext:
+                    continue
+                if join_clear(qx, qy, f_phi, mode, alpha, d, height, la, lb, px, py, cover,
+                              wa, wb, r0) != CLEAR:
+                    continue
+                out_rho[k] = rho
+                out_mode[k] = mode
+                out_t[k] = t
+                out_len[k] = total
+                out_turn[k] = turn
+    return out_rho, out_mode, out_t, out_len, out_turn

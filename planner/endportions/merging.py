@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from planner import parallel
 from planner.curves.path import Line, Piece
 from planner.curves.spiral import ALPHA_MAX
-from planner.endportions import kernels
+from planner.endportions import kernels, restjoin
 from planner.endportions.candidates import (
     DivergeCandidate,
     EndReason,
@@ -59,7 +59,6 @@ from planner.endportions.construction import (
     _valid,
 )
 from planner.endportions.maneuvers import _MIN_LENGTH, DEFAULT_MAX_MANEUVERS, ManeuverArc, Maneuvers
-from planner.endportions.restjoin import rest_joins
 from planner.endportions.reversal import invert_pieces
 from planner.endportions.triples import (
     _ALPHA_TOL,
@@ -608,9 +607,8 @@ class _MergeRun:
         # A target's candidates; an entry (assembled on use) from the batched selection.
         self.results: list[tuple[MergeCandidate, ...] | Entry[MergeCandidate] | NoCandidate
                            | None] = [None] * len(targets)
-        # Per target, the candidate a rest join displaced from its step-10 choice, kept
-        # (first_only) so that the caller's cost may still choose it (_join_at_rest).
-        self.alternatives: dict[int, Entry[MergeCandidate]] = {}
+        # Per target, the rest joins offered beside the levels' candidates (_join_at_rest).
+        self.joins: dict[int, list[Entry[MergeCandidate]]] = {}
         # Per target, the compiled tries that failed on the line or on the spiral.
         self._line_fails = np.zeros(len(targets), dtype=np.int64)
         self._spiral_fails = np.zeros(len(targets), dtype=np.int64)
@@ -659,46 +657,50 @@ class _MergeRun:
 
     def _join_at_rest(self, arcs: Sequence[ManeuverArc], level: int, pending: list[int]
                       ) -> None:
-        """Where a target's candidate of this level stops on the way (a forward departure
-        arc met by its tangent line with a curvature jump), offer the rest joins
-        (:mod:`planner.endportions.restjoin`) from the level's poses at rest: ``S`` on
-        level 0, the cusps that the level's forward arcs start from after it. A valid
-        join with a better selection key (it has no such stop) becomes the target's
-        choice; the candidate it displaced stays beside it in :attr:`alternatives`, for
-        a cost that counts a stop for less than the join's extra length (all candidates
-        kept: it joins them)."""
+        """Offer rest joins (:mod:`planner.endportions.restjoin`) beside this level's
+        candidates: from ``S`` (level 0) onto every target the level gave no candidate
+        or one that stops on the way (a forward departure arc met by its tangent line
+        with a curvature jump); from the cusps that a deeper level's forward arcs start
+        from onto the targets whose candidate of that level stops. The search of the
+        levels goes on as without them; :attr:`joins` keeps them, checked with the
+        validator when candidates are (``check``), for the caller's cost to choose."""
         rests: list[tuple[Pose, tuple[Piece, ...], int]]
         if level == 0:
-            rests = [(self.p, (), 0)] if any(a.direction > 0 for a in arcs) else []
+            if not any(a.direction > 0 for a in arcs):
+                return
+            rests = [(self.p, (), 0)]
+            want = [j for j in pending if self.results[j] is None or self._stops_on_way(j)]
         else:
             rests = [(a.start, a.prefix, a.backward_count) for a in arcs if a.direction > 0]
-        if not rests:
+            want = [j for j in pending if self._stops_on_way(j)]
+        if not rests or not want:
             return
-        for j in pending:
-            res = self.results[j]
-            if isinstance(res, Entry):
-                key = res.key
-            elif isinstance(res, tuple) and res:
-                key = _selection_key(res[0])
-            else:
-                continue
-            if key[1] == 0:
-                continue
-            spine, forward = self.targets[j]
-            fr = self.tg.frame(j)
-            joins = [c for start, prefix, back in rests
-                     for c in rest_joins(start, prefix, back, fr, spine, forward,
-                                         self.limits)]
-            joins = [c for c in sorted(joins, key=_selection_key)
-                     if _selection_key(c) < key and _valid(c, self.world, self.limits)]
-            if not joins:
-                continue
-            if self.first_only:
-                self.alternatives[j] = res if isinstance(res, Entry) else Entry.of(res[0])
-                self.results[j] = (joins[0],)
-            else:
-                kept = [res.candidate] if isinstance(res, Entry) else list(res)
-                self.results[j] = tuple(sorted([*kept, *joins], key=_selection_key))
+        rows = np.array(want, dtype=np.intp)
+        for start, prefix, back in rests:
+            found = restjoin.search(start, self.tg, rows, self.man.local, self.world,
+                                    self.limits)
+            dirs = tuple(piece.direction for piece in prefix)
+            for j, join in found.items():
+                spine, forward = self.targets[j]
+                build = partial(restjoin.assemble, start, prefix, back, join,
+                                self.tg.frame(j), spine, forward, self.limits)
+                if self.check:
+                    cand = build()
+                    if not _valid(cand, self.world, self.limits):
+                        continue
+                    entry = Entry.of(cand)
+                else:
+                    entry = Entry(spine.index, forward, join.t,
+                                  _pieces_length(prefix) + join.length, dirs, back,
+                                  len(prefix) + 1, join.turn, build)
+                self.joins.setdefault(j, []).append(entry)
+
+    def _stops_on_way(self, j: int) -> bool:
+        """Whether target ``j``'s candidate so far stops on the way (not at a cusp)."""
+        res = self.results[j]
+        if isinstance(res, Entry):
+            return res.stops > 0
+        return isinstance(res, tuple) and bool(res) and res[0].non_cusp_stops > 0
 
     def _search_level(self, arcs: Sequence[ManeuverArc], pending: list[int]) -> None:
         targets, ctxs, results = self.targets, self.ctxs, self.results
@@ -937,6 +939,12 @@ class _MergeRun:
                                 self.man.beta, self.max_maneuvers)
             elif isinstance(res, Entry):
                 res = (res.candidate,)
+            joins = [e.candidate for e in self.joins.get(j, ())]
+            if joins:
+                # The rest joins beside the levels' candidates, in the step-10 order.
+                kept = [] if isinstance(res, NoCandidate) else list(res)
+                both = sorted([*kept, *joins], key=_selection_key)
+                res = tuple(both[:1] if self.first_only else both)
             out.append(res)
         return out
 

@@ -139,7 +139,7 @@ class _EndPortionSearch:
             raise ValueError("maneuvers were built for another configuration")
         self._free = man.start_free
         self._converted: dict[int, Entry[DivergeCandidate]] = {}
-        self._converted_alt: dict[int, Entry[DivergeCandidate]] = {}
+        self._converted_join: dict[tuple[int, int], Entry[DivergeCandidate]] = {}
         if not self._free:
             rows = np.zeros(0, dtype=np.intp)
         elif rows is None:
@@ -183,7 +183,7 @@ class _EndPortionSearch:
             return []
         run = self._run
         found = [run.entry(j) for j in run.found_rows()]
-        found += [run.alternatives[j] for j in sorted(run.alternatives)]
+        found += [e for j in sorted(run.joins) for e in run.joins[j]]
         found.sort(key=_entry_key)
         return found
 
@@ -199,13 +199,13 @@ class _EndPortionSearch:
                 spine, fwd = self._tried[j]
                 made = self._converted[j] = _inverted_entry(self._run.entry(j), spine, fwd)
             found.append(made)
-        for j in sorted(self._run.alternatives):
-            made = self._converted_alt.get(j)
-            if made is None:
-                spine, fwd = self._tried[j]
-                made = self._converted_alt[j] = _inverted_entry(self._run.alternatives[j],
-                                                                spine, fwd)
-            found.append(made)
+        for j in sorted(self._run.joins):
+            for k, join in enumerate(self._run.joins[j]):
+                made = self._converted_join.get((j, k))
+                if made is None:
+                    spine, fwd = self._tried[j]
+                    made = self._converted_join[(j, k)] = _inverted_entry(join, spine, fwd)
+                found.append(made)
         found.sort(key=_entry_key)
         return found
 
@@ -221,7 +221,7 @@ class _EndPortionSearch:
 
     def found(self) -> bool:
         """Whether a candidate has been found."""
-        return self._run is not None and bool(self._run.found_rows())
+        return self._run is not None and bool(self._run.found_rows() or self._run.joins)
 
     def finish(self, reasons: bool | None = True) -> EndPortionResult:
         """Search every level left; the result (``reasons`` as :meth:`result`)."""

@@ -223,8 +223,13 @@ class FreeGrid:
         seed = self.cell_of(x, y)
         if seed < 0 or not self.open[seed]:
             return None
-        # A bound is h (D - 1): D = ceil(up_to / h) + 1 puts it at up_to.
-        limit = -1 if not math.isfinite(up_to) else max(math.ceil(up_to / self.h), 0)
+        # A bound is h (D - 1): D = k + 1 with the least k such that h k >= up_to (in
+        # floats: ceil(up_to / h) may fall an ulp short of it) puts it at up_to.
+        limit = -1
+        if math.isfinite(up_to):
+            limit = max(math.ceil(up_to / self.h), 0)
+            if self.h * limit < up_to:
+                limit += 1
         return np.asarray(grid_steps(self.open, self.nx, self.ny, seed, limit))
 
     def spine_bounds(self, steps: NDArray[np.int32] | None, n_spines: int) -> FloatArray:

@@ -8,7 +8,8 @@ import math
 import os
 import subprocess
 import sys
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, TypeVar
 
 import numba
 import numpy as np
@@ -807,6 +808,18 @@ def _same_candidate(a: MergeCandidate, b: MergeCandidate) -> bool:
     )
 
 
+_Cand = TypeVar("_Cand", MergeCandidate, DivergeCandidate)
+
+
+def _first_per_spine(cands: Sequence[_Cand]) -> dict[tuple[int, bool], _Cand]:
+    """The first candidate of each directed spine in the step-10 order of ``cands``
+    (the rest joins sit beside the levels' choice of a spine)."""
+    out: dict[tuple[int, bool], _Cand] = {}
+    for c in cands:
+        out.setdefault((c.spine, c.forward), c)
+    return out
+
+
 @settings(max_examples=examples(5))
 @given(st.integers(0, 10_000), st.booleans())
 def test_fast_search_matches_the_reference(seed: int, turned: bool) -> None:
@@ -827,7 +840,8 @@ def test_fast_search_matches_the_reference(seed: int, turned: bool) -> None:
     index = SpineIndex(spines)
     ep = end_portions(p, spines, world, LIMITS, index=index)
     dp = diverge_portions(p, spines, world, LIMITS, index=index)
-    by_key = {(m.spine, m.forward): m for m in ep.merges}
+    by_key = _first_per_spine(ep.merges)
+    first_diverge = _first_per_spine(dp.diverges)
     near = index.near(p.point, default_radius(LIMITS, DEFAULT_MAX_MANEUVERS))
     for q, merged in ((p, True), (p.flipped(), False)):
         man = Maneuvers(q, world, LIMITS)
@@ -843,7 +857,7 @@ def test_fast_search_matches_the_reference(seed: int, turned: bool) -> None:
                         assert d_key in dp.failures and d_key not in {
                             (d.spine, d.forward) for d in dp.diverges}
                     else:
-                        (d,) = [d for d in dp.diverges if (d.spine, d.forward) == d_key]
+                        d = first_diverge[d_key]
                         assert abs(d.merge_deflection - ref[0].merge_deflection) <= 1e-6
                         assert abs(d.length - ref[0].length) <= 1e-6
                     continue
@@ -918,9 +932,10 @@ def test_batched_selection_is_the_lazy_one(seed: int, n_rooms: int, limits: Limi
 def test_giving_up_spines_keeps_the_others_candidates(seed: int, n_rooms: int,
                                                       limits: Limits, turned: bool,
                                                       level: int, pick: int) -> None:
-    """Spines given up before a level have the candidates of the levels before it or
-    none (reason ``GIVEN_UP``); the others have exactly the candidates they have without
-    it. Giving every spine up before level 1 is searching level 0 alone."""
+    """Spines given up before a level have the candidates of the levels before it (and
+    the rest joins offered up to it) or none (reason ``GIVEN_UP``); the others have
+    exactly the candidates they have without it. Giving every spine up before level 1
+    is searching level 0 alone."""
     world, spines, p = _generated_start(seed, n_rooms, turned)
     index = SpineIndex(spines)
     rng = np.random.default_rng(pick)
@@ -935,16 +950,21 @@ def test_giving_up_spines_keeps_the_others_candidates(seed: int, n_rooms: int,
     def every(lvl: int, rows: np.ndarray) -> np.ndarray:
         return np.ones(rows.shape[0], dtype=bool)
 
-    def entries(r: EndPortionResult) -> dict[tuple[int, bool], tuple[float, float, Any]]:
-        return {(e.spine, e.forward): (e.t, e.length, e.directions)
-                for e in (*r.merge_entries, *r.diverge_entries)}
+    def entries(r: EndPortionResult) -> dict[tuple[int, bool], list[tuple[Any, ...]]]:
+        out: dict[tuple[int, bool], list[tuple[Any, ...]]] = {}
+        for e in (*r.merge_entries, *r.diverge_entries):
+            out.setdefault((e.spine, e.forward), []).append((e.t, e.length, e.directions))
+        return {key: sorted(v) for key, v in out.items()}
 
     for call in (end_portions, diverge_portions):
         plain = call(p, spines, world, limits, index=index, validated=False)
         cut = call(p, spines, world, limits, index=index, validated=False, give_up=give_up)
         before, after = entries(plain), entries(cut)
         for key, got in after.items():
-            assert before[key] == got
+            if marked[position[key[0]]]:
+                assert set(got) <= set(before[key])
+            else:
+                assert before[key] == got
         for key in before.keys() - after.keys():
             assert marked[position[key[0]]]
             assert cut.failures[key].reason is EndReason.GIVEN_UP
@@ -1128,7 +1148,7 @@ def test_lazy_search_matches_the_reference_on_generated_offices(
     world, spines, p = _generated_start(seed, n_rooms, turned)
     index = SpineIndex(spines)
     ep = end_portions(p, spines, world, limits, index=index)
-    by_key = {(m.spine, m.forward): m for m in ep.merges}
+    by_key = _first_per_spine(ep.merges)
     man = Maneuvers(p, world, limits)
     for k in index.near(p.point, default_radius(limits, DEFAULT_MAX_MANEUVERS)):
         for fwd in (True, False):

@@ -9,10 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import planner.endportions.merging as merging
 from planner.curves import ArcSegment, HalfSpiralSegment, validate
 from planner.curves.spiral import ALPHA_MAX, CubicSpiral
-from planner.endportions import end_portions, kernels
+from planner.endportions import end_portions, kernels, restjoin
 from planner.endportions.candidates import MergeCandidate
 from planner.endportions.construction import _frame
 from planner.endportions.restjoin import REST_JOIN_RHO_MAX, rest_joins
@@ -56,14 +55,14 @@ def _end_offset(start: Pose, mode: int, rho: float, spine: Spine, forward: bool
 def test_rest_joins_end_on_the_spine_c2_within_the_limits_and_miss_none(
     left: float, along: float, theta: float, length: float, forward: bool
 ) -> None:
-    """From a pose beside a spine in open space, every rest join leaves the pose on an
-    arc of at most kappa_max, ends on the spine with its heading and zero curvature, is
-    C2 within the limits and clear; and a dense scan of the radius, with the shape
-    assembled from its segments, finds no join the module misses."""
+    """From a pose beside a spine in open space, the rest join leaves the pose on an arc
+    of at most kappa_max, ends on the spine with its heading and zero curvature, is C2
+    within the limits and clear; and a dense scan of the radius, with the shape assembled
+    from its segments, finds a join exactly when the search does, none shorter."""
     spine = Spine(0, Point(12.0, 15.0), Point(12.0 + length, 15.0), SpineKind.WALL)
     start = Pose(12.0 + along, 15.0 + left, theta)
-    joins = rest_joins(start, (), 0, _frame(spine, forward), spine, forward, LIMITS)
-    for c in joins:
+    c = rest_joins(start, spine, forward, OPEN, LIMITS)
+    if c is not None:
         assert c.s0 == start and c.end_pieces == () and c.non_cusp_stops == 0
         first = c.lead_in[0]
         assert abs(float(first.kappa([0.0])[0])) <= LIMITS.kappa_max + 1e-12
@@ -74,6 +73,7 @@ def test_rest_joins_end_on_the_spine_c2_within_the_limits_and_miss_none(
         assert [str(v) for v in validate(c.path(), OPEN, LIMITS)] == []
         assert_stops_are_real_and_joins_c2(c.path(), LIMITS)
     rhos = np.geomspace(1.0 / LIMITS.kappa_max, REST_JOIN_RHO_MAX, 800)
+    shortest = math.inf
     for mode in (1, -1):
         shapes = [_end_offset(start, mode, float(r), spine, forward) for r in rhos]
         for k in range(len(rhos) - 1):
@@ -83,9 +83,11 @@ def test_rest_joins_end_on_the_spine_c2_within_the_limits_and_miss_none(
             # A clear crossing, well inside the spine and on a forward sweep.
             if not (0.05 < a[1] < length - 0.05 and a[2] > 0.05 and b[2] > 0.05):
                 continue
-            kappa = mode / math.sqrt(rhos[k] * rhos[k + 1])
-            assert any(abs(float(c.lead_in[0].kappa([0.0])[0]) - kappa) <= 1e-2 * abs(kappa)
-                       for c in joins), (mode, rhos[k], a, b)
+            rho = math.sqrt(rhos[k] * rhos[k + 1])
+            half = kernels.join_shape(rho, LIMITS.kappa_dot_max, ALPHA_MAX)[0]
+            shortest = min(shortest, rho * a[2] + half)
+    if math.isfinite(shortest):
+        assert c is not None and c.length <= shortest + 1e-2, (c, shortest)
 
 
 #: Rooms of ``_room_with_a_spine`` (width, height, x0, fx, fy, theta) and the direction
@@ -103,20 +105,20 @@ STOPPING_ROOMS = [
 def test_a_merge_that_would_stop_on_the_way_gets_a_rest_join_beside_it(
     room: tuple[float, ...], forward: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The rest join becomes the spine's step-10 choice (it has no stop that is not a
-    cusp), valid and C2; the candidate it displaced, which stops, is still offered for
-    the cost to choose. Without rest joins the spine's only candidate stops."""
+    """The spine's merge of the levels stops on the way; beside it the end portions offer
+    rest joins onto the same spine (from S, or from a cusp), with no stop, valid and C2,
+    for the cost to choose. Without rest joins only the stopping merge is there."""
     world, spine, p = _room_with_a_spine(*room)
     ep = end_portions(p, [spine], world, LIMITS, validated=False)
     mine = [e for e in ep.merge_entries if e.forward == forward]
     joins = [e for e in mine if _is_rest_join(e.candidate)]
-    assert len(joins) == 1 and joins[0].stops == 0
+    assert joins and all(e.stops == 0 for e in joins)
     assert any(e.stops > 0 and not _is_rest_join(e.candidate) for e in mine)
-    c = joins[0].candidate
-    assert [str(v) for v in validate(c.path(), world, LIMITS)] == []
-    assert_stops_are_real_and_joins_c2(c.path(), LIMITS)
+    for e in joins:
+        assert [str(v) for v in validate(e.candidate.path(), world, LIMITS)] == []
+        assert_stops_are_real_and_joins_c2(e.candidate.path(), LIMITS)
 
-    monkeypatch.setattr(merging, "rest_joins", lambda *args, **kwargs: [])
+    monkeypatch.setattr(restjoin, "search", lambda *args, **kwargs: {})
     without = end_portions(p, [spine], world, LIMITS, validated=False)
     mine = [e for e in without.merge_entries if e.forward == forward]
     assert len(mine) == 1 and mine[0].stops > 0
