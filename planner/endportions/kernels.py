@@ -1740,44 +1740,32 @@ def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
 
 
 @njit(cache=True, nogil=True)
-def _rest_join_end(sx: float, sy: float, sth: float, mode: float, rho: float, r_eff: float,
-                   tau: float, phi: float, e0x: float, e0y: float, ux: float, uy: float,
-                   nx: float, ny: float) -> tuple[float, float, float, float]:
-    """Where the half-spiral of a rest join on radius ``rho`` (``r_eff``, ``tau`` of
-    :func:`join_shape` there) ends with the spine's heading ``phi``: ``(z, t, qx, qy)``,
-    its offset from the spine's line (left positive) and position along it [m], and the
-    point itself [m]."""
-    cx = sx - mode * rho * math.sin(sth)
-    cy = sy + mode * rho * math.cos(sth)
-    sp = math.sin(phi)
-    cp = math.cos(phi)
-    qx = cx + mode * r_eff * sp + tau * cp
-    qy = cy - mode * r_eff * cp + tau * sp
-    rx = qx - e0x
-    ry = qy - e0y
-    return rx * nx + ry * ny, rx * ux + ry * uy, qx, qy
-
-
-@njit(cache=True, nogil=True)
 def rest_join_search(
     sx: float, sy: float, sth: float, grid_rho: np.ndarray, grid_r_eff: np.ndarray,
-    grid_tau: np.ndarray, e0: np.ndarray, phi: np.ndarray, u: np.ndarray, nrm: np.ndarray,
-    length: np.ndarray, rows: np.ndarray, kdot: float, alpha_max: float, r0: float,
-    la: np.ndarray, lb: np.ndarray, px: float, py: float, cover: float, wa: np.ndarray,
-    wb: np.ndarray, angle_eps: float, bisect: int,
+    grid_tau: np.ndarray, grid_alpha: np.ndarray, e0: np.ndarray, phi: np.ndarray,
+    u: np.ndarray, nrm: np.ndarray, length: np.ndarray, rows: np.ndarray, kdot: float,
+    alpha_max: float, r0: float, la: np.ndarray, lb: np.ndarray, px: float, py: float,
+    cover: float, wa: np.ndarray, wb: np.ndarray, angle_eps: float, tol: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The shortest clear rest join (``planner.endportions.restjoin``) from the pose at
     rest ``(sx, sy, sth)`` [m, m, rad] onto each directed spine ``rows`` of the frame
     arrays (``e0 (m, 2)``, ``phi``, ``u``, left normal ``nrm``, ``length``).
 
-    Per spine and turning side (``mode`` +1 left, -1 right), the end's offset from the
-    spine's line is bracketed on the grid of radii (``grid_rho`` with :func:`join_shape`'s
-    ``r_eff`` and ``tau`` there) and each bracket refined by ``bisect`` halvings with
-    :func:`join_shape` itself. A zero is a join when the arc sweeps forward (the turn to
-    the spine's heading less the half's ``eta``), its end lies on the spine, the arc keeps
+    On the circle of radius ``rho`` on side ``mode`` (+1 left, -1 right) of the start,
+    the half-spiral that ends with the spine's heading ends at ``c + mode r_eff (sin phi,
+    -cos phi) + tau (cos phi, sin phi)`` (:func:`join_shape`): its offset from the
+    spine's line and its position along it are linear in ``rho``, ``r_eff`` and ``tau``.
+    The offset's sign changes are bracketed on the grid (``grid_rho`` with ``r_eff``,
+    ``tau`` and the spiral's ``alpha`` there); a bracket whose ends both lie off the
+    spine, or both sweep the arc backward, is passed over; the others are refined (false
+    position, Illinois rule, with :func:`join_shape` itself) until the bracket is
+    ``tol`` [m] wide or the offset vanishes, and the radius of least offset kept when
+    that is below 1e-10 m. A zero is a join when the arc sweeps forward (the turn to the
+    spine's heading less the half's ``eta``), its end lies on the spine, the arc keeps
     ``r0`` over its sweep (:func:`circle_extent`, on the local walls ``la``, ``lb`` within
     ``cover`` of ``p`` or else on all walls ``wa``, ``wb``) and so does the half
-    (:func:`join_clear`).
+    (:func:`join_clear`). Spines further from the start than any join reaches (twice
+    the largest radius and a metre) are not looked at.
 
     Returns
     -------
@@ -1792,45 +1780,89 @@ def rest_join_search(
     out_len = np.full(m, np.inf)
     out_turn = np.zeros(m)
     g = grid_rho.shape[0]
+    if g < 2:
+        return out_rho, out_mode, out_t, out_len, out_turn
+    reach = 2.0 * grid_rho[g - 1] + 1.0
+    st, ct = math.sin(sth), math.cos(sth)
     for k in range(m):
         j = rows[k]
-        f_phi = phi[j]
         e0x, e0y = e0[j, 0], e0[j, 1]
         ux, uy, nx, ny = u[j, 0], u[j, 1], nrm[j, 0], nrm[j, 1]
+        f_len = length[j]
+        if psd(sx, sy, e0x, e0y, e0x + f_len * ux, e0y + f_len * uy) > reach:
+            continue
+        f_phi = phi[j]
+        sp, cp = math.sin(f_phi), math.cos(f_phi)
+        # q - e0 = (s - e0) + mode rho (-sin th, cos th) + mode r_eff (sp, -cp)
+        # + tau (cp, sp), seen along n (the offset z) and u (the position t).
+        z0 = (sx - e0x) * nx + (sy - e0y) * ny
+        t0 = (sx - e0x) * ux + (sy - e0y) * uy
+        z_rho, t_rho = -st * nx + ct * ny, -st * ux + ct * uy
+        z_eff, t_eff = sp * nx - cp * ny, sp * ux - cp * uy
+        z_tau, t_tau = cp * nx + sp * ny, cp * ux + sp * uy
         for mode in (1.0, -1.0):
             turn = ((f_phi - sth) * mode) % TWO_PI
             z_prev = 0.0
+            t_prev = 0.0
             for i in range(g):
-                z, _, _, _ = _rest_join_end(sx, sy, sth, mode, grid_rho[i], grid_r_eff[i],
-                                            grid_tau[i], f_phi, e0x, e0y, ux, uy, nx, ny)
+                rho_i, eff_i, tau_i = grid_rho[i], grid_r_eff[i], grid_tau[i]
+                z = z0 + mode * (rho_i * z_rho + eff_i * z_eff) + tau_i * z_tau
+                t = t0 + mode * (rho_i * t_rho + eff_i * t_eff) + tau_i * t_tau
                 if i == 0 or (z > 0.0) == (z_prev > 0.0):
-                    z_prev = z
+                    z_prev, t_prev = z, t
                     continue
-                lo, hi, z_lo = grid_rho[i - 1], grid_rho[i], z_prev
-                z_prev = z
-                for _ in range(bisect):
-                    mid = 0.5 * (lo + hi)
+                lo, hi, z_lo, z_hi = grid_rho[i - 1], rho_i, z_prev, z
+                off = ((t < -0.5 and t_prev < -0.5)
+                       or (t > f_len + 0.5 and t_prev > f_len + 0.5))
+                z_prev, t_prev = z, t
+                # alpha falls as rho grows: the sweep is largest at the bracket's top.
+                if off or turn - 0.5 * grid_alpha[i] < -1e-9:
+                    continue
+                side = 0
+                best, z_best = lo, z_lo
+                for _ in range(200):
+                    if hi - lo <= tol:
+                        break
+                    mid = (lo * z_hi - hi * z_lo) / (z_hi - z_lo)
+                    if not lo < mid < hi:
+                        mid = 0.5 * (lo + hi)
                     _, _, _, _, r_eff, tau = join_shape(mid, kdot, alpha_max)
-                    z_mid = _rest_join_end(sx, sy, sth, mode, mid, r_eff, tau, f_phi, e0x,
-                                           e0y, ux, uy, nx, ny)[0]
+                    z_mid = z0 + mode * (mid * z_rho + r_eff * z_eff) + tau * z_tau
+                    if abs(z_mid) < abs(z_best):
+                        best, z_best = mid, z_mid
+                    if z_mid == 0.0:
+                        break
                     if (z_mid > 0.0) == (z_lo > 0.0):
                         lo, z_lo = mid, z_mid
+                        if side == -1:
+                            z_hi *= 0.5
+                        side = -1
                     else:
-                        hi = mid
-                rho = 0.5 * (lo + hi)
+                        hi, z_hi = mid, z_mid
+                        if side == 1:
+                            z_lo *= 0.5
+                        side = 1
+                rho = best
+                if abs(z_hi) < abs(z_best):
+                    rho, z_best = hi, z_hi
+                # The end on the spine's line, well inside the chain tolerance of the
+                # assembly (or no join).
+                if not abs(z_best) <= 1e-10:
+                    continue
                 half, alpha, d, height, r_eff, tau = join_shape(rho, kdot, alpha_max)
                 if math.isnan(alpha):
                     continue
                 sweep = turn - 0.5 * alpha
-                _, t, qx, qy = _rest_join_end(sx, sy, sth, mode, rho, r_eff, tau, f_phi,
-                                              e0x, e0y, ux, uy, nx, ny)
-                if sweep < -1e-12 or not 0.0 <= t <= length[j]:
+                t = t0 + mode * (rho * t_rho + r_eff * t_eff) + tau * t_tau
+                if sweep < -1e-12 or not 0.0 <= t <= f_len:
                     continue
                 total = rho * max(sweep, 0.0) + half
                 if total >= out_len[k]:
                     continue
-                cx = sx - mode * rho * math.sin(sth)
-                cy = sy + mode * rho * math.cos(sth)
+                cx = sx - mode * rho * st
+                cy = sy + mode * rho * ct
+                qx = e0x + t * ux
+                qy = e0y + t * uy
                 phi0 = math.atan2(sy - cy, sx - cx)
                 ext, status = circle_extent(cx, cy, rho, phi0, mode, la, lb, r0, px, py,
                                             cover, angle_eps)

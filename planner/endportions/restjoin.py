@@ -13,8 +13,8 @@ maneuvering circle's: our construction, not the thesis's.
 Fixing ``rho`` fixes everything: the final heading is the spine's, which sets the arc's
 sweep, and the end point's offset from the spine's line is a function of ``rho`` alone
 whose zeros are the joins. :func:`planner.endportions.kernels.rest_join_search` brackets
-them on a geometric grid of radii (one table per robot), refines them by bisection and
-keeps, per spine, the shortest whose arc and half keep ``r0`` (the arc's clear sweep, the
+them on a geometric grid of radii (one table per robot), refines them and keeps, per
+spine, the shortest whose arc and half keep ``r0`` (the arc's clear sweep, the
 half's triangle); :func:`assemble` builds its pieces and checks that they close on the
 spine. Lengths in [m], angles in [rad].
 """
@@ -51,8 +51,8 @@ REST_JOIN_RHO_MAX = 4.0
 #: Radii of the grid on which the offset's zeros are bracketed (geometric spacing).
 _GRID = 256
 
-#: Bisection steps on a bracket: far below the chain tolerance on any bracket of the grid.
-_BISECT = 60
+#: Width of a bracket of radii at which its refinement stops [m].
+_RHO_TOL = 1e-13
 
 
 @dataclass(frozen=True)
@@ -81,16 +81,17 @@ class RestJoin:
 
 
 @lru_cache(maxsize=8)
-def _table(kappa_max: float, kappa_dot_max: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _table(kappa_max: float, kappa_dot_max: float
+           ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """The grid of radii [m] with :func:`planner.endportions.kernels.join_shape`'s
-    ``r_eff`` and ``tau`` there [m] (radii whose half-spiral exceeds ``ALPHA_MAX`` left
-    out; read-only)."""
+    ``r_eff`` and ``tau`` [m] and the spiral's ``alpha`` [rad] there (radii whose
+    half-spiral exceeds ``ALPHA_MAX`` left out; read-only)."""
     lo = 1.0 / kappa_max
     rho = lo * np.geomspace(1.0, max(REST_JOIN_RHO_MAX / lo, 1.0 + 1e-9), _GRID)
     shapes = np.array([kernels.join_shape(float(r), kappa_dot_max, ALPHA_MAX) for r in rho])
     keep = ~np.isnan(shapes[:, 1])
     out = (np.ascontiguousarray(rho[keep]), np.ascontiguousarray(shapes[keep, 4]),
-           np.ascontiguousarray(shapes[keep, 5]))
+           np.ascontiguousarray(shapes[keep, 5]), np.ascontiguousarray(shapes[keep, 1]))
     for a in out:
         a.setflags(write=False)
     return out
@@ -112,7 +113,7 @@ def search(start: Pose, tg: _Targets, rows: NDArray[np.intp], local: _LocalWalls
         rho, mode, t, length, turn = kernels.rest_join_search(
             start.x, start.y, start.theta, *grid, tg.e0, tg.phi, tg.u, tg.n, tg.length,
             rows, limits.kappa_dot_max, ALPHA_MAX, limits.r0, local.a, local.b, local.px,
-            local.py, local.cover, walls.a, walls.b, _ANGLE_EPS, _BISECT)
+            local.py, local.cover, walls.a, walls.b, _ANGLE_EPS, _RHO_TOL)
     got = np.flatnonzero(~np.isnan(rho))
     return {int(rows[k]): RestJoin(float(rho[k]), int(mode[k]), float(t[k]),
                                    float(length[k]), float(turn[k]))

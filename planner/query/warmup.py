@@ -122,9 +122,9 @@ def warm_up() -> None:
     ro_one = one.copy()
     ro_one.setflags(write=False)  # the rest joins' table of radii is read-only
     with LAUNCH_LOCK:
-        rest_join_search(0.0, 0.0, 0.0, ro_one, ro_one, ro_one, two, one, two, two, one,
-                         np.zeros(1, dtype=np.intp), 8.0, 4.9, 0.1, walls_a, walls_b, 0.0,
-                         0.0, 5.0, ro_a, ro_b, 1e-9, 60)
+        rest_join_search(0.0, 0.0, 0.0, ro_one, ro_one, ro_one, ro_one, two, one, two, two,
+                         one, np.zeros(1, dtype=np.intp), 8.0, 4.9, 0.1, walls_a, walls_b,
+                         0.0, 0.0, 5.0, ro_a, ro_b, 1e-9, 1e-13)
     for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
         join_clear(0.0, 0.0, 0.0, 1.0, 1.0, 0.5, 0.1, la, lb, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
