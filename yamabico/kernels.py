@@ -10,9 +10,9 @@ the same arithmetic, operation for operation, as the scalar model it replaces. A
 a few dozen rays, where the fixed cost of a cast and of the model's Python per
 transducer is most of the work; the outputs are arrays the caller keeps.
 
-:func:`fuse_readings` is the rest of a correction (the gate and the sequential Kalman
-updates of :func:`yamabico.estimation._fuse`) on those arrays, in the same arithmetic:
-a scan's few readings cost the interpreter a few dozen float operations each.
+:func:`fuse_readings` is the rest of a correction on those arrays: the gate and the
+sequential scalar Kalman updates of the readings (a scan's few readings cost the
+interpreter a few dozen float operations each).
 
 :func:`reference_at` is :meth:`yamabico.trajectory.Trajectory.at` (one grid interval's
 speed, arc length, Hermite heading and Gauss-Legendre position) in one call: the control
@@ -196,13 +196,16 @@ def fuse_readings(
 ) -> tuple[float, float, float, int, int, int]:
     """Gate and fuse a scan's fresh readings against the model of :func:`beam_predictions`.
 
-    The arithmetic of :meth:`yamabico.estimation.SonarCorrector.correct` and of
-    :func:`yamabico.estimation._fuse`, operation for operation: a reading whose model is
-    not usable (``code`` not :data:`OK`) or whose range is not finite is skipped; one
-    whose innovation's squared Mahalanobis distance (against the prior ``cov``) exceeds
-    ``gate`` is rejected; the others are fused one after another, each a scalar Kalman
-    update in the Joseph form, their innovations taken against the prior plus what the
-    readings before them moved the state.
+    A reading whose model is not usable (``code`` not :data:`OK`) or whose range is not
+    finite is skipped; one whose innovation's squared Mahalanobis distance (against the
+    prior ``cov``) exceeds ``gate`` is rejected; the others are fused one after another,
+    each a scalar Kalman update in the Joseph form (``A P A^T + var_r K K^T`` with ``A = I
+    - K h``, which stays symmetric positive definite under rounding). With independent
+    readings (diagonal R) and every row linearised at the prior this is the batch update
+    ``K = P H^T (H P H^T + R)^-1`` exactly (in exact arithmetic), without the ``m x m``
+    solve: each reading's innovation is taken against the prior plus what the readings
+    before it moved the state (``nu_j - H_j dx``), as the batch update's linear model has
+    it.
 
     Parameters
     ----------

@@ -20,7 +20,6 @@ from yamabico.estimation import (
     OdometryStep,
     ProcessNoise,
     SonarCorrector,
-    _fuse,
     arc_step,
 )
 from yamabico.kernels import NO_WALL, OK, fuse_readings
@@ -413,8 +412,13 @@ def test_sequential_fusion_is_the_batch_update(seed: int, m: int, scale: float) 
     hm = rng.normal(size=(m, 3))
     nu = rng.normal(size=m) * 0.05
     var_r = 0.01**2
-    dx, cov = _fuse(tuple(p.reshape(-1).tolist()), [tuple(r) for r in hm.tolist()],
-                    nu.tolist(), var_r)
+    model = np.ones(m)
+    out = np.empty(9)
+    *dx, fused, _, _ = fuse_readings(p.reshape(-1).copy(), model, hm, np.full(m, OK),
+                                     np.arange(m, dtype=np.intp), model + nu, var_r, math.inf,
+                                     out)
+    assert fused == m
+    cov = out
     want_dx, want_p = _batch_update(p, hm, nu, var_r)
     np.testing.assert_allclose(dx, want_dx, rtol=1e-9,
                                atol=1e-12 * max(1.0, float(np.abs(want_dx).max())))
@@ -425,15 +429,15 @@ def test_sequential_fusion_is_the_batch_update(seed: int, m: int, scale: float) 
 @settings(max_examples=examples(60))
 @given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 8),
        scale=st.sampled_from([1e-6, 1e-3, 1.0]), gate=st.sampled_from([0.5, 9.0, math.inf]))
-def test_the_compiled_fusion_is_the_plain_gate_and_fusion_bit_for_bit(
+def test_the_fusion_skips_unusable_readings_gates_on_the_prior_and_fuses_the_rest(
     seed: int, m: int, scale: float, gate: float
 ) -> None:
     """``fuse_readings`` skips the readings with no usable model or range, rejects those
-    beyond the gate against the prior, and fuses the rest exactly as ``_fuse``."""
+    whose innovation is beyond the gate against the prior, and applies the batch update
+    of the rest."""
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(3, 3)) * math.sqrt(scale)
     p = a @ a.T + 1e-3 * scale * np.eye(3)
-    cov = tuple(p.reshape(-1).tolist())
     n = 8
     model = rng.uniform(0.4, 1.6, size=n)
     jac = rng.normal(size=(n, 3))
@@ -443,27 +447,26 @@ def test_the_compiled_fusion_is_the_plain_gate_and_fusion_bit_for_bit(
     z[rng.uniform(size=m) < 0.1] = math.nan
     var_r = 0.01**2
     rows, innov, rejected, skipped = [], [], 0, 0
-    p00, p01, p02, p10, p11, p12, p20, p21, p22 = cov
     for i, zk in zip(index.tolist(), z.tolist(), strict=True):
         if code[i] != OK or not math.isfinite(zk):
             skipped += 1
             continue
         nu = zk - model[i]
-        h0, h1, h2 = jac[i].tolist()
-        s = ((h0 * p00 + h1 * p10 + h2 * p20) * h0 + (h0 * p01 + h1 * p11 + h2 * p21) * h1
-             + (h0 * p02 + h1 * p12 + h2 * p22) * h2) + var_r
-        if nu * nu / s > gate:
+        if nu * nu / float(jac[i] @ p @ jac[i] + var_r) > gate:
             rejected += 1
             continue
-        rows.append((h0, h1, h2))
+        rows.append(jac[i])
         innov.append(nu)
     out = np.empty(9)
-    d0, d1, d2, fused, rej, skip = fuse_readings(np.array(cov), model, jac, code, index, z,
-                                                 var_r, gate, out)
+    d0, d1, d2, fused, rej, skip = fuse_readings(p.reshape(-1).copy(), model, jac, code, index,
+                                                 z, var_r, gate, out)
     assert (fused, rej, skip) == (len(rows), rejected, skipped)
-    if rows:
-        dx, want = _fuse(cov, rows, innov, var_r)
-        assert (d0, d1, d2) == dx
-        assert tuple(out.tolist()) == want
-    else:
-        assert (d0, d1, d2) == (0.0, 0.0, 0.0) and tuple(out.tolist()) == cov
+    if not rows:
+        assert (d0, d1, d2) == (0.0, 0.0, 0.0)
+        np.testing.assert_array_equal(out, p.reshape(-1))
+        return
+    want_dx, want_p = _batch_update(p, np.array(rows), np.array(innov), var_r)
+    np.testing.assert_allclose([d0, d1, d2], want_dx, rtol=1e-9,
+                               atol=1e-12 * max(1.0, float(np.abs(want_dx).max())))
+    np.testing.assert_allclose(out.reshape(3, 3), want_p, rtol=1e-8,
+                               atol=1e-10 * float(np.abs(want_p).max()))
