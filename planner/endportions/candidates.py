@@ -72,7 +72,9 @@ class MergeCandidate:
         Backward maneuvering arcs and all maneuvering arcs of the path (a departure arc
         replaced by a spiral counts).
     merge_deflection
-        ``alpha`` of the final turn [rad], > 0; 0 for a start already on the spine.
+        ``alpha`` of the final turn [rad], > 0; 0 for a start already on the spine; for a
+        rest join (:mod:`planner.endportions.restjoin`, no final turn) its whole turn to
+        the spine's heading.
     mode
         Relative configuration of the last maneuvering circle against the spine
         (``"LL"``, ``"LR"``, ``"RL"``, ``"RR"``, ``"OL"``, ``"OR"``), or ``"ON"`` for a

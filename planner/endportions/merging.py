@@ -8,7 +8,9 @@ to the line by a half-spiral; ours: below beta, with the least final spiral of i
 where nothing fits from beta up), and step 10's
 selection (fewest backward arcs, fewest stops that are not cusps, fewest arcs, shortest,
 larger ``alpha``), with lower bounds of the selection key so that candidates that cannot
-come first are never built.
+come first are never built. Beside the levels' candidates, the rest joins of
+:mod:`planner.endportions.restjoin` (ours) where a level gives a spine none or one that
+stops on the way.
 """
 
 from __future__ import annotations

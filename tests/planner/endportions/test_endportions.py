@@ -296,6 +296,10 @@ def test_open_world_merges_validate(x: float, y: float, theta: float, forward: b
     assert _violations(res.path(), OPEN) == []
     assert res.path().start == p or _pose_close(res.path().start, p)
     assert 0.0 <= res.entry_t <= OPEN_SPINE.length
+    if isinstance(res.lead_in[-1], HalfSpiralSegment):
+        # A rest join: it has no final turn (its deflection is its whole turn), no stop.
+        assert res.non_cusp_stops == 0
+        return
     if res.merge_deflection < BETA:
         # Only step 6.4's smooth and joined merges turn below beta, down to a floor.
         from planner.endportions.kernels import LOW_TURN_FRACTION
