@@ -653,7 +653,7 @@ class _Link:
         self._poll = poll
         self._stop = threading.Event()
         # Iterations of the I/O loop begun and ended, and whether one was asked to drain
-        # at once: wait_idle() waits for an iteration that began after it was called.
+        # at once: wait_idle() waits for an iteration that began after a kick().
         self._cv = threading.Condition()
         self._begun = 0
         self._ended = 0
@@ -712,12 +712,10 @@ class _Link:
             os.write(self._wake_w, b"\0")
         return target
 
-    def wait_idle(self, timeout: float, target: int | None = None) -> bool:
-        """Wait (wall clock, at most ``timeout`` [s]) until an iteration of the I/O loop
-        begun after the call (or :meth:`kick`'s ``target``) has written what the device
-        had queued; whether it did in time."""
-        if target is None:
-            target = self.kick()
+    def wait_idle(self, timeout: float, target: int) -> bool:
+        """Wait (wall clock, at most ``timeout`` [s]) until the iteration ``target`` of the
+        I/O loop (:meth:`kick`'s) has written what the device had queued; whether it did
+        in time."""
         with self._cv:
             return self._cv.wait_for(lambda: self._ended >= target, timeout)
 

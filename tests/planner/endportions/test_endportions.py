@@ -61,6 +61,7 @@ from planner.roadmaps import Spine, SpineKind, directed_heading, directed_pose
 from planner.world import OfficeLayout, World, synthetic_office_layout
 from tests.budget import examples
 from tests.planner.endportions.joins import assert_stops_are_real_and_joins_c2
+from tests.planner.endportions.rooms import room_with_a_spine
 from tests.planner.endportions.tangents import common_tangents
 
 LIMITS = Limits(0.25, 2.0, 4.0)
@@ -1483,25 +1484,12 @@ def test_merges_into_short_spines_validate_and_match_the_reference(
     construction only, as the query planner takes them) validates with its stops real and
     its joins C2, and the fast search picks the plain reference's candidate."""
     x0 = 0.5 * (width - min(length, width - 1.6))
-    world, spine, p = _room_with_a_spine(width, height, x0, fx, fy, theta)
+    world, spine, p = room_with_a_spine(width, height, x0, fx, fy, theta, LIMITS.r0)
     ep = end_portions(p, [spine], world, LIMITS, validated=False)
     for m in ep.merges:
         assert [str(v) for v in validate(m.path(), world, LIMITS)] == []
         assert_stops_are_real_and_joins_c2(m.path(), LIMITS)
     _assert_fast_is_the_reference(p, spine, forward, world)
-
-
-def _room_with_a_spine(width: float, height: float, x0: float, fx: float, fy: float,
-                       theta: float) -> tuple[World, Spine, Pose]:
-    """A room ``width`` x ``height`` [m] with a spine along its middle from ``x0`` to
-    ``width - x0`` [m], and a pose at the fractions ``fx``, ``fy`` of its clear part."""
-    world = World.from_polygons([[0, 0], [width, 0], [width, height], [0, height]],
-                                name="room")
-    spine = Spine(0, Point(x0, 0.5 * height), Point(width - x0, 0.5 * height),
-                  SpineKind.WALL)
-    margin = LIMITS.r0 + 0.05
-    p = Pose(margin + fx * (width - 2 * margin), margin + fy * (height - 2 * margin), theta)
-    return world, spine, p
 
 
 def _assert_fast_is_the_reference(p: Pose, spine: Spine, forward: bool, world: World) -> None:
@@ -1536,7 +1524,7 @@ def test_final_turns_below_beta_are_c2_within_the_limits_clear_and_the_reference
     turn is below beta is a smooth or joined merge of step 6.4: no stop, C2, its final
     spiral within kappa_max and kappa_dot_max and ending on the spine with its heading
     and curvature 0. The fast search picks the plain reference's candidate."""
-    world, spine, p = _room_with_a_spine(width, height, 0.8, fx, fy, theta)
+    world, spine, p = room_with_a_spine(width, height, 0.8, fx, fy, theta, LIMITS.r0)
     ep = end_portions(p, [spine], world, LIMITS, validated=False)
     for m in ep.merges:
         assert [str(v) for v in validate(m.path(), world, LIMITS)] == []

@@ -21,7 +21,7 @@ from planner.roadmaps import Spine, SpineKind
 from planner.world import World
 from tests.budget import examples
 from tests.planner.endportions.joins import assert_stops_are_real_and_joins_c2
-from tests.planner.endportions.test_endportions import _room_with_a_spine
+from tests.planner.endportions.rooms import room_with_a_spine
 
 LIMITS = Limits(0.25, 2.0, 4.0)
 OPEN = World.from_polygons([[0, 0], [40, 0], [40, 30], [0, 30]], name="open")
@@ -90,7 +90,7 @@ def test_rest_joins_end_on_the_spine_c2_within_the_limits_and_miss_none(
         assert c is not None and c.length <= shortest + 1e-2, (c, shortest)
 
 
-#: Rooms of ``_room_with_a_spine`` (width, height, x0, fx, fy, theta) and the direction
+#: Rooms of ``room_with_a_spine`` (width, height, x0, fx, fy, theta) and the direction
 #: merged into, where the merge procedure's level-0 choice stops on the way (its arc
 #: meets the tangent line with a curvature jump) and a rest join exists.
 STOPPING_ROOMS = [
@@ -108,7 +108,7 @@ def test_a_merge_that_would_stop_on_the_way_gets_a_rest_join_beside_it(
     """The spine's merge of the levels stops on the way; beside it the end portions offer
     rest joins onto the same spine (from S, or from a cusp), with no stop, valid and C2,
     for the cost to choose. Without rest joins only the stopping merge is there."""
-    world, spine, p = _room_with_a_spine(*room)
+    world, spine, p = room_with_a_spine(*room, LIMITS.r0)
     ep = end_portions(p, [spine], world, LIMITS, validated=False)
     mine = [e for e in ep.merge_entries if e.forward == forward]
     joins = [e for e in mine if _is_rest_join(e.candidate)]
