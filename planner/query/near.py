@@ -18,16 +18,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.curves.path import Line, Piece
+from planner.curves.path import ArcSegment, Line, Piece
 from planner.endportions.index import SpineIndex
 from planner.endportions.maneuvers import Maneuvers
 from planner.endportions.procedure import diverge_portions, end_portions
 from planner.geometry import Point, Pose, wrap_angle
 from planner.limits import Limits
 from planner.query.cost import CostModel
+from planner.query.direct import Rest, direct_join
 from planner.roadmaps.spinenet import Spine, SpineKind
 from planner.world.contact import first_contact
 from planner.world.model import World
+
+#: Sweeps of the backward arcs that lead to the rests of direct joins [rad].
+REST_SWEEPS = tuple(math.radians(a) for a in (30.0, 60.0, 90.0, 120.0, 150.0))
 
 #: Largest gap between a path's ends and ``S`` / ``G`` [m] / [rad].
 END_TOL = 1e-6
@@ -112,15 +116,46 @@ def pose_line(world: World, r0: float, pose: Pose, index: int, *, ahead: bool
     return Spine(index, Point(float(a[0]), float(a[1])), Point(float(b[0]), float(b[1])),
                  SpineKind.POSE_LINE)
 
+def backing_rests(man: Maneuvers, *, goal: bool) -> list[Rest]:
+    """The rests of direct joins (:mod:`planner.query.direct`) one backward arc away:
+    from ``S`` (``man`` built at ``S``) backed along either circle by each of
+    :data:`REST_SWEEPS` that keeps clearance, or (``goal``, ``man`` built at ``G``
+    turned around) the poses from which such an arc backs into ``G``."""
+    out: list[Rest] = []
+    for arc in man.level(0):
+        if arc.direction > 0:
+            continue
+        for sweep in REST_SWEEPS:
+            if not (arc.full or sweep <= arc.extent):
+                continue
+            seg = arc.segment(sweep)
+            end = seg.end(-1)
+            if not goal:
+                out.append(Rest(end, (Piece(-1, (seg,)),)))
+                continue
+            # The same circle driven the other way: from the pose turned back, backward.
+            pose = end.flipped()
+            for kappa in (arc.kappa, -arc.kappa):
+                piece = Piece(-1, (ArcSegment(pose, seg.length, kappa),))
+                dp, dt = pose_gap(piece.end, man.p.flipped())
+                if dp <= END_TOL and dt <= END_TOL:
+                    out.append(Rest(pose, (piece,)))
+                    break
+    return out
+
+
 def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, start: Pose,
               goal: Pose, model: CostModel, man_start: Maneuvers, man_goal: Maneuvers,
-              validated: bool) -> NearPath | None:
-    """The cheaper of the two paths that need not use the net (:class:`NearPath`), or
+              validated: bool, cutoff: float = math.inf) -> NearPath | None:
+    """The cheapest of the paths that need not use the net (:class:`NearPath`), or
     None: the start merged onto the line that ends at ``G`` with its heading and run
     along it into ``G``; the start's own line run along from ``S`` and diverged off
-    into ``G``. Built by Procedure Merge (Diverge) on that line, validated; costed like
-    the net's ends (``c2`` per metre of end portions and of the line, which follows
-    no wall of the net's, and the penalties of their stops)."""
+    into ``G``, both built by Procedure Merge (Diverge) on that line; and the direct
+    joins (:mod:`planner.query.direct`) from ``S`` or a cusp one backward arc away
+    (:func:`backing_rests`) into ``G`` or such a cusp before it, cheaper than ``cutoff``
+    and the heading-line paths. All validated; costed like the net's ends (``c2`` per
+    metre of end portions and of the line, which follows no wall of the net's, and the
+    penalties of their stops)."""
     out: NearPath | None = None
     one = np.zeros(1, dtype=np.intp)
     line_g = pose_line(world, limits.r0, goal, n_spines + 1, ahead=False)
@@ -151,4 +186,10 @@ def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, s
                     + model.stops_cost([1, *(p.direction for p in d.end_pieces)]))
             if starts_at(pieces, start) and (out is None or cost < out.cost):
                 out = NearPath(cost, pieces)
+    best = min(cutoff, out.cost) if out is not None else cutoff
+    join = direct_join(world, limits, [Rest(start), *backing_rests(man_start, goal=False)],
+                       [Rest(goal), *backing_rests(man_goal, goal=True)], model.c2,
+                       model.stops_cost, best)
+    if join is not None:
+        out = NearPath(join.cost, join.pieces)
     return out

@@ -622,7 +622,8 @@ class QueryPlanner:
                 near_tried = True
                 near = near_path(self.world, self.limits, self.max_maneuvers,
                                  len(self.spines), start, goal, model, sides[0].maneuvers,
-                                 sides[1].maneuvers, validated)
+                                 sides[1].maneuvers, validated,
+                                 math.inf if exhaustive else best)
             if near is not None:
                 best = min(best, near.cost)
             cut = math.inf if exhaustive else best

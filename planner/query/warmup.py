@@ -45,6 +45,7 @@ from planner.endportions.kernels import (
     wall_cells,
 )
 from planner.parallel import LAUNCH_LOCK
+from planner.query.direct import join_candidates
 from planner.query.geodesic import close_cells, grid_steps
 from planner.query.search import astar_csr, extend_reached
 from planner.world.kernels import ray_walk
@@ -127,6 +128,9 @@ def warm_up() -> None:
                          0.0, 0.0, 5.0, ro_a, ro_b, 1e-9, 1e-13)
     for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
         join_clear(0.0, 0.0, 0.0, 1.0, 1.0, 0.5, 0.1, la, lb, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1)
+    # The direct joins' shapes (their tables are plain arrays).
+    join_candidates(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, np.ones(4), np.ones(4), np.ones(2), 1, 0.5,
+                    4.9, 1e-9, 4)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
                        [0.0, 1.0, 0.0, 1.0, 0.5]])
     clearance_proofs(np.array([PROOF_LINE, PROOF_ARC, PROOF_SPIRAL], dtype=np.int64), proofs,

@@ -403,8 +403,12 @@ def test_planner_threads_change_the_time_not_the_path(offices: list[Office]) -> 
 
 def test_only_the_chosen_ends_are_assembled(offices: list[Office]) -> None:
     office = offices[0]
-    for start, goal in room_queries(office, 3, seed=31):
-        res = office.planner.query(start, goal)
+    results = [office.planner.query(start, goal)
+               for start, goal in room_queries(office, 3, seed=31)]
+    # A path that needs no net (a direct join, docs/query.md "Near goals") assembles no end.
+    through_net = [res for res in results if res.search is not None]
+    assert through_net
+    for res in through_net:
         ends = (*res.sources, *res.targets)
         built = [e for e in ends if "_built" in vars(e)]
         assert len(ends) > 2 and len(built) == 2, (len(ends), built)
@@ -686,14 +690,18 @@ def test_a_robot_at_rest_drives_one_smooth_piece_to_the_goal(
     hall: QueryPlanner, start: Pose, goal: Pose, cost: str
 ) -> None:
     """At rest at S (curvature 0, a spiral's end) the robot leaves on the smooth piece's
-    first spiral, and arrives at G on its last: where no reversal is needed the path is
-    one smooth piece from S to G, and it never stops without reversing."""
+    first spiral, and arrives at G on its last: the path never stops without reversing,
+    and without a reversal it is one smooth piece from S to G. (A reversal is there only
+    where the cost prefers it: backing up a little before a short join into G may cost
+    less than a loop forward, even with the sonar cost's reversal penalty.)"""
     pts = np.array([[start.x, start.y], [goal.x, goal.y]])
     assume(bool(np.all(HALL.distance(pts) >= HALL_CLEARANCE)))
     res = hall.query(start, goal, cost=cost)
     assert [str(v) for v in validate(res.path, HALL, LIMITS)] == []
     assert res.path.non_cusp_stops == 0
-    assert res.path.reversals == 0
+    if res.path.reversals:
+        assert len(res.path.pieces) == res.path.reversals + 1
+        return
     (piece,) = res.path.pieces
     assert piece.smooth and piece.direction == 1
     assert _pose_close(piece.start, start) and _pose_close(piece.end, goal)

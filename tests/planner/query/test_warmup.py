@@ -9,7 +9,7 @@ import numpy as np
 from planner.curves import kernels as curve_kernels
 from planner.endportions import kernels as merge_kernels
 from planner.geometry import Pose
-from planner.query import search
+from planner.query import direct, search
 from planner.query.warmup import warm_up
 from planner.world import World, synthetic_office_layout
 
@@ -23,7 +23,7 @@ def test_warm_up_covers_every_signature_a_query_uses() -> None:
 
     warm_up()
     dispatchers = {f"{mod.__name__}.{name}": f
-                   for mod in (curve_kernels, merge_kernels, search)
+                   for mod in (curve_kernels, merge_kernels, search, direct)
                    for name in dir(mod) if hasattr(f := getattr(mod, name), "signatures")}
     assert len(dispatchers) > 10
     before = {name: len(f.signatures) for name, f in dispatchers.items()}

@@ -1,0 +1,411 @@
+"""Direct joins: one smooth piece from a pose at rest into ``G``, without the net.
+
+A goal a few metres from the start is often best reached by a short curve of the
+robot's own rather than by the net or a heading line: from the start (or from a cusp of
+the start's maneuvers, where the robot is at rest after driving backward) one smooth
+forward piece made of lines and Kanayama's cubic spirals that ends at ``G`` with its
+heading. Two shapes are solved for in closed form or by a one-dimensional root search:
+
+- **line, spiral, line** (``LTL``): one spiral of deflection ``theta_G - theta_P`` (or
+  that less a full turn) of size ``d``, between a line along the pose's heading and a
+  line along ``G``'s; for each ``d`` the two line lengths solve a 2 x 2 linear system,
+  and the sizes where one of them is zero are solved for too;
+- **spiral, line, spiral** (``TLT``): a turn of deflection ``delta_1`` either way, a
+  line, and a turn either way that completes the heading change, each spiral of a fixed
+  multiple of its least size; the line must be parallel to the heading between them,
+  which is a root in ``delta_1``, bracketed on a grid and refined by bisection.
+
+Every joint has curvature 0, so the piece is C2; every spiral is at least as large as
+``d_min`` (4.13), so it meets ``kappa_max`` and ``kappa_dot_max``; the robot drives the
+piece without stopping. Candidates are tried in the order of their cost and each is
+validated (clearance, limits, continuity) before it is returned. These joins are our
+extension of the thesis, which brings every path onto the net (VI); they compete with
+the net's paths and the heading-line paths by cost (``docs/query.md``, "Near goals").
+
+Lengths in [m], angles in [rad].
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+
+from planner.curves.path import Line, LineSpec, Path, Piece, SegmentSpec, SpiralSpec
+from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D
+from planner.curves.validator import validate
+from planner.geometry import FloatArray, Pose, wrap_angle
+from planner.limits import Limits
+from planner.world.model import World
+
+__all__ = ["DirectJoin", "Rest", "direct_join", "join_shapes"]
+
+#: Multiples of a spiral's least size tried (the least size first).
+SIZE_SCALES = (1.0, 1.3, 1.7, 2.2, 3.0)
+
+#: Step of the grid of first deflections on which the ``TLT`` roots are bracketed [rad].
+GRID_STEP = math.radians(1.0)
+
+#: The longest join tried from a pose ``P``: :data:`MAX_STRETCH` times the distance
+#: from ``P`` to ``G`` and :data:`MAX_LOOPS` circles of radius ``1 / kappa_max`` (a
+#: longer curve of the robot's own is where the net does better).
+MAX_STRETCH = 4.0
+
+
+MAX_LOOPS = 2.0
+
+#: Largest number of candidates validated per query: they are tried in the order of
+#: their cost, and the cheapest clear one is the answer.
+MAX_VALIDATED = 16
+
+#: Spacing of the samples that screen a candidate against the walls before it is
+#: validated [m] (a sample nearer a wall than r0 rules it out; the validator decides).
+_SAMPLE_STEP = 0.05
+
+#: A line shorter than this is left out [m]; one shorter than minus this is infeasible.
+_LINE_TOL = 1e-9
+
+#: Largest gap between a join's end and ``G`` [m] / [rad].
+_END_TOL = 1e-6
+
+#: A change of the second deflection larger than this between grid neighbours is its
+#: wrap-around, not a root [rad].
+_WRAP_JUMP = 1.0
+
+#: Points and relative margin of the table of least spiral sizes (:class:`_Tables`).
+_TABLE_POINTS = 2048
+
+
+_TABLE_MARGIN = 1e-3
+
+#: The size scales the ``TLT`` joins try (the first of :data:`SIZE_SCALES`).
+_TLT_SCALES = 3
+
+#: Bisection steps of a ``TLT`` root (the bracket shrinks by 2**-40).
+_BISECT = 40
+
+
+@dataclass(frozen=True)
+class Rest:
+    """A pose where the robot is at rest at one end of a join without a stop that is
+    not a cusp: ``S`` or ``G`` itself, or a cusp reached from ``S`` by ``pieces`` driven
+    backward (a start rest), or one from which ``pieces`` back into ``G`` (a goal rest).
+
+    Attributes
+    ----------
+    pose
+        Where the join starts (a start rest) or ends (a goal rest).
+    pieces
+        The pieces from ``S`` to ``pose``, or from ``pose`` to ``G`` (none at ``S``, ``G``).
+    """
+
+    pose: Pose
+    pieces: tuple[Piece, ...] = ()
+
+    @property
+    def length(self) -> float:
+        """Length of :attr:`pieces` [m]."""
+        return float(sum(piece.length for piece in self.pieces))
+
+    @property
+    def directions(self) -> tuple[int, ...]:
+        """Directions of :attr:`pieces`."""
+        return tuple(piece.direction for piece in self.pieces)
+
+
+@dataclass(frozen=True)
+class DirectJoin:
+    """A validated direct join: the whole path and its cost.
+
+    Attributes
+    ----------
+    cost
+        Its cost under the caller's model.
+    pieces
+        The rest's prefix, then the one smooth piece into ``G``.
+    """
+
+    cost: float
+    pieces: tuple[Piece, ...]
+
+
+def _d_min(alpha: FloatArray, kappa_max: float, kappa_dot_max: float) -> FloatArray:
+    """Least size of spirals of deflections ``|alpha|`` within both bounds (4.13) [m]."""
+    a = np.abs(alpha)
+    d_a = np.asarray(D(a), dtype=float)
+    return np.maximum(1.5 * a * d_a / kappa_max, d_a * np.sqrt(6.0 * a / kappa_dot_max))
+
+
+@dataclass(frozen=True)
+class _Tables:
+    """Per deflection ``|alpha|`` on a uniform grid from 0 to ``ALPHA_MAX``
+    (:data:`_TABLE_POINTS` points): the size a join gives a spiral (the least size
+    raised by :data:`_TABLE_MARGIN`; every solve and its construction use the same
+    interpolated sizes) and ``D`` (4.3: size over length)."""
+
+    size: FloatArray
+    ratio: FloatArray
+
+
+@lru_cache(maxsize=16)
+def _tables(kappa_max: float, kappa_dot_max: float) -> _Tables:
+    grid = np.linspace(0.0, ALPHA_MAX, _TABLE_POINTS)
+    ratio = np.asarray(D(grid), dtype=float)
+    return _Tables((1.0 + _TABLE_MARGIN) * _d_min(grid, kappa_max, kappa_dot_max), ratio)
+
+
+@njit(cache=True, nogil=True)
+def _lookup(table: np.ndarray, alpha: float) -> float:
+    """Linear interpolation of ``table`` (uniform on [0, ALPHA_MAX]) at ``|alpha|``."""
+    x = abs(alpha) / ALPHA_MAX * (table.shape[0] - 1)
+    i = min(int(x), table.shape[0] - 2)
+    f = x - i
+    return table[i] * (1.0 - f) + table[i + 1] * f
+
+
+@njit(cache=True, nogil=True)
+def _tlt_residual(d1: float, s1: float, s2: float, scale: float, px: float, py: float,
+                  pth: float, gx: float, gy: float, delta: float, size: np.ndarray
+                  ) -> tuple[float, float, float, float, float]:
+    """The ``TLT`` join with first deflection ``s1 d1``: the line's offset from the
+    heading between the turns (zero at a join), its length, the second deflection's
+    magnitude and both sizes."""
+    a1 = s1 * d1
+    d2 = (s2 * (delta - a1)) % (2.0 * math.pi)
+    size1 = scale * _lookup(size, a1)
+    size2 = scale * _lookup(size, d2)
+    c1 = pth + 0.5 * a1
+    phi = pth + a1
+    c2 = phi + 0.5 * s2 * d2
+    rx = gx - px - size1 * math.cos(c1) - size2 * math.cos(c2)
+    ry = gy - py - size1 * math.sin(c1) - size2 * math.sin(c2)
+    cross = math.cos(phi) * ry - math.sin(phi) * rx
+    along = math.cos(phi) * rx + math.sin(phi) * ry
+    return cross, along, d2, size1, size2
+
+
+#: Columns of :func:`join_candidates`' rows: line, deflection and size of the first
+#: spiral, line, deflection and size of the second (0, 0 when there is none), line,
+#: and the whole length (approximate: the tabled ``D``) [m] / [rad].
+_L1, _A1, _D1, _L2, _A2, _D2, _L3, _LEN = range(8)
+
+
+@njit(cache=True, nogil=True)
+def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth: float,
+                    size: np.ndarray, ratio: np.ndarray, scales: np.ndarray, n_tlt: int,
+                    step: float, alpha_max: float, line_tol: float, bisect: int
+                    ) -> np.ndarray:
+    """Every ``LTL`` and ``TLT`` join from ``(px, py, pth)`` into ``(gx, gy, gth)``
+    (module docstring), one row each (columns :data:`_L1` ...), unordered; ``size`` and
+    ``ratio`` are :class:`_Tables`' columns, ``scales`` the size multiples (the first
+    ``n_tlt`` for ``TLT``), ``step`` the root grid's step."""
+    two_pi = 2.0 * math.pi
+    delta = gth - pth
+    w = (delta + math.pi) % two_pi - math.pi
+    vx, vy = gx - px, gy - py
+    usx, usy = math.cos(pth), math.sin(pth)
+    ugx, ugy = math.cos(gth), math.sin(gth)
+    n_grid = int(alpha_max / step)
+    cap = 2 * (scales.shape[0] + 2) + 4 * n_tlt * 16
+    out = np.zeros((cap, 8))
+    m = 0
+    # LTL: one spiral of deflection w or w less a full turn.
+    for branch in range(2):
+        alpha = w if branch == 0 else w - math.copysign(two_pi, w)
+        if alpha == 0.0 or abs(alpha) > alpha_max:
+            continue
+        least = _lookup(size, alpha)
+        cx, cy = math.cos(pth + 0.5 * alpha), math.sin(pth + 0.5 * alpha)
+        det = usx * ugy - usy * ugx
+        det2 = cx * ugy - cy * ugx
+        det3 = usx * cy - usy * cx
+        for k in range(scales.shape[0] + 2):
+            if k < scales.shape[0]:
+                if abs(det) <= 1e-9:
+                    continue
+                d = scales[k] * least
+                rx, ry = vx - d * cx, vy - d * cy
+                l1 = (rx * ugy - ry * ugx) / det
+                l2 = (usx * ry - usy * rx) / det
+            elif k == scales.shape[0]:
+                if abs(det2) <= 1e-9:
+                    continue
+                l1 = 0.0
+                d = (vx * ugy - vy * ugx) / det2
+                l2 = (cx * vy - cy * vx) / det2
+            else:
+                if abs(det3) <= 1e-9:
+                    continue
+                l1 = (vx * cy - vy * cx) / det3
+                d = (usx * vy - usy * vx) / det3
+                l2 = 0.0
+            if l1 < -line_tol or l2 < -line_tol or not d >= least or m >= cap:
+                continue
+            l1, l2 = max(l1, 0.0), max(l2, 0.0)
+            out[m, _L1] = l1
+            out[m, _A1] = alpha
+            out[m, _D1] = d
+            out[m, _L2] = l2
+            out[m, _LEN] = l1 + d / _lookup(ratio, alpha) + l2
+            m += 1
+    # TLT: a turn either way, a line, a turn either way; roots in the first deflection.
+    for s1 in (1.0, -1.0):
+        for s2 in (1.0, -1.0):
+            for k in range(n_tlt):
+                scale = scales[k]
+                f_prev, _, d2_prev, _, _ = _tlt_residual(step, s1, s2, scale, px, py, pth,
+                                                         gx, gy, delta, size)
+                for g in range(2, n_grid + 1):
+                    d1 = g * step
+                    f, _, d2, _, _ = _tlt_residual(d1, s1, s2, scale, px, py, pth, gx, gy,
+                                                   delta, size)
+                    usable = (d2 > 1e-3 * step and d2 <= alpha_max and d2_prev > 1e-3 * step
+                              and d2_prev <= alpha_max and abs(d2 - d2_prev) < _WRAP_JUMP)
+                    if usable and (f > 0.0) != (f_prev > 0.0) and m < cap:
+                        lo, hi, f_lo = d1 - step, d1, f_prev
+                        for _ in range(bisect):
+                            mid = 0.5 * (lo + hi)
+                            f_mid = _tlt_residual(mid, s1, s2, scale, px, py, pth, gx, gy,
+                                                  delta, size)[0]
+                            if (f_mid > 0.0) == (f_lo > 0.0):
+                                lo, f_lo = mid, f_mid
+                            else:
+                                hi = mid
+                        root = 0.5 * (lo + hi)
+                        _, along, d2r, size1, size2 = _tlt_residual(
+                            root, s1, s2, scale, px, py, pth, gx, gy, delta, size)
+                        if along >= -line_tol and 0.0 < d2r <= alpha_max:
+                            a1, a2 = s1 * root, s2 * d2r
+                            out[m, _A1] = a1
+                            out[m, _D1] = size1
+                            out[m, _L2] = max(along, 0.0)
+                            out[m, _A2] = a2
+                            out[m, _D2] = size2
+                            out[m, _LEN] = (size1 / _lookup(ratio, a1) + max(along, 0.0)
+                                            + size2 / _lookup(ratio, a2))
+                            m += 1
+                    f_prev, d2_prev = f, d2
+    return out[:m]
+
+
+def _specs(row: FloatArray, kappa_max: float, kappa_dot_max: float
+           ) -> tuple[SegmentSpec, ...] | None:
+    """The segment shapes of a :func:`join_candidates` row, None when a spiral breaks a
+    bound (the tabled sizes may fall below the least size between the table's points)."""
+    out: list[SegmentSpec] = []
+    if row[_L1] > _LINE_TOL:
+        out.append(LineSpec(float(row[_L1])))
+    for a_col, d_col, l_col in ((_A1, _D1, _L2), (_A2, _D2, _L3)):
+        alpha, d = float(row[a_col]), float(row[d_col])
+        if d > 0.0:
+            if not d >= float(_d_min(np.array([alpha]), kappa_max, kappa_dot_max)[0]):
+                return None
+            out.append(SpiralSpec(CubicSpiral.from_size(d, alpha)))
+        if row[l_col] > _LINE_TOL:
+            out.append(LineSpec(float(row[l_col])))
+    return tuple(out)
+
+
+def join_shapes(p: Pose, goal: Pose, kappa_max: float, kappa_dot_max: float
+                ) -> FloatArray:
+    """Every ``LTL`` and ``TLT`` join from ``p`` into ``goal`` (module docstring), as
+    :func:`join_candidates` rows, shortest first; nothing is checked against the walls
+    here."""
+    t = _tables(float(kappa_max), float(kappa_dot_max))
+    rows = join_candidates(p.x, p.y, p.theta, goal.x, goal.y, goal.theta, t.size, t.ratio,
+                           np.array(SIZE_SCALES), _TLT_SCALES, GRID_STEP, ALPHA_MAX,
+                           _LINE_TOL, _BISECT)
+    return rows[np.argsort(rows[:, _LEN], kind="stable")]
+
+
+def _ends_at(piece: Piece, goal: Pose) -> bool:
+    end = piece.end
+    return (end.distance_to(goal) <= _END_TOL
+            and abs(wrap_angle(end.theta - goal.theta)) <= _END_TOL)
+
+
+def _screen(piece: Piece, world: World, r0: float) -> bool:
+    """Whether ``piece`` may be clear: its lines exactly, its spirals at samples
+    :data:`_SAMPLE_STEP` apart (a necessary test; the validator decides)."""
+    for seg in piece.segments:
+        if isinstance(seg, Line):
+            end = seg.end(1)
+            if not world.segment_is_clear((seg.start.x, seg.start.y), (end.x, end.y), r0):
+                return False
+            continue
+        n = max(2, math.ceil(seg.length / _SAMPLE_STEP) + 1)
+        xy = seg.poses(np.linspace(0.0, seg.length, n))[:, :2]
+        if not bool(np.all(world.is_clear(xy, r0))):
+            return False
+    return True
+
+
+def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
+                goals: Sequence[Rest], c2: float, stops_cost: Callable[[Sequence[int]], float],
+                cutoff: float = math.inf) -> DirectJoin | None:
+    """The cheapest valid direct join from one of ``starts`` into one of ``goals`` that
+    costs less than ``cutoff``, or None.
+
+    Parameters
+    ----------
+    world, limits
+        The world and the robot's limits the join is validated in.
+    starts, goals
+        Where the join may start and end (:class:`Rest`); every pair of a start with
+        ``G`` itself or of ``S`` itself with a goal is tried (the first of each list must
+        be ``S`` and ``G``).
+    c2
+        Cost per metre of the whole path.
+    stops_cost
+        The penalties of the stops between pieces of the given directions.
+    cutoff
+        Only joins cheaper than this are tried.
+
+    The joins tried are no longer than :data:`MAX_STRETCH` and :data:`MAX_LOOPS` allow;
+    at most :data:`MAX_VALIDATED` candidates are validated, in the order of their cost.
+    """
+    if not starts or not goals or starts[0].pieces or goals[0].pieces:
+        raise ValueError("the first start and goal rests must be S and G themselves")
+    pairs = [(a, goals[0]) for a in starts] + [(starts[0], b) for b in goals[1:]]
+    loop = 2.0 * math.pi / limits.kappa_max
+    # Best first over the pairs (keyed by a lower bound on any join's cost: at least the
+    # distance, and the heading change at curvature kappa_max) and their candidates
+    # (keyed by their cost): the candidates are validated in the order of their cost, a
+    # pair's made only once a candidate of that cost could come from it.
+    heap: list[tuple[float, int, int, FloatArray | None, float]] = []
+    for k, (a, b) in enumerate(pairs):
+        base = c2 * (a.length + b.length) + stops_cost([*a.directions, 1, *b.directions])
+        turn = abs(wrap_angle(b.pose.theta - a.pose.theta)) / limits.kappa_max
+        low = base + c2 * max(a.pose.distance_to(b.pose), turn)
+        if low < cutoff:
+            heap.append((low, 0, k, None, base))
+    heapq.heapify(heap)
+    validated = 0
+    while heap and validated < MAX_VALIDATED:
+        _, _, k, row, base = heapq.heappop(heap)
+        a, b = pairs[k]
+        if row is None:
+            longest = MAX_STRETCH * a.pose.distance_to(b.pose) + MAX_LOOPS * loop
+            for i, r in enumerate(join_shapes(a.pose, b.pose, limits.kappa_max,
+                                              limits.kappa_dot_max)):
+                cost = base + c2 * float(r[_LEN])
+                if cost < cutoff and r[_LEN] <= longest:
+                    heapq.heappush(heap, (cost, 1 + i, k, r, base))
+            continue
+        validated += 1
+        specs = _specs(row, limits.kappa_max, limits.kappa_dot_max)
+        if specs is None:
+            continue
+        piece = Piece.chain(a.pose, 1, specs, smooth=True)
+        cost = base + c2 * piece.length
+        if not (cost < cutoff and _ends_at(piece, b.pose) and _screen(piece, world, limits.r0)):
+            continue
+        pieces = (*a.pieces, piece, *b.pieces)
+        if not validate(Path(pieces), world, limits, single_smooth=True):
+            return DirectJoin(cost, pieces)
+    return None

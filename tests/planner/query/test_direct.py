@@ -1,0 +1,141 @@
+"""Direct joins: one smooth piece of lines and cubic spirals from a pose at rest into G."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from planner.config import load_config
+from planner.curves import Path, validate
+from planner.curves.path import Line, Piece, SpiralSegment
+from planner.curves.spiral import CubicSpiral, d_min
+from planner.endportions import Maneuvers
+from planner.geometry import Pose, wrap_angle
+from planner.query import QueryPlanner
+from planner.query.direct import Rest, _specs, direct_join, join_shapes
+from planner.query.near import backing_rests
+from planner.roadmaps import build_smooth_net
+from planner.world import World
+from tests.budget import examples
+
+CFG = load_config(None)
+LIMITS = CFG.limits()
+
+# An empty 40 x 40 m room: the shapes' geometry alone decides, far from every wall.
+OPEN = World.from_polygons([[-20, -20], [20, -20], [20, 20], [-20, 20]], name="open")
+
+poses = st.builds(Pose, st.floats(-4.0, 4.0), st.floats(-4.0, 4.0),
+                  st.floats(-math.pi, math.pi))
+
+
+def _close(a: Pose, b: Pose, tol: float = 1e-6) -> bool:
+    return a.distance_to(b) <= tol and abs(wrap_angle(a.theta - b.theta)) <= tol
+
+
+@settings(max_examples=examples(60))
+@given(poses, poses)
+def test_every_shape_ends_at_the_goal_and_keeps_the_limits(p: Pose, g: Pose) -> None:
+    """Every line-spiral-line and spiral-line-spiral join the solver gives, built, starts
+    at ``p``, ends at ``g`` with its heading, has about the length the solver gave, and is
+    one smooth piece the validator accepts (continuity, curvature, curvature rate)."""
+    assume(p.distance_to(g) > 0.1)
+    rows = join_shapes(p, g, LIMITS.kappa_max, LIMITS.kappa_dot_max)
+    assume(rows.shape[0] > 0)
+    for row in rows[:6]:
+        specs = _specs(row, LIMITS.kappa_max, LIMITS.kappa_dot_max)
+        if specs is None:  # a tabled size below the least one: never built
+            continue
+        piece = Piece.chain(p, 1, specs, smooth=True)
+        assert _close(piece.end, g), (piece.end, g)
+        # The solver's length comes from a table of D (4.3), interpolated: it orders the
+        # candidates; the cost of a join is its built length.
+        assert piece.length == pytest.approx(float(row[-1]), rel=1e-4)
+        # The validator's own rules, away from the walls (the room is 40 m wide).
+        assume(max(abs(p.x), abs(p.y)) + piece.length < 19.0)
+        assert [str(v) for v in validate(Path((piece,)), OPEN, LIMITS,
+                                         single_smooth=True)] == []
+
+
+@settings(max_examples=examples(30))
+@given(poses, poses)
+def test_shapes_come_shortest_first_and_never_below_the_distance(p: Pose, g: Pose) -> None:
+    rows = join_shapes(p, g, LIMITS.kappa_max, LIMITS.kappa_dot_max)
+    lengths = rows[:, -1]
+    assert np.all(np.diff(lengths) >= 0.0)
+    assert np.all(lengths >= p.distance_to(g) - 1e-9)
+    turn = abs(wrap_angle(g.theta - p.theta)) / LIMITS.kappa_max
+    assert np.all(lengths >= turn - 1e-9)
+
+
+def test_a_u_turn_beside_the_start_is_one_half_turn_spiral() -> None:
+    """A goal 1.2 m to the left, facing back: one cubic spiral of 180 degrees whose size
+    is that offset (it is larger than the least size), no line and no stop."""
+    assert d_min(math.pi, LIMITS.kappa_max, LIMITS.kappa_dot_max) < 1.2
+    start, goal = Pose(0.0, 0.0, 0.0), Pose(0.0, 1.2, math.pi)
+    join = direct_join(OPEN, LIMITS, [Rest(start)], [Rest(goal)], 1.0, lambda d: 0.0)
+    assert join is not None
+    (piece,) = join.pieces
+    (seg,) = piece.segments
+    assert isinstance(seg, SpiralSegment) and piece.smooth
+    assert seg.spiral.alpha == pytest.approx(math.pi)
+    assert seg.length == pytest.approx(CubicSpiral.from_size(1.2, math.pi).length, rel=1e-9)
+    assert join.cost == pytest.approx(seg.length)
+
+
+def test_a_goal_on_a_parallel_line_is_a_lane_change() -> None:
+    """A goal 3 m ahead and 0.8 m to the side, same heading: two spirals turning opposite
+    ways (an S-curve), possibly with a line between, shorter than any path with a turn
+    around."""
+    start, goal = Pose(0.0, 0.0, 0.0), Pose(3.0, 0.8, 0.0)
+    join = direct_join(OPEN, LIMITS, [Rest(start)], [Rest(goal)], 1.0, lambda d: 0.0)
+    assert join is not None
+    (piece,) = join.pieces
+    spirals = [s for s in piece.segments if isinstance(s, SpiralSegment)]
+    assert len(spirals) == 2 and spirals[0].spiral.alpha * spirals[1].spiral.alpha < 0.0
+    assert all(isinstance(s, SpiralSegment | Line) for s in piece.segments)
+    assert piece.length < 3.5
+
+
+def test_nothing_cheaper_than_the_cutoff_nor_through_a_wall() -> None:
+    """The cutoff bounds the cost; a wall across every short join leaves none."""
+    start, goal = Pose(0.0, 0.0, 0.0), Pose(0.0, 1.2, math.pi)
+    assert direct_join(OPEN, LIMITS, [Rest(start)], [Rest(goal)], 1.0, lambda d: 0.0,
+                       cutoff=2.0) is None
+    walled = World.from_polygons([[-20, -20], [20, -20], [20, 20], [-20, 20]],
+                                 [[[0.5, -3.0], [0.7, -3.0], [0.7, 3.0], [0.5, 3.0]]],
+                                 name="walled")
+    near = direct_join(walled, LIMITS, [Rest(start)], [Rest(goal)], 1.0, lambda d: 0.0)
+    assert near is None or [str(v) for v in validate(Path(near.pieces), walled, LIMITS)] == []
+
+
+@settings(max_examples=examples(20))
+@given(poses, st.booleans())
+def test_backing_rests_are_one_clear_backward_arc_from_s_or_into_g(p: Pose, goal: bool) -> None:
+    """A start rest is reached from ``S`` by one backward arc, a goal rest backs into
+    ``G`` by one; both arcs keep clearance (they lie within their circle's extent)."""
+    man = Maneuvers(p.flipped() if goal else p, OPEN, LIMITS)
+    rests = backing_rests(man, goal=goal)
+    assert rests
+    for rest in rests:
+        (piece,) = rest.pieces
+        assert piece.direction == -1
+        ends = (piece.start, piece.end) if not goal else (piece.end, piece.start)
+        assert _close(ends[0], p) and _close(ends[1], rest.pose)
+        assert [str(v) for v in validate(Path((piece,)), OPEN, LIMITS,
+                                         require_smooth_middle=False)] == []
+
+
+def test_a_u_turn_goal_in_a_hall_is_reached_without_the_net() -> None:
+    """The planner takes the direct join where it is the cheapest path: a goal 1.2 m
+    beside the start facing back, in a hall with room for it."""
+    hall = World.from_polygons([[0, 0], [20, 0], [20, 12], [0, 12]], name="hall")
+    planner = QueryPlanner(hall, build_smooth_net(hall, CFG), CFG)
+    start, goal = Pose(10.0, 5.0, 0.0), Pose(10.0, 6.2, math.pi)
+    res = planner.query(start, goal, cost="length")
+    assert res.search is None and len(res.path.pieces) == 1
+    assert res.path.length == pytest.approx(CubicSpiral.from_size(1.2, math.pi).length,
+                                            rel=1e-9)
