@@ -13,7 +13,7 @@ heading. Two shapes are solved for in closed form or by a one-dimensional root s
 - **spiral, line, spiral** (``TLT``): a turn of deflection ``delta_1`` either way, a
   line, and a turn either way that completes the heading change, each spiral of a fixed
   multiple of its least size; the line must be parallel to the heading between them,
-  which is a root in ``delta_1``, bracketed on a grid and refined by bisection.
+  which is a root in ``delta_1``, bracketed on a grid and refined by false position.
 
 Every joint has curvature 0, so the piece is C2; every spiral is at least as large as
 ``d_min`` (4.13), so it meets ``kappa_max`` and ``kappa_dot_max``; the robot drives the
@@ -41,15 +41,16 @@ from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D
 from planner.curves.validator import validate
 from planner.geometry import FloatArray, Pose, wrap_angle
 from planner.limits import Limits
+from planner.query.geodesic import FreeGrid
 from planner.world.model import World
 
-__all__ = ["DirectJoin", "Rest", "direct_join", "join_shapes"]
+__all__ = ["DirectJoin", "Rest", "direct_join", "join_shapes", "least_turn"]
 
 #: Multiples of a spiral's least size tried (the least size first).
 SIZE_SCALES = (1.0, 1.3, 1.7, 2.2, 3.0)
 
 #: Step of the grid of first deflections on which the ``TLT`` roots are bracketed [rad].
-GRID_STEP = math.radians(1.0)
+GRID_STEP = math.radians(2.0)
 
 #: The longest join tried from a pose ``P``: :data:`MAX_STRETCH` times the distance
 #: from ``P`` to ``G`` and :data:`MAX_LOOPS` circles of radius ``1 / kappa_max`` (a
@@ -62,6 +63,9 @@ MAX_LOOPS = 2.0
 #: Largest number of candidates validated per query: they are tried in the order of
 #: their cost, and the cheapest clear one is the answer.
 MAX_VALIDATED = 16
+
+#: :func:`join_candidates`' grid arguments when there is no grid.
+_NO_GRID = (np.zeros(0, dtype=np.bool_), 0.0, 0.0, 1.0, 0, 0)
 
 #: Spacing of the samples that screen a candidate against the walls before it is
 #: validated [m] (a sample nearer a wall than r0 rules it out; the validator decides).
@@ -86,8 +90,12 @@ _TABLE_MARGIN = 1e-3
 #: The size scales the ``TLT`` joins try (the first of :data:`SIZE_SCALES`).
 _TLT_SCALES = 3
 
-#: Bisection steps of a ``TLT`` root (the bracket shrinks by 2**-40).
-_BISECT = 40
+#: Most refinement steps of a ``TLT`` root, and the width of its bracket at which it
+#: stops [rad].
+_ROOT_STEPS = 60
+
+
+_ROOT_TOL = 1e-13
 
 
 @dataclass(frozen=True)
@@ -196,14 +204,60 @@ _L1, _A1, _D1, _L2, _A2, _D2, _L3, _LEN = range(8)
 
 
 @njit(cache=True, nogil=True)
+def _open_at(x: float, y: float, open_: np.ndarray, x0: float, y0: float, h: float, nx: int,
+             ny: int) -> bool:
+    """Whether ``(x, y)`` lies in an open cell of the grid (``FreeGrid``'s arrays)."""
+    i = math.floor((x - x0) / h)
+    j = math.floor((y - y0) / h)
+    if i < 0 or j < 0 or i >= nx or j >= ny:
+        return False
+    return bool(open_[j * nx + i])
+
+
+@njit(cache=True, nogil=True)
+def _row_open(row: np.ndarray, px: float, py: float, pth: float, ratio: np.ndarray,
+              open_: np.ndarray, x0: float, y0: float, h: float, nx: int, ny: int) -> bool:
+    """Whether the join of ``row`` from ``(px, py, pth)`` has every point about half a
+    cell apart in an open cell (headings in closed form, positions by the midpoint rule:
+    a screen, not a proof; the validator decides)."""
+    x, y, th = px, py, pth
+    ds = 0.5 * h
+    parts = ((row[_L1], 0.0), (row[_D1], row[_A1]), (row[_L2], 0.0), (row[_D2], row[_A2]),
+             (row[_L3], 0.0))
+    if not _open_at(x, y, open_, x0, y0, h, nx, ny):
+        return False
+    for size, alpha in parts:
+        if size <= 0.0:
+            continue
+        length = size if alpha == 0.0 else size / _lookup(ratio, alpha)
+        n = max(1, math.ceil(length / ds))
+        step = length / n
+        th0 = th
+        for k in range(n):
+            u = (k + 0.5) / n
+            mid = th0 + alpha * u * u * (3.0 - 2.0 * u)
+            x += step * math.cos(mid)
+            y += step * math.sin(mid)
+            if not _open_at(x, y, open_, x0, y0, h, nx, ny):
+                return False
+        th = th0 + alpha
+    return True
+
+
+@njit(cache=True, nogil=True)
 def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth: float,
                     size: np.ndarray, ratio: np.ndarray, scales: np.ndarray, n_tlt: int,
-                    step: float, alpha_max: float, line_tol: float, bisect: int
-                    ) -> np.ndarray:
+                    step: float, alpha_max: float, line_tol: float, iterations: int,
+                    root_tol: float, open_: np.ndarray, x0: float, y0: float, h: float,
+                    nx: int, ny: int) -> np.ndarray:
     """Every ``LTL`` and ``TLT`` join from ``(px, py, pth)`` into ``(gx, gy, gth)``
     (module docstring), one row each (columns :data:`_L1` ...), unordered; ``size`` and
     ``ratio`` are :class:`_Tables`' columns, ``scales`` the size multiples (the first
-    ``n_tlt`` for ``TLT``), ``step`` the root grid's step."""
+    ``n_tlt`` for ``TLT``), ``step`` the root grid's step; a root is refined by at most
+    ``iterations`` steps of false position, until its bracket is ``root_tol`` [rad] wide
+    or its residual 0. With a grid (``open_`` not empty: ``FreeGrid``'s open cells,
+    corner ``x0``, ``y0``, side ``h``, ``nx`` by ``ny``) the joins with a point in a
+    closed cell are left out (:func:`_row_open`)."""
     two_pi = 2.0 * math.pi
     delta = gth - pth
     w = (delta + math.pi) % two_pi - math.pi
@@ -267,16 +321,29 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
                     usable = (d2 > 1e-3 * step and d2 <= alpha_max and d2_prev > 1e-3 * step
                               and d2_prev <= alpha_max and abs(d2 - d2_prev) < _WRAP_JUMP)
                     if usable and (f > 0.0) != (f_prev > 0.0) and m < cap:
-                        lo, hi, f_lo = d1 - step, d1, f_prev
-                        for _ in range(bisect):
-                            mid = 0.5 * (lo + hi)
-                            f_mid = _tlt_residual(mid, s1, s2, scale, px, py, pth, gx, gy,
-                                                  delta, size)[0]
-                            if (f_mid > 0.0) == (f_lo > 0.0):
-                                lo, f_lo = mid, f_mid
-                            else:
-                                hi = mid
+                        # Illinois false position: the bracket [lo, hi] keeps the sign
+                        # change; a side kept twice has its value halved.
+                        lo, hi, f_lo, f_hi = d1 - step, d1, f_prev, f
+                        side = 0
                         root = 0.5 * (lo + hi)
+                        for _ in range(iterations):
+                            root = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+                            if not lo < root < hi:
+                                root = 0.5 * (lo + hi)
+                            f_mid = _tlt_residual(root, s1, s2, scale, px, py, pth, gx, gy,
+                                                  delta, size)[0]
+                            if f_mid == 0.0 or hi - lo <= root_tol:
+                                break
+                            if (f_mid > 0.0) == (f_lo > 0.0):
+                                lo, f_lo = root, f_mid
+                                if side == -1:
+                                    f_hi *= 0.5
+                                side = -1
+                            else:
+                                hi, f_hi = root, f_mid
+                                if side == 1:
+                                    f_lo *= 0.5
+                                side = 1
                         _, along, d2r, size1, size2 = _tlt_residual(
                             root, s1, s2, scale, px, py, pth, gx, gy, delta, size)
                         if along >= -line_tol and 0.0 < d2r <= alpha_max:
@@ -290,7 +357,12 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
                                             + size2 / _lookup(ratio, a2))
                             m += 1
                     f_prev, d2_prev = f, d2
-    return out[:m]
+    if open_.shape[0] == 0:
+        return out[:m]
+    keep = np.zeros(m, dtype=np.bool_)
+    for i in range(m):
+        keep[i] = _row_open(out[i], px, py, pth, ratio, open_, x0, y0, h, nx, ny)
+    return out[:m][keep]
 
 
 def _specs(row: FloatArray, kappa_max: float, kappa_dot_max: float
@@ -311,16 +383,28 @@ def _specs(row: FloatArray, kappa_max: float, kappa_dot_max: float
     return tuple(out)
 
 
-def join_shapes(p: Pose, goal: Pose, kappa_max: float, kappa_dot_max: float
-                ) -> FloatArray:
+def join_shapes(p: Pose, goal: Pose, kappa_max: float, kappa_dot_max: float,
+                grid: FreeGrid | None = None) -> FloatArray:
     """Every ``LTL`` and ``TLT`` join from ``p`` into ``goal`` (module docstring), as
-    :func:`join_candidates` rows, shortest first; nothing is checked against the walls
-    here."""
+    :func:`join_candidates` rows, shortest first; with ``grid``, those that pass its
+    screen (:func:`_row_open`), else unchecked against the walls."""
     t = _tables(float(kappa_max), float(kappa_dot_max))
     rows = join_candidates(p.x, p.y, p.theta, goal.x, goal.y, goal.theta, t.size, t.ratio,
                            np.array(SIZE_SCALES), _TLT_SCALES, GRID_STEP, ALPHA_MAX,
-                           _LINE_TOL, _BISECT)
+                           _LINE_TOL, _ROOT_STEPS, _ROOT_TOL,
+                           *(_NO_GRID if grid is None else
+                             (grid.open, grid.x0, grid.y0, grid.h, grid.nx, grid.ny)))
     return rows[np.argsort(rows[:, _LEN], kind="stable")]
+
+
+def least_turn(delta: float, limits: Limits) -> float:
+    """A lower bound on the length [m] of any join whose heading changes by ``delta``
+    [rad] up to full turns: its spirals turn by ``a = |wrap(delta)|`` at least in all,
+    each of deflection ``a_i`` is at least ``max(3 a_i / (2 kappa_max), sqrt(6 a_i /
+    kappa_dot_max))`` long (4.5, 4.7), and the square root of a sum is at most the sum of
+    the square roots."""
+    a = abs(wrap_angle(delta))
+    return max(1.5 * a / limits.kappa_max, math.sqrt(6.0 * a / limits.kappa_dot_max))
 
 
 def _ends_at(piece: Piece, goal: Pose) -> bool:
@@ -330,8 +414,8 @@ def _ends_at(piece: Piece, goal: Pose) -> bool:
 
 
 def _screen(piece: Piece, world: World, r0: float) -> bool:
-    """Whether ``piece`` may be clear: its lines exactly, its spirals at samples
-    :data:`_SAMPLE_STEP` apart (a necessary test; the validator decides)."""
+    """Whether ``piece`` may be clear (a necessary test; the validator decides): its
+    lines exactly, its spirals at samples :data:`_SAMPLE_STEP` apart."""
     for seg in piece.segments:
         if isinstance(seg, Line):
             end = seg.end(1)
@@ -347,7 +431,7 @@ def _screen(piece: Piece, world: World, r0: float) -> bool:
 
 def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
                 goals: Sequence[Rest], c2: float, stops_cost: Callable[[Sequence[int]], float],
-                cutoff: float = math.inf) -> DirectJoin | None:
+                cutoff: float = math.inf, grid: FreeGrid | None = None) -> DirectJoin | None:
     """The cheapest valid direct join from one of ``starts`` into one of ``goals`` that
     costs less than ``cutoff``, or None.
 
@@ -365,6 +449,9 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
         The penalties of the stops between pieces of the given directions.
     cutoff
         Only joins cheaper than this are tried.
+    grid
+        The world's open cells for the robot's disc, if made: a first screen of the
+        shapes (:func:`join_shapes`).
 
     The joins tried are no longer than :data:`MAX_STRETCH` and :data:`MAX_LOOPS` allow;
     at most :data:`MAX_VALIDATED` candidates are validated, in the order of their cost.
@@ -374,14 +461,14 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     pairs = [(a, goals[0]) for a in starts] + [(starts[0], b) for b in goals[1:]]
     loop = 2.0 * math.pi / limits.kappa_max
     # Best first over the pairs (keyed by a lower bound on any join's cost: at least the
-    # distance, and the heading change at curvature kappa_max) and their candidates
-    # (keyed by their cost): the candidates are validated in the order of their cost, a
-    # pair's made only once a candidate of that cost could come from it.
+    # distance, and the least length of spirals that turn by the heading change) and
+    # their candidates (keyed by their cost): the candidates are validated in the order
+    # of their cost, a pair's made only once a candidate of that cost could come from it.
     heap: list[tuple[float, int, int, FloatArray | None, float]] = []
     for k, (a, b) in enumerate(pairs):
         base = c2 * (a.length + b.length) + stops_cost([*a.directions, 1, *b.directions])
-        turn = abs(wrap_angle(b.pose.theta - a.pose.theta)) / limits.kappa_max
-        low = base + c2 * max(a.pose.distance_to(b.pose), turn)
+        low = base + c2 * max(a.pose.distance_to(b.pose),
+                              least_turn(b.pose.theta - a.pose.theta, limits))
         if low < cutoff:
             heap.append((low, 0, k, None, base))
     heapq.heapify(heap)
@@ -392,7 +479,7 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
         if row is None:
             longest = MAX_STRETCH * a.pose.distance_to(b.pose) + MAX_LOOPS * loop
             for i, r in enumerate(join_shapes(a.pose, b.pose, limits.kappa_max,
-                                              limits.kappa_dot_max)):
+                                              limits.kappa_dot_max, grid)):
                 cost = base + c2 * float(r[_LEN])
                 if cost < cutoff and r[_LEN] <= longest:
                     heapq.heappush(heap, (cost, 1 + i, k, r, base))
@@ -403,7 +490,8 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
             continue
         piece = Piece.chain(a.pose, 1, specs, smooth=True)
         cost = base + c2 * piece.length
-        if not (cost < cutoff and _ends_at(piece, b.pose) and _screen(piece, world, limits.r0)):
+        if not (cost < cutoff and _ends_at(piece, b.pose)
+                and _screen(piece, world, limits.r0)):
             continue
         pieces = (*a.pieces, piece, *b.pieces)
         if not validate(Path(pieces), world, limits, single_smooth=True):

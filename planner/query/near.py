@@ -26,6 +26,7 @@ from planner.geometry import Point, Pose, wrap_angle
 from planner.limits import Limits
 from planner.query.cost import CostModel
 from planner.query.direct import Rest, direct_join
+from planner.query.geodesic import FreeGrid
 from planner.roadmaps.spinenet import Spine, SpineKind
 from planner.world.contact import first_contact
 from planner.world.model import World
@@ -146,14 +147,16 @@ def backing_rests(man: Maneuvers, *, goal: bool) -> list[Rest]:
 
 def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, start: Pose,
               goal: Pose, model: CostModel, man_start: Maneuvers, man_goal: Maneuvers,
-              validated: bool, cutoff: float = math.inf) -> NearPath | None:
+              validated: bool, cutoff: float = math.inf, grid: FreeGrid | None = None
+              ) -> NearPath | None:
     """The cheapest of the paths that need not use the net (:class:`NearPath`), or
     None: the start merged onto the line that ends at ``G`` with its heading and run
     along it into ``G``; the start's own line run along from ``S`` and diverged off
     into ``G``, both built by Procedure Merge (Diverge) on that line; and the direct
     joins (:mod:`planner.query.direct`) from ``S`` or a cusp one backward arc away
     (:func:`backing_rests`) into ``G`` or such a cusp before it, cheaper than ``cutoff``
-    and the heading-line paths. All validated; costed like the net's ends (``c2`` per
+    and the heading-line paths (screened first on ``grid``, the open cells, if made).
+    All validated; costed like the net's ends (``c2`` per
     metre of end portions and of the line, which follows no wall of the net's, and the
     penalties of their stops)."""
     out: NearPath | None = None
@@ -189,7 +192,7 @@ def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, s
     best = min(cutoff, out.cost) if out is not None else cutoff
     join = direct_join(world, limits, [Rest(start), *backing_rests(man_start, goal=False)],
                        [Rest(goal), *backing_rests(man_goal, goal=True)], model.c2,
-                       model.stops_cost, best)
+                       model.stops_cost, best, grid)
     if join is not None:
         out = NearPath(join.cost, join.pieces)
     return out

@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from planner import parallel
 from planner.config import RobotConfig
 from planner.curves.path import Line, Path, Piece, Segment
+from planner.curves.spiral import r_min_circle
 from planner.curves.validator import PathInvariantError, check
 from planner.endportions.candidates import DivergeCandidate, EndReason, Entry, MergeCandidate
 from planner.endportions.index import SpineIndex
@@ -191,6 +192,11 @@ class _Ends:
     on_net: _Attached = field(default_factory=_Attached)
     #: The last search of the net (without twins), for the next round's.
     last_search: _LastSearch | None = None
+
+
+#: Goals within this many radii of the least admissible circle (``r_min_circle``) of the
+#: start get their near path before the net's first round, which then stays below it.
+NEAR_FIRST = 4.0
 
 
 #: Spines each end examines first (nearest first): at least this many, and every spine
@@ -589,12 +595,24 @@ class QueryPlanner:
         bounds = {False: (start, d_start, d_start, b_start),
                   True: (goal, d_goal, d_goal, b_goal)}
         reach = default_radius(self.limits, self.max_maneuvers)
-        for side in sides:
-            self._examine(side, start, goal, self._first_rows(side), ends, model, validated)
-        found: _Found | None = None
         # The best cost found so far, below which the spines' searches must stay (none in
         # the exhaustive reference).
         cut = math.inf
+        if s_to_g <= NEAR_FIRST * r_min_circle(self.limits.kappa_max):
+            # A goal this near is most often best reached without the net: its near path
+            # first, so that the first round's searches already stay below it. (Made
+            # later, it would give the same path: it is the cheapest of the same
+            # candidates, and the net's path wins where it costs less.)
+            near_tried = True
+            near = near_path(self.world, self.limits, self.max_maneuvers, len(self.spines),
+                             start, goal, model, sides[0].maneuvers, sides[1].maneuvers,
+                             validated, math.inf, self.free_grid)
+            if near is not None and not exhaustive:
+                cut = near.cost
+        for side in sides:
+            self._examine(side, start, goal, self._first_rows(side), ends, model, validated,
+                          cut)
+        found: _Found | None = None
         while True:
             for goal_end in (False, True):
                 mine = [sd for sd in sides if sd.goal == goal_end]
@@ -623,7 +641,7 @@ class QueryPlanner:
                 near = near_path(self.world, self.limits, self.max_maneuvers,
                                  len(self.spines), start, goal, model, sides[0].maneuvers,
                                  sides[1].maneuvers, validated,
-                                 math.inf if exhaustive else best)
+                                 math.inf if exhaustive else best, self._grid)
             if near is not None:
                 best = min(best, near.cost)
             cut = math.inf if exhaustive else best

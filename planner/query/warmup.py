@@ -129,8 +129,9 @@ def warm_up() -> None:
     for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
         join_clear(0.0, 0.0, 0.0, 1.0, 1.0, 0.5, 0.1, la, lb, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1)
     # The direct joins' shapes (their tables are plain arrays).
-    join_candidates(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, np.ones(4), np.ones(4), np.ones(2), 1, 0.5,
-                    4.9, 1e-9, 4)
+    for open_ in (np.zeros(0, dtype=bool), np.ones(4, dtype=bool)):
+        join_candidates(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, np.ones(4), np.ones(4), np.ones(2), 1,
+                        0.5, 4.9, 1e-9, 4, 1e-13, open_, 0.0, 0.0, 1.0, 2, 2)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
                        [0.0, 1.0, 0.0, 1.0, 0.5]])
     clearance_proofs(np.array([PROOF_LINE, PROOF_ARC, PROOF_SPIRAL], dtype=np.int64), proofs,

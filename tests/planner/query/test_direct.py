@@ -16,7 +16,7 @@ from planner.curves.spiral import CubicSpiral, d_min
 from planner.endportions import Maneuvers
 from planner.geometry import Pose, wrap_angle
 from planner.query import QueryPlanner
-from planner.query.direct import Rest, _specs, direct_join, join_shapes
+from planner.query.direct import Rest, _specs, direct_join, join_shapes, least_turn
 from planner.query.near import backing_rests
 from planner.roadmaps import build_smooth_net
 from planner.world import World
@@ -62,13 +62,14 @@ def test_every_shape_ends_at_the_goal_and_keeps_the_limits(p: Pose, g: Pose) -> 
 
 @settings(max_examples=examples(30))
 @given(poses, poses)
-def test_shapes_come_shortest_first_and_never_below_the_distance(p: Pose, g: Pose) -> None:
+def test_shapes_come_shortest_first_and_never_below_the_bounds(p: Pose, g: Pose) -> None:
+    """The shapes come shortest first, none shorter than the distance or than
+    :func:`least_turn` (the lower bound that orders the pairs of rests)."""
     rows = join_shapes(p, g, LIMITS.kappa_max, LIMITS.kappa_dot_max)
     lengths = rows[:, -1]
     assert np.all(np.diff(lengths) >= 0.0)
     assert np.all(lengths >= p.distance_to(g) - 1e-9)
-    turn = abs(wrap_angle(g.theta - p.theta)) / LIMITS.kappa_max
-    assert np.all(lengths >= turn - 1e-9)
+    assert np.all(lengths >= least_turn(g.theta - p.theta, LIMITS) - 1e-9)
 
 
 def test_a_u_turn_beside_the_start_is_one_half_turn_spiral() -> None:
