@@ -440,9 +440,8 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     world, limits
         The world and the robot's limits the join is validated in.
     starts, goals
-        Where the join may start and end (:class:`Rest`); every pair of a start with
-        ``G`` itself or of ``S`` itself with a goal is tried (the first of each list must
-        be ``S`` and ``G``).
+        Where the join may start and end (:class:`Rest`): every pair of a start and a
+        goal is tried (the first of each list must be ``S`` and ``G``).
     c2
         Cost per metre of the whole path.
     stops_cost
@@ -458,7 +457,7 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     """
     if not starts or not goals or starts[0].pieces or goals[0].pieces:
         raise ValueError("the first start and goal rests must be S and G themselves")
-    pairs = [(a, goals[0]) for a in starts] + [(starts[0], b) for b in goals[1:]]
+    pairs = [(a, b) for a in starts for b in goals]
     loop = 2.0 * math.pi / limits.kappa_max
     # Best first over the pairs (keyed by a lower bound on any join's cost: at least the
     # distance, and the least length of spirals that turn by the heading change) and

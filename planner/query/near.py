@@ -154,11 +154,11 @@ def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, s
     along it into ``G``; the start's own line run along from ``S`` and diverged off
     into ``G``, both built by Procedure Merge (Diverge) on that line; and the direct
     joins (:mod:`planner.query.direct`) from ``S`` or a cusp one backward arc away
-    (:func:`backing_rests`) into ``G`` or such a cusp before it, cheaper than ``cutoff``
-    and the heading-line paths (screened first on ``grid``, the open cells, if made).
-    All validated; costed like the net's ends (``c2`` per
-    metre of end portions and of the line, which follows no wall of the net's, and the
-    penalties of their stops)."""
+    (:func:`backing_rests`) into ``G`` or such a cusp before it (every pair), cheaper
+    than ``cutoff`` and the heading-line paths (screened first on ``grid``, the open
+    cells, if made). All validated; costed like the net's ends (``c2`` per metre of end
+    portions and of the line, which follows no wall of the net's, and the penalties of
+    their stops)."""
     out: NearPath | None = None
     one = np.zeros(1, dtype=np.intp)
     line_g = pose_line(world, limits.r0, goal, n_spines + 1, ahead=False)

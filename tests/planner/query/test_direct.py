@@ -16,6 +16,7 @@ from planner.curves.spiral import CubicSpiral, d_min
 from planner.endportions import Maneuvers
 from planner.geometry import Pose, wrap_angle
 from planner.query import QueryPlanner
+from planner.query.cost import CostModel
 from planner.query.direct import Rest, _specs, direct_join, join_shapes, least_turn
 from planner.query.near import backing_rests
 from planner.roadmaps import build_smooth_net
@@ -140,3 +141,32 @@ def test_a_u_turn_goal_in_a_hall_is_reached_without_the_net() -> None:
     assert res.search is None and len(res.path.pieces) == 1
     assert res.path.length == pytest.approx(CubicSpiral.from_size(1.2, math.pi).length,
                                             rel=1e-9)
+
+
+@settings(max_examples=examples(20))
+@given(st.builds(Pose, st.floats(-1.0, 1.0), st.floats(-1.0, 1.0),
+                 st.floats(-math.pi, math.pi)), st.floats(-math.pi, math.pi))
+def test_joins_through_cusps_never_cost_more_and_stop_only_at_cusps(g: Pose, heading: float
+                                                                    ) -> None:
+    """From ``S`` at the origin into a goal within 1.4 m, in an open room: with the rests
+    one backward arc from ``S`` and before ``G`` the cheapest join costs no more than
+    with ``S`` and ``G`` alone; it is valid, starts at ``S``, ends at ``G``, and every
+    stop is a cusp."""
+    start = Pose(0.0, 0.0, heading)
+    assume(start.distance_to(g) > 0.3)
+    cost = CFG.cost
+    stops = CostModel.sonar(cost.c1, cost.c2, reversal_penalty=cost.reversal_penalty,
+                            stop_penalty=cost.stop_penalty).stops_cost
+    plain = direct_join(OPEN, LIMITS, [Rest(start)], [Rest(g)], cost.c2, stops)
+    starts = [Rest(start), *backing_rests(Maneuvers(start, OPEN, LIMITS), goal=False)]
+    goals = [Rest(g), *backing_rests(Maneuvers(g.flipped(), OPEN, LIMITS), goal=True)]
+    both = direct_join(OPEN, LIMITS, starts, goals, cost.c2, stops)
+    assert both is not None
+    if plain is not None:
+        assert both.cost <= plain.cost + 1e-9
+    path = Path(both.pieces)
+    assert [str(v) for v in validate(path, OPEN, LIMITS, single_smooth=True)] == []
+    assert _close(path.start, start) and _close(path.end, g)
+    assert path.non_cusp_stops == 0
+    assert both.cost == pytest.approx(cost.c2 * path.length + stops(
+        [p.direction for p in path.pieces]))
