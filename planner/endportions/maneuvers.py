@@ -164,6 +164,13 @@ class Maneuvers:
         self._levels: list[tuple[ManeuverArc, ...]] = []
         self._local: _LocalWalls | None = None
 
+    def with_radius(self, radius: float) -> Maneuvers:
+        """The maneuvers of the same configuration on circles of ``radius`` [m], sharing
+        the walls near ``p`` already fetched."""
+        out = Maneuvers(self.p, self.world, self.limits, radius)
+        out._local = self._local
+        return out
+
     @property
     def local(self) -> _LocalWalls:
         """The walls near ``p`` (built on first use, shared by every spine of ``p``)."""

@@ -119,11 +119,13 @@ def pose_line(world: World, r0: float, pose: Pose, index: int, *, ahead: bool
 
 def backing_rests(man: Maneuvers, *, goal: bool) -> list[Rest]:
     """The rests of direct joins (:mod:`planner.query.direct`) one backward arc away:
-    from ``S`` (``man`` built at ``S``) backed along either circle by each of
-    :data:`REST_SWEEPS` that keeps clearance, or (``goal``, ``man`` built at ``G``
-    turned around) the poses from which such an arc backs into ``G``."""
+    from ``S`` (``man`` built at ``S``) backed along either circle of radius
+    ``1 / kappa_max`` by each of :data:`REST_SWEEPS` that keeps clearance, or (``goal``,
+    ``man`` built at ``G`` turned around) the poses from which such an arc backs into
+    ``G``."""
     out: list[Rest] = []
-    for arc in man.level(0):
+    # The tightest circles (curvature kappa_max): an arc between stops needs no spiral.
+    for arc in man.with_radius(1.0 / man.limits.kappa_max).level(0):
         if arc.direction > 0:
             continue
         for sweep in REST_SWEEPS:

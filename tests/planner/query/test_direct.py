@@ -133,11 +133,13 @@ def test_backing_rests_are_one_clear_backward_arc_from_s_or_into_g(p: Pose, goal
 
 def test_a_u_turn_goal_in_a_hall_is_reached_without_the_net() -> None:
     """The planner takes the direct join where it is the cheapest path: a goal 1.2 m
-    beside the start facing back, in a hall with room for it."""
+    beside the start facing back, in a hall with room for it, with the sonar cost (whose
+    reversal penalty outweighs the metre a back-up would save; with the length cost two
+    short back-ups and a shorter join are cheaper)."""
     hall = World.from_polygons([[0, 0], [20, 0], [20, 12], [0, 12]], name="hall")
     planner = QueryPlanner(hall, build_smooth_net(hall, CFG), CFG)
     start, goal = Pose(10.0, 5.0, 0.0), Pose(10.0, 6.2, math.pi)
-    res = planner.query(start, goal, cost="length")
+    res = planner.query(start, goal, cost="sonar")
     assert res.search is None and len(res.path.pieces) == 1
     assert res.path.length == pytest.approx(CubicSpiral.from_size(1.2, math.pi).length,
                                             rel=1e-9)
