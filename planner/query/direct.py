@@ -31,7 +31,7 @@ import heapq
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numba import njit
@@ -50,7 +50,7 @@ __all__ = ["DirectJoin", "Rest", "direct_join", "join_shapes", "least_turn"]
 SIZE_SCALES = (1.0, 1.3, 1.7, 2.2, 3.0)
 
 #: Step of the grid of first deflections on which the ``TLT`` roots are bracketed [rad].
-GRID_STEP = math.radians(2.0)
+GRID_STEP = math.radians(3.0)
 
 #: The longest join tried from a pose ``P``: :data:`MAX_STRETCH` times the distance
 #: from ``P`` to ``G`` and :data:`MAX_LOOPS` circles of radius ``1 / kappa_max`` (a
@@ -88,7 +88,7 @@ _TABLE_POINTS = 2048
 _TABLE_MARGIN = 1e-3
 
 #: The size scales the ``TLT`` joins try (the first of :data:`SIZE_SCALES`).
-_TLT_SCALES = 3
+_TLT_SCALES = 2
 
 #: Most refinement steps of a ``TLT`` root, and the width of its bracket at which it
 #: stops [rad].
@@ -115,12 +115,12 @@ class Rest:
     pose: Pose
     pieces: tuple[Piece, ...] = ()
 
-    @property
+    @cached_property
     def length(self) -> float:
         """Length of :attr:`pieces` [m]."""
         return float(sum(piece.length for piece in self.pieces))
 
-    @property
+    @cached_property
     def directions(self) -> tuple[int, ...]:
         """Directions of :attr:`pieces`."""
         return tuple(piece.direction for piece in self.pieces)

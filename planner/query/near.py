@@ -31,8 +31,9 @@ from planner.roadmaps.spinenet import Spine, SpineKind
 from planner.world.contact import first_contact
 from planner.world.model import World
 
-#: Sweeps of the backward arcs that lead to the rests of direct joins [rad].
-REST_SWEEPS = tuple(math.radians(a) for a in (30.0, 60.0, 90.0, 120.0, 150.0))
+#: Sweeps of the backward arcs that lead to the rests of direct joins [rad]: every 20
+#: degrees up to a half turn.
+REST_SWEEPS = tuple(math.radians(20.0 * k) for k in range(1, 10))
 
 #: Largest gap between a path's ends and ``S`` / ``G`` [m] / [rad].
 END_TOL = 1e-6
