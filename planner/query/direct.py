@@ -397,14 +397,27 @@ def join_shapes(p: Pose, goal: Pose, kappa_max: float, kappa_dot_max: float,
     return rows[np.argsort(rows[:, _LEN], kind="stable")]
 
 
-def least_turn(delta: float, limits: Limits) -> float:
-    """A lower bound on the length [m] of any join whose heading changes by ``delta``
-    [rad] up to full turns: its spirals turn by ``a = |wrap(delta)|`` at least in all,
-    each of deflection ``a_i`` is at least ``max(3 a_i / (2 kappa_max), sqrt(6 a_i /
-    kappa_dot_max))`` long (4.5, 4.7), and the square root of a sum is at most the sum of
-    the square roots."""
-    a = abs(wrap_angle(delta))
-    return max(1.5 * a / limits.kappa_max, math.sqrt(6.0 * a / limits.kappa_dot_max))
+def least_turn(p: FloatArray, q: FloatArray, limits: Limits) -> FloatArray:
+    """Lower bounds on the length [m] of any join from each pose ``p[i]`` into ``q[i]``
+    (rows ``x, y, theta``).
+
+    The heading turns by ``a`` at least in all: from ``p``'s heading to that of the chord
+    ``p -> q`` or its opposite (somewhere the tangent is parallel to the chord: the
+    integral of its cross product with the chord is the chord's with itself, 0) and on
+    to ``q``'s, or straight to ``q``'s when the two coincide. Every spiral of deflection
+    ``a_i`` is at least ``max(3 a_i / (2 kappa_max), sqrt(6 a_i / kappa_dot_max))``
+    long (4.5, 4.7), and the square root of a sum is at most the sum of the square
+    roots."""
+    def wrapped(x: FloatArray) -> FloatArray:
+        return np.abs((x + math.pi) % (2.0 * math.pi) - math.pi)
+
+    a = wrapped(q[:, 2] - p[:, 2])
+    moved = np.hypot(q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]) > 0.0
+    c = np.arctan2(q[:, 1] - p[:, 1], q[:, 0] - p[:, 0])
+    via = np.minimum(wrapped(c - p[:, 2]) + wrapped(q[:, 2] - c),
+                     wrapped(c + math.pi - p[:, 2]) + wrapped(q[:, 2] - c - math.pi))
+    a = np.where(moved, np.maximum(a, via), a)
+    return np.maximum(1.5 * a / limits.kappa_max, np.sqrt(6.0 * a / limits.kappa_dot_max))
 
 
 def _ends_at(piece: Piece, goal: Pose) -> bool:
@@ -460,16 +473,23 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     pairs = [(a, b) for a in starts for b in goals]
     loop = 2.0 * math.pi / limits.kappa_max
     # Best first over the pairs (keyed by a lower bound on any join's cost: at least the
-    # distance, and the least length of spirals that turn by the heading change) and
+    # distance, and the least length of spirals that turn as the join must) and
     # their candidates (keyed by their cost): the candidates are validated in the order
     # of their cost, a pair's made only once a candidate of that cost could come from it.
     heap: list[tuple[float, int, int, FloatArray | None, float]] = []
+    penalty: dict[tuple[int, ...], float] = {}
+    bases = np.empty(len(pairs))
     for k, (a, b) in enumerate(pairs):
-        base = c2 * (a.length + b.length) + stops_cost([*a.directions, 1, *b.directions])
-        low = base + c2 * max(a.pose.distance_to(b.pose),
-                              least_turn(b.pose.theta - a.pose.theta, limits))
-        if low < cutoff:
-            heap.append((low, 0, k, None, base))
+        dirs = (*a.directions, 1, *b.directions)
+        if dirs not in penalty:
+            penalty[dirs] = stops_cost(dirs)
+        bases[k] = c2 * (a.length + b.length) + penalty[dirs]
+    pa = np.array([[a.pose.x, a.pose.y, a.pose.theta] for a, _ in pairs]).reshape(-1, 3)
+    pb = np.array([[b.pose.x, b.pose.y, b.pose.theta] for _, b in pairs]).reshape(-1, 3)
+    dist = np.hypot(pb[:, 0] - pa[:, 0], pb[:, 1] - pa[:, 1])
+    low = bases + c2 * np.maximum(dist, least_turn(pa, pb, limits))
+    for k in np.flatnonzero(low < cutoff).tolist():
+        heap.append((float(low[k]), 0, k, None, float(bases[k])))
     heapq.heapify(heap)
     validated = 0
     while heap and validated < MAX_VALIDATED:

@@ -70,7 +70,9 @@ def test_shapes_come_shortest_first_and_never_below_the_bounds(p: Pose, g: Pose)
     lengths = rows[:, -1]
     assert np.all(np.diff(lengths) >= 0.0)
     assert np.all(lengths >= p.distance_to(g) - 1e-9)
-    assert np.all(lengths >= least_turn(g.theta - p.theta, LIMITS) - 1e-9)
+    bound = least_turn(np.array([[p.x, p.y, p.theta]]), np.array([[g.x, g.y, g.theta]]),
+                       LIMITS)[0]
+    assert np.all(lengths >= bound - 1e-9)
 
 
 def test_a_u_turn_beside_the_start_is_one_half_turn_spiral() -> None:
