@@ -168,7 +168,7 @@ class Maneuvers:
         """The maneuvers of the same configuration on circles of ``radius`` [m], sharing
         the walls near ``p`` already fetched."""
         out = Maneuvers(self.p, self.world, self.limits, radius)
-        out._local = self._local
+        out._local = self.local
         return out
 
     @property

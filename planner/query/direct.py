@@ -11,8 +11,8 @@ heading. Two shapes are solved for in closed form or by a one-dimensional root s
   line along ``G``'s; for each ``d`` the two line lengths solve a 2 x 2 linear system,
   and the sizes where one of them is zero are solved for too;
 - **spiral, line, spiral** (``TLT``): a turn of deflection ``delta_1`` either way, a
-  line, and a turn either way that completes the heading change, each spiral of a fixed
-  multiple of its least size; the line must be parallel to the heading between them,
+  line, and a turn either way that completes the heading change, each spiral of its
+  least size (the tightest); the line must be parallel to the heading between them,
   which is a root in ``delta_1``, bracketed on a grid and refined by false position.
 
 Every joint has curvature 0, so the piece is C2; every spiral is at least as large as
@@ -87,8 +87,9 @@ _TABLE_POINTS = 2048
 
 _TABLE_MARGIN = 1e-3
 
-#: The size scales the ``TLT`` joins try (the first of :data:`SIZE_SCALES`).
-_TLT_SCALES = 2
+#: The size scales the ``TLT`` joins try: the first of :data:`SIZE_SCALES`, the least
+#: size (the tightest turns; the line between them takes up the rest).
+_TLT_SCALES = 1
 
 #: Most refinement steps of a ``TLT`` root, and the width of its bracket at which it
 #: stops [rad].
@@ -444,7 +445,8 @@ def _screen(piece: Piece, world: World, r0: float) -> bool:
 
 def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
                 goals: Sequence[Rest], c2: float, stops_cost: Callable[[Sequence[int]], float],
-                cutoff: float = math.inf, grid: FreeGrid | None = None) -> DirectJoin | None:
+                cutoff: float = math.inf, grid: FreeGrid | None = None,
+                reach: float = math.inf) -> DirectJoin | None:
     """The cheapest valid direct join from one of ``starts`` into one of ``goals`` that
     costs less than ``cutoff``, or None.
 
@@ -464,6 +466,8 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     grid
         The world's open cells for the robot's disc, if made: a first screen of the
         shapes (:func:`join_shapes`).
+    reach
+        Pairs of rests further apart than this [m] are not joined.
 
     The joins tried are no longer than :data:`MAX_STRETCH` and :data:`MAX_LOOPS` allow;
     at most :data:`MAX_VALIDATED` candidates are validated, in the order of their cost.
@@ -488,7 +492,7 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     pb = np.array([[b.pose.x, b.pose.y, b.pose.theta] for _, b in pairs]).reshape(-1, 3)
     dist = np.hypot(pb[:, 0] - pa[:, 0], pb[:, 1] - pa[:, 1])
     low = bases + c2 * np.maximum(dist, least_turn(pa, pb, limits))
-    for k in np.flatnonzero(low < cutoff).tolist():
+    for k in np.flatnonzero((low < cutoff) & (dist <= reach)).tolist():
         heap.append((float(low[k]), 0, k, None, float(bases[k])))
     heapq.heapify(heap)
     validated = 0

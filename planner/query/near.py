@@ -20,7 +20,7 @@ import numpy as np
 
 from planner.curves.path import ArcSegment, Line, Piece
 from planner.endportions.index import SpineIndex
-from planner.endportions.maneuvers import Maneuvers
+from planner.endportions.maneuvers import Maneuvers, default_radius
 from planner.endportions.procedure import diverge_portions, end_portions
 from planner.geometry import Point, Pose, wrap_angle
 from planner.limits import Limits
@@ -159,7 +159,9 @@ def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, s
     joins (:mod:`planner.query.direct`) from ``S`` or a cusp one backward arc away
     (:func:`backing_rests`) into ``G`` or such a cusp before it (every pair), cheaper
     than ``cutoff`` and the heading-line paths (screened first on ``grid``, the open
-    cells, if made). All validated; costed like the net's ends (``c2`` per metre of end
+    cells, if made) and no further apart than the end portions' reach
+    (:func:`planner.endportions.default_radius`: a direct join is a merge that meets the
+    goal's end itself). All validated; costed like the net's ends (``c2`` per metre of end
     portions and of the line, which follows no wall of the net's, and the penalties of
     their stops)."""
     out: NearPath | None = None
@@ -195,7 +197,8 @@ def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, s
     best = min(cutoff, out.cost) if out is not None else cutoff
     join = direct_join(world, limits, [Rest(start), *backing_rests(man_start, goal=False)],
                        [Rest(goal), *backing_rests(man_goal, goal=True)], model.c2,
-                       model.stops_cost, best, grid)
+                       model.stops_cost, best, grid,
+                       default_radius(limits, max_maneuvers))
     if join is not None:
         out = NearPath(join.cost, join.pieces)
     return out
