@@ -1740,6 +1740,22 @@ def circle_extent(cx: float, cy: float, radius: float, phi0: float, sg: float,
 
 
 @njit(cache=True, nogil=True)
+def illinois_step(x: float, fx: float, lo: float, f_lo: float, hi: float, f_hi: float,
+                  side: int) -> tuple[float, float, float, float, int]:
+    """One update of an Illinois false-position bracket ``[lo, hi]`` (values ``f_lo``,
+    ``f_hi`` of opposite signs) with ``f(x) = fx``: the end of ``fx``'s sign moves to
+    ``x``; an end kept twice running has its value halved (``side``: the end that moved
+    last, -1 low, 1 high, 0 none)."""
+    if (fx > 0.0) == (f_lo > 0.0):
+        if side == -1:
+            f_hi *= 0.5
+        return x, fx, hi, f_hi, -1
+    if side == 1:
+        f_lo *= 0.5
+    return lo, f_lo, x, fx, 1
+
+
+@njit(cache=True, nogil=True)
 def rest_join_search(
     sx: float, sy: float, sth: float, grid_rho: np.ndarray, grid_r_eff: np.ndarray,
     grid_tau: np.ndarray, grid_alpha: np.ndarray, e0: np.ndarray, phi: np.ndarray,
@@ -1832,16 +1848,8 @@ def rest_join_search(
                         best, z_best = mid, z_mid
                     if z_mid == 0.0:
                         break
-                    if (z_mid > 0.0) == (z_lo > 0.0):
-                        lo, z_lo = mid, z_mid
-                        if side == -1:
-                            z_hi *= 0.5
-                        side = -1
-                    else:
-                        hi, z_hi = mid, z_mid
-                        if side == 1:
-                            z_lo *= 0.5
-                        side = 1
+                    lo, z_lo, hi, z_hi, side = illinois_step(mid, z_mid, lo, z_lo, hi, z_hi,
+                                                             side)
                 rho = best
                 if abs(z_hi) < abs(z_best):
                     rho, z_best = hi, z_hi

@@ -39,6 +39,7 @@ from numba import njit
 from planner.curves.path import Line, LineSpec, Path, Piece, SegmentSpec, SpiralSpec
 from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D
 from planner.curves.validator import validate
+from planner.endportions.kernels import illinois_step
 from planner.geometry import FloatArray, Pose, wrap_angle
 from planner.limits import Limits
 from planner.query.geodesic import FreeGrid
@@ -335,16 +336,8 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
                                                   delta, size)[0]
                             if f_mid == 0.0 or hi - lo <= root_tol:
                                 break
-                            if (f_mid > 0.0) == (f_lo > 0.0):
-                                lo, f_lo = root, f_mid
-                                if side == -1:
-                                    f_hi *= 0.5
-                                side = -1
-                            else:
-                                hi, f_hi = root, f_mid
-                                if side == 1:
-                                    f_lo *= 0.5
-                                side = 1
+                            lo, f_lo, hi, f_hi, side = illinois_step(root, f_mid, lo, f_lo,
+                                                                     hi, f_hi, side)
                         _, along, d2r, size1, size2 = _tlt_residual(
                             root, s1, s2, scale, px, py, pth, gx, gy, delta, size)
                         if along >= -line_tol and 0.0 < d2r <= alpha_max:
