@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from planner.curves.path import Line, LineSpec, Path, Piece, SegmentSpec, SpiralSpec
-from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D
+from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D, d_min
 from planner.curves.validator import validate
 from planner.endportions.kernels import illinois_step
 from planner.geometry import FloatArray, Pose, wrap_angle
@@ -61,8 +61,8 @@ MAX_STRETCH = 4.0
 
 MAX_LOOPS = 2.0
 
-#: Largest number of candidates validated per query: they are tried in the order of
-#: their cost, and the cheapest clear one is the answer.
+#: Largest number of candidates :func:`direct_join` validates: they are tried in the
+#: order of their cost, and the cheapest clear one is the answer.
 MAX_VALIDATED = 16
 
 #: :func:`join_candidates`' grid arguments when there is no grid.
@@ -144,13 +144,6 @@ class DirectJoin:
     pieces: tuple[Piece, ...]
 
 
-def _d_min(alpha: FloatArray, kappa_max: float, kappa_dot_max: float) -> FloatArray:
-    """Least size of spirals of deflections ``|alpha|`` within both bounds (4.13) [m]."""
-    a = np.abs(alpha)
-    d_a = np.asarray(D(a), dtype=float)
-    return np.maximum(1.5 * a * d_a / kappa_max, d_a * np.sqrt(6.0 * a / kappa_dot_max))
-
-
 @dataclass(frozen=True)
 class _Tables:
     """Per deflection ``|alpha|`` on a uniform grid from 0 to ``ALPHA_MAX``
@@ -166,7 +159,8 @@ class _Tables:
 def _tables(kappa_max: float, kappa_dot_max: float) -> _Tables:
     grid = np.linspace(0.0, ALPHA_MAX, _TABLE_POINTS)
     ratio = np.asarray(D(grid), dtype=float)
-    return _Tables((1.0 + _TABLE_MARGIN) * _d_min(grid, kappa_max, kappa_dot_max), ratio)
+    least = np.array([d_min(float(a), kappa_max, kappa_dot_max) for a in grid])
+    return _Tables((1.0 + _TABLE_MARGIN) * least, ratio)
 
 
 @njit(cache=True, nogil=True)
@@ -369,7 +363,7 @@ def _specs(row: FloatArray, kappa_max: float, kappa_dot_max: float
     for a_col, d_col, l_col in ((_A1, _D1, _L2), (_A2, _D2, _L3)):
         alpha, d = float(row[a_col]), float(row[d_col])
         if d > 0.0:
-            if not d >= float(_d_min(np.array([alpha]), kappa_max, kappa_dot_max)[0]):
+            if not d >= d_min(alpha, kappa_max, kappa_dot_max):
                 return None
             out.append(SpiralSpec(CubicSpiral.from_size(d, alpha)))
         if row[l_col] > _LINE_TOL:

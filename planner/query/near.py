@@ -137,14 +137,10 @@ def backing_rests(man: Maneuvers, *, goal: bool) -> list[Rest]:
             if not goal:
                 out.append(Rest(end, (Piece(-1, (seg,)),)))
                 continue
-            # The same circle driven the other way: from the pose turned back, backward.
+            # The same points driven the other way, the heading turned back: backward from
+            # there into G, the curvature of the opposite sign.
             pose = end.flipped()
-            for kappa in (arc.kappa, -arc.kappa):
-                piece = Piece(-1, (ArcSegment(pose, seg.length, kappa),))
-                dp, dt = pose_gap(piece.end, man.p.flipped())
-                if dp <= END_TOL and dt <= END_TOL:
-                    out.append(Rest(pose, (piece,)))
-                    break
+            out.append(Rest(pose, (Piece(-1, (ArcSegment(pose, seg.length, -arc.kappa),)),)))
     return out
 
 

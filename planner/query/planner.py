@@ -598,15 +598,19 @@ class QueryPlanner:
         # The best cost found so far, below which the spines' searches must stay (none in
         # the exhaustive reference).
         cut = math.inf
+
+        def near_of(cutoff: float, grid: FreeGrid | None) -> NearPath | None:
+            return near_path(self.world, self.limits, self.max_maneuvers, len(self.spines),
+                             start, goal, model, sides[0].maneuvers, sides[1].maneuvers,
+                             validated, cutoff, grid)
+
         if s_to_g <= NEAR_FIRST * r_min_circle(self.limits.kappa_max):
             # A goal this near is most often best reached without the net: its near path
             # first, so that the first round's searches already stay below it. (Made
             # later, it would give the same path: it is the cheapest of the same
             # candidates, and the net's path wins where it costs less.)
             near_tried = True
-            near = near_path(self.world, self.limits, self.max_maneuvers, len(self.spines),
-                             start, goal, model, sides[0].maneuvers, sides[1].maneuvers,
-                             validated, math.inf, self.free_grid)
+            near = near_of(math.inf, self.free_grid)
             if near is not None and not exhaustive:
                 cut = near.cost
         for side in sides:
@@ -638,10 +642,7 @@ class QueryPlanner:
                 # A later search only lowers the best path: a near path skipped here costs
                 # at least near_low >= best and could never win.
                 near_tried = True
-                near = near_path(self.world, self.limits, self.max_maneuvers,
-                                 len(self.spines), start, goal, model, sides[0].maneuvers,
-                                 sides[1].maneuvers, validated,
-                                 math.inf if exhaustive else best, self._grid)
+                near = near_of(math.inf if exhaustive else best, self._grid)
             if near is not None:
                 best = min(best, near.cost)
             cut = math.inf if exhaustive else best
