@@ -78,7 +78,8 @@ class MergeCandidate:
     mode
         Relative configuration of the last maneuvering circle against the spine
         (``"LL"``, ``"LR"``, ``"RL"``, ``"RR"``, ``"OL"``, ``"OR"``), or ``"ON"`` for a
-        start already on the spine (no end pieces, a short line as the lead-in).
+        start already on the spine (no end pieces, a short line as the lead-in), or
+        ``"DJ"`` for a direct join (a smooth bridge, :mod:`planner.query.bridges`).
     """
 
     spine: int

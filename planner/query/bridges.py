@@ -19,6 +19,15 @@ it), the merge into each spine within :data:`DEAD_END_REACH` of it; and the othe
 a stop on such a spine beside the dead end and the merge into the dead end's spine.
 These are our extension of the thesis's net (which joins spines only where they cross).
 
+Besides the merges, each stop is offered a *smooth bridge* into each direction of each
+spine: the robot arrives at ``P`` on its spine's line with curvature 0, which is how a
+direct join (:mod:`planner.query.direct`: line, spiral, line, or spiral, line, spiral)
+starts, so the shortest valid direct join from ``P`` onto that spine (landing within
+:data:`LAND_BEFORE` before to :data:`LAND_AFTER` after the point of the spine nearest
+``P``) is a bridge the robot drives through without stopping. It fits where the net's
+own turn did not because it need not turn at the junction: its spirals may start before
+it, or after a line that takes the robot through the door first.
+
 :class:`Overlay` is the net's graph with bridges: their stops and landings become
 waypoints of their directed spines, joined to the chains by runs, and each bridge an
 edge from its stop to its landing. A walk through a bridge is two smooth pieces with a
@@ -44,11 +53,19 @@ from planner.curves.path import Piece, Segment
 from planner.endportions.candidates import MergeCandidate, non_cusp_stops
 from planner.endportions.index import SpineIndex
 from planner.endportions.procedure import end_portions
-from planner.geometry import FloatArray, Point
+from planner.geometry import FloatArray, Point, Pose, wrap_angle
 from planner.limits import Limits
+from planner.query.direct import Rest, direct_join
+from planner.query.geodesic import FreeGrid
 from planner.query.search import reached_from_csr
 from planner.roadmaps.smoothnet import EdgeKind, SmoothNet
-from planner.roadmaps.spinenet import DirectedSpine, SpineNet, directed_param, directed_pose
+from planner.roadmaps.spinenet import (
+    DirectedSpine,
+    Spine,
+    SpineNet,
+    directed_param,
+    directed_pose,
+)
 from planner.world.model import World
 
 #: How far before the junction a bridge may also stop [m] (besides on the junction).
@@ -58,6 +75,12 @@ STOP_BACK = 1.5
 #: narrow door leaves between a spine's end and the next spine, within what three
 #: maneuvers of the end portions reach from a stop.
 DEAD_END_REACH = 2.0
+
+#: How far before the point of the other spine nearest a stop a smooth bridge may land
+#: [m], and how far after it; landings are tried every :data:`LAND_STEP` [m].
+LAND_BEFORE = 1.0
+LAND_AFTER = 5.0
+LAND_STEP = 0.5
 
 #: Two positions on a spine closer than this are the same [m].
 _T_TOL = 1e-6
@@ -131,21 +154,65 @@ class Bridge:
         return non_cusp_stops(self.directions)
 
 
+def _no_stops(directions: Sequence[int]) -> float:
+    """The penalty of a smooth bridge's stops: it has none."""
+    return 0.0
+
+
+def _smooth_bridge(junction: int | None, ds: DirectedSpine, t: float, pose: Pose,
+                   land: DirectedSpine, spine: Spine, world: World, limits: Limits,
+                   grid: FreeGrid | None) -> Bridge | None:
+    """The smooth bridge (module docstring) from ``pose``, at ``t`` [m] on ``ds``, onto
+    ``land`` (whose spine is ``spine``), or None where no direct join is valid."""
+    near = directed_param(spine, land.forward,
+                          min(max(spine.param_of(Point(pose.x, pose.y)), 0.0), spine.length))
+    lands = np.arange(max(near - LAND_BEFORE, 0.0), min(near + LAND_AFTER, spine.length)
+                      + _T_TOL, LAND_STEP)
+    if lands.size == 0:
+        return None
+    goals = [Rest(directed_pose(spine, land.forward, float(x))) for x in lands.tolist()]
+    # Cost per metre 1: the shortest join; the bridge's cost is the query model's.
+    join = direct_join(world, limits, [Rest(pose)], goals, 1.0, _no_stops, grid=grid)
+    if join is None:
+        return None
+    lead_in = join.pieces[-1].segments
+    turn = abs(wrap_angle(goals[join.goal].pose.theta - pose.theta))
+    merge = MergeCandidate(spine=land.spine, forward=land.forward, s0=pose,
+                           entry_t=float(lands[join.goal]), end_pieces=(), lead_in=lead_in,
+                           backward_arcs=0, arcs=0, merge_deflection=turn, mode="DJ")
+    return Bridge(junction, ds, t, land, merge.entry_t, merge)
+
+
 def _stop_and_merge(net: SmoothNet, junction: int | None, ds: DirectedSpine, t: float,
                     rows: NDArray[np.intp], world: World, limits: Limits, index: SpineIndex,
-                    max_maneuvers: int) -> list[Bridge]:
+                    max_maneuvers: int, grid: FreeGrid | None) -> list[Bridge]:
     """The bridges from a stop on ``ds`` at ``t`` [m]: Procedure Merge (validated) from the
-    pose there into each direction of the spines ``rows``."""
+    pose there into each direction of the spines ``rows``, and the smooth bridge
+    (module docstring) into each directed spine a merge lands on (into each direction
+    of ``rows`` where none does)."""
     spines = net.spine_net.spines
     pose = directed_pose(spines[ds.spine], ds.forward, t)
     res = end_portions(pose, spines, world, limits, index=index, max_maneuvers=max_maneuvers,
                        validated=True, reasons=None, rows=rows)
-    return [Bridge(junction, ds, t, DirectedSpine(m.spine, m.forward), m.entry_t, m)
-            for m in res.merges]
+    out = [Bridge(junction, ds, t, DirectedSpine(m.spine, m.forward), m.entry_t, m)
+           for m in res.merges]
+    # Where a merge lands, or onto every spine where none does: near a ragged dead end
+    # dozens of spines lie within reach, and a join onto each costs more than all the
+    # merges, so the joins go where the merges say a spine is worth landing on, and
+    # everywhere only where the merges give no way on at all.
+    lands = list(dict.fromkeys(b.land_ds for b in out)) or [
+        DirectedSpine(row, forward) for row in rows.tolist() for forward in (True, False)]
+    for land in lands:
+        smooth = _smooth_bridge(junction, ds, t, pose, land, spines[land.spine], world,
+                                limits, grid)
+        if smooth is not None:
+            out.append(smooth)
+    return out
 
 
 def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Limits,
-                 index: SpineIndex, max_maneuvers: int) -> tuple[Bridge, ...]:
+                 index: SpineIndex, max_maneuvers: int, grid: FreeGrid | None = None
+                 ) -> tuple[Bridge, ...]:
     """The bridges of removed ``turns`` (spine-net turn indices): from a stop on the
     junction on the turn's incoming directed spine, and from one :data:`STOP_BACK` before
     it, the merge (validated) into each direction of the other spine; each stop once."""
@@ -166,7 +233,7 @@ def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Lim
             seen.add(key)
             out += _stop_and_merge(net, turn.junction, a, t,
                                    np.array([other], dtype=np.intp), world, limits, index,
-                                   max_maneuvers)
+                                   max_maneuvers, grid)
     return tuple(out)
 
 
@@ -208,8 +275,8 @@ def dead_ends(sn: SpineNet) -> tuple[DeadEnd, ...]:
 
 
 def dead_end_bridges(net: SmoothNet, end: DeadEnd, onto: NDArray[np.intp], world: World,
-                     limits: Limits, index: SpineIndex, max_maneuvers: int
-                     ) -> tuple[Bridge, ...]:
+                     limits: Limits, index: SpineIndex, max_maneuvers: int,
+                     grid: FreeGrid | None = None) -> tuple[Bridge, ...]:
     """The bridges from a dead end into the spines ``onto``: from a stop at the end, and
     from one :data:`STOP_BACK` before it, the merges (validated) into each direction of
     each."""
@@ -218,13 +285,13 @@ def dead_end_bridges(net: SmoothNet, end: DeadEnd, onto: NDArray[np.intp], world
     stops = sorted({spine.length, max(spine.length - STOP_BACK, 0.0)}, reverse=True)
     for t in stops:
         out += _stop_and_merge(net, None, end.ds, t, onto, world, limits, index,
-                               max_maneuvers)
+                               max_maneuvers, grid)
     return tuple(out)
 
 
 def dead_start_bridges(net: SmoothNet, end: DeadEnd, spine: int, world: World,
-                       limits: Limits, index: SpineIndex, max_maneuvers: int
-                       ) -> tuple[Bridge, ...]:
+                       limits: Limits, index: SpineIndex, max_maneuvers: int,
+                       grid: FreeGrid | None = None) -> tuple[Bridge, ...]:
     """The bridges into the spine of a dead end from spine ``spine`` near it: from a stop
     on each direction of ``spine`` beside the dead end (at the dead end's projection),
     the merges (validated) into the dead end's spine (into the directed spine that starts
@@ -236,7 +303,7 @@ def dead_start_bridges(net: SmoothNet, end: DeadEnd, spine: int, world: World,
         out += _stop_and_merge(net, None, DirectedSpine(spine, fwd),
                                directed_param(other, fwd, t_a),
                                np.array([end.ds.spine], dtype=np.intp), world, limits, index,
-                               max_maneuvers)
+                               max_maneuvers, grid)
     return tuple(out)
 
 

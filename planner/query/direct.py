@@ -138,10 +138,13 @@ class DirectJoin:
         Its cost under the caller's model.
     pieces
         The rest's prefix, then the one smooth piece into ``G``.
+    goal
+        The index of the goal rest it ends at, in the caller's ``goals``.
     """
 
     cost: float
     pieces: tuple[Piece, ...]
+    goal: int = 0
 
 
 @dataclass(frozen=True)
@@ -505,5 +508,5 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
             continue
         pieces = (*a.pieces, piece, *b.pieces)
         if not validate(Path(pieces), world, limits, single_smooth=True):
-            return DirectJoin(cost, pieces)
+            return DirectJoin(cost, pieces, k % len(goals))
     return None

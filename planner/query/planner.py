@@ -894,17 +894,18 @@ class QueryPlanner:
         spines are built at once."""
         if key >= 0:
             return turn_bridges(self.net, [key], self.world, self.limits, self.index,
-                                self.max_maneuvers)
+                                self.max_maneuvers, self.free_grid)
         row = gaps.n_turns - 1 - key  # the pair's row: after the turns
         e = int(gaps.end_of[row])
         if gaps.kind[row] == _INTO_END:
             return dead_start_bridges(self.net, gaps.ends[e], int(gaps.inc[row]), self.world,
-                                      self.limits, self.index, self.max_maneuvers)
+                                      self.limits, self.index, self.max_maneuvers,
+                                      self.free_grid)
         built = self._end_bridges.get(e)
         if built is None:
             built = self._end_bridges[e] = dead_end_bridges(
                 self.net, gaps.ends[e], gaps.near[e], self.world, self.limits, self.index,
-                self.max_maneuvers)
+                self.max_maneuvers, self.free_grid)
         onto = int(gaps.out[row])
         return tuple(b for b in built if b.land_ds.spine == onto)
 

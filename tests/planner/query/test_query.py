@@ -1076,6 +1076,13 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
         land = directed_pose_on(sn.spines[b.land_ds.spine], b.land_ds.forward, b.land_t)
         assert _pose_gap(path.end, land)[0] <= 1e-6 and _pose_gap(path.end, land)[1] <= 1e-6
         assert [str(v) for v in validate(path, office.world, LIMITS)] == []
+        if b.merge.mode == "DJ":
+            # A smooth bridge: one forward piece leaving the stop with the spine's
+            # curvature 0, which the robot drives through without stopping.
+            assert b.moving and b.stops == 0 and not b.end_pieces
+            assert abs(float(b.lead_in[0].kappa([0.0])[0])) <= 1e-9
+            assert [str(v) for v in validate(path, office.world, LIMITS,
+                                             single_smooth=True)] == []
 
 
 def _bridged_over(planner: QueryPlanner, model: CostModel, start: Pose, goal: Pose,
@@ -1144,6 +1151,25 @@ def test_a_door_spine_that_stops_short_is_bridged_at_its_dead_end() -> None:
     assert [str(v) for v in validate(plan.path, world, LIMITS)] == []
     _, joined, _, _ = _two_corridors_with_a_short_door_spine(0.0, cw=2.4, dw=2.4)
     assert DirectedSpine(2, True) not in {e.ds for e in dead_ends(joined.spine_net)}
+
+
+def test_a_smooth_bridge_drives_up_a_door_whose_spine_stops_short() -> None:
+    """The door of the dead-end test, taken from the lower corridor up to a goal facing
+    west: the merges from the lower spine into the door's spine stop beside the dead end
+    and back up; the smooth bridge there (a direct join from the lower spine's line onto
+    the door's) turns up the door without stopping, so the path's only stops are
+    cusps and it is shorter."""
+    world, net, lo_y, up_y = _two_corridors_with_a_short_door_spine(0.35, cw=2.4, dw=2.4)
+    planner = QueryPlanner(world, net, CFG)
+    start, goal = Pose(10.5, lo_y, 0.0), Pose(1.5, up_y, math.pi)
+    path = _bridged_between(planner, start, goal, 1, 0)
+    assert [str(v) for v in validate(path, world, LIMITS)] == []
+    assert path.non_cusp_stops == 0
+    from unittest import mock
+    with mock.patch("planner.query.bridges._smooth_bridge", lambda *args: None):
+        merges_only = _bridged_between(QueryPlanner(world, net, CFG), start, goal, 1, 0)
+    assert merges_only.non_cusp_stops > 0
+    assert path.length < merges_only.length
 
 
 # --- stops: only at real curvature jumps -------------------------------------------------------
