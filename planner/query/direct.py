@@ -436,7 +436,7 @@ def _screen(piece: Piece, world: World, r0: float) -> bool:
 def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
                 goals: Sequence[Rest], c2: float, stops_cost: Callable[[Sequence[int]], float],
                 cutoff: float = math.inf, grid: FreeGrid | None = None,
-                reach: float = math.inf) -> DirectJoin | None:
+                reach: float = math.inf, lower: float = 0.0) -> DirectJoin | None:
     """The cheapest valid direct join from one of ``starts`` into one of ``goals`` that
     costs less than ``cutoff``, or None.
 
@@ -458,37 +458,51 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
         shapes (:func:`join_shapes`).
     reach
         Pairs of rests further apart than this [m] are not joined.
+    lower
+        A lower bound on the length of every path from ``S`` to ``G`` [m] (a geodesic
+        one, :mod:`planner.query.geodesic`): a join and its rests' pieces are such a
+        path, so a pair's join is at least ``lower`` less its rests' pieces long.
 
     The joins tried are no longer than :data:`MAX_STRETCH` and :data:`MAX_LOOPS` allow;
     at most :data:`MAX_VALIDATED` candidates are validated, in the order of their cost.
     """
     if not starts or not goals or starts[0].pieces or goals[0].pieces:
         raise ValueError("the first start and goal rests must be S and G themselves")
-    pairs = [(a, b) for a in starts for b in goals]
     loop = 2.0 * math.pi / limits.kappa_max
-    # Best first over the pairs (keyed by a lower bound on any join's cost: at least the
-    # distance, and the least length of spirals that turn as the join must) and
-    # their candidates (keyed by their cost): the candidates are validated in the order
-    # of their cost, a pair's made only once a candidate of that cost could come from it.
-    heap: list[tuple[float, int, int, FloatArray | None, float]] = []
+    # Every pair's bound at once (rows: starts, columns: goals), so that pairs out of
+    # reach or too dear cost no Python work.
+    ps = np.array([[a.pose.x, a.pose.y, a.pose.theta] for a in starts])
+    pg = np.array([[b.pose.x, b.pose.y, b.pose.theta] for b in goals])
+    len_s = np.array([a.length for a in starts])
+    len_g = np.array([b.length for b in goals])
+    ia, ib = np.divmod(np.arange(len(starts) * len(goals)), len(goals))
+    pa, pb = ps[ia], pg[ib]
+    dist = np.hypot(pb[:, 0] - pa[:, 0], pb[:, 1] - pa[:, 1])
+    need = lower - len_s[ia] - len_g[ib]
+    keep = (dist <= reach) & (need <= MAX_STRETCH * dist + MAX_LOOPS * loop)
+    if not keep.any():
+        return None
+    ia, ib, pa, pb, dist, need = ia[keep], ib[keep], pa[keep], pb[keep], dist[keep], need[keep]
     penalty: dict[tuple[int, ...], float] = {}
-    bases = np.empty(len(pairs))
-    for k, (a, b) in enumerate(pairs):
-        dirs = (*a.directions, 1, *b.directions)
+    bases = np.empty(ia.size)
+    for k, (i, j) in enumerate(zip(ia.tolist(), ib.tolist(), strict=True)):
+        dirs = (*starts[i].directions, 1, *goals[j].directions)
         if dirs not in penalty:
             penalty[dirs] = stops_cost(dirs)
-        bases[k] = c2 * (a.length + b.length) + penalty[dirs]
-    pa = np.array([[a.pose.x, a.pose.y, a.pose.theta] for a, _ in pairs]).reshape(-1, 3)
-    pb = np.array([[b.pose.x, b.pose.y, b.pose.theta] for _, b in pairs]).reshape(-1, 3)
-    dist = np.hypot(pb[:, 0] - pa[:, 0], pb[:, 1] - pa[:, 1])
-    low = bases + c2 * np.maximum(dist, least_turn(pa, pb, limits))
-    for k in np.flatnonzero((low < cutoff) & (dist <= reach)).tolist():
-        heap.append((float(low[k]), 0, k, None, float(bases[k])))
+        bases[k] = c2 * (len_s[i] + len_g[j]) + penalty[dirs]
+    # Best first over the pairs (keyed by a lower bound on any join's cost: at least the
+    # distance, the least length of spirals that turn as the join must, and what
+    # ``lower`` leaves) and their candidates (keyed by their cost): the candidates are
+    # validated in the order of their cost, a pair's made only once a candidate of that
+    # cost could come from it.
+    low = bases + c2 * np.maximum(np.maximum(dist, need), least_turn(pa, pb, limits))
+    heap: list[tuple[float, int, int, FloatArray | None, float]] = [
+        (float(low[k]), 0, k, None, float(bases[k])) for k in np.flatnonzero(low < cutoff).tolist()]
     heapq.heapify(heap)
     validated = 0
     while heap and validated < MAX_VALIDATED:
         _, _, k, row, base = heapq.heappop(heap)
-        a, b = pairs[k]
+        a, b = starts[int(ia[k])], goals[int(ib[k])]
         if row is None:
             longest = MAX_STRETCH * a.pose.distance_to(b.pose) + MAX_LOOPS * loop
             for i, r in enumerate(join_shapes(a.pose, b.pose, limits.kappa_max,
@@ -508,5 +522,5 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
             continue
         pieces = (*a.pieces, piece, *b.pieces)
         if not validate(Path(pieces), world, limits, single_smooth=True):
-            return DirectJoin(cost, pieces, k % len(goals))
+            return DirectJoin(cost, pieces, int(ib[k]))
     return None

@@ -146,8 +146,8 @@ def backing_rests(man: Maneuvers, *, goal: bool) -> list[Rest]:
 
 def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, start: Pose,
               goal: Pose, model: CostModel, man_start: Maneuvers, man_goal: Maneuvers,
-              validated: bool, cutoff: float = math.inf, grid: FreeGrid | None = None
-              ) -> NearPath | None:
+              validated: bool, cutoff: float = math.inf, grid: FreeGrid | None = None,
+              lower: float = 0.0) -> NearPath | None:
     """The cheapest of the paths that need not use the net (:class:`NearPath`), or
     None: the start merged onto the line that ends at ``G`` with its heading and run
     along it into ``G``; the start's own line run along from ``S`` and diverged off
@@ -159,7 +159,8 @@ def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, s
     (:func:`planner.endportions.default_radius`: a direct join is a merge that meets the
     goal's end itself). All validated; costed like the net's ends (``c2`` per metre of end
     portions and of the line, which follows no wall of the net's, and the penalties of
-    their stops)."""
+    their stops). ``lower`` is a lower bound on the length of every path from ``S`` to
+    ``G`` [m] (:func:`planner.query.direct.direct_join`)."""
     out: NearPath | None = None
     one = np.zeros(1, dtype=np.intp)
     line_g = pose_line(world, limits.r0, goal, n_spines + 1, ahead=False)
@@ -191,10 +192,15 @@ def near_path(world: World, limits: Limits, max_maneuvers: int, n_spines: int, s
             if starts_at(pieces, start) and (out is None or cost < out.cost):
                 out = NearPath(cost, pieces)
     best = min(cutoff, out.cost) if out is not None else cutoff
+    reach = default_radius(limits, max_maneuvers)
+    # A backing arc (radius 1 / kappa_max, at most half a turn) moves a rest at most a
+    # diameter from S or G: no pair of rests is within reach when S and G are not
+    # within it and two diameters.
+    if start.distance_to(goal) - 4.0 / limits.kappa_max > reach:
+        return out
     join = direct_join(world, limits, [Rest(start), *backing_rests(man_start, goal=False)],
                        [Rest(goal), *backing_rests(man_goal, goal=True)], model.c2,
-                       model.stops_cost, best, grid,
-                       default_radius(limits, max_maneuvers))
+                       model.stops_cost, best, grid, reach, lower)
     if join is not None:
         out = NearPath(join.cost, join.pieces)
     return out

@@ -600,9 +600,11 @@ class QueryPlanner:
         cut = math.inf
 
         def near_of(cutoff: float, grid: FreeGrid | None) -> NearPath | None:
+            # s_to_g: the straight-line distance, or the geodesic bound once the walls
+            # were seen (a lower bound on every path's length either way).
             return near_path(self.world, self.limits, self.max_maneuvers, len(self.spines),
                              start, goal, model, sides[0].maneuvers, sides[1].maneuvers,
-                             validated, cutoff, grid)
+                             validated, cutoff, grid, s_to_g)
 
         if s_to_g <= NEAR_FIRST * r_min_circle(self.limits.kappa_max):
             # A goal this near is most often best reached without the net: its near path

@@ -174,3 +174,37 @@ def test_joins_through_cusps_never_cost_more_and_stop_only_at_cusps(g: Pose, hea
     assert path.non_cusp_stops == 0
     assert both.cost == pytest.approx(cost.c2 * path.length + stops(
         [p.direction for p in path.pieces]))
+
+
+# A room with a wall across most of it (the gap below it is too narrow for the robot): a
+# goal behind the wall is near in a straight line but far along any path.
+WALL = World.from_polygons([[-6, -6], [6, -6], [6, 6], [-6, 6]],
+                           [[[-0.1, -5.95], [0.1, -5.95], [0.1, 4.0], [-0.1, 4.0]]],
+                           name="wall across")
+
+
+@settings(max_examples=examples(15))
+@given(st.builds(Pose, st.floats(-3.5, -1.0), st.floats(-4.0, 2.0),
+                 st.floats(-math.pi, math.pi)),
+       st.builds(Pose, st.floats(1.0, 3.5), st.floats(-4.0, 2.0),
+                 st.floats(-math.pi, math.pi)), st.floats(1.0, 2.0))
+def test_a_geodesic_lower_bound_prunes_pairs_but_never_the_answer(s: Pose, g: Pose,
+                                                                   stretch: float) -> None:
+    """On either side of a wall: the free grid's geodesic bound from ``S`` to ``G``
+    (every path's length is at least it) given as ``lower`` leaves the cheapest join
+    below a cutoff (``stretch`` times the bound) as it is, and bounds its length."""
+    planner = QueryPlanner(WALL, build_smooth_net(WALL, CFG), CFG)
+    grid = planner.free_grid
+    lower = grid.point_bound(grid.steps_from(s.x, s.y), g.x, g.y)
+    assume(math.isfinite(lower))
+    assert lower >= s.distance_to(g) - 0.5
+    starts = [Rest(s), *backing_rests(Maneuvers(s, WALL, LIMITS), goal=False)]
+    goals = [Rest(g), *backing_rests(Maneuvers(g.flipped(), WALL, LIMITS), goal=True)]
+    cutoff = stretch * lower
+    plain = direct_join(WALL, LIMITS, starts, goals, 1.0, lambda d: 0.0, cutoff, grid)
+    bounded = direct_join(WALL, LIMITS, starts, goals, 1.0, lambda d: 0.0, cutoff, grid,
+                          lower=lower)
+    assert (plain is None) == (bounded is None)
+    if plain is not None and bounded is not None:
+        assert bounded.cost == plain.cost
+        assert Path(bounded.pieces).length >= lower - 1e-9
