@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planner.curves.path import ArcSegment, Piece
 from planner.curves.spiral import beta, r_min_circle
@@ -113,17 +114,26 @@ class _LocalWalls:
     the world's walls around the question.
     """
 
-    def __init__(self, world: World, p: FloatArray, cover: float) -> None:
+    def __init__(self, world: World, p: FloatArray, cover: float,
+                 by_distance: tuple[FloatArray, NDArray[np.intp]] | None = None) -> None:
         self.p = p
         self.px, self.py = float(p[0]), float(p[1])
         self.cover = cover
-        idx = world.walls_near(p, cover)
-        a, b = world.walls.a[idx], world.walls.b[idx]
-        # Nearest first: the kernels stop at the first wall that blocks, most often one
-        # of the walls around p.
-        order = np.argsort(point_segment_distance(p, a, b), kind="stable")
-        self.a = np.ascontiguousarray(a[order])
-        self.b = np.ascontiguousarray(b[order])
+        if by_distance is None:
+            idx = world.walls_near(p, cover)
+            a, b = world.walls.a[idx], world.walls.b[idx]
+            # Nearest first: the kernels stop at the first wall that blocks, most often
+            # one of the walls around p.
+            order = np.argsort(point_segment_distance(p, a, b), kind="stable")
+            a, b = a[order], b[order]
+        else:
+            # Every wall's distance from p, sorted once (:meth:`Maneuvers.reach`): the
+            # walls within the cover are a prefix, nearest first.
+            dist, order = by_distance
+            near = order[:int(np.searchsorted(dist, cover, side="right"))]
+            a, b = world.walls.a[near], world.walls.b[near]
+        self.a = np.ascontiguousarray(a)
+        self.b = np.ascontiguousarray(b)
         # In cells, so that a triple's questions scan only the walls near it, where there
         # are many short ones (a scanned map's): few walls are scanned faster in their
         # order, and long ones would be met again in every cell they cross.
@@ -163,12 +173,14 @@ class Maneuvers:
             self.beta = math.inf
         self._levels: list[tuple[ManeuverArc, ...]] = []
         self._local: _LocalWalls | None = None
+        self._by_distance: tuple[FloatArray, NDArray[np.intp]] | None = None
 
     def with_radius(self, radius: float) -> Maneuvers:
         """The maneuvers of the same configuration on circles of ``radius`` [m], sharing
         the walls near ``p`` already fetched."""
         out = Maneuvers(self.p, self.world, self.limits, radius)
         out._local = self.local
+        out._by_distance = self._by_distance
         return out
 
     @property
@@ -189,8 +201,16 @@ class Maneuvers:
         need = distance + 2.0 * self.radius * (DEFAULT_MAX_MANEUVERS + 3)
         cover = self.local.cover
         if cover < need:
-            self._local = _LocalWalls(self.world, np.array([self.p.x, self.p.y]),
-                                      max(need, 1.5 * cover))
+            p = np.array([self.p.x, self.p.y])
+            if self._by_distance is None:
+                # A cover that grows once grows again: every wall sorted by its distance
+                # once, each cover after is a prefix of them.
+                walls = self.world.walls
+                dist = point_segment_distance(p, walls.a, walls.b)
+                order = np.argsort(dist, kind="stable").astype(np.intp)
+                self._by_distance = (dist[order], order)
+            self._local = _LocalWalls(self.world, p, max(need, 1.5 * cover),
+                                      self._by_distance)
 
     def level(self, i: int) -> tuple[ManeuverArc, ...]:
         """The arcs after ``i`` cusps (empty when every chain has ended)."""

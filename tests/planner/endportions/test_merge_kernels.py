@@ -238,3 +238,27 @@ def test_first_orders_are_the_plain_descents(seed: int, theta: float) -> None:
             assert bool(np.all(g.ok))
             compared += 1
     assume(compared > 0)
+
+
+@settings(max_examples=examples(20))
+@given(st.integers(0, 3), st.integers(0, 10_000), st.lists(st.floats(0.0, 40.0), min_size=1,
+                                                           max_size=4))
+def test_a_grown_cover_holds_every_wall_within_it_nearest_first(seed: int, draw: int,
+                                                                 reaches: list[float]) -> None:
+    """As :meth:`Maneuvers.reach` grows the walls near ``p`` (each cover a prefix of the
+    walls sorted once by distance), they are the walls a fresh fetch over the same cover
+    gives, in the same order: every wall within the cover, nearest first."""
+    world = _office(seed)
+    rng = np.random.default_rng(draw)
+    lo, hi = world.walls.a.min(axis=0), world.walls.a.max(axis=0)
+    p = lo + rng.random(2) * (hi - lo)
+    man = Maneuvers(Pose(float(p[0]), float(p[1]), 0.0), world, LIMITS)
+    for reach in reaches:
+        man.reach(reach)
+        local = man.local
+        fresh = _LocalWalls(world, p, local.cover)
+        assert np.array_equal(local.a, fresh.a) and np.array_equal(local.b, fresh.b)
+        d = point_segment_distance(p, local.a, local.b)
+        assert bool(np.all(np.diff(d) >= 0.0)) and bool(np.all(d <= local.cover))
+        assert int(np.sum(point_segment_distance(p, world.walls.a, world.walls.b)
+                          <= local.cover)) == local.a.shape[0]
