@@ -588,6 +588,14 @@ def _merge_many(
     return run.outcomes()
 
 
+def _stops_on_way(res: object) -> bool:
+    """Whether a target's candidate so far (a :class:`_MergeRun` result) stops on the
+    way (not at a cusp)."""
+    if isinstance(res, Entry):
+        return res.stops > 0
+    return isinstance(res, tuple) and bool(res) and res[0].non_cusp_stops > 0
+
+
 class _MergeRun:
     """:func:`_merge_many` one level at a time (:meth:`step`). Arguments as
     :func:`_merge_many`."""
@@ -671,10 +679,16 @@ class _MergeRun:
             if not any(a.direction > 0 for a in arcs):
                 return
             rests = [(self.p, (), 0)]
-            want = [j for j in pending if self.results[j] is None or self._stops_on_way(j)]
+            results = self.results
+            want = [j for j in pending
+                    if (res := results[j]) is None or _stops_on_way(res)]
         else:
             rests = [(a.start, a.prefix, a.backward_count) for a in arcs if a.direction > 0]
-            want = [j for j in pending if self._stops_on_way(j)]
+            if not rests:
+                return
+            results = self.results
+            want = [j for j in pending
+                    if (res := results[j]) is not None and _stops_on_way(res)]
         if not rests or not want:
             return
         rows = np.array(want, dtype=np.intp)
@@ -696,13 +710,6 @@ class _MergeRun:
                                   _pieces_length(prefix) + join.length, dirs, back,
                                   len(prefix) + 1, join.turn, build)
                 self.joins.setdefault(j, []).append(entry)
-
-    def _stops_on_way(self, j: int) -> bool:
-        """Whether target ``j``'s candidate so far stops on the way (not at a cusp)."""
-        res = self.results[j]
-        if isinstance(res, Entry):
-            return res.stops > 0
-        return isinstance(res, tuple) and bool(res) and res[0].non_cusp_stops > 0
 
     def _search_level(self, arcs: Sequence[ManeuverArc], pending: list[int]) -> None:
         targets, ctxs, results = self.targets, self.ctxs, self.results
