@@ -33,7 +33,7 @@ import time
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from functools import partial
+from functools import cached_property, partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -91,6 +91,7 @@ from planner.query.search import (
     extend_reached,
     shortest_path,
     shortest_path_arrays,
+    strong_components,
 )
 from planner.query.warmup import warm_up
 from planner.roadmaps.netfile import NetMismatchError
@@ -423,6 +424,13 @@ class QueryPlanner:
             self._grid = FreeGrid.build(w.a, w.b, self.limits.r0, self._seg_a, self._seg_b)
         return self._grid
 
+    @cached_property
+    def _components(self) -> NDArray[np.int64]:
+        """The strongly connected component of every node of the net's graph
+        (:func:`planner.query.search.strong_components`; made on first use)."""
+        labels: NDArray[np.int64] = strong_components(*self._csr)
+        return labels
+
     @property
     def _csr_lists(self) -> tuple[list[int], list[int]]:
         """The net's CSR arrays as Python lists, for the plain search of a query with twin
@@ -506,6 +514,7 @@ class QueryPlanner:
         self._edge_cost_array(model)
         self.index.frames(())
         _ = self._csr_lists  # for the rare query with twin nodes
+        _ = self._components
         _ = self.free_grid
         warm_up()
         return model
@@ -1466,6 +1475,12 @@ class QueryPlanner:
         seeds = np.array(sorted({k if k < n else twin_of[k - n] for k in src_of}),
                          dtype=np.int64)
         if overlay is None:
+            # A target in a source's strongly connected component is reached from it:
+            # no walk needed (most of a building's net is one component).
+            labels = self._components
+            heads = np.array([k if k < n else twin_of[k - n] for k in tgt_of], dtype=np.int64)
+            if bool(np.isin(labels[heads], labels[seeds]).any()):
+                return True
             if ends.reached is None:
                 ends.reached = np.zeros(n, dtype=bool)
             seen = ends.reached

@@ -612,6 +612,69 @@ def dijkstra_csr(edge_start: np.ndarray, edge_dst: np.ndarray, weight: np.ndarra
 
 
 @njit(cache=True, nogil=True)
+def strong_components(edge_start: np.ndarray, edge_dst: np.ndarray) -> np.ndarray:
+    """The strongly connected component of every node of a CSR graph (labels from 0): two
+    nodes have one label exactly when each is reached from the other. Tarjan's algorithm
+    with explicit stacks (no recursion: the graphs have hundreds of thousands of
+    nodes)."""
+    n = edge_start.shape[0] - 1
+    index = np.full(n, -1, dtype=np.int64)
+    low = np.zeros(n, dtype=np.int64)
+    label = np.full(n, -1, dtype=np.int64)
+    on_stack = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)  # Tarjan's stack of open nodes
+    call = np.empty(n, dtype=np.int64)  # the walk's path: a node ...
+    next_e = np.empty(n, dtype=np.int64)  # ... and its next out-edge to follow
+    counter = 0
+    top = 0
+    labels = 0
+    for root in range(n):
+        if index[root] >= 0:
+            continue
+        depth = 0
+        call[0] = root
+        next_e[0] = edge_start[root]
+        index[root] = low[root] = counter
+        counter += 1
+        stack[top] = root
+        top += 1
+        on_stack[root] = True
+        while depth >= 0:
+            u = call[depth]
+            e = next_e[depth]
+            if e < edge_start[u + 1]:
+                next_e[depth] = e + 1
+                v = edge_dst[e]
+                if index[v] < 0:
+                    index[v] = low[v] = counter
+                    counter += 1
+                    stack[top] = v
+                    top += 1
+                    on_stack[v] = True
+                    depth += 1
+                    call[depth] = v
+                    next_e[depth] = edge_start[v]
+                elif on_stack[v]:
+                    low[u] = min(low[u], index[v])
+                continue
+            # Every edge of u followed: u closes its component if it is its root.
+            if low[u] == index[u]:
+                while True:
+                    top -= 1
+                    w = stack[top]
+                    on_stack[w] = False
+                    label[w] = labels
+                    if w == u:
+                        break
+                labels += 1
+            depth -= 1
+            if depth >= 0:
+                parent = call[depth]
+                low[parent] = min(low[parent], low[u])
+    return label
+
+
+@njit(cache=True, nogil=True)
 def reached_from_csr(edge_start: np.ndarray, edge_dst: np.ndarray, seeds: np.ndarray
                      ) -> np.ndarray:
     """The nodes a walk from any of ``seeds`` reaches on CSR arrays (the seeds included)."""

@@ -47,7 +47,7 @@ from planner.endportions.kernels import (
 from planner.parallel import LAUNCH_LOCK
 from planner.query.direct import join_candidates
 from planner.query.geodesic import close_cells, grid_steps
-from planner.query.search import astar_csr, extend_reached
+from planner.query.search import astar_csr, extend_reached, strong_components
 from planner.world.kernels import ray_walk
 
 
@@ -94,6 +94,7 @@ def warm_up() -> None:
     astar_csr(*csr, np.zeros(0), np.zeros((2, 2)), 0.0, 0.0, 1.0, *no_marks)
     # The search's reach test walks the net's own CSR arrays from Python.
     extend_reached(csr[0], csr[1], np.zeros(2, dtype=np.bool_), np.zeros(1, dtype=np.int64))
+    strong_components(csr[0], csr[1])
     grid_steps(close_cells(walls_a, walls_b, -1.0, -1.0, 0.5, 6, 6, 0.1), 6, 6, 14, -1)
     codes = np.full((1, 1), UNDECIDED, dtype=np.int64)
     with LAUNCH_LOCK:

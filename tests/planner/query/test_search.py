@@ -17,7 +17,13 @@ from planner.query import (
     shortest_path,
     shortest_path_arrays,
 )
-from planner.query.search import SEEDS, dijkstra_csr, reached_csr
+from planner.query.search import (
+    SEEDS,
+    dijkstra_csr,
+    reached_csr,
+    reached_from_csr,
+    strong_components,
+)
 from tests.budget import examples
 
 Costs = dict[int, float]
@@ -484,3 +490,28 @@ def test_landmarks_are_those_of_the_plain_searches(g: Graph, count: int) -> None
     assert list(marks.nodes) == nodes
     assert marks.d_from.tolist() == d_from
     assert marks.d_to.tolist() == d_to
+
+
+@settings(max_examples=examples(60))
+@given(st.integers(1, 25).flatmap(lambda n: st.tuples(
+    st.just(n), st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)),
+                         max_size=3 * n))))
+def test_strong_components_are_the_mutually_reached_nodes(graph: tuple[int, list[tuple[int, int]]]
+                                                          ) -> None:
+    """On random directed graphs (loops and repeated edges allowed): two nodes share a
+    component label exactly when each is reached from the other, and the labels run from
+    0 without a gap."""
+    n, edges = graph
+    src = np.array([u for u, _ in edges], dtype=np.int64)
+    dst = np.array([v for _, v in edges], dtype=np.int64)
+    order = np.argsort(src, kind="stable")
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(start, src + 1, 1)
+    start = np.cumsum(start)
+    heads = dst[order]
+    labels = strong_components(start, heads)
+    reach = np.array([reached_from_csr(start, heads, np.array([u], dtype=np.int64))
+                      for u in range(n)])
+    mutual = reach & reach.T
+    assert np.array_equal(labels[:, None] == labels[None, :], mutual)
+    assert set(labels.tolist()) == set(range(int(labels.max()) + 1))
