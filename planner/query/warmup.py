@@ -48,6 +48,7 @@ from planner.parallel import LAUNCH_LOCK
 from planner.query.direct import join_candidates
 from planner.query.geodesic import close_cells, grid_steps
 from planner.query.search import astar_csr, extend_reached, strong_components
+from planner.world.contact import _first_contacts
 from planner.world.kernels import ray_walk
 
 
@@ -141,6 +142,8 @@ def warm_up() -> None:
     region_clear(v, False, 0.0, 0.0, 0.0, 0.0, 0.0, walls_a, walls_b, 0.1)
     v.setflags(write=False)  # regions keep their vertices read-only
     region_clear(v, True, 0.0, 1.5, 0.5, 0.0, 1.0, walls_a, walls_b, 0.1)
+    # A heading line's first contact (the near paths), on the world's read-only walls.
+    _first_contacts(two, two, ro_a, ro_b, 0.1)
     # The world's ray casts (the daemon's sonar correction); its wall rows are read-only.
     rows = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [1.0]])
     rows.setflags(write=False)

@@ -11,7 +11,7 @@ from planner.endportions import kernels as merge_kernels
 from planner.geometry import Pose
 from planner.query import direct, search
 from planner.query.warmup import warm_up
-from planner.world import World, synthetic_office_layout
+from planner.world import World, contact, synthetic_office_layout
 
 
 def test_warm_up_covers_every_signature_a_query_uses() -> None:
@@ -23,7 +23,7 @@ def test_warm_up_covers_every_signature_a_query_uses() -> None:
 
     warm_up()
     dispatchers = {f"{mod.__name__}.{name}": f
-                   for mod in (curve_kernels, merge_kernels, search, direct)
+                   for mod in (curve_kernels, merge_kernels, search, direct, contact)
                    for name in dir(mod) if hasattr(f := getattr(mod, name), "signatures")}
     assert len(dispatchers) > 10
     before = {name: len(f.signatures) for name, f in dispatchers.items()}
