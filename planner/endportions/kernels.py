@@ -816,8 +816,9 @@ WALL_CELL = 1.0
 
 
 #: Local walls from which they are kept in cells: fewer are scanned faster in their order
-#: (nearest first, most tries stop at one of the first) than gathered from cells.
-CELLS_FROM = 768
+#: (nearest first, most tries stop at one of the first) than gathered from cells. The
+#: break-even lies below the few hundred short walls of a small scanned office.
+CELLS_FROM = 256
 
 
 #: Mean length of the local walls [m] up to which they are kept in cells (a wall is met
