@@ -689,7 +689,7 @@ class _MergeRun:
             results = self.results
             want = [j for j in pending
                     if (res := results[j]) is not None and _stops_on_way(res)]
-        if not rests or not want:
+        if not want:
             return
         rows = np.array(want, dtype=np.intp)
         for start, prefix, back in rests:

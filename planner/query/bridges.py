@@ -19,14 +19,16 @@ it), the merge into each spine within :data:`DEAD_END_REACH` of it; and the othe
 a stop on such a spine beside the dead end and the merge into the dead end's spine.
 These are our extension of the thesis's net (which joins spines only where they cross).
 
-Besides the merges, each stop is offered a *smooth bridge* into each direction of each
-spine: the robot arrives at ``P`` on its spine's line with curvature 0, which is how a
-direct join (:mod:`planner.query.direct`: line, spiral, line, or spiral, line, spiral)
-starts, so the shortest valid direct join from ``P`` onto that spine (landing within
-:data:`LAND_BEFORE` before to :data:`LAND_AFTER` after the point of the spine nearest
-``P``) is a bridge the robot drives through without stopping. It fits where the net's
-own turn did not because it need not turn at the junction: its spirals may start before
-it, or after a line that takes the robot through the door first.
+Besides the merges, each stop is offered *smooth bridges*: the robot arrives at ``P`` on
+its spine's line with curvature 0, which is how a direct join (:mod:`planner.query.direct`:
+line, spiral, line, or spiral, line, spiral) starts, so the shortest valid direct join
+from ``P`` onto a directed spine (landing within :data:`LAND_BEFORE` before to
+:data:`LAND_AFTER` after the point of the spine nearest ``P``) is a bridge the robot
+drives through without stopping. They are tried onto each directed spine a merge from
+``P`` lands on, or onto each direction of every spine merged into where none lands. A
+smooth bridge fits where the net's own turn did not because it need not turn at the
+junction: its spirals may start before it, or after a line that takes the robot through
+the door first.
 
 :class:`Overlay` is the net's graph with bridges: their stops and landings become
 waypoints of their directed spines, joined to the chains by runs, and each bridge an

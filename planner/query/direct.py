@@ -479,10 +479,12 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     pa, pb = ps[ia], pg[ib]
     dist = np.hypot(pb[:, 0] - pa[:, 0], pb[:, 1] - pa[:, 1])
     need = lower - len_s[ia] - len_g[ib]
-    keep = (dist <= reach) & (need <= MAX_STRETCH * dist + MAX_LOOPS * loop)
+    longest = MAX_STRETCH * dist + MAX_LOOPS * loop
+    keep = (dist <= reach) & (need <= longest)
     if not keep.any():
         return None
-    ia, ib, pa, pb, dist, need = ia[keep], ib[keep], pa[keep], pb[keep], dist[keep], need[keep]
+    ia, ib, pa, pb = ia[keep], ib[keep], pa[keep], pb[keep]
+    dist, need, longest = dist[keep], need[keep], longest[keep]
     penalty: dict[tuple[int, ...], float] = {}
     bases = np.empty(ia.size)
     for k, (i, j) in enumerate(zip(ia.tolist(), ib.tolist(), strict=True)):
@@ -497,18 +499,18 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     # cost could come from it.
     low = bases + c2 * np.maximum(np.maximum(dist, need), least_turn(pa, pb, limits))
     heap: list[tuple[float, int, int, FloatArray | None, float]] = [
-        (float(low[k]), 0, k, None, float(bases[k])) for k in np.flatnonzero(low < cutoff).tolist()]
+        (float(low[k]), 0, k, None, float(bases[k]))
+        for k in np.flatnonzero(low < cutoff).tolist()]
     heapq.heapify(heap)
     validated = 0
     while heap and validated < MAX_VALIDATED:
         _, _, k, row, base = heapq.heappop(heap)
         a, b = starts[int(ia[k])], goals[int(ib[k])]
         if row is None:
-            longest = MAX_STRETCH * a.pose.distance_to(b.pose) + MAX_LOOPS * loop
             for i, r in enumerate(join_shapes(a.pose, b.pose, limits.kappa_max,
                                               limits.kappa_dot_max, grid)):
                 cost = base + c2 * float(r[_LEN])
-                if cost < cutoff and r[_LEN] <= longest:
+                if cost < cutoff and r[_LEN] <= longest[k]:
                     heapq.heappush(heap, (cost, 1 + i, k, r, base))
             continue
         validated += 1

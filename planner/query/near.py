@@ -118,6 +118,7 @@ def pose_line(world: World, r0: float, pose: Pose, index: int, *, ahead: bool
     return Spine(index, Point(float(a[0]), float(a[1])), Point(float(b[0]), float(b[1])),
                  SpineKind.POSE_LINE)
 
+
 def backing_rests(man: Maneuvers, *, goal: bool) -> list[Rest]:
     """The rests of direct joins (:mod:`planner.query.direct`) one backward arc away:
     from ``S`` (``man`` built at ``S``) backed along either circle of radius

@@ -1474,11 +1474,11 @@ class QueryPlanner:
         n = self.net.n_nodes if overlay is None else overlay.n_nodes
         seeds = np.array(sorted({k if k < n else twin_of[k - n] for k in src_of}),
                          dtype=np.int64)
+        heads = np.array([k if k < n else twin_of[k - n] for k in tgt_of], dtype=np.int64)
         if overlay is None:
             # A target in a source's strongly connected component is reached from it:
             # no walk needed (most of a building's net is one component).
             labels = self._components
-            heads = np.array([k if k < n else twin_of[k - n] for k in tgt_of], dtype=np.int64)
             if bool(np.isin(labels[heads], labels[seeds]).any()):
                 return True
             if ends.reached is None:
@@ -1487,7 +1487,7 @@ class QueryPlanner:
             extend_reached(*self._csr, seen, seeds)
         else:
             seen = reached(overlay.edge_start, overlay.edge_dst, seeds.tolist())
-        return any(bool(seen[k if k < n else twin_of[k - n]]) for k in tgt_of)
+        return bool(seen[heads].any())
 
     def _legs(self, walked: Sequence[int], overlay: Overlay | None) -> list[_Leg]:
         """The walk of CSR edges ``walked`` cut into its smooth pieces: each one's turns
