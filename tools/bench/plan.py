@@ -6,7 +6,9 @@ least ``r_min = 3 / (2 kappa_max)`` from every wall. The smooth net is built onc
 any query and is not timed (its build time is noted).
 
 Our planner. A query's time is one :meth:`planner.query.QueryPlanner.plan` call with the
-``length`` cost (end portions, graph search, the validator). Figures: success rate,
+``length`` cost (end portions, graph search, the validator), and again with the sonar
+cost, the config's and the onboard default (the rows OMPL is compared with use the
+``length`` cost, the one its paths minimise). Figures: success rate,
 median and 95th percentile query time, median length, and the share of paths whose
 smooth piece S0 -> G0, sampled every 1 cm, passes :func:`tools.bench.ompl.c2_bounded`
 (the same finite-difference check OMPL's paths get), and the share of paths with a stop
@@ -119,7 +121,8 @@ def _row(label: str, outcomes: Sequence[QueryOutcome]) -> list[str]:
 
 
 def run_ours(
-    queries: Sequence[Query], planner: QueryPlanner, limits: Limits, world: World
+    queries: Sequence[Query], planner: QueryPlanner, limits: Limits, world: World,
+    cost: str | CostModel = "length",
 ) -> list[QueryOutcome]:
     """Plan every query with ``planner`` (a QueryPlanner), timed one by one.
 
@@ -133,11 +136,14 @@ def run_ours(
         The limits the paths are checked against.
     world
         The world the paths are re-validated in.
+    cost
+        The cost model, or its name (``"length"``, or ``"sonar"``: the config's, the
+        onboard default).
     """
     out: list[QueryOutcome] = []
     for q in queries:
         t0 = time.perf_counter()
-        plan = planner.plan(q.start, q.goal, cost="length")
+        plan = planner.plan(q.start, q.goal, cost=cost)
         seconds = time.perf_counter() - t0
         if plan.path is None:
             out.append(QueryOutcome(q, seconds, False, plan.reason, None, None, None))
@@ -204,8 +210,11 @@ def bench_plan(
     net = build_smooth_net(bw.world, config)
     t_net = time.perf_counter() - t0
     planner = QueryPlanner(bw.world, net, config)
-    planner.prepare(CostModel.length())  # edge costs and landmarks: once per model, not per query
+    # Edge costs and landmarks: once per model, not per query.
+    planner.prepare(CostModel.length())
+    sonar = planner.prepare("sonar")
     ours = run_ours(queries, planner, limits, bw.world)
+    ours_sonar = run_ours(queries, planner, limits, bw.world, cost=sonar)
 
     res = BenchResult(
         f"query planner vs OMPL ({rooms}-room synthetic office, room-to-room queries, "
@@ -213,19 +222,21 @@ def bench_plan(
         list(COLUMNS),
     )
     res.rows.append(_row("ours (length cost)", ours))
-    times = [o.seconds for o in ours]
-    res.notes.append(_goal_note("ours, median query time", float(np.median(times)),
-                                GOAL_MEDIAN_S))
-    res.notes.append(_goal_note("ours, p95 query time", float(np.percentile(times, 95.0)),
-                                GOAL_P95_S))
-    solved = [o for o in ours if o.ok]
+    res.rows.append(_row("ours (sonar cost, the default)", ours_sonar))
+    for label, outcomes in (("ours", ours), ("ours, sonar cost", ours_sonar)):
+        times = [o.seconds for o in outcomes]
+        res.notes.append(_goal_note(f"{label}, median query time", float(np.median(times)),
+                                    GOAL_MEDIAN_S))
+        res.notes.append(_goal_note(f"{label}, p95 query time",
+                                    float(np.percentile(times, 95.0)), GOAL_P95_S))
+    solved = [o for o in (*ours, *ours_sonar) if o.ok]
     invalid = sum(1 for o in solved if not o.valid)
     not_c2 = sum(1 for o in solved if not o.c2_smooth)
     res.notes.append(
         f"ours: {len(solved)} paths, {invalid} failed re-validation, {not_c2} smooth pieces "
         f"failed the C2 check (goal: 0 and 0, C2 share 100%)"
     )
-    reasons = Counter(o.reason for o in ours if not o.ok)
+    reasons = Counter(o.reason for o in (*ours, *ours_sonar) if not o.ok)
     if reasons:
         res.notes.append(
             "ours, no path: " + "; ".join(f"{n} x {r}" for r, n in reasons.most_common())

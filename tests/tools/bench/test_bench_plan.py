@@ -41,18 +41,21 @@ def test_row_figures() -> None:
 def test_bench_plan_smoke() -> None:
     res = bench_plan(n_queries=3, seed=0, with_ompl=False)
     assert res.columns == COLUMNS
-    assert len(res.rows) == 1
-    row = res.rows[0]
-    assert row[0].startswith("ours") and row[1] == "3"
-    success = float(row[2].rstrip("%"))
-    assert 0.0 <= success <= 100.0
-    if success > 0:
-        assert row[6] == "100%"  # every smooth piece is C2 with bounded curvature rate
-        assert float(row[5]) > 0.0
+    assert [r[0] for r in res.rows] == ["ours (length cost)", "ours (sonar cost, the default)"]
+    for row in res.rows:
+        assert row[1] == "3"
+        success = float(row[2].rstrip("%"))
+        assert 0.0 <= success <= 100.0
+        if success > 0:
+            assert row[6] == "100%"  # every smooth piece is C2 with bounded curvature rate
+            assert float(row[5]) > 0.0
     text = res.render()
     assert "OMPL baseline skipped (with_ompl=False)" in text
-    assert re.search(r"median query time: \d+\.\d ms \(goal <= 20 ms: (ok|MISSED)\)", text)
-    assert re.search(r"p95 query time: \d+\.\d ms \(goal <= 50 ms: (ok|MISSED)\)", text)
+    for label in ("ours", "ours, sonar cost"):
+        assert re.search(label + r", median query time: \d+\.\d ms \(goal <= 20 ms: "
+                         r"(ok|MISSED)\)", text)
+        assert re.search(label + r", p95 query time: \d+\.\d ms \(goal <= 50 ms: "
+                         r"(ok|MISSED)\)", text)
     assert re.search(r"0 failed re-validation, 0 smooth pieces failed the C2 check", text)
 
 
@@ -60,7 +63,8 @@ def test_bench_plan_smoke() -> None:
 def test_bench_plan_with_ompl_side_by_side() -> None:
     res = bench_plan(n_queries=1, seed=1, budget_s=0.2, with_ompl=True, n_ompl=1)
     labels = [r[0] for r in res.rows]
-    assert labels[0].startswith("ours") and labels[1] == "ours, on the 1 OMPL queries"
+    assert labels[:3] == ["ours (length cost)", "ours (sonar cost, the default)",
+                          "ours, on the 1 OMPL queries"]
     ompl_rows = [r for r in res.rows if r[0].startswith("OMPL")]
     assert ompl_rows, res.render()
     assert all(r[1] == "1" for r in ompl_rows)
