@@ -11,6 +11,7 @@ direction; level ``i`` holds the chains after ``i`` such cusps, up to ``max_mane
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -100,6 +101,60 @@ class ManeuverArc:
         return sum(1 for p in self.prefix if p.direction < 0)
 
 
+@dataclass(frozen=True)
+class ArcArrays:
+    """The arcs of one level as arrays, one row per arc: what every batch of triples
+    and bound of the level reads.
+
+    Attributes
+    ----------
+    cx, cy, r
+        Centre and radius of each arc's circle [m].
+    mode, direction
+        Its mode and direction (+1 / -1).
+    theta
+        Heading at its start [rad].
+    extent
+        How far it may turn [rad].
+    start
+        Its start ``(n, 2)`` [m].
+    backward, n_prefix
+        Backward arcs, and arcs, of its prefix.
+    prefix_length
+        Length of its prefix [m].
+    """
+
+    cx: FloatArray
+    cy: FloatArray
+    r: FloatArray
+    mode: FloatArray
+    direction: FloatArray
+    theta: FloatArray
+    extent: FloatArray
+    start: FloatArray
+    backward: NDArray[np.int64]
+    n_prefix: NDArray[np.int64]
+    prefix_length: FloatArray
+
+    @classmethod
+    def of(cls, arcs: Sequence[ManeuverArc]) -> ArcArrays:
+        """The arrays of ``arcs``."""
+        n = len(arcs)
+        cen = np.array([a.centre for a in arcs], dtype=float).reshape(n, 2)
+        return cls(
+            np.ascontiguousarray(cen[:, 0]), np.ascontiguousarray(cen[:, 1]),
+            np.array([a.radius for a in arcs], dtype=float),
+            np.array([a.mode for a in arcs], dtype=float),
+            np.array([a.direction for a in arcs], dtype=float),
+            np.array([a.start.theta for a in arcs], dtype=float),
+            np.array([a.extent for a in arcs], dtype=float),
+            np.array([[a.start.x, a.start.y] for a in arcs], dtype=float).reshape(n, 2),
+            np.array([a.backward_count for a in arcs], dtype=np.int64),
+            np.array([len(a.prefix) for a in arcs], dtype=np.int64),
+            np.array([sum(p.length for p in a.prefix) for a in arcs], dtype=float),
+        )
+
+
 #: Break points closer than this to the start of an arc are ignored [rad]; the extremity
 #: is backed off by the same amount, so that rounding never puts it inside a wall's r0.
 _ANGLE_EPS = 1e-9
@@ -172,6 +227,7 @@ class Maneuvers:
             # No deflection up to 280 deg meets kappa_dot_max on the r_min circle: no merge.
             self.beta = math.inf
         self._levels: list[tuple[ManeuverArc, ...]] = []
+        self._arrays: list[ArcArrays] = []
         self._local: _LocalWalls | None = None
         self._by_distance: tuple[FloatArray, NDArray[np.intp]] | None = None
 
@@ -217,6 +273,12 @@ class Maneuvers:
         while len(self._levels) <= i:
             self._levels.append(self._next_level())
         return self._levels[i]
+
+    def arrays(self, i: int) -> ArcArrays:
+        """The arcs of :meth:`level` ``i`` as arrays (made once)."""
+        while len(self._arrays) <= i:
+            self._arrays.append(ArcArrays.of(self.level(len(self._arrays))))
+        return self._arrays[i]
 
     def _make(self, start: Pose, mode: int, direction: int, prefix: tuple[Piece, ...],
               level: int) -> ManeuverArc:

@@ -446,10 +446,9 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
     d_min_lo = least_departure(a_lo)
     departs = np.where(forward, d_min_lo, d_min) * r > _MIN_LENGTH
     # Distance from the arc's start to the part of the spine S1 can lie on.
-    arcs = ps.arcs
+    aa = ps.arrays
     of_arc = ps.arc_i[idx]
-    starts = np.array([[a.start.x, a.start.y] for a in arcs], dtype=float).reshape(-1, 2)
-    starts = starts[of_arc]
+    starts = aa.start[of_arc]
     e0, u = ps.e0[idx], ps.u[idx]
     a = e0 + ps.t_lo[idx, None] * u
     b = e0 + ps.length[idx, None] * u
@@ -466,9 +465,9 @@ def _key_bounds(ps: _Pairs, rows: Sequence[int], orders: _Orders, beta_: float,
     excess_lo = final_lo - size_lo
     rest_lo = np.maximum(dist + excess_lo, r * d_min_lo + final_lo)
     rest = np.where(forward, np.minimum(rest, rest_lo), rest)
-    back = np.array([a.backward_count for a in arcs], dtype=np.int64)[of_arc]
-    n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[of_arc]
-    prefix = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[of_arc]
+    back = aa.backward[of_arc]
+    n_arcs = aa.n_prefix[of_arc]
+    prefix = aa.prefix_length[of_arc]
     dep_back = departs & (ps.dirn[idx] < 0)
     keys = zip(rows, (back + dep_back).tolist(), (n_arcs + departs).tolist(),
                (prefix + rest - _BOUND_SLACK).tolist(), (-hi - _BOUND_SLACK).tolist(),
@@ -661,7 +660,7 @@ class _MergeRun:
         arcs = self.man.level(self.level)
         level = self.level
         self.level += 1
-        self._search_level(arcs, pending)
+        self._search_level(arcs, level, pending)
         self._join_at_rest(arcs, level, pending)
         return True
 
@@ -711,11 +710,13 @@ class _MergeRun:
                                   len(prefix) + 1, join.turn, build)
                 self.joins.setdefault(j, []).append(entry)
 
-    def _search_level(self, arcs: Sequence[ManeuverArc], pending: list[int]) -> None:
+    def _search_level(self, arcs: Sequence[ManeuverArc], level: int, pending: list[int]
+                      ) -> None:
         targets, ctxs, results = self.targets, self.ctxs, self.results
         world, limits, man, check = self.world, self.limits, self.man, self.check
         tg = self.tg
-        ps, owner_a = _level_pairs(arcs, tg, np.array(pending, dtype=np.intp))
+        ps, owner_a = _level_pairs(arcs, tg, np.array(pending, dtype=np.intp),
+                                   self.man.arrays(level))
         triple = partial(_triple_of, ps, tg, owner_a)
         fast = self.fast and len(ps) > 0
         if fast:
@@ -789,9 +790,9 @@ class _MergeRun:
         lw, walls, man = ctx0.local, self.world.walls, self.man
         if lw is None:
             raise ValueError("the fast search needs the local walls")
-        arcs = ps.arcs
-        sx = np.array([a.start.x for a in arcs], dtype=float)[ps.arc_i]
-        sy = np.array([a.start.y for a in arcs], dtype=float)[ps.arc_i]
+        arcs, aa = ps.arcs, ps.arrays
+        sx = np.ascontiguousarray(aa.start[ps.arc_i, 0])
+        sy = np.ascontiguousarray(aa.start[ps.arc_i, 1])
         with parallel.LAUNCH_LOCK:
             alpha, kind, _, rest, at, n_line, n_spiral, status = kernels.range_searches(
                 ps.r, ps.cx, ps.cy, ps.mode, ps.dirn, ps.theta, ps.extent, ps.sigma,
@@ -813,14 +814,13 @@ class _MergeRun:
         alpha, kind, rest, at = alpha[got], kind[got], rest[got], at[got]
         arc_of = ps.arc_i[rows]
         departs = kind == kernels.DEPARTURE_ARC
-        back = (np.array([a.backward_count for a in arcs], dtype=np.int64)[arc_of]
-                + (departs & (ps.dirn[rows] < 0)))
+        back = aa.backward[arc_of] + (departs & (ps.dirn[rows] < 0))
         # A forward departure arc is a stop at q that is not a cusp.
         stops = (departs & (ps.dirn[rows] > 0)).astype(np.int64)
         # A departure turn counts as an arc whether it stays one or becomes spirals.
         turns = kind != kernels.NO_DEPARTURE
-        n_arcs = np.array([len(a.prefix) for a in arcs], dtype=np.int64)[arc_of] + turns
-        total = np.array([_pieces_length(a.prefix) for a in arcs], dtype=float)[arc_of] + rest
+        n_arcs = aa.n_prefix[arc_of] + turns
+        total = aa.prefix_length[arc_of] + rest
         keys = list(zip(back.tolist(), stops.tolist(), n_arcs.tolist(), total.tolist(),
                         (-alpha).tolist(), rows.tolist(), strict=True))
         by_target: dict[int, list[int]] = {}

@@ -25,7 +25,7 @@ from planner.endportions.construction import (
     _Frame,
     _Targets,
 )
-from planner.endportions.maneuvers import _MIN_LENGTH, ManeuverArc
+from planner.endportions.maneuvers import _MIN_LENGTH, ArcArrays, ManeuverArc
 from planner.geometry import FloatArray
 
 #: Bisection tolerance on the boundary of a solution range [rad].
@@ -151,6 +151,7 @@ class _Pairs:
     """
 
     arcs: tuple[ManeuverArc, ...]
+    arrays: ArcArrays
     arc_i: NDArray[np.intp]
     r: FloatArray
     cx: FloatArray
@@ -179,19 +180,13 @@ class _Pairs:
               tg: _Targets) -> _Pairs:
         """The triples of ``arcs[arc_i[i]]``, final side ``sigma[i]`` and row ``i`` of
         ``tg``."""
-        cen = np.array([a.centre for a in arcs], dtype=float).reshape(-1, 2)[arc_i]
-        r = np.array([a.radius for a in arcs], dtype=float)[arc_i]
-        rel = cen - tg.e0
-        t_c = rel[:, 0] * tg.u[:, 0] + rel[:, 1] * tg.u[:, 1]
+        aa = ArcArrays.of(arcs)
+        cx, cy, r = aa.cx[arc_i], aa.cy[arc_i], aa.r[arc_i]
+        t_c = (cx - tg.e0[:, 0]) * tg.u[:, 0] + (cy - tg.e0[:, 1]) * tg.u[:, 1]
         return cls(
-            tuple(arcs), arc_i, r, np.ascontiguousarray(cen[:, 0]),
-            np.ascontiguousarray(cen[:, 1]),
-            np.array([a.mode for a in arcs], dtype=float)[arc_i],
-            np.array([a.direction for a in arcs], dtype=float)[arc_i],
-            np.array([a.start.theta for a in arcs], dtype=float)[arc_i],
-            np.array([a.extent for a in arcs], dtype=float)[arc_i],
-            np.asarray(sigma, dtype=float), np.maximum(0.0, t_c - r), tg.phi, tg.e0, tg.u,
-            tg.n, tg.length,
+            tuple(arcs), aa, arc_i, r, cx, cy, aa.mode[arc_i], aa.direction[arc_i],
+            aa.theta[arc_i], aa.extent[arc_i], np.asarray(sigma, dtype=float),
+            np.maximum(0.0, t_c - r), tg.phi, tg.e0, tg.u, tg.n, tg.length,
         )
 
     @classmethod
@@ -208,23 +203,18 @@ def _triple_of(ps: _Pairs, tg: _Targets, owner: NDArray[np.intp], i: int
     return ps.arc(i), int(ps.sigma[i]), tg.frame(int(owner[i]))
 
 
-def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.intp]
-                 ) -> tuple[_Pairs, NDArray[np.intp]]:
+def _level_pairs(arcs: Sequence[ManeuverArc], tg: _Targets, pending: NDArray[np.intp],
+                 arrays: ArcArrays | None = None) -> tuple[_Pairs, NDArray[np.intp]]:
     """The triples of one level for the targets ``pending`` (rows of ``tg``) and the target
     of each: for each target, each arc, the final sides of :func:`_sides` (``+1`` first),
-    in that order (:func:`planner.endportions.kernels.level_triples`)."""
-    n_arcs = len(arcs)
-    cen = np.array([a.centre for a in arcs], dtype=float).reshape(n_arcs, 2)
+    in that order (:func:`planner.endportions.kernels.level_triples`). ``arrays``: those
+    of ``arcs`` (:meth:`Maneuvers.arrays`; made when not given)."""
+    aa = arrays if arrays is not None else ArcArrays.of(arcs)
     (owner, arc_i, sigma, r, cx, cy, mode, dirn, theta, extent, t_lo, phi, e0, u, n,
-     length) = kernels.level_triples(
-        np.ascontiguousarray(cen[:, 0]), np.ascontiguousarray(cen[:, 1]),
-        np.array([a.radius for a in arcs], dtype=float),
-        np.array([a.mode for a in arcs], dtype=float),
-        np.array([a.direction for a in arcs], dtype=float),
-        np.array([a.start.theta for a in arcs], dtype=float),
-        np.array([a.extent for a in arcs], dtype=float), tg.e0, tg.phi, tg.u, tg.n,
-        tg.length, pending)
-    return _Pairs(tuple(arcs), arc_i, r, cx, cy, mode, dirn, theta, extent, sigma, t_lo,
+     length) = kernels.level_triples(aa.cx, aa.cy, aa.r, aa.mode, aa.direction, aa.theta,
+                                     aa.extent, tg.e0, tg.phi, tg.u, tg.n, tg.length,
+                                     pending)
+    return _Pairs(tuple(arcs), aa, arc_i, r, cx, cy, mode, dirn, theta, extent, sigma, t_lo,
                   phi, e0, u, n, length), owner
 
 

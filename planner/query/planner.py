@@ -1198,13 +1198,12 @@ class QueryPlanner:
         least ``max(lower, min over the arcs (prefix + distance))``. The spine's bound
         counts ``c2 lower`` for it (``docs/query.md``, "Reach"); the rest of the bound
         holds for any end portion. Deeper levels only add cusps and prefixes."""
-        arcs = side.maneuvers.level(level)
-        if not arcs:
+        if not side.maneuvers.level(level):
             return np.ones(rows.shape[0], dtype=bool)
-        starts = np.array([[a.start.x, a.start.y] for a in arcs], dtype=float)
-        prefix = np.array([sum(p.length for p in a.prefix) for a in arcs], dtype=float)
-        dist = point_segment_distance(starts[:, None, :], self._seg_a[rows], self._seg_b[rows])
-        reach = np.min(prefix[:, None] + dist, axis=0)
+        aa = side.maneuvers.arrays(level)
+        dist = point_segment_distance(aa.start[:, None, :], self._seg_a[rows],
+                                      self._seg_b[rows])
+        reach = np.min(aa.prefix_length[:, None] + dist, axis=0)
         lower = side.lower[rows]
         bound = (side.bound[rows] + model.c2 * np.maximum(reach - lower, 0.0)
                  + model.reversal_penalty * level)
