@@ -249,7 +249,7 @@ def bench_plan(
     res.notes.append(
         "times: ours = the whole query (end portions, search, validation); OMPL = time to "
         f"first solution within a {budget_s:g} s budget. C2: ours = the smooth piece S0 -> G0"
-        " (end portions are arcs with stops by design); OMPL = the whole path. Non-cusp "
+        " (the end pieces before a cusp are arcs by design); OMPL = the whole path. Non-cusp "
         "stops: share of the paths with a stop that is not a cusp (ours: between two pieces "
         "in the same direction; OMPL: a curvature jump away from a cusp)"
     )
@@ -266,7 +266,7 @@ def bench_plan(
         )
     else:
         subset = queries[:m]
-        res.rows.append(_row(f"ours, on the {m} OMPL queries", ours[:m]))
+        res.rows.append(_row(f"ours (length cost), on the {m} OMPL queries", ours[:m]))
         grid = ClearanceGrid.build(bw.world, limits.r0)
         res.notes.append(
             f"OMPL ran the first {m} of the {n_queries} queries ({budget_s:g} s budget each), "

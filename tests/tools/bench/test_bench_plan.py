@@ -64,7 +64,7 @@ def test_bench_plan_with_ompl_side_by_side() -> None:
     res = bench_plan(n_queries=1, seed=1, budget_s=0.2, with_ompl=True, n_ompl=1)
     labels = [r[0] for r in res.rows]
     assert labels[:3] == ["ours (length cost)", "ours (sonar cost, the default)",
-                          "ours, on the 1 OMPL queries"]
+                          "ours (length cost), on the 1 OMPL queries"]
     ompl_rows = [r for r in res.rows if r[0].startswith("OMPL")]
     assert ompl_rows, res.render()
     assert all(r[1] == "1" for r in ompl_rows)
