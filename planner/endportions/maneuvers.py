@@ -353,6 +353,7 @@ def default_radius(limits: Limits, max_maneuvers: int) -> float:
 __all__ = [
     "DEFAULT_MAX_MANEUVERS",
     "VISIBILITY_RANGE",
+    "ArcArrays",
     "ManeuverArc",
     "Maneuvers",
     "default_radius",
