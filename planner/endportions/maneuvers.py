@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from planner.curves.path import ArcSegment, Piece
 from planner.curves.spiral import beta, r_min_circle
 from planner.endportions import kernels
+from planner.endportions.candidates import _pieces_length
 from planner.geometry import (
     FloatArray,
     Pose,
@@ -151,7 +152,7 @@ class ArcArrays:
             np.array([[a.start.x, a.start.y] for a in arcs], dtype=float).reshape(n, 2),
             np.array([a.backward_count for a in arcs], dtype=np.int64),
             np.array([len(a.prefix) for a in arcs], dtype=np.int64),
-            np.array([sum(p.length for p in a.prefix) for a in arcs], dtype=float),
+            np.array([_pieces_length(a.prefix) for a in arcs], dtype=float),
         )
 
 
