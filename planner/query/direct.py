@@ -15,12 +15,22 @@ heading. Two shapes are solved for in closed form or by a one-dimensional root s
   least size (the tightest); the line must be parallel to the heading between them,
   which is a root in ``delta_1``, bracketed on a grid and refined by false position.
 
-Every joint has curvature 0, so the piece is C2; every spiral is at least as large as
-``d_min`` (4.13), so it meets ``kappa_max`` and ``kappa_dot_max``; the robot drives the
-piece without stopping. Candidates are tried in the order of their cost and each is
-validated (clearance, limits, continuity) before it is returned. These joins are our
-extension of the thesis, which brings every path onto the net (VI); they compete with
-the net's paths and the heading-line paths by cost (``docs/query.md``, "Near goals").
+At a cusp rest the robot is at rest and its curvature may jump, so there a ``TLT``
+turn is a *cusp turn* instead (our construction): an arc of curvature ``kappa_max`` and
+the half of a cubic spiral that brings its curvature to 0 within ``kappa_dot_max`` (the
+joined departure's), or that half alone, the tightest that turns as far, where the turn
+is smaller than the half's own deflection; into a cusp the same, driven in the opposite
+order. A 90-degree turn with this robot's limits (``kappa_max`` 2, ``kappa_dot_max`` 4)
+is then 1.12 m long instead of 1.53 m.
+
+Every joint inside the piece has curvature 0 or joins an arc to a half-spiral's peak
+(whose curvature rate is 0 there), so the piece is C2; every spiral is at least as
+large as ``d_min`` (4.13) and every half meets both bounds, so it keeps ``kappa_max``
+and ``kappa_dot_max``; the robot drives the piece without stopping. Candidates are
+tried in the order of their cost and each is validated (clearance, limits, continuity)
+before it is returned. These joins are our extension of the thesis, which brings every
+path onto the net (VI); they compete with the net's paths and the heading-line paths by
+cost (``docs/query.md``, "Near goals").
 
 Lengths in [m], angles in [rad].
 """
@@ -36,9 +46,21 @@ from functools import cached_property, lru_cache
 import numpy as np
 from numba import njit
 
-from planner.curves.path import Line, LineSpec, Path, Piece, SegmentSpec, SpiralSpec
+from planner.curves.kernels import spiral_dh
+from planner.curves.path import (
+    ArcSpec,
+    HalfSpiralSegment,
+    HalfSpiralSpec,
+    Line,
+    LineSpec,
+    Path,
+    Piece,
+    SegmentSpec,
+    SpiralSpec,
+)
 from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D, d_min
 from planner.curves.validator import validate
+from planner.endportions.construction import join_spiral
 from planner.endportions.kernels import illinois_step
 from planner.geometry import FloatArray, Pose, wrap_angle
 from planner.limits import Limits
@@ -112,10 +134,15 @@ class Rest:
         Where the join starts (a start rest) or ends (a goal rest).
     pieces
         The pieces from ``S`` to ``pose``, or from ``pose`` to ``G`` (none at ``S``, ``G``).
+    cusp
+        Whether the robot reverses at ``pose`` (the piece next to the join is driven
+        backward): the join may then leave it (end at it) on an arc, whose curvature the
+        stop lets jump (:class:`_CuspTurn`).
     """
 
     pose: Pose
     pieces: tuple[Piece, ...] = ()
+    cusp: bool = False
 
     @cached_property
     def length(self) -> float:
@@ -166,6 +193,67 @@ def _tables(kappa_max: float, kappa_dot_max: float) -> _Tables:
     return _Tables((1.0 + _TABLE_MARGIN) * least, ratio)
 
 
+@dataclass(frozen=True)
+class _CuspTurn:
+    """The tightest turn of a join at a cusp, where the robot is at rest and its curvature
+    may jump: an arc of curvature ``kappa_max`` then the falling half of the cubic spiral
+    that joins it to a line within ``kappa_dot_max`` (leaving a cusp), or the rising half
+    then the arc (ending at one): the joined departure's half-spiral
+    (:func:`planner.endportions.construction.join_spiral`). Its curvature rate is 0 at the
+    peak, so the piece stays C2; it turns by the half's deflection ``tau`` and the arc's
+    sweep, any sweep >= 0.
+
+    Attributes
+    ----------
+    spiral
+        The left-turning spiral whose halves the turn uses.
+    kappa
+        The arc's curvature, the spiral's peak [1/m].
+    params
+        ``tau``, the arc's radius, the half's length and the ends of the falling and the
+        rising half in their start frames (left turns; :data:`_TAU` ...) [rad] / [m].
+    """
+
+    spiral: CubicSpiral
+    kappa: float
+    params: FloatArray
+
+    def specs(self, alpha: float, first: bool) -> tuple[SegmentSpec, ...]:
+        """The segment shapes of the turn of signed deflection ``alpha`` [rad]: the arc
+        then the falling half (``first``: leaving a cusp), or the rising half then the
+        arc."""
+        sign = 1.0 if alpha > 0.0 else -1.0
+        sweep = abs(alpha) - float(self.params[_TAU])
+        if sweep < 0.0:
+            size = lone_half(alpha, float(self.params[_KDOT]))[0]
+            return (HalfSpiralSpec(CubicSpiral.from_size(size, 2.0 * alpha), not first),)
+        spiral = (self.spiral if sign > 0.0 else
+                  CubicSpiral(self.spiral.d, -self.spiral.alpha))
+        half = HalfSpiralSpec(spiral, not first)
+        arc_length = sweep * float(self.params[_RADIUS])
+        if arc_length <= _LINE_TOL:
+            return (half,)
+        arc = ArcSpec(arc_length, sign * self.kappa)
+        return (arc, half) if first else (half, arc)
+
+
+#: No cusp turn (:func:`join_candidates`' ``turn`` when the robot's has none).
+_NO_TURN = np.zeros(0)
+
+
+@lru_cache(maxsize=16)
+def _cusp_turn(kappa_max: float, kappa_dot_max: float) -> _CuspTurn | None:
+    spiral = join_spiral(1.0 / kappa_max, kappa_dot_max)
+    if spiral is None:
+        return None
+    origin = Pose(0.0, 0.0, 0.0)
+    fall = HalfSpiralSegment(origin, spiral, False).end(1)
+    rise = HalfSpiralSegment(origin, spiral, True).end(1)
+    params = np.array([0.5 * spiral.alpha, 1.0 / kappa_max, 0.5 * spiral.length, fall.x,
+                       fall.y, rise.x, rise.y, kappa_dot_max])
+    return _CuspTurn(spiral, kappa_max, params)
+
+
 @njit(cache=True, nogil=True)
 def _lookup(table: np.ndarray, alpha: float) -> float:
     """Linear interpolation of ``table`` (uniform on [0, ALPHA_MAX]) at ``|alpha|``."""
@@ -175,31 +263,105 @@ def _lookup(table: np.ndarray, alpha: float) -> float:
     return table[i] * (1.0 - f) + table[i + 1] * f
 
 
+#: Entries of a cusp turn's parameters (:class:`_CuspTurn`): the deflection of its
+#: half-spiral, the arc's radius, the half's length, the end of the falling half (peak to
+#: 0) in its start frame and that of the rising half (0 to peak), both turning left, and
+#: ``kappa_dot_max``.
+_TAU, _RADIUS, _HALF, _HX, _HY, _MX, _MY, _KDOT = range(8)
+
+#: Relative margin of a lone half-spiral's length over the least that meets
+#: kappa_dot_max, so that rounding keeps it within the bound.
+_HALF_MARGIN = 1e-10
+
+
+@njit(cache=True, nogil=True)
+def lone_half(a: float, kappa_dot_max: float) -> tuple[float, float, float]:
+    """The tightest lone half of a cubic spiral that turns by ``|a|`` [rad], its curvature
+    rate at its zero-curvature end ``kappa_dot_max`` [1/m^2]: the whole spiral's size
+    and height [m] (deflection ``2 |a|``) and the half's length [m]. The whole spiral is
+    ``2 sqrt(3 |a| / kappa_dot_max)`` long (4.7 with ``alpha = 2 |a|``)."""
+    full = 2.0 * math.sqrt(3.0 * abs(a) / kappa_dot_max) * (1.0 + _HALF_MARGIN)
+    dd, hh = spiral_dh(2.0 * abs(a))
+    return full * dd, full * hh, 0.5 * full
+
+#: The kinds of a join's turn: a whole cubic spiral, or a cusp turn (:class:`_CuspTurn`).
+_SPIRAL, _CUSP = 0.0, 1.0
+
+
+@njit(cache=True, nogil=True)
+def _turn_chord(kind: float, a: float, d: float, first: bool, turn: np.ndarray
+                ) -> tuple[float, float]:
+    """The chord of a turn of signed deflection ``a`` in the frame of its start heading:
+    a cubic spiral of size ``d`` (``kind`` :data:`_SPIRAL`), or a cusp turn, the arc then
+    the falling half (``first``: the turn leaves a cusp) or the rising half then the arc
+    (it ends at one)."""
+    if kind == _SPIRAL:
+        return d * math.cos(0.5 * a), d * math.sin(0.5 * a)
+    tau, r = turn[_TAU], turn[_RADIUS]
+    m = abs(a)
+    if m < tau:
+        # A lone half: the falling one ends half its chord ahead and its height to the
+        # inside of its start (the spiral's middle); the rising one ends at the middle.
+        size, height, _ = lone_half(m, turn[_KDOT])
+        if first:
+            return 0.5 * size, math.copysign(height, a)
+        x = math.cos(m) * 0.5 * size + math.sin(m) * height
+        y = math.sin(m) * 0.5 * size - math.cos(m) * height
+        return x, math.copysign(y, a)
+    beta = m - tau
+    ax, ay = r * math.sin(beta), r * (1.0 - math.cos(beta))
+    if first:
+        cb, sb = math.cos(beta), math.sin(beta)
+        x = ax + cb * turn[_HX] - sb * turn[_HY]
+        y = ay + sb * turn[_HX] + cb * turn[_HY]
+    else:
+        ct, st = math.cos(tau), math.sin(tau)
+        x = turn[_MX] + ct * ax - st * ay
+        y = turn[_MY] + st * ax + ct * ay
+    return x, math.copysign(y, a)
+
+
+@njit(cache=True, nogil=True)
+def _turn_length(kind: float, a: float, d: float, ratio: np.ndarray, turn: np.ndarray
+                 ) -> float:
+    """The length of the turn of :func:`_turn_chord` [m]."""
+    if kind == _SPIRAL:
+        return d / _lookup(ratio, a)
+    if abs(a) < turn[_TAU]:
+        return lone_half(a, turn[_KDOT])[2]
+    return (abs(a) - turn[_TAU]) * turn[_RADIUS] + turn[_HALF]
+
+
 @njit(cache=True, nogil=True)
 def _tlt_residual(d1: float, s1: float, s2: float, scale: float, px: float, py: float,
-                  pth: float, gx: float, gy: float, delta: float, size: np.ndarray
+                  pth: float, gx: float, gy: float, delta: float, size: np.ndarray,
+                  k1: float, k2: float, turn: np.ndarray
                   ) -> tuple[float, float, float, float, float]:
-    """The ``TLT`` join with first deflection ``s1 d1``: the line's offset from the
-    heading between the turns (zero at a join), its length, the second deflection's
-    magnitude and both sizes."""
+    """The ``TLT`` join with first deflection ``s1 d1`` and turns of kinds ``k1``, ``k2``
+    (:func:`_turn_chord`): the line's offset from the heading between the turns (zero at
+    a join), its length, the second deflection's magnitude and both spirals' sizes (0
+    for a cusp turn)."""
     a1 = s1 * d1
     d2 = (s2 * (delta - a1)) % (2.0 * math.pi)
-    size1 = scale * _lookup(size, a1)
-    size2 = scale * _lookup(size, d2)
-    c1 = pth + 0.5 * a1
+    size1 = scale * _lookup(size, a1) if k1 == _SPIRAL else 0.0
+    size2 = scale * _lookup(size, d2) if k2 == _SPIRAL else 0.0
     phi = pth + a1
-    c2 = phi + 0.5 * s2 * d2
-    rx = gx - px - size1 * math.cos(c1) - size2 * math.cos(c2)
-    ry = gy - py - size1 * math.sin(c1) - size2 * math.sin(c2)
-    cross = math.cos(phi) * ry - math.sin(phi) * rx
-    along = math.cos(phi) * rx + math.sin(phi) * ry
+    x1, y1 = _turn_chord(k1, a1, size1, True, turn)
+    x2, y2 = _turn_chord(k2, s2 * d2, size2, False, turn)
+    c0, s0 = math.cos(pth), math.sin(pth)
+    cp, sp = math.cos(phi), math.sin(phi)
+    rx = gx - px - (c0 * x1 - s0 * y1) - (cp * x2 - sp * y2)
+    ry = gy - py - (s0 * x1 + c0 * y1) - (sp * x2 + cp * y2)
+    cross = cp * ry - sp * rx
+    along = cp * rx + sp * ry
     return cross, along, d2, size1, size2
 
 
 #: Columns of :func:`join_candidates`' rows: line, deflection and size of the first
-#: spiral, line, deflection and size of the second (0, 0 when there is none), line,
-#: and the whole length (approximate: the tabled ``D``) [m] / [rad].
-_L1, _A1, _D1, _L2, _A2, _D2, _L3, _LEN = range(8)
+#: turn, line, deflection and size of the second (0, 0 when there is none), line, the
+#: kinds of the two turns (:data:`_SPIRAL`, with its size, or :data:`_CUSP`, size 0) and
+#: the whole length (approximate: the tabled ``D``) [m] / [rad].
+_L1, _A1, _D1, _L2, _A2, _D2, _L3, _K1, _K2, _LEN = range(10)
 
 
 @njit(cache=True, nogil=True)
@@ -213,48 +375,159 @@ def _open_at(x: float, y: float, open_: np.ndarray, x0: float, y0: float, h: flo
     return bool(open_[j * nx + i])
 
 
+#: Heading profiles of the parts :func:`_row_open` walks: a line, a whole cubic spiral,
+#: an arc, a spiral's falling half and its rising half.
+_P_LINE, _P_SPIRAL, _P_ARC, _P_FALL, _P_RISE = range(5)
+
+
+@njit(cache=True, nogil=True)
+def _heading(shape: int, alpha: float, u: float) -> float:
+    """The heading change at the fraction ``u`` of a part of :data:`_P_LINE` ... whose
+    deflection is ``alpha`` (a half's: its whole spiral's) [rad]."""
+    if shape == _P_SPIRAL:
+        return alpha * u * u * (3.0 - 2.0 * u)
+    if shape == _P_ARC:
+        return alpha * u
+    if shape == _P_FALL:
+        v = 0.5 + 0.5 * u
+        return alpha * (v * v * (3.0 - 2.0 * v) - 0.5)
+    if shape == _P_RISE:
+        v = 0.5 * u
+        return alpha * v * v * (3.0 - 2.0 * v)
+    return 0.0
+
+
+@njit(cache=True, nogil=True)
+def _row_parts(row: np.ndarray, ratio: np.ndarray, turn: np.ndarray) -> np.ndarray:
+    """The parts of the join of ``row`` in driving order, one row each: length [m],
+    deflection [rad] (a half's: its whole spiral's) and profile (:data:`_P_LINE` ...)."""
+    out = np.zeros((7, 3))
+    m = 0
+    for l_col, a_col, d_col, k_col, first in ((_L1, _A1, _D1, _K1, True),
+                                              (_L2, _A2, _D2, _K2, False)):
+        if row[l_col] > 0.0:
+            out[m, 0] = row[l_col]
+            m += 1
+        alpha = row[a_col]
+        if row[k_col] == _SPIRAL:
+            if row[d_col] > 0.0:
+                out[m, 0], out[m, 1], out[m, 2] = row[d_col] / _lookup(ratio, alpha), alpha, \
+                    _P_SPIRAL
+                m += 1
+            continue
+        shape = _P_FALL if first else _P_RISE
+        if abs(alpha) < turn[_TAU]:
+            out[m, 0], out[m, 1], out[m, 2] = lone_half(alpha, turn[_KDOT])[2], 2.0 * alpha, \
+                shape
+            m += 1
+            continue
+        sweep = math.copysign(abs(alpha) - turn[_TAU], alpha)
+        half = math.copysign(2.0 * turn[_TAU], alpha)
+        arc = (abs(sweep) * turn[_RADIUS], sweep, _P_ARC)
+        halfpart = (turn[_HALF], half, shape)
+        for part in ((arc, halfpart) if first else (halfpart, arc)):
+            if part[0] > 0.0:
+                out[m, 0], out[m, 1], out[m, 2] = part
+                m += 1
+    if row[_L3] > 0.0:
+        out[m, 0] = row[_L3]
+        m += 1
+    return out[:m]
+
+
 @njit(cache=True, nogil=True)
 def _row_open(row: np.ndarray, px: float, py: float, pth: float, ratio: np.ndarray,
-              open_: np.ndarray, x0: float, y0: float, h: float, nx: int, ny: int) -> bool:
+              turn: np.ndarray, open_: np.ndarray, x0: float, y0: float, h: float, nx: int,
+              ny: int) -> bool:
     """Whether the join of ``row`` from ``(px, py, pth)`` has every point about half a
     cell apart in an open cell (headings in closed form, positions by the midpoint rule:
     a screen, not a proof; the validator decides)."""
     x, y, th = px, py, pth
     ds = 0.5 * h
-    parts = ((row[_L1], 0.0), (row[_D1], row[_A1]), (row[_L2], 0.0), (row[_D2], row[_A2]),
-             (row[_L3], 0.0))
     if not _open_at(x, y, open_, x0, y0, h, nx, ny):
         return False
-    for size, alpha in parts:
-        if size <= 0.0:
-            continue
-        length = size if alpha == 0.0 else size / _lookup(ratio, alpha)
+    parts = _row_parts(row, ratio, turn)
+    for p in range(parts.shape[0]):
+        length, alpha, shape = parts[p, 0], parts[p, 1], int(parts[p, 2])
         n = max(1, math.ceil(length / ds))
         step = length / n
         th0 = th
         for k in range(n):
-            u = (k + 0.5) / n
-            mid = th0 + alpha * u * u * (3.0 - 2.0 * u)
+            mid = th0 + _heading(shape, alpha, (k + 0.5) / n)
             x += step * math.cos(mid)
             y += step * math.sin(mid)
             if not _open_at(x, y, open_, x0, y0, h, nx, ny):
                 return False
-        th = th0 + alpha
+        th = th0 + _heading(shape, alpha, 1.0)
     return True
+
+
+@njit(cache=True, nogil=True)
+def _tlt_roots(out: np.ndarray, m: int, cap: int, s1: float, s2: float, scale: float,
+               k1: float, k2: float, px: float, py: float,
+               pth: float, gx: float, gy: float, delta: float, size: np.ndarray,
+               ratio: np.ndarray, turn: np.ndarray, step: float, n_grid: int,
+               alpha_max: float, line_tol: float, iterations: int, root_tol: float) -> int:
+    """The ``TLT`` joins of one choice of sides, size scale and turn kinds written to
+    ``out`` from row ``m`` (:func:`join_candidates`); the rows written to."""
+    f_prev, _, d2_prev, _, _ = _tlt_residual(step, s1, s2, scale, px, py, pth, gx, gy,
+                                             delta, size, k1, k2, turn)
+    for g in range(2, n_grid + 1):
+        d1 = g * step
+        f, _, d2, _, _ = _tlt_residual(d1, s1, s2, scale, px, py, pth, gx, gy, delta, size,
+                                       k1, k2, turn)
+        usable = (d2 > 1e-3 * step and d2 <= alpha_max and d2_prev > 1e-3 * step
+                  and d2_prev <= alpha_max and abs(d2 - d2_prev) < _WRAP_JUMP)
+        if usable and (f > 0.0) != (f_prev > 0.0) and m < cap:
+            # Illinois false position: the bracket [lo, hi] keeps the sign change; a side
+            # kept twice has its value halved.
+            lo, hi, f_lo, f_hi = d1 - step, d1, f_prev, f
+            side = 0
+            root = 0.5 * (lo + hi)
+            for _ in range(iterations):
+                root = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+                if not lo < root < hi:
+                    root = 0.5 * (lo + hi)
+                f_mid = _tlt_residual(root, s1, s2, scale, px, py, pth, gx, gy, delta,
+                                      size, k1, k2, turn)[0]
+                if f_mid == 0.0 or hi - lo <= root_tol:
+                    break
+                lo, f_lo, hi, f_hi, side = illinois_step(root, f_mid, lo, f_lo, hi, f_hi,
+                                                         side)
+            _, along, d2r, size1, size2 = _tlt_residual(root, s1, s2, scale, px, py, pth,
+                                                        gx, gy, delta, size, k1, k2, turn)
+            if along >= -line_tol and 0.0 < d2r <= alpha_max:
+                a1, a2 = s1 * root, s2 * d2r
+                out[m, _A1] = a1
+                out[m, _D1] = size1
+                out[m, _L2] = max(along, 0.0)
+                out[m, _A2] = a2
+                out[m, _D2] = size2
+                out[m, _K1] = k1
+                out[m, _K2] = k2
+                out[m, _LEN] = (_turn_length(k1, a1, size1, ratio, turn) + max(along, 0.0)
+                                + _turn_length(k2, a2, size2, ratio, turn))
+                m += 1
+        f_prev, d2_prev = f, d2
+    return m
 
 
 @njit(cache=True, nogil=True)
 def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth: float,
                     size: np.ndarray, ratio: np.ndarray, scales: np.ndarray, n_tlt: int,
                     step: float, alpha_max: float, line_tol: float, iterations: int,
-                    root_tol: float, open_: np.ndarray, x0: float, y0: float, h: float,
-                    nx: int, ny: int) -> np.ndarray:
+                    root_tol: float, turn: np.ndarray, cusp_a: bool, cusp_b: bool,
+                    open_: np.ndarray, x0: float, y0: float, h: float, nx: int, ny: int
+                    ) -> np.ndarray:
     """Every ``LTL`` and ``TLT`` join from ``(px, py, pth)`` into ``(gx, gy, gth)``
     (module docstring), one row each (columns :data:`_L1` ...), unordered; ``size`` and
     ``ratio`` are :class:`_Tables`' columns, ``scales`` the size multiples (the first
     ``n_tlt`` for ``TLT``), ``step`` the root grid's step; a root is refined by at most
     ``iterations`` steps of false position, until its bracket is ``root_tol`` [rad] wide
-    or its residual 0. With a grid (``open_`` not empty: ``FreeGrid``'s open cells,
+    or its residual 0. ``cusp_a`` (``cusp_b``): the join leaves (ends at) a cusp, so
+    its first (second) ``TLT`` turn is a cusp turn of parameters ``turn``
+    (:class:`_CuspTurn`), the tightest of its deflection. With a grid (``open_`` not
+    empty: ``FreeGrid``'s open cells,
     corner ``x0``, ``y0``, side ``h``, ``nx`` by ``ny``) the joins with a point in a
     closed cell are left out (:func:`_row_open`)."""
     two_pi = 2.0 * math.pi
@@ -264,8 +537,8 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
     usx, usy = math.cos(pth), math.sin(pth)
     ugx, ugy = math.cos(gth), math.sin(gth)
     n_grid = int(alpha_max / step)
-    cap = 2 * (scales.shape[0] + 2) + 4 * n_tlt * 16
-    out = np.zeros((cap, 8))
+    cap = 2 * (scales.shape[0] + 2) + 16 * n_tlt * 16
+    out = np.zeros((cap, _LEN + 1))
     m = 0
     # LTL: one spiral of deflection w or w less a full turn.
     for branch in range(2):
@@ -307,52 +580,24 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
             out[m, _LEN] = l1 + d / _lookup(ratio, alpha) + l2
             m += 1
     # TLT: a turn either way, a line, a turn either way; roots in the first deflection.
-    for s1 in (1.0, -1.0):
-        for s2 in (1.0, -1.0):
-            for k in range(n_tlt):
-                scale = scales[k]
-                f_prev, _, d2_prev, _, _ = _tlt_residual(step, s1, s2, scale, px, py, pth,
-                                                         gx, gy, delta, size)
-                for g in range(2, n_grid + 1):
-                    d1 = g * step
-                    f, _, d2, _, _ = _tlt_residual(d1, s1, s2, scale, px, py, pth, gx, gy,
-                                                   delta, size)
-                    usable = (d2 > 1e-3 * step and d2 <= alpha_max and d2_prev > 1e-3 * step
-                              and d2_prev <= alpha_max and abs(d2 - d2_prev) < _WRAP_JUMP)
-                    if usable and (f > 0.0) != (f_prev > 0.0) and m < cap:
-                        # Illinois false position: the bracket [lo, hi] keeps the sign
-                        # change; a side kept twice has its value halved.
-                        lo, hi, f_lo, f_hi = d1 - step, d1, f_prev, f
-                        side = 0
-                        root = 0.5 * (lo + hi)
-                        for _ in range(iterations):
-                            root = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-                            if not lo < root < hi:
-                                root = 0.5 * (lo + hi)
-                            f_mid = _tlt_residual(root, s1, s2, scale, px, py, pth, gx, gy,
-                                                  delta, size)[0]
-                            if f_mid == 0.0 or hi - lo <= root_tol:
-                                break
-                            lo, f_lo, hi, f_hi, side = illinois_step(root, f_mid, lo, f_lo,
-                                                                     hi, f_hi, side)
-                        _, along, d2r, size1, size2 = _tlt_residual(
-                            root, s1, s2, scale, px, py, pth, gx, gy, delta, size)
-                        if along >= -line_tol and 0.0 < d2r <= alpha_max:
-                            a1, a2 = s1 * root, s2 * d2r
-                            out[m, _A1] = a1
-                            out[m, _D1] = size1
-                            out[m, _L2] = max(along, 0.0)
-                            out[m, _A2] = a2
-                            out[m, _D2] = size2
-                            out[m, _LEN] = (size1 / _lookup(ratio, a1) + max(along, 0.0)
-                                            + size2 / _lookup(ratio, a2))
-                            m += 1
-                    f_prev, d2_prev = f, d2
+    # A turn next to a cusp is a cusp turn: no spiral of the same deflection is shorter.
+    for k1 in (_SPIRAL, _CUSP):
+        if (k1 == _CUSP) != cusp_a:
+            continue
+        for k2 in (_SPIRAL, _CUSP):
+            if (k2 == _CUSP) != cusp_b:
+                continue
+            for s1 in (1.0, -1.0):
+                for s2 in (1.0, -1.0):
+                    for k in range(n_tlt if k1 == _SPIRAL or k2 == _SPIRAL else 1):
+                        m = _tlt_roots(out, m, cap, s1, s2, scales[k], k1, k2, px,
+                                       py, pth, gx, gy, delta, size, ratio, turn, step,
+                                       n_grid, alpha_max, line_tol, iterations, root_tol)
     if open_.shape[0] == 0:
         return out[:m]
     keep = np.zeros(m, dtype=np.bool_)
     for i in range(m):
-        keep[i] = _row_open(out[i], px, py, pth, ratio, open_, x0, y0, h, nx, ny)
+        keep[i] = _row_open(out[i], px, py, pth, ratio, turn, open_, x0, y0, h, nx, ny)
     return out[:m][keep]
 
 
@@ -363,9 +608,15 @@ def _specs(row: FloatArray, kappa_max: float, kappa_dot_max: float
     out: list[SegmentSpec] = []
     if row[_L1] > _LINE_TOL:
         out.append(LineSpec(float(row[_L1])))
-    for a_col, d_col, l_col in ((_A1, _D1, _L2), (_A2, _D2, _L3)):
+    for a_col, d_col, k_col, l_col, first in ((_A1, _D1, _K1, _L2, True),
+                                              (_A2, _D2, _K2, _L3, False)):
         alpha, d = float(row[a_col]), float(row[d_col])
-        if d > 0.0:
+        if row[k_col] == _CUSP:
+            turn = _cusp_turn(float(kappa_max), float(kappa_dot_max))
+            if turn is None:
+                raise ValueError("a cusp turn in a join of a robot that has none")
+            out.extend(turn.specs(alpha, first))
+        elif d > 0.0:
             if not d >= d_min(alpha, kappa_max, kappa_dot_max):
                 return None
             out.append(SpiralSpec(CubicSpiral.from_size(d, alpha)))
@@ -375,22 +626,29 @@ def _specs(row: FloatArray, kappa_max: float, kappa_dot_max: float
 
 
 def join_shapes(p: Pose, goal: Pose, kappa_max: float, kappa_dot_max: float,
-                grid: FreeGrid | None = None) -> FloatArray:
+                grid: FreeGrid | None = None, cusps: tuple[bool, bool] = (False, False)
+                ) -> FloatArray:
     """Every ``LTL`` and ``TLT`` join from ``p`` into ``goal`` (module docstring), as
     :func:`join_candidates` rows, shortest first; with ``grid``, those that pass its
-    screen (:func:`_row_open`), else unchecked against the walls."""
+    screen (:func:`_row_open`), else unchecked against the walls. ``cusps``: whether the
+    robot reverses at ``p`` and at ``goal`` (the ``TLT`` turns there may be cusp turns,
+    :class:`_CuspTurn`)."""
     t = _tables(float(kappa_max), float(kappa_dot_max))
+    turn = _cusp_turn(float(kappa_max), float(kappa_dot_max))
     rows = join_candidates(p.x, p.y, p.theta, goal.x, goal.y, goal.theta, t.size, t.ratio,
                            np.array(SIZE_SCALES), _TLT_SCALES, GRID_STEP, ALPHA_MAX,
                            _LINE_TOL, _ROOT_STEPS, _ROOT_TOL,
+                           _NO_TURN if turn is None else turn.params,
+                           turn is not None and cusps[0], turn is not None and cusps[1],
                            *(_NO_GRID if grid is None else
                              (grid.open, grid.x0, grid.y0, grid.h, grid.nx, grid.ny)))
     return rows[np.argsort(rows[:, _LEN], kind="stable")]
 
 
-def least_turn(p: FloatArray, q: FloatArray, limits: Limits) -> FloatArray:
+def least_turn(p: FloatArray, q: FloatArray, limits: Limits,
+               cusp: FloatArray | None = None) -> FloatArray:
     """Lower bounds on the length [m] of any join from each pose ``p[i]`` into ``q[i]``
-    (rows ``x, y, theta``).
+    (rows ``x, y, theta``); ``cusp[i]``: the join leaves or ends at a cusp.
 
     The heading turns by ``a`` at least in all: from ``p``'s heading to that of the chord
     ``p -> q`` or its opposite (somewhere the tangent is parallel to the chord: the
@@ -398,7 +656,11 @@ def least_turn(p: FloatArray, q: FloatArray, limits: Limits) -> FloatArray:
     to ``q``'s, or straight to ``q``'s when the two coincide. Every spiral of deflection
     ``a_i`` is at least ``max(3 a_i / (2 kappa_max), sqrt(6 a_i / kappa_dot_max))``
     long (4.5, 4.7), and the square root of a sum is at most the sum of the square
-    roots."""
+    roots. A join at a cusp may turn on cusp turns instead (:class:`_CuspTurn`), and the
+    turns of a join are at least as long as one cusp turn by ``a``: a cusp turn by ``x``
+    is ``x / kappa_max + e(x)`` long, where ``e``, 0 at 0, is concave up to the
+    half-spiral's deflection ``tau`` and constant beyond it, so that ``e(x) + e(y) >=
+    e(x + y)``; and a spiral is no shorter than the cusp turn of its deflection."""
     def wrapped(x: FloatArray) -> FloatArray:
         return np.abs((x + math.pi) % (2.0 * math.pi) - math.pi)
 
@@ -408,7 +670,14 @@ def least_turn(p: FloatArray, q: FloatArray, limits: Limits) -> FloatArray:
     via = np.minimum(wrapped(c - p[:, 2]) + wrapped(q[:, 2] - c),
                      wrapped(c + math.pi - p[:, 2]) + wrapped(q[:, 2] - c - math.pi))
     a = np.where(moved, np.maximum(a, via), a)
-    return np.maximum(1.5 * a / limits.kappa_max, np.sqrt(6.0 * a / limits.kappa_dot_max))
+    spirals = np.maximum(1.5 * a / limits.kappa_max, np.sqrt(6.0 * a / limits.kappa_dot_max))
+    turn = _cusp_turn(float(limits.kappa_max), float(limits.kappa_dot_max))
+    if cusp is None or turn is None:
+        return spirals
+    tau = float(turn.params[_TAU])
+    lone = np.sqrt(3.0 * np.minimum(a, tau) / limits.kappa_dot_max)
+    cusps = np.where(a < tau, lone, (a - tau) / limits.kappa_max + float(turn.params[_HALF]))
+    return np.where(cusp, cusps, spirals)
 
 
 def _ends_at(piece: Piece, goal: Pose) -> bool:
@@ -497,7 +766,8 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
     # ``lower`` leaves) and their candidates (keyed by their cost): the candidates are
     # validated in the order of their cost, a pair's made only once a candidate of that
     # cost could come from it.
-    low = bases + c2 * np.maximum(np.maximum(dist, need), least_turn(pa, pb, limits))
+    cusp = (np.array([a.cusp for a in starts])[ia]) | (np.array([b.cusp for b in goals])[ib])
+    low = bases + c2 * np.maximum(np.maximum(dist, need), least_turn(pa, pb, limits, cusp))
     heap: list[tuple[float, int, int, FloatArray | None, float]] = [
         (float(low[k]), 0, k, None, float(bases[k]))
         for k in np.flatnonzero(low < cutoff).tolist()]
@@ -508,7 +778,8 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
         a, b = starts[int(ia[k])], goals[int(ib[k])]
         if row is None:
             for i, r in enumerate(join_shapes(a.pose, b.pose, limits.kappa_max,
-                                              limits.kappa_dot_max, grid)):
+                                              limits.kappa_dot_max, grid,
+                                              (a.cusp, b.cusp))):
                 cost = base + c2 * float(r[_LEN])
                 if cost < cutoff and r[_LEN] <= longest[k]:
                     heapq.heappush(heap, (cost, 1 + i, k, r, base))

@@ -136,12 +136,13 @@ def backing_rests(man: Maneuvers, *, goal: bool) -> list[Rest]:
             seg = arc.segment(sweep)
             end = seg.end(-1)
             if not goal:
-                out.append(Rest(end, (Piece(-1, (seg,)),)))
+                out.append(Rest(end, (Piece(-1, (seg,)),), cusp=True))
                 continue
             # The same points driven the other way, the heading turned back: backward from
             # there into G, the curvature of the opposite sign.
             pose = end.flipped()
-            out.append(Rest(pose, (Piece(-1, (ArcSegment(pose, seg.length, -arc.kappa),)),)))
+            out.append(Rest(pose, (Piece(-1, (ArcSegment(pose, seg.length, -arc.kappa),)),),
+                            cusp=True))
     return out
 
 

@@ -133,7 +133,8 @@ def warm_up() -> None:
     # The direct joins' shapes (their tables are plain arrays).
     for open_ in (np.zeros(0, dtype=bool), np.ones(4, dtype=bool)):
         join_candidates(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, np.ones(4), np.ones(4), np.ones(2), 1,
-                        0.5, 4.9, 1e-9, 4, 1e-13, open_, 0.0, 0.0, 1.0, 2, 2)
+                        0.5, 4.9, 1e-9, 4, 1e-13, np.ones(8), True, True, open_, 0.0, 0.0,
+                        1.0, 2, 2)
     proofs = np.array([[0.0, 1.0, 1.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0, 1.0],
                        [0.0, 1.0, 0.0, 1.0, 0.5]])
     clearance_proofs(np.array([PROOF_LINE, PROOF_ARC, PROOF_SPIRAL], dtype=np.int64), proofs,

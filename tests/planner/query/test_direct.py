@@ -11,13 +11,24 @@ from hypothesis import strategies as st
 
 from planner.config import load_config
 from planner.curves import Path, validate
-from planner.curves.path import Line, Piece, SpiralSegment
-from planner.curves.spiral import CubicSpiral, d_min
+from planner.curves.path import ArcSegment, HalfSpiralSegment, Line, Piece, SpiralSegment, place
+from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D, d_min
 from planner.endportions import Maneuvers
 from planner.geometry import Pose, wrap_angle
 from planner.query import QueryPlanner
 from planner.query.cost import CostModel
-from planner.query.direct import Rest, _specs, direct_join, join_shapes, least_turn
+from planner.query.direct import (
+    _A2,
+    _CUSP,
+    _K1,
+    _K2,
+    Rest,
+    _cusp_turn,
+    _specs,
+    direct_join,
+    join_shapes,
+    least_turn,
+)
 from planner.query.near import backing_rests
 from planner.roadmaps import build_smooth_net
 from planner.world import World
@@ -73,6 +84,53 @@ def test_shapes_come_shortest_first_and_never_below_the_bounds(p: Pose, g: Pose)
     bound = least_turn(np.array([[p.x, p.y, p.theta]]), np.array([[g.x, g.y, g.theta]]),
                        LIMITS)[0]
     assert np.all(lengths >= bound - 1e-9)
+
+
+@settings(max_examples=examples(60))
+@given(poses, poses, st.sampled_from([(True, False), (False, True), (True, True)]))
+def test_joins_at_cusps_end_at_the_goal_keep_the_limits_and_the_bound(
+        p: Pose, g: Pose, cusps: tuple[bool, bool]) -> None:
+    """With a cusp at either end, every shape the solver gives, built, ends at ``g``, has
+    the solver's length, is one smooth piece the validator accepts, and is no shorter
+    than :func:`least_turn` at a cusp; a turn next to a cusp is a cusp turn: an arc of
+    curvature ``kappa_max`` and a half-spiral, or a half-spiral alone."""
+    assume(p.distance_to(g) > 0.1)
+    rows = join_shapes(p, g, LIMITS.kappa_max, LIMITS.kappa_dot_max, cusps=cusps)
+    bound = least_turn(np.array([[p.x, p.y, p.theta]]), np.array([[g.x, g.y, g.theta]]),
+                       LIMITS, np.array([True]))[0]
+    assert np.all(rows[:, -1] >= bound - 1e-9)
+    for row in rows[:6]:
+        specs = _specs(row, LIMITS.kappa_max, LIMITS.kappa_dot_max)
+        if specs is None:
+            continue
+        piece = Piece.chain(p, 1, specs, smooth=True)
+        assert _close(piece.end, g), (piece.end, g)
+        assert piece.length == pytest.approx(float(row[-1]), rel=1e-4)
+        if row[_A2] == 0.0:
+            continue  # LTL: one spiral, from and to curvature 0
+        # TLT: the turns at the cusps are cusp turns, which leave (reach) the cusp at a
+        # curvature other than 0; the line between the turns may be empty.
+        assert (row[_K1] == _CUSP, row[_K2] == _CUSP) == cusps
+        turns = [seg for seg in piece.segments if not isinstance(seg, Line)]
+        for at_cusp, seg, s in ((cusps[0], turns[0], 0.0), (cusps[1], turns[-1], None)):
+            if at_cusp:
+                assert isinstance(seg, ArcSegment | HalfSpiralSegment)
+                k = float(seg.kappa(seg.length if s is None else s)[0])
+                assert 0.0 < abs(k) <= LIMITS.kappa_max * (1.0 + 1e-9)
+        assume(max(abs(p.x), abs(p.y)) + piece.length < 19.0)
+        assert [str(v) for v in validate(Path((piece,)), OPEN, LIMITS,
+                                         single_smooth=True)] == []
+
+
+@settings(max_examples=examples(60))
+@given(st.floats(1e-3, ALPHA_MAX))
+def test_a_cusp_turn_is_no_longer_than_the_least_spiral_of_its_deflection(a: float) -> None:
+    """Why a turn next to a cusp is a cusp turn: it turns as far on no more length than
+    the tightest cubic spiral, which starts and ends at curvature 0."""
+    turn = _cusp_turn(LIMITS.kappa_max, LIMITS.kappa_dot_max)
+    assert turn is not None
+    length = sum(place(spec, Pose(0.0, 0.0, 0.0)).length for spec in turn.specs(a, True))
+    assert length <= d_min(a, LIMITS.kappa_max, LIMITS.kappa_dot_max) / D(a) + 1e-12
 
 
 def test_a_u_turn_beside_the_start_is_one_half_turn_spiral() -> None:
