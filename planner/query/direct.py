@@ -46,6 +46,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 from numba import njit
 
+from planner.curves.dubins import dubins_lengths
 from planner.curves.kernels import spiral_dh
 from planner.curves.path import (
     ArcSpec,
@@ -96,6 +97,10 @@ _SAMPLE_STEP = 0.05
 
 #: A line shorter than this is left out [m]; one shorter than minus this is infeasible.
 _LINE_TOL = 1e-9
+
+#: Relative slack of the Dubins bound's radius (a join's curvature is kappa_max at most
+#: to rounding).
+_DUBINS_SLACK = 1e-9
 
 #: Largest gap between a join's end and ``G`` [m] / [rad].
 _END_TOL = 1e-6
@@ -761,13 +766,14 @@ def direct_join(world: World, limits: Limits, starts: Sequence[Rest],
         if dirs not in penalty:
             penalty[dirs] = stops_cost(dirs)
         bases[k] = c2 * (len_s[i] + len_g[j]) + penalty[dirs]
-    # Best first over the pairs (keyed by a lower bound on any join's cost: at least the
-    # distance, the least length of spirals that turn as the join must, and what
-    # ``lower`` leaves) and their candidates (keyed by their cost): the candidates are
-    # validated in the order of their cost, a pair's made only once a candidate of that
-    # cost could come from it.
+    # Best first over the pairs (keyed by a lower bound on any join's cost: at least
+    # Dubins' shortest forward path of curvature kappa_max, which a join is one of, the
+    # least length of the turns the join must make, and what ``lower`` leaves) and their
+    # candidates (keyed by their cost): the candidates are validated in the order of
+    # their cost, a pair's made only once a candidate of that cost could come from it.
     cusp = (np.array([a.cusp for a in starts])[ia]) | (np.array([b.cusp for b in goals])[ib])
-    low = bases + c2 * np.maximum(np.maximum(dist, need), least_turn(pa, pb, limits, cusp))
+    dubins = dubins_lengths(pa, pb, (1.0 - _DUBINS_SLACK) / limits.kappa_max)
+    low = bases + c2 * np.maximum(np.maximum(dubins, need), least_turn(pa, pb, limits, cusp))
     heap: list[tuple[float, int, int, FloatArray | None, float]] = [
         (float(low[k]), 0, k, None, float(bases[k]))
         for k in np.flatnonzero(low < cutoff).tolist()]

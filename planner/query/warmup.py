@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from planner.curves.dubins import dubins_lengths
 from planner.curves.kernels import (
     PROOF_ARC,
     PROOF_LINE,
@@ -130,7 +131,8 @@ def warm_up() -> None:
                          0.0, 0.0, 5.0, ro_a, ro_b, 1e-9, 1e-13)
     for la, lb in ((walls_a, walls_b), (ro_a, ro_b)):
         join_clear(0.0, 0.0, 0.0, 1.0, 1.0, 0.5, 0.1, la, lb, 0.0, 0.0, 5.0, ro_a, ro_b, 0.1)
-    # The direct joins' shapes (their tables are plain arrays).
+    # The direct joins' pair bounds and shapes (their tables are plain arrays).
+    dubins_lengths(np.zeros((1, 3)), np.ones((1, 3)), 1.0)
     for open_ in (np.zeros(0, dtype=bool), np.ones(4, dtype=bool)):
         join_candidates(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, np.ones(4), np.ones(4), np.ones(2), 1,
                         0.5, 4.9, 1e-9, 4, 1e-13, np.ones(8), True, True, open_, 0.0, 0.0,

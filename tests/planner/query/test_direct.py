@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from planner.config import load_config
 from planner.curves import Path, validate
+from planner.curves.dubins import dubins_lengths
 from planner.curves.path import ArcSegment, HalfSpiralSegment, Line, Piece, SpiralSegment, place
 from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D, d_min
 from planner.endportions import Maneuvers
@@ -75,15 +76,19 @@ def test_every_shape_ends_at_the_goal_and_keeps_the_limits(p: Pose, g: Pose) -> 
 @settings(max_examples=examples(30))
 @given(poses, poses)
 def test_shapes_come_shortest_first_and_never_below_the_bounds(p: Pose, g: Pose) -> None:
-    """The shapes come shortest first, none shorter than the distance or than
-    :func:`least_turn` (the lower bound that orders the pairs of rests)."""
-    rows = join_shapes(p, g, LIMITS.kappa_max, LIMITS.kappa_dot_max)
-    lengths = rows[:, -1]
-    assert np.all(np.diff(lengths) >= 0.0)
-    assert np.all(lengths >= p.distance_to(g) - 1e-9)
-    bound = least_turn(np.array([[p.x, p.y, p.theta]]), np.array([[g.x, g.y, g.theta]]),
-                       LIMITS)[0]
-    assert np.all(lengths >= bound - 1e-9)
+    """The shapes come shortest first, none shorter than Dubins' shortest forward path
+    of curvature ``kappa_max`` (so neither than the distance) or than :func:`least_turn`
+    (the lower bounds that order the pairs of rests), from rest or at cusps."""
+    a, b = np.array([[p.x, p.y, p.theta]]), np.array([[g.x, g.y, g.theta]])
+    dubins = dubins_lengths(a, b, LIMITS.r_turn_min)[0]
+    assert dubins >= p.distance_to(g) - 1e-9
+    for cusps in ((False, False), (True, False), (False, True), (True, True)):
+        rows = join_shapes(p, g, LIMITS.kappa_max, LIMITS.kappa_dot_max, cusps=cusps)
+        lengths = rows[:, -1]
+        assert np.all(np.diff(lengths) >= 0.0)
+        assert np.all(lengths >= dubins - 1e-9)
+        bound = least_turn(a, b, LIMITS, np.array([any(cusps)]))[0]
+        assert np.all(lengths >= bound - 1e-9)
 
 
 @settings(max_examples=examples(60))

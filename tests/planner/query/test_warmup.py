@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from planner.curves import dubins
 from planner.curves import kernels as curve_kernels
 from planner.endportions import kernels as merge_kernels
 from planner.geometry import Pose
@@ -23,7 +24,7 @@ def test_warm_up_covers_every_signature_a_query_uses() -> None:
 
     warm_up()
     dispatchers = {f"{mod.__name__}.{name}": f
-                   for mod in (curve_kernels, merge_kernels, search, direct, contact)
+                   for mod in (curve_kernels, dubins, merge_kernels, search, direct, contact)
                    for name in dir(mod) if hasattr(f := getattr(mod, name), "signatures")}
     assert len(dispatchers) > 10
     before = {name: len(f.signatures) for name, f in dispatchers.items()}
