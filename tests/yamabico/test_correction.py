@@ -420,8 +420,10 @@ def test_sequential_fusion_is_the_batch_update(seed: int, m: int, scale: float) 
     assert fused == m
     cov = out
     want_dx, want_p = _batch_update(p, hm, nu, var_r)
+    # Normwise: one reading at a time and all at once round differently, and a small
+    # component of the correction is the difference of terms of the largest's size.
     np.testing.assert_allclose(dx, want_dx, rtol=1e-9,
-                               atol=1e-12 * max(1.0, float(np.abs(want_dx).max())))
+                               atol=1e-9 * float(np.abs(want_dx).max()))
     np.testing.assert_allclose(np.reshape(cov, (3, 3)), want_p, rtol=1e-8,
                                atol=1e-10 * float(np.abs(want_p).max()))
 
@@ -466,7 +468,8 @@ def test_the_fusion_skips_unusable_readings_gates_on_the_prior_and_fuses_the_res
         np.testing.assert_array_equal(out, p.reshape(-1))
         return
     want_dx, want_p = _batch_update(p, np.array(rows), np.array(innov), var_r)
+    # Normwise, as in the batch test above.
     np.testing.assert_allclose([d0, d1, d2], want_dx, rtol=1e-9,
-                               atol=1e-12 * max(1.0, float(np.abs(want_dx).max())))
+                               atol=1e-9 * float(np.abs(want_dx).max()))
     np.testing.assert_allclose(out.reshape(3, 3), want_p, rtol=1e-8,
                                atol=1e-10 * float(np.abs(want_p).max()))
