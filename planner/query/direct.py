@@ -20,8 +20,8 @@ turn is a *cusp turn* instead (our construction): an arc of curvature ``kappa_ma
 the half of a cubic spiral that brings its curvature to 0 within ``kappa_dot_max`` (the
 joined departure's), or that half alone, the tightest that turns as far, where the turn
 is smaller than the half's own deflection; into a cusp the same, driven in the opposite
-order. A 90-degree turn with this robot's limits (``kappa_max`` 2, ``kappa_dot_max`` 4)
-is then 1.12 m long instead of 1.53 m.
+order. With ``kappa_max`` 2 and ``kappa_dot_max`` 4 [1/m, 1/m^2] a 90-degree turn is
+then 1.12 m long instead of 1.53 m.
 
 Every joint inside the piece has curvature 0 or joins an arc to a half-spiral's peak
 (whose curvature rate is 0 there), so the piece is C2; every spiral is at least as
@@ -198,6 +198,28 @@ def _tables(kappa_max: float, kappa_dot_max: float) -> _Tables:
     return _Tables((1.0 + _TABLE_MARGIN) * least, ratio)
 
 
+#: Entries of a cusp turn's parameters (:class:`_CuspTurn`): the deflection of its
+#: half-spiral, the arc's radius, the half's length, the end of the falling half (peak to
+#: 0) in its start frame and that of the rising half (0 to peak), both turning left, and
+#: ``kappa_dot_max``.
+_TAU, _RADIUS, _HALF, _HX, _HY, _MX, _MY, _KDOT = range(8)
+
+#: Relative margin of a lone half-spiral's length over the least that meets
+#: kappa_dot_max, so that rounding keeps it within the bound.
+_HALF_MARGIN = 1e-10
+
+
+@njit(cache=True, nogil=True)
+def _lone_half(a: float, kappa_dot_max: float) -> tuple[float, float, float]:
+    """The tightest lone half of a cubic spiral that turns by ``|a|`` [rad], its curvature
+    rate at its zero-curvature end ``kappa_dot_max`` [1/m^2]: the whole spiral's size
+    and height [m] (deflection ``2 |a|``) and the half's length [m]. The whole spiral is
+    ``2 sqrt(3 |a| / kappa_dot_max)`` long (4.7 with ``alpha = 2 |a|``)."""
+    full = 2.0 * math.sqrt(3.0 * abs(a) / kappa_dot_max) * (1.0 + _HALF_MARGIN)
+    dd, hh = spiral_dh(2.0 * abs(a))
+    return full * dd, full * hh, 0.5 * full
+
+
 @dataclass(frozen=True)
 class _CuspTurn:
     """The tightest turn of a join at a cusp, where the robot is at rest and its curvature
@@ -230,7 +252,7 @@ class _CuspTurn:
         sign = 1.0 if alpha > 0.0 else -1.0
         sweep = abs(alpha) - float(self.params[_TAU])
         if sweep < 0.0:
-            size = lone_half(alpha, float(self.params[_KDOT]))[0]
+            size = _lone_half(alpha, float(self.params[_KDOT]))[0]
             return (HalfSpiralSpec(CubicSpiral.from_size(size, 2.0 * alpha), not first),)
         spiral = (self.spiral if sign > 0.0 else
                   CubicSpiral(self.spiral.d, -self.spiral.alpha))
@@ -268,27 +290,6 @@ def _lookup(table: np.ndarray, alpha: float) -> float:
     return table[i] * (1.0 - f) + table[i + 1] * f
 
 
-#: Entries of a cusp turn's parameters (:class:`_CuspTurn`): the deflection of its
-#: half-spiral, the arc's radius, the half's length, the end of the falling half (peak to
-#: 0) in its start frame and that of the rising half (0 to peak), both turning left, and
-#: ``kappa_dot_max``.
-_TAU, _RADIUS, _HALF, _HX, _HY, _MX, _MY, _KDOT = range(8)
-
-#: Relative margin of a lone half-spiral's length over the least that meets
-#: kappa_dot_max, so that rounding keeps it within the bound.
-_HALF_MARGIN = 1e-10
-
-
-@njit(cache=True, nogil=True)
-def lone_half(a: float, kappa_dot_max: float) -> tuple[float, float, float]:
-    """The tightest lone half of a cubic spiral that turns by ``|a|`` [rad], its curvature
-    rate at its zero-curvature end ``kappa_dot_max`` [1/m^2]: the whole spiral's size
-    and height [m] (deflection ``2 |a|``) and the half's length [m]. The whole spiral is
-    ``2 sqrt(3 |a| / kappa_dot_max)`` long (4.7 with ``alpha = 2 |a|``)."""
-    full = 2.0 * math.sqrt(3.0 * abs(a) / kappa_dot_max) * (1.0 + _HALF_MARGIN)
-    dd, hh = spiral_dh(2.0 * abs(a))
-    return full * dd, full * hh, 0.5 * full
-
 #: The kinds of a join's turn: a whole cubic spiral, or a cusp turn (:class:`_CuspTurn`).
 _SPIRAL, _CUSP = 0.0, 1.0
 
@@ -307,7 +308,7 @@ def _turn_chord(kind: float, a: float, d: float, first: bool, turn: np.ndarray
     if m < tau:
         # A lone half: the falling one ends half its chord ahead and its height to the
         # inside of its start (the spiral's middle); the rising one ends at the middle.
-        size, height, _ = lone_half(m, turn[_KDOT])
+        size, height, _ = _lone_half(m, turn[_KDOT])
         if first:
             return 0.5 * size, math.copysign(height, a)
         x = math.cos(m) * 0.5 * size + math.sin(m) * height
@@ -333,7 +334,7 @@ def _turn_length(kind: float, a: float, d: float, ratio: np.ndarray, turn: np.nd
     if kind == _SPIRAL:
         return d / _lookup(ratio, a)
     if abs(a) < turn[_TAU]:
-        return lone_half(a, turn[_KDOT])[2]
+        return _lone_half(a, turn[_KDOT])[2]
     return (abs(a) - turn[_TAU]) * turn[_RADIUS] + turn[_HALF]
 
 
@@ -422,7 +423,7 @@ def _row_parts(row: np.ndarray, ratio: np.ndarray, turn: np.ndarray) -> np.ndarr
             continue
         shape = _P_FALL if first else _P_RISE
         if abs(alpha) < turn[_TAU]:
-            out[m, 0], out[m, 1], out[m, 2] = lone_half(alpha, turn[_KDOT])[2], 2.0 * alpha, \
+            out[m, 0], out[m, 1], out[m, 2] = _lone_half(alpha, turn[_KDOT])[2], 2.0 * alpha, \
                 shape
             m += 1
             continue
