@@ -75,6 +75,11 @@ def _queries() -> dict[str, Query]:
         "office_short": Query(
             "office", Pose(30.0, 9.6, 0.0), _spot(office, "office N6", 0.0, 1.0, 90.0)
         ),
+        # Near: a goal 1.3 m away in the lobby's corner, reached by backing up and leaving
+        # the cusp on a cusp turn (an arc of kappa_max, then a half-spiral).
+        "office_cusp": Query(
+            "office", Pose(0.761, 2.001, -1.1627), Pose(1.965, 1.578, -2.4658)
+        ),
         # Over 60 m: first room to last room of the generated office.
         "long": Query(
             "long", _spot(long, 0, 0.0, 0.0, 17.0), _spot(long, -1, 0.0, 0.0, 115.0)
@@ -107,7 +112,7 @@ class Plans:
 
     def __init__(self, pool: concurrent.futures.Executor) -> None:
         # In the order the tests need them (the file runs short missions first).
-        order = ("office_short", "long", "office_rooms")
+        order = ("office_short", "long", "office_rooms", "office_cusp")
         self._futures = {name: pool.submit(_plan_in_worker, QUERIES[name]) for name in order}
 
     def cache_for(self, name: str) -> tuple[MissionInputs, PlanCache, Query]:

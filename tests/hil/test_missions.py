@@ -22,6 +22,7 @@ from typing import Any
 
 import pytest
 
+from planner.curves.path import ArcSegment
 from sim_hal.faults import FaultSet
 from tests.hil.conftest import SIM_SERIAL, Query
 from tools.cli.mission import MissionInputs, MissionResult, PlanCache, run_mission, sim_config_for
@@ -178,6 +179,19 @@ async def test_room_to_room_on_the_bundled_office(mission_for: MissionFor) -> No
     check_mission(result, records, inputs, measured_accel=True)
     assert result.summary["clock"] == "virtual"
     assert result.summary["sonar_corrections"] > 0
+
+
+async def test_a_near_goal_through_a_cusp_turn(mission_for: MissionFor) -> None:
+    """A goal 1.3 m from the start that the plan reaches by backing up and leaving the
+    cusp on an arc of kappa_max and a half-spiral (a cusp turn of a direct join): the
+    robot takes the curvature jump at rest and drives the smooth piece without a stop."""
+    result, records, inputs = await _run(mission_for, "office_cusp")
+    plan = result.plan
+    assert plan is not None and plan.path is not None
+    smooth = next(p for p in plan.path.pieces if p.smooth)
+    assert plan.path.reversals == 1 and isinstance(smooth.segments[0], ArcSegment)
+    check_mission(result, records, inputs)
+    assert result.summary["non_cusp_stops"] == 0
 
 
 # ----------------------------------------------------------------------------- long mission
