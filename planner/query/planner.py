@@ -211,6 +211,11 @@ FIRST_RADIUS = 2.0
 #: Most spines an end examines per round after the first, cheapest bound first.
 EXAMINE_BATCH = 128
 
+#: A search that settled at least this many nodes is not run again between the goal's
+#: round of examination and the start's (:meth:`QueryPlanner._query`): on a large net it
+#: costs more than the start's spines a cheaper path could spare.
+DEFER_SEARCH = 20_000
+
 
 #: Removed turns and dead ends bridged per round (those joining the two parts first,
 #: then the nearest at the smaller part's edge), and the most a query tries.
@@ -673,6 +678,15 @@ class QueryPlanner:
                 # bound is below the best path at once: a later search can only lower it.
                 every = len(self.spines)
                 rounds = [(sd, sd.next_rows(best, every)) for sd in sides if sd.goal]
+                if (any(rows.size for _, rows in rounds) and found is not None
+                        and found[4] is not None and found[4].expanded >= DEFER_SEARCH):
+                    # A search this large costs more than the start's spines a cheaper
+                    # path from it could spare: the start's round follows the goal's
+                    # before the next search, which then serves both (the same path).
+                    for sd, rows in rounds:
+                        self._examine(sd, start, goal, rows, ends, model, validated, cut)
+                    self._attach_targets(ends, model)
+                    rounds = []
                 if not any(rows.size for _, rows in rounds):
                     self._tighten_start(sides, model, ends, bounds[True][2])
                     rounds = [(sd, sd.next_rows(best, every)) for sd in sides if not sd.goal]
@@ -1369,6 +1383,13 @@ class QueryPlanner:
             c, _, _, src, tgt = acc.direct
             best = (src, tgt, [([], None)], c, None)
         return best
+
+    def _attach_targets(self, ends: _Ends, model: CostModel) -> None:
+        """Meet the net with the ends found since the last search and note the targets'
+        costs (``ends.target_costs``, as :meth:`_search` does), without searching."""
+        self._attach_new(ends, model, ends.on_net, None)
+        n = self.net.n_nodes
+        ends.target_costs = {k: v[0] for k, v in ends.on_net.tgt_of.items() if k < n}
 
     def _attach_new(self, ends: _Ends, model: CostModel, acc: _Attached,
                     overlay: Overlay | None) -> None:

@@ -741,15 +741,17 @@ def _closest(spine: Any, p: Pose) -> np.ndarray:
 
 @settings(max_examples=examples(8))
 @given(st.integers(0, 10_000), st.integers(2, 4), st.sampled_from(["sonar", "length"]),
-       st.booleans())
+       st.booleans(), st.booleans())
 # The net gave no path, only a near one, and the searches given up for it hid a forward
 # one: the reversed ends must not join before those are finished.
-@example(562, 2, "sonar", False)
+@example(562, 2, "sonar", False, False)
 def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int, cost: str,
-                                                        prepared: bool) -> None:
+                                                        prepared: bool, defer: bool) -> None:
     """Examining the spines in the order of their bounds and stopping when none left can
     beat the best path gives the cost of examining every spine (both directions of each,
-    both ends), on generated offices, with and without the landmark bounds."""
+    both ends), on generated offices, with and without the landmark bounds, and with the
+    start's round following the goal's before the next search (``defer``: as after any
+    search, not only the large ones of a large net)."""
     import planner.query.planner as query_mod
 
     office = _office(n_rooms, seed)
@@ -758,8 +760,11 @@ def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int,
     (start, goal), = room_queries(office, 1, seed)
     # Few spines per round, so that the rounds and their bounds decide (an office of a few
     # rooms has a few dozen spines).
-    first, batch = query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH
+    first, batch, deferred = (query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH,
+                              query_mod.DEFER_SEARCH)
     query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = 2, 3
+    if defer:
+        query_mod.DEFER_SEARCH = 0
     try:
         lazy = planner._query(start, goal, model, validated=False)
     except NoPathError as exc:
@@ -769,6 +774,7 @@ def test_the_lazy_examination_finds_the_exhaustive_cost(seed: int, n_rooms: int,
         return
     finally:
         query_mod.FIRST_SPINES, query_mod.EXAMINE_BATCH = first, batch
+        query_mod.DEFER_SEARCH = deferred
     every = planner._query(start, goal, model, validated=False, exhaustive=True)
     assert lazy.cost == pytest.approx(every.cost, rel=1e-12, abs=1e-9)
     assert [str(v) for v in validate(lazy.path, office.world, LIMITS)] == []
