@@ -1294,7 +1294,7 @@ class QueryPlanner:
                 nodes, pos = self._wp(s.ds, overlay)
                 j = int(np.searchsorted(pos, float(pos[i]) + T_TOL, side="right"))
                 group = acc.groups[node] = [int(v) for v in nodes[i:j].tolist()]
-            if not still_at.intersection(group):
+            if still_at.isdisjoint(group):
                 if c < src_of.get(node, (math.inf, s))[0]:
                     src_of[node] = (c, s)
                 continue
