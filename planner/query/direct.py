@@ -63,6 +63,7 @@ from planner.curves.spiral import ALPHA_MAX, CubicSpiral, D, d_min
 from planner.curves.validator import validate
 from planner.endportions.construction import join_spiral
 from planner.endportions.kernels import illinois_step
+from planner.errors import InvariantError
 from planner.geometry import FloatArray, Pose, wrap_angle
 from planner.limits import Limits
 from planner.query.geodesic import FreeGrid
@@ -620,7 +621,8 @@ def _specs(row: FloatArray, kappa_max: float, kappa_dot_max: float
         if row[k_col] == _CUSP:
             turn = _cusp_turn(float(kappa_max), float(kappa_dot_max))
             if turn is None:
-                raise ValueError("a cusp turn in a join of a robot that has none")
+                # join_shapes asks for cusp turns only where the robot has one.
+                raise InvariantError("a cusp turn in a join of a robot that has none")
             out.extend(turn.specs(alpha, first))
         elif d > 0.0:
             if not d >= d_min(alpha, kappa_max, kappa_dot_max):
