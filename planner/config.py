@@ -31,6 +31,7 @@ Every key has a default for a Yamabico-11-like robot, so a file may give only so
     method = "sensor"     # or "freeway", "visibility", "nominal"
     max_maneuvers = 3     # k, the cap on maneuvers of an end portion
     threads = 0           # threads of the compiled loops while planning (0: one per core)
+    lane_spacing = 0.0    # parallel spines closer than this are one lane [m] (0: all kept)
 
     [cost]
     model = "sonar"       # the search cost of plan, sim and daemon: "sonar" (8.6) or "length"
@@ -208,13 +209,16 @@ class SafetySection:
 
 @dataclass(frozen=True)
 class PlannerSection:
-    """``[planner]``: the global layer's method, the cap k on end-portion maneuvers, and
-    the threads of the compiled loops while a query plans (``0``: one per core, numba's
-    default; ``1`` leaves the other cores to the control loop)."""
+    """``[planner]``: the global layer's method, the cap k on end-portion maneuvers, the
+    threads of the compiled loops while a query plans (``0``: one per core, numba's
+    default; ``1`` leaves the other cores to the control loop), and the spacing below
+    which parallel spines of the spine methods are one lane [m] (``0``: every spine;
+    :mod:`planner.roadmaps.lanes`)."""
 
     method: str = "sensor"
     max_maneuvers: int = 3
     threads: int = 0
+    lane_spacing: float = 0.0
 
 
 #: The search costs ``[cost] model`` may name.
@@ -295,11 +299,17 @@ _UPPER: Mapping[tuple[str, str], tuple[float, str]] = MappingProxyType({
     ("planner", "max_maneuvers"): (10, "each level of maneuvers multiplies the end "
                                    "portions' work"),
     ("planner", "threads"): (1024, "threads"),
+    ("planner", "lane_spacing"): (10.0, "m"),
     ("cost", "c1"): (1e6, "per metre"),
     ("cost", "c2"): (1e6, "per metre"),
     ("cost", "turn_penalty"): (1e6, "per turn"),
     ("cost", "reversal_penalty"): (1e6, "per reversal"),
 })
+
+
+#: The net parameters written only where they differ from these values (a net file
+#: written before such a key existed was built with its value here).
+NET_OPTIONAL: Mapping[str, float] = MappingProxyType({"lane_spacing": 0.0})
 
 
 @dataclass(frozen=True)
@@ -371,8 +381,10 @@ class RobotConfig:
     # -------------------------------------------------------------- digest, TOML
 
     def net_parameters(self) -> dict[str, float]:
-        """The parameters a spine net depends on (planning r0, bounds, sonar range, w0)."""
-        return {
+        """The parameters a spine net depends on (planning r0, bounds, sonar range, w0,
+        and the lane spacing where it is not 0: a net built before the key existed is the
+        net of spacing 0, and keeps its digest)."""
+        out = {
             "r0": float(self.r_planning),
             "kappa_max": float(self.kappa_max),
             "kappa_dot_max": float(self.kappa_dot_max),
@@ -380,6 +392,10 @@ class RobotConfig:
             "w_max": float(self.sonar.w_max),
             "w0": float(self.sonar.w0),
         }
+        for key, value in (("lane_spacing", self.planner.lane_spacing),):
+            if value != NET_OPTIONAL[key]:
+                out[key] = float(value)
+        return out
 
     def digest(self) -> str:
         """sha256 (hex) of :meth:`net_parameters` in canonical form.
@@ -729,6 +745,7 @@ __all__ = [
     "DEFAULT_KAPPA_DOT_MAX",
     "DEFAULT_KAPPA_MAX",
     "METHODS",
+    "NET_OPTIONAL",
     "ConfigError",
     "ConfigFile",
     "CostSection",

@@ -15,7 +15,8 @@ from types import MappingProxyType
 
 from planner.config import METHODS, RobotConfig, load_config
 from planner.roadmaps.freeway import freeway_spines
-from planner.roadmaps.junctions import build_spine_net
+from planner.roadmaps.junctions import _scale_tol, build_spine_net
+from planner.roadmaps.lanes import thin_lanes
 from planner.roadmaps.nominal import nominal_net
 from planner.roadmaps.sensor import sensor_oriented_spines
 from planner.roadmaps.smoothing import smooth_net
@@ -51,12 +52,14 @@ class NetMethod:
 def _spine_net_method(
     spines: Callable[[World, RobotConfig], list[Spine]], name: str
 ) -> Callable[[World, RobotConfig, Progress | None], SmoothNet]:
-    """The build of a spine-net method: its spines, then the shared step 2 and V.D."""
+    """The build of a spine-net method: its spines, one per lane
+    (:func:`planner.roadmaps.lanes.thin_lanes`), then the shared step 2 and V.D."""
 
     def build(world: World, cfg: RobotConfig, progress: Progress | None) -> SmoothNet:
         limits = cfg.limits()
         t0 = time.perf_counter()
-        net = build_spine_net(world, spines(world, cfg), method=name, r0=limits.r0)
+        lanes = thin_lanes(spines(world, cfg), cfg.planner.lane_spacing, _scale_tol(world))
+        net = build_spine_net(world, lanes, method=name, r0=limits.r0)
         result = smooth_net(net, world, limits, progress=progress)
         return finish_net(net, result.smoothed, result.removed, world, cfg, t0)
 

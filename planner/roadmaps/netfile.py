@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.config import METHODS, RobotConfig, load_config
+from planner.config import METHODS, NET_OPTIONAL, RobotConfig, load_config
 from planner.curves.spiral import CubicSpiral
 from planner.errors import InvariantError, PlannerError
 from planner.geometry import Point, Pose
@@ -197,8 +197,8 @@ def load_net(
                 f"{map_digest(map_data)[:12]}); {hint}"
             )
         if built_params["digest"] != cfg.digest():
-            old = built_params.get("values", {})
-            new = cfg.net_parameters()
+            old = {**NET_OPTIONAL, **built_params.get("values", {})}
+            new = {**NET_OPTIONAL, **cfg.net_parameters()}
             diff = ", ".join(
                 f"{k} {old.get(k)!r} -> {v!r}" for k, v in new.items() if old.get(k) != v
             )
