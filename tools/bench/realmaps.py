@@ -16,6 +16,9 @@ Every planner gets the same queries:
   landmarks on their own), then one :meth:`QueryPlanner.plan` per query with the length
   cost (the bar RRT*'s lengths are measured by); every path it returns is checked again
   by :func:`planner.curves.validate`;
+* **ours, lanes**: on the ROS maps, the same on the net the README advises for
+  laser-scanned maps, with ``[planner] lane_spacing`` :data:`LANE_SPACING`
+  (:mod:`planner.roadmaps.lanes`);
 * **ours, default cost**: the same queries planned with the config's ``[cost] model``
   (``sonar``, with its stop and reversal penalties), the cost the robot drives: its
   stops that are not cusps are the ones a mission meets;
@@ -45,7 +48,7 @@ import argparse
 import time
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +75,9 @@ OFFICE_ROOMS = 100
 #: The import settings the README gives for laser-scanned maps [m].
 CELL_SIZE = 0.1
 CLOSE_GAPS = 0.15
+#: The lane spacing the README gives for laser-scanned maps [m] (``[planner]
+#: lane_spacing``): their ragged walls' spines a cell apart are one lane.
+LANE_SPACING = 0.2
 DEFAULT_QUERIES = 20
 #: Least distance from S and G to every wall [m].
 CLEARANCE = 0.8
@@ -266,6 +272,7 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
     if n_queries < 1:
         raise ValueError(f"n_queries must be >= 1, got {n_queries}")
     config = bench_config()
+    lanes_config = replace(config, planner=replace(config.planner, lane_spacing=LANE_SPACING))
     limits = config.limits()
     res = BenchResult(
         f"maps made by others: ours beside OMPL on the same queries (S and G >= {CLEARANCE:g} m "
@@ -285,52 +292,60 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
             res.rows.append([case, "0", "-", "-", "-", "-", "-", "-", "-", "-"])
             continue
         world = case.world
-        t0 = time.perf_counter()
-        net = build_smooth_net(world, config)
-        t_net = time.perf_counter() - t0
-        planner = QueryPlanner(world, net, config)
-        t0 = time.perf_counter()
-        # The landmarks first, timed on their own; prepare then finds them made.
-        planner.landmarks(planner.cost_model("length"))
-        t_marks = time.perf_counter() - t0
-        model = planner.prepare("length")
-        t_prepare = time.perf_counter() - t0
-        default = planner.prepare(None)
+        # The README's advice for laser-scanned maps includes their lanes.
+        variants = [("ours", config)] + ([] if case.import_s is None else [
+            (f"ours, lanes {LANE_SPACING:g} m", lanes_config)])
+        prepared = []
+        for label, cfg in variants:
+            t0 = time.perf_counter()
+            net = build_smooth_net(world, cfg)
+            t_net = time.perf_counter() - t0
+            planner = QueryPlanner(world, net, cfg)
+            t0 = time.perf_counter()
+            # The landmarks first, timed on their own; prepare then finds them made.
+            planner.landmarks(planner.cost_model("length"))
+            t_marks = time.perf_counter() - t0
+            model = planner.prepare("length")
+            t_prepare = time.perf_counter() - t0
+            prepared.append((label, planner, model, planner.prepare(None)))
+            imported = ("generated" if case.import_s is None
+                        else f"import {case.import_s:.2f} s")
+            res.notes.append(
+                f"{case.name}, {label}: {len(world.walls)} walls ({imported}), sensor net "
+                f"{t_net:.2f} s ({len(net.spine_net.spines)} spines, {net.n_vertices} turns, "
+                f"{net.n_nodes} nodes), prepare {t_prepare:.2f} s (landmarks {t_marks:.2f} s)")
         grid: ClearanceGrid | None = None
-        t_grid = 0.0
         if ompl:
             t0 = time.perf_counter()
             grid = ClearanceGrid.build(world, limits.r0)
-            t_grid = time.perf_counter() - t0
+            res.notes.append(f"{case.name}: clearance grid {time.perf_counter() - t0:.2f} s")
         sets = (("anywhere", random_queries(world, n_queries, seed, clearance=CLEARANCE)),
                 ("near", near_queries(world, n_queries, seed, clearance=CLEARANCE, near=NEAR)))
-        imported = "generated" if case.import_s is None else f"import {case.import_s:.2f} s"
-        res.notes.append(
-            f"{case.name}: {len(world.walls)} walls ({imported}), sensor net {t_net:.2f} s "
-            f"({len(net.spine_net.spines)} spines, {net.n_vertices} turns, {net.n_nodes} "
-            f"nodes), prepare {t_prepare:.2f} s (landmarks {t_marks:.2f} s)"
-            + (f", clearance grid {t_grid:.2f} s" if ompl else ""))
         for set_name, queries in sets:
-            ours = run_ours(planner, model, queries, world, limits)
-            res.rows.append(row(case.name, set_name, "ours", ours))
-            for o in ours:
-                if o.reason is not None:
-                    reasons[f"{case.name}, {set_name}: {o.reason}"] += 1
-            driven = run_ours(planner, default, queries, world, limits)
-            res.rows.append(row(case.name, set_name, f"ours, {default.name} cost (default)",
-                                driven))
-            ok = sum(o.ok for o in ours) / len(ours)
-            median = _median([o.seconds for o in ours])
-            goals.append(f"{case.name}, {set_name}: success {100 * ok:.0f}% (goal >= "
-                         f"{100 * GOAL_SUCCESS:.0f}%: {_verdict(ok >= GOAL_SUCCESS)}), median "
-                         f"{1e3 * median:.1f} ms (goal <= {1e3 * GOAL_MEDIAN_S:g} ms: "
-                         f"{_verdict(median <= GOAL_MEDIAN_S)})")
-            solved = [o for o in driven if o.ok]
-            share = sum(o.other_stops > 0 for o in solved) / max(len(solved), 1)
-            goals.append(f"{case.name}, {set_name}: paths with a stop that is not a cusp, "
-                         f"with the cost the robot drives ({default.name}): {100 * share:.0f}% "
-                         f"(goal <= {100 * GOAL_STOP_SHARE:.0f}%: "
-                         f"{_verdict(share <= GOAL_STOP_SHARE)})")
+            mine: list[tuple[str, list[Outcome]]] = []
+            for label, planner, model, default in prepared:
+                ours = run_ours(planner, model, queries, world, limits)
+                res.rows.append(row(case.name, set_name, label, ours))
+                for o in ours:
+                    if o.reason is not None:
+                        reasons[f"{case.name}, {set_name}, {label}: {o.reason}"] += 1
+                driven = run_ours(planner, default, queries, world, limits)
+                res.rows.append(row(case.name, set_name,
+                                    f"{label}, {default.name} cost (default)", driven))
+                mine.append((label, ours))
+                head = f"{case.name}, {set_name}, {label}"
+                ok = sum(o.ok for o in ours) / len(ours)
+                median = _median([o.seconds for o in ours])
+                goals.append(f"{head}: success {100 * ok:.0f}% (goal >= "
+                             f"{100 * GOAL_SUCCESS:.0f}%: {_verdict(ok >= GOAL_SUCCESS)}), "
+                             f"median {1e3 * median:.1f} ms (goal <= {1e3 * GOAL_MEDIAN_S:g} "
+                             f"ms: {_verdict(median <= GOAL_MEDIAN_S)})")
+                solved = [o for o in driven if o.ok]
+                share = sum(o.other_stops > 0 for o in solved) / max(len(solved), 1)
+                goals.append(f"{head}: paths with a stop that is not a cusp, with the cost "
+                             f"the robot drives ({default.name}): {100 * share:.0f}% (goal <= "
+                             f"{100 * GOAL_STOP_SHARE:.0f}%: "
+                             f"{_verdict(share <= GOAL_STOP_SHARE)})")
             if grid is None:
                 continue
             runs: dict[str, list[Outcome]] = {}
@@ -341,7 +356,9 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                 runs[name] = run_ompl(world, queries, limits, grid, name, budget, seed)
                 res.rows.append(row(case.name, set_name, f"{label} ({budget:g} s)",
                                     runs[name]))
-            goals.extend(_comparisons(case.name, set_name, ours, runs))
+            for label, ours in mine:
+                goals.extend(_comparisons(f"{case.name}, {set_name}, {label}", set_name,
+                                          ours, runs))
     for why, count in sorted(reasons.items()):
         res.notes.append(f"ours, no path, {why}: {count}")
     res.notes.extend(goals)
@@ -353,12 +370,12 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
     return res
 
 
-def _comparisons(map_name: str, set_name: str, ours: Sequence[Outcome],
+def _comparisons(head: str, set_name: str, ours: Sequence[Outcome],
                  runs: dict[str, list[Outcome]]) -> list[str]:
-    """The notes comparing ours with RRTConnect (time) and RRT* (length) on the queries
-    both solve, and whether we solve every query RRTConnect solves."""
+    """The notes (each starting with ``head``) comparing ours with RRTConnect (time) and
+    RRT* (length) on the queries both solve, and whether we solve every query
+    RRTConnect solves."""
     notes: list[str] = []
-    head = f"{map_name}, {set_name}"
     connect, star = runs["rrtconnect"], runs["rrtstar"]
     missed = sum(1 for a, b in zip(ours, connect, strict=True) if b.ok and not a.ok)
     common = _both(ours, connect)

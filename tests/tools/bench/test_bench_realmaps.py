@@ -47,7 +47,8 @@ def test_a_scanned_floor_is_planned_by_ours_and_by_ompl_on_the_same_queries(
     _scan(tmp_path, MAPS[0][1])
     res = bench_realmaps(2, maps_dir=tmp_path, office=False, rrtconnect_s=2.0, rrtstar_s=0.2)
     mine = [r for r in res.rows if r[0] == MAPS[0][0]]
-    planners = ["ours", "ours, sonar cost (default)"] + (
+    planners = ["ours", "ours, sonar cost (default)", "ours, lanes 0.2 m",
+                "ours, lanes 0.2 m, sonar cost (default)"] + (
         ["OMPL RRTConnect (2 s)", "OMPL RRT* (0.2 s)"] if ompl_available() else [])
     assert [(r[1], r[2]) for r in mine] == [(f"{s} 2", p) for s in ("anywhere", "near")
                                             for p in planners]
@@ -57,11 +58,13 @@ def test_a_scanned_floor_is_planned_by_ours_and_by_ompl_on_the_same_queries(
         assert r[9] == "0"  # no returned path failed its independent check
     text = res.render()
     assert "prepare" in text and "turns" in text
-    assert re.search(r"near: paths with a stop that is not a cusp, with the cost the robot "
+    assert re.search(r"near, ours: paths with a stop that is not a cusp, with the cost the robot "
                      r"drives \(sonar\): \d+% \(goal <= 5%: (ok|MISSED)\)", text)
     if ompl_available():
         assert "clearance grid" in text
-        assert re.search(r"anywhere: ours / RRTConnect median time [\d.e+-]+ on the", text)
+        assert re.search(r"anywhere, ours: ours / RRTConnect median time [\d.e+-]+ on the",
+                         text)
+        assert re.search(r"anywhere, ours, lanes 0.2 m: ours / RRT\* median length", text)
     else:
         assert "OMPL skipped" in text
 
