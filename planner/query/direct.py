@@ -470,19 +470,62 @@ def _row_open(row: np.ndarray, px: float, py: float, pth: float, ratio: np.ndarr
 
 
 @njit(cache=True, nogil=True)
+def _chord_max(kind: float, scale: float, size_max: float, turn: np.ndarray) -> float:
+    """An upper bound on the chord of any turn of ``kind`` (:func:`_turn_chord`) [m]: a
+    spiral's chord is its size; a cusp turn's is at most the arc's diameter and the
+    half's length (a chord is no longer than its curve; a lone half is no longer than
+    the half)."""
+    if kind == _SPIRAL:
+        return scale * size_max
+    half = max(turn[_HALF], _lone_half(turn[_TAU], turn[_KDOT])[2])
+    return 2.0 * turn[_RADIUS] + half * (1.0 + 1e-9)
+
+
+@njit(cache=True, nogil=True)
+def _line_window(vx: float, vy: float, chords: float, line_tol: float, step: float
+                 ) -> float:
+    """The half-width [rad] of the headings about that of ``(vx, vy)`` (from the pose
+    to the goal) where a ``TLT`` join's line may lie, its turns' chords at most
+    ``chords`` long; pi where it may lie anywhere.
+
+    At a join the goal is reached by the first chord, the line (``L >= 0`` along its
+    heading ``phi``) and the second chord: ``v = L u_phi + e`` with ``|e| <= chords``.
+    The component of ``v`` across ``u_phi`` is that of ``e``, and with ``|v| > |e|`` the
+    angle is acute (else ``|v|^2 < |e|^2 - L^2``): so ``phi`` lies within
+    ``asin(chords / |v|)`` of ``v``'s heading. Two grid steps more keep both ends of
+    every root's bracket inside (the root search sees the same brackets)."""
+    reach = chords + line_tol + 1e-9
+    dist = math.hypot(vx, vy)
+    if dist <= reach:
+        return math.pi
+    return math.asin(reach / dist) + 2.0 * step
+
+
+@njit(cache=True, nogil=True)
 def _tlt_roots(out: np.ndarray, m: int, cap: int, s1: float, s2: float, scale: float,
                k1: float, k2: float, px: float, py: float,
                pth: float, gx: float, gy: float, delta: float, size: np.ndarray,
                ratio: np.ndarray, turn: np.ndarray, step: float, n_grid: int,
-               alpha_max: float, line_tol: float, iterations: int, root_tol: float) -> int:
+               alpha_max: float, line_tol: float, iterations: int, root_tol: float,
+               psi: float, window: float) -> int:
     """The ``TLT`` joins of one choice of sides, size scale and turn kinds written to
-    ``out`` from row ``m`` (:func:`join_candidates`); the rows written to."""
-    f_prev, _, d2_prev, _, _ = _tlt_residual(step, s1, s2, scale, px, py, pth, gx, gy,
-                                             delta, size, k1, k2, turn)
-    for g in range(2, n_grid + 1):
+    ``out`` from row ``m`` (:func:`join_candidates`); the rows written to. Only the grid
+    points whose line heading lies within ``window`` of ``psi`` [rad] are searched (all
+    of them for a window of pi or more: :func:`_line_window`)."""
+    two_pi = 2.0 * math.pi
+    f_prev, d2_prev = 0.0, 0.0
+    have_prev = False
+    for g in range(1, n_grid + 1):
         d1 = g * step
+        if window < math.pi and abs((pth + s1 * d1 - psi + math.pi) % two_pi
+                                    - math.pi) > window:
+            have_prev = False
+            continue
         f, _, d2, _, _ = _tlt_residual(d1, s1, s2, scale, px, py, pth, gx, gy, delta, size,
                                        k1, k2, turn)
+        if not have_prev:
+            f_prev, d2_prev, have_prev = f, d2, True
+            continue
         usable = (d2 > 1e-3 * step and d2 <= alpha_max and d2_prev > 1e-3 * step
                   and d2_prev <= alpha_max and abs(d2 - d2_prev) < _WRAP_JUMP)
         if usable and (f > 0.0) != (f_prev > 0.0) and m < cap:
@@ -524,8 +567,8 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
                     size: np.ndarray, ratio: np.ndarray, scales: np.ndarray, n_tlt: int,
                     step: float, alpha_max: float, line_tol: float, iterations: int,
                     root_tol: float, turn: np.ndarray, cusp_a: bool, cusp_b: bool,
-                    open_: np.ndarray, x0: float, y0: float, h: float, nx: int, ny: int
-                    ) -> np.ndarray:
+                    open_: np.ndarray, x0: float, y0: float, h: float, nx: int, ny: int,
+                    windowed: bool = True) -> np.ndarray:
     """Every ``LTL`` and ``TLT`` join from ``(px, py, pth)`` into ``(gx, gy, gth)``
     (module docstring), one row each (columns :data:`_L1` ...), unordered; ``size`` and
     ``ratio`` are :class:`_Tables`' columns, ``scales`` the size multiples (the first
@@ -536,7 +579,8 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
     (:class:`_CuspTurn`), the tightest of its deflection. With a grid (``open_`` not
     empty: ``FreeGrid``'s open cells,
     corner ``x0``, ``y0``, side ``h``, ``nx`` by ``ny``) the joins with a point in a
-    closed cell are left out (:func:`_row_open`)."""
+    closed cell are left out (:func:`_row_open`). ``windowed``: the ``TLT`` roots are
+    searched only where a join's line can point (:func:`_line_window`; the same rows)."""
     two_pi = 2.0 * math.pi
     delta = gth - pth
     w = (delta + math.pi) % two_pi - math.pi
@@ -586,7 +630,10 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
             out[m, _L2] = l2
             out[m, _LEN] = l1 + d / _lookup(ratio, alpha) + l2
             m += 1
-    # TLT: a turn either way, a line, a turn either way; roots in the first deflection.
+    # TLT: a turn either way, a line, a turn either way; roots in the first deflection,
+    # searched where the line can point (_line_window).
+    size_max = size.max()
+    psi = math.atan2(vy, vx)
     # A turn next to a cusp is a cusp turn: no spiral of the same deflection is shorter.
     for k1 in (_SPIRAL, _CUSP):
         if (k1 == _CUSP) != cusp_a:
@@ -597,9 +644,14 @@ def join_candidates(px: float, py: float, pth: float, gx: float, gy: float, gth:
             for s1 in (1.0, -1.0):
                 for s2 in (1.0, -1.0):
                     for k in range(n_tlt if k1 == _SPIRAL or k2 == _SPIRAL else 1):
+                        chords = (_chord_max(k1, scales[k], size_max, turn)
+                                  + _chord_max(k2, scales[k], size_max, turn))
+                        window = (_line_window(vx, vy, chords, line_tol, step) if windowed
+                                  else math.pi)
                         m = _tlt_roots(out, m, cap, s1, s2, scales[k], k1, k2, px,
                                        py, pth, gx, gy, delta, size, ratio, turn, step,
-                                       n_grid, alpha_max, line_tol, iterations, root_tol)
+                                       n_grid, alpha_max, line_tol, iterations, root_tol,
+                                       psi, window)
     if open_.shape[0] == 0:
         return out[:m]
     keep = np.zeros(m, dtype=np.bool_)

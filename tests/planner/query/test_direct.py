@@ -23,10 +23,20 @@ from planner.query.direct import (
     _CUSP,
     _K1,
     _K2,
+    _LINE_TOL,
+    _NO_GRID,
+    _NO_TURN,
+    _ROOT_STEPS,
+    _ROOT_TOL,
+    _TLT_SCALES,
+    GRID_STEP,
+    SIZE_SCALES,
     Rest,
     _cusp_turn,
     _specs,
+    _tables,
     direct_join,
+    join_candidates,
     join_shapes,
     least_turn,
 )
@@ -71,6 +81,33 @@ def test_every_shape_ends_at_the_goal_and_keeps_the_limits(p: Pose, g: Pose) -> 
         assume(max(abs(p.x), abs(p.y)) + piece.length < 19.0)
         assert [str(v) for v in validate(Path((piece,)), OPEN, LIMITS,
                                          single_smooth=True)] == []
+
+
+far_poses = st.builds(Pose, st.floats(-12.0, 12.0), st.floats(-12.0, 12.0),
+                      st.floats(-math.pi, math.pi))
+
+
+@settings(max_examples=examples(200))
+@given(poses, st.one_of(poses, far_poses),
+       st.sampled_from([(False, False), (True, False), (False, True), (True, True)]),
+       st.sampled_from([(2.0, 8.0), (2.0, 4.0), (1.0, 1.0), (4.0, 30.0)]))
+def test_the_line_window_loses_no_join(p: Pose, g: Pose, cusps: tuple[bool, bool],
+                                       bounds: tuple[float, float]) -> None:
+    """Searching the roots of the spiral-line-spiral joins only where their line can
+    point (``_line_window``) gives exactly the rows of the search over every first
+    deflection, near and far, at rest and at cusps, for several robots."""
+    kappa_max, kappa_dot_max = bounds
+    t = _tables(kappa_max, kappa_dot_max)
+    turn = _cusp_turn(kappa_max, kappa_dot_max)
+    args = (p.x, p.y, p.theta, g.x, g.y, g.theta, t.size, t.ratio, np.array(SIZE_SCALES),
+            _TLT_SCALES, GRID_STEP, ALPHA_MAX, _LINE_TOL, _ROOT_STEPS, _ROOT_TOL,
+            _NO_TURN if turn is None else turn.params, turn is not None and cusps[0],
+            turn is not None and cusps[1], *_NO_GRID)
+    full = join_candidates(*args, False)
+    windowed = join_candidates(*args, True)
+    order = np.lexsort(full.T[::-1])
+    assert windowed.shape == full.shape
+    np.testing.assert_array_equal(windowed[np.lexsort(windowed.T[::-1])], full[order])
 
 
 @settings(max_examples=examples(30))
