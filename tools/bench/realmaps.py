@@ -323,6 +323,7 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                 ("near", near_queries(world, n_queries, seed, clearance=CLEARANCE, near=NEAR)))
         for set_name, queries in sets:
             mine: list[tuple[str, list[Outcome]]] = []
+            lengths: list[tuple[str, list[Outcome], list[Outcome]]] = []
             for label, planner, model, default in prepared:
                 ours = run_ours(planner, model, queries, world, limits)
                 res.rows.append(row(case.name, set_name, label, ours))
@@ -333,6 +334,7 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                 res.rows.append(row(case.name, set_name,
                                     f"{label}, {default.name} cost (default)", driven))
                 mine.append((label, ours))
+                lengths.append((label, ours, driven))
                 head = f"{case.name}, {set_name}, {label}"
                 ok = sum(o.ok for o in ours) / len(ours)
                 median = _median([o.seconds for o in ours])
@@ -346,6 +348,9 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                              f"the robot drives ({default.name}): {100 * share:.0f}% (goal <= "
                              f"{100 * GOAL_STOP_SHARE:.0f}%: "
                              f"{_verdict(share <= GOAL_STOP_SHARE)})")
+            for label, ours, driven in lengths[1:]:
+                goals.extend(_per_query(f"{case.name}, {set_name}, {label}", lengths[0][1:],
+                                        (ours, driven)))
             if grid is None:
                 continue
             runs: dict[str, list[Outcome]] = {}
@@ -395,6 +400,22 @@ def _comparisons(head: str, set_name: str, ours: Sequence[Outcome],
         notes.append(f"{head}: ours / RRT* median length {ratio:.3g} on the {len(common)} "
                      f"queries both solve (goal <= {goal:g}: {_verdict(ratio <= goal)}); "
                      f"reversals per path there {rev_ours:.1f} vs {rev_star:.1f}")
+    return notes
+
+
+def _per_query(head: str, first: Sequence[Sequence[Outcome]],
+               other: Sequence[Sequence[Outcome]]) -> list[str]:
+    """The notes comparing another net's paths with the first's query by query: the
+    geometric mean and the largest of the ratio of lengths, with each cost."""
+    notes = []
+    for cost, a, b in zip(("length", "default"), first, other, strict=True):
+        both = [k for k in range(len(a)) if a[k].ok and b[k].ok]
+        if not both:
+            continue
+        ratio = np.array([_length(b[k]) / _length(a[k]) for k in both])
+        notes.append(f"{head} / every spine, query by query, {cost} cost: length ratio "
+                     f"geometric mean {float(np.exp(np.log(ratio).mean())):.3f}, largest "
+                     f"{float(ratio.max()):.2f}, on the {len(both)} queries both solve")
     return notes
 
 

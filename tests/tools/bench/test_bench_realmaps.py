@@ -60,6 +60,9 @@ def test_a_scanned_floor_is_planned_by_ours_and_by_ompl_on_the_same_queries(
     assert "prepare" in text and "turns" in text
     assert re.search(r"near, ours: paths with a stop that is not a cusp, with the cost the robot "
                      r"drives \(sonar\): \d+% \(goal <= 5%: (ok|MISSED)\)", text)
+    assert re.search(r"near, ours, lanes 0.2 m / every spine, query by query, length cost: "
+                     r"length ratio geometric mean [\d.]+, largest [\d.]+, on the \d+ "
+                     r"queries", text)
     if ompl_available():
         assert "clearance grid" in text
         assert re.search(r"anywhere, ours: ours / RRTConnect median time [\d.e+-]+ on the",
