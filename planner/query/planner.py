@@ -630,8 +630,11 @@ class QueryPlanner:
             if near is not None and not exhaustive:
                 cut = near.cost
         for side in sides:
-            self._examine(side, start, goal, self._first_rows(side), ends, model, validated,
-                          cut)
+            # A spine whose bound is not below the near path's cost cannot end a cheaper
+            # path: the first round leaves it out, as the later rounds do.
+            rows = self._first_rows(side)
+            self._examine(side, start, goal, rows[side.bound[rows] < cut], ends, model,
+                          validated, cut)
         found: _Found | None = None
         while True:
             for goal_end in (False, True):
