@@ -2,10 +2,11 @@
 
 A wall scanned by a laser and imported cell by cell is a staircase of short walls, and
 the sensor-oriented method gives each step its own spine at ``w0`` (III.D.3 step 1a): a
-straight corridor becomes a bundle of parallel spines a cell apart. Each pair of them
-crosses every spine across the corridor, so the junctions, and the turns the smoothing
-must then remove because their junctions stand too close (V.D), grow with the square of
-the bundle, although a robot cannot keep to lanes a few centimetres apart.
+straight corridor becomes a bundle of parallel spines a cell apart. Each of them
+crosses every spine across the corridor, so the junctions grow with the product of the
+bundles, and most of their turns are removed again (V.D: a spiral needs room on both
+spines of its junction, and a step's spine is short), although a robot cannot keep to
+lanes a few centimetres apart.
 
 Before the junctions are made (step 2), :func:`thin_lanes` keeps of every such bundle
 the spines that carry it: a spine is left out when it lies, every point of it, within
