@@ -28,7 +28,10 @@ drives through without stopping. They are tried onto each directed spine a merge
 ``P`` lands on, or onto each direction of every spine merged into where none lands. A
 smooth bridge fits where the net's own turn did not because it need not turn at the
 junction: its spirals may start before it, or after a line that takes the robot through
-the door first.
+the door first. Where the merges land on a directed spine that no smooth bridge from the
+stops reaches, the join may also depart earlier, from the nearest of the points
+:data:`DEPART_STEP` apart back to :data:`DEPART_BACK` before the stop where one is valid:
+there its turn starts elsewhere, and its landings lie elsewhere, than from the two stops.
 
 :class:`Overlay` is the net's graph with bridges: their stops and landings become
 waypoints of their directed spines, joined to the chains by runs, and each bridge an
@@ -83,6 +86,11 @@ DEAD_END_REACH = 2.0
 LAND_BEFORE = 1.0
 LAND_AFTER = 5.0
 LAND_STEP = 0.5
+
+#: How far before the stop at a junction or a dead end a smooth bridge may also depart
+#: [m], and the step of its departures there [m] (module docstring).
+DEPART_BACK = 3.0
+DEPART_STEP = 0.25
 
 #: Two positions on a spine closer than this are the same [m].
 _T_TOL = 1e-6
@@ -212,6 +220,33 @@ def _stop_and_merge(net: SmoothNet, junction: int | None, ds: DirectedSpine, t: 
     return out
 
 
+def _depart_earlier(junction: int | None, ds: DirectedSpine, t_end: float,
+                    built: Sequence[Bridge], spines: Sequence[Spine], world: World,
+                    limits: Limits, grid: FreeGrid | None) -> list[Bridge]:
+    """Smooth bridges that leave ``ds`` before the stop at ``t_end`` [m]: onto each
+    directed spine a bridge of ``built`` lands on and no smooth bridge of them does, from
+    the first of the points :data:`DEPART_STEP` apart, back to :data:`DEPART_BACK`
+    before ``t_end``, where a direct join onto it is valid (nearest first; ``built``'s
+    own stops are not tried again)."""
+    tried = {round(b.stop_t, 6) for b in built if b.stop_ds == ds}
+    smooth = {b.land_ds for b in built if b.merge.mode == "DJ"}
+    lands = [d for d in dict.fromkeys(b.land_ds for b in built) if d not in smooth]
+    steps = round(DEPART_BACK / DEPART_STEP)
+    ts = [t for t in (t_end - k * DEPART_STEP for k in range(1, steps + 1))
+          if t >= 0.0 and round(t, 6) not in tried]
+    spine = spines[ds.spine]
+    out: list[Bridge] = []
+    for land in lands:
+        for t in ts:
+            pose = directed_pose(spine, ds.forward, t)
+            bridge = _smooth_bridge(junction, ds, t, pose, land, spines[land.spine], world,
+                                    limits, grid)
+            if bridge is not None:
+                out.append(bridge)
+                break
+    return out
+
+
 def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Limits,
                  index: SpineIndex, max_maneuvers: int, grid: FreeGrid | None = None
                  ) -> tuple[Bridge, ...]:
@@ -227,15 +262,18 @@ def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Lim
         a = turn.incoming
         spine_a = sn.spines[a.spine]
         other = j.spine_j if a.spine == j.spine_i else j.spine_i
-        for t in (turn.lg_in, turn.lg_in - STOP_BACK):
-            t = min(max(t, 0.0), spine_a.length)
-            key = (a.spine, a.forward, round(t, 9))
-            if key in seen:
-                continue
-            seen.add(key)
-            out += _stop_and_merge(net, turn.junction, a, t,
-                                   np.array([other], dtype=np.intp), world, limits, index,
-                                   max_maneuvers, grid)
+        stops = [min(max(t, 0.0), spine_a.length) for t in (turn.lg_in, turn.lg_in - STOP_BACK)]
+        key = (a.spine, a.forward, round(stops[0], 9))
+        if key in seen:
+            continue
+        seen.add(key)
+        here: list[Bridge] = []
+        for t in dict.fromkeys(stops):
+            here += _stop_and_merge(net, turn.junction, a, t,
+                                    np.array([other], dtype=np.intp), world, limits, index,
+                                    max_maneuvers, grid)
+        out += here + _depart_earlier(turn.junction, a, stops[0], here, sn.spines, world,
+                                      limits, grid)
     return tuple(out)
 
 
@@ -288,6 +326,8 @@ def dead_end_bridges(net: SmoothNet, end: DeadEnd, onto: NDArray[np.intp], world
     for t in stops:
         out += _stop_and_merge(net, None, end.ds, t, onto, world, limits, index,
                                max_maneuvers, grid)
+    out += _depart_earlier(None, end.ds, spine.length, out, net.spine_net.spines, world,
+                           limits, grid)
     return tuple(out)
 
 

@@ -1044,10 +1044,14 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
     offices: list[Office], m: int, pick: int, into: bool
 ) -> None:
     """On generated offices, every bridge of a dead end (out of it into a spine nearby,
-    or from a spine nearby into it) starts at a stop on its directed spine, lands on the
-    spine it names with that spine's heading, and drives a path the validator passes."""
+    or from a spine nearby into it) starts at a stop on its directed spine (a smooth
+    bridge out of it may leave the spine up to ``DEPART_BACK`` before the end instead),
+    lands on the spine it names with that spine's heading, and drives a path the
+    validator passes."""
     from planner.query.bridges import (
         DEAD_END_REACH,
+        DEPART_BACK,
+        DEPART_STEP,
         STOP_BACK,
         dead_end_bridges,
         dead_start_bridges,
@@ -1071,10 +1075,19 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
         bridges = dead_end_bridges(office.net, end, near, office.world, LIMITS,
                                    planner.index, planner.max_maneuvers)
         length = sn.spines[end.ds.spine].length
+
+        def at_a_stop(b: Any) -> bool:
+            return min(abs(b.stop_t - length),
+                       abs(b.stop_t - max(length - STOP_BACK, 0.0))) <= 1e-9
+
+        def departs_earlier(b: Any) -> bool:
+            back = length - b.stop_t
+            steps = round(back / DEPART_STEP)
+            return (b.merge.mode == "DJ" and 0.0 < back <= DEPART_BACK + 1e-9
+                    and abs(back - steps * DEPART_STEP) <= 1e-9)
+
         assert all(b.stop_ds == end.ds and b.land_ds.spine in set(near.tolist())
-                   and min(abs(b.stop_t - length),
-                           abs(b.stop_t - max(length - STOP_BACK, 0.0))) <= 1e-9
-                   for b in bridges)
+                   and (at_a_stop(b) or departs_earlier(b)) for b in bridges)
     for b in bridges:
         stop = directed_pose_on(sn.spines[b.stop_ds.spine], b.stop_ds.forward, b.stop_t)
         path = b.merge.path()
@@ -1089,6 +1102,100 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
             assert abs(float(b.lead_in[0].kappa([0.0])[0])) <= 1e-9
             assert [str(v) for v in validate(path, office.world, LIMITS,
                                              single_smooth=True)] == []
+
+
+def _departures(office: Office, pick: int, turn: bool
+                ) -> tuple[DirectedSpine, float, list[Any], list[Any], list[Any]]:
+    """The bridges of a gap of ``office``'s net (a removed turn's, ``turn``, else a dead
+    end's into every spine near it; the ``pick``-th, cyclically): the directed spine they
+    stop on and the stop nearest the gap [m], the bridges from the two stops, the smooth
+    bridges that depart before them, and the directed spines a bridge from the stops
+    lands on but no smooth one does."""
+    from planner.query.bridges import (
+        DEAD_END_REACH,
+        STOP_BACK,
+        dead_end_bridges,
+        turn_bridges,
+    )
+
+    planner, sn, lim = office.planner, office.net.spine_net, office.planner.limits
+    if turn:
+        removed = planner._removed_turns()[0]
+        assert removed.size, "the tight office's net has removed turns"
+        k = int(removed[pick % removed.size])
+        ds = sn.turns[k].incoming
+        t_end = min(max(sn.turns[k].lg_in, 0.0), sn.spines[ds.spine].length)
+        bridges: tuple[Any, ...] = turn_bridges(office.net, [k], office.world, lim,
+                                                planner.index, planner.max_maneuvers)
+    else:
+        ends = dead_ends(sn)
+        end = ends[pick % len(ends)]
+        ds, t_end = end.ds, sn.spines[end.ds.spine].length
+        near = planner.index.near_rows(end.point, DEAD_END_REACH)
+        near = near[near != end.ds.spine]
+        bridges = (dead_end_bridges(office.net, end, near, office.world, lim, planner.index,
+                                    planner.max_maneuvers) if near.size else ())
+    stops = (t_end, max(t_end - STOP_BACK, 0.0))
+    at_stops = [b for b in bridges if min(abs(b.stop_t - t) for t in stops) <= 1e-9]
+    earlier = [b for b in bridges if b not in at_stops]
+    smooth = {b.land_ds for b in at_stops if b.merge.mode == "DJ"}
+    lands = [d for d in dict.fromkeys(b.land_ds for b in at_stops) if d not in smooth]
+    return ds, t_end, at_stops, earlier, lands
+
+
+@settings(max_examples=examples(8))
+@given(st.integers(0, 10_000), st.booleans())
+def test_a_smooth_bridge_departs_at_the_nearest_point_before_a_gap_that_fits(
+    tight_office: Office, pick: int, turn: bool
+) -> None:
+    """On a generated office with the tight robot, at a dead end or a removed turn: where
+    the stops give a merge onto a directed spine but no smooth bridge onto it, the gap's
+    bridges include the smooth bridge from the nearest of the points ``DEPART_STEP``
+    apart before the stop at the gap (up to ``DEPART_BACK``) from which a direct join
+    onto that spine is valid (checked point by point), and none where no point has one;
+    it leaves the spine with curvature 0 and its path passes the validator as one smooth
+    piece, driven without stopping."""
+    from planner.query.bridges import DEPART_BACK, DEPART_STEP, STOP_BACK, _smooth_bridge
+
+    sn = tight_office.net.spine_net
+    ds, t_end, _, earlier, lands = _departures(tight_office, pick, turn)
+    by_land = {b.land_ds: b for b in earlier}
+    assert len(by_land) == len(earlier) and set(by_land) <= set(lands)
+    assert all(b.stop_ds == ds for b in earlier)
+    spine = sn.spines[ds.spine]
+    lim = tight_office.planner.limits
+    for land in lands:
+        expect = None
+        for k in range(1, round(DEPART_BACK / DEPART_STEP) + 1):
+            t = t_end - k * DEPART_STEP
+            if t < 0.0:
+                break
+            if abs(t - (t_end - STOP_BACK)) <= 1e-9:
+                continue  # a stop of its own
+            pose = directed_pose_on(spine, ds.forward, t)
+            if _smooth_bridge(None, ds, t, pose, land, sn.spines[land.spine],
+                              tight_office.world, lim, None) is not None:
+                expect = t
+                break
+        if expect is None:
+            assert land not in by_land
+            continue
+        b = by_land[land]
+        assert abs(b.stop_t - expect) <= 1e-9
+        assert b.moving and b.stops == 0 and b.merge.mode == "DJ"
+        path = b.merge.path()
+        assert _pose_gap(path.start, directed_pose_on(spine, ds.forward, expect))[0] <= 1e-6
+        assert [str(v) for v in validate(path, tight_office.world, lim,
+                                         single_smooth=True)] == []
+
+
+@pytest.mark.parametrize("turn", [False, True])
+def test_some_gap_of_the_tight_office_departs_early(tight_office: Office, turn: bool) -> None:
+    """The generated office of the departure test has a dead end, and a removed turn,
+    whose smooth bridge departs before its stops (that test is not vacuous there)."""
+    n = (tight_office.planner._removed_turns()[0].size if turn
+         else len(dead_ends(tight_office.net.spine_net)))
+    assert any(_departures(tight_office, k, turn)[3] for k in range(n))
 
 
 def _bridged_over(planner: QueryPlanner, model: CostModel, start: Pose, goal: Pose,
