@@ -252,7 +252,8 @@ def turn_bridges(net: SmoothNet, turns: Sequence[int], world: World, limits: Lim
                  ) -> tuple[Bridge, ...]:
     """The bridges of removed ``turns`` (spine-net turn indices): from a stop on the
     junction on the turn's incoming directed spine, and from one :data:`STOP_BACK` before
-    it, the merge (validated) into each direction of the other spine; each stop once."""
+    it, the merge (validated) into each direction of the other spine, and the smooth
+    bridges that depart before the junction (:func:`_depart_earlier`); each stop once."""
     sn = net.spine_net
     out: list[Bridge] = []
     seen: set[tuple[int, bool, float]] = set()
@@ -319,7 +320,7 @@ def dead_end_bridges(net: SmoothNet, end: DeadEnd, onto: NDArray[np.intp], world
                      grid: FreeGrid | None = None) -> tuple[Bridge, ...]:
     """The bridges from a dead end into the spines ``onto``: from a stop at the end, and
     from one :data:`STOP_BACK` before it, the merges (validated) into each direction of
-    each."""
+    each, and the smooth bridges that depart before the end (:func:`_depart_earlier`)."""
     spine = net.spine_net.spines[end.ds.spine]
     out: list[Bridge] = []
     stops = sorted({spine.length, max(spine.length - STOP_BACK, 0.0)}, reverse=True)
@@ -337,15 +338,16 @@ def dead_start_bridges(net: SmoothNet, end: DeadEnd, spine: int, world: World,
     """The bridges into the spine of a dead end from spine ``spine`` near it: from a stop
     on each direction of ``spine`` beside the dead end (at the dead end's projection),
     the merges (validated) into the dead end's spine (into the directed spine that starts
-    there, or the other way)."""
+    there, or the other way), and the smooth bridges that depart before it."""
     other = net.spine_net.spines[spine]
     out: list[Bridge] = []
     t_a = min(max(other.param_of(end.point), 0.0), other.length)
     for fwd in (True, False):
-        out += _stop_and_merge(net, None, DirectedSpine(spine, fwd),
-                               directed_param(other, fwd, t_a),
-                               np.array([end.ds.spine], dtype=np.intp), world, limits, index,
-                               max_maneuvers, grid)
+        ds, t = DirectedSpine(spine, fwd), directed_param(other, fwd, t_a)
+        here = _stop_and_merge(net, None, ds, t, np.array([end.ds.spine], dtype=np.intp),
+                               world, limits, index, max_maneuvers, grid)
+        out += here + _depart_earlier(None, ds, t, here, net.spine_net.spines, world, limits,
+                                      grid)
     return tuple(out)
 
 

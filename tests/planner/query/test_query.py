@@ -1104,98 +1104,118 @@ def test_dead_end_bridges_on_generated_offices_are_valid_maneuvers(
                                              single_smooth=True)] == []
 
 
-def _departures(office: Office, pick: int, turn: bool
-                ) -> tuple[DirectedSpine, float, list[Any], list[Any], list[Any]]:
-    """The bridges of a gap of ``office``'s net (a removed turn's, ``turn``, else a dead
-    end's into every spine near it; the ``pick``-th, cyclically): the directed spine they
-    stop on and the stop nearest the gap [m], the bridges from the two stops, the smooth
-    bridges that depart before them, and the directed spines a bridge from the stops
-    lands on but no smooth one does."""
+def _departures(office: Office, pick: int, kind: str
+                ) -> list[tuple[DirectedSpine, float, list[Any], list[Any]]]:
+    """The bridges of a gap of ``office``'s net, the ``pick``-th (cyclically) of its
+    ``kind``: a removed turn's (``"turn"``), a dead end's into every spine near it
+    (``"end"``), or those into a dead end's spine from a spine near it (``"start"``). Per
+    directed spine they stop on: the stop nearest the gap [m], the smooth bridges that
+    depart before it, and the directed spines a bridge from the stops lands on but no
+    smooth one does."""
     from planner.query.bridges import (
         DEAD_END_REACH,
         STOP_BACK,
         dead_end_bridges,
+        dead_start_bridges,
         turn_bridges,
     )
 
     planner, sn, lim = office.planner, office.net.spine_net, office.planner.limits
-    if turn:
+    stops: dict[DirectedSpine, float] = {}
+    bridges: tuple[Any, ...] = ()
+    if kind == "turn":
         removed = planner._removed_turns()[0]
         assert removed.size, "the tight office's net has removed turns"
         k = int(removed[pick % removed.size])
         ds = sn.turns[k].incoming
-        t_end = min(max(sn.turns[k].lg_in, 0.0), sn.spines[ds.spine].length)
-        bridges: tuple[Any, ...] = turn_bridges(office.net, [k], office.world, lim,
-                                                planner.index, planner.max_maneuvers)
+        stops[ds] = min(max(sn.turns[k].lg_in, 0.0), sn.spines[ds.spine].length)
+        bridges = turn_bridges(office.net, [k], office.world, lim, planner.index,
+                               planner.max_maneuvers)
     else:
         ends = dead_ends(sn)
         end = ends[pick % len(ends)]
-        ds, t_end = end.ds, sn.spines[end.ds.spine].length
         near = planner.index.near_rows(end.point, DEAD_END_REACH)
         near = near[near != end.ds.spine]
-        bridges = (dead_end_bridges(office.net, end, near, office.world, lim, planner.index,
-                                    planner.max_maneuvers) if near.size else ())
-    stops = (t_end, max(t_end - STOP_BACK, 0.0))
-    at_stops = [b for b in bridges if min(abs(b.stop_t - t) for t in stops) <= 1e-9]
-    earlier = [b for b in bridges if b not in at_stops]
-    smooth = {b.land_ds for b in at_stops if b.merge.mode == "DJ"}
-    lands = [d for d in dict.fromkeys(b.land_ds for b in at_stops) if d not in smooth]
-    return ds, t_end, at_stops, earlier, lands
+        if not near.size:
+            return []
+        if kind == "end":
+            stops[end.ds] = sn.spines[end.ds.spine].length
+            bridges = dead_end_bridges(office.net, end, near, office.world, lim,
+                                       planner.index, planner.max_maneuvers)
+        else:
+            other = int(near[(pick // len(ends)) % near.size])
+            sp = sn.spines[other]
+            t_a = min(max(sp.param_of(end.point), 0.0), sp.length)
+            for fwd in (True, False):
+                stops[DirectedSpine(other, fwd)] = t_a if fwd else sp.length - t_a
+            bridges = dead_start_bridges(office.net, end, other, office.world, lim,
+                                         planner.index, planner.max_maneuvers)
+    out = []
+    for ds, t_end in stops.items():
+        mine = [b for b in bridges if b.stop_ds == ds]
+        at = (t_end, max(t_end - STOP_BACK, 0.0)) if kind != "start" else (t_end,)
+        at_stops = [b for b in mine if min(abs(b.stop_t - t) for t in at) <= 1e-9]
+        smooth = {b.land_ds for b in at_stops if b.merge.mode == "DJ"}
+        lands = [d for d in dict.fromkeys(b.land_ds for b in at_stops) if d not in smooth]
+        out.append((ds, t_end, [b for b in mine if b not in at_stops], lands))
+    assert all(b.stop_ds in stops for b in bridges)
+    return out
 
 
 @settings(max_examples=examples(8))
-@given(st.integers(0, 10_000), st.booleans())
+@given(st.integers(0, 10_000), st.sampled_from(["turn", "end", "start"]))
 def test_a_smooth_bridge_departs_at_the_nearest_point_before_a_gap_that_fits(
-    tight_office: Office, pick: int, turn: bool
+    tight_office: Office, pick: int, kind: str
 ) -> None:
-    """On a generated office with the tight robot, at a dead end or a removed turn: where
-    the stops give a merge onto a directed spine but no smooth bridge onto it, the gap's
-    bridges include the smooth bridge from the nearest of the points ``DEPART_STEP``
-    apart before the stop at the gap (up to ``DEPART_BACK``) from which a direct join
-    onto that spine is valid (checked point by point), and none where no point has one;
-    it leaves the spine with curvature 0 and its path passes the validator as one smooth
-    piece, driven without stopping."""
+    """On a generated office with the tight robot, at a removed turn, out of a dead end or
+    into one: where the stops give a merge onto a directed spine but no smooth bridge
+    onto it, the gap's bridges include the smooth bridge from the nearest of the points
+    ``DEPART_STEP`` apart before the stop at the gap (up to ``DEPART_BACK``) from which
+    a direct join onto that spine is valid (checked point by point), and none where no
+    point has one; it leaves the spine with curvature 0 and its path passes the
+    validator as one smooth piece, driven without stopping."""
     from planner.query.bridges import DEPART_BACK, DEPART_STEP, STOP_BACK, _smooth_bridge
 
     sn = tight_office.net.spine_net
-    ds, t_end, _, earlier, lands = _departures(tight_office, pick, turn)
-    by_land = {b.land_ds: b for b in earlier}
-    assert len(by_land) == len(earlier) and set(by_land) <= set(lands)
-    assert all(b.stop_ds == ds for b in earlier)
-    spine = sn.spines[ds.spine]
     lim = tight_office.planner.limits
-    for land in lands:
-        expect = None
-        for k in range(1, round(DEPART_BACK / DEPART_STEP) + 1):
-            t = t_end - k * DEPART_STEP
-            if t < 0.0:
-                break
-            if abs(t - (t_end - STOP_BACK)) <= 1e-9:
-                continue  # a stop of its own
-            pose = directed_pose_on(spine, ds.forward, t)
-            if _smooth_bridge(None, ds, t, pose, land, sn.spines[land.spine],
-                              tight_office.world, lim, None) is not None:
-                expect = t
-                break
-        if expect is None:
-            assert land not in by_land
-            continue
-        b = by_land[land]
-        assert abs(b.stop_t - expect) <= 1e-9
-        assert b.moving and b.stops == 0 and b.merge.mode == "DJ"
-        path = b.merge.path()
-        assert _pose_gap(path.start, directed_pose_on(spine, ds.forward, expect))[0] <= 1e-6
-        assert [str(v) for v in validate(path, tight_office.world, lim,
-                                         single_smooth=True)] == []
+    for ds, t_end, earlier, lands in _departures(tight_office, pick, kind):
+        by_land = {b.land_ds: b for b in earlier}
+        assert len(by_land) == len(earlier) and set(by_land) <= set(lands)
+        spine = sn.spines[ds.spine]
+        for land in lands:
+            expect = None
+            for k in range(1, round(DEPART_BACK / DEPART_STEP) + 1):
+                t = t_end - k * DEPART_STEP
+                if t < 0.0:
+                    break
+                if kind != "start" and abs(t - (t_end - STOP_BACK)) <= 1e-9:
+                    continue  # a stop of its own
+                pose = directed_pose_on(spine, ds.forward, t)
+                if _smooth_bridge(None, ds, t, pose, land, sn.spines[land.spine],
+                                  tight_office.world, lim, None) is not None:
+                    expect = t
+                    break
+            if expect is None:
+                assert land not in by_land
+                continue
+            b = by_land[land]
+            assert abs(b.stop_t - expect) <= 1e-9
+            assert b.moving and b.stops == 0 and b.merge.mode == "DJ"
+            path = b.merge.path()
+            start = directed_pose_on(spine, ds.forward, expect)
+            assert _pose_gap(path.start, start)[0] <= 1e-6
+            assert [str(v) for v in validate(path, tight_office.world, lim,
+                                             single_smooth=True)] == []
 
 
-@pytest.mark.parametrize("turn", [False, True])
-def test_some_gap_of_the_tight_office_departs_early(tight_office: Office, turn: bool) -> None:
-    """The generated office of the departure test has a dead end, and a removed turn,
-    whose smooth bridge departs before its stops (that test is not vacuous there)."""
-    n = (tight_office.planner._removed_turns()[0].size if turn
-         else len(dead_ends(tight_office.net.spine_net)))
-    assert any(_departures(tight_office, k, turn)[3] for k in range(n))
+@pytest.mark.parametrize("kind", ["turn", "end", "start"])
+def test_some_gap_of_the_tight_office_departs_early(tight_office: Office, kind: str) -> None:
+    """The generated office of the departure test has a removed turn, a dead end and a
+    spine beside one whose smooth bridge departs before its stops (that test is not
+    vacuous there)."""
+    n = (tight_office.planner._removed_turns()[0].size if kind == "turn"
+         else 4 * len(dead_ends(tight_office.net.spine_net)))
+    assert any(any(e for _, _, e, _ in _departures(tight_office, k, kind)) for k in range(n))
 
 
 def _bridged_over(planner: QueryPlanner, model: CostModel, start: Pose, goal: Pose,
