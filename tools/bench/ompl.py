@@ -150,6 +150,8 @@ class CurvatureProfile:
         Number of gear changes (the motion turns from forward to backward or back).
     max_step
         Longest step between samples [m].
+    backward_m
+        Length of the steps against the heading (reverse gear) [m].
     """
 
     s: FloatArray
@@ -158,6 +160,7 @@ class CurvatureProfile:
     forward: NDArray[np.bool_]
     cusps: int
     max_step: float
+    backward_m: float
 
 
 def curvature_profile(samples: ArrayLike) -> CurvatureProfile:
@@ -198,7 +201,8 @@ def curvature_profile(samples: ArrayLike) -> CurvatureProfile:
     cusps = int(np.count_nonzero(forward[1:] != forward[:-1]))
     s_mid = np.cumsum(ds) - 0.5 * ds
     kappa_dot = np.diff(kappa) / np.diff(s_mid)
-    return CurvatureProfile(s_mid, kappa, kappa_dot, forward, cusps, float(ds.max()))
+    return CurvatureProfile(s_mid, kappa, kappa_dot, forward, cusps, float(ds.max()),
+                            float(ds[~forward].sum()))
 
 
 def c2_bounded(
@@ -325,6 +329,9 @@ class OmplResult:
         of arc length apart; ``(0, 3)`` when nothing was returned.
     cusps
         Gear changes along the returned path.
+    backward_m
+        Length of the returned path driven in reverse gear [m] (0 when nothing was
+        returned).
     other_stops
         Curvature jumps away from the cusps (:func:`curvature_stops`).
     c2_bounded
@@ -348,6 +355,7 @@ class OmplResult:
     length_m: float | None
     samples: FloatArray
     cusps: int
+    backward_m: float
     other_stops: int
     c2_bounded: bool
     min_clearance_m: float | None
@@ -542,12 +550,13 @@ def ompl_plan(
     finally:
         ou.setLogLevel(previous_level)
 
-    cusps, stops, smooth = 0, 0, False
+    cusps, stops, smooth, backward = 0, 0, False, 0.0
     if len(samples) >= 2 and np.ptp(samples[:, :2], axis=0).max() > 0.0:
         # Unwrapped headings make the samples a continuous (x, y, theta) curve.
         samples[:, 2] = np.unwrap(samples[:, 2])
         prof = curvature_profile(samples)
         cusps = prof.cusps
+        backward = prof.backward_m
         stops = curvature_stops(prof, 1.0 / turning_radius)
         smooth = c2_bounded(samples, 1.0 / turning_radius, kappa_dot_max)
     clearance: float | None = None
@@ -566,6 +575,7 @@ def ompl_plan(
         length_m=length,
         samples=samples,
         cusps=cusps,
+        backward_m=backward,
         other_stops=stops,
         c2_bounded=smooth,
         min_clearance_m=clearance,

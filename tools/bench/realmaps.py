@@ -30,10 +30,13 @@ Every planner gets the same queries:
 
 Columns: success (valid paths returned), median and 95th percentile time over every query
 (a query OMPL does not solve costs its budget; ours answers every query, with a path or a
-reason), median length, reversals per path and paths with a stop that is not a cusp
-(ours: :meth:`planner.curves.Path.stops`; OMPL: curvature jumps away from its cusps, which
-a robot within ``kappa_dot_max`` takes only at rest, :func:`tools.bench.ompl.curvature_stops`)
-over the solved queries, and the returned paths that failed the independent check. The
+reason), median length, reversals per path, the share of the paths' length driven
+backward (ours: the backward pieces; OMPL: the samples' steps against the heading; a
+Reeds-Shepp path drives either way at the same cost, ours drives the net forward), and
+paths with a stop that is not a cusp (ours: :meth:`planner.curves.Path.stops`; OMPL:
+curvature jumps away from its cusps, which a robot within ``kappa_dot_max`` takes only at
+rest, :func:`tools.bench.ompl.curvature_stops`) over the solved queries, and the returned
+paths that failed the independent check. The
 notes give each map's build figures, the ratio of our median time to RRTConnect's and of
 our median length to RRT*'s on the queries both solve, and the goals' verdicts.
 
@@ -95,7 +98,7 @@ GOAL_NEAR_LENGTH_RATIO = 1.3
 GOAL_STOP_SHARE = 0.05
 
 COLUMNS = ["map", "queries", "planner", "success", "median s", "p95 s", "median length m",
-           "reversals/path", "non-cusp stops", "invalid"]
+           "reversals/path", "backward %", "non-cusp stops", "invalid"]
 
 
 def bench_config() -> RobotConfig:
@@ -119,6 +122,8 @@ class Outcome:
         Path length [m], None without a path.
     reversals
         Cusps of the path (0 without one).
+    backward_m
+        Length of the path driven backward [m] (0 without one).
     other_stops
         Stops that are not cusps (0 without a path).
     valid
@@ -131,6 +136,7 @@ class Outcome:
     seconds: float
     length_m: float | None
     reversals: int
+    backward_m: float
     other_stops: int
     valid: bool | None
     reason: str | None
@@ -152,11 +158,12 @@ def run_ours(planner: QueryPlanner, model: CostModel, queries: Sequence[Query], 
         path = plan.path if plan.status == "ok" else None
         if path is None:
             reason = (plan.reason or "no reason given").split(":")[0]
-            out.append(Outcome(False, seconds, None, 0, 0, None, reason))
+            out.append(Outcome(False, seconds, None, 0, 0.0, 0, None, reason))
             continue
         valid = not validate(path, world, limits)
-        out.append(Outcome(True, seconds, path.length, path.reversals, path.non_cusp_stops,
-                           valid, None))
+        backward = sum(p.length for p in path.pieces if p.direction < 0)
+        out.append(Outcome(True, seconds, path.length, path.reversals, backward,
+                           path.non_cusp_stops, valid, None))
     return out
 
 
@@ -169,8 +176,8 @@ def run_ompl(world: World, queries: Sequence[Query], limits: Limits, grid: Clear
                       kappa_dot_max=limits.kappa_dot_max, budget_s=budget_s, planner=planner,
                       seed=seed if k == 0 else None, grid=grid)
         out.append(Outcome(r.exact, r.planning_time_s, r.length_m if r.exact else None,
-                           r.cusps, r.other_stops, r.valid if r.exact else None,
-                           None if r.exact else r.status))
+                           r.cusps, r.backward_m, r.other_stops,
+                           r.valid if r.exact else None, None if r.exact else r.status))
     return out
 
 
@@ -185,6 +192,8 @@ def row(map_name: str, set_name: str, planner: str, outcomes: Sequence[Outcome])
     times = np.array([o.seconds for o in outcomes])
     lengths = [o.length_m for o in ok if o.length_m is not None]
     stopped = sum(1 for o in ok if o.other_stops > 0)
+    # The share of the solved paths' whole length, so that long paths weigh as they drive.
+    total = sum(lengths)
     return [
         map_name,
         f"{set_name} {n}",
@@ -194,6 +203,7 @@ def row(map_name: str, set_name: str, planner: str, outcomes: Sequence[Outcome])
         _fmt(float(np.percentile(times, 95.0)) if n else None),
         _fmt(float(np.median(lengths)) if lengths else None, 1),
         _fmt(sum(o.reversals for o in ok) / len(ok) if ok else None, 1),
+        _fmt(100.0 * sum(o.backward_m for o in ok) / total if total > 0.0 else None, 0),
         f"{stopped} ({100.0 * stopped / len(ok):.0f}%)" if ok else "-",
         str(sum(1 for o in outcomes if o.solved and not o.valid)),
     ]
@@ -289,7 +299,7 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
     goals: list[str] = []
     for case in _cases(maps_dir, office, res):
         if isinstance(case, str):
-            res.rows.append([case, "0", "-", "-", "-", "-", "-", "-", "-", "-"])
+            res.rows.append([case, "0"] + ["-"] * (len(COLUMNS) - 2))
             continue
         world = case.world
         # The README's advice for laser-scanned maps includes their lanes.

@@ -138,6 +138,22 @@ def test_c2_cusp_fails() -> None:
     assert not c2_bounded(path, KAPPA_MAX, KAPPA_DOT_MAX)
 
 
+def test_the_profile_measures_the_length_driven_backward() -> None:
+    fwd = _line(Pose(0.0, 0.0, 0.0), 1.0)
+    back = _line(_end(fwd), 0.6, direction=-1)
+    # the arc of curvature KAPPA_MAX through the end of `back`, driven backward 0.5 m
+    p = _end(back)
+    arc_s = np.linspace(0.0, -0.5, 51)
+    th = p.theta + KAPPA_MAX * arc_s
+    arc_back = np.column_stack([p.x + (np.sin(th) - math.sin(p.theta)) / KAPPA_MAX,
+                                p.y - (np.cos(th) - math.cos(p.theta)) / KAPPA_MAX, th])
+    assert curvature_profile(fwd).backward_m == 0.0
+    assert curvature_profile(back).backward_m == pytest.approx(0.6, abs=1e-9)
+    # chords of the arc: shorter than it by a relative (kappa ds)^2 / 24
+    prof = curvature_profile(_join(fwd, back, arc_back))
+    assert prof.cusps == 1 and prof.backward_m == pytest.approx(1.1, rel=1e-4)
+
+
 def test_c2_rejects_sparse_samples() -> None:
     with pytest.raises(ValueError, match="apart"):
         c2_bounded(_line(Pose(0.0, 0.0, 0.0), 1.0)[::10], KAPPA_MAX, KAPPA_DOT_MAX)

@@ -55,7 +55,9 @@ def test_a_scanned_floor_is_planned_by_ours_and_by_ompl_on_the_same_queries(
     for r in mine:
         solved, n = (int(x) for x in r[3].split("/"))
         assert n == 2 and 0 <= solved <= 2
-        assert r[9] == "0"  # no returned path failed its independent check
+        assert r[COLUMNS.index("invalid")] == "0"  # no path failed its independent check
+        share = r[COLUMNS.index("backward %")]
+        assert share == "-" if solved == 0 else 0 <= float(share) <= 100
     text = res.render()
     assert "prepare" in text and "turns" in text
     assert re.search(r"near, ours: paths with a stop that is not a cusp, with the cost the robot "
@@ -73,20 +75,30 @@ def test_a_scanned_floor_is_planned_by_ours_and_by_ompl_on_the_same_queries(
 
 
 def _outcome(ok: bool, seconds: float, length: float | None = None, reversals: int = 0,
-             other: int = 0, valid: bool | None = None) -> Outcome:
-    return Outcome(ok, seconds, length, reversals, other, valid, None if ok else "no path")
+             other: int = 0, valid: bool | None = None, backward: float = 0.0) -> Outcome:
+    return Outcome(ok, seconds, length, reversals, backward, other, valid,
+                   None if ok else "no path")
 
 
 def test_row_figures() -> None:
-    outcomes = [_outcome(True, 0.1, 10.0, 2, 1, True), _outcome(True, 0.3, 30.0, 0, 0, True),
-                _outcome(False, 0.2), _outcome(True, 0.4, 99.0, 1, 1, False)]
+    outcomes = [_outcome(True, 0.1, 10.0, 2, 1, True, 4.0),
+                _outcome(True, 0.3, 30.0, 0, 0, True, 1.0),
+                _outcome(False, 0.2), _outcome(True, 0.4, 99.0, 1, 1, False, 99.0)]
     r = row("m", "near", "ours", outcomes)
+    assert len(r) == len(COLUMNS)
     assert r[:4] == ["m", "near 4", "ours", "2/4"]
     assert float(r[4]) == pytest.approx(0.25)  # median of every query's time
     assert float(r[5]) == pytest.approx(float(np.percentile([0.1, 0.3, 0.2, 0.4], 95)),
                                         abs=5e-4)
     assert r[6] == "20.0"  # the valid paths only
-    assert r[7] == "1.0" and r[8] == "1 (50%)" and r[9] == "1"
+    assert r[7] == "1.0"
+    assert r[8] == "12"  # 5 of the valid paths' 40 m driven backward
+    assert r[9] == "1 (50%)" and r[10] == "1"
+
+
+def test_a_row_without_a_solved_query_has_no_backward_share() -> None:
+    r = row("m", "near", "ours", [_outcome(False, 0.2)])
+    assert r[COLUMNS.index("backward %")] == "-"
 
 
 def test_the_benchmark_robot() -> None:
