@@ -407,9 +407,13 @@ def _comparisons(head: str, set_name: str, ours: Sequence[Outcome],
         goal = GOAL_NEAR_LENGTH_RATIO if set_name == "near" else GOAL_LENGTH_RATIO
         rev_ours = sum(ours[k].reversals for k in common) / len(common)
         rev_star = sum(star[k].reversals for k in common) / len(common)
+        back_ours, back_star = (
+            100.0 * sum(o[k].backward_m for k in common) / sum(_length(o[k]) for k in common)
+            for o in (ours, star))
         notes.append(f"{head}: ours / RRT* median length {ratio:.3g} on the {len(common)} "
                      f"queries both solve (goal <= {goal:g}: {_verdict(ratio <= goal)}); "
-                     f"reversals per path there {rev_ours:.1f} vs {rev_star:.1f}")
+                     f"reversals per path there {rev_ours:.1f} vs {rev_star:.1f}, length "
+                     f"driven backward {back_ours:.0f}% vs {back_star:.0f}%")
     return notes
 
 

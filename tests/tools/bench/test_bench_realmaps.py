@@ -69,7 +69,9 @@ def test_a_scanned_floor_is_planned_by_ours_and_by_ompl_on_the_same_queries(
         assert "clearance grid" in text
         assert re.search(r"anywhere, ours: ours / RRTConnect median time [\d.e+-]+ on the",
                          text)
-        assert re.search(r"anywhere, ours, lanes 0.2 m: ours / RRT\* median length", text)
+        assert re.search(r"anywhere, ours, lanes 0.2 m: ours / RRT\* median length [\d.]+ on "
+                         r"the \d+ queries both solve .*; reversals per path there [\d.]+ vs "
+                         r"[\d.]+, length driven backward \d+% vs \d+%", text)
     else:
         assert "OMPL skipped" in text
 
