@@ -49,6 +49,28 @@ def _end_offset(start: Pose, mode: int, rho: float, spine: Spine, forward: bool
     return float(rel @ fr.n), float(rel @ fr.u), sweep
 
 
+def _crossing(start: Pose, mode: int, lo: float, hi: float, spine: Spine, forward: bool
+              ) -> tuple[float, tuple[float, float, float]] | None:
+    """The radius [m] in ``[lo, hi]`` where the assembled end's offset from the spine's
+    line changes sign, to 1e-12 relative, and the shape there (bisection; None where a
+    radius between has no half-spiral)."""
+    low = _end_offset(start, mode, lo, spine, forward)
+    if low is None:
+        return None
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        at = _end_offset(start, mode, mid, spine, forward)
+        if at is None:
+            return None
+        if (at[0] > 0.0) == (low[0] > 0.0):
+            lo, low = mid, at
+        else:
+            hi = mid
+        if hi - lo <= 1e-12 * hi:
+            break
+    return lo, low
+
+
 @settings(max_examples=examples(25))
 @given(st.floats(-3.0, 3.0), st.floats(-2.0, 8.0), st.floats(-math.pi, math.pi),
        st.floats(0.5, 6.0), st.booleans())
@@ -58,7 +80,8 @@ def test_rest_joins_end_on_the_spine_c2_within_the_limits_and_miss_none(
     """From a pose beside a spine in open space, the rest join leaves the pose on an arc
     of at most kappa_max, ends on the spine with its heading and zero curvature, is C2
     within the limits and clear; and a dense scan of the radius, with the shape assembled
-    from its segments, finds a join exactly when the search does, none shorter."""
+    from its segments and each sign change of its offset refined by bisection, finds no
+    join that the search misses or that is shorter than the search's."""
     spine = Spine(0, Point(12.0, 15.0), Point(12.0 + length, 15.0), SpineKind.WALL)
     start = Pose(12.0 + along, 15.0 + left, theta)
     c = rest_joins(start, spine, forward, OPEN, LIMITS)
@@ -80,14 +103,17 @@ def test_rest_joins_end_on_the_spine_c2_within_the_limits_and_miss_none(
             a, b = shapes[k], shapes[k + 1]
             if a is None or b is None or (a[0] > 0.0) == (b[0] > 0.0):
                 continue
-            # A clear crossing, well inside the spine and on a forward sweep.
-            if not (0.05 < a[1] < length - 0.05 and a[2] > 0.05 and b[2] > 0.05):
+            root = _crossing(start, mode, float(rhos[k]), float(rhos[k + 1]), spine, forward)
+            if root is None:
                 continue
-            rho = math.sqrt(rhos[k] * rhos[k + 1])
+            rho, (_, at, sweep) = root
+            # A clear crossing, well inside the spine and on a forward sweep.
+            if not (0.05 < at < length - 0.05 and sweep > 0.05):
+                continue
             half = kernels.join_shape(rho, LIMITS.kappa_dot_max, ALPHA_MAX)[0]
-            shortest = min(shortest, rho * a[2] + half)
+            shortest = min(shortest, rho * sweep + half)
     if math.isfinite(shortest):
-        assert c is not None and c.length <= shortest + 1e-2, (c, shortest)
+        assert c is not None and c.length <= shortest + 1e-6, (c, shortest)
 
 
 #: Rooms of ``room_with_a_spine`` (width, height, x0, fx, fy, theta) and the direction
