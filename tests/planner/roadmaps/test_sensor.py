@@ -108,7 +108,11 @@ def test_spines_lie_at_w0_or_on_a_bisector(world: World) -> None:
                 if j != k and abs(o - off) <= EPS and np.dot(w.normal[j], w.normal[k]) < 0
             ]
             assert partners, (s, k, off)
-            assert 2 * off < W_MIN + W0 and 2 * off > 2 * R0
+            # The facing walls' gap, from their coordinates: twice the offset from the
+            # bisector's line can round across the bound when the gap lies just below it.
+            for j in partners:
+                gap = abs(float(w.a[j, axis] - w.a[k, axis]))
+                assert 2 * R0 < gap < W_MIN + W0, (s, k, j, gap)
 
 
 @settings(max_examples=examples(25))
