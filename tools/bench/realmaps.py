@@ -192,8 +192,7 @@ def row(map_name: str, set_name: str, planner: str, outcomes: Sequence[Outcome])
     times = np.array([o.seconds for o in outcomes])
     lengths = [o.length_m for o in ok if o.length_m is not None]
     stopped = sum(1 for o in ok if o.other_stops > 0)
-    # The share of the solved paths' whole length, so that long paths weigh as they drive.
-    total = sum(lengths)
+    backward = _backward_share(ok)
     return [
         map_name,
         f"{set_name} {n}",
@@ -203,10 +202,17 @@ def row(map_name: str, set_name: str, planner: str, outcomes: Sequence[Outcome])
         _fmt(float(np.percentile(times, 95.0)) if n else None),
         _fmt(float(np.median(lengths)) if lengths else None, 1),
         _fmt(sum(o.reversals for o in ok) / len(ok) if ok else None, 1),
-        _fmt(100.0 * sum(o.backward_m for o in ok) / total if total > 0.0 else None, 0),
+        _fmt(backward, 0),
         f"{stopped} ({100.0 * stopped / len(ok):.0f}%)" if ok else "-",
         str(sum(1 for o in outcomes if o.solved and not o.valid)),
     ]
+
+
+def _backward_share(solved: Sequence[Outcome]) -> float | None:
+    """The share of the ``solved`` paths' whole length driven backward [%], so that long
+    paths weigh as they drive; None without any length."""
+    total = sum(_length(o) for o in solved)
+    return 100.0 * sum(o.backward_m for o in solved) / total if total > 0.0 else None
 
 
 def _both(a: Sequence[Outcome], b: Sequence[Outcome]) -> list[int]:
@@ -332,8 +338,8 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
         sets = (("anywhere", random_queries(world, n_queries, seed, clearance=CLEARANCE)),
                 ("near", near_queries(world, n_queries, seed, clearance=CLEARANCE, near=NEAR)))
         for set_name, queries in sets:
-            mine: list[tuple[str, list[Outcome]]] = []
-            lengths: list[tuple[str, list[Outcome], list[Outcome]]] = []
+            # Per net: its label, its outcomes with the length cost and with the default.
+            mine: list[tuple[str, list[Outcome], list[Outcome]]] = []
             for label, planner, model, default in prepared:
                 ours = run_ours(planner, model, queries, world, limits)
                 res.rows.append(row(case.name, set_name, label, ours))
@@ -343,8 +349,7 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                 driven = run_ours(planner, default, queries, world, limits)
                 res.rows.append(row(case.name, set_name,
                                     f"{label}, {default.name} cost (default)", driven))
-                mine.append((label, ours))
-                lengths.append((label, ours, driven))
+                mine.append((label, ours, driven))
                 head = f"{case.name}, {set_name}, {label}"
                 ok = sum(o.ok for o in ours) / len(ours)
                 median = _median([o.seconds for o in ours])
@@ -358,8 +363,8 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                              f"the robot drives ({default.name}): {100 * share:.0f}% (goal <= "
                              f"{100 * GOAL_STOP_SHARE:.0f}%: "
                              f"{_verdict(share <= GOAL_STOP_SHARE)})")
-            for label, ours, driven in lengths[1:]:
-                goals.extend(_per_query(f"{case.name}, {set_name}, {label}", lengths[0][1:],
+            for label, ours, driven in mine[1:]:
+                goals.extend(_per_query(f"{case.name}, {set_name}, {label}", mine[0][1:],
                                         (ours, driven)))
             if grid is None:
                 continue
@@ -371,7 +376,7 @@ def bench_realmaps(n_queries: int = DEFAULT_QUERIES, seed: int = 0, *,
                 runs[name] = run_ompl(world, queries, limits, grid, name, budget, seed)
                 res.rows.append(row(case.name, set_name, f"{label} ({budget:g} s)",
                                     runs[name]))
-            for label, ours in mine:
+            for label, ours, _ in mine:
                 goals.extend(_comparisons(f"{case.name}, {set_name}, {label}", set_name,
                                           ours, runs))
     for why, count in sorted(reasons.items()):
@@ -407,9 +412,8 @@ def _comparisons(head: str, set_name: str, ours: Sequence[Outcome],
         goal = GOAL_NEAR_LENGTH_RATIO if set_name == "near" else GOAL_LENGTH_RATIO
         rev_ours = sum(ours[k].reversals for k in common) / len(common)
         rev_star = sum(star[k].reversals for k in common) / len(common)
-        back_ours, back_star = (
-            100.0 * sum(o[k].backward_m for k in common) / sum(_length(o[k]) for k in common)
-            for o in (ours, star))
+        back_ours, back_star = (_backward_share([o[k] for k in common]) or 0.0
+                                for o in (ours, star))
         notes.append(f"{head}: ours / RRT* median length {ratio:.3g} on the {len(common)} "
                      f"queries both solve (goal <= {goal:g}: {_verdict(ratio <= goal)}); "
                      f"reversals per path there {rev_ours:.1f} vs {rev_star:.1f}, length "
